@@ -1,0 +1,151 @@
+"""The three device interfaces every cell is made of: Camera, Arm, Gripper.
+
+Small abstract bases in the LeRobot manner: connect/disconnect, context-manager use, typed errors.
+Poses are 4x4 arrays in the arm's base frame; widths in metres; speeds in m/s (rad/s for joints).
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from targo.errors import DriverError
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics of an undistorted (or rectified) image."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def to_dict(self) -> dict:
+        return {"width": self.width, "height": self.height, "K": self.K.ravel().tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Intrinsics":
+        K = np.asarray(d["K"], float).reshape(3, 3)
+        return cls(int(d["width"]), int(d["height"]), K[0, 0], K[1, 1], K[0, 2], K[1, 2])
+
+
+@dataclass
+class RGBDFrame:
+    """One capture: colour, depth in metres (0 = no reading), the intrinsics it was taken with, and when."""
+
+    rgb: np.ndarray  # (H, W, 3) uint8
+    depth: np.ndarray  # (H, W) float32 metres
+    intrinsics: Intrinsics
+    timestamp: float  # seconds since the epoch
+    extra: dict = field(default_factory=dict)  # driver-specific (the sim puts its ground-truth segmentation here)
+
+
+@dataclass(frozen=True)
+class GraspState:
+    """What a gripper reports after closing: finger opening and whether it stopped on an object."""
+
+    width: float
+    object_detected: bool
+
+
+class Device(abc.ABC):
+    """connect/disconnect with context-manager use; `name` is the config's type string."""
+
+    name: str = "device"
+
+    def __init__(self) -> None:
+        self._connected = False
+
+    @property
+    def is_connected(self) -> bool:
+        return self._connected
+
+    def connect(self) -> None:
+        self._connected = True
+
+    def disconnect(self) -> None:
+        self._connected = False
+
+    def _require_connected(self) -> None:
+        if not self._connected:
+            raise DriverError(f"{self.name}: not connected")
+
+    def __enter__(self):
+        self.connect()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.disconnect()
+
+
+class Camera(Device):
+    @property
+    @abc.abstractmethod
+    def intrinsics(self) -> Intrinsics: ...
+
+    @abc.abstractmethod
+    def capture(self) -> RGBDFrame:
+        """One RGB-D frame, depth aligned to colour. Raises DriverError on a timeout or a dropped frame."""
+
+
+class Arm(Device):
+    # Positions of the TCP the driver sampled while moving, for the recording; drivers that
+    # cannot sample leave it empty and the trial runner records the start and end of each move.
+    trace: list
+
+    @abc.abstractmethod
+    def tcp_pose(self) -> np.ndarray:
+        """T_base_tcp now."""
+
+    @abc.abstractmethod
+    def joint_positions(self) -> np.ndarray: ...
+
+    @abc.abstractmethod
+    def reachable(self, T_base_tcp: np.ndarray) -> bool:
+        """Whether an IK solution within the joint limits reaches the pose (checked before any motion)."""
+
+    @abc.abstractmethod
+    def move_linear(self, T_base_tcp: np.ndarray, speed: float = 0.1) -> None:
+        """Straight-line TCP move. Raises UnreachableError before moving if any part of the line is out of reach."""
+
+    @abc.abstractmethod
+    def move_joint(self, q: np.ndarray, speed: float = 0.5) -> None: ...
+
+    @abc.abstractmethod
+    def move_joint_to(self, T_base_tcp: np.ndarray, speed: float = 0.5) -> None:
+        """Joint-space move to a pose (IK, then interpolate the joints): for free-space moves high above the
+        table, where a straight TCP line is not needed. Raises UnreachableError before moving."""
+
+    @abc.abstractmethod
+    def home(self, speed: float = 0.5) -> None: ...
+
+    @abc.abstractmethod
+    def stop(self) -> None:
+        """Stop now (decelerate); safe to call from a signal handler's aftermath."""
+
+
+class Gripper(Device):
+    max_width: float = 0.08
+
+    @abc.abstractmethod
+    def activate(self) -> None: ...
+
+    @abc.abstractmethod
+    def open(self, width: float | None = None) -> None:
+        """Open to `width` (default: fully)."""
+
+    @abc.abstractmethod
+    def grasp(self, force: float = 20.0, speed: float = 0.05) -> GraspState:
+        """Close until stalled on an object or fully closed."""
+
+    @abc.abstractmethod
+    def width(self) -> float: ...

@@ -1,0 +1,72 @@
+"""Drivers by name: the cell config says `type = "..."` per device and this module builds it.
+
+Built-ins are listed here as import strings so nothing heavy loads until a driver is built. Third-party
+packages add drivers through the entry-point group `targo.drivers`, named "<kind>.<type>", e.g.
+
+    [project.entry-points."targo.drivers"]
+    "gripper.my-gripper" = "my_pkg.gripper:MyGripper"
+
+A driver class takes `(options: dict, shared: dict)`: its config table, and a dict the drivers of one cell
+share (the simulated camera, arm and gripper share one PyBullet world through it).
+"""
+
+from __future__ import annotations
+
+import importlib
+from importlib.metadata import entry_points
+
+from targo.errors import ConfigError, UnknownNameError
+
+KINDS = ("camera", "arm", "gripper")
+ENTRY_POINT_GROUP = "targo.drivers"
+
+BUILTIN: dict[tuple[str, str], str] = {
+    ("camera", "sim"): "targo.drivers.sim_drivers:SimCamera",
+    ("arm", "sim"): "targo.drivers.sim_drivers:SimArm",
+    ("gripper", "sim"): "targo.drivers.sim_drivers:SimGripper",
+}
+
+
+def _plugins() -> dict[tuple[str, str], object]:
+    found = {}
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        kind, _, type_name = ep.name.partition(".")
+        if kind in KINDS and type_name:
+            found[(kind, type_name)] = ep
+    return found
+
+
+def known_types(kind: str) -> list[str]:
+    names = {t for (k, t) in BUILTIN if k == kind} | {t for (k, t) in _plugins() if k == kind}
+    return sorted(names)
+
+
+def all_drivers() -> list[tuple[str, str, str]]:
+    """(kind, type, where it comes from) for `targo drivers list`."""
+    rows = [(k, t, f"built-in ({target})") for (k, t), target in BUILTIN.items()]
+    rows += [(k, t, f"plugin {ep.value}") for (k, t), ep in _plugins().items() if (k, t) not in BUILTIN]
+    return sorted(rows)
+
+
+def driver_class(kind: str, type_name: str):
+    if kind not in KINDS:
+        raise UnknownNameError("driver kind", kind, KINDS)
+    if (kind, type_name) in BUILTIN:
+        module, _, attr = BUILTIN[(kind, type_name)].partition(":")
+        return getattr(importlib.import_module(module), attr)
+    plugin = _plugins().get((kind, type_name))
+    if plugin is None:
+        raise UnknownNameError(f"{kind} driver", type_name, known_types(kind))
+    try:
+        return plugin.load()
+    except Exception as e:  # a broken plugin is the user's environment, not our bug
+        raise ConfigError(f"{kind} driver {type_name!r} failed to load from {plugin.value}: {e}") from e
+
+
+def make_driver(kind: str, options: dict, shared: dict):
+    """Build (not connect) the driver a config table names."""
+    type_name = options.get("type")
+    if not isinstance(type_name, str):
+        raise ConfigError(f"[{kind}] needs a string 'type' (known: {', '.join(known_types(kind))})")
+    cls = driver_class(kind, type_name)
+    return cls({k: v for k, v in options.items() if k != "type"}, shared)

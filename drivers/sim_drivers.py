@@ -1,0 +1,136 @@
+"""Camera, Arm and Gripper drivers for the simulated cell: thin views of one shared SimWorld."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from targo.drivers.base import Arm, Camera, GraspState, Gripper, Intrinsics, RGBDFrame
+from targo.errors import ConfigError, UnreachableError
+
+
+def shared_world(shared: dict):
+    """The cell's one SimWorld, built on first use from `shared["sim_config"]`."""
+    if "sim_world" not in shared:
+        from targo.drivers.sim_world import SimConfig, SimWorld
+
+        shared["sim_world"] = SimWorld(shared.get("sim_config") or SimConfig())
+    return shared["sim_world"]
+
+
+def _no_options(kind: str, options: dict) -> None:
+    if options:
+        raise ConfigError(f"[{kind}] type 'sim' takes no options (got {', '.join(sorted(options))}); "
+                          "simulation settings go in [sim]")
+
+
+class SimCamera(Camera):
+    """The TARGO side-view camera: 640x480, f = 540, depth with Gaussian noise."""
+
+    name = "sim camera"
+
+    def __init__(self, options: dict, shared: dict):
+        super().__init__()
+        _no_options("camera", options)
+        self.world = shared_world(shared)
+
+    @property
+    def intrinsics(self) -> Intrinsics:
+        return self.world.intrinsics
+
+    def capture(self) -> RGBDFrame:
+        self._require_connected()
+        rgb, depth, seg = self.world.render()
+        return RGBDFrame(rgb, self.world.noisy_depth(depth), self.intrinsics, time.time(),
+                         extra={"segmentation": seg, "depth_clean": depth})
+
+
+class SimArm(Arm):
+    """The Panda, moved by IK within its joint limits through the physics engine."""
+
+    name = "sim arm"
+
+    def __init__(self, options: dict, shared: dict):
+        super().__init__()
+        _no_options("arm", options)
+        self.world = shared_world(shared)
+        self.trace = []
+
+    def tcp_pose(self) -> np.ndarray:
+        return self.world.tcp_pose()
+
+    def joint_positions(self) -> np.ndarray:
+        return self.world.joints()
+
+    def reachable(self, T_base_tcp: np.ndarray) -> bool:
+        return self.world.kin.ik(T_base_tcp, self.world.joints()) is not None
+
+    def move_linear(self, T_base_tcp: np.ndarray, speed: float = 0.1) -> None:
+        self._require_connected()
+        path, step = self.world.linear_joint_path(T_base_tcp)
+        self.world.track(path, max(step / max(speed, 1e-3), 1.0 / 240.0), self.trace)
+
+    def move_joint(self, q: np.ndarray, speed: float = 0.5) -> None:
+        self._require_connected()
+        q = np.asarray(q, float)
+        kin = self.world.kin
+        if np.any(q < kin.lower) or np.any(q > kin.upper):
+            raise UnreachableError("joint target outside the joint limits")
+        q0 = self.world.joints()
+        n = max(1, int(math.ceil(np.max(np.abs(q - q0)) / 0.02)))
+        path = [q0 + (q - q0) * s for s in np.linspace(0, 1, n + 1)[1:]]
+        self.world.track(path, max(0.02 / max(speed, 1e-3), 1.0 / 240.0), self.trace)
+
+    def move_joint_to(self, T_base_tcp: np.ndarray, speed: float = 0.5) -> None:
+        q = self.world.kin.ik(T_base_tcp, self.world.joints())
+        if q is None:
+            raise UnreachableError(f"pose at {np.round(T_base_tcp[:3, 3], 3).tolist()} is out of the arm's reach")
+        self.move_joint(q, speed)
+
+    def home(self, speed: float = 0.5) -> None:
+        self.move_joint(self.world.home_joints, speed)
+
+    def stop(self) -> None:
+        self.world._command_joints(self.world.joints())
+
+
+class SimGripper(Gripper):
+    """The Panda hand's two fingers (0.08 m max opening) under force-limited position control."""
+
+    name = "sim gripper"
+    max_width = 0.08
+
+    def __init__(self, options: dict, shared: dict):
+        super().__init__()
+        _no_options("gripper", options)
+        self.world = shared_world(shared)
+
+    def activate(self) -> None:
+        self._require_connected()
+
+    def open(self, width: float | None = None) -> None:
+        self._require_connected()
+        target = self.max_width if width is None else float(np.clip(width, 0.0, self.max_width))
+        self.world.hold_fingers(target, force=20.0)
+        for _ in range(60):
+            self.world.step(4)
+            if abs(self.world.finger_width() - target) < 1e-3:
+                break
+
+    def grasp(self, force: float = 20.0, speed: float = 0.05) -> GraspState:
+        self._require_connected()
+        self.world.hold_fingers(0.0, force=force)
+        last = self.world.finger_width()
+        for _ in range(60):  # until the fingers stall (at most 1 s)
+            self.world.step(4)
+            w = self.world.finger_width()
+            if abs(w - last) < 5e-5:
+                break
+            last = w
+        w = self.world.finger_width()
+        return GraspState(w, bool(w > 0.004 and self.world.finger_contacts()))
+
+    def width(self) -> float:
+        return self.world.finger_width()

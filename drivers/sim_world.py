@@ -1,0 +1,488 @@
+"""The simulated TARGO cell: one headless PyBullet world with a table, a 0.3 m workspace, a container beside
+it, a Franka Panda with its parallel gripper, the TARGO side-view camera and packed object scenes.
+
+The camera, arm and gripper drivers (sim_drivers.py) are thin views of this world; the trial runner also
+uses it directly for what only a simulator knows: scene set-up, exact occlusion levels and judging.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from targo.cell import Container, Workspace
+from targo.drivers.base import Intrinsics
+from targo.drivers.sim_objects import ObjectSpec, prism_mesh
+from targo.errors import UnreachableError
+from targo.geometry import invert, pose, spherical_camera, transform_points
+
+TIME_STEP = 1.0 / 240.0
+NEAR, FAR = 0.1, 2.0
+TARGO_INTRINSICS = Intrinsics(640, 480, 540.0, 540.0, 320.0, 240.0)
+
+# Panda geometry (pybullet_data/franka_panda/panda.urdf): the hand link and its fingers.
+HAND_LINK = 8
+FINGER_JOINTS = (9, 10)
+ARM_JOINTS = tuple(range(7))
+# TCP between the finger bases, so the fingertips reach 0.05 m (VGN's finger depth) along +z.
+T_HAND_TCP = pose(translation=(0.0, 0.0, 0.0656))
+ARM_FORCES = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
+READY_JOINTS = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+
+
+@contextlib.contextmanager
+def quiet_stdout():
+    """PyBullet's C code prints its build time and argv when loaded; keep the CLI's output for the CLI."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        for fd, copy in zip((1, 2), saved):
+            os.dup2(copy, fd)
+            os.close(copy)
+
+
+def bullet_client():
+    """A headless PyBullet client of its own (several can live in one process)."""
+    with quiet_stdout():
+        import pybullet
+        import pybullet_data
+        from pybullet_utils.bullet_client import BulletClient
+
+        client = BulletClient(connection_mode=pybullet.DIRECT)
+    client.setAdditionalSearchPath(pybullet_data.getDataPath())
+    return client
+
+
+def side_view_T_task_cam(size: float = 0.3) -> np.ndarray:
+    """T_task_cam of TARGO's side view: r = 0.6, 60 deg from vertical, from -y, at the workspace centre, z 0.1.
+
+    Scaled with the workspace so a larger cell keeps the same view of it.
+    """
+    k = size / 0.3
+    return spherical_camera((size / 2, size / 2, 0.10 * k), 0.6 * k, math.pi / 3, -math.pi / 2)
+
+
+def opengl_matrices(T_world_cam: np.ndarray, intr: Intrinsics, supersample: int = 1):
+    """PyBullet view and projection matrices (column-major lists) for an OpenCV camera with intrinsics K.
+
+    The tiny renderer draws one pixel high with the textbook projection; cy + 1 puts pixels where
+    K says (sim_calibration_notes.md).
+    """
+    s = supersample
+    W, H = intr.width * s, intr.height * s
+    fx, fy = intr.fx * s, intr.fy * s
+    cx = intr.cx * s + (s - 1) / 2
+    cy = intr.cy * s + (s - 1) / 2 + 1.0
+    view = np.diag([1.0, 1.0, -1.0, 1.0]) @ invert(T_world_cam)
+    persp = np.array([[fx, 0, -cx, 0], [0, fy, -cy, 0], [0, 0, NEAR + FAR, NEAR * FAR], [0, 0, -1, 0]])
+    ortho = np.array(
+        [
+            [2.0 / W, 0, 0, -1.0],
+            [0, -2.0 / H, 0, 1.0],
+            [0, 0, -2.0 / (FAR - NEAR), -(FAR + NEAR) / (FAR - NEAR)],
+            [0, 0, 0, 1],
+        ]
+    )
+    return view.flatten(order="F").tolist(), (ortho @ persp).flatten(order="F").tolist(), (W, H)
+
+
+@dataclass
+class Body:
+    uid: int
+    spec: ObjectSpec
+
+
+@dataclass
+class SimConfig:
+    depth_noise: float = 0.002
+    seed: int = 0
+    objects_dir: str | None = None
+    workspace: Workspace = field(default_factory=Workspace)
+    container: Container = field(default_factory=Container)
+    finger_friction: float = 1.2
+    object_friction: float = 0.8
+
+
+class Kinematics:
+    """IK and FK on a second, physics-free PyBullet client, so checking a pose never moves the real arm."""
+
+    def __init__(self):
+        self.p = bullet_client()
+        self.robot = self.p.loadURDF("franka_panda/panda.urdf", useFixedBase=True)
+        info = [self.p.getJointInfo(self.robot, j) for j in ARM_JOINTS]
+        self.lower = np.array([i[8] for i in info])
+        self.upper = np.array([i[9] for i in info])
+
+    def _set(self, q: np.ndarray) -> None:
+        for j, v in zip(ARM_JOINTS, q):
+            self.p.resetJointState(self.robot, j, float(v))
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """T_base_tcp of joint vector q."""
+        self._set(q)
+        s = self.p.getLinkState(self.robot, HAND_LINK, computeForwardKinematics=True)
+        return pose(Rotation.from_quat(s[5]), s[4]) @ T_HAND_TCP
+
+    def ik(self, T_base_tcp: np.ndarray, q_seed: np.ndarray, tol_pos=1e-3, tol_rot=math.radians(0.5),
+           local_first: bool = False):
+        """A joint vector within the limits reaching T_base_tcp, starting near q_seed; None if there is none.
+
+        PyBullet's null-space IK gives a first guess; joints are wrapped by 2 pi into their limits where that
+        helps, then damped least squares on the exact Jacobian refines it within the limits.
+        """
+        T_hand = T_base_tcp @ invert(T_HAND_TCP)
+        pos, quat = T_hand[:3, 3].tolist(), Rotation.from_matrix(T_hand[:3, :3]).as_quat().tolist()
+        q_seed = np.asarray(q_seed, float)
+        if local_first:  # a nearby pose (a path step): stay on the seed's branch
+            q = self._refine(q_seed, T_base_tcp, tol_pos, tol_rot, iters=30)
+            if q is not None:
+                return q
+        lower = list(self.lower) + [0.0, 0.0]
+        upper = list(self.upper) + [0.04, 0.04]
+        ranges = [u - lo for lo, u in zip(lower, upper)]
+        for seed in (q_seed, READY_JOINTS):
+            self._set(seed)
+            sol = self.p.calculateInverseKinematics(
+                self.robot, HAND_LINK, pos, quat, lowerLimits=lower, upperLimits=upper, jointRanges=ranges,
+                restPoses=list(seed) + [0.04, 0.04], maxNumIterations=100, residualThreshold=1e-5,
+            )
+            q = np.array(sol[:7])
+            for k in range(7):  # a revolute joint 2 pi away is the same pose
+                for turn in (-2 * math.pi, 2 * math.pi):
+                    if not (self.lower[k] <= q[k] <= self.upper[k]) and self.lower[k] <= q[k] + turn <= self.upper[k]:
+                        q[k] += turn
+            q = self._refine(np.clip(q, self.lower, self.upper), T_base_tcp, tol_pos, tol_rot)
+            if q is not None:
+                return q
+        return None
+
+    def _refine(self, q: np.ndarray, T_goal: np.ndarray, tol_pos: float, tol_rot: float, iters: int = 60):
+        """Damped least squares towards T_goal (TCP), clipped to the joint limits every step."""
+        zeros = [0.0] * 9
+        for _ in range(iters):
+            T = self.fk(q)
+            dp = T_goal[:3, 3] - T[:3, 3]
+            dr = (Rotation.from_matrix(T_goal[:3, :3]) * Rotation.from_matrix(T[:3, :3]).inv()).as_rotvec()
+            if np.linalg.norm(dp) < tol_pos and np.linalg.norm(dr) < tol_rot:
+                return q
+            tcp_local = T_HAND_TCP[:3, 3].tolist()
+            jl, ja = self.p.calculateJacobian(self.robot, HAND_LINK, tcp_local, list(q) + [0.04, 0.04], zeros, zeros)
+            J = np.vstack([np.array(jl)[:, :7], np.array(ja)[:, :7]])
+            err = np.concatenate([dp, dr])
+            lam = 0.05
+            dq = J.T @ np.linalg.solve(J @ J.T + lam**2 * np.eye(6), err)
+            q = np.clip(q + np.clip(dq, -0.3, 0.3), self.lower, self.upper)
+        return None
+
+
+class SimWorld:
+    """The PyBullet cell. Base frame = world frame, robot base at the origin on the table top (z = 0)."""
+
+    def __init__(self, config: SimConfig | None = None):
+        self.config = config or SimConfig()
+        self.rng = np.random.default_rng(self.config.seed)
+        self.p = bullet_client()
+        self.workspace = self.config.workspace
+        self.container = self.config.container
+        self.kin = Kinematics()
+        self.intrinsics = TARGO_INTRINSICS
+        self.T_base_cam = self.workspace.T_base_task @ side_view_T_task_cam(self.workspace.size)
+        self.home_joints: np.ndarray | None = None
+        self.reset()
+
+    def reset(self, seed: int | list | None = None) -> None:
+        """Rebuild the world from nothing: the same seed then gives the same trial, whatever ran before."""
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        self.p.resetSimulation()
+        self.p.setGravity(0, 0, -9.81)
+        self.p.setPhysicsEngineParameter(fixedTimeStep=TIME_STEP, numSolverIterations=150, deterministicOverlappingPairs=1)
+        self.sim_time = 0.0
+        self.bodies: dict[int, Body] = {}
+        self._build_static()
+        self.robot = self.p.loadURDF("franka_panda/panda.urdf", useFixedBase=True)
+        for link in (*FINGER_JOINTS, HAND_LINK):
+            self.p.changeDynamics(self.robot, link, lateralFriction=self.config.finger_friction,
+                                  spinningFriction=0.002, frictionAnchor=True)
+        if self.home_joints is None:
+            self.home_joints = self._compute_home()
+        self.set_joints(self.home_joints)
+        for j in FINGER_JOINTS:
+            self.p.resetJointState(self.robot, j, 0.04)
+        self.hold_fingers(0.08, force=20.0)
+
+    # ----------------------------------------------------------------------------------- construction
+    def _box(self, half, pos, color, mass=0.0):
+        col = self.p.createCollisionShape(self.p.GEOM_BOX, halfExtents=half)
+        vis = self.p.createVisualShape(self.p.GEOM_BOX, halfExtents=half, rgbaColor=color)
+        return self.p.createMultiBody(mass, col, vis, basePosition=pos)
+
+    def _build_static(self) -> None:
+        # Table: 1.2 x 1.2 m, top at z = 0, a plain light surface as in a lab.
+        self.table = self._box([0.6, 0.6, 0.025], [0.35, 0.0, -0.025], [0.78, 0.74, 0.68, 1])
+        self.p.changeDynamics(self.table, -1, lateralFriction=0.6)
+        c, h = np.array(self.container.center), np.array(self.container.half_extents)
+        t = 0.005
+        color = [0.35, 0.35, 0.40, 1]
+        self.container_parts = [
+            self._box([h[0] + t, h[1] + t, t / 2], c + [0, 0, t / 2], color),
+            self._box([t, h[1] + t, h[2]], c + [h[0] + t, 0, h[2]], color),
+            self._box([t, h[1] + t, h[2]], c + [-h[0] - t, 0, h[2]], color),
+            self._box([h[0], t, h[2]], c + [0, h[1] + t, h[2]], color),
+            self._box([h[0], t, h[2]], c + [0, -h[1] - t, h[2]], color),
+        ]
+
+    def _compute_home(self) -> np.ndarray:
+        """Home: hand pointing down, high over the near edge of the workspace, out of the camera's view."""
+        ws = self.workspace
+        p_home = transform_points(ws.T_base_task, [[0.0, ws.size / 2, ws.size + 0.25]])[0]
+        q = self.kin.ik(self.top_down(p_home), READY_JOINTS)
+        return READY_JOINTS.copy() if q is None else q
+
+    @staticmethod
+    def top_down(position, yaw: float = 0.0) -> np.ndarray:
+        """T_base_tcp pointing straight down at `position`, fingers closing along the rotated y axis."""
+        return pose(Rotation.from_euler("xz", [math.pi, -yaw]), position)
+
+    # ----------------------------------------------------------------------------------- objects
+    def spawn(self, spec: ObjectSpec, position, yaw: float = 0.0) -> int:
+        """Create a body for `spec` centred at `position` (base frame), upright, rotated by yaw."""
+        quat = Rotation.from_euler("z", yaw).as_quat().tolist()
+        p = self.p
+        if spec.shape == "urdf":
+            uid = p.loadURDF(spec.urdf, position, quat, globalScaling=spec.scale)
+            p.changeVisualShape(uid, -1, rgbaColor=list(spec.color))
+            p.changeDynamics(uid, -1, mass=spec.mass)
+        else:
+            if spec.shape == "box":
+                half = [d / 2 for d in spec.dims]
+                col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half)
+                vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=list(spec.color))
+            elif spec.shape == "cylinder":
+                r, h = spec.dims
+                col = p.createCollisionShape(p.GEOM_CYLINDER, radius=r, height=h)
+                vis = p.createVisualShape(p.GEOM_CYLINDER, radius=r, length=h, rgbaColor=list(spec.color))
+            elif spec.shape == "prism":
+                verts, idx, normals = prism_mesh(int(spec.dims[0]), spec.dims[1], spec.dims[2])
+                col = p.createCollisionShape(p.GEOM_MESH, vertices=verts)
+                vis = p.createVisualShape(p.GEOM_MESH, vertices=verts, indices=idx, normals=normals,
+                                          rgbaColor=list(spec.color))
+            else:
+                raise ValueError(f"unknown shape {spec.shape!r}")
+            uid = p.createMultiBody(spec.mass, col, vis, basePosition=position, baseOrientation=quat)
+        p.changeDynamics(uid, -1, lateralFriction=self.config.object_friction, spinningFriction=0.002,
+                         rollingFriction=0.0005)
+        self.bodies[uid] = Body(uid, spec)
+        return uid
+
+    def remove(self, uid: int) -> None:
+        self.p.removeBody(uid)
+        self.bodies.pop(uid, None)
+
+    def clear(self) -> None:
+        for uid in list(self.bodies):
+            self.remove(uid)
+
+    def object_pose(self, uid: int) -> np.ndarray:
+        pos, quat = self.p.getBasePositionAndOrientation(uid)
+        return pose(Rotation.from_quat(quat), pos)
+
+    def _height(self, uid: int) -> float:
+        lo, hi = self.p.getAABB(uid)
+        return hi[2] - lo[2]
+
+    def _touches_anything(self, uid: int) -> bool:
+        others = [b for b in self.bodies if b != uid] + [self.robot, *self.container_parts]
+        return any(self.p.getClosestPoints(uid, o, distance=0.0) for o in others)
+
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            self.p.stepSimulation()
+        self.sim_time += n * TIME_STEP
+
+    def settle(self, max_time: float = 2.0) -> None:
+        """Step until every object rests (VGN's wait-for-rest: 0.25 s chunks, velocities under 0.01)."""
+        t = 0.0
+        while t < max_time:
+            self.step(60)
+            t += 60 * TIME_STEP
+            if all(
+                np.linalg.norm(np.concatenate(self.p.getBaseVelocity(uid))) < 0.01 for uid in self.bodies
+            ):
+                return
+
+    def is_upright(self, uid: int, max_tilt_deg: float = 12.0) -> bool:
+        R = self.object_pose(uid)[:3, :3]
+        return math.degrees(math.acos(np.clip(R[2, 2], -1, 1))) <= max_tilt_deg
+
+    def place_packed(self, specs: list[ObjectSpec], rng: np.random.Generator, max_attempts: int = 12) -> list[int]:
+        """VGN/TARGO packed scene: each object upright at a random xy and yaw in the middle of the workspace,
+        dropped from just above the table; one that interpenetrates or falls over is removed.
+
+        Returns the uids placed (possibly fewer than asked after `max_attempts` per object).
+        """
+        ws = self.workspace
+        lo, hi = 0.08 / 0.3 * ws.size, 0.22 / 0.3 * ws.size
+        placed = []
+        for spec in specs:
+            for _ in range(max_attempts):
+                xy = rng.uniform(lo, hi, 2)
+                yaw = float(rng.uniform(0, 2 * math.pi))
+                p_base = transform_points(ws.T_base_task, [[xy[0], xy[1], ws.table_z]])[0]
+                uid = self.spawn(spec, p_base + [0, 0, 1.0], yaw)
+                lo_aabb, hi_aabb = self.p.getAABB(uid)
+                centre_above = (hi_aabb[2] - lo_aabb[2]) / 2 + 0.002
+                # shift the AABB centre (not the COM) over the drawn point, just above the table
+                pos, quat = self.p.getBasePositionAndOrientation(uid)
+                offset = np.array(pos) - (np.array(lo_aabb) + np.array(hi_aabb)) / 2
+                target = np.array([p_base[0], p_base[1], p_base[2] + centre_above]) + offset
+                self.p.resetBasePositionAndOrientation(uid, target.tolist(), quat)
+                self.p.performCollisionDetection()
+                if self._touches_anything(uid):
+                    self.remove(uid)
+                    continue
+                self.settle()
+                if not self.is_upright(uid) or not self._inside_workspace(uid):
+                    self.remove(uid)
+                    self.settle()
+                    continue
+                placed.append(uid)
+                break
+        # an object knocked over by a later one does not count as upright
+        for uid in list(placed):
+            if not self.is_upright(uid) or not self._inside_workspace(uid):
+                self.remove(uid)
+                placed.remove(uid)
+        self.settle()
+        return placed
+
+    def _inside_workspace(self, uid: int) -> bool:
+        p_task = transform_points(invert(self.workspace.T_base_task), [self.object_pose(uid)[:3, 3]])
+        return bool(self.workspace.contains(p_task)[0])
+
+    # ----------------------------------------------------------------------------------- rendering
+    def render(self, T_base_cam: np.ndarray | None = None, intrinsics: Intrinsics | None = None,
+               supersample: int = 1):
+        """Noise-free RGB (H, W, 3) uint8, depth (H, W) float32 metres (0 where nothing is within FAR), and the
+        segmentation (H, W) int32 of body uids (-1 background), from an OpenCV-convention camera."""
+        T = self.T_base_cam if T_base_cam is None else T_base_cam
+        intr = intrinsics or self.intrinsics
+        view, proj, (W, H) = opengl_matrices(T, intr, supersample)
+        _, _, rgba, zbuf, seg = self.p.getCameraImage(
+            W, H, viewMatrix=view, projectionMatrix=proj, renderer=self.p.ER_TINY_RENDERER,
+            lightDirection=[0.3, -0.6, 1.0], shadow=0,
+        )
+        rgba = np.asarray(rgba, np.uint8).reshape(H, W, 4)
+        zbuf = np.asarray(zbuf, np.float32).reshape(H, W)
+        seg = np.asarray(seg, np.int32).reshape(H, W)
+        depth = (FAR * NEAR / (FAR - (FAR - NEAR) * zbuf)).astype(np.float32)
+        depth[zbuf >= 1.0 - 1e-6] = 0.0
+        return np.ascontiguousarray(rgba[..., :3]), depth, seg
+
+    def noisy_depth(self, depth: np.ndarray) -> np.ndarray:
+        """Additive Gaussian depth noise (TARGO's default sigma 0.002 m) on valid pixels."""
+        sigma = self.config.depth_noise
+        if sigma <= 0:
+            return depth.copy()
+        noisy = depth + self.rng.normal(0.0, sigma, depth.shape).astype(np.float32)
+        noisy[depth <= 0] = 0.0
+        return noisy
+
+    def render_alone(self, uid: int) -> np.ndarray:
+        """Segmentation with every other object taken out of the scene: the target alone, same camera.
+
+        The others are moved far away and then the whole state is restored exactly (PyBullet saveState).
+        """
+        state = self.p.saveState()
+        try:
+            for other in self.bodies:
+                if other != uid:
+                    self.p.resetBasePositionAndOrientation(other, [10.0 + other, 10.0, -5.0], [0, 0, 0, 1])
+            _, _, seg = self.render()
+        finally:
+            self.p.restoreState(stateId=state)
+            self.p.removeState(state)
+        return seg
+
+    # ----------------------------------------------------------------------------------- robot
+    def joints(self) -> np.ndarray:
+        return np.array([self.p.getJointState(self.robot, j)[0] for j in ARM_JOINTS])
+
+    def set_joints(self, q: np.ndarray) -> None:
+        """Teleport the arm (set-up only) and hold it there."""
+        for j, v in zip(ARM_JOINTS, q):
+            self.p.resetJointState(self.robot, j, float(v))
+        self._command_joints(q)
+
+    def _command_joints(self, q: np.ndarray) -> None:
+        self.p.setJointMotorControlArray(
+            self.robot, list(ARM_JOINTS), self.p.POSITION_CONTROL, targetPositions=list(map(float, q)),
+            forces=list(ARM_FORCES), positionGains=[0.3] * 7,
+        )
+
+    def tcp_pose(self) -> np.ndarray:
+        s = self.p.getLinkState(self.robot, HAND_LINK, computeForwardKinematics=True)
+        return pose(Rotation.from_quat(s[5]), s[4]) @ T_HAND_TCP
+
+    def hold_fingers(self, width: float, force: float) -> None:
+        half = float(np.clip(width / 2, 0.0, 0.04))
+        self.p.setJointMotorControlArray(self.robot, list(FINGER_JOINTS), self.p.POSITION_CONTROL,
+                                         targetPositions=[half, half], forces=[force, force])
+
+    def finger_width(self) -> float:
+        return float(sum(self.p.getJointState(self.robot, j)[0] for j in FINGER_JOINTS))
+
+    def finger_contacts(self) -> set[int]:
+        """Bodies touching either finger."""
+        out = set()
+        for j in FINGER_JOINTS:
+            out |= {c[2] for c in self.p.getContactPoints(bodyA=self.robot, linkIndexA=j)}
+        out.discard(self.robot)
+        return out
+
+    def track(self, q_path: list[np.ndarray], seconds_per_point: float, trace: list | None = None) -> None:
+        """Drive the arm through joint waypoints with the motors (physics keeps running, so a held object is
+        carried by friction, not teleported)."""
+        steps = max(1, int(round(seconds_per_point / TIME_STEP)))
+        for q in q_path:
+            self._command_joints(q)
+            self.step(steps)
+            if trace is not None:
+                trace.append(self.tcp_pose()[:3, 3].copy())
+        # let the motors converge on the last point
+        for _ in range(60):
+            if np.max(np.abs(self.joints() - q_path[-1])) < 2e-3:
+                break
+            self.step(2)
+
+    def linear_joint_path(self, T_target: np.ndarray, step: float = 0.005, step_rot: float = 0.05):
+        """IK along the straight TCP line from here to T_target; raises UnreachableError before any motion."""
+        T0 = self.tcp_pose()
+        dist = np.linalg.norm(T_target[:3, 3] - T0[:3, 3])
+        ang = Rotation.from_matrix(T0[:3, :3].T @ T_target[:3, :3]).magnitude()
+        n = max(1, int(math.ceil(max(dist / step, ang / step_rot))))
+        from scipy.spatial.transform import Slerp
+
+        slerp = Slerp([0, 1], Rotation.from_matrix([T0[:3, :3], T_target[:3, :3]]))
+        q = self.joints()
+        path = []
+        for s in np.linspace(0, 1, n + 1)[1:]:
+            T = pose(slerp(s), (1 - s) * T0[:3, 3] + s * T_target[:3, 3])
+            q_new = self.kin.ik(T, q, local_first=True)
+            if q_new is None or np.max(np.abs(q_new - q)) > 0.5:  # unreachable, or a wrist flip mid-line
+                raise UnreachableError(f"pose at {np.round(T[:3, 3], 3).tolist()} is out of the arm's reach")
+            path.append(q_new)
+            q = q_new
+        return path, dist / n if n else 0.0

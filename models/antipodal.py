@@ -1,0 +1,175 @@
+"""The analytic antipodal planner: grasps that close on opposite, parallel-ish faces of the target, found
+from the target's cloud alone, and kept only if the open gripper and its approach stroke miss the scene
+cloud and the table. Needs no trained model, so trials succeed from day one.
+
+A single side view sees the top and the front of an object, not its back. Packed scenes stand objects
+upright on the table, so the planner extrudes every visible target point down to the table: the footprint
+the gripper must clear and the faces it closes on.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from targo.geometry import invert, pose, transform_points
+from targo.models.grasp import MAX_OPENING, FINGER_DEPTH, APPROACH_DISTANCE, Grasp, gripper_boxes, points_in_boxes, box_corners
+from targo.models.perception import Observation, voxel_downsample
+
+
+@dataclass
+class AntipodalConfig:
+    tilts_deg: tuple = (0.0, 30.0, 55.0)  # approach angle from straight down
+    azimuths: int = 8  # approach directions around the vertical for tilted grasps
+    yaws: int = 12  # closing directions per approach, over [0, pi)
+    clearance: float = 0.006  # opening left on each side of the object
+    min_cos: float = 0.8  # contact normals vs the closing axis (friction cone, noisy normals)
+    collision_margin: float = 0.003
+    max_hits: int = 2  # scene points tolerated inside the gripper (flying pixels, noise)
+    finger_band: float = 0.011  # half-width of the fingers along x
+    shifts: tuple = (0.0, 0.012, -0.012)  # grasp centre offsets along the finger width (metres)
+    top_k: int = 20
+
+
+def extrude_to_table(points: np.ndarray, table_z: float, step: float = 0.005) -> np.ndarray:
+    """Points filled in below every point down to the table: upright objects in packed scenes are solid
+    underneath what the camera sees."""
+    if len(points) == 0:
+        return points
+    cols = voxel_downsample(points, step)
+    out = [points]
+    for p in cols:
+        zs = np.arange(p[2] - step, table_z + step / 2, -step)
+        if len(zs):
+            out.append(np.column_stack([np.full(len(zs), p[0]), np.full(len(zs), p[1]), zs]))
+    return np.concatenate(out)
+
+
+def footprint_normals(model: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Side-wall normals of the extruded target: the outward normal of the nearest edge of the convex hull
+    of the target's footprint on the table (horizontal). Exact for prisms, boxes and cylinders standing up;
+    PCA on a one-view cloud filled in below is too noisy to tell a face from a corner."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    xy = target[:, :2]
+    try:
+        eq = ConvexHull(xy).equations  # rows (nx, ny, offset), n outward, n . p + offset <= 0 inside
+    except (QhullError, ValueError):
+        return np.zeros((len(model), 3))
+    dist = model[:, :2] @ eq[:, :2].T + eq[:, 2]  # <= 0 inside; the nearest edge has the largest value
+    nearest = np.argmax(dist, axis=1)
+    return np.column_stack([eq[nearest, 0], eq[nearest, 1], np.zeros(len(model))])
+
+
+def approach_rotations(cfg: AntipodalConfig):
+    """(tilt, rotation whose z axis is the approach direction) for every approach, straight down first."""
+    down = Rotation.from_euler("x", np.pi)  # z axis pointing down
+    out = []
+    for tilt in cfg.tilts_deg:
+        n_az = 1 if tilt == 0 else cfg.azimuths
+        for k in range(n_az):
+            az = 2 * np.pi * k / n_az
+            # tilt the approach axis away from vertical, towards azimuth az
+            R = Rotation.from_euler("z", az) * Rotation.from_euler("y", -math.radians(tilt)) * down
+            out.append((tilt, R))
+    return out
+
+
+class AntipodalPlanner:
+    name = "antipodal"
+
+    def __init__(self, config: AntipodalConfig | None = None):
+        self.cfg = config or AntipodalConfig()
+        self.rejections: dict[str, int] = {}  # why candidates were dropped in the last plan()
+
+    def plan(self, obs: Observation) -> list[Grasp]:
+        """Ranked, collision-free grasps on the target (best first); empty if there are none."""
+        cfg = self.cfg
+        ws = obs.workspace
+        target = obs.target_cloud
+        self.rejections = {}
+        if len(target) < 10:
+            self._reject("target has fewer than 10 points")
+            return []
+        model = voxel_downsample(extrude_to_table(target, ws.table_z), 0.004)
+        normals = footprint_normals(model, target)
+        obstacles = np.concatenate([obs.scene_cloud, model])
+        centre = np.median(target, axis=0)
+        found: list[Grasp] = []
+        for tilt, R_app in approach_rotations(cfg):
+            for yaw in np.linspace(0, np.pi, cfg.yaws, endpoint=False):
+                R = R_app * Rotation.from_euler("z", yaw)
+                x_ax = R.as_matrix()[:, 0]
+                for shift in cfg.shifts:  # finger positions along the object, off its middle too
+                    g = self._candidate(R, tilt, centre + shift * x_ax, model, normals, obstacles, ws)
+                    if g is not None:
+                        g.score -= 0.1 * abs(shift) / max(max(cfg.shifts), 1e-9)
+                        found.append(g)
+                        break
+        found.sort(key=lambda g: -g.score)
+        return found[: cfg.top_k]
+
+    def _reject(self, why: str) -> None:
+        self.rejections[why] = self.rejections.get(why, 0) + 1
+        return None
+
+    def _candidate(self, R: Rotation, tilt: float, centre, model, normals, obstacles, ws) -> Grasp | None:
+        cfg = self.cfg
+        M = R.as_matrix()
+        x_ax, y_ax, z_ax = M[:, 0], M[:, 1], M[:, 2]
+        rel = model - centre
+        u, v, w = rel @ x_ax, rel @ y_ax, rel @ z_ax
+        # the slab the fingers sweep through: around the centre line along x
+        band = np.abs(u) <= cfg.finger_band
+        if band.sum() < 5:
+            return self._reject("no points under the fingers")
+        v_band = v[band]
+        v_lo, v_hi = np.percentile(v_band, 1), np.percentile(v_band, 99)
+        width = v_hi - v_lo
+        if width + 2 * cfg.clearance > MAX_OPENING or width < 0.005:
+            return self._reject("too wide" if width > 0.005 else "too thin")
+        v_mid = (v_lo + v_hi) / 2
+        # depth: fingertips go up to 0.035 past the first surface met along the approach, within the object
+        w_first = np.percentile(w[band], 1)
+        w_last = np.percentile(w[band], 99)
+        reach = min(0.035, max(0.01, (w_last - w_first) - 0.005))
+        tcp = centre + v_mid * y_ax + (w_first + reach - FINGER_DEPTH) * z_ax
+        T = pose(M, tcp)
+        # keep the fingertips off the table: raise the grasp along -z (back along the approach) if needed
+        corners = np.concatenate([box_corners(lo, hi) for lo, hi in gripper_boxes()[:2]])
+        lowest = transform_points(T, corners)[:, 2].min()
+        floor = ws.table_z + 0.004
+        if lowest < floor:
+            if z_ax[2] > -0.3:  # not pointing down enough for raising to help
+                return self._reject("fingers below the table")
+            T = pose(M, tcp - z_ax * (floor - lowest) / max(-z_ax[2], 1e-6))
+            reach -= (floor - lowest) / max(-z_ax[2], 1e-6)
+            if reach < 0.008:  # the fingers would barely touch the object
+                return self._reject("too shallow")
+        # antipodal: the surface normals where the fingers land face along the closing axis
+        contacts = band & (np.abs(w - (w_first + reach)) < reach + 0.004)
+        left = contacts & (v > v_hi - 0.006)
+        right = contacts & (v < v_lo + 0.006)
+        if left.sum() < 2 or right.sum() < 2:
+            return self._reject("no contact points")
+        cos_l = float(np.mean(np.abs(normals[left] @ y_ax)))
+        cos_r = float(np.mean(np.abs(normals[right] @ y_ax)))
+        antipodal = min(cos_l, cos_r)
+        if antipodal < cfg.min_cos:
+            return self._reject("not antipodal")
+        # collisions: the open gripper and its approach stroke against the scene and the extruded target
+        T_grasp_task = invert(T)
+        pts = transform_points(T_grasp_task, obstacles)
+        if points_in_boxes(pts, gripper_boxes(APPROACH_DISTANCE), cfg.collision_margin).sum() > cfg.max_hits:
+            return self._reject("collides with the scene")
+        all_corners = np.concatenate([box_corners(lo, hi) for lo, hi in gripper_boxes(APPROACH_DISTANCE)])
+        if transform_points(T, all_corners)[:, 2].min() < ws.table_z + 0.002:
+            return self._reject("collides with the table")
+        if not ws.contains(T[:3, 3][None], margin=0.0)[0]:
+            return self._reject("outside the workspace")
+        score = 0.55 * antipodal + 0.3 * math.cos(math.radians(tilt)) + 0.15 * min(1.0, reach / 0.03)
+        return Grasp(T, float(min(MAX_OPENING, width)), float(score),
+                     {"antipodal": antipodal, "tilt_deg": tilt, "reach": float(reach)})

@@ -1,0 +1,79 @@
+"""Grasps and the parallel gripper's geometry, shared by the planners, the collision checks and the recording.
+
+Grasp frame (VGN/GIGA/TARGO): origin at the TCP between the finger bases, +z the approach direction, the
+fingers close along +-y and reach FINGER_DEPTH along +z.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from targo.geometry import pose, transform_points
+
+MAX_OPENING = 0.08
+FINGER_DEPTH = 0.05
+APPROACH_DISTANCE = 0.05  # pre-grasp: backed off along -z
+
+# Boxes (min xyz, max xyz) in the grasp frame at full opening; a conservative Panda hand.
+FINGER_BOXES = (
+    (np.array([-0.011, MAX_OPENING / 2, -0.01]), np.array([0.011, MAX_OPENING / 2 + 0.018, FINGER_DEPTH])),
+    (np.array([-0.011, -MAX_OPENING / 2 - 0.018, -0.01]), np.array([0.011, -MAX_OPENING / 2, FINGER_DEPTH])),
+)
+# The hand (collision mesh): 0.2 m along the closing axis, narrower near the fingers.
+PALM_BOXES = (
+    (np.array([-0.023, -0.104, -0.045]), np.array([0.023, 0.104, -0.003])),
+    (np.array([-0.033, -0.106, -0.096]), np.array([0.033, 0.106, -0.045])),
+)
+
+
+@dataclass
+class Grasp:
+    """A ranked grasp in the task frame: pose, expected finger opening at contact, and a score in [0, 1]."""
+
+    T_task_grasp: np.ndarray
+    width: float
+    score: float
+    info: dict = field(default_factory=dict)
+
+    def flipped(self) -> "Grasp":
+        """The same grasp turned by pi about its approach axis (parallel-jaw symmetry)."""
+        T = self.T_task_grasp @ pose(Rotation.from_euler("z", np.pi))
+        return Grasp(T, self.width, self.score, dict(self.info))
+
+    def pre_grasp(self, distance: float = APPROACH_DISTANCE) -> np.ndarray:
+        return self.T_task_grasp @ pose(translation=(0, 0, -distance))
+
+
+def gripper_boxes(swept: float = 0.0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The gripper's boxes in the grasp frame, extended back along -z by `swept` (the approach stroke)."""
+    out = []
+    for lo, hi in (*FINGER_BOXES, *PALM_BOXES):
+        lo = lo.copy()
+        lo[2] -= swept
+        out.append((lo, hi))
+    return out
+
+
+def points_in_boxes(points_grasp: np.ndarray, boxes, margin: float = 0.0) -> np.ndarray:
+    """Mask of grasp-frame points inside any of the boxes (grown by margin)."""
+    hit = np.zeros(len(points_grasp), bool)
+    for lo, hi in boxes:
+        hit |= np.all((points_grasp >= lo - margin) & (points_grasp <= hi + margin), axis=1)
+    return hit
+
+
+def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+
+
+def gripper_lines(T: np.ndarray, width: float = MAX_OPENING) -> list[np.ndarray]:
+    """Line strips that draw a gripper (fingers at `width`, the palm, the approach stem) at pose T."""
+    h = width / 2
+    strips = [
+        [[0, -h, FINGER_DEPTH], [0, -h, 0], [0, h, 0], [0, h, FINGER_DEPTH]],
+        [[0, 0, 0], [0, 0, -0.04]],
+    ]
+    return [transform_points(T, np.array(s, float)) for s in strips]

@@ -1,0 +1,94 @@
+"""From an RGB-D frame to what the planners use: back-projected clouds in the task frame, cropped to the
+workspace, with the table left out of the scene cloud (it is modelled as a plane)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from targo.cell import Workspace
+from targo.drivers.base import Intrinsics, RGBDFrame
+from targo.geometry import transform_points
+
+
+def pixel_rays(intr: Intrinsics) -> np.ndarray:
+    """(H, W, 3) camera-frame directions with z = 1 for every pixel centre."""
+    u, v = np.meshgrid(np.arange(intr.width), np.arange(intr.height))
+    return np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u, float)], axis=-1)
+
+
+def backproject(depth: np.ndarray, intr: Intrinsics) -> np.ndarray:
+    """(H, W, 3) camera-frame points; pixels without a depth reading come out at the origin."""
+    return pixel_rays(intr) * depth[..., None]
+
+
+def task_points(depth: np.ndarray, intr: Intrinsics, T_task_cam: np.ndarray) -> np.ndarray:
+    """(H, W, 3) task-frame point of every pixel (NaN where depth is missing or not finite)."""
+    pts = backproject(np.nan_to_num(depth, nan=0.0), intr).reshape(-1, 3)
+    out = transform_points(T_task_cam, pts).reshape(depth.shape + (3,))
+    out[~(np.isfinite(depth) & (depth > 0))] = np.nan
+    return out
+
+
+def object_pixels(points_task: np.ndarray, workspace: Workspace, above_table: float = 0.004) -> np.ndarray:
+    """Pixels whose point lies inside the workspace and above the table: where objects can be."""
+    p = points_task.reshape(-1, 3)
+    ok = np.isfinite(p).all(axis=1)
+    inside = np.zeros(len(p), bool)
+    inside[ok] = workspace.contains(p[ok]) & (p[ok, 2] > workspace.table_z + above_table)
+    return inside.reshape(points_task.shape[:2])
+
+
+def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
+    """One point (the mean) per occupied voxel: keeps clouds small and their density even."""
+    if len(points) == 0:
+        return points.reshape(0, 3)
+    keys = np.floor(points / voxel).astype(np.int64)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    sums = np.zeros((len(counts), 3))
+    np.add.at(sums, inverse.ravel(), points)
+    return sums / counts[:, None]
+
+
+def largest_cluster(points: np.ndarray, voxel: float = 0.005) -> np.ndarray:
+    """The biggest 26-connected group of points on a `voxel` grid: drops the flying pixels a mask picks up at
+    depth edges (they float behind or in front of the object)."""
+    from scipy import ndimage
+
+    if len(points) < 3:
+        return points
+    keys = np.floor((points - points.min(axis=0)) / voxel).astype(np.int64)
+    grid = np.zeros(keys.max(axis=0) + 1, bool)
+    grid[tuple(keys.T)] = True
+    labels, n = ndimage.label(grid, structure=np.ones((3, 3, 3)))
+    if n <= 1:
+        return points
+    point_labels = labels[tuple(keys.T)]
+    biggest = np.bincount(point_labels)[1:].argmax() + 1
+    return points[point_labels == biggest]
+
+
+@dataclass
+class Observation:
+    """One capture, made ready for planning. Clouds are in the task frame (metres)."""
+
+    frame: RGBDFrame
+    T_task_cam: np.ndarray
+    workspace: Workspace
+    points_task: np.ndarray  # (H, W, 3), NaN where there is no reading
+    object_mask: np.ndarray  # (H, W) bool: in the workspace, above the table
+    target_mask: np.ndarray  # (H, W) bool
+    scene_cloud: np.ndarray  # (N, 3): every object point, target included
+    target_cloud: np.ndarray  # (M, 3)
+
+
+def observe(frame: RGBDFrame, T_task_cam: np.ndarray, workspace: Workspace, target_mask: np.ndarray | None = None,
+            voxel: float = 0.003) -> Observation:
+    """Back-project the frame; `target_mask` (from the segmenter) selects the target's points."""
+    pts = task_points(frame.depth, frame.intrinsics, T_task_cam)
+    objects = object_pixels(pts, workspace)
+    tmask = np.zeros(objects.shape, bool) if target_mask is None else (target_mask.astype(bool) & objects)
+    scene = voxel_downsample(pts[objects], voxel)
+    target = largest_cluster(voxel_downsample(pts[tmask], voxel / 1.5))
+    return Observation(frame, T_task_cam, workspace, pts, objects, tmask, scene, target)

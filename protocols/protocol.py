@@ -1,0 +1,58 @@
+"""Running a protocol: trial ids, seeds, the tracker and the recordings folder around `run_trial`."""
+
+from __future__ import annotations
+
+import secrets
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterator
+
+from targo.protocols.tracker import Tracker, check_writable
+from targo.protocols.trial import TrialOptions, TrialResult, run_trial
+from targo.errors import ConfigError
+
+PROTOCOL_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
+
+
+def protocol_dir(logs: Path, protocol: str) -> Path:
+    if not protocol or not set(protocol) <= PROTOCOL_NAME_CHARS or protocol.startswith("."):
+        raise ConfigError(f"protocol name {protocol!r} may hold only letters, digits, '-', '_' and '.'")
+    return Path(logs) / protocol
+
+
+@dataclass
+class ProtocolRun:
+    logs: Path
+    protocol: str
+
+    @property
+    def directory(self) -> Path:
+        return protocol_dir(self.logs, self.protocol)
+
+    def tracker(self) -> Tracker:
+        return Tracker(self.directory)
+
+    def recordings(self) -> Path:
+        return self.directory / "recordings"
+
+
+def run_trials(cell, operator, planner, segmenter, opts: TrialOptions, *, logs: Path, protocol: str, trials: int,
+               seed: int | None = None, on_result: Callable[[TrialResult], None] | None = None) -> Iterator[TrialResult]:
+    """Run `trials` trials, appending each finished row before the next starts.
+
+    Trial k of this call uses seed `seed + k` (a random base seed when None), written in its row, so any
+    one trial can be re-run alone with `--seed <its seed> --trials 1`.
+    """
+    run = ProtocolRun(Path(logs), protocol)
+    tracker = run.tracker().open()
+    check_writable(run.recordings())
+    base = secrets.randbelow(2**31) if seed is None else int(seed)
+    prefix = run.protocol
+    for k in range(trials):
+        trial_id = tracker.next_trial_id(prefix)
+        result = run_trial(cell, operator, planner, segmenter, opts, trial_id=trial_id, seed=base + k,
+                           recording_path=run.recordings() / f"{trial_id}.rrd", protocol_dir=run.directory)
+        tracker.append(result.row)
+        if on_result:
+            on_result(result)
+        yield result

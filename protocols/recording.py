@@ -1,0 +1,140 @@
+"""One rerun recording (.rrd) per trial, for review in the rerun viewer.
+
+Entity layout (world = the arm's base frame, z up):
+    world/camera                 T_base_cam;  world/camera/image: pinhole, rgb, depth, mask, prompt
+    world/task                   T_base_task; workspace box, scene and target clouds, grasps (gripper shapes)
+    world/container, world/tcp   the container box and the TCP path
+    events                       stage events and the outcome (text log)
+Timelines: `stage` (sequence: one step per trial stage) and `trial_time` (seconds since the trial started).
+The file is written as <trial_id>.rrd.partial and renamed when complete.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+STAGES = ("setup", "capture", "prompt", "segment", "perceive", "plan", "pre_grasp", "approach", "close", "lift",
+          "place", "release", "home", "judge")
+TARGET_CLASS = 1
+
+
+def blueprint():
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="world", name="cell"),
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="world/camera/image", name="camera"),
+                rrb.TextLogView(origin="events", name="events"),
+                row_shares=[3, 2],
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=False,
+    )
+
+
+class TrialRecording:
+    """Log a trial's data as it happens; `close()` finishes the file."""
+
+    def __init__(self, path: Path, trial_id: str):
+        import rerun as rr
+
+        self.rr = rr
+        self.path = Path(path)
+        self.partial = self.path.with_name(self.path.name + ".partial")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.rec = rr.RecordingStream("targo", recording_id=trial_id)
+        self.rec.save(str(self.partial), default_blueprint=blueprint())
+        self.t0 = time.monotonic()
+        self.stage_index = 0
+        self.tcp_path: list[np.ndarray] = []
+        self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self.rec.log("/", rr.AnnotationContext([(0, "background", (0, 0, 0, 0)),
+                                                (TARGET_CLASS, "target", (255, 40, 40, 160))]), static=True)
+        self.set_stage("setup")
+
+    # -------------------------------------------------------------------------------------------------
+    def set_stage(self, stage: str) -> None:
+        self.stage_index = STAGES.index(stage) if stage in STAGES else self.stage_index + 1
+        self.rec.set_time("stage", sequence=self.stage_index)
+        self.rec.set_time("trial_time", duration=time.monotonic() - self.t0)
+
+    def event(self, stage: str, text: str, level: str = "INFO") -> None:
+        self.set_stage(stage)
+        self.rec.log("events", self.rr.TextLog(f"[{stage}] {text}", level=level))
+
+    def cell(self, T_base_task: np.ndarray, size: float, container) -> None:
+        rr = self.rr
+        self.rec.log("world/task", rr.Transform3D(translation=T_base_task[:3, 3], mat3x3=T_base_task[:3, :3]), static=True)
+        self.rec.log("world/task/workspace", rr.Boxes3D(centers=[[size / 2] * 3], half_sizes=[[size / 2] * 3],
+                                                        colors=[(120, 120, 255)], labels=["workspace"]), static=True)
+        c, h = np.asarray(container.center, float), np.asarray(container.half_extents, float)
+        self.rec.log("world/container", rr.Boxes3D(centers=[c + [0, 0, h[2]]], half_sizes=[h], colors=[(90, 90, 90)],
+                                                   labels=["container"]), static=True)
+
+    def camera(self, T_base_cam: np.ndarray, K: np.ndarray, width: int, height: int) -> None:
+        rr = self.rr
+        self.rec.log("world/camera", rr.Transform3D(translation=T_base_cam[:3, 3], mat3x3=T_base_cam[:3, :3]), static=True)
+        self.rec.log("world/camera/image", rr.Pinhole(image_from_camera=K, resolution=[width, height],
+                                                      camera_xyz=rr.ViewCoordinates.RDF), static=True)
+
+    def frame(self, rgb: np.ndarray, depth: np.ndarray) -> None:
+        rr = self.rr
+        self.rec.log("world/camera/image/rgb", rr.Image(rgb))
+        depth_mm = np.clip(np.nan_to_num(depth, nan=0.0) * 1000.0, 0, 65535).astype(np.uint16)
+        self.rec.log("world/camera/image/depth", rr.DepthImage(depth_mm, meter=1000.0))
+
+    def prompt(self, point=None, box=None) -> None:
+        rr = self.rr
+        if point is not None:
+            self.rec.log("world/camera/image/prompt", rr.Points2D([point], radii=6, colors=[(255, 255, 0)], labels=["prompt"]))
+        if box is not None:
+            x0, y0, x1, y1 = box
+            self.rec.log("world/camera/image/prompt_box", rr.Boxes2D(array=[[x0, y0, x1, y1]],
+                                                                    array_format=rr.Box2DFormat.XYXY, colors=[(255, 255, 0)]))
+
+    def mask(self, mask: np.ndarray) -> None:
+        self.rec.log("world/camera/image/target_mask", self.rr.SegmentationImage(mask.astype(np.uint8) * TARGET_CLASS))
+
+    def clouds(self, scene: np.ndarray, target: np.ndarray) -> None:
+        rr = self.rr
+        self.rec.log("world/task/scene_cloud", rr.Points3D(scene, colors=[(170, 170, 170)], radii=0.0015))
+        self.rec.log("world/task/target_cloud", rr.Points3D(target, colors=[(255, 60, 60)], radii=0.002))
+
+    def grasps(self, candidates, chosen=None) -> None:
+        """Candidates as thin grey grippers, the chosen one in green (task frame)."""
+        from targo.models.grasp import gripper_lines
+
+        rr = self.rr
+        if candidates:
+            strips = [s for g in candidates for s in gripper_lines(g.T_task_grasp)]
+            self.rec.log("world/task/grasps/candidates", rr.LineStrips3D(strips, radii=0.0008, colors=[(150, 150, 220)]))
+        if chosen is not None:
+            self.rec.log("world/task/grasps/chosen", rr.LineStrips3D(gripper_lines(chosen.T_task_grasp), radii=0.002,
+                                                                    colors=[(40, 220, 40)], labels=[f"{chosen.score:.2f}", ""]))
+
+    def tcp(self, points: list[np.ndarray]) -> None:
+        """Append TCP positions (base frame) and redraw the path so far."""
+        rr = self.rr
+        self.tcp_path.extend(np.asarray(p, float) for p in points)
+        if len(self.tcp_path) >= 2:
+            self.rec.log("world/tcp/path", rr.LineStrips3D([np.array(self.tcp_path)], radii=0.001, colors=[(255, 160, 0)]))
+        if self.tcp_path:
+            self.rec.log("world/tcp/now", rr.Points3D([self.tcp_path[-1]], radii=0.006, colors=[(255, 160, 0)]))
+
+    def outcome(self, outcome: str, reason: str) -> None:
+        level = "INFO" if outcome == "success" else "WARN"
+        self.event("judge", f"outcome: {outcome}" + (f" ({reason})" if reason else ""), level)
+
+    def close(self) -> Path:
+        """Flush, finish the file and move it into place."""
+        self.rec.flush()
+        self.rec.disconnect()
+        os.replace(self.partial, self.path)
+        return self.path

@@ -1,0 +1,79 @@
+"""Where a protocol stands and how well each planner did: counts against the paper's 10 rounds per level,
+success rates with 95% Wilson score intervals."""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+
+from targo.protocols.levels import BINS, LEVELS, ROUNDS_PER_LEVEL, bin_of
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """95% Wilson score interval of a binomial proportion (sound at small n and at 0 or 1)."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def _key(row: dict) -> tuple[str, str]:
+    return (row.get("level") or "any", row.get("planner", ""))
+
+
+def status(rows: list[dict], target: int = ROUNDS_PER_LEVEL) -> list[dict]:
+    """Per level and planner: trials judged, aborted, and how many remain to reach `target`."""
+    judged: dict = defaultdict(int)
+    aborted: dict = defaultdict(int)
+    planners = sorted({r.get("planner", "") for r in rows}) or []
+    for r in rows:
+        (aborted if r["outcome"] == "aborted" else judged)[_key(r)] += 1
+    out = []
+    for planner in planners:
+        for level in (*LEVELS, "any"):
+            k = (level, planner)
+            if level == "any" and k not in judged and k not in aborted:
+                continue
+            out.append({"level": level, "planner": planner, "trials": judged[k], "aborted": aborted[k],
+                        "target": target, "remaining": max(0, target - judged[k])})
+    return out
+
+
+def _rate(succ: int, n: int) -> dict:
+    lo, hi = wilson_interval(succ, n)
+    return {"trials": n, "successes": succ, "success_rate": (succ / n) if n else None,
+            "ci95": [round(lo, 4), round(hi, 4)]}
+
+
+def report(rows: list[dict]) -> dict:
+    """Success rates per level and planner, per 0.1 occlusion bin, and the failure reasons."""
+    by_level: dict = defaultdict(lambda: [0, 0])
+    by_bin: dict = defaultdict(lambda: [0, 0])
+    reasons: dict = defaultdict(lambda: defaultdict(int))
+    aborted: dict = defaultdict(int)
+    for r in rows:
+        planner = r.get("planner", "")
+        if r["outcome"] == "aborted":
+            aborted[planner] += 1
+            continue
+        ok = r["outcome"] == "success"
+        cell = by_level[_key(r)]
+        cell[0] += ok
+        cell[1] += 1
+        try:
+            b = bin_of(float(r["occlusion_level"]))
+        except (TypeError, ValueError):
+            b = None
+        if b:
+            by_bin[(b, planner)][0] += ok
+            by_bin[(b, planner)][1] += 1
+        if not ok:
+            reasons[planner][r.get("failure_reason") or "unknown"] += 1
+    levels = [{"level": lvl, "planner": p, **_rate(s, n)} for (lvl, p), (s, n) in sorted(by_level.items())]
+    order = {f"[{lo:.1f}, {hi:.1f})": i for i, (lo, hi) in enumerate(BINS)}
+    bins = [{"bin": b, "planner": p, **_rate(s, n)} for (b, p), (s, n) in sorted(by_bin.items(), key=lambda kv: (kv[0][1], order[kv[0][0]]))]
+    return {"levels": levels, "bins": bins, "failure_reasons": {p: dict(v) for p, v in reasons.items()},
+            "aborted": dict(aborted), "total_trials": len(rows)}

@@ -1,0 +1,310 @@
+"""The trial runner: one protocol trial from scene set-up to the tracker row, each stage timed and recorded.
+
+    set-up -> capture -> prompt -> target mask -> clouds -> plan -> pre-grasp, approach, close, lift,
+    over the container, release, home -> judge -> record
+
+What only an operator (or, in the sim, the simulator) can do - set the scene, click the target, say whether
+the trial worked - goes through an Operator, so the same runner drives the sim and a real cell.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from targo.cell import Cell
+from targo.errors import NoGraspError, TargoError, UnreachableError
+from targo.geometry import pose, rotation_angle
+from targo.models.segmentation import Prompt
+
+
+@dataclass
+class TrialOptions:
+    level: str | None = None
+    planner: str = "antipodal"
+    segmenter: str = "region-grow"
+    record: bool = True
+    grasp_force: float = 20.0
+    free_speed: float = 0.3  # m/s, straight-line moves
+    joint_speed: float = 0.8  # rad/s, joint-space moves high above the table
+    approach_speed: float = 0.05
+    lift_height: float = 0.12
+    drop_height: float = 0.22
+
+
+@dataclass
+class SceneInfo:
+    objects: list[str]
+    target: str
+    occlusion_level: float | None
+    occlusion_source: str  # "sim-exact" or how it was estimated
+
+
+@dataclass
+class Judgement:
+    success: bool
+    reason: str = ""
+
+
+class Operator:
+    """The person at the cell (or the simulator standing in for them)."""
+
+    def set_up_scene(self, cell: Cell, level: tuple[float, float] | None, rng: np.random.Generator) -> SceneInfo:
+        raise NotImplementedError
+
+    def prompt(self, cell: Cell, frame) -> Prompt:
+        raise NotImplementedError
+
+    def judge(self, cell: Cell, grasp_state) -> Judgement:
+        raise NotImplementedError
+
+    def mask_iou(self, frame, mask) -> float | None:
+        return None
+
+
+class SimOperator(Operator):
+    """Sets packed scenes at the asked level, clicks the visible target, and judges by the container."""
+
+    def __init__(self, objects: dict):
+        self.objects = objects
+        self.target_uid: int | None = None
+
+    def set_up_scene(self, cell, level, rng):
+        from targo.protocols.scenes import draw_scene
+
+        world = cell.sim
+        setup = draw_scene(world, self.objects, rng, level or (0.0, 0.9))
+        self.target_uid = setup.target_uid
+        return SceneInfo(setup.object_names, setup.target_name, setup.occlusion_level, "sim-exact")
+
+    def prompt(self, cell, frame):
+        from targo.models.segmentation import operator_click
+
+        return Prompt(point=operator_click(frame.extra["segmentation"] == self.target_uid))
+
+    def judge(self, cell, grasp_state):
+        world = cell.sim
+        world.settle(max_time=1.5)
+        inside = [uid for uid in world.bodies if cell.container.contains(world.object_pose(uid)[:3, 3])]
+        if self.target_uid in inside:
+            return Judgement(True)
+        if inside:
+            return Judgement(False, "wrong object")
+        if grasp_state is not None and grasp_state.object_detected:
+            return Judgement(False, "dropped")
+        return Judgement(False, "empty grasp")
+
+    def mask_iou(self, frame, mask):
+        truth = frame.extra["segmentation"] == self.target_uid
+        union = (truth | mask).sum()
+        return float((truth & mask).sum() / union) if union else None
+
+
+@dataclass
+class TrialResult:
+    row: dict
+    recording: Path | None
+    grasps: list = field(default_factory=list)
+
+
+class _Stages:
+    """Times each stage and tells the recording which stage it is in."""
+
+    def __init__(self, recording):
+        self.timings: dict[str, float] = {}
+        self.recording = recording
+
+    @contextmanager
+    def __call__(self, name: str):
+        if self.recording is not None:
+            self.recording.event(name, "start", "DEBUG")
+        t = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.timings[name] = round(self.timings.get(name, 0.0) + time.perf_counter() - t, 4)
+
+
+def _grasp_row(T_task_grasp: np.ndarray) -> list[float]:
+    q = Rotation.from_matrix(T_task_grasp[:3, :3]).as_quat()
+    return [round(float(v), 5) for v in (*T_task_grasp[:3, 3], *q)]
+
+
+def choose_executable(cell: Cell, grasps, opts: TrialOptions):
+    """The best grasp (or its pi-flipped twin) whose every waypoint the arm can reach: (grasp, waypoints).
+
+    Of the two twins, the one needing less wrist rotation from the current (home) TCP goes first: it keeps
+    the wrist joint away from its limits along the approach.
+    """
+    T_bt = cell.workspace.T_base_task
+    R_now = cell.arm.tcp_pose()[:3, :3]
+    for g in grasps:
+        twins = sorted((g, g.flipped()), key=lambda c: rotation_angle(R_now, (T_bt @ c.T_task_grasp)[:3, :3]))
+        for cand in twins:
+            T_grasp = T_bt @ cand.T_task_grasp
+            T_pre = T_bt @ cand.pre_grasp()
+            T_lift = T_grasp.copy()
+            T_lift[2, 3] += opts.lift_height
+            T_above = T_pre.copy()
+            T_above[2, 3] = max(T_pre[2, 3], T_lift[2, 3])
+            waypoints = {"above": T_above, "pre": T_pre, "grasp": T_grasp, "lift": T_lift}
+            if all(cell.arm.reachable(T) for T in waypoints.values()):
+                return cand, waypoints
+    return None, None
+
+
+def drop_pose(cell: Cell, opts: TrialOptions) -> np.ndarray:
+    c = np.asarray(cell.container.center, float)
+    return pose(Rotation.from_euler("x", np.pi), c + [0.0, 0.0, opts.drop_height])
+
+
+def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOptions, *, trial_id: str,
+              seed: int, recording_path: Path | None, protocol_dir: Path) -> TrialResult:
+    """Run one trial on a connected cell and return its complete tracker row (not yet written)."""
+    from targo.models.perception import object_pixels, observe
+    from targo.protocols.levels import level_range
+    from targo.protocols.recording import TrialRecording
+
+    rng = np.random.default_rng(seed)
+    if cell.sim is not None:
+        cell.sim.reset(seed=[seed, 1])  # a sim trial depends on its seed alone (own stream for noise)
+    started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    rec = TrialRecording(recording_path, trial_id) if (opts.record and recording_path) else None
+    stage = _Stages(rec)
+    row = {
+        "trial_id": trial_id, "started_at": started, "cell": cell.name, "planner": opts.planner,
+        "level": opts.level or "", "occlusion_level": "", "n_objects": "", "objects": [], "target": "",
+        "outcome": "aborted", "failure_reason": "", "grasp_pose": "", "grasp_width": "", "stage_timings": {},
+        "seed": seed, "recording": "", "occlusion_source": "", "mask_iou": "",
+    }
+    grasps: list = []
+    grasp_state = None
+    try:
+        if rec:
+            rec.cell(cell.workspace.T_base_task, cell.workspace.size, cell.container)
+            rec.camera(cell.T_base_cam, cell.camera.intrinsics.K, cell.camera.intrinsics.width,
+                       cell.camera.intrinsics.height)
+        with stage("setup"):
+            cell.arm.home(opts.joint_speed)
+            cell.gripper.open()
+            scene = operator.set_up_scene(cell, level_range(opts.level) if opts.level else None, rng)
+        row.update(objects=scene.objects, n_objects=len(scene.objects), target=scene.target,
+                   occlusion_level=scene.occlusion_level if scene.occlusion_level is not None else "",
+                   occlusion_source=scene.occlusion_source)
+        if rec:
+            rec.event("setup", f"{len(scene.objects)} objects, target {scene.target}, OL {scene.occlusion_level:.3f}"
+                      if scene.occlusion_level is not None else f"target {scene.target}")
+        with stage("capture"):
+            frame = cell.camera.capture()
+        if rec:
+            rec.set_stage("capture")
+            rec.frame(frame.rgb, frame.depth)
+        with stage("prompt"):
+            prompt = operator.prompt(cell, frame)
+        if rec:
+            rec.set_stage("prompt")
+            rec.prompt(point=prompt.point, box=prompt.box)
+        T_task_cam = cell.T_task_cam
+        with stage("segment"):
+            from targo.models.perception import task_points
+
+            allowed = object_pixels(task_points(frame.depth, frame.intrinsics, T_task_cam), cell.workspace)
+            masked = segmenter.segment(frame, prompt, allowed)
+        iou = operator.mask_iou(frame, masked.mask)
+        row["mask_iou"] = round(iou, 4) if iou is not None else ""
+        if rec:
+            rec.set_stage("segment")
+            rec.mask(masked.mask)
+        with stage("perceive"):
+            obs = observe(frame, T_task_cam, cell.workspace, masked.mask)
+        if rec:
+            rec.set_stage("perceive")
+            rec.clouds(obs.scene_cloud, obs.target_cloud)
+        with stage("plan"):
+            grasps = planner.plan(obs)
+            if not grasps:
+                raise NoGraspError("no grasp")
+            chosen, wp = choose_executable(cell, grasps, opts)
+        if rec:
+            rec.set_stage("plan")
+            rec.grasps(grasps, chosen)
+            rec.event("plan", f"{len(grasps)} grasps" + (f", best {chosen.score:.2f}" if chosen else ""))
+        if chosen is None:
+            raise UnreachableError("unreachable")
+        row.update(grasp_pose=_grasp_row(chosen.T_task_grasp), grasp_width=round(chosen.width, 4))
+        arm, gripper = cell.arm, cell.gripper
+
+        def move(name, T, speed, joint=False):
+            arm.trace = []
+            with stage(name):
+                (arm.move_joint_to if joint else arm.move_linear)(T, speed)
+            if rec:
+                rec.set_stage(name)
+                rec.tcp(arm.trace or [T[:3, 3]])
+
+        gripper.open()
+        move("pre_grasp", wp["above"], opts.joint_speed, joint=True)
+        move("pre_grasp", wp["pre"], opts.free_speed)
+        move("approach", wp["grasp"], opts.approach_speed)
+        with stage("close"):
+            grasp_state = gripper.grasp(opts.grasp_force)
+        if rec:
+            rec.event("close", f"width {grasp_state.width:.4f} m, object detected: {grasp_state.object_detected}")
+        move("lift", wp["lift"], opts.free_speed / 2)
+        move("place", drop_pose(cell, opts), opts.joint_speed, joint=True)
+        with stage("release"):
+            gripper.open()
+        arm.trace = []
+        with stage("home"):
+            arm.home(opts.joint_speed)
+        if rec:
+            rec.set_stage("home")
+            rec.tcp(arm.trace)
+        with stage("judge"):
+            verdict = operator.judge(cell, grasp_state)
+        row.update(outcome="success" if verdict.success else "failure", failure_reason=verdict.reason)
+    except NoGraspError:
+        row.update(outcome="failure", failure_reason="no grasp")
+    except UnreachableError as e:
+        row.update(outcome="failure", failure_reason=str(e) if str(e) == "unreachable" else f"unreachable: {e}")
+        _safe_home(cell)
+    except TargoError as e:
+        row.update(outcome="aborted", failure_reason=f"{type(e).__name__}: {e}")
+        _safe_home(cell)
+    except BaseException:
+        # a bug or an interrupt: stop the arm, keep the recording, and let the caller see it
+        try:
+            cell.arm.stop()
+        finally:
+            if rec:
+                rec.outcome("aborted", "interrupted")
+                _finish(rec, row, protocol_dir)
+        raise
+    row["stage_timings"] = stage.timings
+    if rec:
+        rec.outcome(row["outcome"], row["failure_reason"])
+        _finish(rec, row, protocol_dir)
+    return TrialResult(row, recording_path if rec else None, grasps)
+
+
+def _finish(rec, row: dict, protocol_dir: Path) -> None:
+    path = rec.close()
+    try:
+        row["recording"] = str(path.relative_to(protocol_dir))
+    except ValueError:
+        row["recording"] = str(path)
+
+
+def _safe_home(cell: Cell) -> None:
+    """After a failed motion: open and go home if the arm can, else stop."""
+    try:
+        cell.gripper.open()
+        cell.arm.home()
+    except Exception:
+        cell.arm.stop()

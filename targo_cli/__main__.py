@@ -1,0 +1,3 @@
+from targo.app import main
+
+main()

@@ -1,0 +1,48 @@
+"""The `targo` command. Each command group lives in its own module; heavy libraries load inside the
+commands, so `targo --help` stays fast."""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+from targo import cmd_drivers, cmd_protocol, cmd_review, cmd_trial
+
+app = typer.Typer(
+    name="targo",
+    help="Run a TARGO target-driven grasping cell: protocol trials, recordings and reports. "
+    "With no --cell it runs the simulated cell (PyBullet).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.command("run-trial")(cmd_trial.run_trial)
+app.command("review")(cmd_review.review)
+app.add_typer(cmd_protocol.app, name="protocol")
+app.add_typer(cmd_drivers.app, name="drivers")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: user errors become one line on stderr and a non-zero exit, never a traceback."""
+    import click
+
+    from targo.errors import TargoError
+
+    try:
+        rv = app(args=argv, prog_name="targo", standalone_mode=False)
+        code = rv if isinstance(rv, int) else 0
+    except TargoError as e:
+        print(f"targo: error: {e}", file=sys.stderr)
+        code = e.exit_code
+    except click.exceptions.Exit as e:
+        code = e.exit_code
+    except click.ClickException as e:
+        e.show()
+        code = e.exit_code
+    except (click.exceptions.Abort, KeyboardInterrupt):
+        print("targo: interrupted", file=sys.stderr)
+        code = 130
+    if argv is None:
+        sys.exit(code)
+    return code

@@ -1,0 +1,85 @@
+"""The cell as the trial runner sees it: drivers, the workspace (task frame) and the container."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from targo.geometry import pose, transform_points
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """A cube of `size` metres with the task frame at one corner, z up, the table at z = table_z (task frame).
+
+    The models use a 40^3 grid over it whatever its size (0.3 m in the sim, 0.7 m in the paper's real cell).
+    """
+
+    T_base_task: np.ndarray = field(default_factory=lambda: pose(translation=(0.30, -0.15, -0.05)))
+    size: float = 0.30
+    table_z: float = 0.05
+    resolution: int = 40
+
+    @property
+    def voxel_size(self) -> float:
+        return self.size / self.resolution
+
+    def contains(self, points_task: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Mask of task-frame points inside the cube (shrunk by `margin`)."""
+        p = np.asarray(points_task)
+        return np.all((p >= margin) & (p <= self.size - margin), axis=1)
+
+    def corners_base(self) -> np.ndarray:
+        s = self.size
+        c = np.array([[x, y, z] for x in (0, s) for y in (0, s) for z in (0, s)], float)
+        return transform_points(self.T_base_task, c)
+
+
+@dataclass(frozen=True)
+class Container:
+    """Where a grasped target is placed: an open box, centre of its floor and inner half-extents, base frame."""
+
+    center: tuple = (0.45, 0.33, 0.0)
+    half_extents: tuple = (0.10, 0.10, 0.06)
+
+    def contains(self, p_base: np.ndarray) -> bool:
+        c, h = np.asarray(self.center), np.asarray(self.half_extents)
+        d = np.asarray(p_base) - c
+        return bool(abs(d[0]) <= h[0] and abs(d[1]) <= h[1] and -0.01 <= d[2] <= 2 * h[2] + 0.05)
+
+
+@dataclass
+class Cell:
+    """Everything a trial needs: connected drivers, the camera extrinsic in use, and the cell's geometry.
+
+    `sim` is the PyBullet world when the cell is simulated (ground truth for set-up, occlusion and judging)
+    and None on a real cell.
+    """
+
+    name: str
+    camera: object
+    arm: object
+    gripper: object
+    T_base_cam: np.ndarray
+    workspace: Workspace
+    container: Container
+    sim: object | None = None
+    calibration_source: str = "sim ground truth"
+
+    @property
+    def T_task_cam(self) -> np.ndarray:
+        from targo.geometry import invert
+
+        return invert(self.workspace.T_base_task) @ self.T_base_cam
+
+    def connect(self) -> None:
+        for d in (self.camera, self.arm, self.gripper):
+            d.connect()
+
+    def disconnect(self) -> None:
+        for d in (self.camera, self.arm, self.gripper):
+            try:
+                d.disconnect()
+            except Exception:
+                pass

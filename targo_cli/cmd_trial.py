@@ -1,0 +1,78 @@
+"""`targo run-trial`: protocol trials on the configured cell (the simulated one by default)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from targo.errors import ConfigError
+
+
+def run_trial(
+    level: Annotated[Optional[str], typer.Option(help="Occlusion level: easy [0, 0.3), medium [0.3, 0.6) or hard [0.6, 0.9).")] = None,
+    trials: Annotated[int, typer.Option(min=1, help="Number of trials to run.")] = 1,
+    planner: Annotated[str, typer.Option(help="Grasp planner: antipodal (no trained model needed).")] = "antipodal",
+    protocol: Annotated[str, typer.Option(help="Protocol name: trials go to LOGS/PROTOCOL/trials.csv.")] = "default",
+    logs: Annotated[Path, typer.Option(help="Logs directory.")] = Path("logs"),
+    cell: Annotated[Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")] = None,
+    seed: Annotated[Optional[int], typer.Option(help="Base seed; trial k uses SEED + k (recorded per trial).")] = None,
+    record: Annotated[bool, typer.Option(help="Write a rerun recording per trial.")] = True,
+) -> None:
+    """Run protocol trials: set up a scene at the level, capture, select the target, plan, grasp, place in the
+    container, judge, and append one row per trial to the protocol's trials.csv."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from targo.config import build_cell, load_config
+    from targo.drivers.sim_objects import catalog
+    from targo.models.planners import make_planner
+    from targo.models.segmentation import make_segmenter
+    from targo.protocols.levels import level_range
+    from targo.protocols.protocol import ProtocolRun, protocol_dir, run_trials
+    from targo.protocols.tracker import check_writable
+    from targo.protocols.trial import SimOperator, TrialOptions
+
+    if level is not None:
+        level_range(level)
+        level = level.lower()
+    planner_obj = make_planner(planner)
+    directory = protocol_dir(logs, protocol)
+    check_writable(directory)
+    config = load_config(cell)
+    objects = catalog(config.objects_dir)
+    console = Console(stderr=False)
+    the_cell = build_cell(config, seed=seed or 0)
+    try:
+        if the_cell.sim is None:
+            raise ConfigError("only the simulated cell can set up scenes in this version")
+        operator = SimOperator(objects)
+        opts = TrialOptions(level=level, planner=planner)
+        results = []
+        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                      console=console, transient=True) as progress:
+            task = progress.add_task(f"{level or 'any'} trials", total=trials)
+            for r in run_trials(the_cell, operator, planner_obj, make_segmenter(opts.segmenter), opts, logs=logs,
+                                protocol=protocol, trials=trials, seed=seed):
+                row = r.row
+                ol = row["occlusion_level"]
+                style = {"success": "green", "failure": "yellow", "aborted": "red"}[row["outcome"]]
+                why = f" ({row['failure_reason']})" if row["failure_reason"] else ""
+                progress.console.print(
+                    f"{row['trial_id']}  target {row['target']:<14} OL {ol:.3f}  [{style}]{row['outcome']}[/]{why}"
+                    if ol != "" else f"{row['trial_id']}  [{style}]{row['outcome']}[/]{why}")
+                results.append(r)
+                progress.advance(task)
+    finally:
+        the_cell.disconnect()
+    run = ProtocolRun(logs, protocol)
+    ok = sum(r.row["outcome"] == "success" for r in results)
+    console.print(f"\n{ok}/{len(results)} succeeded. Trials: {run.tracker().path}")
+    recs = [r.recording for r in results if r.recording]
+    if recs:
+        console.print(f"Recordings: {run.recordings()}/")
+        console.print(f"Open one with:  targo review {results[-1].row['trial_id']} --protocol {protocol}"
+                      f"{'' if logs == Path('logs') else f' --logs {logs}'}   (or: rerun {recs[-1]})")
+    if any(r.row["outcome"] == "aborted" for r in results):
+        raise typer.Exit(code=3)

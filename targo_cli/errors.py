@@ -1,0 +1,40 @@
+"""Typed errors a user can cause. The CLI prints their message on one line and exits non-zero."""
+
+
+class TargoError(Exception):
+    """Base for every error that is the user's or the cell's, not a bug. `exit_code` is the CLI's."""
+
+    exit_code = 2
+
+
+class ConfigError(TargoError):
+    """The cell config (or a command-line value) is missing, malformed or of the wrong type."""
+
+
+class UnknownNameError(TargoError):
+    """A level, planner, driver or object name that is not known; the message lists the known ones."""
+
+    def __init__(self, kind: str, name: str, known: list[str] | tuple[str, ...]):
+        super().__init__(f"unknown {kind} {name!r}; known: {', '.join(sorted(known)) or '(none)'}")
+        self.name = name
+        self.known = list(known)
+
+
+class DriverError(TargoError):
+    """A device could not connect, timed out or reported a fault."""
+
+    exit_code = 3
+
+
+class UnreachableError(TargoError):
+    """The arm cannot reach a pose within its joint limits."""
+
+    exit_code = 3
+
+
+class StorageError(TargoError):
+    """The logs directory (or another output) cannot be written or read."""
+
+
+class NoGraspError(TargoError):
+    """The planner found no grasp; the trial is recorded as a failure with reason "no grasp"."""
