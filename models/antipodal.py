@@ -30,6 +30,7 @@ class AntipodalConfig:
     collision_margin: float = 0.003
     max_hits: int = 2  # scene points tolerated inside the gripper (flying pixels, noise)
     finger_band: float = 0.011  # half-width of the fingers along x
+    avoid_hidden_space: bool = True  # refuse fingers behind other objects, where the camera cannot see
     shifts: tuple = (0.0, 0.012, -0.012)  # grasp centre offsets along the finger width (metres)
     top_k: int = 20
 
@@ -84,6 +85,12 @@ class AntipodalPlanner:
     def __init__(self, config: AntipodalConfig | None = None):
         self.cfg = config or AntipodalConfig()
         self.rejections: dict[str, int] = {}  # why candidates were dropped in the last plan()
+        self._hidden = None
+        # sample points filling both fingers and their approach stroke (grasp frame)
+        self._finger_samples = np.concatenate([
+            np.stack(np.meshgrid(*[np.linspace(lo[i], hi[i], n) for i, n in enumerate((3, 3, 8))]), -1).reshape(-1, 3)
+            for lo, hi in gripper_boxes(APPROACH_DISTANCE)[:2]
+        ])
 
     def plan(self, obs: Observation) -> list[Grasp]:
         """Ranked, collision-free grasps on the target (best first); empty if there are none."""
@@ -91,6 +98,7 @@ class AntipodalPlanner:
         ws = obs.workspace
         target = obs.target_cloud
         self.rejections = {}
+        self._prepare_hidden_space(obs)
         if len(target) < 10:
             self._reject("target has fewer than 10 points")
             return []
@@ -111,6 +119,30 @@ class AntipodalPlanner:
                         break
         found.sort(key=lambda g: -g.score)
         return found[: cfg.top_k]
+
+    def _prepare_hidden_space(self, obs: Observation) -> None:
+        """What the camera cannot see behind the *other* objects may hold more of them: remember, per pixel,
+        the depth of the nearest non-target surface, so finger samples behind it can be refused."""
+        self._hidden = None
+        frame = obs.frame
+        if frame.depth.shape != obs.object_mask.shape or not obs.object_mask.any():
+            return
+        import cv2
+
+        others = obs.object_mask & ~cv2.dilate(obs.target_mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        self._hidden = (np.where(others, frame.depth, np.inf).astype(np.float32), frame.intrinsics,
+                        invert(obs.T_task_cam))
+
+    def _enters_hidden_space(self, T_task_grasp: np.ndarray, margin: float = 0.01) -> bool:
+        depth, K, T_cam_task = self._hidden
+        pts = transform_points(T_cam_task @ T_task_grasp, self._finger_samples)
+        z = pts[:, 2]
+        ok = z > 0.05
+        u = np.round(pts[ok, 0] / z[ok] * K.fx + K.cx).astype(int)
+        v = np.round(pts[ok, 1] / z[ok] * K.fy + K.cy).astype(int)
+        inside = (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+        behind = z[ok][inside] > depth[v[inside], u[inside]] + margin
+        return int(behind.sum()) > self.cfg.max_hits
 
     def _reject(self, why: str) -> None:
         self.rejections[why] = self.rejections.get(why, 0) + 1
@@ -165,6 +197,8 @@ class AntipodalPlanner:
         pts = transform_points(T_grasp_task, obstacles)
         if points_in_boxes(pts, gripper_boxes(APPROACH_DISTANCE), cfg.collision_margin).sum() > cfg.max_hits:
             return self._reject("collides with the scene")
+        if cfg.avoid_hidden_space and self._hidden is not None and self._enters_hidden_space(T):
+            return self._reject("enters space hidden behind another object")
         all_corners = np.concatenate([box_corners(lo, hi) for lo, hi in gripper_boxes(APPROACH_DISTANCE)])
         if transform_points(T, all_corners)[:, 2].min() < ws.table_z + 0.002:
             return self._reject("collides with the table")

@@ -48,7 +48,7 @@ def run_trial(
         if the_cell.sim is None:
             raise ConfigError("only the simulated cell can set up scenes in this version")
         operator = SimOperator(objects)
-        opts = TrialOptions(level=level, planner=planner)
+        opts = TrialOptions(level=level, planner=planner, record=record)
         results = []
         with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                       console=console, transient=True) as progress:

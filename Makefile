@@ -1,0 +1,33 @@
+# One virtualenv in .venv holds everything; the stamp re-installs when the pins or the package change.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-stamp
+export PYTHONDONTWRITEBYTECODE := 1
+
+.PHONY: install demo test test-slow bench clean
+
+$(STAMP): requirements.txt pyproject.toml
+	python3 -m venv $(VENV)
+	$(VENV)/bin/pip install --disable-pip-version-check -q -r requirements.txt
+	$(VENV)/bin/pip install --disable-pip-version-check -q --no-deps -e .
+	touch $@
+
+install: $(STAMP)
+
+# The main job: three simulated trials at the hard level, recorded for review in rerun.
+demo: $(STAMP)
+	$(VENV)/bin/targo run-trial --level hard --trials 3 --protocol demo --seed 0
+	$(VENV)/bin/targo protocol report --protocol demo
+
+test: $(STAMP)
+	$(PY) -m pytest -q -m "not slow"
+
+test-slow: $(STAMP)
+	$(PY) -m pytest -q -m slow
+
+bench: $(STAMP)
+	$(PY) benchmarks/cli_startup.py
+	$(PY) benchmarks/trial_stages.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache

@@ -1,0 +1,127 @@
+"""The antipodal planner: its chosen grasps are collision-free against the simulator's true geometry, and
+its collision test rejects what it should."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from targo.cell import Workspace
+from targo.drivers.base import Intrinsics, RGBDFrame
+from targo.drivers.sim_world import FINGER_JOINTS, HAND_LINK
+from targo.geometry import pose
+from targo.models.antipodal import AntipodalPlanner
+from targo.models.grasp import gripper_boxes, points_in_boxes
+from targo.models.perception import Observation, object_pixels, observe, task_points
+from targo.models.segmentation import Prompt, RegionGrowSegmenter, operator_click
+from targo.protocols.scenes import draw_scene
+from targo.protocols.trial import TrialOptions, choose_executable
+from targo.drivers.sim_objects import catalog
+
+
+def _penetration(world, T_base_tcp):
+    """Deepest penetration (m, positive = inside) of the open hand at T_base_tcp into any object or the table."""
+    q = world.kin.ik(T_base_tcp, world.home_joints)
+    assert q is not None
+    state = world.p.saveState()
+    try:
+        world.set_joints(q)
+        for j in FINGER_JOINTS:
+            world.p.resetJointState(world.robot, j, 0.04)
+        world.p.performCollisionDetection()
+        worst = 0.0
+        for body in [*world.bodies, world.table]:
+            for link in (HAND_LINK, *FINGER_JOINTS):
+                for c in world.p.getClosestPoints(world.robot, body, 0.0, linkIndexA=link):
+                    worst = max(worst, -c[8])
+        return worst
+    finally:
+        world.p.restoreState(state)
+        world.p.removeState(state)
+
+
+def _plan_scene(cell, seed):
+    world = cell.sim
+    world.reset(seed=[seed, 1])
+    cell.arm.home()
+    setup = draw_scene(world, catalog(), np.random.default_rng(seed), (0.0, 0.9))
+    frame = cell.camera.capture()
+    allowed = object_pixels(task_points(frame.depth, frame.intrinsics, cell.T_task_cam), cell.workspace)
+    prompt = Prompt(point=operator_click(frame.extra["segmentation"] == setup.target_uid))
+    mask = RegionGrowSegmenter().segment(frame, prompt, allowed).mask
+    obs = observe(frame, cell.T_task_cam, cell.workspace, mask)
+    return world, obs, AntipodalPlanner().plan(obs)
+
+
+def test_chosen_grasps_are_collision_free_in_the_true_scene(sim_cell):
+    """Over a dozen seeded packed scenes: every grasp the runner would execute leaves the open gripper, at the
+    pre-grasp and at the grasp, clear of every object and the table (PyBullet's exact geometry)."""
+    from targo.geometry import invert, transform_points
+
+    checked = 0
+    for seed in range(1, 13):
+        world, obs, grasps = _plan_scene(sim_cell, seed)
+        chosen, waypoints = choose_executable(sim_cell, grasps, TrialOptions())
+        if chosen is None:
+            continue
+        checked += 1
+        for name in ("pre", "grasp"):
+            depth = _penetration(world, waypoints[name])
+            assert depth < 0.002, f"seed {seed}: the open gripper at {name} is {depth * 1000:.1f} mm inside the scene"
+        # and against the planner's own model: no scene point inside the gripper's swept volume
+        pts = transform_points(invert(chosen.T_task_grasp), obs.scene_cloud)
+        assert points_in_boxes(pts, gripper_boxes(0.05)).sum() <= AntipodalPlanner().cfg.max_hits
+    assert checked >= 8, f"only {checked} of 12 scenes had an executable grasp"
+
+
+def _synthetic_obs(target_pts, scene_pts):
+    ws = Workspace()
+    frame = RGBDFrame(np.zeros((4, 4, 3), np.uint8), np.zeros((4, 4), np.float32), Intrinsics(4, 4, 1, 1, 2, 2), 0.0)
+    empty = np.zeros((4, 4), bool)
+    return Observation(frame, np.eye(4), ws, np.zeros((4, 4, 3)), empty, empty, scene_pts, target_pts)
+
+
+def _box_surface(centre, size, step=0.003):
+    """Points on the visible top and -y face of an upright box (a side camera's view)."""
+    cx, cy, cz = centre
+    sx, sy, sz = size
+    xs = np.arange(cx - sx / 2, cx + sx / 2 + 1e-9, step)
+    ys = np.arange(cy - sy / 2, cy + sy / 2 + 1e-9, step)
+    zs = np.arange(cz - sz / 2, cz + sz / 2 + 1e-9, step)
+    top = np.array([[x, y, cz + sz / 2] for x in xs for y in ys])
+    front = np.array([[x, cy - sy / 2, z] for x in xs for z in zs])
+    return np.concatenate([top, front])
+
+
+def test_grasp_on_a_lone_box_closes_across_its_narrow_side():
+    target = _box_surface((0.15, 0.15, 0.09), (0.04, 0.10, 0.08))
+    grasps = AntipodalPlanner().plan(_synthetic_obs(target, target))
+    assert grasps
+    best = grasps[0]
+    closing = best.T_task_grasp[:3, 1]
+    assert abs(closing[0]) > 0.95  # fingers close along x, across the 4 cm side
+    assert best.width == pytest.approx(0.04, abs=0.008)
+    assert best.info["antipodal"] > 0.9
+
+
+def test_a_neighbour_where_the_fingers_go_is_avoided():
+    target = _box_surface((0.15, 0.15, 0.09), (0.04, 0.04, 0.08))
+    alone = AntipodalPlanner().plan(_synthetic_obs(target, target))
+    # tall walls on both x sides, 2 cm away: closing along x would put a finger inside them
+    wall = np.array([[x, y, z] for x in (0.15 - 0.047, 0.15 + 0.047) for y in np.arange(0.10, 0.20, 0.003)
+                     for z in np.arange(0.05, 0.17, 0.003)])
+    scene = np.concatenate([target, wall])
+    crowded = AntipodalPlanner().plan(_synthetic_obs(target, scene))
+    assert any(abs(g.T_task_grasp[0, 1]) > 0.9 for g in alone)
+    for g in crowded:
+        assert abs(g.T_task_grasp[0, 1]) < 0.9, "a grasp closing along x would put a finger in the wall"
+        from targo.geometry import invert, transform_points
+
+        inside = points_in_boxes(transform_points(invert(g.T_task_grasp), wall), gripper_boxes(0.05))
+        assert inside.sum() <= 2
+
+
+def test_no_grasp_for_a_target_wider_than_the_gripper():
+    target = _box_surface((0.15, 0.15, 0.09), (0.10, 0.10, 0.08))
+    planner = AntipodalPlanner()
+    assert planner.plan(_synthetic_obs(target, target)) == []
+    assert planner.rejections.get("too wide", 0) > 0

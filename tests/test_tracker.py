@@ -1,0 +1,103 @@
+"""The trials CSV: whole rows, torn-line repair, resumption, and a trial process killed mid-way."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from targo.errors import StorageError
+from targo.protocols.tracker import COLUMNS, Tracker
+
+
+def _row(i, outcome="success"):
+    return {c: "" for c in COLUMNS if c != "schema"} | {
+        "trial_id": f"p-{i:04d}", "outcome": outcome, "objects": ["a", "b,c"], "stage_timings": {"plan": 0.1},
+        "occlusion_level": 0.5, "seed": i,
+    }
+
+
+def test_append_and_read_back(tmp_path):
+    t = Tracker(tmp_path / "p").open()
+    t.append(_row(1))
+    t.append(_row(2, "failure"))
+    rows = t.rows()
+    assert [r["trial_id"] for r in rows] == ["p-0001", "p-0002"]
+    assert rows[0]["objects"] == '["a","b,c"]' and rows[1]["outcome"] == "failure"
+    assert t.next_trial_id("p") == "p-0003"
+    with open(t.path, newline="") as f:
+        assert next(csv.reader(f)) == list(COLUMNS)
+
+
+def test_rejects_incomplete_rows(tmp_path):
+    t = Tracker(tmp_path).open()
+    with pytest.raises(ValueError):
+        t.append({"trial_id": "x", "outcome": "success"})
+    with pytest.raises(ValueError):
+        t.append(_row(1, "maybe"))
+    assert t.rows() == []
+
+
+def test_torn_last_line_is_cut_on_open(tmp_path):
+    t = Tracker(tmp_path).open()
+    t.append(_row(1))
+    with open(t.path, "a") as f:
+        f.write("p-0002,2026-01-01,sim-cell,antip")  # a kill during the write
+    assert [r["trial_id"] for r in t.rows()] == ["p-0001"]  # readers skip it
+    Tracker(tmp_path).open()  # the next run repairs it
+    assert t.path.read_text().endswith("\n")
+    t.append(_row(2))
+    assert [r["trial_id"] for r in t.rows()] == ["p-0001", "p-0002"]
+
+
+def test_foreign_csv_is_refused(tmp_path):
+    (tmp_path / "trials.csv").write_text("a,b,c\n1,2,3\n")
+    with pytest.raises(StorageError, match="not a targo trials file"):
+        Tracker(tmp_path).open()
+
+
+def _data_rows(path):
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_killed_trial_process_keeps_earlier_rows_and_resumes(tmp_path):
+    """SIGKILL a `targo run-trial --trials 6` once it has written a row; the CSV keeps complete rows only and
+    a second run continues the numbering."""
+    logs = tmp_path / "logs"
+    csv_path = logs / "crash" / "trials.csv"
+    proc = subprocess.Popen([sys.executable, "-m", "targo", "run-trial", "--trials", "6", "--protocol", "crash",
+                             "--logs", str(logs), "--seed", "11"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 240
+        while time.time() < deadline and len(_data_rows(csv_path)) < 1:
+            time.sleep(0.2)
+        time.sleep(0.7)  # well inside the next trial
+        assert proc.poll() is None, "the run finished before it could be killed"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    rows = _data_rows(csv_path)
+    assert 1 <= len(rows) < 6
+    for r in rows:
+        assert r["outcome"] in ("success", "failure") and r["schema"] == "1"
+        assert r["recording"].endswith(".rrd") and (logs / "crash" / r["recording"]).exists()
+    ids = [r["trial_id"] for r in rows]
+    assert ids == [f"crash-{i:04d}" for i in range(1, len(rows) + 1)]
+    # the trial in progress left at most a .partial recording, never a finished one without a row
+    finished = sorted(p.name for p in (logs / "crash" / "recordings").glob("*.rrd"))
+    assert finished == sorted(f"{i}.rrd" for i in ids)
+
+    out = subprocess.run([sys.executable, "-m", "targo", "run-trial", "--trials", "1", "--protocol", "crash",
+                          "--logs", str(logs), "--seed", "40", "--no-record"], capture_output=True, text=True, timeout=240)
+    assert out.returncode == 0, out.stderr
+    rows2 = _data_rows(csv_path)
+    assert [r["trial_id"] for r in rows2[: len(rows)]] == ids
+    assert rows2[-1]["trial_id"] == f"crash-{len(rows) + 1:04d}" and len(rows2) == len(rows) + 1
