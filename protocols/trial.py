@@ -271,6 +271,9 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
         row.update(outcome="success" if verdict.success else "failure", failure_reason=verdict.reason)
     except NoGraspError:
         row.update(outcome="failure", failure_reason="no grasp")
+        if rec and getattr(planner, "rejections", None):
+            rec.event("plan", "no grasp; candidates rejected: " + ", ".join(
+                f"{why} {n}" for why, n in sorted(planner.rejections.items(), key=lambda kv: -kv[1])), "WARN")
     except UnreachableError as e:
         row.update(outcome="failure", failure_reason=str(e) if str(e) == "unreachable" else f"unreachable: {e}")
         _safe_home(cell)

@@ -1,0 +1,113 @@
+"""The command line: help, the error paths (one line, non-zero, nothing written) and a real run."""
+
+import json
+
+import pytest
+
+from conftest import targo
+
+
+def _one_line_error(proc, *words):
+    assert proc.returncode != 0
+    err = proc.stderr.strip()
+    assert "Traceback" not in proc.stderr and "Traceback" not in proc.stdout
+    assert len(err.splitlines()) == 1, err
+    for w in words:
+        assert w in err, err
+    return err
+
+
+def test_help_lists_every_command():
+    out = targo("--help")
+    assert out.returncode == 0
+    for cmd in ("run-trial", "review", "protocol", "drivers"):
+        assert cmd in out.stdout
+    for sub in (["run-trial"], ["review"], ["protocol", "status"], ["protocol", "report"], ["drivers", "list"]):
+        h = targo(*sub, "--help")
+        assert h.returncode == 0 and "Usage" in h.stdout and len(h.stdout) > 200
+
+
+def test_unknown_level(tmp_path):
+    p = targo("run-trial", "--level", "extreme", "--logs", tmp_path)
+    _one_line_error(p, "unknown level 'extreme'", "easy, hard, medium")
+    assert not any(tmp_path.iterdir())
+
+
+def test_unknown_planner(tmp_path):
+    p = targo("run-trial", "--planner", "magic", "--logs", tmp_path)
+    _one_line_error(p, "unknown planner 'magic'", "antipodal")
+    assert not any(tmp_path.iterdir())
+
+
+def test_unknown_driver(tmp_path):
+    cfg = tmp_path / "cell.toml"
+    cfg.write_text('[cell]\nname = "lab"\n[gripper]\ntype = "robotiq-9000"\n')
+    p = targo("run-trial", "--cell", cfg, "--logs", tmp_path / "logs")
+    _one_line_error(p, "unknown gripper driver 'robotiq-9000'", "known: sim")
+    assert not (tmp_path / "logs" / "default" / "trials.csv").exists()
+
+
+@pytest.mark.parametrize("text, words", [
+    ("[cell\nname = 1", ["not valid TOML"]),
+    ("[sim]\ndepth_noise = 'loud'\n", ["[sim] depth_noise must be a number"]),
+    ("[cell]\nname = 3\n", ["[cell] name must be a string"]),
+    ("[camera]\ntype = 7\n", ["[camera] type must be a string"]),
+    ("[robot]\ntype = 'x'\n", ["unknown section(s) robot"]),
+    ("[sim]\nobjects = 'no/such/folder'\n", ["objects folder", "does not exist"]),
+])
+def test_bad_config(tmp_path, text, words):
+    cfg = tmp_path / "cell.toml"
+    cfg.write_text(text)
+    p = targo("run-trial", "--cell", cfg, "--logs", tmp_path / "logs")
+    _one_line_error(p, *words)
+    assert not (tmp_path / "logs" / "default" / "trials.csv").exists()
+
+
+def test_missing_config(tmp_path):
+    _one_line_error(targo("run-trial", "--cell", tmp_path / "nope.toml", "--logs", tmp_path), "does not exist")
+
+
+def test_unwritable_logs(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    _one_line_error(targo("run-trial", "--logs", blocker / "logs"), "not writable")
+
+
+def test_bad_protocol_name(tmp_path):
+    _one_line_error(targo("run-trial", "--protocol", "../x", "--logs", tmp_path), "protocol name")
+
+
+def test_report_without_trials(tmp_path):
+    _one_line_error(targo("protocol", "report", "--logs", tmp_path), "no trials recorded")
+
+
+def test_review_of_unknown_trial(tmp_path):
+    _one_line_error(targo("review", "nope-0001", "--logs", tmp_path), "no trial 'nope-0001'")
+
+
+def test_drivers_list():
+    out = targo("drivers", "list")
+    assert out.returncode == 0
+    for kind in ("camera", "arm", "gripper"):
+        assert kind in out.stdout
+    assert "sim" in out.stdout
+
+
+def test_trials_then_status_report_and_review(tmp_path, rerun_env):
+    logs = tmp_path / "logs"
+    run = targo("run-trial", "--level", "easy", "--trials", "2", "--protocol", "p1", "--logs", logs, "--seed", "5",
+                env=rerun_env)
+    assert run.returncode == 0, run.stderr
+    assert "p1-0001" in run.stdout and "p1-0002" in run.stdout and "targo review" in run.stdout
+    status = json.loads(targo("protocol", "status", "--protocol", "p1", "--logs", logs, "--json").stdout)
+    easy = [r for r in status["status"] if r["level"] == "easy"][0]
+    assert easy["trials"] == 2 and easy["remaining"] == 8 and easy["planner"] == "antipodal"
+    report = json.loads(targo("protocol", "report", "--protocol", "p1", "--logs", logs, "--json").stdout)
+    lvl = report["levels"][0]
+    assert lvl["level"] == "easy" and lvl["trials"] == 2 and 0 <= lvl["successes"] <= 2
+    assert lvl["ci95"][0] <= (lvl["success_rate"] or 0) <= lvl["ci95"][1]
+    table = targo("protocol", "report", "--protocol", "p1", "--logs", logs)
+    assert table.returncode == 0 and "Wilson" in table.stdout
+    env = {k: v for k, v in rerun_env.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    rev = targo("review", "p1-0002", "--logs", logs, env=env)
+    assert rev.returncode == 0 and "no display" in rev.stdout and "p1-0002.rrd" in rev.stdout

@@ -1,0 +1,84 @@
+"""Drivers by name (built-in and entry-point plugins) and the cell config."""
+
+import sys
+import textwrap
+
+import pytest
+
+from targo.config import load_config
+from targo.drivers import registry
+from targo.errors import ConfigError, UnknownNameError
+
+
+def test_unknown_type_lists_the_known_ones():
+    with pytest.raises(UnknownNameError) as e:
+        registry.make_driver("arm", {"type": "ur99"}, {})
+    assert "unknown arm driver 'ur99'" in str(e.value) and "sim" in str(e.value)
+    with pytest.raises(ConfigError, match="needs a string 'type'"):
+        registry.make_driver("camera", {}, {})
+
+
+def test_sim_driver_rejects_options():
+    with pytest.raises(ConfigError, match="takes no options"):
+        registry.make_driver("gripper", {"type": "sim", "port": "/dev/ttyUSB0"}, {})
+
+
+def test_entry_point_plugin_is_found(tmp_path, monkeypatch):
+    """A third-party package registering `gripper.fake-2f` in the `targo.drivers` entry-point group."""
+    (tmp_path / "fake_targo_plugin.py").write_text(textwrap.dedent('''
+        from targo.drivers.base import Gripper, GraspState
+        class FakeGripper(Gripper):
+            name = "fake"
+            def __init__(self, options, shared):
+                super().__init__(); self.options = options
+            def activate(self): pass
+            def open(self, width=None): pass
+            def grasp(self, force=20.0, speed=0.05): return GraspState(0.01, True)
+            def width(self): return 0.08
+    '''))
+    dist = tmp_path / "fake_targo_plugin-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: fake-targo-plugin\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text("[targo.drivers]\ngripper.fake-2f = fake_targo_plugin:FakeGripper\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert "fake-2f" in registry.known_types("gripper")
+    g = registry.make_driver("gripper", {"type": "fake-2f", "port": "x"}, {})
+    assert type(g).__name__ == "FakeGripper" and g.options == {"port": "x"}
+    assert ("gripper", "fake-2f") in {(k, t) for k, t, _ in registry.all_drivers()}
+    sys.modules.pop("fake_targo_plugin", None)
+
+
+def test_config_defaults_and_values(tmp_path):
+    assert load_config(None).drivers["arm"] == {"type": "sim"}
+    (tmp_path / "objs").mkdir()
+    cfg = tmp_path / "cell.toml"
+    cfg.write_text('[cell]\nname = "lab-1"\n[sim]\ndepth_noise = 0.005\nobjects = "objs"\n[camera]\ntype = "sim"\n')
+    c = load_config(cfg)
+    assert c.name == "lab-1" and c.depth_noise == 0.005 and c.objects_dir == str((tmp_path / "objs").resolve())
+    cfg.write_text("[sim]\ndepth_noise = true\n")
+    with pytest.raises(ConfigError, match="must be a number"):
+        load_config(cfg)
+    cfg.write_text("[sim]\ndepth_noise = 0.5\n")
+    with pytest.raises(ConfigError, match="between 0 and 0.05"):
+        load_config(cfg)
+
+
+def test_user_urdf_folder_becomes_the_catalog(tmp_path):
+    from targo.drivers.sim_objects import catalog
+
+    import pybullet_data
+    from pathlib import Path
+
+    src = Path(pybullet_data.getDataPath()) / "cube_small.urdf"
+    text = src.read_text().replace('filename="cube.obj"', f'filename="{Path(pybullet_data.getDataPath()) / "cube.obj"}"')
+    (tmp_path / "my_block.urdf").write_text(text)
+    objs = catalog(tmp_path)
+    assert list(objs) == ["my_block"] and objs["my_block"].shape == "urdf"
+    with pytest.raises(ConfigError, match="holds no .urdf"):
+        catalog(tmp_path / "empty_does_not_exist_yet" if False else _empty(tmp_path))
+
+
+def _empty(tmp_path):
+    d = tmp_path / "empty"
+    d.mkdir()
+    return d
