@@ -65,6 +65,50 @@ def bullet_client():
     return client
 
 
+# A flat pad on the inner face (y = 0 in the finger's frame) over the fingertip's last 34 mm, and the finger
+# body behind it; the right finger's geometry is mirrored in y.
+FINGER_COLLISION = """<collision>
+      <origin xyz="0 {pad} 0.037"/>
+      <geometry><box size="0.018 0.006 0.034"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0 {body} 0.027"/>
+      <geometry><box size="0.02 0.018 0.054"/></geometry>
+    </collision>"""
+
+
+def panda_urdf() -> str:
+    """pybullet_data's Panda with flat finger pads: its finger collision meshes touch an object at a single
+    point, a hinge a held object swings about. Written once per process to a temporary file."""
+    global _PANDA_URDF
+    if _PANDA_URDF and os.path.exists(_PANDA_URDF):
+        return _PANDA_URDF
+    import re
+    import tempfile
+
+    import pybullet_data
+
+    root = os.path.join(pybullet_data.getDataPath(), "franka_panda")
+    text = open(os.path.join(root, "panda.urdf")).read().replace("package://meshes/", root + "/meshes/")
+
+    def pads(match: "re.Match") -> str:
+        block = match.group(0)
+        sign = -1 if "rightfinger" in block else 1
+        block = re.sub(r"<collision>.*?</collision>", FINGER_COLLISION.format(pad=0.003 * sign, body=0.015 * sign),
+                       block, flags=re.S)
+        return re.sub(r"\s*<stiffness[^>]*/>\s*<damping[^>]*/>", "", block)
+
+    text = re.sub(r'<link name="panda_(left|right)finger">.*?</link>', pads, text, flags=re.S)
+    folder = tempfile.mkdtemp(prefix="targo-panda-")
+    _PANDA_URDF = os.path.join(folder, "panda.urdf")
+    with open(_PANDA_URDF, "w") as f:
+        f.write(text)
+    return _PANDA_URDF
+
+
+_PANDA_URDF: str | None = None
+
+
 def side_view_T_task_cam(size: float = 0.3) -> np.ndarray:
     """T_task_cam of TARGO's side view: r = 0.6, 60 deg from vertical, from -y, at the workspace centre, z 0.1.
 
@@ -212,10 +256,10 @@ class SimWorld:
         self.sim_time = 0.0
         self.bodies: dict[int, Body] = {}
         self._build_static()
-        self.robot = self.p.loadURDF("franka_panda/panda.urdf", useFixedBase=True)
+        self.robot = self.p.loadURDF(panda_urdf(), useFixedBase=True)
         for link in (*FINGER_JOINTS, HAND_LINK):
             self.p.changeDynamics(self.robot, link, lateralFriction=self.config.finger_friction,
-                                  spinningFriction=0.002, frictionAnchor=True)
+                                  spinningFriction=0.1, frictionAnchor=True)
         if self.home_joints is None:
             self.home_joints = self._compute_home()
         self.set_joints(self.home_joints)
@@ -282,7 +326,9 @@ class SimWorld:
             else:
                 raise ValueError(f"unknown shape {spec.shape!r}")
             uid = p.createMultiBody(spec.mass, col, vis, basePosition=position, baseOrientation=quat)
-        p.changeDynamics(uid, -1, lateralFriction=self.config.object_friction, spinningFriction=0.002,
+        # Bullet multiplies the two bodies' coefficients: 0.1 x 0.07 = 0.007 m, the torsional friction of a
+        # ~1 cm finger pad, which stops a held object from pivoting about the closing axis
+        p.changeDynamics(uid, -1, lateralFriction=self.config.object_friction, spinningFriction=0.07,
                          rollingFriction=0.0005)
         self.bodies[uid] = Body(uid, spec)
         return uid

@@ -22,7 +22,7 @@ from targo.models.perception import Observation, voxel_downsample
 
 @dataclass
 class AntipodalConfig:
-    tilts_deg: tuple = (0.0, 30.0, 55.0)  # approach angle from straight down
+    tilts_deg: tuple = (0.0, 30.0)  # approach angle from straight down
     azimuths: int = 8  # approach directions around the vertical for tilted grasps
     yaws: int = 12  # closing directions per approach, over [0, pi)
     clearance: float = 0.006  # opening left on each side of the object
@@ -31,6 +31,7 @@ class AntipodalConfig:
     max_hits: int = 2  # scene points tolerated inside the gripper (flying pixels, noise)
     finger_band: float = 0.011  # half-width of the fingers along x
     avoid_hidden_space: bool = True  # refuse fingers behind other objects, where the camera cannot see
+    hidden_depth: float = 0.06  # how far behind another object's visible surface its body may reach
     shifts: tuple = (0.0, 0.012, -0.012)  # grasp centre offsets along the finger width (metres)
     top_k: int = 20
 
@@ -63,6 +64,37 @@ def footprint_normals(model: np.ndarray, target: np.ndarray) -> np.ndarray:
     dist = model[:, :2] @ eq[:, :2].T + eq[:, 2]  # <= 0 inside; the nearest edge has the largest value
     nearest = np.argmax(dist, axis=1)
     return np.column_stack([eq[nearest, 0], eq[nearest, 1], np.zeros(len(model))])
+
+
+def face_normals(target: np.ndarray, min_edge: float = 0.012) -> np.ndarray:
+    """Horizontal unit normals of the footprint hull's long edges: the faces a gripper can close on squarely."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        hull = ConvexHull(target[:, :2])
+    except (QhullError, ValueError):
+        return np.zeros((0, 3))
+    pts = target[hull.vertices, :2]
+    edges = np.roll(pts, -1, axis=0) - pts
+    long = np.linalg.norm(edges, axis=1) >= min_edge
+    n = np.column_stack([edges[long, 1], -edges[long, 0]])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    return np.column_stack([n, np.zeros(len(n))])
+
+
+def candidate_yaws(R_app: Rotation, faces: np.ndarray, n_uniform: int) -> np.ndarray:
+    """Yaws about the approach axis: a uniform set over [0, pi), plus one closing squarely on each face."""
+    yaws = list(np.linspace(0, np.pi, n_uniform, endpoint=False))
+    for n in faces:
+        local = R_app.inv().apply(n)  # closing axis y = Rz(yaw) e_y = (-sin, cos) must follow n's projection
+        if np.hypot(local[0], local[1]) > 0.5:
+            yaws.append(float(np.arctan2(-local[0], local[1]) % np.pi))
+    yaws = np.array(yaws)
+    keep = [0]
+    for i in range(1, len(yaws)):
+        if np.min(np.abs(((yaws[keep] - yaws[i]) + np.pi / 2) % np.pi - np.pi / 2)) > np.radians(2):
+            keep.append(i)
+    return yaws[keep]
 
 
 def approach_rotations(cfg: AntipodalConfig):
@@ -107,8 +139,9 @@ class AntipodalPlanner:
         obstacles = np.concatenate([obs.scene_cloud, model])
         centre = np.median(target, axis=0)
         found: list[Grasp] = []
+        faces = face_normals(target)
         for tilt, R_app in approach_rotations(cfg):
-            for yaw in np.linspace(0, np.pi, cfg.yaws, endpoint=False):
+            for yaw in candidate_yaws(R_app, faces, cfg.yaws):
                 R = R_app * Rotation.from_euler("z", yaw)
                 x_ax = R.as_matrix()[:, 0]
                 for shift in cfg.shifts:  # finger positions along the object, off its middle too
@@ -141,7 +174,9 @@ class AntipodalPlanner:
         u = np.round(pts[ok, 0] / z[ok] * K.fx + K.cx).astype(int)
         v = np.round(pts[ok, 1] / z[ok] * K.fy + K.cy).astype(int)
         inside = (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
-        behind = z[ok][inside] > depth[v[inside], u[inside]] + margin
+        gap = z[ok][inside] - depth[v[inside], u[inside]]
+        # within an object's own thickness behind its visible surface: likely that object
+        behind = (gap > margin) & (gap < self.cfg.hidden_depth)
         return int(behind.sum()) > self.cfg.max_hits
 
     def _reject(self, why: str) -> None:

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import secrets
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator
 
 from targo.protocols.tracker import Tracker, check_writable
 from targo.protocols.trial import TrialOptions, TrialResult, run_trial
-from targo.errors import ConfigError
+from targo.errors import ConfigError, StorageError
 
 PROTOCOL_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
 
@@ -48,11 +49,25 @@ def run_trials(cell, operator, planner, segmenter, opts: TrialOptions, *, logs: 
     check_writable(run.recordings())
     base = secrets.randbelow(2**31) if seed is None else int(seed)
     prefix = run.protocol
-    for k in range(trials):
-        trial_id = tracker.next_trial_id(prefix)
-        result = run_trial(cell, operator, planner, segmenter, opts, trial_id=trial_id, seed=base + k,
-                           recording_path=run.recordings() / f"{trial_id}.rrd", protocol_dir=run.directory)
-        tracker.append(result.row)
-        if on_result:
-            on_result(result)
-        yield result
+    with _exclusive(run.directory / ".lock", protocol):
+        for k in range(trials):
+            trial_id = tracker.next_trial_id(prefix)
+            result = run_trial(cell, operator, planner, segmenter, opts, trial_id=trial_id, seed=base + k,
+                               recording_path=run.recordings() / f"{trial_id}.rrd", protocol_dir=run.directory)
+            tracker.append(result.row)
+            if on_result:
+                on_result(result)
+            yield result
+
+
+@contextmanager
+def _exclusive(lock_path: Path, protocol: str):
+    """One run per protocol at a time: trial ids are handed out from the rows already written."""
+    import fcntl
+
+    with open(lock_path, "w") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise StorageError(f"protocol {protocol!r} is in use by another run (lock {lock_path})") from None
+        yield

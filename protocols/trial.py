@@ -33,9 +33,10 @@ class TrialOptions:
     grasp_force: float = 20.0
     free_speed: float = 0.3  # m/s, straight-line moves
     joint_speed: float = 0.8  # rad/s, joint-space moves high above the table
+    carry_speed: float = 0.4  # rad/s, carrying the target to the container
     approach_speed: float = 0.05
-    lift_height: float = 0.12
-    drop_height: float = 0.22
+    lift_clearance: float = 0.06  # the held target's bottom clears the container's rim by this much
+    drop_height: float = 0.22  # TCP over the container floor when releasing (at least)
 
 
 @dataclass
@@ -64,6 +65,9 @@ class Operator:
     def judge(self, cell: Cell, grasp_state) -> Judgement:
         raise NotImplementedError
 
+    def after_close(self, cell: Cell, grasp_state) -> None:
+        """Called once the gripper has closed (the sim notes what the fingers touch)."""
+
     def mask_iou(self, frame, mask) -> float | None:
         return None
 
@@ -74,6 +78,7 @@ class SimOperator(Operator):
     def __init__(self, objects: dict):
         self.objects = objects
         self.target_uid: int | None = None
+        self.touched: set[int] = set()
 
     def set_up_scene(self, cell, level, rng):
         from targo.protocols.scenes import draw_scene
@@ -81,12 +86,16 @@ class SimOperator(Operator):
         world = cell.sim
         setup = draw_scene(world, self.objects, rng, level or (0.0, 0.9))
         self.target_uid = setup.target_uid
+        self.touched = set()
         return SceneInfo(setup.object_names, setup.target_name, setup.occlusion_level, "sim-exact")
 
     def prompt(self, cell, frame):
         from targo.models.segmentation import operator_click
 
         return Prompt(point=operator_click(frame.extra["segmentation"] == self.target_uid))
+
+    def after_close(self, cell, grasp_state):
+        self.touched = cell.sim.finger_contacts()
 
     def judge(self, cell, grasp_state):
         world = cell.sim
@@ -97,6 +106,8 @@ class SimOperator(Operator):
         if inside:
             return Judgement(False, "wrong object")
         if grasp_state is not None and grasp_state.object_detected:
+            if self.target_uid not in self.touched:
+                return Judgement(False, "grasped another object")
             return Judgement(False, "dropped")
         return Judgement(False, "empty grasp")
 
@@ -144,13 +155,17 @@ def choose_executable(cell: Cell, grasps, opts: TrialOptions):
     """
     T_bt = cell.workspace.T_base_task
     R_now = cell.arm.tcp_pose()[:3, :3]
+    table_z = (T_bt @ [0.0, 0.0, cell.workspace.table_z, 1.0])[2]
     for g in grasps:
         twins = sorted((g, g.flipped()), key=lambda c: rotation_angle(R_now, (T_bt @ c.T_task_grasp)[:3, :3]))
         for cand in twins:
             T_grasp = T_bt @ cand.T_task_grasp
             T_pre = T_bt @ cand.pre_grasp()
             T_lift = T_grasp.copy()
-            T_lift[2, 3] += opts.lift_height
+            # the target hangs from the fingers down to where the table was: lift it clear of the rim
+            rim = cell.container.center[2] + 2 * cell.container.half_extents[2]
+            hang = T_grasp[2, 3] - table_z  # how far below the TCP the target reaches
+            T_lift[2, 3] = max(T_grasp[2, 3] + 0.10, rim + opts.lift_clearance + hang)
             T_above = T_pre.copy()
             T_above[2, 3] = max(T_pre[2, 3], T_lift[2, 3])
             waypoints = {"above": T_above, "pre": T_pre, "grasp": T_grasp, "lift": T_lift}
@@ -159,9 +174,10 @@ def choose_executable(cell: Cell, grasps, opts: TrialOptions):
     return None, None
 
 
-def drop_pose(cell: Cell, opts: TrialOptions) -> np.ndarray:
+def drop_pose(cell: Cell, opts: TrialOptions, lift_z: float = 0.0) -> np.ndarray:
+    """Straight down over the container, no lower than the lift so the carried target clears the rim."""
     c = np.asarray(cell.container.center, float)
-    return pose(Rotation.from_euler("x", np.pi), c + [0.0, 0.0, opts.drop_height])
+    return pose(Rotation.from_euler("x", np.pi), [c[0], c[1], max(c[2] + opts.drop_height, lift_z)])
 
 
 def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOptions, *, trial_id: str,
@@ -254,10 +270,11 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
         move("approach", wp["grasp"], opts.approach_speed)
         with stage("close"):
             grasp_state = gripper.grasp(opts.grasp_force)
+            operator.after_close(cell, grasp_state)
         if rec:
             rec.event("close", f"width {grasp_state.width:.4f} m, object detected: {grasp_state.object_detected}")
         move("lift", wp["lift"], opts.free_speed / 2)
-        move("place", drop_pose(cell, opts), opts.joint_speed, joint=True)
+        move("place", drop_pose(cell, opts, wp["lift"][2, 3]), opts.carry_speed, joint=True)
         with stage("release"):
             gripper.open()
         arm.trace = []
