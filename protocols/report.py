@@ -72,7 +72,9 @@ def report(rows: list[dict]) -> dict:
             by_bin[(b, planner)][1] += 1
         if not ok:
             reasons[planner][r.get("failure_reason") or "unknown"] += 1
-    levels = [{"level": lvl, "planner": p, **_rate(s, n)} for (lvl, p), (s, n) in sorted(by_level.items())]
+    rank = {name: i for i, name in enumerate((*LEVELS, "any"))}
+    levels = [{"level": lvl, "planner": p, **_rate(s, n)}
+              for (lvl, p), (s, n) in sorted(by_level.items(), key=lambda kv: (kv[0][1], rank.get(kv[0][0], 99)))]
     order = {f"[{lo:.1f}, {hi:.1f})": i for i, (lo, hi) in enumerate(BINS)}
     bins = [{"bin": b, "planner": p, **_rate(s, n)} for (b, p), (s, n) in sorted(by_bin.items(), key=lambda kv: (kv[0][1], order[kv[0][0]]))]
     return {"levels": levels, "bins": bins, "failure_reasons": {p: dict(v) for p, v in reasons.items()},

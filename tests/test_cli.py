@@ -111,3 +111,15 @@ def test_trials_then_status_report_and_review(tmp_path, rerun_env):
     env = {k: v for k, v in rerun_env.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     rev = targo("review", "p1-0002", "--logs", logs, env=env)
     assert rev.returncode == 0 and "no display" in rev.stdout and "p1-0002.rrd" in rev.stdout
+
+
+def test_second_run_on_a_busy_protocol_is_refused(tmp_path):
+    import fcntl
+
+    d = tmp_path / "logs" / "busy"
+    d.mkdir(parents=True)
+    with open(d / ".lock", "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        p = targo("run-trial", "--protocol", "busy", "--logs", tmp_path / "logs", "--no-record")
+    _one_line_error(p, "in use by another run")
+    assert [line for line in (d / "trials.csv").read_text().splitlines()][1:] == []  # header only
