@@ -55,6 +55,8 @@ def run_trials(cell, operator, planner, segmenter, opts: TrialOptions, *, logs: 
             result = run_trial(cell, operator, planner, segmenter, opts, trial_id=trial_id, seed=base + k,
                                recording_path=run.recordings() / f"{trial_id}.rrd", protocol_dir=run.directory)
             tracker.append(result.row)
+            if result.error is not None:
+                raise result.error
             if on_result:
                 on_result(result)
             yield result

@@ -122,6 +122,7 @@ class TrialResult:
     row: dict
     recording: Path | None
     grasps: list = field(default_factory=list)
+    error: BaseException | None = None  # an interrupt or a bug that ended the trial; re-raised by the caller
 
 
 class _Stages:
@@ -297,15 +298,20 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
     except TargoError as e:
         row.update(outcome="aborted", failure_reason=f"{type(e).__name__}: {e}")
         _safe_home(cell)
-    except BaseException:
-        # a bug or an interrupt: stop the arm, keep the recording, and let the caller see it
+    except BaseException as e:
+        # Ctrl-C, SIGTERM or a bug: stop the arm, record the trial as aborted, and hand the error back so the
+        # caller writes the row and then re-raises it
         try:
             cell.arm.stop()
-        finally:
-            if rec:
-                rec.outcome("aborted", "interrupted")
-                _finish(rec, row, protocol_dir)
-        raise
+        except Exception:
+            pass
+        interrupted = isinstance(e, (KeyboardInterrupt, SystemExit))
+        row.update(outcome="aborted", failure_reason="interrupted" if interrupted else f"internal error: {type(e).__name__}: {e}")
+        row["stage_timings"] = stage.timings
+        if rec:
+            rec.outcome(row["outcome"], row["failure_reason"])
+            _finish(rec, row, protocol_dir)
+        return TrialResult(row, recording_path if rec else None, grasps, error=e)
     row["stage_timings"] = stage.timings
     if rec:
         rec.outcome(row["outcome"], row["failure_reason"])

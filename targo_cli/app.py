@@ -32,6 +32,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         rv = app(args=argv, prog_name="targo", standalone_mode=False)
         code = rv if isinstance(rv, int) else 0
+        if code == 130:  # typer hands Ctrl-C back as exit code 130
+            print("targo: interrupted", file=sys.stderr)
     except TargoError as e:
         print(f"targo: error: {e}", file=sys.stderr)
         code = e.exit_code

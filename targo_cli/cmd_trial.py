@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
 from targo.errors import ConfigError
+
+
+def _stop_on_sigterm(signum, frame):
+    raise KeyboardInterrupt
 
 
 def run_trial(
@@ -43,6 +48,7 @@ def run_trial(
     config = load_config(cell)
     objects = catalog(config.objects_dir)
     console = Console(stderr=False)
+    signal.signal(signal.SIGTERM, _stop_on_sigterm)  # SIGTERM stops the arm like Ctrl-C does
     the_cell = build_cell(config, seed=seed or 0)
     try:
         if the_cell.sim is None:

@@ -101,3 +101,25 @@ def test_killed_trial_process_keeps_earlier_rows_and_resumes(tmp_path):
     rows2 = _data_rows(csv_path)
     assert [r["trial_id"] for r in rows2[: len(rows)]] == ids
     assert rows2[-1]["trial_id"] == f"crash-{len(rows) + 1:04d}" and len(rows2) == len(rows) + 1
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_interrupted_trial_is_recorded_as_aborted(tmp_path, sig):
+    """Ctrl-C (or SIGTERM) mid-trial: the arm stops, the trial gets an `aborted` row and a finished recording,
+    and the command exits non-zero."""
+    logs = tmp_path / "logs"
+    csv_path = logs / "int" / "trials.csv"
+    proc = subprocess.Popen([sys.executable, "-m", "targo", "run-trial", "--trials", "5", "--protocol", "int",
+                             "--logs", str(logs), "--seed", "3"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 240
+    while time.time() < deadline and len(_data_rows(csv_path)) < 1:
+        time.sleep(0.2)
+    time.sleep(0.7)
+    assert proc.poll() is None
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    rows = _data_rows(csv_path)
+    assert rows[-1]["outcome"] == "aborted" and rows[-1]["failure_reason"] == "interrupted"
+    assert all(r["outcome"] in ("success", "failure") for r in rows[:-1])
+    assert (logs / "int" / rows[-1]["recording"]).exists()
