@@ -3,7 +3,8 @@
 Entity layout (world = the arm's base frame, z up):
     world/camera                 T_base_cam;  world/camera/image: pinhole, rgb, depth, mask, prompt
     world/task                   T_base_task; workspace box, scene and target clouds, grasps (gripper shapes)
-    world/container, world/tcp   the container box and the TCP path
+    world/container, world/tcp   the container box, the TCP path and the gripper
+    world/sim_truth/objects      the simulator's object boxes (sim only), target in red
     events                       stage events and the outcome (text log)
 Timelines: `stage` (sequence: one step per trial stage) and `trial_time` (seconds since the trial started).
 The file is written as <trial_id>.rrd.partial and renamed when complete.
@@ -127,6 +128,23 @@ class TrialRecording:
             self.rec.log("world/tcp/path", rr.LineStrips3D([np.array(self.tcp_path)], radii=0.001, colors=[(255, 160, 0)]))
         if self.tcp_path:
             self.rec.log("world/tcp/now", rr.Points3D([self.tcp_path[-1]], radii=0.006, colors=[(255, 160, 0)]))
+
+    def gripper(self, T_base_tcp: np.ndarray, width: float) -> None:
+        """The gripper at the TCP, fingers at their current opening (base frame)."""
+        from targo.models.grasp import gripper_lines
+
+        self.rec.log("world/tcp/gripper", self.rr.LineStrips3D(gripper_lines(T_base_tcp, width), radii=0.0025,
+                                                               colors=[(255, 160, 0)]))
+
+    def objects(self, boxes: list[tuple[str, np.ndarray, np.ndarray]], target: str) -> None:
+        """Ground-truth object boxes (name, AABB min, AABB max; base frame): only a simulator has them."""
+        if not boxes:
+            return
+        lo = np.array([b[1] for b in boxes], float)
+        hi = np.array([b[2] for b in boxes], float)
+        colors = [(255, 60, 60) if name == target else (90, 160, 255) for name, _, _ in boxes]
+        self.rec.log("world/sim_truth/objects", self.rr.Boxes3D(centers=(lo + hi) / 2, half_sizes=(hi - lo) / 2,
+                                                               labels=[b[0] for b in boxes], colors=colors))
 
     def outcome(self, outcome: str, reason: str) -> None:
         level = "INFO" if outcome == "success" else "WARN"

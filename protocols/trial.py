@@ -71,6 +71,10 @@ class Operator:
     def mask_iou(self, frame, mask) -> float | None:
         return None
 
+    def truth(self, cell: Cell) -> list:
+        """Ground-truth object boxes for the recording, where the operator knows them (the sim does)."""
+        return []
+
 
 class SimOperator(Operator):
     """Sets packed scenes at the asked level, clicks the visible target, and judges by the container."""
@@ -110,6 +114,10 @@ class SimOperator(Operator):
                 return Judgement(False, "grasped another object")
             return Judgement(False, "dropped")
         return Judgement(False, "empty grasp")
+
+    def truth(self, cell):
+        world = cell.sim
+        return [(b.spec.name, *map(np.asarray, world.p.getAABB(uid))) for uid, b in world.bodies.items()]
 
     def mask_iou(self, frame, mask):
         truth = frame.extra["segmentation"] == self.target_uid
@@ -169,7 +177,8 @@ def choose_executable(cell: Cell, grasps, opts: TrialOptions):
             T_lift[2, 3] = max(T_grasp[2, 3] + 0.10, rim + opts.lift_clearance + hang)
             T_above = T_pre.copy()
             T_above[2, 3] = max(T_pre[2, 3], T_lift[2, 3])
-            waypoints = {"above": T_above, "pre": T_pre, "grasp": T_grasp, "lift": T_lift}
+            waypoints = {"above": T_above, "pre": T_pre, "grasp": T_grasp, "lift": T_lift,
+                         "drop": drop_pose(cell, opts, T_lift[2, 3])}
             if all(cell.arm.reachable(T) for T in waypoints.values()):
                 return cand, waypoints
     return None, None
@@ -184,7 +193,7 @@ def drop_pose(cell: Cell, opts: TrialOptions, lift_z: float = 0.0) -> np.ndarray
 def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOptions, *, trial_id: str,
               seed: int, recording_path: Path | None, protocol_dir: Path) -> TrialResult:
     """Run one trial on a connected cell and return its complete tracker row (not yet written)."""
-    from targo.models.perception import object_pixels, observe
+    from targo.models.perception import object_pixels, observe, task_points
     from targo.protocols.levels import level_range
     from targo.protocols.recording import TrialRecording
 
@@ -217,6 +226,7 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
         if rec:
             rec.event("setup", f"{len(scene.objects)} objects, target {scene.target}, OL {scene.occlusion_level:.3f}"
                       if scene.occlusion_level is not None else f"target {scene.target}")
+            rec.objects(operator.truth(cell), scene.target)
         with stage("capture"):
             frame = cell.camera.capture()
         if rec:
@@ -229,8 +239,6 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
             rec.prompt(point=prompt.point, box=prompt.box)
         T_task_cam = cell.T_task_cam
         with stage("segment"):
-            from targo.models.perception import task_points
-
             allowed = object_pixels(task_points(frame.depth, frame.intrinsics, T_task_cam), cell.workspace)
             masked = segmenter.segment(frame, prompt, allowed)
         iou = operator.mask_iou(frame, masked.mask)
@@ -264,6 +272,7 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
             if rec:
                 rec.set_stage(name)
                 rec.tcp(arm.trace or [T[:3, 3]])
+                rec.gripper(arm.tcp_pose(), gripper.width())
 
         gripper.open()
         move("pre_grasp", wp["above"], opts.joint_speed, joint=True)
@@ -275,7 +284,7 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
         if rec:
             rec.event("close", f"width {grasp_state.width:.4f} m, object detected: {grasp_state.object_detected}")
         move("lift", wp["lift"], opts.free_speed / 2)
-        move("place", drop_pose(cell, opts, wp["lift"][2, 3]), opts.carry_speed, joint=True)
+        move("place", wp["drop"], opts.carry_speed, joint=True)
         with stage("release"):
             gripper.open()
         arm.trace = []
@@ -286,6 +295,9 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
             rec.tcp(arm.trace)
         with stage("judge"):
             verdict = operator.judge(cell, grasp_state)
+        if rec:
+            rec.set_stage("judge")
+            rec.objects(operator.truth(cell), scene.target)
         row.update(outcome="success" if verdict.success else "failure", failure_reason=verdict.reason)
     except NoGraspError:
         row.update(outcome="failure", failure_reason="no grasp")

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from targo.geometry import pose, transform_points
+from targo.geometry import invert, pose, transform_points
 
 
 @dataclass(frozen=True)
@@ -69,8 +69,6 @@ class Cell:
 
     @property
     def T_task_cam(self) -> np.ndarray:
-        from targo.geometry import invert
-
         return invert(self.workspace.T_base_task) @ self.T_base_cam
 
     def connect(self) -> None:

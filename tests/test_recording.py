@@ -38,7 +38,8 @@ def test_trial_recording_verifies_and_holds_the_trial(sim_cell, tmp_path, rerun_
     for path in ("/world/camera", "/world/camera/image", "/world/camera/image/rgb", "/world/camera/image/depth",
                  "/world/camera/image/prompt", "/world/camera/image/target_mask", "/world/task/scene_cloud",
                  "/world/task/target_cloud", "/world/task/workspace", "/world/task/grasps/candidates",
-                 "/world/task/grasps/chosen", "/world/tcp/path", "/world/container", "/events"):
+                 "/world/task/grasps/chosen", "/world/tcp/path", "/world/tcp/gripper", "/world/container",
+                 "/world/sim_truth/objects", "/events"):
         assert path in ents, f"{path} missing from the recording"
     assert "Pinhole:image_from_camera" in ents["/world/camera/image"]
     assert {"stage", "trial_time"} <= ents["/world/tcp/path"]
