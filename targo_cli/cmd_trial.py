@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import shutil
 import signal
+import sys
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -77,8 +79,12 @@ def run_trial(
     console.print(f"\n{ok}/{len(results)} succeeded. Trials: {run.tracker().path}")
     recs = [r.recording for r in results if r.recording]
     if recs:
+        from targo.cmd_review import rerun_executable
+
+        exe = "targo" if shutil.which("targo") else str(Path(sys.executable).with_name("targo"))
         console.print(f"Recordings: {run.recordings()}/")
-        console.print(f"Open one with:  targo review {results[-1].row['trial_id']} --protocol {protocol}"
-                      f"{'' if logs == Path('logs') else f' --logs {logs}'}   (or: rerun {recs[-1]})")
+        console.print(f"Open one with:  {exe} review {results[-1].row['trial_id']} --protocol {protocol}"
+                      f"{'' if logs == Path('logs') else f' --logs {logs}'}", soft_wrap=True)
+        console.print(f"           or:  {rerun_executable()} {recs[-1]}", soft_wrap=True)
     if any(r.row["outcome"] == "aborted" for r in results):
         raise typer.Exit(code=3)
