@@ -22,12 +22,12 @@ from targo.models.perception import Observation, voxel_downsample
 
 @dataclass
 class AntipodalConfig:
-    tilts_deg: tuple = (0.0, 30.0)  # approach angle from straight down
+    tilts_deg: tuple = (0.0, 15.0, 30.0)  # approach angle from straight down
     azimuths: int = 8  # approach directions around the vertical for tilted grasps
     yaws: int = 12  # closing directions per approach, over [0, pi)
     clearance: float = 0.006  # opening left on each side of the object
     min_cos: float = 0.8  # contact normals vs the closing axis (friction cone, noisy normals)
-    collision_margin: float = 0.003
+    collision_margin: float = 0.004
     max_hits: int = 2  # scene points tolerated inside the gripper (flying pixels, noise)
     finger_band: float = 0.011  # half-width of the fingers along x
     avoid_hidden_space: bool = True  # refuse fingers behind other objects, where the camera cannot see
@@ -48,6 +48,30 @@ def extrude_to_table(points: np.ndarray, table_z: float, step: float = 0.005) ->
         if len(zs):
             out.append(np.column_stack([np.full(len(zs), p[0]), np.full(len(zs), p[1]), zs]))
     return np.concatenate(out)
+
+
+def hull_walls(target: np.ndarray, table_z: float, step: float = 0.004, radius: float = 0.015) -> np.ndarray:
+    """Walls standing on the convex hull of the target's footprint, each as high as the target nearby: the
+    parts of an upright object the camera cannot see reach at least out to the outline it can."""
+    from scipy.spatial import ConvexHull, QhullError, cKDTree
+
+    try:
+        hull = ConvexHull(target[:, :2])
+    except (QhullError, ValueError):
+        return np.zeros((0, 3))
+    ring = target[hull.vertices, :2]
+    pts = []
+    for a, b in zip(ring, np.roll(ring, -1, axis=0)):
+        n = max(1, int(np.linalg.norm(b - a) / step))
+        pts.extend(a + (b - a) * t for t in np.arange(n) / n)
+    pts = np.array(pts)
+    tree = cKDTree(target[:, :2])
+    walls = []
+    for p, near in zip(pts, tree.query_ball_point(pts, radius)):
+        top = target[near, 2].max() if near else target[:, 2].max()
+        zs = np.arange(table_z + step / 2, top, step)
+        walls.append(np.column_stack([np.full(len(zs), p[0]), np.full(len(zs), p[1]), zs]))
+    return np.concatenate(walls) if walls else np.zeros((0, 3))
 
 
 def footprint_normals(model: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -134,9 +158,12 @@ class AntipodalPlanner:
         if len(target) < 10:
             self._reject("target has fewer than 10 points")
             return []
-        model = voxel_downsample(extrude_to_table(target, ws.table_z), 0.004)
+        model = voxel_downsample(np.concatenate([extrude_to_table(target, ws.table_z),
+                                                 hull_walls(target, ws.table_z)]), 0.004)
         normals = footprint_normals(model, target)
-        obstacles = np.concatenate([obs.scene_cloud, model])
+        # the neighbours stand on the table too: what is under their visible points is occupied as well
+        near = obs.scene_cloud[np.linalg.norm(obs.scene_cloud[:, :2] - np.median(target[:, :2], axis=0), axis=1) < 0.16]
+        obstacles = np.concatenate([voxel_downsample(extrude_to_table(near, ws.table_z), 0.004), model])
         centre = np.median(target, axis=0)
         found: list[Grasp] = []
         faces = face_normals(target)

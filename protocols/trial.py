@@ -265,10 +265,18 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
         row.update(grasp_pose=_grasp_row(chosen.T_task_grasp), grasp_width=round(chosen.width, 4))
         arm, gripper = cell.arm, cell.gripper
 
-        def move(name, T, speed, joint=False):
+        def move(name, T, speed, joint=False, joint_if_no_line=False):
             arm.trace = []
             with stage(name):
-                (arm.move_joint_to if joint else arm.move_linear)(T, speed)
+                if joint:
+                    arm.move_joint_to(T, speed)
+                else:
+                    try:
+                        arm.move_linear(T, speed)
+                    except UnreachableError:  # raised before any motion: no straight line within the limits
+                        if not joint_if_no_line:
+                            raise
+                        arm.move_joint_to(T, opts.joint_speed / 2)
             if rec:
                 rec.set_stage(name)
                 rec.tcp(arm.trace or [T[:3, 3]])
@@ -276,7 +284,7 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
 
         gripper.open()
         move("pre_grasp", wp["above"], opts.joint_speed, joint=True)
-        move("pre_grasp", wp["pre"], opts.free_speed)
+        move("pre_grasp", wp["pre"], opts.free_speed, joint_if_no_line=True)  # down from above: free space
         move("approach", wp["grasp"], opts.approach_speed)
         with stage("close"):
             grasp_state = gripper.grasp(opts.grasp_force)
