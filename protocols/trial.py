@@ -313,7 +313,9 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
             rec.event("plan", "no grasp; candidates rejected: " + ", ".join(
                 f"{why} {n}" for why, n in sorted(planner.rejections.items(), key=lambda kv: -kv[1])), "WARN")
     except UnreachableError as e:
-        row.update(outcome="failure", failure_reason=str(e) if str(e) == "unreachable" else f"unreachable: {e}")
+        row.update(outcome="failure", failure_reason="unreachable")  # one reason to count; the pose is recorded
+        if rec:
+            rec.event("plan" if grasp_state is None else "lift", f"unreachable: {e}", "WARN")
         _safe_home(cell)
     except TargoError as e:
         row.update(outcome="aborted", failure_reason=f"{type(e).__name__}: {e}")

@@ -1,13 +1,12 @@
 """Occlusion level: the formula on counts and masks, and the simulator's exact value on hand-built scenes
 checked against an independent ray-casting computation."""
 
-import math
 
 import numpy as np
 import pytest
 
 from targo.drivers.sim_objects import ObjectSpec
-from targo.geometry import invert, transform_points
+from targo.geometry import transform_points
 from targo.models.perception import backproject
 from targo.protocols.levels import bin_of, level_of, level_range
 from targo.protocols.occlusion import occlusion_from_segmentation, occlusion_level, sim_occlusion_levels

@@ -3,12 +3,10 @@ its collision test rejects what it should."""
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 from targo.cell import Workspace
 from targo.drivers.base import Intrinsics, RGBDFrame
 from targo.drivers.sim_world import FINGER_JOINTS, HAND_LINK
-from targo.geometry import pose
 from targo.models.antipodal import AntipodalPlanner
 from targo.models.grasp import gripper_boxes, points_in_boxes
 from targo.models.perception import Observation, object_pixels, observe, task_points
