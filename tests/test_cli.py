@@ -123,3 +123,33 @@ def test_second_run_on_a_busy_protocol_is_refused(tmp_path):
         p = targo("run-trial", "--protocol", "busy", "--logs", tmp_path / "logs", "--no-record")
     _one_line_error(p, "in use by another run")
     assert [line for line in (d / "trials.csv").read_text().splitlines()][1:] == []  # header only
+
+
+BOX_URDF = """<?xml version="1.0"?>
+<robot name="{name}">
+  <link name="base">
+    <inertial><mass value="0.15"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial>
+    <visual><geometry><box size="{x} {y} {z}"/></geometry></visual>
+    <collision><geometry><box size="{x} {y} {z}"/></geometry></collision>
+  </link>
+</robot>
+"""
+
+
+def test_trial_with_a_users_object_folder(tmp_path):
+    objs = tmp_path / "objs"
+    objs.mkdir()
+    for i, (x, y, z) in enumerate([(0.04, 0.05, 0.08), (0.045, 0.045, 0.1), (0.035, 0.07, 0.06),
+                                   (0.05, 0.05, 0.05), (0.04, 0.06, 0.12), (0.03, 0.05, 0.09)]):
+        (objs / f"block_{i}.urdf").write_text(BOX_URDF.format(name=f"block_{i}", x=x, y=y, z=z))
+    cfg = tmp_path / "cell.toml"
+    cfg.write_text('[cell]\nname = "user-objects"\n[sim]\nobjects = "objs"\n')
+    run = targo("run-trial", "--cell", cfg, "--logs", tmp_path / "logs", "--seed", "2", "--no-record")
+    assert run.returncode == 0, run.stderr
+    import csv
+
+    with open(tmp_path / "logs" / "default" / "trials.csv", newline="") as f:
+        row = list(csv.DictReader(f))[0]
+    names = json.loads(row["objects"])
+    assert row["cell"] == "user-objects" and len(names) >= 5
+    assert set(names) <= {f"block_{i}" for i in range(6)} and row["target"] in names
