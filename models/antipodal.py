@@ -50,14 +50,22 @@ def extrude_to_table(points: np.ndarray, table_z: float, step: float = 0.005) ->
     return np.concatenate(out)
 
 
-def hull_walls(target: np.ndarray, table_z: float, step: float = 0.004, radius: float = 0.015) -> np.ndarray:
-    """Walls standing on the convex hull of the target's footprint, each as high as the target nearby: the
-    parts of an upright object the camera cannot see reach at least out to the outline it can."""
-    from scipy.spatial import ConvexHull, QhullError, cKDTree
+def footprint(target: np.ndarray):
+    """Convex hull of the target's points on the table plane (scipy ConvexHull), or None if degenerate."""
+    from scipy.spatial import ConvexHull, QhullError
 
     try:
-        hull = ConvexHull(target[:, :2])
+        return ConvexHull(target[:, :2])
     except (QhullError, ValueError):
+        return None
+
+
+def hull_walls(target: np.ndarray, hull, table_z: float, step: float = 0.004, radius: float = 0.015) -> np.ndarray:
+    """Walls standing on the footprint hull, each as high as the target nearby: the parts of an upright
+    object the camera cannot see reach at least out to the outline it can."""
+    from scipy.spatial import cKDTree
+
+    if hull is None:
         return np.zeros((0, 3))
     ring = target[hull.vertices, :2]
     pts = []
@@ -74,29 +82,20 @@ def hull_walls(target: np.ndarray, table_z: float, step: float = 0.004, radius: 
     return np.concatenate(walls) if walls else np.zeros((0, 3))
 
 
-def footprint_normals(model: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Side-wall normals of the extruded target: the outward normal of the nearest edge of the convex hull
-    of the target's footprint on the table (horizontal). Exact for prisms, boxes and cylinders standing up;
-    PCA on a one-view cloud filled in below is too noisy to tell a face from a corner."""
-    from scipy.spatial import ConvexHull, QhullError
-
-    xy = target[:, :2]
-    try:
-        eq = ConvexHull(xy).equations  # rows (nx, ny, offset), n outward, n . p + offset <= 0 inside
-    except (QhullError, ValueError):
+def footprint_normals(model: np.ndarray, hull) -> np.ndarray:
+    """Side-wall normals of the modelled target: the outward normal of the nearest footprint hull edge
+    (horizontal). Exact for prisms, boxes and cylinders standing up; PCA on a one-view cloud filled in below
+    is too noisy to tell a face from a corner."""
+    if hull is None:
         return np.zeros((len(model), 3))
-    dist = model[:, :2] @ eq[:, :2].T + eq[:, 2]  # <= 0 inside; the nearest edge has the largest value
-    nearest = np.argmax(dist, axis=1)
+    eq = hull.equations  # rows (nx, ny, offset): n outward, n . p + offset <= 0 inside
+    nearest = np.argmax(model[:, :2] @ eq[:, :2].T + eq[:, 2], axis=1)  # the edge the point is closest to
     return np.column_stack([eq[nearest, 0], eq[nearest, 1], np.zeros(len(model))])
 
 
-def face_normals(target: np.ndarray, min_edge: float = 0.012) -> np.ndarray:
-    """Horizontal unit normals of the footprint hull's long edges: the faces a gripper can close on squarely."""
-    from scipy.spatial import ConvexHull, QhullError
-
-    try:
-        hull = ConvexHull(target[:, :2])
-    except (QhullError, ValueError):
+def face_normals(target: np.ndarray, hull, min_edge: float = 0.012) -> np.ndarray:
+    """Normals of the footprint hull's long edges: the faces a gripper can close on squarely."""
+    if hull is None:
         return np.zeros((0, 3))
     pts = target[hull.vertices, :2]
     edges = np.roll(pts, -1, axis=0) - pts
@@ -158,15 +157,16 @@ class AntipodalPlanner:
         if len(target) < 10:
             self._reject("target has fewer than 10 points")
             return []
+        hull = footprint(target)
         model = voxel_downsample(np.concatenate([extrude_to_table(target, ws.table_z),
-                                                 hull_walls(target, ws.table_z)]), 0.004)
-        normals = footprint_normals(model, target)
+                                                 hull_walls(target, hull, ws.table_z)]), 0.004)
+        normals = footprint_normals(model, hull)
         # the neighbours stand on the table too: what is under their visible points is occupied as well
         near = obs.scene_cloud[np.linalg.norm(obs.scene_cloud[:, :2] - np.median(target[:, :2], axis=0), axis=1) < 0.16]
         obstacles = np.concatenate([voxel_downsample(extrude_to_table(near, ws.table_z), 0.004), model])
         centre = np.median(target, axis=0)
         found: list[Grasp] = []
-        faces = face_normals(target)
+        faces = face_normals(target, hull)
         for tilt, R_app in approach_rotations(cfg):
             for yaw in candidate_yaws(R_app, faces, cfg.yaws):
                 R = R_app * Rotation.from_euler("z", yaw)
