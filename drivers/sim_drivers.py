@@ -35,6 +35,9 @@ class SimCamera(Camera):
         super().__init__()
         _no_options("camera", options)
         self.world = shared_world(shared)
+        # colour rendered at N x and area-averaged down, as a sensor integrates light over a pixel; the
+        # calibration uses 2 (the tiny renderer's one sample per pixel staircases a board's edges)
+        self.rgb_supersample = 1
 
     @property
     def intrinsics(self) -> Intrinsics:
@@ -43,6 +46,8 @@ class SimCamera(Camera):
     def capture(self) -> RGBDFrame:
         self._require_connected()
         rgb, depth, seg = self.world.render()
+        if self.rgb_supersample > 1:
+            rgb = self.world.render_rgb(supersample=self.rgb_supersample)
         return RGBDFrame(rgb, self.world.noisy_depth(depth), self.intrinsics, time.time(),
                          extra={"segmentation": seg, "depth_clean": depth})
 

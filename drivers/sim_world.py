@@ -418,6 +418,50 @@ class SimWorld:
         p_task = transform_points(invert(self.workspace.T_base_task), [self.object_pose(uid)[:3, 3]])
         return bool(self.workspace.contains(p_task)[0])
 
+    def add_textured_plate(self, texture: np.ndarray, size: tuple[float, float], origin: tuple[float, float]) -> int:
+        """A visual-only flat plate showing `texture` (an image, row 0 at the top) on its -z face.
+
+        The plate's frame is the image's: x along the rows to the right, y down the image, z into the plate;
+        `size` is the image's (width, height) in metres and `origin` where the frame's origin sits in the image,
+        in metres from its top-left corner (a ChArUco board's first square corner, past its margin).
+        """
+        import tempfile
+
+        import cv2
+
+        folder = tempfile.mkdtemp(prefix="targo-plate-")  # one file per plate: PyBullet caches textures by name
+        png = os.path.join(folder, "texture.png")
+        cv2.imwrite(png, texture)
+        (w, h), (ox, oy) = size, origin
+        corners = [(-ox, -oy), (w - ox, -oy), (w - ox, h - oy), (-ox, h - oy)]
+        uvs = [((x + ox) / w, 1.0 - (y + oy) / h) for x, y in corners]  # OBJ's v runs up the image
+        obj = os.path.join(folder, "plate.obj")
+        with open(obj, "w") as f:
+            f.writelines(f"v {x} {y} 0\n" for x, y in corners)
+            f.writelines(f"vt {u} {v}\n" for u, v in uvs)
+            f.write("vn 0 0 -1\n")
+            f.write("f 1/1/1 3/3/1 2/2/1\nf 1/1/1 4/4/1 3/3/1\n")  # wound to face -z
+        vis = self.p.createVisualShape(self.p.GEOM_MESH, fileName=obj, meshScale=[1, 1, 1])
+        uid = self.p.createMultiBody(0.0, -1, vis)
+        self.p.changeVisualShape(uid, -1, textureUniqueId=self.p.loadTexture(png), rgbaColor=[1, 1, 1, 1])
+        return uid
+
+    def set_pose(self, uid: int, T: np.ndarray) -> None:
+        """Teleport a body (set-up, or a plate carried kinematically by the gripper)."""
+        self.p.resetBasePositionAndOrientation(uid, T[:3, 3].tolist(), Rotation.from_matrix(T[:3, :3]).as_quat().tolist())
+
+    def render_rgb(self, T_base_cam: np.ndarray | None = None, supersample: int = 2, noise: float = 2.0) -> np.ndarray:
+        """A camera-like colour image: rendered at `supersample` x and area-averaged down (a real sensor
+        integrates light over each pixel), with Gaussian grey-level noise."""
+        import cv2
+
+        rgb, _, _ = self.render(T_base_cam, supersample=supersample)
+        if supersample > 1:
+            rgb = cv2.resize(rgb, (self.intrinsics.width, self.intrinsics.height), interpolation=cv2.INTER_AREA)
+        if noise > 0:
+            rgb = np.clip(rgb + self.rng.normal(0, noise, rgb.shape), 0, 255).astype(np.uint8)
+        return rgb
+
     # ----------------------------------------------------------------------------------- rendering
     def render(self, T_base_cam: np.ndarray | None = None, intrinsics: Intrinsics | None = None,
                supersample: int = 1):

@@ -25,6 +25,8 @@ def run_trial(
     logs: Annotated[Path, typer.Option(help="Logs directory.")] = Path("logs"),
     cell: Annotated[Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")] = None,
     seed: Annotated[Optional[int], typer.Option(help="Base seed; trial k uses SEED + k (recorded per trial).")] = None,
+    calibration: Annotated[Optional[Path], typer.Option(help="Hand-eye calibration file (targo calibrate) to use "
+                                                               "for the camera pose.")] = None,
     record: Annotated[bool, typer.Option(help="Write a rerun recording per trial.")] = True,
 ) -> None:
     """Run protocol trials: set up a scene at the level, capture, select the target, plan, grasp, place in the
@@ -51,7 +53,19 @@ def run_trial(
     objects = catalog(config.objects_dir)
     console = Console(stderr=False)
     signal.signal(signal.SIGTERM, _stop_on_sigterm)  # SIGTERM stops the arm like Ctrl-C does
+    calib = None
+    if calibration is not None:
+        from targo.calibration.files import read_calibration
+
+        calib = read_calibration(calibration)
+        if calib["mode"] != "eye-to-hand":
+            raise ConfigError(f"{calibration} is an {calib['mode']} calibration; the trial camera is fixed (eye-to-hand)")
     the_cell = build_cell(config, seed=seed or 0)
+    if calib is not None:
+        import numpy as np
+
+        the_cell.T_base_cam = np.asarray(calib["transform"], float)
+        the_cell.calibration_source = str(calibration)
     try:
         if the_cell.sim is None:
             raise ConfigError("only the simulated cell can set up scenes in this version")

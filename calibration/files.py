@@ -1,0 +1,105 @@
+"""The calibration file (JSON, schema 1) and the raw samples folder kept beside it for offline re-solving."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from targo.errors import TargoError
+
+SCHEMA = 1
+
+
+class CalibrationFileError(TargoError):
+    """A calibration file or samples folder that is missing, unreadable or of another schema."""
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def write_calibration(path: Path, *, mode: str, solution, intrinsics: dict, board: dict, samples: list, cell: str,
+                      rejected: list[str], ground_truth_error: dict | None = None) -> dict:
+    from targo.geometry import to_pos_quat
+
+    t, q = to_pos_quat(solution.best.T)
+    doc = {
+        "schema": SCHEMA,
+        "kind": "targo-hand-eye",
+        "mode": mode,
+        "transform_name": "T_base_cam" if mode == "eye-to-hand" else "T_gripper_cam",
+        "transform": solution.best.T.tolist(),
+        "translation": t.tolist(),
+        "quaternion_xyzw": q.tolist(),
+        "method": solution.best.method,
+        "residuals": {"spread_mm": solution.best.spread_mm, "spread_deg": solution.best.spread_deg,
+                      "reprojection_px": solution.best.reprojection_px},
+        "methods": [r.to_dict() for r in solution.results],
+        "intrinsics": intrinsics,
+        "board": board,
+        "samples": [{"T_base_gripper": s.T_base_gripper.tolist(), "T_cam_board": s.T_cam_board.tolist(),
+                     "corners": int(len(s.ids)), "reprojection_px": s.reprojection_px} for s in samples],
+        "rejected_views": rejected,
+        "created_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "cell": cell,
+    }
+    if ground_truth_error is not None:
+        doc["ground_truth_error"] = ground_truth_error
+    _atomic_write(Path(path), json.dumps(doc, indent=2))
+    return doc
+
+
+def read_calibration(path: Path) -> dict:
+    try:
+        doc = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise CalibrationFileError(f"calibration file {str(path)!r} does not exist") from None
+    except (OSError, json.JSONDecodeError) as e:
+        raise CalibrationFileError(f"calibration file {str(path)!r} is not readable JSON: {e}") from None
+    if not isinstance(doc, dict) or doc.get("kind") != "targo-hand-eye" or doc.get("schema") != SCHEMA:
+        raise CalibrationFileError(f"{path} is not a targo hand-eye calibration of schema {SCHEMA}")
+    T = np.asarray(doc.get("transform"), float)
+    if T.shape != (4, 4) or not np.allclose(T[3], [0, 0, 0, 1]):
+        raise CalibrationFileError(f"{path}: 'transform' is not a 4x4 rigid transform")
+    return doc
+
+
+def save_samples(folder: Path, samples: list, *, mode: str, intrinsics: dict, board: dict) -> None:
+    """Images (PNG) and everything detected in them, so `targo calibrate --from-samples` can re-solve."""
+    import cv2
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    views = []
+    for i, s in enumerate(samples):
+        name = f"view_{i:03d}.png"
+        if s.gray is not None:
+            cv2.imwrite(str(folder / name), s.gray)
+        views.append({"image": name, "T_base_gripper": s.T_base_gripper.tolist(), "ids": s.ids.tolist(),
+                      "image_points": s.image_points.tolist(), "object_points": s.object_points.tolist()})
+    _atomic_write(folder / "samples.json", json.dumps({"schema": SCHEMA, "kind": "targo-hand-eye-samples",
+                                                       "mode": mode, "intrinsics": intrinsics, "board": board,
+                                                       "views": views}, indent=1))
+
+
+def load_samples(folder: Path) -> dict:
+    path = Path(folder) / "samples.json"
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise CalibrationFileError(f"no samples in {str(folder)!r} ({path.name} missing)") from None
+    except (OSError, json.JSONDecodeError) as e:
+        raise CalibrationFileError(f"{path} is not readable JSON: {e}") from None
+    if doc.get("kind") != "targo-hand-eye-samples" or doc.get("schema") != SCHEMA:
+        raise CalibrationFileError(f"{path} is not a targo samples file of schema {SCHEMA}")
+    return doc

@@ -1,0 +1,57 @@
+"""Calibration poses: where the arm takes the board (eye-to-hand) so the camera sees it from many angles.
+
+The board is held in front of the fingers, printed side away from the hand; T_tcp_board puts its centre
+0.06 m out along the TCP's z axis, so the hand hides behind it. Poses are drawn around a point in front of
+the camera with the board turned towards the camera, tilted up to +-30 deg about two axes and turned up to
++-45 deg about the view axis, and kept only where the arm can reach them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from targo.calibration.board import BoardSpec
+from targo.geometry import invert, pose
+
+
+def T_tcp_board(spec: BoardSpec, standoff: float = 0.06) -> np.ndarray:
+    """Board frame in the TCP frame: board x = TCP x, board y = -TCP y, board z = -TCP z (facing out)."""
+    R = np.diag([1.0, -1.0, -1.0])
+    half = np.array([spec.squares_x * spec.square_length / 2, spec.squares_y * spec.square_length / 2, 0.0])
+    return pose(R, np.array([0.0, 0.0, standoff]) - R @ half)
+
+
+def board_views(rng: np.random.Generator, n: int, distance=(0.40, 0.55), tilt_deg: float = 30.0,
+                yaw_deg: float = 45.0, lift: float = 0.06) -> list[np.ndarray]:
+    """Candidate T_cam_board poses: centre `distance` m along the view axis, nudged up the image by `lift`
+    (keeping the board off the table), facing the camera with random tilts and turn."""
+    spec_free = []
+    for _ in range(n):
+        d = rng.uniform(*distance)
+        centre = np.array([rng.uniform(-0.04, 0.04), rng.uniform(-0.03, 0.03) - lift, d])
+        R = Rotation.from_euler("xyz", [rng.uniform(-tilt_deg, tilt_deg), rng.uniform(-tilt_deg, tilt_deg),
+                                        rng.uniform(-yaw_deg, yaw_deg)], degrees=True)
+        spec_free.append((R.as_matrix(), centre))
+    return spec_free
+
+
+def calibration_poses(spec: BoardSpec, T_base_cam_guess: np.ndarray, reachable, n: int = 15, seed: int = 0,
+                      max_draws: int = 400) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Up to `n` (T_base_tcp, expected T_cam_board) pairs the arm can reach, from a rough camera pose.
+
+    `reachable(T_base_tcp) -> bool` is the arm's check. Raises nothing: the caller decides whether the
+    count is enough.
+    """
+    rng = np.random.default_rng(seed)
+    T_tb = T_tcp_board(spec)
+    half = np.array([spec.squares_x * spec.square_length / 2, spec.squares_y * spec.square_length / 2, 0.0])
+    out = []
+    for R, centre in board_views(rng, max_draws):
+        T_cam_board = pose(R, centre - R @ half)
+        T_base_tcp = T_base_cam_guess @ T_cam_board @ invert(T_tb)
+        if reachable(T_base_tcp):
+            out.append((T_base_tcp, T_cam_board))
+            if len(out) >= n:
+                break
+    return out

@@ -1,0 +1,134 @@
+"""`targo calibrate`: hand-eye calibration of the camera with a ChArUco board; `targo calibrate board`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+app = typer.Typer(help="Hand-eye calibration of the camera (ChArUco board, every OpenCV method, best kept).",
+                  invoke_without_command=True)
+
+DictOpt = Annotated[str, typer.Option(help="ArUco dictionary, e.g. DICT_4X4_50.")]
+SquaresOpt = Annotated[str, typer.Option(help="Squares across x down, e.g. 5x7.")]
+SquareOpt = Annotated[float, typer.Option(help="Square side, metres.")]
+MarkerOpt = Annotated[float, typer.Option(help="Marker side, metres.")]
+
+
+def _spec(dictionary: str, squares: str, square: float, marker: float):
+    from targo.calibration.board import BoardSpec
+    from targo.errors import ConfigError
+
+    try:
+        sx, sy = (int(v) for v in squares.lower().split("x"))
+    except ValueError:
+        raise ConfigError(f"--squares must look like 5x7, got {squares!r}") from None
+    spec = BoardSpec(dictionary, sx, sy, square, marker)
+    spec.check()
+    return spec
+
+
+@app.callback()
+def calibrate(
+    ctx: typer.Context,
+    mode: Annotated[str, typer.Option(help="eye-to-hand (fixed camera, board in the gripper) or eye-in-hand.")] = "eye-to-hand",
+    poses: Annotated[int, typer.Option(min=3, help="Calibration poses to visit.")] = 15,
+    out: Annotated[Optional[Path], typer.Option(help="Calibration file to write (default: logs/calibration/<cell>.json).")] = None,
+    samples_dir: Annotated[Optional[Path], typer.Option(help="Where to keep the raw samples (default: beside --out).")] = None,
+    from_samples: Annotated[Optional[Path], typer.Option(help="Re-solve offline from a samples folder.")] = None,
+    check: Annotated[Optional[Path], typer.Option(help="Re-verify this calibration file against fresh board views.")] = None,
+    cell: Annotated[Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")] = None,
+    seed: Annotated[int, typer.Option(help="Seed for the pose generator and the sim.")] = 0,
+    dictionary: DictOpt = "DICT_4X4_50",
+    squares: SquaresOpt = "5x7",
+    square: SquareOpt = 0.030,
+    marker: MarkerOpt = 0.022,
+) -> None:
+    """Calibrate the camera to the arm: move the board through poses with rotation diversity, detect it, solve
+    with Tsai, Park, Horaud, Andreff, Daniilidis, Shah and Li, keep the most consistent, write the file."""
+    if ctx.invoked_subcommand is not None:
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    from targo.calibration.files import load_samples, save_samples, write_calibration
+
+    console = Console()
+    if check is not None:
+        import json
+
+        from targo.calibration.calibrate import check_calibration
+        from targo.calibration.files import read_calibration
+        from targo.config import build_cell, load_config
+
+        doc = read_calibration(check)
+        the_cell = build_cell(load_config(cell), seed=seed)
+        try:
+            result = check_calibration(the_cell, doc, seed=seed + 1000)
+        finally:
+            the_cell.disconnect()
+        print(json.dumps({"calibration": str(check), **result}, indent=2))
+        if not result["passed"]:
+            raise typer.Exit(code=4)
+        return
+    if from_samples is not None:
+        from targo.calibration.calibrate import solve_from_samples
+
+        doc = load_samples(from_samples)
+        solution, samples = solve_from_samples(doc)
+        run_mode, intr, board, cell_name, rejected, gt = doc["mode"], doc["intrinsics"], doc["board"], "offline", [], None
+        out = out or Path(from_samples).with_name(Path(from_samples).name + "_resolved.json")
+    else:
+        from targo.calibration.calibrate import calibrate_cell
+        from targo.config import build_cell, load_config
+
+        spec = _spec(dictionary, squares, square, marker)
+        the_cell = build_cell(load_config(cell), seed=seed)
+        try:
+            run = calibrate_cell(the_cell, spec, mode, poses, seed)
+        finally:
+            the_cell.disconnect()
+        solution, samples, rejected, gt = run.solution, run.samples, run.rejected, run.ground_truth_error
+        run_mode, intr, board, cell_name = mode, the_cell.camera.intrinsics.to_dict(), spec.to_dict(), the_cell.name
+        out = out or Path("logs") / "calibration" / f"{cell_name}.json"
+        save_samples(samples_dir or out.with_name(out.stem + "_samples"), samples, mode=mode, intrinsics=intr,
+                     board=board)
+    write_calibration(out, mode=run_mode, solution=solution, intrinsics=intr, board=board, samples=samples,
+                      cell=cell_name, rejected=rejected, ground_truth_error=gt)
+    t = Table(title=f"hand-eye ({run_mode}), {len(samples)} views")
+    for c in ("method", "reprojection px", "spread mm", "spread deg"):
+        t.add_column(c, justify="left" if c == "method" else "right")
+    for r in solution.results:
+        mark = " *" if r is solution.best else ""
+        t.add_row(r.method + mark, *(f"{v:.3f}" if r.ok else "-" for v in (r.reprojection_px, r.spread_mm, r.spread_deg)))
+    console.print(t)
+    if gt:
+        console.print(f"error against the simulator's camera: {gt['translation_mm']:.2f} mm, {gt['rotation_deg']:.3f} deg")
+    for line in rejected:
+        console.print(f"[yellow]rejected[/] {line}")
+    console.print(f"best: {solution.best.method}; written {out}")
+
+
+@app.command("board")
+def board_cmd(
+    out: Annotated[Path, typer.Option(help="PNG file to write.")] = Path("board.png"),
+    dpi: Annotated[int, typer.Option(min=72, help="Print resolution.")] = 300,
+    dictionary: DictOpt = "DICT_4X4_50",
+    squares: SquaresOpt = "5x7",
+    square: SquareOpt = 0.030,
+    marker: MarkerOpt = 0.022,
+) -> None:
+    """Render a printable ChArUco board; prints the size it must have on paper."""
+    import cv2
+
+    spec = _spec(dictionary, squares, square, marker)
+    img = spec.image(px_per_m=dpi / 0.0254)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(out), img):
+        from targo.errors import StorageError
+
+        raise StorageError(f"cannot write {out}")
+    print(f"wrote {out}: {spec.squares_x}x{spec.squares_y} squares of {spec.square_length * 1000:.1f} mm, markers "
+          f"{spec.marker_length * 1000:.1f} mm, {spec.dictionary}; print at {dpi} dpi so the page measures "
+          f"{spec.width * 1000:.1f} x {spec.height * 1000:.1f} mm (check one square: {spec.square_length * 1000:.1f} mm)")

@@ -1,0 +1,110 @@
+"""Calibration in the simulated cell: poses, detection on rendered boards, the CLI, files and errors."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from conftest import targo
+from targo.calibration.board import BoardError, BoardSpec, detect
+from targo.calibration.files import CalibrationFileError, read_calibration
+from targo.calibration.handeye import check_views
+from targo.calibration.poses import T_tcp_board, calibration_poses
+from targo.errors import UnknownNameError
+from targo.geometry import rotation_angle
+
+
+def test_poses_are_reachable_and_rotationally_diverse(sim_cell):
+    sim_cell.sim.reset(seed=0)
+    spec = BoardSpec()
+    poses = calibration_poses(spec, sim_cell.T_base_cam, sim_cell.arm.reachable, n=15, seed=0)
+    assert len(poses) == 15
+    for T, _ in poses:
+        assert sim_cell.arm.reachable(T)
+    Ts = [T for T, _ in poses]
+    check_views(Ts)  # not too few, rotation axes not parallel
+    angles = [np.degrees(rotation_angle(a[:3, :3], b[:3, :3])) for a in Ts for b in Ts]
+    assert max(angles) > 30
+    # the board faces the camera in every pose: its z axis (into the board) points away from the camera
+    for _, T_cam_board in poses:
+        assert T_cam_board[2, 2] > 0.5
+
+
+def test_board_detected_on_a_rendered_image(sim_cell):
+    world = sim_cell.sim
+    world.reset(seed=0)
+    spec = BoardSpec()
+    plate = world.add_textured_plate(spec.image(), (spec.width, spec.height), (spec.margin, spec.margin))
+    poses = calibration_poses(spec, world.T_base_cam, sim_cell.arm.reachable, n=3, seed=1)
+    T_base_tcp = poses[1][0]
+    world.set_pose(plate, T_base_tcp @ T_tcp_board(spec))
+    gray = cv2.cvtColor(world.render_rgb(), cv2.COLOR_RGB2GRAY)
+    det = detect(gray, spec, world.intrinsics.K)
+    truth = np.linalg.inv(world.T_base_cam) @ T_base_tcp @ T_tcp_board(spec)
+    assert len(det.ids) >= 12 and det.reprojection_px < 0.5
+    assert np.linalg.norm(det.T_cam_board[:3, 3] - truth[:3, 3]) < 0.003
+    assert np.degrees(rotation_angle(det.T_cam_board[:3, :3], truth[:3, :3])) < 0.5
+    world.p.removeBody(plate)
+    with pytest.raises(BoardError, match="not visible"):
+        detect(cv2.cvtColor(world.render_rgb(), cv2.COLOR_RGB2GRAY), spec, world.intrinsics.K)
+
+
+def test_calibrate_in_the_sim_then_offline_then_use_it(tmp_path):
+    out = tmp_path / "cell.json"
+    run = targo("calibrate", "--out", out, "--poses", "12", "--seed", "3", timeout=600)
+    assert run.returncode == 0, run.stderr
+    doc = read_calibration(out)
+    assert doc["mode"] == "eye-to-hand" and doc["transform_name"] == "T_base_cam"
+    assert {m["method"] for m in doc["methods"]} == {"TSAI", "PARK", "HORAUD", "ANDREFF", "DANIILIDIS", "SHAH", "LI"}
+    best = min((m for m in doc["methods"] if m["ok"]), key=lambda m: m["reprojection_px"])
+    assert doc["method"] == best["method"]
+    gt = doc["ground_truth_error"]
+    assert gt["translation_mm"] < 3.0 and gt["rotation_deg"] < 0.3  # a loose bound; the benchmark has the figures
+    assert len(doc["samples"]) >= 10 and doc["intrinsics"]["width"] == 640
+    samples = tmp_path / "cell_samples"
+    assert (samples / "samples.json").exists() and list(samples.glob("view_*.png"))
+    redo = targo("calibrate", "--from-samples", samples, "--out", tmp_path / "re.json")
+    assert redo.returncode == 0, redo.stderr
+    re_doc = read_calibration(tmp_path / "re.json")
+    assert np.allclose(re_doc["transform"], doc["transform"], atol=1e-6)
+    trial = targo("run-trial", "--calibration", out, "--logs", tmp_path / "logs", "--seed", "5", "--no-record")
+    assert trial.returncode == 0, trial.stderr
+
+    ok = targo("calibrate", "--check", out)
+    assert ok.returncode == 0, ok.stderr
+    assert json.loads(ok.stdout)["passed"] is True
+    shifted = dict(doc)
+    T = np.asarray(doc["transform"])
+    T[0, 3] += 0.02  # a camera 2 cm off
+    shifted["transform"] = T.tolist()
+    (tmp_path / "shifted.json").write_text(json.dumps(shifted))
+    bad = targo("calibrate", "--check", tmp_path / "shifted.json")
+    assert bad.returncode == 4
+    report = json.loads(bad.stdout)
+    assert report["passed"] is False and report["reprojection_px"] > 2.0
+
+
+def test_board_command_writes_a_detectable_board(tmp_path):
+    out = tmp_path / "board.png"
+    p = targo("calibrate", "board", "--out", out, "--dpi", "150")
+    assert p.returncode == 0 and "170.0 x 230.0 mm" in p.stdout
+    img = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)
+    px_per_m = 150 / 0.0254
+    assert img.shape == (round(0.23 * px_per_m), round(0.17 * px_per_m))
+    K = np.array([[1000.0, 0, img.shape[1] / 2], [0, 1000.0, img.shape[0] / 2], [0, 0, 1]])
+    assert len(detect(img, BoardSpec(), K).ids) == 24
+
+
+def test_calibration_errors(tmp_path):
+    with pytest.raises(UnknownNameError):
+        BoardSpec(dictionary="DICT_9X9").check()
+    bad = targo("calibrate", "board", "--dictionary", "DICT_9X9", "--out", tmp_path / "b.png")
+    assert bad.returncode != 0 and "unknown ArUco dictionary" in bad.stderr and not (tmp_path / "b.png").exists()
+    missing = targo("calibrate", "--from-samples", tmp_path / "nothing", "--out", tmp_path / "c.json")
+    assert missing.returncode != 0 and "samples.json missing" in missing.stderr and not (tmp_path / "c.json").exists()
+    (tmp_path / "other.json").write_text(json.dumps({"schema": 7, "kind": "targo-hand-eye"}))
+    with pytest.raises(CalibrationFileError, match="schema 1"):
+        read_calibration(tmp_path / "other.json")
+    wrong = targo("run-trial", "--calibration", tmp_path / "other.json", "--logs", tmp_path / "logs")
+    assert wrong.returncode != 0 and "schema 1" in wrong.stderr and len(wrong.stderr.strip().splitlines()) == 1
