@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,6 +19,20 @@ class CalibrationRun:
     rejected: list[str]
     poses_planned: int
     ground_truth_error: dict | None
+
+
+@contextmanager
+def _calibration_capture(cell):
+    """The sim camera renders colour supersampled while calibrating; the arm goes home afterwards."""
+    sim_camera = hasattr(cell.camera, "rgb_supersample")
+    if sim_camera:
+        cell.camera.rgb_supersample = 2
+    try:
+        yield
+    finally:
+        if sim_camera:
+            cell.camera.rgb_supersample = 1
+        cell.arm.home()
 
 
 def ground_truth_error(T_est: np.ndarray, T_true: np.ndarray) -> dict:
@@ -41,14 +56,8 @@ def calibrate_cell(cell, spec: BoardSpec, mode: str = "eye-to-hand", n_poses: in
     poses = calibration_poses(spec, guess, cell.arm.reachable, n=n_poses, seed=seed)
     if len(poses) < 3:
         raise CalibrationError(f"only {len(poses)} board poses in front of the camera are reachable by the arm")
-    if hasattr(cell.camera, "rgb_supersample"):
-        cell.camera.rgb_supersample = 2
-    try:
+    with _calibration_capture(cell):
         samples, rejected = capture_samples(cell, spec, poses, progress=progress)
-    finally:
-        if hasattr(cell.camera, "rgb_supersample"):
-            cell.camera.rgb_supersample = 1
-        cell.arm.home()
     K = cell.camera.intrinsics.K
     if len(samples) < 3:
         raise CalibrationError(f"board detected in {len(samples)} of {len(poses)} views; at least 3 are needed"
@@ -97,14 +106,8 @@ def check_calibration(cell, doc: dict, n_poses: int = 6, seed: int = 1000, max_p
     if mode != "eye-to-hand":
         raise CalibrationError("only eye-to-hand calibrations can be checked on this cell")
     poses = calibration_poses(spec, T, cell.arm.reachable, n=n_poses, seed=seed)
-    if hasattr(cell.camera, "rgb_supersample"):
-        cell.camera.rgb_supersample = 2
-    try:
+    with _calibration_capture(cell):
         samples, rejected = capture_samples(cell, spec, poses)
-    finally:
-        if hasattr(cell.camera, "rgb_supersample"):
-            cell.camera.rgb_supersample = 1
-        cell.arm.home()
     if len(samples) < 3:
         raise CalibrationError(f"board detected in {len(samples)} of {len(poses)} check views; at least 3 are needed")
     mm, deg, px, _ = score(mode, T, [s.T_base_gripper for s in samples], [s.T_cam_board for s in samples],
