@@ -21,7 +21,7 @@ SCHEMA = 1
 COLUMNS = (
     "trial_id", "started_at", "cell", "planner", "level", "occlusion_level", "n_objects", "objects", "target",
     "outcome", "failure_reason", "grasp_pose", "grasp_width", "stage_timings", "seed", "recording",
-    "occlusion_source", "mask_iou", "schema",
+    "occlusion_source", "mask_iou", "calibration", "schema",
 )
 OUTCOMES = ("success", "failure", "aborted")
 

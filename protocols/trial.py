@@ -207,7 +207,7 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
         "trial_id": trial_id, "started_at": started, "cell": cell.name, "planner": opts.planner,
         "level": opts.level or "", "occlusion_level": "", "n_objects": "", "objects": [], "target": "",
         "outcome": "aborted", "failure_reason": "", "grasp_pose": "", "grasp_width": "", "stage_timings": {},
-        "seed": seed, "recording": "", "occlusion_source": "", "mask_iou": "",
+        "seed": seed, "recording": "", "occlusion_source": "", "mask_iou": "", "calibration": cell.calibration_source,
     }
     grasps: list = []
     grasp_state = None
