@@ -1,5 +1,6 @@
-"""Eye-to-hand calibration in the simulated cell: per-method error against the simulator's true camera pose.
-Prints JSON.   python benchmarks/calibration_accuracy.py [--poses 15] [--runs 3] [--seed 0]
+"""Hand-eye calibration in the simulated cell: per-method error against the simulator's true camera pose (or
+the true wrist mount). Prints JSON.
+    python benchmarks/calibration_accuracy.py [--mode eye-to-hand|eye-in-hand] [--poses 15] [--runs 3] [--seed 0]
 """
 
 import argparse
@@ -17,27 +18,34 @@ def main() -> None:
     ap.add_argument("--poses", type=int, default=15)
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--mode", default="eye-to-hand", choices=["eye-to-hand", "eye-in-hand"])
     a = ap.parse_args()
-    cell = build_cell(load_config(None), seed=a.seed)
+    config = load_config(None)
+    if a.mode == "eye-in-hand":
+        config.drivers["camera"] = {"type": "sim-wrist"}
+    cell = build_cell(config, seed=a.seed)
+    from targo.drivers.sim_world import T_TCP_WRIST_CAM
+
+    truth = T_TCP_WRIST_CAM if a.mode == "eye-in-hand" else cell.sim.T_base_cam
     per_method: dict[str, list[dict]] = {}
     best, times, views = [], [], []
     for k in range(a.runs):
         cell.sim.reset(seed=a.seed + k)
         t = time.perf_counter()
-        run = calibrate_cell(cell, BoardSpec(), n_poses=a.poses, seed=a.seed + k)
+        run = calibrate_cell(cell, BoardSpec(), mode=a.mode, n_poses=a.poses, seed=a.seed + k)
         times.append(time.perf_counter() - t)
         views.append(len(run.samples))
         for r in run.solution.results:
             if r.ok:
                 per_method.setdefault(r.method, []).append(
-                    {**ground_truth_error(r.T, cell.sim.T_base_cam), "reprojection_px": r.reprojection_px})
+                    {**ground_truth_error(r.T, truth), "reprojection_px": r.reprojection_px})
         best.append({"method": run.solution.best.method, **run.ground_truth_error})
 
     def summary(rows):
         return {k: {"mean": round(statistics.mean(r[k] for r in rows), 3), "max": round(max(r[k] for r in rows), 3)}
                 for k in ("translation_mm", "rotation_deg", "reprojection_px") if k in rows[0]}
 
-    print(json.dumps({"benchmark": "calibration_accuracy", "mode": "eye-to-hand", "poses": a.poses, "runs": a.runs,
+    print(json.dumps({"benchmark": "calibration_accuracy", "mode": a.mode, "poses": a.poses, "runs": a.runs,
                       "views_kept": views, "seconds_per_run": round(statistics.mean(times), 2),
                       "kept_method": best, "kept": summary(best),
                       "methods": {m: summary(rows) for m, rows in per_method.items()}}, indent=2))

@@ -46,25 +46,41 @@ def calibrate_cell(cell, spec: BoardSpec, mode: str = "eye-to-hand", n_poses: in
     from targo.calibration.capture import capture_samples
     from targo.calibration.poses import calibration_poses
 
-    if mode != "eye-to-hand":
-        raise CalibrationError("the simulated cell has a fixed camera only: use --mode eye-to-hand "
-                               "(eye-in-hand is solved the same way from a wrist camera's samples)")
     if n_poses < 3:
         raise CalibrationError("at least 3 calibration poses are needed (15 recommended)")
-    guess = cell.T_base_cam if T_base_cam_guess is None else T_base_cam_guess
     spec.check()
-    poses = calibration_poses(spec, guess, cell.arm.reachable, n=n_poses, seed=seed)
+    T_base_board = None
+    wrist = getattr(cell.camera, "mount", "fixed") == "wrist"
+    if mode == "eye-in-hand":
+        from targo.calibration.poses import board_on_table, eye_in_hand_poses
+        from targo.drivers.sim_world import T_TCP_WRIST_CAM
+
+        if cell.sim is None or not wrist:
+            raise CalibrationError("eye-in-hand needs a camera on the wrist: [camera] type = \"sim-wrist\" in the sim")
+        ws = cell.workspace
+        centre = ws.T_base_task @ [ws.size / 2, ws.size / 2, ws.table_z + 0.001, 1.0]
+        T_base_board = board_on_table(spec, centre[:3])
+        poses = eye_in_hand_poses(spec, T_base_board, T_TCP_WRIST_CAM, cell.arm.reachable, n=n_poses, seed=seed)
+    else:
+        if wrist:
+            raise CalibrationError("this cell's camera is on the wrist: use --mode eye-in-hand")
+        guess = cell.T_base_cam if T_base_cam_guess is None else T_base_cam_guess
+        poses = calibration_poses(spec, guess, cell.arm.reachable, n=n_poses, seed=seed)
     if len(poses) < 3:
-        raise CalibrationError(f"only {len(poses)} board poses in front of the camera are reachable by the arm")
+        raise CalibrationError(f"only {len(poses)} calibration poses are reachable by the arm")
     with _calibration_capture(cell):
-        samples, rejected = capture_samples(cell, spec, poses, progress=progress)
+        samples, rejected = capture_samples(cell, spec, poses, progress=progress, T_base_board=T_base_board)
     K = cell.camera.intrinsics.K
     if len(samples) < 3:
         raise CalibrationError(f"board detected in {len(samples)} of {len(poses)} views; at least 3 are needed"
                                + (f" ({rejected[0]})" if rejected else ""))
     sol = solve(mode, [s.T_base_gripper for s in samples], [s.T_cam_board for s in samples],
                 [s.object_points for s in samples], [s.image_points for s in samples], K)
-    gt = ground_truth_error(sol.best.T, cell.sim.T_base_cam) if cell.sim is not None else None
+    gt = None
+    if cell.sim is not None:
+        from targo.drivers.sim_world import T_TCP_WRIST_CAM
+
+        gt = ground_truth_error(sol.best.T, T_TCP_WRIST_CAM if mode == "eye-in-hand" else cell.sim.T_base_cam)
     return CalibrationRun(sol, samples, rejected, len(poses), gt)
 
 

@@ -24,10 +24,12 @@ class Sample:
 
 
 def capture_samples(cell, spec: BoardSpec, poses: list, max_reprojection_px: float = 1.0, min_corners: int = 8,
-                    speed: float = 0.6, progress=None) -> tuple[list[Sample], list[str]]:
+                    speed: float = 0.6, progress=None, T_base_board: np.ndarray | None = None
+                    ) -> tuple[list[Sample], list[str]]:
     """Visit each (T_base_tcp, _) in `poses`; returns the kept samples and a line per rejected view.
 
-    In the simulated cell the board is a textured plate carried with the gripper.
+    In the simulated cell the board is a textured plate: carried with the gripper (eye-to-hand), or lying at
+    `T_base_board` on the table (eye-in-hand).
     """
     import cv2
 
@@ -35,12 +37,14 @@ def capture_samples(cell, spec: BoardSpec, poses: list, max_reprojection_px: flo
     if cell.sim is not None:
         plate = cell.sim.add_textured_plate(spec.image(), (spec.width, spec.height), (spec.margin, spec.margin))
         T_tb = T_tcp_board(spec)
+        if T_base_board is not None:
+            cell.sim.set_pose(plate, T_base_board)
     samples, rejected = [], []
     K = cell.camera.intrinsics.K
     for i, (T_base_tcp, _) in enumerate(poses):
         cell.arm.move_joint_to(T_base_tcp, speed)
         T_base_gripper = cell.arm.tcp_pose()  # where the arm really is, not where it was sent
-        if plate is not None:
+        if plate is not None and T_base_board is None:
             cell.sim.set_pose(plate, T_base_gripper @ T_tb)
         frame = cell.camera.capture()
         gray = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY)

@@ -55,3 +55,37 @@ def calibration_poses(spec: BoardSpec, T_base_cam_guess: np.ndarray, reachable, 
             if len(out) >= n:
                 break
     return out
+
+
+def board_on_table(spec: BoardSpec, centre_base: np.ndarray) -> np.ndarray:
+    """T_base_board of a board lying printed side up with its centre at `centre_base`: x along base x,
+    y along -base y, z (into the board) pointing down."""
+    R = np.diag([1.0, -1.0, -1.0])
+    half = np.array([spec.squares_x * spec.square_length / 2, spec.squares_y * spec.square_length / 2, 0.0])
+    return pose(R, np.asarray(centre_base, float) - R @ half)
+
+
+def eye_in_hand_poses(spec: BoardSpec, T_base_board: np.ndarray, T_tcp_cam_guess: np.ndarray, reachable,
+                      n: int = 15, seed: int = 0, distance=(0.30, 0.42), tilt_deg: float = 30.0,
+                      roll_deg: float = 45.0, max_draws: int = 400) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Up to `n` (T_base_tcp, expected T_cam_board) pairs that look down at a board on the table from up to
+    `tilt_deg` off vertical, turned up to `roll_deg` about the view axis, and that the arm can reach."""
+    from targo.geometry import look_at
+
+    rng = np.random.default_rng(seed)
+    half = np.array([spec.squares_x * spec.square_length / 2, spec.squares_y * spec.square_length / 2, 0.0])
+    centre = T_base_board[:3, :3] @ half + T_base_board[:3, 3]
+    out = []
+    for _ in range(max_draws):
+        theta, phi = np.radians(rng.uniform(0, tilt_deg)), rng.uniform(0, 2 * np.pi)
+        eye = centre + rng.uniform(*distance) * np.array([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi),
+                                                          np.cos(theta)])
+        aim = centre + np.append(rng.uniform(-0.02, 0.02, 2), 0.0)
+        T_base_cam = look_at(eye, aim, up=(0.0, 1.0, 0.0)) @ pose(
+            Rotation.from_euler("z", rng.uniform(-roll_deg, roll_deg), degrees=True))
+        T_base_tcp = T_base_cam @ invert(T_tcp_cam_guess)
+        if reachable(T_base_tcp):
+            out.append((T_base_tcp, invert(T_base_cam) @ T_base_board))
+            if len(out) >= n:
+                break
+    return out

@@ -88,6 +88,8 @@ class Device(abc.ABC):
 
 
 class Camera(Device):
+    mount: str = "fixed"  # or "wrist": moves with the arm (eye-in-hand)
+
     @property
     @abc.abstractmethod
     def intrinsics(self) -> Intrinsics: ...

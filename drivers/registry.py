@@ -22,6 +22,7 @@ ENTRY_POINT_GROUP = "targo.drivers"
 
 BUILTIN: dict[tuple[str, str], str] = {
     ("camera", "sim"): "targo.drivers.sim_drivers:SimCamera",
+    ("camera", "sim-wrist"): "targo.drivers.sim_drivers:SimWristCamera",
     ("arm", "sim"): "targo.drivers.sim_drivers:SimArm",
     ("gripper", "sim"): "targo.drivers.sim_drivers:SimGripper",
 }

@@ -43,13 +43,30 @@ class SimCamera(Camera):
     def intrinsics(self) -> Intrinsics:
         return self.world.intrinsics
 
+    def pose(self) -> np.ndarray:
+        """T_base_cam now (the true pose: the simulator's ground truth)."""
+        return self.world.T_base_cam
+
     def capture(self) -> RGBDFrame:
         self._require_connected()
-        rgb, depth, seg = self.world.render()
+        T = self.pose()
+        rgb, depth, seg = self.world.render(T)
         if self.rgb_supersample > 1:
-            rgb = self.world.render_rgb(supersample=self.rgb_supersample)
+            rgb = self.world.render_rgb(T, supersample=self.rgb_supersample)
         return RGBDFrame(rgb, self.world.noisy_depth(depth), self.intrinsics, time.time(),
                          extra={"segmentation": seg, "depth_clean": depth})
+
+
+class SimWristCamera(SimCamera):
+    """The same sensor mounted on the wrist (eye-in-hand): beside the hand, looking along the approach axis."""
+
+    name = "sim wrist camera"
+    mount = "wrist"
+
+    def pose(self) -> np.ndarray:
+        from targo.drivers.sim_world import T_TCP_WRIST_CAM
+
+        return self.world.tcp_pose() @ T_TCP_WRIST_CAM
 
 
 class SimArm(Arm):

@@ -33,6 +33,9 @@ ARM_JOINTS = tuple(range(7))
 # TCP between the finger bases, so the fingertips reach 0.05 m (VGN's finger depth) along +z.
 T_HAND_TCP = pose(translation=(0.0, 0.0, 0.0656))
 ARM_FORCES = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
+# The wrist camera's mount (eye-in-hand): 6 cm beside the hand along x, 8 cm back, looking along the approach
+# axis, turned 90 deg about it; the "unknown" an eye-in-hand calibration finds.
+T_TCP_WRIST_CAM = pose(Rotation.from_euler("z", 90, degrees=True), (0.06, 0.0, -0.08))
 READY_JOINTS = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
 
 

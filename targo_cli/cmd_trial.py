@@ -69,6 +69,8 @@ def run_trial(
     try:
         if the_cell.sim is None:
             raise ConfigError("only the simulated cell can set up scenes in this version")
+        if getattr(the_cell.camera, "mount", "fixed") != "fixed":
+            raise ConfigError("trials use the fixed side-view camera; a wrist camera is for `targo calibrate --mode eye-in-hand`")
         operator = SimOperator(objects)
         opts = TrialOptions(level=level, planner=planner, record=record)
         results = []

@@ -99,7 +99,7 @@ def build_cell(config: CellConfig, seed: int = 0):
     from targo.drivers.registry import make_driver
 
     shared: dict = {}
-    if any(d["type"] == "sim" for d in config.drivers.values()):
+    if any(d["type"].startswith("sim") for d in config.drivers.values()):
         from targo.drivers.sim_world import SimConfig
 
         shared["sim_config"] = SimConfig(depth_noise=config.depth_noise, seed=seed, objects_dir=config.objects_dir)

@@ -112,3 +112,21 @@ def test_calibration_errors(tmp_path):
         read_calibration(tmp_path / "other.json")
     wrong = targo("run-trial", "--calibration", tmp_path / "other.json", "--logs", tmp_path / "logs")
     assert wrong.returncode != 0 and "schema 1" in wrong.stderr and len(wrong.stderr.strip().splitlines()) == 1
+
+
+def test_eye_in_hand_with_a_wrist_camera(tmp_path):
+    cfg = tmp_path / "wrist.toml"
+    cfg.write_text('[cell]\nname = "wrist-cell"\n[camera]\ntype = "sim-wrist"\n')
+    out = tmp_path / "wrist.json"
+    run = targo("calibrate", "--cell", cfg, "--mode", "eye-in-hand", "--poses", "10", "--out", out, timeout=600)
+    assert run.returncode == 0, run.stderr
+    doc = read_calibration(out)
+    assert doc["mode"] == "eye-in-hand" and doc["transform_name"] == "T_gripper_cam" and doc["cell"] == "wrist-cell"
+    assert doc["ground_truth_error"]["translation_mm"] < 3.0 and doc["ground_truth_error"]["rotation_deg"] < 0.3
+    # the wrong mode for the camera, and trials with a wrist camera, are refused in one line
+    wrong = targo("calibrate", "--cell", cfg, "--mode", "eye-to-hand", "--out", tmp_path / "x.json")
+    assert wrong.returncode != 0 and "use --mode eye-in-hand" in wrong.stderr and not (tmp_path / "x.json").exists()
+    trial = targo("run-trial", "--cell", cfg, "--logs", tmp_path / "logs", "--no-record")
+    assert trial.returncode != 0 and "wrist camera" in trial.stderr
+    fixed = targo("calibrate", "--mode", "eye-in-hand", "--out", tmp_path / "y.json")
+    assert fixed.returncode != 0 and "needs a camera on the wrist" in fixed.stderr
