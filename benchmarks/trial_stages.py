@@ -31,7 +31,7 @@ def main() -> None:
     opts = TrialOptions(level=a.level, planner=a.planner, record=a.record)
     planner, segmenter, operator = make_planner(a.planner), make_segmenter(opts.segmenter), SimOperator(catalog())
     stages: dict[str, list[float]] = {}
-    totals, outcomes = [], {}
+    totals, outcomes, ious = [], {}, []
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(a.trials):
             t = time.perf_counter()
@@ -39,6 +39,8 @@ def main() -> None:
                             recording_path=Path(tmp) / f"b-{k:04d}.rrd", protocol_dir=Path(tmp)).row
             totals.append(time.perf_counter() - t)
             outcomes[row["outcome"]] = outcomes.get(row["outcome"], 0) + 1
+            if row["mask_iou"] != "":
+                ious.append(row["mask_iou"])
             for name, secs in row["stage_timings"].items():
                 stages.setdefault(name, []).append(secs)
     print(json.dumps({
@@ -49,6 +51,7 @@ def main() -> None:
         "stage_mean_s": {k: round(statistics.mean(v), 4) for k, v in stages.items()},
         "stage_runs": {k: len(v) for k, v in stages.items()},
         "outcomes": outcomes,
+        "mask_iou": {"mean": round(statistics.mean(ious), 4), "min": round(min(ious), 4)} if ious else None,
     }, indent=2))
 
 

@@ -37,6 +37,11 @@ class BoardSpec:
         return self.squares_y * self.square_length + 2 * self.margin
 
     @property
+    def centre(self) -> np.ndarray:
+        """The chessboard area's centre in the board frame."""
+        return np.array([self.squares_x * self.square_length / 2, self.squares_y * self.square_length / 2, 0.0])
+
+    @property
     def n_corners(self) -> int:
         return (self.squares_x - 1) * (self.squares_y - 1)
 

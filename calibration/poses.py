@@ -18,22 +18,21 @@ from targo.geometry import invert, pose
 def T_tcp_board(spec: BoardSpec, standoff: float = 0.06) -> np.ndarray:
     """Board frame in the TCP frame: board x = TCP x, board y = -TCP y, board z = -TCP z (facing out)."""
     R = np.diag([1.0, -1.0, -1.0])
-    half = np.array([spec.squares_x * spec.square_length / 2, spec.squares_y * spec.square_length / 2, 0.0])
-    return pose(R, np.array([0.0, 0.0, standoff]) - R @ half)
+    return pose(R, np.array([0.0, 0.0, standoff]) - R @ spec.centre)
 
 
 def board_views(rng: np.random.Generator, n: int, distance=(0.40, 0.55), tilt_deg: float = 30.0,
                 yaw_deg: float = 45.0, lift: float = 0.06) -> list[np.ndarray]:
     """Candidate T_cam_board poses: centre `distance` m along the view axis, nudged up the image by `lift`
     (keeping the board off the table), facing the camera with random tilts and turn."""
-    spec_free = []
+    views = []
     for _ in range(n):
         d = rng.uniform(*distance)
         centre = np.array([rng.uniform(-0.04, 0.04), rng.uniform(-0.03, 0.03) - lift, d])
         R = Rotation.from_euler("xyz", [rng.uniform(-tilt_deg, tilt_deg), rng.uniform(-tilt_deg, tilt_deg),
                                         rng.uniform(-yaw_deg, yaw_deg)], degrees=True)
-        spec_free.append((R.as_matrix(), centre))
-    return spec_free
+        views.append((R.as_matrix(), centre))
+    return views
 
 
 def calibration_poses(spec: BoardSpec, T_base_cam_guess: np.ndarray, reachable, n: int = 15, seed: int = 0,
@@ -45,10 +44,9 @@ def calibration_poses(spec: BoardSpec, T_base_cam_guess: np.ndarray, reachable, 
     """
     rng = np.random.default_rng(seed)
     T_tb = T_tcp_board(spec)
-    half = np.array([spec.squares_x * spec.square_length / 2, spec.squares_y * spec.square_length / 2, 0.0])
     out = []
     for R, centre in board_views(rng, max_draws):
-        T_cam_board = pose(R, centre - R @ half)
+        T_cam_board = pose(R, centre - R @ spec.centre)
         T_base_tcp = T_base_cam_guess @ T_cam_board @ invert(T_tb)
         if reachable(T_base_tcp):
             out.append((T_base_tcp, T_cam_board))
@@ -61,8 +59,7 @@ def board_on_table(spec: BoardSpec, centre_base: np.ndarray) -> np.ndarray:
     """T_base_board of a board lying printed side up with its centre at `centre_base`: x along base x,
     y along -base y, z (into the board) pointing down."""
     R = np.diag([1.0, -1.0, -1.0])
-    half = np.array([spec.squares_x * spec.square_length / 2, spec.squares_y * spec.square_length / 2, 0.0])
-    return pose(R, np.asarray(centre_base, float) - R @ half)
+    return pose(R, np.asarray(centre_base, float) - R @ spec.centre)
 
 
 def eye_in_hand_poses(spec: BoardSpec, T_base_board: np.ndarray, T_tcp_cam_guess: np.ndarray, reachable,
@@ -73,8 +70,7 @@ def eye_in_hand_poses(spec: BoardSpec, T_base_board: np.ndarray, T_tcp_cam_guess
     from targo.geometry import look_at
 
     rng = np.random.default_rng(seed)
-    half = np.array([spec.squares_x * spec.square_length / 2, spec.squares_y * spec.square_length / 2, 0.0])
-    centre = T_base_board[:3, :3] @ half + T_base_board[:3, 3]
+    centre = T_base_board[:3, :3] @ spec.centre + T_base_board[:3, 3]
     out = []
     for _ in range(max_draws):
         theta, phi = np.radians(rng.uniform(0, tilt_deg)), rng.uniform(0, 2 * np.pi)

@@ -21,12 +21,16 @@ def occlusion_from_segmentation(seg_scene: np.ndarray, seg_alone: np.ndarray, ta
     return occlusion_level(int((seg_scene == target_id).sum()), int((seg_alone == target_id).sum()))
 
 
-def sim_occlusion_levels(world, uids: list[int] | None = None) -> dict[int, float]:
-    """Exact OL of every object (or `uids`) in a SimWorld scene, from its current state."""
+def sim_occlusion_levels(world, uids: list[int] | None = None, min_visible: int = 0) -> dict[int, float]:
+    """Exact OL of every object (or `uids`) in a SimWorld scene, from its current state. Objects showing fewer
+    than `min_visible` pixels are left out (and cost no target-alone render)."""
     _, _, seg = world.render()
     out = {}
     for uid in uids if uids is not None else list(world.bodies):
+        visible = int((seg == uid).sum())
+        if visible < min_visible:
+            continue
         alone = int((world.render_alone(uid) == uid).sum())
         if alone > 0:
-            out[uid] = occlusion_level(int((seg == uid).sum()), alone)
+            out[uid] = occlusion_level(visible, alone)
     return out

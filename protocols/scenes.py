@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from targo.errors import TargoError
-from targo.protocols.occlusion import occlusion_level
+from targo.protocols.occlusion import sim_occlusion_levels
 
 
 class SceneSetupError(TargoError):
@@ -38,15 +38,8 @@ def draw_scene(world, objects: dict, rng: np.random.Generator, level: tuple[floa
         uids = world.place_packed(chosen, rng)
         if len(uids) < n_objects[0]:
             continue
-        _, _, seg = world.render()
-        candidates = []
-        for uid in uids:
-            visible = int((seg == uid).sum())
-            if visible < min_visible:
-                continue
-            ol = occlusion_level(visible, int((world.render_alone(uid) == uid).sum()))
-            if lo <= ol < hi:
-                candidates.append((uid, ol))
+        levels = sim_occlusion_levels(world, uids, min_visible=max(min_visible, 1))
+        candidates = [(uid, ol) for uid, ol in levels.items() if lo <= ol < hi]
         if candidates:
             uid, ol = candidates[int(rng.integers(len(candidates)))]
             return SceneSetup([world.bodies[u].spec.name for u in uids], uid, world.bodies[uid].spec.name, ol, draw)

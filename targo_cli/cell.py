@@ -81,3 +81,9 @@ class Cell:
                 d.disconnect()
             except Exception:
                 pass
+
+    def __enter__(self) -> "Cell":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.disconnect()

@@ -63,11 +63,8 @@ def calibrate(
         from targo.config import build_cell, load_config
 
         doc = read_calibration(check)
-        the_cell = build_cell(load_config(cell), seed=seed)
-        try:
+        with build_cell(load_config(cell), seed=seed) as the_cell:
             result = check_calibration(the_cell, doc, seed=seed + 1000)
-        finally:
-            the_cell.disconnect()
         print(json.dumps({"calibration": str(check), **result}, indent=2))
         if not result["passed"]:
             raise typer.Exit(code=4)
@@ -84,11 +81,8 @@ def calibrate(
         from targo.config import build_cell, load_config
 
         spec = _spec(dictionary, squares, square, marker)
-        the_cell = build_cell(load_config(cell), seed=seed)
-        try:
+        with build_cell(load_config(cell), seed=seed) as the_cell:
             run = calibrate_cell(the_cell, spec, mode, poses, seed)
-        finally:
-            the_cell.disconnect()
         solution, samples, rejected, gt = run.solution, run.samples, run.rejected, run.ground_truth_error
         run_mode, intr, board, cell_name = mode, the_cell.camera.intrinsics.to_dict(), spec.to_dict(), the_cell.name
         out = out or Path("logs") / "calibration" / f"{cell_name}.json"

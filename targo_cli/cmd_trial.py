@@ -67,8 +67,6 @@ def run_trial(
         the_cell.T_base_cam = np.asarray(calib["transform"], float)
         the_cell.calibration_source = str(calibration)
     try:
-        if the_cell.sim is None:
-            raise ConfigError("only the simulated cell can set up scenes in this version")
         if getattr(the_cell.camera, "mount", "fixed") != "fixed":
             raise ConfigError("trials use the fixed side-view camera; a wrist camera is for `targo calibrate --mode eye-in-hand`")
         operator = SimOperator(objects)

@@ -8,7 +8,6 @@ from targo.drivers.sim_objects import catalog
 from targo.models.antipodal import AntipodalPlanner
 from targo.models.segmentation import RegionGrowSegmenter
 from targo.protocols.trial import SimOperator, TrialOptions, run_trial
-from targo.app import main  # noqa: F401  (the CLI imports cleanly)
 
 
 def _entities(path):
