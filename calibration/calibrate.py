@@ -24,6 +24,7 @@ class CalibrationRun:
 @contextmanager
 def _calibration_capture(cell):
     """The sim camera renders colour supersampled while calibrating; the arm goes home afterwards."""
+    cell.gripper.activate()
     sim_camera = hasattr(cell.camera, "rgb_supersample")
     if sim_camera:
         cell.camera.rgb_supersample = 2
@@ -40,48 +41,106 @@ def ground_truth_error(T_est: np.ndarray, T_true: np.ndarray) -> dict:
             "rotation_deg": float(np.degrees(rotation_angle(T_est[:3, :3], T_true[:3, :3])))}
 
 
-def calibrate_cell(cell, spec: BoardSpec, mode: str = "eye-to-hand", n_poses: int = 15, seed: int = 0,
-                   T_base_cam_guess: np.ndarray | None = None, progress=None) -> CalibrationRun:
-    """Plan reachable board poses, capture them, solve with every method and keep the best."""
-    from targo.calibration.capture import capture_samples
-    from targo.calibration.poses import calibration_poses
+@dataclass
+class CalibrationPlan:
+    """Where the arm will go, and what a person must set up first on a real cell."""
 
+    mode: str
+    poses: list  # (T_base_tcp, expected T_cam_board)
+    T_base_board: np.ndarray | None  # eye-in-hand: the board on the table
+    setup: str  # what to do before the arm moves
+
+
+def plan_calibration(cell, spec: BoardSpec, mode: str, n_poses: int, seed: int, guesses: dict | None = None,
+                     T_calibrated: np.ndarray | None = None) -> CalibrationPlan:
+    """Reachable board poses with rotation diversity, aimed from the best camera pose known.
+
+    Eye-to-hand aims from `T_calibrated`, else the cell's camera pose, else `[calibration] camera_guess` (the
+    camera looking at the workspace centre). Eye-in-hand looks down at a board at `board_position` (default:
+    the workspace centre on the table) through `T_calibrated`, else `wrist_camera_offset`, else the sim mount.
+    """
+    from targo.calibration.poses import board_on_table, calibration_poses, eye_in_hand_poses
+    from targo.geometry import look_at, pose
+
+    if mode not in ("eye-to-hand", "eye-in-hand"):
+        raise CalibrationError(f"unknown --mode {mode!r} (known: eye-to-hand, eye-in-hand)")
     if n_poses < 3:
         raise CalibrationError("at least 3 calibration poses are needed (15 recommended)")
     spec.check()
-    T_base_board = None
+    guesses = guesses or {}
+    ws = cell.workspace
+    table_centre = (ws.T_base_task @ [ws.size / 2, ws.size / 2, ws.table_z + 0.001, 1.0])[:3]
     wrist = getattr(cell.camera, "mount", "fixed") == "wrist"
     if mode == "eye-in-hand":
-        from targo.calibration.poses import board_on_table, eye_in_hand_poses
+        if not wrist:
+            raise CalibrationError("eye-in-hand needs a camera on the wrist (the sim's is [camera] type = \"sim-wrist\")")
         from targo.drivers.sim_world import T_TCP_WRIST_CAM
 
-        if cell.sim is None or not wrist:
-            raise CalibrationError("eye-in-hand needs a camera on the wrist: [camera] type = \"sim-wrist\" in the sim")
-        ws = cell.workspace
-        centre = ws.T_base_task @ [ws.size / 2, ws.size / 2, ws.table_z + 0.001, 1.0]
-        T_base_board = board_on_table(spec, centre[:3])
-        poses = eye_in_hand_poses(spec, T_base_board, T_TCP_WRIST_CAM, cell.arm.reachable, n=n_poses, seed=seed)
+        T_tcp_cam = T_calibrated
+        if T_tcp_cam is None:
+            T_tcp_cam = pose(translation=guesses["wrist_camera_offset"]) if "wrist_camera_offset" in guesses \
+                else T_TCP_WRIST_CAM
+        T_base_board = board_on_table(spec, guesses.get("board_position", table_centre))
+        poses = eye_in_hand_poses(spec, T_base_board, T_tcp_cam, cell.arm.reachable, n=n_poses, seed=seed)
+        setup = (f"lay the {spec.squares_x}x{spec.squares_y} board flat, printed side up, its centre at "
+                 f"{np.round(T_base_board[:3, :3] @ spec.centre + T_base_board[:3, 3], 3).tolist()} (base frame), "
+                 "and clear the table around it")
     else:
         if wrist:
             raise CalibrationError("this cell's camera is on the wrist: use --mode eye-in-hand")
-        guess = cell.T_base_cam if T_base_cam_guess is None else T_base_cam_guess
+        T_base_board = None
+        guess = T_calibrated if T_calibrated is not None else cell.T_base_cam
+        if guess is None:
+            if "camera_guess" not in guesses:
+                raise CalibrationError("the arm needs to know roughly where the camera is: set [calibration] "
+                                       "camera_guess = [x, y, z] (metres, base frame) in the cell config")
+            guess = look_at(guesses["camera_guess"], table_centre)
         poses = calibration_poses(spec, guess, cell.arm.reachable, n=n_poses, seed=seed)
+        setup = (f"mount the {spec.squares_x}x{spec.squares_y} board rigidly on the gripper, printed side out, "
+                 "its centre about 6 cm in front of the fingertips, and clear the space between arm and camera")
     if len(poses) < 3:
         raise CalibrationError(f"only {len(poses)} calibration poses are reachable by the arm")
+    return CalibrationPlan(mode, poses, T_base_board, setup)
+
+
+def confirm_motion(cell, plan: CalibrationPlan, confirm) -> None:
+    """On a real cell nothing moves until a person has set up the board and said yes."""
+    if cell.sim is not None:
+        return
+    if confirm is None or not confirm(f"Before the arm moves: {plan.setup}. The arm will visit {len(plan.poses)} "
+                                      f"poses and return home. Start?"):
+        raise CalibrationError("calibration cancelled before any motion")
+
+
+def calibrate_cell(cell, spec: BoardSpec, mode: str = "eye-to-hand", n_poses: int = 15, seed: int = 0,
+                   T_base_cam_guess: np.ndarray | None = None, progress=None, guesses: dict | None = None,
+                   confirm=None) -> CalibrationRun:
+    """Plan reachable board poses, capture them, solve with every method and keep the best.
+
+    `confirm(message) -> bool` is asked before a real cell moves; without it a real cell does not move.
+    """
+    from targo.calibration.capture import capture_samples
+
+    plan = plan_calibration(cell, spec, mode, n_poses, seed, guesses, T_base_cam_guess)
+    confirm_motion(cell, plan, confirm)
     with _calibration_capture(cell):
-        samples, rejected = capture_samples(cell, spec, poses, progress=progress, T_base_board=T_base_board)
+        samples, rejected = capture_samples(cell, spec, plan.poses, progress=progress, T_base_board=plan.T_base_board)
     K = cell.camera.intrinsics.K
     if len(samples) < 3:
-        raise CalibrationError(f"board detected in {len(samples)} of {len(poses)} views; at least 3 are needed"
+        raise CalibrationError(f"board detected in {len(samples)} of {len(plan.poses)} views; at least 3 are needed"
                                + (f" ({rejected[0]})" if rejected else ""))
     sol = solve(mode, [s.T_base_gripper for s in samples], [s.T_cam_board for s in samples],
                 [s.object_points for s in samples], [s.image_points for s in samples], K)
     gt = None
     if cell.sim is not None:
-        from targo.drivers.sim_world import T_TCP_WRIST_CAM
+        gt = ground_truth_error(sol.best.T, _true_transform(cell, mode))
+    return CalibrationRun(sol, samples, rejected, len(plan.poses), gt)
 
-        gt = ground_truth_error(sol.best.T, T_TCP_WRIST_CAM if mode == "eye-in-hand" else cell.sim.T_base_cam)
-    return CalibrationRun(sol, samples, rejected, len(poses), gt)
+
+def _true_transform(cell, mode: str) -> np.ndarray:
+    from targo.drivers.sim_world import T_TCP_WRIST_CAM
+
+    return T_TCP_WRIST_CAM if mode == "eye-in-hand" else cell.sim.T_base_cam
 
 
 def solve_from_samples(doc: dict) -> tuple[Solution, list]:
@@ -110,27 +169,29 @@ def solve_from_samples(doc: dict) -> tuple[Solution, list]:
 
 
 def check_calibration(cell, doc: dict, n_poses: int = 6, seed: int = 1000, max_px: float = 2.0,
-                      max_mm: float = 5.0) -> dict:
-    """Re-verify a calibration file against fresh board views: residuals of the stored transform."""
+                      max_mm: float = 5.0, guesses: dict | None = None, confirm=None) -> dict:
+    """Re-verify a calibration file against fresh board views: the residuals of the stored transform.
+
+    The views are new poses (another seed), so a transform that only fits its own samples shows here.
+    """
     from targo.calibration.capture import capture_samples
     from targo.calibration.handeye import score
-    from targo.calibration.poses import calibration_poses
 
     spec = BoardSpec(**doc["board"])
     T = np.asarray(doc["transform"], float)
     mode = doc["mode"]
-    if mode != "eye-to-hand":
-        raise CalibrationError("only eye-to-hand calibrations can be checked on this cell")
-    poses = calibration_poses(spec, T, cell.arm.reachable, n=n_poses, seed=seed)
+    plan = plan_calibration(cell, spec, mode, n_poses, seed, guesses, T)
+    confirm_motion(cell, plan, confirm)
     with _calibration_capture(cell):
-        samples, rejected = capture_samples(cell, spec, poses)
+        samples, rejected = capture_samples(cell, spec, plan.poses, T_base_board=plan.T_base_board)
     if len(samples) < 3:
-        raise CalibrationError(f"board detected in {len(samples)} of {len(poses)} check views; at least 3 are needed")
+        raise CalibrationError(f"board detected in {len(samples)} of {len(plan.poses)} check views; at least 3 are needed")
     mm, deg, px, _ = score(mode, T, [s.T_base_gripper for s in samples], [s.T_cam_board for s in samples],
                            [s.object_points for s in samples], [s.image_points for s in samples],
                            cell.camera.intrinsics.K)
-    out = {"views": len(samples), "rejected": rejected, "spread_mm": mm, "spread_deg": deg, "reprojection_px": px,
-           "passed": bool(px <= max_px and mm <= max_mm), "limits": {"reprojection_px": max_px, "spread_mm": max_mm}}
+    out = {"mode": mode, "views": len(samples), "rejected": rejected, "spread_mm": mm, "spread_deg": deg,
+           "reprojection_px": px, "passed": bool(px <= max_px and mm <= max_mm),
+           "limits": {"reprojection_px": max_px, "spread_mm": max_mm}}
     if cell.sim is not None:
-        out["ground_truth_error"] = ground_truth_error(T, cell.sim.T_base_cam)
+        out["ground_truth_error"] = ground_truth_error(T, _true_transform(cell, mode))
     return out

@@ -103,3 +103,28 @@ def load_samples(folder: Path) -> dict:
     if doc.get("kind") != "targo-hand-eye-samples" or doc.get("schema") != SCHEMA:
         raise CalibrationFileError(f"{path} is not a targo samples file of schema {SCHEMA}")
     return doc
+
+
+def check_path(calibration: Path) -> Path:
+    """Where `targo calibrate --check` keeps its latest result for a calibration file."""
+    calibration = Path(calibration)
+    return calibration.with_name(calibration.stem + ".check.json")
+
+
+def write_check(calibration: Path, result: dict) -> Path:
+    path = check_path(calibration)
+    doc = {"schema": SCHEMA, "kind": "targo-hand-eye-check", "calibration": Path(calibration).name,
+           "checked_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), **result}
+    _atomic_write(path, json.dumps(doc, indent=2))
+    return path
+
+
+def read_check(calibration: Path) -> dict | None:
+    """The latest check of this calibration file, or None if there is none (or it cannot be read)."""
+    try:
+        doc = json.loads(check_path(calibration).read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    if not isinstance(doc, dict) or doc.get("kind") != "targo-hand-eye-check" or doc.get("schema") != SCHEMA:
+        return None
+    return doc

@@ -217,6 +217,7 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
             rec.camera(cell.T_base_cam, cell.camera.intrinsics.K, cell.camera.intrinsics.width,
                        cell.camera.intrinsics.height)
         with stage("setup"):
+            cell.gripper.activate()
             cell.arm.home(opts.joint_speed)
             cell.gripper.open()
             scene = operator.set_up_scene(cell, level_range(opts.level) if opts.level else None, rng)

@@ -54,18 +54,24 @@ class Cell:
     """Everything a trial needs: connected drivers, the camera extrinsic in use, and the cell's geometry.
 
     `sim` is the PyBullet world when the cell is simulated (ground truth for set-up, occlusion and judging)
-    and None on a real cell.
+    and None on a real cell. A real cell's `T_base_cam` comes from its calibration file and is None without one.
     """
 
     name: str
     camera: object
     arm: object
     gripper: object
-    T_base_cam: np.ndarray
+    T_base_cam: np.ndarray | None
     workspace: Workspace
     container: Container
     sim: object | None = None
     calibration_source: str = "sim ground truth"
+    calibration: dict | None = None  # the calibration file's contents, when one was loaded
+    calibration_path: str | None = None
+
+    @property
+    def is_sim(self) -> bool:
+        return self.sim is not None
 
     @property
     def T_task_cam(self) -> np.ndarray:

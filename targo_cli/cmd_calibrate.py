@@ -40,6 +40,7 @@ def calibrate(
     check: Annotated[Optional[Path], typer.Option(help="Re-verify this calibration file against fresh board views.")] = None,
     cell: Annotated[Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")] = None,
     seed: Annotated[int, typer.Option(help="Seed for the pose generator and the sim.")] = 0,
+    yes: Annotated[bool, typer.Option("--yes", help="On a real cell: do not ask before the arm moves.")] = False,
     dictionary: DictOpt = "DICT_4X4_50",
     squares: SquaresOpt = "5x7",
     square: SquareOpt = 0.030,
@@ -55,17 +56,20 @@ def calibrate(
     from targo.calibration.files import load_samples, save_samples, write_calibration
 
     console = Console()
+    confirm = _confirm(yes)
     if check is not None:
         import json
 
         from targo.calibration.calibrate import check_calibration
-        from targo.calibration.files import read_calibration
+        from targo.calibration.files import read_calibration, write_check
         from targo.config import build_cell, load_config
 
         doc = read_calibration(check)
-        with build_cell(load_config(cell), seed=seed) as the_cell:
-            result = check_calibration(the_cell, doc, seed=seed + 1000)
-        print(json.dumps({"calibration": str(check), **result}, indent=2))
+        config = load_config(cell)
+        with build_cell(config, seed=seed) as the_cell:
+            result = check_calibration(the_cell, doc, seed=seed + 1000, guesses=config.guesses, confirm=confirm)
+        written = write_check(check, result)
+        print(json.dumps({"calibration": str(check), "written": str(written), **result}, indent=2))
         if not result["passed"]:
             raise typer.Exit(code=4)
         return
@@ -81,11 +85,13 @@ def calibrate(
         from targo.config import build_cell, load_config
 
         spec = _spec(dictionary, squares, square, marker)
-        with build_cell(load_config(cell), seed=seed) as the_cell:
-            run = calibrate_cell(the_cell, spec, mode, poses, seed)
+        config = load_config(cell)
+        with build_cell(config, seed=seed) as the_cell:
+            run = calibrate_cell(the_cell, spec, mode, poses, seed, guesses=config.guesses, confirm=confirm)
         solution, samples, rejected, gt = run.solution, run.samples, run.rejected, run.ground_truth_error
         run_mode, intr, board, cell_name = mode, the_cell.camera.intrinsics.to_dict(), spec.to_dict(), the_cell.name
-        out = out or Path("logs") / "calibration" / f"{cell_name}.json"
+        out = out or (Path(config.calibration) if config.calibration and mode == "eye-to-hand"
+                      else Path("logs") / "calibration" / f"{cell_name}.json")
         save_samples(samples_dir or out.with_name(out.stem + "_samples"), samples, mode=mode, intrinsics=intr,
                      board=board)
     write_calibration(out, mode=run_mode, solution=solution, intrinsics=intr, board=board, samples=samples,
@@ -102,6 +108,23 @@ def calibrate(
     for line in rejected:
         console.print(f"[yellow]rejected[/] {line}")
     console.print(f"best: {solution.best.method}; written {out}")
+
+
+def _confirm(yes: bool):
+    """Ask the operator on the terminal before a real cell moves; `--yes` answers for them."""
+    if yes:
+        return lambda message: True
+
+    def ask(message: str) -> bool:
+        import sys
+
+        from targo.errors import TargoError
+
+        if not sys.stdin.isatty():
+            raise TargoError("the arm would move but there is no terminal to confirm on: pass --yes")
+        return typer.confirm(message, default=False)
+
+    return ask
 
 
 @app.command("board")

@@ -36,6 +36,7 @@ def run_trial(
 
     from targo.config import build_cell, load_config
     from targo.drivers.sim_objects import catalog
+    from targo.motion_checks import ready_to_move
     from targo.models.planners import make_planner
     from targo.models.segmentation import make_segmenter
     from targo.protocols.levels import level_range
@@ -53,22 +54,18 @@ def run_trial(
     objects = catalog(config.objects_dir)
     console = Console(stderr=False)
     signal.signal(signal.SIGTERM, _stop_on_sigterm)  # SIGTERM stops the arm like Ctrl-C does
-    calib = None
-    if calibration is not None:
-        from targo.calibration.files import read_calibration
-
-        calib = read_calibration(calibration)
-        if calib["mode"] != "eye-to-hand":
-            raise ConfigError(f"{calibration} is an {calib['mode']} calibration; the trial camera is fixed (eye-to-hand)")
-    the_cell = build_cell(config, seed=seed or 0)
-    if calib is not None:
-        import numpy as np
-
-        the_cell.T_base_cam = np.asarray(calib["transform"], float)
-        the_cell.calibration_source = str(calibration)
+    the_cell = build_cell(config, seed=seed or 0, calibration=calibration)
     try:
         if getattr(the_cell.camera, "mount", "fixed") != "fixed":
             raise ConfigError("trials use the fixed side-view camera; a wrist camera is for `targo calibrate --mode eye-in-hand`")
+        if the_cell.calibration and the_cell.calibration["mode"] != "eye-to-hand":
+            raise ConfigError(f"{the_cell.calibration_path} is an {the_cell.calibration['mode']} calibration; "
+                              "the trial camera is fixed (eye-to-hand)")
+        for warning in ready_to_move(the_cell, config.max_calibration_age_days):  # raises if a real cell may not move
+            console.print(f"[yellow]warning:[/] {warning}", soft_wrap=True)
+        if the_cell.sim is None:
+            raise ConfigError("trials on a real cell need the operator's prompts (`targo select`), which this "
+                              "version does not have yet")
         operator = SimOperator(objects)
         opts = TrialOptions(level=level, planner=planner, record=record)
         results = []

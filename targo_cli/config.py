@@ -2,6 +2,19 @@
 
     [cell]
     name = "sim-cell"            # used in the trials CSV and calibration files
+    calibration = "logs/calibration/lab.json"   # a real cell moves only with one (`targo calibrate`)
+    max_calibration_age_days = 30                # older: run-trial warns (default 30)
+    [workspace]                  # a real cell's task frame; the sim has its own
+    origin = [0.30, -0.15, -0.05]  # the task frame's corner in the arm's base frame, metres
+    size = 0.30                  # the cube's side (the paper's real cell: 0.7); the grid stays 40^3
+    table_z = 0.05               # the table top, task frame
+    [container]
+    center = [0.45, 0.33, 0.0]   # floor centre, base frame
+    half_extents = [0.10, 0.10, 0.06]
+    [calibration]                # rough guesses the pose generator aims from, real cells only
+    camera_guess = [0.45, -0.75, 0.55]   # eye-to-hand: camera position, base frame (it looks at the workspace)
+    wrist_camera_offset = [0.0, -0.07, 0.05]  # eye-in-hand: camera position in the TCP frame, looking along z
+    board_position = [0.45, 0.0, 0.0]    # eye-in-hand: board centre on the table, base frame
     [sim]                        # only for simulated drivers
     depth_noise = 0.002          # Gaussian sigma, metres
     objects = "my_urdfs/"        # optional: a folder of URDFs to use instead of the 18 test objects
@@ -28,7 +41,11 @@ DEFAULT = {
     "arm": {"type": "sim"},
     "gripper": {"type": "sim"},
 }
-SECTIONS = ("cell", "sim", "camera", "arm", "gripper")
+SECTIONS = ("cell", "sim", "workspace", "container", "calibration", "camera", "arm", "gripper")
+CELL_KEYS = ("name", "calibration", "max_calibration_age_days")
+WORKSPACE_KEYS = ("origin", "size", "table_z")
+CONTAINER_KEYS = ("center", "half_extents")
+CALIBRATION_KEYS = ("camera_guess", "wrist_camera_offset", "board_position")
 
 
 @dataclass
@@ -38,6 +55,15 @@ class CellConfig:
     objects_dir: str | None = None
     drivers: dict = field(default_factory=lambda: {k: dict(DEFAULT[k]) for k in ("camera", "arm", "gripper")})
     source: str = "built-in simulated cell"
+    calibration: str | None = None  # the file a real cell's camera pose comes from
+    max_calibration_age_days: float = 30.0
+    workspace: dict = field(default_factory=dict)  # origin, size, table_z (real cells)
+    container: dict = field(default_factory=dict)  # center, half_extents (real cells)
+    guesses: dict = field(default_factory=dict)  # [calibration]: camera_guess, wrist_camera_offset, board_position
+
+    @property
+    def is_sim(self) -> bool:
+        return any(d["type"].startswith("sim") for d in self.drivers.values())
 
 
 def _typed(table: dict, section: str, key: str, kind, default):
@@ -49,6 +75,21 @@ def _typed(table: dict, section: str, key: str, kind, default):
         want = {str: "a string", (int, float): "a number", bool: "true or false"}.get(kind, str(kind))
         raise ConfigError(f"[{section}] {key} must be {want}, got {v!r}")
     return v
+
+
+def _vector(table: dict, section: str, key: str, n: int = 3) -> list[float] | None:
+    if key not in table:
+        return None
+    v = table[key]
+    if not (isinstance(v, list) and len(v) == n and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                        for x in v)):
+        raise ConfigError(f"[{section}] {key} must be a list of {n} numbers, got {v!r}")
+    return [float(x) for x in v]
+
+
+def _only(table: dict, section: str, keys: tuple[str, ...]) -> None:
+    for key in sorted(set(table) - set(keys)):
+        raise ConfigError(f"[{section}] unknown key {key!r} (known: {', '.join(keys)})")
 
 
 def load_config(path: str | Path | None) -> CellConfig:
@@ -73,10 +114,28 @@ def load_config(path: str | Path | None) -> CellConfig:
             raise ConfigError(f"cell config {str(p)!r}: {s} must be a table ([{s}])")
     cell = raw.get("cell", {})
     sim = raw.get("sim", {})
-    for key in set(sim) - {"depth_noise", "objects"}:
-        raise ConfigError(f"[sim] unknown key {key!r} (known: depth_noise, objects)")
-    for key in set(cell) - {"name"}:
-        raise ConfigError(f"[cell] unknown key {key!r} (known: name)")
+    _only(sim, "sim", ("depth_noise", "objects"))
+    _only(cell, "cell", CELL_KEYS)
+    ws, box, guess = raw.get("workspace", {}), raw.get("container", {}), raw.get("calibration", {})
+    _only(ws, "workspace", WORKSPACE_KEYS)
+    _only(box, "container", CONTAINER_KEYS)
+    _only(guess, "calibration", CALIBRATION_KEYS)
+    workspace = {k: v for k, v in (("origin", _vector(ws, "workspace", "origin")),
+                                   ("size", _typed(ws, "workspace", "size", (int, float), None)),
+                                   ("table_z", _typed(ws, "workspace", "table_z", (int, float), None)))
+                 if v is not None}
+    if not 0.05 <= float(workspace.get("size", 0.3)) <= 2.0:
+        raise ConfigError(f"[workspace] size must be between 0.05 and 2 m, got {workspace['size']}")
+    container = {k: v for k in CONTAINER_KEYS if (v := _vector(box, "container", k)) is not None}
+    if any(h <= 0 for h in container.get("half_extents", [1.0])):
+        raise ConfigError("[container] half_extents must be positive")
+    guesses = {k: v for k in CALIBRATION_KEYS if (v := _vector(guess, "calibration", k)) is not None}
+    calibration = _typed(cell, "cell", "calibration", str, None)
+    if calibration is not None and not Path(calibration).is_absolute():
+        calibration = str((p.parent / calibration).resolve())
+    max_age = float(_typed(cell, "cell", "max_calibration_age_days", (int, float), 30.0))
+    if max_age <= 0:
+        raise ConfigError(f"[cell] max_calibration_age_days must be positive, got {max_age}")
     noise = float(_typed(sim, "sim", "depth_noise", (int, float), 0.002))
     if not 0.0 <= noise <= 0.05:
         raise ConfigError(f"[sim] depth_noise must be between 0 and 0.05 m, got {noise}")
@@ -90,26 +149,71 @@ def load_config(path: str | Path | None) -> CellConfig:
         if "type" not in table:
             raise ConfigError(f"[{kind}] needs a 'type'")
         drivers[kind] = table
-    return CellConfig(_typed(cell, "cell", "name", str, "cell"), noise, objects, drivers, str(p))
+    config = CellConfig(_typed(cell, "cell", "name", str, "cell"), noise, objects, drivers, str(p), calibration,
+                        max_age, workspace, container, guesses)
+    if config.is_sim and (workspace or container or calibration):
+        raise ConfigError("[workspace], [container] and [cell] calibration are for real cells; "
+                          "the simulated cell has its own (use run-trial --calibration to try a file)")
+    return config
 
 
-def build_cell(config: CellConfig, seed: int = 0):
-    """Build the drivers the config names (built-in or plugins), connect them, and assemble the Cell."""
+def real_geometry(config: CellConfig):
+    """A real cell's workspace and container from [workspace] and [container] (defaults: the sim's layout)."""
+    from targo.cell import Container, Workspace
+    from targo.geometry import pose
+
+    ws = Workspace()
+    if config.workspace:
+        ws = Workspace(pose(translation=config.workspace.get("origin", ws.T_base_task[:3, 3])),
+                       float(config.workspace.get("size", ws.size)), float(config.workspace.get("table_z", ws.table_z)))
+    box = Container()
+    if config.container:
+        box = Container(tuple(config.container.get("center", box.center)),
+                        tuple(config.container.get("half_extents", box.half_extents)))
+    return ws, box
+
+
+def build_cell(config: CellConfig, seed: int = 0, calibration: str | Path | None = None):
+    """Build the drivers the config names (built-in or plugins), connect them, and assemble the Cell.
+
+    A real cell's camera pose comes from its calibration file (`calibration`, else [cell] calibration); without
+    one the Cell has T_base_cam None and may be used only to calibrate. Nothing moves here.
+    """
     from targo.cell import Cell
     from targo.drivers.registry import make_driver
 
     shared: dict = {}
-    if any(d["type"].startswith("sim") for d in config.drivers.values()):
+    if config.is_sim:
         from targo.drivers.sim_world import SimConfig
 
         shared["sim_config"] = SimConfig(depth_noise=config.depth_noise, seed=seed, objects_dir=config.objects_dir)
     devices = {kind: make_driver(kind, config.drivers[kind], shared) for kind in ("camera", "arm", "gripper")}
     world = shared.get("sim_world")
-    if world is None:
-        raise ConfigError("a cell without simulated drivers needs a hand-eye calibration (`targo calibrate`), "
-                          "which this version cannot load yet")
-    cell = Cell(config.name, devices["camera"], devices["arm"], devices["gripper"], world.T_base_cam,
-                world.workspace, world.container, sim=world)
-    cell.connect()
-    cell.gripper.activate()
+    if world is not None:
+        cell = Cell(config.name, devices["camera"], devices["arm"], devices["gripper"], world.T_base_cam,
+                    world.workspace, world.container, sim=world)
+    else:
+        ws, box = real_geometry(config)
+        cell = Cell(config.name, devices["camera"], devices["arm"], devices["gripper"], None, ws, box,
+                    calibration_source="")
+    path = calibration if calibration is not None else (None if world is not None else config.calibration)
+    if calibration is None and path is not None and not Path(path).exists():
+        cell.calibration_path = str(path)  # configured but not made yet: `targo calibrate` writes it
+        path = None
+    if path is not None:
+        import numpy as np
+
+        from targo.calibration.files import read_calibration
+
+        doc = read_calibration(path)
+        if doc["mode"] == "eye-to-hand":
+            cell.T_base_cam = np.asarray(doc["transform"], float)
+            cell.calibration_source = str(path)
+        cell.calibration = doc
+        cell.calibration_path = str(path)
+    try:
+        cell.connect()  # connecting moves nothing; the gripper is activated by the first command that moves
+    except BaseException:
+        cell.disconnect()
+        raise
     return cell

@@ -78,6 +78,7 @@ def test_calibrate_in_the_sim_then_offline_then_use_it(tmp_path):
     ok = targo("calibrate", "--check", out)
     assert ok.returncode == 0, ok.stderr
     assert json.loads(ok.stdout)["passed"] is True
+    assert json.loads((tmp_path / "cell.check.json").read_text())["passed"] is True
     shifted = dict(doc)
     T = np.asarray(doc["transform"])
     T[0, 3] += 0.02  # a camera 2 cm off
@@ -123,6 +124,15 @@ def test_eye_in_hand_with_a_wrist_camera(tmp_path):
     doc = read_calibration(out)
     assert doc["mode"] == "eye-in-hand" and doc["transform_name"] == "T_gripper_cam" and doc["cell"] == "wrist-cell"
     assert doc["ground_truth_error"]["translation_mm"] < 3.0 and doc["ground_truth_error"]["rotation_deg"] < 0.3
+    ok = targo("calibrate", "--cell", cfg, "--check", out)
+    assert ok.returncode == 0, ok.stderr
+    report = json.loads(ok.stdout)
+    assert report["mode"] == "eye-in-hand" and report["passed"] and report["views"] >= 3
+    assert json.loads((tmp_path / "wrist.check.json").read_text())["passed"] is True
+    shifted = dict(doc, transform=(np.asarray(doc["transform"]) + np.pad([[0, 0, 0, 0.015]], ((2, 1), (0, 0)))).tolist())
+    (tmp_path / "shifted.json").write_text(json.dumps(shifted))  # the camera 1.5 cm off along the TCP's z
+    bad = targo("calibrate", "--cell", cfg, "--check", tmp_path / "shifted.json")
+    assert bad.returncode == 4 and json.loads(bad.stdout)["passed"] is False
     # the wrong mode for the camera, and trials with a wrist camera, are refused in one line
     wrong = targo("calibrate", "--cell", cfg, "--mode", "eye-to-hand", "--out", tmp_path / "x.json")
     assert wrong.returncode != 0 and "use --mode eye-in-hand" in wrong.stderr and not (tmp_path / "x.json").exists()

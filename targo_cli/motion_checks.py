@@ -1,0 +1,72 @@
+"""What must hold before a real cell moves for a trial, and what only deserves a warning.
+
+The simulated cell always passes: its camera pose is the simulator's. A real cell needs an eye-to-hand
+calibration file; it warns when that file is old (counted from the file, or from its latest passed
+`targo calibrate --check`), when that check failed, when the file was made on another cell, or when the
+camera's intrinsics are not the ones it was solved with.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+
+import numpy as np
+
+from targo.errors import TargoError
+
+
+class NotReadyError(TargoError):
+    """A real cell that must not move: no usable calibration."""
+
+    exit_code = 5
+
+
+def _when(text: str | None) -> _dt.datetime | None:
+    try:
+        t = _dt.datetime.fromisoformat(text)
+    except (TypeError, ValueError):
+        return None
+    return t if t.tzinfo else t.replace(tzinfo=_dt.timezone.utc)
+
+
+def ready_to_move(cell, max_age_days: float = 30.0, now: _dt.datetime | None = None) -> list[str]:
+    """Raise NotReadyError if the cell may not move; otherwise return the warnings to show first."""
+    if cell.sim is not None:
+        return []
+    from targo.calibration.files import read_check
+
+    if cell.calibration is None:
+        where = (f"its calibration file {cell.calibration_path} does not exist" if cell.calibration_path
+                 else "no calibration file is set ([cell] calibration, or --calibration)")
+        raise NotReadyError(f"refusing to move cell {cell.name!r}: {where}; run `targo calibrate --cell ...` first")
+    if cell.T_base_cam is None:
+        raise NotReadyError(f"refusing to move cell {cell.name!r}: {cell.calibration_path} is an "
+                            f"{cell.calibration['mode']} calibration; trials need the fixed camera's (eye-to-hand)")
+    now = now or _dt.datetime.now(_dt.timezone.utc)
+    doc, warnings = cell.calibration, []
+    check = read_check(cell.calibration_path)
+    made = _when(doc.get("created_at"))
+    checked = _when(check.get("checked_at")) if check else None
+    if check is not None and (made is None or checked is None or checked < made):
+        check = None  # a check of an earlier file with the same name
+    if check is not None and not check.get("passed"):
+        warnings.append(f"the latest check of {cell.calibration_path} failed ({checked:%Y-%m-%d}): reprojection "
+                        f"{check.get('reprojection_px', float('nan')):.2f} px, spread {check.get('spread_mm', float('nan')):.1f} mm; "
+                        "re-run `targo calibrate`")
+    valid_since = max(t for t in (made, checked if check and check.get("passed") else None) if t is not None) \
+        if made else None
+    if valid_since is None:
+        warnings.append(f"{cell.calibration_path} does not say when it was made")
+    else:
+        age = (now - valid_since).total_seconds() / 86400
+        if age > max_age_days:
+            warnings.append(f"{cell.calibration_path} was last made or checked {age:.0f} days ago (limit "
+                            f"{max_age_days:g}): run `targo calibrate --check {cell.calibration_path}`")
+    if doc.get("cell") not in (None, "offline", cell.name):
+        warnings.append(f"{cell.calibration_path} was made on cell {doc.get('cell')!r}, this is {cell.name!r}")
+    intr = doc.get("intrinsics") or {}
+    now_i = cell.camera.intrinsics
+    if intr and ((intr.get("width"), intr.get("height")) != (now_i.width, now_i.height)
+                 or not np.allclose(np.asarray(intr.get("K"), float).reshape(3, 3), now_i.K, rtol=0.01)):
+        warnings.append(f"the camera's intrinsics differ from those {cell.calibration_path} was solved with")
+    return warnings

@@ -1,0 +1,154 @@
+"""A real cell moves only when every check has passed: calibration present, a person's yes before calibrating."""
+
+import datetime as dt
+import json
+import os
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import targo
+from targo.calibration.calibrate import calibrate_cell
+from targo.calibration.board import BoardSpec
+from targo.calibration.files import write_check
+from targo.calibration.handeye import CalibrationError
+from targo.motion_checks import NotReadyError, ready_to_move
+
+PLUGINS = Path(__file__).parent / "plugins"
+
+
+@pytest.fixture
+def real_cell(tmp_path, monkeypatch):
+    """A cell.toml naming plugin drivers (found through the entry-point group), and the motion log they write."""
+    site = tmp_path / "site"
+    dist = site / "fake_real_cell-0.1.dist-info"
+    dist.mkdir(parents=True)
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: fake-real-cell\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text(
+        "[targo.drivers]\ncamera.lab-cam = fake_real_cell:FakeCamera\narm.lab-arm = fake_real_cell:FakeArm\n"
+        "gripper.lab-gripper = fake_real_cell:FakeGripper\n")
+    monkeypatch.syspath_prepend(str(site))
+    monkeypatch.syspath_prepend(str(PLUGINS))
+    log = tmp_path / "motion.jsonl"
+    cfg = tmp_path / "cell.toml"
+    cfg.write_text(textwrap.dedent(f'''
+        [cell]
+        name = "lab-1"
+        calibration = "calib/lab-1.json"
+        max_calibration_age_days = 10
+        [workspace]
+        origin = [0.3, -0.15, -0.05]
+        size = 0.7
+        [calibration]
+        camera_guess = [0.45, -0.75, 0.55]
+        [camera]
+        type = "lab-cam"
+        [arm]
+        type = "lab-arm"
+        log = "{log}"
+        [gripper]
+        type = "lab-gripper"
+        log = "{log}"
+    '''))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), str(PLUGINS), os.environ.get("PYTHONPATH", "")]))
+    return cfg, log, env
+
+
+def _moves(log: Path) -> list:
+    return [json.loads(line)[0] for line in log.read_text().splitlines()] if log.exists() else []
+
+
+def _calibration(tmp_path: Path, cell="lab-1", age_days=0.0, mode="eye-to-hand") -> Path:
+    path = tmp_path / "calib" / "lab-1.json"
+    path.parent.mkdir(exist_ok=True)
+    made = dt.datetime.now(dt.timezone.utc) - dt.timedelta(days=age_days)
+    T = np.eye(4)
+    T[:3, 3] = (0.45, -0.75, 0.55)
+    path.write_text(json.dumps({"schema": 1, "kind": "targo-hand-eye", "mode": mode, "transform": T.tolist(),
+                                "created_at": made.isoformat(timespec="seconds"), "cell": cell,
+                                "intrinsics": {"width": 640, "height": 480,
+                                               "K": [540.0, 0, 320.0, 0, 540.0, 240.0, 0, 0, 1]}}))
+    return path
+
+
+def test_run_trial_refuses_to_move_without_a_calibration(real_cell, tmp_path):
+    cfg, log, env = real_cell
+    p = targo("run-trial", "--cell", cfg, "--logs", tmp_path / "logs", env=env)
+    assert p.returncode == 5, p.stderr
+    assert "refusing to move cell 'lab-1'" in p.stderr and "calib/lab-1.json does not exist" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+    assert _moves(log) == []  # not even the gripper's activation
+
+
+def test_ready_to_move_warnings(real_cell, tmp_path):
+    from targo.config import build_cell, load_config
+
+    cfg, log, _ = real_cell
+    config = load_config(cfg)
+    with build_cell(config) as cell:
+        with pytest.raises(NotReadyError, match="does not exist"):
+            ready_to_move(cell)
+    assert cell.workspace.size == 0.7 and cell.T_base_cam is None
+    path = _calibration(tmp_path, age_days=2)
+    with build_cell(config) as cell:
+        assert ready_to_move(cell, max_age_days=10) == []
+        assert np.allclose(cell.T_base_cam[:3, 3], (0.45, -0.75, 0.55)) and cell.calibration_source == str(path)
+    _calibration(tmp_path, age_days=40)
+    with build_cell(config) as cell:
+        (w,) = ready_to_move(cell, max_age_days=10)
+        assert "40 days ago (limit 10)" in w
+        write_check(path, {"passed": True, "reprojection_px": 0.3, "spread_mm": 0.5})
+        assert ready_to_move(cell, max_age_days=10) == []  # a passed check renews it
+        write_check(path, {"passed": False, "reprojection_px": 6.0, "spread_mm": 21.0})
+        (w1, w2) = ready_to_move(cell, max_age_days=10)
+        assert "latest check" in w1 and "failed" in w1 and "6.00 px" in w1 and "40 days ago" in w2
+    path.with_name("lab-1.check.json").unlink()
+    _calibration(tmp_path, cell="other-cell")
+    with build_cell(config) as cell:
+        assert any("made on cell 'other-cell'" in w for w in ready_to_move(cell))
+    _calibration(tmp_path, mode="eye-in-hand")
+    with build_cell(config) as cell:
+        with pytest.raises(NotReadyError, match="eye-in-hand"):
+            ready_to_move(cell)
+    assert _moves(log) == []
+
+
+def test_calibration_on_a_real_cell_asks_before_moving(real_cell, tmp_path):
+    from targo.config import build_cell, load_config
+
+    cfg, log, env = real_cell
+    config = load_config(cfg)
+    asked = []
+    with build_cell(config) as cell:
+        with pytest.raises(CalibrationError, match="cancelled before any motion"):
+            calibrate_cell(cell, BoardSpec(), guesses=config.guesses, confirm=lambda m: asked.append(m) or False)
+        with pytest.raises(CalibrationError, match="cancelled"):
+            calibrate_cell(cell, BoardSpec(), guesses=config.guesses)  # no one to ask: no motion
+        with pytest.raises(CalibrationError, match="camera_guess"):
+            calibrate_cell(cell, BoardSpec(), guesses={}, confirm=lambda m: True)
+    assert "mount the 5x7 board rigidly on the gripper" in asked[0] and "visit 15 poses" in asked[0]
+    assert _moves(log) == []
+    # the CLI with no terminal to ask on refuses; with --yes it moves (and this camera never sees the board)
+    p = targo("calibrate", "--cell", cfg, "--poses", "4", env=env)
+    assert p.returncode != 0 and "pass --yes" in p.stderr and _moves(log) == []
+    p = targo("calibrate", "--cell", cfg, "--poses", "4", "--yes", env=env, cwd=tmp_path)
+    assert p.returncode != 0 and "board detected in 0 of 4 views" in p.stderr
+    assert _moves(log).count("move_joint_to") == 4 and _moves(log)[0] == "activate"
+    assert not (tmp_path / "calib" / "lab-1.json").exists()
+
+
+def test_real_cell_config_errors(tmp_path):
+    from targo.config import load_config
+    from targo.errors import ConfigError
+
+    cfg = tmp_path / "c.toml"
+    for text, msg in [("[workspace]\nsize = 5.0\n[arm]\ntype = \"x\"\n", "between 0.05 and 2"),
+                      ("[workspace]\norigin = [1, 2]\n", "list of 3 numbers"),
+                      ("[calibration]\ncamera = [1, 2, 3]\n", "unknown key 'camera'"),
+                      ("[cell]\nmax_calibration_age_days = 0\n", "must be positive"),
+                      ("[cell]\ncalibration = \"c.json\"\n", "for real cells")]:
+        cfg.write_text(text)
+        with pytest.raises(ConfigError, match=msg):
+            load_config(cfg)
