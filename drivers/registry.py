@@ -23,6 +23,7 @@ ENTRY_POINT_GROUP = "targo.drivers"
 BUILTIN: dict[tuple[str, str], str] = {
     ("camera", "sim"): "targo.drivers.sim_drivers:SimCamera",
     ("camera", "sim-wrist"): "targo.drivers.sim_drivers:SimWristCamera",
+    ("camera", "replay"): "targo.drivers.replay_camera:ReplayCamera",
     ("arm", "sim"): "targo.drivers.sim_drivers:SimArm",
     ("gripper", "sim"): "targo.drivers.sim_drivers:SimGripper",
 }

@@ -2,7 +2,7 @@
 
 `RegionGrowSegmenter` needs no weights: it grows a region from the prompt over pixels joined without a depth
 discontinuity or a change of chromaticity, within the pixels where objects can be. SAM plugs in behind the
-same `Segmenter` interface (models issue).
+same `Segmenter` interface (`targo.models.sam`).
 """
 
 from __future__ import annotations
@@ -38,7 +38,10 @@ class Prompt:
         if self.point is None and self.box is None:
             raise SegmentationError("a prompt needs a point or a box")
         if min(xs) < 0 or min(ys) < 0 or max(xs) >= width or max(ys) >= height:
-            raise SegmentationError(f"prompt {self} is outside the {width}x{height} image")
+            raise SegmentationError(f"prompt {self.describe()} is outside the {width}x{height} image")
+
+    def describe(self) -> str:
+        return f"point {tuple(self.point)}" if self.point is not None else f"box {tuple(self.box)}"
 
 
 @dataclass
@@ -141,9 +144,7 @@ class RegionGrowSegmenter(Segmenter):
             k = np.argmin((ys - min(y, 6)) ** 2 + (xs - min(x, 6)) ** 2)
             label = labels[max(0, y - 6) + ys[k], max(0, x - 6) + xs[k]]
         mask = self._reclaim_edges(frame, labels == label, allowed)
-        area = int(mask.sum())
-        if area > self.max_fraction * H * W:
-            raise SegmentationError(f"prompt ({x}, {y}) selects a table-sized region ({area} px)")
+        check_mask(mask, None, self.max_fraction, f"the region at prompt ({x}, {y})")
         # confidence: how much of the outline lies on real boundaries (edges or non-object pixels)
         ring = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~mask
         boundary = ~free | ~allowed
@@ -151,13 +152,32 @@ class RegionGrowSegmenter(Segmenter):
         return MaskResult(mask, score, self.name)
 
 
-SEGMENTERS = {"region-grow": RegionGrowSegmenter}
+def check_mask(mask: np.ndarray, allowed: np.ndarray | None, max_fraction: float, what: str) -> None:
+    """Refuse a mask no target can have: empty, table-sized, or mostly on the table or background."""
+    area = int(mask.sum())
+    if area == 0:
+        raise SegmentationError(f"{what} is empty")
+    if area > max_fraction * mask.size:
+        raise SegmentationError(f"{what} is table-sized ({area} px)")
+    if allowed is not None and (mask & allowed).sum() < 0.5 * area:
+        raise SegmentationError(f"{what} lies mostly on the table or background")
 
 
-def make_segmenter(name: str) -> Segmenter:
-    if name not in SEGMENTERS:
-        raise UnknownNameError("segmenter", name, list(SEGMENTERS))
-    return SEGMENTERS[name]()
+SEGMENTERS = ("region-grow", "sam")
+
+
+def make_segmenter(name: str, **options) -> Segmenter:
+    """`region-grow` (no weights) or `sam` (options: checkpoint, model, device, config)."""
+    if name == "region-grow":
+        return RegionGrowSegmenter()
+    if name == "sam":
+        from targo.models.sam import SamSegmenter
+
+        if not options.get("checkpoint"):
+            raise TargoError("the sam segmenter needs a local checkpoint (--sam-checkpoint or [perception] "
+                             "sam_checkpoint), e.g. sam_vit_b_01ec64.pth")
+        return SamSegmenter(**options)
+    raise UnknownNameError("segmenter", name, list(SEGMENTERS))
 
 
 def operator_click(visible_mask: np.ndarray) -> tuple[int, int]:

@@ -6,6 +6,8 @@ the scene (paper §3; sim_pipeline.md §1.6 gives the code's meaning).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 
@@ -34,3 +36,66 @@ def sim_occlusion_levels(world, uids: list[int] | None = None, min_visible: int 
         if alone > 0:
             out[uid] = occlusion_level(visible, alone)
     return out
+
+
+@dataclass
+class OcclusionEstimate:
+    """OL estimated from what the camera sees: `visible` target pixels, `hidden` pixels where the target's
+    estimated shape projects but something nearer is seen instead."""
+
+    level: float
+    visible: int
+    hidden: int
+    method: str
+
+    @property
+    def projected(self) -> int:
+        return self.visible + self.hidden
+
+
+def target_proxy(points_task: np.ndarray, table_z: float):
+    """The target's shape before completion exists: the convex hull of its visible points and the same points
+    dropped onto the table (objects stand on the table; the camera sees their tops and fronts)."""
+    import open3d as o3d
+
+    p = np.asarray(points_task, float)
+    floor = p.copy()
+    floor[:, 2] = table_z
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.concatenate([p, floor])))
+    hull, _ = cloud.compute_convex_hull(joggle_inputs=True)
+    return hull
+
+
+def estimate_occlusion(depth: np.ndarray, intr, T_task_cam: np.ndarray, target_mask: np.ndarray, table_z: float,
+                       shape=None, tolerance: float = 0.01, min_points: int = 25) -> OcclusionEstimate:
+    """OL = 1 - visible / projected, where projected counts the visible target pixels plus the pixels the
+    target's shape (`shape`: an Open3D TriangleMesh in the task frame, e.g. a completed target; by default the
+    hull of `target_proxy`) covers and where the camera sees something more than `tolerance` m nearer.
+    Pixels the shape covers but where the camera sees past it, or sees nothing, are not counted: there the
+    shape is wrong, not the target hidden."""
+    import open3d as o3d
+
+    from targo.geometry import transform_points
+    from targo.models.perception import largest_cluster, pixel_rays, task_points
+    from targo.models.segmentation import SegmentationError
+
+    mask = np.asarray(target_mask, bool)
+    pts = task_points(depth, intr, T_task_cam)
+    valid = np.isfinite(pts).all(axis=-1)
+    visible_pts = pts[mask & valid]
+    if len(visible_pts) < min_points:
+        raise SegmentationError(f"the target mask has {len(visible_pts)} pixels with depth; at least {min_points} are needed")
+    method = "given shape"
+    if shape is None:
+        shape = target_proxy(largest_cluster(visible_pts), table_z)
+        method = "visible cloud extruded to the table (hull)"
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(shape))
+    dirs = transform_points(np.vstack([np.hstack([T_task_cam[:3, :3], np.zeros((3, 1))]), [0, 0, 0, 1]]),
+                            pixel_rays(intr).reshape(-1, 3))  # z = 1 in the camera: the hit distance is depth
+    rays = np.hstack([np.broadcast_to(T_task_cam[:3, 3], dirs.shape), dirs]).astype(np.float32)
+    shape_depth = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().reshape(mask.shape)
+    d = np.where(np.isfinite(depth) & (depth > 0), depth, np.inf)
+    hidden = np.isfinite(shape_depth) & ~mask & (d < shape_depth - tolerance)
+    visible = int(mask.sum())
+    return OcclusionEstimate(occlusion_level(visible, visible + int(hidden.sum())), visible, int(hidden.sum()), method)

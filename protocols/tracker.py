@@ -17,11 +17,11 @@ from pathlib import Path
 
 from targo.errors import StorageError
 
-SCHEMA = 1
+SCHEMA = 2  # 2 added occlusion_estimate and level_flag
 COLUMNS = (
     "trial_id", "started_at", "cell", "planner", "level", "occlusion_level", "n_objects", "objects", "target",
     "outcome", "failure_reason", "grasp_pose", "grasp_width", "stage_timings", "seed", "recording",
-    "occlusion_source", "mask_iou", "calibration", "schema",
+    "occlusion_source", "mask_iou", "calibration", "occlusion_estimate", "level_flag", "schema",
 )
 OUTCOMES = ("success", "failure", "aborted")
 

@@ -35,6 +35,7 @@ class TrialOptions:
     joint_speed: float = 0.8  # rad/s, joint-space moves high above the table
     carry_speed: float = 0.4  # rad/s, carrying the target to the container
     approach_speed: float = 0.05
+    rearrangements: int = 5  # real cell: how often the operator may rearrange a scene outside the level
     lift_clearance: float = 0.06  # the held target's bottom clears the container's rim by this much
     drop_height: float = 0.22  # TCP over the container floor when releasing (at least)
 
@@ -64,6 +65,11 @@ class Operator:
 
     def judge(self, cell: Cell, grasp_state) -> Judgement:
         raise NotImplementedError
+
+    def level_check(self, cell: Cell, estimate: float, level: tuple[float, float] | None) -> str:
+        """After the occlusion estimate: "ok", "accept" (outside the level, recorded and flagged) or
+        "rearrange" (capture again). The sim's scenes are drawn on the exact OL, so it says "ok"."""
+        return "ok"
 
     def after_close(self, cell: Cell, grasp_state) -> None:
         """Called once the gripper has closed (the sim notes what the fingers touch)."""
@@ -195,7 +201,9 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
     """Run one trial on a connected cell and return its complete tracker row (not yet written)."""
     from targo.models.perception import object_pixels, observe, task_points
     from targo.protocols.levels import level_range
+    from targo.protocols.occlusion import estimate_occlusion
     from targo.protocols.recording import TrialRecording
+    from targo.protocols.scenes import SceneSetupError
 
     rng = np.random.default_rng(seed)
     if cell.sim is not None:
@@ -208,6 +216,7 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
         "level": opts.level or "", "occlusion_level": "", "n_objects": "", "objects": [], "target": "",
         "outcome": "aborted", "failure_reason": "", "grasp_pose": "", "grasp_width": "", "stage_timings": {},
         "seed": seed, "recording": "", "occlusion_source": "", "mask_iou": "", "calibration": cell.calibration_source,
+        "occlusion_estimate": "", "level_flag": "",
     }
     grasps: list = []
     grasp_state = None
@@ -228,25 +237,46 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
             rec.event("setup", f"{len(scene.objects)} objects, target {scene.target}, OL {scene.occlusion_level:.3f}"
                       if scene.occlusion_level is not None else f"target {scene.target}")
             rec.objects(operator.truth(cell), scene.target)
-        with stage("capture"):
-            frame = cell.camera.capture()
-        if rec:
-            rec.set_stage("capture")
-            rec.frame(frame.rgb, frame.depth)
-        with stage("prompt"):
-            prompt = operator.prompt(cell, frame)
-        if rec:
-            rec.set_stage("prompt")
-            rec.prompt(point=prompt.point, box=prompt.box)
-        T_task_cam = cell.T_task_cam
-        with stage("segment"):
-            allowed = object_pixels(task_points(frame.depth, frame.intrinsics, T_task_cam), cell.workspace)
-            masked = segmenter.segment(frame, prompt, allowed)
-        iou = operator.mask_iou(frame, masked.mask)
-        row["mask_iou"] = round(iou, 4) if iou is not None else ""
-        if rec:
-            rec.set_stage("segment")
-            rec.mask(masked.mask)
+        level = level_range(opts.level) if opts.level else None
+        for attempt in range(opts.rearrangements + 1):
+            with stage("capture"):
+                frame = cell.camera.capture()
+            if rec:
+                rec.set_stage("capture")
+                rec.frame(frame.rgb, frame.depth)
+            with stage("prompt"):
+                prompt = operator.prompt(cell, frame)
+            if rec:
+                rec.set_stage("prompt")
+                rec.prompt(point=prompt.point, box=prompt.box)
+            T_task_cam = cell.T_task_cam
+            with stage("segment"):
+                allowed = object_pixels(task_points(frame.depth, frame.intrinsics, T_task_cam), cell.workspace)
+                masked = segmenter.segment(frame, prompt, allowed)
+            iou = operator.mask_iou(frame, masked.mask)
+            row["mask_iou"] = round(iou, 4) if iou is not None else ""
+            if rec:
+                rec.set_stage("segment")
+                rec.mask(masked.mask)
+            with stage("occlusion"):
+                estimate = estimate_occlusion(frame.depth, frame.intrinsics, T_task_cam, masked.mask,
+                                              cell.workspace.table_z)
+            row["occlusion_estimate"] = round(estimate.level, 4)
+            if scene.occlusion_level is None:  # a real cell: the estimate is the trial's OL
+                row.update(occlusion_level=row["occlusion_estimate"], occlusion_source="estimate")
+            if rec:
+                rec.event("occlusion", f"estimated OL {estimate.level:.3f} ({estimate.visible} visible px, "
+                          f"{estimate.hidden} hidden)")
+            verdict = operator.level_check(cell, estimate.level, level)
+            if verdict == "accept":
+                row["level_flag"] = "accepted-mismatch"
+            if verdict != "rearrange":
+                break
+            if rec:
+                rec.event("occlusion", "outside the level: the operator rearranges the scene", "WARN")
+        else:
+            raise SceneSetupError(f"the scene was not at the {opts.level} level after "
+                                  f"{opts.rearrangements} rearrangements")
         with stage("perceive"):
             obs = observe(frame, T_task_cam, cell.workspace, masked.mask)
         if rec:

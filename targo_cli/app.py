@@ -7,7 +7,7 @@ import sys
 
 import typer
 
-from targo import cmd_calibrate, cmd_drivers, cmd_protocol, cmd_review, cmd_trial
+from targo import cmd_calibrate, cmd_dataset, cmd_drivers, cmd_protocol, cmd_review, cmd_select, cmd_trial
 
 app = typer.Typer(
     name="targo",
@@ -18,10 +18,12 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 app.command("run-trial")(cmd_trial.run_trial)
+app.command("select")(cmd_select.select)
 app.command("review")(cmd_review.review)
 app.add_typer(cmd_protocol.app, name="protocol")
 app.add_typer(cmd_drivers.app, name="drivers")
 app.add_typer(cmd_calibrate.app, name="calibrate")
+app.add_typer(cmd_dataset.app, name="dataset")
 
 
 def main(argv: list[str] | None = None) -> int:

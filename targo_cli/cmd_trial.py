@@ -28,6 +28,14 @@ def run_trial(
     calibration: Annotated[Optional[Path], typer.Option(help="Hand-eye calibration file (targo calibrate) to use "
                                                                "for the camera pose.")] = None,
     record: Annotated[bool, typer.Option(help="Write a rerun recording per trial.")] = True,
+    segmenter: Annotated[Optional[str], typer.Option(help="Target segmenter: region-grow or sam (default: "
+                                                            "[perception] segmenter, else region-grow).")] = None,
+    sam_checkpoint: Annotated[Optional[str], typer.Option(help="Local SAM checkpoint (e.g. sam_vit_b_01ec64.pth).")] = None,
+    sam_model: Annotated[Optional[str], typer.Option(help="SAM model size: vit_b, vit_l or vit_h.")] = None,
+    sam_device: Annotated[Optional[str], typer.Option(help="cpu, cuda or auto.")] = None,
+    accept_level_mismatch: Annotated[bool, typer.Option(
+        help="Real cell: record a scene whose estimated OL is outside --level (flagged) instead of asking for "
+             "a rearrangement.")] = False,
 ) -> None:
     """Run protocol trials: set up a scene at the level, capture, select the target, plan, grasp, place in the
     container, judge, and append one row per trial to the protocol's trials.csv."""
@@ -55,6 +63,7 @@ def run_trial(
     console = Console(stderr=False)
     signal.signal(signal.SIGTERM, _stop_on_sigterm)  # SIGTERM stops the arm like Ctrl-C does
     the_cell = build_cell(config, seed=seed or 0, calibration=calibration)
+    viewer = None
     try:
         if getattr(the_cell.camera, "mount", "fixed") != "fixed":
             raise ConfigError("trials use the fixed side-view camera; a wrist camera is for `targo calibrate --mode eye-in-hand`")
@@ -63,16 +72,28 @@ def run_trial(
                               "the trial camera is fixed (eye-to-hand)")
         for warning in ready_to_move(the_cell, config.max_calibration_age_days):  # raises if a real cell may not move
             console.print(f"[yellow]warning:[/] {warning}", soft_wrap=True)
+        seg_name, seg_options = config.segmenter_options(segmenter, sam_checkpoint, sam_model, sam_device)
+        segmenter_obj = make_segmenter(seg_name, **seg_options)
         if the_cell.sim is None:
-            raise ConfigError("trials on a real cell need the operator's prompts (`targo select`), which this "
-                              "version does not have yet")
-        operator = SimOperator(objects)
-        opts = TrialOptions(level=level, planner=planner, record=record)
+            from targo.cmd_review import has_display
+            from targo.protocols.terminal_operator import TerminalOperator
+
+            if has_display():
+                import datetime as dt
+
+                from targo.protocols.selection import SelectionViewer
+
+                viewer = SelectionViewer(directory / "prompts" / f"{dt.datetime.now():%Y%m%d-%H%M%S}.rrd", live=True)
+            operator = TerminalOperator(viewer=viewer, accept_level_mismatch=accept_level_mismatch,
+                                        say=lambda text: console.print(text, highlight=False, soft_wrap=True))
+        else:
+            operator = SimOperator(objects)
+        opts = TrialOptions(level=level, planner=planner, record=record, segmenter=seg_name)
         results = []
         with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                      console=console, transient=True) as progress:
+                      console=console, transient=True, disable=the_cell.sim is None) as progress:
             task = progress.add_task(f"{level or 'any'} trials", total=trials)
-            for r in run_trials(the_cell, operator, planner_obj, make_segmenter(opts.segmenter), opts, logs=logs,
+            for r in run_trials(the_cell, operator, planner_obj, segmenter_obj, opts, logs=logs,
                                 protocol=protocol, trials=trials, seed=seed):
                 row = r.row
                 ol = row["occlusion_level"]
@@ -85,6 +106,8 @@ def run_trial(
                 progress.advance(task)
     finally:
         the_cell.disconnect()
+        if viewer is not None:
+            viewer.close()
     run = ProtocolRun(logs, protocol)
     ok = sum(r.row["outcome"] == "success" for r in results)
     console.print(f"\n{ok}/{len(results)} succeeded. Trials: {run.tracker().path}")

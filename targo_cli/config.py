@@ -18,6 +18,12 @@
     [sim]                        # only for simulated drivers
     depth_noise = 0.002          # Gaussian sigma, metres
     objects = "my_urdfs/"        # optional: a folder of URDFs to use instead of the 18 test objects
+    [perception]                 # target selection (any cell)
+    segmenter = "region-grow"    # or "sam"
+    sam_checkpoint = "weights/sam_vit_b_01ec64.pth"
+    sam_model = "vit_b"          # vit_b, vit_l, vit_h
+    sam_device = "cpu"           # cpu, cuda, auto
+    sam_config = "configs/sam2.1/sam2.1_hiera_t.yaml"   # SAM 2 only (with a SAM 2 checkpoint)
     [camera]
     type = "sim"                 # any registered driver; its other keys are the driver's options
     [arm]
@@ -41,7 +47,8 @@ DEFAULT = {
     "arm": {"type": "sim"},
     "gripper": {"type": "sim"},
 }
-SECTIONS = ("cell", "sim", "workspace", "container", "calibration", "camera", "arm", "gripper")
+SECTIONS = ("cell", "sim", "workspace", "container", "calibration", "perception", "camera", "arm", "gripper")
+PERCEPTION_KEYS = ("segmenter", "sam_checkpoint", "sam_model", "sam_device", "sam_config")
 CELL_KEYS = ("name", "calibration", "max_calibration_age_days")
 WORKSPACE_KEYS = ("origin", "size", "table_z")
 CONTAINER_KEYS = ("center", "half_extents")
@@ -60,6 +67,20 @@ class CellConfig:
     workspace: dict = field(default_factory=dict)  # origin, size, table_z (real cells)
     container: dict = field(default_factory=dict)  # center, half_extents (real cells)
     guesses: dict = field(default_factory=dict)  # [calibration]: camera_guess, wrist_camera_offset, board_position
+    perception: dict = field(default_factory=dict)  # [perception]: segmenter and SAM settings
+
+    def segmenter_options(self, segmenter: str | None = None, checkpoint: str | None = None,
+                          model: str | None = None, device: str | None = None) -> tuple[str, dict]:
+        """The segmenter to use and its options: command-line values over [perception] over defaults."""
+        name = segmenter or self.perception.get("segmenter", "region-grow")
+        if name != "sam":
+            return name, {}
+        opts = {"checkpoint": checkpoint or self.perception.get("sam_checkpoint"),
+                "model": model or self.perception.get("sam_model", "vit_b"),
+                "device": device or self.perception.get("sam_device", "cpu")}
+        if self.perception.get("sam_config"):
+            opts["config"] = self.perception["sam_config"]
+        return name, opts
 
     @property
     def is_sim(self) -> bool:
@@ -130,6 +151,11 @@ def load_config(path: str | Path | None) -> CellConfig:
     if any(h <= 0 for h in container.get("half_extents", [1.0])):
         raise ConfigError("[container] half_extents must be positive")
     guesses = {k: v for k in CALIBRATION_KEYS if (v := _vector(guess, "calibration", k)) is not None}
+    perc = raw.get("perception", {})
+    _only(perc, "perception", PERCEPTION_KEYS)
+    perception = {k: _typed(perc, "perception", k, str, None) for k in PERCEPTION_KEYS if k in perc}
+    if perception.get("sam_checkpoint") and not Path(perception["sam_checkpoint"]).is_absolute():
+        perception["sam_checkpoint"] = str((p.parent / perception["sam_checkpoint"]).resolve())
     calibration = _typed(cell, "cell", "calibration", str, None)
     if calibration is not None and not Path(calibration).is_absolute():
         calibration = str((p.parent / calibration).resolve())
@@ -150,7 +176,7 @@ def load_config(path: str | Path | None) -> CellConfig:
             raise ConfigError(f"[{kind}] needs a 'type'")
         drivers[kind] = table
     config = CellConfig(_typed(cell, "cell", "name", str, "cell"), noise, objects, drivers, str(p), calibration,
-                        max_age, workspace, container, guesses)
+                        max_age, workspace, container, guesses, perception)
     if config.is_sim and (workspace or container or calibration):
         raise ConfigError("[workspace], [container] and [cell] calibration are for real cells; "
                           "the simulated cell has its own (use run-trial --calibration to try a file)")
@@ -182,7 +208,8 @@ def build_cell(config: CellConfig, seed: int = 0, calibration: str | Path | None
     from targo.cell import Cell
     from targo.drivers.registry import make_driver
 
-    shared: dict = {}
+    from_file = config.source != CellConfig.source
+    shared: dict = {"config_dir": str(Path(config.source).parent) if from_file else None}
     if config.is_sim:
         from targo.drivers.sim_world import SimConfig
 

@@ -3,10 +3,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import textwrap
+
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 TARGO = [sys.executable, "-m", "targo"]
+PLUGINS = Path(__file__).parent / "plugins"
 
 
 @pytest.fixture(scope="session")
@@ -30,3 +33,40 @@ def rerun_env(tmp_path):
 def targo(*args, cwd=None, env=None, timeout=300):
     """Run the real `targo` command in a subprocess."""
     return subprocess.run([*TARGO, *map(str, args)], capture_output=True, text=True, cwd=cwd, env=env, timeout=timeout)
+
+
+@pytest.fixture
+def real_cell(tmp_path, monkeypatch):
+    """A cell.toml naming plugin drivers (found through the entry-point group), and the motion log they write."""
+    site = tmp_path / "site"
+    dist = site / "fake_real_cell-0.1.dist-info"
+    dist.mkdir(parents=True)
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: fake-real-cell\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text(
+        "[targo.drivers]\ncamera.lab-cam = fake_real_cell:FakeCamera\narm.lab-arm = fake_real_cell:FakeArm\n"
+        "gripper.lab-gripper = fake_real_cell:FakeGripper\n")
+    monkeypatch.syspath_prepend(str(site))
+    monkeypatch.syspath_prepend(str(PLUGINS))
+    log = tmp_path / "motion.jsonl"
+    cfg = tmp_path / "cell.toml"
+    cfg.write_text(textwrap.dedent(f'''
+        [cell]
+        name = "lab-1"
+        calibration = "calib/lab-1.json"
+        max_calibration_age_days = 10
+        [workspace]
+        origin = [0.3, -0.15, -0.05]
+        size = 0.7
+        [calibration]
+        camera_guess = [0.45, -0.75, 0.55]
+        [camera]
+        type = "lab-cam"
+        [arm]
+        type = "lab-arm"
+        log = "{log}"
+        [gripper]
+        type = "lab-gripper"
+        log = "{log}"
+    '''))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), str(PLUGINS), os.environ.get("PYTHONPATH", "")]))
+    return cfg, log, env

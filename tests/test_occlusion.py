@@ -93,3 +93,45 @@ def test_target_alone_is_unoccluded_and_full_wall_hides_it(sim_cell):
     world.remove(wall)
     assert sim_occlusion_levels(world, [t])[t] == 0.0
     world.reset(seed=0)
+
+
+@pytest.mark.parametrize("wall_height", [0.0, 0.05, 0.09, 0.12])
+def test_estimate_matches_the_exact_level_for_a_wall_in_front(sim_cell, wall_height):
+    """The estimate (visible cloud extruded to the table, hull projected) against the simulator's exact OL,
+    with a wall in front of a box hiding its lower part; the depth is the camera's, noise included."""
+    from targo.protocols.occlusion import estimate_occlusion
+
+    world = sim_cell.sim
+    world.reset(seed=0)
+    ws = world.workspace
+    base = lambda x, y, z: transform_points(ws.T_base_task, [[x, y, z]])[0]  # noqa: E731
+    target = world.spawn(ObjectSpec("t", "box", (0.06, 0.05, 0.14)), base(0.15, 0.18, ws.table_z + 0.07))
+    if wall_height:
+        wall = world.spawn(ObjectSpec("w", "box", (0.16, 0.01, wall_height), mass=0.0),
+                           base(0.15, 0.10, ws.table_z + wall_height / 2))
+        world.p.changeDynamics(wall, -1, mass=0)
+    exact = sim_occlusion_levels(world, [target])[target]
+    frame = sim_cell.camera.capture()
+    est = estimate_occlusion(frame.depth, frame.intrinsics, sim_cell.T_task_cam,
+                             frame.extra["segmentation"] == target, ws.table_z)
+    assert est.visible == int((frame.extra["segmentation"] == target).sum())
+    assert est.level == pytest.approx(exact, abs=0.05)
+    if wall_height >= 0.09:
+        assert est.level > 0.3
+    world.reset(seed=0)
+
+
+def test_estimate_refuses_a_mask_with_too_few_points(sim_cell):
+    from targo.models.segmentation import SegmentationError
+    from targo.protocols.occlusion import estimate_occlusion
+
+    frame = sim_cell.camera.capture()
+    mask = np.zeros(frame.depth.shape, bool)
+    mask[400:404, 300:305] = True  # 20 pixels on the table
+    with pytest.raises(SegmentationError, match="20 pixels with depth; at least 25"):
+        estimate_occlusion(frame.depth, frame.intrinsics, sim_cell.T_task_cam, mask, 0.05)
+    holes = frame.depth.copy()
+    mask[400:410, 300:310] = True
+    holes[400:410, 300:308] = np.nan  # depth holes do not count as points
+    with pytest.raises(SegmentationError, match="20 pixels with depth"):
+        estimate_occlusion(holes, frame.intrinsics, sim_cell.T_task_cam, mask, 0.05)

@@ -9,52 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import targo
+import subprocess
+
+from conftest import TARGO, targo
 from targo.calibration.calibrate import calibrate_cell
 from targo.calibration.board import BoardSpec
 from targo.calibration.files import write_check
 from targo.calibration.handeye import CalibrationError
 from targo.motion_checks import NotReadyError, ready_to_move
-
-PLUGINS = Path(__file__).parent / "plugins"
-
-
-@pytest.fixture
-def real_cell(tmp_path, monkeypatch):
-    """A cell.toml naming plugin drivers (found through the entry-point group), and the motion log they write."""
-    site = tmp_path / "site"
-    dist = site / "fake_real_cell-0.1.dist-info"
-    dist.mkdir(parents=True)
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: fake-real-cell\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text(
-        "[targo.drivers]\ncamera.lab-cam = fake_real_cell:FakeCamera\narm.lab-arm = fake_real_cell:FakeArm\n"
-        "gripper.lab-gripper = fake_real_cell:FakeGripper\n")
-    monkeypatch.syspath_prepend(str(site))
-    monkeypatch.syspath_prepend(str(PLUGINS))
-    log = tmp_path / "motion.jsonl"
-    cfg = tmp_path / "cell.toml"
-    cfg.write_text(textwrap.dedent(f'''
-        [cell]
-        name = "lab-1"
-        calibration = "calib/lab-1.json"
-        max_calibration_age_days = 10
-        [workspace]
-        origin = [0.3, -0.15, -0.05]
-        size = 0.7
-        [calibration]
-        camera_guess = [0.45, -0.75, 0.55]
-        [camera]
-        type = "lab-cam"
-        [arm]
-        type = "lab-arm"
-        log = "{log}"
-        [gripper]
-        type = "lab-gripper"
-        log = "{log}"
-    '''))
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), str(PLUGINS), os.environ.get("PYTHONPATH", "")]))
-    return cfg, log, env
-
 
 def _moves(log: Path) -> list:
     return [json.loads(line)[0] for line in log.read_text().splitlines()] if log.exists() else []
@@ -152,3 +114,59 @@ def test_real_cell_config_errors(tmp_path):
         cfg.write_text(text)
         with pytest.raises(ConfigError, match=msg):
             load_config(cfg)
+
+
+def test_a_real_cell_trial_with_the_terminal_operator(real_cell, tmp_path, sim_cell):
+    """run-trial on a non-sim cell: recorded frames (the replay camera), the plugin arm and gripper, a
+    calibration, and an operator answering on stdin - who rearranges once, then accepts a level mismatch."""
+    from targo.drivers.replay_camera import save_frames
+    from targo.models.segmentation import operator_click
+    from targo.drivers.sim_objects import TEST_OBJECTS
+    import csv
+
+    _, log, env = real_cell
+    world = sim_cell.sim
+    world.reset(seed=11)
+    objs = {o.name: o for o in TEST_OBJECTS}
+    uids = world.place_packed([objs[n] for n in ("tea_box", "can", "bottle", "duck", "hex_tall")],
+                              np.random.default_rng(11))
+    frame = sim_cell.camera.capture()
+    seg = frame.extra["segmentation"]
+    target = max(uids, key=lambda u: int((seg == u).sum()))  # the most visible object: an easy target
+    x, y = operator_click(seg == target)
+    save_frames(tmp_path / "frames.npz", [frame, frame])
+    T_base_cam = world.T_base_cam
+    world.reset(seed=0)
+    calib = tmp_path / "calib.json"
+    calib.write_text(json.dumps({
+        "schema": 1, "kind": "targo-hand-eye", "mode": "eye-to-hand", "transform": T_base_cam.tolist(),
+        "created_at": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"), "cell": "lab-2",
+        "intrinsics": frame.intrinsics.to_dict()}))
+    cfg = tmp_path / "replay.toml"
+    cfg.write_text(textwrap.dedent(f'''
+        [cell]
+        name = "lab-2"
+        calibration = "calib.json"
+        [camera]
+        type = "replay"
+        frames = "frames.npz"
+        [arm]
+        type = "lab-arm"
+        log = "{log}"
+        [gripper]
+        type = "lab-gripper"
+        log = "{log}"
+    '''))
+    answers = f"tea_box,can,bottle,duck,hex_tall\ntarget\n\n{x},{y}\n\n{x},{y}\naccept\nn\n1\n"
+    p = subprocess.run([*TARGO, "run-trial", "--cell", cfg, "--level", "hard", "--logs", tmp_path / "logs",
+                        "--no-record"], input=answers, capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "Rearrange the scene" in p.stdout and "Is the target in the container?" in p.stdout
+    with open(tmp_path / "logs" / "default" / "trials.csv", newline="") as f:
+        (row,) = list(csv.DictReader(f))
+    assert row["outcome"] == "failure" and row["failure_reason"] == "empty grasp", row
+    assert row["occlusion_source"] == "estimate" and row["occlusion_level"] == row["occlusion_estimate"]
+    assert float(row["occlusion_estimate"]) < 0.6 and row["level_flag"] == "accepted-mismatch"
+    assert row["calibration"] == str(tmp_path / "calib.json") and row["cell"] == "lab-2"
+    moves = _moves(log)
+    assert moves[0] == "activate" and "grasp" in moves and "move_linear" in moves

@@ -87,7 +87,7 @@ def test_killed_trial_process_keeps_earlier_rows_and_resumes(tmp_path):
     rows = _data_rows(csv_path)
     assert 1 <= len(rows) < 6
     for r in rows:
-        assert r["outcome"] in ("success", "failure") and r["schema"] == "1"
+        assert r["outcome"] in ("success", "failure") and r["schema"] == "2"
         assert r["recording"].endswith(".rrd") and (logs / "crash" / r["recording"]).exists()
     ids = [r["trial_id"] for r in rows]
     assert ids == [f"crash-{i:04d}" for i in range(1, len(rows) + 1)]

@@ -1,0 +1,310 @@
+"""The published TARGO / VGN dataset layout (sim_pipeline.md §2.3-2.4): reading, summarising, writing, and
+rebuilding each scene's grids and clouds with this toolkit's perception.
+
+    ROOT/setup.json                    size, intrinsic {width, height, K}, max_opening_width, finger_depth
+    ROOT/grasps.csv                    scene_id, qx, qy, qz, qw, x, y, z, width, label (task frame, metres)
+    ROOT/scenes/<scene>_c_<t>.npz      cluttered scene, target t: depth_imgs, extrinsics, mask_targ, mask_scene,
+                                       grid_scene, grid_targ, pc_scene, pc_targ, occ_targ, ...
+    ROOT/scenes/<scene>_s_<t>.npz      the target alone (no mask_scene)
+    ROOT/mesh_pose_dict/<scene>_c.npz  {uid: (mesh path, scale, pose)}, pickled: read with safe_pickle
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import re
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from targo.errors import TargoError
+
+SCENE_NAME = re.compile(r"^(?P<scene>.+)_(?P<kind>[cs])_(?P<target>\d+)$")
+GRASP_COLUMNS = ("scene_id", "qx", "qy", "qz", "qw", "x", "y", "z", "width", "label")
+REBUILT_KEYS = ("grid_scene", "grid_targ", "pc_scene", "pc_targ")
+
+
+class DatasetError(TargoError):
+    """A dataset root that is missing a file, or holds one that does not fit the layout."""
+
+
+@dataclass
+class Setup:
+    size: float
+    width: int
+    height: int
+    K: np.ndarray
+    max_opening_width: float = 0.08
+    finger_depth: float = 0.05
+
+    @property
+    def intrinsics(self):
+        from targo.drivers.base import Intrinsics
+
+        return Intrinsics(self.width, self.height, float(self.K[0, 0]), float(self.K[1, 1]), float(self.K[0, 2]),
+                          float(self.K[1, 2]))
+
+    def to_dict(self) -> dict:
+        return {"size": self.size, "intrinsic": {"width": self.width, "height": self.height,
+                                                 "K": self.K.ravel().tolist()},
+                "max_opening_width": self.max_opening_width, "finger_depth": self.finger_depth}
+
+
+def read_setup(root: Path) -> Setup:
+    path = Path(root) / "setup.json"
+    try:
+        d = json.loads(path.read_text())
+        intr = d["intrinsic"]
+        return Setup(float(d["size"]), int(intr["width"]), int(intr["height"]),
+                     np.asarray(intr["K"], float).reshape(3, 3), float(d.get("max_opening_width", 0.08)),
+                     float(d.get("finger_depth", 0.05)))
+    except FileNotFoundError:
+        raise DatasetError(f"{root} is not a dataset root: setup.json is missing") from None
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+        raise DatasetError(f"{path} is not a valid setup file: {e}") from None
+
+
+def extrinsic_to_matrix(e: np.ndarray) -> np.ndarray:
+    """[qx, qy, qz, qw, tx, ty, tz] (SciPy quaternion order) -> 4x4 T_cam_task."""
+    from targo.geometry import from_pos_quat
+
+    e = np.asarray(e, float).ravel()
+    return from_pos_quat(e[4:7], e[0:4])
+
+
+def matrix_to_extrinsic(T: np.ndarray) -> np.ndarray:
+    from targo.geometry import to_pos_quat
+
+    t, q = to_pos_quat(T)
+    return np.concatenate([q, t]).astype(np.float32)
+
+
+def scene_files(root: Path) -> list[Path]:
+    d = Path(root) / "scenes"
+    if not d.is_dir():
+        raise DatasetError(f"{root} is not a dataset root: scenes/ is missing")
+    return sorted(p for p in d.glob("*.npz") if SCENE_NAME.match(p.stem))
+
+
+def read_grasps(root: Path) -> list[dict]:
+    path = Path(root) / "grasps.csv"
+    try:
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            missing = set(GRASP_COLUMNS) - set(reader.fieldnames or ())
+            if missing:
+                raise DatasetError(f"{path} lacks the column(s) {', '.join(sorted(missing))}")
+            return list(reader)
+    except FileNotFoundError:
+        raise DatasetError(f"{root} is not a dataset root: grasps.csv is missing") from None
+
+
+def load_scene(path: Path) -> dict[str, np.ndarray]:
+    """Every array of a scene file (none of them pickled: a pickled array is refused)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except ValueError as e:
+        raise DatasetError(f"{path}: {e}") from None
+    except (OSError, EOFError) as e:
+        raise DatasetError(f"{path} is not a readable .npz file: {e}") from None
+
+
+def _bins(values: list[float]) -> dict[str, int]:
+    from targo.protocols.levels import bin_of
+
+    out: dict[str, int] = {}
+    for v in values:
+        b = bin_of(v) or "[0.9, 1.0]"
+        out[b] = out.get(b, 0) + 1
+    return dict(sorted(out.items()))
+
+
+def info(root: Path) -> dict:
+    """Scenes, targets, the occlusion histogram of the cluttered scenes, grasps and positives; every file
+    grasps.csv names must exist."""
+    root = Path(root)
+    setup = read_setup(root)
+    files = scene_files(root)
+    grasps = read_grasps(root)
+    names = {p.stem for p in files}
+    missing = sorted({g["scene_id"] for g in grasps} - names)
+    if missing:
+        raise DatasetError(f"{root}: grasps.csv names {len(missing)} scene(s) with no file in scenes/, "
+                           f"e.g. {missing[0]}.npz")
+    clutter = [p for p in files if SCENE_NAME.match(p.stem)["kind"] == "c"]
+    occ = []
+    for p in clutter:
+        with np.load(p, allow_pickle=False) as z:
+            if "occ_targ" not in z.files:
+                raise DatasetError(f"{p}: no occ_targ")
+            occ.append(float(z["occ_targ"]))
+    scenes = {SCENE_NAME.match(p.stem)["scene"] for p in files}
+    mpd = root / "mesh_pose_dict"
+    missing_mpd = sorted(s for s in scenes if not (mpd / f"{s}_c.npz").exists())
+    labels = [int(float(g["label"])) for g in grasps]
+    kinds = [SCENE_NAME.match(g["scene_id"])["kind"] if SCENE_NAME.match(g["scene_id"]) else "?" for g in grasps]
+    return {
+        "root": str(root), "size": setup.size, "image": [setup.width, setup.height],
+        "scenes": len(scenes), "scene_files": {"cluttered": len(clutter), "single": len(files) - len(clutter)},
+        "targets": len({(m["scene"], m["target"]) for m in map(SCENE_NAME.match, names)}),
+        "occlusion_histogram": _bins(occ),
+        "grasps": len(grasps), "positives": int(sum(labels)),
+        "grasps_by_kind": {"cluttered": kinds.count("c"), "single": kinds.count("s")},
+        "mesh_pose_dict_missing": len(missing_mpd),
+    }
+
+
+def write_scene(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for k, v in arrays.items():
+        if np.asarray(v).dtype.hasobject:
+            raise DatasetError(f"{path}: {k!r} would be pickled; scene arrays are plain numbers")
+    np.savez_compressed(path, **arrays)
+
+
+def write_mesh_pose_dict(path: Path, poses: dict[int, tuple[str, float, np.ndarray]]) -> None:
+    """The TARGO format: a 0-d object array wrapping the dict, under key 'pc'."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    obj = np.empty((), dtype=object)
+    obj[()] = {int(k): (str(m), float(s), np.asarray(T, float)) for k, (m, s, T) in poses.items()}
+    np.savez(path, pc=obj)
+
+
+def write_grasps(path: Path, rows: list[dict]) -> None:
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=GRASP_COLUMNS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+
+
+def perceive_scene(arrays: dict[str, np.ndarray], setup: Setup) -> dict[str, np.ndarray]:
+    """grid_scene, grid_targ, pc_scene, pc_targ of one scene file, recomputed from its depth image,
+    extrinsic and masks with this toolkit's TSDF (a single scene's scene mask is its target mask)."""
+    from targo.models.tsdf import model_inputs
+
+    for key in ("depth_imgs", "extrinsics", "mask_targ"):
+        if key not in arrays:
+            raise DatasetError(f"scene lacks {key!r}")
+    depth = np.asarray(arrays["depth_imgs"])[0]
+    if depth.shape != (setup.height, setup.width):
+        raise DatasetError(f"depth image is {depth.shape[1]}x{depth.shape[0]}, setup.json says "
+                           f"{setup.width}x{setup.height}")
+    target = np.asarray(arrays["mask_targ"])[0].astype(bool)
+    scene = np.asarray(arrays["mask_scene"])[0].astype(bool) if "mask_scene" in arrays else target
+    got = model_inputs(depth, setup.intrinsics, extrinsic_to_matrix(arrays["extrinsics"][0]), setup.size, target,
+                       scene, table_z=setup.finger_depth)
+    return {"grid_scene": got["grid_scene"][None], "grid_targ": got["grid_targ"][None],
+            "pc_scene": got["pc_scene"], "pc_targ": got["pc_targ"]}
+
+
+@dataclass
+class RebuildReport:
+    scenes: int = 0
+    grid_scene_mae: list = field(default_factory=list)
+    grid_targ_mae: list = field(default_factory=list)
+    points: list = field(default_factory=list)  # (ours, theirs) pc_targ sizes
+
+    def to_dict(self) -> dict:
+        def mean(v):
+            return round(float(np.mean(v)), 6) if v else None
+
+        return {"scenes": self.scenes, "grid_scene_mean_abs_diff": mean(self.grid_scene_mae),
+                "grid_targ_mean_abs_diff": mean(self.grid_targ_mae),
+                "pc_targ_points_ours_vs_theirs": [int(sum(a for a, _ in self.points)),
+                                                  int(sum(b for _, b in self.points))]}
+
+
+def rebuild(root: Path, out: Path, progress=None) -> RebuildReport:
+    """Recompute every scene's grids and clouds and write the whole dataset, same layout, to `out`.
+
+    Everything is written to `out`.partial and renamed at the end, so `out` is complete or absent. The
+    mesh_pose_dict files are checked with the restricted unpickler and copied byte for byte.
+    """
+    from targo.models.safe_pickle import load_mesh_pose_dict
+
+    root, out = Path(root), Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise DatasetError(f"{out} exists and is not empty")
+    setup = read_setup(root)
+    files = scene_files(root)
+    read_grasps(root)
+    if not files:
+        raise DatasetError(f"{root}/scenes holds no scene files")
+    mpd = sorted((root / "mesh_pose_dict").glob("*.npz")) if (root / "mesh_pose_dict").is_dir() else []
+    for p in mpd:
+        load_mesh_pose_dict(p)  # refuse the whole dataset before writing anything
+    tmp = out.with_name(out.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    report = RebuildReport()
+    try:
+        (tmp / "scenes").mkdir(parents=True)
+        shutil.copy2(root / "setup.json", tmp / "setup.json")
+        shutil.copy2(root / "grasps.csv", tmp / "grasps.csv")
+        for p in mpd:
+            (tmp / "mesh_pose_dict").mkdir(exist_ok=True)
+            shutil.copy2(p, tmp / "mesh_pose_dict" / p.name)
+        for i, p in enumerate(files):
+            arrays = load_scene(p)
+            try:
+                new = perceive_scene(arrays, setup)
+            except DatasetError as e:
+                raise DatasetError(f"{p}: {e}") from None
+            for key, mae in (("grid_scene", report.grid_scene_mae), ("grid_targ", report.grid_targ_mae)):
+                if key in arrays and np.shape(arrays[key]) == new[key].shape:
+                    mae.append(float(np.abs(arrays[key] - new[key]).mean()))
+            report.points.append((len(new["pc_targ"]), len(arrays.get("pc_targ", ()))))
+            write_scene(tmp / "scenes" / p.name, {**arrays, **new})
+            report.scenes += 1
+            if progress:
+                progress(i + 1, len(files))
+        out.parent.mkdir(parents=True, exist_ok=True)
+        if out.exists():
+            out.rmdir()
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return report
+
+
+def scene_from_sim(cell, target_uid: int, frame=None) -> tuple[dict[str, np.ndarray], dict]:
+    """One cluttered scene of the simulated cell in the TARGO layout: the side view's arrays for `target_uid`,
+    and the mesh_pose_dict (task-frame poses; uid 0 is the table plane, as in TARGO)."""
+    from targo.geometry import invert, pose
+    from targo.models.tsdf import model_inputs
+    from targo.protocols.occlusion import sim_occlusion_levels
+
+    world, ws = cell.sim, cell.workspace
+    frame = frame or cell.camera.capture()
+    seg = frame.extra["segmentation"]
+    T_cam_task = invert(cell.T_task_cam)
+    scene_mask = np.isin(seg, list(world.bodies))
+    target_mask = seg == target_uid
+    inputs = model_inputs(frame.depth, frame.intrinsics, T_cam_task, ws.size, target_mask, scene_mask, ws.table_z)
+    arrays = {
+        "depth_imgs": frame.depth[None].astype(np.float32),
+        "extrinsics": matrix_to_extrinsic(T_cam_task)[None],
+        "mask_targ": target_mask[None].astype(np.int64),
+        "mask_scene": scene_mask[None].astype(np.int64),
+        "segmentation_map": seg[None].astype(np.float32),
+        "grid_scene": inputs["grid_scene"][None], "grid_targ": inputs["grid_targ"][None],
+        "pc_scene": inputs["pc_scene"], "pc_targ": inputs["pc_targ"],
+        "pc_depth_targ": inputs["pc_depth_targ"],
+        "occ_targ": np.float64(sim_occlusion_levels(world, [target_uid])[target_uid]),
+    }
+    T_task_base = invert(ws.T_base_task)
+    poses = {0: ("setup/plane", 1.0, pose(translation=(ws.size / 2, ws.size / 2, ws.table_z)))}
+    for uid, body in world.bodies.items():
+        poses[uid] = (body.spec.urdf or f"targo-sim/{body.spec.name}", float(body.spec.scale),
+                      T_task_base @ world.object_pose(uid))
+    return arrays, poses
+
+
+def setup_from_cell(cell) -> Setup:
+    intr = cell.camera.intrinsics
+    return Setup(cell.workspace.size, intr.width, intr.height, intr.K, 0.08, cell.workspace.table_z)

@@ -1,0 +1,136 @@
+"""Target selection as an operator does it: a frame, a typed prompt, the mask, and the occlusion estimate,
+shown in the rerun viewer so a prompt can be checked before a trial (`targo select`, and run-trial on a
+real cell)."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from targo.models.segmentation import MaskResult, Prompt, SegmentationError
+
+_NUMBERS = re.compile(r"^\s*-?\d+(\s*,\s*-?\d+)*\s*$")
+
+
+def parse_prompt(point: str | None = None, box: str | None = None) -> Prompt:
+    """`X,Y` for a point or `X0,Y0,X1,Y1` for a box (pixels): what --point / --box and the terminal take."""
+    text = point if point is not None else box
+    if text is None or not _NUMBERS.match(text):
+        raise SegmentationError(f"a prompt is X,Y (a point) or X0,Y0,X1,Y1 (a box) in pixels, got {text!r}")
+    v = [int(t) for t in text.split(",")]
+    if point is not None and len(v) == 2:
+        return Prompt(point=(v[0], v[1]))
+    if box is not None and len(v) == 4:
+        if v[2] <= v[0] or v[3] <= v[1]:
+            raise SegmentationError(f"box {text!r}: X1 must exceed X0 and Y1 exceed Y0")
+        return Prompt(box=(v[0], v[1], v[2], v[3]))
+    raise SegmentationError(f"a point is X,Y and a box X0,Y0,X1,Y1; got {text!r}")
+
+
+def parse_typed(text: str) -> Prompt:
+    """A prompt typed at the terminal: two numbers are a point, four a box."""
+    n = len(text.split(","))
+    return parse_prompt(point=text) if n == 2 else parse_prompt(box=text)
+
+
+@dataclass
+class Selection:
+    prompt: Prompt
+    result: MaskResult
+    estimate: object | None  # OcclusionEstimate, when the camera pose is known
+    exact: float | None = None  # the simulator's OL of the selected object, in the sim
+
+    def to_dict(self) -> dict:
+        from targo.protocols.levels import level_of
+
+        d = {"prompt": {"point": self.prompt.point, "box": self.prompt.box}, "mask_area": int(self.result.mask.sum()),
+             "score": round(float(self.result.score), 4), "segmenter": self.result.method,
+             "occlusion_estimate": None, "level_estimate": None}
+        if self.estimate is not None:
+            d.update(occlusion_estimate=round(self.estimate.level, 4), level_estimate=level_of(self.estimate.level),
+                     visible_px=self.estimate.visible, hidden_px=self.estimate.hidden)
+        if self.exact is not None:
+            d.update(occlusion_exact=round(self.exact, 4), level_exact=level_of(self.exact))
+        return d
+
+
+def select_target(cell, frame, prompt: Prompt, segmenter) -> Selection:
+    """Segment the prompted object and estimate its occlusion (needs the camera pose: sim or calibrated)."""
+    from targo.models.perception import object_pixels, task_points
+    from targo.protocols.occlusion import estimate_occlusion
+
+    H, W = frame.depth.shape
+    prompt.check(W, H)
+    allowed = None
+    if cell.T_base_cam is not None:
+        allowed = object_pixels(task_points(frame.depth, frame.intrinsics, cell.T_task_cam), cell.workspace)
+    result = segmenter.segment(frame, prompt, allowed)
+    estimate = None
+    if cell.T_base_cam is not None:
+        estimate = estimate_occlusion(frame.depth, frame.intrinsics, cell.T_task_cam, result.mask,
+                                      cell.workspace.table_z)
+    exact = None
+    if cell.sim is not None and "segmentation" in frame.extra:
+        ids, counts = np.unique(frame.extra["segmentation"][result.mask], return_counts=True)
+        uid = int(ids[np.argmax(counts)])
+        if uid in cell.sim.bodies:
+            from targo.protocols.occlusion import sim_occlusion_levels
+
+            exact = sim_occlusion_levels(cell.sim, [uid]).get(uid)
+    return Selection(prompt, result, estimate, exact)
+
+
+class SelectionViewer:
+    """The frame, then the prompt and mask, in a rerun recording saved to `path` and, where there is a
+    display and `live`, streamed to a viewer started for it."""
+
+    def __init__(self, path: Path, live: bool):
+        import rerun as rr
+
+        from targo.protocols.recording import TARGET_CLASS
+
+        self.rr = rr
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.rec = rr.RecordingStream("targo-select")
+        self.live = live
+        if live:
+            self.rec.spawn(connect=False)
+            self.rec.set_sinks(rr.GrpcSink(), rr.FileSink(str(self.path)))
+        else:
+            self.rec.save(str(self.path))
+        self.rec.log("/", rr.AnnotationContext([(0, "background", (0, 0, 0, 0)),
+                                                (TARGET_CLASS, "target", (255, 40, 40, 160))]), static=True)
+        self.step = 0
+
+    def frame(self, frame) -> None:
+        rr = self.rr
+        intr = frame.intrinsics
+        self.rec.set_time("step", sequence=self.step)
+        self.rec.log("image", rr.Pinhole(image_from_camera=intr.K, resolution=[intr.width, intr.height]), static=True)
+        self.rec.log("image/rgb", rr.Image(frame.rgb))
+        depth_mm = np.clip(np.nan_to_num(frame.depth, nan=0.0) * 1000.0, 0, 65535).astype(np.uint16)
+        self.rec.log("image/depth", rr.DepthImage(depth_mm, meter=1000.0))
+
+    def selection(self, sel: Selection | None, prompt: Prompt, note: str) -> None:
+        from targo.protocols.recording import TARGET_CLASS
+
+        rr = self.rr
+        self.step += 1
+        self.rec.set_time("step", sequence=self.step)
+        if prompt.point is not None:
+            self.rec.log("image/prompt", rr.Points2D([prompt.point], radii=6, colors=[(255, 255, 0)]))
+        else:
+            self.rec.log("image/prompt", rr.Boxes2D(array=[prompt.box], array_format=rr.Box2DFormat.XYXY,
+                                                    colors=[(255, 255, 0)]))
+        if sel is not None:
+            self.rec.log("image/target_mask", rr.SegmentationImage(sel.result.mask.astype(np.uint8) * TARGET_CLASS))
+        self.rec.log("log", rr.TextLog(note, level="INFO" if sel is not None else "WARN"))
+
+    def close(self) -> Path:
+        self.rec.flush()
+        self.rec.disconnect()
+        return self.path

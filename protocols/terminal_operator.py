@@ -1,0 +1,78 @@
+"""The person at a real cell, asked on the terminal: set the scene, type the prompt (the frame is in the
+rerun viewer), rearrange when the estimated occlusion is outside the level, and judge the trial."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from targo.errors import TargoError
+from targo.protocols.trial import Judgement, Operator, SceneInfo
+
+REASONS = ("empty grasp", "dropped", "wrong object", "grasped another object", "other")
+
+
+class NoAnswerError(TargoError):
+    """The terminal closed (end of input) while the operator was being asked."""
+
+
+class TerminalOperator(Operator):
+    def __init__(self, ask: Callable[[str], str] = input, say: Callable[[str], None] = print, viewer=None,
+                 accept_level_mismatch: bool = False, tries: int = 3):
+        self._ask, self.say, self.viewer = ask, say, viewer
+        self.accept_level_mismatch = accept_level_mismatch
+        self.tries = tries
+
+    def ask(self, question: str) -> str:
+        try:
+            return self._ask(question).strip()
+        except EOFError:
+            raise NoAnswerError(f"no answer from the operator (end of input) to: {question.strip()}") from None
+
+    def set_up_scene(self, cell, level, rng):
+        where = f" with the target at OL {level[0]:.1f}-{level[1]:.1f}" if level else ""
+        self.say(f"Set up a cluttered scene of at least 5 objects in the workspace{where}.")
+        objects = [o.strip() for o in self.ask("Objects in the scene, comma-separated (Enter to skip): ").split(",")
+                   if o.strip()]
+        target = self.ask("Target object's name: ") or "target"
+        self.ask("Press Enter when the scene is set and the arm's path is clear: ")
+        return SceneInfo(objects, target, None, "estimate")
+
+    def prompt(self, cell, frame):
+        from targo.models.segmentation import SegmentationError
+        from targo.protocols.selection import parse_typed
+
+        if self.viewer is not None:
+            self.viewer.frame(frame)
+        H, W = frame.depth.shape
+        for attempt in range(self.tries):
+            text = self.ask(f"Prompt on the {W}x{H} frame: point X,Y or box X0,Y0,X1,Y1: ")
+            try:
+                p = parse_typed(text)
+                p.check(W, H)
+                return p
+            except SegmentationError as e:
+                self.say(f"  {e}")
+        raise SegmentationError(f"no valid prompt after {self.tries} tries")
+
+    def level_check(self, cell, estimate: float, level) -> str:
+        if level is None or level[0] <= estimate < level[1]:
+            return "ok"
+        if self.accept_level_mismatch:
+            self.say(f"Estimated OL {estimate:.2f} is outside {level[0]:.1f}-{level[1]:.1f}: recorded, flagged.")
+            return "accept"
+        answer = self.ask(f"Estimated OL {estimate:.2f} is outside {level[0]:.1f}-{level[1]:.1f}. Rearrange the "
+                          "scene and press Enter, or type 'accept' to record it anyway: ")
+        return "accept" if answer.lower() == "accept" else "rearrange"
+
+    def judge(self, cell, grasp_state):
+        for _ in range(self.tries):
+            answer = self.ask("Is the target in the container? [y/n]: ").lower()
+            if answer in ("y", "yes"):
+                return Judgement(True)
+            if answer in ("n", "no"):
+                menu = ", ".join(f"{i} {r}" for i, r in enumerate(REASONS, 1))
+                why = self.ask(f"Why? {menu}: ")
+                reason = REASONS[int(why) - 1] if why.isdigit() and 1 <= int(why) <= len(REASONS) else (why or "other")
+                return Judgement(False, reason)
+            self.say("  please answer y or n")
+        raise NoAnswerError("no y/n verdict from the operator")

@@ -1,0 +1,56 @@
+"""`targo dataset info | rebuild`: the published TARGO / VGN dataset layout."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+app = typer.Typer(help="Read TARGO / VGN datasets (setup.json, grasps.csv, scenes/, mesh_pose_dict/).",
+                  no_args_is_help=True)
+
+
+@app.command("info")
+def info_cmd(root: Annotated[Path, typer.Argument(help="Dataset root.")],
+             as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False) -> None:
+    """Scenes, targets, the occlusion histogram, grasps and positives."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from targo.models.dataset import info
+
+    d = info(root)
+    if as_json:
+        print(json.dumps(d, indent=2))
+        return
+    console = Console()
+    console.print(f"[bold]{d['root']}[/]: workspace {d['size']:.3g} m, images {d['image'][0]}x{d['image'][1]}")
+    console.print(f"{d['scenes']} scenes ({d['scene_files']['cluttered']} cluttered and {d['scene_files']['single']} "
+                  f"single scene files), {d['targets']} targets; {d['grasps']} grasps, {d['positives']} positive "
+                  f"({d['grasps_by_kind']['cluttered']} in cluttered scenes)")
+    if d["mesh_pose_dict_missing"]:
+        console.print(f"[yellow]{d['mesh_pose_dict_missing']} scene(s) have no mesh_pose_dict file[/]")
+    t = Table(title="occlusion of the cluttered targets")
+    t.add_column("OL bin")
+    t.add_column("targets", justify="right")
+    for b, n in d["occlusion_histogram"].items():
+        t.add_row(b, str(n))
+    console.print(t)
+
+
+@app.command("rebuild")
+def rebuild_cmd(root: Annotated[Path, typer.Argument(help="Dataset root.")],
+                out: Annotated[Path, typer.Option(help="New dataset root to write (must not exist or be empty).")]
+                ) -> None:
+    """Recompute every scene's grid_scene, grid_targ, pc_scene and pc_targ with this toolkit's perception
+    and write the dataset in the same layout, to compare with the original."""
+    from rich.progress import Progress
+
+    from targo.models.dataset import rebuild
+
+    with Progress(transient=True) as progress:
+        task = progress.add_task("rebuilding scenes", total=None)
+        report = rebuild(root, out, progress=lambda i, n: progress.update(task, completed=i, total=n))
+    print(json.dumps({"out": str(out), **report.to_dict()}, indent=2))

@@ -1,0 +1,110 @@
+"""`targo select`: capture one frame, take a prompt, show the mask, print its area, score and estimated
+occlusion, so an operator can check a prompt before a trial."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+
+def select(
+    point: Annotated[Optional[str], typer.Option(help="Prompt point X,Y in pixels.")] = None,
+    box: Annotated[Optional[str], typer.Option(help="Prompt box X0,Y0,X1,Y1 in pixels.")] = None,
+    cell: Annotated[Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")] = None,
+    level: Annotated[Optional[str], typer.Option(help="Sim only: set up a scene with a target at this level first.")] = None,
+    seed: Annotated[int, typer.Option(help="Sim only: the scene's seed.")] = 0,
+    calibration: Annotated[Optional[Path], typer.Option(help="Calibration file for the camera pose.")] = None,
+    segmenter: Annotated[Optional[str], typer.Option(help="region-grow or sam (default: [perception] segmenter).")] = None,
+    sam_checkpoint: Annotated[Optional[str], typer.Option(help="Local SAM checkpoint.")] = None,
+    sam_model: Annotated[Optional[str], typer.Option(help="SAM model size: vit_b, vit_l or vit_h.")] = None,
+    sam_device: Annotated[Optional[str], typer.Option(help="cpu, cuda or auto.")] = None,
+    out: Annotated[Optional[Path], typer.Option(help="Recording to write (default: logs/select/<time>.rrd).")] = None,
+    viewer: Annotated[bool, typer.Option(help="Open the rerun viewer when there is a display.")] = True,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """Without --point or --box the frame is shown in rerun and the prompt is typed here (X,Y or X0,Y0,X1,Y1)."""
+    import datetime as dt
+
+    from targo.cmd_review import has_display
+    from targo.config import build_cell, load_config
+    from targo.errors import ConfigError
+    from targo.models.segmentation import SegmentationError, make_segmenter
+    from targo.protocols.selection import SelectionViewer, parse_prompt, parse_typed, select_target
+
+    def say(text: str, end: str = "\n") -> None:  # to stderr, so --json output stays clean
+        print(text, end=end, file=sys.stderr, flush=True)
+
+    if point is not None and box is not None:
+        raise ConfigError("give --point or --box, not both")
+    prompt = parse_prompt(point=point) if point is not None else parse_prompt(box=box) if box is not None else None
+    config = load_config(cell)
+    seg_name, seg_options = config.segmenter_options(segmenter, sam_checkpoint, sam_model, sam_device)
+    seg = make_segmenter(seg_name, **seg_options)
+    out = out or Path("logs") / "select" / f"{dt.datetime.now():%Y%m%d-%H%M%S}.rrd"
+    with build_cell(config, seed=seed, calibration=calibration) as the_cell:
+        if the_cell.sim is not None:
+            import numpy as np
+
+            from targo.drivers.sim_objects import catalog
+            from targo.protocols.levels import level_range
+            from targo.protocols.trial import SimOperator
+
+            the_cell.sim.reset(seed=[seed, 1])
+            SimOperator(catalog(config.objects_dir)).set_up_scene(
+                the_cell, level_range(level) if level else None, np.random.default_rng(seed))
+        elif level is not None:
+            raise ConfigError("--level sets up a scene in the sim; on a real cell the operator does")
+        frame = the_cell.camera.capture()
+        rec = SelectionViewer(out, live=viewer and has_display() and not as_json)
+        try:
+            rec.frame(frame)
+            if prompt is None:
+                say(f"The frame is in {'the rerun viewer' if rec.live else str(out)}; type a prompt "
+                    "(X,Y or X0,Y0,X1,Y1), or q to quit.")
+            for _ in range(5):
+                if prompt is None:
+                    say("prompt> ", end="")
+                    text = input().strip()
+                    if text.lower() in ("q", "quit"):
+                        raise typer.Exit(code=1)
+                    try:
+                        prompt = parse_typed(text)
+                    except SegmentationError as e:
+                        say(f"  {e}")
+                        continue
+                try:
+                    sel = select_target(the_cell, frame, prompt, seg)
+                except SegmentationError as e:
+                    rec.selection(None, prompt, str(e))
+                    if point is not None or box is not None:
+                        raise
+                    say(f"  {e}")
+                    prompt = None
+                    continue
+                break
+            else:
+                raise SegmentationError("no usable prompt after 5 tries")
+            d = sel.to_dict()
+            note = (f"mask {d['mask_area']} px, score {d['score']:.3f}" +
+                    (f", estimated OL {d['occlusion_estimate']:.3f} ({d['level_estimate'] or 'above hard'})"
+                     if d["occlusion_estimate"] is not None else ""))
+            rec.selection(sel, prompt, note)
+        finally:
+            rec.close()
+    d["recording"] = str(out)
+    if as_json:
+        print(json.dumps(d, indent=2))
+        return
+    print(f"{d['segmenter']}: mask {d['mask_area']} px, score {d['score']:.3f}")
+    if d["occlusion_estimate"] is not None:
+        print(f"estimated occlusion level {d['occlusion_estimate']:.3f} ({d['level_estimate'] or 'above hard'}; "
+              f"{d['visible_px']} px visible, {d['hidden_px']} hidden)")
+    else:
+        print("no occlusion estimate: the camera pose is unknown (give a calibration)")
+    if "occlusion_exact" in d:
+        print(f"exact occlusion level (sim) {d['occlusion_exact']:.3f} ({d['level_exact'] or 'above hard'})")
+    print(f"recording: {out}")
