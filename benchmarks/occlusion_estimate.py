@@ -1,9 +1,14 @@
-"""How well the occlusion estimate (no ground truth: visible cloud extruded to the table, hull projected)
-matches the simulator's exact OL. Every object with at least 80 visible pixels and an exact OL below 0.9 in
-each of --scenes packed scenes is a target; masks are the true visible masks, and with --segmenter also the
-prompt segmenter's mask from the operator's click. Prints JSON.
+"""How well the occlusion estimate (no ground truth) matches the simulator's exact OL. Every object with at
+least 80 visible pixels and an exact OL below 0.9 in each of --scenes packed scenes is a target; masks are
+the true visible masks, and with --segmenter also the prompt segmenter's mask from the operator's click.
+Prints JSON.
 
     python benchmarks/occlusion_estimate.py [--scenes 200] [--seed 0] [--segmenter region-grow]
+    python benchmarks/occlusion_estimate.py --objects train --fit     # refit OCCLUDED_EXTENT
+
+--objects test (default) uses the 18 test objects; --objects train the training-object generator, which never
+yields a test object. --fit prints the occluded extent with the least mean absolute error on those scenes:
+fit it on training objects, report on test objects.
 """
 
 import argparse
@@ -13,11 +18,11 @@ import time
 import numpy as np
 
 from targo.config import build_cell, load_config
-from targo.drivers.sim_objects import catalog
-from targo.models.segmentation import Prompt, SegmentationError, make_segmenter, operator_click
+from targo.drivers.sim_objects import catalog, training_objects
 from targo.models.perception import object_pixels, task_points
+from targo.models.segmentation import Prompt, SegmentationError, make_segmenter, operator_click
 from targo.protocols.levels import level_of
-from targo.protocols.occlusion import estimate_occlusion, sim_occlusion_levels
+from targo.protocols.occlusion import OCCLUDED_EXTENT, estimate_occlusion, sim_occlusion_levels
 
 
 def summary(err: np.ndarray) -> dict:
@@ -31,7 +36,9 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenes", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--objects", choices=("test", "train"), default="test")
     ap.add_argument("--segmenter", default=None)
+    ap.add_argument("--fit", action="store_true")
     a = ap.parse_args()
     cell = build_cell(load_config(None), seed=a.seed)
     world, objects = cell.sim, catalog(None)
@@ -41,7 +48,9 @@ def main() -> None:
     for k in range(a.scenes):
         rng = np.random.default_rng([a.seed, k])
         world.reset(seed=[a.seed, k, 1])
-        chosen = [objects[n] for n in rng.choice(names, size=int(rng.integers(5, 9)), replace=False)]
+        n = int(rng.integers(5, 9))
+        chosen = (training_objects(rng, n) if a.objects == "train"
+                  else [objects[x] for x in rng.choice(names, size=n, replace=False)])
         world.place_packed(chosen, rng)
         exact = sim_occlusion_levels(world, min_visible=80)
         frame = cell.camera.capture()
@@ -52,31 +61,42 @@ def main() -> None:
             truth = frame.extra["segmentation"] == uid
             t = time.perf_counter()
             try:
-                est = estimate_occlusion(frame.depth, frame.intrinsics, cell.T_task_cam, truth,
-                                         cell.workspace.table_z).level
+                est = estimate_occlusion(frame.depth, frame.intrinsics, cell.T_task_cam, truth, cell.workspace)
             except SegmentationError:
                 continue
             times.append(time.perf_counter() - t)
-            row = {"scene": k, "object": world.bodies[uid].spec.name, "exact": ol, "estimate": est}
+            row = {"exact": ol, "estimate": est.level, "hull_only": est.with_extent(0.0, frame.intrinsics.fx),
+                   "est": est}
             if seg is not None:
                 try:
                     mask = seg.segment(frame, Prompt(point=operator_click(truth)), allowed).mask
                     row["estimate_segmented"] = estimate_occlusion(frame.depth, frame.intrinsics, cell.T_task_cam,
-                                                                   mask, cell.workspace.table_z).level
+                                                                   mask, cell.workspace).level
                 except SegmentationError:
                     row["estimate_segmented"] = None
             rows.append(row)
+    fx = cell.camera.intrinsics.fx
     cell.disconnect()
     exact = np.array([r["exact"] for r in rows])
-    err = np.array([r["estimate"] for r in rows]) - exact
-    out = {"scenes": a.scenes, "targets": len(rows), "true_mask": summary(err),
-           "by_level": {lvl: summary(err[[level_of(x) == lvl for x in exact]]) for lvl in ("easy", "medium", "hard")},
-           "level_agreement": round(float(np.mean([level_of(r["exact"]) == level_of(min(r["estimate"], 0.899))
-                                                   for r in rows])), 4),
+    levels = np.array([level_of(x) for x in exact])
+
+    def report(values) -> dict:
+        err = np.asarray(values) - exact
+        return {"all": summary(err), **{lvl: summary(err[levels == lvl]) for lvl in ("easy", "medium", "hard")},
+                "level_agreement": round(float(np.mean([level_of(x) == level_of(min(v, 0.899))
+                                                        for x, v in zip(exact, values)])), 4)}
+
+    out = {"objects": a.objects, "scenes": a.scenes, "targets": len(rows), "occluded_extent": OCCLUDED_EXTENT,
+           "estimate": report([r["estimate"] for r in rows]),
+           "hull_only": report([r["hull_only"] for r in rows]),
            "estimate_ms_median": round(1000 * float(np.median(times)), 1)}
     if seg is not None:
         ok = [r for r in rows if r["estimate_segmented"] is not None]
         out[f"{a.segmenter}_mask"] = summary(np.array([r["estimate_segmented"] - r["exact"] for r in ok]))
+    if a.fit:
+        grid = np.round(np.arange(0.0, 0.0301, 0.0002), 4)
+        mae = [float(np.mean([abs(r["est"].with_extent(e, fx) - r["exact"]) for r in rows])) for e in grid]
+        out["fit"] = {"occluded_extent": float(grid[int(np.argmin(mae))]), "mae": round(min(mae), 4)}
     print(json.dumps(out, indent=2))
 
 

@@ -16,7 +16,15 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from targo.geometry import invert, pose, transform_points
-from targo.models.grasp import MAX_OPENING, FINGER_DEPTH, APPROACH_DISTANCE, Grasp, gripper_boxes, points_in_boxes, box_corners
+from targo.models.grasp import (
+    APPROACH_DISTANCE,
+    FINGER_DEPTH,
+    MAX_OPENING,
+    Grasp,
+    box_corners,
+    gripper_boxes,
+    points_in_boxes,
+)
 from targo.models.perception import Observation, voxel_downsample
 
 

@@ -38,6 +38,12 @@ def sim_occlusion_levels(world, uids: list[int] | None = None, min_visible: int 
     return out
 
 
+# How much target hides behind each pixel of outline it shares with a nearer object, metres. Fitted (one
+# parameter, least mean absolute error) on simulated scenes of training objects, never the test objects:
+# `python benchmarks/occlusion_estimate.py --fit` (README, "Occlusion estimate").
+OCCLUDED_EXTENT = 0.0108
+
+
 @dataclass
 class OcclusionEstimate:
     """OL estimated from what the camera sees: `visible` target pixels, `hidden` pixels where the target's
@@ -47,6 +53,14 @@ class OcclusionEstimate:
     visible: int
     hidden: int
     method: str
+    hidden_shape: int = 0  # the shape's count
+    outline_px: float = 0.0  # outline pixels shared with nearer objects
+    depth: float = 0.0  # the target's median depth, metres
+
+    def with_extent(self, occluded_extent: float, fx: float) -> float:
+        """The OL this estimate gives with another `occluded_extent` (for fitting it)."""
+        hidden = max(self.hidden_shape, round(self.outline_px * occluded_extent * fx / self.depth))
+        return occlusion_level(self.visible, self.visible + hidden)
 
     @property
     def projected(self) -> int:
@@ -66,17 +80,25 @@ def target_proxy(points_task: np.ndarray, table_z: float):
     return hull
 
 
-def estimate_occlusion(depth: np.ndarray, intr, T_task_cam: np.ndarray, target_mask: np.ndarray, table_z: float,
-                       shape=None, tolerance: float = 0.01, min_points: int = 25) -> OcclusionEstimate:
-    """OL = 1 - visible / projected, where projected counts the visible target pixels plus the pixels the
-    target's shape (`shape`: an Open3D TriangleMesh in the task frame, e.g. a completed target; by default the
-    hull of `target_proxy`) covers and where the camera sees something more than `tolerance` m nearer.
-    Pixels the shape covers but where the camera sees past it, or sees nothing, are not counted: there the
-    shape is wrong, not the target hidden."""
+def estimate_occlusion(depth: np.ndarray, intr, T_task_cam: np.ndarray, target_mask: np.ndarray, workspace,
+                       shape=None, tolerance: float = 0.01, min_points: int = 25,
+                       occluded_extent: float = OCCLUDED_EXTENT) -> OcclusionEstimate:
+    """OL = 1 - visible / (visible + hidden), from what the camera sees.
+
+    hidden is the larger of two counts:
+    - shape: the pixels the target's shape covers where the camera sees something more than `tolerance` m
+      nearer. The shape is `shape` (an Open3D TriangleMesh in the task frame, e.g. a completed target) or the
+      hull of `target_proxy` (the visible cloud extruded to the table): it finds what is hidden below the
+      visible part. Pixels it covers where the camera sees past it, or nothing, are not counted.
+    - outline: where the target's outline runs along a nearer object, the target goes on behind it; each
+      outline pixel there is taken to hide `occluded_extent` m of target (in pixels at the target's depth).
+      This finds what is hidden beside the visible part, which the extruded hull cannot.
+    """
     import open3d as o3d
+    from scipy import ndimage
 
     from targo.geometry import transform_points
-    from targo.models.perception import largest_cluster, pixel_rays, task_points
+    from targo.models.perception import largest_cluster, object_pixels, pixel_rays, task_points
     from targo.models.segmentation import SegmentationError
 
     mask = np.asarray(target_mask, bool)
@@ -87,8 +109,8 @@ def estimate_occlusion(depth: np.ndarray, intr, T_task_cam: np.ndarray, target_m
         raise SegmentationError(f"the target mask has {len(visible_pts)} pixels with depth; at least {min_points} are needed")
     method = "given shape"
     if shape is None:
-        shape = target_proxy(largest_cluster(visible_pts), table_z)
-        method = "visible cloud extruded to the table (hull)"
+        shape = target_proxy(largest_cluster(visible_pts), workspace.table_z)
+        method = "hull of the visible cloud extruded to the table"
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(shape))
     dirs = transform_points(np.vstack([np.hstack([T_task_cam[:3, :3], np.zeros((3, 1))]), [0, 0, 0, 1]]),
@@ -96,6 +118,17 @@ def estimate_occlusion(depth: np.ndarray, intr, T_task_cam: np.ndarray, target_m
     rays = np.hstack([np.broadcast_to(T_task_cam[:3, 3], dirs.shape), dirs]).astype(np.float32)
     shape_depth = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().reshape(mask.shape)
     d = np.where(np.isfinite(depth) & (depth > 0), depth, np.inf)
-    hidden = np.isfinite(shape_depth) & ~mask & (d < shape_depth - tolerance)
+    hidden_shape = int((np.isfinite(shape_depth) & ~mask & (d < shape_depth - tolerance)).sum())
+
+    band = 5  # px: the outline is counted as the occluder pixels within this distance of the mask
+    dist, (iy, ix) = ndimage.distance_transform_edt(~mask, return_indices=True)
+    nearer = (dist <= band) & ~mask & object_pixels(pts, workspace) & (d < d[iy, ix] - tolerance)
+    z = float(np.median(d[mask & np.isfinite(d)]))
+    outline = nearer.sum() / band
+    hidden_outline = int(round(outline * occluded_extent * intr.fx / z))
+    hidden = max(hidden_shape, hidden_outline)
+    if hidden_outline > hidden_shape:
+        method = "outline along nearer objects"
     visible = int(mask.sum())
-    return OcclusionEstimate(occlusion_level(visible, visible + int(hidden.sum())), visible, int(hidden.sum()), method)
+    return OcclusionEstimate(occlusion_level(visible, visible + hidden), visible, hidden, method, hidden_shape,
+                             float(outline), z)

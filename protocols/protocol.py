@@ -8,9 +8,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator
 
+from targo.errors import ConfigError, StorageError
 from targo.protocols.tracker import Tracker, check_writable
 from targo.protocols.trial import TrialOptions, TrialResult, run_trial
-from targo.errors import ConfigError, StorageError
 
 PROTOCOL_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-STAGES = ("setup", "capture", "prompt", "segment", "perceive", "plan", "pre_grasp", "approach", "close", "lift",
+STAGES = ("setup", "capture", "prompt", "segment", "occlusion", "perceive", "plan", "pre_grasp", "approach", "close", "lift",
           "place", "release", "home", "judge")
 TARGET_CLASS = 1
 

@@ -71,7 +71,7 @@ def select_target(cell, frame, prompt: Prompt, segmenter) -> Selection:
     estimate = None
     if cell.T_base_cam is not None:
         estimate = estimate_occlusion(frame.depth, frame.intrinsics, cell.T_task_cam, result.mask,
-                                      cell.workspace.table_z)
+                                      cell.workspace)
     exact = None
     if cell.sim is not None and "segmentation" in frame.extra:
         ids, counts = np.unique(frame.extra["segmentation"][result.mask], return_counts=True)

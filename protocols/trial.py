@@ -238,7 +238,7 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
                       if scene.occlusion_level is not None else f"target {scene.target}")
             rec.objects(operator.truth(cell), scene.target)
         level = level_range(opts.level) if opts.level else None
-        for attempt in range(opts.rearrangements + 1):
+        for _ in range(opts.rearrangements + 1):
             with stage("capture"):
                 frame = cell.camera.capture()
             if rec:
@@ -260,7 +260,7 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
                 rec.mask(masked.mask)
             with stage("occlusion"):
                 estimate = estimate_occlusion(frame.depth, frame.intrinsics, T_task_cam, masked.mask,
-                                              cell.workspace.table_z)
+                                              cell.workspace)
             row["occlusion_estimate"] = round(estimate.level, 4)
             if scene.occlusion_level is None:  # a real cell: the estimate is the trial's OL
                 row.update(occlusion_level=row["occlusion_estimate"], occlusion_source="estimate")

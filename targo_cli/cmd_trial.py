@@ -44,9 +44,9 @@ def run_trial(
 
     from targo.config import build_cell, load_config
     from targo.drivers.sim_objects import catalog
-    from targo.motion_checks import ready_to_move
     from targo.models.planners import make_planner
     from targo.models.segmentation import make_segmenter
+    from targo.motion_checks import ready_to_move
     from targo.protocols.levels import level_range
     from targo.protocols.protocol import ProtocolRun, protocol_dir, run_trials
     from targo.protocols.tracker import check_writable

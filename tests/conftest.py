@@ -1,9 +1,8 @@
 import os
 import subprocess
 import sys
-from pathlib import Path
-
 import textwrap
+from pathlib import Path
 
 import pytest
 

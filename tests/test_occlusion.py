@@ -113,7 +113,7 @@ def test_estimate_matches_the_exact_level_for_a_wall_in_front(sim_cell, wall_hei
     exact = sim_occlusion_levels(world, [target])[target]
     frame = sim_cell.camera.capture()
     est = estimate_occlusion(frame.depth, frame.intrinsics, sim_cell.T_task_cam,
-                             frame.extra["segmentation"] == target, ws.table_z)
+                             frame.extra["segmentation"] == target, ws)
     assert est.visible == int((frame.extra["segmentation"] == target).sum())
     assert est.level == pytest.approx(exact, abs=0.05)
     if wall_height >= 0.09:
@@ -129,9 +129,9 @@ def test_estimate_refuses_a_mask_with_too_few_points(sim_cell):
     mask = np.zeros(frame.depth.shape, bool)
     mask[400:404, 300:305] = True  # 20 pixels on the table
     with pytest.raises(SegmentationError, match="20 pixels with depth; at least 25"):
-        estimate_occlusion(frame.depth, frame.intrinsics, sim_cell.T_task_cam, mask, 0.05)
+        estimate_occlusion(frame.depth, frame.intrinsics, sim_cell.T_task_cam, mask, sim_cell.workspace)
     holes = frame.depth.copy()
     mask[400:410, 300:310] = True
     holes[400:410, 300:308] = np.nan  # depth holes do not count as points
     with pytest.raises(SegmentationError, match="20 pixels with depth"):
-        estimate_occlusion(holes, frame.intrinsics, sim_cell.T_task_cam, mask, 0.05)
+        estimate_occlusion(holes, frame.intrinsics, sim_cell.T_task_cam, mask, sim_cell.workspace)

@@ -6,6 +6,7 @@ import pytest
 
 from targo.cell import Workspace
 from targo.drivers.base import Intrinsics, RGBDFrame
+from targo.drivers.sim_objects import catalog
 from targo.drivers.sim_world import FINGER_JOINTS, HAND_LINK
 from targo.models.antipodal import AntipodalPlanner
 from targo.models.grasp import gripper_boxes, points_in_boxes
@@ -13,7 +14,6 @@ from targo.models.perception import Observation, object_pixels, observe, task_po
 from targo.models.segmentation import Prompt, RegionGrowSegmenter, operator_click
 from targo.protocols.scenes import draw_scene
 from targo.protocols.trial import TrialOptions, choose_executable
-from targo.drivers.sim_objects import catalog
 
 
 def _penetration(world, T_base_tcp):

@@ -2,21 +2,20 @@
 
 import datetime as dt
 import json
-import os
+import subprocess
 import textwrap
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-import subprocess
-
 from conftest import TARGO, targo
-from targo.calibration.calibrate import calibrate_cell
 from targo.calibration.board import BoardSpec
+from targo.calibration.calibrate import calibrate_cell
 from targo.calibration.files import write_check
 from targo.calibration.handeye import CalibrationError
 from targo.motion_checks import NotReadyError, ready_to_move
+
 
 def _moves(log: Path) -> list:
     return [json.loads(line)[0] for line in log.read_text().splitlines()] if log.exists() else []
@@ -119,10 +118,11 @@ def test_real_cell_config_errors(tmp_path):
 def test_a_real_cell_trial_with_the_terminal_operator(real_cell, tmp_path, sim_cell):
     """run-trial on a non-sim cell: recorded frames (the replay camera), the plugin arm and gripper, a
     calibration, and an operator answering on stdin - who rearranges once, then accepts a level mismatch."""
-    from targo.drivers.replay_camera import save_frames
-    from targo.models.segmentation import operator_click
-    from targo.drivers.sim_objects import TEST_OBJECTS
     import csv
+
+    from targo.drivers.replay_camera import save_frames
+    from targo.drivers.sim_objects import TEST_OBJECTS
+    from targo.models.segmentation import operator_click
 
     _, log, env = real_cell
     world = sim_cell.sim

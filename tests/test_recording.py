@@ -3,7 +3,6 @@
 import subprocess
 from pathlib import Path
 
-
 from targo.drivers.sim_objects import catalog
 from targo.models.antipodal import AntipodalPlanner
 from targo.models.segmentation import RegionGrowSegmenter

@@ -64,10 +64,11 @@ def test_config_defaults_and_values(tmp_path):
 
 
 def test_user_urdf_folder_becomes_the_catalog(tmp_path):
-    from targo.drivers.sim_objects import catalog
+    from pathlib import Path
 
     import pybullet_data
-    from pathlib import Path
+
+    from targo.drivers.sim_objects import catalog
 
     src = Path(pybullet_data.getDataPath()) / "cube_small.urdf"
     text = src.read_text().replace('filename="cube.obj"', f'filename="{Path(pybullet_data.getDataPath()) / "cube.obj"}"')

@@ -48,7 +48,6 @@ def _replay_cell(tmp_path, sim_cell, calibrated=True):
 
 
 def test_select_on_recorded_frames(real_cell, tmp_path, sim_cell):
-    from targo.models.segmentation import Prompt, RegionGrowSegmenter
 
     _, _, env = real_cell
     cfg, click, truth, exact = _replay_cell(tmp_path, sim_cell)
