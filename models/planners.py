@@ -1,26 +1,71 @@
-"""Planners by name for `--planner`: the same Observation in, ranked grasps (task frame) out."""
+"""Planners by name for `--planner`: the same Observation in, ranked grasps (task frame) out.
+
+The learned planners need a checkpoint (`--checkpoint FILE`, else the newest matching file under
+`checkpoints/`); without one they stop before the cell is touched, never running untrained weights.
+"""
 
 from __future__ import annotations
 
-from targo.errors import UnknownNameError
+from pathlib import Path
 
-# name -> (module:attr, needs a trained checkpoint)
+from targo.errors import TargoError, UnknownNameError
+
+# name -> (module:attr, checkpoint model names it accepts)
 PLANNERS = {
-    "antipodal": ("targo.models.antipodal:AntipodalPlanner", False),
+    "antipodal": ("targo.models.antipodal:AntipodalPlanner", ()),
+    "giga": ("targo.models.learned_planners:GigaPlanner", ("giga", "giga-aff")),
+    "vgn": ("targo.models.learned_planners:VgnPlanner", ("vgn",)),
 }
-LEARNED = ("targo-net", "giga", "vgn")  # come with the models issue; named here so the error says so
+NOT_BUILT = ("targo-net",)
+CHECKPOINT_DIRS = (Path("checkpoints"),)
+
+
+class NoCheckpointError(TargoError):
+    """A learned planner asked for without a checkpoint to run."""
 
 
 def planner_names() -> list[str]:
     return sorted(PLANNERS)
 
 
-def make_planner(name: str):
+def _default_checkpoint(models: tuple[str, ...]) -> Path | None:
+    from targo.models.checkpoints import find_checkpoints
+
+    found = [(p, m) for p, m, _ in find_checkpoints(list(CHECKPOINT_DIRS)) if m and m["model"] in models]
+    return max(found, key=lambda pm: pm[1].get("created_at", ""))[0] if found else None
+
+
+def make_planner(name: str, checkpoint: str | Path | None = None, official: bool = False):
+    """The planner `name`; learned ones load `checkpoint` (a targo checkpoint, or with `official` a bare
+    official GIGA / VGN state dict)."""
     import importlib
 
     if name not in PLANNERS:
-        if name in LEARNED:
-            raise UnknownNameError("planner", name, planner_names() + [f"({n}: needs the models, not built yet)" for n in LEARNED])
+        if name in NOT_BUILT:
+            raise UnknownNameError("planner", name, planner_names() + [f"({n}: not built yet)" for n in NOT_BUILT])
         raise UnknownNameError("planner", name, planner_names())
-    module, _, attr = PLANNERS[name][0].partition(":")
-    return getattr(importlib.import_module(module), attr)()
+    target, models = PLANNERS[name]
+    module, _, attr = target.partition(":")
+    cls = getattr(importlib.import_module(module), attr)
+    if not models:
+        if checkpoint is not None:
+            raise TargoError(f"planner {name} uses no checkpoint")
+        return cls()
+    from targo.models.checkpoints import CheckpointError, load_checkpoint, load_model, load_official
+
+    if checkpoint is None:
+        checkpoint = _default_checkpoint(models)
+        if checkpoint is None:
+            raise NoCheckpointError(
+                f"planner {name} needs trained weights and none were found: pass --checkpoint FILE (a targo "
+                f"checkpoint, or an official {name.upper()} .pt with --official-weights), or put one under "
+                f"{CHECKPOINT_DIRS[0]}/ (`targo models list` shows what is there)")
+    if official:
+        net, meta = load_official(checkpoint, models[0])
+    else:
+        meta, _ = load_checkpoint(checkpoint)
+        if meta["model"] not in models:
+            raise CheckpointError(f"{checkpoint} is a {meta['model']} checkpoint; planner {name} takes "
+                                  f"{' or '.join(models)}")
+        net, meta = load_model(checkpoint)
+    return cls(net, meta)

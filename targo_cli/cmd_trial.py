@@ -20,7 +20,9 @@ def _stop_on_sigterm(signum, frame):
 def run_trial(
     level: Annotated[Optional[str], typer.Option(help="Occlusion level: easy [0, 0.3), medium [0.3, 0.6) or hard [0.6, 0.9).")] = None,
     trials: Annotated[int, typer.Option(min=1, help="Number of trials to run.")] = 1,
-    planner: Annotated[str, typer.Option(help="Grasp planner: antipodal (no trained model needed).")] = "antipodal",
+    planner: Annotated[str, typer.Option(help="Grasp planner: antipodal (no trained model needed), giga or vgn.")] = "antipodal",
+    checkpoint: Annotated[Optional[Path], typer.Option(help="Weights for a learned planner (a targo checkpoint).")] = None,
+    official_weights: Annotated[bool, typer.Option(help="--checkpoint is an official GIGA / VGN state dict.")] = False,
     protocol: Annotated[str, typer.Option(help="Protocol name: trials go to LOGS/PROTOCOL/trials.csv.")] = "default",
     logs: Annotated[Path, typer.Option(help="Logs directory.")] = Path("logs"),
     cell: Annotated[Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")] = None,
@@ -55,7 +57,7 @@ def run_trial(
     if level is not None:
         level_range(level)
         level = level.lower()
-    planner_obj = make_planner(planner)
+    planner_obj = make_planner(planner, checkpoint, official_weights)
     directory = protocol_dir(logs, protocol)
     check_writable(directory)
     config = load_config(cell)

@@ -1,0 +1,181 @@
+"""Model checkpoints: one file format with the metadata needed to trust and reproduce it.
+
+    {"format": "targo-checkpoint", "version": 1, "model": "giga", "config_name": "default", "config": {...},
+     "training": {...}, "metrics": {...}, "code_version": "...", "created_at": "...",
+     "sha256": "<of the weights>", "state_dict": {name: tensor}}
+
+Files are read with `torch.load(weights_only=True)`: tensors and plain containers only, never code. The
+sha256 covers every tensor's name, dtype, shape and bytes, so a changed weight is caught. Official GIGA and
+VGN `.pt` files (a bare state dict) load too, through `load_official`.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+from targo.errors import TargoError
+
+FORMAT = "targo-checkpoint"
+VERSION = 1
+
+
+class CheckpointError(TargoError):
+    """A checkpoint that is missing, unreadable, tampered with, or for another model or config."""
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    builder: str  # module:attr
+    configs: dict  # config name -> constructor keyword arguments
+
+
+MODELS = {
+    "giga": ModelSpec("targo.models.giga:GIGA", {"default": {}}),
+    "giga-aff": ModelSpec("targo.models.giga:GIGA", {"default": {"affordance_only": True}}),
+    "vgn": ModelSpec("targo.models.vgn:VGN", {"default": {}}),
+}
+
+
+def build(model: str, config_name: str = "default"):
+    """An untrained network of `model` in `config_name`."""
+    import importlib
+
+    if model not in MODELS:
+        raise CheckpointError(f"unknown model {model!r} (known: {', '.join(sorted(MODELS))})")
+    spec = MODELS[model]
+    if config_name not in spec.configs:
+        raise CheckpointError(f"model {model} has no config {config_name!r} (known: {', '.join(spec.configs)})")
+    module, _, attr = spec.builder.partition(":")
+    return getattr(importlib.import_module(module), attr)(**spec.configs[config_name])
+
+
+def weights_sha256(state_dict: dict) -> str:
+    """Over every tensor's name, dtype, shape and raw bytes, in name order."""
+    import torch
+
+    h = hashlib.sha256()
+    for name in sorted(state_dict):
+        t = state_dict[name]
+        if not isinstance(t, torch.Tensor):
+            raise CheckpointError(f"state dict entry {name!r} is a {type(t).__name__}, not a tensor")
+        t = t.detach().cpu().contiguous().reshape(-1)
+        h.update(f"{name}|{t.dtype}|{tuple(state_dict[name].shape)}|".encode())
+        h.update(t.view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()
+
+
+def code_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("targo")
+    except Exception:
+        return "unknown"
+
+
+def save_checkpoint(path: str | Path, model: str, state_dict: dict, *, config_name: str = "default",
+                    training: dict | None = None, metrics: dict | None = None) -> dict:
+    """Write a checkpoint (to a temporary name, then renamed); returns its metadata."""
+    import os
+
+    import torch
+
+    spec = MODELS.get(model)
+    if spec is None or config_name not in spec.configs:
+        raise CheckpointError(f"unknown model/config {model}/{config_name}")
+    sd = {k: v.detach().cpu().clone() for k, v in state_dict.items()}
+    meta = {"format": FORMAT, "version": VERSION, "model": model, "config_name": config_name,
+            "config": dict(spec.configs[config_name]), "training": training or {}, "metrics": metrics or {},
+            "code_version": code_version(),
+            "created_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "sha256": weights_sha256(sd)}
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save({**meta, "state_dict": sd}, tmp)
+    os.replace(tmp, path)
+    return meta
+
+
+def _read(path: Path) -> dict:
+    import pickle
+
+    import torch
+
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise CheckpointError(f"{path} is not a readable weights file: {first}") from None
+
+
+def load_checkpoint(path: str | Path, model: str | None = None, config_name: str | None = None) -> tuple[dict, dict]:
+    """(metadata, state dict) of a targo checkpoint, checked against its sha256 and, when given, the expected
+    model and config."""
+    path = Path(path)
+    doc = _read(path)
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a targo checkpoint (for an official GIGA or VGN state dict, "
+                              "use load_official)")
+    if doc.get("version") != VERSION:
+        raise CheckpointError(f"{path} is a targo checkpoint of version {doc.get('version')}, this reads {VERSION}")
+    sd = doc.get("state_dict")
+    if not isinstance(sd, dict):
+        raise CheckpointError(f"{path} holds no state_dict")
+    if weights_sha256(sd) != doc.get("sha256"):
+        raise CheckpointError(f"{path}: the weights do not match their sha256: the file was changed after it "
+                              "was written")
+    if model is not None and doc.get("model") != model:
+        raise CheckpointError(f"{path} is a {doc.get('model')} checkpoint, not {model}")
+    if config_name is not None and doc.get("config_name") != config_name:
+        raise CheckpointError(f"{path} is for config {doc.get('config_name')!r}, not {config_name!r}")
+    meta = {k: v for k, v in doc.items() if k != "state_dict"}
+    return meta, sd
+
+
+def load_model(path: str | Path, model: str | None = None, config_name: str | None = None):
+    """The network of a checkpoint with its weights (strict), in eval mode, and the metadata."""
+    meta, sd = load_checkpoint(path, model, config_name)
+    net = build(meta["model"], meta["config_name"])
+    try:
+        net.load_state_dict(sd, strict=True)
+    except RuntimeError as e:
+        raise CheckpointError(f"{path} does not fit model {meta['model']}/{meta['config_name']}: "
+                              f"{str(e).splitlines()[0]}") from None
+    return net.eval(), meta
+
+
+def load_official(path: str | Path, model: str):
+    """An official GIGA / GIGA-Aff / VGN `.pt` (a bare state dict, strict keys) as a network in eval mode."""
+    path = Path(path)
+    sd = _read(path)
+    if not isinstance(sd, dict) or not all(hasattr(v, "shape") for v in sd.values()):
+        raise CheckpointError(f"{path} is not a bare state dict of tensors")
+    sd = {k[len("module."):] if k.startswith("module.") else k: v for k, v in sd.items()}
+    net = build(model)
+    try:
+        net.load_state_dict(sd, strict=True)
+    except RuntimeError as e:
+        raise CheckpointError(f"{path} is not a {model} state dict: {str(e).splitlines()[0]}") from None
+    return net.eval(), {"model": model, "config_name": "default", "source": "official state dict",
+                        "sha256": weights_sha256(sd)}
+
+
+def find_checkpoints(dirs: list[Path]) -> list[tuple[Path, dict | None, str]]:
+    """Every .pt / .pth under `dirs`: (path, metadata or None, note)."""
+    found = []
+    for d in dirs:
+        for p in sorted(Path(d).glob("**/*.pt*")) if Path(d).is_dir() else []:
+            if p.suffix not in (".pt", ".pth"):
+                continue
+            try:
+                meta, _ = load_checkpoint(p)
+                found.append((p, meta, "ok"))
+            except CheckpointError as e:
+                found.append((p, None, str(e)))
+    return found

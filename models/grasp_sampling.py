@@ -1,0 +1,116 @@
+"""From dense quality, rotation and width volumes on the 40^3 grid to ranked grasps (model_spec.md §1.9):
+smooth, keep only the near-surface shell outside the target, gate the width, bound the workspace border,
+threshold (or force the best), non-maximum suppression, poses in the task frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial.transform import Rotation
+
+from targo.models.grasp import Grasp
+
+
+@dataclass(frozen=True)
+class SamplingConfig:
+    sigma: float = 1.0  # voxels, Gaussian smoothing of the quality volume
+    threshold: float = 0.9
+    force_best: bool = True  # nothing above the threshold: keep the single best
+    nms_size: int = 4  # voxels
+    width_range: tuple = (0.033, 0.233)  # normalised (x 0.3 m: 1-7 cm)
+    border_xy: int = 2  # voxels zeroed at each x and y edge
+    min_z: int = 7  # voxels (0.055 m): nothing at or below the table
+    target_out_th: float = 0.15  # completed-target TSDF: > this is outside (TARGO; GIGA used 0.5)
+    dilation: int = 2
+    max_grasps: int = 50
+
+
+def target_shell(target_tsdf: np.ndarray, out_th: float = 0.15, iterations: int = 2) -> np.ndarray:
+    """Where grasp centres may be: outside the target (tsdf > out_th) and within `iterations` dilations of it,
+    never through its inside (1e-3 < tsdf < out_th): the near-surface external region."""
+    outside = target_tsdf > out_th
+    inside = (target_tsdf > 1e-3) & (target_tsdf < out_th)
+    return ndimage.binary_dilation(outside, iterations=iterations, mask=~inside)
+
+
+def hull_tsdf(points_task: np.ndarray, size: float, resolution: int = 40, trunc_voxels: int = 4) -> np.ndarray:
+    """The TSDF grid (Open3D's convention: (tsdf + 1) / 2 within the truncation, 0 beyond it on both sides)
+    of the convex hull of a completed target cloud, at the voxel centres. Objects of the workspace's size are
+    nearly convex at this resolution; the alpha shape TARGO uses (alpha = 0.5 m) is the hull here.
+
+    The signed distance is the largest of the hull's plane distances: exact inside and along the faces,
+    a lower bound near edges and corners outside.
+    """
+    from scipy.spatial import ConvexHull
+
+    voxel = size / resolution
+    c = (np.arange(resolution) + 0.5) * voxel
+    centres = np.stack(np.meshgrid(c, c, c, indexing="ij"), axis=-1).reshape(-1, 3)
+    eq = ConvexHull(np.asarray(points_task, float)).equations  # (F, 4): n . x + d <= 0 inside, |n| = 1
+    sdf = (centres @ eq[:, :3].T + eq[:, 3]).max(axis=1)
+    trunc = trunc_voxels * voxel
+    grid = np.where(np.abs(sdf) < trunc, (np.clip(sdf / trunc, -1, 1) + 1) / 2, 0.0)
+    return grid.reshape((resolution,) * 3).astype(np.float32)
+
+
+def observed_target_shell(grid_targ: np.ndarray, iterations: int = 2) -> np.ndarray:
+    """GIGA and VGN in TARGO (no completion): within `iterations` dilations of the observed target voxels."""
+    return ndimage.binary_dilation(grid_targ > 0, iterations=iterations)
+
+
+def prepare_quality(qual: np.ndarray, width: np.ndarray, valid: np.ndarray | None,
+                    cfg: SamplingConfig = SamplingConfig()) -> np.ndarray:
+    """The quality volume after smoothing, the target mask, the width gate and the border bounds."""
+    q = ndimage.gaussian_filter(np.asarray(qual, np.float64), sigma=cfg.sigma, mode="nearest")
+    if valid is not None:
+        q[~valid] = 0.0
+    q[(width < cfg.width_range[0]) | (width > cfg.width_range[1])] = 0.0
+    b = cfg.border_xy
+    if b:
+        q[:b], q[-b:], q[:, :b], q[:, -b:] = 0.0, 0.0, 0.0, 0.0
+    q[:, :, :cfg.min_z] = 0.0
+    return q
+
+
+def select_grasps(qual: np.ndarray, rot: np.ndarray, width: np.ndarray, size: float,
+                  valid: np.ndarray | None = None, cfg: SamplingConfig = SamplingConfig()) -> list[Grasp]:
+    """Ranked grasps from (R, R, R) quality, (R, R, R, 4) quaternions (x, y, z, w) and (R, R, R) widths in
+    units of the workspace size. A grasp at voxel (i, j, k) sits at (i, j, k) * voxel (the grid's
+    convention: sim_pipeline.md §0), in the task frame."""
+    R = qual.shape[0]
+    q = prepare_quality(qual, width, valid, cfg)
+    keep = q > cfg.threshold
+    if not keep.any():
+        if not cfg.force_best or q.max() <= 0.0:
+            return []
+        keep = q == q.max()
+        keep &= np.cumsum(keep.ravel()).reshape(keep.shape) == 1  # one voxel, the first of any tie
+    else:
+        keep &= q == ndimage.maximum_filter(q, size=cfg.nms_size)
+    idx = np.argwhere(keep)
+    scores = q[tuple(idx.T)]
+    order = np.argsort(-scores, kind="stable")[: cfg.max_grasps]
+    voxel = size / R
+    grasps = []
+    for n in order:
+        i, j, k = idx[n]
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_quat(rot[i, j, k]).as_matrix()
+        T[:3, 3] = np.array([i, j, k], float) * voxel
+        grasps.append(Grasp(T, float(width[i, j, k]) * size, float(scores[n]), {"voxel": (int(i), int(j), int(k))}))
+    return grasps
+
+
+def query_mask(valid: np.ndarray | None, cfg: SamplingConfig = SamplingConfig(), resolution: int = 40) -> np.ndarray:
+    """The voxels whose raw quality can change the selected grasps: those that survive the target mask and
+    the border bounds, grown by the smoothing kernel's reach (gaussian_filter truncates at 4 sigma, a cube).
+    Querying only these and leaving the rest at zero gives exactly the same grasps."""
+    keep = np.ones((resolution,) * 3, bool) if valid is None else np.asarray(valid, bool).copy()
+    b = cfg.border_xy
+    if b:
+        keep[:b], keep[-b:], keep[:, :b], keep[:, -b:] = False, False, False, False
+    keep[:, :, :cfg.min_z] = False
+    reach = int(4.0 * cfg.sigma + 0.5)
+    return ndimage.binary_dilation(keep, structure=np.ones((3, 3, 3), bool), iterations=reach) if keep.any() else keep

@@ -1,0 +1,46 @@
+"""VGN (model_spec.md §3): a fully convolutional 3D network from the scene TSDF to dense quality, rotation
+(x, y, z, w) and width (in voxels) volumes. Key names are the official code's, so its state dicts load."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+def _conv(cin: int, cout: int, k: int, stride: int = 1) -> nn.Conv3d:
+    return nn.Conv3d(cin, cout, k, stride=stride, padding=k // 2)
+
+
+class Encoder(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.conv1, self.conv2, self.conv3 = _conv(1, 16, 5, 2), _conv(16, 32, 3, 2), _conv(32, 64, 3, 2)
+
+    def forward(self, x):
+        return F.relu(self.conv3(F.relu(self.conv2(F.relu(self.conv1(x))))))
+
+
+class Decoder(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.conv1, self.conv2, self.conv3 = _conv(64, 64, 3), _conv(64, 32, 3), _conv(32, 16, 5)
+
+    def forward(self, x):
+        x = F.interpolate(F.relu(self.conv1(x)), 10)
+        x = F.interpolate(F.relu(self.conv2(x)), 20)
+        return F.interpolate(F.relu(self.conv3(x)), 40)
+
+
+class VGN(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.encoder, self.decoder = Encoder(), Decoder()
+        self.conv_qual, self.conv_rot, self.conv_width = _conv(16, 1, 5), _conv(16, 4, 5), _conv(16, 1, 5)
+
+    def forward(self, tsdf: torch.Tensor):
+        """(B, 40, 40, 40) -> quality (B, 40, 40, 40), rotation (B, 4, 40, 40, 40), width in voxels."""
+        x = self.decoder(self.encoder(tsdf.unsqueeze(1)))
+        qual = torch.sigmoid(self.conv_qual(x)).squeeze(1)
+        rot = F.normalize(self.conv_rot(x), dim=1)
+        return qual, rot, self.conv_width(x).squeeze(1)
