@@ -28,6 +28,9 @@ test-slow: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/cli_startup.py
 	$(PY) benchmarks/trial_stages.py
+	$(PY) benchmarks/planning_latency.py
+	$(PY) benchmarks/occlusion_estimate.py --scenes 50
+	$(PY) benchmarks/calibration_accuracy.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache

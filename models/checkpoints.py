@@ -36,6 +36,8 @@ MODELS = {
     "giga": ModelSpec("targo.models.giga:GIGA", {"default": {}}),
     "giga-aff": ModelSpec("targo.models.giga:GIGA", {"default": {"affordance_only": True}}),
     "vgn": ModelSpec("targo.models.vgn:VGN", {"default": {}}),
+    "targo-net": ModelSpec("targo.models.targo_net:TargoNet", {"lite": {"config": "lite"},
+                                                              "faithful": {"config": "faithful"}}),
 }
 
 

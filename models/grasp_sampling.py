@@ -45,14 +45,22 @@ def hull_tsdf(points_task: np.ndarray, size: float, resolution: int = 40, trunc_
     """
     from scipy.spatial import ConvexHull
 
+    pts = np.asarray(points_task, float)
     voxel = size / resolution
-    c = (np.arange(resolution) + 0.5) * voxel
-    centres = np.stack(np.meshgrid(c, c, c, indexing="ij"), axis=-1).reshape(-1, 3)
-    eq = ConvexHull(np.asarray(points_task, float)).equations  # (F, 4): n . x + d <= 0 inside, |n| = 1
-    sdf = (centres @ eq[:, :3].T + eq[:, 3]).max(axis=1)
     trunc = trunc_voxels * voxel
-    grid = np.where(np.abs(sdf) < trunc, (np.clip(sdf / trunc, -1, 1) + 1) / 2, 0.0)
-    return grid.reshape((resolution,) * 3).astype(np.float32)
+    grid = np.zeros((resolution,) * 3, np.float32)
+    # only voxels within the truncation of the hull's box can be nonzero
+    lo = np.clip(np.floor((pts.min(axis=0) - trunc) / voxel).astype(int), 0, resolution)
+    hi = np.clip(np.ceil((pts.max(axis=0) + trunc) / voxel).astype(int) + 1, 0, resolution)
+    if np.any(hi <= lo):
+        return grid
+    axes = [(np.arange(a, b) + 0.5) * voxel for a, b in zip(lo, hi)]
+    centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    eq = ConvexHull(pts).equations  # (F, 4): n . x + d <= 0 inside, |n| = 1
+    sdf = (centres @ eq[:, :3].T + eq[:, 3]).max(axis=1)
+    values = np.where(np.abs(sdf) < trunc, (np.clip(sdf / trunc, -1, 1) + 1) / 2, 0.0)
+    grid[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] = values.reshape([b - a for a, b in zip(lo, hi)])
+    return grid
 
 
 def observed_target_shell(grid_targ: np.ndarray, iterations: int = 2) -> np.ndarray:

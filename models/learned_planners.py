@@ -89,7 +89,9 @@ class GigaPlanner(_Learned):
     model = "giga"
 
     def volumes(self, scene, valid):
-        return giga_volumes(self.net, scene, query_mask(valid, self.sampling))
+        mask = query_mask(valid, self.sampling)
+        self.last_queries = int(mask.sum())
+        return giga_volumes(self.net, scene, mask)
 
 
 class VgnPlanner(_Learned):
@@ -103,3 +105,90 @@ class VgnPlanner(_Learned):
         R = scene.shape[0]
         # VGN's width is in voxels: in units of the workspace size it is w / R
         return q[0].numpy(), r[0].permute(1, 2, 3, 0).numpy(), w[0].numpy() / R
+
+
+class TargoNetPlanner(_Learned):
+    """Complete the target from its partial cloud, then run the grasp network on the scene and the target
+    and keep grasps in the completed target's near-surface shell. `completed` holds the last completed
+    target (task frame) for the recording."""
+
+    model = "targo-net"
+
+    def __init__(self, net, meta: dict, sampling: SamplingConfig = SamplingConfig()):
+        super().__init__(net, meta, sampling)
+        self.completed: np.ndarray | None = None
+
+    def inputs(self, obs):
+        """(scene points, target points, completed target) in the task frame, metres."""
+        import torch
+
+        from targo.models.tsdf import denormalize, normalize, resample
+
+        ws, cfg = obs.workspace, self.net.grasp.cfg
+        pts = obs.points_task
+        partial = pts[obs.target_mask & np.isfinite(pts).all(axis=-1)]
+        occluders = pts[obs.object_mask & ~obs.target_mask]
+        n_in = self.net.completion.cfg.n_input
+        x = torch.from_numpy(normalize(resample(partial, n_in), ws.size)).float()[None]
+        with torch.inference_mode():
+            fine = self.net.completion(x)[1][0].numpy()
+        completed = denormalize(fine, ws.size)
+        m = 0.02 * ws.size / 0.3
+        lo, hi = np.array([m, m, ws.table_z + 0.005]), np.array([ws.size - m, ws.size - m, ws.size])
+        completed = completed[np.all((completed >= lo) & (completed <= hi), axis=1)]
+        if len(completed) < 4:
+            completed = partial
+        completed = resample(completed, 2048)
+        scene = [occluders, completed]
+        if cfg.table_tokens:
+            g = (np.arange(cfg.resolution) + 0.5) * ws.size / cfg.resolution
+            xx, yy = np.meshgrid(g, g, indexing="ij")
+            scene.append(np.stack([xx.ravel(), yy.ravel(), np.full(xx.size, ws.table_z)], axis=1))
+        target = completed if cfg.target_stream == "completed" else resample(partial, 2048)
+        return np.concatenate(scene), target, completed
+
+    def plan(self, obs):
+        import torch
+
+        from targo.models.convonet import query_grid
+        from targo.models.grasp_sampling import hull_tsdf, target_shell
+        from targo.models.tsdf import normalize
+
+        ws = obs.workspace
+        t = time.perf_counter()
+        scene, target, completed = self.inputs(obs)
+        self.completed = completed
+        self.timings = {"completion": time.perf_counter() - t}
+        t = time.perf_counter()
+        valid = target_shell(hull_tsdf(completed, ws.size), self.sampling.target_out_th, self.sampling.dilation)
+        mask = query_mask(valid, self.sampling)
+        self.last_queries = int(mask.sum())
+        self.timings["target_tsdf"] = time.perf_counter() - t
+        t = time.perf_counter()
+        s = torch.from_numpy(normalize(scene, ws.size)).float()[None]
+        tg = torch.from_numpy(normalize(target, ws.size)).float()[None]
+        R = self.net.grasp.cfg.resolution
+        qual = np.zeros(R ** 3, np.float32)
+        rot = np.tile(np.array([0, 0, 0, 1], np.float32), (R ** 3, 1))
+        width = np.zeros(R ** 3, np.float32)
+        sel = mask.ravel()
+        with torch.inference_mode():
+            planes = self.net.grasp.encode(s, torch.ones(s.shape[:2], dtype=torch.bool), tg,
+                                           torch.ones(tg.shape[:2], dtype=torch.bool))
+            self.timings["encoder"] = time.perf_counter() - t
+            t = time.perf_counter()
+            if sel.any():
+                p = query_grid(R)[torch.from_numpy(sel)][None]
+                q, r, w = (d.forward_projected(p, d.project_planes(planes)) for d in self.net.grasp.grasp_heads())
+                qual[sel] = torch.sigmoid(q)[0].numpy()
+                rot[sel] = torch.nn.functional.normalize(r, dim=2)[0].numpy()
+                width[sel] = w[0].numpy()
+        self.timings["decoders"] = time.perf_counter() - t
+        t = time.perf_counter()
+        grasps = select_grasps(qual.reshape((R,) * 3), rot.reshape((R,) * 3 + (4,)), width.reshape((R,) * 3),
+                               ws.size, valid, self.sampling)
+        self.timings["sampling"] = time.perf_counter() - t
+        for g in grasps:
+            g.info["planner"] = self.model
+        self.rejections = {} if grasps else {"no voxel with quality in the target's shell": 1}
+        return grasps

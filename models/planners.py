@@ -15,8 +15,9 @@ PLANNERS = {
     "antipodal": ("targo.models.antipodal:AntipodalPlanner", ()),
     "giga": ("targo.models.learned_planners:GigaPlanner", ("giga", "giga-aff")),
     "vgn": ("targo.models.learned_planners:VgnPlanner", ("vgn",)),
+    "targo-net": ("targo.models.learned_planners:TargoNetPlanner", ("targo-net",)),
 }
-NOT_BUILT = ("targo-net",)
+NOT_BUILT: tuple[str, ...] = ()
 CHECKPOINT_DIRS = (Path("checkpoints"),)
 
 

@@ -2,7 +2,8 @@
 
 Entity layout (world = the arm's base frame, z up):
     world/camera                 T_base_cam;  world/camera/image: pinhole, rgb, depth, mask, prompt
-    world/task                   T_base_task; workspace box, scene and target clouds, grasps (gripper shapes)
+    world/task                   T_base_task; workspace box, scene and target clouds, the completed target
+                                 (targo-net), grasps (gripper shapes)
     world/container, world/tcp   the container box, the TCP path and the gripper
     world/sim_truth/objects      the simulator's object boxes (sim only), target in red
     events                       stage events and the outcome (text log)
@@ -107,6 +108,10 @@ class TrialRecording:
         rr = self.rr
         self.rec.log("world/task/scene_cloud", rr.Points3D(scene, colors=[(170, 170, 170)], radii=0.0015))
         self.rec.log("world/task/target_cloud", rr.Points3D(target, colors=[(255, 60, 60)], radii=0.002))
+
+    def completed_target(self, points: np.ndarray) -> None:
+        """The shape-completion module's target (task frame), beside the partial target cloud."""
+        self.rec.log("world/task/completed_target", self.rr.Points3D(points, colors=[(60, 220, 255)], radii=0.0015))
 
     def grasps(self, candidates, chosen=None) -> None:
         """Candidates as thin grey grippers, the chosen one in green (task frame)."""

@@ -289,6 +289,8 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
             chosen, wp = choose_executable(cell, grasps, opts)
         if rec:
             rec.set_stage("plan")
+            if getattr(planner, "completed", None) is not None:
+                rec.completed_target(planner.completed)
             rec.grasps(grasps, chosen)
             rec.event("plan", f"{len(grasps)} grasps" + (f", best {chosen.score:.2f}" if chosen else ""))
         if chosen is None:
@@ -340,6 +342,8 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
         row.update(outcome="success" if verdict.success else "failure", failure_reason=verdict.reason)
     except NoGraspError:
         row.update(outcome="failure", failure_reason="no grasp")
+        if rec and getattr(planner, "completed", None) is not None:
+            rec.completed_target(planner.completed)
         if rec and getattr(planner, "rejections", None):
             rec.event("plan", "no grasp; candidates rejected: " + ", ".join(
                 f"{why} {n}" for why, n in sorted(planner.rejections.items(), key=lambda kv: -kv[1])), "WARN")

@@ -1,0 +1,151 @@
+"""TARGO-Net: shapes, padding and point order not changing outputs, the symmetric quaternion loss, the point
+operations, the completion module, checkpoints, and a simulated trial with --planner targo-net."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from conftest import targo
+from targo.models import checkpoints as ck
+from targo.models.completion import COMPLETION_CONFIGS, ShapeCompletion
+from targo.models.point_ops import chamfer_l1, farthest_point_sample, gather, knn
+from targo.models.targo_net import GRASP_CONFIGS, TargoGraspNet, TargoNet, grasp_loss, quantize, quaternion_loss
+
+
+def _clouds(seed=0, n_scene=1500, n_target=600):
+    g = torch.Generator().manual_seed(seed)
+    scene = torch.rand(1, n_scene, 3, generator=g) * 0.8 - 0.4
+    target = torch.rand(1, n_target, 3, generator=g) * 0.1
+    return scene, target
+
+
+@pytest.mark.parametrize("config", ["lite", "faithful"])
+def test_grasp_net_shapes_padding_and_order(config):
+    torch.manual_seed(0)
+    net = TargoGraspNet(GRASP_CONFIGS[config]).eval()
+    scene, target = _clouds()
+    ones = lambda x: torch.ones(x.shape[:2], dtype=torch.bool)  # noqa: E731
+    q = torch.rand(1, 300, 3) - 0.5
+    with torch.inference_mode():
+        qual, rot, width = net(scene, ones(scene), target, ones(target), q)
+        assert qual.shape == (1, 300) and rot.shape == (1, 300, 4) and width.shape == (1, 300)
+        assert torch.allclose(rot.norm(dim=2), torch.ones(1, 300), atol=1e-5)
+        # padding points (valid False), wherever they are, change nothing
+        junk = torch.rand(1, 400, 3) - 0.5
+        scene_p = torch.cat([scene[:, :700], junk, scene[:, 700:]], dim=1)
+        valid_p = torch.cat([torch.ones(1, 700, dtype=torch.bool), torch.zeros(1, 400, dtype=torch.bool),
+                             torch.ones(1, 800, dtype=torch.bool)], dim=1)
+        padded = net(scene_p, valid_p, target, ones(target), q)
+        # the order of the input points changes nothing
+        perm_s, perm_t = torch.randperm(scene.shape[1]), torch.randperm(target.shape[1])
+        shuffled = net(scene[:, perm_s], ones(scene), target[:, perm_t], ones(target), q)
+        # a batch of two with different token counts (padded tokens, masked in attention) gives the same
+        both = net(torch.cat([scene, scene_p[:, :1500]]), torch.cat([ones(scene), valid_p[:, :1500]]),
+                   torch.cat([target, target]), torch.cat([ones(target), ones(target)]), torch.cat([q, q]))
+    for a, b, c, d in zip((qual, rot, width), padded, shuffled, both):
+        assert torch.allclose(a, b, atol=1e-5) and torch.allclose(a, c, atol=1e-5)
+        assert torch.allclose(a, d[:1], atol=1e-5)
+
+
+def test_quantize_means_per_voxel():
+    pts = torch.tensor([[[-0.5, -0.5, -0.5], [-0.49, -0.49, -0.49], [0.49, 0.49, 0.49], [0.0, 0.0, 0.0]]])
+    feats = torch.tensor([[[1.0], [3.0], [5.0], [7.0]]])
+    tok, coords, pad = quantize(pts, feats, torch.tensor([[True, True, True, False]]))
+    assert coords[0].tolist() == [[0, 0, 0], [39, 39, 39]] and tok[0, :, 0].tolist() == [2.0, 5.0]
+    assert not pad.any()
+
+
+def test_quaternion_loss_is_symmetric_under_the_jaw_turn():
+    R = Rotation.random(50, random_state=1)
+    q = torch.tensor(R.as_quat(), dtype=torch.float64)
+    turned = torch.tensor((R * Rotation.from_euler("z", np.pi)).as_quat(), dtype=torch.float64)
+    assert torch.allclose(quaternion_loss(q, q), torch.zeros(50, dtype=torch.float64), atol=1e-12)
+    assert torch.allclose(quaternion_loss(turned, q), torch.zeros(50, dtype=torch.float64), atol=1e-12)
+    assert torch.allclose(quaternion_loss(-q, q), torch.zeros(50, dtype=torch.float64), atol=1e-12)  # same rotation
+    other = torch.tensor((R * Rotation.from_euler("z", np.pi / 2)).as_quat(), dtype=torch.float64)
+    assert (quaternion_loss(other, q) > 0.2).all()  # a quarter turn is another grasp
+    label = torch.tensor([1.0, 0.0], dtype=torch.float64)
+    loss = grasp_loss(torch.tensor([0.7, 0.2], dtype=torch.float64), q[:2], torch.tensor([0.1, 0.1]).double(),
+                      label, q[:2], torch.tensor([0.1, 0.5]).double())
+    expected = (-np.log(0.7) - np.log(0.8)) / 2  # rotation and width count only for the positive, both exact
+    assert loss.item() == pytest.approx(expected, rel=1e-9)
+
+
+def test_point_ops():
+    g = torch.Generator().manual_seed(0)
+    pts = torch.rand(2, 500, 3, generator=g)
+    idx = farthest_point_sample(pts, 32)
+    assert idx.shape == (2, 32) and all(len(set(i.tolist())) == 32 for i in idx)
+    chosen = gather(pts, idx)
+    # each FPS point is the farthest from those before it: spread exceeds a random subset's
+    d_fps = torch.cdist(chosen, chosen) + torch.eye(32) * 9
+    d_rand = torch.cdist(pts[:, :32], pts[:, :32]) + torch.eye(32) * 9
+    assert (d_fps.min(dim=2).values.min(dim=1).values > d_rand.min(dim=2).values.min(dim=1).values).all()
+    valid = torch.zeros(2, 500, dtype=torch.bool)
+    valid[:, 100:200] = True
+    assert ((farthest_point_sample(pts, 20, valid) >= 100) & (farthest_point_sample(pts, 20, valid) < 200)).all()
+    nn_idx = knn(pts[:, :5], pts, 3)
+    assert (nn_idx[:, :, 0] == torch.arange(5)).all()  # a point is its own nearest neighbour
+    assert torch.allclose(chamfer_l1(pts, pts), torch.zeros(2))
+    shifted = pts + torch.tensor([0.01, 0.0, 0.0])
+    assert chamfer_l1(pts, shifted).max() <= 0.01 + 1e-6
+
+
+@pytest.mark.parametrize("config", ["lite", "faithful"])
+def test_completion_shapes_and_loss(config):
+    cfg = COMPLETION_CONFIGS[config]
+    torch.manual_seed(0)
+    net = ShapeCompletion(cfg)
+    partial = torch.rand(2, cfg.n_input, 3) * 0.1
+    coarse, fine = net(partial)
+    assert coarse.shape == (2, cfg.n_queries, 3) and fine.shape == (2, cfg.n_output, 3) and cfg.n_output == 2048
+    loss = net.loss(partial, torch.rand(2, 2048, 3) * 0.1)
+    loss.backward()
+    assert loss.item() > 0 and net.fold[0].weight.grad is not None
+    with torch.inference_mode():
+        assert torch.isfinite(net.eval()(partial)[1]).all()
+
+
+def test_targo_net_checkpoints(tmp_path):
+    net = TargoNet("lite")
+    ck.save_checkpoint(tmp_path / "tn.pt", "targo-net", net.state_dict(), config_name="lite")
+    back, meta = ck.load_model(tmp_path / "tn.pt", "targo-net", "lite")
+    assert meta["config"] == {"config": "lite"} and isinstance(back, TargoNet)
+    assert {k.split(".")[0] for k in back.state_dict()} == {"completion", "grasp"}
+    with pytest.raises(ck.CheckpointError, match="not 'faithful'"):
+        ck.load_model(tmp_path / "tn.pt", "targo-net", "faithful")
+    with pytest.raises(ck.CheckpointError, match="does not fit model targo-net/faithful"):
+        doc = torch.load(tmp_path / "tn.pt", weights_only=True)
+        doc["config_name"] = "faithful"  # relabelled: the weights are lite's
+        torch.save(doc, tmp_path / "relabelled.pt")
+        ck.load_model(tmp_path / "relabelled.pt")
+
+
+def test_run_trial_with_targo_net(tmp_path, rerun_env):
+    """End to end in the sim with a checkpoint made here: random weights, except the width head's bias,
+    set to 4.5 cm so the width gate lets grasps through. It tests the pipeline, not grasping skill."""
+    torch.manual_seed(0)
+    net = TargoNet("lite")
+    with torch.no_grad():
+        net.grasp.decoder_width.fc_out.bias.fill_(0.15)
+    path = tmp_path / "targo-net-test.pt"
+    ck.save_checkpoint(path, "targo-net", net.state_dict(), config_name="lite",
+                       training={"note": "random weights, made by the test suite"})
+    no = targo("run-trial", "--planner", "targo-net", "--logs", tmp_path / "logs", cwd=tmp_path)
+    assert no.returncode != 0 and "needs trained weights" in no.stderr
+    p = targo("run-trial", "--planner", "targo-net", "--checkpoint", path, "--logs", tmp_path / "logs",
+              "--seed", "2", "--level", "easy", cwd=tmp_path, env=rerun_env)
+    assert p.returncode == 0, p.stderr
+    with open(tmp_path / "logs" / "default" / "trials.csv", newline="") as f:
+        (row,) = list(csv.DictReader(f))
+    assert row["planner"] == "targo-net" and row["failure_reason"] != "no grasp", row
+    assert "plan" in json.loads(row["stage_timings"])
+    from rerun.chunk import RrdReader
+
+    rrd = tmp_path / "logs" / "default" / row["recording"]
+    paths = {str(c.entity_path) for c in RrdReader(str(rrd)).store().stream().collect().stream()}
+    assert "/world/task/completed_target" in paths
