@@ -62,7 +62,19 @@ def make_planner(name: str, checkpoint: str | Path | None = None, official: bool
                 f"checkpoint, or an official {name.upper()} .pt with --official-weights), or put one under "
                 f"{CHECKPOINT_DIRS[0]}/ (`targo models list` shows what is there)")
     if official:
-        net, meta = load_official(checkpoint, models[0])
+        if name == "targo-net":
+            raise CheckpointError("TARGO-Net's official weights cannot be loaded (its transformer code and key "
+                                  "names are unreleased); --official-weights is for GIGA and VGN files")
+        errors = []
+        for model in models:  # giga, then giga-aff: the file's keys decide
+            try:
+                net, meta = load_official(checkpoint, model)
+                break
+            except CheckpointError as e:
+                errors.append(str(e))
+        else:
+            raise CheckpointError(errors[0] if len(errors) == 1 else f"{checkpoint} is neither a GIGA nor a "
+                                  "GIGA-Aff state dict")
     else:
         meta, _ = load_checkpoint(checkpoint)
         if meta["model"] not in models:

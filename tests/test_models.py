@@ -219,3 +219,15 @@ def test_learned_planners_in_a_sim_trial(tmp_path):
     wrong = targo("run-trial", "--planner", "vgn", "--checkpoint", tmp_path / "giga-untrained.pt",
                   "--logs", tmp_path / "logs", cwd=tmp_path)
     assert wrong.returncode != 0 and "is a giga checkpoint; planner vgn takes vgn" in wrong.stderr
+
+
+def test_giga_planner_takes_an_official_giga_aff_file(tmp_path):
+    from targo.models.planners import make_planner
+
+    g = torch.Generator().manual_seed(0)
+    torch.save({k: torch.randn(s, generator=g) for k, s in official_giga_keys(True).items()}, tmp_path / "aff.pt")
+    planner = make_planner("giga", tmp_path / "aff.pt", official=True)
+    assert planner.meta["model"] == "giga-aff" and not hasattr(planner.net, "decoder_tsdf")
+    torch.save({k: torch.randn(s, generator=g) for k, s in official_vgn_keys().items()}, tmp_path / "vgn.pt")
+    with pytest.raises(ck.CheckpointError, match="neither a GIGA nor a GIGA-Aff"):
+        make_planner("giga", tmp_path / "vgn.pt", official=True)
