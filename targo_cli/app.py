@@ -7,7 +7,17 @@ import sys
 
 import typer
 
-from targo import cmd_calibrate, cmd_dataset, cmd_drivers, cmd_models, cmd_protocol, cmd_review, cmd_select, cmd_trial
+from targo import (
+    cmd_calibrate,
+    cmd_datagen,
+    cmd_dataset,
+    cmd_drivers,
+    cmd_models,
+    cmd_protocol,
+    cmd_review,
+    cmd_select,
+    cmd_trial,
+)
 
 app = typer.Typer(
     name="targo",
@@ -24,6 +34,7 @@ app.add_typer(cmd_protocol.app, name="protocol")
 app.add_typer(cmd_drivers.app, name="drivers")
 app.add_typer(cmd_calibrate.app, name="calibrate")
 app.add_typer(cmd_dataset.app, name="dataset")
+app.command("datagen")(cmd_datagen.datagen)
 app.add_typer(cmd_models.app, name="models")
 
 

@@ -1,0 +1,301 @@
+"""TARGO-Synthetic-style training data from the simulated cell (sim_pipeline.md §1.6, §2.1-2.2).
+
+Per scene (seeded by its index): 4-10 *training* objects packed and settled; the noisy side view; then every
+object seen in it in turn as the target:
+- its exact OL (target alone, same camera); targets above 0.95 are skipped;
+- the single scene (the others moved out, no re-settling) and its side view;
+- grasp candidates on the target's surface (ray-cast points with normals facing up to sideways, the TCP set
+  back along the normal by a random depth), each tried at 6 yaws in the single scene with the free-floating
+  hand; label 1 if any yaw succeeds, keeping the middle of the longest run of successful yaws;
+- the single-scene successes tried again in the clutter scene; single-scene failures are clutter failures
+  without a trial (clutter can only remove successes);
+- the shape-completion pair: the partial target cloud and 2048 points on the complete target surface.
+
+Each scene is written whole to a scratch folder and moved into place, with its grasp rows in
+`done/<scene>.csv`; a run resumes by skipping scenes that have one. `grasps_raw.csv` holds every row and
+`grasps.csv` the cleaned, balanced set (§2.2).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from targo.models.dataset import GRASP_COLUMNS, matrix_to_extrinsic, write_grasps, write_mesh_pose_dict, write_scene
+
+YAWS = np.linspace(0.0, np.pi, 6)
+
+
+@dataclass(frozen=True)
+class DatagenConfig:
+    objects: tuple[int, int] = (4, 10)
+    candidates: int = 40  # per target (the paper: about 120)
+    min_visible: int = 25  # pixels
+    max_occlusion: float = 0.95
+    complete_points: int = 2048
+    depth_noise: float = 0.002
+
+
+def surface_samples(p, uid: int, centre: np.ndarray, radius: float, rng: np.random.Generator, n: int = 4000):
+    """Points and outward normals on body `uid`: rays from a sphere around it towards random points inside
+    it; only hits on `uid` count."""
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    start = centre + d * (radius + 0.05)
+    end = centre + rng.uniform(-0.3, 0.3, (n, 3)) * radius
+    hits = p.rayTestBatch(start.tolist(), end.tolist())
+    pts = np.array([h[3] for h in hits if h[0] == uid], float).reshape(-1, 3)
+    nrm = np.array([h[4] for h in hits if h[0] == uid], float).reshape(-1, 3)
+    return pts, nrm
+
+
+def grasp_frame(normal: np.ndarray) -> np.ndarray:
+    """z = -normal; x from the frame's x axis (its y when z is parallel to x); y = z cross x (§2.1)."""
+    z = -normal / np.linalg.norm(normal)
+    x = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.99 else np.array([0.0, 1.0, 0.0])
+    y = np.cross(z, x)
+    y /= np.linalg.norm(y)
+    x = np.cross(y, z)
+    return np.stack([x, y, z], axis=1)
+
+
+def longest_run_middle(successes: list[bool]) -> int | None:
+    """Index of the middle of the longest run of consecutive successes (None if there is none)."""
+    best, start, run_start = (0, None), None, None
+    for i, s in enumerate(list(successes) + [False]):
+        if s and run_start is None:
+            run_start = i
+        if not s and run_start is not None:
+            if i - run_start > best[0]:
+                best = (i - run_start, run_start)
+            run_start = None
+    if best[1] is None:
+        return None
+    start = best[1]
+    return start + (best[0] - 1) // 2
+
+
+def balance(rows: list[dict], rng: np.random.Generator, size: float = 0.3) -> list[dict]:
+    """Clean (drop grasps within 2 cm of the workspace's faces, scaled with its size) and balance (drop random
+    negatives until there are as many as positives), per kind of scene (cluttered, single)."""
+    m = 0.02 * size / 0.3
+
+    def inside(r):
+        return all(m <= float(r[k]) <= size - m for k in ("x", "y", "z"))
+
+    out = []
+    for kind in ("_c_", "_s_"):
+        rs = [r for r in rows if kind in r["scene_id"] and inside(r)]
+        pos = [r for r in rs if int(r["label"]) == 1]
+        neg = [r for r in rs if int(r["label"]) == 0]
+        keep = rng.permutation(len(neg))[: len(pos)]
+        out += pos + [neg[i] for i in sorted(keep)]
+    return sorted(out, key=lambda r: (r["scene_id"], float(r["x"]), float(r["y"]), float(r["z"])))
+
+
+def _arrays(world, depth, seg, target_uid, occ, scene_mask=None, complete=None) -> dict:
+    from targo.geometry import invert
+    from targo.models.grasp_sampling import hull_tsdf
+    from targo.models.tsdf import model_inputs
+
+    ws = world.workspace
+    T_cam_task = invert(invert(ws.T_base_task) @ world.T_base_cam)
+    target_mask = seg == target_uid
+    inputs = model_inputs(depth, world.intrinsics, T_cam_task, ws.size, target_mask, scene_mask, ws.table_z)
+    a = {"depth_imgs": depth[None].astype(np.float32), "extrinsics": matrix_to_extrinsic(T_cam_task)[None],
+         "mask_targ": target_mask[None].astype(np.int64),
+         "grid_scene": inputs["grid_scene"][None], "grid_targ": inputs["grid_targ"][None],
+         "pc_targ": inputs["pc_targ"], "pc_depth_targ": inputs["pc_depth_targ"], "occ_targ": np.float64(occ)}
+    if scene_mask is not None:
+        a.update(mask_scene=scene_mask[None].astype(np.int64), segmentation_map=seg[None].astype(np.float32),
+                 pc_scene=inputs["pc_scene"])
+    if complete is not None:
+        a.update(complete_target_pc=complete.astype(np.float32),
+                 complete_target_tsdf=hull_tsdf(complete, ws.size)[None])
+    return a
+
+
+def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = DatagenConfig()) -> list[dict]:
+    """One scene and all its targets into `out`; returns its grasp rows (also written to done/)."""
+    from targo.drivers.sim_objects import is_test_object, training_objects
+    from targo.drivers.sim_world import SimConfig, SimWorld
+    from targo.geometry import invert, pose
+    from targo.models.sim_grasp import FloatingHand, execute_grasp
+    from targo.models.tsdf import resample
+    from targo.protocols.occlusion import occlusion_level
+
+    name = f"{seed:04d}{index:06d}"
+    rng = np.random.default_rng([seed, index])
+    world = SimWorld(SimConfig(depth_noise=cfg.depth_noise, seed=seed))
+    world.reset(seed=[seed, index, 1])
+    ws = world.workspace
+    T_task_base = invert(ws.T_base_task)
+    specs = training_objects(rng, int(rng.integers(cfg.objects[0], cfg.objects[1] + 1)))
+    assert not any(is_test_object(s) for s in specs)
+    uids = world.place_packed(specs, rng)
+    hand = FloatingHand(world.p, world.config.finger_friction)
+    p = world.p
+    clutter_state = p.saveState()
+    _, depth_clean, seg = world.render()
+    depth = world.noisy_depth(depth_clean)
+    scene_mask = np.isin(seg, uids)
+    scratch = out / ".partial" / name
+    shutil.rmtree(scratch, ignore_errors=True)
+    rows: list[dict] = []
+    poses = {0: ("setup/plane", 1.0, pose(translation=(ws.size / 2, ws.size / 2, ws.table_z)))}
+    for uid in uids:
+        poses[uid] = (f"targo-train/{world.bodies[uid].spec.name}", 1.0, T_task_base @ world.object_pose(uid))
+    write_mesh_pose_dict(scratch / "mesh_pose_dict" / f"{name}_c.npz", poses)
+    for uid in uids:
+        visible = int((seg == uid).sum())
+        if visible < cfg.min_visible:
+            continue
+        p.restoreState(clutter_state)
+        for other in uids:
+            if other != uid:
+                p.resetBasePositionAndOrientation(other, [10.0 + other, 10.0, -5.0], [0, 0, 0, 1])
+        single_state = p.saveState()
+        _, single_clean, single_seg = world.render()
+        alone = int((single_seg == uid).sum())
+        if alone == 0:
+            continue
+        occ = occlusion_level(visible, alone)
+        if occ > cfg.max_occlusion:
+            continue
+        lo, hi = (np.array(v) for v in p.getAABB(uid))
+        centre, radius = (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2)
+        pts, nrm = surface_samples(p, uid, centre, radius, rng)
+        if len(pts) < 10:
+            continue
+        complete = resample((T_task_base @ np.c_[pts, np.ones(len(pts))].T).T[:, :3], cfg.complete_points)
+        single_rows, tried = [], []
+        ok_normals = np.flatnonzero(nrm[:, 2] > -0.1)
+        for k in rng.choice(ok_normals, size=min(cfg.candidates, len(ok_normals)), replace=False):
+            depth_in = rng.uniform(-0.1 * 0.05, 1.1 * 0.05)
+            R0 = grasp_frame(nrm[k])
+            tcp = pts[k] + nrm[k] * (0.05 - depth_in)
+            results = []
+            for yaw in YAWS:
+                p.restoreState(single_state)
+                T = pose(R0 @ Rotation.from_euler("z", yaw).as_matrix(), tcp)
+                results.append(execute_grasp(world, hand, T, uid))
+            best = longest_run_middle([ok for ok, _ in results])
+            yaw_i = best if best is not None else len(YAWS) - 1
+            T_world = pose(R0 @ Rotation.from_euler("z", YAWS[yaw_i]).as_matrix(), tcp)
+            width = results[yaw_i][1] if best is not None else 0.08
+            T_task = T_task_base @ T_world
+            q = Rotation.from_matrix(T_task[:3, :3]).as_quat()
+            row = {"qx": q[0], "qy": q[1], "qz": q[2], "qw": q[3], "x": T_task[0, 3], "y": T_task[1, 3],
+                   "z": T_task[2, 3], "width": width, "label": int(best is not None)}
+            single_rows.append(row)
+            tried.append((row, T_world))
+        for row in single_rows:
+            rows.append({"scene_id": f"{name}_s_{uid}", **row})
+        for row, T_world in tried:
+            label = 0
+            if row["label"]:
+                p.restoreState(clutter_state)
+                label = int(execute_grasp(world, hand, T_world, uid)[0])
+            rows.append({"scene_id": f"{name}_c_{uid}", **row, "label": label})
+        p.restoreState(clutter_state)
+        write_scene(scratch / "scenes" / f"{name}_c_{uid}.npz", _arrays(world, depth, seg, uid, occ, scene_mask))
+        single_depth = world.noisy_depth(single_clean)
+        write_scene(scratch / "scenes" / f"{name}_s_{uid}.npz",
+                    _arrays(world, single_depth, single_seg, uid, 0.0, complete=complete))
+        single_poses = {0: poses[0], uid: poses[uid]}
+        write_mesh_pose_dict(scratch / "mesh_pose_dict" / f"{name}_s_{uid}.npz", single_poses)
+    world.p.disconnect()
+    _commit_scene(out, scratch, name, rows)
+    return rows
+
+
+def _commit_scene(out: Path, scratch: Path, name: str, rows: list[dict]) -> None:
+    """Move a finished scene's files into place, then write its done/ record (the resume marker) last."""
+    for sub in ("scenes", "mesh_pose_dict"):
+        (out / sub).mkdir(parents=True, exist_ok=True)
+        for f in sorted((scratch / sub).glob("*.npz")) if (scratch / sub).is_dir() else []:
+            os.replace(f, out / sub / f.name)
+    (out / "done").mkdir(exist_ok=True)
+    tmp = out / "done" / f"{name}.csv.tmp"
+    write_grasps(tmp, [{k: (f"{v:.6f}" if isinstance(v, float) else v) for k, v in r.items()} for r in rows])
+    os.replace(tmp, out / "done" / f"{name}.csv")
+    shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _worker(args):
+    index, out, seed, cfg = args
+    return index, len(generate_scene(index, Path(out), seed, cfg))
+
+
+def generate(out: Path, scenes: int, seed: int = 0, workers: int = 1, cfg: DatagenConfig = DatagenConfig(),
+             progress=None) -> dict:
+    """Generate (or resume) `scenes` scenes in `out` over `workers` processes; then write setup.json,
+    grasps_raw.csv and the balanced grasps.csv."""
+    from targo.drivers.sim_world import TARGO_INTRINSICS
+    from targo.models.dataset import Setup
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = json.loads(json.dumps({"seed": seed, "config": asdict(cfg)}))
+    meta_path = out / "datagen.json"
+    if meta_path.exists():
+        old = json.loads(meta_path.read_text())
+        if old != meta:
+            from targo.errors import TargoError
+
+            diff = ", ".join(f"{k} {old['config'].get(k)} (asked {v})" for k, v in meta["config"].items()
+                             if old["config"].get(k) != v)
+            if old.get("seed") != seed:
+                diff = f"seed {old.get('seed')} (asked {seed})" + (f", {diff}" if diff else "")
+            raise TargoError(f"{out} was generated with other settings: {diff}; resume with those or use "
+                             "another folder")
+    else:
+        meta_path.write_text(json.dumps(meta, indent=2))
+    from targo.cell import Workspace
+
+    ws = Workspace()
+    (out / "setup.json").write_text(json.dumps(Setup(ws.size, TARGO_INTRINSICS.width, TARGO_INTRINSICS.height,
+                                                     TARGO_INTRINSICS.K, 0.08, ws.table_z).to_dict()))
+    todo = [i for i in range(scenes) if not (out / "done" / f"{seed:04d}{i:06d}.csv").exists()]
+    done = scenes - len(todo)
+    if progress:
+        progress(done, scenes)
+    jobs = [(i, str(out), seed, cfg) for i in todo]
+    if workers > 1 and len(jobs) > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for _ in pool.imap_unordered(_worker, jobs):
+                done += 1
+                if progress:
+                    progress(done, scenes)
+    else:
+        for job in jobs:
+            _worker(job)
+            done += 1
+            if progress:
+                progress(done, scenes)
+    return finalize(out, seed)
+
+
+def finalize(out: Path, seed: int = 0) -> dict:
+    rows = []
+    for f in sorted((Path(out) / "done").glob("*.csv")):
+        with open(f, newline="") as fh:
+            rows += list(csv.DictReader(fh))
+    write_grasps(Path(out) / "grasps_raw.csv", rows)
+    balanced = balance(rows, np.random.default_rng(seed))
+    write_grasps(Path(out) / "grasps.csv", balanced)
+    positives = sum(int(r["label"]) for r in rows)
+    return {"scenes": len(list((Path(out) / "done").glob("*.csv"))), "grasps_raw": len(rows),
+            "positives_raw": positives, "grasps_balanced": len(balanced)}
+
+
+__all__ = ["GRASP_COLUMNS", "DatagenConfig", "generate", "generate_scene", "balance", "longest_run_middle"]

@@ -1,0 +1,128 @@
+"""Labelling grasps by executing them, VGN-style: a free-floating parallel-jaw hand in the simulated world
+(sim_pipeline.md §1.4-1.5). Its base frame is the grasp frame: origin at the TCP between the finger bases,
++z the approach, fingers closing along +-y, reaching FINGER_DEPTH along +z; the palm is the Panda hand's
+box model (`targo.models.grasp`). It is moved by a fixed constraint, so it pushes what it touches."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from targo.geometry import pose
+from targo.models.grasp import FINGER_DEPTH, MAX_OPENING, PALM_BOXES
+
+_URDF: str | None = None
+
+
+def _box_xml(lo, hi) -> str:
+    c = (np.asarray(lo) + np.asarray(hi)) / 2
+    s = np.asarray(hi) - np.asarray(lo)
+    return (f'<collision><origin xyz="{c[0]:.4f} {c[1]:.4f} {c[2]:.4f}"/><geometry><box size="{s[0]:.4f} '
+            f'{s[1]:.4f} {s[2]:.4f}"/></geometry></collision>')
+
+
+def hand_urdf() -> str:
+    """The hand's URDF, written once per process to a temporary file."""
+    global _URDF
+    if _URDF and os.path.exists(_URDF):
+        return _URDF
+    palm = "".join(_box_xml(lo, hi) for lo, hi in PALM_BOXES)
+    finger = {side: _box_xml((-0.011, 0.0 if side > 0 else -0.018, -0.01), (0.011, 0.018 if side > 0 else 0.0,
+                                                                             FINGER_DEPTH)) for side in (1, -1)}
+    inertial = '<inertial><mass value="{m}"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>'
+    joints = ""
+    for name, side in (("left", 1), ("right", -1)):
+        joints += (f'<link name="{name}">{inertial.format(m=0.05)}{finger[side]}</link>'
+                   f'<joint name="{name}_joint" type="prismatic"><parent link="palm"/><child link="{name}"/>'
+                   f'<axis xyz="0 {side} 0"/><limit lower="0" upper="{MAX_OPENING / 2}" effort="100" velocity="0.2"/>'
+                   '</joint>')
+    text = f'<robot name="hand"><link name="palm">{inertial.format(m=0.6)}{palm}</link>{joints}</robot>'
+    folder = tempfile.mkdtemp(prefix="targo-hand-")
+    _URDF = os.path.join(folder, "hand.urdf")
+    with open(_URDF, "w") as f:
+        f.write(text)
+    return _URDF
+
+
+class FloatingHand:
+    FINGERS = (0, 1)
+
+    def __init__(self, p, friction: float = 1.2):
+        self.p = p
+        self.uid = p.loadURDF(hand_urdf(), [0, 0, 5.0], useFixedBase=False)
+        for link in (-1, *self.FINGERS):
+            p.changeDynamics(self.uid, link, lateralFriction=friction, spinningFriction=0.1, frictionAnchor=True)
+        self.cid = p.createConstraint(self.uid, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], [0, 0, 5.0])
+        self.T = pose(translation=(0, 0, 5.0))
+
+    def reset(self, T_world_tcp: np.ndarray, opening: float = MAX_OPENING) -> None:
+        """Teleport, fingers open to `opening`."""
+        pos, quat = T_world_tcp[:3, 3].tolist(), Rotation.from_matrix(T_world_tcp[:3, :3]).as_quat().tolist()
+        self.p.resetBasePositionAndOrientation(self.uid, pos, quat)
+        self.p.changeConstraint(self.cid, pos, quat, maxForce=300)
+        for j in self.FINGERS:
+            self.p.resetJointState(self.uid, j, opening / 2)
+            self.p.setJointMotorControl2(self.uid, j, self.p.POSITION_CONTROL, targetPosition=opening / 2, force=20)
+        self.T = T_world_tcp.copy()
+
+    def contacts(self, exclude: tuple = ()) -> list:
+        return [c for c in self.p.getContactPoints(bodyA=self.uid) if c[2] not in exclude]
+
+    def move(self, T_goal: np.ndarray, step: float = 0.002, abort_on_contact: bool = False) -> bool:
+        """Straight-line move (orientation kept); False if it touched something and `abort_on_contact`."""
+        start = self.T[:3, 3].copy()
+        n = max(1, int(np.ceil(np.linalg.norm(T_goal[:3, 3] - start) / step)))
+        quat = Rotation.from_matrix(T_goal[:3, :3]).as_quat().tolist()
+        for i in range(1, n + 1):
+            pos = (start + (T_goal[:3, 3] - start) * i / n).tolist()
+            self.p.changeConstraint(self.cid, pos, quat, maxForce=300)
+            self.p.stepSimulation()
+            if abort_on_contact and self.contacts():
+                return False
+        for _ in range(10):
+            self.p.stepSimulation()
+        self.T = T_goal.copy()
+        return True
+
+    def close(self, force: float = 20.0, steps: int = 120) -> None:
+        for j in self.FINGERS:
+            self.p.setJointMotorControl2(self.uid, j, self.p.POSITION_CONTROL, targetPosition=0.0, force=force,
+                                         maxVelocity=0.1)
+        for _ in range(steps):
+            self.p.stepSimulation()
+
+    def width(self) -> float:
+        return float(sum(self.p.getJointState(self.uid, j)[0] for j in self.FINGERS))
+
+    def touching(self, uid: int) -> bool:
+        """Both fingers in contact with body `uid`."""
+        return all(self.p.getContactPoints(bodyA=self.uid, bodyB=uid, linkIndexA=j) for j in self.FINGERS)
+
+    def park(self) -> None:
+        self.reset(pose(translation=(0, 0, 5.0)))
+
+
+def execute_grasp(world, hand: FloatingHand, T_world_grasp: np.ndarray, target_uid: int) -> tuple[bool, float]:
+    """One VGN-style trial from the current state: open at the pre-grasp (5 cm back), which must be free;
+    approach without touching anything; close; retreat 5 cm back along the approach and lift 10 cm.
+    Success: both fingers still on the target and the fingers not closed. Returns (success, width)."""
+    pre = T_world_grasp @ pose(translation=(0, 0, -0.05))
+    hand.reset(pre)
+    world.p.stepSimulation()
+    if hand.contacts():
+        return False, MAX_OPENING
+    if not hand.move(T_world_grasp, abort_on_contact=True):
+        hand.park()
+        return False, MAX_OPENING
+    hand.close()
+    width = hand.width()
+    lifted = pre.copy()
+    hand.move(lifted)
+    lifted[2, 3] += 0.10
+    hand.move(lifted)
+    ok = hand.touching(target_uid) and hand.width() > 0.1 * 0.04
+    hand.park()
+    return ok, width

@@ -1,0 +1,33 @@
+"""`targo datagen`: TARGO-Synthetic-style training data from the simulated cell, in the TARGO layout."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+
+def datagen(
+    out: Annotated[Path, typer.Option(help="Dataset root to write (resumes if it holds a run with the same settings).")],
+    scenes: Annotated[int, typer.Option(min=1, help="Number of scenes.")] = 10,
+    seed: Annotated[int, typer.Option(help="Seed: scene k uses (seed, k).")] = 0,
+    workers: Annotated[int, typer.Option(min=1, help="Worker processes (default: the CPU count).")] = 0,
+    candidates: Annotated[int, typer.Option(min=1, help="Grasp candidates per target (6 yaws each).")] = 40,
+) -> None:
+    """Packed scenes of training objects; per target its single scene, OL, grasps labelled by executing them
+    (single scene first, then the successes in clutter), and the shape-completion pair. Ctrl-C keeps every
+    finished scene; the same command resumes."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from targo.models.datagen import DatagenConfig, generate
+
+    workers = workers or os.cpu_count() or 1
+    with Progress(TextColumn("[bold]scenes"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  transient=True) as progress:
+        task = progress.add_task("scenes", total=scenes)
+        summary = generate(out, scenes, seed, workers, DatagenConfig(candidates=candidates),
+                           progress=lambda done, total: progress.update(task, completed=done, total=total))
+    print(json.dumps({"out": str(out), **summary}, indent=2))

@@ -1,0 +1,103 @@
+"""`targo datagen`: label semantics, balancing, resume after an interruption, determinism, and no test
+object in training data."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from conftest import targo
+from targo.models.datagen import DatagenConfig, balance, generate, longest_run_middle
+from targo.models.safe_pickle import load_mesh_pose_dict
+
+CFG = DatagenConfig(candidates=6)
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    out = tmp_path_factory.mktemp("datagen")
+    summary = generate(out, 2, seed=3, workers=1, cfg=CFG)
+    return out, summary
+
+
+def _key(r):
+    return tuple(round(float(r[k]), 5) for k in ("qx", "qy", "qz", "qw", "x", "y", "z"))
+
+
+def test_labels_clutter_success_implies_single_success(small):
+    out, summary = small
+    rows = _rows(out / "grasps_raw.csv")
+    assert summary["scenes"] == 2 and summary["grasps_raw"] == len(rows) > 0
+    single = {(r["scene_id"].replace("_s_", "_"), _key(r)): int(r["label"]) for r in rows if "_s_" in r["scene_id"]}
+    clutter = [r for r in rows if "_c_" in r["scene_id"]]
+    assert len(clutter) == len(single)  # every single-scene candidate has its clutter row
+    for r in clutter:
+        s = single[(r["scene_id"].replace("_c_", "_"), _key(r))]
+        assert int(r["label"]) <= s  # clutter can only remove successes
+    assert any(int(r["label"]) for r in rows)
+    assert all(0.0 < float(r["width"]) <= 0.08 for r in rows)
+
+
+def test_dataset_layout_and_no_test_objects(small):
+    from targo.drivers.sim_objects import TEST_OBJECTS
+    from targo.models import dataset as ds
+
+    out, _ = small
+    d = json.loads(targo("dataset", "info", out, "--json").stdout)
+    assert d["scenes"] == 2 and d["scene_files"]["cluttered"] == d["scene_files"]["single"] > 0
+    test_names = {o.name for o in TEST_OBJECTS}
+    for f in (out / "mesh_pose_dict").glob("*.npz"):
+        for uid, (mesh, _, _) in load_mesh_pose_dict(f).items():
+            assert uid == 0 or (mesh.startswith("targo-train/train_") and mesh.split("/")[1] not in test_names)
+    single = ds.load_scene(sorted((out / "scenes").glob("*_s_*.npz"))[0])
+    clutter = ds.load_scene(sorted((out / "scenes").glob("*_c_*.npz"))[0])
+    assert single["complete_target_pc"].shape == (2048, 3) and single["pc_depth_targ"].shape == (2048, 3)
+    assert single["complete_target_tsdf"].shape == (1, 40, 40, 40) and "mask_scene" not in single
+    assert clutter["mask_scene"].shape == (1, 480, 640) and 0.0 <= float(clutter["occ_targ"]) <= 0.95
+
+
+def test_balancing():
+    rng = np.random.default_rng(0)
+    rows = [{"scene_id": f"a_{k}_1", "x": 0.1, "y": 0.1, "z": 0.1, "label": int(i < 3)}
+            for k in ("c", "s") for i in range(10)]
+    rows.append({"scene_id": "a_c_1", "x": 0.01, "y": 0.1, "z": 0.1, "label": 1})  # too near the edge: dropped
+    out = balance(rows, rng)
+    for kind in ("_c_", "_s_"):
+        rs = [r for r in out if kind in r["scene_id"]]
+        assert sum(r["label"] for r in rs) == 3 and len(rs) == 6
+    assert all(r["x"] >= 0.02 for r in out)
+    assert longest_run_middle([False, True, True, True, False, True]) == 2
+    assert longest_run_middle([True, True, False, False, False, False]) == 0
+    assert longest_run_middle([False] * 6) is None
+
+
+def test_resume_after_an_interruption(tmp_path):
+    out = tmp_path / "d"
+    generate(out, 1, seed=5, workers=1, cfg=CFG)
+    first = out / "done" / "0005000000.csv"
+    stamp, text = first.stat().st_mtime_ns, first.read_text()
+    # an interrupted scene leaves a scratch folder and no done/ record: it is redone from the start
+    junk = out / ".partial" / "0005000001" / "scenes"
+    junk.mkdir(parents=True)
+    (junk / "0005000001_c_99.npz").write_bytes(b"half-written")
+    summary = generate(out, 2, seed=5, workers=1, cfg=CFG)
+    assert summary["scenes"] == 2 and first.stat().st_mtime_ns == stamp and first.read_text() == text
+    assert not (out / "scenes" / "0005000001_c_99.npz").exists() and not (out / ".partial" / "0005000001").exists()
+    # the same scene in another folder: the same rows (seeded)
+    again = tmp_path / "e"
+    generate(again, 1, seed=5, workers=1, cfg=CFG)
+    assert (again / "done" / "0005000000.csv").read_text() == text
+    from targo.errors import TargoError
+
+    with pytest.raises(TargoError, match="other settings"):
+        generate(out, 2, seed=6, workers=1, cfg=CFG)
+    p = targo("datagen", "--out", out, "--scenes", "2", "--seed", "5", "--candidates", "6", "--workers", "1")
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["scenes"] == 2 and first.stat().st_mtime_ns == stamp
+
