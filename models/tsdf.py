@@ -93,9 +93,14 @@ def resample(points: np.ndarray, n: int = 2048) -> np.ndarray:
     if len(pts) > n:
         import open3d as o3d
 
-        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-        return np.asarray(cloud.farthest_point_down_sample(n).points)
-    return np.concatenate([pts, np.repeat(pts[-1:], n - len(pts), axis=0)])
+        _, first = np.unique(pts, axis=0, return_index=True)  # repeated points (padding) count once
+        pts = pts[np.sort(first)]
+        if len(pts) > n:
+            cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+            pts = np.asarray(cloud.farthest_point_down_sample(n).points)
+    if len(pts) < n:
+        pts = np.concatenate([pts, np.repeat(pts[-1:], n - len(pts), axis=0)])
+    return pts[:n]
 
 
 def model_inputs(depth: np.ndarray, intr: Intrinsics, T_cam_task: np.ndarray, size: float, target_mask: np.ndarray,

@@ -16,6 +16,7 @@ from targo import (
     cmd_protocol,
     cmd_review,
     cmd_select,
+    cmd_train,
     cmd_trial,
 )
 
@@ -36,6 +37,7 @@ app.add_typer(cmd_calibrate.app, name="calibrate")
 app.add_typer(cmd_dataset.app, name="dataset")
 app.command("datagen")(cmd_datagen.datagen)
 app.add_typer(cmd_models.app, name="models")
+app.add_typer(cmd_train.app, name="train")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -69,3 +69,14 @@ def real_cell(tmp_path, monkeypatch):
     '''))
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), str(PLUGINS), os.environ.get("PYTHONPATH", "")]))
     return cfg, log, env
+
+
+@pytest.fixture(scope="session")
+def small_dataset(tmp_path_factory):
+    """Two generated scenes of training objects (6 candidates per target), shared by the datagen and
+    training tests."""
+    from targo.models.datagen import DatagenConfig, generate
+
+    out = tmp_path_factory.mktemp("datagen")
+    summary = generate(out, 2, seed=1, workers=1, cfg=DatagenConfig(candidates=6))
+    return out, summary

@@ -19,11 +19,9 @@ def _rows(path):
         return list(csv.DictReader(f))
 
 
-@pytest.fixture(scope="module")
-def small(tmp_path_factory):
-    out = tmp_path_factory.mktemp("datagen")
-    summary = generate(out, 2, seed=3, workers=1, cfg=CFG)
-    return out, summary
+@pytest.fixture
+def small(small_dataset):
+    return small_dataset
 
 
 def _key(r):

@@ -1,0 +1,306 @@
+"""Training the completion module and the grasp networks on a TARGO-layout dataset (`targo datagen`).
+
+- completion: (partial target cloud, complete target surface) pairs; each target's partial cloud from its
+  cluttered view and from its single view, against the single scene's `complete_target_pc`. Loss CD-L1 on
+  the coarse and fine outputs (model_spec.md §2.4).
+- grasp: one labelled grasp per sample from grasps.csv's cluttered rows; loss BCE(quality) + label x
+  (pi-symmetric quaternion loss + 0.01 MSE of the width in voxels) (model_spec.md §1.8). TARGO-Net reads
+  the occluders' back-projected points plus the complete target (the ground truth stands in for the
+  completion at training, model_spec.md §1.8); GIGA-Aff and VGN read the scene TSDF.
+
+The split is by scene (a stable hash of its name), so no scene is in both. Each epoch writes a checkpoint
+(the models issue's format, metrics in its metadata), a resume file with the optimiser, and a row of
+metrics.csv; `resume=True` continues from the resume file.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from targo.errors import TargoError
+
+
+class TrainingError(TargoError):
+    """A dataset that cannot train this model, or a resume file that does not fit."""
+
+
+@dataclass
+class TrainConfig:
+    epochs: int = 10
+    batch: int = 16
+    lr: float = 2e-4
+    val_fraction: float = 0.1
+    max_steps: int | None = None  # per epoch, for short runs
+    seed: int = 0
+    device: str = "cpu"
+
+
+def is_validation(scene: str, fraction: float) -> bool:
+    return int(hashlib.sha256(scene.encode()).hexdigest()[:8], 16) / 0xFFFFFFFF < fraction
+
+
+def _scene_of(name: str) -> str:
+    return name.split("_")[0]
+
+
+# ------------------------------------------------------------------------------------------- datasets
+def completion_pairs(root: Path, n_input: int, val_fraction: float):
+    """(train, val) lists of (partial (n_input, 3), complete (2048, 3)) in normalised units."""
+    from targo.models.dataset import load_scene, read_setup, scene_files
+    from targo.models.tsdf import normalize, resample
+
+    root = Path(root)
+    size = read_setup(root).size
+    by_target: dict[str, dict] = {}
+    for f in scene_files(root):
+        scene, kind, tid = f.stem.rsplit("_", 2)
+        by_target.setdefault(f"{scene}_{tid}", {})[kind] = f
+    train, val = [], []
+    for key, files in sorted(by_target.items()):
+        if "s" not in files:
+            continue
+        single = load_scene(files["s"])
+        if "complete_target_pc" not in single:
+            continue
+        complete = normalize(single["complete_target_pc"], size).astype(np.float32)
+        for kind in ("c", "s"):
+            if kind not in files:
+                continue
+            partial = (single if kind == "s" else load_scene(files[kind]))["pc_depth_targ"]
+            part = normalize(resample(partial, n_input), size).astype(np.float32)
+            (val if is_validation(_scene_of(key), val_fraction) else train).append((part, complete))
+    if not train:
+        raise TrainingError(f"{root}: no completion pairs (single scenes with complete_target_pc)")
+    return train, val
+
+
+class GraspSamples:
+    """The cluttered grasp rows, with each scene's inputs loaded once."""
+
+    def __init__(self, root: Path, model: str, val_fraction: float):
+        from targo.models.dataset import read_grasps, read_setup
+
+        self.root, self.model = Path(root), model
+        self.setup = read_setup(self.root)
+        rows = [r for r in read_grasps(self.root) if "_c_" in r["scene_id"]]
+        if not rows:
+            raise TrainingError(f"{root}/grasps.csv has no grasps in cluttered scenes")
+        self.train = [r for r in rows if not is_validation(_scene_of(r["scene_id"]), val_fraction)]
+        self.val = [r for r in rows if is_validation(_scene_of(r["scene_id"]), val_fraction)]
+        self._cache: dict[str, dict] = {}
+
+    def inputs(self, scene_id: str) -> dict:
+        if scene_id in self._cache:
+            return self._cache[scene_id]
+        from targo.geometry import invert, transform_points
+        from targo.models.dataset import extrinsic_to_matrix, load_scene
+        from targo.models.perception import backproject
+        from targo.models.tsdf import normalize, resample
+
+        c = load_scene(self.root / "scenes" / f"{scene_id}.npz")
+        out = {"grid": c["grid_scene"][0].astype(np.float32)}
+        if self.model == "targo-net":
+            scene, _, tid = scene_id.rsplit("_", 2)
+            single_path = self.root / "scenes" / f"{scene}_s_{tid}.npz"
+            complete = load_scene(single_path)["complete_target_pc"] if single_path.exists() else c["pc_depth_targ"]
+            depth = c["depth_imgs"][0]
+            occ_mask = c["mask_scene"][0].astype(bool) & ~c["mask_targ"][0].astype(bool) & (depth > 0)
+            pts = backproject(np.where(occ_mask, depth, 0.0), self.setup.intrinsics)[occ_mask]
+            occluders = transform_points(invert(extrinsic_to_matrix(c["extrinsics"][0])), pts)
+            size = self.setup.size
+            out["scene"] = normalize(np.concatenate([resample(occluders, 2048) if len(occluders) else
+                                                     np.zeros((0, 3)), resample(complete, 2048)]), size).astype(np.float32)
+            out["target"] = normalize(resample(complete, 2048), size).astype(np.float32)
+        self._cache[scene_id] = out
+        return out
+
+    def label(self, r: dict) -> tuple[np.ndarray, np.ndarray, float, float]:
+        size = self.setup.size
+        pos = np.array([float(r[k]) for k in ("x", "y", "z")]) / size - 0.5
+        q = np.array([float(r[k]) for k in ("qx", "qy", "qz", "qw")])
+        return pos.astype(np.float32), q.astype(np.float32), float(r["width"]) / size, float(r["label"])
+
+
+# ------------------------------------------------------------------------------------------- steps
+def _grasp_batch_loss(net, model: str, data: GraspSamples, rows: list[dict]):
+    import torch
+
+    from targo.models.targo_net import grasp_loss
+
+    pos, rot, width, label = (torch.from_numpy(np.stack(v)) for v in zip(*(data.label(r) for r in rows)))
+    width, label = width.float(), label.float()
+    if model == "vgn":
+        grid = torch.from_numpy(np.stack([data.inputs(r["scene_id"])["grid"] for r in rows]))
+        q, r_, w = net(grid)
+        R = grid.shape[-1]
+        idx = ((pos + 0.5) * R).round().long().clamp(0, R - 1)
+        b = torch.arange(len(rows))
+        qual = q[b, idx[:, 0], idx[:, 1], idx[:, 2]]
+        rot_p = r_[b, :, idx[:, 0], idx[:, 1], idx[:, 2]]
+        width_p = w[b, idx[:, 0], idx[:, 1], idx[:, 2]] / R  # VGN's width is in voxels
+        return grasp_loss(qual, rot_p, width_p, label, rot, width), qual
+    if model == "giga-aff":
+        grid = torch.from_numpy(np.stack([data.inputs(r["scene_id"])["grid"] for r in rows]))
+        qual, rot_p, width_p = net(grid, pos[:, None])
+    else:
+        ins = [data.inputs(r["scene_id"]) for r in rows]
+        scene = torch.nn.utils.rnn.pad_sequence([torch.from_numpy(i["scene"]) for i in ins], batch_first=True)
+        svalid = torch.nn.utils.rnn.pad_sequence([torch.ones(len(i["scene"]), dtype=torch.bool) for i in ins],
+                                                 batch_first=True)
+        target = torch.from_numpy(np.stack([i["target"] for i in ins]))
+        qual, rot_p, width_p = net.grasp(scene, svalid, target, torch.ones(target.shape[:2], dtype=torch.bool),
+                                         pos[:, None])
+    return grasp_loss(qual[:, 0], rot_p[:, 0], width_p[:, 0], label, rot, width), qual[:, 0]
+
+
+def _batches(items: list, batch: int, rng: np.random.Generator | None):
+    order = rng.permutation(len(items)) if rng is not None else np.arange(len(items))
+    for i in range(0, len(items), batch):
+        yield [items[j] for j in order[i:i + batch]]
+
+
+def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_name: str = "lite",
+          cfg: TrainConfig = TrainConfig(), resume: bool = False, progress=None, log=None) -> dict:
+    """Train `kind` ("completion" or "grasp") and write `out` (a checkpoint) after every epoch.
+
+    For completion the checkpoint is a targo-net one whose grasp part is whatever `out` held before (or
+    untrained): the completion module trains alone and then travels with the grasp network.
+    """
+    import torch
+
+    from targo.models import checkpoints as ck
+
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    out = Path(out)
+    ck_model = {"completion": "targo-net", "grasp": {"targo-net": "targo-net", "giga": "giga-aff",
+                                                     "vgn": "vgn"}.get(model)}[kind]
+    if ck_model is None:
+        raise TrainingError(f"unknown model {model!r} (known: targo-net, giga, vgn)")
+    config_name = config_name if ck_model == "targo-net" else "default"
+    net = ck.build(ck_model, config_name)
+    resume_path = out.with_name(out.stem + ".resume.pt")
+    start_epoch, history = 0, []
+    if out.exists() and (resume or kind == "completion" or model == "targo-net"):
+        meta, sd = ck.load_checkpoint(out, ck_model, config_name)
+        net.load_state_dict(sd)
+        if resume:
+            history = list(meta.get("metrics", {}).get("history", []))
+    if kind == "completion":
+        module = net.completion
+        train_set, val_set = completion_pairs(root, module.cfg.n_input, cfg.val_fraction)
+        params, lr = module.parameters(), cfg.lr
+    else:
+        data = GraspSamples(root, "giga-aff" if model == "giga" else model, cfg.val_fraction)
+        train_set, val_set = data.train, data.val
+        module = net.grasp if model == "targo-net" else net
+        params, lr = module.parameters(), cfg.lr
+    opt = torch.optim.Adam(params, lr=lr)
+    if resume:
+        if not resume_path.exists():
+            raise TrainingError(f"nothing to resume: {resume_path} does not exist")
+        state = torch.load(resume_path, map_location="cpu", weights_only=True)
+        if state.get("kind") != kind or state.get("model") != ck_model:
+            raise TrainingError(f"{resume_path} is a {state.get('kind')} run of {state.get('model')}")
+        opt.load_state_dict(state["optimizer"])
+        start_epoch = int(state["epoch"])
+        rng = np.random.default_rng([cfg.seed, start_epoch])
+    metrics_path = out.with_name(out.stem + ".metrics.csv")
+    started = time.time()
+    for epoch in range(start_epoch, cfg.epochs):
+        module.train()
+        losses, steps = [], 0
+        for batch in _batches(train_set, cfg.batch, rng):
+            if kind == "completion":
+                part = torch.from_numpy(np.stack([b[0] for b in batch]))
+                comp = torch.from_numpy(np.stack([b[1] for b in batch]))
+                loss = module.loss(part, comp)
+            else:
+                loss, _ = _grasp_batch_loss(net, model if model != "giga" else "giga-aff", data, batch)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(float(loss.detach()))
+            steps += 1
+            if progress:
+                progress(epoch, steps, float(loss))
+            if cfg.max_steps and steps >= cfg.max_steps:
+                break
+        module.eval()
+        val = _validate(kind, net, module, model, val_set, data if kind == "grasp" else None, cfg.batch)
+        row = {"epoch": epoch + 1, "steps": steps, "train_loss": float(np.mean(losses)) if losses else None, **val,
+               "seconds": round(time.time() - started, 1)}
+        history.append(row)
+        _append_metrics(metrics_path, row)
+        _write_rrd(out.with_name(out.stem + ".metrics.rrd"), history)
+        if log:
+            log(row)
+        training = {"kind": kind, "data": str(root), "train_samples": len(train_set), "val_samples": len(val_set),
+                    "epochs": epoch + 1, "config": asdict(cfg)}
+        ck.save_checkpoint(out, ck_model, net.state_dict(), config_name=config_name, training=training,
+                           metrics={"last": row, "history": history})
+        torch.save({"kind": kind, "model": ck_model, "epoch": epoch + 1, "optimizer": opt.state_dict()}, resume_path)
+    return {"checkpoint": str(out), "metrics": history[-1] if history else {}, "epochs": len(history)}
+
+
+def _validate(kind, net, module, model, val_set, data, batch) -> dict:
+    import torch
+
+    if not val_set:
+        return {"val_loss": None}
+    with torch.no_grad():
+        if kind == "completion":
+            from targo.models.point_ops import chamfer_l1
+
+            cds = []
+            for b in _batches(val_set, batch, None):
+                part = torch.from_numpy(np.stack([x[0] for x in b]))
+                comp = torch.from_numpy(np.stack([x[1] for x in b]))
+                cds += chamfer_l1(module(part)[1], comp).tolist()
+            return {"val_cd_l1_x1000_normalised": round(1000 * float(np.mean(cds)), 4)}
+        losses, correct, n = [], 0, 0
+        for b in _batches(val_set, batch, None):
+            loss, qual = _grasp_batch_loss(net, model if model != "giga" else "giga-aff", data, b)
+            losses.append(float(loss) * len(b))
+            labels = np.array([float(r["label"]) for r in b])
+            correct += int(((qual.numpy() > 0.5) == (labels > 0.5)).sum())
+            n += len(b)
+        return {"val_loss": round(sum(losses) / n, 5), "val_accuracy": round(correct / n, 4)}
+
+
+def _write_rrd(path: Path, history: list[dict]) -> None:
+    """Every epoch's numbers as rerun scalars on an `epoch` timeline (rewritten whole, then renamed)."""
+    import os
+
+    import rerun as rr
+
+    tmp = path.with_name(path.name + ".partial")
+    rec = rr.RecordingStream("targo-train")
+    rec.save(str(tmp))
+    for row in history:
+        rec.set_time("epoch", sequence=int(row["epoch"]))
+        for k, v in row.items():
+            if k not in ("epoch", "steps", "seconds") and isinstance(v, (int, float)):
+                rec.log(f"metrics/{k}", rr.Scalars(float(v)))
+    rec.flush()
+    rec.disconnect()
+    os.replace(tmp, path)
+
+
+def _append_metrics(path: Path, row: dict) -> None:
+    new = not path.exists()
+    with open(path, "a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(row))
+        if new:
+            w.writeheader()
+        w.writerow(row)
+
+
+__all__ = ["TrainConfig", "train", "completion_pairs", "GraspSamples", "is_validation", "json"]

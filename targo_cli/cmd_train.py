@@ -1,0 +1,72 @@
+"""`targo train completion | grasp`: train on a TARGO-layout dataset, a checkpoint after every epoch."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+app = typer.Typer(help="Train the completion module or a grasp network (checkpoints in targo's format).",
+                  no_args_is_help=True)
+
+DataOpt = Annotated[Path, typer.Option(help="Dataset root (`targo datagen`).")]
+OutOpt = Annotated[Path, typer.Option(help="Checkpoint to write after every epoch.")]
+EpochsOpt = Annotated[int, typer.Option(min=1, help="Epochs.")]
+BatchOpt = Annotated[int, typer.Option(min=1, help="Batch size.")]
+StepsOpt = Annotated[Optional[int], typer.Option(help="At most this many steps per epoch (short runs).")]
+ResumeOpt = Annotated[bool, typer.Option(help="Continue from OUT's resume file (optimiser and epoch).")]
+SeedOpt = Annotated[int, typer.Option(help="Seed.")]
+ThreadsOpt = Annotated[int, typer.Option(help="torch CPU threads (0: torch's default).")]
+
+
+def _run(kind: str, data: Path, out: Path, model: str, config: str, epochs: int, batch: int, lr: float,
+         max_steps: int | None, resume: bool, seed: int, threads: int) -> None:
+    import torch
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from targo.models.training import TrainConfig, train
+
+    if threads:
+        torch.set_num_threads(threads)
+    console = Console()
+    cfg = TrainConfig(epochs=epochs, batch=batch, lr=lr, max_steps=max_steps, seed=seed)
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[loss]}"),
+                  TimeElapsedColumn(), console=console, transient=True) as progress:
+        task = progress.add_task(f"{kind} epoch 1", total=None, loss="")
+
+        def on_step(epoch, step, loss):
+            progress.update(task, description=f"{kind} epoch {epoch + 1}/{epochs} step {step}", loss=f"loss {loss:.4f}")
+
+        def on_epoch(row):
+            progress.console.print(json.dumps(row))
+
+        result = train(kind, data, out, model, config, cfg, resume, progress=on_step, log=on_epoch)
+    console.print(f"written {result['checkpoint']} after {result['epochs']} epoch(s)")
+
+
+@app.command("completion")
+def completion_cmd(data: DataOpt, out: OutOpt = Path("checkpoints/targo-net-lite.pt"),
+                   config: Annotated[str, typer.Option(help="lite or faithful.")] = "lite",
+                   epochs: EpochsOpt = 10, batch: BatchOpt = 16,
+                   lr: Annotated[float, typer.Option(help="Learning rate.")] = 1e-4,
+                   max_steps: StepsOpt = None, resume: ResumeOpt = False, seed: SeedOpt = 0,
+                   threads: ThreadsOpt = 0) -> None:
+    """TARGO-Net's shape completion on (partial, complete) target pairs; CD-L1 loss."""
+    _run("completion", data, out, "targo-net", config, epochs, batch, lr, max_steps, resume, seed, threads)
+
+
+@app.command("grasp")
+def grasp_cmd(data: DataOpt, model: Annotated[str, typer.Option(help="targo-net, giga (GIGA-Aff) or vgn.")] = "targo-net",
+              out: Annotated[Optional[Path], typer.Option(help="Checkpoint (default checkpoints/<model>.pt; for "
+                                                                "targo-net the completion's checkpoint).")] = None,
+              config: Annotated[str, typer.Option(help="TARGO-Net: lite or faithful.")] = "lite",
+              epochs: EpochsOpt = 10, batch: BatchOpt = 32,
+              lr: Annotated[float, typer.Option(help="Learning rate.")] = 2e-4,
+              max_steps: StepsOpt = None, resume: ResumeOpt = False, seed: SeedOpt = 0,
+              threads: ThreadsOpt = 0) -> None:
+    """A grasp network on the labelled grasps of the cluttered scenes (BCE + quaternion + width loss)."""
+    out = out or Path("checkpoints") / (f"targo-net-{config}.pt" if model == "targo-net" else f"{model}.pt")
+    _run("grasp", data, out, model, config, epochs, batch, lr, max_steps, resume, seed, threads)

@@ -1,0 +1,79 @@
+"""`targo train`: completion and grasp training, checkpoints per epoch, resume, and the split by scene."""
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import targo
+from targo.models import checkpoints as ck
+from targo.models.training import TrainConfig, completion_pairs, is_validation, train
+
+
+def test_split_is_by_scene_and_stable():
+    names = [f"{i:010d}" for i in range(2000)]
+    val = [n for n in names if is_validation(n, 0.1)]
+    assert 150 < len(val) < 250 and val == [n for n in names if is_validation(n, 0.1)]
+
+
+def test_completion_learns_on_one_batch(small_dataset):
+    from targo.models.completion import COMPLETION_CONFIGS, ShapeCompletion
+
+    root, _ = small_dataset
+    pairs, _ = completion_pairs(root, 1024, 0.0)
+    torch.manual_seed(0)
+    net = ShapeCompletion(COMPLETION_CONFIGS["lite"])
+    part = torch.from_numpy(np.stack([p for p, _ in pairs[:4]]))
+    comp = torch.from_numpy(np.stack([c for _, c in pairs[:4]]))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    first = None
+    for _ in range(25):
+        loss = net.loss(part, comp)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        first = first if first is not None else loss.item()
+    assert loss.item() < 0.6 * first
+
+
+def test_train_completion_then_grasp_then_resume(small_dataset, tmp_path):
+    root, _ = small_dataset
+    out = tmp_path / "tn.pt"
+    cfg = TrainConfig(epochs=1, batch=4, max_steps=2, val_fraction=0.5)
+    r = train("completion", root, out, cfg=cfg)
+    meta, sd = ck.load_checkpoint(out, "targo-net", "lite")
+    assert r["epochs"] == 1 and meta["training"]["kind"] == "completion" and meta["training"]["train_samples"] > 0
+    completion_before = {k: v.clone() for k, v in sd.items() if k.startswith("completion.")}
+    r = train("grasp", root, out, model="targo-net", cfg=cfg)
+    meta, sd = ck.load_checkpoint(out, "targo-net", "lite")
+    assert meta["training"]["kind"] == "grasp"
+    assert all(torch.equal(sd[k], v) for k, v in completion_before.items())  # the completion travels along
+    # resume: a second epoch continues from the resume file and extends the history
+    r = train("grasp", root, out, model="targo-net", cfg=TrainConfig(epochs=2, batch=4, max_steps=2, val_fraction=0.5),
+              resume=True)
+    meta, _ = ck.load_checkpoint(out)
+    assert [h["epoch"] for h in meta["metrics"]["history"]] == [1, 2]
+    rows = list(csv.DictReader(open(tmp_path / "tn.metrics.csv")))
+    assert [int(x["epoch"]) for x in rows] == [1, 1, 2] and (tmp_path / "tn.metrics.rrd").exists()
+    from targo.models.planners import make_planner
+
+    assert make_planner("targo-net", out).meta["model"] == "targo-net"
+    with pytest.raises(Exception, match="nothing to resume"):
+        train("grasp", root, tmp_path / "other.pt", model="vgn", cfg=cfg, resume=True)
+
+
+@pytest.mark.parametrize("model, ck_model", [("giga", "giga-aff"), ("vgn", "vgn")])
+def test_train_baselines_through_the_cli(small_dataset, tmp_path, model, ck_model):
+    root, _ = small_dataset
+    out = tmp_path / f"{model}.pt"
+    p = targo("train", "grasp", "--model", model, "--data", root, "--out", out, "--epochs", "1", "--max-steps", "1",
+              "--batch", "4")
+    assert p.returncode == 0, p.stderr
+    meta, _ = ck.load_checkpoint(out, ck_model)
+    assert meta["training"]["kind"] == "grasp"
+    from targo.models.planners import make_planner
+
+    assert make_planner(model, out).meta["model"] == ck_model
+    bad = targo("train", "grasp", "--model", "giga", "--data", tmp_path, "--out", out)
+    assert bad.returncode != 0 and "setup.json is missing" in bad.stderr
