@@ -105,16 +105,18 @@ class FloatingHand:
         self.reset(pose(translation=(0, 0, 5.0)))
 
 
-def execute_grasp(world, hand: FloatingHand, T_world_grasp: np.ndarray, target_uid: int) -> tuple[bool, float]:
+def execute_grasp(world, hand: FloatingHand, T_world_grasp: np.ndarray, target_uid: int,
+                  allow_contact: bool = False) -> tuple[bool, float]:
     """One VGN-style trial from the current state: open at the pre-grasp (5 cm back), which must be free;
-    approach without touching anything; close; retreat 5 cm back along the approach and lift 10 cm.
-    Success: both fingers still on the target and the fingers not closed. Returns (success, width)."""
+    approach (without touching anything, unless `allow_contact`: the offline evaluation's rule); close;
+    retreat 5 cm back along the approach and lift 10 cm. Success: both fingers still on the target and the
+    fingers not closed. Returns (success, width)."""
     pre = T_world_grasp @ pose(translation=(0, 0, -0.05))
     hand.reset(pre)
     world.p.stepSimulation()
     if hand.contacts():
         return False, MAX_OPENING
-    if not hand.move(T_world_grasp, abort_on_contact=True):
+    if not hand.move(T_world_grasp, abort_on_contact=not allow_contact):
         hand.park()
         return False, MAX_OPENING
     hand.close()

@@ -8,6 +8,7 @@ import sys
 import typer
 
 from targo import (
+    cmd_benchmark,
     cmd_calibrate,
     cmd_datagen,
     cmd_dataset,
@@ -36,6 +37,7 @@ app.add_typer(cmd_drivers.app, name="drivers")
 app.add_typer(cmd_calibrate.app, name="calibrate")
 app.add_typer(cmd_dataset.app, name="dataset")
 app.command("datagen")(cmd_datagen.datagen)
+app.command("benchmark")(cmd_benchmark.benchmark)
 app.add_typer(cmd_models.app, name="models")
 app.add_typer(cmd_train.app, name="train")
 

@@ -1,0 +1,197 @@
+"""The paper's offline target-driven evaluation (sim_pipeline.md §4.6) on scenes of the 18 test objects, and
+the completion metrics (model_spec.md §5).
+
+Test cases are generated, seeded: packed scenes of 5-8 test objects, every object with at least 80 visible
+pixels and an exact OL below 0.9 a target. Each planner sees the noisy side view and the true visible target
+mask, plans, and its top grasp is executed with the free-floating hand, fingers fully open, contacts on the
+way in allowed; on-target means both fingers on the target after the lift with the fingers not closed. No
+grasp is a failure. GSR per 0.1 OL bin and per level, with 95% Wilson intervals.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from targo.protocols.levels import BINS, bin_of, level_of
+from targo.protocols.report import wilson_interval
+
+
+@dataclass
+class Case:
+    scene: int
+    target: str
+    occlusion: float
+
+
+@dataclass
+class PlannerResult:
+    name: str
+    outcomes: list = field(default_factory=list)  # (occlusion, success)
+    plan_s: list = field(default_factory=list)
+    completion: list = field(default_factory=list)  # per-case completion metrics (targo-net)
+
+    def table(self) -> dict:
+        def rate(sel):
+            n, k = len(sel), sum(sel)
+            lo, hi = wilson_interval(k, n) if n else (None, None)
+            return {"trials": n, "successes": k, "gsr": round(k / n, 4) if n else None,
+                    "ci95": [round(lo, 4), round(hi, 4)] if n else None}
+
+        out = {"levels": {}, "bins": {}}
+        for lvl in ("easy", "medium", "hard"):
+            out["levels"][lvl] = rate([s for o, s in self.outcomes if level_of(o) == lvl])
+        for lo, hi in BINS:
+            b = f"[{lo:.1f}, {hi:.1f})"
+            out["bins"][b] = rate([s for o, s in self.outcomes if bin_of(o) == b])
+        out["all"] = rate([s for _, s in self.outcomes])
+        out["plan_s_median"] = round(float(np.median(self.plan_s)), 4) if self.plan_s else None
+        if self.completion:
+            out["completion"] = {k: round(float(np.mean([c[k] for c in self.completion])), 4)
+                                 for k in self.completion[0]}
+        return out
+
+
+def completion_metrics(pred_task: np.ndarray, truth_task: np.ndarray, size: float, rng: np.random.Generator,
+                       n: int = 2048, iou_points: int = 100_000) -> dict:
+    """CD-L1 x 1000 in metres and in normalised units (PoinTr's, Euclidean), 2048 points each side; IoU by
+    Monte-Carlo over the truth's box padded by 0.02 normalised, inside = within the convex hull; and the
+    sampling floor (two independent 2048-point draws of the truth)."""
+    from scipy.spatial import Delaunay, cKDTree
+
+    def cd(a, b):
+        return 0.5 * (cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean())
+
+    def draw(p, k):
+        return p[rng.choice(len(p), size=k, replace=len(p) < k)]
+
+    pred, truth = draw(pred_task, n), draw(truth_task, n)
+    floor = cd(draw(truth_task, n), draw(truth_task, n))
+    lo, hi = truth_task.min(axis=0) - 0.02 * size, truth_task.max(axis=0) + 0.02 * size
+    x = rng.uniform(lo, hi, (iou_points, 3))
+    a = Delaunay(truth_task).find_simplex(x) >= 0
+    try:
+        b = Delaunay(pred_task).find_simplex(x) >= 0
+    except Exception:  # a degenerate prediction (flat or too few points) has no volume
+        b = np.zeros(len(x), bool)
+    union = (a | b).sum()
+    return {"cd_l1_x1000_m": 1000 * cd(pred, truth), "cd_l1_x1000_normalised": 1000 * cd(pred, truth) / size,
+            "iou": float((a & b).sum() / union) if union else 0.0, "floor_cd_l1_x1000_m": 1000 * floor}
+
+
+def run_benchmark(planners: dict, scenes: int, seed: int = 0, progress=None) -> dict:
+    """Every planner on every case; returns {planner: table} plus the cases' occlusion histogram."""
+    from targo.drivers.sim_objects import catalog
+    from targo.drivers.sim_world import SimConfig, SimWorld
+    from targo.geometry import invert
+    from targo.models.datagen import surface_samples
+    from targo.models.perception import observe
+    from targo.models.sim_grasp import FloatingHand, execute_grasp
+    from targo.protocols.occlusion import sim_occlusion_levels
+
+    objects = catalog(None)
+    names = sorted(objects)
+    world = SimWorld(SimConfig(seed=seed))
+    results = {name: PlannerResult(name) for name in planners}
+    cases: list[Case] = []
+    from targo.drivers.base import RGBDFrame
+
+    for k in range(scenes):
+        rng = np.random.default_rng([seed, k])
+        world.reset(seed=[seed, k, 1])
+        chosen = [objects[n] for n in rng.choice(names, size=int(rng.integers(5, 9)), replace=False)]
+        uids = world.place_packed(chosen, rng)
+        levels = sim_occlusion_levels(world, uids, min_visible=80)
+        rgb, depth_clean, seg = world.render()
+        depth = world.noisy_depth(depth_clean)
+        frame = RGBDFrame(rgb, depth, world.intrinsics, time.time(), extra={"segmentation": seg})
+        T_task_cam = invert(world.workspace.T_base_task) @ world.T_base_cam
+        hand = FloatingHand(world.p, world.config.finger_friction)
+        state = world.p.saveState()
+        for uid, ol in sorted(levels.items()):
+            if ol >= 0.9:
+                continue
+            cases.append(Case(k, world.bodies[uid].spec.name, ol))
+            obs = observe(frame, T_task_cam, world.workspace, seg == uid)
+            truth = None
+            for name, planner in planners.items():
+                world.p.restoreState(state)
+                t = time.perf_counter()
+                grasps = planner.plan(obs)
+                results[name].plan_s.append(time.perf_counter() - t)
+                ok = False
+                if grasps:
+                    T_world = world.workspace.T_base_task @ grasps[0].T_task_grasp
+                    ok = execute_grasp(world, hand, T_world, uid, allow_contact=True)[0]
+                results[name].outcomes.append((ol, bool(ok)))
+                completed = getattr(planner, "completed", None)
+                if completed is not None:
+                    if truth is None:
+                        world.p.restoreState(state)
+                        lo, hi = (np.array(v) for v in world.p.getAABB(uid))
+                        pts, _ = _alone_surface(world, uid, lo, hi, rng, surface_samples)
+                        truth = (invert(world.workspace.T_base_task) @ np.c_[pts, np.ones(len(pts))].T).T[:, :3]
+                    results[name].completion.append(completion_metrics(completed, truth, world.workspace.size, rng))
+            world.p.restoreState(state)
+        world.p.removeState(state)
+        if progress:
+            progress(k + 1, scenes)
+    world.p.disconnect()
+    hist: dict[str, int] = {}
+    for c in cases:
+        hist[bin_of(c.occlusion)] = hist.get(bin_of(c.occlusion), 0) + 1
+    return {"scenes": scenes, "seed": seed, "cases": len(cases), "occlusion_histogram": dict(sorted(hist.items())),
+            "planners": {name: r.table() for name, r in results.items()}}
+
+
+def _alone_surface(world, uid, lo, hi, rng, surface_samples):
+    """Surface points of `uid` with every other object moved out (rays must not stop on a neighbour)."""
+    state = world.p.saveState()
+    try:
+        for other in world.bodies:
+            if other != uid:
+                world.p.resetBasePositionAndOrientation(other, [10.0 + other, 10.0, -5.0], [0, 0, 0, 1])
+        return surface_samples(world.p, uid, (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2), rng, n=8000)
+    finally:
+        world.p.restoreState(state)
+        world.p.removeState(state)
+
+
+def plot(result: dict, path) -> None:
+    """GSR against the OL bin, one line per planner, drawn with OpenCV (PNG)."""
+    import cv2
+
+    W, H, m = 900, 560, 70
+    img = np.full((H, W, 3), 255, np.uint8)
+    x0, y0, x1, y1 = m, H - m, W - 220, m
+    cv2.rectangle(img, (x0, y1), (x1, y0), (0, 0, 0), 1)
+    bins = [f"[{lo:.1f}, {hi:.1f})" for lo, hi in BINS]
+    for i, b in enumerate(bins):
+        x = int(x0 + (i + 0.5) * (x1 - x0) / len(bins))
+        cv2.putText(img, f"{BINS[i][0]:.1f}", (x - 12, y0 + 22), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
+    for v in range(0, 101, 20):
+        y = int(y0 - v / 100 * (y0 - y1))
+        cv2.line(img, (x0, y), (x1, y), (225, 225, 225), 1)
+        cv2.putText(img, f"{v}%", (x0 - 45, y + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
+    cv2.putText(img, "occlusion level (bin start)", (x0 + 150, H - 15), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1)
+    cv2.putText(img, "grasp success rate", (10, 35), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1)
+    colours = [(40, 40, 220), (40, 160, 40), (220, 120, 30), (140, 60, 160), (30, 160, 200)]
+    for j, (name, table) in enumerate(result["planners"].items()):
+        c = colours[j % len(colours)]
+        pts = []
+        for i, b in enumerate(bins):
+            g = table["bins"][b]["gsr"]
+            if g is not None:
+                pts.append((int(x0 + (i + 0.5) * (x1 - x0) / len(bins)), int(y0 - g * (y0 - y1))))
+        for a, b2 in zip(pts, pts[1:]):
+            cv2.line(img, a, b2, c, 2, cv2.LINE_AA)
+        for p in pts:
+            cv2.circle(img, p, 4, c, -1, cv2.LINE_AA)
+        cv2.line(img, (x1 + 20, y1 + 20 + 25 * j), (x1 + 50, y1 + 20 + 25 * j), c, 2)
+        cv2.putText(img, name, (x1 + 58, y1 + 25 + 25 * j), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1)
+    if not cv2.imwrite(str(path), img):
+        from targo.errors import StorageError
+
+        raise StorageError(f"cannot write {path}")

@@ -1,0 +1,69 @@
+"""`targo benchmark`: the offline target-driven evaluation of planners on scenes of the 18 test objects."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+
+def benchmark(
+    planner: Annotated[Optional[list[str]], typer.Option(help="Planner to evaluate (repeat); default antipodal and "
+                                                              "every learned planner with a checkpoint.")] = None,
+    checkpoint: Annotated[Optional[list[str]], typer.Option(help="PLANNER=FILE (repeat).")] = None,
+    scenes: Annotated[int, typer.Option(min=1, help="Test scenes (every visible target with OL < 0.9 counts).")] = 50,
+    seed: Annotated[int, typer.Option(help="Seed of the test scenes.")] = 12345,
+    out: Annotated[Path, typer.Option(help="Folder for benchmark.json and gsr_vs_occlusion.png.")] = Path("logs/benchmark"),
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+) -> None:
+    """GSR per planner per 0.1 OL bin and per level with 95% intervals, TARGO-Net's completion metrics, a
+    JSON file and a plot."""
+    from rich.console import Console
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from targo.errors import ConfigError
+    from targo.models.planners import NoCheckpointError, make_planner
+    from targo.protocols.offline_benchmark import plot, run_benchmark
+
+    given = {}
+    for item in checkpoint or []:
+        name, sep, path = item.partition("=")
+        if not sep:
+            raise ConfigError(f"--checkpoint takes PLANNER=FILE, got {item!r}")
+        given[name] = path
+    names = planner or ["antipodal", "targo-net", "giga", "vgn"]
+    planners = {}
+    for name in names:
+        try:
+            planners[name] = make_planner(name, given.get(name))
+        except NoCheckpointError:
+            if planner:  # asked for by name: say why not
+                raise
+    console = Console(stderr=as_json)
+    with Progress(console=console, transient=True) as progress:
+        task = progress.add_task(f"benchmark {', '.join(planners)}", total=scenes)
+        result = run_benchmark(planners, scenes, seed, progress=lambda k, n: progress.update(task, completed=k))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "benchmark.json").write_text(json.dumps(result, indent=2))
+    plot(result, out / "gsr_vs_occlusion.png")
+    if as_json:
+        print(json.dumps(result, indent=2))
+        return
+    t = Table(title=f"offline target-driven GSR: {result['cases']} targets in {scenes} scenes (seed {seed})")
+    t.add_column("planner")
+    for lvl in ("easy", "medium", "hard", "all"):
+        t.add_column(lvl, justify="right")
+    for name, table in result["planners"].items():
+        cells = []
+        for lvl in ("easy", "medium", "hard", "all"):
+            r = table["levels"][lvl] if lvl != "all" else table["all"]
+            cells.append("-" if not r["trials"] else f"{100 * r['gsr']:.1f}% ({r['successes']}/{r['trials']})")
+        t.add_row(name, *cells)
+    console.print(t)
+    for name, table in result["planners"].items():
+        if "completion" in table:
+            console.print(f"{name} completion: {json.dumps(table['completion'])}")
+    console.print(f"written {out / 'benchmark.json'} and {out / 'gsr_vs_occlusion.png'}")

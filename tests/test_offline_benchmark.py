@@ -1,0 +1,41 @@
+"""`targo benchmark`: the offline target-driven evaluation and the completion metrics."""
+
+import json
+
+import numpy as np
+
+from conftest import targo
+from targo.protocols.offline_benchmark import completion_metrics
+
+
+def _box_surface(rng, lo, hi, n):
+    p = rng.uniform(lo, hi, (n, 3))
+    axis = rng.integers(0, 3, n)
+    side = rng.integers(0, 2, n)
+    p[np.arange(n), axis] = np.where(side, np.asarray(hi)[axis], np.asarray(lo)[axis])
+    return p
+
+
+def test_completion_metrics_on_known_shapes():
+    rng = np.random.default_rng(0)
+    lo, hi = np.array([0.1, 0.1, 0.05]), np.array([0.15, 0.15, 0.13])
+    truth = _box_surface(rng, lo, hi, 3000)
+    same = completion_metrics(_box_surface(rng, lo, hi, 3000), truth, 0.3, rng, iou_points=20_000)
+    assert same["iou"] > 0.97 and same["cd_l1_x1000_m"] < 4 * same["floor_cd_l1_x1000_m"]
+    assert same["cd_l1_x1000_normalised"] == same["cd_l1_x1000_m"] / 0.3
+    half = completion_metrics(_box_surface(rng, lo, [0.15, 0.15, 0.09], 3000), truth, 0.3, rng, iou_points=20_000)
+    assert 0.4 < half["iou"] < 0.6 and half["cd_l1_x1000_m"] > 5 * same["cd_l1_x1000_m"]
+
+
+def test_benchmark_command(tmp_path):
+    p = targo("benchmark", "--planner", "antipodal", "--scenes", "1", "--seed", "3", "--out", tmp_path, "--json",
+              cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    t = d["planners"]["antipodal"]
+    assert d["cases"] == t["all"]["trials"] > 0 and set(t["bins"]) == {f"[{i / 10:.1f}, {(i + 1) / 10:.1f})" for i in range(9)}
+    assert sum(b["trials"] for b in t["bins"].values()) == d["cases"]
+    assert json.loads((tmp_path / "benchmark.json").read_text()) == d
+    assert (tmp_path / "gsr_vs_occlusion.png").stat().st_size > 5000
+    missing = targo("benchmark", "--planner", "giga", "--scenes", "1", "--out", tmp_path, cwd=tmp_path)
+    assert missing.returncode != 0 and "needs trained weights" in missing.stderr
