@@ -18,7 +18,17 @@ PLANNERS = {
     "targo-net": ("targo.models.learned_planners:TargoNetPlanner", ("targo-net",)),
 }
 NOT_BUILT: tuple[str, ...] = ()
-CHECKPOINT_DIRS = (Path("checkpoints"),)
+# checkpoints/ where the command runs, then the repository's own (the shipped ones); TARGO_CHECKPOINTS
+# (folders separated by os.pathsep) replaces both
+CHECKPOINT_DIRS = (Path("checkpoints"), Path(__file__).resolve().parents[1] / "checkpoints")
+
+
+def checkpoint_dirs() -> list[Path]:
+    import os
+
+    env = os.environ.get("TARGO_CHECKPOINTS")
+    dirs = [Path(d) for d in env.split(os.pathsep) if d] if env is not None else list(CHECKPOINT_DIRS)
+    return list(dict.fromkeys(d.resolve() for d in dirs))
 
 
 class NoCheckpointError(TargoError):
@@ -32,8 +42,11 @@ def planner_names() -> list[str]:
 def _default_checkpoint(models: tuple[str, ...]) -> Path | None:
     from targo.models.checkpoints import find_checkpoints
 
-    found = [(p, m) for p, m, _ in find_checkpoints(list(CHECKPOINT_DIRS)) if m and m["model"] in models]
-    return max(found, key=lambda pm: pm[1].get("created_at", ""))[0] if found else None
+    for d in checkpoint_dirs():  # the first folder with one wins
+        found = [(p, m) for p, m, _ in find_checkpoints([d]) if m and m["model"] in models]
+        if found:
+            return max(found, key=lambda pm: pm[1].get("created_at", ""))[0]
+    return None
 
 
 def make_planner(name: str, checkpoint: str | Path | None = None, official: bool = False):
@@ -60,7 +73,7 @@ def make_planner(name: str, checkpoint: str | Path | None = None, official: bool
             raise NoCheckpointError(
                 f"planner {name} needs trained weights and none were found: pass --checkpoint FILE (a targo "
                 f"checkpoint, or an official {name.upper()} .pt with --official-weights), or put one under "
-                f"{CHECKPOINT_DIRS[0]}/ (`targo models list` shows what is there)")
+                "checkpoints/ (`targo models list` shows what is there)")
     if official:
         if name == "targo-net":
             raise CheckpointError("TARGO-Net's official weights cannot be loaded (its transformer code and key "

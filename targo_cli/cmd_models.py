@@ -14,7 +14,7 @@ app = typer.Typer(help="Model checkpoints (targo format; official GIGA / VGN sta
 
 @app.command("list")
 def list_cmd(
-    dirs: Annotated[Optional[list[Path]], typer.Argument(help="Folders to search (default: checkpoints/).")] = None,
+    dirs: Annotated[Optional[list[Path]], typer.Argument(help="Folders to search (default: checkpoints/ here and the repository's).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Every .pt / .pth found: model, config, training data, metrics, sha256; unreadable files say why."""
@@ -22,16 +22,16 @@ def list_cmd(
     from rich.table import Table
 
     from targo.models.checkpoints import find_checkpoints
-    from targo.models.planners import CHECKPOINT_DIRS
+    from targo.models.planners import checkpoint_dirs
 
-    found = find_checkpoints(list(dirs or CHECKPOINT_DIRS))
+    found = find_checkpoints(list(dirs or checkpoint_dirs()))
     if as_json:
         print(json.dumps([{"path": str(p), "ok": m is not None, "note": note, **(m or {})} for p, m, note in found],
                          indent=2, default=str))
         return
     console = Console()
     if not found:
-        console.print(f"no checkpoints under {', '.join(str(d) for d in (dirs or CHECKPOINT_DIRS))}")
+        console.print(f"no checkpoints under {', '.join(str(d) for d in (dirs or checkpoint_dirs()))}")
         return
     t = Table(title="checkpoints")
     for c in ("file", "model", "config", "training", "metrics", "sha256", "created"):

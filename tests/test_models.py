@@ -202,8 +202,14 @@ def test_checkpoint_round_trip_and_rejections(tmp_path):
     assert not by_name["tampered.pt"]["ok"] and "sha256" in by_name["tampered.pt"]["note"]
 
 
+def _no_checkpoints(tmp_path):
+    import os
+
+    return dict(os.environ, TARGO_CHECKPOINTS=str(tmp_path / "no-checkpoints"))
+
+
 def test_learned_planners_in_a_sim_trial(tmp_path):
-    no = targo("run-trial", "--planner", "giga", "--logs", tmp_path / "logs", cwd=tmp_path)
+    no = targo("run-trial", "--planner", "giga", "--logs", tmp_path / "logs", cwd=tmp_path, env=_no_checkpoints(tmp_path))
     assert no.returncode != 0 and "needs trained weights" in no.stderr and not (tmp_path / "logs").exists()
     for model, cls in (("giga", GIGA), ("vgn", VGN)):
         path = tmp_path / f"{model}-untrained.pt"

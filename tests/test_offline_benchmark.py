@@ -1,6 +1,7 @@
 """`targo benchmark`: the offline target-driven evaluation and the completion metrics."""
 
 import json
+import os
 
 import numpy as np
 
@@ -37,5 +38,6 @@ def test_benchmark_command(tmp_path):
     assert sum(b["trials"] for b in t["bins"].values()) == d["cases"]
     assert json.loads((tmp_path / "benchmark.json").read_text()) == d
     assert (tmp_path / "gsr_vs_occlusion.png").stat().st_size > 5000
-    missing = targo("benchmark", "--planner", "giga", "--scenes", "1", "--out", tmp_path, cwd=tmp_path)
+    missing = targo("benchmark", "--planner", "giga", "--scenes", "1", "--out", tmp_path, cwd=tmp_path,
+                    env=dict(os.environ, TARGO_CHECKPOINTS=str(tmp_path / "none")))
     assert missing.returncode != 0 and "needs trained weights" in missing.stderr

@@ -135,7 +135,8 @@ def test_run_trial_with_targo_net(tmp_path, rerun_env):
     path = tmp_path / "targo-net-test.pt"
     ck.save_checkpoint(path, "targo-net", net.state_dict(), config_name="lite",
                        training={"note": "random weights, made by the test suite"})
-    no = targo("run-trial", "--planner", "targo-net", "--logs", tmp_path / "logs", cwd=tmp_path)
+    no = targo("run-trial", "--planner", "targo-net", "--logs", tmp_path / "logs", cwd=tmp_path,
+               env=dict(rerun_env, TARGO_CHECKPOINTS=str(tmp_path / "none")))
     assert no.returncode != 0 and "needs trained weights" in no.stderr
     p = targo("run-trial", "--planner", "targo-net", "--checkpoint", path, "--logs", tmp_path / "logs",
               "--seed", "2", "--level", "easy", cwd=tmp_path, env=rerun_env)
