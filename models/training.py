@@ -3,7 +3,7 @@
 - completion: (partial target cloud, complete target surface) pairs; each target's partial cloud from its
   cluttered view and from its single view, against the single scene's `complete_target_pc`. Loss CD-L1 on
   the coarse and fine outputs (model_spec.md §2.4).
-- grasp: one labelled grasp per sample from grasps.csv's cluttered rows; loss BCE(quality) + label x
+- grasp: one labelled grasp per sample from grasps.csv (cluttered and single scenes, as the paper trains); loss BCE(quality) + label x
   (pi-symmetric quaternion loss + 0.01 MSE of the width in voxels) (model_spec.md §1.8). TARGO-Net reads
   the occluders' back-projected points plus the complete target (the ground truth stands in for the
   completion at training, model_spec.md §1.8); GIGA-Aff and VGN read the scene TSDF.
@@ -89,8 +89,8 @@ class GraspSamples:
 
         self.root, self.model = Path(root), model
         self.setup = read_setup(self.root)
-        rows = [r for r in read_grasps(self.root) if "_c_" in r["scene_id"]]
-        if not rows:
+        rows = read_grasps(self.root)  # cluttered and single scenes, as the paper trains
+        if not any("_c_" in r["scene_id"] for r in rows):
             raise TrainingError(f"{root}/grasps.csv has no grasps in cluttered scenes")
         self.train = [r for r in rows if not is_validation(_scene_of(r["scene_id"]), val_fraction)]
         self.val = [r for r in rows if is_validation(_scene_of(r["scene_id"]), val_fraction)]
@@ -107,11 +107,12 @@ class GraspSamples:
         c = load_scene(self.root / "scenes" / f"{scene_id}.npz")
         out = {"grid": c["grid_scene"][0].astype(np.float32)}
         if self.model == "targo-net":
-            scene, _, tid = scene_id.rsplit("_", 2)
+            scene, _, tid = scene_id.rsplit("_", 2)  # the complete target lives in the single scene's file
             single_path = self.root / "scenes" / f"{scene}_s_{tid}.npz"
             complete = load_scene(single_path)["complete_target_pc"] if single_path.exists() else c["pc_depth_targ"]
             depth = c["depth_imgs"][0]
-            occ_mask = c["mask_scene"][0].astype(bool) & ~c["mask_targ"][0].astype(bool) & (depth > 0)
+            scene_mask = c["mask_scene"][0].astype(bool) if "mask_scene" in c else np.zeros(depth.shape, bool)
+            occ_mask = scene_mask & ~c["mask_targ"][0].astype(bool) & (depth > 0)
             pts = backproject(np.where(occ_mask, depth, 0.0), self.setup.intrinsics)[occ_mask]
             occluders = transform_points(invert(extrinsic_to_matrix(c["extrinsics"][0])), pts)
             size = self.setup.size
@@ -230,7 +231,7 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
             losses.append(float(loss.detach()))
             steps += 1
             if progress:
-                progress(epoch, steps, float(loss))
+                progress(epoch, steps, losses[-1])
             if cfg.max_steps and steps >= cfg.max_steps:
                 break
         module.eval()
