@@ -10,7 +10,7 @@
 
 The split is by scene (a stable hash of its name), so no scene is in both. Each epoch writes a checkpoint
 (the models issue's format, metrics in its metadata), a resume file with the optimiser, and a row of
-metrics.csv; `resume=True` continues from the resume file.
+<out>.<kind>.metrics.csv; `resume=True` continues from the resume file.
 """
 
 from __future__ import annotations
@@ -169,7 +169,8 @@ def _batches(items: list, batch: int, rng: np.random.Generator | None):
 
 def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_name: str = "lite",
           cfg: TrainConfig = TrainConfig(), resume: bool = False, progress=None, log=None) -> dict:
-    """Train `kind` ("completion" or "grasp") and write `out` (a checkpoint) after every epoch.
+    """Train `kind` ("completion" or "grasp") and write `out` (a checkpoint) after every epoch; its metadata
+    holds, per kind, the data, sample counts, settings and the metric history.
 
     For completion the checkpoint is a targo-net one whose grasp part is whatever `out` held before (or
     untrained): the completion module trains alone and then travels with the grasp network.
@@ -189,11 +190,15 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
     net = ck.build(ck_model, config_name)
     resume_path = out.with_name(out.stem + ".resume.pt")
     start_epoch, history = 0, []
+    other_training, other_metrics = {}, {}  # a TARGO-Net file keeps the record of the part not trained now
     if out.exists() and (resume or kind == "completion" or model == "targo-net"):
         meta, sd = ck.load_checkpoint(out, ck_model, config_name)
         net.load_state_dict(sd)
+        old_training, old_metrics = meta.get("training", {}), meta.get("metrics", {})
+        other_training = {k: v for k, v in old_training.items() if k in ("completion", "grasp") and k != kind}
+        other_metrics = {k: v for k, v in old_metrics.items() if k in ("completion", "grasp") and k != kind}
         if resume:
-            history = list(meta.get("metrics", {}).get("history", []))
+            history = list(old_metrics.get(kind, {}).get("history", []))
     if kind == "completion":
         module = net.completion
         train_set, val_set = completion_pairs(root, module.cfg.n_input, cfg.val_fraction)
@@ -213,7 +218,7 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
         opt.load_state_dict(state["optimizer"])
         start_epoch = int(state["epoch"])
         rng = np.random.default_rng([cfg.seed, start_epoch])
-    metrics_path = out.with_name(out.stem + ".metrics.csv")
+    metrics_path = out.with_name(f"{out.stem}.{kind}.metrics.csv")
     started = time.time()
     for epoch in range(start_epoch, cfg.epochs):
         module.train()
@@ -240,13 +245,13 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
                "seconds": round(time.time() - started, 1)}
         history.append(row)
         _append_metrics(metrics_path, row)
-        _write_rrd(out.with_name(out.stem + ".metrics.rrd"), history)
+        _write_rrd(out.with_name(f"{out.stem}.{kind}.metrics.rrd"), history)
         if log:
             log(row)
-        training = {"kind": kind, "data": str(root), "train_samples": len(train_set), "val_samples": len(val_set),
-                    "epochs": epoch + 1, "config": asdict(cfg)}
+        training = {**other_training, kind: {"data": str(root), "train_samples": len(train_set),
+                                             "val_samples": len(val_set), "epochs": epoch + 1, "config": asdict(cfg)}}
         ck.save_checkpoint(out, ck_model, net.state_dict(), config_name=config_name, training=training,
-                           metrics={"last": row, "history": history})
+                           metrics={**other_metrics, kind: {"last": row, "history": history}})
         torch.save({"kind": kind, "model": ck_model, "epoch": epoch + 1, "optimizer": opt.state_dict()}, resume_path)
     return {"checkpoint": str(out), "metrics": history[-1] if history else {}, "epochs": len(history)}
 

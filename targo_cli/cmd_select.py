@@ -26,7 +26,8 @@ def select(
     viewer: Annotated[bool, typer.Option(help="Open the rerun viewer when there is a display.")] = True,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
-    """Without --point or --box the frame is shown in rerun and the prompt is typed here (X,Y or X0,Y0,X1,Y1)."""
+    """Check a target prompt on one frame: the mask, its score and the estimated occlusion. Without --point or
+    --box the frame is shown in rerun and the prompt is typed here (X,Y or X0,Y0,X1,Y1)."""
     import datetime as dt
 
     from targo.cmd_review import has_display

@@ -150,3 +150,21 @@ def test_run_trial_with_targo_net(tmp_path, rerun_env):
     rrd = tmp_path / "logs" / "default" / row["recording"]
     paths = {str(c.entity_path) for c in RrdReader(str(rrd)).store().stream().collect().stream()}
     assert "/world/task/completed_target" in paths
+
+
+def test_shipped_checkpoints_load_and_plan(tmp_path, rerun_env):
+    """The repository's checkpoints: found without --checkpoint, their metadata say what they saw."""
+    from targo.models.planners import CHECKPOINT_DIRS
+
+    shipped = CHECKPOINT_DIRS[1]
+    for name, model in (("targo-net-lite.pt", "targo-net"), ("giga-aff.pt", "giga-aff")):
+        meta, _ = ck.load_checkpoint(shipped / name, model)
+        assert meta["training"]["grasp"]["train_samples"] > 1000 and "datagen" in meta["training"]["grasp"]["data"]
+    env = {k: v for k, v in rerun_env.items() if k != "TARGO_CHECKPOINTS"}
+    p = targo("run-trial", "--planner", "targo-net", "--logs", tmp_path / "logs", "--seed", "1", "--level", "easy",
+              "--no-record", cwd=tmp_path, env=env)
+    assert p.returncode == 0, p.stderr
+    with open(tmp_path / "logs" / "default" / "trials.csv", newline="") as f:
+        (row,) = list(csv.DictReader(f))
+    assert row["planner"] == "targo-net" and row["outcome"] in ("success", "failure")
+

@@ -43,19 +43,21 @@ def test_train_completion_then_grasp_then_resume(small_dataset, tmp_path):
     cfg = TrainConfig(epochs=1, batch=4, max_steps=2, val_fraction=0.5)
     r = train("completion", root, out, cfg=cfg)
     meta, sd = ck.load_checkpoint(out, "targo-net", "lite")
-    assert r["epochs"] == 1 and meta["training"]["kind"] == "completion" and meta["training"]["train_samples"] > 0
+    assert r["epochs"] == 1 and meta["training"]["completion"]["train_samples"] > 0
     completion_before = {k: v.clone() for k, v in sd.items() if k.startswith("completion.")}
     r = train("grasp", root, out, model="targo-net", cfg=cfg)
     meta, sd = ck.load_checkpoint(out, "targo-net", "lite")
-    assert meta["training"]["kind"] == "grasp"
+    assert set(meta["training"]) == {"completion", "grasp"} and set(meta["metrics"]) == {"completion", "grasp"}
     assert all(torch.equal(sd[k], v) for k, v in completion_before.items())  # the completion travels along
     # resume: a second epoch continues from the resume file and extends the history
     r = train("grasp", root, out, model="targo-net", cfg=TrainConfig(epochs=2, batch=4, max_steps=2, val_fraction=0.5),
               resume=True)
     meta, _ = ck.load_checkpoint(out)
-    assert [h["epoch"] for h in meta["metrics"]["history"]] == [1, 2]
-    rows = list(csv.DictReader(open(tmp_path / "tn.metrics.csv")))
-    assert [int(x["epoch"]) for x in rows] == [1, 1, 2] and (tmp_path / "tn.metrics.rrd").exists()
+    assert [h["epoch"] for h in meta["metrics"]["grasp"]["history"]] == [1, 2]
+    assert len(meta["metrics"]["completion"]["history"]) == 1
+    rows = list(csv.DictReader(open(tmp_path / "tn.grasp.metrics.csv")))
+    assert [int(x["epoch"]) for x in rows] == [1, 2] and (tmp_path / "tn.grasp.metrics.rrd").exists()
+    assert len(list(csv.DictReader(open(tmp_path / "tn.completion.metrics.csv")))) == 1
     from targo.models.planners import make_planner
 
     assert make_planner("targo-net", out).meta["model"] == "targo-net"
@@ -71,7 +73,7 @@ def test_train_baselines_through_the_cli(small_dataset, tmp_path, model, ck_mode
               "--batch", "4")
     assert p.returncode == 0, p.stderr
     meta, _ = ck.load_checkpoint(out, ck_model)
-    assert meta["training"]["kind"] == "grasp"
+    assert set(meta["training"]) == {"grasp"}
     from targo.models.planners import make_planner
 
     assert make_planner(model, out).meta["model"] == ck_model
