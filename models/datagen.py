@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from targo.models.dataset import GRASP_COLUMNS, matrix_to_extrinsic, write_grasps, write_mesh_pose_dict, write_scene
+from targo.models.dataset import matrix_to_extrinsic, write_grasps, write_mesh_pose_dict, write_scene
 
 YAWS = np.linspace(0.0, np.pi, 6)
 
@@ -297,5 +297,3 @@ def finalize(out: Path, seed: int = 0) -> dict:
     return {"scenes": len(list((Path(out) / "done").glob("*.csv"))), "grasps_raw": len(rows),
             "positives_raw": positives, "grasps_balanced": len(balanced)}
 
-
-__all__ = ["GRASP_COLUMNS", "DatagenConfig", "generate", "generate_scene", "balance", "longest_run_middle"]

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import csv
 import hashlib
-import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -308,5 +307,3 @@ def _append_metrics(path: Path, row: dict) -> None:
             w.writeheader()
         w.writerow(row)
 
-
-__all__ = ["TrainConfig", "train", "completion_pairs", "GraspSamples", "is_validation", "json"]
