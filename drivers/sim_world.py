@@ -493,21 +493,27 @@ class SimWorld:
         noisy[depth <= 0] = 0.0
         return noisy
 
-    def render_alone(self, uid: int) -> np.ndarray:
-        """Segmentation with every other object taken out of the scene: the target alone, same camera.
+    def isolate(self, uid: int) -> None:
+        """Move every other object far out of the scene (no re-settling): the target alone, where it stood."""
+        for other in self.bodies:
+            if other != uid:
+                self.p.resetBasePositionAndOrientation(other, [10.0 + other, 10.0, -5.0], [0, 0, 0, 1])
 
-        The others are moved far away and then the whole state is restored exactly (PyBullet saveState).
-        """
+    @contextlib.contextmanager
+    def alone(self, uid: int):
+        """The target alone inside the block; the whole state is restored exactly afterwards (saveState)."""
         state = self.p.saveState()
         try:
-            for other in self.bodies:
-                if other != uid:
-                    self.p.resetBasePositionAndOrientation(other, [10.0 + other, 10.0, -5.0], [0, 0, 0, 1])
-            _, _, seg = self.render()
+            self.isolate(uid)
+            yield
         finally:
             self.p.restoreState(stateId=state)
             self.p.removeState(state)
-        return seg
+
+    def render_alone(self, uid: int) -> np.ndarray:
+        """Segmentation with every other object taken out of the scene: the target alone, same camera."""
+        with self.alone(uid):
+            return self.render()[2]
 
     # ----------------------------------------------------------------------------------- robot
     def joints(self) -> np.ndarray:

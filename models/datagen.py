@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from targo.models.dataset import matrix_to_extrinsic, write_grasps, write_mesh_pose_dict, write_scene
+from targo.models.dataset import scene_arrays, write_grasps, write_mesh_pose_dict, write_scene
 
 YAWS = np.linspace(0.0, np.pi, 6)
 
@@ -100,28 +100,6 @@ def balance(rows: list[dict], rng: np.random.Generator, size: float = 0.3) -> li
     return sorted(out, key=lambda r: (r["scene_id"], float(r["x"]), float(r["y"]), float(r["z"])))
 
 
-def _arrays(world, depth, seg, target_uid, occ, scene_mask=None, complete=None) -> dict:
-    from targo.geometry import invert
-    from targo.models.grasp_sampling import hull_tsdf
-    from targo.models.tsdf import model_inputs
-
-    ws = world.workspace
-    T_cam_task = invert(invert(ws.T_base_task) @ world.T_base_cam)
-    target_mask = seg == target_uid
-    inputs = model_inputs(depth, world.intrinsics, T_cam_task, ws.size, target_mask, scene_mask, ws.table_z)
-    a = {"depth_imgs": depth[None].astype(np.float32), "extrinsics": matrix_to_extrinsic(T_cam_task)[None],
-         "mask_targ": target_mask[None].astype(np.int64),
-         "grid_scene": inputs["grid_scene"][None], "grid_targ": inputs["grid_targ"][None],
-         "pc_targ": inputs["pc_targ"], "pc_depth_targ": inputs["pc_depth_targ"], "occ_targ": np.float64(occ)}
-    if scene_mask is not None:
-        a.update(mask_scene=scene_mask[None].astype(np.int64), segmentation_map=seg[None].astype(np.float32),
-                 pc_scene=inputs["pc_scene"])
-    if complete is not None:
-        a.update(complete_target_pc=complete.astype(np.float32),
-                 complete_target_tsdf=hull_tsdf(complete, ws.size)[None])
-    return a
-
-
 def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = DatagenConfig()) -> list[dict]:
     """One scene and all its targets into `out`; returns its grasp rows (also written to done/)."""
     from targo.drivers.sim_objects import is_test_object, training_objects
@@ -137,6 +115,7 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
     world.reset(seed=[seed, index, 1])
     ws = world.workspace
     T_task_base = invert(ws.T_base_task)
+    T_cam_task = invert(T_task_base @ world.T_base_cam)
     specs = training_objects(rng, int(rng.integers(cfg.objects[0], cfg.objects[1] + 1)))
     assert not any(is_test_object(s) for s in specs)
     uids = world.place_packed(specs, rng)
@@ -158,9 +137,7 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
         if visible < cfg.min_visible:
             continue
         p.restoreState(clutter_state)
-        for other in uids:
-            if other != uid:
-                p.resetBasePositionAndOrientation(other, [10.0 + other, 10.0, -5.0], [0, 0, 0, 1])
+        world.isolate(uid)
         single_state = p.saveState()
         _, single_clean, single_seg = world.render()
         alone = int((single_seg == uid).sum())
@@ -205,10 +182,11 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
                 label = int(execute_grasp(world, hand, T_world, uid)[0])
             rows.append({"scene_id": f"{name}_c_{uid}", **row, "label": label})
         p.restoreState(clutter_state)
-        write_scene(scratch / "scenes" / f"{name}_c_{uid}.npz", _arrays(world, depth, seg, uid, occ, scene_mask))
-        single_depth = world.noisy_depth(single_clean)
+        write_scene(scratch / "scenes" / f"{name}_c_{uid}.npz",
+                    scene_arrays(depth, seg, uid, world.intrinsics, T_cam_task, ws, occ, scene_mask))
         write_scene(scratch / "scenes" / f"{name}_s_{uid}.npz",
-                    _arrays(world, single_depth, single_seg, uid, 0.0, complete=complete))
+                    scene_arrays(world.noisy_depth(single_clean), single_seg, uid, world.intrinsics, T_cam_task, ws,
+                                 0.0, complete=complete))
         single_poses = {0: poses[0], uid: poses[uid]}
         write_mesh_pose_dict(scratch / "mesh_pose_dict" / f"{name}_s_{uid}.npz", single_poses)
     world.p.disconnect()

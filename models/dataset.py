@@ -272,31 +272,39 @@ def rebuild(root: Path, out: Path, progress=None) -> RebuildReport:
     return report
 
 
+def scene_arrays(depth: np.ndarray, seg: np.ndarray, target_uid: int, intr, T_cam_task: np.ndarray, workspace,
+                 occlusion: float, scene_mask: np.ndarray | None = None, complete: np.ndarray | None = None) -> dict:
+    """One view's arrays in the TARGO layout for `target_uid`: a cluttered scene when `scene_mask` is given
+    (mask_scene, segmentation_map, pc_scene), a single scene with its `complete` target when that is."""
+    from targo.models.grasp_sampling import hull_tsdf
+    from targo.models.tsdf import model_inputs
+
+    target_mask = seg == target_uid
+    inputs = model_inputs(depth, intr, T_cam_task, workspace.size, target_mask, scene_mask, workspace.table_z)
+    a = {"depth_imgs": depth[None].astype(np.float32), "extrinsics": matrix_to_extrinsic(T_cam_task)[None],
+         "mask_targ": target_mask[None].astype(np.int64),
+         "grid_scene": inputs["grid_scene"][None], "grid_targ": inputs["grid_targ"][None],
+         "pc_targ": inputs["pc_targ"], "pc_depth_targ": inputs["pc_depth_targ"], "occ_targ": np.float64(occlusion)}
+    if scene_mask is not None:
+        a.update(mask_scene=scene_mask[None].astype(np.int64), segmentation_map=seg[None].astype(np.float32),
+                 pc_scene=inputs["pc_scene"])
+    if complete is not None:
+        a.update(complete_target_pc=complete.astype(np.float32),
+                 complete_target_tsdf=hull_tsdf(complete, workspace.size)[None])
+    return a
+
+
 def scene_from_sim(cell, target_uid: int, frame=None) -> tuple[dict[str, np.ndarray], dict]:
     """One cluttered scene of the simulated cell in the TARGO layout: the side view's arrays for `target_uid`,
     and the mesh_pose_dict (task-frame poses; uid 0 is the table plane, as in TARGO)."""
     from targo.geometry import invert, pose
-    from targo.models.tsdf import model_inputs
     from targo.protocols.occlusion import sim_occlusion_levels
 
     world, ws = cell.sim, cell.workspace
     frame = frame or cell.camera.capture()
     seg = frame.extra["segmentation"]
-    T_cam_task = invert(cell.T_task_cam)
-    scene_mask = np.isin(seg, list(world.bodies))
-    target_mask = seg == target_uid
-    inputs = model_inputs(frame.depth, frame.intrinsics, T_cam_task, ws.size, target_mask, scene_mask, ws.table_z)
-    arrays = {
-        "depth_imgs": frame.depth[None].astype(np.float32),
-        "extrinsics": matrix_to_extrinsic(T_cam_task)[None],
-        "mask_targ": target_mask[None].astype(np.int64),
-        "mask_scene": scene_mask[None].astype(np.int64),
-        "segmentation_map": seg[None].astype(np.float32),
-        "grid_scene": inputs["grid_scene"][None], "grid_targ": inputs["grid_targ"][None],
-        "pc_scene": inputs["pc_scene"], "pc_targ": inputs["pc_targ"],
-        "pc_depth_targ": inputs["pc_depth_targ"],
-        "occ_targ": np.float64(sim_occlusion_levels(world, [target_uid])[target_uid]),
-    }
+    arrays = scene_arrays(frame.depth, seg, target_uid, frame.intrinsics, invert(cell.T_task_cam), ws,
+                          sim_occlusion_levels(world, [target_uid])[target_uid], np.isin(seg, list(world.bodies)))
     T_task_base = invert(ws.T_base_task)
     poses = {0: ("setup/plane", 1.0, pose(translation=(ws.size / 2, ws.size / 2, ws.table_z)))}
     for uid, body in world.bodies.items():

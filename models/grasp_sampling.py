@@ -75,11 +75,18 @@ def prepare_quality(qual: np.ndarray, width: np.ndarray, valid: np.ndarray | Non
     if valid is not None:
         q[~valid] = 0.0
     q[(width < cfg.width_range[0]) | (width > cfg.width_range[1])] = 0.0
+    q[~inside_bounds(q.shape[0], cfg)] = 0.0
+    return q
+
+
+def inside_bounds(resolution: int, cfg: SamplingConfig = SamplingConfig()) -> np.ndarray:
+    """Voxels off the workspace's x and y borders and above the table: the only grasp centres allowed."""
+    keep = np.ones((resolution,) * 3, bool)
     b = cfg.border_xy
     if b:
-        q[:b], q[-b:], q[:, :b], q[:, -b:] = 0.0, 0.0, 0.0, 0.0
-    q[:, :, :cfg.min_z] = 0.0
-    return q
+        keep[:b], keep[-b:], keep[:, :b], keep[:, -b:] = False, False, False, False
+    keep[:, :, :cfg.min_z] = False
+    return keep
 
 
 def select_grasps(qual: np.ndarray, rot: np.ndarray, width: np.ndarray, size: float,
@@ -115,10 +122,8 @@ def query_mask(valid: np.ndarray | None, cfg: SamplingConfig = SamplingConfig(),
     """The voxels whose raw quality can change the selected grasps: those that survive the target mask and
     the border bounds, grown by the smoothing kernel's reach (gaussian_filter truncates at 4 sigma, a cube).
     Querying only these and leaving the rest at zero gives exactly the same grasps."""
-    keep = np.ones((resolution,) * 3, bool) if valid is None else np.asarray(valid, bool).copy()
-    b = cfg.border_xy
-    if b:
-        keep[:b], keep[-b:], keep[:, :b], keep[:, -b:] = False, False, False, False
-    keep[:, :, :cfg.min_z] = False
+    keep = inside_bounds(resolution, cfg)
+    if valid is not None:
+        keep &= np.asarray(valid, bool)
     reach = int(4.0 * cfg.sigma + 0.5)
     return ndimage.binary_dilation(keep, structure=np.ones((3, 3, 3), bool), iterations=reach) if keep.any() else keep

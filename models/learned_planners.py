@@ -22,39 +22,45 @@ def _grids(obs, resolution: int = 40) -> tuple[np.ndarray, np.ndarray]:
     return scene, target
 
 
-def giga_volumes(net, tsdf: np.ndarray, mask: np.ndarray | None = None, fast: bool = True):
-    """Quality, rotation (x, y, z, w) and width (/ workspace size) volumes of GIGA on one TSDF grid.
+def decode_volumes(heads, planes: dict, mask: np.ndarray | None, resolution: int = 40, fast: bool = True):
+    """Quality, rotation (x, y, z, w) and width volumes from the three grasp decoders on feature planes.
 
     fast: each plane is projected through the decoders' feature layers once and only the voxels in `mask`
     are queried (both exact; tested against the plain path). Otherwise every voxel is queried and the planes
-    are sampled once for all three decoders.
+    are sampled once for all three decoders. Voxels not queried keep quality 0.
     """
     import torch
     import torch.nn.functional as F
 
     from targo.models.convonet import query_grid, sample_planes
 
-    R = tsdf.shape[0]
-    pts = query_grid(R)
+    R = resolution
     sel = np.ones(R ** 3, bool) if (mask is None or not fast) else np.asarray(mask, bool).ravel()
-    p = pts[torch.from_numpy(sel)][None]
+    p = query_grid(R)[torch.from_numpy(sel)][None]
     qual = np.zeros(R ** 3, np.float32)
     rot = np.tile(np.array([0, 0, 0, 1], np.float32), (R ** 3, 1))
     width = np.zeros(R ** 3, np.float32)
-    with torch.inference_mode():
-        planes = net.encoder(torch.from_numpy(np.asarray(tsdf, np.float32))[None])
-        heads = net.grasp_heads()
-        if p.shape[1]:
+    if p.shape[1]:
+        with torch.inference_mode():
             if fast:
                 q, r, w = (d.forward_projected(p, d.project_planes(planes)) for d in heads)
             else:
                 c = sample_planes(p, planes)
                 q, r, w = (d(p, planes, features=c) for d in heads)
-            qual[sel] = torch.sigmoid(q)[0].numpy()
-            rot[sel] = F.normalize(r, dim=2)[0].numpy()
-            width[sel] = w[0].numpy()
+        qual[sel] = torch.sigmoid(q)[0].numpy()
+        rot[sel] = F.normalize(r, dim=2)[0].numpy()
+        width[sel] = w[0].numpy()
     shape = (R, R, R)
     return qual.reshape(shape), rot.reshape(shape + (4,)), width.reshape(shape)
+
+
+def giga_volumes(net, tsdf: np.ndarray, mask: np.ndarray | None = None, fast: bool = True):
+    """GIGA's volumes on one TSDF grid (see `decode_volumes` for `fast`)."""
+    import torch
+
+    with torch.inference_mode():
+        planes = net.encoder(torch.from_numpy(np.asarray(tsdf, np.float32))[None])
+    return decode_volumes(net.grasp_heads(), planes, mask, tsdf.shape[0], fast)
 
 
 class _Learned:
@@ -150,7 +156,6 @@ class TargoNetPlanner(_Learned):
     def plan(self, obs):
         import torch
 
-        from targo.models.convonet import query_grid
         from targo.models.grasp_sampling import hull_tsdf, target_shell
         from targo.models.tsdf import normalize
 
@@ -168,25 +173,15 @@ class TargoNetPlanner(_Learned):
         s = torch.from_numpy(normalize(scene, ws.size)).float()[None]
         tg = torch.from_numpy(normalize(target, ws.size)).float()[None]
         R = self.net.grasp.cfg.resolution
-        qual = np.zeros(R ** 3, np.float32)
-        rot = np.tile(np.array([0, 0, 0, 1], np.float32), (R ** 3, 1))
-        width = np.zeros(R ** 3, np.float32)
-        sel = mask.ravel()
         with torch.inference_mode():
             planes = self.net.grasp.encode(s, torch.ones(s.shape[:2], dtype=torch.bool), tg,
                                            torch.ones(tg.shape[:2], dtype=torch.bool))
-            self.timings["encoder"] = time.perf_counter() - t
-            t = time.perf_counter()
-            if sel.any():
-                p = query_grid(R)[torch.from_numpy(sel)][None]
-                q, r, w = (d.forward_projected(p, d.project_planes(planes)) for d in self.net.grasp.grasp_heads())
-                qual[sel] = torch.sigmoid(q)[0].numpy()
-                rot[sel] = torch.nn.functional.normalize(r, dim=2)[0].numpy()
-                width[sel] = w[0].numpy()
+        self.timings["encoder"] = time.perf_counter() - t
+        t = time.perf_counter()
+        qual, rot, width = decode_volumes(self.net.grasp.grasp_heads(), planes, mask, R)
         self.timings["decoders"] = time.perf_counter() - t
         t = time.perf_counter()
-        grasps = select_grasps(qual.reshape((R,) * 3), rot.reshape((R,) * 3 + (4,)), width.reshape((R,) * 3),
-                               ws.size, valid, self.sampling)
+        grasps = select_grasps(qual, rot, width, ws.size, valid, self.sampling)
         self.timings["sampling"] = time.perf_counter() - t
         for g in grasps:
             g.info["planner"] = self.model

@@ -131,7 +131,9 @@ def run_benchmark(planners: dict, scenes: int, seed: int = 0, progress=None) -> 
                     if truth is None:
                         world.p.restoreState(state)
                         lo, hi = (np.array(v) for v in world.p.getAABB(uid))
-                        pts, _ = _alone_surface(world, uid, lo, hi, rng, surface_samples)
+                        with world.alone(uid):  # rays must not stop on a neighbour
+                            pts, _ = surface_samples(world.p, uid, (lo + hi) / 2,
+                                                     float(np.linalg.norm(hi - lo) / 2), rng, n=8000)
                         truth = (invert(world.workspace.T_base_task) @ np.c_[pts, np.ones(len(pts))].T).T[:, :3]
                     results[name].completion.append(completion_metrics(completed, truth, world.workspace.size, rng))
             world.p.restoreState(state)
@@ -144,19 +146,6 @@ def run_benchmark(planners: dict, scenes: int, seed: int = 0, progress=None) -> 
         hist[bin_of(c.occlusion)] = hist.get(bin_of(c.occlusion), 0) + 1
     return {"scenes": scenes, "seed": seed, "cases": len(cases), "occlusion_histogram": dict(sorted(hist.items())),
             "planners": {name: r.table() for name, r in results.items()}}
-
-
-def _alone_surface(world, uid, lo, hi, rng, surface_samples):
-    """Surface points of `uid` with every other object moved out (rays must not stop on a neighbour)."""
-    state = world.p.saveState()
-    try:
-        for other in world.bodies:
-            if other != uid:
-                world.p.resetBasePositionAndOrientation(other, [10.0 + other, 10.0, -5.0], [0, 0, 0, 1])
-        return surface_samples(world.p, uid, (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2), rng, n=8000)
-    finally:
-        world.p.restoreState(state)
-        world.p.removeState(state)
 
 
 def plot(result: dict, path) -> None:
