@@ -161,3 +161,22 @@ def prism_mesh(sides: int, radius: float, height: float):
         n = (math.cos(mid), math.sin(mid), 0.0)
         face([(x0, y0, -h), (x1, y1, -h), (x1, y1, h), (x0, y0, h)], n)
     return verts, idx, normals
+
+
+def contains(spec: ObjectSpec, points_obj: np.ndarray) -> np.ndarray:
+    """Which points (object frame, metres, (N, 3)) lie inside the primitive: the exact solid for box, cylinder
+    and prism, for GIGA's occupancy labels. URDF bodies have no analytic solid (ValueError)."""
+    p = np.asarray(points_obj, float)
+    if spec.shape == "box":
+        return np.all(np.abs(p) <= np.asarray(spec.dims, float) / 2, axis=1)
+    if spec.shape == "cylinder":
+        r, h = spec.dims
+        return (np.hypot(p[:, 0], p[:, 1]) <= r) & (np.abs(p[:, 2]) <= h / 2)
+    if spec.shape == "prism":
+        sides, radius, height = int(spec.dims[0]), float(spec.dims[1]), float(spec.dims[2])
+        # the faces' outward normals point at the middle of each edge, at the apothem r cos(pi / n)
+        mids = 2 * np.pi * (np.arange(sides) + 0.5) / sides
+        normals = np.stack([np.cos(mids), np.sin(mids)], axis=1)
+        inside = np.all(p[:, :2] @ normals.T <= radius * np.cos(np.pi / sides), axis=1)
+        return inside & (np.abs(p[:, 2]) <= height / 2)
+    raise ValueError(f"no analytic solid for a {spec.shape} object ({spec.name})")

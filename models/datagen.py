@@ -9,7 +9,9 @@ object seen in it in turn as the target:
   hand; label 1 if any yaw succeeds, keeping the middle of the longest run of successful yaws;
 - the single-scene successes tried again in the clutter scene; single-scene failures are clutter failures
   without a trial (clutter can only remove successes);
-- the shape-completion pair: the partial target cloud and 2048 points on the complete target surface.
+- the shape-completion pair: the partial target cloud and 2048 points on the complete target surface;
+- GIGA's occupancy samples: points uniform in the objects' tight box padded by 2 cm, labelled inside / outside
+  by each primitive's exact solid (`occ/<scene>_c.npz`, and `occ/<scene>_s_<t>.npz` for the target alone).
 
 Each scene is written whole to a scratch folder and moved into place, with its grasp rows in
 `done/<scene>.csv`; a run resumes by skipping scenes that have one. `grasps_raw.csv` holds every row and
@@ -28,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from targo.models.dataset import scene_arrays, write_grasps, write_mesh_pose_dict, write_scene
+from targo.models.dataset import scene_arrays, write_grasps, write_mesh_pose_dict, write_occupancy, write_scene
 
 YAWS = np.linspace(0.0, np.pi, 6)
 
@@ -41,6 +43,7 @@ class DatagenConfig:
     max_occlusion: float = 0.95
     complete_points: int = 2048
     depth_noise: float = 0.002
+    occupancy_points: int = 16384  # per scene file (GIGA: 100k)
 
 
 def surface_samples(p, uid: int, centre: np.ndarray, radius: float, rng: np.random.Generator, n: int = 4000):
@@ -54,6 +57,29 @@ def surface_samples(p, uid: int, centre: np.ndarray, radius: float, rng: np.rand
     pts = np.array([h[3] for h in hits if h[0] == uid], float).reshape(-1, 3)
     nrm = np.array([h[4] for h in hits if h[0] == uid], float).reshape(-1, 3)
     return pts, nrm
+
+
+def occupancy_samples(world, uids: list[int], T_task_base: np.ndarray, rng: np.random.Generator, n: int,
+                      pad: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+    """GIGA's occupancy data for the bodies `uids`: `n` points (task frame, float16 as GIGA stores them) drawn
+    uniformly in their joint bounding box padded by `pad` and clipped to the workspace, and whether each lies
+    inside any of them (decided on the stored float16 values)."""
+    from targo.drivers.sim_objects import contains
+    from targo.geometry import invert, transform_points
+
+    corners = []
+    for uid in uids:
+        lo, hi = (np.array(v) for v in world.p.getAABB(uid))
+        corners.append(np.array(np.meshgrid(*zip(lo, hi), indexing="ij")).reshape(3, -1).T)
+    box = transform_points(T_task_base, np.concatenate(corners))
+    size = world.workspace.size
+    lo, hi = np.clip(box.min(axis=0) - pad, 0, size), np.clip(box.max(axis=0) + pad, 0, size)
+    pts = rng.uniform(lo, hi, (n, 3)).astype(np.float16)
+    base = transform_points(invert(T_task_base), pts.astype(float))
+    occ = np.zeros(n, bool)
+    for uid in uids:
+        occ |= contains(world.bodies[uid].spec, transform_points(invert(world.object_pose(uid)), base))
+    return pts, occ
 
 
 def grasp_frame(normal: np.ndarray) -> np.ndarray:
@@ -132,6 +158,8 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
     for uid in uids:
         poses[uid] = (f"targo-train/{world.bodies[uid].spec.name}", 1.0, T_task_base @ world.object_pose(uid))
     write_mesh_pose_dict(scratch / "mesh_pose_dict" / f"{name}_c.npz", poses)
+    write_occupancy(scratch / "occ" / f"{name}_c.npz",
+                    *occupancy_samples(world, uids, T_task_base, rng, cfg.occupancy_points))
     for uid in uids:
         visible = int((seg == uid).sum())
         if visible < cfg.min_visible:
@@ -139,6 +167,8 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
         p.restoreState(clutter_state)
         world.isolate(uid)
         single_state = p.saveState()
+        write_occupancy(scratch / "occ" / f"{name}_s_{uid}.npz",
+                        *occupancy_samples(world, [uid], T_task_base, rng, cfg.occupancy_points))
         _, single_clean, single_seg = world.render()
         alone = int((single_seg == uid).sum())
         if alone == 0:
@@ -196,7 +226,7 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
 
 def _commit_scene(out: Path, scratch: Path, name: str, rows: list[dict]) -> None:
     """Move a finished scene's files into place, then write its done/ record (the resume marker) last."""
-    for sub in ("scenes", "mesh_pose_dict"):
+    for sub in ("scenes", "mesh_pose_dict", "occ"):
         (out / sub).mkdir(parents=True, exist_ok=True)
         for f in sorted((scratch / sub).glob("*.npz")) if (scratch / sub).is_dir() else []:
             os.replace(f, out / sub / f.name)

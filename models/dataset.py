@@ -7,6 +7,8 @@ rebuilding each scene's grids and clouds with this toolkit's perception.
                                        grid_scene, grid_targ, pc_scene, pc_targ, occ_targ, ...
     ROOT/scenes/<scene>_s_<t>.npz      the target alone (no mask_scene)
     ROOT/mesh_pose_dict/<scene>_c.npz  {uid: (mesh path, scale, pose)}, pickled: read with safe_pickle
+    ROOT/occ/<scene>_c.npz             GIGA's occupancy samples: points float16 (N, 3), occ bool (N,), task frame;
+    ROOT/occ/<scene>_s_<t>.npz         the same for the target alone (written by `targo datagen`)
 """
 
 from __future__ import annotations
@@ -173,6 +175,25 @@ def write_mesh_pose_dict(path: Path, poses: dict[int, tuple[str, float, np.ndarr
     obj = np.empty((), dtype=object)
     obj[()] = {int(k): (str(m), float(s), np.asarray(T, float)) for k, (m, s, T) in poses.items()}
     np.savez(path, pc=obj)
+
+
+def write_occupancy(path: Path, points: np.ndarray, occ: np.ndarray) -> None:
+    """GIGA's occupancy file: `points` float16 (N, 3) in the task frame (metres) and `occ` bool (N,)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, points=np.asarray(points, np.float16), occ=np.asarray(occ, bool))
+
+
+def read_occupancy(root: Path, scene_id: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """(points, occ) for a scene id (`<scene>_c_<t>` reads the cluttered scene's file), or None."""
+    m = SCENE_NAME.match(scene_id)
+    name = f"{m['scene']}_c" if m and m["kind"] == "c" else scene_id
+    path = Path(root) / "occ" / f"{name}.npz"
+    if not path.exists():
+        return None
+    z = load_scene(path)
+    if "points" not in z or "occ" not in z or z["points"].shape != (len(z["occ"]), 3):
+        raise DatasetError(f"{path} is not an occupancy file (points (N, 3) and occ (N,))")
+    return z["points"].astype(np.float32), z["occ"].astype(bool)
 
 
 def write_grasps(path: Path, rows: list[dict]) -> None:

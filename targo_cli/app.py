@@ -42,12 +42,35 @@ app.add_typer(cmd_models.app, name="models")
 app.add_typer(cmd_train.app, name="train")
 
 
+def _usage_errors() -> tuple[type, ...]:
+    """The exception classes for bad command lines: typer >= 0.29 runs on its own copy of click."""
+    classes = []
+    try:
+        from typer._click.exceptions import ClickException as TyperClickException
+
+        classes.append(TyperClickException)
+    except ImportError:
+        pass
+    try:
+        import click
+
+        classes.append(click.ClickException)
+    except ImportError:
+        pass
+    return tuple(classes)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: user errors become one line on stderr and a non-zero exit, never a traceback."""
-    import click
-
     from targo.errors import TargoError
 
+    aborts = (typer.Abort, KeyboardInterrupt)
+    try:
+        import click
+
+        aborts += (click.exceptions.Abort,)
+    except ImportError:
+        pass
     try:
         rv = app(args=argv, prog_name="targo", standalone_mode=False)
         code = rv if isinstance(rv, int) else 0
@@ -56,12 +79,12 @@ def main(argv: list[str] | None = None) -> int:
     except TargoError as e:
         print(f"targo: error: {e}", file=sys.stderr)
         code = e.exit_code
-    except click.exceptions.Exit as e:
+    except typer.Exit as e:
         code = e.exit_code
-    except click.ClickException as e:
+    except _usage_errors() as e:
         e.show()
         code = e.exit_code
-    except (click.exceptions.Abort, KeyboardInterrupt):
+    except aborts:
         print("targo: interrupted", file=sys.stderr)
         code = 130
     if argv is None:

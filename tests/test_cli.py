@@ -27,6 +27,19 @@ def test_help_lists_every_command():
         assert h.returncode == 0 and "Usage" in h.stdout and len(h.stdout) > 200
 
 
+@pytest.mark.parametrize("args, words", [
+    (["run-trial", "--bogus"], "No such option: --bogus"),
+    (["run-trial", "--trials", "0"], "--trials"),
+    (["datagen", "--out", "x", "--scenes", "0"], "--scenes"),
+    (["train", "grasp", "--data", "x", "--epochs", "0"], "--epochs"),
+])
+def test_bad_command_lines_are_usage_errors(tmp_path, args, words):
+    p = targo(*args, cwd=tmp_path)
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert "Error:" in p.stderr and words in p.stderr
+    assert not any(tmp_path.iterdir())
+
+
 def test_unknown_level(tmp_path):
     p = targo("run-trial", "--level", "extreme", "--logs", tmp_path)
     _one_line_error(p, "unknown level 'extreme'", "easy, hard, medium")
