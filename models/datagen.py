@@ -158,8 +158,9 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
     for uid in uids:
         poses[uid] = (f"targo-train/{world.bodies[uid].spec.name}", 1.0, T_task_base @ world.object_pose(uid))
     write_mesh_pose_dict(scratch / "mesh_pose_dict" / f"{name}_c.npz", poses)
+    occ_rng = np.random.default_rng([seed, index, 2])  # its own stream: the grasps do not depend on it
     write_occupancy(scratch / "occ" / f"{name}_c.npz",
-                    *occupancy_samples(world, uids, T_task_base, rng, cfg.occupancy_points))
+                    *occupancy_samples(world, uids, T_task_base, occ_rng, cfg.occupancy_points))
     for uid in uids:
         visible = int((seg == uid).sum())
         if visible < cfg.min_visible:
@@ -168,7 +169,7 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
         world.isolate(uid)
         single_state = p.saveState()
         write_occupancy(scratch / "occ" / f"{name}_s_{uid}.npz",
-                        *occupancy_samples(world, [uid], T_task_base, rng, cfg.occupancy_points))
+                        *occupancy_samples(world, [uid], T_task_base, occ_rng, cfg.occupancy_points))
         _, single_clean, single_seg = world.render()
         alone = int((single_seg == uid).sum())
         if alone == 0:

@@ -63,6 +63,17 @@ def giga_volumes(net, tsdf: np.ndarray, mask: np.ndarray | None = None, fast: bo
     return decode_volumes(net.grasp_heads(), planes, mask, tsdf.shape[0], fast)
 
 
+def occupancy_logits(decoder, planes: dict, resolution: int = 40) -> np.ndarray:
+    """GIGA's scene completion: the occupancy decoder's logits at every voxel query point (i * voxel)."""
+    import torch
+
+    from targo.models.convonet import query_grid
+
+    with torch.inference_mode():
+        logits = decoder(query_grid(resolution)[None], planes)
+    return logits[0].numpy().reshape((resolution,) * 3)
+
+
 class _Learned:
     model = ""
 
@@ -92,12 +103,30 @@ class _Learned:
 
 
 class GigaPlanner(_Learned):
+    """GIGA or GIGA-Aff; with GIGA's occupancy decoder, `occupancy_volume()` completes the last planned scene."""
+
     model = "giga"
 
+    def plan(self, obs):
+        self._planes = None
+        return super().plan(obs)
+
     def volumes(self, scene, valid):
+        import torch
+
         mask = query_mask(valid, self.sampling)
         self.last_queries = int(mask.sum())
-        return giga_volumes(self.net, scene, mask)
+        with torch.inference_mode():
+            self._planes = self.net.encoder(torch.from_numpy(np.asarray(scene, np.float32))[None])
+        return decode_volumes(self.net.grasp_heads(), self._planes, mask, scene.shape[0])
+
+    def occupancy_volume(self) -> np.ndarray | None:
+        """Occupancy logits (40^3, voxel i at i * voxel) of the last planned scene; None for GIGA-Aff or before
+        a plan reached the network."""
+        decoder = getattr(self.net, "decoder_tsdf", None)
+        if decoder is None or getattr(self, "_planes", None) is None:
+            return None
+        return occupancy_logits(decoder, self._planes, next(iter(self._planes.values())).shape[-1])
 
 
 class VgnPlanner(_Learned):

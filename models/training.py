@@ -6,7 +6,8 @@
 - grasp: one labelled grasp per sample from grasps.csv (cluttered and single scenes, as the paper trains); loss BCE(quality) + label x
   (pi-symmetric quaternion loss + 0.01 MSE of the width in voxels) (model_spec.md §1.8). TARGO-Net reads
   the occluders' back-projected points plus the complete target (the ground truth stands in for the
-  completion at training, model_spec.md §1.8); GIGA-Aff and VGN read the scene TSDF.
+  completion at training, model_spec.md §1.8); GIGA, GIGA-Aff and VGN read the scene TSDF. GIGA adds its
+  occupancy loss: BCE over 2048 of the scene's occupancy samples (`occ/`) per grasp (model_spec.md §3).
 
 The split is by scene (a stable hash of its name), so no scene is in both. Each epoch writes a checkpoint
 (the models issue's format, metrics in its metadata), a resume file with the optimiser, and a row of
@@ -38,7 +39,8 @@ class TrainConfig:
     val_fraction: float = 0.1
     max_steps: int | None = None  # per epoch, for short runs
     seed: int = 0
-    device: str = "cpu"
+    device: str = "cpu"  # "cuda" where there is one; checkpoints are written on the CPU either way
+    occupancy_points: int = 2048  # GIGA: occupancy queries per sample
 
 
 def is_validation(scene: str, fraction: float) -> bool:
@@ -105,6 +107,14 @@ class GraspSamples:
 
         c = load_scene(self.root / "scenes" / f"{scene_id}.npz")
         out = {"grid": c["grid_scene"][0].astype(np.float32)}
+        if self.model == "giga":
+            from targo.models.dataset import read_occupancy
+
+            occ = read_occupancy(self.root, scene_id)
+            if occ is None:
+                raise TrainingError(f"{self.root}: {scene_id} has no occupancy samples under occ/ (generate the "
+                                    "data with this version's `targo datagen`, or train --model giga-aff)")
+            out["occ_points"], out["occ"] = normalize(occ[0], self.setup.size).astype(np.float32), occ[1]
         if self.model == "targo-net":
             scene, _, tid = scene_id.rsplit("_", 2)  # the complete target lives in the single scene's file
             single_path = self.root / "scenes" / f"{scene}_s_{tid}.npz"
@@ -129,35 +139,64 @@ class GraspSamples:
 
 
 # ------------------------------------------------------------------------------------------- steps
-def _grasp_batch_loss(net, model: str, data: GraspSamples, rows: list[dict]):
+GRASP_MODELS = {"targo-net": "targo-net", "giga": "giga", "giga-aff": "giga-aff", "vgn": "vgn"}
+
+
+@dataclass
+class StepOut:
+    loss: "object"  # the batch's loss tensor
+    qual: np.ndarray  # predicted quality per row
+    occ_pred: np.ndarray | None = None  # GIGA: occupied (logit > 0) per query point
+    occ_true: np.ndarray | None = None
+
+
+def _grasp_batch_loss(net, model: str, data: GraspSamples, rows: list[dict], device: str = "cpu",
+                      rng: np.random.Generator | None = None, occupancy_points: int = 2048) -> StepOut:
+    """The loss of one batch of grasp rows; GIGA's occupancy queries are drawn from each scene's samples
+    (the first `occupancy_points` when `rng` is None, for a validation that does not change)."""
     import torch
+    import torch.nn.functional as F
 
     from targo.models.targo_net import grasp_loss
 
-    pos, rot, width, label = (torch.from_numpy(np.stack(v)) for v in zip(*(data.label(r) for r in rows)))
+    pos, rot, width, label = (torch.from_numpy(np.stack(v)).to(device) for v in zip(*(data.label(r) for r in rows)))
     width, label = width.float(), label.float()
     if model == "vgn":
-        grid = torch.from_numpy(np.stack([data.inputs(r["scene_id"])["grid"] for r in rows]))
+        grid = torch.from_numpy(np.stack([data.inputs(r["scene_id"])["grid"] for r in rows])).to(device)
         q, r_, w = net(grid)
         R = grid.shape[-1]
         idx = ((pos + 0.5) * R).round().long().clamp(0, R - 1)
-        b = torch.arange(len(rows))
+        b = torch.arange(len(rows), device=device)
         qual = q[b, idx[:, 0], idx[:, 1], idx[:, 2]]
         rot_p = r_[b, :, idx[:, 0], idx[:, 1], idx[:, 2]]
         width_p = w[b, idx[:, 0], idx[:, 1], idx[:, 2]] / R  # VGN's width is in voxels
-        return grasp_loss(qual, rot_p, width_p, label, rot, width), qual
-    if model == "giga-aff":
-        grid = torch.from_numpy(np.stack([data.inputs(r["scene_id"])["grid"] for r in rows]))
-        qual, rot_p, width_p = net(grid, pos[:, None])
+        return StepOut(grasp_loss(qual, rot_p, width_p, label, rot, width), qual.detach().cpu().numpy())
+    if model in ("giga", "giga-aff"):
+        ins = [data.inputs(r["scene_id"]) for r in rows]
+        grid = torch.from_numpy(np.stack([i["grid"] for i in ins])).to(device)
+        if model == "giga-aff":
+            qual, rot_p, width_p = net(grid, pos[:, None])
+        else:
+            picks = [(rng.choice(len(i["occ"]), occupancy_points, replace=len(i["occ"]) < occupancy_points)
+                      if rng is not None else np.arange(occupancy_points) % len(i["occ"])) for i in ins]
+            p_occ = torch.from_numpy(np.stack([i["occ_points"][k] for i, k in zip(ins, picks)])).to(device)
+            occ = torch.from_numpy(np.stack([i["occ"][k] for i, k in zip(ins, picks)])).float().to(device)
+            qual, rot_p, width_p, logits = net(grid, pos[:, None], p_occ)
+            loss = grasp_loss(qual[:, 0], rot_p[:, 0], width_p[:, 0], label, rot, width)
+            loss = loss + F.binary_cross_entropy_with_logits(logits, occ)
+            return StepOut(loss, qual[:, 0].detach().cpu().numpy(), (logits > 0).cpu().numpy().ravel(),
+                           occ.cpu().numpy().ravel() > 0.5)
     else:
         ins = [data.inputs(r["scene_id"]) for r in rows]
         scene = torch.nn.utils.rnn.pad_sequence([torch.from_numpy(i["scene"]) for i in ins], batch_first=True)
         svalid = torch.nn.utils.rnn.pad_sequence([torch.ones(len(i["scene"]), dtype=torch.bool) for i in ins],
                                                  batch_first=True)
         target = torch.from_numpy(np.stack([i["target"] for i in ins]))
-        qual, rot_p, width_p = net.grasp(scene, svalid, target, torch.ones(target.shape[:2], dtype=torch.bool),
+        qual, rot_p, width_p = net.grasp(scene.to(device), svalid.to(device), target.to(device),
+                                         torch.ones(target.shape[:2], dtype=torch.bool, device=device),
                                          pos[:, None])
-    return grasp_loss(qual[:, 0], rot_p[:, 0], width_p[:, 0], label, rot, width), qual[:, 0]
+    return StepOut(grasp_loss(qual[:, 0], rot_p[:, 0], width_p[:, 0], label, rot, width),
+                   qual[:, 0].detach().cpu().numpy())
 
 
 def _batches(items: list, batch: int, rng: np.random.Generator | None):
@@ -181,10 +220,10 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     out = Path(out)
-    ck_model = {"completion": "targo-net", "grasp": {"targo-net": "targo-net", "giga": "giga-aff",
-                                                     "vgn": "vgn"}.get(model)}[kind]
+    ck_model = "targo-net" if kind == "completion" else GRASP_MODELS.get(model)
     if ck_model is None:
-        raise TrainingError(f"unknown model {model!r} (known: targo-net, giga, vgn)")
+        raise TrainingError(f"unknown model {model!r} (known: {', '.join(GRASP_MODELS)})")
+    device = resolve_device(cfg.device)
     config_name = config_name if ck_model == "targo-net" else "default"
     net = ck.build(ck_model, config_name)
     resume_path = out.with_name(out.stem + ".resume.pt")
@@ -203,10 +242,11 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
         train_set, val_set = completion_pairs(root, module.cfg.n_input, cfg.val_fraction)
         params, lr = module.parameters(), cfg.lr
     else:
-        data = GraspSamples(root, "giga-aff" if model == "giga" else model, cfg.val_fraction)
+        data = GraspSamples(root, model, cfg.val_fraction)
         train_set, val_set = data.train, data.val
         module = net.grasp if model == "targo-net" else net
         params, lr = module.parameters(), cfg.lr
+    net.to(device)
     opt = torch.optim.Adam(params, lr=lr)
     if resume:
         if not resume_path.exists():
@@ -224,11 +264,11 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
         losses, steps = [], 0
         for batch in _batches(train_set, cfg.batch, rng):
             if kind == "completion":
-                part = torch.from_numpy(np.stack([b[0] for b in batch]))
-                comp = torch.from_numpy(np.stack([b[1] for b in batch]))
+                part = torch.from_numpy(np.stack([b[0] for b in batch])).to(device)
+                comp = torch.from_numpy(np.stack([b[1] for b in batch])).to(device)
                 loss = module.loss(part, comp)
             else:
-                loss, _ = _grasp_batch_loss(net, model if model != "giga" else "giga-aff", data, batch)
+                loss = _grasp_batch_loss(net, model, data, batch, device, rng, cfg.occupancy_points).loss
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -239,7 +279,7 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
             if cfg.max_steps and steps >= cfg.max_steps:
                 break
         module.eval()
-        val = _validate(kind, net, module, model, val_set, data if kind == "grasp" else None, cfg.batch)
+        val = _validate(kind, net, module, model, val_set, data if kind == "grasp" else None, cfg, device)
         row = {"epoch": epoch + 1, "steps": steps, "train_loss": float(np.mean(losses)) if losses else None, **val,
                "seconds": round(time.time() - started, 1)}
         history.append(row)
@@ -248,14 +288,28 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
         if log:
             log(row)
         training = {**other_training, kind: {"data": str(root), "train_samples": len(train_set),
-                                             "val_samples": len(val_set), "epochs": epoch + 1, "config": asdict(cfg)}}
+                                             "val_samples": len(val_set), "epochs": epoch + 1, "config": asdict(cfg),
+                                             "device": device}}
         ck.save_checkpoint(out, ck_model, net.state_dict(), config_name=config_name, training=training,
                            metrics={**other_metrics, kind: {"last": row, "history": history}})
         torch.save({"kind": kind, "model": ck_model, "epoch": epoch + 1, "optimizer": opt.state_dict()}, resume_path)
     return {"checkpoint": str(out), "metrics": history[-1] if history else {}, "epochs": len(history)}
 
 
-def _validate(kind, net, module, model, val_set, data, batch) -> dict:
+def resolve_device(device: str) -> str:
+    """"auto" is CUDA where torch sees a GPU, else the CPU; an unavailable CUDA is an error, not a fallback."""
+    import torch
+
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise TrainingError(f"--device {device}: torch sees no CUDA device here (use cpu or auto)")
+    if device != "cpu" and not device.startswith("cuda"):
+        raise TrainingError(f"unknown device {device!r} (cpu, cuda, cuda:N or auto)")
+    return device
+
+
+def _validate(kind, net, module, model, val_set, data, cfg: TrainConfig, device: str) -> dict:
     import torch
 
     if not val_set:
@@ -265,19 +319,25 @@ def _validate(kind, net, module, model, val_set, data, batch) -> dict:
             from targo.models.point_ops import chamfer_l1
 
             cds = []
-            for b in _batches(val_set, batch, None):
-                part = torch.from_numpy(np.stack([x[0] for x in b]))
-                comp = torch.from_numpy(np.stack([x[1] for x in b]))
-                cds += chamfer_l1(module(part)[1], comp).tolist()
+            for b in _batches(val_set, cfg.batch, None):
+                part = torch.from_numpy(np.stack([x[0] for x in b])).to(device)
+                comp = torch.from_numpy(np.stack([x[1] for x in b])).to(device)
+                cds += chamfer_l1(module(part)[1], comp).cpu().tolist()
             return {"val_cd_l1_x1000_normalised": round(1000 * float(np.mean(cds)), 4)}
-        losses, correct, n = [], 0, 0
-        for b in _batches(val_set, batch, None):
-            loss, qual = _grasp_batch_loss(net, model if model != "giga" else "giga-aff", data, b)
-            losses.append(float(loss) * len(b))
+        losses, correct, n, inter, union = [], 0, 0, 0, 0
+        for b in _batches(val_set, cfg.batch, None):
+            step = _grasp_batch_loss(net, model, data, b, device, None, cfg.occupancy_points)
+            losses.append(float(step.loss) * len(b))
             labels = np.array([float(r["label"]) for r in b])
-            correct += int(((qual.numpy() > 0.5) == (labels > 0.5)).sum())
+            correct += int(((step.qual > 0.5) == (labels > 0.5)).sum())
             n += len(b)
-        return {"val_loss": round(sum(losses) / n, 5), "val_accuracy": round(correct / n, 4)}
+            if step.occ_pred is not None:
+                inter += int((step.occ_pred & step.occ_true).sum())
+                union += int((step.occ_pred | step.occ_true).sum())
+        out = {"val_loss": round(sum(losses) / n, 5), "val_accuracy": round(correct / n, 4)}
+        if model == "giga":
+            out["val_occupancy_iou"] = round(inter / union, 4) if union else None
+        return out
 
 
 def _write_rrd(path: Path, history: list[dict]) -> None:

@@ -31,7 +31,7 @@ class PlannerResult:
     name: str
     outcomes: list = field(default_factory=list)  # (occlusion, success)
     plan_s: list = field(default_factory=list)
-    completion: list = field(default_factory=list)  # per-case completion metrics (targo-net)
+    completion: list = field(default_factory=list)  # per-case completion metrics (TARGO-Net, GIGA)
 
     def table(self) -> dict:
         def rate(sel):
@@ -49,8 +49,12 @@ class PlannerResult:
         out["all"] = rate([s for _, s in self.outcomes])
         out["plan_s_median"] = round(float(np.median(self.plan_s)), 4) if self.plan_s else None
         if self.completion:
-            out["completion"] = {k: round(float(np.mean([c[k] for c in self.completion])), 4)
-                                 for k in self.completion[0]}
+            keys = max(self.completion, key=len)
+            out["completion"] = {}
+            for k in keys:
+                v = [c[k] for c in self.completion if k in c and np.isfinite(c[k])]
+                out["completion"][k] = round(float(np.mean(v)), 4) if v else None
+            out["completion"]["cases"] = len(self.completion)
         return out
 
 
@@ -79,6 +83,31 @@ def completion_metrics(pred_task: np.ndarray, truth_task: np.ndarray, size: floa
     union = (a | b).sum()
     return {"cd_l1_x1000_m": 1000 * cd(pred, truth), "cd_l1_x1000_normalised": 1000 * cd(pred, truth) / size,
             "iou": float((a & b).sum() / union) if union else 0.0, "floor_cd_l1_x1000_m": 1000 * floor}
+
+
+def occupancy_target_points(logits: np.ndarray, truth_task: np.ndarray, size: float) -> np.ndarray | None:
+    """GIGA's completed target for the completion table (model_spec.md §3): the occupied voxels (logit > 0),
+    split into 6-connected components, the one holding the most ground-truth target points kept (the nearest
+    to them when none does), its boundary voxels as the surface (voxel i at i * voxel). None when nothing is
+    occupied."""
+    from scipy import ndimage
+
+    R = logits.shape[0]
+    voxel = size / R
+    labels, n = ndimage.label(logits > 0)
+    if n == 0:
+        return None
+    idx = np.clip(np.round(truth_task / voxel).astype(int), 0, R - 1)
+    hits = np.bincount(labels[idx[:, 0], idx[:, 1], idx[:, 2]], minlength=n + 1)[1:]
+    if hits.max() > 0:
+        keep = int(np.argmax(hits)) + 1
+    else:
+        dist = ndimage.distance_transform_edt(labels == 0, return_indices=True)[1]
+        near = labels[tuple(dist[:, idx[:, 0], idx[:, 1], idx[:, 2]])]
+        keep = int(np.bincount(near).argmax())
+    comp = labels == keep
+    surface = comp & ~ndimage.binary_erosion(comp)
+    return np.argwhere(surface).astype(float) * voxel
 
 
 def run_benchmark(planners: dict, scenes: int, seed: int = 0, progress=None) -> dict:
@@ -127,15 +156,22 @@ def run_benchmark(planners: dict, scenes: int, seed: int = 0, progress=None) -> 
                     ok = execute_grasp(world, hand, T_world, uid, allow_contact=True)[0]
                 results[name].outcomes.append((ol, bool(ok)))
                 completed = getattr(planner, "completed", None)
-                if completed is not None:
-                    if truth is None:
-                        world.p.restoreState(state)
-                        lo, hi = (np.array(v) for v in world.p.getAABB(uid))
-                        with world.alone(uid):  # rays must not stop on a neighbour
-                            pts, _ = surface_samples(world.p, uid, (lo + hi) / 2,
-                                                     float(np.linalg.norm(hi - lo) / 2), rng, n=8000)
-                        truth = (invert(world.workspace.T_base_task) @ np.c_[pts, np.ones(len(pts))].T).T[:, :3]
-                    results[name].completion.append(completion_metrics(completed, truth, world.workspace.size, rng))
+                occupancy = planner.occupancy_volume() if hasattr(planner, "occupancy_volume") else None
+                if completed is None and occupancy is None:
+                    continue
+                if truth is None:
+                    world.p.restoreState(state)
+                    lo, hi = (np.array(v) for v in world.p.getAABB(uid))
+                    with world.alone(uid):  # rays must not stop on a neighbour
+                        pts, _ = surface_samples(world.p, uid, (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2),
+                                                 rng, n=8000)
+                    truth = (invert(world.workspace.T_base_task) @ np.c_[pts, np.ones(len(pts))].T).T[:, :3]
+                if completed is None:
+                    completed = occupancy_target_points(occupancy, truth, world.workspace.size)
+                if completed is None:  # nothing occupied at all: no surface, no volume
+                    results[name].completion.append({"iou": 0.0})
+                    continue
+                results[name].completion.append(completion_metrics(completed, truth, world.workspace.size, rng))
             world.p.restoreState(state)
         world.p.removeState(state)
         if progress:

@@ -19,10 +19,11 @@ StepsOpt = Annotated[Optional[int], typer.Option(help="At most this many steps p
 ResumeOpt = Annotated[bool, typer.Option(help="Continue from OUT's resume file (optimiser and epoch).")]
 SeedOpt = Annotated[int, typer.Option(help="Seed.")]
 ThreadsOpt = Annotated[int, typer.Option(help="torch CPU threads (0: torch's default).")]
+DeviceOpt = Annotated[str, typer.Option(help="auto (CUDA when torch sees a GPU), cpu, cuda or cuda:N.")]
 
 
 def _run(kind: str, data: Path, out: Path, model: str, config: str, epochs: int, batch: int, lr: float,
-         max_steps: int | None, resume: bool, seed: int, threads: int) -> None:
+         max_steps: int | None, resume: bool, seed: int, threads: int, device: str) -> None:
     import torch
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -32,7 +33,7 @@ def _run(kind: str, data: Path, out: Path, model: str, config: str, epochs: int,
     if threads:
         torch.set_num_threads(threads)
     console = Console()
-    cfg = TrainConfig(epochs=epochs, batch=batch, lr=lr, max_steps=max_steps, seed=seed)
+    cfg = TrainConfig(epochs=epochs, batch=batch, lr=lr, max_steps=max_steps, seed=seed, device=device)
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[loss]}"),
                   TimeElapsedColumn(), console=console, transient=True) as progress:
         task = progress.add_task(f"{kind} epoch 1", total=None, loss="")
@@ -53,20 +54,21 @@ def completion_cmd(data: DataOpt, out: OutOpt = Path("checkpoints/targo-net-lite
                    epochs: EpochsOpt = 10, batch: BatchOpt = 16,
                    lr: Annotated[float, typer.Option(help="Learning rate.")] = 1e-4,
                    max_steps: StepsOpt = None, resume: ResumeOpt = False, seed: SeedOpt = 0,
-                   threads: ThreadsOpt = 0) -> None:
+                   threads: ThreadsOpt = 0, device: DeviceOpt = "auto") -> None:
     """TARGO-Net's shape completion on (partial, complete) target pairs; CD-L1 loss."""
-    _run("completion", data, out, "targo-net", config, epochs, batch, lr, max_steps, resume, seed, threads)
+    _run("completion", data, out, "targo-net", config, epochs, batch, lr, max_steps, resume, seed, threads, device)
 
 
 @app.command("grasp")
-def grasp_cmd(data: DataOpt, model: Annotated[str, typer.Option(help="targo-net, giga (GIGA-Aff) or vgn.")] = "targo-net",
+def grasp_cmd(data: DataOpt, model: Annotated[str, typer.Option(help="targo-net, giga (with its occupancy "
+                                                                "decoder), giga-aff or vgn.")] = "targo-net",
               out: Annotated[Optional[Path], typer.Option(help="Checkpoint (default checkpoints/<model>.pt; for "
                                                                 "targo-net the completion's checkpoint).")] = None,
               config: Annotated[str, typer.Option(help="TARGO-Net: lite or faithful.")] = "lite",
               epochs: EpochsOpt = 10, batch: BatchOpt = 32,
               lr: Annotated[float, typer.Option(help="Learning rate.")] = 2e-4,
               max_steps: StepsOpt = None, resume: ResumeOpt = False, seed: SeedOpt = 0,
-              threads: ThreadsOpt = 0) -> None:
-    """A grasp network on the labelled grasps of the cluttered scenes (BCE + quaternion + width loss)."""
+              threads: ThreadsOpt = 0, device: DeviceOpt = "auto") -> None:
+    """A grasp network on the labelled grasps (BCE + quaternion + width loss; GIGA adds occupancy BCE)."""
     out = out or Path("checkpoints") / (f"targo-net-{config}.pt" if model == "targo-net" else f"{model}.pt")
-    _run("grasp", data, out, model, config, epochs, batch, lr, max_steps, resume, seed, threads)
+    _run("grasp", data, out, model, config, epochs, batch, lr, max_steps, resume, seed, threads, device)

@@ -99,3 +99,24 @@ def test_resume_after_an_interruption(tmp_path):
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout)["scenes"] == 2 and first.stat().st_mtime_ns == stamp
 
+
+
+def test_occupancy_samples(small):
+    """GIGA's occupancy files: in the padded box of the objects, float16 points, and for the target alone the
+    occupied points lie in the hull of its complete surface."""
+    from scipy.spatial import Delaunay
+
+    from targo.models import dataset as ds
+
+    out, _ = small
+    clutter = sorted((out / "occ").glob("*_c.npz"))
+    assert clutter and all(np.load(f)["points"].dtype == np.float16 for f in clutter)
+    for f in sorted((out / "scenes").glob("*_s_*.npz"))[:3]:
+        pts, occ = ds.read_occupancy(out, f.stem)
+        complete = ds.load_scene(f)["complete_target_pc"]
+        assert 0.05 < occ.mean() < 0.7
+        inside = Delaunay(complete).find_simplex(pts[occ]) >= 0
+        assert inside.mean() > 0.95
+        assert (Delaunay(complete).find_simplex(pts[~occ]) >= 0).mean() < 0.05
+    c_pts, c_occ = ds.read_occupancy(out, sorted((out / "scenes").glob("*_c_*.npz"))[0].stem)
+    assert c_occ.sum() > 0 and len(c_pts) == DatagenConfig().occupancy_points

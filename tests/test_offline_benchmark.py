@@ -41,3 +41,40 @@ def test_benchmark_command(tmp_path):
     missing = targo("benchmark", "--planner", "giga", "--scenes", "1", "--out", tmp_path, cwd=tmp_path,
                     env=dict(os.environ, TARGO_CHECKPOINTS=str(tmp_path / "none")))
     assert missing.returncode != 0 and "needs trained weights" in missing.stderr
+
+
+def test_giga_completion_keeps_the_component_on_the_target():
+    from targo.protocols.offline_benchmark import occupancy_target_points
+
+    size, R = 0.3, 40
+    logits = -np.ones((R, R, R))
+    logits[5:10, 5:10, 8:14] = 1.0  # a neighbour
+    logits[20:26, 22:27, 8:20] = 1.0  # the target
+    rng = np.random.default_rng(0)
+    truth = _box_surface(rng, np.array([20, 22, 8]) * size / R, np.array([25, 26, 19]) * size / R, 2000)
+    pts = occupancy_target_points(logits, truth, size)
+    ijk = np.round(pts / (size / R)).astype(int)
+    assert ijk.min(axis=0).tolist() == [20, 22, 8] and ijk.max(axis=0).tolist() == [25, 26, 19]
+    assert len(pts) < 6 * 5 * 12  # the boundary only
+    # a target the prediction missed entirely: the nearest component stands in
+    far = truth + np.array([0.0, 0.0, 0.1])
+    assert np.round(occupancy_target_points(logits, far, size) / (size / R)).astype(int).min(axis=0).tolist() == [20, 22, 8]
+    assert occupancy_target_points(-logits ** 2, truth, size) is None
+
+
+def test_benchmark_scores_gigas_scene_completion():
+    """GIGA (with its occupancy decoder) gets completion metrics; GIGA-Aff has none to give."""
+    import torch
+
+    from targo.models import checkpoints as ck
+    from targo.models.learned_planners import GigaPlanner
+    from targo.protocols.offline_benchmark import run_benchmark
+
+    torch.manual_seed(0)
+    planners = {"giga": GigaPlanner(ck.build("giga"), {"model": "giga"}),
+                "giga-aff": GigaPlanner(ck.build("giga-aff"), {"model": "giga-aff"})}
+    d = run_benchmark(planners, scenes=1, seed=3)
+    comp = d["planners"]["giga"]["completion"]
+    assert comp["cases"] == d["cases"] > 0 and 0.0 <= comp["iou"] <= 1.0
+    assert "completion" not in d["planners"]["giga-aff"]
+    assert json.loads(json.dumps(d)) == d  # no NaN in the JSON

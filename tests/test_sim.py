@@ -92,3 +92,30 @@ def test_same_seed_same_trial(sim_cell, tmp_path):
     once(4)  # something else in between
     assert once(21) == a
     assert 0.3 <= a[2] < 0.6
+
+
+def test_analytic_solids_match_bullet(sim_cell):
+    """`contains` (GIGA's occupancy labels) agrees with Bullet's own penetration test on every primitive,
+    away from the last 1.5 mm where Bullet's convex margin decides."""
+    from targo.drivers.sim_objects import contains, training_objects
+    from targo.geometry import invert, transform_points
+
+    world = sim_cell.sim
+    world.reset(seed=5)
+    rng = np.random.default_rng(3)
+    specs = training_objects(rng, 8)
+    assert {s.shape for s in specs} == {"box", "cylinder", "prism"}
+    uids = world.place_packed(specs, rng)
+    probe = world.p.createMultiBody(0, world.p.createCollisionShape(world.p.GEOM_SPHERE, radius=1e-4),
+                                    basePosition=[5, 5, 5])
+    for uid in uids:
+        lo, hi = (np.array(v) for v in world.p.getAABB(uid))
+        pts = rng.uniform(lo - 0.01, hi + 0.01, (150, 3))
+        ours = contains(world.bodies[uid].spec, transform_points(invert(world.object_pose(uid)), pts))
+        for q, inside in zip(pts, ours):
+            world.p.resetBasePositionAndOrientation(probe, q.tolist(), [0, 0, 0, 1])
+            d = min((c[8] for c in world.p.getClosestPoints(probe, uid, distance=0.01)), default=1.0)
+            if abs(d) > 0.0015:
+                assert inside == (d < 0), (world.bodies[uid].spec, q, d)
+        assert 0.05 < ours.mean() < 0.9
+    world.p.removeBody(probe)

@@ -65,7 +65,7 @@ def test_train_completion_then_grasp_then_resume(small_dataset, tmp_path):
         train("grasp", root, tmp_path / "other.pt", model="vgn", cfg=cfg, resume=True)
 
 
-@pytest.mark.parametrize("model, ck_model", [("giga", "giga-aff"), ("vgn", "vgn")])
+@pytest.mark.parametrize("model, ck_model", [("giga", "giga"), ("giga-aff", "giga-aff"), ("vgn", "vgn")])
 def test_train_baselines_through_the_cli(small_dataset, tmp_path, model, ck_model):
     root, _ = small_dataset
     out = tmp_path / f"{model}.pt"
@@ -76,6 +76,51 @@ def test_train_baselines_through_the_cli(small_dataset, tmp_path, model, ck_mode
     assert set(meta["training"]) == {"grasp"}
     from targo.models.planners import make_planner
 
-    assert make_planner(model, out).meta["model"] == ck_model
+    assert make_planner("giga" if model.startswith("giga") else model, out).meta["model"] == ck_model
     bad = targo("train", "grasp", "--model", "giga", "--data", tmp_path, "--out", out)
     assert bad.returncode != 0 and "setup.json is missing" in bad.stderr
+
+
+def test_giga_learns_occupancy_on_one_batch(small_dataset):
+    """The occupancy branch: BCE over the scene's occupancy samples falls when one batch is fitted."""
+    from targo.models.training import GraspSamples, _grasp_batch_loss
+
+    root, _ = small_dataset
+    data = GraspSamples(root, "giga", 0.0)
+    rows = [r for r in data.train if "_c_" in r["scene_id"]][:4]
+    torch.manual_seed(0)
+    net = ck.build("giga")
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    first = None
+    for _ in range(110):  # the prior (all empty) comes first, the shapes after about 80 steps
+        step = _grasp_batch_loss(net, "giga", data, rows, occupancy_points=512)
+        opt.zero_grad()
+        step.loss.backward()
+        opt.step()
+        first = first if first is not None else step.loss.item()
+    step = _grasp_batch_loss(net, "giga", data, rows, occupancy_points=2048)
+    iou = (step.occ_pred & step.occ_true).sum() / (step.occ_pred | step.occ_true).sum()
+    assert step.loss.item() < 0.3 * first and iou > 0.4
+
+
+def test_giga_needs_occupancy_samples(small_dataset, tmp_path):
+    import shutil
+
+    root, _ = small_dataset
+    shutil.copytree(root, tmp_path / "d", ignore=shutil.ignore_patterns("occ"))
+    p = targo("train", "grasp", "--model", "giga", "--data", tmp_path / "d", "--out", tmp_path / "g.pt",
+              "--epochs", "1", "--max-steps", "1")
+    assert p.returncode != 0 and "no occupancy samples" in p.stderr and "Traceback" not in p.stderr
+    assert not (tmp_path / "g.pt").exists()
+
+
+def test_unavailable_cuda_is_an_error():
+    from targo.models.training import TrainingError, resolve_device
+
+    assert resolve_device("cpu") == "cpu"
+    if not torch.cuda.is_available():
+        assert resolve_device("auto") == "cpu"
+        with pytest.raises(TrainingError, match="no CUDA"):
+            resolve_device("cuda")
+    with pytest.raises(TrainingError, match="unknown device"):
+        resolve_device("tpu")
