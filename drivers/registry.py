@@ -26,6 +26,7 @@ BUILTIN: dict[tuple[str, str], str] = {
     ("camera", "replay"): "targo.drivers.replay_camera:ReplayCamera",
     ("arm", "sim"): "targo.drivers.sim_drivers:SimArm",
     ("gripper", "sim"): "targo.drivers.sim_drivers:SimGripper",
+    ("gripper", "robotiq-2f"): "targo.drivers.robotiq:RobotiqGripper",
 }
 
 

@@ -62,8 +62,12 @@ def _usage_errors() -> tuple[type, ...]:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: user errors become one line on stderr and a non-zero exit, never a traceback."""
+    import logging
+
     from targo.errors import TargoError
 
+    # pymodbus logs every failed connection attempt itself; the driver's error already says it in one line
+    logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
     aborts = (typer.Abort, KeyboardInterrupt)
     try:
         import click

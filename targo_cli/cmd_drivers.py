@@ -1,6 +1,11 @@
-"""`targo drivers list`: the drivers a cell config can name."""
+"""`targo drivers list | check | emulate`: the drivers a cell config can name, a bring-up check of a cell's
+drivers, and gripper emulators to check against."""
 
 from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Optional
 
 import typer
 
@@ -21,3 +26,72 @@ def list_cmd() -> None:
     for kind, name, source in all_drivers():
         t.add_row(kind, name, source)
     Console().print(t)
+
+
+@app.command("check")
+def check_cmd(
+    cell: Annotated[Optional[Path], typer.Option(help="Cell config (default: the built-in sim cell).")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+    no_gripper_motion: Annotated[bool, typer.Option(help="Do not activate, open or close the gripper.")] = False,
+) -> None:
+    """Connect each configured driver, read one frame or state, activate and open/close the gripper (the arm
+    never moves), and report. Exit 3 if any failed."""
+    from targo.config import load_config
+    from targo.drivers.check import check_drivers
+
+    results = check_drivers(load_config(cell), move_gripper=not no_gripper_motion)
+    if as_json:
+        print(json.dumps([r.to_dict() for r in results], indent=2))
+    else:
+        from rich.console import Console
+        from rich.table import Table
+
+        t = Table(title=f"drivers of {cell or 'the built-in sim cell'}")
+        for c in ("kind", "type", "", "detail", "s"):
+            t.add_column(c)
+        for r in results:
+            t.add_row(r.kind, r.type, "[green]ok[/]" if r.ok else "[red]FAILED[/]", r.detail, f"{r.seconds:.2f}")
+        Console().print(t)
+    if not all(r.ok for r in results):
+        raise typer.Exit(code=3)
+
+
+@app.command("emulate")
+def emulate_cmd(
+    device: Annotated[str, typer.Argument(help="robotiq-2f or onrobot-rg.")],
+    port: Annotated[int, typer.Option(help="TCP port to serve on (127.0.0.1).")] = 5020,
+    framer: Annotated[str, typer.Option(help="socket (Modbus TCP) or rtu (RTU frames over TCP, as the Robotiq "
+                                             "RS-485 URCap; a serial client reaches it at socket://HOST:PORT).")] = "socket",
+    device_id: Annotated[Optional[int], typer.Option(help="Modbus device id (default: 9 Robotiq, 65 OnRobot).")] = None,
+    object_at: Annotated[Optional[float], typer.Option(help="Width (m) at which closing meets an object "
+                                                            "(default: nothing between the fingers).")] = None,
+) -> None:
+    """Serve a gripper emulator (a real pymodbus server) until Ctrl-C, to bring a cell up without hardware."""
+    import time
+
+    from targo.drivers.emulators import ModbusEmulator, OnRobotModel, RobotiqModel
+    from targo.drivers.robotiq import STROKES
+    from targo.errors import ConfigError
+
+    if framer not in ("socket", "rtu"):
+        raise ConfigError(f"unknown framer {framer!r} (socket, rtu)")
+    if device == "robotiq-2f":
+        at = None if object_at is None else int(round(255 * (1 - min(max(object_at / STROKES["2f-85"], 0), 1))))
+        model, dev_id = RobotiqModel(object_at=at), device_id or 9
+    elif device == "onrobot-rg":
+        model = OnRobotModel(object_width=None if object_at is None else int(round(object_at * 10000)))
+        dev_id = device_id or 65
+    else:
+        raise ConfigError(f"no emulator for {device!r} (robotiq-2f, onrobot-rg)")
+    emu = ModbusEmulator(device, model, dev_id, framer=framer, port=port)
+    try:
+        emu.start()
+    except OSError as e:
+        raise ConfigError(f"cannot serve on 127.0.0.1:{port}: {e}") from None
+    print(f"serving {device} ({'Modbus TCP' if framer == 'socket' else 'RTU over TCP'}) on 127.0.0.1:{port}, "
+          f"device id {dev_id}; Ctrl-C stops", flush=True)
+    try:
+        while emu._thread is not None and emu._thread.is_alive():
+            time.sleep(0.2)
+    finally:
+        emu.stop()

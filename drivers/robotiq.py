@@ -1,0 +1,266 @@
+"""Robotiq 2F-85 / 2F-140 over Modbus (ecosystem.md §3.1): RTU on RS-485 (serial, 115200 8N1), RTU
+tunnelled over TCP (the RS-485 URCap, port 54321), or Modbus TCP; device id 9.
+
+Registers: commands from 1000 (byte 0 action request rACT | rGTO << 3 | rATR << 4 | rARD << 5, bytes 1-2
+reserved, byte 3 rPR position 0 open .. 255 closed, byte 4 rSP speed, byte 5 rFR force), status from 2000
+(byte 0 gACT | gGTO << 3 | gSTA << 4 | gOBJ << 6, byte 1 reserved, byte 2 fault (gFLT low nibble, kFLT
+high), byte 3 gPR, byte 4 gPO position, byte 5 gCU current). Two bytes per register, high byte first.
+
+The codec (`command_registers`, `decode_status`) is plain functions, shared with the emulator
+(`targo.drivers.emulators`), so the driver is tested against a real pymodbus server speaking the same frames.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+from targo.drivers.base import GraspState, Gripper
+from targo.errors import ConfigError, DriverError
+
+COMMAND_ADDRESS = 1000
+STATUS_ADDRESS = 2000
+DEFAULT_DEVICE_ID = 9
+STROKES = {"2f-85": 0.085, "2f-140": 0.140}
+FORCE_RANGE = {"2f-85": (20.0, 235.0), "2f-140": (10.0, 125.0)}  # N at rFR 0 and 255 (datasheet ranges)
+SPEED_RANGE = {"2f-85": (0.020, 0.150), "2f-140": (0.030, 0.250)}  # m/s at rSP 0 and 255
+
+FAULTS = {
+    0x05: "action delayed: the activation must finish first",
+    0x07: "the activation bit must be set before any action",
+    0x08: "over temperature: let it cool",
+    0x09: "no communication for at least 1 s",
+    0x0A: "under voltage: check the supply (needs a reset)",
+    0x0B: "automatic release in progress (needs a reset)",
+    0x0C: "internal fault (needs a reset)",
+    0x0D: "activation fault: check for interference with the fingers (needs a reset)",
+    0x0E: "overcurrent (needs a reset)",
+    0x0F: "automatic release completed (needs a reset)",
+}
+MAJOR_FAULTS = frozenset(range(0x0A, 0x10))
+
+
+class GripperFault(DriverError):
+    """The gripper reported a fault code (gFLT); `code` holds it."""
+
+    def __init__(self, message: str, code: int):
+        super().__init__(message)
+        self.code = code
+
+
+class ConnectionLost(DriverError):
+    """The Modbus peer stopped answering."""
+
+
+@dataclass(frozen=True)
+class Status:
+    activated: bool  # gACT
+    going: bool  # gGTO
+    state: int  # gSTA: 0 reset, 1 activating, 3 activation done
+    object: int  # gOBJ: 0 moving, 1 stopped opening on contact, 2 stopped closing on contact, 3 at the request
+    fault: int  # gFLT
+    controller_fault: int  # kFLT
+    requested: int  # gPR
+    position: int  # gPO
+    current: int  # gCU
+
+    @property
+    def ready(self) -> bool:
+        return self.activated and self.state == 3
+
+
+def command_registers(activate: bool, go: bool, position: int, speed: int, force: int) -> list[int]:
+    """The three command registers from 1000."""
+    for name, v in (("position", position), ("speed", speed), ("force", force)):
+        if not 0 <= int(v) <= 255:
+            raise ValueError(f"{name} {v} is outside 0..255")
+    action = (int(activate) | int(go) << 3) & 0x39
+    return [action << 8, int(position) & 0xFF, (int(speed) & 0xFF) << 8 | (int(force) & 0xFF)]
+
+
+def decode_command(regs: list[int]) -> dict:
+    action = regs[0] >> 8
+    return {"activate": bool(action & 0x01), "go": bool(action & 0x08), "auto_release": bool(action & 0x10),
+            "position": regs[1] & 0xFF, "speed": regs[2] >> 8, "force": regs[2] & 0xFF}
+
+
+def encode_status(s: Status) -> list[int]:
+    status = int(s.activated) | int(s.going) << 3 | (s.state & 0x3) << 4 | (s.object & 0x3) << 6
+    return [status << 8, ((s.controller_fault & 0xF) << 4 | (s.fault & 0xF)) << 8 | (s.requested & 0xFF),
+            (s.position & 0xFF) << 8 | (s.current & 0xFF)]
+
+
+def decode_status(regs: list[int]) -> Status:
+    """The three status registers from 2000."""
+    status, fault, pos = regs[0] >> 8, regs[1] >> 8, regs[2]
+    return Status(bool(status & 0x01), bool(status & 0x08), (status >> 4) & 0x3, (status >> 6) & 0x3,
+                  fault & 0x0F, fault >> 4, regs[1] & 0xFF, pos >> 8, pos & 0xFF)
+
+
+def fault_message(code: int) -> str:
+    return FAULTS.get(code, f"unknown fault 0x{code:02X}")
+
+
+def modbus_client(options: dict, name: str, default_port: int):
+    """A pymodbus client from a driver's config table: transport "rtu" (serial: port, baudrate, 8N1),
+    "rtu-over-tcp" (host, port; RTU frames in TCP) or "tcp" (host, port; Modbus TCP)."""
+    from pymodbus import FramerType
+    from pymodbus.client import ModbusSerialClient, ModbusTcpClient
+
+    transport = options.get("transport", "rtu")
+    timeout = float(options.get("timeout", 0.5))
+    if transport == "rtu":
+        port = options.get("port")
+        if not isinstance(port, str) or not port:
+            raise ConfigError(f"[gripper] {name} over RTU needs port = \"/dev/ttyUSB0\" (the RS-485 adapter)")
+        return ModbusSerialClient(port=port, framer=FramerType.RTU, baudrate=int(options.get("baudrate", 115200)),
+                                  bytesize=8, parity="N", stopbits=1, timeout=timeout, retries=1), f"{port} (RTU)"
+    if transport in ("tcp", "rtu-over-tcp"):
+        host = options.get("host")
+        if not isinstance(host, str) or not host:
+            raise ConfigError(f"[gripper] {name} over {transport} needs host = \"...\" (and port)")
+        port = int(options.get("port", default_port))
+        framer = FramerType.SOCKET if transport == "tcp" else FramerType.RTU
+        return ModbusTcpClient(host, port=port, framer=framer, timeout=timeout, retries=1), f"{host}:{port} ({transport})"
+    raise ConfigError(f"[gripper] {name}: unknown transport {transport!r} (rtu, rtu-over-tcp, tcp)")
+
+
+class RobotiqGripper(Gripper):
+    """type = "robotiq-2f". Options: model ("2f-85" | "2f-140"), transport ("rtu" | "rtu-over-tcp" | "tcp"),
+    port (serial device, or TCP port), host, baudrate (115200), device_id (9), timeout (s per request),
+    open_count / closed_count (gPO at fully open / closed: the width calibration), activation_timeout,
+    motion_timeout (s)."""
+
+    name = "robotiq-2f"
+    KNOWN = {"model", "transport", "port", "host", "baudrate", "device_id", "timeout", "open_count", "closed_count",
+             "activation_timeout", "motion_timeout", "poll_interval"}
+
+    def __init__(self, options: dict, shared: dict):
+        super().__init__()
+        unknown = set(options) - self.KNOWN
+        if unknown:
+            raise ConfigError(f"[gripper] robotiq-2f: unknown option(s) {', '.join(sorted(unknown))}")
+        self.model = str(options.get("model", "2f-85"))
+        if self.model not in STROKES:
+            raise ConfigError(f"[gripper] robotiq-2f: unknown model {self.model!r} ({', '.join(STROKES)})")
+        self.options = dict(options)
+        self.max_width = STROKES[self.model]
+        self.device_id = int(options.get("device_id", DEFAULT_DEVICE_ID))
+        self.open_count = int(options.get("open_count", 0))
+        self.closed_count = int(options.get("closed_count", 255))
+        if not 0 <= self.open_count < self.closed_count <= 255:
+            raise ConfigError("[gripper] robotiq-2f: needs 0 <= open_count < closed_count <= 255")
+        self.activation_timeout = float(options.get("activation_timeout", 5.0))
+        self.motion_timeout = float(options.get("motion_timeout", 5.0))
+        self.poll_interval = float(options.get("poll_interval", 0.02))
+        self._client = None
+        self._where = ""
+        self._speed, self._force = 255, 255
+
+    # ------------------------------------------------------------------ connection and registers
+    def connect(self) -> None:
+        self._client, self._where = modbus_client(self.options, self.name, 502)
+        try:
+            ok = self._client.connect()
+        except Exception as e:  # pyserial's SerialException, OSError
+            ok, why = False, str(e)
+        else:
+            why = "no answer"
+        if not ok:
+            raise DriverError(f"{self.name}: cannot connect to {self._where}: {why}")
+        self._connected = True
+        self.status()  # a port that opens is not yet a gripper that answers
+
+    def disconnect(self) -> None:
+        if self._client is not None:
+            self._client.close()
+        self._connected = False
+
+    def _call(self, what: str, fn, *args, **kwargs):
+        from pymodbus.exceptions import ModbusException
+
+        self._require_connected()
+        try:
+            r = fn(*args, device_id=self.device_id, **kwargs)
+        except (ModbusException, OSError) as e:
+            raise ConnectionLost(f"{self.name}: lost the Modbus link to {self._where} ({what}): {e}") from None
+        if r.isError():
+            raise DriverError(f"{self.name}: {what} refused by device {self.device_id} at {self._where}: {r}")
+        return r
+
+    def status(self) -> Status:
+        r = self._call("status read", self._client.read_input_registers, STATUS_ADDRESS, count=3)
+        return decode_status(list(r.registers))
+
+    def _command(self, activate: bool, go: bool, position: int) -> None:
+        regs = command_registers(activate, go, position, self._speed, self._force)
+        self._call("command write", self._client.write_registers, COMMAND_ADDRESS, regs)
+
+    def _check(self, s: Status) -> None:
+        if s.fault in MAJOR_FAULTS or s.fault in (0x08, 0x09):
+            raise GripperFault(f"{self.name}: fault 0x{s.fault:02X}: {fault_message(s.fault)}", s.fault)
+        if s.controller_fault:
+            raise GripperFault(f"{self.name}: controller fault kFLT {s.controller_fault}", s.fault)
+
+    def _wait(self, done, timeout: float, what: str) -> Status:
+        deadline = time.monotonic() + timeout
+        while True:
+            s = self.status()
+            self._check(s)
+            if done(s):
+                return s
+            if time.monotonic() > deadline:
+                raise DriverError(f"{self.name}: {what} did not finish within {timeout:g} s "
+                                  f"(gSTA {s.state}, gOBJ {s.object}, gFLT 0x{s.fault:02X})")
+            time.sleep(self.poll_interval)
+
+    # ------------------------------------------------------------------ the Gripper interface
+    def activate(self) -> None:
+        """Clear rACT, set it, and wait for gSTA = 3. A rising edge on rACT is also the reset of a major fault."""
+        s = self.status()
+        if s.ready and not s.fault:
+            return
+        self._command(False, False, 0)
+        self._command(True, False, 0)
+        self._wait(lambda st: st.ready, self.activation_timeout, "activation")
+
+    def reset(self) -> None:
+        """Clear a fault: rACT low, then activate again."""
+        self._command(False, False, 0)
+        time.sleep(self.poll_interval)
+        self.activate()
+
+    def _require_ready(self) -> None:
+        s = self.status()
+        self._check(s)
+        if not s.ready:
+            raise DriverError(f"{self.name}: not activated (gSTA {s.state}); activate it first")
+
+    def count_for_width(self, width: float) -> int:
+        frac = min(max(width / self.max_width, 0.0), 1.0)
+        return int(round(self.closed_count - frac * (self.closed_count - self.open_count)))
+
+    def width_for_count(self, count: int) -> float:
+        frac = (self.closed_count - count) / (self.closed_count - self.open_count)
+        return float(min(max(frac, 0.0), 1.0) * self.max_width)
+
+    def _move(self, position: int) -> Status:
+        self._require_ready()
+        self._command(True, True, position)
+        # gOBJ reads 0 while moving; wait until the echo of the request shows the new one first
+        return self._wait(lambda s: s.requested == position and s.object != 0, self.motion_timeout, "the motion")
+
+    def open(self, width: float | None = None) -> None:
+        self._speed, self._force = 255, 128
+        self._move(self.open_count if width is None else self.count_for_width(width))
+
+    def grasp(self, force: float = 20.0, speed: float = 0.05) -> GraspState:
+        f_lo, f_hi = FORCE_RANGE[self.model]
+        v_lo, v_hi = SPEED_RANGE[self.model]
+        self._force = int(round(255 * min(max((force - f_lo) / (f_hi - f_lo), 0.0), 1.0)))
+        self._speed = int(round(255 * min(max((speed - v_lo) / (v_hi - v_lo), 0.0), 1.0)))
+        s = self._move(255)  # close all the way; the fingers stop on the object
+        return GraspState(self.width_for_count(s.position), s.object == 2)
+
+    def width(self) -> float:
+        return self.width_for_count(self.status().position)
