@@ -27,6 +27,7 @@ class RobotiqModel:
     activation_time: float = 0.3
     stroke_time: float = 0.6  # s for the full stroke at rSP 255
     object_at: int | None = None  # closing stops here with gOBJ 2 (None: nothing between the fingers)
+    fault_on_close: int | None = None  # raise this gFLT when a closing motion is commanded (fault drills)
     clock: object = time.monotonic
     command: dict = field(default_factory=lambda: decode_command([0, 0, 0]))
     activated: bool = False
@@ -53,6 +54,8 @@ class RobotiqModel:
             self.activated, self.state, self.object, self._activating_since = False, 0, 0, None
             if self.fault in MAJOR_FAULTS or self.fault == 0x07:
                 self.fault = 0  # rACT low: the first half of a reset
+            if new["go"]:
+                self.fault = 0x07  # a motion request without the activation bit
             return
         if not was_active:  # rising edge: (re)activate, which also clears a major fault
             self.fault = 0 if self.fault in MAJOR_FAULTS or self.fault == 0x07 else self.fault
@@ -62,6 +65,8 @@ class RobotiqModel:
                 self.fault = 0x07 if self.state != 1 else 0x05
                 return
             self.requested, self.object = new["position"], 0
+            if self.fault_on_close is not None and new["position"] > self.position:
+                self.fault = self.fault_on_close
 
     def update(self) -> None:
         now = self.clock()
@@ -143,11 +148,12 @@ class ModbusEmulator:
     """
 
     def __init__(self, kind: str, model, device_id: int, framer: str = "socket", host: str = "127.0.0.1",
-                 port: int | None = None):
+                 port: int | None = None, drop_on_close: bool = False):
         if kind not in ("robotiq-2f", "onrobot-rg"):
             raise ValueError(f"no emulator for {kind!r}")
         self.kind, self.model, self.device_id, self.framer = kind, model, device_id, framer
         self.host, self.port = host, port or free_port()
+        self.drop_on_close = drop_on_close  # pull the cable when a closing command arrives (fault drills)
         self._lock = threading.Lock()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._server = None
@@ -166,9 +172,14 @@ class ModbusEmulator:
         return SimDevice(id=self.device_id, simdata=blocks, action=self._action)
 
     async def _action(self, function_code, start_address, address, count, registers, set_values):
+        dropping = False
         with self._lock:
             if self.kind == "robotiq-2f":
                 if set_values is not None and address == COMMAND_ADDRESS:
+                    command = decode_command(list(set_values))
+                    if self.drop_on_close and command["go"] and command["position"] > self.model.position:
+                        threading.Thread(target=self.drop, daemon=True).start()
+                        dropping = True
                     self.model.write(list(set_values))
                 status = self.model.registers()
                 for i, v in enumerate(status):
@@ -178,6 +189,8 @@ class ModbusEmulator:
                     self.model.write(address, list(set_values))
                 for a, v in self.model.read().items():
                     registers[a - start_address] = v
+        if dropping:  # no answer: the request dies with the connection
+            await asyncio.sleep(30)
         return None
 
     # ------------------------------------------------------------------ serving
