@@ -28,6 +28,7 @@ def status(rows: list[dict], target: int = ROUNDS_PER_LEVEL) -> list[dict]:
     """Per level and planner: trials judged, aborted, and how many remain to reach `target`."""
     judged: dict = defaultdict(int)
     aborted: dict = defaultdict(int)
+    rows = [r for r in rows if r["outcome"] != "dry-run"]  # rehearsals count for nothing
     planners = sorted({r.get("planner", "") for r in rows}) or []
     for r in rows:
         (aborted if r["outcome"] == "aborted" else judged)[_key(r)] += 1
@@ -56,6 +57,8 @@ def report(rows: list[dict]) -> dict:
     aborted: dict = defaultdict(int)
     for r in rows:
         planner = r.get("planner", "")
+        if r["outcome"] == "dry-run":
+            continue
         if r["outcome"] == "aborted":
             aborted[planner] += 1
             continue

@@ -23,7 +23,7 @@ COLUMNS = (
     "outcome", "failure_reason", "grasp_pose", "grasp_width", "stage_timings", "seed", "recording",
     "occlusion_source", "mask_iou", "calibration", "occlusion_estimate", "level_flag", "schema",
 )
-OUTCOMES = ("success", "failure", "aborted")
+OUTCOMES = ("success", "failure", "aborted", "dry-run")  # dry-run rows live in <protocol>-dry-run, never judged
 
 
 def check_writable(directory: Path) -> None:

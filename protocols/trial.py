@@ -38,6 +38,7 @@ class TrialOptions:
     rearrangements: int = 5  # real cell: how often the operator may rearrange a scene outside the level
     lift_clearance: float = 0.06  # the held target's bottom clears the container's rim by this much
     drop_height: float = 0.22  # TCP over the container floor when releasing (at least)
+    dry_run: bool = False  # plan and record every motion, send none (the cell's arm and gripper are dry-run ones)
 
 
 @dataclass
@@ -321,7 +322,8 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
         move("approach", wp["grasp"], opts.approach_speed)
         with stage("close"):
             grasp_state = gripper.grasp(opts.grasp_force)
-            operator.after_close(cell, grasp_state)
+            if not opts.dry_run:
+                operator.after_close(cell, grasp_state)
         if rec:
             rec.event("close", f"width {grasp_state.width:.4f} m, object detected: {grasp_state.object_detected}")
         move("lift", wp["lift"], opts.free_speed / 2)
@@ -334,12 +336,18 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
         if rec:
             rec.set_stage("home")
             rec.tcp(arm.trace)
-        with stage("judge"):
-            verdict = operator.judge(cell, grasp_state)
-        if rec:
-            rec.set_stage("judge")
-            rec.objects(operator.truth(cell), scene.target)
-        row.update(outcome="success" if verdict.success else "failure", failure_reason=verdict.reason)
+        if opts.dry_run:  # nothing moved: there is nothing to judge
+            row.update(outcome="dry-run", failure_reason="")
+            if rec:
+                rec.event("judge", f"dry run: {len(getattr(arm, 'commands', []))} arm commands checked and recorded, "
+                          "none sent")
+        else:
+            with stage("judge"):
+                verdict = operator.judge(cell, grasp_state)
+            if rec:
+                rec.set_stage("judge")
+                rec.objects(operator.truth(cell), scene.target)
+            row.update(outcome="success" if verdict.success else "failure", failure_reason=verdict.reason)
     except NoGraspError:
         row.update(outcome="failure", failure_reason="no grasp")
         if rec and getattr(planner, "completed", None) is not None:

@@ -68,6 +68,7 @@ class Cell:
     calibration_source: str = "sim ground truth"
     calibration: dict | None = None  # the calibration file's contents, when one was loaded
     calibration_path: str | None = None
+    limits: object | None = None  # the MotionLimits every arm command is checked against
 
     @property
     def is_sim(self) -> bool:

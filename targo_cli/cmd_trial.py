@@ -10,7 +10,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from targo.errors import ConfigError
+from targo.errors import ConfigError, TargoError
 
 
 def _stop_on_sigterm(signum, frame):
@@ -38,6 +38,10 @@ def run_trial(
     accept_level_mismatch: Annotated[bool, typer.Option(
         help="Real cell: record a scene whose estimated OL is outside --level (flagged) instead of asking for "
              "a rearrangement.")] = False,
+    dry_run: Annotated[bool, typer.Option(help="Capture, select, plan and record every motion, checked against the "
+                                               "limits, but send nothing to the arm or gripper. Rows go to "
+                                               "PROTOCOL-dry-run.")] = False,
+    yes: Annotated[bool, typer.Option("--yes", help="Real cell: do not ask before the first motion.")] = False,
 ) -> None:
     """Run protocol trials: set up a scene at the level, capture, select the target, plan, grasp, place in the
     container, judge, and append one row per trial to the protocol's trials.csv."""
@@ -58,13 +62,14 @@ def run_trial(
         level_range(level)
         level = level.lower()
     planner_obj = make_planner(planner, checkpoint, official_weights)
+    protocol = f"{protocol}-dry-run" if dry_run else protocol  # rehearsals never mix with judged trials
     directory = protocol_dir(logs, protocol)
     check_writable(directory)
     config = load_config(cell)
     objects = catalog(config.objects_dir)
     console = Console(stderr=False)
     signal.signal(signal.SIGTERM, _stop_on_sigterm)  # SIGTERM stops the arm like Ctrl-C does
-    the_cell = build_cell(config, seed=seed or 0, calibration=calibration)
+    the_cell = build_cell(config, seed=seed or 0, calibration=calibration, dry_run=dry_run)
     viewer = None
     try:
         if getattr(the_cell.camera, "mount", "fixed") != "fixed":
@@ -88,9 +93,14 @@ def run_trial(
                 viewer = SelectionViewer(directory / "prompts" / f"{dt.datetime.now():%Y%m%d-%H%M%S}.rrd", live=True)
             operator = TerminalOperator(viewer=viewer, accept_level_mismatch=accept_level_mismatch,
                                         say=lambda text: console.print(text, highlight=False, soft_wrap=True))
+            if not dry_run and not yes:
+                answer = operator.ask(f"The arm will move: {the_cell.limits.describe()}. Type yes to start "
+                                      f"{trials} trial(s): ")
+                if answer.lower() not in ("y", "yes"):
+                    raise TargoError("motion not confirmed: nothing moved")
         else:
             operator = SimOperator(objects)
-        opts = TrialOptions(level=level, planner=planner, record=record, segmenter=seg_name)
+        opts = TrialOptions(level=level, planner=planner, record=record, segmenter=seg_name, dry_run=dry_run)
         results = []
         with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                       console=console, transient=True, disable=the_cell.sim is None) as progress:
@@ -99,7 +109,7 @@ def run_trial(
                                 protocol=protocol, trials=trials, seed=seed):
                 row = r.row
                 ol = row["occlusion_level"]
-                style = {"success": "green", "failure": "yellow", "aborted": "red"}[row["outcome"]]
+                style = {"success": "green", "failure": "yellow", "aborted": "red", "dry-run": "cyan"}[row["outcome"]]
                 why = f" ({row['failure_reason']})" if row["failure_reason"] else ""
                 progress.console.print(
                     f"{row['trial_id']}  target {row['target']:<14} OL {ol:.3f}  [{style}]{row['outcome']}[/]{why}"
@@ -112,7 +122,11 @@ def run_trial(
             viewer.close()
     run = ProtocolRun(logs, protocol)
     ok = sum(r.row["outcome"] == "success" for r in results)
-    console.print(f"\n{ok}/{len(results)} succeeded. Trials: {run.tracker().path}")
+    if dry_run:
+        console.print(f"\ndry run: {len(results)} trial(s) planned and recorded, nothing moved. Trials: "
+                      f"{run.tracker().path}")
+    else:
+        console.print(f"\n{ok}/{len(results)} succeeded. Trials: {run.tracker().path}")
     recs = [r.recording for r in results if r.recording]
     if recs:
         from targo.cmd_review import rerun_executable

@@ -47,7 +47,8 @@ DEFAULT = {
     "arm": {"type": "sim"},
     "gripper": {"type": "sim"},
 }
-SECTIONS = ("cell", "sim", "workspace", "container", "calibration", "perception", "camera", "arm", "gripper")
+SECTIONS = ("cell", "sim", "workspace", "container", "calibration", "perception", "safety", "camera", "arm",
+            "gripper")
 PERCEPTION_KEYS = ("segmenter", "sam_checkpoint", "sam_model", "sam_device", "sam_config")
 CELL_KEYS = ("name", "calibration", "max_calibration_age_days")
 WORKSPACE_KEYS = ("origin", "size", "table_z")
@@ -68,6 +69,7 @@ class CellConfig:
     container: dict = field(default_factory=dict)  # center, half_extents (real cells)
     guesses: dict = field(default_factory=dict)  # [calibration]: camera_guess, wrist_camera_offset, board_position
     perception: dict = field(default_factory=dict)  # [perception]: segmenter and SAM settings
+    safety: dict = field(default_factory=dict)  # [safety]: motion limits (targo.drivers.safety.LIMIT_KEYS)
 
     def segmenter_options(self, segmenter: str | None = None, checkpoint: str | None = None,
                           model: str | None = None, device: str | None = None) -> tuple[str, dict]:
@@ -175,8 +177,12 @@ def load_config(path: str | Path | None) -> CellConfig:
         if "type" not in table:
             raise ConfigError(f"[{kind}] needs a 'type'")
         drivers[kind] = table
+    from targo.drivers.safety import LIMIT_KEYS
+
+    safety = dict(raw.get("safety", {}))
+    _only(safety, "safety", LIMIT_KEYS)
     config = CellConfig(_typed(cell, "cell", "name", str, "cell"), noise, objects, drivers, str(p), calibration,
-                        max_age, workspace, container, guesses, perception)
+                        max_age, workspace, container, guesses, perception, safety)
     if config.is_sim and (workspace or container or calibration):
         raise ConfigError("[workspace], [container] and [cell] calibration are for real cells; "
                           "the simulated cell has its own (use run-trial --calibration to try a file)")
@@ -199,8 +205,9 @@ def real_geometry(config: CellConfig):
     return ws, box
 
 
-def build_cell(config: CellConfig, seed: int = 0, calibration: str | Path | None = None):
-    """Build the drivers the config names (built-in or plugins), connect them, and assemble the Cell.
+def build_cell(config: CellConfig, seed: int = 0, calibration: str | Path | None = None, dry_run: bool = False):
+    """Build the drivers the config names (built-in or plugins), connect them, and assemble the Cell. The arm
+    is wrapped in the motion limits ([safety]); with `dry_run` the arm and gripper are sent nothing.
 
     A real cell's camera pose comes from its calibration file (`calibration`, else [cell] calibration); without
     one the Cell has T_base_cam None and may be used only to calibrate. Nothing moves here.
@@ -240,6 +247,12 @@ def build_cell(config: CellConfig, seed: int = 0, calibration: str | Path | None
         cell.calibration_path = str(path)
     try:
         cell.connect()  # connecting moves nothing; the gripper is activated by the first command that moves
+        from targo.drivers.safety import DryRunGripper, SafeArm, limits_for
+
+        cell.limits = limits_for(cell.workspace, cell.container, cell.arm.tcp_pose(), config.safety)
+        cell.arm = SafeArm(cell.arm, cell.limits, dry_run=dry_run)
+        if dry_run:
+            cell.gripper = DryRunGripper(cell.gripper)
     except BaseException:
         cell.disconnect()
         raise

@@ -56,7 +56,7 @@ def test_unknown_driver(tmp_path):
     cfg = tmp_path / "cell.toml"
     cfg.write_text('[cell]\nname = "lab"\n[gripper]\ntype = "robotiq-9000"\n')
     p = targo("run-trial", "--cell", cfg, "--logs", tmp_path / "logs")
-    _one_line_error(p, "unknown gripper driver 'robotiq-9000'", "known: sim")
+    _one_line_error(p, "unknown gripper driver 'robotiq-9000'", "known: ", "robotiq-2f", "sim")
     assert not (tmp_path / "logs" / "default" / "trials.csv").exists()
 
 

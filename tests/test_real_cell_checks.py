@@ -115,11 +115,10 @@ def test_real_cell_config_errors(tmp_path):
             load_config(cfg)
 
 
-def test_a_real_cell_trial_with_the_terminal_operator(real_cell, tmp_path, sim_cell):
-    """run-trial on a non-sim cell: recorded frames (the replay camera), the plugin arm and gripper, a
-    calibration, and an operator answering on stdin - who rearranges once, then accepts a level mismatch."""
-    import csv
-
+@pytest.fixture
+def replay_cell(real_cell, tmp_path, sim_cell):
+    """A non-sim cell: recorded frames (the replay camera), the plugin arm and gripper, a calibration; and
+    the pixel an operator clicks for an easy target."""
     from targo.drivers.replay_camera import save_frames
     from targo.drivers.sim_objects import TEST_OBJECTS
     from targo.models.segmentation import operator_click
@@ -157,11 +156,21 @@ def test_a_real_cell_trial_with_the_terminal_operator(real_cell, tmp_path, sim_c
         type = "lab-gripper"
         log = "{log}"
     '''))
-    answers = f"tea_box,can,bottle,duck,hex_tall\ntarget\n\n{x},{y}\n\n{x},{y}\naccept\nn\n1\n"
+    return cfg, log, env, (x, y)
+
+
+def test_a_real_cell_trial_with_the_terminal_operator(replay_cell, tmp_path):
+    """run-trial on a non-sim cell with an operator answering on stdin - who confirms the motion, rearranges
+    once, then accepts a level mismatch."""
+    import csv
+
+    cfg, log, env, (x, y) = replay_cell
+    answers = f"yes\ntea_box,can,bottle,duck,hex_tall\ntarget\n\n{x},{y}\n\n{x},{y}\naccept\nn\n1\n"
     p = subprocess.run([*TARGO, "run-trial", "--cell", cfg, "--level", "hard", "--logs", tmp_path / "logs",
                         "--no-record"], input=answers, capture_output=True, text=True, env=env, timeout=300)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "Rearrange the scene" in p.stdout and "Is the target in the container?" in p.stdout
+    assert "The arm will move: tool box" in p.stdout
     with open(tmp_path / "logs" / "default" / "trials.csv", newline="") as f:
         (row,) = list(csv.DictReader(f))
     assert row["outcome"] == "failure" and row["failure_reason"] == "empty grasp", row
@@ -170,3 +179,29 @@ def test_a_real_cell_trial_with_the_terminal_operator(real_cell, tmp_path, sim_c
     assert row["calibration"] == str(tmp_path / "calib.json") and row["cell"] == "lab-2"
     moves = _moves(log)
     assert moves[0] == "activate" and "grasp" in moves and "move_linear" in moves
+
+
+def test_a_real_cell_does_not_move_unless_confirmed(replay_cell, tmp_path):
+    cfg, log, env, _ = replay_cell
+    p = subprocess.run([*TARGO, "run-trial", "--cell", cfg, "--logs", tmp_path / "logs", "--no-record"],
+                       input="no\n", capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode != 0 and "motion not confirmed: nothing moved" in p.stderr
+    assert _moves(log) == []
+
+
+def test_a_dry_run_on_a_real_cell_sends_nothing(replay_cell, tmp_path):
+    """--dry-run: the operator sets up and prompts, the trial plans and records; the drivers get no command."""
+    import csv
+
+    cfg, log, env, (x, y) = replay_cell
+    answers = f"tea_box,can\ntarget\n\n{x},{y}\n"
+    p = subprocess.run([*TARGO, "run-trial", "--cell", cfg, "--logs", tmp_path / "logs", "--dry-run"],
+                       input=answers, capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "nothing moved" in p.stdout and "The arm will move" not in p.stdout
+    with open(tmp_path / "logs" / "default-dry-run" / "trials.csv", newline="") as f:
+        (row,) = list(csv.DictReader(f))
+    assert row["outcome"] == "dry-run" and row["grasp_pose"], row
+    assert (tmp_path / "logs" / "default-dry-run" / row["recording"]).stat().st_size > 10_000
+    assert not (tmp_path / "logs" / "default").exists()
+    assert _moves(log) == []

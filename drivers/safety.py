@@ -1,0 +1,246 @@
+"""Motion safety around every arm: no command outside the limits reaches a driver.
+
+`SafeArm` wraps any Arm. Before a motion it checks the target TCP pose against the tool box (base frame),
+the minimum height above the table and the tool's tilt from straight down; a straight-line move must also
+be no longer than `max_step` (box and height are convex, so a line between two allowed poses stays allowed);
+the arm must report the pose reachable. Speeds are capped, never raised. A refused command raises
+SafetyLimitError before anything is sent. With `dry_run` nothing is sent at all: the commands are checked and
+recorded, and the wrapper tracks where the arm would be. `stop()` always goes through.
+
+Joint-space moves (`move_joint_to`) are checked at their target; their path between is the driver's, high
+above the table in the trial. `home()` goes to the driver's configured home.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from targo.drivers.base import Arm, GraspState, Gripper
+from targo.errors import ConfigError, TargoError
+
+
+class SafetyLimitError(TargoError):
+    """A motion command outside the cell's motion limits; nothing was sent."""
+
+    exit_code = 4
+
+
+@dataclass(frozen=True)
+class MotionLimits:
+    box_min: tuple[float, float, float]  # TCP position bounds, base frame (m)
+    box_max: tuple[float, float, float]
+    table_z: float
+    min_height: float = 0.005  # the TCP's lowest height above the table (m)
+    max_speed: float = 0.25  # m/s, straight-line moves
+    max_joint_speed: float = 1.0  # rad/s
+    max_acceleration: float = 1.2  # m/s^2, for drivers that take one
+    max_step: float = 0.8  # m, the longest straight-line move
+    max_tilt_deg: float = 90.0  # the tool's z axis from straight down
+
+    def violations(self, T_base_tcp: np.ndarray) -> list[str]:
+        """Why the pose is not allowed (empty when it is)."""
+        T = np.asarray(T_base_tcp, float)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            return ["not a finite 4x4 pose"]
+        p, why = T[:3, 3], []
+        lo, hi = np.asarray(self.box_min), np.asarray(self.box_max)
+        if np.any(p < lo) or np.any(p > hi):
+            why.append(f"TCP {np.round(p, 3).tolist()} outside the tool box {lo.tolist()}..{hi.tolist()}")
+        if p[2] < self.table_z + self.min_height:
+            why.append(f"TCP {p[2]:.3f} m is below the minimum height {self.table_z + self.min_height:.3f} m")
+        down = -T[:3, 2] / max(np.linalg.norm(T[:3, 2]), 1e-12)
+        tilt = float(np.degrees(np.arccos(np.clip(down[2], -1.0, 1.0))))
+        if tilt > self.max_tilt_deg + 1e-9:
+            why.append(f"tool tilted {tilt:.0f} deg from straight down (limit {self.max_tilt_deg:g})")
+        return why
+
+    def describe(self) -> str:
+        return (f"tool box {list(self.box_min)}..{list(self.box_max)} m, at least {self.min_height:g} m above the "
+                f"table, at most {self.max_speed:g} m/s, {self.max_joint_speed:g} rad/s, steps of {self.max_step:g} m")
+
+
+LIMIT_KEYS = ("box_min", "box_max", "min_height", "max_speed", "max_joint_speed", "max_acceleration", "max_step",
+              "max_tilt_deg")
+
+
+def limits_for(workspace, container, home_tcp: np.ndarray, options: dict | None = None) -> MotionLimits:
+    """The cell's limits: [safety] values where given; the default box spans the workspace, the container
+    and the home pose with 0.15 m around them, from the table up to 0.35 m over the highest of them."""
+    options = dict(options or {})
+    unknown = set(options) - set(LIMIT_KEYS)
+    if unknown:
+        raise ConfigError(f"[safety]: unknown key(s) {', '.join(sorted(unknown))}; known: {', '.join(LIMIT_KEYS)}")
+    from targo.geometry import transform_points
+
+    table_z = float(transform_points(workspace.T_base_task, np.array([[0.0, 0.0, workspace.table_z]]))[0, 2])
+    pts = [workspace.corners_base(), np.asarray(home_tcp, float)[None, :3, 3]]
+    if container is not None:  # its floor and the top of its walls
+        c, h = np.asarray(container.center, float), np.asarray(container.half_extents, float)
+        pts.append(c + np.array([[-1, -1, 0], [1, 1, 2]]) * h)
+    pts = np.concatenate(pts)
+    box_min = (pts.min(axis=0) - 0.15).tolist()
+    box_max = (pts.max(axis=0) + np.array([0.15, 0.15, 0.35])).tolist()
+    box_min[2] = table_z
+    values: dict = {"box_min": tuple(box_min), "box_max": tuple(box_max)}
+    for k, v in options.items():
+        if k in ("box_min", "box_max"):
+            if not (isinstance(v, list) and len(v) == 3 and all(isinstance(x, (int, float)) for x in v)):
+                raise ConfigError(f"[safety] {k} must be three numbers [x, y, z] (m, base frame)")
+            values[k] = tuple(float(x) for x in v)
+        elif not isinstance(v, (int, float)) or isinstance(v, bool) or v <= 0:
+            raise ConfigError(f"[safety] {k} must be a positive number")
+        else:
+            values[k] = float(v)
+    if any(a >= b for a, b in zip(values["box_min"], values["box_max"])):
+        raise ConfigError("[safety] box_min must be below box_max on every axis")
+    return MotionLimits(table_z=table_z, **values)
+
+
+@dataclass
+class Command:
+    kind: str  # "linear", "joint_to", "joint", "home"
+    pose: np.ndarray | None
+    speed: float
+    dry_run: bool
+
+
+@dataclass
+class SafeArm(Arm):
+    arm: Arm
+    limits: MotionLimits
+    dry_run: bool = False
+    commands: list = field(default_factory=list)  # every command let through (sent, or recorded in a dry run)
+
+    def __post_init__(self):
+        super().__init__()
+        self.name = getattr(self.arm, "name", "arm")
+        self._virtual: np.ndarray | None = None
+
+    # --------------------------------------------------------------- pass-through
+    @property
+    def trace(self):
+        return [] if self.dry_run else self.arm.trace
+
+    @trace.setter
+    def trace(self, value):
+        if not self.dry_run:
+            self.arm.trace = value
+
+    @property
+    def is_connected(self) -> bool:
+        return self.arm.is_connected
+
+    def connect(self) -> None:
+        self.arm.connect()
+
+    def disconnect(self) -> None:
+        self.arm.disconnect()
+
+    def tcp_pose(self) -> np.ndarray:
+        if self.dry_run and self._virtual is not None:
+            return self._virtual.copy()
+        return self.arm.tcp_pose()
+
+    def joint_positions(self) -> np.ndarray:
+        return self.arm.joint_positions()
+
+    def stop(self) -> None:
+        self.arm.stop()
+
+    def __getattr__(self, name):  # driver extras (the sim arm's world, a UR's protective-stop state)
+        if name in ("arm", "limits"):
+            raise AttributeError(name)
+        return getattr(self.arm, name)
+
+    # --------------------------------------------------------------- checked motion
+    def _check_pose(self, T: np.ndarray) -> None:
+        why = self.limits.violations(T)
+        if why:
+            raise SafetyLimitError("motion refused: " + "; ".join(why))
+
+    def reachable(self, T_base_tcp: np.ndarray) -> bool:
+        return not self.limits.violations(T_base_tcp) and self.arm.reachable(T_base_tcp)
+
+    def _reach(self, T: np.ndarray) -> None:
+        from targo.errors import UnreachableError
+
+        if not self.arm.reachable(T):
+            raise UnreachableError(f"pose at {np.round(T[:3, 3], 3).tolist()} is out of the arm's reach")
+
+    def _send(self, kind: str, T: np.ndarray | None, speed: float, call) -> None:
+        self.commands.append(Command(kind, None if T is None else np.array(T, float), speed, self.dry_run))
+        if self.dry_run:
+            if T is not None:
+                self._virtual = np.array(T, float)
+            return
+        call()
+
+    def move_linear(self, T_base_tcp: np.ndarray, speed: float = 0.1) -> None:
+        T = np.asarray(T_base_tcp, float)
+        self._check_pose(T)
+        step = float(np.linalg.norm(T[:3, 3] - self.tcp_pose()[:3, 3]))
+        if step > self.limits.max_step:
+            raise SafetyLimitError(f"motion refused: a straight move of {step:.3f} m is longer than the limit "
+                                   f"{self.limits.max_step:g} m")
+        self._reach(T)
+        v = min(float(speed), self.limits.max_speed)
+        self._send("linear", T, v, lambda: self.arm.move_linear(T, v))
+
+    def move_joint_to(self, T_base_tcp: np.ndarray, speed: float = 0.5) -> None:
+        T = np.asarray(T_base_tcp, float)
+        self._check_pose(T)
+        self._reach(T)
+        v = min(float(speed), self.limits.max_joint_speed)
+        self._send("joint_to", T, v, lambda: self.arm.move_joint_to(T, v))
+
+    def move_joint(self, q: np.ndarray, speed: float = 0.5) -> None:
+        fk = getattr(self.arm, "forward_kinematics", None)
+        if fk is None:
+            raise SafetyLimitError("motion refused: a joint target cannot be checked without the driver's forward "
+                                   "kinematics; use a pose")
+        T = np.asarray(fk(np.asarray(q, float)), float)
+        self._check_pose(T)
+        v = min(float(speed), self.limits.max_joint_speed)
+        self._send("joint", T, v, lambda: self.arm.move_joint(q, v))
+
+    def home(self, speed: float = 0.5) -> None:
+        v = min(float(speed), self.limits.max_joint_speed)
+        self._send("home", None, v, lambda: self.arm.home(v))
+        if self.dry_run:
+            self._virtual = None  # back where it started
+
+
+class DryRunGripper(Gripper):
+    """A dry run's gripper: connected and read (its width), never commanded; closing reports nothing held."""
+
+    def __init__(self, gripper: Gripper):
+        super().__init__()
+        self.gripper = gripper
+        self.name = getattr(gripper, "name", "gripper")
+        self.max_width = gripper.max_width
+        self.commands: list[str] = []
+
+    @property
+    def is_connected(self) -> bool:
+        return self.gripper.is_connected
+
+    def connect(self) -> None:
+        self.gripper.connect()
+
+    def disconnect(self) -> None:
+        self.gripper.disconnect()
+
+    def activate(self) -> None:
+        self.commands.append("activate")
+
+    def open(self, width: float | None = None) -> None:
+        self.commands.append("open")
+
+    def grasp(self, force: float = 20.0, speed: float = 0.05) -> GraspState:
+        self.commands.append("grasp")
+        return GraspState(0.0, False)
+
+    def width(self) -> float:
+        return self.max_width

@@ -1,0 +1,137 @@
+"""Motion safety: no command outside the limits reaches a driver; dry runs send nothing; the sim cell's
+default limits let its trials through."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from targo.drivers.base import Arm
+from targo.drivers.safety import MotionLimits, SafeArm, SafetyLimitError, limits_for
+from targo.errors import ConfigError, UnreachableError
+from targo.geometry import pose
+
+LIMITS = MotionLimits(box_min=(0.1, -0.4, 0.0), box_max=(0.8, 0.4, 0.7), table_z=0.0, min_height=0.01,
+                      max_speed=0.25, max_joint_speed=1.0, max_step=0.5, max_tilt_deg=60.0)
+
+
+class RecordingArm(Arm):
+    """A driver that records what reaches it; it reaches anything within 1 m of its base."""
+
+    name = "recording arm"
+
+    def __init__(self):
+        super().__init__()
+        self.received, self.trace = [], []
+        self.T = pose(Rotation.from_euler("x", 180, degrees=True), (0.4, 0.0, 0.4))
+        self.stopped = 0
+
+    def tcp_pose(self):
+        return self.T.copy()
+
+    def joint_positions(self):
+        return np.zeros(6)
+
+    def reachable(self, T):
+        return bool(np.linalg.norm(T[:3, 3]) < 1.0)
+
+    def move_linear(self, T, speed=0.1):
+        self.received.append(("linear", np.array(T), speed, self.T.copy()))
+        self.T = np.array(T)
+
+    def move_joint(self, q, speed=0.5):
+        self.received.append(("joint", None, speed, self.T.copy()))
+
+    def move_joint_to(self, T, speed=0.5):
+        self.received.append(("joint_to", np.array(T), speed, self.T.copy()))
+        self.T = np.array(T)
+
+    def home(self, speed=0.5):
+        self.received.append(("home", None, speed, self.T.copy()))
+
+    def stop(self):
+        self.stopped += 1
+
+
+def test_no_command_outside_the_limits_reaches_the_driver():
+    rng = np.random.default_rng(0)
+    inner = RecordingArm()
+    arm = SafeArm(inner, LIMITS)
+    refused = unreachable = 0
+    for k in range(5000):
+        p = rng.uniform([-0.2, -0.7, -0.2], [1.1, 0.7, 1.0])
+        if k % 3 == 0:  # a third near the current pose, so that straight moves pass too
+            p = inner.T[:3, 3] + rng.normal(0, 0.15, 3)
+        R = Rotation.random(random_state=int(rng.integers(2**31))) if k % 2 else \
+            Rotation.from_euler("x", 180, degrees=True) * Rotation.from_rotvec(rng.normal(0, 0.4, 3))
+        speed = float(rng.uniform(0, 3))
+        try:
+            (arm.move_linear if k % 4 else arm.move_joint_to)(pose(R, p), speed)
+        except SafetyLimitError:
+            refused += 1
+        except UnreachableError:
+            unreachable += 1
+    assert len(inner.received) > 300 and refused > 2000 and unreachable > 0
+    assert len(arm.commands) == len(inner.received)
+    for kind, T, speed, before in inner.received:
+        assert not LIMITS.violations(T), (kind, T)
+        assert np.all(T[:3, 3] >= LIMITS.box_min) and np.all(T[:3, 3] <= LIMITS.box_max)
+        assert T[2, 3] >= LIMITS.table_z + LIMITS.min_height
+        assert np.degrees(np.arccos(-T[2, 2])) <= LIMITS.max_tilt_deg + 1e-6
+        cap = LIMITS.max_speed if kind == "linear" else LIMITS.max_joint_speed
+        assert 0 <= speed <= cap
+        if kind == "linear":
+            assert np.linalg.norm(T[:3, 3] - before[:3, 3]) <= LIMITS.max_step + 1e-9
+
+
+def test_refusals_and_stop():
+    inner = RecordingArm()
+    arm = SafeArm(inner, LIMITS)
+    down = Rotation.from_euler("x", 180, degrees=True)
+    with pytest.raises(SafetyLimitError, match="below the minimum height"):
+        arm.move_linear(pose(down, (0.4, 0.0, 0.005)))
+    with pytest.raises(SafetyLimitError, match="outside the tool box"):
+        arm.move_joint_to(pose(down, (0.9, 0.0, 0.3)))
+    with pytest.raises(SafetyLimitError, match="tilted"):
+        arm.move_linear(pose(Rotation.identity(), (0.4, 0.0, 0.3)))  # tool pointing up
+    with pytest.raises(SafetyLimitError, match="longer than the limit"):
+        arm.move_linear(pose(down, (0.75, 0.35, 0.05)))  # 0.61 m from (0.4, 0, 0.4)
+    with pytest.raises(SafetyLimitError, match="finite"):
+        arm.move_linear(np.full((4, 4), np.nan))
+    with pytest.raises(SafetyLimitError, match="forward kinematics"):
+        arm.move_joint(np.zeros(6))
+    assert inner.received == []
+    arm.move_linear(pose(down, (0.45, 0.05, 0.35)), speed=5.0)
+    assert inner.received[-1][2] == LIMITS.max_speed  # capped, never raised
+    arm.stop()
+    assert inner.stopped == 1
+
+
+def test_a_dry_run_sends_nothing_but_tracks_the_pose():
+    inner = RecordingArm()
+    arm = SafeArm(inner, LIMITS, dry_run=True)
+    down = Rotation.from_euler("x", 180, degrees=True)
+    T = pose(down, (0.5, 0.1, 0.3))
+    arm.move_joint_to(T)
+    arm.move_linear(pose(down, (0.5, 0.1, 0.2)))
+    assert inner.received == [] and arm.tcp_pose()[2, 3] == pytest.approx(0.2)
+    assert [c.kind for c in arm.commands] == ["joint_to", "linear"] and all(c.dry_run for c in arm.commands)
+    with pytest.raises(SafetyLimitError):  # still checked
+        arm.move_linear(pose(down, (0.5, 0.1, -0.1)))
+    arm.stop()
+    assert inner.stopped == 1  # a stop always goes through
+
+
+def test_default_limits_from_the_cell_and_safety_config():
+    from targo.cell import Container, Workspace
+
+    ws, box = Workspace(), Container()
+    home = pose(Rotation.from_euler("x", 180, degrees=True), (0.3, 0.0, 0.5))
+    lim = limits_for(ws, box, home)
+    assert lim.table_z == pytest.approx(0.0)  # the sim's table is the base's z = 0
+    assert all(np.asarray(lim.box_min)[:2] <= ws.corners_base().min(axis=0)[:2]) and lim.box_max[2] >= 0.85
+    custom = limits_for(ws, box, home, {"max_speed": 0.1, "box_max": [1, 1, 1]})
+    assert custom.max_speed == 0.1 and custom.box_max == (1.0, 1.0, 1.0)
+    for bad, msg in [({"max_speed": -1}, "positive"), ({"box_min": [0, 0]}, "three numbers"),
+                     ({"speed": 1}, "unknown key"), ({"box_min": [2, 2, 2]}, "below box_max")]:
+        with pytest.raises(ConfigError, match=msg):
+            limits_for(ws, box, home, bad)
