@@ -16,7 +16,7 @@ import time
 from dataclasses import dataclass
 
 from targo.drivers.base import GraspState, Gripper
-from targo.errors import ConfigError, DriverError
+from targo.errors import ConfigError, ConnectionLost, DriverError, GripperFault
 
 COMMAND_ADDRESS = 1000
 STATUS_ADDRESS = 2000
@@ -38,18 +38,6 @@ FAULTS = {
     0x0F: "automatic release completed (needs a reset)",
 }
 MAJOR_FAULTS = frozenset(range(0x0A, 0x10))
-
-
-class GripperFault(DriverError):
-    """The gripper reported a fault code (gFLT); `code` holds it."""
-
-    def __init__(self, message: str, code: int):
-        super().__init__(message)
-        self.code = code
-
-
-class ConnectionLost(DriverError):
-    """The Modbus peer stopped answering."""
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from targo.drivers.base import Arm, Camera, GraspState, Gripper, Intrinsics, RGBDFrame
-from targo.errors import ConfigError, UnreachableError
+from targo.errors import CameraTimeout, ConfigError, ConnectionLost, GripperFault, ProtectiveStop, UnreachableError
 
 
 def shared_world(shared: dict):
@@ -20,10 +20,34 @@ def shared_world(shared: dict):
     return shared["sim_world"]
 
 
-def _no_options(kind: str, options: dict) -> None:
-    if options:
-        raise ConfigError(f"[{kind}] type 'sim' takes no options (got {', '.join(sorted(options))}); "
-                          "simulation settings go in [sim]")
+FAULTS = {"camera": ("timeout", "dropped-frame"), "arm": ("protective-stop",), "gripper": ("fault", "disconnect")}
+
+
+class FaultDrill:
+    """`fault = "..."` and `fault_at = N` in a sim driver's table: the N-th call that can fail (a capture, an
+    arm motion, a gripper command; 1 = the first) fails as a real device would, to rehearse what a trial does
+    with a fault."""
+
+    def __init__(self, kind: str, options: dict):
+        self.kind = kind
+        unknown = set(options) - {"fault", "fault_at"}
+        if unknown:
+            raise ConfigError(f"[{kind}] type 'sim' takes only fault and fault_at (got {', '.join(sorted(unknown))}); "
+                              "simulation settings go in [sim]")
+        self.fault = options.get("fault")
+        if self.fault is not None and self.fault not in FAULTS[kind]:
+            raise ConfigError(f"[{kind}] unknown fault {self.fault!r}; known: {', '.join(FAULTS[kind])}")
+        at = options.get("fault_at", 1)
+        if not isinstance(at, int) or isinstance(at, bool) or at < 1:
+            raise ConfigError(f"[{kind}] fault_at must be a whole number from 1")
+        self.at, self.calls = at, 0
+
+    def tick(self) -> str | None:
+        """Count one call; the fault's name when this call is the one that fails."""
+        if self.fault is None:
+            return None
+        self.calls += 1
+        return self.fault if self.calls == self.at else None
 
 
 class SimCamera(Camera):
@@ -33,7 +57,7 @@ class SimCamera(Camera):
 
     def __init__(self, options: dict, shared: dict):
         super().__init__()
-        _no_options("camera", options)
+        self.drill = FaultDrill("camera", options)
         self.world = shared_world(shared)
         # colour rendered at N x and area-averaged down, as a sensor integrates light over a pixel; the
         # calibration uses 2 (the tiny renderer's one sample per pixel staircases a board's edges)
@@ -49,6 +73,11 @@ class SimCamera(Camera):
 
     def capture(self) -> RGBDFrame:
         self._require_connected()
+        fault = self.drill.tick()
+        if fault == "timeout":
+            raise CameraTimeout(f"{self.name}: no frame within the timeout (fault drill)")
+        if fault == "dropped-frame":
+            raise CameraTimeout(f"{self.name}: frame dropped (fault drill)")
         T = self.pose()
         rgb, depth, seg = self.world.render(T)
         if self.rgb_supersample > 1:
@@ -76,9 +105,19 @@ class SimArm(Arm):
 
     def __init__(self, options: dict, shared: dict):
         super().__init__()
-        _no_options("arm", options)
+        self.drill = FaultDrill("arm", options)
         self.world = shared_world(shared)
         self.trace = []
+        self.protective_stopped = False
+
+    def _motion(self) -> None:
+        self._require_connected()
+        if self.protective_stopped:
+            raise ProtectiveStop(f"{self.name}: protective stop is active; clear it on the controller")
+        if self.drill.tick() == "protective-stop":
+            self.protective_stopped = True
+            self.stop()
+            raise ProtectiveStop(f"{self.name}: protective stop (fault drill)")
 
     def tcp_pose(self) -> np.ndarray:
         return self.world.tcp_pose()
@@ -86,16 +125,19 @@ class SimArm(Arm):
     def joint_positions(self) -> np.ndarray:
         return self.world.joints()
 
+    def forward_kinematics(self, q: np.ndarray) -> np.ndarray:
+        return self.world.kin.fk(np.asarray(q, float))
+
     def reachable(self, T_base_tcp: np.ndarray) -> bool:
         return self.world.kin.ik(T_base_tcp, self.world.joints()) is not None
 
     def move_linear(self, T_base_tcp: np.ndarray, speed: float = 0.1) -> None:
-        self._require_connected()
+        self._motion()
         path, step = self.world.linear_joint_path(T_base_tcp)
         self.world.track(path, max(step / max(speed, 1e-3), 1.0 / 240.0), self.trace)
 
     def move_joint(self, q: np.ndarray, speed: float = 0.5) -> None:
-        self._require_connected()
+        self._motion()
         q = np.asarray(q, float)
         kin = self.world.kin
         if np.any(q < kin.lower) or np.any(q > kin.upper):
@@ -126,14 +168,26 @@ class SimGripper(Gripper):
 
     def __init__(self, options: dict, shared: dict):
         super().__init__()
-        _no_options("gripper", options)
+        self.drill = FaultDrill("gripper", options)
         self.world = shared_world(shared)
+        self.lost = False
+
+    def _command(self) -> None:
+        self._require_connected()
+        if self.lost:
+            raise ConnectionLost(f"{self.name}: the link is down (fault drill)")
+        fault = self.drill.tick()
+        if fault == "fault":
+            raise GripperFault(f"{self.name}: fault: overcurrent (fault drill)")
+        if fault == "disconnect":
+            self.lost = True
+            raise ConnectionLost(f"{self.name}: lost the link (fault drill)")
 
     def activate(self) -> None:
         self._require_connected()
 
     def open(self, width: float | None = None) -> None:
-        self._require_connected()
+        self._command()
         target = self.max_width if width is None else float(np.clip(width, 0.0, self.max_width))
         self.world.hold_fingers(target, force=20.0)
         for _ in range(60):
@@ -142,7 +196,7 @@ class SimGripper(Gripper):
                 break
 
     def grasp(self, force: float = 20.0, speed: float = 0.05) -> GraspState:
-        self._require_connected()
+        self._command()
         self.world.hold_fingers(0.0, force=force)
         last = self.world.finger_width()
         for _ in range(60):  # until the fingers stall (at most 1 s)

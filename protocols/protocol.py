@@ -60,6 +60,8 @@ def run_trials(cell, operator, planner, segmenter, opts: TrialOptions, *, logs: 
             if on_result:
                 on_result(result)
             yield result
+            if result.fault:  # a device fault: no further trial on this cell until a person has looked
+                break
 
 
 @contextmanager

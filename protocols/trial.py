@@ -19,7 +19,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from targo.cell import Cell
-from targo.errors import NoGraspError, TargoError, UnreachableError
+from targo.errors import DriverError, NoGraspError, TargoError, UnreachableError
 from targo.geometry import pose, rotation_angle
 from targo.models.segmentation import Prompt
 
@@ -138,6 +138,7 @@ class TrialResult:
     recording: Path | None
     grasps: list = field(default_factory=list)
     error: BaseException | None = None  # an interrupt or a bug that ended the trial; re-raised by the caller
+    fault: bool = False  # a device fault aborted it: the run stops, the cell needs a person
 
 
 class _Stages:
@@ -146,9 +147,11 @@ class _Stages:
     def __init__(self, recording):
         self.timings: dict[str, float] = {}
         self.recording = recording
+        self.current = ""  # the stage running (or the last one run)
 
     @contextmanager
     def __call__(self, name: str):
+        self.current = name
         if self.recording is not None:
             self.recording.event(name, "start", "DEBUG")
         t = time.perf_counter()
@@ -221,6 +224,7 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
     }
     grasps: list = []
     grasp_state = None
+    fault = False
     try:
         if rec:
             rec.cell(cell.workspace.T_base_task, cell.workspace.size, cell.container)
@@ -360,6 +364,17 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
         if rec:
             rec.event("plan" if grasp_state is None else "lift", f"unreachable: {e}", "WARN")
         _safe_home(cell)
+    except DriverError as e:
+        # a device fault (camera timeout, gripper fault, lost link, protective stop): stop, do not try to
+        # recover by moving; the run ends here and a person looks at the cell
+        fault = True
+        row.update(outcome="aborted", failure_reason=f"{type(e).__name__} in {stage.current or 'setup'}: {e}")
+        try:
+            cell.arm.stop()
+        except Exception:
+            pass
+        if rec:
+            rec.event(stage.current or "trial", f"device fault, motion stopped: {e}", "ERROR")
     except TargoError as e:
         row.update(outcome="aborted", failure_reason=f"{type(e).__name__}: {e}")
         _safe_home(cell)
@@ -381,7 +396,7 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
     if rec:
         rec.outcome(row["outcome"], row["failure_reason"])
         _finish(rec, row, protocol_dir)
-    return TrialResult(row, recording_path if rec else None, grasps)
+    return TrialResult(row, recording_path if rec else None, grasps, fault=fault)
 
 
 def _finish(rec, row: dict, protocol_dir: Path) -> None:

@@ -26,6 +26,26 @@ class DriverError(TargoError):
     exit_code = 3
 
 
+class CameraTimeout(DriverError):
+    """No frame within the camera's timeout, or a frame dropped on the way."""
+
+
+class GripperFault(DriverError):
+    """The gripper reported a fault; `code` holds the device's own fault code when there is one."""
+
+    def __init__(self, message: str, code: int | None = None):
+        super().__init__(message)
+        self.code = code
+
+
+class ConnectionLost(DriverError):
+    """A device stopped answering on its link (a Modbus peer, an RTDE socket)."""
+
+
+class ProtectiveStop(DriverError):
+    """The arm's controller stopped it (protective or emergency stop); a person must clear it."""
+
+
 class UnreachableError(TargoError):
     """The arm cannot reach a pose within its joint limits."""
 
