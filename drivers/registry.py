@@ -25,6 +25,7 @@ BUILTIN: dict[tuple[str, str], str] = {
     ("camera", "sim-wrist"): "targo.drivers.sim_drivers:SimWristCamera",
     ("camera", "replay"): "targo.drivers.replay_camera:ReplayCamera",
     ("arm", "sim"): "targo.drivers.sim_drivers:SimArm",
+    ("arm", "ur-rtde"): "targo.drivers.ur_rtde:URArm",
     ("gripper", "sim"): "targo.drivers.sim_drivers:SimGripper",
     ("gripper", "robotiq-2f"): "targo.drivers.robotiq:RobotiqGripper",
 }

@@ -117,6 +117,8 @@ class SafeArm(Arm):
         super().__init__()
         self.name = getattr(self.arm, "name", "arm")
         self._virtual: np.ndarray | None = None
+        if isinstance(getattr(self.arm, "acceleration", None), (int, float)):  # drivers that take one: capped
+            self.arm.acceleration = min(float(self.arm.acceleration), self.limits.max_acceleration)
 
     # --------------------------------------------------------------- pass-through
     @property

@@ -1,0 +1,171 @@
+"""Universal Robots arms over RTDE with the ur-rtde package (`pip install 'targo[ur]'`; ecosystem.md §4).
+
+A UR pose is [x, y, z, rx, ry, rz]: metres and an axis-angle rotation vector in the base frame. moveL / moveJ
+block and return False when the controller stops the motion (a protective or emergency stop); this driver
+turns that into ProtectiveStop, a dropped socket into ConnectionLost. Recovery (unlocking a protective stop)
+is left to a person at the pendant.
+
+Everything ur-rtde is reached through `interfaces()`, the one seam the tests replace.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from targo.drivers.base import Arm
+from targo.errors import ConfigError, ConnectionLost, DriverError, ProtectiveStop, UnreachableError
+
+
+def pose_to_matrix(p) -> np.ndarray:
+    """[x, y, z, rx, ry, rz] -> 4x4."""
+    p = np.asarray(p, float).ravel()
+    if p.shape != (6,):
+        raise ValueError(f"a UR pose has 6 numbers, got {p.shape}")
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(p[3:]).as_matrix()
+    T[:3, 3] = p[:3]
+    return T
+
+
+def matrix_to_pose(T) -> list[float]:
+    """4x4 -> [x, y, z, rx, ry, rz] (rotation vector of angle at most pi)."""
+    T = np.asarray(T, float)
+    return [*map(float, T[:3, 3]), *map(float, Rotation.from_matrix(T[:3, :3]).as_rotvec())]
+
+
+def interfaces(host: str, frequency: float):
+    """(RTDEControlInterface, RTDEReceiveInterface) connected to `host`."""
+    try:
+        import rtde_control
+        import rtde_receive
+    except ImportError as e:
+        raise DriverError(f"ur-rtde: the ur-rtde package is not installed (pip install 'targo[ur]'): {e}") from None
+    try:
+        return (rtde_control.RTDEControlInterface(host, frequency),
+                rtde_receive.RTDEReceiveInterface(host, frequency))
+    except RuntimeError as e:  # ur-rtde's own words: unreachable, "Please enable remote control on the robot!"
+        raise DriverError(f"ur-rtde: cannot connect to {host}: {e}") from None
+
+
+class URArm(Arm):
+    """type = "ur-rtde". Options: host (the controller's address, required), home_joints (6 angles, rad),
+    acceleration (m/s^2 for moveL, 1.2), joint_acceleration (rad/s^2, 1.4), frequency (RTDE Hz; -1 = the
+    controller's default: 500 on e-Series, 125 on CB3)."""
+
+    name = "ur-rtde"
+    KNOWN = {"host", "home_joints", "acceleration", "joint_acceleration", "frequency"}
+
+    def __init__(self, options: dict, shared: dict):
+        super().__init__()
+        unknown = set(options) - self.KNOWN
+        if unknown:
+            raise ConfigError(f"[arm] ur-rtde: unknown option(s) {', '.join(sorted(unknown))}")
+        host = options.get("host")
+        if not isinstance(host, str) or not host:
+            raise ConfigError("[arm] ur-rtde needs host = \"...\" (the controller's address)")
+        self.host = host
+        home = options.get("home_joints")
+        if home is not None and (not isinstance(home, list) or len(home) != 6):
+            raise ConfigError("[arm] ur-rtde: home_joints must be 6 joint angles in radians")
+        self.home_joints = None if home is None else np.asarray(home, float)
+        self.acceleration = float(options.get("acceleration", 1.2))
+        self.joint_acceleration = float(options.get("joint_acceleration", 1.4))
+        self.frequency = float(options.get("frequency", -1))
+        self.control = self.receive = None
+        self.trace = []
+
+    # --------------------------------------------------------------- connection and errors
+    def connect(self) -> None:
+        self.control, self.receive = interfaces(self.host, self.frequency)
+        self._connected = True
+
+    def disconnect(self) -> None:
+        for iface in (self.control, self.receive):
+            try:
+                if iface is not None:
+                    iface.disconnect()
+            except Exception:
+                pass
+        self._connected = False
+
+    def _call(self, what: str, fn, *args):
+        self._require_connected()
+        try:
+            return fn(*args)
+        except RuntimeError as e:  # ur-rtde raises RuntimeError when its socket is gone
+            raise ConnectionLost(f"{self.name}: lost the RTDE link to {self.host} during {what}: {e}") from None
+
+    def _stopped(self) -> bool:
+        r = self.receive
+        return bool(self._call("a safety read", r.isProtectiveStopped) or self._call("a safety read", r.isEmergencyStopped))
+
+    def _moved(self, what: str, ok) -> None:
+        if ok:
+            return
+        if self._stopped():
+            raise ProtectiveStop(f"{self.name}: {what} stopped by a protective or emergency stop; clear it on the "
+                                 "pendant, then run again")
+        if not self._call("a status read", self.control.isConnected):
+            raise ConnectionLost(f"{self.name}: lost the RTDE link to {self.host} during {what}")
+        raise DriverError(f"{self.name}: {what} failed (robot mode {self._call('a status read', self.receive.getRobotMode)}, "
+                          f"safety mode {self._call('a status read', self.receive.getSafetyMode)})")
+
+    def _ready(self, what: str) -> None:
+        if self._stopped():
+            raise ProtectiveStop(f"{self.name}: a protective or emergency stop is active; {what} refused")
+
+    # --------------------------------------------------------------- the Arm interface
+    def tcp_pose(self) -> np.ndarray:
+        return pose_to_matrix(self._call("a pose read", self.receive.getActualTCPPose))
+
+    def joint_positions(self) -> np.ndarray:
+        return np.asarray(self._call("a joint read", self.receive.getActualQ), float)
+
+    def forward_kinematics(self, q: np.ndarray) -> np.ndarray:
+        return pose_to_matrix(self._call("forward kinematics", self.control.getForwardKinematics,
+                                         [float(x) for x in q], [0.0] * 6))
+
+    def reachable(self, T_base_tcp: np.ndarray) -> bool:
+        p = matrix_to_pose(T_base_tcp)
+        return bool(self._call("an IK check", self.control.getInverseKinematicsHasSolution, p)
+                    and self._call("a safety-limit check", self.control.isPoseWithinSafetyLimits, p))
+
+    def move_linear(self, T_base_tcp: np.ndarray, speed: float = 0.1) -> None:
+        self._ready("moveL")
+        if not self.reachable(T_base_tcp):
+            raise UnreachableError(f"pose at {np.round(T_base_tcp[:3, 3], 3).tolist()} is out of the UR's reach "
+                                   "or safety limits")
+        self._moved("moveL", self._call("moveL", self.control.moveL, matrix_to_pose(T_base_tcp), float(speed),
+                                         self.acceleration))
+
+    def move_joint(self, q: np.ndarray, speed: float = 0.5) -> None:
+        self._ready("moveJ")
+        q = [float(x) for x in q]
+        if len(q) != 6:
+            raise ValueError("a UR joint target has 6 angles")
+        if not self._call("a joint-limit check", self.control.isJointsWithinSafetyLimits, q):
+            raise UnreachableError("joint target outside the UR's safety limits")
+        self._moved("moveJ", self._call("moveJ", self.control.moveJ, q, float(speed), self.joint_acceleration))
+
+    def move_joint_to(self, T_base_tcp: np.ndarray, speed: float = 0.5) -> None:
+        self._ready("moveJ_IK")
+        if not self.reachable(T_base_tcp):
+            raise UnreachableError(f"pose at {np.round(T_base_tcp[:3, 3], 3).tolist()} is out of the UR's reach "
+                                   "or safety limits")
+        self._moved("moveJ_IK", self._call("moveJ_IK", self.control.moveJ_IK, matrix_to_pose(T_base_tcp),
+                                            float(speed), self.joint_acceleration))
+
+    def home(self, speed: float = 0.5) -> None:
+        if self.home_joints is None:
+            raise ConfigError("[arm] ur-rtde: home_joints is not set (6 joint angles in radians)")
+        self.move_joint(self.home_joints, speed)
+
+    def stop(self) -> None:
+        """Decelerate whatever runs (stopJ covers both; a blocking move is already stopped by the controller)."""
+        if self.control is None:
+            return
+        try:
+            self.control.stopJ(2.0)
+        except Exception:
+            pass
