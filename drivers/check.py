@@ -61,13 +61,10 @@ def _gripper(d, move: bool) -> tuple[str, dict]:
 
 def check_drivers(config, move_gripper: bool = True, seed: int = 0) -> list[CheckResult]:
     """One CheckResult per configured device, in camera, arm, gripper order."""
+    from targo.config import driver_shared
     from targo.drivers.registry import make_driver
 
-    shared: dict = {"config_dir": None}
-    if config.is_sim:
-        from targo.drivers.sim_world import SimConfig
-
-        shared["sim_config"] = SimConfig(depth_noise=config.depth_noise, seed=seed, objects_dir=config.objects_dir)
+    shared = driver_shared(config, seed)
     results = []
     built = []
     for kind in ("camera", "arm", "gripper"):

@@ -24,6 +24,8 @@ BUILTIN: dict[tuple[str, str], str] = {
     ("camera", "sim"): "targo.drivers.sim_drivers:SimCamera",
     ("camera", "sim-wrist"): "targo.drivers.sim_drivers:SimWristCamera",
     ("camera", "replay"): "targo.drivers.replay_camera:ReplayCamera",
+    ("camera", "realsense"): "targo.drivers.realsense:RealSenseCamera",
+    ("camera", "realsense-bag"): "targo.drivers.realsense:RealSenseBagCamera",
     ("arm", "sim"): "targo.drivers.sim_drivers:SimArm",
     ("arm", "ur-rtde"): "targo.drivers.ur_rtde:URArm",
     ("gripper", "sim"): "targo.drivers.sim_drivers:SimGripper",

@@ -205,6 +205,17 @@ def real_geometry(config: CellConfig):
     return ws, box
 
 
+def driver_shared(config: CellConfig, seed: int = 0) -> dict:
+    """What the drivers of one cell share: the config's folder (for relative paths) and the sim's settings."""
+    from_file = config.source != CellConfig.source
+    shared: dict = {"config_dir": str(Path(config.source).parent) if from_file else None}
+    if config.is_sim:
+        from targo.drivers.sim_world import SimConfig
+
+        shared["sim_config"] = SimConfig(depth_noise=config.depth_noise, seed=seed, objects_dir=config.objects_dir)
+    return shared
+
+
 def build_cell(config: CellConfig, seed: int = 0, calibration: str | Path | None = None, dry_run: bool = False):
     """Build the drivers the config names (built-in or plugins), connect them, and assemble the Cell. The arm
     is wrapped in the motion limits ([safety]); with `dry_run` the arm and gripper are sent nothing.
@@ -215,12 +226,7 @@ def build_cell(config: CellConfig, seed: int = 0, calibration: str | Path | None
     from targo.cell import Cell
     from targo.drivers.registry import make_driver
 
-    from_file = config.source != CellConfig.source
-    shared: dict = {"config_dir": str(Path(config.source).parent) if from_file else None}
-    if config.is_sim:
-        from targo.drivers.sim_world import SimConfig
-
-        shared["sim_config"] = SimConfig(depth_noise=config.depth_noise, seed=seed, objects_dir=config.objects_dir)
+    shared = driver_shared(config, seed)
     devices = {kind: make_driver(kind, config.drivers[kind], shared) for kind in ("camera", "arm", "gripper")}
     world = shared.get("sim_world")
     if world is not None:
