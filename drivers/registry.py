@@ -30,6 +30,7 @@ BUILTIN: dict[tuple[str, str], str] = {
     ("arm", "ur-rtde"): "targo.drivers.ur_rtde:URArm",
     ("gripper", "sim"): "targo.drivers.sim_drivers:SimGripper",
     ("gripper", "robotiq-2f"): "targo.drivers.robotiq:RobotiqGripper",
+    ("gripper", "onrobot-rg"): "targo.drivers.onrobot:OnRobotGripper",
 }
 
 
