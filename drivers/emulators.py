@@ -198,7 +198,11 @@ class ModbusEmulator:
         from pymodbus import FramerType
         from pymodbus.server import ModbusTcpServer
 
+        with socket.socket() as probe:  # pymodbus reuses the port: a taken one would be shared silently
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # old connections may linger (TIME_WAIT)
+            probe.bind((self.host, self.port))
         ready = threading.Event()
+        self._error: Exception | None = None
         framer = FramerType.SOCKET if self.framer == "socket" else FramerType.RTU
 
         async def serve():
@@ -217,19 +221,34 @@ class ModbusEmulator:
         def run():
             try:
                 asyncio.run(serve())
-            except Exception:  # the server was shut down
+            except asyncio.CancelledError:  # shut down
                 pass
+            except Exception as e:  # it could not serve (the port is taken): start() raises it
+                self._error = e
             finally:
                 ready.set()
 
         self._thread = threading.Thread(target=run, daemon=True, name=f"{self.kind}-emulator")
         self._thread.start()
         ready.wait(5)
+        if self._error is not None or not self.running:
+            self._thread.join(1)
+            raise OSError(f"cannot serve {self.kind} on {self.host}:{self.port}: {self._error or 'not listening'}")
         return self
+
+    @property
+    def running(self) -> bool:
+        if self._thread is None or not self._thread.is_alive():
+            return False
+        try:
+            with socket.create_connection((self.host, self.port), timeout=0.2):
+                return True
+        except OSError:
+            return False
 
     def drop(self) -> None:
         """Shut the server and its connections down, as if the cable were pulled."""
-        if self._loop is not None and self._server is not None:
+        if self._loop is not None and self._server is not None and self._loop.is_running():
             try:
                 asyncio.run_coroutine_threadsafe(self._server.shutdown(), self._loop).result(5)
             except Exception:

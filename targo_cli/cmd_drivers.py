@@ -91,7 +91,7 @@ def emulate_cmd(
     print(f"serving {device} ({'Modbus TCP' if framer == 'socket' else 'RTU over TCP'}) on 127.0.0.1:{port}, "
           f"device id {dev_id}; Ctrl-C stops", flush=True)
     try:
-        while emu._thread is not None and emu._thread.is_alive():
-            time.sleep(0.2)
+        while emu.running:
+            time.sleep(0.5)
     finally:
         emu.stop()

@@ -19,7 +19,7 @@ def test_unknown_type_lists_the_known_ones():
 
 
 def test_sim_driver_rejects_options():
-    with pytest.raises(ConfigError, match="takes no options"):
+    with pytest.raises(ConfigError, match=r"takes only fault and fault_at \(got port\)"):
         registry.make_driver("gripper", {"type": "sim", "port": "/dev/ttyUSB0"}, {})
 
 

@@ -105,6 +105,16 @@ def test_a_dropped_connection_is_reported(rig):
     emu.drop()
     with pytest.raises(ConnectionLost, match="lost the Modbus link"):
         g.width()
+    emu.start()  # the cable back in: a new connection works again
+    g.disconnect()
+    g.connect()
+    assert g.status().ready  # the gripper kept its state
+
+
+def test_an_emulator_does_not_share_a_taken_port():
+    with ModbusEmulator("robotiq-2f", RobotiqModel(), 9) as first:
+        with pytest.raises(OSError):
+            ModbusEmulator("robotiq-2f", RobotiqModel(), 9, port=first.port).start()
 
 
 def test_config_errors():
