@@ -9,8 +9,16 @@ import pytest
 
 from conftest import TARGO, targo
 from targo.drivers.emulators import ModbusEmulator, RobotiqModel, free_port
-from targo.drivers.robotiq import (ConnectionLost, GripperFault, RobotiqGripper, Status, command_registers,
-                                   decode_command, decode_status, encode_status)
+from targo.drivers.robotiq import (
+    ConnectionLost,
+    GripperFault,
+    RobotiqGripper,
+    Status,
+    command_registers,
+    decode_command,
+    decode_status,
+    encode_status,
+)
 from targo.errors import ConfigError, DriverError
 
 TRANSPORTS = ["tcp", "rtu-over-tcp", "rtu-serial"]
