@@ -9,8 +9,8 @@ from __future__ import annotations
 import time
 
 from targo.drivers.base import GraspState, Gripper
-from targo.drivers.robotiq import modbus_client
-from targo.errors import ConfigError, ConnectionLost, DriverError, GripperFault
+from targo.drivers.modbus import ModbusLink
+from targo.errors import ConfigError, DriverError, GripperFault
 
 MODELS = {"rg2": (0.110, 40.0), "rg6": (0.160, 120.0)}  # max width (m), max force (N)
 WIDTH, STATUS = 267, 268
@@ -39,35 +39,21 @@ class OnRobotGripper(Gripper):
         self.device_id = int(options.get("device_id", 65))
         self.motion_timeout = float(options.get("motion_timeout", 5.0))
         self.poll_interval = float(options.get("poll_interval", 0.02))
-        self._client, self._where = None, ""
+        self.link = ModbusLink(self.options, self.name, self.device_id)
 
     def connect(self) -> None:
-        self._client, self._where = modbus_client(self.options, self.name, 502)
-        if not self._client.connect():
-            raise DriverError(f"{self.name}: cannot connect to {self._where}: no answer")
+        self.link.open()
         self._connected = True
         self._status()
 
     def disconnect(self) -> None:
-        if self._client is not None:
-            self._client.close()
+        self.link.close()
         self._connected = False
-
-    def _call(self, what: str, fn, *args, **kwargs):
-        from pymodbus.exceptions import ModbusException
-
-        self._require_connected()
-        try:
-            r = fn(*args, device_id=self.device_id, **kwargs)
-        except (ModbusException, OSError) as e:
-            raise ConnectionLost(f"{self.name}: lost the Modbus link to {self._where} ({what}): {e}") from None
-        if r.isError():
-            raise DriverError(f"{self.name}: {what} refused by device {self.device_id} at {self._where}: {r}")
-        return r
 
     def _status(self) -> tuple[int, int]:
         """(status bits, width in 1/10 mm)."""
-        width, status = self._call("status read", self._client.read_holding_registers, WIDTH, count=2).registers
+        self._require_connected()
+        width, status = self.link.call("status read", "read_holding_registers", WIDTH, count=2).registers
         if status & SAFETY:
             raise GripperFault(f"{self.name}: safety circuit triggered: power-cycle the gripper")
         return status, width
@@ -80,7 +66,7 @@ class OnRobotGripper(Gripper):
             if time.monotonic() > deadline:
                 raise DriverError(f"{self.name}: still busy after {self.motion_timeout:g} s")
             time.sleep(self.poll_interval)
-        self._call("command write", self._client.write_registers, 0, [force, width, 16])
+        self.link.call("command write", "write_registers", 0, [force, width, 16])
         time.sleep(self.poll_interval)
         while True:
             status, now = self._status()

@@ -16,7 +16,8 @@ import time
 from dataclasses import dataclass
 
 from targo.drivers.base import GraspState, Gripper
-from targo.errors import ConfigError, ConnectionLost, DriverError, GripperFault
+from targo.drivers.modbus import ModbusLink
+from targo.errors import ConfigError, DriverError, GripperFault
 
 COMMAND_ADDRESS = 1000
 STATUS_ADDRESS = 2000
@@ -89,30 +90,6 @@ def fault_message(code: int) -> str:
     return FAULTS.get(code, f"unknown fault 0x{code:02X}")
 
 
-def modbus_client(options: dict, name: str, default_port: int):
-    """A pymodbus client from a driver's config table: transport "rtu" (serial: port, baudrate, 8N1),
-    "rtu-over-tcp" (host, port; RTU frames in TCP) or "tcp" (host, port; Modbus TCP)."""
-    from pymodbus import FramerType
-    from pymodbus.client import ModbusSerialClient, ModbusTcpClient
-
-    transport = options.get("transport", "rtu")
-    timeout = float(options.get("timeout", 0.5))
-    if transport == "rtu":
-        port = options.get("port")
-        if not isinstance(port, str) or not port:
-            raise ConfigError(f"[gripper] {name} over RTU needs port = \"/dev/ttyUSB0\" (the RS-485 adapter)")
-        return ModbusSerialClient(port=port, framer=FramerType.RTU, baudrate=int(options.get("baudrate", 115200)),
-                                  bytesize=8, parity="N", stopbits=1, timeout=timeout, retries=1), f"{port} (RTU)"
-    if transport in ("tcp", "rtu-over-tcp"):
-        host = options.get("host")
-        if not isinstance(host, str) or not host:
-            raise ConfigError(f"[gripper] {name} over {transport} needs host = \"...\" (and port)")
-        port = int(options.get("port", default_port))
-        framer = FramerType.SOCKET if transport == "tcp" else FramerType.RTU
-        return ModbusTcpClient(host, port=port, framer=framer, timeout=timeout, retries=1), f"{host}:{port} ({transport})"
-    raise ConfigError(f"[gripper] {name}: unknown transport {transport!r} (rtu, rtu-over-tcp, tcp)")
-
-
 class RobotiqGripper(Gripper):
     """type = "robotiq-2f". Options: model ("2f-85" | "2f-140"), transport ("rtu" | "rtu-over-tcp" | "tcp"),
     port (serial device, or TCP port), host, baudrate (115200), device_id (9), timeout (s per request),
@@ -141,48 +118,28 @@ class RobotiqGripper(Gripper):
         self.activation_timeout = float(options.get("activation_timeout", 5.0))
         self.motion_timeout = float(options.get("motion_timeout", 5.0))
         self.poll_interval = float(options.get("poll_interval", 0.02))
-        self._client = None
-        self._where = ""
+        self.link = ModbusLink(self.options, self.name, self.device_id)
         self._speed, self._force = 255, 255
 
     # ------------------------------------------------------------------ connection and registers
     def connect(self) -> None:
-        self._client, self._where = modbus_client(self.options, self.name, 502)
-        try:
-            ok = self._client.connect()
-        except Exception as e:  # pyserial's SerialException, OSError
-            ok, why = False, str(e)
-        else:
-            why = "no answer"
-        if not ok:
-            raise DriverError(f"{self.name}: cannot connect to {self._where}: {why}")
+        self.link.open()
         self._connected = True
         self.status()  # a port that opens is not yet a gripper that answers
 
     def disconnect(self) -> None:
-        if self._client is not None:
-            self._client.close()
+        self.link.close()
         self._connected = False
 
-    def _call(self, what: str, fn, *args, **kwargs):
-        from pymodbus.exceptions import ModbusException
-
-        self._require_connected()
-        try:
-            r = fn(*args, device_id=self.device_id, **kwargs)
-        except (ModbusException, OSError) as e:
-            raise ConnectionLost(f"{self.name}: lost the Modbus link to {self._where} ({what}): {e}") from None
-        if r.isError():
-            raise DriverError(f"{self.name}: {what} refused by device {self.device_id} at {self._where}: {r}")
-        return r
-
     def status(self) -> Status:
-        r = self._call("status read", self._client.read_input_registers, STATUS_ADDRESS, count=3)
+        self._require_connected()
+        r = self.link.call("status read", "read_input_registers", STATUS_ADDRESS, count=3)
         return decode_status(list(r.registers))
 
     def _command(self, activate: bool, go: bool, position: int) -> None:
         regs = command_registers(activate, go, position, self._speed, self._force)
-        self._call("command write", self._client.write_registers, COMMAND_ADDRESS, regs)
+        self._require_connected()
+        self.link.call("command write", "write_registers", COMMAND_ADDRESS, regs)
 
     def _check(self, s: Status) -> None:
         if s.fault in MAJOR_FAULTS or s.fault in (0x08, 0x09):

@@ -10,8 +10,6 @@ import pytest
 from conftest import TARGO, targo
 from targo.drivers.emulators import ModbusEmulator, RobotiqModel, free_port
 from targo.drivers.robotiq import (
-    ConnectionLost,
-    GripperFault,
     RobotiqGripper,
     Status,
     command_registers,
@@ -19,7 +17,7 @@ from targo.drivers.robotiq import (
     decode_status,
     encode_status,
 )
-from targo.errors import ConfigError, DriverError
+from targo.errors import ConfigError, ConnectionLost, DriverError, GripperFault
 
 TRANSPORTS = ["tcp", "rtu-over-tcp", "rtu-serial"]
 
