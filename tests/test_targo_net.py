@@ -157,14 +157,16 @@ def test_shipped_checkpoints_load_and_plan(tmp_path, rerun_env):
     from targo.models.planners import CHECKPOINT_DIRS
 
     shipped = CHECKPOINT_DIRS[1]
-    for name, model in (("targo-net-lite.pt", "targo-net"), ("giga-aff.pt", "giga-aff")):
+    for name, model in (("targo-net-lite.pt", "targo-net"), ("giga.pt", "giga")):
         meta, _ = ck.load_checkpoint(shipped / name, model)
         assert meta["training"]["grasp"]["train_samples"] > 1000 and "datagen" in meta["training"]["grasp"]["data"]
+    assert meta["metrics"]["grasp"]["last"]["val_occupancy_iou"] > 0.3  # GIGA's occupancy decoder was trained
     env = {k: v for k, v in rerun_env.items() if k != "TARGO_CHECKPOINTS"}
-    p = targo("run-trial", "--planner", "targo-net", "--logs", tmp_path / "logs", "--seed", "1", "--level", "easy",
-              "--no-record", cwd=tmp_path, env=env)
-    assert p.returncode == 0, p.stderr
-    with open(tmp_path / "logs" / "default" / "trials.csv", newline="") as f:
-        (row,) = list(csv.DictReader(f))
-    assert row["planner"] == "targo-net" and row["outcome"] in ("success", "failure")
+    for planner in ("targo-net", "giga"):
+        p = targo("run-trial", "--planner", planner, "--logs", tmp_path / "logs", "--seed", "1", "--level", "easy",
+                  "--no-record", "--protocol", planner, cwd=tmp_path, env=env)
+        assert p.returncode == 0, p.stderr
+        with open(tmp_path / "logs" / planner / "trials.csv", newline="") as f:
+            (row,) = list(csv.DictReader(f))
+        assert row["planner"] == planner and row["outcome"] in ("success", "failure")
 
