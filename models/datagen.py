@@ -168,8 +168,9 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
         p.restoreState(clutter_state)
         world.isolate(uid)
         single_state = p.saveState()
-        write_occupancy(scratch / "occ" / f"{name}_s_{uid}.npz",
-                        *occupancy_samples(world, [uid], T_task_base, occ_rng, cfg.occupancy_points))
+        # drawn here for every candidate target (the stream does not depend on which are kept), written with
+        # the target's scene files
+        single_occ = occupancy_samples(world, [uid], T_task_base, occ_rng, cfg.occupancy_points)
         _, single_clean, single_seg = world.render()
         alone = int((single_seg == uid).sum())
         if alone == 0:
@@ -218,6 +219,7 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
         write_scene(scratch / "scenes" / f"{name}_s_{uid}.npz",
                     scene_arrays(world.noisy_depth(single_clean), single_seg, uid, world.intrinsics, T_cam_task, ws,
                                  0.0, complete=complete))
+        write_occupancy(scratch / "occ" / f"{name}_s_{uid}.npz", *single_occ)
         single_poses = {0: poses[0], uid: poses[uid]}
         write_mesh_pose_dict(scratch / "mesh_pose_dict" / f"{name}_s_{uid}.npz", single_poses)
     world.p.disconnect()

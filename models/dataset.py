@@ -158,6 +158,7 @@ def info(root: Path) -> dict:
         "grasps": len(grasps), "positives": int(sum(labels)),
         "grasps_by_kind": {"cluttered": kinds.count("c"), "single": kinds.count("s")},
         "mesh_pose_dict_missing": len(missing_mpd),
+        "occupancy_files": len(list((root / "occ").glob("*.npz"))) if (root / "occ").is_dir() else 0,
     }
 
 

@@ -30,6 +30,8 @@ def info_cmd(root: Annotated[Path, typer.Argument(help="Dataset root.")],
     console.print(f"{d['scenes']} scenes ({d['scene_files']['cluttered']} cluttered and {d['scene_files']['single']} "
                   f"single scene files), {d['targets']} targets; {d['grasps']} grasps, {d['positives']} positive "
                   f"({d['grasps_by_kind']['cluttered']} in cluttered scenes)")
+    console.print(f"{d['occupancy_files']} occupancy sample files (occ/: GIGA's scene completion)"
+                  if d["occupancy_files"] else "no occupancy samples (occ/): GIGA trains as GIGA-Aff only")
     if d["mesh_pose_dict_missing"]:
         console.print(f"[yellow]{d['mesh_pose_dict_missing']} scene(s) have no mesh_pose_dict file[/]")
     t = Table(title="occlusion of the cluttered targets")

@@ -49,6 +49,7 @@ def test_dataset_layout_and_no_test_objects(small):
     out, _ = small
     d = json.loads(targo("dataset", "info", out, "--json").stdout)
     assert d["scenes"] == 2 and d["scene_files"]["cluttered"] == d["scene_files"]["single"] > 0
+    assert d["occupancy_files"] == d["scene_files"]["single"] + d["scenes"]  # one per target alone, one per scene
     test_names = {o.name for o in TEST_OBJECTS}
     for f in (out / "mesh_pose_dict").glob("*.npz"):
         for uid, (mesh, _, _) in load_mesh_pose_dict(f).items():
