@@ -49,8 +49,12 @@ def run_trials(cell, operator, planner, segmenter, opts: TrialOptions, *, logs: 
     check_writable(run.recordings())
     base = secrets.randbelow(2**31) if seed is None else int(seed)
     prefix = run.protocol
+    from targo.protocols.trial import STOP_REQUESTED, check_stop
+
+    STOP_REQUESTED.clear()
     with _exclusive(run.directory / ".lock", protocol):
         for k in range(trials):
+            check_stop()
             trial_id = tracker.next_trial_id(prefix)
             result = run_trial(cell, operator, planner, segmenter, opts, trial_id=trial_id, seed=base + k,
                                recording_path=run.recordings() / f"{trial_id}.rrd", protocol_dir=run.directory)

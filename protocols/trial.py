@@ -10,6 +10,7 @@ the trial worked - goes through an Operator, so the same runner drives the sim a
 from __future__ import annotations
 
 import datetime as _dt
+import threading
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -141,6 +142,21 @@ class TrialResult:
     fault: bool = False  # a device fault aborted it: the run stops, the cell needs a person
 
 
+STOP_REQUESTED = threading.Event()
+
+
+def request_stop(signum=None, frame=None) -> None:
+    """The handler for Ctrl-C and SIGTERM during trials: interrupt what runs now, and remember the request so
+    the next stage boundary stops the trial even if a library call swallowed the KeyboardInterrupt."""
+    STOP_REQUESTED.set()
+    raise KeyboardInterrupt
+
+
+def check_stop() -> None:
+    if STOP_REQUESTED.is_set():
+        raise KeyboardInterrupt
+
+
 class _Stages:
     """Times each stage and tells the recording which stage it is in."""
 
@@ -151,6 +167,7 @@ class _Stages:
 
     @contextmanager
     def __call__(self, name: str):
+        check_stop()
         self.current = name
         if self.recording is not None:
             self.recording.event(name, "start", "DEBUG")
@@ -159,6 +176,7 @@ class _Stages:
             yield
         finally:
             self.timings[name] = round(self.timings.get(name, 0.0) + time.perf_counter() - t, 4)
+        check_stop()
 
 
 def _grasp_row(T_task_grasp: np.ndarray) -> list[float]:
@@ -385,7 +403,11 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
             cell.arm.stop()
         except Exception:
             pass
-        interrupted = isinstance(e, (KeyboardInterrupt, SystemExit))
+        # after a stop request anything may fail (a library interrupted mid-call raises its own error): it is
+        # the interrupt all the same
+        interrupted = isinstance(e, (KeyboardInterrupt, SystemExit)) or STOP_REQUESTED.is_set()
+        if interrupted and not isinstance(e, (KeyboardInterrupt, SystemExit)):
+            e = KeyboardInterrupt()
         row.update(outcome="aborted", failure_reason="interrupted" if interrupted else f"internal error: {type(e).__name__}: {e}")
         row["stage_timings"] = stage.timings
         if rec:

@@ -60,6 +60,16 @@ def _usage_errors() -> tuple[type, ...]:
     return tuple(classes)
 
 
+def _caused_by_interrupt(e: BaseException) -> bool:
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: user errors become one line on stderr and a non-zero exit, never a traceback."""
     import logging
@@ -91,6 +101,15 @@ def main(argv: list[str] | None = None) -> int:
     except aborts:
         print("targo: interrupted", file=sys.stderr)
         code = 130
+    except Exception as e:
+        if not _caused_by_interrupt(e):
+            raise
+        print("targo: interrupted", file=sys.stderr)  # Ctrl-C inside a library call that wrapped it
+        code = 130
+    if code == 130:  # interrupted: a late second delivery must not turn the exit into a crash
+        import signal
+
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     if argv is None:
         sys.exit(code)
     return code

@@ -13,10 +13,6 @@ import typer
 from targo.errors import ConfigError, TargoError
 
 
-def _stop_on_sigterm(signum, frame):
-    raise KeyboardInterrupt
-
-
 def run_trial(
     level: Annotated[Optional[str], typer.Option(help="Occlusion level: easy [0, 0.3), medium [0.3, 0.6) or hard [0.6, 0.9).")] = None,
     trials: Annotated[int, typer.Option(min=1, help="Number of trials to run.")] = 1,
@@ -68,7 +64,10 @@ def run_trial(
     config = load_config(cell)
     objects = catalog(config.objects_dir)
     console = Console(stderr=False)
-    signal.signal(signal.SIGTERM, _stop_on_sigterm)  # SIGTERM stops the arm like Ctrl-C does
+    from targo.protocols.trial import request_stop
+
+    for sig in (signal.SIGINT, signal.SIGTERM):  # both stop the arm, even if a library swallows the interrupt
+        signal.signal(sig, request_stop)
     the_cell = build_cell(config, seed=seed or 0, calibration=calibration, dry_run=dry_run)
     viewer = None
     try:
