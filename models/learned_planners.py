@@ -63,6 +63,13 @@ def giga_volumes(net, tsdf: np.ndarray, mask: np.ndarray | None = None, fast: bo
     return decode_volumes(net.grasp_heads(), planes, mask, tsdf.shape[0], fast)
 
 
+def table_points(size: float, table_z: float, resolution: int) -> np.ndarray:
+    """One point per voxel column on the table top (task frame): TARGO-Net's table tokens."""
+    g = (np.arange(resolution) + 0.5) * size / resolution
+    xx, yy = np.meshgrid(g, g, indexing="ij")
+    return np.stack([xx.ravel(), yy.ravel(), np.full(xx.size, table_z)], axis=1)
+
+
 def occupancy_logits(decoder, planes: dict, resolution: int = 40) -> np.ndarray:
     """GIGA's scene completion: the occupancy decoder's logits at every voxel query point (i * voxel)."""
     import torch
@@ -176,9 +183,7 @@ class TargoNetPlanner(_Learned):
         completed = resample(completed, 2048)
         scene = [occluders, completed]
         if cfg.table_tokens:
-            g = (np.arange(cfg.resolution) + 0.5) * ws.size / cfg.resolution
-            xx, yy = np.meshgrid(g, g, indexing="ij")
-            scene.append(np.stack([xx.ravel(), yy.ravel(), np.full(xx.size, ws.table_z)], axis=1))
+            scene.append(table_points(ws.size, ws.table_z, cfg.resolution))
         target = completed if cfg.target_stream == "completed" else resample(partial, 2048)
         return np.concatenate(scene), target, completed
 

@@ -85,10 +85,13 @@ def completion_pairs(root: Path, n_input: int, val_fraction: float):
 class GraspSamples:
     """The cluttered grasp rows, with each scene's inputs loaded once."""
 
-    def __init__(self, root: Path, model: str, val_fraction: float):
+    def __init__(self, root: Path, model: str, val_fraction: float, table_tokens: bool = False,
+                 resolution: int = 40):
         from targo.models.dataset import read_grasps, read_setup
 
         self.root, self.model = Path(root), model
+        # TARGO-Net configs with table tokens see them at training as at run time
+        self.table_tokens, self.resolution = table_tokens, resolution
         self.setup = read_setup(self.root)
         rows = read_grasps(self.root)  # cluttered and single scenes, as the paper trains
         if not any("_c_" in r["scene_id"] for r in rows):
@@ -125,8 +128,13 @@ class GraspSamples:
             pts = backproject(np.where(occ_mask, depth, 0.0), self.setup.intrinsics)[occ_mask]
             occluders = transform_points(invert(extrinsic_to_matrix(c["extrinsics"][0])), pts)
             size = self.setup.size
-            out["scene"] = normalize(np.concatenate([resample(occluders, 2048) if len(occluders) else
-                                                     np.zeros((0, 3)), resample(complete, 2048)]), size).astype(np.float32)
+            parts = [resample(occluders, 2048) if len(occluders) else np.zeros((0, 3)), resample(complete, 2048)]
+            if self.table_tokens:
+                from targo.models.learned_planners import table_points
+
+                # VGN's layout puts the table at the finger depth (setup.json), as perceive_scene reads it
+                parts.append(table_points(size, self.setup.finger_depth, self.resolution))
+            out["scene"] = normalize(np.concatenate(parts), size).astype(np.float32)
             out["target"] = normalize(resample(complete, 2048), size).astype(np.float32)
         self._cache[scene_id] = out
         return out
@@ -242,7 +250,9 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
         train_set, val_set = completion_pairs(root, module.cfg.n_input, cfg.val_fraction)
         params, lr = module.parameters(), cfg.lr
     else:
-        data = GraspSamples(root, model, cfg.val_fraction)
+        grasp_cfg = net.grasp.cfg if model == "targo-net" else None
+        data = GraspSamples(root, model, cfg.val_fraction, table_tokens=bool(grasp_cfg and grasp_cfg.table_tokens),
+                            resolution=grasp_cfg.resolution if grasp_cfg else 40)
         train_set, val_set = data.train, data.val
         module = net.grasp if model == "targo-net" else net
         params, lr = module.parameters(), cfg.lr

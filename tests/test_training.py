@@ -124,3 +124,16 @@ def test_unavailable_cuda_is_an_error():
             resolve_device("cuda")
     with pytest.raises(TrainingError, match="unknown device"):
         resolve_device("tpu")
+
+
+def test_faithful_targo_net_trains_with_its_table_tokens(small_dataset):
+    """A config with table tokens sees them at training as the planner gives them at run time."""
+    from targo.models.training import GraspSamples
+
+    root, _ = small_dataset
+    row = GraspSamples(root, "targo-net", 0.0).train[0]
+    plain = GraspSamples(root, "targo-net", 0.0).inputs(row["scene_id"])["scene"]
+    with_table = GraspSamples(root, "targo-net", 0.0, table_tokens=True).inputs(row["scene_id"])["scene"]
+    assert len(with_table) == len(plain) + 40 * 40
+    table = with_table[len(plain):]
+    assert np.allclose(table[:, 2], 0.05 / 0.3 - 0.5)  # on the table top, normalised
