@@ -32,7 +32,8 @@ def list_cmd() -> None:
 def check_cmd(
     cell: Annotated[Optional[Path], typer.Option(help="Cell config (default: the built-in sim cell).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
-    no_gripper_motion: Annotated[bool, typer.Option(help="Do not activate, open or close the gripper.")] = False,
+    no_gripper_motion: Annotated[bool, typer.Option("--no-gripper-motion",
+                                                    help="Do not activate, open or close the gripper.")] = False,
 ) -> None:
     """Connect each configured driver, read one frame or state, activate and open/close the gripper (the arm
     never moves), and report. Exit 3 if any failed."""
