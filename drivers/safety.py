@@ -57,7 +57,8 @@ class MotionLimits:
         return why
 
     def describe(self) -> str:
-        return (f"tool box {list(self.box_min)}..{list(self.box_max)} m, at least {self.min_height:g} m above the "
+        lo, hi = np.round(self.box_min, 3).tolist(), np.round(self.box_max, 3).tolist()
+        return (f"tool box {lo}..{hi} m, at least {self.min_height:g} m above the "
                 f"table, at most {self.max_speed:g} m/s, {self.max_joint_speed:g} rad/s, steps of {self.max_step:g} m")
 
 
