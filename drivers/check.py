@@ -29,12 +29,11 @@ class CheckResult:
 def _camera(d) -> tuple[str, dict]:
     f = d.capture()
     valid = f.depth > 0
-    facts = {"width": int(f.depth.shape[1]), "height": int(f.depth.shape[0]), "valid_depth": round(float(valid.mean()), 4),
-             "fx": round(f.intrinsics.fx, 2), "fy": round(f.intrinsics.fy, 2)}
-    if valid.any():
-        facts["depth_range_m"] = [round(float(f.depth[valid].min()), 3), round(float(f.depth[valid].max()), 3)]
     if not valid.any():
         raise RuntimeError("the frame has no valid depth")
+    facts = {"width": int(f.depth.shape[1]), "height": int(f.depth.shape[0]), "valid_depth": round(float(valid.mean()), 4),
+             "fx": round(f.intrinsics.fx, 2), "fy": round(f.intrinsics.fy, 2),
+             "depth_range_m": [round(float(f.depth[valid].min()), 3), round(float(f.depth[valid].max()), 3)]}
     return f"{facts['width']}x{facts['height']}, {100 * facts['valid_depth']:.0f}% valid depth", facts
 
 

@@ -54,13 +54,17 @@ def decode_volumes(heads, planes: dict, mask: np.ndarray | None, resolution: int
     return qual.reshape(shape), rot.reshape(shape + (4,)), width.reshape(shape)
 
 
-def giga_volumes(net, tsdf: np.ndarray, mask: np.ndarray | None = None, fast: bool = True):
-    """GIGA's volumes on one TSDF grid (see `decode_volumes` for `fast`)."""
+def giga_planes(net, tsdf: np.ndarray) -> dict:
+    """GIGA's feature planes of one TSDF grid."""
     import torch
 
     with torch.inference_mode():
-        planes = net.encoder(torch.from_numpy(np.asarray(tsdf, np.float32))[None])
-    return decode_volumes(net.grasp_heads(), planes, mask, tsdf.shape[0], fast)
+        return net.encoder(torch.from_numpy(np.asarray(tsdf, np.float32))[None])
+
+
+def giga_volumes(net, tsdf: np.ndarray, mask: np.ndarray | None = None, fast: bool = True):
+    """GIGA's volumes on one TSDF grid (see `decode_volumes` for `fast`)."""
+    return decode_volumes(net.grasp_heads(), giga_planes(net, tsdf), mask, tsdf.shape[0], fast)
 
 
 def table_points(size: float, table_z: float, resolution: int) -> np.ndarray:
@@ -119,12 +123,9 @@ class GigaPlanner(_Learned):
         return super().plan(obs)
 
     def volumes(self, scene, valid):
-        import torch
-
         mask = query_mask(valid, self.sampling)
         self.last_queries = int(mask.sum())
-        with torch.inference_mode():
-            self._planes = self.net.encoder(torch.from_numpy(np.asarray(scene, np.float32))[None])
+        self._planes = giga_planes(self.net, scene)  # kept for occupancy_volume()
         return decode_volumes(self.net.grasp_heads(), self._planes, mask, scene.shape[0])
 
     def occupancy_volume(self) -> np.ndarray | None:

@@ -147,7 +147,7 @@ class GraspSamples:
 
 
 # ------------------------------------------------------------------------------------------- steps
-GRASP_MODELS = {"targo-net": "targo-net", "giga": "giga", "giga-aff": "giga-aff", "vgn": "vgn"}
+GRASP_MODELS = ("targo-net", "giga", "giga-aff", "vgn")  # also the checkpoint model each one writes
 
 
 @dataclass
@@ -228,7 +228,7 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     out = Path(out)
-    ck_model = "targo-net" if kind == "completion" else GRASP_MODELS.get(model)
+    ck_model = "targo-net" if kind == "completion" else (model if model in GRASP_MODELS else None)
     if ck_model is None:
         raise TrainingError(f"unknown model {model!r} (known: {', '.join(GRASP_MODELS)})")
     device = resolve_device(cfg.device)
