@@ -15,7 +15,10 @@ object seen in it in turn as the target:
 
 Each scene is written whole to a scratch folder and moved into place, with its grasp rows in
 `done/<scene>.csv`; a run resumes by skipping scenes that have one. `grasps_raw.csv` holds every row and
-`grasps.csv` the cleaned, balanced set (§2.2).
+`grasps.csv` the cleaned set (§2.2) with every negative kept (the trainer weighs the classes; `balance` is
+the paper's drop-negatives alternative). Besides the simulated candidates each target gets negatives from
+which the fingers cannot reach it (`unreachable_grasps`): the column above its top and far along its normals,
+where a planner queries at run time.
 """
 
 from __future__ import annotations
@@ -44,6 +47,8 @@ class DatagenConfig:
     complete_points: int = 2048
     depth_noise: float = 0.002
     occupancy_points: int = 16384  # per scene file (GIGA: 100k)
+    column_negatives: int = 8  # per target: TCPs straight above its top, out of the fingers' reach
+    far_negatives: int = 4  # per target: TCPs backed off along a surface normal, out of the fingers' reach
 
 
 def surface_samples(p, uid: int, centre: np.ndarray, radius: float, rng: np.random.Generator, n: int = 4000):
@@ -106,6 +111,37 @@ def longest_run_middle(successes: list[bool]) -> int | None:
         return None
     start = best[1]
     return start + (best[0] - 1) // 2
+
+
+def unreachable_grasps(pts: np.ndarray, nrm: np.ndarray, top: float, rng: np.random.Generator, column: int,
+                       far: int) -> list[np.ndarray]:
+    """Grasp poses (world frame) from which the fingers (FINGER_DEPTH long) cannot reach the object, so they
+    are negatives without a simulation: `column` pointing straight down over the target's top-facing points
+    with the TCP 5.5-10 cm above its top (where a planner that only ever saw near-surface labels puts its
+    argmax), and `far` backed off 6-10 cm along surface normals. Drawn for every target (one stream)."""
+    from targo.geometry import pose
+    from targo.models.grasp import FINGER_DEPTH
+
+    up = np.flatnonzero(nrm[:, 2] > 0.7)
+    src = up if len(up) else np.arange(len(pts))
+    out = []
+    down = grasp_frame(np.array([0.0, 0.0, 1.0]))
+    for k in rng.choice(src, size=column):
+        h = rng.uniform(FINGER_DEPTH + 0.005, 0.10)
+        yaw = rng.uniform(0, np.pi)
+        out.append(pose(down @ Rotation.from_euler("z", yaw).as_matrix(), (pts[k, 0], pts[k, 1], top + h)))
+    for k in rng.choice(len(pts), size=far):
+        d = rng.uniform(FINGER_DEPTH + 0.01, 0.10)
+        yaw = rng.uniform(0, np.pi)
+        out.append(pose(grasp_frame(nrm[k]) @ Rotation.from_euler("z", yaw).as_matrix(), pts[k] + nrm[k] * d))
+    return out
+
+
+def clean(rows: list[dict], size: float = 0.3) -> list[dict]:
+    """Drop grasps within 2 cm of the workspace's faces (scaled with its size), sorted by scene and position."""
+    m = 0.02 * size / 0.3
+    out = [r for r in rows if all(m <= float(r[k]) <= size - m for k in ("x", "y", "z"))]
+    return sorted(out, key=lambda r: (r["scene_id"], float(r["x"]), float(r["y"]), float(r["z"])))
 
 
 def balance(rows: list[dict], rng: np.random.Generator, size: float = 0.3) -> list[dict]:
@@ -205,6 +241,13 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
                    "z": T_task[2, 3], "width": width, "label": int(best is not None)}
             single_rows.append(row)
             tried.append((row, T_world))
+        for T_world in unreachable_grasps(pts, nrm, hi[2], rng, cfg.column_negatives, cfg.far_negatives):
+            T_task = T_task_base @ T_world
+            q = Rotation.from_matrix(T_task[:3, :3]).as_quat()
+            row = {"qx": q[0], "qy": q[1], "qz": q[2], "qw": q[3], "x": T_task[0, 3], "y": T_task[1, 3],
+                   "z": T_task[2, 3], "width": 0.08, "label": 0}
+            single_rows.append(row)
+            tried.append((row, T_world))
         for row in single_rows:
             rows.append({"scene_id": f"{name}_s_{uid}", **row})
         for row, T_world in tried:
@@ -248,7 +291,7 @@ def _worker(args):
 def generate(out: Path, scenes: int, seed: int = 0, workers: int = 1, cfg: DatagenConfig = DatagenConfig(),
              progress=None) -> dict:
     """Generate (or resume) `scenes` scenes in `out` over `workers` processes; then write setup.json,
-    grasps_raw.csv and the balanced grasps.csv."""
+    grasps_raw.csv and the cleaned grasps.csv."""
     from targo.drivers.sim_world import TARGO_INTRINSICS
     from targo.models.dataset import Setup
 
@@ -302,9 +345,9 @@ def finalize(out: Path, seed: int = 0) -> dict:
         with open(f, newline="") as fh:
             rows += list(csv.DictReader(fh))
     write_grasps(Path(out) / "grasps_raw.csv", rows)
-    balanced = balance(rows, np.random.default_rng(seed))
-    write_grasps(Path(out) / "grasps.csv", balanced)
+    kept = clean(rows)  # every negative kept: the trainer weighs the classes instead of dropping the far ones
+    write_grasps(Path(out) / "grasps.csv", kept)
     positives = sum(int(r["label"]) for r in rows)
     return {"scenes": len(list((Path(out) / "done").glob("*.csv"))), "grasps_raw": len(rows),
-            "positives_raw": positives, "grasps_balanced": len(balanced)}
+            "positives_raw": positives, "grasps": len(kept), "positives": sum(int(r["label"]) for r in kept)}
 
