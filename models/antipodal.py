@@ -23,7 +23,7 @@ from targo.models.grasp import (
     Grasp,
     box_corners,
     gripper_boxes,
-    points_in_boxes,
+    hand_collision,
 )
 from targo.models.perception import Observation, voxel_downsample
 
@@ -263,15 +263,13 @@ class AntipodalPlanner:
         if antipodal < cfg.min_cos:
             return self._reject("not antipodal")
         # collisions: the open gripper and its approach stroke against the scene and the extruded target
-        T_grasp_task = invert(T)
-        pts = transform_points(T_grasp_task, obstacles)
-        if points_in_boxes(pts, gripper_boxes(APPROACH_DISTANCE), cfg.collision_margin).sum() > cfg.max_hits:
-            return self._reject("collides with the scene")
+        why = hand_collision(T, obstacles, ws.table_z, cfg.collision_margin, cfg.max_hits)
+        if why == "collides with the scene":
+            return self._reject(why)
         if cfg.avoid_hidden_space and self._hidden is not None and self._enters_hidden_space(T):
             return self._reject("enters space hidden behind another object")
-        all_corners = np.concatenate([box_corners(lo, hi) for lo, hi in gripper_boxes(APPROACH_DISTANCE)])
-        if transform_points(T, all_corners)[:, 2].min() < ws.table_z + 0.002:
-            return self._reject("collides with the table")
+        if why:
+            return self._reject(why)
         if not ws.contains(T[:3, 3][None], margin=0.0)[0]:
             return self._reject("outside the workspace")
         score = 0.55 * antipodal + 0.3 * math.cos(math.radians(tilt)) + 0.15 * min(1.0, reach / 0.03)

@@ -65,6 +65,24 @@ def points_in_boxes(points_grasp: np.ndarray, boxes, margin: float = 0.0) -> np.
     return hit
 
 
+def hand_collision(T_task_grasp: np.ndarray, scene_points: np.ndarray, table_z: float, margin: float = 0.004,
+                   max_hits: int = 2, table_clearance: float = 0.002) -> str | None:
+    """Why the open hand and its approach stroke (APPROACH_DISTANCE back along -z) at this grasp collide,
+    or None: more than `max_hits` scene points (task frame) inside its boxes grown by `margin` (a few are
+    flying pixels and noise), or a box corner below the table top. The one check every planner's grasp
+    passes before the arm moves."""
+    from targo.geometry import invert
+
+    boxes = gripper_boxes(APPROACH_DISTANCE)
+    pts = transform_points(invert(T_task_grasp), np.asarray(scene_points, float).reshape(-1, 3))
+    if points_in_boxes(pts, boxes, margin).sum() > max_hits:
+        return "collides with the scene"
+    corners = np.concatenate([box_corners(lo, hi) for lo, hi in boxes])
+    if transform_points(T_task_grasp, corners)[:, 2].min() < table_z + table_clearance:
+        return "collides with the table"
+    return None
+
+
 def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
 

@@ -23,7 +23,8 @@ class SamplingConfig:
     border_xy: int = 2  # voxels zeroed at each x and y edge
     min_z: int = 7  # voxels (0.055 m): nothing at or below the table
     target_out_th: float = 0.15  # completed-target TSDF: > this is outside (TARGO; GIGA used 0.5)
-    dilation: int = 2
+    dilation: int = 2  # voxels the target's shell is grown by (0: none)
+    hull_trunc_voxels: int = 4  # TARGO-Net: truncation of the completed hull's TSDF, the shell's base width
     max_grasps: int = 50
 
 
@@ -32,6 +33,8 @@ def target_shell(target_tsdf: np.ndarray, out_th: float = 0.15, iterations: int 
     never through its inside (1e-3 < tsdf < out_th): the near-surface external region."""
     outside = target_tsdf > out_th
     inside = (target_tsdf > 1e-3) & (target_tsdf < out_th)
+    if iterations <= 0:  # scipy's iterations=0 would dilate until nothing changes: all connected free space
+        return outside & ~inside
     return ndimage.binary_dilation(outside, iterations=iterations, mask=~inside)
 
 
@@ -64,7 +67,10 @@ def hull_tsdf(points_task: np.ndarray, size: float, resolution: int = 40, trunc_
 
 
 def observed_target_shell(grid_targ: np.ndarray, iterations: int = 2) -> np.ndarray:
-    """GIGA and VGN in TARGO (no completion): within `iterations` dilations of the observed target voxels."""
+    """GIGA and VGN in TARGO (no completion): within `iterations` dilations of the observed target voxels
+    (0: those voxels only)."""
+    if iterations <= 0:  # scipy's iterations=0 would dilate until nothing changes
+        return grid_targ > 0
     return ndimage.binary_dilation(grid_targ > 0, iterations=iterations)
 
 

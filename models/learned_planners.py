@@ -8,7 +8,23 @@ import time
 
 import numpy as np
 
+from targo.models.grasp import hand_collision
 from targo.models.grasp_sampling import SamplingConfig, observed_target_shell, query_mask, select_grasps
+
+
+def collision_free(grasps: list, obs, rejections: dict) -> list:
+    """The grasps whose open hand and approach stroke clear the observed scene cloud and the table (the
+    antipodal planner's check), best first; each refusal is counted in `rejections` by its reason."""
+    kept = []
+    for g in grasps:
+        why = hand_collision(g.T_task_grasp, obs.scene_cloud, obs.workspace.table_z)
+        if why is None and not obs.workspace.contains(g.T_task_grasp[:3, 3][None], margin=0.0)[0]:
+            why = "outside the workspace"
+        if why:
+            rejections[why] = rejections.get(why, 0) + 1
+        else:
+            kept.append(g)
+    return kept
 
 
 def _grids(obs, resolution: int = 40) -> tuple[np.ndarray, np.ndarray]:
@@ -107,9 +123,16 @@ class _Learned:
         t = time.perf_counter()
         grasps = select_grasps(qual, rot, width, obs.workspace.size, valid, self.sampling)
         self.timings["sampling"] = time.perf_counter() - t
+        return self._finish(grasps, obs, "no voxel with quality near the target")
+
+    def _finish(self, grasps: list, obs, none_why: str) -> list:
+        """Label, collision-check (timed as `collision`) and record why grasps were refused."""
+        t = time.perf_counter()
+        self.rejections = {} if grasps else {none_why: 1}
+        grasps = collision_free(grasps, obs, self.rejections)
+        self.timings["collision"] = time.perf_counter() - t
         for g in grasps:
             g.info["planner"] = self.model
-        self.rejections = {} if grasps else {"no voxel with quality near the target": 1}
         return grasps
 
 
@@ -150,6 +173,12 @@ class VgnPlanner(_Learned):
         return q[0].numpy(), r[0].permute(1, 2, 3, 0).numpy(), w[0].numpy() / R
 
 
+# TARGO-Net's near-surface shell: 1.5 cm (hull TSDF truncation) + one 7.5 mm dilation beyond the completed
+# hull. Wider (4 voxels + 2 dilations, 4.5 cm) put every argmax at the shell's outer edge, out of the fingers'
+# reach of the target's top (issue 12's measurement: 2/42 -> 18/42 with the same weights).
+TARGO_SAMPLING = SamplingConfig(dilation=1, hull_trunc_voxels=2)
+
+
 class TargoNetPlanner(_Learned):
     """Complete the target from its partial cloud, then run the grasp network on the scene and the target
     and keep grasps in the completed target's near-surface shell. `completed` holds the last completed
@@ -157,7 +186,7 @@ class TargoNetPlanner(_Learned):
 
     model = "targo-net"
 
-    def __init__(self, net, meta: dict, sampling: SamplingConfig = SamplingConfig()):
+    def __init__(self, net, meta: dict, sampling: SamplingConfig = TARGO_SAMPLING):
         super().__init__(net, meta, sampling)
         self.completed: np.ndarray | None = None
 
@@ -200,7 +229,8 @@ class TargoNetPlanner(_Learned):
         self.completed = completed
         self.timings = {"completion": time.perf_counter() - t}
         t = time.perf_counter()
-        valid = target_shell(hull_tsdf(completed, ws.size), self.sampling.target_out_th, self.sampling.dilation)
+        valid = target_shell(hull_tsdf(completed, ws.size, trunc_voxels=self.sampling.hull_trunc_voxels),
+                             self.sampling.target_out_th, self.sampling.dilation)
         mask = query_mask(valid, self.sampling)
         self.last_queries = int(mask.sum())
         self.timings["target_tsdf"] = time.perf_counter() - t
@@ -218,7 +248,4 @@ class TargoNetPlanner(_Learned):
         t = time.perf_counter()
         grasps = select_grasps(qual, rot, width, ws.size, valid, self.sampling)
         self.timings["sampling"] = time.perf_counter() - t
-        for g in grasps:
-            g.info["planner"] = self.model
-        self.rejections = {} if grasps else {"no voxel with quality in the target's shell": 1}
-        return grasps
+        return self._finish(grasps, obs, "no voxel with quality in the target's shell")

@@ -61,14 +61,15 @@ def quantize(points: torch.Tensor, feats: torch.Tensor, valid: torch.Tensor, res
         k = keys[b][valid[b]]
         f = feats[b][valid[b]]
         uniq, inv = torch.unique(k, return_inverse=True)  # sorted
-        s = torch.zeros(len(uniq), C, dtype=feats.dtype).index_add_(0, inv, f)
-        n = torch.zeros(len(uniq), dtype=feats.dtype).index_add_(0, inv, torch.ones_like(inv, dtype=feats.dtype))
+        s = torch.zeros(len(uniq), C, dtype=feats.dtype, device=feats.device).index_add_(0, inv, f)
+        n = torch.zeros(len(uniq), dtype=feats.dtype, device=feats.device).index_add_(
+            0, inv, torch.ones_like(inv, dtype=feats.dtype))
         toks.append(s / n.clamp(min=1)[:, None])
         coords.append(torch.stack([uniq // resolution ** 2, (uniq // resolution) % resolution, uniq % resolution], -1))
     M = max(1, max(len(t) for t in toks))
-    tokens = torch.zeros(B, M, C, dtype=feats.dtype)
-    out_coords = torch.zeros(B, M, 3, dtype=torch.long)
-    pad = torch.ones(B, M, dtype=torch.bool)
+    tokens = torch.zeros(B, M, C, dtype=feats.dtype, device=feats.device)
+    out_coords = torch.zeros(B, M, 3, dtype=torch.long, device=feats.device)
+    pad = torch.ones(B, M, dtype=torch.bool, device=feats.device)
     for b, (t, c) in enumerate(zip(toks, coords)):
         tokens[b, :len(t)], out_coords[b, :len(c)], pad[b, :len(t)] = t, c, False
     return tokens, out_coords, pad
@@ -140,7 +141,7 @@ class TargoGraspNet(nn.Module):
     def _dense(self, tok, coords, pad):
         B, M, C = tok.shape
         R = self.cfg.resolution
-        grid = torch.zeros(B, C, R, R, R, dtype=tok.dtype)
+        grid = torch.zeros(B, C, R, R, R, dtype=tok.dtype, device=tok.device)
         bi, mi = torch.nonzero(~pad, as_tuple=True)
         c = coords[bi, mi]
         grid[bi, :, c[:, 0], c[:, 1], c[:, 2]] = tok[bi, mi]
@@ -166,7 +167,7 @@ class TargoGraspNet(nn.Module):
 def quaternion_loss(pred: torch.Tensor, truth: torch.Tensor) -> torch.Tensor:
     """1 - |<q_pred, q>|, the smaller over the grasp and its pi-turn about the approach axis (the parallel
     jaw is symmetric), per sample. Quaternions (x, y, z, w)."""
-    rz = torch.tensor([0.0, 0.0, 1.0, 0.0], dtype=truth.dtype)  # pi about z
+    rz = torch.tensor([0.0, 0.0, 1.0, 0.0], dtype=truth.dtype, device=truth.device)  # pi about z
     x1, y1, z1, w1 = truth.unbind(-1)
     x2, y2, z2, w2 = rz.unbind(-1)
     turned = torch.stack([w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2, w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
@@ -181,6 +182,20 @@ def grasp_loss(qual, rot, width, label, rot_truth, width_truth):
     bce = F.binary_cross_entropy(qual, label, reduction="none")
     w = 0.01 * F.mse_loss(40 * width, 40 * width_truth, reduction="none")
     return (bce + label * (quaternion_loss(rot, rot_truth) + w)).mean()
+
+
+def grasp_loss_masked(qual, rot, width, label, rot_truth, width_truth, valid):
+    """`grasp_loss` over (B, Q) rows with a mask of real rows, the classes weighed equally: positives and
+    negatives each carry half of the BCE (the paper balances its data 1:1 by dropping negatives; weighing
+    keeps every labelled negative). Rotation and width are averaged over the positives."""
+    v = valid.to(qual.dtype)
+    pos, neg = label * v, (1 - label) * v
+    n_pos, n_neg = pos.sum(), neg.sum()
+    weight = 0.5 * pos / n_pos.clamp(min=1) + 0.5 * neg / n_neg.clamp(min=1)
+    bce = F.binary_cross_entropy(qual.clamp(1e-6, 1 - 1e-6), label, reduction="none")
+    loss = (bce * weight).sum() / weight.sum().clamp(min=1e-9)
+    reg = quaternion_loss(rot, rot_truth) + 0.01 * F.mse_loss(40 * width, 40 * width_truth, reduction="none")
+    return loss + (reg * pos).sum() / n_pos.clamp(min=1)
 
 
 class TargoNet(nn.Module):

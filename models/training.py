@@ -3,15 +3,18 @@
 - completion: (partial target cloud, complete target surface) pairs; each target's partial cloud from its
   cluttered view and from its single view, against the single scene's `complete_target_pc`. Loss CD-L1 on
   the coarse and fine outputs (model_spec.md §2.4).
-- grasp: one labelled grasp per sample from grasps.csv (cluttered and single scenes, as the paper trains); loss BCE(quality) + label x
+- grasp: the labelled grasps of grasps.csv grouped by target (cluttered and single scenes, as the paper
+  trains); each step encodes `batch` targets' scenes once and decodes `queries` labelled rows of each (up to
+  half positives) from that one encoding. Loss: class-balanced BCE(quality) + over the positives
   (pi-symmetric quaternion loss + 0.01 MSE of the width in voxels) (model_spec.md §1.8). TARGO-Net reads
   the occluders' back-projected points plus the complete target (the ground truth stands in for the
   completion at training, model_spec.md §1.8); GIGA, GIGA-Aff and VGN read the scene TSDF. GIGA adds its
-  occupancy loss: BCE over 2048 of the scene's occupancy samples (`occ/`) per grasp (model_spec.md §3).
+  occupancy loss: BCE over 2048 of the scene's occupancy samples (`occ/`) per target (model_spec.md §3).
 
-The split is by scene (a stable hash of its name), so no scene is in both. Each epoch writes a checkpoint
-(the models issue's format, metrics in its metadata), a resume file with the optimiser, and a row of
-<out>.<kind>.metrics.csv; `resume=True` continues from the resume file.
+The split is by scene (a stable hash of its name), so no scene is in both. Each epoch writes a row of
+<out>.<kind>.metrics.csv (and .rrd) and a resume file (weights and optimiser); the checkpoint (the models
+issue's format, metrics in its metadata) holds the best epoch so far, by the planner-in-the-loop validation
+where the caller gives one. `resume=True` continues from the resume file.
 """
 
 from __future__ import annotations
@@ -40,7 +43,8 @@ class TrainConfig:
     max_steps: int | None = None  # per epoch, for short runs
     seed: int = 0
     device: str = "cpu"  # "cuda" where there is one; checkpoints are written on the CPU either way
-    occupancy_points: int = 2048  # GIGA: occupancy queries per sample
+    occupancy_points: int = 2048  # GIGA: occupancy queries per target
+    queries: int = 64  # grasp: labelled rows decoded per target from one encoding (`batch` is targets per step)
 
 
 def is_validation(scene: str, fraction: float) -> bool:
@@ -83,7 +87,8 @@ def completion_pairs(root: Path, n_input: int, val_fraction: float):
 
 
 class GraspSamples:
-    """The cluttered grasp rows, with each scene's inputs loaded once."""
+    """The labelled grasps grouped by target scene (cluttered and single, as the paper trains), with each
+    scene's inputs loaded once. Every row of a target is decoded from one encoding of its scene."""
 
     def __init__(self, root: Path, model: str, val_fraction: float, table_tokens: bool = False,
                  resolution: int = 40):
@@ -93,12 +98,37 @@ class GraspSamples:
         # TARGO-Net configs with table tokens see them at training as at run time
         self.table_tokens, self.resolution = table_tokens, resolution
         self.setup = read_setup(self.root)
-        rows = read_grasps(self.root)  # cluttered and single scenes, as the paper trains
+        rows = read_grasps(self.root)
         if not any("_c_" in r["scene_id"] for r in rows):
             raise TrainingError(f"{root}/grasps.csv has no grasps in cluttered scenes")
-        self.train = [r for r in rows if not is_validation(_scene_of(r["scene_id"]), val_fraction)]
-        self.val = [r for r in rows if is_validation(_scene_of(r["scene_id"]), val_fraction)]
+        size = self.setup.size
+        by_scene: dict[str, list[dict]] = {}
+        for r in rows:
+            by_scene.setdefault(r["scene_id"], []).append(r)
+        self.labels: dict[str, dict[str, np.ndarray]] = {}
+        for sid, rs in sorted(by_scene.items()):
+            self.labels[sid] = {
+                "pos": (np.array([[float(r[k]) for k in ("x", "y", "z")] for r in rs]) / size - 0.5).astype(np.float32),
+                "rot": np.array([[float(r[k]) for k in ("qx", "qy", "qz", "qw")] for r in rs], np.float32),
+                "width": (np.array([float(r["width"]) for r in rs]) / size).astype(np.float32),
+                "label": np.array([float(r["label"]) for r in rs], np.float32)}
+        self.train = [s for s in self.labels if not is_validation(_scene_of(s), val_fraction)]
+        self.val = [s for s in self.labels if is_validation(_scene_of(s), val_fraction)]
+        self.rows = {"train": sum(len(self.labels[s]["label"]) for s in self.train),
+                     "val": sum(len(self.labels[s]["label"]) for s in self.val)}
         self._cache: dict[str, dict] = {}
+
+    def pick(self, scene_id: str, n: int, rng: np.random.Generator | None) -> np.ndarray:
+        """Up to `n` row indices of a target: its positives first (up to half, drawn when there are more),
+        negatives for the rest; the first `n` rows when `rng` is None (a validation that does not change)."""
+        lab = self.labels[scene_id]["label"]
+        if rng is None:
+            return np.arange(min(n, len(lab)))
+        pos, neg = np.flatnonzero(lab > 0.5), np.flatnonzero(lab <= 0.5)
+        k = min(len(pos), n // 2)
+        pos = rng.choice(pos, k, replace=False) if k else pos[:0]
+        neg = rng.choice(neg, min(len(neg), n - k), replace=False)
+        return np.concatenate([pos, neg])
 
     def inputs(self, scene_id: str) -> dict:
         if scene_id in self._cache:
@@ -139,11 +169,22 @@ class GraspSamples:
         self._cache[scene_id] = out
         return out
 
-    def label(self, r: dict) -> tuple[np.ndarray, np.ndarray, float, float]:
-        size = self.setup.size
-        pos = np.array([float(r[k]) for k in ("x", "y", "z")]) / size - 0.5
-        q = np.array([float(r[k]) for k in ("qx", "qy", "qz", "qw")])
-        return pos.astype(np.float32), q.astype(np.float32), float(r["width"]) / size, float(r["label"])
+
+def _stack_labels(data: GraspSamples, batch: list[tuple[str, np.ndarray]], device: str):
+    """(B, Q, ...) tensors of the picked rows, padded, and the (B, Q) mask of real rows."""
+    import torch
+
+    Q = max(1, max(len(idx) for _, idx in batch))
+    out = {k: np.zeros((len(batch), Q) + data.labels[batch[0][0]][k].shape[1:], np.float32)
+           for k in ("pos", "rot", "width", "label")}
+    out["rot"][..., 3] = 1.0
+    valid = np.zeros((len(batch), Q), bool)
+    for b, (sid, idx) in enumerate(batch):
+        for k in ("pos", "rot", "width", "label"):
+            out[k][b, :len(idx)] = data.labels[sid][k][idx]
+        valid[b, :len(idx)] = True
+    t = {k: torch.from_numpy(v).to(device) for k, v in out.items()}
+    return t["pos"], t["rot"], t["width"], t["label"], torch.from_numpy(valid).to(device)
 
 
 # ------------------------------------------------------------------------------------------- steps
@@ -153,58 +194,60 @@ GRASP_MODELS = ("targo-net", "giga", "giga-aff", "vgn")  # also the checkpoint m
 @dataclass
 class StepOut:
     loss: "object"  # the batch's loss tensor
-    qual: np.ndarray  # predicted quality per row
+    qual: np.ndarray  # predicted quality per real row
+    label: np.ndarray  # its label
     occ_pred: np.ndarray | None = None  # GIGA: occupied (logit > 0) per query point
     occ_true: np.ndarray | None = None
 
 
-def _grasp_batch_loss(net, model: str, data: GraspSamples, rows: list[dict], device: str = "cpu",
-                      rng: np.random.Generator | None = None, occupancy_points: int = 2048) -> StepOut:
-    """The loss of one batch of grasp rows; GIGA's occupancy queries are drawn from each scene's samples
-    (the first `occupancy_points` when `rng` is None, for a validation that does not change)."""
+def _grasp_batch_loss(net, model: str, data: GraspSamples, batch: list[tuple[str, np.ndarray]],
+                      device: str = "cpu", rng: np.random.Generator | None = None,
+                      occupancy_points: int = 2048) -> StepOut:
+    """The loss of a batch of targets, each with its picked rows, all decoded from one encoding of its scene
+    (class-balanced BCE, see `grasp_loss_masked`); GIGA's occupancy queries are drawn from each scene's
+    samples (the first `occupancy_points` when `rng` is None, for a validation that does not change)."""
     import torch
     import torch.nn.functional as F
 
-    from targo.models.targo_net import grasp_loss
+    from targo.models.targo_net import grasp_loss_masked
 
-    pos, rot, width, label = (torch.from_numpy(np.stack(v)).to(device) for v in zip(*(data.label(r) for r in rows)))
-    width, label = width.float(), label.float()
+    pos, rot, width, label, valid = _stack_labels(data, batch, device)
+    ins = [data.inputs(sid) for sid, _ in batch]
+    extra = None
+    occ_pred = occ_true = None
     if model == "vgn":
-        grid = torch.from_numpy(np.stack([data.inputs(r["scene_id"])["grid"] for r in rows])).to(device)
+        grid = torch.from_numpy(np.stack([i["grid"] for i in ins])).to(device)
         q, r_, w = net(grid)
         R = grid.shape[-1]
-        idx = ((pos + 0.5) * R).round().long().clamp(0, R - 1)
-        b = torch.arange(len(rows), device=device)
-        qual = q[b, idx[:, 0], idx[:, 1], idx[:, 2]]
-        rot_p = r_[b, :, idx[:, 0], idx[:, 1], idx[:, 2]]
-        width_p = w[b, idx[:, 0], idx[:, 1], idx[:, 2]] / R  # VGN's width is in voxels
-        return StepOut(grasp_loss(qual, rot_p, width_p, label, rot, width), qual.detach().cpu().numpy())
-    if model in ("giga", "giga-aff"):
-        ins = [data.inputs(r["scene_id"]) for r in rows]
+        idx = ((pos + 0.5) * R).round().long().clamp(0, R - 1)  # a grasp at voxel i sits at i * voxel
+        b = torch.arange(len(batch), device=device)[:, None].expand(idx.shape[:2])
+        qual = q[b, idx[..., 0], idx[..., 1], idx[..., 2]]
+        rot_p = r_.permute(0, 2, 3, 4, 1)[b, idx[..., 0], idx[..., 1], idx[..., 2]]
+        width_p = w[b, idx[..., 0], idx[..., 1], idx[..., 2]] / R  # VGN's width is in voxels
+    elif model == "giga-aff":
         grid = torch.from_numpy(np.stack([i["grid"] for i in ins])).to(device)
-        if model == "giga-aff":
-            qual, rot_p, width_p = net(grid, pos[:, None])
-        else:
-            picks = [(rng.choice(len(i["occ"]), occupancy_points, replace=len(i["occ"]) < occupancy_points)
-                      if rng is not None else np.arange(occupancy_points) % len(i["occ"])) for i in ins]
-            p_occ = torch.from_numpy(np.stack([i["occ_points"][k] for i, k in zip(ins, picks)])).to(device)
-            occ = torch.from_numpy(np.stack([i["occ"][k] for i, k in zip(ins, picks)])).float().to(device)
-            qual, rot_p, width_p, logits = net(grid, pos[:, None], p_occ)
-            loss = grasp_loss(qual[:, 0], rot_p[:, 0], width_p[:, 0], label, rot, width)
-            loss = loss + F.binary_cross_entropy_with_logits(logits, occ)
-            return StepOut(loss, qual[:, 0].detach().cpu().numpy(), (logits > 0).cpu().numpy().ravel(),
-                           occ.cpu().numpy().ravel() > 0.5)
+        qual, rot_p, width_p = net(grid, pos)
+    elif model == "giga":
+        grid = torch.from_numpy(np.stack([i["grid"] for i in ins])).to(device)
+        picks = [(rng.choice(len(i["occ"]), occupancy_points, replace=len(i["occ"]) < occupancy_points)
+                  if rng is not None else np.arange(occupancy_points) % len(i["occ"])) for i in ins]
+        p_occ = torch.from_numpy(np.stack([i["occ_points"][k] for i, k in zip(ins, picks)])).to(device)
+        occ = torch.from_numpy(np.stack([i["occ"][k] for i, k in zip(ins, picks)])).float().to(device)
+        qual, rot_p, width_p, logits = net(grid, pos, p_occ)
+        extra = F.binary_cross_entropy_with_logits(logits, occ)
+        occ_pred, occ_true = (logits > 0).cpu().numpy().ravel(), occ.cpu().numpy().ravel() > 0.5
     else:
-        ins = [data.inputs(r["scene_id"]) for r in rows]
         scene = torch.nn.utils.rnn.pad_sequence([torch.from_numpy(i["scene"]) for i in ins], batch_first=True)
         svalid = torch.nn.utils.rnn.pad_sequence([torch.ones(len(i["scene"]), dtype=torch.bool) for i in ins],
                                                  batch_first=True)
         target = torch.from_numpy(np.stack([i["target"] for i in ins]))
         qual, rot_p, width_p = net.grasp(scene.to(device), svalid.to(device), target.to(device),
-                                         torch.ones(target.shape[:2], dtype=torch.bool, device=device),
-                                         pos[:, None])
-    return StepOut(grasp_loss(qual[:, 0], rot_p[:, 0], width_p[:, 0], label, rot, width),
-                   qual[:, 0].detach().cpu().numpy())
+                                         torch.ones(target.shape[:2], dtype=torch.bool, device=device), pos)
+    loss = grasp_loss_masked(qual, rot_p, width_p, label, rot, width, valid)
+    if extra is not None:
+        loss = loss + extra
+    v = valid.cpu().numpy()
+    return StepOut(loss, qual.detach().cpu().numpy()[v], label.cpu().numpy()[v], occ_pred, occ_true)
 
 
 def _batches(items: list, batch: int, rng: np.random.Generator | None):
@@ -214,12 +257,16 @@ def _batches(items: list, batch: int, rng: np.random.Generator | None):
 
 
 def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_name: str = "lite",
-          cfg: TrainConfig = TrainConfig(), resume: bool = False, progress=None, log=None) -> dict:
-    """Train `kind` ("completion" or "grasp") and write `out` (a checkpoint) after every epoch; its metadata
-    holds, per kind, the data, sample counts, settings and the metric history.
+          cfg: TrainConfig = TrainConfig(), resume: bool = False, progress=None, log=None,
+          evaluate=None) -> dict:
+    """Train `kind` ("completion" or "grasp"). After every epoch: validation, a row of the metrics CSV and
+    .rrd, and the resume file (weights and optimiser); `out` (a checkpoint whose metadata holds, per kind,
+    the data, sample counts, settings and the metric history) is written when the epoch is the best so far.
 
-    For completion the checkpoint is a targo-net one whose grasp part is whatever `out` held before (or
-    untrained): the completion module trains alone and then travels with the grasp network.
+    `evaluate(net) -> dict` (grasp only) is the planner in the loop: its "val_gsr" decides the best epoch
+    (ties: the lower val_loss); without it the lowest val_loss does. For completion the checkpoint is a
+    targo-net one whose grasp part is whatever `out` held before (or untrained): the completion module
+    trains alone and then travels with the grasp network.
     """
     import torch
 
@@ -248,37 +295,51 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
     if kind == "completion":
         module = net.completion
         train_set, val_set = completion_pairs(root, module.cfg.n_input, cfg.val_fraction)
-        params, lr = module.parameters(), cfg.lr
+        counts = {"train_samples": len(train_set), "val_samples": len(val_set)}
     else:
         grasp_cfg = net.grasp.cfg if model == "targo-net" else None
         data = GraspSamples(root, model, cfg.val_fraction, table_tokens=bool(grasp_cfg and grasp_cfg.table_tokens),
                             resolution=grasp_cfg.resolution if grasp_cfg else 40)
         train_set, val_set = data.train, data.val
         module = net.grasp if model == "targo-net" else net
-        params, lr = module.parameters(), cfg.lr
-    net.to(device)
-    opt = torch.optim.Adam(params, lr=lr)
+        counts = {"train_targets": len(train_set), "val_targets": len(val_set), "train_samples": data.rows["train"],
+                  "val_samples": data.rows["val"]}
+    opt = torch.optim.Adam(module.parameters(), lr=cfg.lr)
+    labels_seen = 0
     if resume:
         if not resume_path.exists():
             raise TrainingError(f"nothing to resume: {resume_path} does not exist")
         state = torch.load(resume_path, map_location="cpu", weights_only=True)
         if state.get("kind") != kind or state.get("model") != ck_model:
             raise TrainingError(f"{resume_path} is a {state.get('kind')} run of {state.get('model')}")
+        if "state_dict" in state:  # the last epoch's weights (`out` holds the best epoch's)
+            net.load_state_dict(state["state_dict"])
         opt.load_state_dict(state["optimizer"])
         start_epoch = int(state["epoch"])
+        labels_seen = int(state.get("labels_seen", 0))
+        history = list(state.get("history", history))
         rng = np.random.default_rng([cfg.seed, start_epoch])
+    net.to(device)
+    for group in opt.state.values():  # the optimiser's moments follow the weights to the device
+        for k, v in group.items():
+            if torch.is_tensor(v):
+                group[k] = v.to(device)
     metrics_path = out.with_name(f"{out.stem}.{kind}.metrics.csv")
     started = time.time()
     for epoch in range(start_epoch, cfg.epochs):
         module.train()
-        losses, steps = [], 0
+        losses, steps, labels = [], 0, 0
+        t0 = time.time()
         for batch in _batches(train_set, cfg.batch, rng):
             if kind == "completion":
                 part = torch.from_numpy(np.stack([b[0] for b in batch])).to(device)
                 comp = torch.from_numpy(np.stack([b[1] for b in batch])).to(device)
                 loss = module.loss(part, comp)
+                labels += len(batch)
             else:
-                loss = _grasp_batch_loss(net, model, data, batch, device, rng, cfg.occupancy_points).loss
+                picked = [(sid, data.pick(sid, cfg.queries, rng)) for sid in batch]
+                loss = _grasp_batch_loss(net, model, data, picked, device, rng, cfg.occupancy_points).loss
+                labels += sum(len(i) for _, i in picked)
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -288,22 +349,48 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
                 progress(epoch, steps, losses[-1])
             if cfg.max_steps and steps >= cfg.max_steps:
                 break
+        labels_seen += labels
+        train_s = time.time() - t0
         module.eval()
         val = _validate(kind, net, module, model, val_set, data if kind == "grasp" else None, cfg, device)
-        row = {"epoch": epoch + 1, "steps": steps, "train_loss": float(np.mean(losses)) if losses else None, **val,
+        if evaluate is not None and kind == "grasp":
+            val.update(evaluate(net))
+        row = {"epoch": epoch + 1, "steps": steps, "labels": labels, "labels_per_s": round(labels / max(train_s, 1e-9), 1),
+               "train_loss": float(np.mean(losses)) if losses else None, **val,
                "seconds": round(time.time() - started, 1)}
         history.append(row)
         _append_metrics(metrics_path, row)
         _write_rrd(out.with_name(f"{out.stem}.{kind}.metrics.rrd"), history)
         if log:
             log(row)
-        training = {**other_training, kind: {"data": str(root), "train_samples": len(train_set),
-                                             "val_samples": len(val_set), "epochs": epoch + 1, "config": asdict(cfg),
-                                             "device": device}}
-        ck.save_checkpoint(out, ck_model, net.state_dict(), config_name=config_name, training=training,
-                           metrics={**other_metrics, kind: {"last": row, "history": history}})
-        torch.save({"kind": kind, "model": ck_model, "epoch": epoch + 1, "optimizer": opt.state_dict()}, resume_path)
-    return {"checkpoint": str(out), "metrics": history[-1] if history else {}, "epochs": len(history)}
+        best = _best_epoch(history)
+        if best is history[-1] or not out.exists():
+            training = {**other_training, kind: {"data": str(root), **counts, "epochs": epoch + 1,
+                                                 "labels_seen": labels_seen, "config": asdict(cfg), "device": device}}
+            ck.save_checkpoint(out, ck_model, _cpu_state(net), config_name=config_name, training=training,
+                               metrics={**other_metrics, kind: {"last": row, "best": best, "history": history}})
+        torch.save({"kind": kind, "model": ck_model, "epoch": epoch + 1, "labels_seen": labels_seen,
+                    "history": history, "state_dict": _cpu_state(net), "optimizer": opt.state_dict()}, resume_path)
+    best = _best_epoch(history)
+    return {"checkpoint": str(out), "metrics": history[-1] if history else {}, "best": best, "epochs": len(history)}
+
+
+def _cpu_state(net) -> dict:
+    return {k: v.detach().cpu() for k, v in net.state_dict().items()}
+
+
+def _best_epoch(history: list[dict]) -> dict | None:
+    """The epoch kept in the checkpoint: the highest planner-in-the-loop val_gsr where there is one (ties:
+    the lower val_loss), else the lowest val_loss (completion: the lowest CD), else the last."""
+    if not history:
+        return None
+
+    def key(row):
+        gsr = row.get("val_gsr")
+        loss = row.get("val_loss", row.get("val_cd_l1_x1000_normalised"))
+        return (-(gsr if gsr is not None else -1.0), loss if loss is not None else float("inf"), -row["epoch"])
+
+    return min(history, key=key)
 
 
 def resolve_device(device: str) -> str:
@@ -334,17 +421,20 @@ def _validate(kind, net, module, model, val_set, data, cfg: TrainConfig, device:
                 comp = torch.from_numpy(np.stack([x[1] for x in b])).to(device)
                 cds += chamfer_l1(module(part)[1], comp).cpu().tolist()
             return {"val_cd_l1_x1000_normalised": round(1000 * float(np.mean(cds)), 4)}
-        losses, correct, n, inter, union = [], 0, 0, 0, 0
+        losses, quals, labels, inter, union = [], [], [], 0, 0
         for b in _batches(val_set, cfg.batch, None):
-            step = _grasp_batch_loss(net, model, data, b, device, None, cfg.occupancy_points)
+            picked = [(sid, data.pick(sid, 4 * cfg.queries, None)) for sid in b]
+            step = _grasp_batch_loss(net, model, data, picked, device, None, cfg.occupancy_points)
             losses.append(float(step.loss) * len(b))
-            labels = np.array([float(r["label"]) for r in b])
-            correct += int(((step.qual > 0.5) == (labels > 0.5)).sum())
-            n += len(b)
+            quals.append(step.qual)
+            labels.append(step.label)
             if step.occ_pred is not None:
                 inter += int((step.occ_pred & step.occ_true).sum())
                 union += int((step.occ_pred | step.occ_true).sum())
-        out = {"val_loss": round(sum(losses) / n, 5), "val_accuracy": round(correct / n, 4)}
+        q, y = np.concatenate(quals), np.concatenate(labels) > 0.5
+        recall = [float(((q > 0.5) == c)[y == c].mean()) for c in (True, False) if (y == c).any()]
+        out = {"val_loss": round(sum(losses) / len(val_set), 5), "val_accuracy": round(float(((q > 0.5) == y).mean()), 4),
+               "val_balanced_accuracy": round(float(np.mean(recall)), 4)}
         if model == "giga":
             out["val_occupancy_iou"] = round(inter / union, 4) if union else None
         return out

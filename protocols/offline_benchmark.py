@@ -110,9 +110,10 @@ def occupancy_target_points(logits: np.ndarray, truth_task: np.ndarray, size: fl
     return np.argwhere(surface).astype(float) * voxel
 
 
-def run_benchmark(planners: dict, scenes: int, seed: int = 0, progress=None) -> dict:
-    """Every planner on every case; returns {planner: table} plus the cases' occlusion histogram."""
-    from targo.drivers.sim_objects import catalog
+def run_benchmark(planners: dict, scenes: int, seed: int = 0, progress=None, objects: str = "test") -> dict:
+    """Every planner on every case; returns {planner: table} plus the cases' occlusion histogram.
+    `objects="train"` packs random training objects instead of the test set (the training's validation)."""
+    from targo.drivers.sim_objects import catalog, training_objects
     from targo.drivers.sim_world import SimConfig, SimWorld
     from targo.geometry import invert
     from targo.models.datagen import surface_samples
@@ -120,8 +121,8 @@ def run_benchmark(planners: dict, scenes: int, seed: int = 0, progress=None) -> 
     from targo.models.sim_grasp import FloatingHand, execute_grasp
     from targo.protocols.occlusion import sim_occlusion_levels
 
-    objects = catalog(None)
-    names = sorted(objects)
+    catalog_ = catalog(None)
+    names = sorted(catalog_)
     world = SimWorld(SimConfig(seed=seed))
     results = {name: PlannerResult(name) for name in planners}
     cases: list[Case] = []
@@ -130,7 +131,9 @@ def run_benchmark(planners: dict, scenes: int, seed: int = 0, progress=None) -> 
     for k in range(scenes):
         rng = np.random.default_rng([seed, k])
         world.reset(seed=[seed, k, 1])
-        chosen = [objects[n] for n in rng.choice(names, size=int(rng.integers(5, 9)), replace=False)]
+        count = int(rng.integers(5, 9))
+        chosen = (training_objects(rng, count) if objects == "train"
+                  else [catalog_[n] for n in rng.choice(names, size=count, replace=False)])
         uids = world.place_packed(chosen, rng)
         levels = sim_occlusion_levels(world, uids, min_visible=80)
         rgb, depth_clean, seg = world.render()
@@ -182,6 +185,32 @@ def run_benchmark(planners: dict, scenes: int, seed: int = 0, progress=None) -> 
         hist[bin_of(c.occlusion)] = hist.get(bin_of(c.occlusion), 0) + 1
     return {"scenes": scenes, "seed": seed, "cases": len(cases), "occlusion_histogram": dict(sorted(hist.items())),
             "planners": {name: r.table() for name, r in results.items()}}
+
+
+VALIDATION_SEED = 777  # scenes of training objects; the datagen runs documented in the README use other seeds
+
+
+def planner_validation(model: str, scenes: int = 4, seed: int = VALIDATION_SEED):
+    """The training's planner in the loop: `evaluate(net) -> {"val_gsr", "val_cases"}`, the offline GSR of a
+    copy of `net` (CPU, eval mode) planning as at run time on `scenes` fixed packed scenes of training
+    objects."""
+    import copy
+
+    from targo.models.planners import PLANNERS
+
+    name = {"giga-aff": "giga"}.get(model, model)
+    target, _ = PLANNERS[name]
+    module, _, attr = target.partition(":")
+
+    def evaluate(net) -> dict:
+        import importlib
+
+        cls = getattr(importlib.import_module(module), attr)
+        planner = cls(copy.deepcopy(net).cpu().eval(), {"model": model})
+        table = run_benchmark({name: planner}, scenes, seed, objects="train")["planners"][name]
+        return {"val_gsr": table["all"]["gsr"], "val_cases": table["all"]["trials"]}
+
+    return evaluate
 
 
 def plot(result: dict, path) -> None:

@@ -23,7 +23,8 @@ DeviceOpt = Annotated[str, typer.Option(help="auto (CUDA when torch sees a GPU),
 
 
 def _run(kind: str, data: Path, out: Path, model: str, config: str, epochs: int, batch: int, lr: float,
-         max_steps: int | None, resume: bool, seed: int, threads: int, device: str) -> None:
+         max_steps: int | None, resume: bool, seed: int, threads: int, device: str, queries: int = 64,
+         validation_scenes: int = 0) -> None:
     import torch
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -33,7 +34,13 @@ def _run(kind: str, data: Path, out: Path, model: str, config: str, epochs: int,
     if threads:
         torch.set_num_threads(threads)
     console = Console()
-    cfg = TrainConfig(epochs=epochs, batch=batch, lr=lr, max_steps=max_steps, seed=seed, device=device)
+    cfg = TrainConfig(epochs=epochs, batch=batch, lr=lr, max_steps=max_steps, seed=seed, device=device,
+                      queries=queries)
+    evaluate = None
+    if validation_scenes:
+        from targo.protocols.offline_benchmark import planner_validation
+
+        evaluate = planner_validation(model, validation_scenes)
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[loss]}"),
                   TimeElapsedColumn(), console=console, transient=True) as progress:
         task = progress.add_task(f"{kind} epoch 1", total=None, loss="")
@@ -44,8 +51,10 @@ def _run(kind: str, data: Path, out: Path, model: str, config: str, epochs: int,
         def on_epoch(row):
             progress.console.print(json.dumps(row))
 
-        result = train(kind, data, out, model, config, cfg, resume, progress=on_step, log=on_epoch)
-    console.print(f"written {result['checkpoint']} after {result['epochs']} epoch(s)")
+        result = train(kind, data, out, model, config, cfg, resume, progress=on_step, log=on_epoch,
+                       evaluate=evaluate)
+    best = result["best"] or {}
+    console.print(f"written {result['checkpoint']} (epoch {best.get('epoch')} of {result['epochs']}, the best)")
 
 
 @app.command("completion")
@@ -65,10 +74,18 @@ def grasp_cmd(data: DataOpt, model: Annotated[str, typer.Option(help="targo-net,
               out: Annotated[Optional[Path], typer.Option(help="Checkpoint (default checkpoints/<model>.pt; for "
                                                                 "targo-net the completion's checkpoint).")] = None,
               config: Annotated[str, typer.Option(help="TARGO-Net: lite or faithful.")] = "lite",
-              epochs: EpochsOpt = 10, batch: BatchOpt = 32,
+              epochs: EpochsOpt = 10,
+              batch: Annotated[int, typer.Option(min=1, help="Targets per step (each scene encoded once).")] = 8,
+              queries: Annotated[int, typer.Option(min=1, help="Labelled rows decoded per target per step.")] = 64,
               lr: Annotated[float, typer.Option(help="Learning rate.")] = 2e-4,
               max_steps: StepsOpt = None, resume: ResumeOpt = False, seed: SeedOpt = 0,
-              threads: ThreadsOpt = 0, device: DeviceOpt = "auto") -> None:
-    """A grasp network on the labelled grasps (BCE + quaternion + width loss; GIGA adds occupancy BCE)."""
+              threads: ThreadsOpt = 0, device: DeviceOpt = "auto",
+              validation_scenes: Annotated[int, typer.Option(
+                  min=0, help="Planner in the loop after each epoch: offline GSR on this many fixed scenes of "
+                  "training objects; the best epoch by it is kept (0: off, the lowest val_loss is kept).")] = 4,
+              ) -> None:
+    """A grasp network on the labelled grasps, every label of a target decoded from one encoding
+    (class-balanced BCE + quaternion + width loss; GIGA adds occupancy BCE)."""
     out = out or Path("checkpoints") / (f"targo-net-{config}.pt" if model == "targo-net" else f"{model}.pt")
-    _run("grasp", data, out, model, config, epochs, batch, lr, max_steps, resume, seed, threads, device)
+    _run("grasp", data, out, model, config, epochs, batch, lr, max_steps, resume, seed, threads, device, queries,
+         validation_scenes)

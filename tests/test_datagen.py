@@ -121,3 +121,38 @@ def test_occupancy_samples(small):
         assert (Delaunay(complete).find_simplex(pts[~occ]) >= 0).mean() < 0.05
     c_pts, c_occ = ds.read_occupancy(out, sorted((out / "scenes").glob("*_c_*.npz"))[0].stem)
     assert c_occ.sum() > 0 and len(c_pts) == DatagenConfig().occupancy_points
+
+
+def test_unreachable_grasps_cannot_reach_the_object():
+    """The geometric negatives: pointing down over the top with the fingertips above it, or backed off along a
+    normal with the fingertips short of the surface point."""
+    from targo.models.datagen import unreachable_grasps
+    from targo.models.grasp import FINGER_DEPTH
+
+    rng = np.random.default_rng(0)
+    top = 0.12
+    pts = np.c_[rng.uniform(-0.02, 0.02, (50, 2)), np.full(50, top)]
+    side = np.c_[np.full(50, 0.02), rng.uniform(-0.02, 0.02, 50), rng.uniform(0.05, top, 50)]
+    nrm = np.r_[np.tile([0, 0, 1.0], (50, 1)), np.tile([1.0, 0, 0], (50, 1))]
+    poses = unreachable_grasps(np.r_[pts, side], nrm, top, rng, column=8, far=6)
+    assert len(poses) == 14
+    for T in poses[:8]:
+        assert T[2, 2] < -0.999  # approach straight down
+        assert T[2, 3] + FINGER_DEPTH * T[2, 2] > top  # fingertips stay above the top
+        assert abs(T[0, 3]) <= 0.02 and abs(T[1, 3]) <= 0.02
+    for T in poses[8:]:
+        z = T[:3, 2]
+        tip = T[:3, 3] + FINGER_DEPTH * z
+        # the fingertip stops at least 1 cm short of the surface along the approach
+        hit = np.r_[pts, side][np.argmin(np.linalg.norm(np.cross(np.r_[pts, side] - T[:3, 3], z), axis=1))]
+        assert np.dot(hit - tip, z) >= 0.0099
+
+
+def test_generated_labels_keep_the_negatives_and_the_column(small):
+    """grasps.csv keeps every negative (no balancing) and holds the column negatives above each target."""
+    out, summary = small
+    rows = _rows(out / "grasps.csv")
+    pos = sum(int(r["label"]) for r in rows)
+    assert summary["grasps"] == len(rows) and len(rows) - pos > 2 * pos
+    down = [r for r in rows if int(r["label"]) == 0 and float(r["width"]) == 0.08]
+    assert len(down) >= 8 * summary["scenes"]

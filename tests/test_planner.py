@@ -123,3 +123,29 @@ def test_no_grasp_for_a_target_wider_than_the_gripper():
     planner = AntipodalPlanner()
     assert planner.plan(_synthetic_obs(target, target)) == []
     assert planner.rejections.get("too wide", 0) > 0
+
+
+def test_zero_dilation_means_no_dilation():
+    """scipy's iterations=0 dilates to convergence; a shell of 0 dilations is the band itself."""
+    from targo.models.grasp_sampling import hull_tsdf, observed_target_shell, target_shell
+
+    g = np.zeros((40, 40, 40), np.float32)
+    g[18:22, 18:22, 7:12] = 1.0
+    assert (observed_target_shell(g, 0) == (g > 0)).all()
+    assert observed_target_shell(g, 1).sum() > (g > 0).sum()
+    rng = np.random.default_rng(0)
+    cube = rng.uniform([0.13, 0.13, 0.05], [0.17, 0.17, 0.10], (500, 3))
+    t = hull_tsdf(cube, 0.3, trunc_voxels=2)
+    shells = [target_shell(t, 0.15, k).sum() for k in (0, 1, 2)]
+    assert 0 < shells[0] < shells[1] < shells[2] < 40 ** 3 // 20
+
+
+def test_hand_collision_against_the_scene_and_the_table():
+    from targo.geometry import pose
+    from targo.models.grasp import hand_collision
+
+    down = np.diag([1.0, -1.0, -1.0])  # approach along -z
+    scene = np.random.default_rng(0).uniform([0.13, 0.13, 0.05], [0.17, 0.17, 0.10], (400, 3))
+    assert hand_collision(pose(down, (0.15, 0.15, 0.13)), scene, 0.05) is None  # fingers either side of it
+    assert hand_collision(pose(down, (0.15, 0.15, 0.08)), scene, 0.05) == "collides with the scene"  # palm in it
+    assert hand_collision(pose(down, (0.25, 0.25, 0.08)), scene, 0.05) == "collides with the table"

@@ -53,9 +53,10 @@ def test_train_completion_then_grasp_then_resume(small_dataset, tmp_path):
     r = train("grasp", root, out, model="targo-net", cfg=TrainConfig(epochs=2, batch=4, max_steps=2, val_fraction=0.5),
               resume=True)
     meta, _ = ck.load_checkpoint(out)
-    assert [h["epoch"] for h in meta["metrics"]["grasp"]["history"]] == [1, 2]
+    assert r["epochs"] == 2 and meta["metrics"]["grasp"]["best"]["epoch"] in (1, 2)
     assert len(meta["metrics"]["completion"]["history"]) == 1
     rows = list(csv.DictReader(open(tmp_path / "tn.grasp.metrics.csv")))
+    assert all(float(x["labels_per_s"]) > 0 and int(x["labels"]) > int(x["steps"]) for x in rows)
     assert [int(x["epoch"]) for x in rows] == [1, 2] and (tmp_path / "tn.grasp.metrics.rrd").exists()
     assert len(list(csv.DictReader(open(tmp_path / "tn.completion.metrics.csv")))) == 1
     from targo.models.planners import make_planner
@@ -87,7 +88,7 @@ def test_giga_learns_occupancy_on_one_batch(small_dataset):
 
     root, _ = small_dataset
     data = GraspSamples(root, "giga", 0.0)
-    rows = [r for r in data.train if "_c_" in r["scene_id"]][:4]
+    rows = [(sid, data.pick(sid, 8, None)) for sid in data.train if "_c_" in sid][:4]
     torch.manual_seed(0)
     net = ck.build("giga")
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
@@ -131,9 +132,68 @@ def test_faithful_targo_net_trains_with_its_table_tokens(small_dataset):
     from targo.models.training import GraspSamples
 
     root, _ = small_dataset
-    row = GraspSamples(root, "targo-net", 0.0).train[0]
-    plain = GraspSamples(root, "targo-net", 0.0).inputs(row["scene_id"])["scene"]
-    with_table = GraspSamples(root, "targo-net", 0.0, table_tokens=True).inputs(row["scene_id"])["scene"]
+    sid = GraspSamples(root, "targo-net", 0.0).train[0]
+    plain = GraspSamples(root, "targo-net", 0.0).inputs(sid)["scene"]
+    with_table = GraspSamples(root, "targo-net", 0.0, table_tokens=True).inputs(sid)["scene"]
     assert len(with_table) == len(plain) + 40 * 40
     table = with_table[len(plain):]
     assert np.allclose(table[:, 2], 0.05 / 0.3 - 0.5)  # on the table top, normalised
+
+
+def test_the_best_epoch_by_the_planner_in_the_loop_is_kept(small_dataset, tmp_path):
+    """The checkpoint holds the epoch whose planner-in-the-loop GSR was highest, not the last one; the
+    resume file holds the last, and the metrics CSV every epoch's figure."""
+    root, _ = small_dataset
+    out = tmp_path / "v.pt"
+    scores = iter([0.5, 0.2, 0.1])
+    weights = []
+
+    def evaluate(net):
+        weights.append({k: v.detach().clone() for k, v in net.state_dict().items()})
+        return {"val_gsr": next(scores), "val_cases": 3}
+
+    cfg = TrainConfig(epochs=3, batch=2, max_steps=2, val_fraction=0.5, queries=16)
+    r = train("grasp", root, out, model="vgn", cfg=cfg, evaluate=evaluate)
+    assert r["best"]["epoch"] == 1
+    _, sd = ck.load_checkpoint(out, "vgn")
+    assert all(torch.equal(sd[k], v) for k, v in weights[0].items())
+    assert not all(torch.equal(sd[k], v) for k, v in weights[2].items())
+    last = torch.load(out.with_name("v.resume.pt"), weights_only=True)
+    assert last["epoch"] == 3 and all(torch.equal(last["state_dict"][k], v) for k, v in weights[2].items())
+    rows = list(csv.DictReader(open(tmp_path / "v.grasp.metrics.csv")))
+    assert [float(x["val_gsr"]) for x in rows] == [0.5, 0.2, 0.1]
+
+
+@pytest.mark.parametrize("model", ["targo-net", "giga", "vgn"])
+def test_many_labels_per_pass_match_one_label_per_pass(small_dataset, model):
+    """Decoding a target's rows together from one encoding gives each row the same prediction as decoding it
+    alone (so the cheaper trainer learns the same function)."""
+    from targo.models.training import GraspSamples, _grasp_batch_loss
+
+    root, _ = small_dataset
+    data = GraspSamples(root, model, 0.0)
+    sid = next(s for s in data.train if len(data.labels[s]["label"]) >= 6)
+    torch.manual_seed(0)
+    net = ck.build(model, "lite" if model == "targo-net" else "default").eval()
+    idx = np.arange(6)
+    with torch.no_grad():
+        together = _grasp_batch_loss(net, model, data, [(sid, idx)], occupancy_points=64).qual
+        alone = [_grasp_batch_loss(net, model, data, [(sid, idx[i:i + 1])], occupancy_points=64).qual[0]
+                 for i in range(6)]
+    assert np.allclose(together, alone, atol=1e-5)
+
+
+def test_class_balanced_loss_weighs_each_class_half():
+    from targo.models.targo_net import grasp_loss_masked
+
+    label = torch.tensor([[1.0, 0, 0, 0, 0, 0]])
+    valid = torch.tensor([[True, True, True, True, True, False]])
+    rot = torch.tensor([[0.0, 0, 0, 1]]).repeat(1, 6, 1)
+    width = torch.zeros(1, 6)
+    # the one positive predicted at 0.5 and the negatives perfectly: half the weight on log 2
+    qual = torch.tensor([[0.5, 1e-7, 1e-7, 1e-7, 1e-7, 0.9]])
+    loss = grasp_loss_masked(qual, rot, width, label, rot, width, valid)
+    assert abs(loss.item() - 0.5 * np.log(2)) < 1e-3  # the padded row (0.9 on a negative) counts for nothing
+    qual2 = qual.clone()
+    qual2[0, 1:5] = 0.5
+    assert abs(grasp_loss_masked(qual2, rot, width, label, rot, width, valid).item() - np.log(2)) < 1e-3
