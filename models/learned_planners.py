@@ -90,6 +90,27 @@ def table_points(size: float, table_z: float, resolution: int) -> np.ndarray:
     return np.stack([xx.ravel(), yy.ravel(), np.full(xx.size, table_z)], axis=1)
 
 
+def complete_target(completion, partial: np.ndarray, size: float, table_z: float, n: int = 2048) -> np.ndarray:
+    """TARGO-Net's completed target (task frame, `n` points) from its partial cloud: the completion's fine
+    output, cropped to the workspace off its x/y borders and above the table (the partial cloud itself when
+    fewer than 4 points are left). The planner and the training's completed-target inputs both use it."""
+    import torch
+
+    from targo.models.tsdf import denormalize, normalize, resample
+
+    x = torch.from_numpy(normalize(resample(partial, completion.cfg.n_input), size)).float()[None]
+    device = next(completion.parameters()).device
+    with torch.inference_mode():
+        fine = completion(x.to(device))[1][0].cpu().numpy()
+    completed = denormalize(fine, size)
+    m = 0.02 * size / 0.3
+    lo, hi = np.array([m, m, table_z + 0.005]), np.array([size - m, size - m, size])
+    completed = completed[np.all((completed >= lo) & (completed <= hi), axis=1)]
+    if len(completed) < 4:
+        completed = partial
+    return resample(completed, n)
+
+
 def occupancy_logits(decoder, planes: dict, resolution: int = 40) -> np.ndarray:
     """GIGA's scene completion: the occupancy decoder's logits at every voxel query point (i * voxel)."""
     import torch
@@ -192,25 +213,13 @@ class TargoNetPlanner(_Learned):
 
     def inputs(self, obs):
         """(scene points, target points, completed target) in the task frame, metres."""
-        import torch
-
-        from targo.models.tsdf import denormalize, normalize, resample
+        from targo.models.tsdf import resample
 
         ws, cfg = obs.workspace, self.net.grasp.cfg
         pts = obs.points_task
         partial = pts[obs.target_mask & np.isfinite(pts).all(axis=-1)]
         occluders = pts[obs.object_mask & ~obs.target_mask]
-        n_in = self.net.completion.cfg.n_input
-        x = torch.from_numpy(normalize(resample(partial, n_in), ws.size)).float()[None]
-        with torch.inference_mode():
-            fine = self.net.completion(x)[1][0].numpy()
-        completed = denormalize(fine, ws.size)
-        m = 0.02 * ws.size / 0.3
-        lo, hi = np.array([m, m, ws.table_z + 0.005]), np.array([ws.size - m, ws.size - m, ws.size])
-        completed = completed[np.all((completed >= lo) & (completed <= hi), axis=1)]
-        if len(completed) < 4:
-            completed = partial
-        completed = resample(completed, 2048)
+        completed = complete_target(self.net.completion, partial, ws.size, ws.table_z)
         scene = [occluders, completed]
         if cfg.table_tokens:
             scene.append(table_points(ws.size, ws.table_z, cfg.resolution))

@@ -45,6 +45,7 @@ class TrainConfig:
     device: str = "cpu"  # "cuda" where there is one; checkpoints are written on the CPU either way
     occupancy_points: int = 2048  # GIGA: occupancy queries per target
     queries: int = 64  # grasp: labelled rows decoded per target from one encoding (`batch` is targets per step)
+    completed_fraction: float = 0.5  # TARGO-Net: targets that read the completion's output instead of the truth
 
 
 def is_validation(scene: str, fraction: float) -> bool:
@@ -91,10 +92,13 @@ class GraspSamples:
     scene's inputs loaded once. Every row of a target is decoded from one encoding of its scene."""
 
     def __init__(self, root: Path, model: str, val_fraction: float, table_tokens: bool = False,
-                 resolution: int = 40):
+                 resolution: int = 40, completion=None):
         from targo.models.dataset import read_grasps, read_setup
 
         self.root, self.model = Path(root), model
+        # TARGO-Net: the completion module whose output on each target's partial cloud is the second input
+        # variant (the planner's hand-off), computed once per target when first read
+        self.completion = completion
         # TARGO-Net configs with table tokens see them at training as at run time
         self.table_tokens, self.resolution = table_tokens, resolution
         self.setup = read_setup(self.root)
@@ -166,6 +170,12 @@ class GraspSamples:
                 parts.append(table_points(size, self.setup.finger_depth, self.resolution))
             out["scene"] = normalize(np.concatenate(parts), size).astype(np.float32)
             out["target"] = normalize(resample(complete, 2048), size).astype(np.float32)
+            if self.completion is not None:
+                from targo.models.learned_planners import complete_target
+
+                done = complete_target(self.completion, c["pc_depth_targ"], size, self.setup.finger_depth)
+                out["scene_completed"] = normalize(np.concatenate([parts[0], done, *parts[2:]]), size).astype(np.float32)
+                out["target_completed"] = normalize(done, size).astype(np.float32)
         self._cache[scene_id] = out
         return out
 
@@ -202,7 +212,7 @@ class StepOut:
 
 def _grasp_batch_loss(net, model: str, data: GraspSamples, batch: list[tuple[str, np.ndarray]],
                       device: str = "cpu", rng: np.random.Generator | None = None,
-                      occupancy_points: int = 2048) -> StepOut:
+                      occupancy_points: int = 2048, completed_fraction: float = 0.5) -> StepOut:
     """The loss of a batch of targets, each with its picked rows, all decoded from one encoding of its scene
     (class-balanced BCE, see `grasp_loss_masked`); GIGA's occupancy queries are drawn from each scene's
     samples (the first `occupancy_points` when `rng` is None, for a validation that does not change)."""
@@ -237,10 +247,15 @@ def _grasp_batch_loss(net, model: str, data: GraspSamples, batch: list[tuple[str
         extra = F.binary_cross_entropy_with_logits(logits, occ)
         occ_pred, occ_true = (logits > 0).cpu().numpy().ravel(), occ.cpu().numpy().ravel() > 0.5
     else:
-        scene = torch.nn.utils.rnn.pad_sequence([torch.from_numpy(i["scene"]) for i in ins], batch_first=True)
-        svalid = torch.nn.utils.rnn.pad_sequence([torch.ones(len(i["scene"]), dtype=torch.bool) for i in ins],
+        # with a completion: the completed target in `completed_fraction` of the targets (all of them in a
+        # validation), the ground truth in the others
+        done = [("target_completed" in i and (rng.random() < completed_fraction if rng is not None else True))
+                for i in ins]
+        scenes = [i["scene_completed" if d else "scene"] for i, d in zip(ins, done)]
+        scene = torch.nn.utils.rnn.pad_sequence([torch.from_numpy(x) for x in scenes], batch_first=True)
+        svalid = torch.nn.utils.rnn.pad_sequence([torch.ones(len(x), dtype=torch.bool) for x in scenes],
                                                  batch_first=True)
-        target = torch.from_numpy(np.stack([i["target"] for i in ins]))
+        target = torch.from_numpy(np.stack([i["target_completed" if d else "target"] for i, d in zip(ins, done)]))
         qual, rot_p, width_p = net.grasp(scene.to(device), svalid.to(device), target.to(device),
                                          torch.ones(target.shape[:2], dtype=torch.bool, device=device), pos)
     loss = grasp_loss_masked(qual, rot_p, width_p, label, rot, width, valid)
@@ -298,8 +313,9 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
         counts = {"train_samples": len(train_set), "val_samples": len(val_set)}
     else:
         grasp_cfg = net.grasp.cfg if model == "targo-net" else None
+        completion = net.completion.eval() if model == "targo-net" and cfg.completed_fraction > 0 else None
         data = GraspSamples(root, model, cfg.val_fraction, table_tokens=bool(grasp_cfg and grasp_cfg.table_tokens),
-                            resolution=grasp_cfg.resolution if grasp_cfg else 40)
+                            resolution=grasp_cfg.resolution if grasp_cfg else 40, completion=completion)
         train_set, val_set = data.train, data.val
         module = net.grasp if model == "targo-net" else net
         counts = {"train_targets": len(train_set), "val_targets": len(val_set), "train_samples": data.rows["train"],
@@ -338,7 +354,8 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
                 labels += len(batch)
             else:
                 picked = [(sid, data.pick(sid, cfg.queries, rng)) for sid in batch]
-                loss = _grasp_batch_loss(net, model, data, picked, device, rng, cfg.occupancy_points).loss
+                loss = _grasp_batch_loss(net, model, data, picked, device, rng, cfg.occupancy_points,
+                                         cfg.completed_fraction).loss
                 labels += sum(len(i) for _, i in picked)
             opt.zero_grad()
             loss.backward()
