@@ -155,6 +155,10 @@ class AntipodalPlanner:
             for lo, hi in gripper_boxes(APPROACH_DISTANCE)[:2]
         ])
 
+    def provenance(self) -> dict:
+        """No weights: nothing to name."""
+        return {}
+
     def plan(self, obs: Observation) -> list[Grasp]:
         """Ranked, collision-free grasps on the target (best first); empty if there are none."""
         cfg = self.cfg

@@ -1,6 +1,6 @@
 """From dense quality, rotation and width volumes on the 40^3 grid to ranked grasps (model_spec.md §1.9):
 smooth, keep only the near-surface shell outside the target, gate the width, bound the workspace border,
-threshold (or force the best), non-maximum suppression, poses in the task frame."""
+non-maximum suppression, threshold (or rank every local maximum), poses in the task frame."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from targo.models.grasp import Grasp
 class SamplingConfig:
     sigma: float = 1.0  # voxels, Gaussian smoothing of the quality volume
     threshold: float = 0.9
-    force_best: bool = True  # nothing above the threshold: keep the single best
+    force_best: bool = True  # the local maxima below the threshold too (ranked after those above it)
     nms_size: int = 4  # voxels
     width_range: tuple = (0.033, 0.233)  # normalised (x 0.3 m: 1-7 cm)
     border_xy: int = 2  # voxels zeroed at each x and y edge
@@ -102,14 +102,9 @@ def select_grasps(qual: np.ndarray, rot: np.ndarray, width: np.ndarray, size: fl
     convention: sim_pipeline.md §0), in the task frame."""
     R = qual.shape[0]
     q = prepare_quality(qual, width, valid, cfg)
-    keep = q > cfg.threshold
-    if not keep.any():
-        if not cfg.force_best or q.max() <= 0.0:
-            return []
-        keep = q == q.max()
-        keep &= np.cumsum(keep.ravel()).reshape(keep.shape) == 1  # one voxel, the first of any tie
-    else:
-        keep &= q == ndimage.maximum_filter(q, size=cfg.nms_size)
+    # local maxima (NMS), best first; with force_best those below the threshold follow those above it, so a
+    # grasp refused by the collision check has a next one
+    keep = (q > (0.0 if cfg.force_best else cfg.threshold)) & (q == ndimage.maximum_filter(q, size=cfg.nms_size))
     idx = np.argwhere(keep)
     scores = q[tuple(idx.T)]
     order = np.argsort(-scores, kind="stable")[: cfg.max_grasps]

@@ -12,19 +12,35 @@ from targo.models.grasp import hand_collision
 from targo.models.grasp_sampling import SamplingConfig, observed_target_shell, query_mask, select_grasps
 
 
-def collision_free(grasps: list, obs, rejections: dict) -> list:
-    """The grasps whose open hand and approach stroke clear the observed scene cloud and the table (the
-    antipodal planner's check), best first; each refusal is counted in `rejections` by its reason."""
-    kept = []
+def collision_free(grasps: list, obs, rejections: dict, limit: int = 50, spacing: int = 4) -> list:
+    """From grasps ranked best first (every voxel of the shell, not only the local maxima), the best ones
+    whose open hand and approach stroke clear the observed scene cloud and the table (the antipodal
+    planner's check), at least `spacing` voxels apart (the NMS, after the check, so a refused peak gives way
+    to its best free neighbour); at most `limit`. Each refusal is counted in `rejections` by its reason."""
+    kept, taken = [], []
     for g in grasps:
+        v = np.array(g.info["voxel"])
+        if any(np.abs(v - t).max() < spacing for t in taken):
+            continue
         why = hand_collision(g.T_task_grasp, obs.scene_cloud, obs.workspace.table_z)
         if why is None and not obs.workspace.contains(g.T_task_grasp[:3, 3][None], margin=0.0)[0]:
             why = "outside the workspace"
         if why:
             rejections[why] = rejections.get(why, 0) + 1
-        else:
-            kept.append(g)
+            continue
+        kept.append(g)
+        taken.append(v)
+        if len(kept) >= limit:
+            break
     return kept
+
+
+def _ranked(cfg: SamplingConfig, candidates: int = 400) -> SamplingConfig:
+    """`cfg` with every voxel a candidate (no NMS yet: `collision_free` spaces them after the check), the best
+    `candidates` of them."""
+    from dataclasses import replace
+
+    return replace(cfg, nms_size=1, max_grasps=candidates)
 
 
 def _grids(obs, resolution: int = 40) -> tuple[np.ndarray, np.ndarray]:
@@ -130,6 +146,10 @@ class _Learned:
         self.timings: dict[str, float] = {}
         self.rejections: dict[str, int] = {}
 
+    def provenance(self) -> dict:
+        """The weights behind the grasps: {"path", "sha256"} (the path `make_planner` loaded them from)."""
+        return {"path": str(self.meta.get("path", "")), "sha256": str(self.meta.get("sha256", ""))}
+
     def plan(self, obs):
         t = time.perf_counter()
         scene, target = _grids(obs)
@@ -142,7 +162,7 @@ class _Learned:
         qual, rot, width = self.volumes(scene, valid)
         self.timings["network"] = time.perf_counter() - t
         t = time.perf_counter()
-        grasps = select_grasps(qual, rot, width, obs.workspace.size, valid, self.sampling)
+        grasps = select_grasps(qual, rot, width, obs.workspace.size, valid, _ranked(self.sampling))
         self.timings["sampling"] = time.perf_counter() - t
         return self._finish(grasps, obs, "no voxel with quality near the target")
 
@@ -150,7 +170,7 @@ class _Learned:
         """Label, collision-check (timed as `collision`) and record why grasps were refused."""
         t = time.perf_counter()
         self.rejections = {} if grasps else {none_why: 1}
-        grasps = collision_free(grasps, obs, self.rejections)
+        grasps = collision_free(grasps, obs, self.rejections, self.sampling.max_grasps, self.sampling.nms_size)
         self.timings["collision"] = time.perf_counter() - t
         for g in grasps:
             g.info["planner"] = self.model
@@ -255,6 +275,6 @@ class TargoNetPlanner(_Learned):
         qual, rot, width = decode_volumes(self.net.grasp.grasp_heads(), planes, mask, R)
         self.timings["decoders"] = time.perf_counter() - t
         t = time.perf_counter()
-        grasps = select_grasps(qual, rot, width, ws.size, valid, self.sampling)
+        grasps = select_grasps(qual, rot, width, ws.size, valid, _ranked(self.sampling))
         self.timings["sampling"] = time.perf_counter() - t
         return self._finish(grasps, obs, "no voxel with quality in the target's shell")

@@ -7,8 +7,21 @@ The learned planners need a checkpoint (`--checkpoint FILE`, else the newest mat
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Protocol
 
 from targo.errors import TargoError, UnknownNameError
+
+
+class Planner(Protocol):
+    """What the trial and the benchmark ask of a planner."""
+
+    rejections: dict[str, int]  # why candidates were dropped in the last plan()
+
+    def plan(self, obs) -> list:
+        """Ranked task-frame grasps (best first), each past the hand collision check; empty if none."""
+
+    def provenance(self) -> dict:
+        """{"path", "sha256"} of the weights behind the grasps; {} for a planner without weights."""
 
 # name -> (module:attr, checkpoint model names it accepts)
 PLANNERS = {
@@ -94,4 +107,4 @@ def make_planner(name: str, checkpoint: str | Path | None = None, official: bool
             raise CheckpointError(f"{checkpoint} is a {meta['model']} checkpoint; planner {name} takes "
                                   f"{' or '.join(models)}")
         net, meta = load_model(checkpoint)
-    return cls(net, meta)
+    return cls(net, {**meta, "path": str(Path(checkpoint).resolve())})

@@ -214,34 +214,51 @@ def planner_validation(model: str, scenes: int = 4, seed: int = VALIDATION_SEED)
 
 
 def plot(result: dict, path) -> None:
-    """GSR against the OL bin, one line per planner, drawn with OpenCV (PNG)."""
+    """GSR against the OL bin, one line per planner with its 95% Wilson interval as a bar at each bin, each
+    bin's number of cases under the axis; a line joins only neighbouring bins that both have cases. Drawn with
+    OpenCV (PNG)."""
     import cv2
 
-    W, H, m = 900, 560, 70
+    W, H, m = 900, 580, 70
     img = np.full((H, W, 3), 255, np.uint8)
-    x0, y0, x1, y1 = m, H - m, W - 220, m
+    x0, y0, x1, y1 = m, H - m - 20, W - 220, m
     cv2.rectangle(img, (x0, y1), (x1, y0), (0, 0, 0), 1)
     bins = [f"[{lo:.1f}, {hi:.1f})" for lo, hi in BINS]
+    counts = result.get("occlusion_histogram", {})
+
+    def bx(i):
+        return int(x0 + (i + 0.5) * (x1 - x0) / len(bins))
+
+    def gy(g):
+        return int(y0 - g * (y0 - y1))
+
     for i, b in enumerate(bins):
-        x = int(x0 + (i + 0.5) * (x1 - x0) / len(bins))
-        cv2.putText(img, f"{BINS[i][0]:.1f}", (x - 12, y0 + 22), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
+        cv2.putText(img, f"{BINS[i][0]:.1f}", (bx(i) - 12, y0 + 20), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
+        cv2.putText(img, f"n={counts.get(b, 0)}", (bx(i) - 18, y0 + 40), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                    (90, 90, 90), 1)
     for v in range(0, 101, 20):
-        y = int(y0 - v / 100 * (y0 - y1))
-        cv2.line(img, (x0, y), (x1, y), (225, 225, 225), 1)
-        cv2.putText(img, f"{v}%", (x0 - 45, y + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
-    cv2.putText(img, "occlusion level (bin start)", (x0 + 150, H - 15), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1)
-    cv2.putText(img, "grasp success rate", (10, 35), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1)
+        cv2.line(img, (x0, gy(v / 100)), (x1, gy(v / 100)), (225, 225, 225), 1)
+        cv2.putText(img, f"{v}%", (x0 - 45, gy(v / 100) + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
+    cv2.putText(img, "occlusion level (bin start); n = cases", (x0 + 120, H - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.55,
+                (0, 0, 0), 1)
+    cv2.putText(img, "grasp success rate (95% Wilson interval)", (10, 35), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1)
     colours = [(40, 40, 220), (40, 160, 40), (220, 120, 30), (140, 60, 160), (30, 160, 200)]
-    for j, (name, table) in enumerate(result["planners"].items()):
+    names = list(result["planners"])
+    for j, name in enumerate(names):
+        table = result["planners"][name]
         c = colours[j % len(colours)]
-        pts = []
+        dx = int((j - (len(names) - 1) / 2) * 6)  # intervals side by side, not on top of each other
+        pts = {}
         for i, b in enumerate(bins):
-            g = table["bins"][b]["gsr"]
-            if g is not None:
-                pts.append((int(x0 + (i + 0.5) * (x1 - x0) / len(bins)), int(y0 - g * (y0 - y1))))
-        for a, b2 in zip(pts, pts[1:]):
-            cv2.line(img, a, b2, c, 2, cv2.LINE_AA)
-        for p in pts:
+            r = table["bins"][b]
+            if r["gsr"] is None:
+                continue
+            pts[i] = (bx(i) + dx, gy(r["gsr"]))
+            lo, hi = r["ci95"]
+            cv2.line(img, (bx(i) + dx, gy(lo)), (bx(i) + dx, gy(hi)), c, 1, cv2.LINE_AA)
+        for i, p in pts.items():
+            if i + 1 in pts:  # no line across an empty bin
+                cv2.line(img, p, pts[i + 1], c, 2, cv2.LINE_AA)
             cv2.circle(img, p, 4, c, -1, cv2.LINE_AA)
         cv2.line(img, (x1 + 20, y1 + 20 + 25 * j), (x1 + 50, y1 + 20 + 25 * j), c, 2)
         cv2.putText(img, name, (x1 + 58, y1 + 25 + 25 * j), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1)

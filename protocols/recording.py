@@ -71,6 +71,11 @@ class TrialRecording:
         self.set_stage(stage)
         self.rec.log("events", self.rr.TextLog(f"[{stage}] {text}", level=level))
 
+    def planner(self, name: str, provenance: dict) -> None:
+        """Which planner and which weights (checkpoint path and sha256) produced this trial's grasps."""
+        text = name if not provenance else f"{name}: {provenance['path']} (sha256 {provenance['sha256']})"
+        self.rec.log("planner", self.rr.TextDocument(text), static=True)
+
     def cell(self, T_base_task: np.ndarray, size: float, container) -> None:
         rr = self.rr
         self.rec.log("world/task", rr.Transform3D(translation=T_base_task[:3, 3], mat3x3=T_base_task[:3, :3]), static=True)

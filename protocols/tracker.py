@@ -17,12 +17,14 @@ from pathlib import Path
 
 from targo.errors import StorageError
 
-SCHEMA = 2  # 2 added occlusion_estimate and level_flag
-COLUMNS = (
+SCHEMA = 3  # 2 added occlusion_estimate and level_flag; 3 added checkpoint
+COLUMNS_V2 = (
     "trial_id", "started_at", "cell", "planner", "level", "occlusion_level", "n_objects", "objects", "target",
     "outcome", "failure_reason", "grasp_pose", "grasp_width", "stage_timings", "seed", "recording",
     "occlusion_source", "mask_iou", "calibration", "occlusion_estimate", "level_flag", "schema",
 )
+# checkpoint: {"path", "sha256"} of the planner's weights (empty for the analytic planner)
+COLUMNS = COLUMNS_V2[:-1] + ("checkpoint", "schema")
 OUTCOMES = ("success", "failure", "aborted", "dry-run")  # dry-run rows live in <protocol>-dry-run, never judged
 
 
@@ -64,8 +66,26 @@ class Tracker:
                 f.truncate(data.rfind(b"\n") + 1)
                 os.fsync(f.fileno())
         header = data.split(b"\n", 1)[0].decode()
-        if header.split(",") != list(COLUMNS):
+        if header.split(",") == list(COLUMNS_V2):
+            self._upgrade_v2()
+        elif header.split(",") != list(COLUMNS):
             raise StorageError(f"{self.path} is not a targo trials file of schema {SCHEMA} (header differs)")
+
+    def _upgrade_v2(self) -> None:
+        """A schema-2 file gains the empty checkpoint column, rewritten whole under the lock and renamed into
+        place (its rows keep schema 2: they name no checkpoint)."""
+        with open(self.path, "r+", newline="") as f:
+            fcntl.flock(f, fcntl.LOCK_EX)
+            rows = list(csv.DictReader(f))
+            buf = io.StringIO()
+            w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+            w.writeheader()
+            w.writerows({**r, "checkpoint": ""} for r in rows)
+            tmp = self.path.with_name(self.path.name + ".upgrade")
+            tmp.write_text(buf.getvalue())
+            with open(tmp, "rb") as t:
+                os.fsync(t.fileno())
+            os.replace(tmp, self.path)
 
     def _write_raw(self, text: str) -> None:
         fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
@@ -95,7 +115,7 @@ class Tracker:
 
     def append(self, row: dict) -> None:
         """Write one complete row (all columns) in a single write, then fsync."""
-        missing = set(COLUMNS) - set(row) - {"schema"}
+        missing = set(COLUMNS) - set(row) - {"schema", "checkpoint"}
         if missing:
             raise ValueError(f"row lacks {sorted(missing)}")
         if row["outcome"] not in OUTCOMES:

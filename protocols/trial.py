@@ -238,13 +238,14 @@ def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOpt
         "level": opts.level or "", "occlusion_level": "", "n_objects": "", "objects": [], "target": "",
         "outcome": "aborted", "failure_reason": "", "grasp_pose": "", "grasp_width": "", "stage_timings": {},
         "seed": seed, "recording": "", "occlusion_source": "", "mask_iou": "", "calibration": cell.calibration_source,
-        "occlusion_estimate": "", "level_flag": "",
+        "occlusion_estimate": "", "level_flag": "", "checkpoint": planner.provenance() or "",
     }
     grasps: list = []
     grasp_state = None
     fault = False
     try:
         if rec:
+            rec.planner(opts.planner, planner.provenance())
             rec.cell(cell.workspace.T_base_task, cell.workspace.size, cell.container)
             rec.camera(cell.T_base_cam, cell.camera.intrinsics.K, cell.camera.intrinsics.width,
                        cell.camera.intrinsics.height)

@@ -13,6 +13,8 @@ def benchmark(
     planner: Annotated[Optional[list[str]], typer.Option(help="Planner to evaluate (repeat); default antipodal and "
                                                               "every learned planner with a checkpoint.")] = None,
     checkpoint: Annotated[Optional[list[str]], typer.Option(help="PLANNER=FILE (repeat).")] = None,
+    official_weights: Annotated[bool, typer.Option(help="The --checkpoint files of GIGA / VGN are official state "
+                                                        "dicts (as run-trial's flag).")] = False,
     scenes: Annotated[int, typer.Option(min=1, help="Test scenes (every visible target with OL < 0.9 counts).")] = 50,
     seed: Annotated[int, typer.Option(help="Seed of the test scenes.")] = 12345,
     out: Annotated[Path, typer.Option(help="Folder for benchmark.json and gsr_vs_occlusion.png.")] = Path("logs/benchmark"),
@@ -38,7 +40,8 @@ def benchmark(
     planners = {}
     for name in names:
         try:
-            planners[name] = make_planner(name, given.get(name))
+            official = official_weights and name in given and name in ("giga", "vgn")
+            planners[name] = make_planner(name, given.get(name), official=official)
         except NoCheckpointError:
             if planner:  # asked for by name: say why not
                 raise

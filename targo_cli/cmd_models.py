@@ -30,16 +30,44 @@ def list_cmd(
                          indent=2, default=str))
         return
     console = Console()
+    found = [f for f in found if not f[0].name.endswith(".resume.pt")]  # a training's resume state, not a model
     if not found:
         console.print(f"no checkpoints under {', '.join(str(d) for d in (dirs or checkpoint_dirs()))}")
         return
-    t = Table(title="checkpoints")
-    for c in ("file", "model", "config", "training", "metrics", "sha256", "created"):
-        t.add_column(c)
+    t = Table(title="checkpoints", expand=False)
+    for c, kw in (("file", {"no_wrap": True}), ("model", {"no_wrap": True}), ("trained", {"justify": "right"}),
+                  ("val GSR", {"justify": "right"}), ("date", {})):
+        t.add_column(c, **kw)
     for p, m, note in found:
         if m is None:
-            t.add_row(str(p), f"[red]{note}[/]", "", "", "", "", "")
+            t.add_row(p.name, f"[red]{note}[/]", "", "", "")
             continue
-        t.add_row(str(p), m["model"], m["config_name"], json.dumps(m.get("training", {}))[:60],
-                  json.dumps(m.get("metrics", {}))[:40], m["sha256"][:12], m.get("created_at", ""))
+        t.add_row(p.name, f"{m['model']} {m['config_name']}", _trained(m), _val_gsr(m),
+                  str(m.get("created_at", ""))[:10])
     console.print(t)
+    console.print("--json shows everything (data, settings, metric history, sha256)")
+
+
+def _trained(meta: dict) -> str:
+    """Samples (rows) and steps of each trained part, e.g. "grasp 91k/3.2k"."""
+    parts = []
+    for kind, tr in sorted(meta.get("training", {}).items()):
+        if not isinstance(tr, dict):
+            continue
+        rows = tr.get("labels_seen") or tr.get("train_samples")
+        steps = sum(int(h.get("steps", 0)) for h in meta.get("metrics", {}).get(kind, {}).get("history", []))
+        parts.append(f"{kind[:5]} {_k(rows)}/{_k(steps)}")
+    return ", ".join(parts) or "-"
+
+
+def _val_gsr(meta: dict) -> str:
+    best = meta.get("metrics", {}).get("grasp", {}).get("best") or {}
+    g = best.get("val_gsr")
+    return "-" if g is None else f"{100 * g:.0f}%"
+
+
+def _k(n) -> str:
+    if not n:
+        return "0"
+    n = int(n)
+    return f"{n / 1e6:.1f}M" if n >= 1e6 else f"{n / 1e3:.1f}k" if n >= 1e3 else str(n)

@@ -126,12 +126,17 @@ def test_targo_net_checkpoints(tmp_path):
 
 
 def test_run_trial_with_targo_net(tmp_path, rerun_env):
-    """End to end in the sim with a checkpoint made here: random weights, except the width head's bias,
-    set to 4.5 cm so the width gate lets grasps through. It tests the pipeline, not grasping skill."""
+    """End to end in the sim with a checkpoint made here: random weights, except the heads' output layers,
+    set to one quality (0.95), straight-down grasps and 4.5 cm widths, so grasps get through the width gate
+    and some through the hand collision check. It tests the pipeline, not grasping skill."""
     torch.manual_seed(0)
     net = TargoNet("lite")
     with torch.no_grad():
         net.grasp.decoder_width.fc_out.bias.fill_(0.15)
+        net.grasp.decoder_rot.fc_out.weight.zero_()
+        net.grasp.decoder_rot.fc_out.bias.copy_(torch.tensor([1.0, 0, 0, 0]))  # pi about x: pointing down
+        net.grasp.decoder_qual.fc_out.weight.zero_()
+        net.grasp.decoder_qual.fc_out.bias.fill_(3.0)
     path = tmp_path / "targo-net-test.pt"
     ck.save_checkpoint(path, "targo-net", net.state_dict(), config_name="lite",
                        training={"note": "random weights, made by the test suite"})
@@ -139,17 +144,21 @@ def test_run_trial_with_targo_net(tmp_path, rerun_env):
                env=dict(rerun_env, TARGO_CHECKPOINTS=str(tmp_path / "none")))
     assert no.returncode != 0 and "needs trained weights" in no.stderr
     p = targo("run-trial", "--planner", "targo-net", "--checkpoint", path, "--logs", tmp_path / "logs",
-              "--seed", "2", "--level", "easy", cwd=tmp_path, env=rerun_env)
+              "--seed", "3", "--level", "easy", cwd=tmp_path, env=rerun_env)
     assert p.returncode == 0, p.stderr
     with open(tmp_path / "logs" / "default" / "trials.csv", newline="") as f:
         (row,) = list(csv.DictReader(f))
     assert row["planner"] == "targo-net" and row["failure_reason"] != "no grasp", row
     assert "plan" in json.loads(row["stage_timings"])
+    # provenance: the row names the weights (path and sha256), and so does the recording
+    sha = ck.load_checkpoint(path)[0]["sha256"]
+    assert json.loads(row["checkpoint"]) == {"path": str(path.resolve()), "sha256": sha}
     from rerun.chunk import RrdReader
 
     rrd = tmp_path / "logs" / "default" / row["recording"]
-    paths = {str(c.entity_path) for c in RrdReader(str(rrd)).store().stream().collect().stream()}
-    assert "/world/task/completed_target" in paths
+    chunks = list(RrdReader(str(rrd)).store().stream().collect().stream())
+    paths = {str(c.entity_path) for c in chunks}
+    assert "/world/task/completed_target" in paths and "/planner" in paths
 
 
 def test_shipped_checkpoints_load_and_plan(tmp_path, rerun_env):

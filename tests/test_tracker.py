@@ -87,7 +87,7 @@ def test_killed_trial_process_keeps_earlier_rows_and_resumes(tmp_path):
     rows = _data_rows(csv_path)
     assert 1 <= len(rows) < 6
     for r in rows:
-        assert r["outcome"] in ("success", "failure") and r["schema"] == "2"
+        assert r["outcome"] in ("success", "failure") and r["schema"] == "3"
         assert r["recording"].endswith(".rrd") and (logs / "crash" / r["recording"]).exists()
     ids = [r["trial_id"] for r in rows]
     assert ids == [f"crash-{i:04d}" for i in range(1, len(rows) + 1)]
@@ -123,3 +123,23 @@ def test_interrupted_trial_is_recorded_as_aborted(tmp_path, sig):
     assert rows[-1]["outcome"] == "aborted" and rows[-1]["failure_reason"] == "interrupted"
     assert all(r["outcome"] in ("success", "failure") for r in rows[:-1])
     assert (logs / "int" / rows[-1]["recording"]).exists()
+
+
+def test_a_schema_2_file_gains_the_checkpoint_column(tmp_path):
+    """Protocols recorded before schema 3 keep their rows (naming no checkpoint) and take new rows."""
+    from targo.protocols.tracker import COLUMNS_V2
+
+    d = tmp_path / "p"
+    d.mkdir()
+    old = {c: "" for c in COLUMNS_V2} | {"trial_id": "p-0001", "outcome": "success", "schema": "2"}
+    with open(d / "trials.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS_V2, lineterminator="\n")
+        w.writeheader()
+        w.writerow(old)
+    t = Tracker(d).open()
+    t.append(_row(2) | {"checkpoint": {"path": "/x/targo-net-lite.pt", "sha256": "ab" * 32}})
+    rows = t.rows()
+    assert [r["trial_id"] for r in rows] == ["p-0001", "p-0002"]
+    assert rows[0]["schema"] == "2" and rows[0]["checkpoint"] == ""
+    assert rows[1]["schema"] == "3" and '"sha256":"abab' in rows[1]["checkpoint"]
+    assert not list(d.glob("*.upgrade"))

@@ -1,0 +1,63 @@
+"""Labelled rows trained per CPU-second, one label per encoder pass (the old trainer: 32 targets x 1 row)
+against many (8 targets x 64 rows, the trainer now), for TARGO-Net lite, GIGA and VGN. Prints JSON.
+
+    python benchmarks/training_throughput.py --data DATASET [--steps 10] [--threads 2]
+
+Each setting runs `--steps` full optimiser steps (forward, backward, Adam) on the same cached inputs after
+one warm-up step (which also fills the input cache), so the figure is the network's, not the disk's.
+"""
+
+import argparse
+import json
+import time
+
+import numpy as np
+import torch
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--steps", type=int, default=10)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--models", default="targo-net,giga,vgn")
+    a = ap.parse_args()
+    torch.set_num_threads(a.threads)
+    from targo.models import checkpoints as ck
+    from targo.models.training import GraspSamples, _grasp_batch_loss
+
+    settings = {"one label per pass (32 x 1)": (32, 1), "many labels per pass (8 x 64)": (8, 64)}
+    out = {"threads": a.threads, "steps": a.steps, "models": {}}
+    for model in a.models.split(","):
+        torch.manual_seed(0)
+        net = ck.build(model, "lite" if model == "targo-net" else "default")
+        module = net.grasp if model == "targo-net" else net
+        opt = torch.optim.Adam(module.parameters(), lr=1e-4)
+        data = GraspSamples(a.data, model, 0.0, completion=None)
+        rng = np.random.default_rng(0)
+        res = {}
+        for name, (targets, queries) in settings.items():
+            times, labels = [], 0
+            for step in range(a.steps + 1):
+                batch = [data.train[i] for i in rng.choice(len(data.train), targets, replace=False)]
+                picked = [(sid, data.pick(sid, queries, rng)) for sid in batch]
+                for sid, _ in picked:
+                    data.inputs(sid)  # cached before the clock starts
+                t = time.perf_counter()
+                loss = _grasp_batch_loss(net, model, data, picked, "cpu", rng, 2048).loss
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                if step:  # the first is a warm-up
+                    times.append(time.perf_counter() - t)
+                    labels += sum(len(i) for _, i in picked)
+            res[name] = {"seconds_per_step": round(float(np.mean(times)), 4),
+                         "labels_per_step": labels // a.steps, "labels_per_s": round(labels / sum(times), 1)}
+        names = list(settings)
+        res["speed-up"] = round(res[names[1]]["labels_per_s"] / res[names[0]]["labels_per_s"], 1)
+        out["models"][model] = res
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
