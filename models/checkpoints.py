@@ -123,7 +123,7 @@ def load_checkpoint(path: str | Path, model: str | None = None, config_name: str
     doc = _read(path)
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a targo checkpoint (for an official GIGA or VGN state dict, "
-                              "use load_official)")
+                              "pass --official-weights)")
     if doc.get("version") != VERSION:
         raise CheckpointError(f"{path} is a targo checkpoint of version {doc.get('version')}, this reads {VERSION}")
     sd = doc.get("state_dict")

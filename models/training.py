@@ -273,11 +273,12 @@ def _batches(items: list, batch: int, rng: np.random.Generator | None):
 
 def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_name: str = "lite",
           cfg: TrainConfig = TrainConfig(), resume: bool = False, progress=None, log=None,
-          evaluate=None) -> dict:
+          evaluate=None, init: Path | None = None) -> dict:
     """Train `kind` ("completion" or "grasp"). After every epoch: validation, a row of the metrics CSV and
     .rrd, and the resume file (weights and optimiser); `out` (a checkpoint whose metadata holds, per kind,
     the data, sample counts, settings and the metric history) is written when the epoch is the best so far.
 
+    `init`: a checkpoint of the same model to start from (instead of `out`'s weights or random ones).
     `evaluate(net) -> dict` (grasp only) is the planner in the loop: its "val_gsr" decides the best epoch
     (ties: the lower val_loss); without it the lowest val_loss does. For completion the checkpoint is a
     targo-net one whose grasp part is whatever `out` held before (or untrained): the completion module
@@ -307,6 +308,9 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
         other_metrics = {k: v for k, v in old_metrics.items() if k in ("completion", "grasp") and k != kind}
         if resume:
             history = list(old_metrics.get(kind, {}).get("history", []))
+    if init is not None and not resume:
+        _, sd = ck.load_checkpoint(init, ck_model, config_name)
+        net.load_state_dict(sd)
     if kind == "completion":
         module = net.completion
         train_set, val_set = completion_pairs(root, module.cfg.n_input, cfg.val_fraction)
@@ -383,6 +387,7 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
         best = _best_epoch(history)
         if best is history[-1] or not out.exists():
             training = {**other_training, kind: {"data": str(root), **counts, "epochs": epoch + 1,
+                                                 **({"init": str(init)} if init is not None else {}),
                                                  "labels_seen": labels_seen, "config": asdict(cfg), "device": device}}
             ck.save_checkpoint(out, ck_model, _cpu_state(net), config_name=config_name, training=training,
                                metrics={**other_metrics, kind: {"last": row, "best": best, "history": history}})

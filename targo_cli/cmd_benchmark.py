@@ -19,6 +19,7 @@ def benchmark(
     seed: Annotated[int, typer.Option(help="Seed of the test scenes.")] = 12345,
     out: Annotated[Path, typer.Option(help="Folder for benchmark.json and gsr_vs_occlusion.png.")] = Path("logs/benchmark"),
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+    threads: Annotated[int, typer.Option(min=1, help="torch CPU threads for planning.")] = 1,
 ) -> None:
     """GSR per planner per 0.1 OL bin and per level with 95% intervals, TARGO-Net's completion metrics, a
     JSON file and a plot."""
@@ -30,6 +31,9 @@ def benchmark(
     from targo.models.planners import NoCheckpointError, make_planner
     from targo.protocols.offline_benchmark import plot, run_benchmark
 
+    import torch
+
+    torch.set_num_threads(threads)
     given = {}
     for item in checkpoint or []:
         name, sep, path = item.partition("=")

@@ -24,7 +24,7 @@ DeviceOpt = Annotated[str, typer.Option(help="auto (CUDA when torch sees a GPU),
 
 def _run(kind: str, data: Path, out: Path, model: str, config: str, epochs: int, batch: int, lr: float,
          max_steps: int | None, resume: bool, seed: int, threads: int, device: str, queries: int = 64,
-         validation_scenes: int = 0) -> None:
+         validation_scenes: int = 0, init: Path | None = None) -> None:
     import torch
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -52,7 +52,7 @@ def _run(kind: str, data: Path, out: Path, model: str, config: str, epochs: int,
             progress.console.print(json.dumps(row))
 
         result = train(kind, data, out, model, config, cfg, resume, progress=on_step, log=on_epoch,
-                       evaluate=evaluate)
+                       evaluate=evaluate, init=init)
     best = result["best"] or {}
     console.print(f"written {result['checkpoint']} (epoch {best.get('epoch')} of {result['epochs']}, the best)")
 
@@ -83,9 +83,11 @@ def grasp_cmd(data: DataOpt, model: Annotated[str, typer.Option(help="targo-net,
               validation_scenes: Annotated[int, typer.Option(
                   min=0, help="Planner in the loop after each epoch: offline GSR on this many fixed scenes of "
                   "training objects; the best epoch by it is kept (0: off, the lowest val_loss is kept).")] = 4,
+              init: Annotated[Optional[Path], typer.Option(help="Start from this checkpoint's weights (same "
+                                                                 "model), e.g. a shipped one.")] = None,
               ) -> None:
     """A grasp network on the labelled grasps, every label of a target decoded from one encoding
     (class-balanced BCE + quaternion + width loss; GIGA adds occupancy BCE)."""
     out = out or Path("checkpoints") / (f"targo-net-{config}.pt" if model == "targo-net" else f"{model}.pt")
     _run("grasp", data, out, model, config, epochs, batch, lr, max_steps, resume, seed, threads, device, queries,
-         validation_scenes)
+         validation_scenes, init)

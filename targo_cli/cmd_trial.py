@@ -16,7 +16,8 @@ from targo.errors import ConfigError, TargoError
 def run_trial(
     level: Annotated[Optional[str], typer.Option(help="Occlusion level: easy [0, 0.3), medium [0.3, 0.6) or hard [0.6, 0.9).")] = None,
     trials: Annotated[int, typer.Option(min=1, help="Number of trials to run.")] = 1,
-    planner: Annotated[str, typer.Option(help="Grasp planner: antipodal (no trained model needed), giga or vgn.")] = "antipodal",
+    planner: Annotated[str, typer.Option(help="Grasp planner: antipodal (no trained model needed), targo-net, giga "
+                                              "or vgn.")] = "antipodal",
     checkpoint: Annotated[Optional[Path], typer.Option(help="Weights for a learned planner (a targo checkpoint).")] = None,
     official_weights: Annotated[bool, typer.Option(help="--checkpoint is an official GIGA / VGN state dict.")] = False,
     protocol: Annotated[str, typer.Option(help="Protocol name: trials go to LOGS/PROTOCOL/trials.csv.")] = "default",
@@ -38,6 +39,8 @@ def run_trial(
                                                "limits, but send nothing to the arm or gripper. Rows go to "
                                                "PROTOCOL-dry-run.")] = False,
     yes: Annotated[bool, typer.Option("--yes", help="Real cell: do not ask before the first motion.")] = False,
+    threads: Annotated[int, typer.Option(min=1, help="torch CPU threads for planning (1: a camera driver and a "
+                                                     "viewer beside the planner cost it little).")] = 1,
 ) -> None:
     """Run protocol trials: set up a scene at the level, capture, select the target, plan, grasp, place in the
     container, judge, and append one row per trial to the protocol's trials.csv."""
@@ -57,6 +60,10 @@ def run_trial(
     if level is not None:
         level_range(level)
         level = level.lower()
+    if planner != "antipodal":
+        import torch
+
+        torch.set_num_threads(threads)
     planner_obj = make_planner(planner, checkpoint, official_weights)
     protocol = f"{protocol}-dry-run" if dry_run else protocol  # rehearsals never mix with judged trials
     directory = protocol_dir(logs, protocol)

@@ -118,8 +118,9 @@ def test_speed_ups_give_identical_grasps():
 
     loose = SamplingConfig(width_range=(-10.0, 10.0))  # random weights: any width
     th = float(np.quantile(prepare_quality(plain[0], plain[2], valid, loose)[valid], 0.9))
-    for cfg in (SamplingConfig(width_range=(-10.0, 10.0), threshold=th),
-                SamplingConfig(width_range=(-10.0, 10.0), threshold=th, nms_size=1, max_grasps=10_000)):
+    for cfg in (SamplingConfig(width_range=(-10.0, 10.0), threshold=th, force_best=False),
+                SamplingConfig(width_range=(-10.0, 10.0), threshold=th, nms_size=1, max_grasps=10_000,
+                               force_best=False)):
         ga = select_grasps(*plain, 0.3, valid, cfg)
         gb = select_grasps(*fast, 0.3, valid, cfg)
         assert [g.info["voxel"] for g in ga] == [g.info["voxel"] for g in gb]

@@ -78,3 +78,21 @@ def test_benchmark_scores_gigas_scene_completion():
     assert comp["cases"] == d["cases"] > 0 and 0.0 <= comp["iou"] <= 1.0
     assert "completion" not in d["planners"]["giga-aff"]
     assert json.loads(json.dumps(d)) == d  # no NaN in the JSON
+
+
+def test_benchmark_takes_official_weights(tmp_path):
+    """An official GIGA state dict (a bare dict of tensors) is refused by name without --official-weights
+    and benchmarked with it; the plot shows each bin's count."""
+    import torch
+
+    from targo.models import checkpoints as ck
+
+    torch.save(ck.build("giga").state_dict(), tmp_path / "giga_official.pt")
+    args = ("benchmark", "--planner", "giga", "--checkpoint", f"giga={tmp_path / 'giga_official.pt'}", "--scenes",
+            "1", "--seed", "3", "--out", tmp_path, "--json")
+    refused = targo(*args, cwd=tmp_path)
+    assert refused.returncode != 0 and "--official-weights" in refused.stderr and "Traceback" not in refused.stderr
+    p = targo(*args, "--official-weights", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert d["planners"]["giga"]["all"]["trials"] == d["cases"] > 0

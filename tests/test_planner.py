@@ -149,3 +149,30 @@ def test_hand_collision_against_the_scene_and_the_table():
     assert hand_collision(pose(down, (0.15, 0.15, 0.13)), scene, 0.05) is None  # fingers either side of it
     assert hand_collision(pose(down, (0.15, 0.15, 0.08)), scene, 0.05) == "collides with the scene"  # palm in it
     assert hand_collision(pose(down, (0.25, 0.25, 0.08)), scene, 0.05) == "collides with the table"
+
+
+def test_a_colliding_grasp_gives_way_to_the_next():
+    """collision_free: a refused grasp is skipped for the next best (even its neighbour), the NMS spacing
+    applies only around grasps kept, and every refusal is counted."""
+    from types import SimpleNamespace
+
+    from targo.cell import Workspace
+    from targo.geometry import pose
+    from targo.models.grasp import Grasp
+    from targo.models.learned_planners import collision_free
+
+    ws = Workspace()
+    down = np.diag([1.0, -1.0, -1.0])
+    scene = np.random.default_rng(0).uniform([0.13, 0.13, 0.05], [0.17, 0.17, 0.10], (400, 3))
+    obs = SimpleNamespace(scene_cloud=scene, workspace=ws)
+
+    def g(z, voxel, score):
+        return Grasp(pose(down, (0.15, 0.15, z)), 0.04, score, {"voxel": voxel})
+
+    ranked = [g(0.08, (20, 20, 10), 0.99), g(0.13, (20, 20, 12), 0.98), g(0.135, (20, 20, 13), 0.97),
+              g(0.16, (20, 20, 20), 0.96)]
+    rejections = {}
+    kept = collision_free(ranked, obs, rejections, limit=10, spacing=4)
+    assert [k.info["voxel"] for k in kept] == [(20, 20, 12), (20, 20, 20)]
+    assert rejections == {"collides with the scene": 1}
+    assert len(collision_free(ranked, obs, {}, limit=1, spacing=4)) == 1

@@ -1,0 +1,58 @@
+"""The sim protocol table: `targo run-trial` at each level for each planner, the same seeds for all, then
+`targo protocol report`. Prints JSON (successes / trials per planner and level, with Wilson intervals).
+
+    python benchmarks/sim_protocol.py [--trials 10] [--seed 1000] [--planner antipodal --planner targo-net ...]
+        [--checkpoint PLANNER=FILE ...] [--logs DIR] [--threads 1]
+
+Trial k of a level uses seed S + k, so every planner meets the same scenes and targets. Rows land in
+`<logs>/sim-<planner>-<level>/trials.csv` (re-running resumes nothing: each run writes a fresh folder).
+"""
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--trials", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--planner", action="append")
+    ap.add_argument("--checkpoint", action="append", default=[])
+    ap.add_argument("--logs", default="logs/sim-protocol")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--levels", default="easy,medium,hard")
+    a = ap.parse_args()
+    given = dict(c.split("=", 1) for c in a.checkpoint)
+    planners = a.planner or ["antipodal", "vgn", "giga", "targo-net"]
+    env = dict(os.environ, OMP_NUM_THREADS=str(a.threads), MKL_NUM_THREADS=str(a.threads))
+    env.setdefault("HOME", str(Path(a.logs).resolve() / ".home"))
+    Path(env["HOME"]).mkdir(parents=True, exist_ok=True)
+    targo = [sys.executable, "-m", "targo"]
+    out = {"trials_per_level": a.trials, "seed": a.seed, "planners": {}}
+    for planner in planners:
+        res = {}
+        for level in a.levels.split(","):
+            protocol = f"sim-{planner}-{level}"
+            shutil.rmtree(Path(a.logs) / protocol, ignore_errors=True)
+            cmd = [*targo, "run-trial", "--level", level, "--trials", str(a.trials), "--planner", planner,
+                   "--protocol", protocol, "--seed", str(a.seed), "--logs", a.logs, "--no-record"]
+            if planner in given:
+                cmd += ["--checkpoint", given[planner]]
+            p = subprocess.run(cmd, capture_output=True, text=True, env=env)
+            if p.returncode != 0:
+                res[level] = {"error": p.stderr.strip().splitlines()[-1:]}
+                continue
+            rep = subprocess.run([*targo, "protocol", "report", "--protocol", protocol, "--logs", a.logs, "--json"],
+                                 capture_output=True, text=True, env=env)
+            res[level] = json.loads(rep.stdout)
+        out["planners"][planner] = res
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
