@@ -9,11 +9,13 @@ Trial k of a level uses seed S + k, so every planner meets the same scenes and t
 """
 
 import argparse
+import csv
 import json
 import os
 import shutil
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 
 
@@ -49,7 +51,12 @@ def main() -> None:
                 continue
             rep = subprocess.run([*targo, "protocol", "report", "--protocol", protocol, "--logs", a.logs, "--json"],
                                  capture_output=True, text=True, env=env)
-            res[level] = json.loads(rep.stdout)
+            report = json.loads(rep.stdout)
+            (row,) = [r for r in report["levels"] if r["level"] == level]
+            with open(Path(a.logs) / protocol / "trials.csv", newline="") as f:
+                reasons = Counter(r["failure_reason"] for r in csv.DictReader(f) if r["outcome"] != "success")
+            res[level] = {"successes": row["successes"], "trials": row["trials"], "success_rate": row["success_rate"],
+                          "ci95": row["ci95"], "failures": dict(reasons.most_common())}
         out["planners"][planner] = res
     print(json.dumps(out, indent=2))
 

@@ -166,12 +166,16 @@ def test_shipped_checkpoints_load_and_plan(tmp_path, rerun_env):
     from targo.models.planners import CHECKPOINT_DIRS
 
     shipped = CHECKPOINT_DIRS[1]
-    for name, model in (("targo-net-lite.pt", "targo-net"), ("giga.pt", "giga")):
+    for name, model in (("targo-net-lite.pt", "targo-net"), ("giga.pt", "giga"), ("vgn.pt", "vgn")):
         meta, _ = ck.load_checkpoint(shipped / name, model)
-        assert meta["training"]["grasp"]["train_samples"] > 1000 and "datagen" in meta["training"]["grasp"]["data"]
-    assert meta["metrics"]["grasp"]["last"]["val_occupancy_iou"] > 0.3  # GIGA's occupancy decoder was trained
+        grasp = meta["training"]["grasp"]
+        # trained by the many-labels trainer, kept by the planner in the loop
+        assert grasp["labels_seen"] > 100_000 and grasp["train_targets"] > 1000
+        assert meta["metrics"]["grasp"]["best"]["val_gsr"] is not None
+        if model == "giga":  # GIGA's occupancy decoder was trained
+            assert meta["metrics"]["grasp"]["best"]["val_occupancy_iou"] > 0.3
     env = {k: v for k, v in rerun_env.items() if k != "TARGO_CHECKPOINTS"}
-    for planner in ("targo-net", "giga"):
+    for planner in ("targo-net", "giga", "vgn"):
         p = targo("run-trial", "--planner", planner, "--logs", tmp_path / "logs", "--seed", "1", "--level", "easy",
                   "--no-record", "--protocol", planner, cwd=tmp_path, env=env)
         assert p.returncode == 0, p.stderr
