@@ -32,8 +32,6 @@ def main() -> None:
     given = dict(c.split("=", 1) for c in a.checkpoint)
     planners = a.planner or ["antipodal", "vgn", "giga", "targo-net"]
     env = dict(os.environ, OMP_NUM_THREADS=str(a.threads), MKL_NUM_THREADS=str(a.threads))
-    env.setdefault("HOME", str(Path(a.logs).resolve() / ".home"))
-    Path(env["HOME"]).mkdir(parents=True, exist_ok=True)
     targo = [sys.executable, "-m", "targo"]
     out = {"trials_per_level": a.trials, "seed": a.seed, "planners": {}}
     for planner in planners:

@@ -137,6 +137,13 @@ def unreachable_grasps(pts: np.ndarray, nrm: np.ndarray, top: float, rng: np.ran
     return out
 
 
+def grasp_row(T_task: np.ndarray, width: float, label: int) -> dict:
+    """A grasps.csv row (without its scene_id) of a task-frame grasp pose."""
+    q = Rotation.from_matrix(T_task[:3, :3]).as_quat()
+    return {"qx": q[0], "qy": q[1], "qz": q[2], "qw": q[3], "x": T_task[0, 3], "y": T_task[1, 3],
+            "z": T_task[2, 3], "width": width, "label": label}
+
+
 def clean(rows: list[dict], size: float = 0.3) -> list[dict]:
     """Drop grasps within 2 cm of the workspace's faces (scaled with its size), sorted by scene and position."""
     m = 0.02 * size / 0.3
@@ -235,17 +242,11 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
             yaw_i = best if best is not None else len(YAWS) - 1
             T_world = pose(R0 @ Rotation.from_euler("z", YAWS[yaw_i]).as_matrix(), tcp)
             width = results[yaw_i][1] if best is not None else 0.08
-            T_task = T_task_base @ T_world
-            q = Rotation.from_matrix(T_task[:3, :3]).as_quat()
-            row = {"qx": q[0], "qy": q[1], "qz": q[2], "qw": q[3], "x": T_task[0, 3], "y": T_task[1, 3],
-                   "z": T_task[2, 3], "width": width, "label": int(best is not None)}
+            row = grasp_row(T_task_base @ T_world, width, int(best is not None))
             single_rows.append(row)
             tried.append((row, T_world))
         for T_world in unreachable_grasps(pts, nrm, hi[2], rng, cfg.column_negatives, cfg.far_negatives):
-            T_task = T_task_base @ T_world
-            q = Rotation.from_matrix(T_task[:3, :3]).as_quat()
-            row = {"qx": q[0], "qy": q[1], "qz": q[2], "qw": q[3], "x": T_task[0, 3], "y": T_task[1, 3],
-                   "z": T_task[2, 3], "width": 0.08, "label": 0}
+            row = grasp_row(T_task_base @ T_world, 0.08, 0)
             single_rows.append(row)
             tried.append((row, T_world))
         for row in single_rows:

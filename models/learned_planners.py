@@ -5,6 +5,7 @@ observed target voxels, as TARGO evaluates them (model_spec.md §3)."""
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -38,8 +39,6 @@ def collision_free(grasps: list, obs, rejections: dict, limit: int = 50, spacing
 def _ranked(cfg: SamplingConfig, candidates: int = 400) -> SamplingConfig:
     """`cfg` with every voxel a candidate (no NMS yet: `collision_free` spaces them after the check), the best
     `candidates` of them."""
-    from dataclasses import replace
-
     return replace(cfg, nms_size=1, max_grasps=candidates)
 
 

@@ -62,9 +62,8 @@ def _default_checkpoint(models: tuple[str, ...]) -> Path | None:
     return None
 
 
-def make_planner(name: str, checkpoint: str | Path | None = None, official: bool = False):
-    """The planner `name`; learned ones load `checkpoint` (a targo checkpoint, or with `official` a bare
-    official GIGA / VGN state dict)."""
+def planner_class(name: str):
+    """The class behind planner `name` and the checkpoint models it accepts."""
     import importlib
 
     if name not in PLANNERS:
@@ -73,7 +72,13 @@ def make_planner(name: str, checkpoint: str | Path | None = None, official: bool
         raise UnknownNameError("planner", name, planner_names())
     target, models = PLANNERS[name]
     module, _, attr = target.partition(":")
-    cls = getattr(importlib.import_module(module), attr)
+    return getattr(importlib.import_module(module), attr), models
+
+
+def make_planner(name: str, checkpoint: str | Path | None = None, official: bool = False):
+    """The planner `name`; learned ones load `checkpoint` (a targo checkpoint, or with `official` a bare
+    official GIGA / VGN state dict)."""
+    cls, models = planner_class(name)
     if not models:
         if checkpoint is not None:
             raise TargoError(f"planner {name} uses no checkpoint")

@@ -109,10 +109,10 @@ MIN_WIDTH = 0.1 * MAX_OPENING  # fingers closed below this: nothing held (VGN's 
 
 
 def execute_grasp(world, hand: FloatingHand, T_world_grasp: np.ndarray, target_uid: int,
-                  allow_contact: bool = False, shake: bool = True) -> tuple[bool, float]:
+                  allow_contact: bool = False) -> tuple[bool, float]:
     """One VGN-style trial from the current state: open at the pre-grasp (5 cm back), which must be free;
     approach (without touching anything, unless `allow_contact`: the offline evaluation's rule); close;
-    retreat 5 cm back along the approach and lift 10 cm; then (with `shake`) shake 2 cm along x and y.
+    retreat 5 cm back along the approach and lift 10 cm; then shake 2 cm along x and y.
     Success: both fingers still on the target and the fingers not closed (width above 10 % of the opening).
     A rim pinch that a lab would not accept tends to drop out in the shake. Returns (success, width)."""
     pre = T_world_grasp @ pose(translation=(0, 0, -0.05))
@@ -134,7 +134,7 @@ def execute_grasp(world, hand: FloatingHand, T_world_grasp: np.ndarray, target_u
         return hand.touching(target_uid) and hand.width() > MIN_WIDTH
 
     ok = held()
-    if ok and shake:
+    if ok:
         for offset in ((0.02, 0, 0), (-0.02, 0, 0), (0, 0.02, 0), (0, -0.02, 0), (0, 0, 0)):
             T = lifted.copy()
             T[:3, 3] += offset

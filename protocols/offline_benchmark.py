@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from targo.models.planners import Planner
 from targo.protocols.levels import BINS, bin_of, level_of
 from targo.protocols.report import wilson_interval
 
@@ -110,7 +111,7 @@ def occupancy_target_points(logits: np.ndarray, truth_task: np.ndarray, size: fl
     return np.argwhere(surface).astype(float) * voxel
 
 
-def run_benchmark(planners: dict, scenes: int, seed: int = 0, progress=None, objects: str = "test") -> dict:
+def run_benchmark(planners: dict[str, Planner], scenes: int, seed: int = 0, progress=None, objects: str = "test") -> dict:
     """Every planner on every case; returns {planner: table} plus the cases' occlusion histogram.
     `objects="train"` packs random training objects instead of the test set (the training's validation)."""
     from targo.drivers.sim_objects import catalog, training_objects
@@ -196,16 +197,12 @@ def planner_validation(model: str, scenes: int = 4, seed: int = VALIDATION_SEED)
     objects."""
     import copy
 
-    from targo.models.planners import PLANNERS
+    from targo.models.planners import planner_class
 
     name = {"giga-aff": "giga"}.get(model, model)
-    target, _ = PLANNERS[name]
-    module, _, attr = target.partition(":")
+    cls, _ = planner_class(name)
 
     def evaluate(net) -> dict:
-        import importlib
-
-        cls = getattr(importlib.import_module(module), attr)
         planner = cls(copy.deepcopy(net).cpu().eval(), {"model": model})
         table = run_benchmark({name: planner}, scenes, seed, objects="train")["planners"][name]
         return {"val_gsr": table["all"]["gsr"], "val_cases": table["all"]["trials"]}

@@ -22,6 +22,7 @@ from scipy.spatial.transform import Rotation
 from targo.cell import Cell
 from targo.errors import DriverError, NoGraspError, TargoError, UnreachableError
 from targo.geometry import pose, rotation_angle
+from targo.models.planners import Planner
 from targo.models.segmentation import Prompt
 
 
@@ -218,7 +219,7 @@ def drop_pose(cell: Cell, opts: TrialOptions, lift_z: float = 0.0) -> np.ndarray
     return pose(Rotation.from_euler("x", np.pi), [c[0], c[1], max(c[2] + opts.drop_height, lift_z)])
 
 
-def run_trial(cell: Cell, operator: Operator, planner, segmenter, opts: TrialOptions, *, trial_id: str,
+def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts: TrialOptions, *, trial_id: str,
               seed: int, recording_path: Path | None, protocol_dir: Path) -> TrialResult:
     """Run one trial on a connected cell and return its complete tracker row (not yet written)."""
     from targo.models.perception import object_pixels, observe, task_points

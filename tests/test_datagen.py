@@ -156,3 +156,11 @@ def test_generated_labels_keep_the_negatives_and_the_column(small):
     assert summary["grasps"] == len(rows) and len(rows) - pos > 2 * pos
     down = [r for r in rows if int(r["label"]) == 0 and float(r["width"]) == 0.08]
     assert len(down) >= 8 * summary["scenes"]
+    # the column: each target has negatives higher above its top than any simulated candidate can be (the
+    # TCP of those is at most 5.5 cm off the surface), and nothing labelled there succeeds
+    from targo.models import dataset as ds
+
+    for f in sorted((out / "scenes").glob("*_s_*.npz")):
+        top = ds.load_scene(f)["complete_target_pc"][:, 2].max()
+        above = [r for r in rows if r["scene_id"] == f.stem and float(r["z"]) > top + 0.056]
+        assert len(above) >= 3 and all(int(r["label"]) == 0 for r in above)
