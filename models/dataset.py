@@ -116,6 +116,19 @@ def load_scene(path: Path) -> dict[str, np.ndarray]:
         raise DatasetError(f"{path} is not a readable .npz file: {e}") from None
 
 
+def scene_occlusion(path: Path) -> float:
+    """A scene file's target occlusion level (`occ_targ`), without reading its images."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if "occ_targ" not in z.files:
+                raise DatasetError(f"{path}: no occ_targ")
+            return float(z["occ_targ"])
+    except ValueError as e:
+        raise DatasetError(f"{path}: {e}") from None
+    except (OSError, EOFError) as e:
+        raise DatasetError(f"{path} is not a readable .npz file: {e}") from None
+
+
 def _bins(values: list[float]) -> dict[str, int]:
     from targo.protocols.levels import bin_of
 
@@ -139,12 +152,7 @@ def info(root: Path) -> dict:
         raise DatasetError(f"{root}: grasps.csv names {len(missing)} scene(s) with no file in scenes/, "
                            f"e.g. {missing[0]}.npz")
     clutter = [p for p in files if SCENE_NAME.match(p.stem)["kind"] == "c"]
-    occ = []
-    for p in clutter:
-        with np.load(p, allow_pickle=False) as z:
-            if "occ_targ" not in z.files:
-                raise DatasetError(f"{p}: no occ_targ")
-            occ.append(float(z["occ_targ"]))
+    occ = [scene_occlusion(p) for p in clutter]
     scenes = {SCENE_NAME.match(p.stem)["scene"] for p in files}
     mpd = root / "mesh_pose_dict"
     missing_mpd = sorted(s for s in scenes if not (mpd / f"{s}_c.npz").exists())

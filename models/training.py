@@ -46,6 +46,10 @@ class TrainConfig:
     occupancy_points: int = 2048  # GIGA: occupancy queries per target
     queries: int = 64  # grasp: labelled rows decoded per target from one encoding (`batch` is targets per step)
     completed_fraction: float = 0.5  # TARGO-Net: targets that read the completion's output instead of the truth
+    # targets drawn with weight (targets in their 0.1 occlusion bin)^-occlusion_balance: 0 every target once
+    # per epoch, 1 every bin equally often (the paper balances per bin); in between, the rare high bins are
+    # oversampled without repeating their few targets as often
+    occlusion_balance: float = 0.0
 
 
 def is_validation(scene: str, fraction: float) -> bool:
@@ -121,6 +125,16 @@ class GraspSamples:
         self.rows = {"train": sum(len(self.labels[s]["label"]) for s in self.train),
                      "val": sum(len(self.labels[s]["label"]) for s in self.val)}
         self._cache: dict[str, dict] = {}
+        self._occlusion: dict[str, float] = {}
+
+    def occlusion(self, scene_id: str) -> float:
+        """The target's occlusion level (0 for a single scene), read from its scene file once."""
+        if scene_id not in self._occlusion:
+            from targo.models.dataset import scene_occlusion
+
+            self._occlusion[scene_id] = 0.0 if "_s_" in scene_id else scene_occlusion(
+                self.root / "scenes" / f"{scene_id}.npz")
+        return self._occlusion[scene_id]
 
     def pick(self, scene_id: str, n: int, rng: np.random.Generator | None) -> np.ndarray:
         """Up to `n` row indices of a target: its positives first (up to half, drawn when there are more),
@@ -265,8 +279,26 @@ def _grasp_batch_loss(net, model: str, data: GraspSamples, batch: list[tuple[str
     return StepOut(loss, qual.detach().cpu().numpy()[v], label.cpu().numpy()[v], occ_pred, occ_true)
 
 
-def _batches(items: list, batch: int, rng: np.random.Generator | None):
-    order = rng.permutation(len(items)) if rng is not None else np.arange(len(items))
+def occlusion_weights(levels: list[float], balance: float) -> np.ndarray | None:
+    """Sampling probabilities per target: (targets in its 0.1 occlusion bin)^-balance, normalised; None for
+    balance 0 (a plain permutation)."""
+    if balance <= 0 or not levels:
+        return None
+    bins = np.minimum((np.asarray(levels, float) * 10).astype(int), 9)
+    counts = np.bincount(bins, minlength=10)
+    w = counts[bins].astype(float) ** -balance
+    return w / w.sum()
+
+
+def _batches(items: list, batch: int, rng: np.random.Generator | None, weights: np.ndarray | None = None):
+    """Batches of an epoch: every item once in a random order, or (with `weights`) len(items) draws with
+    replacement by those probabilities; in order when `rng` is None."""
+    if rng is None:
+        order = np.arange(len(items))
+    elif weights is not None:
+        order = rng.choice(len(items), size=len(items), replace=True, p=weights)
+    else:
+        order = rng.permutation(len(items))
     for i in range(0, len(items), batch):
         yield [items[j] for j in order[i:i + batch]]
 
@@ -324,6 +356,9 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
         module = net.grasp if model == "targo-net" else net
         counts = {"train_targets": len(train_set), "val_targets": len(val_set), "train_samples": data.rows["train"],
                   "val_samples": data.rows["val"]}
+    weights = None
+    if kind == "grasp" and cfg.occlusion_balance > 0:
+        weights = occlusion_weights([data.occlusion(s) for s in train_set], cfg.occlusion_balance)
     opt = torch.optim.Adam(module.parameters(), lr=cfg.lr)
     labels_seen = 0
     if resume:
@@ -350,7 +385,7 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
         module.train()
         losses, steps, labels = [], 0, 0
         t0 = time.time()
-        for batch in _batches(train_set, cfg.batch, rng):
+        for batch in _batches(train_set, cfg.batch, rng, weights):
             if kind == "completion":
                 part = torch.from_numpy(np.stack([b[0] for b in batch])).to(device)
                 comp = torch.from_numpy(np.stack([b[1] for b in batch])).to(device)

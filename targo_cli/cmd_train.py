@@ -24,7 +24,7 @@ DeviceOpt = Annotated[str, typer.Option(help="auto (CUDA when torch sees a GPU),
 
 def _run(kind: str, data: Path, out: Path, model: str, config: str, epochs: int, batch: int, lr: float,
          max_steps: int | None, resume: bool, seed: int, threads: int, device: str, queries: int = 64,
-         validation_scenes: int = 0, init: Path | None = None) -> None:
+         validation_scenes: int = 0, init: Path | None = None, occlusion_balance: float = 0.0) -> None:
     import torch
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -35,7 +35,7 @@ def _run(kind: str, data: Path, out: Path, model: str, config: str, epochs: int,
         torch.set_num_threads(threads)
     console = Console()
     cfg = TrainConfig(epochs=epochs, batch=batch, lr=lr, max_steps=max_steps, seed=seed, device=device,
-                      queries=queries)
+                      queries=queries, occlusion_balance=occlusion_balance)
     evaluate = None
     if validation_scenes:
         from targo.protocols.offline_benchmark import planner_validation
@@ -85,9 +85,12 @@ def grasp_cmd(data: DataOpt, model: Annotated[str, typer.Option(help="targo-net,
                   "training objects; the best epoch by it is kept (0: off, the lowest val_loss is kept).")] = 4,
               init: Annotated[Optional[Path], typer.Option(help="Start from this checkpoint's weights (same "
                                                                  "model), e.g. a shipped one.")] = None,
+              occlusion_balance: Annotated[float, typer.Option(
+                  min=0.0, max=1.0, help="Draw targets with weight (targets in their 0.1 occlusion bin)^-this: 0 "
+                  "each target once per epoch, 1 each bin equally often.")] = 0.5,
               ) -> None:
     """A grasp network on the labelled grasps, every label of a target decoded from one encoding
     (class-balanced BCE + quaternion + width loss; GIGA adds occupancy BCE)."""
     out = out or Path("checkpoints") / (f"targo-net-{config}.pt" if model == "targo-net" else f"{model}.pt")
     _run("grasp", data, out, model, config, epochs, batch, lr, max_steps, resume, seed, threads, device, queries,
-         validation_scenes, init)
+         validation_scenes, init, occlusion_balance)

@@ -197,3 +197,30 @@ def test_class_balanced_loss_weighs_each_class_half():
     qual2 = qual.clone()
     qual2[0, 1:5] = 0.5
     assert abs(grasp_loss_masked(qual2, rot, width, label, rot, width, valid).item() - np.log(2)) < 1e-3
+
+
+def test_occlusion_balance_evens_out_the_bins():
+    from targo.models.training import _batches, occlusion_weights
+
+    # 900 targets in [0, 0.1), 90 in [0.5, 0.6), 10 in [0.8, 0.9): drawn by bin, each bin equally often at 1
+    levels = [0.05] * 900 + [0.55] * 90 + [0.85] * 10
+    assert occlusion_weights(levels, 0.0) is None
+    rng = np.random.default_rng(0)
+    for balance, expected in ((1.0, (1 / 3, 1 / 3, 1 / 3)), (0.5, np.array([30, 9.49, 3.16]) / 42.65)):
+        w = occlusion_weights(levels, balance)
+        drawn = np.concatenate([b for _ in range(20) for b in _batches(list(range(1000)), 50, rng, w)])
+        share = [np.mean(drawn < 900), np.mean((drawn >= 900) & (drawn < 990)), np.mean(drawn >= 990)]
+        assert len(drawn) == 20 * 1000 and np.allclose(share, expected, atol=0.02), (balance, share)
+    plain = np.concatenate(list(_batches(list(range(1000)), 64, rng)))
+    assert sorted(plain) == list(range(1000))  # without weights: every target once per epoch
+
+
+def test_grasp_samples_read_each_targets_occlusion(small_dataset):
+    from targo.models.training import GraspSamples
+
+    root, _ = small_dataset
+    data = GraspSamples(root, "vgn", 0.0)
+    levels = {s: data.occlusion(s) for s in data.train}
+    assert all(v == 0.0 for s, v in levels.items() if "_s_" in s)
+    clutter = [v for s, v in levels.items() if "_c_" in s]
+    assert clutter and all(0.0 <= v <= 1.0 for v in clutter) and any(v > 0 for v in clutter)
