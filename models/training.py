@@ -68,6 +68,10 @@ def completion_pairs(root: Path, n_input: int, val_fraction: float):
 
     root = Path(root)
     size = read_setup(root).size
+    from targo.models.train_cache import is_slim
+
+    if is_slim(root):
+        return _cached_completion_pairs(root, size, n_input, val_fraction)
     by_target: dict[str, dict] = {}
     for f in scene_files(root):
         scene, kind, tid = f.stem.rsplit("_", 2)
@@ -88,6 +92,31 @@ def completion_pairs(root: Path, n_input: int, val_fraction: float):
             (val if is_validation(_scene_of(key), val_fraction) else train).append((part, complete))
     if not train:
         raise TrainingError(f"{root}: no completion pairs (single scenes with complete_target_pc)")
+    return train, val
+
+
+def _cached_completion_pairs(root: Path, size: float, n_input: int, val_fraction: float):
+    """`completion_pairs` of a slim root: the same pairs, from cache/."""
+    from targo.models.dataset import SCENE_NAME, read_grasps
+    from targo.models.train_cache import read_cached
+    from targo.models.tsdf import normalize, resample
+
+    ids = {r["scene_id"] for r in read_grasps(root)}
+    keys = sorted({(m["scene"], m["target"]) for m in map(SCENE_NAME.match, ids) if m})
+    train, val = [], []
+    for scene, tid in keys:
+        for kind in ("c", "s"):
+            sid = f"{scene}_{kind}_{tid}"
+            if sid not in ids:
+                continue
+            a = read_cached(root, sid)
+            if not bool(a["has_complete"]):
+                continue
+            part = normalize(resample(a["partial"], n_input), size).astype(np.float32)
+            complete = normalize(a["complete"], size).astype(np.float32)
+            (val if is_validation(scene, val_fraction) else train).append((part, complete))
+    if not train:
+        raise TrainingError(f"{root}: no completion pairs (targets with a complete_target_pc)")
     return train, val
 
 
@@ -131,9 +160,10 @@ class GraspSamples:
         """The target's occlusion level (0 for a single scene), read from its scene file once."""
         if scene_id not in self._occlusion:
             from targo.models.dataset import scene_occlusion
+            from targo.models.train_cache import cache_path, is_slim
 
-            self._occlusion[scene_id] = 0.0 if "_s_" in scene_id else scene_occlusion(
-                self.root / "scenes" / f"{scene_id}.npz")
+            path = cache_path(self.root, scene_id) if is_slim(self.root) else self.root / "scenes" / f"{scene_id}.npz"
+            self._occlusion[scene_id] = 0.0 if "_s_" in scene_id else scene_occlusion(path)
         return self._occlusion[scene_id]
 
     def pick(self, scene_id: str, n: int, rng: np.random.Generator | None) -> np.ndarray:
@@ -151,13 +181,12 @@ class GraspSamples:
     def inputs(self, scene_id: str) -> dict:
         if scene_id in self._cache:
             return self._cache[scene_id]
-        from targo.geometry import invert, transform_points
-        from targo.models.dataset import extrinsic_to_matrix, load_scene
-        from targo.models.perception import backproject
+        from targo.models.train_cache import is_slim, read_cached, target_arrays
         from targo.models.tsdf import normalize, resample
 
-        c = load_scene(self.root / "scenes" / f"{scene_id}.npz")
-        out = {"grid": c["grid_scene"][0].astype(np.float32)}
+        a = (read_cached(self.root, scene_id) if is_slim(self.root)
+             else target_arrays(self.root, scene_id, points=self.model == "targo-net"))
+        out = {"grid": a["grid"].astype(np.float32)}
         if self.model == "giga":
             from targo.models.dataset import read_occupancy
 
@@ -167,27 +196,19 @@ class GraspSamples:
                                     "data with this version's `targo datagen`, or train --model giga-aff)")
             out["occ_points"], out["occ"] = normalize(occ[0], self.setup.size).astype(np.float32), occ[1]
         if self.model == "targo-net":
-            scene, _, tid = scene_id.rsplit("_", 2)  # the complete target lives in the single scene's file
-            single_path = self.root / "scenes" / f"{scene}_s_{tid}.npz"
-            complete = load_scene(single_path)["complete_target_pc"] if single_path.exists() else c["pc_depth_targ"]
-            depth = c["depth_imgs"][0]
-            scene_mask = c["mask_scene"][0].astype(bool) if "mask_scene" in c else np.zeros(depth.shape, bool)
-            occ_mask = scene_mask & ~c["mask_targ"][0].astype(bool) & (depth > 0)
-            pts = backproject(np.where(occ_mask, depth, 0.0), self.setup.intrinsics)[occ_mask]
-            occluders = transform_points(invert(extrinsic_to_matrix(c["extrinsics"][0])), pts)
             size = self.setup.size
-            parts = [resample(occluders, 2048) if len(occluders) else np.zeros((0, 3)), resample(complete, 2048)]
+            parts = [a["occluders"], resample(a["complete"], 2048)]
             if self.table_tokens:
                 from targo.models.learned_planners import table_points
 
                 # VGN's layout puts the table at the finger depth (setup.json), as perceive_scene reads it
                 parts.append(table_points(size, self.setup.finger_depth, self.resolution))
             out["scene"] = normalize(np.concatenate(parts), size).astype(np.float32)
-            out["target"] = normalize(resample(complete, 2048), size).astype(np.float32)
+            out["target"] = normalize(resample(a["complete"], 2048), size).astype(np.float32)
             if self.completion is not None:
                 from targo.models.learned_planners import complete_target
 
-                done = complete_target(self.completion, c["pc_depth_targ"], size, self.setup.finger_depth)
+                done = complete_target(self.completion, a["partial"], size, self.setup.finger_depth)
                 out["scene_completed"] = normalize(np.concatenate([parts[0], done, *parts[2:]]), size).astype(np.float32)
                 out["target_completed"] = normalize(done, size).astype(np.float32)
         self._cache[scene_id] = out

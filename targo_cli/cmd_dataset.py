@@ -56,3 +56,19 @@ def rebuild_cmd(root: Annotated[Path, typer.Argument(help="Dataset root.")],
         task = progress.add_task("rebuilding scenes", total=None)
         report = rebuild(root, out, progress=lambda i, n: progress.update(task, completed=i, total=n))
     print(json.dumps({"out": str(out), **report.to_dict()}, indent=2))
+
+
+@app.command("slim")
+def slim_cmd(root: Annotated[Path, typer.Argument(help="Dataset root (`targo datagen`).")],
+             out: Annotated[Path, typer.Option(help="Slim training root to write (resumes one begun there).")]
+             ) -> None:
+    """A slim training root: per target only the arrays `targo train` reads (scene TSDF, partial and complete
+    target, occluder points), about 6x smaller than the scene files; train with --data OUT."""
+    from rich.progress import Progress
+
+    from targo.models.train_cache import write_cache
+
+    with Progress(transient=True) as progress:
+        task = progress.add_task("caching targets", total=None)
+        report = write_cache(root, out, progress=lambda i, n: progress.update(task, completed=i, total=n))
+    print(json.dumps({"out": str(out), **report}, indent=2))

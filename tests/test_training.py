@@ -224,3 +224,35 @@ def test_grasp_samples_read_each_targets_occlusion(small_dataset):
     assert all(v == 0.0 for s, v in levels.items() if "_s_" in s)
     clutter = [v for s, v in levels.items() if "_c_" in s]
     assert clutter and all(0.0 <= v <= 1.0 for v in clutter) and any(v > 0 for v in clutter)
+
+
+def test_a_slim_root_gives_the_trainers_the_same_inputs(small_dataset, tmp_path):
+    from targo.models.training import GraspSamples
+
+    root, _ = small_dataset
+    slim = tmp_path / "slim"
+    p = targo("dataset", "slim", root, "--out", slim)
+    assert p.returncode == 0, p.stderr
+    report = json_of(p.stdout)
+    assert report["written"] == report["targets"] > 0 and not (slim / "scenes").exists()
+    assert report["cache_bytes"] * 4 < report["scene_bytes"]
+    again = targo("dataset", "slim", root, "--out", slim)  # resumes: nothing left to write
+    assert again.returncode == 0 and json_of(again.stdout)["written"] == 0
+    for model in ("targo-net", "giga", "vgn"):
+        full, cached = GraspSamples(root, model, 0.5), GraspSamples(slim, model, 0.5)
+        assert full.train == cached.train and full.val == cached.val
+        for sid in full.train + full.val:
+            a, b = full.inputs(sid), cached.inputs(sid)
+            assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a), (model, sid)
+            assert full.occlusion(sid) == cached.occlusion(sid)
+    pairs_full, pairs_slim = completion_pairs(root, 1024, 0.5), completion_pairs(slim, 1024, 0.5)
+    for x, y in zip(pairs_full, pairs_slim):
+        assert len(x) == len(y) > 0 and all(np.array_equal(u, v) for pu, pv in zip(x, y) for u, v in zip(pu, pv))
+    bad = targo("dataset", "slim", slim, "--out", tmp_path / "again")
+    assert bad.returncode != 0 and "already a slim root" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def json_of(text: str) -> dict:
+    import json
+
+    return json.loads(text)

@@ -1,0 +1,109 @@
+"""A slim training root: per target only what the trainers read, exactly as they read it.
+
+A datagen scene file carries the depth image, int64 masks and the segmentation map (about 0.8 MB each,
+8 MB a scene) because it follows the published TARGO layout; the trainers need the scene TSDF, the target's
+partial cloud, the occluders' points and the complete target (about 0.13 MB, compressed). `write_cache`
+writes those per target under `cache/`, with setup.json, grasps.csv and the occupancy samples beside them;
+`targo train` reads a slim root as it reads a full one, and gives the same inputs (tested). The arrays are
+not converted: the inputs are bit-identical.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from targo.models.dataset import (DatasetError, SCENE_NAME, extrinsic_to_matrix, load_scene, read_grasps,
+                                  read_setup)
+
+CACHE_KEYS = ("grid", "partial", "occluders", "complete", "has_complete", "occ_targ")
+CACHE_VERSION = 1
+
+
+def cache_path(root: Path, scene_id: str) -> Path:
+    return Path(root) / "cache" / f"{scene_id}.npz"
+
+
+def is_slim(root: Path) -> bool:
+    return (Path(root) / "cache.json").exists()
+
+
+def target_arrays(root: Path, scene_id: str, points: bool = True) -> dict[str, np.ndarray]:
+    """From a full root's scene files: the scene TSDF (40^3), the target's partial cloud (pc_depth_targ),
+    the occluders' points (the other objects' depth pixels in the task frame, resampled to 2048), the complete
+    target (the single scene's complete_target_pc; the partial cloud where there is none, `has_complete`
+    False) and the OL. Without `points` only the grid and the OL (what GIGA and VGN read)."""
+    from targo.geometry import invert, transform_points
+    from targo.models.perception import backproject
+    from targo.models.tsdf import resample
+
+    root = Path(root)
+    setup = read_setup(root)
+    c = load_scene(root / "scenes" / f"{scene_id}.npz")
+    occ_targ = np.asarray(c.get("occ_targ", 0.0), np.float64)
+    if not points:
+        return {"grid": c["grid_scene"][0], "occ_targ": occ_targ}
+    m = SCENE_NAME.match(scene_id)
+    if m is None:
+        raise DatasetError(f"{scene_id}: not a <scene>_<c|s>_<target> name")
+    single_path = root / "scenes" / f"{m['scene']}_s_{m['target']}.npz"
+    single = c if m["kind"] == "s" else (load_scene(single_path) if single_path.exists() else {})
+    has_complete = "complete_target_pc" in single
+    complete = single["complete_target_pc"] if has_complete else c["pc_depth_targ"]
+    depth = c["depth_imgs"][0]
+    scene_mask = c["mask_scene"][0].astype(bool) if "mask_scene" in c else np.zeros(depth.shape, bool)
+    occ_mask = scene_mask & ~c["mask_targ"][0].astype(bool) & (depth > 0)
+    pts = backproject(np.where(occ_mask, depth, 0.0), setup.intrinsics)[occ_mask]
+    occluders = transform_points(invert(extrinsic_to_matrix(c["extrinsics"][0])), pts)
+    return {"grid": c["grid_scene"][0], "partial": c["pc_depth_targ"],
+            "occluders": resample(occluders, 2048) if len(occluders) else np.zeros((0, 3)),
+            "complete": complete, "has_complete": np.asarray(has_complete), "occ_targ": occ_targ}
+
+
+def read_cached(root: Path, scene_id: str) -> dict[str, np.ndarray]:
+    """A slim root's arrays of one target (the keys of `target_arrays`)."""
+    z = load_scene(cache_path(root, scene_id))
+    missing = set(CACHE_KEYS) - set(z)
+    if missing:
+        raise DatasetError(f"{cache_path(root, scene_id)}: missing {', '.join(sorted(missing))}")
+    return z
+
+
+def write_cache(root: Path, out: Path, progress=None) -> dict:
+    """A slim training root at `out` from the full root `root`: cache/<target>.npz for every target
+    grasps.csv names, setup.json, grasps.csv and occ/. Resumable (a target whose file exists is skipped);
+    each file is written to a temporary name and moved into place; cache.json is written last."""
+    root, out = Path(root), Path(out)
+    if is_slim(root):
+        raise DatasetError(f"{root} is already a slim root")
+    read_setup(root)
+    ids = sorted({r["scene_id"] for r in read_grasps(root)})
+    (out / "cache").mkdir(parents=True, exist_ok=True)
+    for name in ("setup.json", "grasps.csv"):
+        shutil.copyfile(root / name, out / name)
+    if (root / "occ").is_dir():
+        (out / "occ").mkdir(exist_ok=True)
+        for f in sorted((root / "occ").glob("*.npz")):
+            if not (out / "occ" / f.name).exists():
+                shutil.copyfile(f, out / "occ" / f".{f.name}.tmp")
+                os.replace(out / "occ" / f".{f.name}.tmp", out / "occ" / f.name)
+    written = 0
+    for i, sid in enumerate(ids):
+        dst = cache_path(out, sid)
+        if not dst.exists():
+            tmp = dst.with_name(f".{dst.stem}.tmp.npz")
+            np.savez_compressed(tmp, **target_arrays(root, sid))
+            os.replace(tmp, dst)
+            written += 1
+        if progress:
+            progress(i + 1, len(ids))
+    size = sum(f.stat().st_size for f in (out / "cache").glob("*.npz"))
+    source = sum(f.stat().st_size for f in (root / "scenes").glob("*.npz"))
+    report = {"version": CACHE_VERSION, "source": str(root), "targets": len(ids), "written": written,
+              "cache_bytes": size, "scene_bytes": source}
+    (out / "cache.json").write_text(json.dumps(report, indent=2))
+    return report
