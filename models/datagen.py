@@ -49,6 +49,11 @@ class DatagenConfig:
     occupancy_points: int = 16384  # per scene file (GIGA: 100k)
     column_negatives: int = 8  # per target: TCPs straight above its top, out of the fingers' reach
     far_negatives: int = 4  # per target: TCPs backed off along a surface normal, out of the fingers' reach
+    # per target: the antipodal planner's best grasps on the cluttered view, executed like the others (mostly
+    # positives with good closing directions: the cheapest rotation labels)
+    antipodal_candidates: int = 0
+    # a success must also hold with the TCP this far shallower (metres; 0: off): rim grasps become negatives
+    robust_depth: float = 0.0
 
 
 def surface_samples(p, uid: int, centre: np.ndarray, radius: float, rng: np.random.Generator, n: int = 4000):
@@ -169,6 +174,27 @@ def balance(rows: list[dict], rng: np.random.Generator, size: float = 0.3) -> li
     return sorted(out, key=lambda r: (r["scene_id"], float(r["x"]), float(r["y"]), float(r["z"])))
 
 
+def robust_success(world, hand, T_world: np.ndarray, uid: int, depth: float) -> bool:
+    """The grasp `T_world` (already a success) also holds with the TCP `depth` shallower, from the state the
+    caller restored."""
+    from targo.geometry import pose
+    from targo.models.sim_grasp import execute_grasp
+
+    return bool(execute_grasp(world, hand, T_world @ pose(translation=(0.0, 0.0, -depth)), uid)[0])
+
+
+def antipodal_proposals(rgb, depth, seg, uid: int, world, T_task_base: np.ndarray, n: int) -> list[np.ndarray]:
+    """World-frame poses of the antipodal planner's `n` best grasps on target `uid` in the cluttered view
+    (the trial's perception: noisy depth, the true visible mask). Deterministic: no random draw."""
+    from targo.drivers.base import RGBDFrame
+    from targo.models.antipodal import AntipodalPlanner
+    from targo.models.perception import observe
+
+    frame = RGBDFrame(rgb, depth, world.intrinsics, 0.0)
+    obs = observe(frame, T_task_base @ world.T_base_cam, world.workspace, seg == uid)
+    return [world.workspace.T_base_task @ g.T_task_grasp for g in AntipodalPlanner().plan(obs)[:n]]
+
+
 def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = DatagenConfig()) -> list[dict]:
     """One scene and all its targets into `out`; returns its grasp rows (also written to done/)."""
     from targo.drivers.sim_objects import is_test_object, training_objects
@@ -191,7 +217,7 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
     hand = FloatingHand(world.p, world.config.finger_friction)
     p = world.p
     clutter_state = p.saveState()
-    _, depth_clean, seg = world.render()
+    rgb, depth_clean, seg = world.render()
     depth = world.noisy_depth(depth_clean)
     scene_mask = np.isin(seg, uids)
     scratch = out / ".partial" / name
@@ -242,9 +268,23 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
             yaw_i = best if best is not None else len(YAWS) - 1
             T_world = pose(R0 @ Rotation.from_euler("z", YAWS[yaw_i]).as_matrix(), tcp)
             width = results[yaw_i][1] if best is not None else 0.08
-            row = grasp_row(T_task_base @ T_world, width, int(best is not None))
+            ok = best is not None
+            if ok and cfg.robust_depth > 0:
+                p.restoreState(single_state)
+                ok = robust_success(world, hand, T_world, uid, cfg.robust_depth)
+            row = grasp_row(T_task_base @ T_world, width, int(ok))
             single_rows.append(row)
             tried.append((row, T_world))
+        if cfg.antipodal_candidates:
+            for T_world in antipodal_proposals(rgb, depth, seg, uid, world, T_task_base, cfg.antipodal_candidates):
+                p.restoreState(single_state)
+                ok, width = execute_grasp(world, hand, T_world, uid)
+                if ok and cfg.robust_depth > 0:
+                    p.restoreState(single_state)
+                    ok = robust_success(world, hand, T_world, uid, cfg.robust_depth)
+                row = grasp_row(T_task_base @ T_world, width if ok else 0.08, int(ok))
+                single_rows.append(row)
+                tried.append((row, T_world))
         for T_world in unreachable_grasps(pts, nrm, hi[2], rng, cfg.column_negatives, cfg.far_negatives):
             row = grasp_row(T_task_base @ T_world, 0.08, 0)
             single_rows.append(row)
@@ -302,6 +342,8 @@ def generate(out: Path, scenes: int, seed: int = 0, workers: int = 1, cfg: Datag
     meta_path = out / "datagen.json"
     if meta_path.exists():
         old = json.loads(meta_path.read_text())
+        # a folder from before an option existed was generated with its default
+        old["config"] = {**json.loads(json.dumps(asdict(DatagenConfig()))), **old.get("config", {})}
         if old != meta:
             from targo.errors import TargoError
 

@@ -16,6 +16,11 @@ def datagen(
     seed: Annotated[int, typer.Option(help="Seed: scene k uses (seed, k).")] = 0,
     workers: Annotated[int, typer.Option(min=0, help="Worker processes (0: the CPU count).")] = 0,
     candidates: Annotated[int, typer.Option(min=1, help="Grasp candidates per target (6 yaws each).")] = 40,
+    antipodal_candidates: Annotated[int, typer.Option(
+        min=0, help="Per target, the antipodal planner's best grasps on the cluttered view, labelled by "
+        "executing them too (rotation labels).")] = 0,
+    robust_depth: Annotated[float, typer.Option(
+        min=0.0, max=0.03, help="A success must also hold with the TCP this much shallower (m; 0: off).")] = 0.0,
 ) -> None:
     """Packed scenes of training objects; per target its single scene, OL, grasps labelled by executing them
     (single scene first, then the successes in clutter), and the shape-completion pair. Ctrl-C keeps every
@@ -28,6 +33,7 @@ def datagen(
     with Progress(TextColumn("[bold]scenes"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   transient=True) as progress:
         task = progress.add_task("scenes", total=scenes)
-        summary = generate(out, scenes, seed, workers, DatagenConfig(candidates=candidates),
+        summary = generate(out, scenes, seed, workers, DatagenConfig(candidates=candidates,
+                           antipodal_candidates=antipodal_candidates, robust_depth=robust_depth),
                            progress=lambda done, total: progress.update(task, completed=done, total=total))
     print(json.dumps({"out": str(out), **summary}, indent=2))

@@ -164,3 +164,58 @@ def test_generated_labels_keep_the_negatives_and_the_column(small):
         top = ds.load_scene(f)["complete_target_pc"][:, 2].max()
         above = [r for r in rows if r["scene_id"] == f.stem and float(r["z"]) > top + 0.056]
         assert len(above) >= 3 and all(int(r["label"]) == 0 for r in above)
+
+
+def test_antipodal_proposals_and_the_robustness_label_add_to_the_same_scene(small, tmp_path):
+    """With antipodal candidates, a scene keeps every row it had (their draws come from the same stream) and
+    gains the planner's grasps, mostly positives; with a robustness depth, labels only ever drop to 0."""
+    out, _ = small
+    plain = {(r["scene_id"], _key(r)): int(r["label"]) for r in _rows(out / "done" / "0001000000.csv")}
+    a = tmp_path / "a"
+    generate(a, 1, seed=1, workers=1, cfg=DatagenConfig(candidates=6, antipodal_candidates=4))
+    rows = {(r["scene_id"], _key(r)): int(r["label"]) for r in _rows(a / "done" / "0001000000.csv")}
+    assert set(plain) < set(rows) and all(rows[k] == v for k, v in plain.items())
+    extra = [(k, v) for k, v in rows.items() if k not in plain]
+    single = [v for k, v in extra if "_s_" in k[0]]
+    assert 0 < len(single) <= 4 * len({k[0] for k in plain if "_s_" in k[0]})
+    assert sum(single) >= len(single) / 2, single
+    r = tmp_path / "r"
+    generate(r, 1, seed=1, workers=1, cfg=DatagenConfig(candidates=6, robust_depth=0.01))
+    robust = {(x["scene_id"], _key(x)): int(x["label"]) for x in _rows(r / "done" / "0001000000.csv")}
+    assert robust.keys() == plain.keys() and all(robust[k] <= v for k, v in plain.items())
+    # a folder from before the options existed resumes with their defaults
+    meta = json.loads((out / "datagen.json").read_text())
+    for k in ("antipodal_candidates", "robust_depth"):
+        meta["config"].pop(k)
+    old = tmp_path / "old"
+    generate(old, 1, seed=1, workers=1, cfg=CFG)
+    (old / "datagen.json").write_text(json.dumps(meta))
+    assert generate(old, 1, seed=1, workers=1, cfg=CFG)["scenes"] == 1
+
+
+def test_the_robustness_label_refuses_a_rim_grasp_that_the_plain_label_accepts():
+    """A cube grasped top-down 4.5 cm above its top (the fingers overlap it by 5 mm) survives the lift and
+    the shake; 1 cm shallower it cannot be held, so the robustness label says no. 2 cm above, both say yes."""
+    from targo.drivers.sim_objects import catalog
+    from targo.drivers.sim_world import SimConfig, SimWorld
+    from targo.geometry import pose
+    from targo.models.datagen import grasp_frame, robust_success
+    from targo.models.sim_grasp import FloatingHand, execute_grasp
+
+    world = SimWorld(SimConfig(seed=0))
+    world.reset(seed=0)
+    c = world.workspace.T_base_task @ [0.15, 0.15, 0, 1]
+    uid = world.spawn(catalog(None)["cube"], [c[0], c[1], world.workspace.table_z + 0.05])
+    world.settle()
+    hand = FloatingHand(world.p, world.config.finger_friction)
+    state = world.p.saveState()
+    lo, hi = (np.asarray(v) for v in world.p.getAABB(uid))
+    verdicts = {}
+    for h in (0.02, 0.045):
+        T = pose(grasp_frame(np.array([0.0, 0.0, 1.0])), ((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2] + h))
+        world.p.restoreState(state)
+        plain = execute_grasp(world, hand, T, uid)[0]
+        world.p.restoreState(state)
+        verdicts[h] = (plain, robust_success(world, hand, T, uid, 0.01))
+    world.p.disconnect()
+    assert verdicts == {0.02: (True, True), 0.045: (True, False)}
