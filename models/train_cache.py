@@ -73,37 +73,60 @@ def read_cached(root: Path, scene_id: str) -> dict[str, np.ndarray]:
     return z
 
 
-def write_cache(root: Path, out: Path, progress=None) -> dict:
-    """A slim training root at `out` from the full root `root`: cache/<target>.npz for every target
-    grasps.csv names, setup.json, grasps.csv and occ/. Resumable (a target whose file exists is skipped);
-    each file is written to a temporary name and moved into place; cache.json is written last."""
-    root, out = Path(root), Path(out)
-    if is_slim(root):
-        raise DatasetError(f"{root} is already a slim root")
-    read_setup(root)
-    ids = sorted({r["scene_id"] for r in read_grasps(root)})
+def write_cache(roots: list[Path] | Path, out: Path, progress=None) -> dict:
+    """A slim training root at `out` from one or more full roots (datagen runs with other seeds or recipes:
+    their scene ids differ, and their setup.json must agree): cache/<target>.npz for every target their
+    grasps.csv name, setup.json, the joined grasps.csv and occ/. Resumable (a target whose file exists is
+    skipped); each file is written to a temporary name and moved into place; cache.json is written last."""
+    from targo.models.dataset import write_grasps
+
+    roots = [Path(r) for r in ([roots] if isinstance(roots, (str, Path)) else roots)]
+    out = Path(out)
+    if not roots:
+        raise DatasetError("no dataset root to cache")
+    if len({r.resolve() for r in roots}) < len(roots):
+        raise DatasetError(f"a dataset root is named twice: {', '.join(map(str, roots))}")
+    setups = []
+    for root in roots:
+        if is_slim(root):
+            raise DatasetError(f"{root} is already a slim root")
+        read_setup(root)
+        setups.append(json.loads((root / "setup.json").read_text()))
+    if any(s != setups[0] for s in setups[1:]):
+        raise DatasetError(f"{', '.join(map(str, roots))}: their setup.json differ (workspace, camera)")
+    rows, source_of = [], {}
+    for root in roots:
+        for r in read_grasps(root):
+            sid = r["scene_id"]
+            if source_of.setdefault(sid, root) != root:
+                raise DatasetError(f"{sid} is in both {source_of[sid]} and {root}")
+            rows.append(r)
+    ids = sorted(source_of)
     (out / "cache").mkdir(parents=True, exist_ok=True)
-    for name in ("setup.json", "grasps.csv"):
-        shutil.copyfile(root / name, out / name)
-    if (root / "occ").is_dir():
-        (out / "occ").mkdir(exist_ok=True)
-        for f in sorted((root / "occ").glob("*.npz")):
-            if not (out / "occ" / f.name).exists():
-                shutil.copyfile(f, out / "occ" / f".{f.name}.tmp")
-                os.replace(out / "occ" / f".{f.name}.tmp", out / "occ" / f.name)
+    (out / "setup.json").write_text(json.dumps(setups[0]))
+    tmp = out / ".grasps.csv.tmp"
+    write_grasps(tmp, rows)
+    os.replace(tmp, out / "grasps.csv")
+    for root in roots:
+        if (root / "occ").is_dir():
+            (out / "occ").mkdir(exist_ok=True)
+            for f in sorted((root / "occ").glob("*.npz")):
+                if not (out / "occ" / f.name).exists():
+                    shutil.copyfile(f, out / "occ" / f".{f.name}.tmp")
+                    os.replace(out / "occ" / f".{f.name}.tmp", out / "occ" / f.name)
     written = 0
     for i, sid in enumerate(ids):
         dst = cache_path(out, sid)
         if not dst.exists():
             tmp = dst.with_name(f".{dst.stem}.tmp.npz")
-            np.savez_compressed(tmp, **target_arrays(root, sid))
+            np.savez_compressed(tmp, **target_arrays(source_of[sid], sid))
             os.replace(tmp, dst)
             written += 1
         if progress:
             progress(i + 1, len(ids))
     size = sum(f.stat().st_size for f in (out / "cache").glob("*.npz"))
-    source = sum(f.stat().st_size for f in (root / "scenes").glob("*.npz"))
-    report = {"version": CACHE_VERSION, "source": str(root), "targets": len(ids), "written": written,
-              "cache_bytes": size, "scene_bytes": source}
+    source = sum(f.stat().st_size for root in roots for f in (root / "scenes").glob("*.npz"))
+    report = {"version": CACHE_VERSION, "sources": [str(r) for r in roots], "targets": len(ids),
+              "grasps": len(rows), "written": written, "cache_bytes": size, "scene_bytes": source}
     (out / "cache.json").write_text(json.dumps(report, indent=2))
     return report

@@ -59,16 +59,17 @@ def rebuild_cmd(root: Annotated[Path, typer.Argument(help="Dataset root.")],
 
 
 @app.command("slim")
-def slim_cmd(root: Annotated[Path, typer.Argument(help="Dataset root (`targo datagen`).")],
+def slim_cmd(roots: Annotated[list[Path], typer.Argument(help="Dataset roots (`targo datagen`), joined.")],
              out: Annotated[Path, typer.Option(help="Slim training root to write (resumes one begun there).")]
              ) -> None:
-    """A slim training root: per target only the arrays `targo train` reads (scene TSDF, partial and complete
-    target, occluder points), about 6x smaller than the scene files; train with --data OUT."""
+    """A slim training root of one or more datagen roots: per target only the arrays `targo train` reads
+    (scene TSDF, partial and complete target, occluder points), about 6x smaller than the scene files; train
+    with --data OUT."""
     from rich.progress import Progress
 
     from targo.models.train_cache import write_cache
 
     with Progress(transient=True) as progress:
         task = progress.add_task("caching targets", total=None)
-        report = write_cache(root, out, progress=lambda i, n: progress.update(task, completed=i, total=n))
+        report = write_cache(roots, out, progress=lambda i, n: progress.update(task, completed=i, total=n))
     print(json.dumps({"out": str(out), **report}, indent=2))

@@ -250,6 +250,25 @@ def test_a_slim_root_gives_the_trainers_the_same_inputs(small_dataset, tmp_path)
         assert len(x) == len(y) > 0 and all(np.array_equal(u, v) for pu, pv in zip(x, y) for u, v in zip(pu, pv))
     bad = targo("dataset", "slim", slim, "--out", tmp_path / "again")
     assert bad.returncode != 0 and "already a slim root" in bad.stderr and "Traceback" not in bad.stderr
+    twice = targo("dataset", "slim", root, root, "--out", tmp_path / "twice")
+    assert twice.returncode != 0 and "named twice" in twice.stderr and "Traceback" not in twice.stderr
+
+
+def test_a_slim_root_joins_datagen_runs(small_dataset, tmp_path):
+    from targo.models.datagen import DatagenConfig, generate
+    from targo.models.training import GraspSamples
+
+    root, _ = small_dataset
+    other = tmp_path / "seed2"
+    generate(other, 1, seed=2, workers=1, cfg=DatagenConfig(candidates=6, antipodal_candidates=2))
+    p = targo("dataset", "slim", root, other, "--out", tmp_path / "joined")
+    assert p.returncode == 0, p.stderr
+    joined = GraspSamples(tmp_path / "joined", "vgn", 0.0)
+    parts = [GraspSamples(r, "vgn", 0.0) for r in (root, other)]
+    assert sorted(joined.train) == sorted(parts[0].train + parts[1].train)
+    assert joined.rows["train"] == parts[0].rows["train"] + parts[1].rows["train"]
+    sid = parts[1].train[0]
+    assert np.array_equal(joined.inputs(sid)["grid"], parts[1].inputs(sid)["grid"])
 
 
 def json_of(text: str) -> dict:
