@@ -3,7 +3,10 @@
 `SafeArm` wraps any Arm. Before a motion it checks the target TCP pose against the tool box (base frame),
 the minimum height above the table and the tool's tilt from straight down; a straight-line move must also
 be no longer than `max_step` (box and height are convex, so a line between two allowed poses stays allowed);
-the arm must report the pose reachable. Speeds are capped, never raised. A refused command raises
+the arm must report the pose reachable. Speeds are capped, never raised. Every number that reaches the
+driver is finite and within its limit: a speed that is not a positive finite number, a pose that is not a
+rigid transform (orthonormal rotation, bottom row 0 0 0 1), a joint vector of the wrong length or with a
+NaN, and a driver acceleration that is not positive and finite are refused. A refused command raises
 SafetyLimitError before anything is sent. With `dry_run` nothing is sent at all: the commands are checked and
 recorded, and the wrapper tracks where the arm would be. `stop()` always goes through.
 
@@ -13,6 +16,7 @@ above the table in the trial. `home()` goes to the driver's configured home.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,12 +42,36 @@ class MotionLimits:
     max_acceleration: float = 1.2  # m/s^2, for drivers that take one
     max_step: float = 0.8  # m, the longest straight-line move
     max_tilt_deg: float = 90.0  # the tool's z axis from straight down
+    max_joint_acceleration: float = 1.4  # rad/s^2, for drivers that take one
+
+    def __post_init__(self):
+        """Limits that cannot switch a check off: finite, positive, the box ordered, the tilt at most 180 deg."""
+        for k in ("box_min", "box_max"):
+            v = getattr(self, k)
+            if len(v) != 3 or not all(_finite(x) for x in v):
+                raise ConfigError(f"[safety] {k} must be three finite numbers [x, y, z] (m, base frame)")
+        if any(a >= b for a, b in zip(self.box_min, self.box_max)):
+            raise ConfigError("[safety] box_min must be below box_max on every axis")
+        if not _finite(self.table_z):
+            raise ConfigError(f"the table height {self.table_z!r} is not a finite number")
+        for k in LIMIT_KEYS[2:]:
+            v = getattr(self, k)
+            if not _finite(v) or v <= 0:
+                raise ConfigError(f"[safety] {k} must be a positive finite number, not {v!r}")
+        if self.max_tilt_deg > 180:
+            raise ConfigError(f"[safety] max_tilt_deg must be at most 180, not {self.max_tilt_deg:g}")
 
     def violations(self, T_base_tcp: np.ndarray) -> list[str]:
         """Why the pose is not allowed (empty when it is)."""
-        T = np.asarray(T_base_tcp, float)
+        try:
+            T = np.asarray(T_base_tcp, float)
+        except (TypeError, ValueError):
+            return ["not a finite 4x4 pose"]
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
             return ["not a finite 4x4 pose"]
+        why = rigid_violation(T)
+        if why:
+            return [why]
         p, why = T[:3, 3], []
         lo, hi = np.asarray(self.box_min), np.asarray(self.box_max)
         if np.any(p < lo) or np.any(p > hi):
@@ -63,7 +91,34 @@ class MotionLimits:
 
 
 LIMIT_KEYS = ("box_min", "box_max", "min_height", "max_speed", "max_joint_speed", "max_acceleration", "max_step",
-              "max_tilt_deg")
+              "max_tilt_deg", "max_joint_acceleration")
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def rigid_violation(T: np.ndarray, tol: float = 1e-6) -> str | None:
+    """Why a finite 4x4 matrix is not a rigid transform (None when it is): the bottom row must be 0 0 0 1
+    and the rotation block orthonormal with determinant +1 (a reflection or a scaling is no pose)."""
+    if not np.allclose(T[3], (0.0, 0.0, 0.0, 1.0), atol=tol, rtol=0.0):
+        return f"not a rigid transform: bottom row {np.round(T[3], 4).tolist()}, not [0, 0, 0, 1]"
+    R = T[:3, :3]
+    if not np.allclose(R.T @ R, np.eye(3), atol=tol, rtol=0.0) or np.linalg.det(R) <= 0:
+        return "not a rigid transform: the rotation block is not orthonormal with determinant +1"
+    return None
+
+
+def checked_speed(speed, cap: float, unit: str = "m/s") -> float:
+    """`speed` capped at `cap`; SafetyLimitError unless it is a positive finite number (min(nan, cap) would be
+    nan, and a negative speed is no speed)."""
+    try:
+        v = float(speed)
+    except (TypeError, ValueError):
+        raise SafetyLimitError(f"motion refused: speed {speed!r} is not a number") from None
+    if not math.isfinite(v) or v <= 0:
+        raise SafetyLimitError(f"motion refused: speed {v!r} {unit} is not a positive finite number")
+    return min(v, cap)
 
 
 def limits_for(workspace, container, home_tcp: np.ndarray, options: dict | None = None) -> MotionLimits:
@@ -87,11 +142,11 @@ def limits_for(workspace, container, home_tcp: np.ndarray, options: dict | None 
     values: dict = {"box_min": tuple(box_min), "box_max": tuple(box_max)}
     for k, v in options.items():
         if k in ("box_min", "box_max"):
-            if not (isinstance(v, list) and len(v) == 3 and all(isinstance(x, (int, float)) for x in v)):
-                raise ConfigError(f"[safety] {k} must be three numbers [x, y, z] (m, base frame)")
+            if not (isinstance(v, list) and len(v) == 3 and all(_finite(x) for x in v)):
+                raise ConfigError(f"[safety] {k} must be three finite numbers [x, y, z] (m, base frame)")
             values[k] = tuple(float(x) for x in v)
-        elif not isinstance(v, (int, float)) or isinstance(v, bool) or v <= 0:
-            raise ConfigError(f"[safety] {k} must be a positive number")
+        elif not _finite(v) or v <= 0:
+            raise ConfigError(f"[safety] {k} must be a positive finite number")
         else:
             values[k] = float(v)
     if any(a >= b for a, b in zip(values["box_min"], values["box_max"])):
@@ -118,8 +173,18 @@ class SafeArm(Arm):
         super().__init__()
         self.name = getattr(self.arm, "name", "arm")
         self._virtual: np.ndarray | None = None
-        if isinstance(getattr(self.arm, "acceleration", None), (int, float)):  # drivers that take one: capped
-            self.arm.acceleration = min(float(self.arm.acceleration), self.limits.max_acceleration)
+        self._check_accelerations()
+
+    def _check_accelerations(self) -> None:
+        """Drivers that take an acceleration (a UR's moveL and moveJ): positive, finite and capped."""
+        for key, cap in (("acceleration", self.limits.max_acceleration),
+                         ("joint_acceleration", self.limits.max_joint_acceleration)):
+            v = getattr(self.arm, key, None)
+            if v is None:
+                continue
+            if not _finite(v) or v <= 0:
+                raise SafetyLimitError(f"[arm] {key} must be a positive finite number, not {v!r}")
+            setattr(self.arm, key, min(float(v), cap))
 
     # --------------------------------------------------------------- pass-through
     @property
@@ -173,6 +238,7 @@ class SafeArm(Arm):
             raise UnreachableError(f"pose at {np.round(T[:3, 3], 3).tolist()} is out of the arm's reach")
 
     def _send(self, kind: str, T: np.ndarray | None, speed: float, call) -> None:
+        self._check_accelerations()  # a driver's value changed since: checked again before anything is sent
         self.commands.append(Command(kind, None if T is None else np.array(T, float), speed, self.dry_run))
         if self.dry_run:
             if T is not None:
@@ -181,21 +247,21 @@ class SafeArm(Arm):
         call()
 
     def move_linear(self, T_base_tcp: np.ndarray, speed: float = 0.1) -> None:
+        self._check_pose(T_base_tcp)
         T = np.asarray(T_base_tcp, float)
-        self._check_pose(T)
         step = float(np.linalg.norm(T[:3, 3] - self.tcp_pose()[:3, 3]))
         if step > self.limits.max_step:
             raise SafetyLimitError(f"motion refused: a straight move of {step:.3f} m is longer than the limit "
                                    f"{self.limits.max_step:g} m")
         self._reach(T)
-        v = min(float(speed), self.limits.max_speed)
+        v = checked_speed(speed, self.limits.max_speed)
         self._send("linear", T, v, lambda: self.arm.move_linear(T, v))
 
     def move_joint_to(self, T_base_tcp: np.ndarray, speed: float = 0.5) -> None:
+        self._check_pose(T_base_tcp)
         T = np.asarray(T_base_tcp, float)
-        self._check_pose(T)
         self._reach(T)
-        v = min(float(speed), self.limits.max_joint_speed)
+        v = checked_speed(speed, self.limits.max_joint_speed, "rad/s")
         self._send("joint_to", T, v, lambda: self.arm.move_joint_to(T, v))
 
     def move_joint(self, q: np.ndarray, speed: float = 0.5) -> None:
@@ -203,13 +269,27 @@ class SafeArm(Arm):
         if fk is None:
             raise SafetyLimitError("motion refused: a joint target cannot be checked without the driver's forward "
                                    "kinematics; use a pose")
-        T = np.asarray(fk(np.asarray(q, float)), float)
+        q = self._check_joints(q)
+        T = np.asarray(fk(q), float)
         self._check_pose(T)
-        v = min(float(speed), self.limits.max_joint_speed)
+        v = checked_speed(speed, self.limits.max_joint_speed, "rad/s")
         self._send("joint", T, v, lambda: self.arm.move_joint(q, v))
 
+    def _check_joints(self, q) -> np.ndarray:
+        """A finite joint vector of the arm's own length (what it reports now)."""
+        try:
+            q = np.asarray(q, float)
+        except (TypeError, ValueError):
+            raise SafetyLimitError("motion refused: the joint target is not a vector of numbers") from None
+        n = len(np.atleast_1d(self.arm.joint_positions()))
+        if q.shape != (n,):
+            raise SafetyLimitError(f"motion refused: a joint target of shape {list(q.shape)} for an arm of {n} joints")
+        if not np.all(np.isfinite(q)):
+            raise SafetyLimitError("motion refused: the joint target is not finite")
+        return q
+
     def home(self, speed: float = 0.5) -> None:
-        v = min(float(speed), self.limits.max_joint_speed)
+        v = checked_speed(speed, self.limits.max_joint_speed, "rad/s")
         self._send("home", None, v, lambda: self.arm.home(v))
         if self.dry_run:
             self._virtual = None  # back where it started

@@ -131,7 +131,120 @@ def test_default_limits_from_the_cell_and_safety_config():
     assert all(np.asarray(lim.box_min)[:2] <= ws.corners_base().min(axis=0)[:2]) and lim.box_max[2] >= 0.85
     custom = limits_for(ws, box, home, {"max_speed": 0.1, "box_max": [1, 1, 1]})
     assert custom.max_speed == 0.1 and custom.box_max == (1.0, 1.0, 1.0)
-    for bad, msg in [({"max_speed": -1}, "positive"), ({"box_min": [0, 0]}, "three numbers"),
+    for bad, msg in [({"max_speed": -1}, "positive"), ({"box_min": [0, 0]}, "three finite numbers"),
                      ({"speed": 1}, "unknown key"), ({"box_min": [2, 2, 2]}, "below box_max")]:
         with pytest.raises(ConfigError, match=msg):
             limits_for(ws, box, home, bad)
+
+
+# ------------------------------------------------------------------ NaN, inf, negative and malformed input
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True) | st.sampled_from([0.0, -0.0, -1.0, 1e300, -1e-300])
+ANY_SPEED = ANY_FLOAT | st.sampled_from(["fast", None, "0.1", [0.1]])
+DOWN = pose(Rotation.from_euler("x", 180, degrees=True), (0.45, 0.05, 0.35))
+
+
+class FkArm(RecordingArm):
+    """A driver with forward kinematics: joint q moves the TCP by q[:3] from a fixed pose."""
+
+    def forward_kinematics(self, q):
+        T = DOWN.copy()
+        T[:3, 3] += np.asarray(q, float)[:3] * 0.01
+        return T
+
+
+def _malformed(T: np.ndarray, draw) -> np.ndarray:
+    """DOWN broken in one of the ways a pose can be: a NaN or inf entry, a bottom row, a scaled, sheared,
+    reflected or zero rotation block."""
+    T = T.copy()
+    kind = draw(st.sampled_from(["entry", "bottom", "scale", "reflect", "zero", "shear"]))
+    if kind == "entry":
+        T[draw(st.integers(0, 3)), draw(st.integers(0, 3))] = draw(st.sampled_from([np.nan, np.inf, -np.inf]))
+    elif kind == "bottom":
+        T[3] = draw(st.sampled_from([[5, 5, 5, 0], [0, 0, 0, 2], [0, 0, 1e-3, 1]]))
+    elif kind == "scale":
+        T[:3, :3] *= draw(st.sampled_from([2.0, 0.5, 1.001]))
+    elif kind == "reflect":
+        T[:3, 0] *= -1
+    elif kind == "zero":
+        T[:3, :3] = 0.0
+    else:
+        T[0, 1] += 0.05
+    return T
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_no_nan_inf_negative_or_malformed_number_reaches_the_driver(data):
+    """Every Arm method with any speed, any pose (valid or broken) and any joint vector: either the limit
+    error (or unreachable) and nothing sent, or a command with a positive finite speed within its cap and a
+    valid rigid pose inside the limits."""
+    from targo.drivers.safety import rigid_violation
+
+    inner = FkArm()
+    arm = SafeArm(inner, LIMITS)
+    method = data.draw(st.sampled_from(["move_linear", "move_joint_to", "move_joint", "home"]))
+    speed = data.draw(ANY_SPEED)
+    if method == "home":
+        args = ()
+    elif method == "move_joint":
+        n = data.draw(st.sampled_from([6, 6, 6, 5, 7, 0]))
+        args = (np.array([data.draw(ANY_FLOAT) if data.draw(st.booleans()) else 0.5 for _ in range(n)]),)
+    else:
+        T = DOWN if data.draw(st.booleans()) else _malformed(DOWN, data.draw)
+        args = (T,)
+    try:
+        getattr(arm, method)(*args, speed)
+    except (SafetyLimitError, UnreachableError):
+        assert inner.received == []
+        return
+    ((kind, T, sent, _),) = inner.received
+    cap = LIMITS.max_speed if kind == "linear" else LIMITS.max_joint_speed
+    assert isinstance(sent, float) and np.isfinite(sent) and 0 < sent <= cap
+    if T is not None:
+        assert rigid_violation(T) is None and not LIMITS.violations(T)
+
+
+@settings(max_examples=300, deadline=None)
+@given(key=st.sampled_from(["min_height", "max_speed", "max_joint_speed", "max_acceleration", "max_step",
+                            "max_tilt_deg", "max_joint_acceleration", "box_min", "box_max"]),
+       value=ANY_FLOAT | st.sampled_from(["1", True, None]) | st.lists(ANY_FLOAT, min_size=0, max_size=4))
+def test_every_safety_key_refuses_what_would_switch_its_check_off(key, value):
+    """`[safety]` values: NaN, inf, negative, zero, wrong types and shapes are one ConfigError; an accepted
+    table gives limits whose every number is finite and positive (so no comparison with it is vacuous)."""
+    from targo.cell import Container, Workspace
+
+    home = pose(Rotation.from_euler("x", 180, degrees=True), (0.3, 0.0, 0.5))
+    try:
+        lim = limits_for(Workspace(), Container(), home, {key: value})
+    except ConfigError as e:
+        assert "[safety]" in str(e)
+        return
+    for k in ("min_height", "max_speed", "max_joint_speed", "max_acceleration", "max_step", "max_tilt_deg",
+              "max_joint_acceleration"):
+        assert np.isfinite(getattr(lim, k)) and getattr(lim, k) > 0
+    assert lim.max_tilt_deg <= 180
+    assert np.all(np.isfinite(lim.box_min)) and np.all(np.isfinite(lim.box_max))
+    assert all(a < b for a, b in zip(lim.box_min, lim.box_max))
+
+
+def test_driver_accelerations_are_checked_and_capped():
+    class UrLike(RecordingArm):
+        acceleration, joint_acceleration = 5.0, 1000.0
+
+    inner = UrLike()
+    SafeArm(inner, LIMITS)
+    assert inner.acceleration == LIMITS.max_acceleration and inner.joint_acceleration == LIMITS.max_joint_acceleration
+    for key, bad in (("acceleration", float("nan")), ("acceleration", -5.0), ("joint_acceleration", float("inf")),
+                     ("joint_acceleration", -3.0), ("acceleration", "fast")):
+        arm_ = UrLike()
+        setattr(arm_, key, bad)
+        with pytest.raises(SafetyLimitError, match=key):
+            SafeArm(arm_, LIMITS)
+    arm = SafeArm(inner, LIMITS)
+    inner.joint_acceleration = float("nan")  # changed after the wrap: caught before the next command
+    with pytest.raises(SafetyLimitError, match="joint_acceleration"):
+        arm.move_joint_to(DOWN, 0.5)
+    assert inner.received == []
