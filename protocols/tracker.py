@@ -1,8 +1,11 @@
 """The protocol tracker: `logs/<protocol>/trials.csv`, one row per trial.
 
 Rows are appended whole and fsynced, under an exclusive lock, so a crash loses at most the trial in progress
-and never an earlier row. A torn last line (a kill during the write itself) is cut off on the next open, and
-the protocol resumes with the next trial id.
+and never an earlier row. A row never holds a raw newline (they are written as spaces), so every newline
+outside quotes ends a record; a torn last record (a kill during the write itself) is cut off on the next
+open, at the last newline outside quotes, and the protocol resumes with the next trial id. A write that
+cannot complete (a full disk) is undone and reported in one line. Readers validate: the header, each row's
+outcome and id, UTF-8.
 """
 
 from __future__ import annotations
@@ -55,17 +58,27 @@ class Tracker:
         return self
 
     def _repair(self) -> None:
-        """Cut a torn final line left by a process killed mid-write; write the header on a new file."""
-        if not self.path.exists() or self.path.stat().st_size == 0:
-            self._write_raw(",".join(COLUMNS) + "\n")
-            return
-        with open(self.path, "rb+") as f:
-            fcntl.flock(f, fcntl.LOCK_EX)
-            data = f.read()
-            if not data.endswith(b"\n"):
-                f.truncate(data.rfind(b"\n") + 1)
-                os.fsync(f.fileno())
-        header = data.split(b"\n", 1)[0].decode()
+        """Under the lock: cut a torn final record left by a process killed mid-write; write the header on a
+        new (or emptied) file, once however many processes open it at the same time."""
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            with os.fdopen(os.dup(fd), "rb") as f:
+                data = f.read()
+            end = last_record_end(data)
+            if end != len(data):
+                os.ftruncate(fd, end)
+                os.fsync(fd)
+                data = data[:end]
+            if not data:
+                _write_all(fd, (",".join(COLUMNS) + "\n").encode(), self.path)
+                return
+        finally:
+            os.close(fd)
+        try:
+            header = data.split(b"\n", 1)[0].decode("utf-8").rstrip("\r")
+        except UnicodeDecodeError:
+            raise StorageError(f"{self.path} is not a targo trials file (not UTF-8 text)") from None
         if header.split(",") == list(COLUMNS_V2):
             self._upgrade_v2()
         elif header.split(",") != list(COLUMNS):
@@ -91,19 +104,37 @@ class Tracker:
         fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX)
-            os.write(fd, text.encode())
-            os.fsync(fd)
+            _write_all(fd, text.encode(), self.path)
         finally:
             os.close(fd)
 
     def rows(self) -> list[dict]:
+        """Every complete row, validated: the header of this schema (or 2), an outcome of OUTCOMES and a
+        trial id in each; a torn last record is not a row. Anything else is one StorageError."""
         if not self.path.exists():
             return []
-        with open(self.path, newline="") as f:
-            text = f.read()
-        if not text.endswith("\n"):  # a torn last line is not a row
-            text = text[: text.rfind("\n") + 1]
-        return list(csv.DictReader(io.StringIO(text)))
+        data = self.path.read_bytes()
+        data = data[:last_record_end(data)]
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError:
+            raise StorageError(f"{self.path} is not a targo trials file (not UTF-8 text)") from None
+        reader = csv.DictReader(io.StringIO(text, newline=""))
+        if reader.fieldnames is None:
+            return []
+        if list(reader.fieldnames) not in (list(COLUMNS), list(COLUMNS_V2)):
+            raise StorageError(f"{self.path} is not a targo trials file of schema {SCHEMA} (header differs)")
+        rows = []
+        for i, r in enumerate(reader, start=2):
+            if None in r or any(v is None for v in r.values()):
+                n = sum(v is not None for k, v in r.items() if k is not None) + len(r.get(None, []))
+                raise StorageError(f"{self.path} line {i}: a row of {n} fields, not {len(reader.fieldnames)}")
+            if r["outcome"] not in OUTCOMES:
+                raise StorageError(f"{self.path} line {i}: outcome {r['outcome']!r} is not one of {', '.join(OUTCOMES)}")
+            if not r["trial_id"] or not r["trial_id"].rsplit("-", 1)[-1].isdigit():
+                raise StorageError(f"{self.path} line {i}: trial id {r['trial_id']!r} is not <protocol>-<number>")
+            rows.append(r)
+        return rows
 
     def next_trial_id(self, prefix: str) -> str:
         n = 0
@@ -127,8 +158,42 @@ class Tracker:
 
 
 def _cell(v) -> str:
+    """A field's text: JSON for containers (newlines escaped), and no raw newline in any text."""
     if isinstance(v, (dict, list, tuple)):
         return json.dumps(v, separators=(",", ":"))
     if isinstance(v, float):
         return f"{v:.6g}"
-    return "" if v is None else str(v)
+    return "" if v is None else str(v).replace("\r\n", " ").replace("\n", " ").replace("\r", " ")
+
+
+def last_record_end(data: bytes) -> int:
+    """The length of `data` up to its last complete CSV record: the last newline outside quotes (an even
+    number of quote characters before it; doubled quotes inside a field keep the count even)."""
+    quotes, pos, end = 0, 0, 0
+    for line in data.split(b"\n")[:-1]:
+        quotes += line.count(b'"')
+        pos += len(line) + 1
+        if quotes % 2 == 0:
+            end = pos
+    return end
+
+
+def _write_all(fd: int, data: bytes, path: Path) -> None:
+    """Write all of `data` at the end of `fd` and fsync; a write that cannot complete (short writes that stop,
+    a full disk) is cut back off, so the file is as it was, and reported in one line."""
+    start = os.lseek(fd, 0, os.SEEK_END)
+    done = 0
+    try:
+        while done < len(data):
+            n = os.write(fd, data[done:])
+            if n <= 0:
+                raise OSError(28, "no space left on device")
+            done += n
+        os.fsync(fd)
+    except OSError as e:
+        try:
+            os.ftruncate(fd, start)
+            os.fsync(fd)
+        except OSError:
+            pass
+        raise StorageError(f"could not write {path}: {e.strerror or e}; the file is as it was before") from None

@@ -15,15 +15,20 @@ import typer
 def find_recording(logs: Path, trial_id: str, protocol: str | None) -> Path:
     """The .rrd of a trial, looked up in the trials CSV of `protocol` (or of every protocol under logs)."""
     from targo.errors import StorageError
+    from targo.protocols.protocol import protocol_dir
     from targo.protocols.tracker import Tracker
 
-    dirs = [logs / protocol] if protocol else sorted(p for p in logs.glob("*") if (p / "trials.csv").exists())
+    dirs = [protocol_dir(logs, protocol)] if protocol else sorted(
+        p for p in logs.glob("*") if (p / "trials.csv").exists())
     for d in dirs:
         for row in Tracker(d).rows():
             if row["trial_id"] == trial_id:
                 if not row.get("recording"):
                     raise StorageError(f"trial {trial_id} has no recording")
                 path = d / row["recording"]
+                if not path.resolve().is_relative_to(d.resolve()):
+                    raise StorageError(f"the recording of {trial_id} ({row['recording']!r}) is outside its protocol's "
+                                       f"folder {d}: refused")
                 if not path.exists():
                     raise StorageError(f"recording of {trial_id} is missing: {path}")
                 return path

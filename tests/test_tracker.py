@@ -143,3 +143,121 @@ def test_a_schema_2_file_gains_the_checkpoint_column(tmp_path):
     assert rows[0]["schema"] == "2" and rows[0]["checkpoint"] == ""
     assert rows[1]["schema"] == "3" and '"sha256":"abab' in rows[1]["checkpoint"]
     assert not list(d.glob("*.upgrade"))
+
+
+# ------------------------------------------------------------------ issue 14's reproductions
+def test_a_header_only_file_without_its_newline_is_repaired(tmp_path):
+    path = tmp_path / "trials.csv"
+    path.write_text(",".join(COLUMNS))  # the header, torn before its newline
+    t = Tracker(tmp_path).open()
+    t.append(_row(1))
+    assert [r["trial_id"] for r in t.rows()] == ["p-0001"]
+    assert path.read_text().splitlines()[0] == ",".join(COLUMNS)
+    Tracker(tmp_path).open()  # and the protocol stays usable
+
+
+def test_a_torn_row_with_a_quoted_newline_is_cut_whole(tmp_path):
+    t = Tracker(tmp_path).open()
+    t.append(_row(1))
+    with open(t.path, "a") as f:  # a row whose quoted field held a newline, torn after it
+        f.write('p-0002,2026-01-01,sim-cell,antipodal,,,,,,aborted,"internal error: [[1 2]\n [3')
+    assert [r["trial_id"] for r in t.rows()] == ["p-0001"]
+    Tracker(tmp_path).open()
+    t.append(_row(2))
+    t.append(_row(3))
+    assert [r["trial_id"] for r in t.rows()] == ["p-0001", "p-0002", "p-0003"]
+    assert t.next_trial_id("p") == "p-0004"
+
+
+def test_no_row_holds_a_raw_newline(tmp_path):
+    t = Tracker(tmp_path).open()
+    t.append(_row(1) | {"failure_reason": "internal error: [[1 2]\n [3 4]]\r\nend"})
+    assert t.path.read_text().count("\n") == 2
+    assert t.rows()[0]["failure_reason"] == "internal error: [[1 2]  [3 4]] end"
+
+
+def test_a_write_that_cannot_complete_leaves_the_file_as_it_was(tmp_path, monkeypatch):
+    t = Tracker(tmp_path).open()
+    t.append(_row(1))
+    before = t.path.read_bytes()
+    real_write, calls = os.write, []
+
+    def short_then_full(fd, data):  # a disk that takes 10 bytes, then nothing
+        calls.append(len(data))
+        if len(calls) == 1:
+            return real_write(fd, data[:10])
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "write", short_then_full)
+    with pytest.raises(StorageError, match="No space left on device.*as it was"):
+        t.append(_row(2))
+    monkeypatch.setattr(os, "write", real_write)
+    assert t.path.read_bytes() == before and len(calls) == 2
+    t.append(_row(2))  # short writes that go on complete
+    assert [r["trial_id"] for r in t.rows()] == ["p-0001", "p-0002"]
+
+
+def _open_at(path, start):
+    while time.time() < start:
+        pass
+    Tracker(path).open()
+
+
+def test_processes_creating_a_protocol_at_once_write_one_header(tmp_path):
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    for k in range(15):
+        d = tmp_path / f"p{k}"
+        start = time.time() + 0.3
+        procs = [ctx.Process(target=_open_at, args=(d, start)) for _ in range(6)]
+        for p in procs:
+            p.start()
+        for p in procs:
+            p.join()
+        assert (d / "trials.csv").read_text() == ",".join(COLUMNS) + "\n", k
+
+
+@pytest.mark.parametrize("damage, why", [
+    (lambda text: text.replace("success", "weird"), "outcome 'weird'"),
+    (lambda text: text + "garbage\n", "a row of 1 fields"),
+    (lambda text: text.replace("p-0001", "nonsense"), "trial id 'nonsense'"),
+])
+def test_readers_validate_every_row(tmp_path, damage, why):
+    t = Tracker(tmp_path / "p").open()
+    t.append(_row(1))
+    t.path.write_text(damage(t.path.read_text()))
+    with pytest.raises(StorageError, match=why):
+        t.rows()
+    from conftest import targo
+
+    for cmd in (["protocol", "status", "--protocol", "p"], ["protocol", "report", "--protocol", "p"],
+                ["review", "p-0001", "--protocol", "p", "--print"]):
+        p = targo(*cmd, "--logs", tmp_path)
+        assert p.returncode != 0 and "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, cmd
+
+
+def test_non_utf8_and_schema_1_files_are_one_line_refusals(tmp_path):
+    from conftest import targo
+
+    (tmp_path / "bin").mkdir()
+    (tmp_path / "bin" / "trials.csv").write_bytes(b"trial_id,\xff\xfe\n")
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "trials.csv").write_text("trial_id,outcome,schema\np-0001,success,1\n")
+    for name, why in (("bin", "not UTF-8"), ("old", "header differs")):
+        with pytest.raises(StorageError, match=why):
+            Tracker(tmp_path / name).rows()
+        p = targo("protocol", "status", "--protocol", name, "--logs", tmp_path)
+        assert p.returncode != 0 and why in p.stderr and "Traceback" not in p.stderr
+
+
+def test_review_stays_inside_the_protocol_folder(tmp_path):
+    from conftest import targo
+
+    t = Tracker(tmp_path / "p").open()
+    t.append(_row(1) | {"recording": "../../../../etc/passwd"})
+    p = targo("review", "p-0001", "--protocol", "p", "--logs", tmp_path, "--print")
+    assert p.returncode != 0 and "outside its protocol's folder" in p.stderr
+    for bad in ("../../../etc", "/etc"):
+        p = targo("review", "p-0001", "--protocol", bad, "--logs", tmp_path, "--print")
+        assert p.returncode != 0 and "protocol name" in p.stderr and "Traceback" not in p.stderr
