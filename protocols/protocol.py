@@ -37,12 +37,26 @@ class ProtocolRun:
         return self.directory / "recordings"
 
 
+def judged_seeds(rows: list[dict], level: str, planner: str) -> set[int]:
+    """Seeds of the sim trials of `level` and `planner` already judged (success or failure) in `rows`: a sim
+    scene depends on its seed alone, so running one again is the same evidence twice."""
+    out = set()
+    for r in rows:
+        if (r["outcome"] in ("success", "failure") and r["level"] == (level or "") and r["planner"] == planner
+                and r["occlusion_source"].startswith("sim") and r["seed"].lstrip("-").isdigit()):
+            out.add(int(r["seed"]))
+    return out
+
+
 def run_trials(cell, operator, planner, segmenter, opts: TrialOptions, *, logs: Path, protocol: str, trials: int,
-               seed: int | None = None, on_result: Callable[[TrialResult], None] | None = None) -> Iterator[TrialResult]:
+               seed: int | None = None, on_result: Callable[[TrialResult], None] | None = None,
+               repeat: bool = False, on_skip: Callable[[int], None] | None = None) -> Iterator[TrialResult]:
     """Run `trials` trials, appending each finished row before the next starts.
 
     Trial k of this call uses seed `seed + k` (a random base seed when None), written in its row, so any
-    one trial can be re-run alone with `--seed <its seed> --trials 1`.
+    one trial can be re-run alone with `--seed <its seed> --trials 1`. In the sim, a seed whose trial of the
+    same level and planner is already judged in the protocol is skipped (`on_skip(seed)`), not counted
+    twice, unless `repeat`.
     """
     run = ProtocolRun(Path(logs), protocol)
     tracker = run.tracker().open()
@@ -53,8 +67,13 @@ def run_trials(cell, operator, planner, segmenter, opts: TrialOptions, *, logs: 
 
     STOP_REQUESTED.clear()
     with _exclusive(run.directory / ".lock", protocol):
+        done = set() if repeat or cell.sim is None else judged_seeds(tracker.rows(), opts.level, opts.planner)
         for k in range(trials):
             check_stop()
+            if base + k in done:
+                if on_skip:
+                    on_skip(base + k)
+                continue
             trial_id = tracker.next_trial_id(prefix)
             result = run_trial(cell, operator, planner, segmenter, opts, trial_id=trial_id, seed=base + k,
                                recording_path=run.recordings() / f"{trial_id}.rrd", protocol_dir=run.directory)

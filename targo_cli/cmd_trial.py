@@ -41,6 +41,8 @@ def run_trial(
     yes: Annotated[bool, typer.Option("--yes", help="Real cell: do not ask before the first motion.")] = False,
     threads: Annotated[int, typer.Option(min=1, help="torch CPU threads for planning (1: a camera driver and a "
                                                      "viewer beside the planner cost it little).")] = 1,
+    repeat: Annotated[bool, typer.Option(help="Sim: run (and count) a seed again whose trial of this level and "
+                                              "planner the protocol already judged (default: skip it).")] = False,
 ) -> None:
     """Run protocol trials: set up a scene at the level, capture, select the target, plan, grasp, place in the
     container, judge, and append one row per trial to the protocol's trials.csv."""
@@ -108,11 +110,16 @@ def run_trial(
             operator = SimOperator(objects)
         opts = TrialOptions(level=level, planner=planner, record=record, segmenter=seg_name, dry_run=dry_run)
         results = []
+        skipped: list[int] = []
         with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                       console=console, transient=True, disable=the_cell.sim is None) as progress:
             task = progress.add_task(f"{level or 'any'} trials", total=trials)
+            def skip(s: int) -> None:
+                skipped.append(s)
+                progress.advance(task)
+
             for r in run_trials(the_cell, operator, planner_obj, segmenter_obj, opts, logs=logs,
-                                protocol=protocol, trials=trials, seed=seed):
+                                protocol=protocol, trials=trials, seed=seed, repeat=repeat, on_skip=skip):
                 row = r.row
                 ol = row["occlusion_level"]
                 style = {"success": "green", "failure": "yellow", "aborted": "red", "dry-run": "cyan"}[row["outcome"]]
@@ -133,6 +140,10 @@ def run_trial(
                       f"{run.tracker().path}")
     else:
         console.print(f"\n{ok}/{len(results)} succeeded. Trials: {run.tracker().path}")
+    if skipped:
+        seeds = ", ".join(map(str, skipped[:8])) + (", ..." if len(skipped) > 8 else "")
+        console.print(f"skipped {len(skipped)} trial(s), seeds {seeds}: protocol {protocol!r} has already judged "
+                      f"them ({level or 'any'} level, planner {planner}); --repeat runs them again", soft_wrap=True)
     recs = [r.recording for r in results if r.recording]
     if recs:
         from targo.cmd_review import rerun_executable

@@ -1,5 +1,6 @@
 """The command line: help, the error paths (one line, non-zero, nothing written) and a real run."""
 
+import csv
 import json
 
 import pytest
@@ -124,6 +125,15 @@ def test_trials_then_status_report_and_review(tmp_path, rerun_env):
     env = {k: v for k, v in rerun_env.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     rev = targo("review", "p1-0002", "--logs", logs, env=env)
     assert rev.returncode == 0 and "no display" in rev.stdout and "p1-0002.rrd" in rev.stdout
+    # the same seeds again are the same evidence: skipped unless --repeat; a new seed runs
+    again = targo("run-trial", "--level", "easy", "--trials", "3", "--protocol", "p1", "--logs", logs, "--seed", "5",
+                  "--no-record", env=rerun_env)
+    assert again.returncode == 0 and "skipped 2 trial(s), seeds 5, 6" in again.stdout and "p1-0003" in again.stdout
+    rep = targo("run-trial", "--level", "easy", "--trials", "1", "--protocol", "p1", "--logs", logs, "--seed", "5",
+                "--no-record", "--repeat", env=rerun_env)
+    assert rep.returncode == 0 and "p1-0004" in rep.stdout and "skipped" not in rep.stdout
+    seeds = [int(r["seed"]) for r in csv.DictReader(open(logs / "p1" / "trials.csv"))]
+    assert seeds == [5, 6, 7, 5]
 
 
 def test_second_run_on_a_busy_protocol_is_refused(tmp_path):
