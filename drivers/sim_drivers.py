@@ -210,3 +210,46 @@ class SimGripper(Gripper):
 
     def width(self) -> float:
         return self.world.finger_width()
+
+
+class MirroredGripper(Gripper):
+    """A real gripper driver in a simulated cell (bring-up against an emulator): every command goes to the
+    driver first, so its faults and timing are the real ones, then the same command moves the sim's
+    fingers, so the trial is physically real and the judge reads the sim's grasp, not the emulator's
+    "object detected" (which knows nothing of the simulated object)."""
+
+    def __init__(self, real: Gripper, shared: dict):
+        super().__init__()
+        self.real = real
+        self.sim = SimGripper({}, shared)
+        self.name = f"{real.name} (mirrored on the sim's fingers)"
+        self.max_width = min(float(real.max_width), self.sim.max_width)
+
+    @property
+    def is_connected(self) -> bool:
+        return self.real.is_connected and self.sim.is_connected
+
+    def connect(self) -> None:
+        self.real.connect()
+        self.sim.connect()
+
+    def disconnect(self) -> None:
+        try:
+            self.real.disconnect()
+        finally:
+            self.sim.disconnect()
+
+    def activate(self) -> None:
+        self.real.activate()
+        self.sim.activate()
+
+    def open(self, width: float | None = None) -> None:
+        self.real.open(width)
+        self.sim.open(width)
+
+    def grasp(self, force: float = 20.0, speed: float = 0.05) -> GraspState:
+        self.real.grasp(force, speed)
+        return self.sim.grasp(force, speed)
+
+    def width(self) -> float:
+        return self.sim.width()

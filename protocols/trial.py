@@ -340,7 +340,8 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
                 rec.tcp(arm.trace or [T[:3, 3]])
                 rec.gripper(arm.tcp_pose(), gripper.width())
 
-        gripper.open()
+        with stage("pre_grasp"):  # a fault here belongs to the pre-grasp, not to the plan
+            gripper.open()
         move("pre_grasp", wp["above"], opts.joint_speed, joint=True)
         move("pre_grasp", wp["pre"], opts.free_speed, joint_if_no_line=True)  # down from above: free space
         move("approach", wp["grasp"], opts.approach_speed)

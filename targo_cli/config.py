@@ -230,6 +230,10 @@ def build_cell(config: CellConfig, seed: int = 0, calibration: str | Path | None
     devices = {kind: make_driver(kind, config.drivers[kind], shared) for kind in ("camera", "arm", "gripper")}
     world = shared.get("sim_world")
     if world is not None:
+        from targo.drivers.sim_drivers import MirroredGripper, SimGripper
+
+        if not isinstance(devices["gripper"], SimGripper):  # only the sim's fingers hold a simulated object
+            devices["gripper"] = MirroredGripper(devices["gripper"], shared)
         cell = Cell(config.name, devices["camera"], devices["arm"], devices["gripper"], world.T_base_cam,
                     world.workspace, world.container, sim=world)
     else:

@@ -21,6 +21,7 @@ def _rows(logs):
     ("camera", "dropped-frame", 1, 1, "CameraTimeout in capture: sim camera: frame dropped"),
     ("arm", "protective-stop", 3, 1, "ProtectiveStop in pre_grasp"),
     ("gripper", "fault", 3, 1, "GripperFault in close"),
+    ("gripper", "fault", 2, 1, "GripperFault in pre_grasp"),  # the open before the approach: not "in plan"
     ("gripper", "disconnect", 5, 2, "ConnectionLost in setup"),
 ])
 def test_sim_fault_drills(tmp_path, rerun_env, kind, fault, at, trial, reason):
@@ -68,3 +69,20 @@ def test_modbus_gripper_faults_in_a_trial(tmp_path, drill, reason):
     (row,) = _rows(tmp_path / "logs")
     assert row["outcome"] == "aborted" and row["failure_reason"].startswith(reason), row["failure_reason"]
     assert any(c["activate"] for c in model.log) and any(c["go"] for c in model.log)  # it was activated and commanded
+
+
+def test_a_real_gripper_in_the_sim_cell_moves_the_sim_fingers(tmp_path):
+    """The Robotiq driver on its emulator in the simulated cell (bring-up): its commands are mirrored onto the
+    sim's fingers, so a trial the sim gripper wins is won with it too, not judged "grasped another object"
+    from the emulator's object-detected bit."""
+    model = RobotiqModel(activation_time=0.05, stroke_time=0.1)
+    with ModbusEmulator("robotiq-2f", model, 9) as emu:
+        cfg = tmp_path / "cell.toml"
+        cfg.write_text(f'[cell]\nname = "bench"\n[gripper]\ntype = "robotiq-2f"\ntransport = "tcp"\n'
+                       f'host = "127.0.0.1"\nport = {emu.port}\n')
+        p = targo("run-trial", "--cell", cfg, "--level", "easy", "--trials", "1", "--seed", "1001", "--logs",
+                  tmp_path / "logs", "--no-record", cwd=tmp_path)
+    assert p.returncode == 0, p.stdout + p.stderr
+    (row,) = _rows(tmp_path / "logs")
+    assert row["outcome"] == "success", row["failure_reason"]
+    assert any(c["go"] for c in model.log)  # the driver was commanded as well
