@@ -35,26 +35,45 @@ class _PlainDataUnpickler(pickle.Unpickler):
         return super().find_class(module, name)
 
 
-def _check_plain(obj, where: str, depth: int = 0) -> None:
-    if depth > 8:
-        raise UnsafePickleError(f"{where}: nested too deeply for plain data")
-    if isinstance(obj, (str, bytes, int, float, bool, type(None), np.generic)):
-        return
-    if isinstance(obj, np.ndarray):
-        if obj.dtype.hasobject:
-            for v in obj.ravel():
-                _check_plain(v, where, depth + 1)
-        return
-    if isinstance(obj, (tuple, list)):
-        for v in obj:
-            _check_plain(v, where, depth + 1)
-        return
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            _check_plain(k, where, depth + 1)
-            _check_plain(v, where, depth + 1)
-        return
-    raise UnsafePickleError(f"{where}: holds a {type(obj).__name__}, not plain data")
+MAX_ITEMS = 1_000_000  # values a plain-data check visits at most: bounded work on any file from outside
+MAX_MEMBER_BYTES = 64 << 20  # an object array's pickle, uncompressed
+
+
+def _check_plain(obj, where: str) -> None:
+    """Plain data only, nested at most 8 deep; each container is visited once (a pickle can share one list
+    many times: 2.4 KB of shared references would otherwise be 200^5 visits) and at most MAX_ITEMS values."""
+    seen: set[int] = set()
+    budget = [MAX_ITEMS]
+
+    def visit(o, depth: int) -> None:
+        budget[0] -= 1
+        if budget[0] < 0:
+            raise UnsafePickleError(f"{where}: more than {MAX_ITEMS:,} values, not a mesh pose dict")
+        if depth > 8:
+            raise UnsafePickleError(f"{where}: nested too deeply for plain data")
+        if isinstance(o, (str, bytes, int, float, bool, type(None), np.generic)):
+            return
+        if isinstance(o, (np.ndarray, tuple, list, dict)):
+            if id(o) in seen:
+                return
+            seen.add(id(o))
+        if isinstance(o, np.ndarray):
+            if o.dtype.hasobject:
+                for v in o.ravel():
+                    visit(v, depth + 1)
+            return
+        if isinstance(o, (tuple, list)):
+            for v in o:
+                visit(v, depth + 1)
+            return
+        if isinstance(o, dict):
+            for k, v in o.items():
+                visit(k, depth + 1)
+                visit(v, depth + 1)
+            return
+        raise UnsafePickleError(f"{where}: holds a {type(o).__name__}, not plain data")
+
+    visit(obj, 0)
 
 
 def load_npz_member(path: str | Path, key: str):
@@ -65,6 +84,9 @@ def load_npz_member(path: str | Path, key: str):
         with zipfile.ZipFile(path) as z:
             if member not in z.namelist():
                 raise TargoError(f"{path}: no {key!r} array (has {', '.join(n[:-4] for n in z.namelist())})")
+            if z.getinfo(member).file_size > MAX_MEMBER_BYTES:
+                raise TargoError(f"{path}: {key!r} is {z.getinfo(member).file_size:,} bytes uncompressed, more "
+                                 f"than a mesh pose dict holds ({MAX_MEMBER_BYTES:,} at most)")
             with z.open(member) as f:
                 version = np.lib.format.read_magic(f)
                 if version == (1, 0):
@@ -98,10 +120,23 @@ def load_mesh_pose_dict(path: str | Path) -> dict[int, tuple[str, float, np.ndar
     for uid, value in obj.items():
         try:
             mesh, scale, T = value
-            T = np.asarray(T, float)
-            if not isinstance(mesh, str) or T.shape != (4, 4):
+            if not isinstance(mesh, str) or not _is_4x4(T):  # before np.asarray, which would build any nesting
                 raise ValueError
-            out[int(uid)] = (mesh, float(scale), T)
+            T = np.asarray(T, float)
+            scale = float(scale)
+            if not (np.all(np.isfinite(T)) and np.isfinite(scale)):
+                raise ValueError
+            out[int(uid)] = (mesh, scale, T)
         except (TypeError, ValueError):
-            raise TargoError(f"{path}: entry {uid!r} is not (mesh path, scale, 4x4 pose)") from None
+            raise TargoError(f"{path}: entry {uid!r} is not (mesh path, scale, finite 4x4 pose)") from None
     return out
+
+
+def _is_4x4(T) -> bool:
+    """A 4x4 array of numbers, or four rows of four numbers (checked without building anything)."""
+    if isinstance(T, np.ndarray):
+        return T.shape == (4, 4) and T.dtype.kind in "fiu"
+    number = (int, float, np.integer, np.floating)
+    return (isinstance(T, (list, tuple)) and len(T) == 4 and all(
+        isinstance(r, (list, tuple)) and len(r) == 4 and all(isinstance(x, number) and not isinstance(x, bool)
+                                                             for x in r) for r in T))

@@ -95,7 +95,7 @@ def test_restricted_unpickler_refuses_a_crafted_pickle(tmp_path, sim_dataset):
     odd = np.empty((), dtype=object)
     odd[()] = {1: ("mesh.obj", 1.0)}
     np.savez(tmp_path / "odd.npz", pc=odd)
-    with pytest.raises(Exception, match="not \\(mesh path, scale, 4x4 pose\\)"):
+    with pytest.raises(Exception, match="not \\(mesh path, scale, finite 4x4 pose\\)"):
         load_mesh_pose_dict(tmp_path / "odd.npz")
     with open(tmp_path / "pc.npy", "wb") as f:
         np.lib.format.write_array_header_1_0(f, {"descr": "|O", "fortran_order": False, "shape": ()})
@@ -141,3 +141,28 @@ def test_dataset_errors(sim_dataset, tmp_path):
     assert p.returncode != 0 and f"{victim.stem}.npz" in p.stderr and "no file in scenes/" in p.stderr
     with pytest.raises(ds.DatasetError, match="pickled"):
         ds.write_scene(tmp_path / "x.npz", {"pc": np.array([None], dtype=object)})
+
+
+def test_shared_references_are_bounded_work(tmp_path):
+    """A few KB of a list shared 200 times at each of 4 levels: 200^4 paths through it. The plain-data check
+    visits each container once, so it answers at once (it hung for minutes)."""
+    import time
+
+    level = [0.0]
+    for _ in range(4):
+        level = [level] * 200
+    wrapped = np.empty((), dtype=object)
+    wrapped[()] = {1: ("mesh.obj", 1.0, level)}
+    np.savez(tmp_path / "shared.npz", pc=wrapped)
+    assert (tmp_path / "shared.npz").stat().st_size < 4000
+    t = time.perf_counter()
+    with pytest.raises(Exception, match="not \\(mesh path, scale, finite 4x4 pose\\)"):
+        load_mesh_pose_dict(tmp_path / "shared.npz")
+    assert time.perf_counter() - t < 5.0
+    wide = np.empty((), dtype=object)  # many distinct values: refused by the budget, not walked forever
+    wide[()] = {i: ("m", 1.0, [float(i)] * 4) for i in range(300_000)}
+    np.savez(tmp_path / "wide.npz", pc=wide)
+    from targo.models.safe_pickle import UnsafePickleError
+
+    with pytest.raises(UnsafePickleError, match="more than 1,000,000 values"):
+        load_mesh_pose_dict(tmp_path / "wide.npz")
