@@ -59,10 +59,15 @@ def weights_sha256(state_dict: dict) -> str:
     import torch
 
     h = hashlib.sha256()
+    bad = [k for k in state_dict if not isinstance(k, str)]
+    if bad:
+        raise CheckpointError(f"state dict key {bad[0]!r} is a {type(bad[0]).__name__}, not a parameter name")
     for name in sorted(state_dict):
         t = state_dict[name]
         if not isinstance(t, torch.Tensor):
             raise CheckpointError(f"state dict entry {name!r} is a {type(t).__name__}, not a tensor")
+        if t.layout != torch.strided or t.is_quantized:
+            raise CheckpointError(f"state dict entry {name!r} is a {t.layout} tensor, not a dense one")
         t = t.detach().cpu().contiguous().reshape(-1)
         h.update(f"{name}|{t.dtype}|{tuple(state_dict[name].shape)}|".encode())
         h.update(t.view(torch.uint8).numpy().tobytes())
@@ -132,6 +137,9 @@ def load_checkpoint(path: str | Path, model: str | None = None, config_name: str
     if weights_sha256(sd) != doc.get("sha256"):
         raise CheckpointError(f"{path}: the weights do not match their sha256: the file was changed after it "
                               "was written")
+    if doc.get("model") not in MODELS or not isinstance(doc.get("config_name"), str):
+        raise CheckpointError(f"{path} names model {doc.get('model')!r} / config {doc.get('config_name')!r}; known "
+                              f"models: {', '.join(sorted(MODELS))}")
     if model is not None and doc.get("model") != model:
         raise CheckpointError(f"{path} is a {doc.get('model')} checkpoint, not {model}")
     if config_name is not None and doc.get("config_name") != config_name:
@@ -155,17 +163,41 @@ def load_model(path: str | Path, model: str | None = None, config_name: str | No
 def load_official(path: str | Path, model: str):
     """An official GIGA / GIGA-Aff / VGN `.pt` (a bare state dict, strict keys) as a network in eval mode."""
     path = Path(path)
+    import torch
+
     sd = _read(path)
-    if not isinstance(sd, dict) or not all(hasattr(v, "shape") for v in sd.values()):
-        raise CheckpointError(f"{path} is not a bare state dict of tensors")
+    if not isinstance(sd, dict) or not sd or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
+                                                    for k, v in sd.items()):
+        raise CheckpointError(f"{path} is not a bare state dict of tensors (parameter name -> tensor)")
     sd = {k[len("module."):] if k.startswith("module.") else k: v for k, v in sd.items()}
     net = build(model)
+    why = key_mismatch(net.state_dict(), sd)
+    if why:
+        raise CheckpointError(f"{path} is not a {model} state dict: {why}")
     try:
         net.load_state_dict(sd, strict=True)
     except RuntimeError as e:
         raise CheckpointError(f"{path} is not a {model} state dict: {str(e).splitlines()[0]}") from None
     return net.eval(), {"model": model, "config_name": "default", "source": "official state dict",
                         "sha256": weights_sha256(sd)}
+
+
+def key_mismatch(expected: dict, given: dict) -> str:
+    """What keeps `given` from loading strictly where `expected` would (empty when nothing does): missing and
+    unexpected keys and wrong shapes, counted, with the first of each."""
+    missing = [k for k in expected if k not in given]
+    extra = [k for k in given if k not in expected]
+    shapes = [k for k in expected if k in given and tuple(given[k].shape) != tuple(expected[k].shape)]
+    parts = []
+    if missing:
+        parts.append(f"{len(missing)} missing key(s) (e.g. {missing[0]})")
+    if extra:
+        parts.append(f"{len(extra)} unexpected key(s) (e.g. {extra[0]})")
+    if shapes:
+        k = shapes[0]
+        parts.append(f"{len(shapes)} of another shape (e.g. {k}: {list(given[k].shape)}, expected "
+                     f"{list(expected[k].shape)})")
+    return ", ".join(parts)
 
 
 def find_checkpoints(dirs: list[Path]) -> list[tuple[Path, dict | None, str]]:
@@ -180,4 +212,6 @@ def find_checkpoints(dirs: list[Path]) -> list[tuple[Path, dict | None, str]]:
                 found.append((p, meta, "ok"))
             except CheckpointError as e:
                 found.append((p, None, str(e)))
+            except Exception as e:  # a listing reports a file it cannot read and goes on to the next
+                found.append((p, None, f"{p} cannot be read: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"))
     return found

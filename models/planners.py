@@ -104,8 +104,10 @@ def make_planner(name: str, checkpoint: str | Path | None = None, official: bool
             except CheckpointError as e:
                 errors.append(str(e))
         else:
-            raise CheckpointError(errors[0] if len(errors) == 1 else f"{checkpoint} is neither a GIGA nor a "
-                                  "GIGA-Aff state dict")
+            reasons = [e.split(" state dict: ", 1)[-1] for e in errors]
+            raise CheckpointError(errors[0] if len(errors) == 1 else
+                                  f"{checkpoint} is neither a GIGA state dict ({reasons[0]}) nor a GIGA-Aff one "
+                                  f"({reasons[1]})")
     else:
         meta, _ = load_checkpoint(checkpoint)
         if meta["model"] not in models:

@@ -24,6 +24,11 @@ def list_cmd(
     from targo.models.checkpoints import find_checkpoints
     from targo.models.planners import checkpoint_dirs
 
+    missing = [d for d in dirs or [] if not Path(d).is_dir()]
+    if missing:
+        from targo.errors import ConfigError
+
+        raise ConfigError(f"{missing[0]} is not a folder")
     found = find_checkpoints(list(dirs or checkpoint_dirs()))
     if as_json:
         print(json.dumps([{"path": str(p), "ok": m is not None, "note": note, **(m or {})} for p, m, note in found],

@@ -236,5 +236,35 @@ def test_giga_planner_takes_an_official_giga_aff_file(tmp_path):
     planner = make_planner("giga", tmp_path / "aff.pt", official=True)
     assert planner.meta["model"] == "giga-aff" and not hasattr(planner.net, "decoder_tsdf")
     torch.save({k: torch.randn(s, generator=g) for k, s in official_vgn_keys().items()}, tmp_path / "vgn.pt")
-    with pytest.raises(ck.CheckpointError, match="neither a GIGA nor a GIGA-Aff"):
+    with pytest.raises(ck.CheckpointError, match="neither a GIGA state dict .* nor a GIGA-Aff one"):
         make_planner("giga", tmp_path / "vgn.pt", official=True)
+
+
+def test_damaged_checkpoints_are_refused_and_listed_not_fatal(tmp_path):
+    """Issue 14's checkpoint reproductions: mixed-type keys, a sparse tensor, no model name; a listing of a
+    folder holding them reports each and goes on; --official-weights names the real reasons."""
+    net = GIGA()
+    good = ck.save_checkpoint(tmp_path / "giga.pt", "giga", net.state_dict(), training={}, metrics={})
+    doc = torch.load(tmp_path / "giga.pt", weights_only=True)
+    torch.save({**doc, "state_dict": {**doc["state_dict"], 3: torch.zeros(1)}}, tmp_path / "mixed.pt")
+    torch.save({**doc, "state_dict": {"w": torch.eye(3).to_sparse()}}, tmp_path / "sparse.pt")
+    torch.save({k: v for k, v in doc.items() if k != "model"}, tmp_path / "nomodel.pt")
+    for name, why in (("mixed", "key 3 is a int"), ("sparse", "not a dense one"), ("nomodel", "names model None")):
+        with pytest.raises(ck.CheckpointError, match=why):
+            ck.load_checkpoint(tmp_path / f"{name}.pt")
+    p = targo("models", "list", tmp_path, "--json")
+    assert p.returncode == 0 and "Traceback" not in p.stderr, p.stderr
+    by_name = {r["path"].rsplit("/", 1)[-1]: r for r in json.loads(p.stdout)}
+    assert by_name["giga.pt"]["ok"] and by_name["giga.pt"]["sha256"] == good["sha256"]
+    assert all(not by_name[f"{n}.pt"]["ok"] for n in ("mixed", "sparse", "nomodel"))
+    table = targo("models", "list", tmp_path)
+    assert table.returncode == 0 and "Traceback" not in table.stderr
+    p = targo("run-trial", "--planner", "giga", "--checkpoint", tmp_path / "nomodel.pt", "--logs", tmp_path / "l")
+    assert p.returncode != 0 and "names model None" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    torch.save({"encoder.weight": torch.zeros(2)}, tmp_path / "partial.pt")  # an official-style file of neither
+    p = targo("run-trial", "--planner", "giga", "--checkpoint", tmp_path / "partial.pt", "--official-weights",
+              "--logs", tmp_path / "l")
+    assert p.returncode != 0 and "neither a GIGA state dict (" in p.stderr and p.stderr.count("missing key(s)") == 2
+    assert "unexpected key(s) (e.g. encoder.weight)" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    missing = targo("models", "list", tmp_path / "nonexistent")
+    assert missing.returncode != 0 and "is not a folder" in missing.stderr
