@@ -17,9 +17,10 @@ export PYTHONUNBUFFERED=1
 python3 -m pip install -q --no-deps --no-build-isolation --no-index -e . >/dev/null
 DATA=/tmp/targo-gpu-data
 WORKERS=$(( $(nproc) - 2 ))
-# seed 1: a data set other than the CPU run's (seed 0); resumable, so a second call extends it
-timeout "$DATAGEN_S" targo datagen --out "$DATA" --scenes 5000 --seed 1 --workers "$WORKERS" || true
-python3 -c "from targo.models.datagen import finalize; print(finalize('$DATA', 1))"
+# seed 2: a data set other than the CPU runs' (seeds 0 and 1); resumable, so a second call extends it
+timeout "$DATAGEN_S" targo datagen --out "$DATA" --scenes 5000 --seed 2 --workers "$WORKERS" \
+  --antipodal-candidates 12 || true
+python3 -c "from targo.models.datagen import finalize; print(finalize('$DATA', 2))"
 mkdir -p "$OUT/checkpoints"
 for model in targo-net giga vgn; do
   name=$([ "$model" = targo-net ] && echo targo-net-lite || echo "$model")
