@@ -183,14 +183,16 @@ def test_antipodal_proposals_and_the_robustness_label_add_to_the_same_scene(smal
     generate(r, 1, seed=1, workers=1, cfg=DatagenConfig(candidates=6, robust_depth=0.01))
     robust = {(x["scene_id"], _key(x)): int(x["label"]) for x in _rows(r / "done" / "0001000000.csv")}
     assert robust.keys() == plain.keys() and all(robust[k] <= v for k, v in plain.items())
-    # a folder from before the options existed resumes with their defaults
-    meta = json.loads((out / "datagen.json").read_text())
+    # a folder from before the options existed resumes with their defaults (nothing left to generate in it)
+    import shutil
+
+    old = tmp_path / "old"
+    shutil.copytree(out, old)
+    meta = json.loads((old / "datagen.json").read_text())
     for k in ("antipodal_candidates", "robust_depth"):
         meta["config"].pop(k)
-    old = tmp_path / "old"
-    generate(old, 1, seed=1, workers=1, cfg=CFG)
     (old / "datagen.json").write_text(json.dumps(meta))
-    assert generate(old, 1, seed=1, workers=1, cfg=CFG)["scenes"] == 1
+    assert generate(old, 2, seed=1, workers=1, cfg=CFG)["scenes"] == 2
 
 
 def test_the_robustness_label_refuses_a_rim_grasp_that_the_plain_label_accepts():
