@@ -17,8 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from targo.models.dataset import (DatasetError, SCENE_NAME, extrinsic_to_matrix, load_scene, read_grasps,
-                                  read_setup)
+from targo.geometry import invert, transform_points
+from targo.models.dataset import (SCENE_NAME, DatasetError, extrinsic_to_matrix, load_scene, read_grasps,
+                                  read_setup, write_grasps)
+from targo.models.perception import backproject
+from targo.models.tsdf import resample
 
 CACHE_KEYS = ("grid", "partial", "occluders", "complete", "has_complete", "occ_targ")
 CACHE_VERSION = 1
@@ -37,10 +40,6 @@ def target_arrays(root: Path, scene_id: str, points: bool = True) -> dict[str, n
     the occluders' points (the other objects' depth pixels in the task frame, resampled to 2048), the complete
     target (the single scene's complete_target_pc; the partial cloud where there is none, `has_complete`
     False) and the OL. Without `points` only the grid and the OL (what GIGA and VGN read)."""
-    from targo.geometry import invert, transform_points
-    from targo.models.perception import backproject
-    from targo.models.tsdf import resample
-
     root = Path(root)
     setup = read_setup(root)
     c = load_scene(root / "scenes" / f"{scene_id}.npz")
@@ -78,8 +77,6 @@ def write_cache(roots: list[Path] | Path, out: Path, progress=None) -> dict:
     their scene ids differ, and their setup.json must agree): cache/<target>.npz for every target their
     grasps.csv name, setup.json, the joined grasps.csv and occ/. Resumable (a target whose file exists is
     skipped); each file is written to a temporary name and moved into place; cache.json is written last."""
-    from targo.models.dataset import write_grasps
-
     roots = [Path(r) for r in ([roots] if isinstance(roots, (str, Path)) else roots)]
     out = Path(out)
     if not roots:

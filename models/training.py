@@ -28,6 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from targo.errors import TargoError
+from targo.models.dataset import SCENE_NAME, read_grasps, scene_occlusion
+from targo.models.train_cache import cache_path, is_slim, read_cached, target_arrays
 
 
 class TrainingError(TargoError):
@@ -68,8 +70,6 @@ def completion_pairs(root: Path, n_input: int, val_fraction: float):
 
     root = Path(root)
     size = read_setup(root).size
-    from targo.models.train_cache import is_slim
-
     if is_slim(root):
         return _cached_completion_pairs(root, size, n_input, val_fraction)
     by_target: dict[str, dict] = {}
@@ -97,8 +97,6 @@ def completion_pairs(root: Path, n_input: int, val_fraction: float):
 
 def _cached_completion_pairs(root: Path, size: float, n_input: int, val_fraction: float):
     """`completion_pairs` of a slim root: the same pairs, from cache/."""
-    from targo.models.dataset import SCENE_NAME, read_grasps
-    from targo.models.train_cache import read_cached
     from targo.models.tsdf import normalize, resample
 
     ids = {r["scene_id"] for r in read_grasps(root)}
@@ -159,9 +157,6 @@ class GraspSamples:
     def occlusion(self, scene_id: str) -> float:
         """The target's occlusion level (0 for a single scene), read from its scene file once."""
         if scene_id not in self._occlusion:
-            from targo.models.dataset import scene_occlusion
-            from targo.models.train_cache import cache_path, is_slim
-
             path = cache_path(self.root, scene_id) if is_slim(self.root) else self.root / "scenes" / f"{scene_id}.npz"
             self._occlusion[scene_id] = 0.0 if "_s_" in scene_id else scene_occlusion(path)
         return self._occlusion[scene_id]
@@ -181,7 +176,6 @@ class GraspSamples:
     def inputs(self, scene_id: str) -> dict:
         if scene_id in self._cache:
             return self._cache[scene_id]
-        from targo.models.train_cache import is_slim, read_cached, target_arrays
         from targo.models.tsdf import normalize, resample
 
         a = (read_cached(self.root, scene_id) if is_slim(self.root)
