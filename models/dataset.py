@@ -59,15 +59,22 @@ class Setup:
 def read_setup(root: Path) -> Setup:
     path = Path(root) / "setup.json"
     try:
-        d = json.loads(path.read_text())
+        d = json.loads(path.read_text(encoding="utf-8"))
         intr = d["intrinsic"]
-        return Setup(float(d["size"]), int(intr["width"]), int(intr["height"]),
-                     np.asarray(intr["K"], float).reshape(3, 3), float(d.get("max_opening_width", 0.08)),
-                     float(d.get("finger_depth", 0.05)))
+        setup = Setup(float(d["size"]), int(intr["width"]), int(intr["height"]),
+                      np.asarray(intr["K"], float).reshape(3, 3), float(d.get("max_opening_width", 0.08)),
+                      float(d.get("finger_depth", 0.05)))
     except FileNotFoundError:
         raise DatasetError(f"{root} is not a dataset root: setup.json is missing") from None
-    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as e:
         raise DatasetError(f"{path} is not a valid setup file: {e}") from None
+    lengths = (setup.size, setup.max_opening_width, setup.finger_depth)
+    if not all(np.isfinite(v) and v > 0 for v in lengths) or setup.width <= 0 or setup.height <= 0:
+        raise DatasetError(f"{path}: size, image size, max_opening_width and finger_depth must be positive and "
+                           "finite")
+    if not np.all(np.isfinite(setup.K)) or setup.K[0, 0] <= 0 or setup.K[1, 1] <= 0:
+        raise DatasetError(f"{path}: the intrinsic K must be finite with positive focal lengths")
+    return setup
 
 
 def extrinsic_to_matrix(e: np.ndarray) -> np.ndarray:
@@ -93,40 +100,102 @@ def scene_files(root: Path) -> list[Path]:
 
 
 def read_grasps(root: Path) -> list[dict]:
+    """The rows of grasps.csv, validated: UTF-8, the columns, a scene id, finite numbers, a unit-normable
+    quaternion and a 0/1 label in every row (the line is named when one is not)."""
     path = Path(root) / "grasps.csv"
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8") as f:
             reader = csv.DictReader(f)
             missing = set(GRASP_COLUMNS) - set(reader.fieldnames or ())
             if missing:
                 raise DatasetError(f"{path} lacks the column(s) {', '.join(sorted(missing))}")
-            return list(reader)
+            rows = list(reader)
     except FileNotFoundError:
         raise DatasetError(f"{root} is not a dataset root: grasps.csv is missing") from None
+    except UnicodeDecodeError:
+        raise DatasetError(f"{path} is not UTF-8 text") from None
+    except csv.Error as e:
+        raise DatasetError(f"{path} is not a readable CSV file: {e}") from None
+    for i, r in enumerate(rows, start=2):
+        _check_grasp_row(r, f"{path} line {i}")
+    return rows
+
+
+def _check_grasp_row(r: dict, where: str) -> None:
+    if not r.get("scene_id"):
+        raise DatasetError(f"{where}: no scene_id")
+    try:
+        v = {k: float(r[k]) for k in GRASP_COLUMNS[1:]}
+    except (TypeError, ValueError):
+        bad = next(k for k in GRASP_COLUMNS[1:] if not _is_float(r.get(k)))
+        raise DatasetError(f"{where}: {bad} {r.get(bad)!r} is not a number") from None
+    if not all(np.isfinite(x) for x in v.values()):
+        raise DatasetError(f"{where}: a value is not finite")
+    if v["label"] not in (0.0, 1.0):
+        raise DatasetError(f"{where}: label {r['label']!r} is not 0 or 1")
+    if np.hypot.reduce([v["qx"], v["qy"], v["qz"], v["qw"]]) < 1e-6:
+        raise DatasetError(f"{where}: the quaternion is zero")
+
+
+def _is_float(text) -> bool:
+    try:
+        float(text)
+        return True
+    except (TypeError, ValueError):
+        return False
 
 
 def load_scene(path: Path) -> dict[str, np.ndarray]:
     """Every array of a scene file (none of them pickled: a pickled array is refused)."""
+    import zipfile
+
     try:
         with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
+            if not hasattr(z, "files"):
+                raise DatasetError(f"{path} is a single array, not a scene's .npz archive")
+            arrays = {k: z[k] for k in z.files}
     except ValueError as e:
+        if "pickled" in str(e):  # not a zip archive (numpy falls back to pickle), or an object array in one
+            raise DatasetError(f"{path} is not a readable .npz file: it holds pickled data, which is refused") from None
         raise DatasetError(f"{path}: {e}") from None
-    except (OSError, EOFError) as e:
-        raise DatasetError(f"{path} is not a readable .npz file: {e}") from None
+    except (OSError, EOFError, zipfile.BadZipFile) as e:
+        raise DatasetError(f"{path} is not a readable .npz file: {e or type(e).__name__}") from None
+    for key, shape in SCENE_SHAPES.items():
+        if key in arrays:
+            a = arrays[key]
+            if a.ndim != len(shape) or any(n is not None and a.shape[i] != n for i, n in enumerate(shape)):
+                raise DatasetError(f"{path}: {key} has shape {list(a.shape)}, expected "
+                                   f"{['N' if n is None else n for n in shape]}")
+            if a.dtype.kind not in "fiub" or (key in FINITE_KEYS and not np.all(np.isfinite(a))):
+                raise DatasetError(f"{path}: {key} is not all finite numbers")
+    return arrays
+
+
+# the arrays the toolkit reads, their shapes (None: any length) and that they are finite numbers
+SCENE_SHAPES = {"extrinsics": (1, 7), "grid_scene": (1, 40, 40, 40), "grid_targ": (1, 40, 40, 40),
+                "pc_depth_targ": (None, 3), "complete_target_pc": (None, 3), "depth_imgs": (1, None, None),
+                "mask_targ": (1, None, None), "occ_targ": ()}
+FINITE_KEYS = ("extrinsics", "grid_scene", "grid_targ", "pc_depth_targ", "complete_target_pc", "occ_targ")
 
 
 def scene_occlusion(path: Path) -> float:
     """A scene file's target occlusion level (`occ_targ`), without reading its images."""
+    import zipfile
+
     try:
         with np.load(path, allow_pickle=False) as z:
-            if "occ_targ" not in z.files:
+            if not hasattr(z, "files") or "occ_targ" not in z.files:
                 raise DatasetError(f"{path}: no occ_targ")
-            return float(z["occ_targ"])
+            occ = z["occ_targ"]
     except ValueError as e:
+        if "pickled" in str(e):
+            raise DatasetError(f"{path} is not a readable .npz file: it holds pickled data, which is refused") from None
         raise DatasetError(f"{path}: {e}") from None
-    except (OSError, EOFError) as e:
-        raise DatasetError(f"{path} is not a readable .npz file: {e}") from None
+    except (OSError, EOFError, zipfile.BadZipFile) as e:
+        raise DatasetError(f"{path} is not a readable .npz file: {e or type(e).__name__}") from None
+    if occ.shape != () or occ.dtype.kind not in "fiu" or not np.isfinite(occ) or not 0 <= float(occ) <= 1:
+        raise DatasetError(f"{path}: occ_targ is not an occlusion level in [0, 1]")
+    return float(occ)
 
 
 def _bins(values: list[float]) -> dict[str, int]:

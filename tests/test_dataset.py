@@ -166,3 +166,37 @@ def test_shared_references_are_bounded_work(tmp_path):
 
     with pytest.raises(UnsafePickleError, match="more than 1,000,000 values"):
         load_mesh_pose_dict(tmp_path / "wide.npz")
+
+
+@pytest.mark.parametrize("command, damage, why", [
+    ("info", lambda r: (r / "grasps.csv").write_text((r / "grasps.csv").read_text().replace(",1\n", ",abc\n", 1)),
+     "label 'abc' is not a number"),
+    ("info", lambda r: (r / "grasps.csv").write_text((r / "grasps.csv").read_text().replace(",1\n", ",2\n", 1)),
+     "label '2' is not 0 or 1"),
+    ("info", lambda r: (r / "grasps.csv").write_bytes((r / "grasps.csv").read_bytes() + b"\xff\xfe,\n"), "not UTF-8"),
+    ("info", lambda r: (r / "setup.json").write_text((r / "setup.json").read_text().replace('"size": 0.3',
+                                                                                           '"size": NaN')),
+     "positive and finite"),
+    ("info", lambda r: sorted((r / "scenes").glob("*.npz"))[0].write_bytes(os.urandom(2000)), "not a readable .npz"),
+    ("info", lambda r: sorted((r / "scenes").glob("*.npz"))[0].write_bytes(b""), "not a readable .npz"),
+    ("rebuild", lambda r: np.savez(sorted((r / "scenes").glob("*.npz"))[0], grid_scene=np.zeros((40, 40)),
+                                   occ_targ=np.float64(0.1)), "grid_scene has shape \\[40, 40\\]"),
+    ("rebuild", lambda r: np.savez(sorted((r / "scenes").glob("*.npz"))[0], extrinsics=np.full((1, 7), np.nan),
+                                   occ_targ=np.float64(0.1)), "extrinsics is not all finite"),
+])
+def test_damaged_dataset_files_are_one_line_refusals(sim_dataset, tmp_path, command, damage, why):
+    """Issue 14's dataset reproductions: each is one line naming the file and what is wrong, never a
+    traceback, never "interrupted"; a rebuild writes nothing."""
+    import re
+    import shutil
+
+    root, _ = sim_dataset
+    bad = tmp_path / "bad"
+    shutil.copytree(root, bad)
+    assert '"size": 0.3' in (bad / "setup.json").read_text()
+    damage(bad)
+    extra = ["--out", str(tmp_path / "out")] if command == "rebuild" else []
+    p = targo("dataset", command, bad, *extra)
+    assert p.returncode == 2 and "Traceback" not in p.stderr and "interrupted" not in p.stderr, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and re.search(why, p.stderr), p.stderr
+    assert not (tmp_path / "out").exists()
