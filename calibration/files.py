@@ -68,10 +68,30 @@ def read_calibration(path: Path) -> dict:
         raise CalibrationFileError(f"calibration file {str(path)!r} is not readable JSON: {e}") from None
     if not isinstance(doc, dict) or doc.get("kind") != "targo-hand-eye" or doc.get("schema") != SCHEMA:
         raise CalibrationFileError(f"{path} is not a targo hand-eye calibration of schema {SCHEMA}")
-    T = np.asarray(doc.get("transform"), float)
-    if T.shape != (4, 4) or not np.allclose(T[3], [0, 0, 0, 1]):
-        raise CalibrationFileError(f"{path}: 'transform' is not a 4x4 rigid transform")
+    if doc.get("mode") not in ("eye-to-hand", "eye-in-hand"):
+        raise CalibrationFileError(f"{path}: 'mode' is {doc.get('mode')!r}, not eye-to-hand or eye-in-hand")
+    try:
+        T = np.asarray(doc.get("transform"), float)
+    except (TypeError, ValueError):
+        raise CalibrationFileError(f"{path}: 'transform' is not a 4x4 matrix of numbers") from None
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise CalibrationFileError(f"{path}: 'transform' is not a finite 4x4 matrix")
+    R = T[:3, :3]
+    if (not np.allclose(T[3], [0, 0, 0, 1], atol=1e-6) or not np.allclose(R.T @ R, np.eye(3), atol=1e-4)
+            or np.linalg.det(R) <= 0):
+        raise CalibrationFileError(f"{path}: 'transform' is not a rigid transform (orthonormal rotation, bottom "
+                                   "row 0 0 0 1)")
+    if np.linalg.norm(T[:3, 3]) > MAX_CAMERA_DISTANCE:
+        raise CalibrationFileError(f"{path}: the camera is {np.linalg.norm(T[:3, 3]):.1f} m from the "
+                                   f"{'base' if doc['mode'] == 'eye-to-hand' else 'gripper'}: not a cell's "
+                                   f"(at most {MAX_CAMERA_DISTANCE:g} m; a transform in millimetres?)")
+    created = doc.get("created_at")
+    if created is not None and not isinstance(created, str):
+        raise CalibrationFileError(f"{path}: 'created_at' is not a date")
     return doc
+
+
+MAX_CAMERA_DISTANCE = 5.0  # m: a camera farther than this from the base (or the gripper) is a unit error
 
 
 def save_samples(folder: Path, samples: list, *, mode: str, intrinsics: dict, board: dict) -> None:

@@ -140,3 +140,31 @@ def test_eye_in_hand_with_a_wrist_camera(tmp_path):
     assert trial.returncode != 0 and "wrist camera" in trial.stderr
     fixed = targo("calibrate", "--mode", "eye-in-hand", "--out", tmp_path / "y.json")
     assert fixed.returncode != 0 and "needs a camera on the wrist" in fixed.stderr
+
+
+def test_damaged_calibration_files_are_refused(tmp_path):
+    """Issue 14's calibration reproductions: a missing mode, NaN, inf, a reflection, a transform in
+    millimetres, a transform that is not numbers: each a one-line refusal, for read_calibration and run-trial."""
+    import numpy as np
+
+    good = {"schema": 1, "kind": "targo-hand-eye", "mode": "eye-to-hand",
+            "transform": [[0, -1, 0, 0.5], [-1, 0, 0, 0.0], [0, 0, -1, 0.9], [0, 0, 0, 1]]}
+    (tmp_path / "good.json").write_text(json.dumps(good))
+    assert read_calibration(tmp_path / "good.json")["mode"] == "eye-to-hand"
+    T = np.array(good["transform"], float)
+    cases = {
+        "nomode": ({k: v for k, v in good.items() if k != "mode"}, "'mode' is None"),
+        "nan": ({**good, "transform": np.where(np.eye(4) > 0, np.nan, T).tolist()}, "not a finite 4x4"),
+        "inf": ({**good, "transform": (T * np.where(np.eye(4) > 0, np.inf, 1)).tolist()}, "not a finite 4x4"),
+        "reflect": ({**good, "transform": (T @ np.diag([-1.0, 1, 1, 1])).tolist()}, "not a rigid transform"),
+        "mm": ({**good, "transform": np.vstack([np.c_[T[:3, :3], T[:3, 3] * 1000], T[3]]).tolist()},
+               "a transform in millimetres"),
+        "text": ({**good, "transform": "identity"}, "not a 4x4 matrix of numbers"),
+        "list": ([good], "not a targo hand-eye calibration"),
+    }
+    for name, (doc, why) in cases.items():
+        (tmp_path / f"{name}.json").write_text(json.dumps(doc))  # NaN and Infinity as Python's json writes them
+        with pytest.raises(CalibrationFileError, match=why):
+            read_calibration(tmp_path / f"{name}.json")
+    p = targo("run-trial", "--calibration", tmp_path / "mm.json", "--logs", tmp_path / "logs")
+    assert p.returncode != 0 and "millimetres" in p.stderr and len(p.stderr.strip().splitlines()) == 1
