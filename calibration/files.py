@@ -64,7 +64,7 @@ def read_calibration(path: Path) -> dict:
         doc = json.loads(Path(path).read_text())
     except FileNotFoundError:
         raise CalibrationFileError(f"calibration file {str(path)!r} does not exist") from None
-    except (OSError, json.JSONDecodeError) as e:
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
         raise CalibrationFileError(f"calibration file {str(path)!r} is not readable JSON: {e}") from None
     if not isinstance(doc, dict) or doc.get("kind") != "targo-hand-eye" or doc.get("schema") != SCHEMA:
         raise CalibrationFileError(f"{path} is not a targo hand-eye calibration of schema {SCHEMA}")
@@ -118,11 +118,65 @@ def load_samples(folder: Path) -> dict:
         doc = json.loads(path.read_text())
     except FileNotFoundError:
         raise CalibrationFileError(f"no samples in {str(folder)!r} ({path.name} missing)") from None
-    except (OSError, json.JSONDecodeError) as e:
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
         raise CalibrationFileError(f"{path} is not readable JSON: {e}") from None
-    if doc.get("kind") != "targo-hand-eye-samples" or doc.get("schema") != SCHEMA:
+    if not isinstance(doc, dict) or doc.get("kind") != "targo-hand-eye-samples" or doc.get("schema") != SCHEMA:
         raise CalibrationFileError(f"{path} is not a targo samples file of schema {SCHEMA}")
+    _check_samples(doc, path)
     return doc
+
+
+MAX_VIEWS, MAX_CORNERS = 1000, 10000  # bounded work on a samples file from outside
+
+
+def _matrix(value, shape: tuple, what: str, path: Path) -> np.ndarray:
+    try:
+        a = np.asarray(value, float)
+    except (TypeError, ValueError):
+        raise CalibrationFileError(f"{path}: {what} is not numbers") from None
+    if a.ndim != len(shape) or any(n is not None and a.shape[i] != n for i, n in enumerate(shape)):
+        raise CalibrationFileError(f"{path}: {what} has shape {list(a.shape)}, expected "
+                                   f"{['N' if n is None else n for n in shape]}")
+    if not np.all(np.isfinite(a)):
+        raise CalibrationFileError(f"{path}: {what} is not finite")
+    return a
+
+
+def _check_samples(doc: dict, path: Path) -> None:
+    """Everything `solve_from_samples` reads, checked before OpenCV sees it: the mode, K, the board, and per
+    view a rigid T_base_gripper and matching 3D/2D corner lists (at least 4)."""
+    if doc.get("mode") not in ("eye-to-hand", "eye-in-hand"):
+        raise CalibrationFileError(f"{path}: 'mode' is {doc.get('mode')!r}, not eye-to-hand or eye-in-hand")
+    if not isinstance(doc.get("intrinsics"), dict) or "K" not in doc["intrinsics"]:
+        raise CalibrationFileError(f"{path}: no 'intrinsics' with K")
+    try:  # stored 3x3 (a flat 9 is read the same)
+        K = np.asarray(doc["intrinsics"]["K"], float).reshape(-1)
+    except (TypeError, ValueError):
+        raise CalibrationFileError(f"{path}: intrinsics K is not a 3x3 matrix of numbers") from None
+    K = _matrix(K, (9,), "intrinsics K", path)
+    if K[0] <= 0 or K[4] <= 0:
+        raise CalibrationFileError(f"{path}: intrinsics K has no positive focal lengths")
+    if not isinstance(doc.get("board"), dict):
+        raise CalibrationFileError(f"{path}: no 'board'")
+    views = doc.get("views")
+    if not isinstance(views, list) or not views:
+        raise CalibrationFileError(f"{path}: 'views' is not a list of views")
+    if len(views) > MAX_VIEWS:
+        raise CalibrationFileError(f"{path}: {len(views)} views, more than {MAX_VIEWS}")
+    for i, v in enumerate(views):
+        where = f"view {i}"
+        if not isinstance(v, dict):
+            raise CalibrationFileError(f"{path}: {where} is not an object")
+        T = _matrix(v.get("T_base_gripper"), (4, 4), f"{where} T_base_gripper", path)
+        R = T[:3, :3]
+        if not np.allclose(T[3], [0, 0, 0, 1]) or not np.allclose(R.T @ R, np.eye(3), atol=1e-4):
+            raise CalibrationFileError(f"{path}: {where} T_base_gripper is not a rigid transform")
+        obj = _matrix(v.get("object_points"), (None, 3), f"{where} object_points", path)
+        img = _matrix(v.get("image_points"), (None, 2), f"{where} image_points", path)
+        if not 4 <= len(obj) <= MAX_CORNERS or len(img) != len(obj) or len(v.get("ids") or []) != len(obj):
+            raise CalibrationFileError(f"{path}: {where} needs 4 to {MAX_CORNERS} corners with as many object "
+                                       f"points, image points and ids (has {len(obj)}, {len(img)}, "
+                                       f"{len(v.get('ids') or [])})")
 
 
 def check_path(calibration: Path) -> Path:

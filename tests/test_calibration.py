@@ -168,3 +168,37 @@ def test_damaged_calibration_files_are_refused(tmp_path):
             read_calibration(tmp_path / f"{name}.json")
     p = targo("run-trial", "--calibration", tmp_path / "mm.json", "--logs", tmp_path / "logs")
     assert p.returncode != 0 and "millimetres" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+def test_corrupted_samples_folders_are_one_line_refusals(tmp_path):
+    """Issue 14's --from-samples reproductions: each corrupted samples.json is one line, nothing written."""
+    import numpy as np
+
+    view = {"image": "view_000.png", "T_base_gripper": np.eye(4).tolist(), "ids": [0, 1, 2, 3],
+            "object_points": [[0, 0, 0], [0.02, 0, 0], [0, 0.02, 0], [0.02, 0.02, 0]],
+            "image_points": [[300, 200], [320, 200], [300, 220], [320, 220]]}
+    good = {"schema": 1, "kind": "targo-hand-eye-samples", "mode": "eye-to-hand",
+            "intrinsics": {"K": [[540, 0, 320], [0, 540, 240], [0, 0, 1]], "width": 640, "height": 480},
+            "board": {}, "views": [view]}
+    cases = {
+        "k_text": {**good, "intrinsics": {"K": "abc"}},
+        "pose_2x2": {**good, "views": [{**view, "T_base_gripper": [[1, 0], [0, 1]]}]},
+        "no_points": {**good, "views": [{**view, "object_points": [], "image_points": [], "ids": []}]},
+        "mismatch": {**good, "views": [{**view, "image_points": view["image_points"][:3]}]},
+        "list": [good],
+        "no_intrinsics": {k: v for k, v in good.items() if k != "intrinsics"},
+        "no_views": {k: v for k, v in good.items() if k != "views"},
+        "nan_pose": {**good, "views": [{**view, "T_base_gripper": np.full((4, 4), np.nan).tolist()}]},
+        "bad_mode": {**good, "mode": "sideways"},
+    }
+    for name, doc in [*cases.items(), ("bytes", None)]:
+        folder = tmp_path / name
+        folder.mkdir()
+        if doc is None:
+            (folder / "samples.json").write_bytes(bytes(range(256)) * 4)
+        else:
+            (folder / "samples.json").write_text(json.dumps(doc))
+        p = targo("calibrate", "--from-samples", folder, "--out", tmp_path / f"{name}.json")
+        assert p.returncode != 0 and "Traceback" not in p.stderr, (name, p.stderr)
+        assert len(p.stderr.strip().splitlines()) == 1, (name, p.stderr)
+        assert not (tmp_path / f"{name}.json").exists()
