@@ -155,7 +155,8 @@ def test_damaged_calibration_files_are_refused(tmp_path):
     cases = {
         "nomode": ({k: v for k, v in good.items() if k != "mode"}, "'mode' is None"),
         "nan": ({**good, "transform": np.where(np.eye(4) > 0, np.nan, T).tolist()}, "not a finite 4x4"),
-        "inf": ({**good, "transform": (T * np.where(np.eye(4) > 0, np.inf, 1)).tolist()}, "not a finite 4x4"),
+        "inf": ({**good, "transform": np.where(np.arange(16).reshape(4, 4) == 3, np.inf, T).tolist()},
+                "not a finite 4x4"),
         "reflect": ({**good, "transform": (T @ np.diag([-1.0, 1, 1, 1])).tolist()}, "not a rigid transform"),
         "mm": ({**good, "transform": np.vstack([np.c_[T[:3, :3], T[:3, 3] * 1000], T[3]]).tolist()},
                "a transform in millimetres"),

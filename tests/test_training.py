@@ -254,6 +254,7 @@ def test_a_slim_root_gives_the_trainers_the_same_inputs(small_dataset, tmp_path)
     assert twice.returncode != 0 and "named twice" in twice.stderr and "Traceback" not in twice.stderr
 
 
+@pytest.mark.slow  # generates a scene of its own (about 40 s); the slim root's inputs are tested above
 def test_a_slim_root_joins_datagen_runs(small_dataset, tmp_path):
     from targo.models.datagen import DatagenConfig, generate
     from targo.models.training import GraspSamples
