@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from targo.geometry import rigid_violation
+
 from targo.errors import TargoError
 
 SCHEMA = 1
@@ -76,9 +78,7 @@ def read_calibration(path: Path) -> dict:
         raise CalibrationFileError(f"{path}: 'transform' is not a 4x4 matrix of numbers") from None
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise CalibrationFileError(f"{path}: 'transform' is not a finite 4x4 matrix")
-    R = T[:3, :3]
-    if (not np.allclose(T[3], [0, 0, 0, 1], atol=1e-6) or not np.allclose(R.T @ R, np.eye(3), atol=1e-4)
-            or np.linalg.det(R) <= 0):
+    if rigid_violation(T, tol=1e-4):
         raise CalibrationFileError(f"{path}: 'transform' is not a rigid transform (orthonormal rotation, bottom "
                                    "row 0 0 0 1)")
     if np.linalg.norm(T[:3, 3]) > MAX_CAMERA_DISTANCE:
@@ -168,8 +168,7 @@ def _check_samples(doc: dict, path: Path) -> None:
         if not isinstance(v, dict):
             raise CalibrationFileError(f"{path}: {where} is not an object")
         T = _matrix(v.get("T_base_gripper"), (4, 4), f"{where} T_base_gripper", path)
-        R = T[:3, :3]
-        if not np.allclose(T[3], [0, 0, 0, 1]) or not np.allclose(R.T @ R, np.eye(3), atol=1e-4):
+        if rigid_violation(T, tol=1e-4):
             raise CalibrationFileError(f"{path}: {where} T_base_gripper is not a rigid transform")
         obj = _matrix(v.get("object_points"), (None, 3), f"{where} object_points", path)
         img = _matrix(v.get("image_points"), (None, 2), f"{where} image_points", path)

@@ -23,6 +23,7 @@ import numpy as np
 
 from targo.drivers.base import Arm, GraspState, Gripper
 from targo.errors import ConfigError, TargoError
+from targo.geometry import rigid_violation
 
 
 class SafetyLimitError(TargoError):
@@ -96,17 +97,6 @@ LIMIT_KEYS = ("box_min", "box_max", "min_height", "max_speed", "max_joint_speed"
 
 def _finite(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def rigid_violation(T: np.ndarray, tol: float = 1e-6) -> str | None:
-    """Why a finite 4x4 matrix is not a rigid transform (None when it is): the bottom row must be 0 0 0 1
-    and the rotation block orthonormal with determinant +1 (a reflection or a scaling is no pose)."""
-    if not np.allclose(T[3], (0.0, 0.0, 0.0, 1.0), atol=tol, rtol=0.0):
-        return f"not a rigid transform: bottom row {np.round(T[3], 4).tolist()}, not [0, 0, 0, 1]"
-    R = T[:3, :3]
-    if not np.allclose(R.T @ R, np.eye(3), atol=tol, rtol=0.0) or np.linalg.det(R) <= 0:
-        return "not a rigid transform: the rotation block is not orthonormal with determinant +1"
-    return None
 
 
 def checked_speed(speed, cap: float, unit: str = "m/s") -> float:

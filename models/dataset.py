@@ -18,6 +18,7 @@ import json
 import os
 import re
 import shutil
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -147,19 +148,13 @@ def _is_float(text) -> bool:
 
 def load_scene(path: Path) -> dict[str, np.ndarray]:
     """Every array of a scene file (none of them pickled: a pickled array is refused)."""
-    import zipfile
-
     try:
         with np.load(path, allow_pickle=False) as z:
             if not hasattr(z, "files"):
                 raise DatasetError(f"{path} is a single array, not a scene's .npz archive")
             arrays = {k: z[k] for k in z.files}
-    except ValueError as e:
-        if "pickled" in str(e):  # not a zip archive (numpy falls back to pickle), or an object array in one
-            raise DatasetError(f"{path} is not a readable .npz file: it holds pickled data, which is refused") from None
-        raise DatasetError(f"{path}: {e}") from None
-    except (OSError, EOFError, zipfile.BadZipFile) as e:
-        raise DatasetError(f"{path} is not a readable .npz file: {e or type(e).__name__}") from None
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:
+        raise _npz_error(path, e) from None
     for key, shape in SCENE_SHAPES.items():
         if key in arrays:
             a = arrays[key]
@@ -178,21 +173,25 @@ SCENE_SHAPES = {"extrinsics": (1, 7), "grid_scene": (1, 40, 40, 40), "grid_targ"
 FINITE_KEYS = ("extrinsics", "grid_scene", "grid_targ", "pc_depth_targ", "complete_target_pc", "occ_targ")
 
 
+def _npz_error(path: Path, e: Exception) -> DatasetError:
+    """The one-line reason an .npz file could not be read (numpy reads a file that is not a zip archive as a
+    pickle, and refuses it)."""
+    if isinstance(e, ValueError):
+        if "pickled" in str(e):
+            return DatasetError(f"{path} is not a readable .npz file: it holds pickled data, which is refused")
+        return DatasetError(f"{path}: {e}")
+    return DatasetError(f"{path} is not a readable .npz file: {e or type(e).__name__}")
+
+
 def scene_occlusion(path: Path) -> float:
     """A scene file's target occlusion level (`occ_targ`), without reading its images."""
-    import zipfile
-
     try:
         with np.load(path, allow_pickle=False) as z:
             if not hasattr(z, "files") or "occ_targ" not in z.files:
                 raise DatasetError(f"{path}: no occ_targ")
             occ = z["occ_targ"]
-    except ValueError as e:
-        if "pickled" in str(e):
-            raise DatasetError(f"{path} is not a readable .npz file: it holds pickled data, which is refused") from None
-        raise DatasetError(f"{path}: {e}") from None
-    except (OSError, EOFError, zipfile.BadZipFile) as e:
-        raise DatasetError(f"{path} is not a readable .npz file: {e or type(e).__name__}") from None
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:
+        raise _npz_error(path, e) from None
     if occ.shape != () or occ.dtype.kind not in "fiu" or not np.isfinite(occ) or not 0 <= float(occ) <= 1:
         raise DatasetError(f"{path}: occ_targ is not an occlusion level in [0, 1]")
     return float(occ)

@@ -2,7 +2,7 @@
 
 A datagen scene file carries the depth image, int64 masks and the segmentation map (about 0.8 MB each,
 8 MB a scene) because it follows the published TARGO layout; the trainers need the scene TSDF, the target's
-partial cloud, the occluders' points and the complete target (about 0.13 MB, compressed). `write_cache`
+partial cloud, the occluders' points and the complete target (about 0.11 MB, compressed). `write_cache`
 writes those per target under `cache/`, with setup.json, grasps.csv and the occupancy samples beside them;
 `targo train` reads a slim root as it reads a full one, and gives the same inputs (tested). The arrays are
 not converted: the inputs are bit-identical.

@@ -124,7 +124,7 @@ class GraspSamples:
 
     def __init__(self, root: Path, model: str, val_fraction: float, table_tokens: bool = False,
                  resolution: int = 40, completion=None):
-        from targo.models.dataset import read_grasps, read_setup
+        from targo.models.dataset import read_setup
 
         self.root, self.model = Path(root), model
         # TARGO-Net: the completion module whose output on each target's partial cloud is the second input

@@ -63,7 +63,7 @@ def slim_cmd(roots: Annotated[list[Path], typer.Argument(help="Dataset roots (`t
              out: Annotated[Path, typer.Option(help="Slim training root to write (resumes one begun there).")]
              ) -> None:
     """A slim training root of one or more datagen roots: per target only the arrays `targo train` reads
-    (scene TSDF, partial and complete target, occluder points), about 6x smaller than the scene files; train
+    (scene TSDF, partial and complete target, occluder points), about 7x smaller than the scene files; train
     with --data OUT."""
     from rich.progress import Progress
 

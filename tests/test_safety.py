@@ -181,7 +181,7 @@ def test_no_nan_inf_negative_or_malformed_number_reaches_the_driver(data):
     """Every Arm method with any speed, any pose (valid or broken) and any joint vector: either the limit
     error (or unreachable) and nothing sent, or a command with a positive finite speed within its cap and a
     valid rigid pose inside the limits."""
-    from targo.drivers.safety import rigid_violation
+    from targo.geometry import rigid_violation
 
     inner = FkArm()
     arm = SafeArm(inner, LIMITS)
