@@ -4,12 +4,15 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: install demo test test-slow bench clean
+.PHONY: install demo lint test test-slow bench clean
 
 $(STAMP): requirements.txt pyproject.toml
+	@echo "targo: creating $(VENV) and installing the pinned packages of requirements.txt (torch, Open3D,"
+	@echo "targo: PyBullet, rerun...: about 1.5-3 minutes on 2 cores, quiet while pip works)"
 	python3 -m venv $(VENV)
 	$(VENV)/bin/pip install --disable-pip-version-check -q -r requirements.txt
 	$(VENV)/bin/pip install --disable-pip-version-check -q --no-deps -e .
+	@echo "targo: installed; the command is $(VENV)/bin/targo"
 	touch $@
 
 install: $(STAMP)
@@ -19,7 +22,11 @@ demo: $(STAMP)
 	$(VENV)/bin/targo run-trial --level hard --trials 3 --protocol demo --seed 0
 	$(VENV)/bin/targo protocol report --protocol demo
 
-test: $(STAMP)
+# ruff's lint rules (pyproject [tool.ruff]); the layer contract is a test (tests/test_layers.py)
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+test: lint
 	$(PY) -m pytest -q -m "not slow"
 
 test-slow: $(STAMP)

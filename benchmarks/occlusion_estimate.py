@@ -18,11 +18,12 @@ import time
 import numpy as np
 
 from targo.config import build_cell, load_config
+from targo.core.levels import level_of
 from targo.drivers.sim_objects import catalog, training_objects
+from targo.models.occlusion import OCCLUDED_EXTENT, estimate_occlusion, sim_occlusion_levels
 from targo.models.perception import object_pixels, task_points
-from targo.models.segmentation import Prompt, SegmentationError, make_segmenter, operator_click
-from targo.protocols.levels import level_of
-from targo.protocols.occlusion import OCCLUDED_EXTENT, estimate_occlusion, sim_occlusion_levels
+from targo.models.segmentation import Prompt, SegmentationError, operator_click
+from targo.models.segmenters import make_segmenter
 
 
 def summary(err: np.ndarray) -> dict:

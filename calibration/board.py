@@ -11,7 +11,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from targo.errors import TargoError, UnknownNameError
+from targo.core.errors import TargoError, UnknownNameError
+from targo.core.geometry import pose
 
 
 class BoardError(TargoError):
@@ -86,8 +87,6 @@ def detect(gray: np.ndarray, spec: BoardSpec, K: np.ndarray, dist: np.ndarray | 
            min_corners: int = 8) -> Detection:
     """Find the ChArUco corners in a grey image and solve the board pose; BoardError if too few corners."""
     import cv2
-
-    from targo.geometry import pose
 
     board = spec.board()
     corners, ids, _, _ = cv2.aruco.CharucoDetector(board).detectBoard(gray)

@@ -8,8 +8,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from targo.calibration.board import BoardSpec
-from targo.calibration.handeye import CalibrationError, Solution, solve
-from targo.geometry import rotation_angle
+from targo.calibration.capture import Sample, capture_samples
+from targo.calibration.handeye import CalibrationError, Solution, score, solve
+from targo.calibration.poses import board_on_table, calibration_poses, eye_in_hand_poses
+from targo.core.geometry import look_at, pose, rotation_angle
+from targo.drivers.sim_world import T_TCP_WRIST_CAM
 
 
 @dataclass
@@ -59,8 +62,6 @@ def plan_calibration(cell, spec: BoardSpec, mode: str, n_poses: int, seed: int, 
     camera looking at the workspace centre). Eye-in-hand looks down at a board at `board_position` (default:
     the workspace centre on the table) through `T_calibrated`, else `wrist_camera_offset`, else the sim mount.
     """
-    from targo.calibration.poses import board_on_table, calibration_poses, eye_in_hand_poses
-    from targo.geometry import look_at, pose
 
     if mode not in ("eye-to-hand", "eye-in-hand"):
         raise CalibrationError(f"unknown --mode {mode!r} (known: eye-to-hand, eye-in-hand)")
@@ -74,7 +75,6 @@ def plan_calibration(cell, spec: BoardSpec, mode: str, n_poses: int, seed: int, 
     if mode == "eye-in-hand":
         if not wrist:
             raise CalibrationError("eye-in-hand needs a camera on the wrist (the sim's is [camera] type = \"sim-wrist\")")
-        from targo.drivers.sim_world import T_TCP_WRIST_CAM
 
         T_tcp_cam = T_calibrated
         if T_tcp_cam is None:
@@ -119,7 +119,6 @@ def calibrate_cell(cell, spec: BoardSpec, mode: str = "eye-to-hand", n_poses: in
 
     `confirm(message) -> bool` is asked before a real cell moves; without it a real cell does not move.
     """
-    from targo.calibration.capture import capture_samples
 
     plan = plan_calibration(cell, spec, mode, n_poses, seed, guesses, T_base_cam_guess)
     confirm_motion(cell, plan, confirm)
@@ -138,17 +137,12 @@ def calibrate_cell(cell, spec: BoardSpec, mode: str = "eye-to-hand", n_poses: in
 
 
 def _true_transform(cell, mode: str) -> np.ndarray:
-    from targo.drivers.sim_world import T_TCP_WRIST_CAM
-
     return T_TCP_WRIST_CAM if mode == "eye-in-hand" else cell.sim.T_base_cam
 
 
 def solve_from_samples(doc: dict) -> tuple[Solution, list]:
     """Re-solve from a samples folder's records (board poses re-estimated from the stored corners)."""
     import cv2
-
-    from targo.calibration.capture import Sample
-    from targo.geometry import pose
 
     K = np.asarray(doc["intrinsics"]["K"], float).reshape(3, 3)
     samples = []
@@ -174,8 +168,6 @@ def check_calibration(cell, doc: dict, n_poses: int = 6, seed: int = 1000, max_p
 
     The views are new poses (another seed), so a transform that only fits its own samples shows here.
     """
-    from targo.calibration.capture import capture_samples
-    from targo.calibration.handeye import score
 
     spec = BoardSpec(**doc["board"])
     T = np.asarray(doc["transform"], float)

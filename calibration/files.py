@@ -9,9 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from targo.geometry import rigid_violation
-
-from targo.errors import TargoError
+from targo.core.errors import TargoError
+from targo.core.geometry import rigid_violation, to_pos_quat
 
 SCHEMA = 1
 
@@ -32,7 +31,6 @@ def _atomic_write(path: Path, text: str) -> None:
 
 def write_calibration(path: Path, *, mode: str, solution, intrinsics: dict, board: dict, samples: list, cell: str,
                       rejected: list[str], ground_truth_error: dict | None = None) -> dict:
-    from targo.geometry import to_pos_quat
 
     t, q = to_pos_quat(solution.best.T)
     doc = {

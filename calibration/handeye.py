@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from targo.errors import TargoError
-from targo.geometry import invert, pose
+from targo.core.errors import TargoError
+from targo.core.geometry import invert, pose, to_pos_quat
 
 MODES = ("eye-to-hand", "eye-in-hand")
 HAND_EYE_METHODS = ("TSAI", "PARK", "HORAUD", "ANDREFF", "DANIILIDIS")
@@ -38,8 +38,6 @@ class MethodResult:
     error: str = ""
 
     def to_dict(self) -> dict:
-        from targo.geometry import to_pos_quat
-
         t, q = to_pos_quat(self.T)
         return {"method": self.method, "ok": self.ok, "error": self.error, "translation": t.tolist(),
                 "quaternion_xyzw": q.tolist(), "spread_mm": self.spread_mm, "spread_deg": self.spread_deg,

@@ -12,7 +12,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from targo.calibration.board import BoardSpec
-from targo.geometry import invert, pose
+from targo.core.geometry import invert, look_at, pose
 
 
 def T_tcp_board(spec: BoardSpec, standoff: float = 0.06) -> np.ndarray:
@@ -67,7 +67,6 @@ def eye_in_hand_poses(spec: BoardSpec, T_base_board: np.ndarray, T_tcp_cam_guess
                       roll_deg: float = 45.0, max_draws: int = 400) -> list[tuple[np.ndarray, np.ndarray]]:
     """Up to `n` (T_base_tcp, expected T_cam_board) pairs that look down at a board on the table from up to
     `tilt_deg` off vertical, turned up to `roll_deg` about the view axis, and that the arm can reach."""
-    from targo.geometry import look_at
 
     rng = np.random.default_rng(seed)
     centre = T_base_board[:3, :3] @ spec.centre + T_base_board[:3, 3]

@@ -11,7 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from targo.errors import DriverError
+from targo.core.errors import DriverError
+from targo.core.options import parse_options
 
 
 @dataclass(frozen=True)
@@ -57,13 +58,28 @@ class GraspState:
     object_detected: bool
 
 
+@dataclass(frozen=True)
+class NoOptions:
+    """A driver that takes no options in its config table."""
+
+
 class Device(abc.ABC):
-    """connect/disconnect with context-manager use; `name` is the config's type string."""
+    """connect/disconnect with context-manager use; `name` is the config's type string.
+
+    `Options` is the driver's typed config table (a dataclass of `targo.core.options.option` fields): the
+    driver builds it with `self.parse(options)`, so a wrong key, type or range is one line naming the key, and
+    `targo drivers list --json` prints it."""
 
     name: str = "device"
+    kind: str = "device"  # the cell.toml section: camera, arm or gripper
+    Options: type = NoOptions
 
     def __init__(self) -> None:
         self._connected = False
+
+    def parse(self, options):
+        """The driver's typed options from its config table (a dict) or as given (an Options instance)."""
+        return parse_options(self.Options, options, f"[{self.kind}]")
 
     @property
     def is_connected(self) -> bool:
@@ -88,6 +104,7 @@ class Device(abc.ABC):
 
 
 class Camera(Device):
+    kind = "camera"
     mount: str = "fixed"  # or "wrist": moves with the arm (eye-in-hand)
 
     @property
@@ -100,6 +117,7 @@ class Camera(Device):
 
 
 class Arm(Device):
+    kind = "arm"
     # Positions of the TCP the driver sampled while moving, for the recording; drivers that
     # cannot sample leave it empty and the trial runner records the start and end of each move.
     trace: list
@@ -136,6 +154,7 @@ class Arm(Device):
 
 
 class Gripper(Device):
+    kind = "gripper"
     max_width: float = 0.08
 
     @abc.abstractmethod

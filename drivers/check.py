@@ -12,6 +12,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from targo.drivers.registry import make_driver
+
 
 @dataclass
 class CheckResult:
@@ -58,16 +60,13 @@ def _gripper(d, move: bool) -> tuple[str, dict]:
             f"{' (object detected)' if closed.object_detected else ''}", facts)
 
 
-def check_drivers(config, move_gripper: bool = True, seed: int = 0) -> list[CheckResult]:
-    """One CheckResult per configured device, in camera, arm, gripper order."""
-    from targo.config import driver_shared
-    from targo.drivers.registry import make_driver
-
-    shared = driver_shared(config, seed)
+def check_drivers(drivers: dict[str, dict], shared: dict, move_gripper: bool = True) -> list[CheckResult]:
+    """One CheckResult per configured device, in camera, arm, gripper order. `drivers`: the cell's driver
+    tables by kind; `shared`: what they share (the config's `driver_shared`)."""
     results = []
     built = []
     for kind in ("camera", "arm", "gripper"):
-        options = config.drivers[kind]
+        options = drivers[kind]
         t = time.perf_counter()
         try:
             d = make_driver(kind, options, shared)

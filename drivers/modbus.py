@@ -3,42 +3,59 @@ failures become the toolkit's errors (a refused request a DriverError, a dead li
 
 from __future__ import annotations
 
-from targo.errors import ConfigError, ConnectionLost, DriverError
+from dataclasses import dataclass
+from typing import Literal
+
+from targo.core.errors import ConnectionLost, DriverError
 
 
-def modbus_client(options: dict, name: str, default_port: int):
-    """(client, where) from a driver's config table: transport "rtu" (serial: port, baudrate, 8N1),
-    "rtu-over-tcp" (host, port; RTU frames in TCP) or "tcp" (host, port; Modbus TCP)."""
+@dataclass(frozen=True)
+class LinkSettings:
+    """Where a Modbus device is: transport "rtu" (serial `port`, `baudrate`, 8N1), "rtu-over-tcp" (`host`,
+    `port`; RTU frames in TCP) or "tcp" (`host`, `port`; Modbus TCP). `timeout`: seconds per request.
+    Checked when built, so a link that is made can be opened."""
+
+    transport: Literal["rtu", "rtu-over-tcp", "tcp"]
+    port: str | int | None
+    host: str | None
+    baudrate: int
+    timeout: float
+    default_port: int = 502
+
+    def __post_init__(self) -> None:
+        if self.transport == "rtu":
+            if not isinstance(self.port, str) or not self.port:
+                raise ValueError('over RTU, port = "/dev/ttyUSB0" (the RS-485 adapter) is required')
+        else:
+            if not self.host:
+                raise ValueError(f'over {self.transport}, host = "..." is required (and port)')
+            if self.port is not None and (not isinstance(self.port, int) or not 1 <= self.port <= 65535):
+                raise ValueError(f"over {self.transport}, port is a TCP port from 1 to 65535, got {self.port!r}")
+
+
+def modbus_client(link: LinkSettings):
+    """(client, where) for the link."""
     from pymodbus import FramerType
     from pymodbus.client import ModbusSerialClient, ModbusTcpClient
 
-    transport = options.get("transport", "rtu")
-    timeout = float(options.get("timeout", 0.5))
-    if transport == "rtu":
-        port = options.get("port")
-        if not isinstance(port, str) or not port:
-            raise ConfigError(f"[gripper] {name} over RTU needs port = \"/dev/ttyUSB0\" (the RS-485 adapter)")
-        return ModbusSerialClient(port=port, framer=FramerType.RTU, baudrate=int(options.get("baudrate", 115200)),
-                                  bytesize=8, parity="N", stopbits=1, timeout=timeout, retries=1), f"{port} (RTU)"
-    if transport in ("tcp", "rtu-over-tcp"):
-        host = options.get("host")
-        if not isinstance(host, str) or not host:
-            raise ConfigError(f"[gripper] {name} over {transport} needs host = \"...\" (and port)")
-        port = int(options.get("port", default_port))
-        framer = FramerType.SOCKET if transport == "tcp" else FramerType.RTU
-        return ModbusTcpClient(host, port=port, framer=framer, timeout=timeout, retries=1), f"{host}:{port} ({transport})"
-    raise ConfigError(f"[gripper] {name}: unknown transport {transport!r} (rtu, rtu-over-tcp, tcp)")
+    if link.transport == "rtu":
+        return (ModbusSerialClient(port=link.port, framer=FramerType.RTU, baudrate=link.baudrate, bytesize=8,
+                                   parity="N", stopbits=1, timeout=link.timeout, retries=1), f"{link.port} (RTU)")
+    port = link.default_port if link.port is None else link.port
+    framer = FramerType.SOCKET if link.transport == "tcp" else FramerType.RTU
+    return (ModbusTcpClient(link.host, port=port, framer=framer, timeout=link.timeout, retries=1),
+            f"{link.host}:{port} ({link.transport})")
 
 
 class ModbusLink:
     """One device on one Modbus link."""
 
-    def __init__(self, options: dict, name: str, device_id: int, default_port: int = 502):
-        self.options, self.name, self.device_id, self.default_port = options, name, device_id, default_port
+    def __init__(self, link: LinkSettings, name: str, device_id: int):
+        self.link, self.name, self.device_id = link, name, device_id
         self.client, self.where = None, ""
 
     def open(self) -> None:
-        self.client, self.where = modbus_client(self.options, self.name, self.default_port)
+        self.client, self.where = modbus_client(self.link)
         try:
             ok, why = self.client.connect(), "no answer"
         except Exception as e:  # pyserial's SerialException, OSError

@@ -7,14 +7,28 @@ id 65, holding registers. A move is one write of [force (1/10 N), width (1/10 mm
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
+from typing import Literal
 
+from targo.core.errors import DriverError, GripperFault
+from targo.core.options import option
 from targo.drivers.base import GraspState, Gripper
-from targo.drivers.modbus import ModbusLink
-from targo.errors import ConfigError, DriverError, GripperFault
+from targo.drivers.modbus import LinkSettings, ModbusLink
 
 MODELS = {"rg2": (0.110, 40.0), "rg6": (0.160, 120.0)}  # max width (m), max force (N)
 WIDTH, STATUS = 267, 268
 BUSY, GRIP, SAFETY = 1 << 0, 1 << 1, 1 << 6
+
+
+@dataclass(frozen=True, kw_only=True)
+class OnRobotOptions:
+    model: Literal["rg2", "rg6"] = option("rg2", "the gripper")
+    host: str = option(help="the Compute Box (192.168.1.1 by default)", required=True)
+    port: int = option(502, "Modbus TCP port", min=1, max=65535)
+    device_id: int = option(65, "Modbus device id", min=0, max=247)
+    timeout: float = option(0.5, "seconds per request", min=0.01, max=60.0)
+    motion_timeout: float = option(5.0, "seconds for a move", min=0.1, max=120.0)
+    poll_interval: float = option(0.02, "seconds between status reads while moving", min=0.001, max=1.0)
 
 
 class OnRobotGripper(Gripper):
@@ -22,24 +36,17 @@ class OnRobotGripper(Gripper):
     device_id (65), timeout (s per request), motion_timeout (s)."""
 
     name = "onrobot-rg"
-    KNOWN = {"model", "host", "port", "device_id", "timeout", "motion_timeout", "poll_interval"}
+    Options = OnRobotOptions
 
-    def __init__(self, options: dict, shared: dict):
+    def __init__(self, options: dict | OnRobotOptions, shared: dict):
         super().__init__()
-        unknown = set(options) - self.KNOWN
-        if unknown:
-            raise ConfigError(f"[gripper] onrobot-rg: unknown option(s) {', '.join(sorted(unknown))}")
-        self.model = str(options.get("model", "rg2")).lower()
-        if self.model not in MODELS:
-            raise ConfigError(f"[gripper] onrobot-rg: unknown model {self.model!r} ({', '.join(MODELS)})")
+        if isinstance(options, dict) and isinstance(options.get("model"), str):  # "RG6" as printed on it
+            options = {**options, "model": options["model"].lower()}
+        o = self.options = self.parse(options)
+        self.model = o.model
         self.max_width, self.max_force = MODELS[self.model]
-        self.options = {**options, "transport": "tcp"}
-        if not isinstance(options.get("host"), str):
-            raise ConfigError("[gripper] onrobot-rg needs host = \"...\" (the Compute Box, 192.168.1.1 by default)")
-        self.device_id = int(options.get("device_id", 65))
-        self.motion_timeout = float(options.get("motion_timeout", 5.0))
-        self.poll_interval = float(options.get("poll_interval", 0.02))
-        self.link = ModbusLink(self.options, self.name, self.device_id)
+        self.device_id, self.motion_timeout, self.poll_interval = o.device_id, o.motion_timeout, o.poll_interval
+        self.link = ModbusLink(LinkSettings("tcp", o.port, o.host, 115200, o.timeout), self.name, self.device_id)
 
     def connect(self) -> None:
         self.link.open()

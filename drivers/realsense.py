@@ -10,14 +10,15 @@ from the device or the file. A live camera drops its first frames while auto-exp
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
+from targo.core.errors import CameraTimeout, ConfigError, DriverError
+from targo.core.options import option
 from targo.drivers.base import Camera, Intrinsics, RGBDFrame
-from targo.errors import CameraTimeout, ConfigError, DriverError
-
-FILTERS = ("spatial", "temporal", "hole-filling")
 
 
 def _rs():
@@ -29,24 +30,40 @@ def _rs():
     return rs
 
 
-class _RealSense(Camera):
-    KNOWN = {"width", "height", "fps", "filters", "timeout_ms", "warmup_frames"}
+Filter = Literal["spatial", "temporal", "hole-filling"]
 
-    def __init__(self, options: dict, shared: dict):
+
+@dataclass(frozen=True, kw_only=True)
+class RealSenseOptions:
+    serial: str | None = option(None, "which camera (its serial number); default: the only one")
+    width: int = option(640, "stream width, px", min=1, max=4096)
+    height: int = option(480, "stream height, px", min=1, max=4096)
+    fps: int = option(30, "frames per second", min=1, max=300)
+    filters: list[Filter] = option([], "depth filters that keep the resolution (no decimation: it would break "
+                                       "the alignment with colour)")
+    timeout_ms: int = option(2000, "wait for a frame at most this long", min=1, max=60000)
+    warmup_frames: int = option(15, "frames dropped after start while auto-exposure settles", min=0, max=1000)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RealSenseBagOptions:
+    path: str = option(help="the recorded .bag, relative to the cell.toml", required=True)
+    repeat: bool = option(False, "start again at the end (else the end is a timeout)")
+    width: int = option(640, "stream width, px", min=1, max=4096)
+    height: int = option(480, "stream height, px", min=1, max=4096)
+    fps: int = option(30, "frames per second", min=1, max=300)
+    filters: list[Filter] = option([], "depth filters that keep the resolution")
+    timeout_ms: int = option(2000, "wait for a frame at most this long", min=1, max=60000)
+    warmup_frames: int = option(0, "frames dropped after start", min=0, max=1000)
+
+
+class _RealSense(Camera):
+    def __init__(self, options: dict | RealSenseOptions | RealSenseBagOptions, shared: dict):
         super().__init__()
-        unknown = set(options) - self.KNOWN
-        if unknown:
-            raise ConfigError(f"[camera] {self.name}: unknown option(s) {', '.join(sorted(unknown))}")
-        self.width = int(options.get("width", 640))
-        self.height = int(options.get("height", 480))
-        self.fps = int(options.get("fps", 30))
-        self.timeout_ms = int(options.get("timeout_ms", 2000))
-        self.warmup_frames = int(options.get("warmup_frames", 15))
-        self.filter_names = list(options.get("filters", []))
-        bad = [f for f in self.filter_names if f not in FILTERS]
-        if bad:
-            raise ConfigError(f"[camera] {self.name}: unknown filter(s) {', '.join(bad)}; known: {', '.join(FILTERS)} "
-                              "(decimation would break the alignment with colour)")
+        o = self.options = self.parse(options)
+        self.width, self.height, self.fps = o.width, o.height, o.fps
+        self.timeout_ms, self.warmup_frames = o.timeout_ms, o.warmup_frames
+        self.filter_names = list(o.filters)
         self.pipeline = self.align = None
         self.depth_scale = 0.001
         self._intrinsics: Intrinsics | None = None
@@ -117,11 +134,11 @@ class RealSenseCamera(_RealSense):
     timeout_ms (2000), warmup_frames (15)."""
 
     name = "realsense"
-    KNOWN = _RealSense.KNOWN | {"serial"}
+    Options = RealSenseOptions
 
-    def __init__(self, options: dict, shared: dict):
+    def __init__(self, options: dict | RealSenseOptions, shared: dict):
         super().__init__(options, shared)
-        self.serial = options.get("serial")
+        self.serial = self.options.serial
 
     def _configure(self, rs, cfg) -> None:
         if self.serial:
@@ -136,20 +153,20 @@ class RealSenseBagCamera(_RealSense):
     (start again at the end; default false: the end is a timeout), filters, timeout_ms."""
 
     name = "realsense-bag"
-    KNOWN = _RealSense.KNOWN | {"path", "repeat"}
+    Options = RealSenseBagOptions
 
-    def __init__(self, options: dict, shared: dict):
-        super().__init__({"warmup_frames": 0, **options}, shared)
-        path = options.get("path")
-        if not isinstance(path, str) or not path:
-            raise ConfigError("[camera] realsense-bag needs path = \"session.bag\"")
+    def __init__(self, options: dict | RealSenseBagOptions, shared: dict):
+        super().__init__(options, shared)
+        path = self.options.path
+        if not path:
+            raise ConfigError("[camera] path: the .bag file is empty")
         p = Path(path)
         if not p.is_absolute() and shared.get("config_dir"):
             p = Path(shared["config_dir"]) / p
         if not p.is_file():
             raise ConfigError(f"[camera] realsense-bag: {str(p)!r} does not exist")
         self.path = p
-        self.repeat = bool(options.get("repeat", False))
+        self.repeat = self.options.repeat
 
     def _configure(self, rs, cfg) -> None:
         rs.config.enable_device_from_file(cfg, str(self.path), repeat_playback=self.repeat)

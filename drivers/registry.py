@@ -12,10 +12,12 @@ share (the simulated camera, arm and gripper share one PyBullet world through it
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from importlib.metadata import entry_points
 
-from targo.errors import ConfigError, UnknownNameError
+from targo.core.errors import ConfigError, UnknownNameError
+from targo.core.options import describe
 
 KINDS = ("camera", "arm", "gripper")
 ENTRY_POINT_GROUP = "targo.drivers"
@@ -68,6 +70,14 @@ def driver_class(kind: str, type_name: str):
         return plugin.load()
     except Exception as e:  # a broken plugin is the user's environment, not our bug
         raise ConfigError(f"{kind} driver {type_name!r} failed to load from {plugin.value}: {e}") from e
+
+
+def driver_options(kind: str, type_name: str) -> list[dict]:
+    """The options a driver's config table takes (name, type, default, help, bounds), from its Options
+    dataclass; a plugin without one says nothing (an empty list)."""
+    cls = driver_class(kind, type_name)
+    opts = getattr(cls, "Options", None)
+    return describe(opts) if opts is not None and dataclasses.is_dataclass(opts) else []
 
 
 def make_driver(kind: str, options: dict, shared: dict):

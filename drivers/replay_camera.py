@@ -10,12 +10,15 @@ captured earlier (on the real cell, or saved from the sim with `save_frames`), w
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
+from targo.core.errors import ConfigError, DriverError
+from targo.core.options import option
 from targo.drivers.base import Camera, Intrinsics, RGBDFrame
-from targo.errors import ConfigError, DriverError
 
 
 def save_frames(path: str | Path, frames: list[RGBDFrame]) -> None:
@@ -26,22 +29,26 @@ def save_frames(path: str | Path, frames: list[RGBDFrame]) -> None:
                         depth=np.stack([f.depth for f in frames]).astype(np.float32), K=frames[0].intrinsics.K)
 
 
+@dataclass(frozen=True, kw_only=True)
+class ReplayOptions:
+    frames: str = option(help="npz of rgb (N, H, W, 3), depth (N, H, W) and K, relative to the cell.toml",
+                         required=True)
+    loop: bool = option(False, "start again after the last frame (else the end is a timeout)")
+    mount: Literal["fixed", "wrist"] = option("fixed", "where the recording's camera was mounted")
+
+
 class ReplayCamera(Camera):
     name = "replay camera"
+    Options = ReplayOptions
 
-    def __init__(self, options: dict, shared: dict):
+    def __init__(self, options: dict | ReplayOptions, shared: dict):
         super().__init__()
-        unknown = set(options) - {"frames", "loop", "mount"}
-        if unknown:
-            raise ConfigError(f"[camera] type 'replay': unknown option(s) {', '.join(sorted(unknown))} "
-                              "(known: frames, loop, mount)")
-        if not isinstance(options.get("frames"), str):
-            raise ConfigError("[camera] type 'replay' needs frames = \"file.npz\"")
-        self.path = Path(options["frames"])
+        o = self.parse(options)
+        self.path = Path(o.frames)
         if not self.path.is_absolute() and shared.get("config_dir"):
             self.path = Path(shared["config_dir"]) / self.path  # relative to the cell.toml
-        self.loop = bool(options.get("loop", False))
-        self.mount = str(options.get("mount", "fixed"))
+        self.loop = o.loop
+        self.mount = o.mount
         try:
             with np.load(self.path, allow_pickle=False) as z:
                 self.rgb, self.depth, K = z["rgb"], z["depth"], np.asarray(z["K"], float)

@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Literal
 
+from targo.core.errors import DriverError, GripperFault
+from targo.core.options import option
 from targo.drivers.base import GraspState, Gripper
-from targo.drivers.modbus import ModbusLink
-from targo.errors import ConfigError, DriverError, GripperFault
+from targo.drivers.modbus import LinkSettings, ModbusLink
 
 COMMAND_ADDRESS = 1000
 STATUS_ADDRESS = 2000
@@ -90,6 +92,32 @@ def fault_message(code: int) -> str:
     return FAULTS.get(code, f"unknown fault 0x{code:02X}")
 
 
+@dataclass(frozen=True, kw_only=True)
+class RobotiqOptions:
+    model: Literal["2f-85", "2f-140"] = option("2f-85", "the gripper's stroke")
+    transport: Literal["rtu", "rtu-over-tcp", "tcp"] = option("rtu", "RS-485 serial, RTU tunnelled in TCP (the "
+                                                                     "URCap, port 54321), or Modbus TCP")
+    port: str | int | None = option(None, "serial device (rtu) or TCP port (default 502)")
+    host: str | None = option(None, "address (rtu-over-tcp, tcp)")
+    baudrate: int = option(115200, "serial speed (rtu)", min=1200, max=4_000_000)
+    device_id: int = option(DEFAULT_DEVICE_ID, "Modbus device id", min=0, max=247)
+    timeout: float = option(0.5, "seconds per request", min=0.01, max=60.0)
+    open_count: int = option(0, "gPO at fully open (the width calibration)", min=0, max=255)
+    closed_count: int = option(255, "gPO at fully closed", min=0, max=255)
+    activation_timeout: float = option(5.0, "seconds for the activation", min=0.1, max=120.0)
+    motion_timeout: float = option(5.0, "seconds for a move", min=0.1, max=120.0)
+    poll_interval: float = option(0.02, "seconds between status reads while moving", min=0.001, max=1.0)
+
+    def __post_init__(self) -> None:
+        if not self.open_count < self.closed_count:
+            raise ValueError("needs open_count < closed_count")
+        _ = self.link  # a transport without its port or host is refused here, not at connect
+
+    @property
+    def link(self) -> LinkSettings:
+        return LinkSettings(self.transport, self.port, self.host, self.baudrate, self.timeout)
+
+
 class RobotiqGripper(Gripper):
     """type = "robotiq-2f". Options: model ("2f-85" | "2f-140"), transport ("rtu" | "rtu-over-tcp" | "tcp"),
     port (serial device, or TCP port), host, baudrate (115200), device_id (9), timeout (s per request),
@@ -97,28 +125,18 @@ class RobotiqGripper(Gripper):
     motion_timeout (s)."""
 
     name = "robotiq-2f"
-    KNOWN = {"model", "transport", "port", "host", "baudrate", "device_id", "timeout", "open_count", "closed_count",
-             "activation_timeout", "motion_timeout", "poll_interval"}
+    Options = RobotiqOptions
 
-    def __init__(self, options: dict, shared: dict):
+    def __init__(self, options: dict | RobotiqOptions, shared: dict):
         super().__init__()
-        unknown = set(options) - self.KNOWN
-        if unknown:
-            raise ConfigError(f"[gripper] robotiq-2f: unknown option(s) {', '.join(sorted(unknown))}")
-        self.model = str(options.get("model", "2f-85"))
-        if self.model not in STROKES:
-            raise ConfigError(f"[gripper] robotiq-2f: unknown model {self.model!r} ({', '.join(STROKES)})")
-        self.options = dict(options)
+        o = self.options = self.parse(options)
+        self.model = o.model
         self.max_width = STROKES[self.model]
-        self.device_id = int(options.get("device_id", DEFAULT_DEVICE_ID))
-        self.open_count = int(options.get("open_count", 0))
-        self.closed_count = int(options.get("closed_count", 255))
-        if not 0 <= self.open_count < self.closed_count <= 255:
-            raise ConfigError("[gripper] robotiq-2f: needs 0 <= open_count < closed_count <= 255")
-        self.activation_timeout = float(options.get("activation_timeout", 5.0))
-        self.motion_timeout = float(options.get("motion_timeout", 5.0))
-        self.poll_interval = float(options.get("poll_interval", 0.02))
-        self.link = ModbusLink(self.options, self.name, self.device_id)
+        self.device_id = o.device_id
+        self.open_count, self.closed_count = o.open_count, o.closed_count
+        self.activation_timeout, self.motion_timeout, self.poll_interval = (o.activation_timeout, o.motion_timeout,
+                                                                            o.poll_interval)
+        self.link = ModbusLink(o.link, self.name, self.device_id)
         self._speed, self._force = 255, 255
 
     # ------------------------------------------------------------------ connection and registers

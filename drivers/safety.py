@@ -21,15 +21,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from targo.core.errors import ConfigError, SafetyLimitError, UnreachableError
+from targo.core.geometry import rigid_violation, transform_points
 from targo.drivers.base import Arm, GraspState, Gripper
-from targo.errors import ConfigError, TargoError
-from targo.geometry import rigid_violation
-
-
-class SafetyLimitError(TargoError):
-    """A motion command outside the cell's motion limits; nothing was sent."""
-
-    exit_code = 4
 
 
 @dataclass(frozen=True)
@@ -118,7 +112,6 @@ def limits_for(workspace, container, home_tcp: np.ndarray, options: dict | None 
     unknown = set(options) - set(LIMIT_KEYS)
     if unknown:
         raise ConfigError(f"[safety]: unknown key(s) {', '.join(sorted(unknown))}; known: {', '.join(LIMIT_KEYS)}")
-    from targo.geometry import transform_points
 
     table_z = float(transform_points(workspace.T_base_task, np.array([[0.0, 0.0, workspace.table_z]]))[0, 2])
     pts = [workspace.corners_base(), np.asarray(home_tcp, float)[None, :3, 3]]
@@ -222,8 +215,6 @@ class SafeArm(Arm):
         return not self.limits.violations(T_base_tcp) and self.arm.reachable(T_base_tcp)
 
     def _reach(self, T: np.ndarray) -> None:
-        from targo.errors import UnreachableError
-
         if not self.arm.reachable(T):
             raise UnreachableError(f"pose at {np.round(T[:3, 3], 3).tolist()} is out of the arm's reach")
 

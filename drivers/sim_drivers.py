@@ -4,23 +4,45 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
+from targo.core.errors import CameraTimeout, ConnectionLost, GripperFault, ProtectiveStop, UnreachableError
+from targo.core.options import option
 from targo.drivers.base import Arm, Camera, GraspState, Gripper, Intrinsics, RGBDFrame
-from targo.errors import CameraTimeout, ConfigError, ConnectionLost, GripperFault, ProtectiveStop, UnreachableError
+from targo.drivers.sim_world import T_TCP_WRIST_CAM, SimConfig, SimWorld
 
 
 def shared_world(shared: dict):
     """The cell's one SimWorld, built on first use from `shared["sim_config"]`."""
     if "sim_world" not in shared:
-        from targo.drivers.sim_world import SimConfig, SimWorld
-
         shared["sim_world"] = SimWorld(shared.get("sim_config") or SimConfig())
     return shared["sim_world"]
 
 
-FAULTS = {"camera": ("timeout", "dropped-frame"), "arm": ("protective-stop",), "gripper": ("fault", "disconnect")}
+_AT = "which call fails: 1 = the first capture, motion or gripper command"
+
+
+@dataclass(frozen=True)
+class SimCameraOptions:
+    """A sim driver's table holds only its fault drill; simulation settings go in [sim]."""
+
+    fault: Literal["timeout", "dropped-frame"] | None = option(None, "fault drill: the capture that fails")
+    fault_at: int = option(1, _AT, min=1)
+
+
+@dataclass(frozen=True)
+class SimArmOptions:
+    fault: Literal["protective-stop"] | None = option(None, "fault drill: the motion that stops")
+    fault_at: int = option(1, _AT, min=1)
+
+
+@dataclass(frozen=True)
+class SimGripperOptions:
+    fault: Literal["fault", "disconnect"] | None = option(None, "fault drill: the command that fails")
+    fault_at: int = option(1, _AT, min=1)
 
 
 class FaultDrill:
@@ -28,19 +50,8 @@ class FaultDrill:
     arm motion, a gripper command; 1 = the first) fails as a real device would, to rehearse what a trial does
     with a fault."""
 
-    def __init__(self, kind: str, options: dict):
-        self.kind = kind
-        unknown = set(options) - {"fault", "fault_at"}
-        if unknown:
-            raise ConfigError(f"[{kind}] type 'sim' takes only fault and fault_at (got {', '.join(sorted(unknown))}); "
-                              "simulation settings go in [sim]")
-        self.fault = options.get("fault")
-        if self.fault is not None and self.fault not in FAULTS[kind]:
-            raise ConfigError(f"[{kind}] unknown fault {self.fault!r}; known: {', '.join(FAULTS[kind])}")
-        at = options.get("fault_at", 1)
-        if not isinstance(at, int) or isinstance(at, bool) or at < 1:
-            raise ConfigError(f"[{kind}] fault_at must be a whole number from 1")
-        self.at, self.calls = at, 0
+    def __init__(self, fault: str | None, at: int):
+        self.fault, self.at, self.calls = fault, at, 0
 
     def tick(self) -> str | None:
         """Count one call; the fault's name when this call is the one that fails."""
@@ -54,10 +65,12 @@ class SimCamera(Camera):
     """The TARGO side-view camera: 640x480, f = 540, depth with Gaussian noise."""
 
     name = "sim camera"
+    Options = SimCameraOptions
 
     def __init__(self, options: dict, shared: dict):
         super().__init__()
-        self.drill = FaultDrill("camera", options)
+        o = self.parse(options)
+        self.drill = FaultDrill(o.fault, o.fault_at)
         self.world = shared_world(shared)
         # colour rendered at N x and area-averaged down, as a sensor integrates light over a pixel; the
         # calibration uses 2 (the tiny renderer's one sample per pixel staircases a board's edges)
@@ -93,8 +106,6 @@ class SimWristCamera(SimCamera):
     mount = "wrist"
 
     def pose(self) -> np.ndarray:
-        from targo.drivers.sim_world import T_TCP_WRIST_CAM
-
         return self.world.tcp_pose() @ T_TCP_WRIST_CAM
 
 
@@ -102,10 +113,12 @@ class SimArm(Arm):
     """The Panda, moved by IK within its joint limits through the physics engine."""
 
     name = "sim arm"
+    Options = SimArmOptions
 
     def __init__(self, options: dict, shared: dict):
         super().__init__()
-        self.drill = FaultDrill("arm", options)
+        o = self.parse(options)
+        self.drill = FaultDrill(o.fault, o.fault_at)
         self.world = shared_world(shared)
         self.trace = []
         self.protective_stopped = False
@@ -164,11 +177,13 @@ class SimGripper(Gripper):
     """The Panda hand's two fingers (0.08 m max opening) under force-limited position control."""
 
     name = "sim gripper"
+    Options = SimGripperOptions
     max_width = 0.08
 
     def __init__(self, options: dict, shared: dict):
         super().__init__()
-        self.drill = FaultDrill("gripper", options)
+        o = self.parse(options)
+        self.drill = FaultDrill(o.fault, o.fault_at)
         self.world = shared_world(shared)
         self.lost = False
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from targo.errors import ConfigError, UnknownNameError
+from targo.core.errors import ConfigError, UnknownNameError
 
 SHAPES = ("box", "cylinder", "prism", "urdf")
 

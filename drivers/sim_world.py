@@ -10,17 +10,19 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import re
 import sys
+import tempfile
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from targo.cell import Container, Workspace
+from targo.core.cell import Container, Workspace
+from targo.core.errors import UnreachableError
+from targo.core.geometry import invert, pose, spherical_camera, transform_points
 from targo.drivers.base import Intrinsics
 from targo.drivers.sim_objects import ObjectSpec, prism_mesh
-from targo.errors import UnreachableError
-from targo.geometry import invert, pose, spherical_camera, transform_points
 
 TIME_STEP = 1.0 / 240.0
 NEAR, FAR = 0.1, 2.0
@@ -86,8 +88,6 @@ def panda_urdf() -> str:
     global _PANDA_URDF
     if _PANDA_URDF and os.path.exists(_PANDA_URDF):
         return _PANDA_URDF
-    import re
-    import tempfile
 
     import pybullet_data
 
@@ -428,7 +428,6 @@ class SimWorld:
         `size` is the image's (width, height) in metres and `origin` where the frame's origin sits in the image,
         in metres from its top-left corner (a ChArUco board's first square corner, past its margin).
         """
-        import tempfile
 
         import cv2
 

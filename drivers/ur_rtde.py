@@ -10,11 +10,15 @@ Everything ur-rtde is reached through `interfaces()`, the one seam the tests rep
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from targo.core.errors import ConfigError, ConnectionLost, DriverError, ProtectiveStop, UnreachableError
+from targo.core.options import option
 from targo.drivers.base import Arm
-from targo.errors import ConfigError, ConnectionLost, DriverError, ProtectiveStop, UnreachableError
 
 
 def pose_to_matrix(p) -> np.ndarray:
@@ -48,30 +52,42 @@ def interfaces(host: str, frequency: float):
         raise DriverError(f"ur-rtde: cannot connect to {host}: {e}") from None
 
 
+@dataclass(frozen=True, kw_only=True)
+class UROptions:
+    host: str = option(help="the controller's address", required=True)
+    home_joints: list[float] | None = option(None, "6 joint angles, rad (`home` needs them)")
+    acceleration: float = option(1.2, "m/s^2 for moveL (capped by [safety] max_acceleration)", min=0.01, max=15.0)
+    joint_acceleration: float = option(1.4, "rad/s^2 for moveJ (capped by [safety] max_joint_acceleration)",
+                                       min=0.01, max=40.0)
+    frequency: float = option(-1.0, "RTDE Hz; -1: the controller's default (500 on e-Series, 125 on CB3)",
+                              min=-1.0, max=500.0)
+
+    def __post_init__(self) -> None:
+        if not self.host:
+            raise ValueError("host is empty")
+        if self.home_joints is not None and (len(self.home_joints) != 6 or
+                                             any(abs(q) > 2 * math.pi for q in self.home_joints)):
+            raise ValueError("home_joints must be 6 joint angles in radians, each within +-2 pi")
+        if not (self.frequency == -1.0 or self.frequency >= 1.0):
+            raise ValueError(f"frequency must be -1 (the default) or from 1 Hz, got {self.frequency}")
+
+
 class URArm(Arm):
     """type = "ur-rtde". Options: host (the controller's address, required), home_joints (6 angles, rad),
     acceleration (m/s^2 for moveL, 1.2), joint_acceleration (rad/s^2, 1.4), frequency (RTDE Hz; -1 = the
     controller's default: 500 on e-Series, 125 on CB3)."""
 
     name = "ur-rtde"
-    KNOWN = {"host", "home_joints", "acceleration", "joint_acceleration", "frequency"}
+    Options = UROptions
 
-    def __init__(self, options: dict, shared: dict):
+    def __init__(self, options: dict | UROptions, shared: dict):
         super().__init__()
-        unknown = set(options) - self.KNOWN
-        if unknown:
-            raise ConfigError(f"[arm] ur-rtde: unknown option(s) {', '.join(sorted(unknown))}")
-        host = options.get("host")
-        if not isinstance(host, str) or not host:
-            raise ConfigError("[arm] ur-rtde needs host = \"...\" (the controller's address)")
-        self.host = host
-        home = options.get("home_joints")
-        if home is not None and (not isinstance(home, list) or len(home) != 6):
-            raise ConfigError("[arm] ur-rtde: home_joints must be 6 joint angles in radians")
-        self.home_joints = None if home is None else np.asarray(home, float)
-        self.acceleration = float(options.get("acceleration", 1.2))
-        self.joint_acceleration = float(options.get("joint_acceleration", 1.4))
-        self.frequency = float(options.get("frequency", -1))
+        o = self.parse(options)
+        self.host = o.host
+        self.home_joints = None if o.home_joints is None else np.asarray(o.home_joints, float)
+        self.acceleration = o.acceleration
+        self.joint_acceleration = o.joint_acceleration
+        self.frequency = o.frequency
         self.control = self.receive = None
         self.trace = []
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from targo.geometry import invert, pose, transform_points
+from targo.core.geometry import invert, pose, transform_points
 from targo.models.grasp import (
     APPROACH_DISTANCE,
     FINGER_DEPTH,

@@ -13,10 +13,13 @@ from __future__ import annotations
 
 import datetime as _dt
 import hashlib
+import importlib
+import os
+import pickle
 from dataclasses import dataclass
 from pathlib import Path
 
-from targo.errors import TargoError
+from targo.core.errors import TargoError
 
 FORMAT = "targo-checkpoint"
 VERSION = 1
@@ -43,7 +46,6 @@ MODELS = {
 
 def build(model: str, config_name: str = "default"):
     """An untrained network of `model` in `config_name`."""
-    import importlib
 
     if model not in MODELS:
         raise CheckpointError(f"unknown model {model!r} (known: {', '.join(sorted(MODELS))})")
@@ -86,7 +88,6 @@ def code_version() -> str:
 def save_checkpoint(path: str | Path, model: str, state_dict: dict, *, config_name: str = "default",
                     training: dict | None = None, metrics: dict | None = None) -> dict:
     """Write a checkpoint (to a temporary name, then renamed); returns its metadata."""
-    import os
 
     import torch
 
@@ -108,8 +109,6 @@ def save_checkpoint(path: str | Path, model: str, state_dict: dict, *, config_na
 
 
 def _read(path: Path) -> dict:
-    import pickle
-
     import torch
 
     if not path.is_file():

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import csv
 import json
+import multiprocessing as mp
 import os
 import shutil
 from dataclasses import asdict, dataclass
@@ -33,7 +34,19 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from targo.models.dataset import scene_arrays, write_grasps, write_mesh_pose_dict, write_occupancy, write_scene
+from targo.core.cell import Workspace
+from targo.core.errors import TargoError
+from targo.core.geometry import invert, pose, transform_points
+from targo.drivers.base import RGBDFrame
+from targo.drivers.sim_objects import contains, is_test_object, training_objects
+from targo.drivers.sim_world import TARGO_INTRINSICS, SimConfig, SimWorld
+from targo.models.antipodal import AntipodalPlanner
+from targo.models.dataset import Setup, scene_arrays, write_grasps, write_mesh_pose_dict, write_occupancy, write_scene
+from targo.models.grasp import FINGER_DEPTH
+from targo.models.occlusion import occlusion_level
+from targo.models.perception import observe
+from targo.models.sim_grasp import FloatingHand, execute_grasp
+from targo.models.tsdf import resample
 
 YAWS = np.linspace(0.0, np.pi, 6)
 
@@ -74,8 +87,6 @@ def occupancy_samples(world, uids: list[int], T_task_base: np.ndarray, rng: np.r
     """GIGA's occupancy data for the bodies `uids`: `n` points (task frame, float16 as GIGA stores them) drawn
     uniformly in their joint bounding box padded by `pad` and clipped to the workspace, and whether each lies
     inside any of them (decided on the stored float16 values)."""
-    from targo.drivers.sim_objects import contains
-    from targo.geometry import invert, transform_points
 
     corners = []
     for uid in uids:
@@ -124,8 +135,6 @@ def unreachable_grasps(pts: np.ndarray, nrm: np.ndarray, top: float, rng: np.ran
     are negatives without a simulation: `column` pointing straight down over the target's top-facing points
     with the TCP 5.5-10 cm above its top (where a planner that only ever saw near-surface labels puts its
     argmax), and `far` backed off 6-10 cm along surface normals. Drawn for every target (one stream)."""
-    from targo.geometry import pose
-    from targo.models.grasp import FINGER_DEPTH
 
     up = np.flatnonzero(nrm[:, 2] > 0.7)
     src = up if len(up) else np.arange(len(pts))
@@ -177,8 +186,6 @@ def balance(rows: list[dict], rng: np.random.Generator, size: float = 0.3) -> li
 def robust_success(world, hand, T_world: np.ndarray, uid: int, depth: float) -> bool:
     """The grasp `T_world` (already a success) also holds with the TCP `depth` shallower, from the state the
     caller restored."""
-    from targo.geometry import pose
-    from targo.models.sim_grasp import execute_grasp
 
     return bool(execute_grasp(world, hand, T_world @ pose(translation=(0.0, 0.0, -depth)), uid)[0])
 
@@ -186,9 +193,6 @@ def robust_success(world, hand, T_world: np.ndarray, uid: int, depth: float) -> 
 def antipodal_proposals(rgb, depth, seg, uid: int, world, T_task_base: np.ndarray, n: int) -> list[np.ndarray]:
     """World-frame poses of the antipodal planner's `n` best grasps on target `uid` in the cluttered view
     (the trial's perception: noisy depth, the true visible mask). Deterministic: no random draw."""
-    from targo.drivers.base import RGBDFrame
-    from targo.models.antipodal import AntipodalPlanner
-    from targo.models.perception import observe
 
     frame = RGBDFrame(rgb, depth, world.intrinsics, 0.0)
     obs = observe(frame, T_task_base @ world.T_base_cam, world.workspace, seg == uid)
@@ -197,12 +201,6 @@ def antipodal_proposals(rgb, depth, seg, uid: int, world, T_task_base: np.ndarra
 
 def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = DatagenConfig()) -> list[dict]:
     """One scene and all its targets into `out`; returns its grasp rows (also written to done/)."""
-    from targo.drivers.sim_objects import is_test_object, training_objects
-    from targo.drivers.sim_world import SimConfig, SimWorld
-    from targo.geometry import invert, pose
-    from targo.models.sim_grasp import FloatingHand, execute_grasp
-    from targo.models.tsdf import resample
-    from targo.protocols.occlusion import occlusion_level
 
     name = f"{seed:04d}{index:06d}"
     rng = np.random.default_rng([seed, index])
@@ -333,8 +331,6 @@ def generate(out: Path, scenes: int, seed: int = 0, workers: int = 1, cfg: Datag
              progress=None) -> dict:
     """Generate (or resume) `scenes` scenes in `out` over `workers` processes; then write setup.json,
     grasps_raw.csv and the cleaned grasps.csv."""
-    from targo.drivers.sim_world import TARGO_INTRINSICS
-    from targo.models.dataset import Setup
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -345,8 +341,6 @@ def generate(out: Path, scenes: int, seed: int = 0, workers: int = 1, cfg: Datag
         # a folder from before an option existed was generated with its default
         old["config"] = {**json.loads(json.dumps(asdict(DatagenConfig()))), **old.get("config", {})}
         if old != meta:
-            from targo.errors import TargoError
-
             diff = ", ".join(f"{k} {old['config'].get(k)} (asked {v})" for k, v in meta["config"].items()
                              if old["config"].get(k) != v)
             if old.get("seed") != seed:
@@ -355,7 +349,6 @@ def generate(out: Path, scenes: int, seed: int = 0, workers: int = 1, cfg: Datag
                              "another folder")
     else:
         meta_path.write_text(json.dumps(meta, indent=2))
-    from targo.cell import Workspace
 
     ws = Workspace()
     (out / "setup.json").write_text(json.dumps(Setup(ws.size, TARGO_INTRINSICS.width, TARGO_INTRINSICS.height,
@@ -366,8 +359,6 @@ def generate(out: Path, scenes: int, seed: int = 0, workers: int = 1, cfg: Datag
         progress(done, scenes)
     jobs = [(i, str(out), seed, cfg) for i in todo]
     if workers > 1 and len(jobs) > 1:
-        import multiprocessing as mp
-
         with mp.get_context("spawn").Pool(workers) as pool:
             for _ in pool.imap_unordered(_worker, jobs):
                 done += 1

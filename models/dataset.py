@@ -24,7 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-from targo.errors import TargoError
+from targo.core.errors import TargoError
+from targo.core.geometry import from_pos_quat, invert, pose, to_pos_quat
+from targo.core.levels import bin_of
+from targo.drivers.base import Intrinsics
+from targo.models.grasp_sampling import hull_tsdf
+from targo.models.occlusion import sim_occlusion_levels
+from targo.models.safe_pickle import load_mesh_pose_dict
+from targo.models.tsdf import model_inputs
 
 SCENE_NAME = re.compile(r"^(?P<scene>.+)_(?P<kind>[cs])_(?P<target>\d+)$")
 GRASP_COLUMNS = ("scene_id", "qx", "qy", "qz", "qw", "x", "y", "z", "width", "label")
@@ -46,8 +53,6 @@ class Setup:
 
     @property
     def intrinsics(self):
-        from targo.drivers.base import Intrinsics
-
         return Intrinsics(self.width, self.height, float(self.K[0, 0]), float(self.K[1, 1]), float(self.K[0, 2]),
                           float(self.K[1, 2]))
 
@@ -80,15 +85,12 @@ def read_setup(root: Path) -> Setup:
 
 def extrinsic_to_matrix(e: np.ndarray) -> np.ndarray:
     """[qx, qy, qz, qw, tx, ty, tz] (SciPy quaternion order) -> 4x4 T_cam_task."""
-    from targo.geometry import from_pos_quat
 
     e = np.asarray(e, float).ravel()
     return from_pos_quat(e[4:7], e[0:4])
 
 
 def matrix_to_extrinsic(T: np.ndarray) -> np.ndarray:
-    from targo.geometry import to_pos_quat
-
     t, q = to_pos_quat(T)
     return np.concatenate([q, t]).astype(np.float32)
 
@@ -198,8 +200,6 @@ def scene_occlusion(path: Path) -> float:
 
 
 def _bins(values: list[float]) -> dict[str, int]:
-    from targo.protocols.levels import bin_of
-
     out: dict[str, int] = {}
     for v in values:
         b = bin_of(v) or "[0.9, 1.0]"
@@ -283,7 +283,6 @@ def write_grasps(path: Path, rows: list[dict]) -> None:
 def perceive_scene(arrays: dict[str, np.ndarray], setup: Setup) -> dict[str, np.ndarray]:
     """grid_scene, grid_targ, pc_scene, pc_targ of one scene file, recomputed from its depth image,
     extrinsic and masks with this toolkit's TSDF (a single scene's scene mask is its target mask)."""
-    from targo.models.tsdf import model_inputs
 
     for key in ("depth_imgs", "extrinsics", "mask_targ"):
         if key not in arrays:
@@ -323,7 +322,6 @@ def rebuild(root: Path, out: Path, progress=None) -> RebuildReport:
     Everything is written to `out`.partial and renamed at the end, so `out` is complete or absent. The
     mesh_pose_dict files are checked with the restricted unpickler and copied byte for byte.
     """
-    from targo.models.safe_pickle import load_mesh_pose_dict
 
     root, out = Path(root), Path(out)
     if out.exists() and any(out.iterdir()):
@@ -374,8 +372,6 @@ def scene_arrays(depth: np.ndarray, seg: np.ndarray, target_uid: int, intr, T_ca
                  occlusion: float, scene_mask: np.ndarray | None = None, complete: np.ndarray | None = None) -> dict:
     """One view's arrays in the TARGO layout for `target_uid`: a cluttered scene when `scene_mask` is given
     (mask_scene, segmentation_map, pc_scene), a single scene with its `complete` target when that is."""
-    from targo.models.grasp_sampling import hull_tsdf
-    from targo.models.tsdf import model_inputs
 
     target_mask = seg == target_uid
     inputs = model_inputs(depth, intr, T_cam_task, workspace.size, target_mask, scene_mask, workspace.table_z)
@@ -395,8 +391,6 @@ def scene_arrays(depth: np.ndarray, seg: np.ndarray, target_uid: int, intr, T_ca
 def scene_from_sim(cell, target_uid: int, frame=None) -> tuple[dict[str, np.ndarray], dict]:
     """One cluttered scene of the simulated cell in the TARGO layout: the side view's arrays for `target_uid`,
     and the mesh_pose_dict (task-frame poses; uid 0 is the table plane, as in TARGO)."""
-    from targo.geometry import invert, pose
-    from targo.protocols.occlusion import sim_occlusion_levels
 
     world, ws = cell.sim, cell.workspace
     frame = frame or cell.camera.capture()

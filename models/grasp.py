@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from targo.geometry import pose, transform_points
+from targo.core.geometry import invert, pose, transform_points
 
 MAX_OPENING = 0.08
 FINGER_DEPTH = 0.05
@@ -71,7 +71,6 @@ def hand_collision(T_task_grasp: np.ndarray, scene_points: np.ndarray, table_z: 
     or None: more than `max_hits` scene points (task frame) inside its boxes grown by `margin` (a few are
     flying pixels and noise), or a box corner below the table top. The one check every planner's grasp
     passes before the arm moves."""
-    from targo.geometry import invert
 
     boxes = gripper_boxes(APPROACH_DISTANCE)
     pts = transform_points(invert(T_task_grasp), np.asarray(scene_points, float).reshape(-1, 3))

@@ -9,8 +9,18 @@ from dataclasses import replace
 
 import numpy as np
 
+from targo.core.geometry import invert
+from targo.models.convonet import query_grid, sample_planes
 from targo.models.grasp import hand_collision
-from targo.models.grasp_sampling import SamplingConfig, observed_target_shell, query_mask, select_grasps
+from targo.models.grasp_sampling import (
+    SamplingConfig,
+    hull_tsdf,
+    observed_target_shell,
+    query_mask,
+    select_grasps,
+    target_shell,
+)
+from targo.models.tsdf import denormalize, normalize, resample, tsdf_grid
 
 
 def collision_free(grasps: list, obs, rejections: dict, limit: int = 50, spacing: int = 4) -> list:
@@ -43,9 +53,6 @@ def _ranked(cfg: SamplingConfig, candidates: int = 400) -> SamplingConfig:
 
 
 def _grids(obs, resolution: int = 40) -> tuple[np.ndarray, np.ndarray]:
-    from targo.geometry import invert
-    from targo.models.tsdf import tsdf_grid
-
     T_cam_task = invert(obs.T_task_cam)
     f, ws = obs.frame, obs.workspace
     scene = tsdf_grid(f.depth, f.intrinsics, T_cam_task, ws.size, resolution)
@@ -62,8 +69,6 @@ def decode_volumes(heads, planes: dict, mask: np.ndarray | None, resolution: int
     """
     import torch
     import torch.nn.functional as F
-
-    from targo.models.convonet import query_grid, sample_planes
 
     R = resolution
     sel = np.ones(R ** 3, bool) if (mask is None or not fast) else np.asarray(mask, bool).ravel()
@@ -111,8 +116,6 @@ def complete_target(completion, partial: np.ndarray, size: float, table_z: float
     fewer than 4 points are left). The planner and the training's completed-target inputs both use it."""
     import torch
 
-    from targo.models.tsdf import denormalize, normalize, resample
-
     x = torch.from_numpy(normalize(resample(partial, completion.cfg.n_input), size)).float()[None]
     device = next(completion.parameters()).device
     with torch.inference_mode():
@@ -129,8 +132,6 @@ def complete_target(completion, partial: np.ndarray, size: float, table_z: float
 def occupancy_logits(decoder, planes: dict, resolution: int = 40) -> np.ndarray:
     """GIGA's scene completion: the occupancy decoder's logits at every voxel query point (i * voxel)."""
     import torch
-
-    from targo.models.convonet import query_grid
 
     with torch.inference_mode():
         logits = decoder(query_grid(resolution)[None], planes)
@@ -232,7 +233,6 @@ class TargoNetPlanner(_Learned):
 
     def inputs(self, obs):
         """(scene points, target points, completed target) in the task frame, metres."""
-        from targo.models.tsdf import resample
 
         ws, cfg = obs.workspace, self.net.grasp.cfg
         pts = obs.points_task
@@ -247,9 +247,6 @@ class TargoNetPlanner(_Learned):
 
     def plan(self, obs):
         import torch
-
-        from targo.models.grasp_sampling import hull_tsdf, target_shell
-        from targo.models.tsdf import normalize
 
         ws = obs.workspace
         t = time.perf_counter()

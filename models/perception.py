@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from targo.cell import Workspace
+from targo.core.cell import Workspace
+from targo.core.geometry import transform_points
 from targo.drivers.base import Intrinsics, RGBDFrame
-from targo.geometry import transform_points
 
 
 def pixel_rays(intr: Intrinsics) -> np.ndarray:

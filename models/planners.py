@@ -6,10 +6,14 @@ The learned planners need a checkpoint (`--checkpoint FILE`, else the newest mat
 
 from __future__ import annotations
 
+import importlib
+import importlib.resources
+import os
 from pathlib import Path
 from typing import Protocol
 
-from targo.errors import TargoError, UnknownNameError
+from targo.core.errors import TargoError, UnknownNameError
+from targo.models.checkpoints import CheckpointError, find_checkpoints, load_checkpoint, load_model, load_official
 
 
 class Planner(Protocol):
@@ -31,14 +35,13 @@ PLANNERS = {
     "targo-net": ("targo.models.learned_planners:TargoNetPlanner", ("targo-net",)),
 }
 NOT_BUILT: tuple[str, ...] = ()
-# checkpoints/ where the command runs, then the repository's own (the shipped ones); TARGO_CHECKPOINTS
-# (folders separated by os.pathsep) replaces both
-CHECKPOINT_DIRS = (Path("checkpoints"), Path(__file__).resolve().parents[1] / "checkpoints")
+# checkpoints/ where the command runs, then the shipped ones (package data: the repository's checkpoints/ in
+# an editable install, site-packages/targo/checkpoints in a wheel's); TARGO_CHECKPOINTS (folders separated by
+# os.pathsep) replaces both
+CHECKPOINT_DIRS = (Path("checkpoints"), Path(str(importlib.resources.files("targo.checkpoints"))))
 
 
 def checkpoint_dirs() -> list[Path]:
-    import os
-
     env = os.environ.get("TARGO_CHECKPOINTS")
     dirs = [Path(d) for d in env.split(os.pathsep) if d] if env is not None else list(CHECKPOINT_DIRS)
     return list(dict.fromkeys(d.resolve() for d in dirs))
@@ -53,8 +56,6 @@ def planner_names() -> list[str]:
 
 
 def _default_checkpoint(models: tuple[str, ...]) -> Path | None:
-    from targo.models.checkpoints import find_checkpoints
-
     for d in checkpoint_dirs():  # the first folder with one wins
         found = [(p, m) for p, m, _ in find_checkpoints([d]) if m and m["model"] in models]
         if found:
@@ -64,7 +65,6 @@ def _default_checkpoint(models: tuple[str, ...]) -> Path | None:
 
 def planner_class(name: str):
     """The class behind planner `name` and the checkpoint models it accepts."""
-    import importlib
 
     if name not in PLANNERS:
         if name in NOT_BUILT:
@@ -83,7 +83,6 @@ def make_planner(name: str, checkpoint: str | Path | None = None, official: bool
         if checkpoint is not None:
             raise TargoError(f"planner {name} uses no checkpoint")
         return cls()
-    from targo.models.checkpoints import CheckpointError, load_checkpoint, load_model, load_official
 
     if checkpoint is None:
         checkpoint = _default_checkpoint(models)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from targo.errors import TargoError
+from targo.core.errors import TargoError
 
 ALLOWED_GLOBALS = {
     ("numpy.core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "_reconstruct"),

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from targo.core.errors import ConfigError
 from targo.drivers.base import RGBDFrame
-from targo.errors import ConfigError
 from targo.models.segmentation import MaskResult, Prompt, SegmentationError, Segmenter, check_mask
 
 CHECKPOINTS = {"vit_b": "sam_vit_b_01ec64.pth", "vit_l": "sam_vit_l_0b3195.pth", "vit_h": "sam_vit_h_4b8939.pth"}

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from targo.core.errors import TargoError
 from targo.drivers.base import RGBDFrame
-from targo.errors import TargoError, UnknownNameError
 
 
 class SegmentationError(TargoError):
@@ -161,23 +161,6 @@ def check_mask(mask: np.ndarray, allowed: np.ndarray | None, max_fraction: float
         raise SegmentationError(f"{what} is table-sized ({area} px)")
     if allowed is not None and (mask & allowed).sum() < 0.5 * area:
         raise SegmentationError(f"{what} lies mostly on the table or background")
-
-
-SEGMENTERS = ("region-grow", "sam")
-
-
-def make_segmenter(name: str, **options) -> Segmenter:
-    """`region-grow` (no weights) or `sam` (options: checkpoint, model, device, config)."""
-    if name == "region-grow":
-        return RegionGrowSegmenter()
-    if name == "sam":
-        from targo.models.sam import SamSegmenter
-
-        if not options.get("checkpoint"):
-            raise TargoError("the sam segmenter needs a local checkpoint (--sam-checkpoint or [perception] "
-                             "sam_checkpoint), e.g. sam_vit_b_01ec64.pth")
-        return SamSegmenter(**options)
-    raise UnknownNameError("segmenter", name, list(SEGMENTERS))
 
 
 def operator_click(visible_mask: np.ndarray) -> tuple[int, int]:

@@ -11,7 +11,7 @@ import tempfile
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from targo.geometry import pose
+from targo.core.geometry import pose
 from targo.models.grasp import FINGER_DEPTH, MAX_OPENING, PALM_BOXES
 
 _URDF: str | None = None

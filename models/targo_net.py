@@ -19,6 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from targo.models.completion import COMPLETION_CONFIGS, ShapeCompletion
 from targo.models.convonet import LocalDecoder, UNet, voxel_planes
 
 
@@ -203,7 +204,6 @@ class TargoNet(nn.Module):
 
     def __init__(self, config: str = "lite"):
         super().__init__()
-        from targo.models.completion import COMPLETION_CONFIGS, ShapeCompletion
 
         if config not in GRASP_CONFIGS:
             raise ValueError(f"unknown TARGO-Net config {config!r} (known: {', '.join(GRASP_CONFIGS)})")

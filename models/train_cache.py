@@ -17,9 +17,16 @@ from pathlib import Path
 
 import numpy as np
 
-from targo.geometry import invert, transform_points
-from targo.models.dataset import (SCENE_NAME, DatasetError, extrinsic_to_matrix, load_scene, read_grasps,
-                                  read_setup, write_grasps)
+from targo.core.geometry import invert, transform_points
+from targo.models.dataset import (
+    SCENE_NAME,
+    DatasetError,
+    extrinsic_to_matrix,
+    load_scene,
+    read_grasps,
+    read_setup,
+    write_grasps,
+)
 from targo.models.perception import backproject
 from targo.models.tsdf import resample
 

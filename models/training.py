@@ -21,15 +21,29 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from targo.errors import TargoError
-from targo.models.dataset import SCENE_NAME, read_grasps, scene_occlusion
+from targo.core.errors import TargoError
+from targo.models import checkpoints as ck
+from targo.models.dataset import (
+    SCENE_NAME,
+    load_scene,
+    read_grasps,
+    read_occupancy,
+    read_setup,
+    scene_files,
+    scene_occlusion,
+)
+from targo.models.learned_planners import complete_target, table_points
+from targo.models.point_ops import chamfer_l1
+from targo.models.targo_net import grasp_loss_masked
 from targo.models.train_cache import cache_path, is_slim, read_cached, target_arrays
+from targo.models.tsdf import normalize, resample
 
 
 class TrainingError(TargoError):
@@ -65,8 +79,6 @@ def _scene_of(name: str) -> str:
 # ------------------------------------------------------------------------------------------- datasets
 def completion_pairs(root: Path, n_input: int, val_fraction: float):
     """(train, val) lists of (partial (n_input, 3), complete (2048, 3)) in normalised units."""
-    from targo.models.dataset import load_scene, read_setup, scene_files
-    from targo.models.tsdf import normalize, resample
 
     root = Path(root)
     size = read_setup(root).size
@@ -97,7 +109,6 @@ def completion_pairs(root: Path, n_input: int, val_fraction: float):
 
 def _cached_completion_pairs(root: Path, size: float, n_input: int, val_fraction: float):
     """`completion_pairs` of a slim root: the same pairs, from cache/."""
-    from targo.models.tsdf import normalize, resample
 
     ids = {r["scene_id"] for r in read_grasps(root)}
     keys = sorted({(m["scene"], m["target"]) for m in map(SCENE_NAME.match, ids) if m})
@@ -124,7 +135,6 @@ class GraspSamples:
 
     def __init__(self, root: Path, model: str, val_fraction: float, table_tokens: bool = False,
                  resolution: int = 40, completion=None):
-        from targo.models.dataset import read_setup
 
         self.root, self.model = Path(root), model
         # TARGO-Net: the completion module whose output on each target's partial cloud is the second input
@@ -176,14 +186,11 @@ class GraspSamples:
     def inputs(self, scene_id: str) -> dict:
         if scene_id in self._cache:
             return self._cache[scene_id]
-        from targo.models.tsdf import normalize, resample
 
         a = (read_cached(self.root, scene_id) if is_slim(self.root)
              else target_arrays(self.root, scene_id, points=self.model == "targo-net"))
         out = {"grid": a["grid"].astype(np.float32)}
         if self.model == "giga":
-            from targo.models.dataset import read_occupancy
-
             occ = read_occupancy(self.root, scene_id)
             if occ is None:
                 raise TrainingError(f"{self.root}: {scene_id} has no occupancy samples under occ/ (generate the "
@@ -193,15 +200,11 @@ class GraspSamples:
             size = self.setup.size
             parts = [a["occluders"], resample(a["complete"], 2048)]
             if self.table_tokens:
-                from targo.models.learned_planners import table_points
-
                 # VGN's layout puts the table at the finger depth (setup.json), as perceive_scene reads it
                 parts.append(table_points(size, self.setup.finger_depth, self.resolution))
             out["scene"] = normalize(np.concatenate(parts), size).astype(np.float32)
             out["target"] = normalize(resample(a["complete"], 2048), size).astype(np.float32)
             if self.completion is not None:
-                from targo.models.learned_planners import complete_target
-
                 done = complete_target(self.completion, a["partial"], size, self.setup.finger_depth)
                 out["scene_completed"] = normalize(np.concatenate([parts[0], done, *parts[2:]]), size).astype(np.float32)
                 out["target_completed"] = normalize(done, size).astype(np.float32)
@@ -247,8 +250,6 @@ def _grasp_batch_loss(net, model: str, data: GraspSamples, batch: list[tuple[str
     samples (the first `occupancy_points` when `rng` is None, for a validation that does not change)."""
     import torch
     import torch.nn.functional as F
-
-    from targo.models.targo_net import grasp_loss_masked
 
     pos, rot, width, label, valid = _stack_labels(data, batch, device)
     ins = [data.inputs(sid) for sid, _ in batch]
@@ -332,8 +333,6 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
     trains alone and then travels with the grasp network.
     """
     import torch
-
-    from targo.models import checkpoints as ck
 
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
@@ -485,8 +484,6 @@ def _validate(kind, net, module, model, val_set, data, cfg: TrainConfig, device:
         return {"val_loss": None}
     with torch.no_grad():
         if kind == "completion":
-            from targo.models.point_ops import chamfer_l1
-
             cds = []
             for b in _batches(val_set, cfg.batch, None):
                 part = torch.from_numpy(np.stack([x[0] for x in b])).to(device)
@@ -514,7 +511,6 @@ def _validate(kind, net, module, model, val_set, data, cfg: TrainConfig, device:
 
 def _write_rrd(path: Path, history: list[dict]) -> None:
     """Every epoch's numbers as rerun scalars on an `epoch` timeline (rewritten whole, then renamed)."""
-    import os
 
     import rerun as rr
 

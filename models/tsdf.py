@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from targo.core.geometry import invert, transform_points
 from targo.drivers.base import Intrinsics
+from targo.models.perception import backproject
 
 TRUNC_VOXELS = 4
 DEPTH_TRUNC = 2.0
@@ -112,8 +114,6 @@ def model_inputs(depth: np.ndarray, intr: Intrinsics, T_cam_task: np.ndarray, si
     (TSDF surface points of the scene's and the target's pixels, cropped to the workspace above the table),
     pc_depth_targ (the target's pixels back-projected, resampled to `n_points`). Task frame, metres.
     """
-    from targo.geometry import invert, transform_points
-    from targo.models.perception import backproject
 
     margin = 0.02 * size / 0.3
     crop = ((margin, margin, table_z + 0.005), (size - margin, size - margin, size))

@@ -10,13 +10,23 @@ grasp is a failure. GSR per 0.1 OL bin and per level, with 95% Wilson intervals.
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from targo.models.planners import Planner
-from targo.protocols.levels import BINS, bin_of, level_of
+from targo.core.errors import StorageError
+from targo.core.geometry import invert
+from targo.core.levels import BINS, bin_of, level_of
+from targo.drivers.base import RGBDFrame
+from targo.drivers.sim_objects import catalog, training_objects
+from targo.drivers.sim_world import SimConfig, SimWorld
+from targo.models.datagen import surface_samples
+from targo.models.occlusion import sim_occlusion_levels
+from targo.models.perception import observe
+from targo.models.planners import Planner, planner_class
+from targo.models.sim_grasp import FloatingHand, execute_grasp
 from targo.protocols.report import wilson_interval
 
 
@@ -114,20 +124,12 @@ def occupancy_target_points(logits: np.ndarray, truth_task: np.ndarray, size: fl
 def run_benchmark(planners: dict[str, Planner], scenes: int, seed: int = 0, progress=None, objects: str = "test") -> dict:
     """Every planner on every case; returns {planner: table} plus the cases' occlusion histogram.
     `objects="train"` packs random training objects instead of the test set (the training's validation)."""
-    from targo.drivers.sim_objects import catalog, training_objects
-    from targo.drivers.sim_world import SimConfig, SimWorld
-    from targo.geometry import invert
-    from targo.models.datagen import surface_samples
-    from targo.models.perception import observe
-    from targo.models.sim_grasp import FloatingHand, execute_grasp
-    from targo.protocols.occlusion import sim_occlusion_levels
 
     catalog_ = catalog(None)
     names = sorted(catalog_)
     world = SimWorld(SimConfig(seed=seed))
     results = {name: PlannerResult(name) for name in planners}
     cases: list[Case] = []
-    from targo.drivers.base import RGBDFrame
 
     for k in range(scenes):
         rng = np.random.default_rng([seed, k])
@@ -195,9 +197,6 @@ def planner_validation(model: str, scenes: int = 4, seed: int = VALIDATION_SEED)
     """The training's planner in the loop: `evaluate(net) -> {"val_gsr", "val_cases"}`, the offline GSR of a
     copy of `net` (CPU, eval mode) planning as at run time on `scenes` fixed packed scenes of training
     objects."""
-    import copy
-
-    from targo.models.planners import planner_class
 
     name = {"giga-aff": "giga"}.get(model, model)
     cls, _ = planner_class(name)
@@ -260,6 +259,4 @@ def plot(result: dict, path) -> None:
         cv2.line(img, (x1 + 20, y1 + 20 + 25 * j), (x1 + 50, y1 + 20 + 25 * j), c, 2)
         cv2.putText(img, name, (x1 + 58, y1 + 25 + 25 * j), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1)
     if not cv2.imwrite(str(path), img):
-        from targo.errors import StorageError
-
         raise StorageError(f"cannot write {path}")

@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
+import fcntl
 import secrets
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator
 
-from targo.errors import ConfigError, StorageError
+from targo.core.errors import ConfigError, StorageError
 from targo.protocols.tracker import Tracker, check_writable
-from targo.protocols.trial import TrialOptions, TrialResult, run_trial
+from targo.protocols.trial import STOP_REQUESTED, TrialOptions, TrialResult, check_stop, run_trial
 
 PROTOCOL_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
 
@@ -63,7 +64,6 @@ def run_trials(cell, operator, planner, segmenter, opts: TrialOptions, *, logs: 
     check_writable(run.recordings())
     base = secrets.randbelow(2**31) if seed is None else int(seed)
     prefix = run.protocol
-    from targo.protocols.trial import STOP_REQUESTED, check_stop
 
     STOP_REQUESTED.clear()
     with _exclusive(run.directory / ".lock", protocol):
@@ -90,7 +90,6 @@ def run_trials(cell, operator, planner, segmenter, opts: TrialOptions, *, logs: 
 @contextmanager
 def _exclusive(lock_path: Path, protocol: str):
     """One run per protocol at a time: trial ids are handed out from the rows already written."""
-    import fcntl
 
     with open(lock_path, "w") as f:
         try:

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from targo.models.grasp import gripper_lines
+
 STAGES = ("setup", "capture", "prompt", "segment", "occlusion", "perceive", "plan", "pre_grasp", "approach", "close", "lift",
           "place", "release", "home", "judge")
 TARGET_CLASS = 1
@@ -120,7 +122,6 @@ class TrialRecording:
 
     def grasps(self, candidates, chosen=None) -> None:
         """Candidates as thin grey grippers, the chosen one in green (task frame)."""
-        from targo.models.grasp import gripper_lines
 
         rr = self.rr
         if candidates:
@@ -141,7 +142,6 @@ class TrialRecording:
 
     def gripper(self, T_base_tcp: np.ndarray, width: float) -> None:
         """The gripper at the TCP, fingers at their current opening (base frame)."""
-        from targo.models.grasp import gripper_lines
 
         self.rec.log("world/tcp/gripper", self.rr.LineStrips3D(gripper_lines(T_base_tcp, width), radii=0.0025,
                                                                colors=[(255, 160, 0)]))

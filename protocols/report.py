@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from collections import defaultdict
 
-from targo.protocols.levels import BINS, LEVELS, ROUNDS_PER_LEVEL, bin_of
+from targo.core.levels import BINS, LEVELS, ROUNDS_PER_LEVEL, bin_of
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from targo.errors import TargoError
-from targo.protocols.occlusion import sim_occlusion_levels
+from targo.core.errors import TargoError
+from targo.models.occlusion import sim_occlusion_levels
 
 
 class SceneSetupError(TargoError):

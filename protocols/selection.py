@@ -10,7 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
+from targo.core.levels import level_of
+from targo.models.occlusion import estimate_occlusion, sim_occlusion_levels
+from targo.models.perception import object_pixels, task_points
 from targo.models.segmentation import MaskResult, Prompt, SegmentationError
+from targo.protocols.recording import TARGET_CLASS
 
 _NUMBERS = re.compile(r"^\s*-?\d+(\s*,\s*-?\d+)*\s*$")
 
@@ -44,8 +48,6 @@ class Selection:
     exact: float | None = None  # the simulator's OL of the selected object, in the sim
 
     def to_dict(self) -> dict:
-        from targo.protocols.levels import level_of
-
         d = {"prompt": {"point": self.prompt.point, "box": self.prompt.box}, "mask_area": int(self.result.mask.sum()),
              "score": round(float(self.result.score), 4), "segmenter": self.result.method,
              "occlusion_estimate": None, "level_estimate": None}
@@ -59,8 +61,6 @@ class Selection:
 
 def select_target(cell, frame, prompt: Prompt, segmenter) -> Selection:
     """Segment the prompted object and estimate its occlusion (needs the camera pose: sim or calibrated)."""
-    from targo.models.perception import object_pixels, task_points
-    from targo.protocols.occlusion import estimate_occlusion
 
     H, W = frame.depth.shape
     prompt.check(W, H)
@@ -77,8 +77,6 @@ def select_target(cell, frame, prompt: Prompt, segmenter) -> Selection:
         ids, counts = np.unique(frame.extra["segmentation"][result.mask], return_counts=True)
         uid = int(ids[np.argmax(counts)])
         if uid in cell.sim.bodies:
-            from targo.protocols.occlusion import sim_occlusion_levels
-
             exact = sim_occlusion_levels(cell.sim, [uid]).get(uid)
     return Selection(prompt, result, estimate, exact)
 
@@ -89,8 +87,6 @@ class SelectionViewer:
 
     def __init__(self, path: Path, live: bool):
         import rerun as rr
-
-        from targo.protocols.recording import TARGET_CLASS
 
         self.rr = rr
         self.path = Path(path)
@@ -116,8 +112,6 @@ class SelectionViewer:
         self.rec.log("image/depth", rr.DepthImage(depth_mm, meter=1000.0))
 
     def selection(self, sel: Selection | None, prompt: Prompt, note: str) -> None:
-        from targo.protocols.recording import TARGET_CLASS
-
         rr = self.rr
         self.step += 1
         self.rec.set_time("step", sequence=self.step)

@@ -5,7 +5,9 @@ from __future__ import annotations
 
 from typing import Callable
 
-from targo.errors import TargoError
+from targo.core.errors import TargoError
+from targo.models.segmentation import SegmentationError
+from targo.protocols.selection import parse_typed
 from targo.protocols.trial import Judgement, Operator, SceneInfo
 
 REASONS = ("empty grasp", "dropped", "wrong object", "grasped another object", "other")
@@ -38,9 +40,6 @@ class TerminalOperator(Operator):
         return SceneInfo(objects, target, None, "estimate")
 
     def prompt(self, cell, frame):
-        from targo.models.segmentation import SegmentationError
-        from targo.protocols.selection import parse_typed
-
         if self.viewer is not None:
             self.viewer.frame(frame)
         H, W = frame.depth.shape

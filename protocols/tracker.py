@@ -18,7 +18,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from targo.errors import StorageError
+from targo.core.errors import StorageError
 
 SCHEMA = 3  # 2 added occlusion_estimate and level_flag; 3 added checkpoint
 COLUMNS_V2 = (

@@ -19,11 +19,16 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from targo.cell import Cell
-from targo.errors import DriverError, NoGraspError, TargoError, UnreachableError
-from targo.geometry import pose, rotation_angle
+from targo.core.cell import Cell
+from targo.core.errors import DriverError, NoGraspError, TargoError, UnreachableError
+from targo.core.geometry import pose, rotation_angle
+from targo.core.levels import level_range
+from targo.models.occlusion import estimate_occlusion
+from targo.models.perception import object_pixels, observe, task_points
 from targo.models.planners import Planner
-from targo.models.segmentation import Prompt
+from targo.models.segmentation import Prompt, operator_click
+from targo.protocols.recording import TrialRecording
+from targo.protocols.scenes import SceneSetupError, draw_scene
 
 
 @dataclass
@@ -94,8 +99,6 @@ class SimOperator(Operator):
         self.touched: set[int] = set()
 
     def set_up_scene(self, cell, level, rng):
-        from targo.protocols.scenes import draw_scene
-
         world = cell.sim
         setup = draw_scene(world, self.objects, rng, level or (0.0, 0.9))
         self.target_uid = setup.target_uid
@@ -103,8 +106,6 @@ class SimOperator(Operator):
         return SceneInfo(setup.object_names, setup.target_name, setup.occlusion_level, "sim-exact")
 
     def prompt(self, cell, frame):
-        from targo.models.segmentation import operator_click
-
         return Prompt(point=operator_click(frame.extra["segmentation"] == self.target_uid))
 
     def after_close(self, cell, grasp_state):
@@ -222,11 +223,6 @@ def drop_pose(cell: Cell, opts: TrialOptions, lift_z: float = 0.0) -> np.ndarray
 def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts: TrialOptions, *, trial_id: str,
               seed: int, recording_path: Path | None, protocol_dir: Path) -> TrialResult:
     """Run one trial on a connected cell and return its complete tracker row (not yet written)."""
-    from targo.models.perception import object_pixels, observe, task_points
-    from targo.protocols.levels import level_range
-    from targo.protocols.occlusion import estimate_occlusion
-    from targo.protocols.recording import TrialRecording
-    from targo.protocols.scenes import SceneSetupError
 
     rng = np.random.default_rng(seed)
     if cell.sim is not None:

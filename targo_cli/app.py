@@ -1,45 +1,100 @@
-"""The `targo` command. Each command group lives in its own module; heavy libraries load inside the
-commands, so `targo --help` stays fast."""
+"""The `targo` command. Each command lives in its own module (cmd_*.py), which imports the library at its
+top; the table below names them, so `targo --help` lists every command without loading any, and a command's
+module loads only when it runs (torch, PyBullet and Open3D are seconds to import)."""
 
 from __future__ import annotations
 
+import importlib
+import importlib.metadata
+import logging
+import signal
 import sys
+from typing import Annotated
 
 import typer
+from typer.core import TyperGroup
 
-from targo import (
-    cmd_benchmark,
-    cmd_calibrate,
-    cmd_datagen,
-    cmd_dataset,
-    cmd_drivers,
-    cmd_models,
-    cmd_protocol,
-    cmd_review,
-    cmd_select,
-    cmd_train,
-    cmd_trial,
-)
+from targo import exit_codes
+from targo.core.errors import TargoError
+
+# name -> (module, attribute: a typer app or a command function, the one-line help `targo --help` shows)
+COMMANDS: dict[str, tuple[str, str, str]] = {
+    "run-trial": ("cmd_trial", "run_trial", "Run protocol trials: set up a scene at the level, capture, select "
+                  "the target, plan, grasp, place in the container, judge, and append one row per trial to the "
+                  "protocol's trials.csv."),
+    "select": ("cmd_select", "select", "Check a target prompt on one frame: the mask, its score and the "
+               "estimated occlusion."),
+    "review": ("cmd_review", "review", "Open a trial's recording in the rerun viewer, or print the command to "
+               "run when there is no display."),
+    "datagen": ("cmd_datagen", "datagen", "Packed scenes of training objects; per target its single scene, OL, "
+                "grasps labelled by executing them (single scene first, then the successes in clutter), and the "
+                "shape-completion pair."),
+    "benchmark": ("cmd_benchmark", "benchmark", "GSR per planner per 0.1 OL bin and per level with 95% "
+                  "intervals, TARGO-Net's completion metrics, a JSON file and a plot."),
+    "protocol": ("cmd_protocol", "app", "Protocol progress and results from LOGS/PROTOCOL/trials.csv."),
+    "drivers": ("cmd_drivers", "app", "Camera, arm and gripper drivers (built-in and plugins)."),
+    "calibrate": ("cmd_calibrate", "app", "Hand-eye calibration of the camera (ChArUco board, every OpenCV "
+                  "method, best kept)."),
+    "dataset": ("cmd_dataset", "app", "Read TARGO / VGN datasets (setup.json, grasps.csv, scenes/, "
+                "mesh_pose_dict/)."),
+    "models": ("cmd_models", "app", "Model checkpoints (targo format; official GIGA / VGN state dicts load too)."),
+    "train": ("cmd_train", "app", "Train the completion module or a grasp network (checkpoints in targo's "
+              "format)."),
+}
+
+
+def load_command(name: str):
+    """The click command of `name`, its module imported now; built as `app.add_typer` / `app.command` would
+    (a one-command group stays a group)."""
+    module, attr, _ = COMMANDS[name]
+    obj = getattr(importlib.import_module(f"targo.{module}"), attr)
+    holder = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
+    holder.callback()(lambda: None)
+    if isinstance(obj, typer.Typer):
+        holder.add_typer(obj, name=name)
+    else:
+        holder.command(name)(obj)
+    return typer.main.get_command(holder).commands[name]
+
+
+class LazyGroup(TyperGroup):
+    """Lists the table's commands by name and help; imports a command's module only to run it (or to show
+    its own --help)."""
+
+    def __init__(self, **attrs):
+        super().__init__(**attrs)
+        self.commands = {name: typer.core.TyperCommand(name, help=help_, callback=None)
+                         for name, (_, _, help_) in COMMANDS.items()}
+        self._loaded: set[str] = set()
+
+    def resolve_command(self, ctx, args):
+        name = args[0] if args else None
+        if name in COMMANDS and name not in self._loaded:
+            self.commands[name] = load_command(name)
+            self._loaded.add(name)
+        return super().resolve_command(ctx, args)
+
 
 app = typer.Typer(
     name="targo",
-    help="Run a TARGO target-driven grasping cell: protocol trials, recordings and reports. "
-    "With no --cell it runs the simulated cell (PyBullet).",
+    cls=LazyGroup,
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-app.command("run-trial")(cmd_trial.run_trial)
-app.command("select")(cmd_select.select)
-app.command("review")(cmd_review.review)
-app.add_typer(cmd_protocol.app, name="protocol")
-app.add_typer(cmd_drivers.app, name="drivers")
-app.add_typer(cmd_calibrate.app, name="calibrate")
-app.add_typer(cmd_dataset.app, name="dataset")
-app.command("datagen")(cmd_datagen.datagen)
-app.command("benchmark")(cmd_benchmark.benchmark)
-app.add_typer(cmd_models.app, name="models")
-app.add_typer(cmd_train.app, name="train")
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        print(f"targo {importlib.metadata.version('targo')}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: Annotated[bool, typer.Option("--version", callback=_print_version, is_eager=True,
+                                                help="Print targo's version and exit.")] = False) -> None:
+    """Run a TARGO target-driven grasping cell: protocol trials, recordings and reports. With no --cell it runs
+    the simulated cell (PyBullet)."""
 
 
 def _usage_errors() -> tuple[type, ...]:
@@ -72,10 +127,6 @@ def _caused_by_interrupt(e: BaseException) -> bool:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: user errors become one line on stderr and a non-zero exit, never a traceback."""
-    import logging
-
-    from targo.errors import TargoError
-
     # pymodbus logs every failed connection attempt itself; the driver's error already says it in one line
     logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
     aborts = (typer.Abort, KeyboardInterrupt)
@@ -88,11 +139,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         rv = app(args=argv, prog_name="targo", standalone_mode=False)
         code = rv if isinstance(rv, int) else 0
-        if code == 130:  # typer hands Ctrl-C back as exit code 130
+        if code == exit_codes.INTERRUPTED:  # typer hands Ctrl-C back as exit code 130
             print("targo: interrupted", file=sys.stderr)
     except TargoError as e:
         print(f"targo: error: {e}", file=sys.stderr)
-        code = e.exit_code
+        code = exit_codes.exit_code_for(e)
     except typer.Exit as e:
         code = e.exit_code
     except _usage_errors() as e:
@@ -100,15 +151,13 @@ def main(argv: list[str] | None = None) -> int:
         code = e.exit_code
     except aborts:
         print("targo: interrupted", file=sys.stderr)
-        code = 130
+        code = exit_codes.INTERRUPTED
     except Exception as e:
         if not _caused_by_interrupt(e):
             raise
         print("targo: interrupted", file=sys.stderr)  # Ctrl-C inside a library call that wrapped it
-        code = 130
-    if code == 130:  # interrupted: a late second delivery must not turn the exit into a crash
-        import signal
-
+        code = exit_codes.INTERRUPTED
+    if code == exit_codes.INTERRUPTED:  # interrupted: a late second delivery must not turn the exit into a crash
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     if argv is None:
         sys.exit(code)

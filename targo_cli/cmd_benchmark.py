@@ -7,6 +7,13 @@ from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
+from rich.console import Console
+from rich.progress import Progress
+from rich.table import Table
+
+from targo.core.errors import ConfigError
+from targo.models.planners import NoCheckpointError, make_planner
+from targo.protocols.offline_benchmark import plot, run_benchmark
 
 
 def benchmark(
@@ -23,14 +30,6 @@ def benchmark(
 ) -> None:
     """GSR per planner per 0.1 OL bin and per level with 95% intervals, TARGO-Net's completion metrics, a
     JSON file and a plot."""
-    from rich.console import Console
-    from rich.progress import Progress
-    from rich.table import Table
-
-    from targo.errors import ConfigError
-    from targo.models.planners import NoCheckpointError, make_planner
-    from targo.protocols.offline_benchmark import plot, run_benchmark
-
     import torch
 
     torch.set_num_threads(threads)

@@ -2,10 +2,21 @@
 
 from __future__ import annotations
 
+import json
+import sys
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
+from rich.console import Console
+from rich.table import Table
+
+from targo import exit_codes
+from targo.calibration.board import BoardSpec
+from targo.calibration.calibrate import calibrate_cell, check_calibration, solve_from_samples
+from targo.calibration.files import load_samples, read_calibration, save_samples, write_calibration, write_check
+from targo.config import build_cell, load_config
+from targo.core.errors import ConfigError, StorageError, TargoError
 
 app = typer.Typer(help="Hand-eye calibration of the camera (ChArUco board, every OpenCV method, best kept).",
                   invoke_without_command=True)
@@ -17,9 +28,6 @@ MarkerOpt = Annotated[float, typer.Option(help="Marker side, metres.")]
 
 
 def _spec(dictionary: str, squares: str, square: float, marker: float):
-    from targo.calibration.board import BoardSpec
-    from targo.errors import ConfigError
-
     try:
         sx, sy = (int(v) for v in squares.lower().split("x"))
     except ValueError:
@@ -50,20 +58,10 @@ def calibrate(
     with Tsai, Park, Horaud, Andreff, Daniilidis, Shah and Li, keep the most consistent, write the file."""
     if ctx.invoked_subcommand is not None:
         return
-    from rich.console import Console
-    from rich.table import Table
-
-    from targo.calibration.files import load_samples, save_samples, write_calibration
 
     console = Console()
     confirm = _confirm(yes)
     if check is not None:
-        import json
-
-        from targo.calibration.calibrate import check_calibration
-        from targo.calibration.files import read_calibration, write_check
-        from targo.config import build_cell, load_config
-
         doc = read_calibration(check)
         config = load_config(cell)
         with build_cell(config, seed=seed) as the_cell:
@@ -71,19 +69,14 @@ def calibrate(
         written = write_check(check, result)
         print(json.dumps({"calibration": str(check), "written": str(written), **result}, indent=2))
         if not result["passed"]:
-            raise typer.Exit(code=4)
+            raise typer.Exit(code=exit_codes.LIMIT)
         return
     if from_samples is not None:
-        from targo.calibration.calibrate import solve_from_samples
-
         doc = load_samples(from_samples)
         solution, samples = solve_from_samples(doc)
         run_mode, intr, board, cell_name, rejected, gt = doc["mode"], doc["intrinsics"], doc["board"], "offline", [], None
         out = out or Path(from_samples).with_name(Path(from_samples).name + "_resolved.json")
     else:
-        from targo.calibration.calibrate import calibrate_cell
-        from targo.config import build_cell, load_config
-
         spec = _spec(dictionary, squares, square, marker)
         config = load_config(cell)
         with build_cell(config, seed=seed) as the_cell:
@@ -116,10 +109,6 @@ def _confirm(yes: bool):
         return lambda message: True
 
     def ask(message: str) -> bool:
-        import sys
-
-        from targo.errors import TargoError
-
         if not sys.stdin.isatty():
             raise TargoError("the arm would move but there is no terminal to confirm on: pass --yes")
         return typer.confirm(message, default=False)
@@ -143,8 +132,6 @@ def board_cmd(
     img = spec.image(px_per_m=dpi / 0.0254)
     out.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(out), img):
-        from targo.errors import StorageError
-
         raise StorageError(f"cannot write {out}")
     print(f"wrote {out}: {spec.squares_x}x{spec.squares_y} squares of {spec.square_length * 1000:.1f} mm, markers "
           f"{spec.marker_length * 1000:.1f} mm, {spec.dictionary}; print at {dpi} dpi so the page measures "

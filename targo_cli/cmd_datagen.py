@@ -8,6 +8,9 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from targo.models.datagen import DatagenConfig, generate
 
 
 def datagen(
@@ -25,9 +28,6 @@ def datagen(
     """Packed scenes of training objects; per target its single scene, OL, grasps labelled by executing them
     (single scene first, then the successes in clutter), and the shape-completion pair. Ctrl-C keeps every
     finished scene; the same command resumes."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from targo.models.datagen import DatagenConfig, generate
 
     workers = workers or os.cpu_count() or 1
     with Progress(TextColumn("[bold]scenes"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),

@@ -7,6 +7,12 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.console import Console
+from rich.progress import Progress
+from rich.table import Table
+
+from targo.models.dataset import info, rebuild
+from targo.models.train_cache import write_cache
 
 app = typer.Typer(help="Read TARGO / VGN datasets (setup.json, grasps.csv, scenes/, mesh_pose_dict/).",
                   no_args_is_help=True)
@@ -16,10 +22,6 @@ app = typer.Typer(help="Read TARGO / VGN datasets (setup.json, grasps.csv, scene
 def info_cmd(root: Annotated[Path, typer.Argument(help="Dataset root.")],
              as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False) -> None:
     """Scenes, targets, the occlusion histogram, grasps and positives."""
-    from rich.console import Console
-    from rich.table import Table
-
-    from targo.models.dataset import info
 
     d = info(root)
     if as_json:
@@ -48,9 +50,6 @@ def rebuild_cmd(root: Annotated[Path, typer.Argument(help="Dataset root.")],
                 ) -> None:
     """Recompute every scene's grid_scene, grid_targ, pc_scene and pc_targ with this toolkit's perception
     and write the dataset in the same layout, to compare with the original."""
-    from rich.progress import Progress
-
-    from targo.models.dataset import rebuild
 
     with Progress(transient=True) as progress:
         task = progress.add_task("rebuilding scenes", total=None)
@@ -65,9 +64,6 @@ def slim_cmd(roots: Annotated[list[Path], typer.Argument(help="Dataset roots (`t
     """A slim training root of one or more datagen roots: per target only the arrays `targo train` reads
     (scene TSDF, partial and complete target, occluder points), about 7x smaller than the scene files; train
     with --data OUT."""
-    from rich.progress import Progress
-
-    from targo.models.train_cache import write_cache
 
     with Progress(transient=True) as progress:
         task = progress.add_task("caching targets", total=None)

@@ -4,21 +4,52 @@ drivers, and gripper emulators to check against."""
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
+from rich.console import Console
+from rich.table import Table
+
+from targo import exit_codes
+from targo.config import driver_shared, load_config
+from targo.core.errors import ConfigError
+from targo.drivers.check import check_drivers
+from targo.drivers.emulators import ModbusEmulator, OnRobotModel, RobotiqModel
+from targo.drivers.registry import all_drivers, driver_options
+from targo.drivers.robotiq import STROKES
 
 app = typer.Typer(help="Camera, arm and gripper drivers (built-in and plugins).", no_args_is_help=True)
 
 
-@app.command("list")
-def list_cmd() -> None:
-    """Every driver `type` a cell config can use, by kind, with where it comes from."""
-    from rich.console import Console
-    from rich.table import Table
+def options_markdown() -> str:
+    """The README's table of every built-in driver's options (`targo drivers list --markdown`)."""
+    lines = ["| section | type | option | type of value | default | what |", "|---|---|---|---|---|---|"]
+    for kind, type_name, source in all_drivers():
+        if not source.startswith("built-in"):
+            continue
+        for o in driver_options(kind, type_name):
+            default = "required" if o["required"] else json.dumps(o["default"])
+            bounds = [f"min {o['min']}" if o["min"] is not None else "", f"max {o['max']}" if o["max"] is not None else ""]
+            what = "; ".join(x for x in [o["help"], ", ".join(b for b in bounds if b)] if x)
+            lines.append(f"| [{kind}] | {type_name} | `{o['name']}` | {o['type']} | {default} | {what} |")
+    return "\n".join(lines) + "\n"
 
-    from targo.drivers.registry import all_drivers
+
+@app.command("list")
+def list_cmd(as_json: Annotated[bool, typer.Option("--json", help="Print JSON with each driver's options (type, "
+                                                    "default, bounds).")] = False,
+             markdown: Annotated[bool, typer.Option("--markdown", help="Print the README's table of the built-in "
+                                                     "drivers' options.")] = False) -> None:
+    """Every driver `type` a cell config can use, by kind, with where it comes from."""
+    if markdown:
+        print(options_markdown(), end="")
+        return
+    if as_json:
+        print(json.dumps([{"kind": k, "type": t, "source": s, "options": driver_options(k, t)}
+                          for k, t, s in all_drivers()], indent=2))
+        return
 
     t = Table(title="drivers (cell.toml: [camera|arm|gripper] type = ...)")
     for c in ("kind", "type", "source"):
@@ -37,16 +68,12 @@ def check_cmd(
 ) -> None:
     """Connect each configured driver, read one frame or state, activate and open/close the gripper (the arm
     never moves), and report. Exit 3 if any failed."""
-    from targo.config import load_config
-    from targo.drivers.check import check_drivers
 
-    results = check_drivers(load_config(cell), move_gripper=not no_gripper_motion)
+    config = load_config(cell)
+    results = check_drivers(config.drivers, driver_shared(config), move_gripper=not no_gripper_motion)
     if as_json:
         print(json.dumps([r.to_dict() for r in results], indent=2))
     else:
-        from rich.console import Console
-        from rich.table import Table
-
         t = Table(title=f"drivers of {cell or 'the built-in sim cell'}")
         for c in ("kind", "type", "", "detail", "s"):
             t.add_column(c)
@@ -54,7 +81,7 @@ def check_cmd(
             t.add_row(r.kind, r.type, "[green]ok[/]" if r.ok else "[red]FAILED[/]", r.detail, f"{r.seconds:.2f}")
         Console().print(t)
     if not all(r.ok for r in results):
-        raise typer.Exit(code=3)
+        raise typer.Exit(code=exit_codes.DEVICE)
 
 
 @app.command("emulate")
@@ -68,11 +95,6 @@ def emulate_cmd(
                                                             "(default: nothing between the fingers).")] = None,
 ) -> None:
     """Serve a gripper emulator (a real pymodbus server) until Ctrl-C, to bring a cell up without hardware."""
-    import time
-
-    from targo.drivers.emulators import ModbusEmulator, OnRobotModel, RobotiqModel
-    from targo.drivers.robotiq import STROKES
-    from targo.errors import ConfigError
 
     if framer not in ("socket", "rtu"):
         raise ConfigError(f"unknown framer {framer!r} (socket, rtu)")

@@ -7,6 +7,12 @@ from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
+from rich.console import Console
+from rich.table import Table
+
+from targo.core.errors import ConfigError
+from targo.models.checkpoints import find_checkpoints
+from targo.models.planners import checkpoint_dirs
 
 app = typer.Typer(help="Model checkpoints (targo format; official GIGA / VGN state dicts load too).",
                   no_args_is_help=True)
@@ -18,16 +24,9 @@ def list_cmd(
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Every .pt / .pth found: model, config, training data, metrics, sha256; unreadable files say why."""
-    from rich.console import Console
-    from rich.table import Table
-
-    from targo.models.checkpoints import find_checkpoints
-    from targo.models.planners import checkpoint_dirs
 
     missing = [d for d in dirs or [] if not Path(d).is_dir()]
     if missing:
-        from targo.errors import ConfigError
-
         raise ConfigError(f"{missing[0]} is not a folder")
     found = find_checkpoints(list(dirs or checkpoint_dirs()))
     if as_json:

@@ -7,6 +7,12 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.console import Console
+from rich.table import Table
+
+from targo.core.errors import StorageError
+from targo.protocols.protocol import ProtocolRun
+from targo.protocols.report import report, status
 
 app = typer.Typer(help="Protocol progress and results from LOGS/PROTOCOL/trials.csv.", no_args_is_help=True)
 
@@ -16,9 +22,6 @@ JsonOpt = Annotated[bool, typer.Option("--json", help="Print JSON instead of a t
 
 
 def _rows(logs: Path, protocol: str) -> list[dict]:
-    from targo.errors import StorageError
-    from targo.protocols.protocol import ProtocolRun
-
     tracker = ProtocolRun(logs, protocol).tracker()
     if not tracker.path.exists():
         raise StorageError(f"no trials recorded for protocol {protocol!r} ({tracker.path} does not exist)")
@@ -28,10 +31,6 @@ def _rows(logs: Path, protocol: str) -> list[dict]:
 @app.command("status")
 def status_cmd(protocol: ProtocolOpt = "default", logs: LogsOpt = Path("logs"), as_json: JsonOpt = False) -> None:
     """Trials per level and planner against the paper's target of 10 rounds each."""
-    from rich.console import Console
-    from rich.table import Table
-
-    from targo.protocols.report import status
 
     rows = status(_rows(logs, protocol))
     if as_json:
@@ -49,10 +48,6 @@ def status_cmd(protocol: ProtocolOpt = "default", logs: LogsOpt = Path("logs"), 
 @app.command("report")
 def report_cmd(protocol: ProtocolOpt = "default", logs: LogsOpt = Path("logs"), as_json: JsonOpt = False) -> None:
     """Success rate per level and planner with 95% Wilson intervals (and per 0.1 occlusion bin)."""
-    from rich.console import Console
-    from rich.table import Table
-
-    from targo.protocols.report import report
 
     rep = report(_rows(logs, protocol))
     if as_json:

@@ -11,12 +11,13 @@ from typing import Annotated, Optional
 
 import typer
 
+from targo.core.errors import StorageError
+from targo.protocols.protocol import protocol_dir
+from targo.protocols.tracker import Tracker
+
 
 def find_recording(logs: Path, trial_id: str, protocol: str | None) -> Path:
     """The .rrd of a trial, looked up in the trials CSV of `protocol` (or of every protocol under logs)."""
-    from targo.errors import StorageError
-    from targo.protocols.protocol import protocol_dir
-    from targo.protocols.tracker import Tracker
 
     dirs = [protocol_dir(logs, protocol)] if protocol else sorted(
         p for p in logs.glob("*") if (p / "trials.csv").exists())

@@ -3,12 +3,25 @@ occlusion, so an operator can check a prompt before a trial."""
 
 from __future__ import annotations
 
+import datetime as dt
 import json
 import sys
 from pathlib import Path
 from typing import Annotated, Optional
 
+import numpy as np
 import typer
+
+from targo import exit_codes
+from targo.cmd_review import has_display
+from targo.config import build_cell, load_config
+from targo.core.errors import ConfigError
+from targo.core.levels import level_range
+from targo.drivers.sim_objects import catalog
+from targo.models.segmentation import SegmentationError
+from targo.models.segmenters import make_segmenter
+from targo.protocols.selection import SelectionViewer, parse_prompt, parse_typed, select_target
+from targo.protocols.trial import SimOperator
 
 
 def select(
@@ -28,13 +41,6 @@ def select(
 ) -> None:
     """Check a target prompt on one frame: the mask, its score and the estimated occlusion. Without --point or
     --box the frame is shown in rerun and the prompt is typed here (X,Y or X0,Y0,X1,Y1)."""
-    import datetime as dt
-
-    from targo.cmd_review import has_display
-    from targo.config import build_cell, load_config
-    from targo.errors import ConfigError
-    from targo.models.segmentation import SegmentationError, make_segmenter
-    from targo.protocols.selection import SelectionViewer, parse_prompt, parse_typed, select_target
 
     def say(text: str, end: str = "\n") -> None:  # to stderr, so --json output stays clean
         print(text, end=end, file=sys.stderr, flush=True)
@@ -48,12 +54,6 @@ def select(
     out = out or Path("logs") / "select" / f"{dt.datetime.now():%Y%m%d-%H%M%S}.rrd"
     with build_cell(config, seed=seed, calibration=calibration) as the_cell:
         if the_cell.sim is not None:
-            import numpy as np
-
-            from targo.drivers.sim_objects import catalog
-            from targo.protocols.levels import level_range
-            from targo.protocols.trial import SimOperator
-
             the_cell.sim.reset(seed=[seed, 1])
             SimOperator(catalog(config.objects_dir)).set_up_scene(
                 the_cell, level_range(level) if level else None, np.random.default_rng(seed))
@@ -71,7 +71,7 @@ def select(
                     say("prompt> ", end="")
                     text = input().strip()
                     if text.lower() in ("q", "quit"):
-                        raise typer.Exit(code=1)
+                        raise typer.Exit(code=exit_codes.QUIT)
                     try:
                         prompt = parse_typed(text)
                     except SegmentationError as e:

@@ -7,6 +7,11 @@ from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from targo.models.training import TrainConfig, train
+from targo.protocols.offline_benchmark import planner_validation
 
 app = typer.Typer(help="Train the completion module or a grasp network (checkpoints in targo's format).",
                   no_args_is_help=True)
@@ -26,10 +31,6 @@ def _run(kind: str, data: Path, out: Path, model: str, config: str, epochs: int,
          max_steps: int | None, resume: bool, seed: int, threads: int, device: str, queries: int = 64,
          validation_scenes: int = 0, init: Path | None = None, occlusion_balance: float = 0.0) -> None:
     import torch
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from targo.models.training import TrainConfig, train
 
     if threads:
         torch.set_num_threads(threads)
@@ -38,8 +39,6 @@ def _run(kind: str, data: Path, out: Path, model: str, config: str, epochs: int,
                       queries=queries, occlusion_balance=occlusion_balance)
     evaluate = None
     if validation_scenes:
-        from targo.protocols.offline_benchmark import planner_validation
-
         evaluate = planner_validation(model, validation_scenes)
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[loss]}"),
                   TimeElapsedColumn(), console=console, transient=True) as progress:

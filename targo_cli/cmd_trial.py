@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime as dt
 import shutil
 import signal
 import sys
@@ -9,8 +10,23 @@ from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from targo.errors import ConfigError, TargoError
+from targo import exit_codes
+from targo.cmd_review import has_display, rerun_executable
+from targo.config import build_cell, load_config
+from targo.core.errors import ConfigError, TargoError
+from targo.core.levels import level_range
+from targo.drivers.sim_objects import catalog
+from targo.models.planners import make_planner
+from targo.models.segmenters import make_segmenter
+from targo.motion_checks import ready_to_move
+from targo.protocols.protocol import ProtocolRun, protocol_dir, run_trials
+from targo.protocols.selection import SelectionViewer
+from targo.protocols.terminal_operator import TerminalOperator
+from targo.protocols.tracker import check_writable
+from targo.protocols.trial import SimOperator, TrialOptions, request_stop
 
 
 def run_trial(
@@ -46,18 +62,6 @@ def run_trial(
 ) -> None:
     """Run protocol trials: set up a scene at the level, capture, select the target, plan, grasp, place in the
     container, judge, and append one row per trial to the protocol's trials.csv."""
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from targo.config import build_cell, load_config
-    from targo.drivers.sim_objects import catalog
-    from targo.models.planners import make_planner
-    from targo.models.segmentation import make_segmenter
-    from targo.motion_checks import ready_to_move
-    from targo.protocols.levels import level_range
-    from targo.protocols.protocol import ProtocolRun, protocol_dir, run_trials
-    from targo.protocols.tracker import check_writable
-    from targo.protocols.trial import SimOperator, TrialOptions
 
     if level is not None:
         level_range(level)
@@ -73,7 +77,6 @@ def run_trial(
     config = load_config(cell)
     objects = catalog(config.objects_dir)
     console = Console(stderr=False)
-    from targo.protocols.trial import request_stop
 
     for sig in (signal.SIGINT, signal.SIGTERM):  # both stop the arm, even if a library swallows the interrupt
         signal.signal(sig, request_stop)
@@ -90,14 +93,7 @@ def run_trial(
         seg_name, seg_options = config.segmenter_options(segmenter, sam_checkpoint, sam_model, sam_device)
         segmenter_obj = make_segmenter(seg_name, **seg_options)
         if the_cell.sim is None:
-            from targo.cmd_review import has_display
-            from targo.protocols.terminal_operator import TerminalOperator
-
             if has_display():
-                import datetime as dt
-
-                from targo.protocols.selection import SelectionViewer
-
                 viewer = SelectionViewer(directory / "prompts" / f"{dt.datetime.now():%Y%m%d-%H%M%S}.rrd", live=True)
             operator = TerminalOperator(viewer=viewer, accept_level_mismatch=accept_level_mismatch,
                                         say=lambda text: console.print(text, highlight=False, soft_wrap=True))
@@ -146,12 +142,10 @@ def run_trial(
                       f"them ({level or 'any'} level, planner {planner}); --repeat runs them again", soft_wrap=True)
     recs = [r.recording for r in results if r.recording]
     if recs:
-        from targo.cmd_review import rerun_executable
-
         exe = "targo" if shutil.which("targo") else str(Path(sys.executable).with_name("targo"))
         console.print(f"Recordings: {run.recordings()}/")
         console.print(f"Open one with:  {exe} review {results[-1].row['trial_id']} --protocol {protocol}"
                       f"{'' if logs == Path('logs') else f' --logs {logs}'}", soft_wrap=True)
         console.print(f"           or:  {rerun_executable()} {recs[-1]}", soft_wrap=True)
     if any(r.row["outcome"] == "aborted" for r in results):
-        raise typer.Exit(code=3)
+        raise typer.Exit(code=exit_codes.DEVICE)

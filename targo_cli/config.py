@@ -38,7 +38,16 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from targo.errors import ConfigError
+import numpy as np
+
+from targo.calibration.files import read_calibration
+from targo.core.cell import Cell, Container, Workspace
+from targo.core.errors import ConfigError
+from targo.core.geometry import pose
+from targo.drivers.registry import make_driver
+from targo.drivers.safety import LIMIT_KEYS, DryRunGripper, SafeArm, limits_for
+from targo.drivers.sim_drivers import MirroredGripper, SimGripper
+from targo.drivers.sim_world import SimConfig
 
 DEFAULT = {
     "cell": {"name": "sim-cell"},
@@ -177,7 +186,6 @@ def load_config(path: str | Path | None) -> CellConfig:
         if "type" not in table:
             raise ConfigError(f"[{kind}] needs a 'type'")
         drivers[kind] = table
-    from targo.drivers.safety import LIMIT_KEYS
 
     safety = dict(raw.get("safety", {}))
     _only(safety, "safety", LIMIT_KEYS)
@@ -191,8 +199,6 @@ def load_config(path: str | Path | None) -> CellConfig:
 
 def real_geometry(config: CellConfig):
     """A real cell's workspace and container from [workspace] and [container] (defaults: the sim's layout)."""
-    from targo.cell import Container, Workspace
-    from targo.geometry import pose
 
     ws = Workspace()
     if config.workspace:
@@ -210,8 +216,6 @@ def driver_shared(config: CellConfig, seed: int = 0) -> dict:
     from_file = config.source != CellConfig.source
     shared: dict = {"config_dir": str(Path(config.source).parent) if from_file else None}
     if config.is_sim:
-        from targo.drivers.sim_world import SimConfig
-
         shared["sim_config"] = SimConfig(depth_noise=config.depth_noise, seed=seed, objects_dir=config.objects_dir)
     return shared
 
@@ -223,15 +227,11 @@ def build_cell(config: CellConfig, seed: int = 0, calibration: str | Path | None
     A real cell's camera pose comes from its calibration file (`calibration`, else [cell] calibration); without
     one the Cell has T_base_cam None and may be used only to calibrate. Nothing moves here.
     """
-    from targo.cell import Cell
-    from targo.drivers.registry import make_driver
 
     shared = driver_shared(config, seed)
     devices = {kind: make_driver(kind, config.drivers[kind], shared) for kind in ("camera", "arm", "gripper")}
     world = shared.get("sim_world")
     if world is not None:
-        from targo.drivers.sim_drivers import MirroredGripper, SimGripper
-
         if not isinstance(devices["gripper"], SimGripper):  # only the sim's fingers hold a simulated object
             devices["gripper"] = MirroredGripper(devices["gripper"], shared)
         cell = Cell(config.name, devices["camera"], devices["arm"], devices["gripper"], world.T_base_cam,
@@ -245,10 +245,6 @@ def build_cell(config: CellConfig, seed: int = 0, calibration: str | Path | None
         cell.calibration_path = str(path)  # configured but not made yet: `targo calibrate` writes it
         path = None
     if path is not None:
-        import numpy as np
-
-        from targo.calibration.files import read_calibration
-
         doc = read_calibration(path)
         if doc["mode"] == "eye-to-hand":
             cell.T_base_cam = np.asarray(doc["transform"], float)
@@ -257,8 +253,6 @@ def build_cell(config: CellConfig, seed: int = 0, calibration: str | Path | None
         cell.calibration_path = str(path)
     try:
         cell.connect()  # connecting moves nothing; the gripper is activated by the first command that moves
-        from targo.drivers.safety import DryRunGripper, SafeArm, limits_for
-
         cell.limits = limits_for(cell.workspace, cell.container, cell.arm.tcp_pose(), config.safety)
         cell.arm = SafeArm(cell.arm, cell.limits, dry_run=dry_run)
         if dry_run:

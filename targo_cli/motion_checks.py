@@ -12,13 +12,8 @@ import datetime as _dt
 
 import numpy as np
 
-from targo.errors import TargoError
-
-
-class NotReadyError(TargoError):
-    """A real cell that must not move: no usable calibration."""
-
-    exit_code = 5
+from targo.calibration.files import read_check
+from targo.core.errors import NotReadyError
 
 
 def _when(text: str | None) -> _dt.datetime | None:
@@ -33,7 +28,6 @@ def ready_to_move(cell, max_age_days: float = 30.0, now: _dt.datetime | None = N
     """Raise NotReadyError if the cell may not move; otherwise return the warnings to show first."""
     if cell.sim is not None:
         return []
-    from targo.calibration.files import read_check
 
     if cell.calibration is None:
         where = (f"its calibration file {cell.calibration_path} does not exist" if cell.calibration_path

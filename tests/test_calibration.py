@@ -5,14 +5,14 @@ import json
 import cv2
 import numpy as np
 import pytest
-
 from conftest import targo
+
 from targo.calibration.board import BoardError, BoardSpec, detect
 from targo.calibration.files import CalibrationFileError, read_calibration
 from targo.calibration.handeye import check_views
 from targo.calibration.poses import T_tcp_board, calibration_poses
-from targo.errors import UnknownNameError
-from targo.geometry import rotation_angle
+from targo.core.errors import UnknownNameError
+from targo.core.geometry import rotation_angle
 
 
 def test_poses_are_reachable_and_rotationally_diverse(sim_cell):

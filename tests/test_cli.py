@@ -4,7 +4,6 @@ import csv
 import json
 
 import pytest
-
 from conftest import targo
 
 
@@ -26,6 +25,46 @@ def test_help_lists_every_command():
     for sub in (["run-trial"], ["review"], ["protocol", "status"], ["protocol", "report"], ["drivers", "list"]):
         h = targo(*sub, "--help")
         assert h.returncode == 0 and "Usage" in h.stdout and len(h.stdout) > 200
+
+
+def test_the_command_table_loads_every_command_with_its_listed_help():
+    """`targo --help` lists commands from app.COMMANDS without importing them; each entry must load the
+    command it names, and its help must be where that command's own help starts."""
+    import sys
+
+    from targo import app
+
+    for name, (module, _, listed) in app.COMMANDS.items():
+        cmd = app.load_command(name)
+        assert f"targo.{module}" in sys.modules
+        own = " ".join((cmd.help or "").split())
+        assert own.startswith(listed), (name, own[:120])
+
+
+def test_help_imports_no_command_module():
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom targo.app import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+            "print(sorted(m for m in sys.modules if m.startswith('targo.cmd_') or m.split('.')[0] in "
+            "('torch', 'open3d', 'pybullet', 'scipy', 'cv2', 'rerun')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_exit_codes_come_from_one_table():
+    from targo import exit_codes
+    from targo.core import errors
+
+    class Subclassed(errors.GripperFault):
+        pass
+
+    assert exit_codes.exit_code_for(errors.ConfigError("x")) == exit_codes.BAD_INPUT == 2
+    assert exit_codes.exit_code_for(Subclassed("x")) == exit_codes.DEVICE == 3
+    assert exit_codes.exit_code_for(errors.UnreachableError("x")) == exit_codes.DEVICE
+    assert exit_codes.exit_code_for(errors.SafetyLimitError("x")) == exit_codes.LIMIT == 4
+    assert exit_codes.exit_code_for(errors.NotReadyError("x")) == exit_codes.NOT_READY == 5
+    assert not any(hasattr(cls, "exit_code") for cls, _ in exit_codes.ERROR_CODES)
 
 
 @pytest.mark.parametrize("args, words", [

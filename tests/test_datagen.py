@@ -6,8 +6,8 @@ import json
 
 import numpy as np
 import pytest
-
 from conftest import targo
+
 from targo.models.datagen import DatagenConfig, balance, generate, longest_run_middle
 from targo.models.safe_pickle import load_mesh_pose_dict
 
@@ -92,7 +92,7 @@ def test_resume_after_an_interruption(tmp_path):
     again = tmp_path / "e"
     generate(again, 1, seed=5, workers=1, cfg=CFG)
     assert (again / "done" / "0005000000.csv").read_text() == text
-    from targo.errors import TargoError
+    from targo.core.errors import TargoError
 
     with pytest.raises(TargoError, match="other settings"):
         generate(out, 2, seed=6, workers=1, cfg=CFG)
@@ -198,9 +198,9 @@ def test_antipodal_proposals_and_the_robustness_label_add_to_the_same_scene(smal
 def test_the_robustness_label_refuses_a_rim_grasp_that_the_plain_label_accepts():
     """A cube grasped top-down 4.5 cm above its top (the fingers overlap it by 5 mm) survives the lift and
     the shake; 1 cm shallower it cannot be held, so the robustness label says no. 2 cm above, both say yes."""
+    from targo.core.geometry import pose
     from targo.drivers.sim_objects import catalog
     from targo.drivers.sim_world import SimConfig, SimWorld
-    from targo.geometry import pose
     from targo.models.datagen import grasp_frame, robust_success
     from targo.models.sim_grasp import FloatingHand, execute_grasp
 

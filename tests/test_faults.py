@@ -6,8 +6,8 @@ import csv
 import subprocess
 
 import pytest
-
 from conftest import targo
+
 from targo.drivers.emulators import ModbusEmulator, RobotiqModel
 
 
@@ -48,7 +48,8 @@ def test_bad_fault_drill_config(tmp_path):
     cfg = tmp_path / "cell.toml"
     cfg.write_text('[arm]\ntype = "sim"\nfault = "meltdown"\n')
     p = targo("run-trial", "--cell", cfg, "--logs", tmp_path / "logs")
-    assert p.returncode == 2 and "unknown fault 'meltdown'; known: protective-stop" in p.stderr
+    assert p.returncode == 2 and p.stderr.strip() == ('targo: error: [arm] fault: expected one of "protective-stop", '
+                                                 'got "meltdown"')
 
 
 @pytest.mark.parametrize("drill, reason", [

@@ -5,7 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from targo.calibration.handeye import HAND_EYE_METHODS, ROBOT_WORLD_METHODS, CalibrationError, check_views, solve
-from targo.geometry import invert, pose, rotation_angle
+from targo.core.geometry import invert, pose, rotation_angle
 
 K = np.array([[540.0, 0, 320], [0, 540, 240], [0, 0, 1]])
 

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 import torch
-
 from conftest import targo
+
 from targo.models import checkpoints as ck
 from targo.models.convonet import query_grid
 from targo.models.giga import GIGA

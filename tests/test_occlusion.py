@@ -5,11 +5,11 @@ checked against an independent ray-casting computation."""
 import numpy as np
 import pytest
 
+from targo.core.geometry import transform_points
+from targo.core.levels import bin_of, level_of, level_range
 from targo.drivers.sim_objects import ObjectSpec
-from targo.geometry import transform_points
+from targo.models.occlusion import occlusion_from_segmentation, occlusion_level, sim_occlusion_levels
 from targo.models.perception import backproject
-from targo.protocols.levels import bin_of, level_of, level_range
-from targo.protocols.occlusion import occlusion_from_segmentation, occlusion_level, sim_occlusion_levels
 
 
 def test_formula_on_counts():
@@ -33,7 +33,7 @@ def test_levels_and_bins():
     assert level_range("HARD") == (0.6, 0.9)
     assert level_of(0.29999) == "easy" and level_of(0.3) == "medium" and level_of(0.9) is None
     assert bin_of(0.0) == "[0.0, 0.1)" and bin_of(0.85) == "[0.8, 0.9)" and bin_of(0.95) is None
-    from targo.errors import UnknownNameError
+    from targo.core.errors import UnknownNameError
 
     with pytest.raises(UnknownNameError, match="easy, hard, medium"):
         level_range("extreme")
@@ -99,7 +99,7 @@ def test_target_alone_is_unoccluded_and_full_wall_hides_it(sim_cell):
 def test_estimate_matches_the_exact_level_for_a_wall_in_front(sim_cell, wall_height):
     """The estimate (visible cloud extruded to the table, hull projected) against the simulator's exact OL,
     with a wall in front of a box hiding its lower part; the depth is the camera's, noise included."""
-    from targo.protocols.occlusion import estimate_occlusion
+    from targo.models.occlusion import estimate_occlusion
 
     world = sim_cell.sim
     world.reset(seed=0)
@@ -122,8 +122,8 @@ def test_estimate_matches_the_exact_level_for_a_wall_in_front(sim_cell, wall_hei
 
 
 def test_estimate_refuses_a_mask_with_too_few_points(sim_cell):
+    from targo.models.occlusion import estimate_occlusion
     from targo.models.segmentation import SegmentationError
-    from targo.protocols.occlusion import estimate_occlusion
 
     frame = sim_cell.camera.capture()
     mask = np.zeros(frame.depth.shape, bool)

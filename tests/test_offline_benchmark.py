@@ -4,8 +4,8 @@ import json
 import os
 
 import numpy as np
-
 from conftest import targo
+
 from targo.protocols.offline_benchmark import completion_metrics
 
 

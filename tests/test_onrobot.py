@@ -4,9 +4,9 @@ import time
 
 import pytest
 
+from targo.core.errors import ConfigError, ConnectionLost, GripperFault
 from targo.drivers.emulators import ModbusEmulator, OnRobotModel
 from targo.drivers.onrobot import OnRobotGripper
-from targo.errors import ConfigError, ConnectionLost, GripperFault
 
 
 @pytest.fixture
@@ -48,8 +48,8 @@ def test_safety_error_and_lost_link(rig):
 
 
 def test_config():
-    with pytest.raises(ConfigError, match="needs host"):
+    with pytest.raises(ConfigError, match=r"\[gripper\] host: required"):
         OnRobotGripper({}, {})
-    with pytest.raises(ConfigError, match="unknown model"):
+    with pytest.raises(ConfigError, match=r"\[gripper\] model: expected one of"):
         OnRobotGripper({"host": "h", "model": "rg9"}, {})
     assert OnRobotGripper({"host": "h", "model": "RG6"}, {}).max_width == 0.160

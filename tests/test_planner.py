@@ -4,7 +4,7 @@ its collision test rejects what it should."""
 import numpy as np
 import pytest
 
-from targo.cell import Workspace
+from targo.core.cell import Workspace
 from targo.drivers.base import Intrinsics, RGBDFrame
 from targo.drivers.sim_objects import catalog
 from targo.drivers.sim_world import FINGER_JOINTS, HAND_LINK
@@ -53,7 +53,7 @@ def _plan_scene(cell, seed):
 def test_chosen_grasps_are_collision_free_in_the_true_scene(sim_cell):
     """Over a dozen seeded packed scenes: every grasp the runner would execute leaves the open gripper, at the
     pre-grasp and at the grasp, clear of every object and the table (PyBullet's exact geometry)."""
-    from targo.geometry import invert, transform_points
+    from targo.core.geometry import invert, transform_points
 
     checked = 0
     for seed in range(1, 13):
@@ -112,7 +112,7 @@ def test_a_neighbour_where_the_fingers_go_is_avoided():
     assert any(abs(g.T_task_grasp[0, 1]) > 0.9 for g in alone)
     for g in crowded:
         assert abs(g.T_task_grasp[0, 1]) < 0.9, "a grasp closing along x would put a finger in the wall"
-        from targo.geometry import invert, transform_points
+        from targo.core.geometry import invert, transform_points
 
         inside = points_in_boxes(transform_points(invert(g.T_task_grasp), wall), gripper_boxes(0.05))
         assert inside.sum() <= 2
@@ -141,7 +141,7 @@ def test_zero_dilation_means_no_dilation():
 
 
 def test_hand_collision_against_the_scene_and_the_table():
-    from targo.geometry import pose
+    from targo.core.geometry import pose
     from targo.models.grasp import hand_collision
 
     down = np.diag([1.0, -1.0, -1.0])  # approach along -z
@@ -156,8 +156,8 @@ def test_a_colliding_grasp_gives_way_to_the_next():
     applies only around grasps kept, and every refusal is counted."""
     from types import SimpleNamespace
 
-    from targo.cell import Workspace
-    from targo.geometry import pose
+    from targo.core.cell import Workspace
+    from targo.core.geometry import pose
     from targo.models.grasp import Grasp
     from targo.models.learned_planners import collision_free
 

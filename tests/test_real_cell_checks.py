@@ -8,13 +8,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import TARGO, targo
+
 from targo.calibration.board import BoardSpec
 from targo.calibration.calibrate import calibrate_cell
 from targo.calibration.files import write_check
 from targo.calibration.handeye import CalibrationError
-from targo.motion_checks import NotReadyError, ready_to_move
+from targo.core.errors import NotReadyError
+from targo.motion_checks import ready_to_move
 
 
 def _moves(log: Path) -> list:
@@ -102,7 +103,7 @@ def test_calibration_on_a_real_cell_asks_before_moving(real_cell, tmp_path):
 
 def test_real_cell_config_errors(tmp_path):
     from targo.config import load_config
-    from targo.errors import ConfigError
+    from targo.core.errors import ConfigError
 
     cfg = tmp_path / "c.toml"
     for text, msg in [("[workspace]\nsize = 5.0\n[arm]\ntype = \"x\"\n", "between 0.05 and 2"),

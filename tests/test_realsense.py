@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import targo
-from targo.errors import CameraTimeout, ConfigError, DriverError
+
+from targo.core.errors import CameraTimeout, ConfigError, DriverError
 
 FAKES = Path(__file__).parent / "fakes"
 
@@ -70,7 +70,8 @@ def test_config_errors_and_a_missing_package(tmp_path, monkeypatch):
 
     with pytest.raises(ConfigError, match="does not exist"):
         RealSenseBagCamera({"path": "nope.bag"}, {"config_dir": str(tmp_path)})
-    with pytest.raises(ConfigError, match="decimation would break"):
+    with pytest.raises(ConfigError, match=r'filters\[0\]: expected one of "spatial", "temporal", "hole-filling", '
+                                          r'got "decimation"'):  # decimation would break the alignment
         RealSenseCamera({"filters": ["decimation"]}, {})
     with pytest.raises(ConfigError, match="unknown option"):
         RealSenseCamera({"exposure": 3}, {})

@@ -6,8 +6,8 @@ import textwrap
 import pytest
 
 from targo.config import load_config
+from targo.core.errors import ConfigError, UnknownNameError
 from targo.drivers import registry
-from targo.errors import ConfigError, UnknownNameError
 
 
 def test_unknown_type_lists_the_known_ones():
@@ -19,7 +19,7 @@ def test_unknown_type_lists_the_known_ones():
 
 
 def test_sim_driver_rejects_options():
-    with pytest.raises(ConfigError, match=r"takes only fault and fault_at \(got port\)"):
+    with pytest.raises(ConfigError, match=r"\[gripper\]: unknown option\(s\) port \(known: fault, fault_at\)"):
         registry.make_driver("gripper", {"type": "sim", "port": "/dev/ttyUSB0"}, {})
 
 

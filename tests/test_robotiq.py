@@ -6,8 +6,9 @@ import subprocess
 import time
 
 import pytest
-
 from conftest import TARGO, targo
+
+from targo.core.errors import ConfigError, ConnectionLost, DriverError, GripperFault
 from targo.drivers.emulators import ModbusEmulator, RobotiqModel, free_port
 from targo.drivers.robotiq import (
     RobotiqGripper,
@@ -17,7 +18,6 @@ from targo.drivers.robotiq import (
     decode_status,
     encode_status,
 )
-from targo.errors import ConfigError, ConnectionLost, DriverError, GripperFault
 
 TRANSPORTS = ["tcp", "rtu-over-tcp", "rtu-serial"]
 
@@ -124,13 +124,13 @@ def test_an_emulator_does_not_share_a_taken_port():
 
 
 def test_config_errors():
-    with pytest.raises(ConfigError, match="needs port"):
+    with pytest.raises(ConfigError, match=r'over RTU, port = "/dev/ttyUSB0"'):
         RobotiqGripper({"transport": "rtu"}, {}).connect()
-    with pytest.raises(ConfigError, match="unknown transport"):
+    with pytest.raises(ConfigError, match=r"\[gripper\] transport: expected one of"):
         RobotiqGripper({"transport": "can", "host": "x"}, {}).connect()
     with pytest.raises(ConfigError, match="unknown option"):
         RobotiqGripper({"baud": 9600}, {})
-    with pytest.raises(ConfigError, match="unknown model"):
+    with pytest.raises(ConfigError, match=r"\[gripper\] model: expected one of"):
         RobotiqGripper({"model": "3f"}, {})
     with pytest.raises(DriverError, match="cannot connect to 127.0.0.1"):
         RobotiqGripper({"transport": "tcp", "host": "127.0.0.1", "port": free_port(), "timeout": 0.2}, {}).connect()

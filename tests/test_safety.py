@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from targo.core.errors import ConfigError, SafetyLimitError, UnreachableError
+from targo.core.geometry import pose
 from targo.drivers.base import Arm
-from targo.drivers.safety import MotionLimits, SafeArm, SafetyLimitError, limits_for
-from targo.errors import ConfigError, UnreachableError
-from targo.geometry import pose
+from targo.drivers.safety import MotionLimits, SafeArm, limits_for
 
 LIMITS = MotionLimits(box_min=(0.1, -0.4, 0.0), box_max=(0.8, 0.4, 0.7), table_z=0.0, min_height=0.01,
                       max_speed=0.25, max_joint_speed=1.0, max_step=0.5, max_tilt_deg=60.0)
@@ -122,7 +122,7 @@ def test_a_dry_run_sends_nothing_but_tracks_the_pose():
 
 
 def test_default_limits_from_the_cell_and_safety_config():
-    from targo.cell import Container, Workspace
+    from targo.core.cell import Container, Workspace
 
     ws, box = Workspace(), Container()
     home = pose(Rotation.from_euler("x", 180, degrees=True), (0.3, 0.0, 0.5))
@@ -181,7 +181,7 @@ def test_no_nan_inf_negative_or_malformed_number_reaches_the_driver(data):
     """Every Arm method with any speed, any pose (valid or broken) and any joint vector: either the limit
     error (or unreachable) and nothing sent, or a command with a positive finite speed within its cap and a
     valid rigid pose inside the limits."""
-    from targo.geometry import rigid_violation
+    from targo.core.geometry import rigid_violation
 
     inner = FkArm()
     arm = SafeArm(inner, LIMITS)
@@ -214,7 +214,7 @@ def test_no_nan_inf_negative_or_malformed_number_reaches_the_driver(data):
 def test_every_safety_key_refuses_what_would_switch_its_check_off(key, value):
     """`[safety]` values: NaN, inf, negative, zero, wrong types and shapes are one ConfigError; an accepted
     table gives limits whose every number is finite and positive (so no comparison with it is vacuous)."""
-    from targo.cell import Container, Workspace
+    from targo.core.cell import Container, Workspace
 
     home = pose(Rotation.from_euler("x", 180, degrees=True), (0.3, 0.0, 0.5))
     try:

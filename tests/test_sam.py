@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import torch
 
+from targo.core.errors import ConfigError, TargoError
 from targo.drivers.base import Intrinsics, RGBDFrame
-from targo.errors import ConfigError, TargoError
-from targo.models.segmentation import Prompt, SegmentationError, make_segmenter
+from targo.models.segmentation import Prompt, SegmentationError
+from targo.models.segmenters import make_segmenter
 
 
 @pytest.fixture(scope="module")

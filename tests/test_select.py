@@ -5,7 +5,6 @@ import subprocess
 import textwrap
 
 import numpy as np
-
 from conftest import TARGO, targo
 
 
@@ -21,7 +20,7 @@ def _replay_cell(tmp_path, sim_cell, calibrated=True):
                               np.random.default_rng(21))
     frame = sim_cell.camera.capture()
     seg = frame.extra["segmentation"]
-    from targo.protocols.occlusion import sim_occlusion_levels
+    from targo.models.occlusion import sim_occlusion_levels
 
     levels = sim_occlusion_levels(world, uids, min_visible=300)
     target = max(levels, key=levels.get)  # the most occluded object that is still clickable
@@ -48,7 +47,6 @@ def _replay_cell(tmp_path, sim_cell, calibrated=True):
 
 
 def test_select_on_recorded_frames(real_cell, tmp_path, sim_cell):
-
     _, _, env = real_cell
     cfg, click, truth, exact = _replay_cell(tmp_path, sim_cell)
     p = targo("select", "--cell", cfg, "--point", f"{click[0]},{click[1]}", "--json", "--out", tmp_path / "s.rrd",

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from targo.core.geometry import invert, transform_points
 from targo.drivers.sim_objects import TEST_OBJECTS, ObjectSpec, catalog, is_test_object, training_objects
-from targo.geometry import invert, transform_points
 from targo.models.antipodal import AntipodalPlanner
 from targo.models.segmentation import RegionGrowSegmenter
 from targo.protocols.scenes import draw_scene
@@ -97,8 +97,8 @@ def test_same_seed_same_trial(sim_cell, tmp_path):
 def test_analytic_solids_match_bullet(sim_cell):
     """`contains` (GIGA's occupancy labels) agrees with Bullet's own penetration test on every primitive,
     away from the last 1.5 mm where Bullet's convex margin decides."""
+    from targo.core.geometry import invert, transform_points
     from targo.drivers.sim_objects import contains, training_objects
-    from targo.geometry import invert, transform_points
 
     world = sim_cell.sim
     world.reset(seed=5)

@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 import torch
+from conftest import targo
 from scipy.spatial.transform import Rotation
 
-from conftest import targo
 from targo.models import checkpoints as ck
 from targo.models.completion import COMPLETION_CONFIGS, ShapeCompletion
 from targo.models.point_ops import chamfer_l1, farthest_point_sample, gather, knn

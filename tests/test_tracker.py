@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from targo.errors import StorageError
+from targo.core.errors import StorageError
 from targo.protocols.tracker import COLUMNS, Tracker
 
 

@@ -5,8 +5,8 @@ import csv
 import numpy as np
 import pytest
 import torch
-
 from conftest import targo
+
 from targo.models import checkpoints as ck
 from targo.models.training import TrainConfig, completion_pairs, is_validation, train
 

@@ -4,8 +4,8 @@ for the sim's 0.3 m workspace and the paper's 0.7 m one, and the model inputs of
 import numpy as np
 import pytest
 
+from targo.core.geometry import invert, look_at
 from targo.drivers.base import Intrinsics
-from targo.geometry import invert, look_at
 from targo.models.tsdf import denormalize, model_inputs, normalize, resample, surface_points, tsdf_grid
 
 INTR = Intrinsics(640, 480, 540.0, 540.0, 320.0, 240.0)
@@ -63,7 +63,7 @@ def test_model_inputs_of_a_sim_scene(sim_cell):
     assert seen_targ.sum() > 20 and seen_scene.sum() > 5 * seen_targ.sum()
     # the target grid holds nothing far from the target
     lo, hi = world.p.getAABB(target)
-    from targo.geometry import transform_points
+    from targo.core.geometry import transform_points
 
     box = transform_points(invert(ws.T_base_task), np.array([lo, hi]))
     idx = np.argwhere(seen_targ) * ws.voxel_size

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from targo.core.errors import ConfigError, ConnectionLost, DriverError, ProtectiveStop, UnreachableError
+from targo.core.geometry import pose
 from targo.drivers import ur_rtde
 from targo.drivers.safety import MotionLimits, SafeArm
-from targo.errors import ConfigError, ConnectionLost, DriverError, ProtectiveStop, UnreachableError
-from targo.geometry import pose
 
 
 class FakeController:
@@ -151,7 +151,7 @@ def test_acceleration_is_capped_by_the_limits(ur):
 
 
 def test_config_and_missing_package(monkeypatch):
-    with pytest.raises(ConfigError, match="needs host"):
+    with pytest.raises(ConfigError, match=r"\[arm\] host: required"):
         ur_rtde.URArm({}, {})
     with pytest.raises(ConfigError, match="home_joints must be 6"):
         ur_rtde.URArm({"host": "h", "home_joints": [0, 1]}, {})

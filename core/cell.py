@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from targo.geometry import invert, pose, transform_points
+from targo.core.geometry import invert, pose, transform_points
 
 
 @dataclass(frozen=True)

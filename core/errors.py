@@ -2,9 +2,8 @@
 
 
 class TargoError(Exception):
-    """Base for every error that is the user's or the cell's, not a bug. `exit_code` is the CLI's."""
-
-    exit_code = 2
+    """Base for every error that is the user's or the cell's, not a bug. The CLI maps each class to its exit
+    code (targo_cli/exit_codes.py)."""
 
 
 class ConfigError(TargoError):
@@ -22,8 +21,6 @@ class UnknownNameError(TargoError):
 
 class DriverError(TargoError):
     """A device could not connect, timed out or reported a fault."""
-
-    exit_code = 3
 
 
 class CameraTimeout(DriverError):
@@ -49,7 +46,13 @@ class ProtectiveStop(DriverError):
 class UnreachableError(TargoError):
     """The arm cannot reach a pose within its joint limits."""
 
-    exit_code = 3
+
+class SafetyLimitError(TargoError):
+    """A motion command outside the cell's motion limits; nothing was sent."""
+
+
+class NotReadyError(TargoError):
+    """A real cell that must not move: no usable calibration."""
 
 
 class StorageError(TargoError):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from targo.errors import UnknownNameError
+from targo.core.errors import UnknownNameError
 
 LEVELS: dict[str, tuple[float, float]] = {"easy": (0.0, 0.3), "medium": (0.3, 0.6), "hard": (0.6, 0.9)}
 BINS: tuple[tuple[float, float], ...] = tuple((round(i / 10, 1), round((i + 1) / 10, 1)) for i in range(9))

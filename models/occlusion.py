@@ -10,6 +10,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from targo.core.geometry import transform_points
+from targo.models.perception import largest_cluster, object_pixels, pixel_rays, task_points
+from targo.models.segmentation import SegmentationError
+
 
 def occlusion_level(visible_pixels: int, alone_pixels: int) -> float:
     """OL from the two pixel counts; a target the camera cannot see even alone has no OL (raises)."""
@@ -96,10 +100,6 @@ def estimate_occlusion(depth: np.ndarray, intr, T_task_cam: np.ndarray, target_m
     """
     import open3d as o3d
     from scipy import ndimage
-
-    from targo.geometry import transform_points
-    from targo.models.perception import largest_cluster, object_pixels, pixel_rays, task_points
-    from targo.models.segmentation import SegmentationError
 
     mask = np.asarray(target_mask, bool)
     pts = task_points(depth, intr, T_task_cam)

@@ -1,0 +1,43 @@
+"""The planner interface: what the trial runner and the benchmark ask of a planner, and what one plan gives
+back. Every planner (antipodal, GIGA, VGN, TARGO-Net) implements it, so callers read a plan's fields
+instead of probing the planner for optional attributes."""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from targo.models.grasp import Grasp
+
+
+@dataclass
+class Plan:
+    """One plan: ranked task-frame grasps (best first, each past the hand collision check; empty if none),
+    why candidates were dropped (reason -> count), seconds per stage, and the completed target (task frame,
+    metres) where the planner completes one (TARGO-Net), else None."""
+
+    grasps: list[Grasp]
+    rejections: dict[str, int] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+    completed: np.ndarray | None = None
+
+
+class Planner(abc.ABC):
+    """A grasp planner on the trial's Observation."""
+
+    name: str = "planner"
+
+    @abc.abstractmethod
+    def plan(self, obs) -> Plan:
+        """Plan grasps on the target of `obs` (a `targo.models.perception.Observation`)."""
+
+    def provenance(self) -> dict:
+        """{"path", "sha256"} of the weights behind the grasps; {} for a planner without weights."""
+        return {}
+
+    def occupancy_volume(self) -> np.ndarray | None:
+        """The scene completion of the last plan (occupancy logits on the 40^3 grid) where the planner has
+        one (GIGA), else None."""
+        return None

@@ -1,0 +1,33 @@
+"""The CLI's exit codes: one table from error classes (and command outcomes) to the code `targo` exits with.
+
+The library raises typed errors and knows nothing of exit codes; only the CLI maps them, here.
+"""
+
+from __future__ import annotations
+
+from targo.core.errors import DriverError, NotReadyError, SafetyLimitError, TargoError, UnreachableError
+
+OK = 0
+QUIT = 1  # the operator quit at a prompt
+BAD_INPUT = 2  # a config, command-line value, name or file that cannot be used; nothing was done
+DEVICE = 3  # a device failed or the arm cannot reach a pose; a trial ended aborted; a driver check failed
+LIMIT = 4  # a motion command outside the motion limits (nothing sent); a calibration check that failed
+NOT_READY = 5  # a real cell that must not move (no usable calibration)
+INTERRUPTED = 130  # Ctrl-C
+
+# Most specific first: the first class the error is an instance of gives the code.
+ERROR_CODES: tuple[tuple[type[TargoError], int], ...] = (
+    (NotReadyError, NOT_READY),
+    (SafetyLimitError, LIMIT),
+    (DriverError, DEVICE),
+    (UnreachableError, DEVICE),
+    (TargoError, BAD_INPUT),
+)
+
+
+def exit_code_for(error: TargoError) -> int:
+    """The exit code of a typed error."""
+    for cls, code in ERROR_CODES:
+        if isinstance(error, cls):
+            return code
+    return BAD_INPUT

@@ -1,0 +1,112 @@
+"""The layer contract (README "Layout"), checked over the AST of every module.
+
+The design card's folders are mapped to `targo.*` names (pyproject's package-dir), which import-linter's
+graph builder cannot follow, so the contract is checked here: the trial's data flow is the dependency
+direction (CLI -> protocols -> models | calibration -> drivers -> core), every import of targo sits at the top
+of its module, and no two modules import each other, directly or round a loop.
+"""
+
+from __future__ import annotations
+
+import ast
+import graphlib
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# A package may import its own modules and those of a lower rank; equal ranks are independent siblings.
+RANKS = {"targo": 4, "targo.protocols": 3, "targo.models": 2, "targo.calibration": 2, "targo.drivers": 1,
+         "targo.core": 0, "targo.checkpoints": 0}  # checkpoints/: package data, no code
+
+
+def package_dirs(root: Path) -> dict[str, Path]:
+    """import name -> folder, as pyproject installs them."""
+    doc = tomllib.loads((root / "pyproject.toml").read_text())
+    return {name: root / folder for name, folder in doc["tool"]["setuptools"]["package-dir"].items()}
+
+
+def modules(root: Path) -> dict[str, Path]:
+    """Every module's import name -> its file."""
+    out = {}
+    for pkg, folder in package_dirs(root).items():
+        for f in sorted(folder.glob("*.py")):
+            out[pkg if f.stem == "__init__" else f"{pkg}.{f.stem}"] = f
+    return out
+
+
+def package_of(module: str, packages) -> str:
+    """The longest installed package holding `module` (targo's own top-level modules are the CLI's)."""
+    return max((p for p in packages if module == p or module.startswith(p + ".")), key=len)
+
+
+def targo_imports(tree: ast.Module):
+    """(node, imported module names) for every import of targo anywhere in the module."""
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module and node.module.startswith("targo"):
+            yield node, [f"{node.module}.{a.name}" for a in node.names] + [node.module]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names if a.name.startswith("targo")]
+            if names:
+                yield node, names
+
+
+def violations(root: Path, ranks: dict[str, int] = RANKS) -> list[str]:
+    """Every breach of the contract, one line each (file:line and why)."""
+    mods = modules(root)
+    packages = list(package_dirs(root))
+    out, graph = [], {m: set() for m in mods}
+    for mod, path in mods.items():
+        tree = ast.parse(path.read_text(), str(path))
+        top = {id(n) for n in tree.body}
+        src_pkg = package_of(mod, packages)
+        for node, names in targo_imports(tree):
+            where = f"{path.relative_to(root)}:{node.lineno}"
+            if id(node) not in top:
+                out.append(f"{where}: imports targo inside a function or block")
+            target = next((n for n in names if n in mods), None)
+            if target is None:
+                continue
+            graph[mod].add(target)
+            dst_pkg = package_of(target, packages)
+            if dst_pkg != src_pkg and ranks[dst_pkg] >= ranks[src_pkg]:
+                out.append(f"{where}: {src_pkg} may not import {dst_pkg} ({target})")
+    try:
+        tuple(graphlib.TopologicalSorter(graph).static_order())
+    except graphlib.CycleError as e:
+        out.append(f"import cycle: {' -> '.join(e.args[1])}")
+    return out
+
+
+def test_the_house_keeps_its_layers():
+    assert violations(ROOT) == []
+
+
+def test_every_package_has_a_rank():
+    assert set(package_dirs(ROOT)) == set(RANKS)
+
+
+def _house(tmp_path: Path, files: dict[str, str]) -> Path:
+    (tmp_path / "pyproject.toml").write_text(
+        '[tool.setuptools]\npackage-dir = { "targo" = "cli", "targo.models" = "models", "targo.drivers" = "drivers" }\n')
+    for rel, text in files.items():
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(text)
+    return tmp_path
+
+
+def test_a_back_edge_a_local_import_and_a_loop_are_each_reported(tmp_path):
+    root = _house(tmp_path, {
+        "cli/__init__.py": "",
+        "cli/app.py": "from targo.models import a\n",
+        "models/__init__.py": "",
+        "models/a.py": "from targo.models import b\n",
+        "models/b.py": "from targo.models.a import thing\n",
+        "drivers/__init__.py": "",
+        "drivers/d.py": "def f():\n    from targo.app import main\n",
+    })
+    found = violations(root, {"targo": 4, "targo.models": 2, "targo.drivers": 1})
+    assert any(v.startswith("drivers/d.py:2: imports targo inside") for v in found)
+    assert any("targo.drivers may not import targo (targo.app)" in v for v in found)
+    assert any(v.startswith("import cycle:") and "targo.models.a" in v and "targo.models.b" in v for v in found)
+    assert not any(v.startswith("cli/app.py") for v in found)  # downward: allowed
