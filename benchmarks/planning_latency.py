@@ -56,15 +56,14 @@ def main() -> None:
         totals, queries = [], []
         for i, obs in enumerate(observations):
             t = time.perf_counter()
-            planner.plan(obs)
+            plan = planner.plan(obs)
             total = time.perf_counter() - t
             if i == 0:
                 continue  # warm-up
             totals.append(total)
-            for stage, v in planner.timings.items():
+            for stage, v in plan.timings.items():
                 per_stage.setdefault(stage, []).append(v)
-            if hasattr(planner, "last_queries"):
-                queries.append(planner.last_queries)
+            queries.append(planner.last_queries)
         out["planners"][name] = {
             "total_s": {"median": round(statistics.median(totals), 4), "max": round(max(totals), 4)},
             "stage_median_s": {k: round(statistics.median(v), 4) for k, v in per_stage.items()},

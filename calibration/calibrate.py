@@ -26,16 +26,13 @@ class CalibrationRun:
 
 @contextmanager
 def _calibration_capture(cell):
-    """The sim camera renders colour supersampled while calibrating; the arm goes home afterwards."""
+    """Colour supersampled while calibrating where the camera can (the sim); the arm goes home afterwards."""
     cell.gripper.activate()
-    sim_camera = hasattr(cell.camera, "rgb_supersample")
-    if sim_camera:
-        cell.camera.rgb_supersample = 2
+    cell.camera.rgb_supersample = 2
     try:
         yield
     finally:
-        if sim_camera:
-            cell.camera.rgb_supersample = 1
+        cell.camera.rgb_supersample = 1
         cell.arm.home()
 
 
@@ -71,7 +68,7 @@ def plan_calibration(cell, spec: BoardSpec, mode: str, n_poses: int, seed: int, 
     guesses = guesses or {}
     ws = cell.workspace
     table_centre = (ws.T_base_task @ [ws.size / 2, ws.size / 2, ws.table_z + 0.001, 1.0])[:3]
-    wrist = getattr(cell.camera, "mount", "fixed") == "wrist"
+    wrist = cell.camera.mount == "wrist"
     if mode == "eye-in-hand":
         if not wrist:
             raise CalibrationError("eye-in-hand needs a camera on the wrist (the sim's is [camera] type = \"sim-wrist\")")

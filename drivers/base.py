@@ -106,6 +106,9 @@ class Device(abc.ABC):
 class Camera(Device):
     kind = "camera"
     mount: str = "fixed"  # or "wrist": moves with the arm (eye-in-hand)
+    # colour rendered at N x and area-averaged down where the driver can (the sim, for the calibration's
+    # board edges); a real camera ignores it
+    rgb_supersample: int = 1
 
     @property
     @abc.abstractmethod
@@ -117,10 +120,24 @@ class Camera(Device):
 
 
 class Arm(Device):
+    """Capabilities a driver may have are declared here with their "not available" default: `trace` (TCP
+    positions sampled while moving), `forward_kinematics` (None: cannot), `acceleration` and
+    `joint_acceleration` (None: the driver takes none; else checked and capped by the motion limits)."""
+
     kind = "arm"
-    # Positions of the TCP the driver sampled while moving, for the recording; drivers that
-    # cannot sample leave it empty and the trial runner records the start and end of each move.
-    trace: list
+    acceleration: float | None = None  # m/s^2 for linear moves
+    joint_acceleration: float | None = None  # rad/s^2 for joint moves
+
+    def __init__(self) -> None:
+        super().__init__()
+        # Positions of the TCP the driver sampled while moving, for the recording; drivers that
+        # cannot sample leave it empty and the trial runner records the start and end of each move.
+        self.trace: list = []
+
+    def forward_kinematics(self, q: np.ndarray) -> np.ndarray | None:
+        """T_base_tcp at joint angles `q`; None where the driver cannot compute it (then joint targets
+        cannot be checked against the limits and are refused)."""
+        return None
 
     @abc.abstractmethod
     def tcp_pose(self) -> np.ndarray:

@@ -154,7 +154,7 @@ class SafeArm(Arm):
 
     def __post_init__(self):
         super().__init__()
-        self.name = getattr(self.arm, "name", "arm")
+        self.name = self.arm.name
         self._virtual: np.ndarray | None = None
         self._check_accelerations()
 
@@ -162,7 +162,7 @@ class SafeArm(Arm):
         """Drivers that take an acceleration (a UR's moveL and moveJ): positive, finite and capped."""
         for key, cap in (("acceleration", self.limits.max_acceleration),
                          ("joint_acceleration", self.limits.max_joint_acceleration)):
-            v = getattr(self.arm, key, None)
+            v = getattr(self.arm, key)  # declared on Arm (None: the driver takes none)
             if v is None:
                 continue
             if not _finite(v) or v <= 0:
@@ -200,10 +200,8 @@ class SafeArm(Arm):
     def stop(self) -> None:
         self.arm.stop()
 
-    def __getattr__(self, name):  # driver extras (the sim arm's world, a UR's protective-stop state)
-        if name in ("arm", "limits"):
-            raise AttributeError(name)
-        return getattr(self.arm, name)
+    def forward_kinematics(self, q: np.ndarray) -> np.ndarray | None:
+        return self.arm.forward_kinematics(q)
 
     # --------------------------------------------------------------- checked motion
     def _check_pose(self, T: np.ndarray) -> None:
@@ -246,12 +244,12 @@ class SafeArm(Arm):
         self._send("joint_to", T, v, lambda: self.arm.move_joint_to(T, v))
 
     def move_joint(self, q: np.ndarray, speed: float = 0.5) -> None:
-        fk = getattr(self.arm, "forward_kinematics", None)
-        if fk is None:
+        q = self._check_joints(q)
+        T = self.arm.forward_kinematics(q)
+        if T is None:
             raise SafetyLimitError("motion refused: a joint target cannot be checked without the driver's forward "
                                    "kinematics; use a pose")
-        q = self._check_joints(q)
-        T = np.asarray(fk(q), float)
+        T = np.asarray(T, float)
         self._check_pose(T)
         v = checked_speed(speed, self.limits.max_joint_speed, "rad/s")
         self._send("joint", T, v, lambda: self.arm.move_joint(q, v))
@@ -282,7 +280,7 @@ class DryRunGripper(Gripper):
     def __init__(self, gripper: Gripper):
         super().__init__()
         self.gripper = gripper
-        self.name = getattr(gripper, "name", "gripper")
+        self.name = gripper.name
         self.max_width = gripper.max_width
         self.commands: list[str] = []
 

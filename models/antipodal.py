@@ -10,6 +10,7 @@ the gripper must clear and the faces it closes on.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +27,7 @@ from targo.models.grasp import (
     hand_collision,
 )
 from targo.models.perception import Observation, voxel_downsample
+from targo.models.planning import Plan, Planner
 
 
 @dataclass
@@ -142,7 +144,7 @@ def approach_rotations(cfg: AntipodalConfig):
     return out
 
 
-class AntipodalPlanner:
+class AntipodalPlanner(Planner):
     name = "antipodal"
 
     def __init__(self, config: AntipodalConfig | None = None):
@@ -155,12 +157,13 @@ class AntipodalPlanner:
             for lo, hi in gripper_boxes(APPROACH_DISTANCE)[:2]
         ])
 
-    def provenance(self) -> dict:
-        """No weights: nothing to name."""
-        return {}
-
-    def plan(self, obs: Observation) -> list[Grasp]:
+    def plan(self, obs: Observation) -> Plan:
         """Ranked, collision-free grasps on the target (best first); empty if there are none."""
+        t = time.perf_counter()
+        grasps = self._grasps(obs)
+        return Plan(grasps, dict(self.rejections), {"plan": time.perf_counter() - t})
+
+    def _grasps(self, obs: Observation) -> list[Grasp]:
         cfg = self.cfg
         ws = obs.workspace
         target = obs.target_cloud

@@ -196,7 +196,7 @@ def antipodal_proposals(rgb, depth, seg, uid: int, world, T_task_base: np.ndarra
 
     frame = RGBDFrame(rgb, depth, world.intrinsics, 0.0)
     obs = observe(frame, T_task_base @ world.T_base_cam, world.workspace, seg == uid)
-    return [world.workspace.T_base_task @ g.T_task_grasp for g in AntipodalPlanner().plan(obs)[:n]]
+    return [world.workspace.T_base_task @ g.T_task_grasp for g in AntipodalPlanner().plan(obs).grasps[:n]]
 
 
 def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = DatagenConfig()) -> list[dict]:

@@ -33,8 +33,7 @@ class GIGA(nn.Module):
         self.decoder_qual = LocalDecoder(c, hidden, 1)
         self.decoder_rot = LocalDecoder(c, hidden, 4)
         self.decoder_width = LocalDecoder(c, hidden, 1)
-        if not affordance_only:
-            self.decoder_tsdf = LocalDecoder(c, hidden, 1)
+        self.decoder_tsdf = None if affordance_only else LocalDecoder(c, hidden, 1)
 
     def grasp_heads(self):
         return self.decoder_qual, self.decoder_rot, self.decoder_width
@@ -46,6 +45,6 @@ class GIGA(nn.Module):
         qual = torch.sigmoid(self.decoder_qual(p, planes))
         rot = F.normalize(self.decoder_rot(p, planes), dim=2)
         width = self.decoder_width(p, planes)
-        if p_occ is not None and hasattr(self, "decoder_tsdf"):
+        if p_occ is not None and self.decoder_tsdf is not None:
             return qual, rot, width, self.decoder_tsdf(p_occ, planes)
         return qual, rot, width

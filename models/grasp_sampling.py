@@ -46,7 +46,7 @@ def hull_tsdf(points_task: np.ndarray, size: float, resolution: int = 40, trunc_
     The signed distance is the largest of the hull's plane distances: exact inside and along the faces,
     a lower bound near edges and corners outside.
     """
-    from scipy.spatial import ConvexHull
+    from scipy.spatial import ConvexHull, QhullError
 
     pts = np.asarray(points_task, float)
     voxel = size / resolution
@@ -59,7 +59,13 @@ def hull_tsdf(points_task: np.ndarray, size: float, resolution: int = 40, trunc_
         return grid
     axes = [(np.arange(a, b) + 0.5) * voxel for a, b in zip(lo, hi)]
     centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    eq = ConvexHull(pts).equations  # (F, 4): n . x + d <= 0 inside, |n| = 1
+    try:
+        eq = ConvexHull(pts).equations  # (F, 4): n . x + d <= 0 inside, |n| = 1
+    except (QhullError, ValueError):  # a flat or collinear cloud (an untrained completion's): joggled
+        try:
+            eq = ConvexHull(pts, qhull_options="QJ").equations
+        except (QhullError, ValueError):  # fewer than 4 distinct points: no hull, no shell
+            return grid
     sdf = (centres @ eq[:, :3].T + eq[:, 3]).max(axis=1)
     values = np.where(np.abs(sdf) < trunc, (np.clip(sdf / trunc, -1, 1) + 1) / 2, 0.0)
     grid[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] = values.reshape([b - a for a, b in zip(lo, hi)])

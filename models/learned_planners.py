@@ -20,6 +20,7 @@ from targo.models.grasp_sampling import (
     select_grasps,
     target_shell,
 )
+from targo.models.planning import Plan, Planner
 from targo.models.tsdf import denormalize, normalize, resample, tsdf_grid
 
 
@@ -138,19 +139,29 @@ def occupancy_logits(decoder, planes: dict, resolution: int = 40) -> np.ndarray:
     return logits[0].numpy().reshape((resolution,) * 3)
 
 
-class _Learned:
+class _Learned(Planner):
+    """A network planner: `plan` runs `_grasps`, which fills `timings` and `rejections` stage by stage."""
+
     model = ""
 
     def __init__(self, net, meta: dict, sampling: SamplingConfig = SamplingConfig()):
         self.net, self.meta, self.sampling = net, meta, sampling
+        self.name = self.model
         self.timings: dict[str, float] = {}
         self.rejections: dict[str, int] = {}
+        self.completed: np.ndarray | None = None
+        self.last_queries = 0  # voxels decoded in the last plan (the latency benchmark reports it)
 
     def provenance(self) -> dict:
         """The weights behind the grasps: {"path", "sha256"} (the path `make_planner` loaded them from)."""
         return {"path": str(self.meta.get("path", "")), "sha256": str(self.meta.get("sha256", ""))}
 
-    def plan(self, obs):
+    def plan(self, obs) -> Plan:
+        self.timings, self.rejections, self.completed = {}, {}, None
+        grasps = self._grasps(obs)
+        return Plan(grasps, dict(self.rejections), dict(self.timings), self.completed)
+
+    def _grasps(self, obs) -> list:
         t = time.perf_counter()
         scene, target = _grids(obs)
         self.timings = {"tsdf": time.perf_counter() - t}
@@ -182,7 +193,11 @@ class GigaPlanner(_Learned):
 
     model = "giga"
 
-    def plan(self, obs):
+    def __init__(self, net, meta: dict, sampling: SamplingConfig = SamplingConfig()):
+        super().__init__(net, meta, sampling)
+        self._planes: dict | None = None
+
+    def plan(self, obs) -> Plan:
         self._planes = None
         return super().plan(obs)
 
@@ -195,8 +210,8 @@ class GigaPlanner(_Learned):
     def occupancy_volume(self) -> np.ndarray | None:
         """Occupancy logits (40^3, voxel i at i * voxel) of the last planned scene; None for GIGA-Aff or before
         a plan reached the network."""
-        decoder = getattr(self.net, "decoder_tsdf", None)
-        if decoder is None or getattr(self, "_planes", None) is None:
+        decoder = self.net.decoder_tsdf
+        if decoder is None or self._planes is None:
             return None
         return occupancy_logits(decoder, self._planes, next(iter(self._planes.values())).shape[-1])
 
@@ -229,7 +244,6 @@ class TargoNetPlanner(_Learned):
 
     def __init__(self, net, meta: dict, sampling: SamplingConfig = TARGO_SAMPLING):
         super().__init__(net, meta, sampling)
-        self.completed: np.ndarray | None = None
 
     def inputs(self, obs):
         """(scene points, target points, completed target) in the task frame, metres."""
@@ -245,7 +259,7 @@ class TargoNetPlanner(_Learned):
         target = completed if cfg.target_stream == "completed" else resample(partial, 2048)
         return np.concatenate(scene), target, completed
 
-    def plan(self, obs):
+    def _grasps(self, obs) -> list:
         import torch
 
         ws = obs.workspace

@@ -10,22 +10,10 @@ import importlib
 import importlib.resources
 import os
 from pathlib import Path
-from typing import Protocol
 
 from targo.core.errors import TargoError, UnknownNameError
 from targo.models.checkpoints import CheckpointError, find_checkpoints, load_checkpoint, load_model, load_official
-
-
-class Planner(Protocol):
-    """What the trial and the benchmark ask of a planner."""
-
-    rejections: dict[str, int]  # why candidates were dropped in the last plan()
-
-    def plan(self, obs) -> list:
-        """Ranked task-frame grasps (best first), each past the hand collision check; empty if none."""
-
-    def provenance(self) -> dict:
-        """{"path", "sha256"} of the weights behind the grasps; {} for a planner without weights."""
+from targo.models.planning import Planner
 
 # name -> (module:attr, checkpoint model names it accepts)
 PLANNERS = {
@@ -75,7 +63,7 @@ def planner_class(name: str):
     return getattr(importlib.import_module(module), attr), models
 
 
-def make_planner(name: str, checkpoint: str | Path | None = None, official: bool = False):
+def make_planner(name: str, checkpoint: str | Path | None = None, official: bool = False) -> Planner:
     """The planner `name`; learned ones load `checkpoint` (a targo checkpoint, or with `official` a bare
     official GIGA / VGN state dict)."""
     cls, models = planner_class(name)

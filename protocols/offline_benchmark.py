@@ -25,7 +25,8 @@ from targo.drivers.sim_world import SimConfig, SimWorld
 from targo.models.datagen import surface_samples
 from targo.models.occlusion import sim_occlusion_levels
 from targo.models.perception import observe
-from targo.models.planners import Planner, planner_class
+from targo.models.planners import planner_class
+from targo.models.planning import Planner
 from targo.models.sim_grasp import FloatingHand, execute_grasp
 from targo.protocols.report import wilson_interval
 
@@ -154,15 +155,16 @@ def run_benchmark(planners: dict[str, Planner], scenes: int, seed: int = 0, prog
             for name, planner in planners.items():
                 world.p.restoreState(state)
                 t = time.perf_counter()
-                grasps = planner.plan(obs)
+                plan = planner.plan(obs)
+                grasps = plan.grasps
                 results[name].plan_s.append(time.perf_counter() - t)
                 ok = False
                 if grasps:
                     T_world = world.workspace.T_base_task @ grasps[0].T_task_grasp
                     ok = execute_grasp(world, hand, T_world, uid, allow_contact=True)[0]
                 results[name].outcomes.append((ol, bool(ok)))
-                completed = getattr(planner, "completed", None)
-                occupancy = planner.occupancy_volume() if hasattr(planner, "occupancy_volume") else None
+                completed = plan.completed
+                occupancy = planner.occupancy_volume()
                 if completed is None and occupancy is None:
                     continue
                 if truth is None:

@@ -25,7 +25,7 @@ from targo.core.geometry import pose, rotation_angle
 from targo.core.levels import level_range
 from targo.models.occlusion import estimate_occlusion
 from targo.models.perception import object_pixels, observe, task_points
-from targo.models.planners import Planner
+from targo.models.planning import Planner
 from targo.models.segmentation import Prompt, operator_click
 from targo.protocols.recording import TrialRecording
 from targo.protocols.scenes import SceneSetupError, draw_scene
@@ -238,6 +238,7 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
         "occlusion_estimate": "", "level_flag": "", "checkpoint": planner.provenance() or "",
     }
     grasps: list = []
+    plan = None
     grasp_state = None
     fault = False
     try:
@@ -304,14 +305,15 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
             rec.set_stage("perceive")
             rec.clouds(obs.scene_cloud, obs.target_cloud)
         with stage("plan"):
-            grasps = planner.plan(obs)
+            plan = planner.plan(obs)
+            grasps = plan.grasps
             if not grasps:
                 raise NoGraspError("no grasp")
             chosen, wp = choose_executable(cell, grasps, opts)
         if rec:
             rec.set_stage("plan")
-            if getattr(planner, "completed", None) is not None:
-                rec.completed_target(planner.completed)
+            if plan.completed is not None:
+                rec.completed_target(plan.completed)
             rec.grasps(grasps, chosen)
             rec.event("plan", f"{len(grasps)} grasps" + (f", best {chosen.score:.2f}" if chosen else ""))
         if chosen is None:
@@ -371,11 +373,11 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
             row.update(outcome="success" if verdict.success else "failure", failure_reason=verdict.reason)
     except NoGraspError:
         row.update(outcome="failure", failure_reason="no grasp")
-        if rec and getattr(planner, "completed", None) is not None:
-            rec.completed_target(planner.completed)
-        if rec and getattr(planner, "rejections", None):
+        if rec and plan is not None and plan.completed is not None:
+            rec.completed_target(plan.completed)
+        if rec and plan is not None and plan.rejections:
             rec.event("plan", "no grasp; candidates rejected: " + ", ".join(
-                f"{why} {n}" for why, n in sorted(planner.rejections.items(), key=lambda kv: -kv[1])), "WARN")
+                f"{why} {n}" for why, n in sorted(plan.rejections.items(), key=lambda kv: -kv[1])), "WARN")
     except UnreachableError as e:
         row.update(outcome="failure", failure_reason="unreachable")  # one reason to count; the pose is recorded
         if rec:

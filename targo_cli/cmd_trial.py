@@ -83,7 +83,7 @@ def run_trial(
     the_cell = build_cell(config, seed=seed or 0, calibration=calibration, dry_run=dry_run)
     viewer = None
     try:
-        if getattr(the_cell.camera, "mount", "fixed") != "fixed":
+        if the_cell.camera.mount != "fixed":
             raise ConfigError("trials use the fixed side-view camera; a wrist camera is for `targo calibrate --mode eye-in-hand`")
         if the_cell.calibration and the_cell.calibration["mode"] != "eye-to-hand":
             raise ConfigError(f"{the_cell.calibration_path} is an {the_cell.calibration['mode']} calibration; "

@@ -47,7 +47,7 @@ def _plan_scene(cell, seed):
     prompt = Prompt(point=operator_click(frame.extra["segmentation"] == setup.target_uid))
     mask = RegionGrowSegmenter().segment(frame, prompt, allowed).mask
     obs = observe(frame, cell.T_task_cam, cell.workspace, mask)
-    return world, obs, AntipodalPlanner().plan(obs)
+    return world, obs, AntipodalPlanner().plan(obs).grasps
 
 
 def test_chosen_grasps_are_collision_free_in_the_true_scene(sim_cell):
@@ -92,7 +92,7 @@ def _box_surface(centre, size, step=0.003):
 
 def test_grasp_on_a_lone_box_closes_across_its_narrow_side():
     target = _box_surface((0.15, 0.15, 0.09), (0.04, 0.10, 0.08))
-    grasps = AntipodalPlanner().plan(_synthetic_obs(target, target))
+    grasps = AntipodalPlanner().plan(_synthetic_obs(target, target)).grasps
     assert grasps
     best = grasps[0]
     closing = best.T_task_grasp[:3, 1]
@@ -103,12 +103,12 @@ def test_grasp_on_a_lone_box_closes_across_its_narrow_side():
 
 def test_a_neighbour_where_the_fingers_go_is_avoided():
     target = _box_surface((0.15, 0.15, 0.09), (0.04, 0.04, 0.08))
-    alone = AntipodalPlanner().plan(_synthetic_obs(target, target))
+    alone = AntipodalPlanner().plan(_synthetic_obs(target, target)).grasps
     # tall walls on both x sides, 2 cm away: closing along x would put a finger inside them
     wall = np.array([[x, y, z] for x in (0.15 - 0.047, 0.15 + 0.047) for y in np.arange(0.10, 0.20, 0.003)
                      for z in np.arange(0.05, 0.17, 0.003)])
     scene = np.concatenate([target, wall])
-    crowded = AntipodalPlanner().plan(_synthetic_obs(target, scene))
+    crowded = AntipodalPlanner().plan(_synthetic_obs(target, scene)).grasps
     assert any(abs(g.T_task_grasp[0, 1]) > 0.9 for g in alone)
     for g in crowded:
         assert abs(g.T_task_grasp[0, 1]) < 0.9, "a grasp closing along x would put a finger in the wall"
@@ -121,8 +121,8 @@ def test_a_neighbour_where_the_fingers_go_is_avoided():
 def test_no_grasp_for_a_target_wider_than_the_gripper():
     target = _box_surface((0.15, 0.15, 0.09), (0.10, 0.10, 0.08))
     planner = AntipodalPlanner()
-    assert planner.plan(_synthetic_obs(target, target)) == []
-    assert planner.rejections.get("too wide", 0) > 0
+    plan = planner.plan(_synthetic_obs(target, target))
+    assert plan.grasps == [] and plan.rejections.get("too wide", 0) > 0
 
 
 def test_zero_dilation_means_no_dilation():
@@ -176,3 +176,37 @@ def test_a_colliding_grasp_gives_way_to_the_next():
     assert [k.info["voxel"] for k in kept] == [(20, 20, 12), (20, 20, 20)]
     assert rejections == {"collides with the scene": 1}
     assert len(collision_free(ranked, obs, {}, limit=1, spacing=4)) == 1
+
+
+def test_every_planner_implements_the_interface_and_a_plan_carries_its_record(sim_cell):
+    import importlib
+
+    from targo.models import checkpoints as ck
+    from targo.models.learned_planners import GigaPlanner, TargoNetPlanner
+    from targo.models.planners import PLANNERS
+    from targo.models.planning import Plan, Planner
+
+    for target, _ in PLANNERS.values():
+        module, _, attr = target.partition(":")
+        assert issubclass(getattr(importlib.import_module(module), attr), Planner), target
+    _, obs, _ = _plan_scene(sim_cell, 1)
+    plan = TargoNetPlanner(ck.build("targo-net", "lite").eval(), {}).plan(obs)
+    assert isinstance(plan, Plan) and plan.completed is not None and plan.completed.shape[1] == 3
+    assert {"completion", "encoder", "decoders"} <= set(plan.timings)
+    giga = GigaPlanner(ck.build("giga").eval(), {})
+    assert giga.occupancy_volume() is None  # before a plan
+    g = giga.plan(obs)
+    assert g.completed is None and giga.occupancy_volume().shape == (40, 40, 40)
+    assert GigaPlanner(ck.build("giga-aff").eval(), {}).occupancy_volume() is None
+    a = AntipodalPlanner().plan(obs)
+    assert a.completed is None and "plan" in a.timings
+
+
+def test_a_flat_or_degenerate_completed_cloud_gives_a_shell_or_none_not_a_crash():
+    from targo.models.grasp_sampling import hull_tsdf
+
+    flat = np.c_[np.random.default_rng(0).uniform(0.1, 0.2, (200, 2)), np.full(200, 0.1)]  # one plane
+    assert hull_tsdf(flat, 0.3).any()
+    point = np.argwhere(hull_tsdf(np.full((50, 3), 0.15), 0.3) > 0)  # one point repeated: joggled, a small shell
+    assert len(point) and point.min() >= 20 - 4 and point.max() <= 20 + 4
+    assert not hull_tsdf(np.array([[0.1, 0.1, 0.1], [0.2, 0.2, 0.2]]), 0.3).any()
