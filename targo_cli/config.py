@@ -35,7 +35,7 @@
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +44,7 @@ from targo.calibration.files import read_calibration
 from targo.core.cell import Cell, Container, Workspace
 from targo.core.errors import ConfigError
 from targo.core.geometry import pose
+from targo.core.options import option, parse_options
 from targo.drivers.registry import make_driver
 from targo.drivers.safety import LIMIT_KEYS, DryRunGripper, SafeArm, limits_for
 from targo.drivers.sim_drivers import MirroredGripper, SimGripper
@@ -58,11 +59,87 @@ DEFAULT = {
 }
 SECTIONS = ("cell", "sim", "workspace", "container", "calibration", "perception", "safety", "camera", "arm",
             "gripper")
-PERCEPTION_KEYS = ("segmenter", "sam_checkpoint", "sam_model", "sam_device", "sam_config")
-CELL_KEYS = ("name", "calibration", "max_calibration_age_days")
-WORKSPACE_KEYS = ("origin", "size", "table_z")
-CONTAINER_KEYS = ("center", "half_extents")
-CALIBRATION_KEYS = ("camera_guess", "wrist_camera_offset", "board_position")
+
+
+# One typed dataclass per section (targo.core.options): an unknown key, a wrong type, a non-finite number or
+# one out of range is one line naming the key. [safety] is the motion limits' own (targo.drivers.safety), the
+# driver sections their drivers' Options.
+def _vector3(name: str, v: list[float] | None) -> None:
+    if v is not None and len(v) != 3:
+        raise ValueError(f"{name} must be a list of 3 numbers, got {len(v)}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class CellSection:
+    """[cell]"""
+
+    name: str = option("cell", "used in the trials CSV and calibration files")
+    calibration: str | None = option(None, "the calibration file a real cell moves with (relative to the cell.toml)")
+    max_calibration_age_days: float = option(30.0, "older: run-trial warns", min=0.001, max=36500.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimSection:
+    """[sim]: only for simulated drivers."""
+
+    depth_noise: float = option(0.002, "Gaussian depth noise sigma, m", min=0.0, max=0.05)
+    objects: str | None = option(None, "a folder of URDFs to use instead of the 18 test objects")
+
+
+@dataclass(frozen=True, kw_only=True)
+class WorkspaceSection:
+    """[workspace]: a real cell's task frame (unset keys: the sim's layout)."""
+
+    origin: list[float] | None = option(None, "the task frame's corner in the arm's base frame, m")
+    size: float | None = option(None, "the cube's side, m (the grid stays 40^3)", min=0.05, max=2.0)
+    table_z: float | None = option(None, "the table top, task frame, m", min=-1.0, max=2.0)
+
+    def __post_init__(self) -> None:
+        _vector3("origin", self.origin)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ContainerSection:
+    """[container]: where a grasped target is placed (unset keys: the sim's layout)."""
+
+    center: list[float] | None = option(None, "floor centre, base frame, m")
+    half_extents: list[float] | None = option(None, "inner half-extents, m")
+
+    def __post_init__(self) -> None:
+        _vector3("center", self.center)
+        _vector3("half_extents", self.half_extents)
+        if self.half_extents is not None and any(h <= 0 for h in self.half_extents):
+            raise ValueError("half_extents must be positive")
+
+
+@dataclass(frozen=True, kw_only=True)
+class CalibrationSection:
+    """[calibration]: rough guesses the pose generator aims from (real cells)."""
+
+    camera_guess: list[float] | None = option(None, "eye-to-hand: camera position, base frame, m")
+    wrist_camera_offset: list[float] | None = option(None, "eye-in-hand: camera position in the TCP frame, m")
+    board_position: list[float] | None = option(None, "eye-in-hand: board centre on the table, base frame, m")
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            _vector3(f.name, getattr(self, f.name))
+
+
+@dataclass(frozen=True, kw_only=True)
+class PerceptionSection:
+    """[perception]: target selection (any cell)."""
+
+    segmenter: str | None = option(None, "region-grow (default) or sam")
+    sam_checkpoint: str | None = option(None, "a local SAM checkpoint (relative to the cell.toml)")
+    sam_model: str | None = option(None, "vit_b (default), vit_l, vit_h")
+    sam_device: str | None = option(None, "cpu (default), cuda, auto")
+    sam_config: str | None = option(None, "SAM 2 only: its config")
+
+
+def given(section) -> dict:
+    """The keys a section's table set (None: not given), as a dict."""
+    return {k: v for k, v in asdict(section).items() if v is not None}
+
 
 
 @dataclass
@@ -98,32 +175,6 @@ class CellConfig:
         return any(d["type"].startswith("sim") for d in self.drivers.values())
 
 
-def _typed(table: dict, section: str, key: str, kind, default):
-    if key not in table:
-        return default
-    v = table[key]
-    ok = isinstance(v, kind) and not (kind in (int, float, (int, float)) and isinstance(v, bool))
-    if not ok:
-        want = {str: "a string", (int, float): "a number", bool: "true or false"}.get(kind, str(kind))
-        raise ConfigError(f"[{section}] {key} must be {want}, got {v!r}")
-    return v
-
-
-def _vector(table: dict, section: str, key: str, n: int = 3) -> list[float] | None:
-    if key not in table:
-        return None
-    v = table[key]
-    if not (isinstance(v, list) and len(v) == n and all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                                                        for x in v)):
-        raise ConfigError(f"[{section}] {key} must be a list of {n} numbers, got {v!r}")
-    return [float(x) for x in v]
-
-
-def _only(table: dict, section: str, keys: tuple[str, ...]) -> None:
-    for key in sorted(set(table) - set(keys)):
-        raise ConfigError(f"[{section}] unknown key {key!r} (known: {', '.join(keys)})")
-
-
 def load_config(path: str | Path | None) -> CellConfig:
     """Read and check a cell.toml; None gives the built-in sim cell."""
     if path is None:
@@ -144,53 +195,35 @@ def load_config(path: str | Path | None) -> CellConfig:
     for s in SECTIONS:
         if s in raw and not isinstance(raw[s], dict):
             raise ConfigError(f"cell config {str(p)!r}: {s} must be a table ([{s}])")
-    cell = raw.get("cell", {})
-    sim = raw.get("sim", {})
-    _only(sim, "sim", ("depth_noise", "objects"))
-    _only(cell, "cell", CELL_KEYS)
-    ws, box, guess = raw.get("workspace", {}), raw.get("container", {}), raw.get("calibration", {})
-    _only(ws, "workspace", WORKSPACE_KEYS)
-    _only(box, "container", CONTAINER_KEYS)
-    _only(guess, "calibration", CALIBRATION_KEYS)
-    workspace = {k: v for k, v in (("origin", _vector(ws, "workspace", "origin")),
-                                   ("size", _typed(ws, "workspace", "size", (int, float), None)),
-                                   ("table_z", _typed(ws, "workspace", "table_z", (int, float), None)))
-                 if v is not None}
-    if not 0.05 <= float(workspace.get("size", 0.3)) <= 2.0:
-        raise ConfigError(f"[workspace] size must be between 0.05 and 2 m, got {workspace['size']}")
-    container = {k: v for k in CONTAINER_KEYS if (v := _vector(box, "container", k)) is not None}
-    if any(h <= 0 for h in container.get("half_extents", [1.0])):
-        raise ConfigError("[container] half_extents must be positive")
-    guesses = {k: v for k in CALIBRATION_KEYS if (v := _vector(guess, "calibration", k)) is not None}
-    perc = raw.get("perception", {})
-    _only(perc, "perception", PERCEPTION_KEYS)
-    perception = {k: _typed(perc, "perception", k, str, None) for k in PERCEPTION_KEYS if k in perc}
-    if perception.get("sam_checkpoint") and not Path(perception["sam_checkpoint"]).is_absolute():
-        perception["sam_checkpoint"] = str((p.parent / perception["sam_checkpoint"]).resolve())
-    calibration = _typed(cell, "cell", "calibration", str, None)
-    if calibration is not None and not Path(calibration).is_absolute():
-        calibration = str((p.parent / calibration).resolve())
-    max_age = float(_typed(cell, "cell", "max_calibration_age_days", (int, float), 30.0))
-    if max_age <= 0:
-        raise ConfigError(f"[cell] max_calibration_age_days must be positive, got {max_age}")
-    noise = float(_typed(sim, "sim", "depth_noise", (int, float), 0.002))
-    if not 0.0 <= noise <= 0.05:
-        raise ConfigError(f"[sim] depth_noise must be between 0 and 0.05 m, got {noise}")
-    objects = _typed(sim, "sim", "objects", str, None)
-    if objects is not None and not Path(objects).is_absolute():
-        objects = str((p.parent / objects).resolve())
+    cell = parse_options(CellSection, raw.get("cell", {}), "[cell]")
+    sim = parse_options(SimSection, raw.get("sim", {}), "[sim]")
+    workspace = given(parse_options(WorkspaceSection, raw.get("workspace", {}), "[workspace]"))
+    container = given(parse_options(ContainerSection, raw.get("container", {}), "[container]"))
+    guesses = given(parse_options(CalibrationSection, raw.get("calibration", {}), "[calibration]"))
+    perception = given(parse_options(PerceptionSection, raw.get("perception", {}), "[perception]"))
+
+    def beside(path: str | None) -> str | None:  # a path relative to the cell.toml
+        return None if path is None or Path(path).is_absolute() else str((p.parent / path).resolve())
+
+    if perception.get("sam_checkpoint"):
+        perception["sam_checkpoint"] = beside(perception["sam_checkpoint"]) or perception["sam_checkpoint"]
+    calibration = beside(cell.calibration) or cell.calibration
+    objects = beside(sim.objects) or sim.objects
     drivers = {}
     for kind in ("camera", "arm", "gripper"):
         table = dict(raw.get(kind, DEFAULT[kind]))
-        _typed(table, kind, "type", str, None)
         if "type" not in table:
             raise ConfigError(f"[{kind}] needs a 'type'")
+        if not isinstance(table["type"], str):
+            raise ConfigError(f"[{kind}] type: expected a string, got {table['type']!r}")
         drivers[kind] = table
 
     safety = dict(raw.get("safety", {}))
-    _only(safety, "safety", LIMIT_KEYS)
-    config = CellConfig(_typed(cell, "cell", "name", str, "cell"), noise, objects, drivers, str(p), calibration,
-                        max_age, workspace, container, guesses, perception, safety)
+    unknown = sorted(set(safety) - set(LIMIT_KEYS))
+    if unknown:
+        raise ConfigError(f"[safety]: unknown option(s) {', '.join(unknown)} (known: {', '.join(LIMIT_KEYS)})")
+    config = CellConfig(cell.name, sim.depth_noise, objects, drivers, str(p), calibration,
+                        cell.max_calibration_age_days, workspace, container, guesses, perception, safety)
     if config.is_sim and (workspace or container or calibration):
         raise ConfigError("[workspace], [container] and [cell] calibration are for real cells; "
                           "the simulated cell has its own (use run-trial --calibration to try a file)")

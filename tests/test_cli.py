@@ -102,9 +102,10 @@ def test_unknown_driver(tmp_path):
 
 @pytest.mark.parametrize("text, words", [
     ("[cell\nname = 1", ["not valid TOML"]),
-    ("[sim]\ndepth_noise = 'loud'\n", ["[sim] depth_noise must be a number"]),
-    ("[cell]\nname = 3\n", ["[cell] name must be a string"]),
-    ("[camera]\ntype = 7\n", ["[camera] type must be a string"]),
+    ("[sim]\ndepth_noise = 'loud'\n", ['[sim] depth_noise: expected a number, got "loud"']),
+    ("[cell]\nname = 3\n", ["[cell] name: expected a string, got 3"]),
+    ("[camera]\ntype = 7\n", ["[camera] type: expected a string, got 7"]),
+    ("[safety]\nmax_speed = nan\n", ["[safety] max_speed must be a positive finite number"]),
     ("[robot]\ntype = 'x'\n", ["unknown section(s) robot"]),
     ("[sim]\nobjects = 'no/such/folder'\n", ["objects folder", "does not exist"]),
 ])

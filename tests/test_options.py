@@ -114,3 +114,27 @@ def test_a_wrongly_typed_camera_option_in_a_cell_config_is_one_line(tmp_path):
     p = targo("run-trial", "--cell", cfg, "--logs", tmp_path / "logs")
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert p.stderr.strip() == 'targo: error: [camera] width: expected an integer, got "wide"'
+
+
+def test_every_cell_section_refuses_a_wrongly_typed_value_for_each_key(tmp_path):
+    from targo.config import (
+        CalibrationSection,
+        CellSection,
+        ContainerSection,
+        PerceptionSection,
+        SimSection,
+        WorkspaceSection,
+        load_config,
+    )
+
+    cfg = tmp_path / "cell.toml"
+    for section, cls in (("cell", CellSection), ("sim", SimSection), ("workspace", WorkspaceSection),
+                         ("container", ContainerSection), ("calibration", CalibrationSection),
+                         ("perception", PerceptionSection)):
+        for o in describe(cls):
+            bad = _wrong(o["type"])
+            value = f'"{bad}"' if isinstance(bad, str) else str(bad).lower()
+            cfg.write_text(f"[{section}]\n{o['name']} = {value}\n")
+            with pytest.raises(ConfigError) as e:
+                load_config(cfg)
+            assert str(e.value).startswith(f"[{section}] {o['name']}: expected"), (section, o, str(e.value))

@@ -106,10 +106,13 @@ def test_real_cell_config_errors(tmp_path):
     from targo.core.errors import ConfigError
 
     cfg = tmp_path / "c.toml"
-    for text, msg in [("[workspace]\nsize = 5.0\n[arm]\ntype = \"x\"\n", "between 0.05 and 2"),
-                      ("[workspace]\norigin = [1, 2]\n", "list of 3 numbers"),
-                      ("[calibration]\ncamera = [1, 2, 3]\n", "unknown key 'camera'"),
-                      ("[cell]\nmax_calibration_age_days = 0\n", "must be positive"),
+    for text, msg in [("[workspace]\nsize = 5.0\n[arm]\ntype = \"x\"\n", r"\[workspace\] size: expected from 0.05 to 2"),
+                      ("[workspace]\norigin = [1, 2]\n", r"\[workspace\]: origin must be a list of 3 numbers"),
+                      ("[workspace]\norigin = [1, 2, \"x\"]\n", r'\[workspace\] origin\[2\]: expected a number, got "x"'),
+                      ("[container]\nhalf_extents = [0.1, 0.1, 0]\n", "half_extents must be positive"),
+                      ("[calibration]\ncamera = [1, 2, 3]\n", r"\[calibration\]: unknown option\(s\) camera"),
+                      ("[cell]\nmax_calibration_age_days = 0\n", r"\[cell\] max_calibration_age_days: expected from"),
+                      ("[perception]\nsam_model = 3\n", r"\[perception\] sam_model: expected a string"),
                       ("[cell]\ncalibration = \"c.json\"\n", "for real cells")]:
         cfg.write_text(text)
         with pytest.raises(ConfigError, match=msg):

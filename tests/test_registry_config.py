@@ -56,10 +56,10 @@ def test_config_defaults_and_values(tmp_path):
     c = load_config(cfg)
     assert c.name == "lab-1" and c.depth_noise == 0.005 and c.objects_dir == str((tmp_path / "objs").resolve())
     cfg.write_text("[sim]\ndepth_noise = true\n")
-    with pytest.raises(ConfigError, match="must be a number"):
+    with pytest.raises(ConfigError, match=r"\[sim\] depth_noise: expected a number, got True"):
         load_config(cfg)
     cfg.write_text("[sim]\ndepth_noise = 0.5\n")
-    with pytest.raises(ConfigError, match="between 0 and 0.05"):
+    with pytest.raises(ConfigError, match=r"\[sim\] depth_noise: expected from 0.0 to 0.05"):
         load_config(cfg)
 
 
