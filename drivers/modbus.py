@@ -3,10 +3,13 @@ failures become the toolkit's errors (a refused request a DriverError, a dead li
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import Literal
 
 from targo.core.errors import ConnectionLost, DriverError
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -61,7 +64,9 @@ class ModbusLink:
         except Exception as e:  # pyserial's SerialException, OSError
             ok, why = False, str(e)
         if not ok:
+            log.warning("%s: cannot connect to %s: %s", self.name, self.where, why)
             raise DriverError(f"{self.name}: cannot connect to {self.where}: {why}")
+        log.info("%s: connected to %s (device %d)", self.name, self.where, self.device_id)
 
     def close(self) -> None:
         if self.client is not None:
@@ -74,6 +79,7 @@ class ModbusLink:
         try:
             r = getattr(self.client, method)(*args, device_id=self.device_id, **kwargs)
         except (ModbusException, OSError) as e:
+            log.error("%s: lost the Modbus link to %s (%s): %s", self.name, self.where, what, e)
             raise ConnectionLost(f"{self.name}: lost the Modbus link to {self.where} ({what}): {e}") from None
         if r.isError():
             raise DriverError(f"{self.name}: {what} refused by device {self.device_id} at {self.where}: {r}")

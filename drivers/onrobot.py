@@ -6,6 +6,7 @@ id 65, holding registers. A move is one write of [force (1/10 N), width (1/10 mm
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass
 from typing import Literal
@@ -14,6 +15,8 @@ from targo.core.errors import DriverError, GripperFault
 from targo.core.options import option
 from targo.drivers.base import GraspState, Gripper
 from targo.drivers.modbus import LinkSettings, ModbusLink
+
+log = logging.getLogger(__name__)
 
 MODELS = {"rg2": (0.110, 40.0), "rg6": (0.160, 120.0)}  # max width (m), max force (N)
 WIDTH, STATUS = 267, 268
@@ -62,6 +65,7 @@ class OnRobotGripper(Gripper):
         self._require_connected()
         width, status = self.link.call("status read", "read_holding_registers", WIDTH, count=2).registers
         if status & SAFETY:
+            log.warning("%s: safety circuit triggered", self.name)
             raise GripperFault(f"{self.name}: safety circuit triggered: power-cycle the gripper")
         return status, width
 

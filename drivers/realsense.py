@@ -9,6 +9,7 @@ from the device or the file. A live camera drops its first frames while auto-exp
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +20,8 @@ import numpy as np
 from targo.core.errors import CameraTimeout, ConfigError, DriverError
 from targo.core.options import option
 from targo.drivers.base import Camera, Intrinsics, RGBDFrame
+
+log = logging.getLogger(__name__)
 
 
 def _rs():
@@ -91,6 +94,8 @@ class _RealSense(Camera):
         make = {"spatial": rs.spatial_filter, "temporal": rs.temporal_filter, "hole-filling": rs.hole_filling_filter}
         self._filters = [make[f]() for f in self.filter_names]
         self._connected = True
+        log.info("%s: streaming %dx%d at %d fps, depth scale %g, filters %s", self.name, self.width, self.height,
+                 self.fps, self.depth_scale, ", ".join(self.filter_names) or "none")
         for _ in range(self.warmup_frames):
             self.pipeline.try_wait_for_frames(self.timeout_ms)
 

@@ -12,6 +12,7 @@ The codec (`command_registers`, `decode_status`) is plain functions, shared with
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass
 from typing import Literal
@@ -20,6 +21,8 @@ from targo.core.errors import DriverError, GripperFault
 from targo.core.options import option
 from targo.drivers.base import GraspState, Gripper
 from targo.drivers.modbus import LinkSettings, ModbusLink
+
+log = logging.getLogger(__name__)
 
 COMMAND_ADDRESS = 1000
 STATUS_ADDRESS = 2000
@@ -161,6 +164,7 @@ class RobotiqGripper(Gripper):
 
     def _check(self, s: Status) -> None:
         if s.fault in MAJOR_FAULTS or s.fault in (0x08, 0x09):
+            log.warning("%s: fault 0x%02X: %s", self.name, s.fault, fault_message(s.fault))
             raise GripperFault(f"{self.name}: fault 0x{s.fault:02X}: {fault_message(s.fault)}", s.fault)
         if s.controller_fault:
             raise GripperFault(f"{self.name}: controller fault kFLT {s.controller_fault}", s.fault)

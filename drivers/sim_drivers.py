@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass
@@ -13,6 +14,8 @@ from targo.core.errors import CameraTimeout, ConnectionLost, GripperFault, Prote
 from targo.core.options import option
 from targo.drivers.base import Arm, Camera, GraspState, Gripper, Intrinsics, RGBDFrame
 from targo.drivers.sim_world import T_TCP_WRIST_CAM, SimConfig, SimWorld
+
+log = logging.getLogger(__name__)
 
 
 def shared_world(shared: dict):
@@ -58,7 +61,10 @@ class FaultDrill:
         if self.fault is None:
             return None
         self.calls += 1
-        return self.fault if self.calls == self.at else None
+        if self.calls != self.at:
+            return None
+        log.warning("fault drill: %s at call %d", self.fault, self.calls)
+        return self.fault
 
 
 class SimCamera(Camera):

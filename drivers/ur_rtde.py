@@ -10,6 +10,7 @@ Everything ur-rtde is reached through `interfaces()`, the one seam the tests rep
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 
@@ -19,6 +20,8 @@ from scipy.spatial.transform import Rotation
 from targo.core.errors import ConfigError, ConnectionLost, DriverError, ProtectiveStop, UnreachableError
 from targo.core.options import option
 from targo.drivers.base import Arm
+
+log = logging.getLogger(__name__)
 
 
 def pose_to_matrix(p) -> np.ndarray:
@@ -95,6 +98,8 @@ class URArm(Arm):
     def connect(self) -> None:
         self.control, self.receive = interfaces(self.host, self.frequency)
         self._connected = True
+        log.info("%s: connected to %s (RTDE at %s Hz)", self.name, self.host,
+                 "the default" if self.frequency == -1 else self.frequency)
 
     def disconnect(self) -> None:
         for iface in (self.control, self.receive):
@@ -110,6 +115,7 @@ class URArm(Arm):
         try:
             return fn(*args)
         except RuntimeError as e:  # ur-rtde raises RuntimeError when its socket is gone
+            log.error("%s: lost the RTDE link to %s during %s: %s", self.name, self.host, what, e)
             raise ConnectionLost(f"{self.name}: lost the RTDE link to {self.host} during {what}: {e}") from None
 
     def _stopped(self) -> bool:

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import multiprocessing as mp
 import os
 import shutil
@@ -47,6 +48,8 @@ from targo.models.occlusion import occlusion_level
 from targo.models.perception import observe
 from targo.models.sim_grasp import FloatingHand, execute_grasp
 from targo.models.tsdf import resample
+
+log = logging.getLogger(__name__)
 
 YAWS = np.linspace(0.0, np.pi, 6)
 
@@ -355,6 +358,7 @@ def generate(out: Path, scenes: int, seed: int = 0, workers: int = 1, cfg: Datag
                                                      TARGO_INTRINSICS.K, 0.08, ws.table_z).to_dict()))
     todo = [i for i in range(scenes) if not (out / "done" / f"{seed:04d}{i:06d}.csv").exists()]
     done = scenes - len(todo)
+    log.info("datagen %s: %d of %d scenes done, %d to generate with %d worker(s)", out, done, scenes, len(todo), workers)
     if progress:
         progress(done, scenes)
     jobs = [(i, str(out), seed, cfg) for i in todo]

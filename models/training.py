@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import logging
 import os
 import time
 from dataclasses import asdict, dataclass
@@ -44,6 +45,8 @@ from targo.models.point_ops import chamfer_l1
 from targo.models.targo_net import grasp_loss_masked
 from targo.models.train_cache import cache_path, is_slim, read_cached, target_arrays
 from targo.models.tsdf import normalize, resample
+
+log = logging.getLogger(__name__)
 
 
 class TrainingError(TargoError):
@@ -429,6 +432,7 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
                "train_loss": float(np.mean(losses)) if losses else None, **val,
                "seconds": round(time.time() - started, 1)}
         history.append(row)
+        log.info("%s %s epoch %d: %s", model, kind, epoch + 1, row)
         _append_metrics(metrics_path, row)
         _write_rrd(out.with_name(f"{out.stem}.{kind}.metrics.rrd"), history)
         if log:

@@ -11,6 +11,7 @@ grasp is a failure. GSR per 0.1 OL bin and per level, with 95% Wilson intervals.
 from __future__ import annotations
 
 import copy
+import logging
 import time
 from dataclasses import dataclass, field
 
@@ -29,6 +30,8 @@ from targo.models.planners import planner_class
 from targo.models.planning import Planner
 from targo.models.sim_grasp import FloatingHand, execute_grasp
 from targo.protocols.report import wilson_interval
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -182,6 +185,7 @@ def run_benchmark(planners: dict[str, Planner], scenes: int, seed: int = 0, prog
                 results[name].completion.append(completion_metrics(completed, truth, world.workspace.size, rng))
             world.p.restoreState(state)
         world.p.removeState(state)
+        log.info("benchmark scene %d/%d: %d targets so far", k + 1, scenes, len(cases))
         if progress:
             progress(k + 1, scenes)
     world.p.disconnect()

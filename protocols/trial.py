@@ -10,6 +10,7 @@ the trial worked - goes through an Operator, so the same runner drives the sim a
 from __future__ import annotations
 
 import datetime as _dt
+import logging
 import threading
 import time
 from contextlib import contextmanager
@@ -29,6 +30,8 @@ from targo.models.planning import Planner
 from targo.models.segmentation import Prompt, operator_click
 from targo.protocols.recording import TrialRecording
 from targo.protocols.scenes import SceneSetupError, draw_scene
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -411,11 +414,13 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
             e = KeyboardInterrupt()
         row.update(outcome="aborted", failure_reason="interrupted" if interrupted else f"internal error: {type(e).__name__}: {e}")
         row["stage_timings"] = stage.timings
+        log.error("trial %s aborted: %s", row["trial_id"], row["failure_reason"])
         if rec:
             rec.outcome(row["outcome"], row["failure_reason"])
             _finish(rec, row, protocol_dir)
         return TrialResult(row, recording_path if rec else None, grasps, error=e)
     row["stage_timings"] = stage.timings
+    log.info("trial %s: %s%s", row["trial_id"], row["outcome"], f" ({row['failure_reason']})" if row["failure_reason"] else "")
     if rec:
         rec.outcome(row["outcome"], row["failure_reason"])
         _finish(rec, row, protocol_dir)

@@ -90,11 +90,24 @@ def _print_version(value: bool) -> None:
         raise typer.Exit()
 
 
+LOG_LEVELS = ("debug", "info", "warning", "error")
+
+
 @app.callback()
 def _root(version: Annotated[bool, typer.Option("--version", callback=_print_version, is_eager=True,
-                                                help="Print targo's version and exit.")] = False) -> None:
+                                                help="Print targo's version and exit.")] = False,
+          log_level: Annotated[str, typer.Option(help=f"Library log lines on stderr at this level and above: "
+                                                      f"{', '.join(LOG_LEVELS)}.")] = "warning",
+          verbose: Annotated[bool, typer.Option("--verbose", "-v", help="The same as --log-level info: drivers "
+                                                "log connects and faults, long jobs each scene, epoch or trial."
+                                                )] = False) -> None:
     """Run a TARGO target-driven grasping cell: protocol trials, recordings and reports. With no --cell it runs
     the simulated cell (PyBullet)."""
+    level = "info" if verbose and log_level == "warning" else log_level.lower()
+    if level not in LOG_LEVELS:
+        raise TargoError(f"--log-level must be one of {', '.join(LOG_LEVELS)}, got {log_level!r}")
+    logging.basicConfig(stream=sys.stderr, level=getattr(logging, level.upper()),
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True)
 
 
 def _usage_errors() -> tuple[type, ...]:

@@ -8,11 +8,11 @@ from typing import Annotated, Optional
 
 import typer
 from rich.console import Console
-from rich.progress import Progress
 from rich.table import Table
 
 from targo.core.errors import ConfigError
 from targo.models.planners import NoCheckpointError, make_planner
+from targo.progress import tracked
 from targo.protocols.offline_benchmark import plot, run_benchmark
 
 
@@ -49,9 +49,8 @@ def benchmark(
             if planner:  # asked for by name: say why not
                 raise
     console = Console(stderr=as_json)
-    with Progress(console=console, transient=True) as progress:
-        task = progress.add_task(f"benchmark {', '.join(planners)}", total=scenes)
-        result = run_benchmark(planners, scenes, seed, progress=lambda k, n: progress.update(task, completed=k))
+    with tracked(f"benchmark {', '.join(planners)}: scenes", scenes, console) as update:
+        result = run_benchmark(planners, scenes, seed, progress=lambda k, n: update(k, n))
     out.mkdir(parents=True, exist_ok=True)
     (out / "benchmark.json").write_text(json.dumps(result, indent=2))
     plot(result, out / "gsr_vs_occlusion.png")

@@ -17,6 +17,7 @@ from targo.calibration.calibrate import calibrate_cell, check_calibration, solve
 from targo.calibration.files import load_samples, read_calibration, save_samples, write_calibration, write_check
 from targo.config import build_cell, load_config
 from targo.core.errors import ConfigError, StorageError, TargoError
+from targo.progress import tracked
 
 app = typer.Typer(help="Hand-eye calibration of the camera (ChArUco board, every OpenCV method, best kept).",
                   invoke_without_command=True)
@@ -79,8 +80,9 @@ def calibrate(
     else:
         spec = _spec(dictionary, squares, square, marker)
         config = load_config(cell)
-        with build_cell(config, seed=seed) as the_cell:
-            run = calibrate_cell(the_cell, spec, mode, poses, seed, guesses=config.guesses, confirm=confirm)
+        with build_cell(config, seed=seed) as the_cell, tracked("calibration poses", poses, console) as update:
+            run = calibrate_cell(the_cell, spec, mode, poses, seed, guesses=config.guesses, confirm=confirm,
+                                 progress=lambda i: update(i + 1))
         solution, samples, rejected, gt = run.solution, run.samples, run.rejected, run.ground_truth_error
         run_mode, intr, board, cell_name = mode, the_cell.camera.intrinsics.to_dict(), spec.to_dict(), the_cell.name
         out = out or (Path(config.calibration) if config.calibration and mode == "eye-to-hand"

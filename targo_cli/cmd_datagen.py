@@ -8,9 +8,9 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from targo.models.datagen import DatagenConfig, generate
+from targo.progress import tracked
 
 
 def datagen(
@@ -30,10 +30,8 @@ def datagen(
     finished scene; the same command resumes."""
 
     workers = workers or os.cpu_count() or 1
-    with Progress(TextColumn("[bold]scenes"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  transient=True) as progress:
-        task = progress.add_task("scenes", total=scenes)
+    with tracked("scenes", scenes) as update:
         summary = generate(out, scenes, seed, workers, DatagenConfig(candidates=candidates,
                            antipodal_candidates=antipodal_candidates, robust_depth=robust_depth),
-                           progress=lambda done, total: progress.update(task, completed=done, total=total))
+                           progress=lambda done, total: update(done, total))
     print(json.dumps({"out": str(out), **summary}, indent=2))

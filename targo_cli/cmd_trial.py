@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
+import json
 import shutil
 import signal
 import sys
@@ -59,6 +60,8 @@ def run_trial(
                                                      "viewer beside the planner cost it little).")] = 1,
     repeat: Annotated[bool, typer.Option(help="Sim: run (and count) a seed again whose trial of this level and "
                                               "planner the protocol already judged (default: skip it).")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the run as JSON on stdout (its rows, the trials "
+                                                         "CSV, skipped seeds); progress and prompts go to stderr.")] = False,
 ) -> None:
     """Run protocol trials: set up a scene at the level, capture, select the target, plan, grasp, place in the
     container, judge, and append one row per trial to the protocol's trials.csv."""
@@ -76,7 +79,7 @@ def run_trial(
     check_writable(directory)
     config = load_config(cell)
     objects = catalog(config.objects_dir)
-    console = Console(stderr=False)
+    console = Console(stderr=as_json)
 
     for sig in (signal.SIGINT, signal.SIGTERM):  # both stop the arm, even if a library swallows the interrupt
         signal.signal(sig, request_stop)
@@ -131,17 +134,21 @@ def run_trial(
             viewer.close()
     run = ProtocolRun(logs, protocol)
     ok = sum(r.row["outcome"] == "success" for r in results)
-    if dry_run:
+    if as_json:
+        print(json.dumps({"protocol": protocol, "trials_csv": str(run.tracker().path), "succeeded": ok,
+                          "trials": len(results), "skipped_seeds": skipped, "dry_run": dry_run,
+                          "rows": [r.row for r in results]}, indent=2, default=str))
+    elif dry_run:
         console.print(f"\ndry run: {len(results)} trial(s) planned and recorded, nothing moved. Trials: "
                       f"{run.tracker().path}")
     else:
         console.print(f"\n{ok}/{len(results)} succeeded. Trials: {run.tracker().path}")
-    if skipped:
+    if skipped and not as_json:
         seeds = ", ".join(map(str, skipped[:8])) + (", ..." if len(skipped) > 8 else "")
         console.print(f"skipped {len(skipped)} trial(s), seeds {seeds}: protocol {protocol!r} has already judged "
                       f"them ({level or 'any'} level, planner {planner}); --repeat runs them again", soft_wrap=True)
     recs = [r.recording for r in results if r.recording]
-    if recs:
+    if recs and not as_json:
         exe = "targo" if shutil.which("targo") else str(Path(sys.executable).with_name("targo"))
         console.print(f"Recordings: {run.recordings()}/")
         console.print(f"Open one with:  {exe} review {results[-1].row['trial_id']} --protocol {protocol}"

@@ -54,6 +54,9 @@ def test_calibrate_in_the_sim_then_offline_then_use_it(tmp_path):
     out = tmp_path / "cell.json"
     run = targo("calibrate", "--out", out, "--poses", "12", "--seed", "3", timeout=600)
     assert run.returncode == 0, run.stderr
+    # not a terminal: a progress line per pose on stderr, not silence
+    assert [ln.split(" (")[0] for ln in run.stderr.splitlines() if ln.startswith("targo: calibration poses")] == \
+        [f"targo: calibration poses {i}/12" for i in range(1, 13)]
     doc = read_calibration(out)
     assert doc["mode"] == "eye-to-hand" and doc["transform_name"] == "T_base_cam"
     assert {m["method"] for m in doc["methods"]} == {"TSAI", "PARK", "HORAUD", "ANDREFF", "DANIILIDIS", "SHAH", "LI"}

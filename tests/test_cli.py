@@ -216,3 +216,18 @@ def test_trial_with_a_users_object_folder(tmp_path):
     names = json.loads(row["objects"])
     assert row["cell"] == "user-objects" and len(names) >= 5
     assert set(names) <= {f"block_{i}" for i in range(6)} and row["target"] in names
+
+
+def test_run_trial_json_and_the_log_level(tmp_path):
+    """--json: stdout is the run as JSON, the per-trial lines go to stderr; -v logs each trial's outcome."""
+    p = targo("-v", "run-trial", "--level", "easy", "--trials", "1", "--seed", "3", "--no-record", "--json",
+              "--logs", tmp_path / "logs")
+    assert p.returncode == 0, p.stderr
+    run = json.loads(p.stdout)
+    assert run["trials"] == 1 and run["rows"][0]["trial_id"] == "default-0001" and run["rows"][0]["seed"] == 3
+    assert run["trials_csv"].endswith("trials.csv") and run["succeeded"] in (0, 1)
+    assert "INFO targo.protocols.trial: trial default-0001: " in p.stderr
+    quiet = targo("run-trial", "--level", "easy", "--trials", "1", "--seed", "4", "--no-record", "--json",
+                  "--logs", tmp_path / "logs")
+    assert quiet.returncode == 0 and "INFO" not in quiet.stderr
+    _one_line_error(targo("--log-level", "loud", "drivers", "list"), "--log-level must be one of")

@@ -1,0 +1,43 @@
+"""Progress of the long commands (datagen, benchmark, run-trial, calibrate, train): a rich bar on a terminal,
+and a plain line per step on stderr otherwise (a log file, CI, `nohup`), so a job that runs for minutes is
+never silent."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+
+@contextmanager
+def tracked(what: str, total: int | None, console: Console | None = None) -> Iterator[Callable[..., None]]:
+    """`update(done, total=None, note="")` for `what` ("scenes", "trials", ...): the bar on a terminal, else a
+    line `targo: scenes 3/50 (1m12s) note` on stderr each time `done` moves."""
+    console = console or Console()
+    if console.is_terminal:
+        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                      TimeElapsedColumn(), console=console, transient=True) as progress:
+            task = progress.add_task(what, total=total)
+
+            def update(done: int, total_now: int | None = None, note: str = "") -> None:
+                progress.update(task, completed=done, total=total_now if total_now is not None else total,
+                                description=f"{what} {note}".strip())
+
+            yield update
+        return
+    started, last = time.monotonic(), [None]
+
+    def update(done: int, total_now: int | None = None, note: str = "") -> None:
+        if done == last[0]:
+            return
+        last[0] = done
+        n = total_now if total_now is not None else total
+        s = int(time.monotonic() - started)
+        print(f"targo: {what} {done}{'' if n is None else f'/{n}'} ({s // 60}m{s % 60:02d}s){' ' + note if note else ''}",
+              file=sys.stderr, flush=True)
+
+    yield update
