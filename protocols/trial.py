@@ -28,7 +28,7 @@ from targo.models.occlusion import estimate_occlusion
 from targo.models.perception import object_pixels, observe, task_points
 from targo.models.planning import Planner
 from targo.models.segmentation import Prompt, operator_click
-from targo.protocols.recording import TrialRecording
+from targo.protocols.recording import TrialObserver, TrialRecording
 from targo.protocols.scenes import SceneSetupError, draw_scene
 
 log = logging.getLogger(__name__)
@@ -174,8 +174,7 @@ class _Stages:
     def __call__(self, name: str):
         check_stop()
         self.current = name
-        if self.recording is not None:
-            self.recording.event(name, "start", "DEBUG")
+        self.recording.event(name, "start", "DEBUG")
         t = time.perf_counter()
         try:
             yield
@@ -231,7 +230,8 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
     if cell.sim is not None:
         cell.sim.reset(seed=[seed, 1])  # a sim trial depends on its seed alone (own stream for noise)
     started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-    rec = TrialRecording(recording_path, trial_id) if (opts.record and recording_path) else None
+    recorded = bool(opts.record and recording_path)
+    rec = TrialRecording(recording_path, trial_id) if recorded else TrialObserver()
     stage = _Stages(rec)
     row = {
         "trial_id": trial_id, "started_at": started, "cell": cell.name, "planner": opts.planner,
@@ -245,11 +245,10 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
     grasp_state = None
     fault = False
     try:
-        if rec:
-            rec.planner(opts.planner, planner.provenance())
-            rec.cell(cell.workspace.T_base_task, cell.workspace.size, cell.container)
-            rec.camera(cell.T_base_cam, cell.camera.intrinsics.K, cell.camera.intrinsics.width,
-                       cell.camera.intrinsics.height)
+        rec.planner(opts.planner, planner.provenance())
+        rec.cell(cell.workspace.T_base_task, cell.workspace.size, cell.container)
+        rec.camera(cell.T_base_cam, cell.camera.intrinsics.K, cell.camera.intrinsics.width,
+                   cell.camera.intrinsics.height)
         with stage("setup"):
             cell.gripper.activate()
             cell.arm.home(opts.joint_speed)
@@ -258,67 +257,59 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
         row.update(objects=scene.objects, n_objects=len(scene.objects), target=scene.target,
                    occlusion_level=scene.occlusion_level if scene.occlusion_level is not None else "",
                    occlusion_source=scene.occlusion_source)
-        if rec:
-            rec.event("setup", f"{len(scene.objects)} objects, target {scene.target}, OL {scene.occlusion_level:.3f}"
-                      if scene.occlusion_level is not None else f"target {scene.target}")
-            rec.objects(operator.truth(cell), scene.target)
+        rec.event("setup", f"{len(scene.objects)} objects, target {scene.target}, OL {scene.occlusion_level:.3f}"
+                  if scene.occlusion_level is not None else f"target {scene.target}")
+        rec.objects(operator.truth(cell), scene.target)
         level = level_range(opts.level) if opts.level else None
         for _ in range(opts.rearrangements + 1):
             with stage("capture"):
                 frame = cell.camera.capture()
-            if rec:
-                rec.set_stage("capture")
-                rec.frame(frame.rgb, frame.depth)
+            rec.set_stage("capture")
+            rec.frame(frame.rgb, frame.depth)
             with stage("prompt"):
                 prompt = operator.prompt(cell, frame)
-            if rec:
-                rec.set_stage("prompt")
-                rec.prompt(point=prompt.point, box=prompt.box)
+            rec.set_stage("prompt")
+            rec.prompt(point=prompt.point, box=prompt.box)
             T_task_cam = cell.T_task_cam
             with stage("segment"):
                 allowed = object_pixels(task_points(frame.depth, frame.intrinsics, T_task_cam), cell.workspace)
                 masked = segmenter.segment(frame, prompt, allowed)
             iou = operator.mask_iou(frame, masked.mask)
             row["mask_iou"] = round(iou, 4) if iou is not None else ""
-            if rec:
-                rec.set_stage("segment")
-                rec.mask(masked.mask)
+            rec.set_stage("segment")
+            rec.mask(masked.mask)
             with stage("occlusion"):
                 estimate = estimate_occlusion(frame.depth, frame.intrinsics, T_task_cam, masked.mask,
                                               cell.workspace)
             row["occlusion_estimate"] = round(estimate.level, 4)
             if scene.occlusion_level is None:  # a real cell: the estimate is the trial's OL
                 row.update(occlusion_level=row["occlusion_estimate"], occlusion_source="estimate")
-            if rec:
-                rec.event("occlusion", f"estimated OL {estimate.level:.3f} ({estimate.visible} visible px, "
-                          f"{estimate.hidden} hidden)")
+            rec.event("occlusion", f"estimated OL {estimate.level:.3f} ({estimate.visible} visible px, "
+                      f"{estimate.hidden} hidden)")
             verdict = operator.level_check(cell, estimate.level, level)
             if verdict == "accept":
                 row["level_flag"] = "accepted-mismatch"
             if verdict != "rearrange":
                 break
-            if rec:
-                rec.event("occlusion", "outside the level: the operator rearranges the scene", "WARN")
+            rec.event("occlusion", "outside the level: the operator rearranges the scene", "WARN")
         else:
             raise SceneSetupError(f"the scene was not at the {opts.level} level after "
                                   f"{opts.rearrangements} rearrangements")
         with stage("perceive"):
             obs = observe(frame, T_task_cam, cell.workspace, masked.mask)
-        if rec:
-            rec.set_stage("perceive")
-            rec.clouds(obs.scene_cloud, obs.target_cloud)
+        rec.set_stage("perceive")
+        rec.clouds(obs.scene_cloud, obs.target_cloud)
         with stage("plan"):
             plan = planner.plan(obs)
             grasps = plan.grasps
             if not grasps:
                 raise NoGraspError("no grasp")
             chosen, wp = choose_executable(cell, grasps, opts)
-        if rec:
-            rec.set_stage("plan")
-            if plan.completed is not None:
-                rec.completed_target(plan.completed)
-            rec.grasps(grasps, chosen)
-            rec.event("plan", f"{len(grasps)} grasps" + (f", best {chosen.score:.2f}" if chosen else ""))
+        rec.set_stage("plan")
+        if plan.completed is not None:
+            rec.completed_target(plan.completed)
+        rec.grasps(grasps, chosen)
+        rec.event("plan", f"{len(grasps)} grasps" + (f", best {chosen.score:.2f}" if chosen else ""))
         if chosen is None:
             raise UnreachableError("unreachable")
         row.update(grasp_pose=_grasp_row(chosen.T_task_grasp), grasp_width=round(chosen.width, 4))
@@ -336,10 +327,9 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
                         if not joint_if_no_line:
                             raise
                         arm.move_joint_to(T, opts.joint_speed / 2)
-            if rec:
-                rec.set_stage(name)
-                rec.tcp(arm.trace or [T[:3, 3]])
-                rec.gripper(arm.tcp_pose(), gripper.width())
+            rec.set_stage(name)
+            rec.tcp(arm.trace or [T[:3, 3]])
+            rec.gripper(arm.tcp_pose(), gripper.width())
 
         with stage("pre_grasp"):  # a fault here belongs to the pre-grasp, not to the plan
             gripper.open()
@@ -350,8 +340,7 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
             grasp_state = gripper.grasp(opts.grasp_force)
             if not opts.dry_run:
                 operator.after_close(cell, grasp_state)
-        if rec:
-            rec.event("close", f"width {grasp_state.width:.4f} m, object detected: {grasp_state.object_detected}")
+        rec.event("close", f"width {grasp_state.width:.4f} m, object detected: {grasp_state.object_detected}")
         move("lift", wp["lift"], opts.free_speed / 2)
         move("place", wp["drop"], opts.carry_speed, joint=True)
         with stage("release"):
@@ -359,32 +348,28 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
         arm.trace = []
         with stage("home"):
             arm.home(opts.joint_speed)
-        if rec:
-            rec.set_stage("home")
-            rec.tcp(arm.trace)
+        rec.set_stage("home")
+        rec.tcp(arm.trace)
         if opts.dry_run:  # nothing moved: there is nothing to judge
             row.update(outcome="dry-run", failure_reason="")
-            if rec:
-                rec.event("judge", f"dry run: {len(getattr(arm, 'commands', []))} arm commands checked and recorded, "
-                          "none sent")
+            rec.event("judge", f"dry run: {len(getattr(arm, 'commands', []))} arm commands checked and recorded, "
+                      "none sent")
         else:
             with stage("judge"):
                 verdict = operator.judge(cell, grasp_state)
-            if rec:
-                rec.set_stage("judge")
-                rec.objects(operator.truth(cell), scene.target)
+            rec.set_stage("judge")
+            rec.objects(operator.truth(cell), scene.target)
             row.update(outcome="success" if verdict.success else "failure", failure_reason=verdict.reason)
     except NoGraspError:
         row.update(outcome="failure", failure_reason="no grasp")
-        if rec and plan is not None and plan.completed is not None:
+        if plan is not None and plan.completed is not None:
             rec.completed_target(plan.completed)
-        if rec and plan is not None and plan.rejections:
+        if plan is not None and plan.rejections:
             rec.event("plan", "no grasp; candidates rejected: " + ", ".join(
                 f"{why} {n}" for why, n in sorted(plan.rejections.items(), key=lambda kv: -kv[1])), "WARN")
     except UnreachableError as e:
         row.update(outcome="failure", failure_reason="unreachable")  # one reason to count; the pose is recorded
-        if rec:
-            rec.event("plan" if grasp_state is None else "lift", f"unreachable: {e}", "WARN")
+        rec.event("plan" if grasp_state is None else "lift", f"unreachable: {e}", "WARN")
         _safe_home(cell)
     except DriverError as e:
         # a device fault (camera timeout, gripper fault, lost link, protective stop): stop, do not try to
@@ -395,8 +380,7 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
             cell.arm.stop()
         except Exception:
             pass
-        if rec:
-            rec.event(stage.current or "trial", f"device fault, motion stopped: {e}", "ERROR")
+        rec.event(stage.current or "trial", f"device fault, motion stopped: {e}", "ERROR")
     except TargoError as e:
         row.update(outcome="aborted", failure_reason=f"{type(e).__name__}: {e}")
         _safe_home(cell)
@@ -415,20 +399,20 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
         row.update(outcome="aborted", failure_reason="interrupted" if interrupted else f"internal error: {type(e).__name__}: {e}")
         row["stage_timings"] = stage.timings
         log.error("trial %s aborted: %s", row["trial_id"], row["failure_reason"])
-        if rec:
-            rec.outcome(row["outcome"], row["failure_reason"])
-            _finish(rec, row, protocol_dir)
-        return TrialResult(row, recording_path if rec else None, grasps, error=e)
-    row["stage_timings"] = stage.timings
-    log.info("trial %s: %s%s", row["trial_id"], row["outcome"], f" ({row['failure_reason']})" if row["failure_reason"] else "")
-    if rec:
         rec.outcome(row["outcome"], row["failure_reason"])
         _finish(rec, row, protocol_dir)
-    return TrialResult(row, recording_path if rec else None, grasps, fault=fault)
+        return TrialResult(row, recording_path if recorded else None, grasps, error=e)
+    row["stage_timings"] = stage.timings
+    log.info("trial %s: %s%s", row["trial_id"], row["outcome"], f" ({row['failure_reason']})" if row["failure_reason"] else "")
+    rec.outcome(row["outcome"], row["failure_reason"])
+    _finish(rec, row, protocol_dir)
+    return TrialResult(row, recording_path if recorded else None, grasps, fault=fault)
 
 
-def _finish(rec, row: dict, protocol_dir: Path) -> None:
+def _finish(rec: TrialObserver, row: dict, protocol_dir: Path) -> None:
     path = rec.close()
+    if path is None:
+        return
     try:
         row["recording"] = str(path.relative_to(protocol_dir))
     except ValueError:
