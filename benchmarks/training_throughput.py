@@ -44,7 +44,7 @@ def main() -> None:
                 for sid, _ in picked:
                     data.inputs(sid)  # cached before the clock starts
                 t = time.perf_counter()
-                loss = _grasp_batch_loss(net, model, data, picked, "cpu", rng, 2048).loss
+                loss = _grasp_batch_loss(net, data, picked, "cpu", rng, 2048).loss
                 opt.zero_grad()
                 loss.backward()
                 opt.step()

@@ -30,6 +30,20 @@ PALM_BOXES = (
 
 
 @dataclass
+class TrainStep:
+    """What a grasp network gives the trainer for one batch: quality, rotation and width at the labelled
+    points (B, N, ...), an extra loss of its own (GIGA's occupancy BCE) or None, and the occupancy predictions
+    and truth (flat bool arrays) for the validation's IoU, or None."""
+
+    qual: object
+    rot: object
+    width: object
+    extra_loss: object = None
+    occ_pred: np.ndarray | None = None
+    occ_true: np.ndarray | None = None
+
+
+@dataclass
 class Grasp:
     """A ranked grasp in the task frame: pose, expected finger opening at contact, and a score in [0, 1]."""
 

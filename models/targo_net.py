@@ -15,12 +15,14 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from targo.models.completion import COMPLETION_CONFIGS, ShapeCompletion
 from targo.models.convonet import LocalDecoder, UNet, voxel_planes
+from targo.models.grasp import TrainStep
 
 
 @dataclass(frozen=True)
@@ -210,3 +212,18 @@ class TargoNet(nn.Module):
         self.config_name = config
         self.completion = ShapeCompletion(COMPLETION_CONFIGS[config])
         self.grasp = TargoGraspNet(GRASP_CONFIGS[config])
+
+    def train_step(self, ins: list[dict], pos: torch.Tensor, device: str, rng: np.random.Generator | None = None,
+                   completed_fraction: float = 0.5, **_) -> TrainStep:
+        """Training the grasp network: the scene and target clouds of each target, the completed target (the
+        completion's output, where the inputs hold one) in `completed_fraction` of them (all of them when `rng`
+        is None, a validation), the ground truth in the others."""
+        done = [("target_completed" in i and (rng.random() < completed_fraction if rng is not None else True))
+                for i in ins]
+        scenes = [i["scene_completed" if d else "scene"] for i, d in zip(ins, done)]
+        scene = torch.nn.utils.rnn.pad_sequence([torch.from_numpy(x) for x in scenes], batch_first=True)
+        svalid = torch.nn.utils.rnn.pad_sequence([torch.ones(len(x), dtype=torch.bool) for x in scenes],
+                                                 batch_first=True)
+        target = torch.from_numpy(np.stack([i["target_completed" if d else "target"] for i, d in zip(ins, done)]))
+        return TrainStep(*self.grasp(scene.to(device), svalid.to(device), target.to(device),
+                                     torch.ones(target.shape[:2], dtype=torch.bool, device=device), pos))

@@ -46,7 +46,7 @@ from targo.models.targo_net import grasp_loss_masked
 from targo.models.train_cache import cache_path, is_slim, read_cached, target_arrays
 from targo.models.tsdf import normalize, resample
 
-log = logging.getLogger(__name__)
+logger = logging.getLogger(__name__)
 
 
 class TrainingError(TargoError):
@@ -245,57 +245,21 @@ class StepOut:
     occ_true: np.ndarray | None = None
 
 
-def _grasp_batch_loss(net, model: str, data: GraspSamples, batch: list[tuple[str, np.ndarray]],
+def _grasp_batch_loss(net, data: GraspSamples, batch: list[tuple[str, np.ndarray]],
                       device: str = "cpu", rng: np.random.Generator | None = None,
                       occupancy_points: int = 2048, completed_fraction: float = 0.5) -> StepOut:
     """The loss of a batch of targets, each with its picked rows, all decoded from one encoding of its scene
     (class-balanced BCE, see `grasp_loss_masked`); GIGA's occupancy queries are drawn from each scene's
-    samples (the first `occupancy_points` when `rng` is None, for a validation that does not change)."""
-    import torch
-    import torch.nn.functional as F
-
+    samples (the first `occupancy_points` when `rng` is None, for a validation that does not change). What
+    each network reads and predicts is its own `train_step`."""
     pos, rot, width, label, valid = _stack_labels(data, batch, device)
-    ins = [data.inputs(sid) for sid, _ in batch]
-    extra = None
-    occ_pred = occ_true = None
-    if model == "vgn":
-        grid = torch.from_numpy(np.stack([i["grid"] for i in ins])).to(device)
-        q, r_, w = net(grid)
-        R = grid.shape[-1]
-        idx = ((pos + 0.5) * R).round().long().clamp(0, R - 1)  # a grasp at voxel i sits at i * voxel
-        b = torch.arange(len(batch), device=device)[:, None].expand(idx.shape[:2])
-        qual = q[b, idx[..., 0], idx[..., 1], idx[..., 2]]
-        rot_p = r_.permute(0, 2, 3, 4, 1)[b, idx[..., 0], idx[..., 1], idx[..., 2]]
-        width_p = w[b, idx[..., 0], idx[..., 1], idx[..., 2]] / R  # VGN's width is in voxels
-    elif model == "giga-aff":
-        grid = torch.from_numpy(np.stack([i["grid"] for i in ins])).to(device)
-        qual, rot_p, width_p = net(grid, pos)
-    elif model == "giga":
-        grid = torch.from_numpy(np.stack([i["grid"] for i in ins])).to(device)
-        picks = [(rng.choice(len(i["occ"]), occupancy_points, replace=len(i["occ"]) < occupancy_points)
-                  if rng is not None else np.arange(occupancy_points) % len(i["occ"])) for i in ins]
-        p_occ = torch.from_numpy(np.stack([i["occ_points"][k] for i, k in zip(ins, picks)])).to(device)
-        occ = torch.from_numpy(np.stack([i["occ"][k] for i, k in zip(ins, picks)])).float().to(device)
-        qual, rot_p, width_p, logits = net(grid, pos, p_occ)
-        extra = F.binary_cross_entropy_with_logits(logits, occ)
-        occ_pred, occ_true = (logits > 0).cpu().numpy().ravel(), occ.cpu().numpy().ravel() > 0.5
-    else:
-        # with a completion: the completed target in `completed_fraction` of the targets (all of them in a
-        # validation), the ground truth in the others
-        done = [("target_completed" in i and (rng.random() < completed_fraction if rng is not None else True))
-                for i in ins]
-        scenes = [i["scene_completed" if d else "scene"] for i, d in zip(ins, done)]
-        scene = torch.nn.utils.rnn.pad_sequence([torch.from_numpy(x) for x in scenes], batch_first=True)
-        svalid = torch.nn.utils.rnn.pad_sequence([torch.ones(len(x), dtype=torch.bool) for x in scenes],
-                                                 batch_first=True)
-        target = torch.from_numpy(np.stack([i["target_completed" if d else "target"] for i, d in zip(ins, done)]))
-        qual, rot_p, width_p = net.grasp(scene.to(device), svalid.to(device), target.to(device),
-                                         torch.ones(target.shape[:2], dtype=torch.bool, device=device), pos)
-    loss = grasp_loss_masked(qual, rot_p, width_p, label, rot, width, valid)
-    if extra is not None:
-        loss = loss + extra
+    out = net.train_step([data.inputs(sid) for sid, _ in batch], pos, device, rng,
+                         occupancy_points=occupancy_points, completed_fraction=completed_fraction)
+    loss = grasp_loss_masked(out.qual, out.rot, out.width, label, rot, width, valid)
+    if out.extra_loss is not None:
+        loss = loss + out.extra_loss
     v = valid.cpu().numpy()
-    return StepOut(loss, qual.detach().cpu().numpy()[v], label.cpu().numpy()[v], occ_pred, occ_true)
+    return StepOut(loss, out.qual.detach().cpu().numpy()[v], label.cpu().numpy()[v], out.occ_pred, out.occ_true)
 
 
 def occlusion_weights(levels: list[float], balance: float) -> np.ndarray | None:
@@ -410,7 +374,7 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
                 labels += len(batch)
             else:
                 picked = [(sid, data.pick(sid, cfg.queries, rng)) for sid in batch]
-                loss = _grasp_batch_loss(net, model, data, picked, device, rng, cfg.occupancy_points,
+                loss = _grasp_batch_loss(net, data, picked, device, rng, cfg.occupancy_points,
                                          cfg.completed_fraction).loss
                 labels += sum(len(i) for _, i in picked)
             opt.zero_grad()
@@ -432,7 +396,7 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
                "train_loss": float(np.mean(losses)) if losses else None, **val,
                "seconds": round(time.time() - started, 1)}
         history.append(row)
-        log.info("%s %s epoch %d: %s", model, kind, epoch + 1, row)
+        logger.info("%s %s epoch %d: %s", model, kind, epoch + 1, row)
         _append_metrics(metrics_path, row)
         _write_rrd(out.with_name(f"{out.stem}.{kind}.metrics.rrd"), history)
         if log:
@@ -497,7 +461,7 @@ def _validate(kind, net, module, model, val_set, data, cfg: TrainConfig, device:
         losses, quals, labels, inter, union = [], [], [], 0, 0
         for b in _batches(val_set, cfg.batch, None):
             picked = [(sid, data.pick(sid, 4 * cfg.queries, None)) for sid in b]
-            step = _grasp_batch_loss(net, model, data, picked, device, None, cfg.occupancy_points)
+            step = _grasp_batch_loss(net, data, picked, device, None, cfg.occupancy_points)
             losses.append(float(step.loss) * len(b))
             quals.append(step.qual)
             labels.append(step.label)

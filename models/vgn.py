@@ -3,9 +3,12 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from targo.models.grasp import TrainStep
 
 
 def _conv(cin: int, cout: int, k: int, stride: int = 1) -> nn.Conv3d:
@@ -44,3 +47,16 @@ class VGN(nn.Module):
         qual = torch.sigmoid(self.conv_qual(x)).squeeze(1)
         rot = F.normalize(self.conv_rot(x), dim=1)
         return qual, rot, self.conv_width(x).squeeze(1)
+
+    def train_step(self, ins: list[dict], pos: torch.Tensor, device: str, rng: np.random.Generator | None = None,
+                   **_) -> TrainStep:
+        """Training: the dense volumes of each scene's TSDF (`ins[i]["grid"]`), read at the labelled voxels
+        `pos` (normalised; a grasp at voxel i sits at i * voxel)."""
+        grid = torch.from_numpy(np.stack([i["grid"] for i in ins])).to(device)
+        q, r_, w = self(grid)
+        R = grid.shape[-1]
+        idx = ((pos + 0.5) * R).round().long().clamp(0, R - 1)
+        b = torch.arange(len(ins), device=device)[:, None].expand(idx.shape[:2])
+        qual = q[b, idx[..., 0], idx[..., 1], idx[..., 2]]
+        rot = r_.permute(0, 2, 3, 4, 1)[b, idx[..., 0], idx[..., 1], idx[..., 2]]
+        return TrainStep(qual, rot, w[b, idx[..., 0], idx[..., 1], idx[..., 2]] / R)  # VGN's width is in voxels

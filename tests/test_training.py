@@ -94,12 +94,12 @@ def test_giga_learns_occupancy_on_one_batch(small_dataset):
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
     first = None
     for _ in range(110):  # the prior (all empty) comes first, the shapes after about 80 steps
-        step = _grasp_batch_loss(net, "giga", data, rows, occupancy_points=512)
+        step = _grasp_batch_loss(net, data, rows, occupancy_points=512)
         opt.zero_grad()
         step.loss.backward()
         opt.step()
         first = first if first is not None else step.loss.item()
-    step = _grasp_batch_loss(net, "giga", data, rows, occupancy_points=2048)
+    step = _grasp_batch_loss(net, data, rows, occupancy_points=2048)
     iou = (step.occ_pred & step.occ_true).sum() / (step.occ_pred | step.occ_true).sum()
     assert step.loss.item() < 0.3 * first and iou > 0.4
 
@@ -177,8 +177,8 @@ def test_many_labels_per_pass_match_one_label_per_pass(small_dataset, model):
     net = ck.build(model, "lite" if model == "targo-net" else "default").eval()
     idx = np.arange(6)
     with torch.no_grad():
-        together = _grasp_batch_loss(net, model, data, [(sid, idx)], occupancy_points=64).qual
-        alone = [_grasp_batch_loss(net, model, data, [(sid, idx[i:i + 1])], occupancy_points=64).qual[0]
+        together = _grasp_batch_loss(net, data, [(sid, idx)], occupancy_points=64).qual
+        alone = [_grasp_batch_loss(net, data, [(sid, idx[i:i + 1])], occupancy_points=64).qual[0]
                  for i in range(6)]
     assert np.allclose(together, alone, atol=1e-5)
 
