@@ -61,5 +61,5 @@ def capture_samples(cell, spec: BoardSpec, poses: list, max_reprojection_px: flo
         if progress:
             progress(i)
     if plate is not None:
-        cell.sim.p.removeBody(plate)
+        cell.sim.remove_body(plate)
     return samples, rejected

@@ -10,10 +10,10 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-import re
 import sys
 import tempfile
 from dataclasses import dataclass, field
+from xml.etree import ElementTree
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -72,19 +72,15 @@ def bullet_client():
 
 # A flat pad on the inner face (y = 0 in the finger's frame) over the fingertip's last 34 mm, and the finger
 # body behind it; the right finger's geometry is mirrored in y.
-FINGER_COLLISION = """<collision>
-      <origin xyz="0 {pad} 0.037"/>
-      <geometry><box size="0.018 0.006 0.034"/></geometry>
-    </collision>
-    <collision>
-      <origin xyz="0 {body} 0.027"/>
-      <geometry><box size="0.02 0.018 0.054"/></geometry>
-    </collision>"""
+# A finger's collision: a thin pad where it touches an object and the finger's body behind it (xyz in the
+# finger's frame, {s} the side's sign: "" left, "-" right).
+FINGER_BOXES = (("0 {s}0.003 0.037", "0.018 0.006 0.034"), ("0 {s}0.015 0.027", "0.02 0.018 0.054"))
 
 
 def panda_urdf() -> str:
     """pybullet_data's Panda with flat finger pads: its finger collision meshes touch an object at a single
-    point, a hinge a held object swings about. Written once per process to a temporary file."""
+    point, a hinge a held object swings about. Patched as XML (each finger's collision mesh replaced by a pad
+    and a body box, its contact stiffness and damping dropped), written once per process to a temporary file."""
     global _PANDA_URDF
     if _PANDA_URDF and os.path.exists(_PANDA_URDF):
         return _PANDA_URDF
@@ -92,20 +88,29 @@ def panda_urdf() -> str:
     import pybullet_data
 
     root = os.path.join(pybullet_data.getDataPath(), "franka_panda")
-    text = open(os.path.join(root, "panda.urdf")).read().replace("package://meshes/", root + "/meshes/")
-
-    def pads(match: "re.Match") -> str:
-        block = match.group(0)
-        sign = -1 if "rightfinger" in block else 1
-        block = re.sub(r"<collision>.*?</collision>", FINGER_COLLISION.format(pad=0.003 * sign, body=0.015 * sign),
-                       block, flags=re.S)
-        return re.sub(r"\s*<stiffness[^>]*/>\s*<damping[^>]*/>", "", block)
-
-    text = re.sub(r'<link name="panda_(left|right)finger">.*?</link>', pads, text, flags=re.S)
+    tree = ElementTree.parse(os.path.join(root, "panda.urdf"))
+    for mesh in tree.getroot().iter("mesh"):
+        name = mesh.get("filename", "")
+        if name.startswith("package://meshes/"):
+            mesh.set("filename", f"{root}/meshes/{name.removeprefix('package://meshes/')}")
+    for side, sign in (("left", 1), ("right", -1)):
+        link = tree.getroot().find(f"link[@name='panda_{side}finger']")
+        old = link.findall("collision")
+        at = list(link).index(old[0])
+        for c in old:
+            link.remove(c)
+        for k, (xyz, size) in enumerate(FINGER_BOXES):
+            collision = ElementTree.Element("collision")
+            ElementTree.SubElement(collision, "origin", xyz=xyz.format(s="" if sign > 0 else "-"))
+            ElementTree.SubElement(ElementTree.SubElement(collision, "geometry"), "box", size=size)
+            link.insert(at + k, collision)
+        contact = link.find("contact")
+        for tag in ("stiffness", "damping"):
+            for e in contact.findall(tag):
+                contact.remove(e)
     folder = tempfile.mkdtemp(prefix="targo-panda-")
     _PANDA_URDF = os.path.join(folder, "panda.urdf")
-    with open(_PANDA_URDF, "w") as f:
-        f.write(text)
+    tree.write(_PANDA_URDF)
     return _PANDA_URDF
 
 
@@ -360,6 +365,42 @@ class SimWorld:
         for _ in range(n):
             self.p.stepSimulation()
         self.sim_time += n * TIME_STEP
+
+    # --------------------------------------------------------------- the door for the labeller and benchmark
+    def save_state(self) -> int:
+        """A snapshot of the physics state (bodies, velocities, contacts) to return to."""
+        return self.p.saveState()
+
+    def restore_state(self, state: int) -> None:
+        self.p.restoreState(state)
+
+    def remove_state(self, state: int) -> None:
+        self.p.removeState(state)
+
+    def remove_body(self, uid: int) -> None:
+        self.p.removeBody(uid)
+
+    def aabb(self, uid: int) -> tuple[np.ndarray, np.ndarray]:
+        """Body `uid`'s axis-aligned bounds (world frame): (min xyz, max xyz)."""
+        lo, hi = self.p.getAABB(uid)
+        return np.array(lo), np.array(hi)
+
+    def surface_samples(self, uid: int, centre: np.ndarray, radius: float, rng: np.random.Generator,
+                        n: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+        """Points and outward normals on body `uid` (world frame): rays from a sphere around it towards random
+        points inside it; only hits on `uid` count."""
+        d = rng.normal(size=(n, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        start = centre + d * (radius + 0.05)
+        end = centre + rng.uniform(-0.3, 0.3, (n, 3)) * radius
+        hits = self.p.rayTestBatch(start.tolist(), end.tolist())
+        pts = np.array([h[3] for h in hits if h[0] == uid], float).reshape(-1, 3)
+        nrm = np.array([h[4] for h in hits if h[0] == uid], float).reshape(-1, 3)
+        return pts, nrm
+
+    def close(self) -> None:
+        """Disconnect from the physics server; the world is unusable afterwards."""
+        self.p.disconnect()
 
     def settle(self, max_time: float = 2.0) -> None:
         """Step until every object rests (VGN's wait-for-rest: 0.25 s chunks, velocities under 0.01)."""

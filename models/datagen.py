@@ -39,19 +39,20 @@ from targo.core.cell import Workspace
 from targo.core.errors import TargoError
 from targo.core.geometry import invert, pose, transform_points
 from targo.drivers.base import RGBDFrame
+from targo.drivers.sim_hand import FloatingHand, HandGeometry, execute_grasp
 from targo.drivers.sim_objects import contains, is_test_object, training_objects
 from targo.drivers.sim_world import TARGO_INTRINSICS, SimConfig, SimWorld
 from targo.models.antipodal import AntipodalPlanner
 from targo.models.dataset import Setup, scene_arrays, write_grasps, write_mesh_pose_dict, write_occupancy, write_scene
-from targo.models.grasp import FINGER_DEPTH
+from targo.models.grasp import FINGER_DEPTH, MAX_OPENING, PALM_BOXES
 from targo.models.occlusion import occlusion_level
 from targo.models.perception import observe
-from targo.models.sim_grasp import FloatingHand, execute_grasp
 from targo.models.tsdf import resample
 
 log = logging.getLogger(__name__)
 
 YAWS = np.linspace(0.0, np.pi, 6)
+HAND = HandGeometry(MAX_OPENING, FINGER_DEPTH, PALM_BOXES)  # the Panda hand's box model
 
 
 @dataclass(frozen=True)
@@ -72,19 +73,6 @@ class DatagenConfig:
     robust_depth: float = 0.0
 
 
-def surface_samples(p, uid: int, centre: np.ndarray, radius: float, rng: np.random.Generator, n: int = 4000):
-    """Points and outward normals on body `uid`: rays from a sphere around it towards random points inside
-    it; only hits on `uid` count."""
-    d = rng.normal(size=(n, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    start = centre + d * (radius + 0.05)
-    end = centre + rng.uniform(-0.3, 0.3, (n, 3)) * radius
-    hits = p.rayTestBatch(start.tolist(), end.tolist())
-    pts = np.array([h[3] for h in hits if h[0] == uid], float).reshape(-1, 3)
-    nrm = np.array([h[4] for h in hits if h[0] == uid], float).reshape(-1, 3)
-    return pts, nrm
-
-
 def occupancy_samples(world, uids: list[int], T_task_base: np.ndarray, rng: np.random.Generator, n: int,
                       pad: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
     """GIGA's occupancy data for the bodies `uids`: `n` points (task frame, float16 as GIGA stores them) drawn
@@ -93,7 +81,7 @@ def occupancy_samples(world, uids: list[int], T_task_base: np.ndarray, rng: np.r
 
     corners = []
     for uid in uids:
-        lo, hi = (np.array(v) for v in world.p.getAABB(uid))
+        lo, hi = world.aabb(uid)
         corners.append(np.array(np.meshgrid(*zip(lo, hi), indexing="ij")).reshape(3, -1).T)
     box = transform_points(T_task_base, np.concatenate(corners))
     size = world.workspace.size
@@ -215,9 +203,8 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
     specs = training_objects(rng, int(rng.integers(cfg.objects[0], cfg.objects[1] + 1)))
     assert not any(is_test_object(s) for s in specs)
     uids = world.place_packed(specs, rng)
-    hand = FloatingHand(world.p, world.config.finger_friction)
-    p = world.p
-    clutter_state = p.saveState()
+    hand = FloatingHand(world, HAND)
+    clutter_state = world.save_state()
     rgb, depth_clean, seg = world.render()
     depth = world.noisy_depth(depth_clean)
     scene_mask = np.isin(seg, uids)
@@ -235,9 +222,9 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
         visible = int((seg == uid).sum())
         if visible < cfg.min_visible:
             continue
-        p.restoreState(clutter_state)
+        world.restore_state(clutter_state)
         world.isolate(uid)
-        single_state = p.saveState()
+        single_state = world.save_state()
         # drawn here for every candidate target (the stream does not depend on which are kept), written with
         # the target's scene files
         single_occ = occupancy_samples(world, [uid], T_task_base, occ_rng, cfg.occupancy_points)
@@ -248,9 +235,9 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
         occ = occlusion_level(visible, alone)
         if occ > cfg.max_occlusion:
             continue
-        lo, hi = (np.array(v) for v in p.getAABB(uid))
+        lo, hi = world.aabb(uid)
         centre, radius = (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2)
-        pts, nrm = surface_samples(p, uid, centre, radius, rng)
+        pts, nrm = world.surface_samples(uid, centre, radius, rng)
         if len(pts) < 10:
             continue
         complete = resample((T_task_base @ np.c_[pts, np.ones(len(pts))].T).T[:, :3], cfg.complete_points)
@@ -262,7 +249,7 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
             tcp = pts[k] + nrm[k] * (0.05 - depth_in)
             results = []
             for yaw in YAWS:
-                p.restoreState(single_state)
+                world.restore_state(single_state)
                 T = pose(R0 @ Rotation.from_euler("z", yaw).as_matrix(), tcp)
                 results.append(execute_grasp(world, hand, T, uid))
             best = longest_run_middle([ok for ok, _ in results])
@@ -271,17 +258,17 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
             width = results[yaw_i][1] if best is not None else 0.08
             ok = best is not None
             if ok and cfg.robust_depth > 0:
-                p.restoreState(single_state)
+                world.restore_state(single_state)
                 ok = robust_success(world, hand, T_world, uid, cfg.robust_depth)
             row = grasp_row(T_task_base @ T_world, width, int(ok))
             single_rows.append(row)
             tried.append((row, T_world))
         if cfg.antipodal_candidates:
             for T_world in antipodal_proposals(rgb, depth, seg, uid, world, T_task_base, cfg.antipodal_candidates):
-                p.restoreState(single_state)
+                world.restore_state(single_state)
                 ok, width = execute_grasp(world, hand, T_world, uid)
                 if ok and cfg.robust_depth > 0:
-                    p.restoreState(single_state)
+                    world.restore_state(single_state)
                     ok = robust_success(world, hand, T_world, uid, cfg.robust_depth)
                 row = grasp_row(T_task_base @ T_world, width if ok else 0.08, int(ok))
                 single_rows.append(row)
@@ -295,10 +282,10 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
         for row, T_world in tried:
             label = 0
             if row["label"]:
-                p.restoreState(clutter_state)
+                world.restore_state(clutter_state)
                 label = int(execute_grasp(world, hand, T_world, uid)[0])
             rows.append({"scene_id": f"{name}_c_{uid}", **row, "label": label})
-        p.restoreState(clutter_state)
+        world.restore_state(clutter_state)
         write_scene(scratch / "scenes" / f"{name}_c_{uid}.npz",
                     scene_arrays(depth, seg, uid, world.intrinsics, T_cam_task, ws, occ, scene_mask))
         write_scene(scratch / "scenes" / f"{name}_s_{uid}.npz",
@@ -307,7 +294,7 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
         write_occupancy(scratch / "occ" / f"{name}_s_{uid}.npz", *single_occ)
         single_poses = {0: poses[0], uid: poses[uid]}
         write_mesh_pose_dict(scratch / "mesh_pose_dict" / f"{name}_s_{uid}.npz", single_poses)
-    world.p.disconnect()
+    world.close()
     _commit_scene(out, scratch, name, rows)
     return rows
 

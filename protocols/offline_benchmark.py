@@ -21,14 +21,14 @@ from targo.core.errors import StorageError
 from targo.core.geometry import invert
 from targo.core.levels import BINS, bin_of, level_of
 from targo.drivers.base import RGBDFrame
+from targo.drivers.sim_hand import FloatingHand, execute_grasp
 from targo.drivers.sim_objects import catalog, training_objects
 from targo.drivers.sim_world import SimConfig, SimWorld
-from targo.models.datagen import surface_samples
+from targo.models.datagen import HAND
 from targo.models.occlusion import sim_occlusion_levels
 from targo.models.perception import observe
 from targo.models.planners import planner_class
 from targo.models.planning import Planner
-from targo.models.sim_grasp import FloatingHand, execute_grasp
 from targo.protocols.report import wilson_interval
 
 log = logging.getLogger(__name__)
@@ -147,8 +147,8 @@ def run_benchmark(planners: dict[str, Planner], scenes: int, seed: int = 0, prog
         depth = world.noisy_depth(depth_clean)
         frame = RGBDFrame(rgb, depth, world.intrinsics, time.time(), extra={"segmentation": seg})
         T_task_cam = invert(world.workspace.T_base_task) @ world.T_base_cam
-        hand = FloatingHand(world.p, world.config.finger_friction)
-        state = world.p.saveState()
+        hand = FloatingHand(world, HAND)
+        state = world.save_state()
         for uid, ol in sorted(levels.items()):
             if ol >= 0.9:
                 continue
@@ -156,7 +156,7 @@ def run_benchmark(planners: dict[str, Planner], scenes: int, seed: int = 0, prog
             obs = observe(frame, T_task_cam, world.workspace, seg == uid)
             truth = None
             for name, planner in planners.items():
-                world.p.restoreState(state)
+                world.restore_state(state)
                 t = time.perf_counter()
                 plan = planner.plan(obs)
                 grasps = plan.grasps
@@ -171,11 +171,11 @@ def run_benchmark(planners: dict[str, Planner], scenes: int, seed: int = 0, prog
                 if completed is None and occupancy is None:
                     continue
                 if truth is None:
-                    world.p.restoreState(state)
-                    lo, hi = (np.array(v) for v in world.p.getAABB(uid))
+                    world.restore_state(state)
+                    lo, hi = world.aabb(uid)
                     with world.alone(uid):  # rays must not stop on a neighbour
-                        pts, _ = surface_samples(world.p, uid, (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2),
-                                                 rng, n=8000)
+                        pts, _ = world.surface_samples(uid, (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2), rng,
+                                                       n=8000)
                     truth = (invert(world.workspace.T_base_task) @ np.c_[pts, np.ones(len(pts))].T).T[:, :3]
                 if completed is None:
                     completed = occupancy_target_points(occupancy, truth, world.workspace.size)
@@ -183,12 +183,12 @@ def run_benchmark(planners: dict[str, Planner], scenes: int, seed: int = 0, prog
                     results[name].completion.append({"iou": 0.0})
                     continue
                 results[name].completion.append(completion_metrics(completed, truth, world.workspace.size, rng))
-            world.p.restoreState(state)
-        world.p.removeState(state)
+            world.restore_state(state)
+        world.remove_state(state)
         log.info("benchmark scene %d/%d: %d targets so far", k + 1, scenes, len(cases))
         if progress:
             progress(k + 1, scenes)
-    world.p.disconnect()
+    world.close()
     hist: dict[str, int] = {}
     for c in cases:
         hist[bin_of(c.occlusion)] = hist.get(bin_of(c.occlusion), 0) + 1

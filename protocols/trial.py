@@ -130,7 +130,7 @@ class SimOperator(Operator):
 
     def truth(self, cell):
         world = cell.sim
-        return [(b.spec.name, *map(np.asarray, world.p.getAABB(uid))) for uid, b in world.bodies.items()]
+        return [(b.spec.name, *world.aabb(uid)) for uid, b in world.bodies.items()]
 
     def mask_iou(self, frame, mask):
         truth = frame.extra["segmentation"] == self.target_uid

@@ -199,17 +199,17 @@ def test_the_robustness_label_refuses_a_rim_grasp_that_the_plain_label_accepts()
     """A cube grasped top-down 4.5 cm above its top (the fingers overlap it by 5 mm) survives the lift and
     the shake; 1 cm shallower it cannot be held, so the robustness label says no. 2 cm above, both say yes."""
     from targo.core.geometry import pose
+    from targo.drivers.sim_hand import FloatingHand, execute_grasp
     from targo.drivers.sim_objects import catalog
     from targo.drivers.sim_world import SimConfig, SimWorld
-    from targo.models.datagen import grasp_frame, robust_success
-    from targo.models.sim_grasp import FloatingHand, execute_grasp
+    from targo.models.datagen import HAND, grasp_frame, robust_success
 
     world = SimWorld(SimConfig(seed=0))
     world.reset(seed=0)
     c = world.workspace.T_base_task @ [0.15, 0.15, 0, 1]
     uid = world.spawn(catalog(None)["cube"], [c[0], c[1], world.workspace.table_z + 0.05])
     world.settle()
-    hand = FloatingHand(world.p, world.config.finger_friction)
+    hand = FloatingHand(world, HAND)
     state = world.p.saveState()
     lo, hi = (np.asarray(v) for v in world.p.getAABB(uid))
     verdicts = {}

@@ -110,3 +110,34 @@ def test_a_back_edge_a_local_import_and_a_loop_are_each_reported(tmp_path):
     assert any("targo.drivers may not import targo (targo.app)" in v for v in found)
     assert any(v.startswith("import cycle:") and "targo.models.a" in v and "targo.models.b" in v for v in found)
     assert not any(v.startswith("cli/app.py") for v in found)  # downward: allowed
+
+
+def pybullet_uses(root: Path) -> list[str]:
+    """Every import of PyBullet and every `<world>.p.<call>` outside drivers/ (the simulator's door)."""
+    out = []
+    for mod, path in modules(root).items():
+        if mod.startswith("targo.drivers"):
+            continue
+        tree = ast.parse(path.read_text(), str(path))
+        for node in ast.walk(tree):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            if any(n.split(".")[0] in ("pybullet", "pybullet_data", "pybullet_utils") for n in names):
+                out.append(f"{path.relative_to(root)}:{node.lineno}: imports PyBullet")
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Attribute) and node.value.attr == "p":
+                out.append(f"{path.relative_to(root)}:{node.lineno}: .p.{node.attr}")
+    return out
+
+
+def test_only_the_drivers_touch_pybullet():
+    assert pybullet_uses(ROOT) == []
+
+
+def test_the_pybullet_check_sees_a_raw_call(tmp_path):
+    root = _house(tmp_path, {"cli/__init__.py": "", "models/__init__.py": "",
+                             "models/m.py": "def f(world):\n    return world.p.getAABB(1)\n",
+                             "drivers/__init__.py": "", "drivers/w.py": "import pybullet\n"})
+    assert pybullet_uses(root) == ["models/m.py:2: .p.getAABB"]

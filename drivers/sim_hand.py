@@ -1,20 +1,35 @@
 """Labelling grasps by executing them, VGN-style: a free-floating parallel-jaw hand in the simulated world
 (sim_pipeline.md §1.4-1.5). Its base frame is the grasp frame: origin at the TCP between the finger bases,
-+z the approach, fingers closing along +-y, reaching FINGER_DEPTH along +z; the palm is the Panda hand's
-box model (`targo.models.grasp`). It is moved by a fixed constraint, so it pushes what it touches."""
++z the approach, fingers closing along +-y, reaching `HandGeometry.finger_depth` along +z; the palm is a set
+of boxes (the caller's gripper model: datagen and the benchmark pass the Panda hand's, `targo.models.grasp`).
+It is moved by a fixed constraint, so it pushes what it touches. Part of the simulator's door: only drivers
+call PyBullet."""
 
 from __future__ import annotations
 
 import os
 import tempfile
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from targo.core.geometry import pose
-from targo.models.grasp import FINGER_DEPTH, MAX_OPENING, PALM_BOXES
 
-_URDF: str | None = None
+_URDF: dict[tuple, str] = {}
+
+
+@dataclass(frozen=True)
+class HandGeometry:
+    """The hand's shape: full opening and finger depth (m), and the palm's boxes (min xyz, max xyz) in the
+    grasp frame."""
+
+    max_opening: float
+    finger_depth: float
+    palm_boxes: tuple
+
+    def key(self) -> tuple:
+        return (self.max_opening, self.finger_depth, tuple((tuple(lo), tuple(hi)) for lo, hi in self.palm_boxes))
 
 
 def _box_xml(lo, hi) -> str:
@@ -24,42 +39,47 @@ def _box_xml(lo, hi) -> str:
             f'{s[1]:.4f} {s[2]:.4f}"/></geometry></collision>')
 
 
-def hand_urdf() -> str:
-    """The hand's URDF, written once per process to a temporary file."""
-    global _URDF
-    if _URDF and os.path.exists(_URDF):
-        return _URDF
-    palm = "".join(_box_xml(lo, hi) for lo, hi in PALM_BOXES)
-    finger = {side: _box_xml((-0.011, 0.0 if side > 0 else -0.018, -0.01), (0.011, 0.018 if side > 0 else 0.0,
-                                                                             FINGER_DEPTH)) for side in (1, -1)}
+def hand_urdf(geometry: HandGeometry) -> str:
+    """The hand's URDF, written once per process (and geometry) to a temporary file."""
+    path = _URDF.get(geometry.key())
+    if path and os.path.exists(path):
+        return path
+    palm = "".join(_box_xml(lo, hi) for lo, hi in geometry.palm_boxes)
+    finger = {side: _box_xml((-0.011, 0.0 if side > 0 else -0.018, -0.01),
+                             (0.011, 0.018 if side > 0 else 0.0, geometry.finger_depth)) for side in (1, -1)}
     inertial = '<inertial><mass value="{m}"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>'
     joints = ""
     for name, side in (("left", 1), ("right", -1)):
         joints += (f'<link name="{name}">{inertial.format(m=0.05)}{finger[side]}</link>'
                    f'<joint name="{name}_joint" type="prismatic"><parent link="palm"/><child link="{name}"/>'
-                   f'<axis xyz="0 {side} 0"/><limit lower="0" upper="{MAX_OPENING / 2}" effort="100" velocity="0.2"/>'
-                   '</joint>')
+                   f'<axis xyz="0 {side} 0"/><limit lower="0" upper="{geometry.max_opening / 2}" effort="100" '
+                   'velocity="0.2"/></joint>')
     text = f'<robot name="hand"><link name="palm">{inertial.format(m=0.6)}{palm}</link>{joints}</robot>'
     folder = tempfile.mkdtemp(prefix="targo-hand-")
-    _URDF = os.path.join(folder, "hand.urdf")
-    with open(_URDF, "w") as f:
+    path = _URDF[geometry.key()] = os.path.join(folder, "hand.urdf")
+    with open(path, "w") as f:
         f.write(text)
-    return _URDF
+    return path
 
 
 class FloatingHand:
+    """The hand in `world` (a SimWorld), with its geometry and the world's finger friction."""
+
     FINGERS = (0, 1)
 
-    def __init__(self, p, friction: float = 1.2):
-        self.p = p
-        self.uid = p.loadURDF(hand_urdf(), [0, 0, 5.0], useFixedBase=False)
+    def __init__(self, world, geometry: HandGeometry):
+        p = self.p = world.p
+        self.geometry = geometry
+        friction = world.config.finger_friction
+        self.uid = p.loadURDF(hand_urdf(geometry), [0, 0, 5.0], useFixedBase=False)
         for link in (-1, *self.FINGERS):
             p.changeDynamics(self.uid, link, lateralFriction=friction, spinningFriction=0.1, frictionAnchor=True)
         self.cid = p.createConstraint(self.uid, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], [0, 0, 5.0])
         self.T = pose(translation=(0, 0, 5.0))
 
-    def reset(self, T_world_tcp: np.ndarray, opening: float = MAX_OPENING) -> None:
-        """Teleport, fingers open to `opening`."""
+    def reset(self, T_world_tcp: np.ndarray, opening: float | None = None) -> None:
+        """Teleport, fingers open to `opening` (default: fully)."""
+        opening = self.geometry.max_opening if opening is None else opening
         pos, quat = T_world_tcp[:3, 3].tolist(), Rotation.from_matrix(T_world_tcp[:3, :3]).as_quat().tolist()
         self.p.resetBasePositionAndOrientation(self.uid, pos, quat)
         self.p.changeConstraint(self.cid, pos, quat, maxForce=300)
@@ -105,9 +125,6 @@ class FloatingHand:
         self.reset(pose(translation=(0, 0, 5.0)))
 
 
-MIN_WIDTH = 0.1 * MAX_OPENING  # fingers closed below this: nothing held (VGN's rule)
-
-
 def execute_grasp(world, hand: FloatingHand, T_world_grasp: np.ndarray, target_uid: int,
                   allow_contact: bool = False) -> tuple[bool, float]:
     """One VGN-style trial from the current state: open at the pre-grasp (5 cm back), which must be free;
@@ -116,13 +133,15 @@ def execute_grasp(world, hand: FloatingHand, T_world_grasp: np.ndarray, target_u
     Success: both fingers still on the target and the fingers not closed (width above 10 % of the opening).
     A rim pinch that a lab would not accept tends to drop out in the shake. Returns (success, width)."""
     pre = T_world_grasp @ pose(translation=(0, 0, -0.05))
+    opening = hand.geometry.max_opening
+    min_width = 0.1 * opening  # fingers closed below this: nothing held (VGN's rule)
     hand.reset(pre)
-    world.p.stepSimulation()
+    hand.p.stepSimulation()
     if hand.contacts():
-        return False, MAX_OPENING
+        return False, opening
     if not hand.move(T_world_grasp, abort_on_contact=not allow_contact):
         hand.park()
-        return False, MAX_OPENING
+        return False, opening
     hand.close()
     width = hand.width()
     lifted = pre.copy()
@@ -131,7 +150,7 @@ def execute_grasp(world, hand: FloatingHand, T_world_grasp: np.ndarray, target_u
     hand.move(lifted)
 
     def held() -> bool:
-        return hand.touching(target_uid) and hand.width() > MIN_WIDTH
+        return hand.touching(target_uid) and hand.width() > min_width
 
     ok = held()
     if ok:
