@@ -35,7 +35,15 @@ def option(default: Any = dataclasses.MISSING, help: str = "", *, min: float | N
 
 
 def _show(value: Any) -> str:
-    return f'"{value}"' if isinstance(value, str) else repr(value)
+    """A value for a one-line message: a plain string in quotes, anything else (or a string with a newline or
+    other control character) as repr, cut to 60 characters."""
+    text = f'"{value}"' if isinstance(value, str) and value.isprintable() else repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def key_name(key: Any) -> str:
+    """A table key for a one-line message: as written when it is a plain printable name, else repr."""
+    return key if isinstance(key, str) and key and key.isprintable() and key.strip() == key else repr(key)
 
 
 def _type_name(tp: Any) -> str:
@@ -110,9 +118,9 @@ def parse_options(cls: type, table: Any, where: str):
         raise ConfigError(f"{where}: expected a table, got {_show(table)}")
     fields = dataclasses.fields(cls)
     names = [f.name for f in fields]
-    unknown = sorted(set(table) - set(names))
+    unknown = sorted(set(table) - set(names), key=str)
     if unknown:
-        raise ConfigError(f"{where}: unknown option(s) {', '.join(map(str, unknown))} (known: {', '.join(names)})")
+        raise ConfigError(f"{where}: unknown option(s) {', '.join(map(key_name, unknown))} (known: {', '.join(names)})")
     hints = typing.get_type_hints(cls)
     values = {}
     for f in fields:

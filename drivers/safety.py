@@ -23,6 +23,7 @@ import numpy as np
 
 from targo.core.errors import ConfigError, SafetyLimitError, UnreachableError
 from targo.core.geometry import rigid_violation, transform_points
+from targo.core.options import key_name
 from targo.drivers.base import Arm, GraspState, Gripper
 
 
@@ -111,7 +112,8 @@ def limits_for(workspace, container, home_tcp: np.ndarray, options: dict | None 
     options = dict(options or {})
     unknown = set(options) - set(LIMIT_KEYS)
     if unknown:
-        raise ConfigError(f"[safety]: unknown key(s) {', '.join(sorted(unknown))}; known: {', '.join(LIMIT_KEYS)}")
+        raise ConfigError(f"[safety]: unknown key(s) {', '.join(map(key_name, sorted(unknown, key=str)))}; known: "
+                          f"{', '.join(LIMIT_KEYS)}")
 
     table_z = float(transform_points(workspace.T_base_task, np.array([[0.0, 0.0, workspace.table_z]]))[0, 2])
     pts = [workspace.corners_base(), np.asarray(home_tcp, float)[None, :3, 3]]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import fcntl
+import logging
 import secrets
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -12,6 +13,8 @@ from typing import Callable, Iterator
 from targo.core.errors import ConfigError, StorageError
 from targo.protocols.tracker import Tracker, check_writable
 from targo.protocols.trial import STOP_REQUESTED, TrialOptions, TrialResult, check_stop, run_trial
+
+log = logging.getLogger(__name__)
 
 PROTOCOL_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
 
@@ -67,6 +70,11 @@ def run_trials(cell, operator, planner, segmenter, opts: TrialOptions, *, logs: 
 
     STOP_REQUESTED.clear()
     with _exclusive(run.directory / ".lock", protocol):
+        # a run killed mid-trial left that trial's unfinished recording (its row was never written); the lock
+        # says no other run is writing one now
+        for stale in sorted(run.recordings().glob("*.rrd.partial")):
+            log.warning("removing %s: the recording of a trial a killed run did not finish", stale)
+            stale.unlink(missing_ok=True)
         done = set() if repeat or cell.sim is None else judged_seeds(tracker.rows(), opts.level, opts.planner)
         for k in range(trials):
             check_stop()

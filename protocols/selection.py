@@ -16,13 +16,14 @@ from targo.models.perception import object_pixels, task_points
 from targo.models.segmentation import MaskResult, Prompt, SegmentationError
 from targo.protocols.recording import TARGET_CLASS
 
-_NUMBERS = re.compile(r"^\s*-?\d+(\s*,\s*-?\d+)*\s*$")
+# ASCII digits, spaces and tabs only (\s and \d would let control characters and other scripts' digits in)
+_NUMBERS = re.compile(r"[ \t]*-?[0-9]+([ \t]*,[ \t]*-?[0-9]+)*[ \t]*")
 
 
 def parse_prompt(point: str | None = None, box: str | None = None) -> Prompt:
     """`X,Y` for a point or `X0,Y0,X1,Y1` for a box (pixels): what --point / --box and the terminal take."""
     text = point if point is not None else box
-    if text is None or not _NUMBERS.match(text):
+    if text is None or not _NUMBERS.fullmatch(text):
         raise SegmentationError(f"a prompt is X,Y (a point) or X0,Y0,X1,Y1 (a box) in pixels, got {text!r}")
     v = [int(t) for t in text.split(",")]
     if point is not None and len(v) == 2:

@@ -44,8 +44,9 @@ from targo.calibration.files import read_calibration
 from targo.core.cell import Cell, Container, Workspace
 from targo.core.errors import ConfigError
 from targo.core.geometry import pose
-from targo.core.options import option, parse_options
-from targo.drivers.registry import make_driver
+from targo.core.options import key_name, option, parse_options
+from targo.drivers.base import NoOptions
+from targo.drivers.registry import driver_class, make_driver
 from targo.drivers.safety import LIMIT_KEYS, DryRunGripper, SafeArm, limits_for
 from targo.drivers.sim_drivers import MirroredGripper, SimGripper
 from targo.drivers.sim_world import SimConfig
@@ -188,9 +189,14 @@ def load_config(path: str | Path | None) -> CellConfig:
         raise ConfigError(f"cell config {str(p)!r} cannot be read: {e}") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"cell config {str(p)!r} is not valid TOML: {e}") from None
+    return config_from_table(raw, p)
+
+
+def config_from_table(raw: dict, p: Path) -> CellConfig:
+    """Check a cell.toml's parsed table (`p`: its path, for messages and relative paths)."""
     unknown = set(raw) - set(SECTIONS)
     if unknown:
-        raise ConfigError(f"cell config {str(p)!r}: unknown section(s) {', '.join(sorted(unknown))}; "
+        raise ConfigError(f"cell config {str(p)!r}: unknown section(s) {', '.join(map(key_name, sorted(unknown)))}; "
                           f"known: {', '.join(SECTIONS)}")
     for s in SECTIONS:
         if s in raw and not isinstance(raw[s], dict):
@@ -221,13 +227,23 @@ def load_config(path: str | Path | None) -> CellConfig:
     safety = dict(raw.get("safety", {}))
     unknown = sorted(set(safety) - set(LIMIT_KEYS))
     if unknown:
-        raise ConfigError(f"[safety]: unknown option(s) {', '.join(unknown)} (known: {', '.join(LIMIT_KEYS)})")
+        raise ConfigError(f"[safety]: unknown option(s) {', '.join(map(key_name, unknown))} (known: {', '.join(LIMIT_KEYS)})")
     config = CellConfig(cell.name, sim.depth_noise, objects, drivers, str(p), calibration,
                         cell.max_calibration_age_days, workspace, container, guesses, perception, safety)
     if config.is_sim and (workspace or container or calibration):
         raise ConfigError("[workspace], [container] and [cell] calibration are for real cells; "
                           "the simulated cell has its own (use run-trial --calibration to try a file)")
     return config
+
+
+def check_driver_tables(config: CellConfig) -> None:
+    """Each driver table against its driver's typed Options, without building the driver (a plugin that
+    declares none is checked when it is built)."""
+    for kind in ("camera", "arm", "gripper"):
+        table = config.drivers[kind]
+        cls = driver_class(kind, table["type"])
+        if getattr(cls, "Options", NoOptions) is not NoOptions:  # a plugin may not derive from the bases
+            parse_options(cls.Options, {k: v for k, v in table.items() if k != "type"}, f"[{kind}]")
 
 
 def real_geometry(config: CellConfig):

@@ -261,3 +261,33 @@ def test_review_stays_inside_the_protocol_folder(tmp_path):
     for bad in ("../../../etc", "/etc"):
         p = targo("review", "p-0001", "--protocol", bad, "--logs", tmp_path, "--print")
         assert p.returncode != 0 and "protocol name" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_a_damaged_trials_file_reads_as_rows_or_one_line_never_a_traceback(tmp_path_factory):
+    """Fuzz (issue 14): cut, overwrite or insert random bytes anywhere in a good trials.csv; reading it (as
+    status, report and review do), repairing it and appending to it give rows or one StorageError."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from targo.protocols.report import report, status
+
+    base = tmp_path_factory.mktemp("good")
+    good = Tracker(base).open()
+    for i in range(1, 5):
+        good.append(_row(i, "failure" if i % 2 else "success"))
+    data = good.path.read_bytes()
+
+    @settings(max_examples=300, deadline=None)
+    @given(st.integers(0, len(data)), st.integers(0, 40), st.binary(max_size=40), st.booleans())
+    def damaged(at, cut, junk, insert):
+        broken = data[:at] + junk + data[at + (0 if insert else cut):]
+        folder = tmp_path_factory.mktemp("fuzz")
+        (folder / "trials.csv").write_bytes(broken)
+        t = Tracker(folder)
+        for step in (lambda: (report(t.rows()), status(t.rows())), lambda: t.open().append(_row(9))):
+            try:
+                step()
+            except StorageError as e:
+                assert "\n" not in str(e)
+
+    damaged()
