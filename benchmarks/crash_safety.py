@@ -57,8 +57,12 @@ def main() -> None:
     if left:
         problems.append(f"unfinished recordings left after a good run: {left}")
     rows = Tracker(logs / "crash").rows()
+    every = sorted(str(f) for f in (logs / "crash" / "recordings").glob("*.rrd"))
+    v = subprocess.run([rerun, "rrd", "verify", *every], capture_output=True, text=True, env=env) if every else None
+    if v is not None and v.returncode != 0:
+        problems.append(f"rrd verify of every recording failed: {v.stderr.strip()[-300:]}")
     print(json.dumps({"benchmark": "crash_safety", "kills": kills, "runs": a.kills + 1, "rows": len(rows),
-                      "recordings_verified": len(list((logs / "crash" / "recordings").glob("*.rrd"))),
+                      "recordings_verified": len(every),
                       "unfinished_recordings_seen_after_kills": mid_write, "problems": problems,
                       "minutes": round((time.time() - started) / 60, 1), "logs": str(logs)}, indent=2))
 
