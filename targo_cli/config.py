@@ -34,6 +34,7 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -77,6 +78,12 @@ class CellSection:
     name: str = option("cell", "used in the trials CSV and calibration files")
     calibration: str | None = option(None, "the calibration file a real cell moves with (relative to the cell.toml)")
     max_calibration_age_days: float = option(30.0, "older: run-trial warns", min=0.001, max=36500.0)
+
+    def __post_init__(self) -> None:
+        # it names files (logs/calibration/<name>.json): a plain file name, nothing that walks elsewhere
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}", self.name):
+            raise ValueError(f"name must be 1-64 letters, digits, '.', '_' or '-' starting with a letter or "
+                             f"digit (it names files), got {key_name(self.name)}")
 
 
 @dataclass(frozen=True, kw_only=True)

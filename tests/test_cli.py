@@ -104,6 +104,7 @@ def test_unknown_driver(tmp_path):
     ("[cell\nname = 1", ["not valid TOML"]),
     ("[sim]\ndepth_noise = 'loud'\n", ['[sim] depth_noise: expected a number, got "loud"']),
     ("[cell]\nname = 3\n", ["[cell] name: expected a string, got 3"]),
+    ("[cell]\nname = '../../tmp/evil'\n", ["[cell]: name must be 1-64 letters", "../../tmp/evil"]),
     ("[camera]\ntype = 7\n", ["[camera] type: expected a string, got 7"]),
     ("[safety]\nmax_speed = nan\n", ["[safety] max_speed must be a positive finite number"]),
     ("[robot]\ntype = 'x'\n", ["unknown section(s) robot"]),
