@@ -234,7 +234,8 @@ def test_giga_planner_takes_an_official_giga_aff_file(tmp_path):
     g = torch.Generator().manual_seed(0)
     torch.save({k: torch.randn(s, generator=g) for k, s in official_giga_keys(True).items()}, tmp_path / "aff.pt")
     planner = make_planner("giga", tmp_path / "aff.pt", official=True)
-    assert planner.meta["model"] == "giga-aff" and not hasattr(planner.net, "decoder_tsdf")
+    assert planner.meta["model"] == "giga-aff" and planner.net.decoder_tsdf is None  # no occupancy decoder
+    assert not any(k.startswith("decoder_tsdf") for k in planner.net.state_dict())
     torch.save({k: torch.randn(s, generator=g) for k, s in official_vgn_keys().items()}, tmp_path / "vgn.pt")
     with pytest.raises(ck.CheckpointError, match="neither a GIGA state dict .* nor a GIGA-Aff one"):
         make_planner("giga", tmp_path / "vgn.pt", official=True)
