@@ -66,7 +66,10 @@ def test_train_completion_then_grasp_then_resume(small_dataset, tmp_path):
         train("grasp", root, tmp_path / "other.pt", model="vgn", cfg=cfg, resume=True)
 
 
-@pytest.mark.parametrize("model, ck_model", [("giga", "giga"), ("giga-aff", "giga-aff"), ("vgn", "vgn")])
+# GIGA through the CLI takes 90 s (its occupancy decoder at every step, and the planner in the loop): slow; its
+# occupancy training is also tested on one batch (test_giga_learns_occupancy_on_one_batch)
+@pytest.mark.parametrize("model, ck_model", [pytest.param("giga", "giga", marks=pytest.mark.slow),
+                                             ("giga-aff", "giga-aff"), ("vgn", "vgn")])
 def test_train_baselines_through_the_cli(small_dataset, tmp_path, model, ck_model):
     root, _ = small_dataset
     out = tmp_path / f"{model}.pt"
