@@ -154,6 +154,7 @@ def test_trials_then_status_report_and_review(tmp_path, rerun_env):
                 env=rerun_env)
     assert run.returncode == 0, run.stderr
     assert "p1-0001" in run.stdout and "p1-0002" in run.stdout and "targo review" in run.stdout
+    assert "INFO" not in run.stderr  # no library log lines without -v / --log-level
     status = json.loads(targo("protocol", "status", "--protocol", "p1", "--logs", logs, "--json").stdout)
     easy = [r for r in status["status"] if r["level"] == "easy"][0]
     assert easy["trials"] == 2 and easy["remaining"] == 8 and easy["planner"] == "antipodal"
@@ -228,7 +229,4 @@ def test_run_trial_json_and_the_log_level(tmp_path):
     assert run["trials"] == 1 and run["rows"][0]["trial_id"] == "default-0001" and run["rows"][0]["seed"] == 3
     assert run["trials_csv"].endswith("trials.csv") and run["succeeded"] in (0, 1)
     assert "INFO targo.protocols.trial: trial default-0001: " in p.stderr
-    quiet = targo("run-trial", "--level", "easy", "--trials", "1", "--seed", "4", "--no-record", "--json",
-                  "--logs", tmp_path / "logs")
-    assert quiet.returncode == 0 and "INFO" not in quiet.stderr
     _one_line_error(targo("--log-level", "loud", "drivers", "list"), "--log-level must be one of")

@@ -66,10 +66,11 @@ def test_train_completion_then_grasp_then_resume(small_dataset, tmp_path):
         train("grasp", root, tmp_path / "other.pt", model="vgn", cfg=cfg, resume=True)
 
 
-# GIGA through the CLI takes 90 s (its occupancy decoder at every step, and the planner in the loop): slow; its
-# occupancy training is also tested on one batch (test_giga_learns_occupancy_on_one_batch)
+# The GIGA cases through the CLI take 90 s and 16 s: slow, so the default suite stays under 10 minutes (VGN's
+# keeps the command tested; GIGA's occupancy training is tested on one batch, test_giga_learns_occupancy_on_one_batch)
 @pytest.mark.parametrize("model, ck_model", [pytest.param("giga", "giga", marks=pytest.mark.slow),
-                                             ("giga-aff", "giga-aff"), ("vgn", "vgn")])
+                                             pytest.param("giga-aff", "giga-aff", marks=pytest.mark.slow),
+                                             ("vgn", "vgn")])
 def test_train_baselines_through_the_cli(small_dataset, tmp_path, model, ck_model):
     root, _ = small_dataset
     out = tmp_path / f"{model}.pt"
