@@ -61,3 +61,7 @@ class StorageError(TargoError):
 
 class NoGraspError(TargoError):
     """The planner found no grasp; the trial is recorded as a failure with reason "no grasp"."""
+
+
+class ClusterError(TargoError):
+    """Ray is missing, the cluster cannot be reached, or tasks failed after their retries."""

@@ -377,6 +377,10 @@ class SimWorld:
     def remove_state(self, state: int) -> None:
         self.p.removeState(state)
 
+    def set_solver_iterations(self, n: int) -> None:
+        """The constraint solver's iterations per step (reset() sets 150; not part of a saved state)."""
+        self.p.setPhysicsEngineParameter(numSolverIterations=int(n))
+
     def remove_body(self, uid: int) -> None:
         self.p.removeBody(uid)
 

@@ -29,13 +29,16 @@ import logging
 import multiprocessing as mp
 import os
 import shutil
+import uuid
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+from filelock import FileLock, Timeout
 from scipy.spatial.transform import Rotation
 
 from targo.core.cell import Workspace
+from targo.core.cluster import ray_map
 from targo.core.errors import TargoError
 from targo.core.geometry import invert, pose, transform_points
 from targo.drivers.base import RGBDFrame
@@ -45,6 +48,7 @@ from targo.drivers.sim_world import TARGO_INTRINSICS, SimConfig, SimWorld
 from targo.models.antipodal import AntipodalPlanner
 from targo.models.dataset import Setup, scene_arrays, write_grasps, write_mesh_pose_dict, write_occupancy, write_scene
 from targo.models.grasp import FINGER_DEPTH, MAX_OPENING, PALM_BOXES
+from targo.models.label_filter import CandidateFilter, Scene, scene_solids
 from targo.models.occlusion import occlusion_level
 from targo.models.perception import observe
 from targo.models.tsdf import resample
@@ -71,6 +75,15 @@ class DatagenConfig:
     antipodal_candidates: int = 0
     # a success must also hold with the TCP this far shallower (metres; 0: off): rim grasps become negatives
     robust_depth: float = 0.0
+    # reject the candidates the simulation would certainly fail before simulating them (label_filter). It
+    # changes no verdict, but a few marginal labels: PyBullet's restoreState is not fully history-free
+    screen: bool = True
+    # the constraint solver's iterations while labelling (the scene settles with the world's 150)
+    solver_iterations: int = 50
+
+
+# What a folder written before an option existed was generated with, where that differs from the default.
+LEGACY = {"screen": False, "solver_iterations": 150}
 
 
 def occupancy_samples(world, uids: list[int], T_task_base: np.ndarray, rng: np.random.Generator, n: int,
@@ -190,8 +203,26 @@ def antipodal_proposals(rgb, depth, seg, uid: int, world, T_task_base: np.ndarra
     return [world.workspace.T_base_task @ g.T_task_grasp for g in AntipodalPlanner().plan(obs).grasps[:n]]
 
 
-def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = DatagenConfig()) -> list[dict]:
-    """One scene and all its targets into `out`; returns its grasp rows (also written to done/)."""
+def _label(world, hand, state: int, T_world: np.ndarray, uid: int, screen: CandidateFilter | None,
+           solids: Scene | None) -> tuple[bool, float]:
+    """Execute one grasp from `state`, unless the geometric filter knows it fails: then (False, opening), what
+    the simulation returns for a blocked hand (a failure's width is never written). An auditing filter has
+    every candidate simulated and counts the rejected ones that succeed."""
+    why = screen.reject(solids, T_world) if screen is not None and solids is not None else None
+    if why and not screen.audit:
+        return False, HAND.max_opening
+    world.restore_state(state)
+    result = execute_grasp(world, hand, T_world, uid)
+    if why and result[0]:
+        screen.counts["rejected_but_succeeded"] += 1
+    return result
+
+
+def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = DatagenConfig(),
+                   counts: dict | None = None, audit: bool = False) -> list[dict]:
+    """One scene and all its targets into `out`; returns its grasp rows (also written to done/). With
+    `cfg.screen`, the candidates the geometric filter rejects are not simulated; `counts` (if given) gains
+    its verdicts; `audit` simulates them anyway and counts the rejected ones that succeed."""
 
     name = f"{seed:04d}{index:06d}"
     rng = np.random.default_rng([seed, index])
@@ -208,8 +239,12 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
     rgb, depth_clean, seg = world.render()
     depth = world.noisy_depth(depth_clean)
     scene_mask = np.isin(seg, uids)
-    scratch = out / ".partial" / name
-    shutil.rmtree(scratch, ignore_errors=True)
+    world.set_solver_iterations(cfg.solver_iterations)
+    screen = CandidateFilter(HAND, audit=audit) if cfg.screen else None
+    shells: dict = {}
+    clutter_poses = [(world.bodies[u].spec, world.object_pose(u)) for u in uids]
+    # an attempt's own scratch: a retried or duplicated task (Ray) never writes into another's
+    scratch = out / ".partial" / f"{name}.{os.getpid()}.{uuid.uuid4().hex[:8]}"
     rows: list[dict] = []
     poses = {0: ("setup/plane", 1.0, pose(translation=(ws.size / 2, ws.size / 2, ws.table_z)))}
     for uid in uids:
@@ -242,6 +277,8 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
             continue
         complete = resample((T_task_base @ np.c_[pts, np.ones(len(pts))].T).T[:, :3], cfg.complete_points)
         single_rows, tried = [], []
+        single_solids = scene_solids([clutter_poses[uids.index(uid)]], 0, shells=shells) if screen else None
+        clutter_solids = scene_solids(clutter_poses, uids.index(uid), shells=shells) if screen else None
         ok_normals = np.flatnonzero(nrm[:, 2] > -0.1)
         for k in rng.choice(ok_normals, size=min(cfg.candidates, len(ok_normals)), replace=False):
             depth_in = rng.uniform(-0.1 * 0.05, 1.1 * 0.05)
@@ -249,9 +286,8 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
             tcp = pts[k] + nrm[k] * (0.05 - depth_in)
             results = []
             for yaw in YAWS:
-                world.restore_state(single_state)
                 T = pose(R0 @ Rotation.from_euler("z", yaw).as_matrix(), tcp)
-                results.append(execute_grasp(world, hand, T, uid))
+                results.append(_label(world, hand, single_state, T, uid, screen, single_solids))
             best = longest_run_middle([ok for ok, _ in results])
             yaw_i = best if best is not None else len(YAWS) - 1
             T_world = pose(R0 @ Rotation.from_euler("z", YAWS[yaw_i]).as_matrix(), tcp)
@@ -265,8 +301,7 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
             tried.append((row, T_world))
         if cfg.antipodal_candidates:
             for T_world in antipodal_proposals(rgb, depth, seg, uid, world, T_task_base, cfg.antipodal_candidates):
-                world.restore_state(single_state)
-                ok, width = execute_grasp(world, hand, T_world, uid)
+                ok, width = _label(world, hand, single_state, T_world, uid, screen, single_solids)
                 if ok and cfg.robust_depth > 0:
                     world.restore_state(single_state)
                     ok = robust_success(world, hand, T_world, uid, cfg.robust_depth)
@@ -282,8 +317,7 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
         for row, T_world in tried:
             label = 0
             if row["label"]:
-                world.restore_state(clutter_state)
-                label = int(execute_grasp(world, hand, T_world, uid)[0])
+                label = int(_label(world, hand, clutter_state, T_world, uid, screen, clutter_solids)[0])
             rows.append({"scene_id": f"{name}_c_{uid}", **row, "label": label})
         world.restore_state(clutter_state)
         write_scene(scratch / "scenes" / f"{name}_c_{uid}.npz",
@@ -295,12 +329,24 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
         single_poses = {0: poses[0], uid: poses[uid]}
         write_mesh_pose_dict(scratch / "mesh_pose_dict" / f"{name}_s_{uid}.npz", single_poses)
     world.close()
+    if counts is not None and screen is not None:
+        for k, v in screen.counts.items():
+            counts[k] = counts.get(k, 0) + v
     _commit_scene(out, scratch, name, rows)
     return rows
 
 
 def _commit_scene(out: Path, scratch: Path, name: str, rows: list[dict]) -> None:
-    """Move a finished scene's files into place, then write its done/ record (the resume marker) last."""
+    """Move a finished scene's files into place, then write its done/ record (the resume marker) last. Under
+    the scene's lock: a second attempt at a scene already committed only removes its scratch."""
+    (out / ".locks").mkdir(exist_ok=True)
+    with FileLock(out / ".locks" / f"{name}.lock"):
+        if not (out / "done" / f"{name}.csv").exists():
+            _move_scene(out, scratch, name, rows)
+    shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _move_scene(out: Path, scratch: Path, name: str, rows: list[dict]) -> None:
     for sub in ("scenes", "mesh_pose_dict", "occ"):
         (out / sub).mkdir(parents=True, exist_ok=True)
         for f in sorted((scratch / sub).glob("*.npz")) if (scratch / sub).is_dir() else []:
@@ -309,27 +355,45 @@ def _commit_scene(out: Path, scratch: Path, name: str, rows: list[dict]) -> None
     tmp = out / "done" / f"{name}.csv.tmp"
     write_grasps(tmp, [{k: (f"{v:.6f}" if isinstance(v, float) else v) for k, v in r.items()} for r in rows])
     os.replace(tmp, out / "done" / f"{name}.csv")
-    shutil.rmtree(scratch, ignore_errors=True)
 
 
-def _worker(args):
+def datagen_scene(args) -> tuple[int, int]:
+    """One scene (a pool's or a Ray task's unit): (index, its number of rows); a scene already committed is
+    not generated again."""
     index, out, seed, cfg = args
+    done = Path(out) / "done" / f"{seed:04d}{index:06d}.csv"
+    if done.exists():
+        with open(done, newline="") as fh:
+            return index, sum(1 for _ in csv.DictReader(fh))
     return index, len(generate_scene(index, Path(out), seed, cfg))
 
 
 def generate(out: Path, scenes: int, seed: int = 0, workers: int = 1, cfg: DatagenConfig = DatagenConfig(),
-             progress=None) -> dict:
-    """Generate (or resume) `scenes` scenes in `out` over `workers` processes; then write setup.json,
-    grasps_raw.csv and the cleaned grasps.csv."""
+             progress=None, ray: str | None = None) -> dict:
+    """Generate (or resume) `scenes` scenes in `out` over `workers` processes, or as Ray tasks when `ray` is
+    "auto" (a local instance of `workers` CPUs) or a cluster's address (`out` must then be storage every node
+    sees); then write setup.json, grasps_raw.csv and the cleaned grasps.csv."""
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    lock = FileLock(out / ".datagen.lock")
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        raise TargoError(f"another targo datagen is writing {out}; wait for it or use another folder") from None
+    try:
+        return _generate(out, scenes, seed, workers, cfg, progress, ray)
+    finally:
+        lock.release()
+
+
+def _generate(out: Path, scenes: int, seed: int, workers: int, cfg: DatagenConfig, progress, ray: str | None) -> dict:
     meta = json.loads(json.dumps({"seed": seed, "config": asdict(cfg)}))
     meta_path = out / "datagen.json"
     if meta_path.exists():
         old = json.loads(meta_path.read_text())
         # a folder from before an option existed was generated with its default
-        old["config"] = {**json.loads(json.dumps(asdict(DatagenConfig()))), **old.get("config", {})}
+        old["config"] = {**json.loads(json.dumps(asdict(DatagenConfig()))), **LEGACY, **old.get("config", {})}
         if old != meta:
             diff = ", ".join(f"{k} {old['config'].get(k)} (asked {v})" for k, v in meta["config"].items()
                              if old["config"].get(k) != v)
@@ -339,6 +403,7 @@ def generate(out: Path, scenes: int, seed: int = 0, workers: int = 1, cfg: Datag
                              "another folder")
     else:
         meta_path.write_text(json.dumps(meta, indent=2))
+    shutil.rmtree(out / ".partial", ignore_errors=True)  # scratch of interrupted attempts (this run holds the lock)
 
     ws = Workspace()
     (out / "setup.json").write_text(json.dumps(Setup(ws.size, TARGO_INTRINSICS.width, TARGO_INTRINSICS.height,
@@ -349,15 +414,19 @@ def generate(out: Path, scenes: int, seed: int = 0, workers: int = 1, cfg: Datag
     if progress:
         progress(done, scenes)
     jobs = [(i, str(out), seed, cfg) for i in todo]
-    if workers > 1 and len(jobs) > 1:
+    if ray:
+        first = done
+        ray_map(datagen_scene, jobs, ray, num_cpus=workers, name="targo-datagen-scene",
+                progress=(lambda k: progress(first + k, scenes)) if progress else None)
+    elif workers > 1 and len(jobs) > 1:
         with mp.get_context("spawn").Pool(workers) as pool:
-            for _ in pool.imap_unordered(_worker, jobs):
+            for _ in pool.imap_unordered(datagen_scene, jobs):
                 done += 1
                 if progress:
                     progress(done, scenes)
     else:
         for job in jobs:
-            _worker(job)
+            datagen_scene(job)
             done += 1
             if progress:
                 progress(done, scenes)

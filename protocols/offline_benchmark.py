@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from targo.core.cluster import ray_map
 from targo.core.errors import StorageError
 from targo.core.geometry import invert
 from targo.core.levels import BINS, bin_of, level_of
@@ -27,7 +28,7 @@ from targo.drivers.sim_world import SimConfig, SimWorld
 from targo.models.datagen import HAND
 from targo.models.occlusion import sim_occlusion_levels
 from targo.models.perception import observe
-from targo.models.planners import planner_class
+from targo.models.planners import make_planner, planner_class
 from targo.models.planning import Planner
 from targo.protocols.report import wilson_interval
 
@@ -125,75 +126,140 @@ def occupancy_target_points(logits: np.ndarray, truth_task: np.ndarray, size: fl
     return np.argwhere(surface).astype(float) * voxel
 
 
-def run_benchmark(planners: dict[str, Planner], scenes: int, seed: int = 0, progress=None, objects: str = "test") -> dict:
-    """Every planner on every case; returns {planner: table} plus the cases' occlusion histogram.
-    `objects="train"` packs random training objects instead of the test set (the training's validation)."""
+@dataclass
+class SceneResult:
+    """One scene's cases and, per planner, its outcomes, plan times and completion metrics (case order)."""
+
+    cases: list[Case] = field(default_factory=list)
+    outcomes: dict[str, list] = field(default_factory=dict)
+    plan_s: dict[str, list] = field(default_factory=dict)
+    completion: dict[str, list] = field(default_factory=dict)
+
+
+def benchmark_scene(planners: dict[str, Planner], k: int, seed: int, objects: str = "test") -> SceneResult:
+    """Scene `k` of the run seeded `seed`, in a world of its own: every planner on every target. A function
+    of (k, seed, planners) alone, so scenes can run in any order, in any process."""
 
     catalog_ = catalog(None)
     names = sorted(catalog_)
     world = SimWorld(SimConfig(seed=seed))
-    results = {name: PlannerResult(name) for name in planners}
-    cases: list[Case] = []
-
-    for k in range(scenes):
-        rng = np.random.default_rng([seed, k])
-        world.reset(seed=[seed, k, 1])
-        count = int(rng.integers(5, 9))
-        chosen = (training_objects(rng, count) if objects == "train"
-                  else [catalog_[n] for n in rng.choice(names, size=count, replace=False)])
-        uids = world.place_packed(chosen, rng)
-        levels = sim_occlusion_levels(world, uids, min_visible=80)
-        rgb, depth_clean, seg = world.render()
-        depth = world.noisy_depth(depth_clean)
-        frame = RGBDFrame(rgb, depth, world.intrinsics, time.time(), extra={"segmentation": seg})
-        T_task_cam = invert(world.workspace.T_base_task) @ world.T_base_cam
-        hand = FloatingHand(world, HAND)
-        state = world.save_state()
-        for uid, ol in sorted(levels.items()):
-            if ol >= 0.9:
-                continue
-            cases.append(Case(k, world.bodies[uid].spec.name, ol))
-            obs = observe(frame, T_task_cam, world.workspace, seg == uid)
-            truth = None
-            for name, planner in planners.items():
-                world.restore_state(state)
-                t = time.perf_counter()
-                plan = planner.plan(obs)
-                grasps = plan.grasps
-                results[name].plan_s.append(time.perf_counter() - t)
-                ok = False
-                if grasps:
-                    T_world = world.workspace.T_base_task @ grasps[0].T_task_grasp
-                    ok = execute_grasp(world, hand, T_world, uid, allow_contact=True)[0]
-                results[name].outcomes.append((ol, bool(ok)))
-                completed = plan.completed
-                occupancy = planner.occupancy_volume()
-                if completed is None and occupancy is None:
-                    continue
-                if truth is None:
-                    world.restore_state(state)
-                    lo, hi = world.aabb(uid)
-                    with world.alone(uid):  # rays must not stop on a neighbour
-                        pts, _ = world.surface_samples(uid, (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2), rng,
-                                                       n=8000)
-                    truth = (invert(world.workspace.T_base_task) @ np.c_[pts, np.ones(len(pts))].T).T[:, :3]
-                if completed is None:
-                    completed = occupancy_target_points(occupancy, truth, world.workspace.size)
-                if completed is None:  # nothing occupied at all: no surface, no volume
-                    results[name].completion.append({"iou": 0.0})
-                    continue
-                results[name].completion.append(completion_metrics(completed, truth, world.workspace.size, rng))
+    out = SceneResult(outcomes={n: [] for n in planners}, plan_s={n: [] for n in planners},
+                      completion={n: [] for n in planners})
+    rng = np.random.default_rng([seed, k])
+    world.reset(seed=[seed, k, 1])
+    count = int(rng.integers(5, 9))
+    chosen = (training_objects(rng, count) if objects == "train"
+              else [catalog_[n] for n in rng.choice(names, size=count, replace=False)])
+    uids = world.place_packed(chosen, rng)
+    levels = sim_occlusion_levels(world, uids, min_visible=80)
+    rgb, depth_clean, seg = world.render()
+    depth = world.noisy_depth(depth_clean)
+    frame = RGBDFrame(rgb, depth, world.intrinsics, time.time(), extra={"segmentation": seg})
+    T_task_cam = invert(world.workspace.T_base_task) @ world.T_base_cam
+    hand = FloatingHand(world, HAND)
+    state = world.save_state()
+    for uid, ol in sorted(levels.items()):
+        if ol >= 0.9:
+            continue
+        out.cases.append(Case(k, world.bodies[uid].spec.name, ol))
+        obs = observe(frame, T_task_cam, world.workspace, seg == uid)
+        truth = None
+        for name, planner in planners.items():
             world.restore_state(state)
-        world.remove_state(state)
-        log.info("benchmark scene %d/%d: %d targets so far", k + 1, scenes, len(cases))
-        if progress:
-            progress(k + 1, scenes)
+            t = time.perf_counter()
+            plan = planner.plan(obs)
+            grasps = plan.grasps
+            out.plan_s[name].append(time.perf_counter() - t)
+            ok = False
+            if grasps:
+                T_world = world.workspace.T_base_task @ grasps[0].T_task_grasp
+                ok = execute_grasp(world, hand, T_world, uid, allow_contact=True)[0]
+            out.outcomes[name].append((ol, bool(ok)))
+            completed = plan.completed
+            occupancy = planner.occupancy_volume()
+            if completed is None and occupancy is None:
+                continue
+            if truth is None:
+                world.restore_state(state)
+                lo, hi = world.aabb(uid)
+                with world.alone(uid):  # rays must not stop on a neighbour
+                    pts, _ = world.surface_samples(uid, (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2), rng,
+                                                   n=8000)
+                truth = (invert(world.workspace.T_base_task) @ np.c_[pts, np.ones(len(pts))].T).T[:, :3]
+            if completed is None:
+                completed = occupancy_target_points(occupancy, truth, world.workspace.size)
+            if completed is None:  # nothing occupied at all: no surface, no volume
+                out.completion[name].append({"iou": 0.0})
+                continue
+            out.completion[name].append(completion_metrics(completed, truth, world.workspace.size, rng))
+        world.restore_state(state)
+    world.remove_state(state)
     world.close()
+    return out
+
+
+def summarise(names: list[str], scenes: list[SceneResult], seed: int) -> dict:
+    """The benchmark's result from its scenes' (in scene order): {planner: table} and the occlusion
+    histogram."""
+    results = {name: PlannerResult(name) for name in names}
+    cases: list[Case] = []
+    for sr in scenes:
+        cases += sr.cases
+        for name in names:
+            results[name].outcomes += sr.outcomes[name]
+            results[name].plan_s += sr.plan_s[name]
+            results[name].completion += sr.completion[name]
     hist: dict[str, int] = {}
     for c in cases:
         hist[bin_of(c.occlusion)] = hist.get(bin_of(c.occlusion), 0) + 1
-    return {"scenes": scenes, "seed": seed, "cases": len(cases), "occlusion_histogram": dict(sorted(hist.items())),
+    return {"scenes": len(scenes), "seed": seed, "cases": len(cases), "occlusion_histogram": dict(sorted(hist.items())),
             "planners": {name: r.table() for name, r in results.items()}}
+
+
+def run_benchmark(planners: dict[str, Planner], scenes: int, seed: int = 0, progress=None, objects: str = "test") -> dict:
+    """Every planner on every case; returns {planner: table} plus the cases' occlusion histogram.
+    `objects="train"` packs random training objects instead of the test set (the training's validation)."""
+
+    done = []
+    for k in range(scenes):
+        done.append(benchmark_scene(planners, k, seed, objects))
+        log.info("benchmark scene %d/%d: %d targets so far", k + 1, scenes, sum(len(s.cases) for s in done))
+        if progress:
+            progress(k + 1, scenes)
+    return summarise(list(planners), done, seed)
+
+
+@dataclass(frozen=True)
+class PlannerSpec:
+    """How a worker builds a planner: its name, the checkpoint file (None: none, or the default) and whether
+    it is an official state dict. The file must be where every node can read it."""
+
+    name: str
+    checkpoint: str | None = None
+    official: bool = False
+
+
+_PLANNERS: dict[tuple, dict[str, Planner]] = {}  # per worker process: planners built once, reused by its tasks
+
+
+def _scene_task(args) -> SceneResult:
+    specs, k, seed, objects, threads = args
+    import torch
+
+    torch.set_num_threads(threads)
+    if specs not in _PLANNERS:
+        _PLANNERS[specs] = {s.name: make_planner(s.name, s.checkpoint, official=s.official) for s in specs}
+    return benchmark_scene(_PLANNERS[specs], k, seed, objects)
+
+
+def run_benchmark_ray(specs: list[PlannerSpec], scenes: int, address: str, seed: int = 0, workers: int | None = None,
+                      threads: int = 1, progress=None, objects: str = "test") -> dict:
+    """`run_benchmark` with one Ray task per scene (`targo.core.cluster.ray_map`); the same result but for
+    the plan times, which are each worker's own."""
+    jobs = [(tuple(specs), k, seed, objects, threads) for k in range(scenes)]
+    done = ray_map(_scene_task, jobs, address, num_cpus=workers, name="targo-benchmark-scene",
+                   progress=(lambda k: progress(k, scenes)) if progress else None)
+    return summarise([s.name for s in specs], done, seed)
 
 
 VALIDATION_SEED = 777  # scenes of training objects; the datagen runs documented in the README use other seeds

@@ -10,10 +10,11 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from targo.core.cluster import check_address
 from targo.core.errors import ConfigError
 from targo.models.planners import NoCheckpointError, make_planner
 from targo.progress import tracked
-from targo.protocols.offline_benchmark import plot, run_benchmark
+from targo.protocols.offline_benchmark import PlannerSpec, plot, run_benchmark, run_benchmark_ray
 
 
 def benchmark(
@@ -27,12 +28,18 @@ def benchmark(
     out: Annotated[Path, typer.Option(help="Folder for benchmark.json and gsr_vs_occlusion.png.")] = Path("logs/benchmark"),
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
     threads: Annotated[int, typer.Option(min=1, help="torch CPU threads for planning.")] = 1,
+    ray: Annotated[Optional[str], typer.Option(
+        help="One Ray task per scene: 'auto' starts a local instance of --workers CPUs; an address (HOST:PORT) "
+        "joins a running cluster, whose nodes must all read the checkpoints at the same paths.")] = None,
+    workers: Annotated[int, typer.Option(min=0, help="CPUs of the local Ray instance (--ray auto; 0: all).")] = 0,
 ) -> None:
     """GSR per planner per 0.1 OL bin and per level with 95% intervals, TARGO-Net's completion metrics, a
     JSON file and a plot."""
     import torch
 
     torch.set_num_threads(threads)
+    if ray:
+        check_address(ray)  # before anything is written or loaded
     given = {}
     for item in checkpoint or []:
         name, sep, path = item.partition("=")
@@ -40,17 +47,23 @@ def benchmark(
             raise ConfigError(f"--checkpoint takes PLANNER=FILE, got {item!r}")
         given[name] = path
     names = planner or ["antipodal", "targo-net", "giga", "vgn"]
-    planners = {}
+    planners, official = {}, {}
     for name in names:
         try:
-            official = official_weights and name in given and name in ("giga", "vgn")
-            planners[name] = make_planner(name, given.get(name), official=official)
+            official[name] = official_weights and name in given and name in ("giga", "vgn")
+            planners[name] = make_planner(name, given.get(name), official=official[name])
         except NoCheckpointError:
             if planner:  # asked for by name: say why not
                 raise
     console = Console(stderr=as_json)
     with tracked(f"benchmark {', '.join(planners)}: scenes", scenes, console) as update:
-        result = run_benchmark(planners, scenes, seed, progress=lambda k, n: update(k, n))
+        if ray:  # the planners were built here to check every file first; each worker builds its own
+            specs = [PlannerSpec(name, p.provenance().get("path") or None, official[name])
+                     for name, p in planners.items()]
+            result = run_benchmark_ray(specs, scenes, ray, seed, workers=workers or None, threads=threads,
+                                       progress=lambda k, n: update(k, n))
+        else:
+            result = run_benchmark(planners, scenes, seed, progress=lambda k, n: update(k, n))
     out.mkdir(parents=True, exist_ok=True)
     (out / "benchmark.json").write_text(json.dumps(result, indent=2))
     plot(result, out / "gsr_vs_occlusion.png")
