@@ -45,7 +45,7 @@ def _connect(ray, address: str, num_cpus: int | None) -> bool:
     """Initialise Ray for `address`; True when this call started it (and so must shut it down)."""
     if ray.is_initialized():
         return False
-    common = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
+    common = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR)
     try:
         if address == "auto":
             # Ray runs its workers at nice 15 by default: beside any other job they would crawl

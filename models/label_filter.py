@@ -7,7 +7,10 @@ candidates without the physics:
 
 - **collides**: a point of an object's solid lies inside the open hand's boxes swept along the approach
   *shrunk* by `margin`, or a shrunk box dips below the table top. The hand would penetrate it, and the
-  simulation reports a contact well before that, so it fails at the pre-grasp or on the way in.
+  simulation reports a contact before that, so it fails at the pre-grasp or on the way in. The last `tail`
+  of the stroke is left out: the simulated hand lags its target and settles onto the grasp pose without a
+  contact check, so a touch there only pushes the object (measured: grasps that succeed with the palm or a
+  fingertip up to 6 mm into where the object stood).
 - **empty**: no point of the target lies within `reach` of the fingers' closing sweep. The fingers close on
   nothing to a width below 10 % of the opening, the simulation's "nothing held".
 
@@ -59,9 +62,10 @@ def solid_shell(spec: ObjectSpec, spacing: float = 0.002, depth: int = 2) -> np.
     return grid[shell]
 
 
-def hand_boxes(hand: HandGeometry) -> tuple[list[tuple[np.ndarray, np.ndarray]], tuple[np.ndarray, np.ndarray]]:
-    """The open hand's boxes swept back along -z by the approach distance (grasp frame), and the box the
-    fingers sweep while closing."""
+def hand_boxes(hand: HandGeometry, tail: float = 0.0) -> tuple[list[tuple[np.ndarray, np.ndarray]],
+                                                                 tuple[np.ndarray, np.ndarray]]:
+    """The open hand's boxes swept along the approach (grasp frame) from the pre-grasp to `tail` short of the
+    grasp, and the box the fingers sweep while closing."""
     o = hand.max_opening / 2
     fingers = [(np.array([-FINGER_HALF_WIDTH, o, -FINGER_BACK]),
                 np.array([FINGER_HALF_WIDTH, o + FINGER_THICKNESS, hand.finger_depth])),
@@ -69,9 +73,10 @@ def hand_boxes(hand: HandGeometry) -> tuple[list[tuple[np.ndarray, np.ndarray]],
                 np.array([FINGER_HALF_WIDTH, -o, hand.finger_depth]))]
     swept = []
     for lo, hi in (*fingers, *((np.asarray(a, float), np.asarray(b, float)) for a, b in hand.palm_boxes)):
-        lo = lo.copy()
+        lo, hi = lo.copy(), hi.copy()
         lo[2] -= APPROACH_DISTANCE
-        swept.append((lo, hi.copy()))
+        hi[2] -= tail
+        swept.append((lo, hi))
     closing = (np.array([-FINGER_HALF_WIDTH, -o - FINGER_THICKNESS, -FINGER_BACK]),
                np.array([FINGER_HALF_WIDTH, o + FINGER_THICKNESS, hand.finger_depth]))
     return swept, closing
@@ -111,8 +116,9 @@ class CandidateFilter:
     verdicts. With `audit` the caller simulates every candidate anyway and counts in
     `counts["rejected_but_succeeded"]` the rejected ones that succeed (the check against the physics)."""
 
-    def __init__(self, hand: HandGeometry, margin: float = 0.0015, reach: float = 0.005, audit: bool = False):
-        self.swept, self.closing = hand_boxes(hand)
+    def __init__(self, hand: HandGeometry, margin: float = 0.0015, reach: float = 0.005, tail: float = 0.012,
+                 audit: bool = False):
+        self.swept, self.closing = hand_boxes(hand, tail)
         self.margin, self.reach, self.audit = margin, reach, audit
         self.counts = {"collides": 0, "empty": 0, "passed": 0, "rejected_but_succeeded": 0}
 

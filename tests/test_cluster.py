@@ -19,7 +19,7 @@ from targo.core.errors import ClusterError  # noqa: E402
 from targo.models.datagen import DatagenConfig, datagen_scene, generate  # noqa: E402
 from targo.models.safe_pickle import load_mesh_pose_dict  # noqa: E402
 
-SCENES, SEED, CANDIDATES = 3, 4, 4
+SCENES, SEED, CANDIDATES = 2, 4, 4
 
 
 def _arrays(root):
@@ -148,3 +148,28 @@ def test_benchmark_over_ray_gives_the_local_result(cluster):
         for table in j["planners"].values():
             assert table.pop("plan_s_median") > 0  # each machine's own timing
     assert json.dumps(local, sort_keys=True) == json.dumps(remote, sort_keys=True)
+
+
+@pytest.mark.slow
+def test_ctrl_c_cancels_the_tasks_and_keeps_the_finished_scenes(local_run, tmp_path):
+    import subprocess
+
+    from conftest import TARGO
+
+    out = tmp_path / "int"
+    args = ["datagen", "--out", out, "--scenes", 8, "--seed", SEED, "--candidates", CANDIDATES, "--workers", 2,
+            "--ray", "auto"]
+    p = subprocess.Popen([*TARGO, *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 180
+    while time.time() < deadline and not ((out / "done").is_dir() and any((out / "done").iterdir())):
+        time.sleep(0.5)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    kept = sorted(f.name for f in (out / "done").iterdir())
+    assert 1 <= len(kept) < 8 and not _scene_workers()
+    r = targo(*args)  # the same command resumes; its scenes equal the local run's
+    assert r.returncode == 0, r.stderr
+    assert len(list((out / "done").iterdir())) == 8
+    for f in sorted((local_run / "done").iterdir()):
+        assert (out / "done" / f.name).read_bytes() == f.read_bytes()

@@ -99,6 +99,32 @@ def test_resume_after_an_interruption(tmp_path):
     p = targo("datagen", "--out", out, "--scenes", "2", "--seed", "5", "--candidates", "6", "--workers", "1")
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout)["scenes"] == 2 and first.stat().st_mtime_ns == stamp
+    # another run holding the folder: refused, nothing written
+    from filelock import FileLock
+
+    with FileLock(out / ".datagen.lock"):
+        p = targo("datagen", "--out", out, "--scenes", "3", "--seed", "5", "--candidates", "6")
+    assert p.returncode == 2 and "another targo datagen is writing" in p.stderr
+    assert not (out / "done" / "0005000002.csv").exists()
+
+
+def test_a_folder_from_before_the_faster_labeller_resumes_only_with_its_labeller(tmp_path):
+    """datagen.json of a folder written before `screen` and `solver_iterations` existed names neither: it was
+    labelled with every candidate simulated at 150 solver iterations, and resumes only with those."""
+    from targo.core.errors import TargoError
+
+    out = tmp_path / "old"
+    legacy = DatagenConfig(candidates=6, screen=False, solver_iterations=150)
+    generate(out, 1, seed=5, workers=1, cfg=legacy)
+    meta = json.loads((out / "datagen.json").read_text())
+    for key in ("screen", "solver_iterations"):
+        del meta["config"][key]
+    (out / "datagen.json").write_text(json.dumps(meta))
+    with pytest.raises(TargoError, match=r"screen False \(asked True\), solver_iterations 150 \(asked 50\)"):
+        generate(out, 2, seed=5, workers=1, cfg=CFG)
+    p = targo("datagen", "--out", out, "--scenes", "1", "--seed", "5", "--candidates", "6", "--no-screen",
+              "--solver-iterations", "150")
+    assert p.returncode == 0, p.stderr
 
 
 

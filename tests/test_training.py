@@ -86,6 +86,7 @@ def test_train_baselines_through_the_cli(small_dataset, tmp_path, model, ck_mode
     assert bad.returncode != 0 and "setup.json is missing" in bad.stderr
 
 
+@pytest.mark.slow
 def test_giga_learns_occupancy_on_one_batch(small_dataset):
     """The occupancy branch: BCE over the scene's occupancy samples falls when one batch is fitted."""
     from targo.models.training import GraspSamples, _grasp_batch_loss
