@@ -37,26 +37,28 @@ Filter = Literal["spatial", "temporal", "hole-filling"]
 
 
 @dataclass(frozen=True, kw_only=True)
-class RealSenseOptions:
-    serial: str | None = option(None, "which camera (its serial number); default: the only one")
+class _StreamOptions:
+    """What the live camera and a recording share: the colour and depth streams' format and the frame wait."""
+
     width: int = option(640, "stream width, px", min=1, max=4096)
     height: int = option(480, "stream height, px", min=1, max=4096)
     fps: int = option(30, "frames per second", min=1, max=300)
+    timeout_ms: int = option(2000, "wait for a frame at most this long", min=1, max=60000)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RealSenseOptions(_StreamOptions):
+    serial: str | None = option(None, "which camera (its serial number); default: the only one")
     filters: list[Filter] = option([], "depth filters that keep the resolution (no decimation: it would break "
                                        "the alignment with colour)")
-    timeout_ms: int = option(2000, "wait for a frame at most this long", min=1, max=60000)
     warmup_frames: int = option(15, "frames dropped after start while auto-exposure settles", min=0, max=1000)
 
 
 @dataclass(frozen=True, kw_only=True)
-class RealSenseBagOptions:
+class RealSenseBagOptions(_StreamOptions):
     path: str = option(help="the recorded .bag, relative to the cell.toml", required=True)
     repeat: bool = option(False, "start again at the end (else the end is a timeout)")
-    width: int = option(640, "stream width, px", min=1, max=4096)
-    height: int = option(480, "stream height, px", min=1, max=4096)
-    fps: int = option(30, "frames per second", min=1, max=300)
     filters: list[Filter] = option([], "depth filters that keep the resolution")
-    timeout_ms: int = option(2000, "wait for a frame at most this long", min=1, max=60000)
     warmup_frames: int = option(0, "frames dropped after start", min=0, max=1000)
 
 
