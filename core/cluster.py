@@ -62,10 +62,11 @@ def _connect(ray, address: str, num_cpus: int | None) -> bool:
 
 
 def ray_map(fn: Callable[[Any], Any], items: Sequence[Any], address: str, num_cpus: int | None = None,
-            retries: int = 2, progress: Callable[[int], None] | None = None, name: str | None = None) -> list:
+            retries: int = 2, progress: Callable[[int], None] | None = None, name: str | None = None,
+            describe: Callable[[Any], str] = repr) -> list:
     """`[fn(item) for item in items]`, one Ray task per item (one CPU each). A task whose worker dies or
     that raises is retried `retries` times; then the others still finish and a ClusterError names the items
-    that failed. `progress(finished)` after each task. Ctrl-C cancels the unfinished tasks."""
+    that failed (by `describe`). `progress(finished)` after each task. Ctrl-C cancels the unfinished tasks."""
 
     ray = _ray()
     started = _connect(ray, address, num_cpus)
@@ -88,8 +89,8 @@ def ray_map(fn: Callable[[Any], Any], items: Sequence[Any], address: str, num_cp
                         results[i] = ray.get(ref)
                     except Exception as e:  # RayTaskError, WorkerCrashedError, ... after the retries
                         reason = str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__
-                        failures.append(f"{items[i]!r}: {reason}")
-                        log.error("task %r failed after %d retries: %s", items[i], retries, reason)
+                        failures.append(f"{describe(items[i])}: {reason}")
+                        log.error("task %s failed after %d retries: %s", describe(items[i]), retries, reason)
                     finished += 1
                     if progress:
                         progress(finished)

@@ -6,15 +6,17 @@ object seen in it in turn as the target:
 - the single scene (the others moved out, no re-settling) and its side view;
 - grasp candidates on the target's surface (ray-cast points with normals facing up to sideways, the TCP set
   back along the normal by a random depth), each tried at 6 yaws in the single scene with the free-floating
-  hand; label 1 if any yaw succeeds, keeping the middle of the longest run of successful yaws;
+  hand (candidates the geometric filter of `label_filter` knows to fail are not simulated); label 1 if any
+  yaw succeeds, keeping the middle of the longest run of successful yaws;
 - the single-scene successes tried again in the clutter scene; single-scene failures are clutter failures
   without a trial (clutter can only remove successes);
 - the shape-completion pair: the partial target cloud and 2048 points on the complete target surface;
 - GIGA's occupancy samples: points uniform in the objects' tight box padded by 2 cm, labelled inside / outside
   by each primitive's exact solid (`occ/<scene>_c.npz`, and `occ/<scene>_s_<t>.npz` for the target alone).
 
-Each scene is written whole to a scratch folder and moved into place, with its grasp rows in
-`done/<scene>.csv`; a run resumes by skipping scenes that have one. `grasps_raw.csv` holds every row and
+Each scene is written whole to a scratch folder of its own attempt and moved into place under the scene's
+lock, with its grasp rows in `done/<scene>.csv` last; a run resumes by skipping scenes that have one, and a
+retried or duplicated task (Ray, `--ray`) finds its scene committed and writes nothing. `grasps_raw.csv` holds every row and
 `grasps.csv` the cleaned set (§2.2) with every negative kept (the trainer weighs the classes; `balance` is
 the paper's drop-negatives alternative). Besides the simulated candidates each target gets negatives from
 which the fingers cannot reach it (`unreachable_grasps`): the column above its top and far along its normals,
@@ -76,7 +78,8 @@ class DatagenConfig:
     # a success must also hold with the TCP this far shallower (metres; 0: off): rim grasps become negatives
     robust_depth: float = 0.0
     # reject the candidates the simulation would certainly fail before simulating them (label_filter). It
-    # changes no verdict, but a few marginal labels: PyBullet's restoreState is not fully history-free
+    # rejects no success, yet a few marginal labels change: skipping simulations changes the physics' history,
+    # and PyBullet's restoreState is not fully free of it
     screen: bool = True
     # the constraint solver's iterations while labelling (the scene settles with the world's 150)
     solver_iterations: int = 50
@@ -417,7 +420,8 @@ def _generate(out: Path, scenes: int, seed: int, workers: int, cfg: DatagenConfi
     if ray:
         first = done
         ray_map(datagen_scene, jobs, ray, num_cpus=workers, name="targo-datagen-scene",
-                progress=(lambda k: progress(first + k, scenes)) if progress else None)
+                progress=(lambda k: progress(first + k, scenes)) if progress else None,
+                describe=lambda job: f"scene {job[0]}")
     elif workers > 1 and len(jobs) > 1:
         with mp.get_context("spawn").Pool(workers) as pool:
             for _ in pool.imap_unordered(datagen_scene, jobs):

@@ -258,7 +258,7 @@ def run_benchmark_ray(specs: list[PlannerSpec], scenes: int, address: str, seed:
     the plan times, which are each worker's own."""
     jobs = [(tuple(specs), k, seed, objects, threads) for k in range(scenes)]
     done = ray_map(_scene_task, jobs, address, num_cpus=workers, name="targo-benchmark-scene",
-                   progress=(lambda k: progress(k, scenes)) if progress else None)
+                   progress=(lambda k: progress(k, scenes)) if progress else None, describe=lambda job: f"scene {job[1]}")
     return summarise([s.name for s in specs], done, seed)
 
 
