@@ -118,6 +118,7 @@ def test_calibration_errors(tmp_path):
     assert wrong.returncode != 0 and "schema 1" in wrong.stderr and len(wrong.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_eye_in_hand_with_a_wrist_camera(tmp_path):
     cfg = tmp_path / "wrist.toml"
     cfg.write_text('[cell]\nname = "wrist-cell"\n[camera]\ntype = "sim-wrist"\n')
