@@ -29,7 +29,7 @@ from scipy import ndimage
 from targo.core.geometry import invert, transform_points
 from targo.drivers.sim_hand import HandGeometry
 from targo.drivers.sim_objects import ObjectSpec, contains
-from targo.models.grasp import APPROACH_DISTANCE
+from targo.models.grasp import APPROACH_DISTANCE, box_corners, points_in_boxes
 
 FINGER_HALF_WIDTH = 0.011  # the fingers' extent along the grasp frame's x (the sim hand's finger boxes)
 FINGER_THICKNESS = 0.018  # along y, outwards from the opening
@@ -82,10 +82,6 @@ def hand_boxes(hand: HandGeometry, tail: float = 0.0) -> tuple[list[tuple[np.nda
     return swept, closing
 
 
-def _inside(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    return np.all((points >= lo) & (points <= hi), axis=1)
-
-
 @dataclass
 class Scene:
     """The solids a candidate can meet: every object's shell in the world frame, the target's apart."""
@@ -130,18 +126,12 @@ class CandidateFilter:
     def _verdict(self, scene: Scene, T: np.ndarray) -> str | None:
         T_inv = invert(T)
         m = self.margin
-        for lo, hi in self.swept:
-            corners = np.array([[x, y, z] for x in (lo[0] + m, hi[0] - m) for y in (lo[1] + m, hi[1] - m)
-                                for z in (lo[2] + m, hi[2] - m)])
-            if transform_points(T, corners)[:, 2].min() < scene.table_z - m:
-                return "collides"
-        # only points near the hand's reach are transformed box by box
-        pts = transform_points(T_inv, scene.obstacles)
-        near = pts[(pts[:, 2] >= -0.2) & (pts[:, 2] <= 0.1) & (np.abs(pts[:, 1]) <= 0.12) & (np.abs(pts[:, 0]) <= 0.05)]
-        for lo, hi in self.swept:
-            if _inside(near, lo + m, hi - m).any():
-                return "collides"
-        lo, hi = self.closing
-        if not _inside(transform_points(T_inv, scene.target), lo - self.reach, hi + self.reach).any():
+        corners = np.concatenate([box_corners(lo + m, hi - m) for lo, hi in self.swept])
+        if transform_points(T, corners)[:, 2].min() < scene.table_z - m:
+            return "collides"
+        # the boxes shrunk by the margin (a negative growth)
+        if points_in_boxes(transform_points(T_inv, scene.obstacles), self.swept, -m).any():
+            return "collides"
+        if not points_in_boxes(transform_points(T_inv, scene.target), [self.closing], self.reach).any():
             return "empty"
         return None
