@@ -434,6 +434,7 @@ def _generate(out: Path, scenes: int, seed: int, workers: int, cfg: DatagenConfi
             done += 1
             if progress:
                 progress(done, scenes)
+    shutil.rmtree(out / ".partial", ignore_errors=True)  # a killed worker's scratch; every task has ended
     return finalize(out, seed)
 
 
