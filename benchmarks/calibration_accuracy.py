@@ -24,7 +24,7 @@ def main() -> None:
     if a.mode == "eye-in-hand":
         config.drivers["camera"] = {"type": "sim-wrist"}
     cell = build_cell(config, seed=a.seed)
-    from targo.drivers.sim_world import T_TCP_WRIST_CAM
+    from targo.drivers.sim.panda import T_TCP_WRIST_CAM
 
     truth = T_TCP_WRIST_CAM if a.mode == "eye-in-hand" else cell.sim.T_base_cam
     per_method: dict[str, list[dict]] = {}

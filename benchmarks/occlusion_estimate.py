@@ -19,8 +19,9 @@ import numpy as np
 
 from targo.config import build_cell, load_config
 from targo.core.levels import level_of
-from targo.drivers.sim_objects import catalog, training_objects
-from targo.models.occlusion import OCCLUDED_EXTENT, estimate_occlusion, sim_occlusion_levels
+from targo.drivers.sim.objects import catalog, training_objects
+from targo.drivers.sim.truth import sim_occlusion_levels
+from targo.models.occlusion import OCCLUDED_EXTENT, estimate_occlusion
 from targo.models.perception import object_pixels, task_points
 from targo.models.segmentation import Prompt, SegmentationError, operator_click
 from targo.models.segmenters import make_segmenter
@@ -59,7 +60,7 @@ def main() -> None:
         for uid, ol in exact.items():
             if ol >= 0.9:
                 continue
-            truth = frame.extra["segmentation"] == uid
+            truth = frame.truth.segmentation == uid
             t = time.perf_counter()
             try:
                 est = estimate_occlusion(frame.depth, frame.intrinsics, cell.T_task_cam, truth, cell.workspace)

@@ -27,7 +27,7 @@ def main() -> None:
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
     from targo.config import build_cell, load_config
-    from targo.drivers.sim_objects import catalog
+    from targo.drivers.sim.objects import catalog
     from targo.models.giga import GIGA
     from targo.models.learned_planners import GigaPlanner, TargoNetPlanner, VgnPlanner
     from targo.models.perception import observe
@@ -41,7 +41,7 @@ def main() -> None:
         cell.sim.reset(seed=[a.seed, k, 1])
         s = draw_scene(cell.sim, catalog(None), np.random.default_rng([a.seed, k]), (0.0, 0.9))
         f = cell.camera.capture()
-        observations.append(observe(f, cell.T_task_cam, cell.workspace, f.extra["segmentation"] == s.target_uid))
+        observations.append(observe(f, cell.T_task_cam, cell.workspace, f.truth.segmentation == s.target_uid))
     cell.disconnect()
     planners = {
         "targo-net lite": TargoNetPlanner(TargoNet("lite").eval(), {}),

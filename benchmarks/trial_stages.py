@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 from targo.config import build_cell, load_config
-from targo.drivers.sim_objects import catalog
+from targo.drivers.sim.objects import catalog
 from targo.models.planners import make_planner
 from targo.models.segmenters import make_segmenter
 from targo.protocols.trial import SimOperator, TrialOptions, run_trial

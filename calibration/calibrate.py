@@ -12,7 +12,7 @@ from targo.calibration.capture import Sample, capture_samples
 from targo.calibration.handeye import CalibrationError, Solution, score, solve
 from targo.calibration.poses import board_on_table, calibration_poses, eye_in_hand_poses
 from targo.core.geometry import look_at, pose, rotation_angle
-from targo.drivers.sim_world import T_TCP_WRIST_CAM
+from targo.drivers.sim.panda import T_TCP_WRIST_CAM
 
 
 @dataclass

@@ -39,6 +39,19 @@ class Intrinsics:
         return cls(int(d["width"]), int(d["height"]), K[0, 0], K[1, 1], K[0, 2], K[1, 2])
 
 
+@dataclass(frozen=True)
+class FrameTruth:
+    """What a simulated camera knows beside its image: the body shown at each pixel and the depth before noise.
+    A real camera's frames carry none."""
+
+    segmentation: np.ndarray  # (H, W) int32 body uid per pixel, -1 background
+    depth: np.ndarray  # (H, W) float32 metres, noise-free
+
+    def visible(self, uid: int) -> np.ndarray:
+        """The pixels that show body `uid` (its true visible mask)."""
+        return self.segmentation == uid
+
+
 @dataclass
 class RGBDFrame:
     """One capture: colour, depth in metres (0 = no reading), the intrinsics it was taken with, and when."""
@@ -47,7 +60,8 @@ class RGBDFrame:
     depth: np.ndarray  # (H, W) float32 metres
     intrinsics: Intrinsics
     timestamp: float  # seconds since the epoch
-    extra: dict = field(default_factory=dict)  # driver-specific (the sim puts its ground-truth segmentation here)
+    truth: FrameTruth | None = None  # the simulator's ground truth; None on a real camera
+    extra: dict = field(default_factory=dict)  # driver metadata (device timestamp, replay index)
 
 
 @dataclass(frozen=True)

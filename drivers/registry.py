@@ -23,14 +23,14 @@ KINDS = ("camera", "arm", "gripper")
 ENTRY_POINT_GROUP = "targo.drivers"
 
 BUILTIN: dict[tuple[str, str], str] = {
-    ("camera", "sim"): "targo.drivers.sim_drivers:SimCamera",
-    ("camera", "sim-wrist"): "targo.drivers.sim_drivers:SimWristCamera",
+    ("camera", "sim"): "targo.drivers.sim.devices:SimCamera",
+    ("camera", "sim-wrist"): "targo.drivers.sim.devices:SimWristCamera",
     ("camera", "replay"): "targo.drivers.replay_camera:ReplayCamera",
     ("camera", "realsense"): "targo.drivers.realsense:RealSenseCamera",
     ("camera", "realsense-bag"): "targo.drivers.realsense:RealSenseBagCamera",
-    ("arm", "sim"): "targo.drivers.sim_drivers:SimArm",
+    ("arm", "sim"): "targo.drivers.sim.devices:SimArm",
     ("arm", "ur-rtde"): "targo.drivers.ur_rtde:URArm",
-    ("gripper", "sim"): "targo.drivers.sim_drivers:SimGripper",
+    ("gripper", "sim"): "targo.drivers.sim.devices:SimGripper",
     ("gripper", "robotiq-2f"): "targo.drivers.robotiq:RobotiqGripper",
     ("gripper", "onrobot-rg"): "targo.drivers.onrobot:OnRobotGripper",
 }

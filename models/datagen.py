@@ -43,15 +43,16 @@ from targo.core.cell import Workspace
 from targo.core.cluster import ray_map
 from targo.core.errors import TargoError
 from targo.core.geometry import invert, pose, transform_points
+from targo.core.levels import occlusion_level
 from targo.drivers.base import RGBDFrame
-from targo.drivers.sim_hand import FloatingHand, HandGeometry, execute_grasp
-from targo.drivers.sim_objects import contains, is_test_object, training_objects
-from targo.drivers.sim_world import TARGO_INTRINSICS, SimConfig, SimWorld
+from targo.drivers.sim.camera import TARGO_INTRINSICS
+from targo.drivers.sim.hand import FloatingHand, HandGeometry, execute_grasp
+from targo.drivers.sim.objects import contains, is_test_object, training_objects
+from targo.drivers.sim.world import SimConfig, SimWorld
 from targo.models.antipodal import AntipodalPlanner
 from targo.models.dataset import Setup, scene_arrays, write_grasps, write_mesh_pose_dict, write_occupancy, write_scene
 from targo.models.grasp import FINGER_DEPTH, MAX_OPENING, PALM_BOXES
 from targo.models.label_filter import CandidateFilter, Scene, scene_solids
-from targo.models.occlusion import occlusion_level
 from targo.models.perception import observe
 from targo.models.tsdf import resample
 

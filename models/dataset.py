@@ -28,8 +28,8 @@ from targo.core.errors import TargoError
 from targo.core.geometry import from_pos_quat, invert, pose, to_pos_quat
 from targo.core.levels import bin_of
 from targo.drivers.base import Intrinsics
+from targo.drivers.sim.truth import sim_occlusion_levels
 from targo.models.grasp_sampling import hull_tsdf
-from targo.models.occlusion import sim_occlusion_levels
 from targo.models.safe_pickle import load_mesh_pose_dict
 from targo.models.tsdf import model_inputs
 
@@ -394,7 +394,7 @@ def scene_from_sim(cell, target_uid: int, frame=None) -> tuple[dict[str, np.ndar
 
     world, ws = cell.sim, cell.workspace
     frame = frame or cell.camera.capture()
-    seg = frame.extra["segmentation"]
+    seg = frame.truth.segmentation
     arrays = scene_arrays(frame.depth, seg, target_uid, frame.intrinsics, invert(cell.T_task_cam), ws,
                           sim_occlusion_levels(world, [target_uid])[target_uid], np.isin(seg, list(world.bodies)))
     T_task_base = invert(ws.T_base_task)

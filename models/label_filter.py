@@ -1,8 +1,8 @@
 """Rejecting grasp candidates the simulation would certainly fail, before simulating them (issue 15).
 
-datagen labels a candidate by executing it (`targo.drivers.sim_hand.execute_grasp`): the open hand must be
+datagen labels a candidate by executing it (`targo.drivers.sim.hand.execute_grasp`): the open hand must be
 free at the pre-grasp and on its approach, and a success needs the fingers to close on the target. Two
-geometric tests against the objects' exact solids (`targo.drivers.sim_objects.contains`) decide some
+geometric tests against the objects' exact solids (`targo.drivers.sim.objects.contains`) decide some
 candidates without the physics:
 
 - **collides**: a point of an object's solid lies inside the open hand's boxes swept along the approach
@@ -27,8 +27,8 @@ import numpy as np
 from scipy import ndimage
 
 from targo.core.geometry import invert, transform_points
-from targo.drivers.sim_hand import HandGeometry
-from targo.drivers.sim_objects import ObjectSpec, contains
+from targo.drivers.sim.hand import HandGeometry
+from targo.drivers.sim.objects import ObjectSpec, contains
 from targo.models.grasp import APPROACH_DISTANCE, box_corners, points_in_boxes
 
 FINGER_HALF_WIDTH = 0.011  # the fingers' extent along the grasp frame's x (the sim hand's finger boxes)

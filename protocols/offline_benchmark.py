@@ -21,12 +21,12 @@ from targo.core.cluster import ray_map
 from targo.core.errors import StorageError
 from targo.core.geometry import invert
 from targo.core.levels import BINS, bin_of, level_of
-from targo.drivers.base import RGBDFrame
-from targo.drivers.sim_hand import FloatingHand, execute_grasp
-from targo.drivers.sim_objects import catalog, training_objects
-from targo.drivers.sim_world import SimConfig, SimWorld
+from targo.drivers.base import FrameTruth, RGBDFrame
+from targo.drivers.sim.hand import FloatingHand, execute_grasp
+from targo.drivers.sim.objects import catalog, training_objects
+from targo.drivers.sim.truth import sim_occlusion_levels
+from targo.drivers.sim.world import SimConfig, SimWorld
 from targo.models.datagen import HAND
-from targo.models.occlusion import sim_occlusion_levels
 from targo.models.perception import observe
 from targo.models.planners import make_planner, planner_class
 from targo.models.planning import Planner
@@ -154,7 +154,7 @@ def benchmark_scene(planners: dict[str, Planner], k: int, seed: int, objects: st
     levels = sim_occlusion_levels(world, uids, min_visible=80)
     rgb, depth_clean, seg = world.render()
     depth = world.noisy_depth(depth_clean)
-    frame = RGBDFrame(rgb, depth, world.intrinsics, time.time(), extra={"segmentation": seg})
+    frame = RGBDFrame(rgb, depth, world.intrinsics, time.time(), truth=FrameTruth(seg, depth_clean))
     T_task_cam = invert(world.workspace.T_base_task) @ world.T_base_cam
     hand = FloatingHand(world, HAND)
     state = world.save_state()

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from targo.core.errors import TargoError
-from targo.models.occlusion import sim_occlusion_levels
+from targo.drivers.sim.truth import sim_occlusion_levels
 
 
 class SceneSetupError(TargoError):

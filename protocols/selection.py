@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from targo.core.levels import level_of
-from targo.models.occlusion import estimate_occlusion, sim_occlusion_levels
+from targo.drivers.sim.truth import SimTruth
+from targo.models.occlusion import estimate_occlusion
 from targo.models.perception import object_pixels, task_points
 from targo.models.segmentation import MaskResult, Prompt, SegmentationError
 from targo.protocols.recording import TARGET_CLASS
@@ -74,11 +75,12 @@ def select_target(cell, frame, prompt: Prompt, segmenter) -> Selection:
         estimate = estimate_occlusion(frame.depth, frame.intrinsics, cell.T_task_cam, result.mask,
                                       cell.workspace)
     exact = None
-    if cell.sim is not None and "segmentation" in frame.extra:
-        ids, counts = np.unique(frame.extra["segmentation"][result.mask], return_counts=True)
+    if cell.sim is not None and frame.truth is not None:
+        truth = SimTruth(cell.sim)
+        ids, counts = np.unique(frame.truth.segmentation[result.mask], return_counts=True)
         uid = int(ids[np.argmax(counts)])
-        if uid in cell.sim.bodies:
-            exact = sim_occlusion_levels(cell.sim, [uid]).get(uid)
+        if uid in truth.objects():
+            exact = truth.occlusion_levels([uid]).get(uid)
     return Selection(prompt, result, estimate, exact)
 
 

@@ -24,6 +24,7 @@ from targo.core.cell import Cell
 from targo.core.errors import DriverError, NoGraspError, TargoError, UnreachableError
 from targo.core.geometry import pose, rotation_angle
 from targo.core.levels import level_range
+from targo.drivers.sim.truth import SimTruth
 from targo.models.occlusion import estimate_occlusion
 from targo.models.perception import object_pixels, observe, task_points
 from targo.models.planning import Planner
@@ -94,7 +95,8 @@ class Operator:
 
 
 class SimOperator(Operator):
-    """Sets packed scenes at the asked level, clicks the visible target, and judges by the container."""
+    """Sets packed scenes at the asked level, clicks the visible target, and judges by the container: what it
+    knows, it asks the simulator's ground truth (`SimTruth`, the frame's `truth`)."""
 
     def __init__(self, objects: dict):
         self.objects = objects
@@ -102,22 +104,21 @@ class SimOperator(Operator):
         self.touched: set[int] = set()
 
     def set_up_scene(self, cell, level, rng):
-        world = cell.sim
-        setup = draw_scene(world, self.objects, rng, level or (0.0, 0.9))
+        setup = draw_scene(cell.sim, self.objects, rng, level or (0.0, 0.9))
         self.target_uid = setup.target_uid
         self.touched = set()
         return SceneInfo(setup.object_names, setup.target_name, setup.occlusion_level, "sim-exact")
 
     def prompt(self, cell, frame):
-        return Prompt(point=operator_click(frame.extra["segmentation"] == self.target_uid))
+        return Prompt(point=operator_click(frame.truth.visible(self.target_uid)))
 
     def after_close(self, cell, grasp_state):
-        self.touched = cell.sim.finger_contacts()
+        self.touched = SimTruth(cell.sim).finger_contacts()
 
     def judge(self, cell, grasp_state):
-        world = cell.sim
-        world.settle(max_time=1.5)
-        inside = [uid for uid in world.bodies if cell.container.contains(world.object_pose(uid)[:3, 3])]
+        truth = SimTruth(cell.sim)
+        truth.settle(max_time=1.5)
+        inside = truth.inside(cell.container)
         if self.target_uid in inside:
             return Judgement(True)
         if inside:
@@ -129,11 +130,10 @@ class SimOperator(Operator):
         return Judgement(False, "empty grasp")
 
     def truth(self, cell):
-        world = cell.sim
-        return [(b.spec.name, *world.aabb(uid)) for uid, b in world.bodies.items()]
+        return SimTruth(cell.sim).boxes()
 
     def mask_iou(self, frame, mask):
-        truth = frame.extra["segmentation"] == self.target_uid
+        truth = frame.truth.visible(self.target_uid)
         union = (truth | mask).sum()
         return float((truth & mask).sum() / union) if union else None
 

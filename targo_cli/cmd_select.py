@@ -17,7 +17,7 @@ from targo.cmd_review import has_display
 from targo.config import build_cell, load_config
 from targo.core.errors import ConfigError
 from targo.core.levels import level_range
-from targo.drivers.sim_objects import catalog
+from targo.drivers.sim.objects import catalog
 from targo.models.segmentation import SegmentationError
 from targo.models.segmenters import make_segmenter
 from targo.protocols.selection import SelectionViewer, parse_prompt, parse_typed, select_target

@@ -19,7 +19,7 @@ from targo.cmd_review import has_display, rerun_executable
 from targo.config import build_cell, load_config
 from targo.core.errors import ConfigError, TargoError
 from targo.core.levels import level_range
-from targo.drivers.sim_objects import catalog
+from targo.drivers.sim.objects import catalog
 from targo.models.planners import make_planner
 from targo.models.segmenters import make_segmenter
 from targo.motion_checks import ready_to_move

@@ -49,8 +49,8 @@ from targo.core.options import key_name, option, parse_options
 from targo.drivers.base import NoOptions
 from targo.drivers.registry import driver_class, make_driver
 from targo.drivers.safety import LIMIT_KEYS, DryRunGripper, SafeArm, limits_for
-from targo.drivers.sim_drivers import MirroredGripper, SimGripper
-from targo.drivers.sim_world import SimConfig
+from targo.drivers.sim.devices import MirroredGripper, SimGripper
+from targo.drivers.sim.world import SimConfig
 
 DEFAULT = {
     "cell": {"name": "sim-cell"},

@@ -43,7 +43,7 @@ def test_labels_clutter_success_implies_single_success(small):
 
 
 def test_dataset_layout_and_no_test_objects(small):
-    from targo.drivers.sim_objects import TEST_OBJECTS
+    from targo.drivers.sim.objects import TEST_OBJECTS
     from targo.models import dataset as ds
 
     out, _ = small
@@ -225,9 +225,9 @@ def test_the_robustness_label_refuses_a_rim_grasp_that_the_plain_label_accepts()
     """A cube grasped top-down 4.5 cm above its top (the fingers overlap it by 5 mm) survives the lift and
     the shake; 1 cm shallower it cannot be held, so the robustness label says no. 2 cm above, both say yes."""
     from targo.core.geometry import pose
-    from targo.drivers.sim_hand import FloatingHand, execute_grasp
-    from targo.drivers.sim_objects import catalog
-    from targo.drivers.sim_world import SimConfig, SimWorld
+    from targo.drivers.sim.hand import FloatingHand, execute_grasp
+    from targo.drivers.sim.objects import catalog
+    from targo.drivers.sim.world import SimConfig, SimWorld
     from targo.models.datagen import HAND, grasp_frame, robust_success
 
     world = SimWorld(SimConfig(seed=0))

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from conftest import targo
 
-from targo.drivers.sim_objects import TEST_OBJECTS
+from targo.drivers.sim.objects import TEST_OBJECTS
 from targo.models import dataset as ds
 from targo.models.safe_pickle import UnsafePickleError, load_mesh_pose_dict
 
@@ -17,7 +17,7 @@ from targo.models.safe_pickle import UnsafePickleError, load_mesh_pose_dict
 @pytest.fixture(scope="module")
 def sim_dataset(sim_cell, tmp_path_factory):
     """Two packed sim scenes, two targets each, written in the TARGO layout by our own writer."""
-    from targo.models.occlusion import sim_occlusion_levels
+    from targo.drivers.sim.truth import sim_occlusion_levels
 
     root = tmp_path_factory.mktemp("dataset")
     world = sim_cell.sim

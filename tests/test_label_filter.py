@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from targo.core.geometry import pose
-from targo.drivers.sim_objects import ObjectSpec
+from targo.drivers.sim.objects import ObjectSpec
 from targo.models.datagen import HAND, DatagenConfig, generate_scene, grasp_frame
 from targo.models.label_filter import CandidateFilter, scene_solids, solid_shell
 

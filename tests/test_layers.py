@@ -27,11 +27,16 @@ def package_dirs(root: Path) -> dict[str, Path]:
 
 
 def modules(root: Path) -> dict[str, Path]:
-    """Every module's import name -> its file."""
+    """Every module's import name -> its file, sub-packages (folders with an __init__.py) included; a
+    sub-package ranks with the package that holds it."""
     out = {}
     for pkg, folder in package_dirs(root).items():
-        for f in sorted(folder.glob("*.py")):
-            out[pkg if f.stem == "__init__" else f"{pkg}.{f.stem}"] = f
+        for f in sorted(folder.rglob("*.py")):
+            rel = f.relative_to(folder)
+            if any(not (folder / Path(*rel.parts[:k]) / "__init__.py").exists() for k in range(1, len(rel.parts))):
+                continue
+            parts = [pkg, *rel.parts[:-1]] + ([] if f.stem == "__init__" else [f.stem])
+            out[".".join(parts)] = f
     return out
 
 
@@ -112,11 +117,14 @@ def test_a_back_edge_a_local_import_and_a_loop_are_each_reported(tmp_path):
     assert not any(v.startswith("cli/app.py") for v in found)  # downward: allowed
 
 
+SIM = "targo.drivers.sim"  # the simulator's door
+
+
 def pybullet_uses(root: Path) -> list[str]:
-    """Every import of PyBullet and every `<world>.p.<call>` outside drivers/ (the simulator's door)."""
+    """Every import of PyBullet and every `<world>.p.<call>` outside drivers/sim/ (the simulator's door)."""
     out = []
     for mod, path in modules(root).items():
-        if mod.startswith("targo.drivers"):
+        if mod == SIM or mod.startswith(SIM + "."):
             continue
         tree = ast.parse(path.read_text(), str(path))
         for node in ast.walk(tree):
@@ -132,12 +140,22 @@ def pybullet_uses(root: Path) -> list[str]:
     return out
 
 
-def test_only_the_drivers_touch_pybullet():
+def test_only_the_sim_sub_package_touches_pybullet():
     assert pybullet_uses(ROOT) == []
 
 
 def test_the_pybullet_check_sees_a_raw_call(tmp_path):
     root = _house(tmp_path, {"cli/__init__.py": "", "models/__init__.py": "",
                              "models/m.py": "def f(world):\n    return world.p.getAABB(1)\n",
-                             "drivers/__init__.py": "", "drivers/w.py": "import pybullet\n"})
-    assert pybullet_uses(root) == ["models/m.py:2: .p.getAABB"]
+                             "drivers/__init__.py": "", "drivers/d.py": "import pybullet_data\n",
+                             "drivers/sim/__init__.py": "", "drivers/sim/w.py": "import pybullet\n"})
+    assert sorted(pybullet_uses(root)) == ["drivers/d.py:1: imports PyBullet", "models/m.py:2: .p.getAABB"]
+
+
+def test_a_sub_package_ranks_with_its_package(tmp_path):
+    root = _house(tmp_path, {"cli/__init__.py": "", "models/__init__.py": "", "drivers/__init__.py": "",
+                             "drivers/base.py": "", "drivers/sim/__init__.py": "",
+                             "drivers/sim/w.py": "from targo.drivers.base import x\nfrom targo.models import m\n"})
+    assert "targo.drivers.sim.w" in modules(root)
+    found = violations(root, {"targo": 4, "targo.models": 2, "targo.drivers": 1})
+    assert found == ["drivers/sim/w.py:2: targo.drivers may not import targo.models (targo.models)"]

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from targo.core.geometry import transform_points
-from targo.core.levels import bin_of, level_of, level_range
-from targo.drivers.sim_objects import ObjectSpec
-from targo.models.occlusion import occlusion_from_segmentation, occlusion_level, sim_occlusion_levels
+from targo.core.levels import bin_of, level_of, level_range, occlusion_level
+from targo.drivers.sim.objects import ObjectSpec
+from targo.drivers.sim.truth import sim_occlusion_levels
+from targo.models.occlusion import occlusion_from_segmentation
 from targo.models.perception import backproject
 
 
@@ -113,8 +114,8 @@ def test_estimate_matches_the_exact_level_for_a_wall_in_front(sim_cell, wall_hei
     exact = sim_occlusion_levels(world, [target])[target]
     frame = sim_cell.camera.capture()
     est = estimate_occlusion(frame.depth, frame.intrinsics, sim_cell.T_task_cam,
-                             frame.extra["segmentation"] == target, ws)
-    assert est.visible == int((frame.extra["segmentation"] == target).sum())
+                             frame.truth.segmentation == target, ws)
+    assert est.visible == int((frame.truth.segmentation == target).sum())
     assert est.level == pytest.approx(exact, abs=0.05)
     if wall_height >= 0.09:
         assert est.level > 0.3

@@ -6,8 +6,8 @@ import pytest
 
 from targo.core.cell import Workspace
 from targo.drivers.base import Intrinsics, RGBDFrame
-from targo.drivers.sim_objects import catalog
-from targo.drivers.sim_world import FINGER_JOINTS, HAND_LINK
+from targo.drivers.sim.objects import catalog
+from targo.drivers.sim.panda import FINGER_JOINTS, HAND_LINK
 from targo.models.antipodal import AntipodalPlanner
 from targo.models.grasp import gripper_boxes, points_in_boxes
 from targo.models.perception import Observation, object_pixels, observe, task_points
@@ -44,7 +44,7 @@ def _plan_scene(cell, seed):
     setup = draw_scene(world, catalog(), np.random.default_rng(seed), (0.0, 0.9))
     frame = cell.camera.capture()
     allowed = object_pixels(task_points(frame.depth, frame.intrinsics, cell.T_task_cam), cell.workspace)
-    prompt = Prompt(point=operator_click(frame.extra["segmentation"] == setup.target_uid))
+    prompt = Prompt(point=operator_click(frame.truth.segmentation == setup.target_uid))
     mask = RegionGrowSegmenter().segment(frame, prompt, allowed).mask
     obs = observe(frame, cell.T_task_cam, cell.workspace, mask)
     return world, obs, AntipodalPlanner().plan(obs).grasps

@@ -124,7 +124,7 @@ def replay_cell(real_cell, tmp_path, sim_cell):
     """A non-sim cell: recorded frames (the replay camera), the plugin arm and gripper, a calibration; and
     the pixel an operator clicks for an easy target."""
     from targo.drivers.replay_camera import save_frames
-    from targo.drivers.sim_objects import TEST_OBJECTS
+    from targo.drivers.sim.objects import TEST_OBJECTS
     from targo.models.segmentation import operator_click
 
     _, log, env = real_cell
@@ -134,7 +134,7 @@ def replay_cell(real_cell, tmp_path, sim_cell):
     uids = world.place_packed([objs[n] for n in ("tea_box", "can", "bottle", "duck", "hex_tall")],
                               np.random.default_rng(11))
     frame = sim_cell.camera.capture()
-    seg = frame.extra["segmentation"]
+    seg = frame.truth.segmentation
     target = max(uids, key=lambda u: int((seg == u).sum()))  # the most visible object: an easy target
     x, y = operator_click(seg == target)
     save_frames(tmp_path / "frames.npz", [frame, frame])

@@ -3,7 +3,7 @@
 import subprocess
 from pathlib import Path
 
-from targo.drivers.sim_objects import catalog
+from targo.drivers.sim.objects import catalog
 from targo.models.antipodal import AntipodalPlanner
 from targo.models.segmentation import RegionGrowSegmenter
 from targo.protocols.trial import SimOperator, TrialOptions, run_trial

@@ -68,7 +68,7 @@ def test_user_urdf_folder_becomes_the_catalog(tmp_path):
 
     import pybullet_data
 
-    from targo.drivers.sim_objects import catalog
+    from targo.drivers.sim.objects import catalog
 
     src = Path(pybullet_data.getDataPath()) / "cube_small.urdf"
     text = src.read_text().replace('filename="cube.obj"', f'filename="{Path(pybullet_data.getDataPath()) / "cube.obj"}"')

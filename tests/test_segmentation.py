@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from targo.drivers.sim_objects import catalog
+from targo.drivers.sim.objects import catalog
 from targo.models.perception import object_pixels, task_points
 from targo.models.segmentation import Prompt, RegionGrowSegmenter, SegmentationError, operator_click
 from targo.protocols.scenes import draw_scene
@@ -21,7 +21,7 @@ def test_masks_match_the_visible_target(sim_cell):
     ious = []
     for seed in range(6):
         setup, frame, allowed = _scene(sim_cell, seed)
-        seg = frame.extra["segmentation"]
+        seg = frame.truth.segmentation
         for uid in sim_cell.sim.bodies:
             visible = seg == uid
             if visible.sum() < 300:
@@ -34,7 +34,7 @@ def test_masks_match_the_visible_target(sim_cell):
 
 def test_box_prompt_keeps_the_mask_inside_the_box(sim_cell):
     setup, frame, allowed = _scene(sim_cell, 2)
-    visible = frame.extra["segmentation"] == setup.target_uid
+    visible = frame.truth.segmentation == setup.target_uid
     ys, xs = np.nonzero(visible)
     box = (int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max()))
     mask = RegionGrowSegmenter().segment(frame, Prompt(box=box), allowed).mask

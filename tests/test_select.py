@@ -10,7 +10,7 @@ from conftest import TARGO, targo
 
 def _replay_cell(tmp_path, sim_cell, calibrated=True):
     from targo.drivers.replay_camera import save_frames
-    from targo.drivers.sim_objects import TEST_OBJECTS
+    from targo.drivers.sim.objects import TEST_OBJECTS
     from targo.models.segmentation import operator_click
 
     world = sim_cell.sim
@@ -19,8 +19,8 @@ def _replay_cell(tmp_path, sim_cell, calibrated=True):
     uids = world.place_packed([objs[n] for n in ("juice_box", "can", "bottle", "lego", "tri_prism", "hex_tall")],
                               np.random.default_rng(21))
     frame = sim_cell.camera.capture()
-    seg = frame.extra["segmentation"]
-    from targo.models.occlusion import sim_occlusion_levels
+    seg = frame.truth.segmentation
+    from targo.drivers.sim.truth import sim_occlusion_levels
 
     levels = sim_occlusion_levels(world, uids, min_visible=300)
     target = max(levels, key=levels.get)  # the most occluded object that is still clickable

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from targo.core.geometry import invert, transform_points
-from targo.drivers.sim_objects import TEST_OBJECTS, ObjectSpec, catalog, is_test_object, training_objects
+from targo.drivers.sim.objects import TEST_OBJECTS, ObjectSpec, catalog, is_test_object, training_objects
 from targo.models.antipodal import AntipodalPlanner
 from targo.models.segmentation import RegionGrowSegmenter
 from targo.protocols.scenes import draw_scene
@@ -98,7 +98,7 @@ def test_analytic_solids_match_bullet(sim_cell):
     """`contains` (GIGA's occupancy labels) agrees with Bullet's own penetration test on every primitive,
     away from the last 1.5 mm where Bullet's convex margin decides."""
     from targo.core.geometry import invert, transform_points
-    from targo.drivers.sim_objects import contains, training_objects
+    from targo.drivers.sim.objects import contains, training_objects
 
     world = sim_cell.sim
     world.reset(seed=5)
@@ -119,3 +119,29 @@ def test_analytic_solids_match_bullet(sim_cell):
                 assert inside == (d < 0), (world.bodies[uid].spec, q, d)
         assert 0.05 < ours.mean() < 0.9
     world.p.removeBody(probe)
+
+
+def test_the_ground_truth_answers_for_the_world(sim_cell):
+    """SimTruth and a frame's truth: the side camera's frame carries the true segmentation (a real camera's
+    would carry None), the boxes name the scene's objects, and an object set into the container is found there."""
+    from targo.drivers.sim.truth import SimTruth
+
+    world = sim_cell.sim
+    world.reset(seed=3)
+    setup = draw_scene(world, catalog(), np.random.default_rng(3), (0.0, 0.9))
+    truth = SimTruth(world)
+    frame = sim_cell.camera.capture()
+    assert frame.truth is not None
+    assert np.array_equal(frame.truth.segmentation, truth.frame().segmentation)
+    assert frame.truth.visible(setup.target_uid).sum() > 80
+    valid = frame.truth.depth > 0
+    noise = frame.depth[valid] - frame.truth.depth[valid]
+    assert 0.001 < noise.std() < 0.003  # the camera's depth is the true depth plus TARGO's 2 mm noise
+    assert truth.occlusion_levels([setup.target_uid])[setup.target_uid] == pytest.approx(setup.occlusion_level)
+    assert sorted(name for name, _, _ in truth.boxes()) == sorted(setup.object_names)
+    assert truth.inside(sim_cell.container) == []
+    uid = setup.target_uid
+    c = np.array(sim_cell.container.center)
+    world.set_pose(uid, np.block([[np.eye(3), (c + [0, 0, 0.05])[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
+    truth.settle()
+    assert truth.inside(sim_cell.container) == [uid]

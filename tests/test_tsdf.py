@@ -50,11 +50,11 @@ def test_normalisation_and_resampling():
 def test_model_inputs_of_a_sim_scene(sim_cell):
     world = sim_cell.sim
     world.reset(seed=7)
-    from targo.drivers.sim_objects import TEST_OBJECTS
+    from targo.drivers.sim.objects import TEST_OBJECTS
 
     uids = world.place_packed(list(TEST_OBJECTS[:5]), np.random.default_rng(7))
     frame = sim_cell.camera.capture()
-    seg = frame.extra["segmentation"]
+    seg = frame.truth.segmentation
     target = max(uids, key=lambda u: int((seg == u).sum()))
     ws = sim_cell.workspace
     out = model_inputs(frame.depth, frame.intrinsics, invert(sim_cell.T_task_cam), ws.size, seg == target,

@@ -12,8 +12,9 @@ import numpy as np
 
 from targo.core.errors import CameraTimeout, ConnectionLost, GripperFault, ProtectiveStop, UnreachableError
 from targo.core.options import option
-from targo.drivers.base import Arm, Camera, GraspState, Gripper, Intrinsics, RGBDFrame
-from targo.drivers.sim_world import T_TCP_WRIST_CAM, SimConfig, SimWorld
+from targo.drivers.base import Arm, Camera, FrameTruth, GraspState, Gripper, Intrinsics, RGBDFrame
+from targo.drivers.sim.panda import T_TCP_WRIST_CAM
+from targo.drivers.sim.world import SimConfig, SimWorld
 
 log = logging.getLogger(__name__)
 
@@ -102,7 +103,7 @@ class SimCamera(Camera):
         if self.rgb_supersample > 1:
             rgb = self.world.render_rgb(T, supersample=self.rgb_supersample)
         return RGBDFrame(rgb, self.world.noisy_depth(depth), self.intrinsics, time.time(),
-                         extra={"segmentation": seg, "depth_clean": depth})
+                         truth=FrameTruth(seg, depth))
 
 
 class SimWristCamera(SimCamera):
