@@ -15,6 +15,7 @@ import typer
 from typer.core import TyperGroup
 
 from targo import exit_codes
+from targo.choices import complete
 from targo.core.errors import TargoError
 
 # name -> (module, attribute: a typer app or a command function, the one-line help `targo --help` shows)
@@ -79,7 +80,7 @@ app = typer.Typer(
     name="targo",
     cls=LazyGroup,
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,  # --install-completion / --show-completion; option names and fixed choices complete
     pretty_exceptions_enable=False,
 )
 
@@ -96,7 +97,7 @@ LOG_LEVELS = ("debug", "info", "warning", "error")
 @app.callback()
 def _root(version: Annotated[bool, typer.Option("--version", callback=_print_version, is_eager=True,
                                                 help="Print targo's version and exit.")] = False,
-          log_level: Annotated[str, typer.Option(help=f"Library log lines on stderr at this level and above: "
+          log_level: Annotated[str, typer.Option(autocompletion=complete(LOG_LEVELS), help=f"Library log lines on stderr at this level and above: "
                                                       f"{', '.join(LOG_LEVELS)}.")] = "warning",
           verbose: Annotated[bool, typer.Option("--verbose", "-v", help="The same as --log-level info: drivers "
                                                 "log connects and faults, long jobs each scene, epoch or trial."

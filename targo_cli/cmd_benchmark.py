@@ -10,15 +10,16 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from targo.choices import complete
 from targo.core.cluster import check_address
 from targo.core.errors import ConfigError
-from targo.models.planners import NoCheckpointError, make_planner
+from targo.models.planners import PLANNERS, NoCheckpointError, make_planner
 from targo.progress import tracked
 from targo.protocols.offline_benchmark import PlannerSpec, plot, run_benchmark, run_benchmark_ray
 
 
 def benchmark(
-    planner: Annotated[Optional[list[str]], typer.Option(help="Planner to evaluate (repeat); default antipodal and "
+    planner: Annotated[Optional[list[str]], typer.Option(autocompletion=complete(PLANNERS), help="Planner to evaluate (repeat); default antipodal and "
                                                               "every learned planner with a checkpoint.")] = None,
     checkpoint: Annotated[Optional[list[str]], typer.Option(help="PLANNER=FILE (repeat).")] = None,
     official_weights: Annotated[bool, typer.Option(help="The --checkpoint files of GIGA / VGN are official state "

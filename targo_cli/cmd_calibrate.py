@@ -15,6 +15,7 @@ from targo import exit_codes
 from targo.calibration.board import BoardSpec
 from targo.calibration.calibrate import calibrate_cell, check_calibration, solve_from_samples
 from targo.calibration.files import load_samples, read_calibration, save_samples, write_calibration, write_check
+from targo.choices import complete
 from targo.config import build_cell, load_config
 from targo.core.errors import ConfigError, StorageError, TargoError
 from targo.progress import tracked
@@ -41,7 +42,7 @@ def _spec(dictionary: str, squares: str, square: float, marker: float):
 @app.callback()
 def calibrate(
     ctx: typer.Context,
-    mode: Annotated[str, typer.Option(help="eye-to-hand (fixed camera, board in the gripper) or eye-in-hand.")] = "eye-to-hand",
+    mode: Annotated[str, typer.Option(autocompletion=complete(("eye-to-hand", "eye-in-hand")), help="eye-to-hand (fixed camera, board in the gripper) or eye-in-hand.")] = "eye-to-hand",
     poses: Annotated[int, typer.Option(min=3, help="Calibration poses to visit.")] = 15,
     out: Annotated[Optional[Path], typer.Option(help="Calibration file to write (default: logs/calibration/<cell>.json).")] = None,
     samples_dir: Annotated[Optional[Path], typer.Option(help="Where to keep the raw samples (default: beside --out).")] = None,

@@ -13,13 +13,15 @@ import numpy as np
 import typer
 
 from targo import exit_codes
+from targo.choices import complete
 from targo.cmd_review import has_display
 from targo.config import build_cell, load_config
 from targo.core.errors import ConfigError
-from targo.core.levels import level_range
+from targo.core.levels import LEVELS, level_range
 from targo.drivers.sim.objects import catalog
+from targo.models.sam import CHECKPOINTS as SAM_MODELS
 from targo.models.segmentation import SegmentationError
-from targo.models.segmenters import make_segmenter
+from targo.models.segmenters import SEGMENTERS, make_segmenter
 from targo.protocols.selection import SelectionViewer, parse_prompt, parse_typed, select_target
 from targo.protocols.trial import SimOperator
 
@@ -28,13 +30,13 @@ def select(
     point: Annotated[Optional[str], typer.Option(help="Prompt point X,Y in pixels.")] = None,
     box: Annotated[Optional[str], typer.Option(help="Prompt box X0,Y0,X1,Y1 in pixels.")] = None,
     cell: Annotated[Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")] = None,
-    level: Annotated[Optional[str], typer.Option(help="Sim only: set up a scene with a target at this level first.")] = None,
+    level: Annotated[Optional[str], typer.Option(autocompletion=complete(LEVELS), help="Sim only: set up a scene with a target at this level first.")] = None,
     seed: Annotated[int, typer.Option(help="Sim only: the scene's seed.")] = 0,
     calibration: Annotated[Optional[Path], typer.Option(help="Calibration file for the camera pose.")] = None,
-    segmenter: Annotated[Optional[str], typer.Option(help="region-grow or sam (default: [perception] segmenter).")] = None,
+    segmenter: Annotated[Optional[str], typer.Option(autocompletion=complete(SEGMENTERS), help="region-grow or sam (default: [perception] segmenter).")] = None,
     sam_checkpoint: Annotated[Optional[str], typer.Option(help="Local SAM checkpoint.")] = None,
-    sam_model: Annotated[Optional[str], typer.Option(help="SAM model size: vit_b, vit_l or vit_h.")] = None,
-    sam_device: Annotated[Optional[str], typer.Option(help="cpu, cuda or auto.")] = None,
+    sam_model: Annotated[Optional[str], typer.Option(autocompletion=complete(SAM_MODELS), help="SAM model size: vit_b, vit_l or vit_h.")] = None,
+    sam_device: Annotated[Optional[str], typer.Option(autocompletion=complete(("auto", "cpu", "cuda")), help="cpu, cuda or auto.")] = None,
     out: Annotated[Optional[Path], typer.Option(help="Recording to write (default: logs/select/<time>.rrd).")] = None,
     viewer: Annotated[bool, typer.Option(help="Open the rerun viewer when there is a display.")] = True,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,

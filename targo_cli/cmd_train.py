@@ -10,7 +10,8 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from targo.models.training import TrainConfig, train
+from targo.choices import complete
+from targo.models.training import GRASP_MODELS, TrainConfig, train
 from targo.protocols.offline_benchmark import planner_validation
 
 app = typer.Typer(help="Train the completion module or a grasp network (checkpoints in targo's format).",
@@ -24,7 +25,7 @@ StepsOpt = Annotated[Optional[int], typer.Option(help="At most this many steps p
 ResumeOpt = Annotated[bool, typer.Option(help="Continue from OUT's resume file (optimiser and epoch).")]
 SeedOpt = Annotated[int, typer.Option(help="Seed.")]
 ThreadsOpt = Annotated[int, typer.Option(help="torch CPU threads (0: torch's default).")]
-DeviceOpt = Annotated[str, typer.Option(help="auto (CUDA when torch sees a GPU), cpu, cuda or cuda:N.")]
+DeviceOpt = Annotated[str, typer.Option(autocompletion=complete(("auto", "cpu", "cuda")), help="auto (CUDA when torch sees a GPU), cpu, cuda or cuda:N.")]
 
 
 def _run(kind: str, data: Path, out: Path, model: str, config: str, epochs: int, batch: int, lr: float,
@@ -68,11 +69,11 @@ def completion_cmd(data: DataOpt, out: OutOpt = Path("checkpoints/targo-net-lite
 
 
 @app.command("grasp")
-def grasp_cmd(data: DataOpt, model: Annotated[str, typer.Option(help="targo-net, giga (with its occupancy "
+def grasp_cmd(data: DataOpt, model: Annotated[str, typer.Option(autocompletion=complete(GRASP_MODELS), help="targo-net, giga (with its occupancy "
                                                                 "decoder), giga-aff or vgn.")] = "targo-net",
               out: Annotated[Optional[Path], typer.Option(help="Checkpoint (default checkpoints/<model>.pt; for "
                                                                 "targo-net the completion's checkpoint).")] = None,
-              config: Annotated[str, typer.Option(help="TARGO-Net: lite or faithful.")] = "lite",
+              config: Annotated[str, typer.Option(autocompletion=complete(("lite", "faithful")), help="TARGO-Net: lite or faithful.")] = "lite",
               epochs: EpochsOpt = 10,
               batch: Annotated[int, typer.Option(min=1, help="Targets per step (each scene encoded once).")] = 8,
               queries: Annotated[int, typer.Option(min=1, help="Labelled rows decoded per target per step.")] = 64,

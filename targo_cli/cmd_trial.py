@@ -15,13 +15,15 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from targo import exit_codes
+from targo.choices import complete
 from targo.cmd_review import has_display, rerun_executable
 from targo.config import build_cell, load_config
 from targo.core.errors import ConfigError, TargoError
-from targo.core.levels import level_range
+from targo.core.levels import LEVELS, level_range
 from targo.drivers.sim.objects import catalog
-from targo.models.planners import make_planner
-from targo.models.segmenters import make_segmenter
+from targo.models.planners import PLANNERS, make_planner
+from targo.models.sam import CHECKPOINTS as SAM_MODELS
+from targo.models.segmenters import SEGMENTERS, make_segmenter
 from targo.motion_checks import ready_to_move
 from targo.protocols.protocol import ProtocolRun, protocol_dir, run_trials
 from targo.protocols.selection import SelectionViewer
@@ -31,9 +33,9 @@ from targo.protocols.trial import SimOperator, TrialOptions, request_stop
 
 
 def run_trial(
-    level: Annotated[Optional[str], typer.Option(help="Occlusion level: easy [0, 0.3), medium [0.3, 0.6) or hard [0.6, 0.9).")] = None,
+    level: Annotated[Optional[str], typer.Option(autocompletion=complete(LEVELS), help="Occlusion level: easy [0, 0.3), medium [0.3, 0.6) or hard [0.6, 0.9).")] = None,
     trials: Annotated[int, typer.Option(min=1, help="Number of trials to run.")] = 1,
-    planner: Annotated[str, typer.Option(help="Grasp planner: antipodal (no trained model needed), targo-net, giga "
+    planner: Annotated[str, typer.Option(autocompletion=complete(PLANNERS), help="Grasp planner: antipodal (no trained model needed), targo-net, giga "
                                               "or vgn.")] = "antipodal",
     checkpoint: Annotated[Optional[Path], typer.Option(help="Weights for a learned planner (a targo checkpoint).")] = None,
     official_weights: Annotated[bool, typer.Option(help="--checkpoint is an official GIGA / VGN state dict.")] = False,
@@ -44,11 +46,11 @@ def run_trial(
     calibration: Annotated[Optional[Path], typer.Option(help="Hand-eye calibration file (targo calibrate) to use "
                                                                "for the camera pose.")] = None,
     record: Annotated[bool, typer.Option(help="Write a rerun recording per trial.")] = True,
-    segmenter: Annotated[Optional[str], typer.Option(help="Target segmenter: region-grow or sam (default: "
+    segmenter: Annotated[Optional[str], typer.Option(autocompletion=complete(SEGMENTERS), help="Target segmenter: region-grow or sam (default: "
                                                             "[perception] segmenter, else region-grow).")] = None,
     sam_checkpoint: Annotated[Optional[str], typer.Option(help="Local SAM checkpoint (e.g. sam_vit_b_01ec64.pth).")] = None,
-    sam_model: Annotated[Optional[str], typer.Option(help="SAM model size: vit_b, vit_l or vit_h.")] = None,
-    sam_device: Annotated[Optional[str], typer.Option(help="cpu, cuda or auto.")] = None,
+    sam_model: Annotated[Optional[str], typer.Option(autocompletion=complete(SAM_MODELS), help="SAM model size: vit_b, vit_l or vit_h.")] = None,
+    sam_device: Annotated[Optional[str], typer.Option(autocompletion=complete(("auto", "cpu", "cuda")), help="cpu, cuda or auto.")] = None,
     accept_level_mismatch: Annotated[bool, typer.Option(
         help="Real cell: record a scene whose estimated OL is outside --level (flagged) instead of asking for "
              "a rearrangement.")] = False,

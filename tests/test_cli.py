@@ -2,6 +2,10 @@
 
 import csv
 import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 from conftest import targo
@@ -230,3 +234,19 @@ def test_run_trial_json_and_the_log_level(tmp_path):
     assert run["trials_csv"].endswith("trials.csv") and run["succeeded"] in (0, 1)
     assert "INFO targo.protocols.trial: trial default-0001: " in p.stderr
     _one_line_error(targo("--log-level", "loud", "drivers", "list"), "--log-level must be one of")
+
+
+@pytest.mark.parametrize("words,expected", [
+    ("targo run-trial --planner t", ["targo-net"]),
+    ("targo run-trial --level ", ["easy", "hard", "medium"]),
+    ("targo benchmark --planner ", ["antipodal", "giga", "targo-net", "vgn"]),
+    ("targo train grasp --model gi", ["giga", "giga-aff"]),
+    ("targo select --segmenter ", ["region-grow", "sam"]),
+])
+def test_shell_completion_offers_the_fixed_choices(words, expected):
+    """bash completion (`targo --install-completion`) of the options that take a name from a list."""
+    env = dict(os.environ, _TARGO_COMPLETE="complete_bash", COMP_WORDS=words, COMP_CWORD=str(len(words.split(" ")) - 1))
+    p = subprocess.run([str(Path(sys.executable).with_name("targo"))], env=env, capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == expected
