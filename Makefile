@@ -22,9 +22,10 @@ demo: $(STAMP)
 	$(VENV)/bin/targo run-trial --level hard --trials 3 --protocol demo --seed 0
 	$(VENV)/bin/targo protocol report --protocol demo
 
-# ruff's lint rules (pyproject [tool.ruff]); the layer contract is a test (tests/test_layers.py)
+# ruff's lint rules and its formatter (pyproject [tool.ruff]); the layer contract is a test (tests/test_layers.py)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 test: lint
 	$(PY) -m pytest -q -m "not slow" --durations=15

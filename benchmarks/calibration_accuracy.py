@@ -38,17 +38,33 @@ def main() -> None:
         for r in run.solution.results:
             if r.ok:
                 per_method.setdefault(r.method, []).append(
-                    {**ground_truth_error(r.T, truth), "reprojection_px": r.reprojection_px})
+                    {**ground_truth_error(r.T, truth), "reprojection_px": r.reprojection_px}
+                )
         best.append({"method": run.solution.best.method, **run.ground_truth_error})
 
     def summary(rows):
-        return {k: {"mean": round(statistics.mean(r[k] for r in rows), 3), "max": round(max(r[k] for r in rows), 3)}
-                for k in ("translation_mm", "rotation_deg", "reprojection_px") if k in rows[0]}
+        return {
+            k: {"mean": round(statistics.mean(r[k] for r in rows), 3), "max": round(max(r[k] for r in rows), 3)}
+            for k in ("translation_mm", "rotation_deg", "reprojection_px")
+            if k in rows[0]
+        }
 
-    print(json.dumps({"benchmark": "calibration_accuracy", "mode": a.mode, "poses": a.poses, "runs": a.runs,
-                      "views_kept": views, "seconds_per_run": round(statistics.mean(times), 2),
-                      "kept_method": best, "kept": summary(best),
-                      "methods": {m: summary(rows) for m, rows in per_method.items()}}, indent=2))
+    print(
+        json.dumps(
+            {
+                "benchmark": "calibration_accuracy",
+                "mode": a.mode,
+                "poses": a.poses,
+                "runs": a.runs,
+                "views_kept": views,
+                "seconds_per_run": round(statistics.mean(times), 2),
+                "kept_method": best,
+                "kept": summary(best),
+                "methods": {m: summary(rows) for m, rows in per_method.items()},
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -16,9 +16,19 @@ def main(runs: int = 10) -> None:
         t = time.perf_counter()
         subprocess.run([exe, "--help"], capture_output=True, check=True)
         times.append(time.perf_counter() - t)
-    print(json.dumps({"benchmark": "cli_startup", "command": "targo --help", "runs": runs,
-                      "median_s": round(statistics.median(times), 4), "min_s": round(min(times), 4),
-                      "max_s": round(max(times), 4)}, indent=2))
+    print(
+        json.dumps(
+            {
+                "benchmark": "cli_startup",
+                "command": "targo --help",
+                "runs": runs,
+                "median_s": round(statistics.median(times), 4),
+                "min_s": round(min(times), 4),
+                "max_s": round(max(times), 4),
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

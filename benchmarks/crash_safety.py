@@ -39,8 +39,13 @@ def main() -> None:
     kills = mid_write = 0
     started = time.time()
     for k in range(a.kills):
-        p = subprocess.Popen([*targo, "--trials", "50", "--seed", str(1000 * k)], stdout=subprocess.DEVNULL,
-                             stderr=subprocess.DEVNULL, env=env, start_new_session=True)
+        p = subprocess.Popen(
+            [*targo, "--trials", "50", "--seed", str(1000 * k)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env=env,
+            start_new_session=True,
+        )
         time.sleep(rng.uniform(a.min_s, a.max_s))
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
@@ -61,10 +66,22 @@ def main() -> None:
     v = subprocess.run([rerun, "rrd", "verify", *every], capture_output=True, text=True, env=env) if every else None
     if v is not None and v.returncode != 0:
         problems.append(f"rrd verify of every recording failed: {v.stderr.strip()[-300:]}")
-    print(json.dumps({"benchmark": "crash_safety", "kills": kills, "runs": a.kills + 1, "rows": len(rows),
-                      "recordings_verified": len(every),
-                      "unfinished_recordings_seen_after_kills": mid_write, "problems": problems,
-                      "minutes": round((time.time() - started) / 60, 1), "logs": str(logs)}, indent=2))
+    print(
+        json.dumps(
+            {
+                "benchmark": "crash_safety",
+                "kills": kills,
+                "runs": a.kills + 1,
+                "rows": len(rows),
+                "recordings_verified": len(every),
+                "unfinished_recordings_seen_after_kills": mid_write,
+                "problems": problems,
+                "minutes": round((time.time() - started) / 60, 1),
+                "logs": str(logs),
+            },
+            indent=2,
+        )
+    )
 
 
 def check(directory: Path, rerun: str, env: dict, k: int) -> list[str]:

@@ -20,8 +20,11 @@ from pathlib import Path
 
 from targo.models.datagen import DatagenConfig, generate_scene
 
-RUNS = {"before": dict(screen=False, solver_iterations=150), "screen": dict(screen=True, solver_iterations=150),
-        "after": dict(screen=True, solver_iterations=50)}
+RUNS = {
+    "before": dict(screen=False, solver_iterations=150),
+    "screen": dict(screen=True, solver_iterations=150),
+    "after": dict(screen=True, solver_iterations=50),
+}
 
 
 def main() -> None:
@@ -31,8 +34,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--audit", action="store_true")
     a = ap.parse_args()
-    out: dict = {"benchmark": "datagen_rate", "scenes": a.scenes, "candidates_per_target": a.candidates,
-                 "seed": a.seed}
+    out: dict = {"benchmark": "datagen_rate", "scenes": a.scenes, "candidates_per_target": a.candidates, "seed": a.seed}
     rows: dict = {name: [] for name in RUNS}
     wall = {name: 0.0 for name in RUNS}
     counts: dict = {}
@@ -45,25 +47,36 @@ def main() -> None:
                 wall[name] += time.perf_counter() - t
     for name in RUNS:
         n = len(rows[name])
-        out[name] = {**RUNS[name], "grasps_raw": n, "positives": sum(int(r["label"]) for r in rows[name]),
-                     "wall_s": round(wall[name], 2), "labelled_grasps_per_s_per_core": round(n / wall[name], 2),
-                     "scenes_per_min_per_core": round(60 * a.scenes / wall[name], 2)}
+        out[name] = {
+            **RUNS[name],
+            "grasps_raw": n,
+            "positives": sum(int(r["label"]) for r in rows[name]),
+            "wall_s": round(wall[name], 2),
+            "labelled_grasps_per_s_per_core": round(n / wall[name], 2),
+            "scenes_per_min_per_core": round(60 * a.scenes / wall[name], 2),
+        }
         if name != "before":
             out[name]["speed_up"] = round(wall["before"] / wall[name], 3)
             out[name]["labels_differing_from_before"] = sum(
-                x["label"] != y["label"] for x, y in zip(rows["before"], rows[name]))
+                x["label"] != y["label"] for x, y in zip(rows["before"], rows[name])
+            )
     decided = counts.get("collides", 0) + counts.get("empty", 0)
     tried = decided + counts.get("passed", 0)
     out["after"]["candidate_trials"] = tried
-    out["after"]["pre_rejected"] = {"collides": counts.get("collides", 0), "empty": counts.get("empty", 0),
-                                    "fraction": round(decided / tried, 4) if tried else None}
+    out["after"]["pre_rejected"] = {
+        "collides": counts.get("collides", 0),
+        "empty": counts.get("empty", 0),
+        "fraction": round(decided / tried, 4) if tried else None,
+    }
     if a.audit:
         audit: dict = {}
         for k in range(a.scenes):
             with tempfile.TemporaryDirectory() as d:
                 generate_scene(k, Path(d), a.seed, DatagenConfig(candidates=a.candidates), audit, audit=True)
-        out["audit"] = {"rejected": audit["collides"] + audit["empty"],
-                        "rejected_but_succeeded": audit["rejected_but_succeeded"]}
+        out["audit"] = {
+            "rejected": audit["collides"] + audit["empty"],
+            "rejected_but_succeeded": audit["rejected_but_succeeded"],
+        }
     print(json.dumps(out, indent=2))
 
 

@@ -30,8 +30,12 @@ from targo.models.segmenters import make_segmenter
 def summary(err: np.ndarray) -> dict:
     if len(err) == 0:
         return {"n": 0}
-    return {"n": int(len(err)), "mae": round(float(np.abs(err).mean()), 4), "bias": round(float(err.mean()), 4),
-            "p90_abs": round(float(np.quantile(np.abs(err), 0.9)), 4)}
+    return {
+        "n": int(len(err)),
+        "mae": round(float(np.abs(err).mean()), 4),
+        "bias": round(float(err.mean()), 4),
+        "p90_abs": round(float(np.quantile(np.abs(err), 0.9)), 4),
+    }
 
 
 def main() -> None:
@@ -51,8 +55,11 @@ def main() -> None:
         rng = np.random.default_rng([a.seed, k])
         world.reset(seed=[a.seed, k, 1])
         n = int(rng.integers(5, 9))
-        chosen = (training_objects(rng, n) if a.objects == "train"
-                  else [objects[x] for x in rng.choice(names, size=n, replace=False)])
+        chosen = (
+            training_objects(rng, n)
+            if a.objects == "train"
+            else [objects[x] for x in rng.choice(names, size=n, replace=False)]
+        )
         world.place_packed(chosen, rng)
         exact = sim_occlusion_levels(world, min_visible=80)
         frame = cell.camera.capture()
@@ -67,13 +74,18 @@ def main() -> None:
             except SegmentationError:
                 continue
             times.append(time.perf_counter() - t)
-            row = {"exact": ol, "estimate": est.level, "hull_only": est.with_extent(0.0, frame.intrinsics.fx),
-                   "est": est}
+            row = {
+                "exact": ol,
+                "estimate": est.level,
+                "hull_only": est.with_extent(0.0, frame.intrinsics.fx),
+                "est": est,
+            }
             if seg is not None:
                 try:
                     mask = seg.segment(frame, Prompt(point=operator_click(truth)), allowed).mask
-                    row["estimate_segmented"] = estimate_occlusion(frame.depth, frame.intrinsics, cell.T_task_cam,
-                                                                   mask, cell.workspace).level
+                    row["estimate_segmented"] = estimate_occlusion(
+                        frame.depth, frame.intrinsics, cell.T_task_cam, mask, cell.workspace
+                    ).level
                 except SegmentationError:
                     row["estimate_segmented"] = None
             rows.append(row)
@@ -84,14 +96,23 @@ def main() -> None:
 
     def report(values) -> dict:
         err = np.asarray(values) - exact
-        return {"all": summary(err), **{lvl: summary(err[levels == lvl]) for lvl in ("easy", "medium", "hard")},
-                "level_agreement": round(float(np.mean([level_of(x) == level_of(min(v, 0.899))
-                                                        for x, v in zip(exact, values)])), 4)}
+        return {
+            "all": summary(err),
+            **{lvl: summary(err[levels == lvl]) for lvl in ("easy", "medium", "hard")},
+            "level_agreement": round(
+                float(np.mean([level_of(x) == level_of(min(v, 0.899)) for x, v in zip(exact, values)])), 4
+            ),
+        }
 
-    out = {"objects": a.objects, "scenes": a.scenes, "targets": len(rows), "occluded_extent": OCCLUDED_EXTENT,
-           "estimate": report([r["estimate"] for r in rows]),
-           "hull_only": report([r["hull_only"] for r in rows]),
-           "estimate_ms_median": round(1000 * float(np.median(times)), 1)}
+    out = {
+        "objects": a.objects,
+        "scenes": a.scenes,
+        "targets": len(rows),
+        "occluded_extent": OCCLUDED_EXTENT,
+        "estimate": report([r["estimate"] for r in rows]),
+        "hull_only": report([r["hull_only"] for r in rows]),
+        "estimate_ms_median": round(1000 * float(np.median(times)), 1),
+    }
     if seg is not None:
         ok = [r for r in rows if r["estimate_segmented"] is not None]
         out[f"{a.segmenter}_mask"] = summary(np.array([r["estimate_segmented"] - r["exact"] for r in ok]))

@@ -49,8 +49,14 @@ def main() -> None:
         "giga": GigaPlanner(GIGA().eval(), {}),
         "vgn": VgnPlanner(VGN().eval(), {}),
     }
-    out = {"benchmark": "planning_latency", "device": "cpu", "threads": a.threads, "scenes": a.scenes,
-           "cpu_count": __import__("os").cpu_count(), "planners": {}}
+    out = {
+        "benchmark": "planning_latency",
+        "device": "cpu",
+        "threads": a.threads,
+        "scenes": a.scenes,
+        "cpu_count": __import__("os").cpu_count(),
+        "planners": {},
+    }
     for name, planner in planners.items():
         per_stage: dict[str, list] = {}
         totals, queries = [], []

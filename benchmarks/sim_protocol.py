@@ -39,22 +39,46 @@ def main() -> None:
         for level in a.levels.split(","):
             protocol = f"sim-{planner}-{level}"
             shutil.rmtree(Path(a.logs) / protocol, ignore_errors=True)
-            cmd = [*targo, "run-trial", "--level", level, "--trials", str(a.trials), "--planner", planner,
-                   "--protocol", protocol, "--seed", str(a.seed), "--logs", a.logs, "--no-record"]
+            cmd = [
+                *targo,
+                "run-trial",
+                "--level",
+                level,
+                "--trials",
+                str(a.trials),
+                "--planner",
+                planner,
+                "--protocol",
+                protocol,
+                "--seed",
+                str(a.seed),
+                "--logs",
+                a.logs,
+                "--no-record",
+            ]
             if planner in given:
                 cmd += ["--checkpoint", given[planner]]
             p = subprocess.run(cmd, capture_output=True, text=True, env=env)
             if p.returncode != 0:
                 res[level] = {"error": p.stderr.strip().splitlines()[-1:]}
                 continue
-            rep = subprocess.run([*targo, "protocol", "report", "--protocol", protocol, "--logs", a.logs, "--json"],
-                                 capture_output=True, text=True, env=env)
+            rep = subprocess.run(
+                [*targo, "protocol", "report", "--protocol", protocol, "--logs", a.logs, "--json"],
+                capture_output=True,
+                text=True,
+                env=env,
+            )
             report = json.loads(rep.stdout)
             (row,) = [r for r in report["levels"] if r["level"] == level]
             with open(Path(a.logs) / protocol / "trials.csv", newline="") as f:
                 reasons = Counter(r["failure_reason"] for r in csv.DictReader(f) if r["outcome"] != "success")
-            res[level] = {"successes": row["successes"], "trials": row["trials"], "success_rate": row["success_rate"],
-                          "ci95": row["ci95"], "failures": dict(reasons.most_common())}
+            res[level] = {
+                "successes": row["successes"],
+                "trials": row["trials"],
+                "success_rate": row["success_rate"],
+                "ci95": row["ci95"],
+                "failures": dict(reasons.most_common()),
+            }
         out["planners"][planner] = res
     print(json.dumps(out, indent=2))
 

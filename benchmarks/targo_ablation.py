@@ -32,12 +32,14 @@ def main() -> None:
         net, meta = load_model(path, "targo-net")
         for trunc, dil in shells:
             planners[f"{name} shell {trunc}+{dil}"] = TargoNetPlanner(
-                net, meta, SamplingConfig(hull_trunc_voxels=trunc, dilation=dil))
+                net, meta, SamplingConfig(hull_trunc_voxels=trunc, dilation=dil)
+            )
     r = run_benchmark(planners, a.scenes, a.seed)
     out = {"scenes": a.scenes, "seed": a.seed, "cases": r["cases"], "variants": {}}
     for name, t in r["planners"].items():
-        out["variants"][name] = {lvl: f"{t['levels'][lvl]['successes']}/{t['levels'][lvl]['trials']}"
-                                 for lvl in ("easy", "medium", "hard")}
+        out["variants"][name] = {
+            lvl: f"{t['levels'][lvl]['successes']}/{t['levels'][lvl]['trials']}" for lvl in ("easy", "medium", "hard")
+        }
         out["variants"][name]["all"] = f"{t['all']['successes']}/{t['all']['trials']}"
     print(json.dumps(out, indent=2))
 

@@ -51,8 +51,11 @@ def main() -> None:
                 if step:  # the first is a warm-up
                     times.append(time.perf_counter() - t)
                     labels += sum(len(i) for _, i in picked)
-            res[name] = {"seconds_per_step": round(float(np.mean(times)), 4),
-                         "labels_per_step": labels // a.steps, "labels_per_s": round(labels / sum(times), 1)}
+            res[name] = {
+                "seconds_per_step": round(float(np.mean(times)), 4),
+                "labels_per_step": labels // a.steps,
+                "labels_per_s": round(labels / sum(times), 1),
+            }
         names = list(settings)
         res["speed-up"] = round(res[names[1]]["labels_per_s"] / res[names[0]]["labels_per_s"], 1)
         out["models"][model] = res

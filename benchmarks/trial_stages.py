@@ -1,6 +1,6 @@
 """Time per stage of simulated trials (in-process, no recording unless --record). Prints JSON.
 
-    python benchmarks/trial_stages.py [--trials 10] [--level hard] [--seed 0] [--record]
+python benchmarks/trial_stages.py [--trials 10] [--level hard] [--seed 0] [--record]
 """
 
 import argparse
@@ -35,24 +35,45 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(a.trials):
             t = time.perf_counter()
-            row = run_trial(cell, operator, planner, segmenter, opts, trial_id=f"b-{k:04d}", seed=a.seed + k,
-                            recording_path=Path(tmp) / f"b-{k:04d}.rrd", protocol_dir=Path(tmp)).row
+            row = run_trial(
+                cell,
+                operator,
+                planner,
+                segmenter,
+                opts,
+                trial_id=f"b-{k:04d}",
+                seed=a.seed + k,
+                recording_path=Path(tmp) / f"b-{k:04d}.rrd",
+                protocol_dir=Path(tmp),
+            ).row
             totals.append(time.perf_counter() - t)
             outcomes[row["outcome"]] = outcomes.get(row["outcome"], 0) + 1
             if row["mask_iou"] != "":
                 ious.append(row["mask_iou"])
             for name, secs in row["stage_timings"].items():
                 stages.setdefault(name, []).append(secs)
-    print(json.dumps({
-        "benchmark": "trial_stages", "level": a.level, "planner": a.planner, "trials": a.trials, "record": a.record,
-        "cell_build_s": round(build_s, 3),
-        "trial_total_s": {"median": round(statistics.median(totals), 3), "mean": round(statistics.mean(totals), 3)},
-        "stage_median_s": {k: round(statistics.median(v), 4) for k, v in stages.items()},
-        "stage_mean_s": {k: round(statistics.mean(v), 4) for k, v in stages.items()},
-        "stage_runs": {k: len(v) for k, v in stages.items()},
-        "outcomes": outcomes,
-        "mask_iou": {"mean": round(statistics.mean(ious), 4), "min": round(min(ious), 4)} if ious else None,
-    }, indent=2))
+    print(
+        json.dumps(
+            {
+                "benchmark": "trial_stages",
+                "level": a.level,
+                "planner": a.planner,
+                "trials": a.trials,
+                "record": a.record,
+                "cell_build_s": round(build_s, 3),
+                "trial_total_s": {
+                    "median": round(statistics.median(totals), 3),
+                    "mean": round(statistics.mean(totals), 3),
+                },
+                "stage_median_s": {k: round(statistics.median(v), 4) for k, v in stages.items()},
+                "stage_mean_s": {k: round(statistics.mean(v), 4) for k, v in stages.items()},
+                "stage_runs": {k: len(v) for k, v in stages.items()},
+                "outcomes": outcomes,
+                "mask_iou": {"mean": round(statistics.mean(ious), 4), "min": round(min(ious), 4)} if ious else None,
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -83,8 +83,9 @@ class Detection:
     reprojection_px: float  # RMS
 
 
-def detect(gray: np.ndarray, spec: BoardSpec, K: np.ndarray, dist: np.ndarray | None = None,
-           min_corners: int = 8) -> Detection:
+def detect(
+    gray: np.ndarray, spec: BoardSpec, K: np.ndarray, dist: np.ndarray | None = None, min_corners: int = 8
+) -> Detection:
     """Find the ChArUco corners in a grey image and solve the board pose; BoardError if too few corners."""
     import cv2
 

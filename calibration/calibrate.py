@@ -37,8 +37,10 @@ def _calibration_capture(cell):
 
 
 def ground_truth_error(T_est: np.ndarray, T_true: np.ndarray) -> dict:
-    return {"translation_mm": float(1000 * np.linalg.norm(T_est[:3, 3] - T_true[:3, 3])),
-            "rotation_deg": float(np.degrees(rotation_angle(T_est[:3, :3], T_true[:3, :3])))}
+    return {
+        "translation_mm": float(1000 * np.linalg.norm(T_est[:3, 3] - T_true[:3, 3])),
+        "rotation_deg": float(np.degrees(rotation_angle(T_est[:3, :3], T_true[:3, :3]))),
+    }
 
 
 @dataclass
@@ -51,8 +53,15 @@ class CalibrationPlan:
     setup: str  # what to do before the arm moves
 
 
-def plan_calibration(cell, spec: BoardSpec, mode: str, n_poses: int, seed: int, guesses: dict | None = None,
-                     T_calibrated: np.ndarray | None = None) -> CalibrationPlan:
+def plan_calibration(
+    cell,
+    spec: BoardSpec,
+    mode: str,
+    n_poses: int,
+    seed: int,
+    guesses: dict | None = None,
+    T_calibrated: np.ndarray | None = None,
+) -> CalibrationPlan:
     """Reachable board poses with rotation diversity, aimed from the best camera pose known.
 
     Eye-to-hand aims from `T_calibrated`, else the cell's camera pose, else `[calibration] camera_guess` (the
@@ -71,17 +80,24 @@ def plan_calibration(cell, spec: BoardSpec, mode: str, n_poses: int, seed: int, 
     wrist = cell.camera.mount == "wrist"
     if mode == "eye-in-hand":
         if not wrist:
-            raise CalibrationError("eye-in-hand needs a camera on the wrist (the sim's is [camera] type = \"sim-wrist\")")
+            raise CalibrationError(
+                'eye-in-hand needs a camera on the wrist (the sim\'s is [camera] type = "sim-wrist")'
+            )
 
         T_tcp_cam = T_calibrated
         if T_tcp_cam is None:
-            T_tcp_cam = pose(translation=guesses["wrist_camera_offset"]) if "wrist_camera_offset" in guesses \
+            T_tcp_cam = (
+                pose(translation=guesses["wrist_camera_offset"])
+                if "wrist_camera_offset" in guesses
                 else T_TCP_WRIST_CAM
+            )
         T_base_board = board_on_table(spec, guesses.get("board_position", table_centre))
         poses = eye_in_hand_poses(spec, T_base_board, T_tcp_cam, cell.arm.reachable, n=n_poses, seed=seed)
-        setup = (f"lay the {spec.squares_x}x{spec.squares_y} board flat, printed side up, its centre at "
-                 f"{np.round(T_base_board[:3, :3] @ spec.centre + T_base_board[:3, 3], 3).tolist()} (base frame), "
-                 "and clear the table around it")
+        setup = (
+            f"lay the {spec.squares_x}x{spec.squares_y} board flat, printed side up, its centre at "
+            f"{np.round(T_base_board[:3, :3] @ spec.centre + T_base_board[:3, 3], 3).tolist()} (base frame), "
+            "and clear the table around it"
+        )
     else:
         if wrist:
             raise CalibrationError("this cell's camera is on the wrist: use --mode eye-in-hand")
@@ -89,12 +105,16 @@ def plan_calibration(cell, spec: BoardSpec, mode: str, n_poses: int, seed: int, 
         guess = T_calibrated if T_calibrated is not None else cell.T_base_cam
         if guess is None:
             if "camera_guess" not in guesses:
-                raise CalibrationError("the arm needs to know roughly where the camera is: set [calibration] "
-                                       "camera_guess = [x, y, z] (metres, base frame) in the cell config")
+                raise CalibrationError(
+                    "the arm needs to know roughly where the camera is: set [calibration] "
+                    "camera_guess = [x, y, z] (metres, base frame) in the cell config"
+                )
             guess = look_at(guesses["camera_guess"], table_centre)
         poses = calibration_poses(spec, guess, cell.arm.reachable, n=n_poses, seed=seed)
-        setup = (f"mount the {spec.squares_x}x{spec.squares_y} board rigidly on the gripper, printed side out, "
-                 "its centre about 6 cm in front of the fingertips, and clear the space between arm and camera")
+        setup = (
+            f"mount the {spec.squares_x}x{spec.squares_y} board rigidly on the gripper, printed side out, "
+            "its centre about 6 cm in front of the fingertips, and clear the space between arm and camera"
+        )
     if len(poses) < 3:
         raise CalibrationError(f"only {len(poses)} calibration poses are reachable by the arm")
     return CalibrationPlan(mode, poses, T_base_board, setup)
@@ -104,14 +124,23 @@ def confirm_motion(cell, plan: CalibrationPlan, confirm) -> None:
     """On a real cell nothing moves until a person has set up the board and said yes."""
     if cell.sim is not None:
         return
-    if confirm is None or not confirm(f"Before the arm moves: {plan.setup}. The arm will visit {len(plan.poses)} "
-                                      f"poses and return home. Start?"):
+    if confirm is None or not confirm(
+        f"Before the arm moves: {plan.setup}. The arm will visit {len(plan.poses)} poses and return home. Start?"
+    ):
         raise CalibrationError("calibration cancelled before any motion")
 
 
-def calibrate_cell(cell, spec: BoardSpec, mode: str = "eye-to-hand", n_poses: int = 15, seed: int = 0,
-                   T_base_cam_guess: np.ndarray | None = None, progress=None, guesses: dict | None = None,
-                   confirm=None) -> CalibrationRun:
+def calibrate_cell(
+    cell,
+    spec: BoardSpec,
+    mode: str = "eye-to-hand",
+    n_poses: int = 15,
+    seed: int = 0,
+    T_base_cam_guess: np.ndarray | None = None,
+    progress=None,
+    guesses: dict | None = None,
+    confirm=None,
+) -> CalibrationRun:
     """Plan reachable board poses, capture them, solve with every method and keep the best.
 
     `confirm(message) -> bool` is asked before a real cell moves; without it a real cell does not move.
@@ -123,10 +152,18 @@ def calibrate_cell(cell, spec: BoardSpec, mode: str = "eye-to-hand", n_poses: in
         samples, rejected = capture_samples(cell, spec, plan.poses, progress=progress, T_base_board=plan.T_base_board)
     K = cell.camera.intrinsics.K
     if len(samples) < 3:
-        raise CalibrationError(f"board detected in {len(samples)} of {len(plan.poses)} views; at least 3 are needed"
-                               + (f" ({rejected[0]})" if rejected else ""))
-    sol = solve(mode, [s.T_base_gripper for s in samples], [s.T_cam_board for s in samples],
-                [s.object_points for s in samples], [s.image_points for s in samples], K)
+        raise CalibrationError(
+            f"board detected in {len(samples)} of {len(plan.poses)} views; at least 3 are needed"
+            + (f" ({rejected[0]})" if rejected else "")
+        )
+    sol = solve(
+        mode,
+        [s.T_base_gripper for s in samples],
+        [s.T_cam_board for s in samples],
+        [s.object_points for s in samples],
+        [s.image_points for s in samples],
+        K,
+    )
     gt = None
     if cell.sim is not None:
         gt = ground_truth_error(sol.best.T, _true_transform(cell, mode))
@@ -152,15 +189,32 @@ def solve_from_samples(doc: dict) -> tuple[Solution, list]:
         R, _ = cv2.Rodrigues(rvec)
         proj, _ = cv2.projectPoints(obj, rvec, tvec, K, np.zeros(5))
         rms = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - img) ** 2, axis=1))))
-        samples.append(Sample(np.asarray(v["T_base_gripper"], float), pose(R, tvec.reshape(3)),
-                              np.asarray(v["ids"]), img, obj, rms))
-    sol = solve(doc["mode"], [s.T_base_gripper for s in samples], [s.T_cam_board for s in samples],
-                [s.object_points for s in samples], [s.image_points for s in samples], K)
+        samples.append(
+            Sample(
+                np.asarray(v["T_base_gripper"], float), pose(R, tvec.reshape(3)), np.asarray(v["ids"]), img, obj, rms
+            )
+        )
+    sol = solve(
+        doc["mode"],
+        [s.T_base_gripper for s in samples],
+        [s.T_cam_board for s in samples],
+        [s.object_points for s in samples],
+        [s.image_points for s in samples],
+        K,
+    )
     return sol, samples
 
 
-def check_calibration(cell, doc: dict, n_poses: int = 6, seed: int = 1000, max_px: float = 2.0,
-                      max_mm: float = 5.0, guesses: dict | None = None, confirm=None) -> dict:
+def check_calibration(
+    cell,
+    doc: dict,
+    n_poses: int = 6,
+    seed: int = 1000,
+    max_px: float = 2.0,
+    max_mm: float = 5.0,
+    guesses: dict | None = None,
+    confirm=None,
+) -> dict:
     """Re-verify a calibration file against fresh board views: the residuals of the stored transform.
 
     The views are new poses (another seed), so a transform that only fits its own samples shows here.
@@ -174,13 +228,28 @@ def check_calibration(cell, doc: dict, n_poses: int = 6, seed: int = 1000, max_p
     with _calibration_capture(cell):
         samples, rejected = capture_samples(cell, spec, plan.poses, T_base_board=plan.T_base_board)
     if len(samples) < 3:
-        raise CalibrationError(f"board detected in {len(samples)} of {len(plan.poses)} check views; at least 3 are needed")
-    mm, deg, px, _ = score(mode, T, [s.T_base_gripper for s in samples], [s.T_cam_board for s in samples],
-                           [s.object_points for s in samples], [s.image_points for s in samples],
-                           cell.camera.intrinsics.K)
-    out = {"mode": mode, "views": len(samples), "rejected": rejected, "spread_mm": mm, "spread_deg": deg,
-           "reprojection_px": px, "passed": bool(px <= max_px and mm <= max_mm),
-           "limits": {"reprojection_px": max_px, "spread_mm": max_mm}}
+        raise CalibrationError(
+            f"board detected in {len(samples)} of {len(plan.poses)} check views; at least 3 are needed"
+        )
+    mm, deg, px, _ = score(
+        mode,
+        T,
+        [s.T_base_gripper for s in samples],
+        [s.T_cam_board for s in samples],
+        [s.object_points for s in samples],
+        [s.image_points for s in samples],
+        cell.camera.intrinsics.K,
+    )
+    out = {
+        "mode": mode,
+        "views": len(samples),
+        "rejected": rejected,
+        "spread_mm": mm,
+        "spread_deg": deg,
+        "reprojection_px": px,
+        "passed": bool(px <= max_px and mm <= max_mm),
+        "limits": {"reprojection_px": max_px, "spread_mm": max_mm},
+    }
     if cell.sim is not None:
         out["ground_truth_error"] = ground_truth_error(T, _true_transform(cell, mode))
     return out

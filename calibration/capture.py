@@ -23,9 +23,16 @@ class Sample:
     gray: np.ndarray | None = None
 
 
-def capture_samples(cell, spec: BoardSpec, poses: list, max_reprojection_px: float = 1.0, min_corners: int = 8,
-                    speed: float = 0.6, progress=None, T_base_board: np.ndarray | None = None
-                    ) -> tuple[list[Sample], list[str]]:
+def capture_samples(
+    cell,
+    spec: BoardSpec,
+    poses: list,
+    max_reprojection_px: float = 1.0,
+    min_corners: int = 8,
+    speed: float = 0.6,
+    progress=None,
+    T_base_board: np.ndarray | None = None,
+) -> tuple[list[Sample], list[str]]:
     """Visit each (T_base_tcp, _) in `poses`; returns the kept samples and a line per rejected view.
 
     In the simulated cell the board is a textured plate: carried with the gripper (eye-to-hand), or lying at
@@ -56,8 +63,17 @@ def capture_samples(cell, spec: BoardSpec, poses: list, max_reprojection_px: flo
             if det.reprojection_px > max_reprojection_px:
                 rejected.append(f"view {i}: reprojection {det.reprojection_px:.2f} px > {max_reprojection_px}")
             else:
-                samples.append(Sample(T_base_gripper, det.T_cam_board, det.ids, det.image_points,
-                                      det.object_points, det.reprojection_px, gray))
+                samples.append(
+                    Sample(
+                        T_base_gripper,
+                        det.T_cam_board,
+                        det.ids,
+                        det.image_points,
+                        det.object_points,
+                        det.reprojection_px,
+                        gray,
+                    )
+                )
         if progress:
             progress(i)
     if plate is not None:

@@ -29,8 +29,18 @@ def _atomic_write(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def write_calibration(path: Path, *, mode: str, solution, intrinsics: dict, board: dict, samples: list, cell: str,
-                      rejected: list[str], ground_truth_error: dict | None = None) -> dict:
+def write_calibration(
+    path: Path,
+    *,
+    mode: str,
+    solution,
+    intrinsics: dict,
+    board: dict,
+    samples: list,
+    cell: str,
+    rejected: list[str],
+    ground_truth_error: dict | None = None,
+) -> dict:
 
     t, q = to_pos_quat(solution.best.T)
     doc = {
@@ -42,13 +52,23 @@ def write_calibration(path: Path, *, mode: str, solution, intrinsics: dict, boar
         "translation": t.tolist(),
         "quaternion_xyzw": q.tolist(),
         "method": solution.best.method,
-        "residuals": {"spread_mm": solution.best.spread_mm, "spread_deg": solution.best.spread_deg,
-                      "reprojection_px": solution.best.reprojection_px},
+        "residuals": {
+            "spread_mm": solution.best.spread_mm,
+            "spread_deg": solution.best.spread_deg,
+            "reprojection_px": solution.best.reprojection_px,
+        },
         "methods": [r.to_dict() for r in solution.results],
         "intrinsics": intrinsics,
         "board": board,
-        "samples": [{"T_base_gripper": s.T_base_gripper.tolist(), "T_cam_board": s.T_cam_board.tolist(),
-                     "corners": int(len(s.ids)), "reprojection_px": s.reprojection_px} for s in samples],
+        "samples": [
+            {
+                "T_base_gripper": s.T_base_gripper.tolist(),
+                "T_cam_board": s.T_cam_board.tolist(),
+                "corners": int(len(s.ids)),
+                "reprojection_px": s.reprojection_px,
+            }
+            for s in samples
+        ],
         "rejected_views": rejected,
         "created_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "cell": cell,
@@ -77,12 +97,15 @@ def read_calibration(path: Path) -> dict:
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise CalibrationFileError(f"{path}: 'transform' is not a finite 4x4 matrix")
     if rigid_violation(T, tol=1e-4):
-        raise CalibrationFileError(f"{path}: 'transform' is not a rigid transform (orthonormal rotation, bottom "
-                                   "row 0 0 0 1)")
+        raise CalibrationFileError(
+            f"{path}: 'transform' is not a rigid transform (orthonormal rotation, bottom row 0 0 0 1)"
+        )
     if np.linalg.norm(T[:3, 3]) > MAX_CAMERA_DISTANCE:
-        raise CalibrationFileError(f"{path}: the camera is {np.linalg.norm(T[:3, 3]):.1f} m from the "
-                                   f"{'base' if doc['mode'] == 'eye-to-hand' else 'gripper'}: not a cell's "
-                                   f"(at most {MAX_CAMERA_DISTANCE:g} m; a transform in millimetres?)")
+        raise CalibrationFileError(
+            f"{path}: the camera is {np.linalg.norm(T[:3, 3]):.1f} m from the "
+            f"{'base' if doc['mode'] == 'eye-to-hand' else 'gripper'}: not a cell's "
+            f"(at most {MAX_CAMERA_DISTANCE:g} m; a transform in millimetres?)"
+        )
     created = doc.get("created_at")
     if created is not None and not isinstance(created, str):
         raise CalibrationFileError(f"{path}: 'created_at' is not a date")
@@ -103,11 +126,29 @@ def save_samples(folder: Path, samples: list, *, mode: str, intrinsics: dict, bo
         name = f"view_{i:03d}.png"
         if s.gray is not None:
             cv2.imwrite(str(folder / name), s.gray)
-        views.append({"image": name, "T_base_gripper": s.T_base_gripper.tolist(), "ids": s.ids.tolist(),
-                      "image_points": s.image_points.tolist(), "object_points": s.object_points.tolist()})
-    _atomic_write(folder / "samples.json", json.dumps({"schema": SCHEMA, "kind": "targo-hand-eye-samples",
-                                                       "mode": mode, "intrinsics": intrinsics, "board": board,
-                                                       "views": views}, indent=1))
+        views.append(
+            {
+                "image": name,
+                "T_base_gripper": s.T_base_gripper.tolist(),
+                "ids": s.ids.tolist(),
+                "image_points": s.image_points.tolist(),
+                "object_points": s.object_points.tolist(),
+            }
+        )
+    _atomic_write(
+        folder / "samples.json",
+        json.dumps(
+            {
+                "schema": SCHEMA,
+                "kind": "targo-hand-eye-samples",
+                "mode": mode,
+                "intrinsics": intrinsics,
+                "board": board,
+                "views": views,
+            },
+            indent=1,
+        ),
+    )
 
 
 def load_samples(folder: Path) -> dict:
@@ -133,8 +174,9 @@ def _matrix(value, shape: tuple, what: str, path: Path) -> np.ndarray:
     except (TypeError, ValueError):
         raise CalibrationFileError(f"{path}: {what} is not numbers") from None
     if a.ndim != len(shape) or any(n is not None and a.shape[i] != n for i, n in enumerate(shape)):
-        raise CalibrationFileError(f"{path}: {what} has shape {list(a.shape)}, expected "
-                                   f"{['N' if n is None else n for n in shape]}")
+        raise CalibrationFileError(
+            f"{path}: {what} has shape {list(a.shape)}, expected {['N' if n is None else n for n in shape]}"
+        )
     if not np.all(np.isfinite(a)):
         raise CalibrationFileError(f"{path}: {what} is not finite")
     return a
@@ -171,9 +213,11 @@ def _check_samples(doc: dict, path: Path) -> None:
         obj = _matrix(v.get("object_points"), (None, 3), f"{where} object_points", path)
         img = _matrix(v.get("image_points"), (None, 2), f"{where} image_points", path)
         if not 4 <= len(obj) <= MAX_CORNERS or len(img) != len(obj) or len(v.get("ids") or []) != len(obj):
-            raise CalibrationFileError(f"{path}: {where} needs 4 to {MAX_CORNERS} corners with as many object "
-                                       f"points, image points and ids (has {len(obj)}, {len(img)}, "
-                                       f"{len(v.get('ids') or [])})")
+            raise CalibrationFileError(
+                f"{path}: {where} needs 4 to {MAX_CORNERS} corners with as many object "
+                f"points, image points and ids (has {len(obj)}, {len(img)}, "
+                f"{len(v.get('ids') or [])})"
+            )
 
 
 def check_path(calibration: Path) -> Path:
@@ -184,8 +228,13 @@ def check_path(calibration: Path) -> Path:
 
 def write_check(calibration: Path, result: dict) -> Path:
     path = check_path(calibration)
-    doc = {"schema": SCHEMA, "kind": "targo-hand-eye-check", "calibration": Path(calibration).name,
-           "checked_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), **result}
+    doc = {
+        "schema": SCHEMA,
+        "kind": "targo-hand-eye-check",
+        "calibration": Path(calibration).name,
+        "checked_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        **result,
+    }
     _atomic_write(path, json.dumps(doc, indent=2))
     return path
 

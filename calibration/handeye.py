@@ -39,9 +39,16 @@ class MethodResult:
 
     def to_dict(self) -> dict:
         t, q = to_pos_quat(self.T)
-        return {"method": self.method, "ok": self.ok, "error": self.error, "translation": t.tolist(),
-                "quaternion_xyzw": q.tolist(), "spread_mm": self.spread_mm, "spread_deg": self.spread_deg,
-                "reprojection_px": self.reprojection_px}
+        return {
+            "method": self.method,
+            "ok": self.ok,
+            "error": self.error,
+            "translation": t.tolist(),
+            "quaternion_xyzw": q.tolist(),
+            "spread_mm": self.spread_mm,
+            "spread_deg": self.spread_deg,
+            "reprojection_px": self.reprojection_px,
+        }
 
 
 @dataclass
@@ -84,8 +91,9 @@ def score(mode: str, T: np.ndarray, T_base_gripper, T_cam_board, object_points, 
         fixed = [Tg @ T @ Tc for Tg, Tc in zip(T_base_gripper, T_cam_board)]
     mean = _mean_pose(fixed)
     spread_mm = 1000 * float(np.sqrt(np.mean([np.sum((F[:3, 3] - mean[:3, 3]) ** 2) for F in fixed])))
-    spread_deg = float(np.degrees(np.sqrt(np.mean([
-        Rotation.from_matrix(mean[:3, :3].T @ F[:3, :3]).magnitude() ** 2 for F in fixed]))))
+    spread_deg = float(
+        np.degrees(np.sqrt(np.mean([Rotation.from_matrix(mean[:3, :3].T @ F[:3, :3]).magnitude() ** 2 for F in fixed])))
+    )
     sq, n = 0.0, 0
     for Tg, obj, img in zip(T_base_gripper, object_points, image_points):
         T_cam_board = invert(T) @ Tg @ mean if mode == "eye-to-hand" else invert(Tg @ T) @ mean
@@ -96,8 +104,14 @@ def score(mode: str, T: np.ndarray, T_base_gripper, T_cam_board, object_points, 
     return spread_mm, spread_deg, float(np.sqrt(sq / max(n, 1))), mean
 
 
-def solve(mode: str, T_base_gripper: list[np.ndarray], T_cam_board: list[np.ndarray],
-          object_points: list[np.ndarray], image_points: list[np.ndarray], K: np.ndarray) -> Solution:
+def solve(
+    mode: str,
+    T_base_gripper: list[np.ndarray],
+    T_cam_board: list[np.ndarray],
+    object_points: list[np.ndarray],
+    image_points: list[np.ndarray],
+    K: np.ndarray,
+) -> Solution:
     """Every method of cv2.calibrateHandEye and cv2.calibrateRobotWorldHandEye; the best by reprojection."""
     import cv2
 
@@ -116,8 +130,9 @@ def solve(mode: str, T_base_gripper: list[np.ndarray], T_cam_board: list[np.ndar
     for name in HAND_EYE_METHODS:
         try:
             R, t = cv2.calibrateHandEye(R_a, t_a, R_c, t_c, method=getattr(cv2, f"CALIB_HAND_EYE_{name}"))
-            results.append(_result(name, pose(R, t.reshape(3)), mode, T_base_gripper, T_cam_board, object_points,
-                                   image_points, K))
+            results.append(
+                _result(name, pose(R, t.reshape(3)), mode, T_base_gripper, T_cam_board, object_points, image_points, K)
+            )
         except cv2.error as e:
             results.append(MethodResult(name, np.eye(4), np.inf, np.inf, np.inf, False, str(e).splitlines()[-1]))
     # robot-world-hand-eye: world2cam_i = X . base2gripper_i . Z; for a fixed camera the roles of base and
@@ -127,10 +142,21 @@ def solve(mode: str, T_base_gripper: list[np.ndarray], T_cam_board: list[np.ndar
     t_b = [T[:3, 3].reshape(3, 1) for T in B]
     for name in ROBOT_WORLD_METHODS:
         try:
-            _, _, R, t = cv2.calibrateRobotWorldHandEye(R_c, t_c, R_b, t_b,
-                                                       method=getattr(cv2, f"CALIB_ROBOT_WORLD_HAND_EYE_{name}"))
-            results.append(_result(name, invert(pose(R, t.reshape(3))), mode, T_base_gripper, T_cam_board,
-                                   object_points, image_points, K))
+            _, _, R, t = cv2.calibrateRobotWorldHandEye(
+                R_c, t_c, R_b, t_b, method=getattr(cv2, f"CALIB_ROBOT_WORLD_HAND_EYE_{name}")
+            )
+            results.append(
+                _result(
+                    name,
+                    invert(pose(R, t.reshape(3))),
+                    mode,
+                    T_base_gripper,
+                    T_cam_board,
+                    object_points,
+                    image_points,
+                    K,
+                )
+            )
         except cv2.error as e:
             results.append(MethodResult(name, np.eye(4), np.inf, np.inf, np.inf, False, str(e).splitlines()[-1]))
     good = [r for r in results if r.ok and np.isfinite(r.reprojection_px)]

@@ -21,22 +21,32 @@ def T_tcp_board(spec: BoardSpec, standoff: float = 0.06) -> np.ndarray:
     return pose(R, np.array([0.0, 0.0, standoff]) - R @ spec.centre)
 
 
-def board_views(rng: np.random.Generator, n: int, distance=(0.40, 0.55), tilt_deg: float = 30.0,
-                yaw_deg: float = 45.0, lift: float = 0.06) -> list[np.ndarray]:
+def board_views(
+    rng: np.random.Generator,
+    n: int,
+    distance=(0.40, 0.55),
+    tilt_deg: float = 30.0,
+    yaw_deg: float = 45.0,
+    lift: float = 0.06,
+) -> list[np.ndarray]:
     """Candidate T_cam_board poses: centre `distance` m along the view axis, nudged up the image by `lift`
     (keeping the board off the table), facing the camera with random tilts and turn."""
     views = []
     for _ in range(n):
         d = rng.uniform(*distance)
         centre = np.array([rng.uniform(-0.04, 0.04), rng.uniform(-0.03, 0.03) - lift, d])
-        R = Rotation.from_euler("xyz", [rng.uniform(-tilt_deg, tilt_deg), rng.uniform(-tilt_deg, tilt_deg),
-                                        rng.uniform(-yaw_deg, yaw_deg)], degrees=True)
+        R = Rotation.from_euler(
+            "xyz",
+            [rng.uniform(-tilt_deg, tilt_deg), rng.uniform(-tilt_deg, tilt_deg), rng.uniform(-yaw_deg, yaw_deg)],
+            degrees=True,
+        )
         views.append((R.as_matrix(), centre))
     return views
 
 
-def calibration_poses(spec: BoardSpec, T_base_cam_guess: np.ndarray, reachable, n: int = 15, seed: int = 0,
-                      max_draws: int = 400) -> list[tuple[np.ndarray, np.ndarray]]:
+def calibration_poses(
+    spec: BoardSpec, T_base_cam_guess: np.ndarray, reachable, n: int = 15, seed: int = 0, max_draws: int = 400
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """Up to `n` (T_base_tcp, expected T_cam_board) pairs the arm can reach, from a rough camera pose.
 
     `reachable(T_base_tcp) -> bool` is the arm's check. Raises nothing: the caller decides whether the
@@ -62,9 +72,18 @@ def board_on_table(spec: BoardSpec, centre_base: np.ndarray) -> np.ndarray:
     return pose(R, np.asarray(centre_base, float) - R @ spec.centre)
 
 
-def eye_in_hand_poses(spec: BoardSpec, T_base_board: np.ndarray, T_tcp_cam_guess: np.ndarray, reachable,
-                      n: int = 15, seed: int = 0, distance=(0.30, 0.42), tilt_deg: float = 30.0,
-                      roll_deg: float = 45.0, max_draws: int = 400) -> list[tuple[np.ndarray, np.ndarray]]:
+def eye_in_hand_poses(
+    spec: BoardSpec,
+    T_base_board: np.ndarray,
+    T_tcp_cam_guess: np.ndarray,
+    reachable,
+    n: int = 15,
+    seed: int = 0,
+    distance=(0.30, 0.42),
+    tilt_deg: float = 30.0,
+    roll_deg: float = 45.0,
+    max_draws: int = 400,
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """Up to `n` (T_base_tcp, expected T_cam_board) pairs that look down at a board on the table from up to
     `tilt_deg` off vertical, turned up to `roll_deg` about the view axis, and that the arm can reach."""
 
@@ -73,11 +92,13 @@ def eye_in_hand_poses(spec: BoardSpec, T_base_board: np.ndarray, T_tcp_cam_guess
     out = []
     for _ in range(max_draws):
         theta, phi = np.radians(rng.uniform(0, tilt_deg)), rng.uniform(0, 2 * np.pi)
-        eye = centre + rng.uniform(*distance) * np.array([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi),
-                                                          np.cos(theta)])
+        eye = centre + rng.uniform(*distance) * np.array(
+            [np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)]
+        )
         aim = centre + np.append(rng.uniform(-0.02, 0.02, 2), 0.0)
         T_base_cam = look_at(eye, aim, up=(0.0, 1.0, 0.0)) @ pose(
-            Rotation.from_euler("z", rng.uniform(-roll_deg, roll_deg), degrees=True))
+            Rotation.from_euler("z", rng.uniform(-roll_deg, roll_deg), degrees=True)
+        )
         T_base_tcp = T_base_cam @ invert(T_tcp_cam_guess)
         if reachable(T_base_tcp):
             out.append((T_base_tcp, invert(T_base_cam) @ T_base_board))

@@ -28,7 +28,7 @@ def _ray():
 
 
 def check_address(address: str, timeout: float = 5.0) -> None:
-    """"auto", or a HOST:PORT that a TCP connection reaches (Ray itself retries an unreachable head for
+    """ "auto", or a HOST:PORT that a TCP connection reaches (Ray itself retries an unreachable head for
     minutes): ConfigError for a malformed one, ClusterError for one that does not answer."""
     if address == "auto":
         return
@@ -49,8 +49,14 @@ def _connect(ray, address: str, num_cpus: int | None) -> bool:
     try:
         if address == "auto":
             # Ray runs its workers at nice 15 by default: beside any other job they would crawl
-            ray.init(address="local", num_cpus=num_cpus, _node_ip_address="127.0.0.1",
-                     object_store_memory=256 * 1024**2, _system_config={"worker_niceness": 0}, **common)
+            ray.init(
+                address="local",
+                num_cpus=num_cpus,
+                _node_ip_address="127.0.0.1",
+                object_store_memory=256 * 1024**2,
+                _system_config={"worker_niceness": 0},
+                **common,
+            )
         else:
             check_address(address)
             ray.init(address=address, **common)
@@ -61,9 +67,16 @@ def _connect(ray, address: str, num_cpus: int | None) -> bool:
     return True
 
 
-def ray_map(fn: Callable[[Any], Any], items: Sequence[Any], address: str, num_cpus: int | None = None,
-            retries: int = 2, progress: Callable[[int], None] | None = None, name: str | None = None,
-            describe: Callable[[Any], str] = repr) -> list:
+def ray_map(
+    fn: Callable[[Any], Any],
+    items: Sequence[Any],
+    address: str,
+    num_cpus: int | None = None,
+    retries: int = 2,
+    progress: Callable[[int], None] | None = None,
+    name: str | None = None,
+    describe: Callable[[Any], str] = repr,
+) -> list:
     """`[fn(item) for item in items]`, one Ray task per item (one CPU each). A task whose worker dies or
     that raises is retried `retries` times; then the others still finish and a ClusterError names the items
     that failed (by `describe`). `progress(finished)` after each task. Ctrl-C cancels the unfinished tasks."""
@@ -99,8 +112,11 @@ def ray_map(fn: Callable[[Any], Any], items: Sequence[Any], address: str, num_cp
                 ray.cancel(ref, force=True)
             raise
         if failures:
-            raise ClusterError(f"{len(failures)} of {len(items)} tasks failed after {retries} retries: "
-                               + "; ".join(failures[:5]) + (" ..." if len(failures) > 5 else ""))
+            raise ClusterError(
+                f"{len(failures)} of {len(items)} tasks failed after {retries} retries: "
+                + "; ".join(failures[:5])
+                + (" ..." if len(failures) > 5 else "")
+            )
         return results
     finally:
         if started:

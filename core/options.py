@@ -22,8 +22,14 @@ from typing import Any, Literal, Union
 from targo.core.errors import ConfigError
 
 
-def option(default: Any = dataclasses.MISSING, help: str = "", *, min: float | None = None,
-           max: float | None = None, required: bool = False) -> Any:
+def option(
+    default: Any = dataclasses.MISSING,
+    help: str = "",
+    *,
+    min: float | None = None,
+    max: float | None = None,
+    required: bool = False,
+) -> Any:
     """A dataclass field with its help text and bounds (inclusive). `required`: no default; the table must
     give it. A list default is copied per instance."""
     meta = {"help": help, "min": min, "max": max}
@@ -55,7 +61,9 @@ def _type_name(tp: Any) -> str:
         return " or ".join(_type_name(a) for a in inner) + (" (optional)" if len(inner) < len(args) else "")
     if origin in (list, tuple):
         return f"list of {_type_name(args[0])}" if args else "list"
-    return {int: "integer", float: "number", bool: "true or false", str: "string"}.get(tp, getattr(tp, "__name__", str(tp)))
+    return {int: "integer", float: "number", bool: "true or false", str: "string"}.get(
+        tp, getattr(tp, "__name__", str(tp))
+    )
 
 
 def _check(value: Any, tp: Any, meta: dict, where: str) -> Any:
@@ -105,7 +113,11 @@ def _check(value: Any, tp: Any, meta: dict, where: str) -> Any:
         raise TypeError(f"{where}: option type {tp!r} is not supported")
     lo, hi = meta.get("min"), meta.get("max")
     if lo is not None and value < lo or hi is not None and value > hi:
-        bounds = f"from {lo} to {hi}" if lo is not None and hi is not None else (f">= {lo}" if lo is not None else f"<= {hi}")
+        bounds = (
+            f"from {lo} to {hi}"
+            if lo is not None and hi is not None
+            else (f">= {lo}" if lo is not None else f"<= {hi}")
+        )
         raise ConfigError(f"{where}: expected {bounds}, got {_show(value)}")
     return value
 
@@ -146,6 +158,15 @@ def describe(cls: type) -> list[dict]:
             default, required = f.default_factory(), False
         else:
             default, required = None, True
-        out.append({"name": f.name, "type": _type_name(hints[f.name]), "default": default, "required": required,
-                    "help": f.metadata.get("help", ""), "min": f.metadata.get("min"), "max": f.metadata.get("max")})
+        out.append(
+            {
+                "name": f.name,
+                "type": _type_name(hints[f.name]),
+                "default": default,
+                "required": required,
+                "help": f.metadata.get("help", ""),
+                "min": f.metadata.get("min"),
+                "max": f.metadata.get("max"),
+            }
+        )
     return out

@@ -33,9 +33,14 @@ def _camera(d) -> tuple[str, dict]:
     valid = f.depth > 0
     if not valid.any():
         raise RuntimeError("the frame has no valid depth")
-    facts = {"width": int(f.depth.shape[1]), "height": int(f.depth.shape[0]), "valid_depth": round(float(valid.mean()), 4),
-             "fx": round(f.intrinsics.fx, 2), "fy": round(f.intrinsics.fy, 2),
-             "depth_range_m": [round(float(f.depth[valid].min()), 3), round(float(f.depth[valid].max()), 3)]}
+    facts = {
+        "width": int(f.depth.shape[1]),
+        "height": int(f.depth.shape[0]),
+        "valid_depth": round(float(valid.mean()), 4),
+        "fx": round(f.intrinsics.fx, 2),
+        "fy": round(f.intrinsics.fy, 2),
+        "depth_range_m": [round(float(f.depth[valid].min()), 3), round(float(f.depth[valid].max()), 3)],
+    }
     return f"{facts['width']}x{facts['height']}, {100 * facts['valid_depth']:.0f}% valid depth", facts
 
 
@@ -54,10 +59,16 @@ def _gripper(d, move: bool) -> tuple[str, dict]:
     opened = d.width()
     closed = d.grasp()
     d.open()
-    facts = {"open_width": round(opened, 4), "closed_width": round(closed.width, 4),
-             "object_detected": bool(closed.object_detected)}
-    return (f"activated; open {opened:.4f} m, closed {closed.width:.4f} m"
-            f"{' (object detected)' if closed.object_detected else ''}", facts)
+    facts = {
+        "open_width": round(opened, 4),
+        "closed_width": round(closed.width, 4),
+        "object_detected": bool(closed.object_detected),
+    }
+    return (
+        f"activated; open {opened:.4f} m, closed {closed.width:.4f} m"
+        f"{' (object detected)' if closed.object_detected else ''}",
+        facts,
+    )
 
 
 def check_drivers(drivers: dict[str, dict], shared: dict, move_gripper: bool = True) -> list[CheckResult]:
@@ -73,11 +84,19 @@ def check_drivers(drivers: dict[str, dict], shared: dict, move_gripper: bool = T
             built.append(d)
             d.connect()
             detail, facts = {"camera": _camera, "arm": _arm}.get(kind, lambda x: _gripper(x, move_gripper))(d)
-            results.append(CheckResult(kind, options.get("type", ""), True, detail, round(time.perf_counter() - t, 3),
-                                       facts))
+            results.append(
+                CheckResult(kind, options.get("type", ""), True, detail, round(time.perf_counter() - t, 3), facts)
+            )
         except Exception as e:  # reported, not raised: the check's job is to show every failure
-            results.append(CheckResult(kind, str(options.get("type", "")), False, f"{type(e).__name__}: {e}",
-                                       round(time.perf_counter() - t, 3)))
+            results.append(
+                CheckResult(
+                    kind,
+                    str(options.get("type", "")),
+                    False,
+                    f"{type(e).__name__}: {e}",
+                    round(time.perf_counter() - t, 3),
+                )
+            )
     for d in built:
         try:
             d.disconnect()

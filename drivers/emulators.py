@@ -72,7 +72,11 @@ class RobotiqModel:
         now = self.clock()
         dt = 0.0 if self._last is None else now - self._last
         self._last = now
-        if self.state == 1 and self._activating_since is not None and now - self._activating_since >= self.activation_time:
+        if (
+            self.state == 1
+            and self._activating_since is not None
+            and now - self._activating_since >= self.activation_time
+        ):
             self.state, self.activated, self._activating_since = 3, True, None
             self.position, self.requested, self.object = 0.0, 0, 3
         if not (self.activated and self.command["go"]) or self.fault in MAJOR_FAULTS or self.object != 0:
@@ -81,8 +85,12 @@ class RobotiqModel:
         target = float(self.requested)
         step = rate * dt
         closing = target > self.position
-        if closing and self.object_at is not None and self.position <= self.object_at <= target and \
-                self.position + step >= self.object_at:
+        if (
+            closing
+            and self.object_at is not None
+            and self.position <= self.object_at <= target
+            and self.position + step >= self.object_at
+        ):
             self.position, self.object = float(self.object_at), 2
         elif abs(target - self.position) <= step:
             self.position, self.object = target, 3
@@ -91,8 +99,19 @@ class RobotiqModel:
 
     def registers(self) -> list[int]:
         self.update()
-        return encode_status(Status(self.activated, bool(self.command["go"]), self.state, self.object, self.fault, 0,
-                                    self.requested, int(round(self.position)), 40 if self.object == 2 else 0))
+        return encode_status(
+            Status(
+                self.activated,
+                bool(self.command["go"]),
+                self.state,
+                self.object,
+                self.fault,
+                0,
+                self.requested,
+                int(round(self.position)),
+                40 if self.object == 2 else 0,
+            )
+        )
 
 
 @dataclass
@@ -129,7 +148,9 @@ class OnRobotModel:
         now = self.clock()
         if now >= self.busy_until:
             self.width = self.target
-        status = int(now < self.busy_until) | int(self.grip and now >= self.busy_until) << 1 | int(self.safety_error) << 6
+        status = (
+            int(now < self.busy_until) | int(self.grip and now >= self.busy_until) << 1 | int(self.safety_error) << 6
+        )
         return {258: 0, 267: int(round(self.width)), 268: status, 275: int(round(self.width))}
 
 
@@ -147,8 +168,16 @@ class ModbusEmulator:
     and every connection (a pulled cable); `start()` again serves on the same port.
     """
 
-    def __init__(self, kind: str, model, device_id: int, framer: str = "socket", host: str = "127.0.0.1",
-                 port: int | None = None, drop_on_close: bool = False):
+    def __init__(
+        self,
+        kind: str,
+        model,
+        device_id: int,
+        framer: str = "socket",
+        host: str = "127.0.0.1",
+        port: int | None = None,
+        drop_on_close: bool = False,
+    ):
         if kind not in ("robotiq-2f", "onrobot-rg"):
             raise ValueError(f"no emulator for {kind!r}")
         self.kind, self.model, self.device_id, self.framer = kind, model, device_id, framer
@@ -164,11 +193,15 @@ class ModbusEmulator:
         from pymodbus.simulator import DataType, SimData, SimDevice
 
         if self.kind == "robotiq-2f":
-            blocks = [SimData(COMMAND_ADDRESS, count=3, values=0, datatype=DataType.REGISTERS),
-                      SimData(STATUS_ADDRESS, count=3, values=0, datatype=DataType.REGISTERS)]
+            blocks = [
+                SimData(COMMAND_ADDRESS, count=3, values=0, datatype=DataType.REGISTERS),
+                SimData(STATUS_ADDRESS, count=3, values=0, datatype=DataType.REGISTERS),
+            ]
         else:
-            blocks = [SimData(0, count=3, values=0, datatype=DataType.REGISTERS),
-                      SimData(258, count=18, values=0, datatype=DataType.REGISTERS)]
+            blocks = [
+                SimData(0, count=3, values=0, datatype=DataType.REGISTERS),
+                SimData(258, count=18, values=0, datatype=DataType.REGISTERS),
+            ]
         return SimDevice(id=self.device_id, simdata=blocks, action=self._action)
 
     async def _action(self, function_code, start_address, address, count, registers, set_values):

@@ -42,12 +42,25 @@ def modbus_client(link: LinkSettings):
     from pymodbus.client import ModbusSerialClient, ModbusTcpClient
 
     if link.transport == "rtu":
-        return (ModbusSerialClient(port=link.port, framer=FramerType.RTU, baudrate=link.baudrate, bytesize=8,
-                                   parity="N", stopbits=1, timeout=link.timeout, retries=1), f"{link.port} (RTU)")
+        return (
+            ModbusSerialClient(
+                port=link.port,
+                framer=FramerType.RTU,
+                baudrate=link.baudrate,
+                bytesize=8,
+                parity="N",
+                stopbits=1,
+                timeout=link.timeout,
+                retries=1,
+            ),
+            f"{link.port} (RTU)",
+        )
     port = link.default_port if link.port is None else link.port
     framer = FramerType.SOCKET if link.transport == "tcp" else FramerType.RTU
-    return (ModbusTcpClient(link.host, port=port, framer=framer, timeout=link.timeout, retries=1),
-            f"{link.host}:{port} ({link.transport})")
+    return (
+        ModbusTcpClient(link.host, port=port, framer=framer, timeout=link.timeout, retries=1),
+        f"{link.host}:{port} ({link.transport})",
+    )
 
 
 class ModbusLink:

@@ -28,8 +28,9 @@ def _rs():
     try:
         import pyrealsense2 as rs
     except ImportError as e:  # also the missing libusb-1.0 behind it
-        raise DriverError(f"realsense: pyrealsense2 cannot be imported (pip install 'targo[realsense]'; it needs "
-                          f"libusb-1.0): {e}") from None
+        raise DriverError(
+            f"realsense: pyrealsense2 cannot be imported (pip install 'targo[realsense]'; it needs libusb-1.0): {e}"
+        ) from None
     return rs
 
 
@@ -49,8 +50,9 @@ class _StreamOptions:
 @dataclass(frozen=True, kw_only=True)
 class RealSenseOptions(_StreamOptions):
     serial: str | None = option(None, "which camera (its serial number); default: the only one")
-    filters: list[Filter] = option([], "depth filters that keep the resolution (no decimation: it would break "
-                                       "the alignment with colour)")
+    filters: list[Filter] = option(
+        [], "depth filters that keep the resolution (no decimation: it would break the alignment with colour)"
+    )
     warmup_frames: int = option(15, "frames dropped after start while auto-exposure settles", min=0, max=1000)
 
 
@@ -96,8 +98,15 @@ class _RealSense(Camera):
         make = {"spatial": rs.spatial_filter, "temporal": rs.temporal_filter, "hole-filling": rs.hole_filling_filter}
         self._filters = [make[f]() for f in self.filter_names]
         self._connected = True
-        log.info("%s: streaming %dx%d at %d fps, depth scale %g, filters %s", self.name, self.width, self.height,
-                 self.fps, self.depth_scale, ", ".join(self.filter_names) or "none")
+        log.info(
+            "%s: streaming %dx%d at %d fps, depth scale %g, filters %s",
+            self.name,
+            self.width,
+            self.height,
+            self.fps,
+            self.depth_scale,
+            ", ".join(self.filter_names) or "none",
+        )
         for _ in range(self.warmup_frames):
             self.pipeline.try_wait_for_frames(self.timeout_ms)
 

@@ -25,14 +25,19 @@ def save_frames(path: str | Path, frames: list[RGBDFrame]) -> None:
     """Write frames in the layout the replay camera reads (no pickles)."""
     if not frames:
         raise ValueError("no frames to save")
-    np.savez_compressed(path, rgb=np.stack([f.rgb for f in frames]).astype(np.uint8),
-                        depth=np.stack([f.depth for f in frames]).astype(np.float32), K=frames[0].intrinsics.K)
+    np.savez_compressed(
+        path,
+        rgb=np.stack([f.rgb for f in frames]).astype(np.uint8),
+        depth=np.stack([f.depth for f in frames]).astype(np.float32),
+        K=frames[0].intrinsics.K,
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
 class ReplayOptions:
-    frames: str = option(help="npz of rgb (N, H, W, 3), depth (N, H, W) and K, relative to the cell.toml",
-                         required=True)
+    frames: str = option(
+        help="npz of rgb (N, H, W, 3), depth (N, H, W) and K, relative to the cell.toml", required=True
+    )
     loop: bool = option(False, "start again after the last frame (else the end is a timeout)")
     mount: Literal["fixed", "wrist"] = option("fixed", "where the recording's camera was mounted")
 
@@ -73,5 +78,6 @@ class ReplayCamera(Camera):
                 raise DriverError(f"replay camera: all {len(self.rgb)} frames of {self.path} used")
             self.index = 0
         i, self.index = self.index, self.index + 1
-        return RGBDFrame(self.rgb[i].copy(), self.depth[i].copy(), self._intrinsics, time.time(),
-                         extra={"replay_index": i})
+        return RGBDFrame(
+            self.rgb[i].copy(), self.depth[i].copy(), self._intrinsics, time.time(), extra={"replay_index": i}
+        )

@@ -74,21 +74,39 @@ def command_registers(activate: bool, go: bool, position: int, speed: int, force
 
 def decode_command(regs: list[int]) -> dict:
     action = regs[0] >> 8
-    return {"activate": bool(action & 0x01), "go": bool(action & 0x08), "auto_release": bool(action & 0x10),
-            "position": regs[1] & 0xFF, "speed": regs[2] >> 8, "force": regs[2] & 0xFF}
+    return {
+        "activate": bool(action & 0x01),
+        "go": bool(action & 0x08),
+        "auto_release": bool(action & 0x10),
+        "position": regs[1] & 0xFF,
+        "speed": regs[2] >> 8,
+        "force": regs[2] & 0xFF,
+    }
 
 
 def encode_status(s: Status) -> list[int]:
     status = int(s.activated) | int(s.going) << 3 | (s.state & 0x3) << 4 | (s.object & 0x3) << 6
-    return [status << 8, ((s.controller_fault & 0xF) << 4 | (s.fault & 0xF)) << 8 | (s.requested & 0xFF),
-            (s.position & 0xFF) << 8 | (s.current & 0xFF)]
+    return [
+        status << 8,
+        ((s.controller_fault & 0xF) << 4 | (s.fault & 0xF)) << 8 | (s.requested & 0xFF),
+        (s.position & 0xFF) << 8 | (s.current & 0xFF),
+    ]
 
 
 def decode_status(regs: list[int]) -> Status:
     """The three status registers from 2000."""
     status, fault, pos = regs[0] >> 8, regs[1] >> 8, regs[2]
-    return Status(bool(status & 0x01), bool(status & 0x08), (status >> 4) & 0x3, (status >> 6) & 0x3,
-                  fault & 0x0F, fault >> 4, regs[1] & 0xFF, pos >> 8, pos & 0xFF)
+    return Status(
+        bool(status & 0x01),
+        bool(status & 0x08),
+        (status >> 4) & 0x3,
+        (status >> 6) & 0x3,
+        fault & 0x0F,
+        fault >> 4,
+        regs[1] & 0xFF,
+        pos >> 8,
+        pos & 0xFF,
+    )
 
 
 def fault_message(code: int) -> str:
@@ -98,8 +116,9 @@ def fault_message(code: int) -> str:
 @dataclass(frozen=True, kw_only=True)
 class RobotiqOptions:
     model: Literal["2f-85", "2f-140"] = option("2f-85", "the gripper's stroke")
-    transport: Literal["rtu", "rtu-over-tcp", "tcp"] = option("rtu", "RS-485 serial, RTU tunnelled in TCP (the "
-                                                                     "URCap, port 54321), or Modbus TCP")
+    transport: Literal["rtu", "rtu-over-tcp", "tcp"] = option(
+        "rtu", "RS-485 serial, RTU tunnelled in TCP (the URCap, port 54321), or Modbus TCP"
+    )
     port: str | int | None = option(None, "serial device (rtu) or TCP port (default 502)")
     host: str | None = option(None, "address (rtu-over-tcp, tcp)")
     baudrate: int = option(115200, "serial speed (rtu)", min=1200, max=4_000_000)
@@ -137,8 +156,11 @@ class RobotiqGripper(Gripper):
         self.max_width = STROKES[self.model]
         self.device_id = o.device_id
         self.open_count, self.closed_count = o.open_count, o.closed_count
-        self.activation_timeout, self.motion_timeout, self.poll_interval = (o.activation_timeout, o.motion_timeout,
-                                                                            o.poll_interval)
+        self.activation_timeout, self.motion_timeout, self.poll_interval = (
+            o.activation_timeout,
+            o.motion_timeout,
+            o.poll_interval,
+        )
         self.link = ModbusLink(o.link, self.name, self.device_id)
         self._speed, self._force = 255, 255
 
@@ -177,8 +199,10 @@ class RobotiqGripper(Gripper):
             if done(s):
                 return s
             if time.monotonic() > deadline:
-                raise DriverError(f"{self.name}: {what} did not finish within {timeout:g} s "
-                                  f"(gSTA {s.state}, gOBJ {s.object}, gFLT 0x{s.fault:02X})")
+                raise DriverError(
+                    f"{self.name}: {what} did not finish within {timeout:g} s "
+                    f"(gSTA {s.state}, gOBJ {s.object}, gFLT 0x{s.fault:02X})"
+                )
             time.sleep(self.poll_interval)
 
     # ------------------------------------------------------------------ the Gripper interface

@@ -82,12 +82,23 @@ class MotionLimits:
 
     def describe(self) -> str:
         lo, hi = np.round(self.box_min, 3).tolist(), np.round(self.box_max, 3).tolist()
-        return (f"tool box {lo}..{hi} m, at least {self.min_height:g} m above the "
-                f"table, at most {self.max_speed:g} m/s, {self.max_joint_speed:g} rad/s, steps of {self.max_step:g} m")
+        return (
+            f"tool box {lo}..{hi} m, at least {self.min_height:g} m above the "
+            f"table, at most {self.max_speed:g} m/s, {self.max_joint_speed:g} rad/s, steps of {self.max_step:g} m"
+        )
 
 
-LIMIT_KEYS = ("box_min", "box_max", "min_height", "max_speed", "max_joint_speed", "max_acceleration", "max_step",
-              "max_tilt_deg", "max_joint_acceleration")
+LIMIT_KEYS = (
+    "box_min",
+    "box_max",
+    "min_height",
+    "max_speed",
+    "max_joint_speed",
+    "max_acceleration",
+    "max_step",
+    "max_tilt_deg",
+    "max_joint_acceleration",
+)
 
 
 def _finite(v) -> bool:
@@ -112,8 +123,10 @@ def limits_for(workspace, container, home_tcp: np.ndarray, options: dict | None 
     options = dict(options or {})
     unknown = set(options) - set(LIMIT_KEYS)
     if unknown:
-        raise ConfigError(f"[safety]: unknown key(s) {', '.join(map(key_name, sorted(unknown, key=str)))}; known: "
-                          f"{', '.join(LIMIT_KEYS)}")
+        raise ConfigError(
+            f"[safety]: unknown key(s) {', '.join(map(key_name, sorted(unknown, key=str)))}; known: "
+            f"{', '.join(LIMIT_KEYS)}"
+        )
 
     table_z = float(transform_points(workspace.T_base_task, np.array([[0.0, 0.0, workspace.table_z]]))[0, 2])
     pts = [workspace.corners_base(), np.asarray(home_tcp, float)[None, :3, 3]]
@@ -162,8 +175,10 @@ class SafeArm(Arm):
 
     def _check_accelerations(self) -> None:
         """Drivers that take an acceleration (a UR's moveL and moveJ): positive, finite and capped."""
-        for key, cap in (("acceleration", self.limits.max_acceleration),
-                         ("joint_acceleration", self.limits.max_joint_acceleration)):
+        for key, cap in (
+            ("acceleration", self.limits.max_acceleration),
+            ("joint_acceleration", self.limits.max_joint_acceleration),
+        ):
             v = getattr(self.arm, key)  # declared on Arm (None: the driver takes none)
             if v is None:
                 continue
@@ -232,8 +247,9 @@ class SafeArm(Arm):
         T = np.asarray(T_base_tcp, float)
         step = float(np.linalg.norm(T[:3, 3] - self.tcp_pose()[:3, 3]))
         if step > self.limits.max_step:
-            raise SafetyLimitError(f"motion refused: a straight move of {step:.3f} m is longer than the limit "
-                                   f"{self.limits.max_step:g} m")
+            raise SafetyLimitError(
+                f"motion refused: a straight move of {step:.3f} m is longer than the limit {self.limits.max_step:g} m"
+            )
         self._reach(T)
         v = checked_speed(speed, self.limits.max_speed)
         self._send("linear", T, v, lambda: self.arm.move_linear(T, v))
@@ -249,8 +265,9 @@ class SafeArm(Arm):
         q = self._check_joints(q)
         T = self.arm.forward_kinematics(q)
         if T is None:
-            raise SafetyLimitError("motion refused: a joint target cannot be checked without the driver's forward "
-                                   "kinematics; use a pose")
+            raise SafetyLimitError(
+                "motion refused: a joint target cannot be checked without the driver's forward kinematics; use a pose"
+            )
         T = np.asarray(T, float)
         self._check_pose(T)
         v = checked_speed(speed, self.limits.max_joint_speed, "rad/s")

@@ -49,8 +49,7 @@ def interfaces(host: str, frequency: float):
     except ImportError as e:
         raise DriverError(f"ur-rtde: the ur-rtde package is not installed (pip install 'targo[ur]'): {e}") from None
     try:
-        return (rtde_control.RTDEControlInterface(host, frequency),
-                rtde_receive.RTDEReceiveInterface(host, frequency))
+        return (rtde_control.RTDEControlInterface(host, frequency), rtde_receive.RTDEReceiveInterface(host, frequency))
     except RuntimeError as e:  # ur-rtde's own words: unreachable, "Please enable remote control on the robot!"
         raise DriverError(f"ur-rtde: cannot connect to {host}: {e}") from None
 
@@ -60,16 +59,19 @@ class UROptions:
     host: str = option(help="the controller's address", required=True)
     home_joints: list[float] | None = option(None, "6 joint angles, rad (`home` needs them)")
     acceleration: float = option(1.2, "m/s^2 for moveL (capped by [safety] max_acceleration)", min=0.01, max=15.0)
-    joint_acceleration: float = option(1.4, "rad/s^2 for moveJ (capped by [safety] max_joint_acceleration)",
-                                       min=0.01, max=40.0)
-    frequency: float = option(-1.0, "RTDE Hz; -1: the controller's default (500 on e-Series, 125 on CB3)",
-                              min=-1.0, max=500.0)
+    joint_acceleration: float = option(
+        1.4, "rad/s^2 for moveJ (capped by [safety] max_joint_acceleration)", min=0.01, max=40.0
+    )
+    frequency: float = option(
+        -1.0, "RTDE Hz; -1: the controller's default (500 on e-Series, 125 on CB3)", min=-1.0, max=500.0
+    )
 
     def __post_init__(self) -> None:
         if not self.host:
             raise ValueError("host is empty")
-        if self.home_joints is not None and (len(self.home_joints) != 6 or
-                                             any(abs(q) > 2 * math.pi for q in self.home_joints)):
+        if self.home_joints is not None and (
+            len(self.home_joints) != 6 or any(abs(q) > 2 * math.pi for q in self.home_joints)
+        ):
             raise ValueError("home_joints must be 6 joint angles in radians, each within +-2 pi")
         if not (self.frequency == -1.0 or self.frequency >= 1.0):
             raise ValueError(f"frequency must be -1 (the default) or from 1 Hz, got {self.frequency}")
@@ -98,8 +100,12 @@ class URArm(Arm):
     def connect(self) -> None:
         self.control, self.receive = interfaces(self.host, self.frequency)
         self._connected = True
-        log.info("%s: connected to %s (RTDE at %s Hz)", self.name, self.host,
-                 "the default" if self.frequency == -1 else self.frequency)
+        log.info(
+            "%s: connected to %s (RTDE at %s Hz)",
+            self.name,
+            self.host,
+            "the default" if self.frequency == -1 else self.frequency,
+        )
 
     def disconnect(self) -> None:
         for iface in (self.control, self.receive):
@@ -120,18 +126,24 @@ class URArm(Arm):
 
     def _stopped(self) -> bool:
         r = self.receive
-        return bool(self._call("a safety read", r.isProtectiveStopped) or self._call("a safety read", r.isEmergencyStopped))
+        return bool(
+            self._call("a safety read", r.isProtectiveStopped) or self._call("a safety read", r.isEmergencyStopped)
+        )
 
     def _moved(self, what: str, ok) -> None:
         if ok:
             return
         if self._stopped():
-            raise ProtectiveStop(f"{self.name}: {what} stopped by a protective or emergency stop; clear it on the "
-                                 "pendant, then run again")
+            raise ProtectiveStop(
+                f"{self.name}: {what} stopped by a protective or emergency stop; clear it on the "
+                "pendant, then run again"
+            )
         if not self._call("a status read", self.control.isConnected):
             raise ConnectionLost(f"{self.name}: lost the RTDE link to {self.host} during {what}")
-        raise DriverError(f"{self.name}: {what} failed (robot mode {self._call('a status read', self.receive.getRobotMode)}, "
-                          f"safety mode {self._call('a status read', self.receive.getSafetyMode)})")
+        raise DriverError(
+            f"{self.name}: {what} failed (robot mode {self._call('a status read', self.receive.getRobotMode)}, "
+            f"safety mode {self._call('a status read', self.receive.getSafetyMode)})"
+        )
 
     def _ready(self, what: str) -> None:
         if self._stopped():
@@ -145,21 +157,27 @@ class URArm(Arm):
         return np.asarray(self._call("a joint read", self.receive.getActualQ), float)
 
     def forward_kinematics(self, q: np.ndarray) -> np.ndarray:
-        return pose_to_matrix(self._call("forward kinematics", self.control.getForwardKinematics,
-                                         [float(x) for x in q], [0.0] * 6))
+        return pose_to_matrix(
+            self._call("forward kinematics", self.control.getForwardKinematics, [float(x) for x in q], [0.0] * 6)
+        )
 
     def reachable(self, T_base_tcp: np.ndarray) -> bool:
         p = matrix_to_pose(T_base_tcp)
-        return bool(self._call("an IK check", self.control.getInverseKinematicsHasSolution, p)
-                    and self._call("a safety-limit check", self.control.isPoseWithinSafetyLimits, p))
+        return bool(
+            self._call("an IK check", self.control.getInverseKinematicsHasSolution, p)
+            and self._call("a safety-limit check", self.control.isPoseWithinSafetyLimits, p)
+        )
 
     def move_linear(self, T_base_tcp: np.ndarray, speed: float = 0.1) -> None:
         self._ready("moveL")
         if not self.reachable(T_base_tcp):
-            raise UnreachableError(f"pose at {np.round(T_base_tcp[:3, 3], 3).tolist()} is out of the UR's reach "
-                                   "or safety limits")
-        self._moved("moveL", self._call("moveL", self.control.moveL, matrix_to_pose(T_base_tcp), float(speed),
-                                         self.acceleration))
+            raise UnreachableError(
+                f"pose at {np.round(T_base_tcp[:3, 3], 3).tolist()} is out of the UR's reach or safety limits"
+            )
+        self._moved(
+            "moveL",
+            self._call("moveL", self.control.moveL, matrix_to_pose(T_base_tcp), float(speed), self.acceleration),
+        )
 
     def move_joint(self, q: np.ndarray, speed: float = 0.5) -> None:
         self._ready("moveJ")
@@ -173,10 +191,15 @@ class URArm(Arm):
     def move_joint_to(self, T_base_tcp: np.ndarray, speed: float = 0.5) -> None:
         self._ready("moveJ_IK")
         if not self.reachable(T_base_tcp):
-            raise UnreachableError(f"pose at {np.round(T_base_tcp[:3, 3], 3).tolist()} is out of the UR's reach "
-                                   "or safety limits")
-        self._moved("moveJ_IK", self._call("moveJ_IK", self.control.moveJ_IK, matrix_to_pose(T_base_tcp),
-                                            float(speed), self.joint_acceleration))
+            raise UnreachableError(
+                f"pose at {np.round(T_base_tcp[:3, 3], 3).tolist()} is out of the UR's reach or safety limits"
+            )
+        self._moved(
+            "moveJ_IK",
+            self._call(
+                "moveJ_IK", self.control.moveJ_IK, matrix_to_pose(T_base_tcp), float(speed), self.joint_acceleration
+            ),
+        )
 
     def home(self, speed: float = 0.5) -> None:
         if self.home_joints is None:

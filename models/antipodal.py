@@ -152,10 +152,14 @@ class AntipodalPlanner(Planner):
         self.rejections: dict[str, int] = {}  # why candidates were dropped in the last plan()
         self._hidden = None
         # sample points filling both fingers and their approach stroke (grasp frame)
-        self._finger_samples = np.concatenate([
-            np.stack(np.meshgrid(*[np.linspace(lo[i], hi[i], n) for i, n in enumerate((3, 3, 8))]), -1).reshape(-1, 3)
-            for lo, hi in gripper_boxes(APPROACH_DISTANCE)[:2]
-        ])
+        self._finger_samples = np.concatenate(
+            [
+                np.stack(np.meshgrid(*[np.linspace(lo[i], hi[i], n) for i, n in enumerate((3, 3, 8))]), -1).reshape(
+                    -1, 3
+                )
+                for lo, hi in gripper_boxes(APPROACH_DISTANCE)[:2]
+            ]
+        )
 
     def plan(self, obs: Observation) -> Plan:
         """Ranked, collision-free grasps on the target (best first); empty if there are none."""
@@ -173,8 +177,9 @@ class AntipodalPlanner(Planner):
             self._reject("target has fewer than 10 points")
             return []
         hull = footprint(target)
-        model = voxel_downsample(np.concatenate([extrude_to_table(target, ws.table_z),
-                                                 hull_walls(target, hull, ws.table_z)]), 0.004)
+        model = voxel_downsample(
+            np.concatenate([extrude_to_table(target, ws.table_z), hull_walls(target, hull, ws.table_z)]), 0.004
+        )
         normals = footprint_normals(model, hull)
         # the neighbours stand on the table too: what is under their visible points is occupied as well
         near = obs.scene_cloud[np.linalg.norm(obs.scene_cloud[:, :2] - np.median(target[:, :2], axis=0), axis=1) < 0.16]
@@ -205,8 +210,11 @@ class AntipodalPlanner(Planner):
         import cv2
 
         others = obs.object_mask & ~cv2.dilate(obs.target_mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
-        self._hidden = (np.where(others, frame.depth, np.inf).astype(np.float32), frame.intrinsics,
-                        invert(obs.T_task_cam))
+        self._hidden = (
+            np.where(others, frame.depth, np.inf).astype(np.float32),
+            frame.intrinsics,
+            invert(obs.T_task_cam),
+        )
 
     def _enters_hidden_space(self, T_task_grasp: np.ndarray, margin: float = 0.01) -> bool:
         depth, K, T_cam_task = self._hidden
@@ -280,5 +288,9 @@ class AntipodalPlanner(Planner):
         if not ws.contains(T[:3, 3][None], margin=0.0)[0]:
             return self._reject("outside the workspace")
         score = 0.55 * antipodal + 0.3 * math.cos(math.radians(tilt)) + 0.15 * min(1.0, reach / 0.03)
-        return Grasp(T, float(min(MAX_OPENING, width)), float(score),
-                     {"antipodal": antipodal, "tilt_deg": tilt, "reach": float(reach)})
+        return Grasp(
+            T,
+            float(min(MAX_OPENING, width)),
+            float(score),
+            {"antipodal": antipodal, "tilt_deg": tilt, "reach": float(reach)},
+        )

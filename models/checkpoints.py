@@ -39,8 +39,9 @@ MODELS = {
     "giga": ModelSpec("targo.models.giga:GIGA", {"default": {}}),
     "giga-aff": ModelSpec("targo.models.giga:GIGA", {"default": {"affordance_only": True}}),
     "vgn": ModelSpec("targo.models.vgn:VGN", {"default": {}}),
-    "targo-net": ModelSpec("targo.models.targo_net:TargoNet", {"lite": {"config": "lite"},
-                                                              "faithful": {"config": "faithful"}}),
+    "targo-net": ModelSpec(
+        "targo.models.targo_net:TargoNet", {"lite": {"config": "lite"}, "faithful": {"config": "faithful"}}
+    ),
 }
 
 
@@ -85,8 +86,15 @@ def code_version() -> str:
         return "unknown"
 
 
-def save_checkpoint(path: str | Path, model: str, state_dict: dict, *, config_name: str = "default",
-                    training: dict | None = None, metrics: dict | None = None) -> dict:
+def save_checkpoint(
+    path: str | Path,
+    model: str,
+    state_dict: dict,
+    *,
+    config_name: str = "default",
+    training: dict | None = None,
+    metrics: dict | None = None,
+) -> dict:
     """Write a checkpoint (to a temporary name, then renamed); returns its metadata."""
 
     import torch
@@ -95,11 +103,18 @@ def save_checkpoint(path: str | Path, model: str, state_dict: dict, *, config_na
     if spec is None or config_name not in spec.configs:
         raise CheckpointError(f"unknown model/config {model}/{config_name}")
     sd = {k: v.detach().cpu().clone() for k, v in state_dict.items()}
-    meta = {"format": FORMAT, "version": VERSION, "model": model, "config_name": config_name,
-            "config": dict(spec.configs[config_name]), "training": training or {}, "metrics": metrics or {},
-            "code_version": code_version(),
-            "created_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-            "sha256": weights_sha256(sd)}
+    meta = {
+        "format": FORMAT,
+        "version": VERSION,
+        "model": model,
+        "config_name": config_name,
+        "config": dict(spec.configs[config_name]),
+        "training": training or {},
+        "metrics": metrics or {},
+        "code_version": code_version(),
+        "created_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "sha256": weights_sha256(sd),
+    }
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
@@ -126,19 +141,23 @@ def load_checkpoint(path: str | Path, model: str | None = None, config_name: str
     path = Path(path)
     doc = _read(path)
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise CheckpointError(f"{path} is not a targo checkpoint (for an official GIGA or VGN state dict, "
-                              "pass --official-weights)")
+        raise CheckpointError(
+            f"{path} is not a targo checkpoint (for an official GIGA or VGN state dict, pass --official-weights)"
+        )
     if doc.get("version") != VERSION:
         raise CheckpointError(f"{path} is a targo checkpoint of version {doc.get('version')}, this reads {VERSION}")
     sd = doc.get("state_dict")
     if not isinstance(sd, dict):
         raise CheckpointError(f"{path} holds no state_dict")
     if weights_sha256(sd) != doc.get("sha256"):
-        raise CheckpointError(f"{path}: the weights do not match their sha256: the file was changed after it "
-                              "was written")
+        raise CheckpointError(
+            f"{path}: the weights do not match their sha256: the file was changed after it was written"
+        )
     if doc.get("model") not in MODELS or not isinstance(doc.get("config_name"), str):
-        raise CheckpointError(f"{path} names model {doc.get('model')!r} / config {doc.get('config_name')!r}; known "
-                              f"models: {', '.join(sorted(MODELS))}")
+        raise CheckpointError(
+            f"{path} names model {doc.get('model')!r} / config {doc.get('config_name')!r}; known "
+            f"models: {', '.join(sorted(MODELS))}"
+        )
     if model is not None and doc.get("model") != model:
         raise CheckpointError(f"{path} is a {doc.get('model')} checkpoint, not {model}")
     if config_name is not None and doc.get("config_name") != config_name:
@@ -154,8 +173,9 @@ def load_model(path: str | Path, model: str | None = None, config_name: str | No
     try:
         net.load_state_dict(sd, strict=True)
     except RuntimeError as e:
-        raise CheckpointError(f"{path} does not fit model {meta['model']}/{meta['config_name']}: "
-                              f"{str(e).splitlines()[0]}") from None
+        raise CheckpointError(
+            f"{path} does not fit model {meta['model']}/{meta['config_name']}: {str(e).splitlines()[0]}"
+        ) from None
     return net.eval(), meta
 
 
@@ -165,10 +185,13 @@ def load_official(path: str | Path, model: str):
     import torch
 
     sd = _read(path)
-    if not isinstance(sd, dict) or not sd or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
-                                                    for k, v in sd.items()):
+    if (
+        not isinstance(sd, dict)
+        or not sd
+        or not all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in sd.items())
+    ):
         raise CheckpointError(f"{path} is not a bare state dict of tensors (parameter name -> tensor)")
-    sd = {k[len("module."):] if k.startswith("module.") else k: v for k, v in sd.items()}
+    sd = {k[len("module.") :] if k.startswith("module.") else k: v for k, v in sd.items()}
     net = build(model)
     why = key_mismatch(net.state_dict(), sd)
     if why:
@@ -177,8 +200,12 @@ def load_official(path: str | Path, model: str):
         net.load_state_dict(sd, strict=True)
     except RuntimeError as e:
         raise CheckpointError(f"{path} is not a {model} state dict: {str(e).splitlines()[0]}") from None
-    return net.eval(), {"model": model, "config_name": "default", "source": "official state dict",
-                        "sha256": weights_sha256(sd)}
+    return net.eval(), {
+        "model": model,
+        "config_name": "default",
+        "source": "official state dict",
+        "sha256": weights_sha256(sd),
+    }
 
 
 def key_mismatch(expected: dict, given: dict) -> str:
@@ -194,8 +221,9 @@ def key_mismatch(expected: dict, given: dict) -> str:
         parts.append(f"{len(extra)} unexpected key(s) (e.g. {extra[0]})")
     if shapes:
         k = shapes[0]
-        parts.append(f"{len(shapes)} of another shape (e.g. {k}: {list(given[k].shape)}, expected "
-                     f"{list(expected[k].shape)})")
+        parts.append(
+            f"{len(shapes)} of another shape (e.g. {k}: {list(given[k].shape)}, expected {list(expected[k].shape)})"
+        )
     return ", ".join(parts)
 
 
@@ -212,5 +240,7 @@ def find_checkpoints(dirs: list[Path]) -> list[tuple[Path, dict | None, str]]:
             except CheckpointError as e:
                 found.append((p, None, str(e)))
             except Exception as e:  # a listing reports a file it cannot read and goes on to the next
-                found.append((p, None, f"{p} cannot be read: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"))
+                found.append(
+                    (p, None, f"{p} cannot be read: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
+                )
     return found

@@ -50,8 +50,17 @@ class CompletionConfig:
 
 COMPLETION_CONFIGS = {
     "lite": CompletionConfig(),
-    "faithful": CompletionConfig(n_input=2048, n_proxies=256, dim=384, heads=6, encoder_depth=6, decoder_depth=8,
-                                 global_dim=1024, n_queries=512, step=4),
+    "faithful": CompletionConfig(
+        n_input=2048,
+        n_proxies=256,
+        dim=384,
+        heads=6,
+        encoder_depth=6,
+        decoder_depth=8,
+        global_dim=1024,
+        n_queries=512,
+        step=4,
+    ),
 }
 
 
@@ -121,14 +130,16 @@ class ShapeCompletion(nn.Module):
         self.grouper = Grouper(cfg)
         self.pos_embed = _mlp(3, 128, d)
         self.input_proj = _mlp(d, 2 * d, d)
-        self.encoder = nn.ModuleList([Block(d, cfg.heads, cfg.mlp_ratio, graph=i == 0)
-                                      for i in range(cfg.encoder_depth)])
+        self.encoder = nn.ModuleList(
+            [Block(d, cfg.heads, cfg.mlp_ratio, graph=i == 0) for i in range(cfg.encoder_depth)]
+        )
         self.increase_dim = _mlp(d, cfg.global_dim, cfg.global_dim)
         self.coarse_pred = _mlp(cfg.global_dim, cfg.global_dim, 3 * cfg.n_queries)
         self.query_ranking = nn.Sequential(_mlp(3, 256, 256, 1, act=nn.GELU), nn.Sigmoid())
         self.mlp_query = _mlp(cfg.global_dim + 3, cfg.global_dim, d)
-        self.decoder = nn.ModuleList([Block(d, cfg.heads, cfg.mlp_ratio, graph=i == 0, cross=True)
-                                      for i in range(cfg.decoder_depth)])
+        self.decoder = nn.ModuleList(
+            [Block(d, cfg.heads, cfg.mlp_ratio, graph=i == 0, cross=True) for i in range(cfg.decoder_depth)]
+        )
         self.reduce_map = nn.Linear(2 * d + 3, d)
         self.fold = _mlp(d, 2 * d, 3 * cfg.step)
 

@@ -52,7 +52,7 @@ class UNet(nn.Module):
         self.down_convs = nn.ModuleList()
         cout = in_channels
         for i in range(depth):
-            cin, cout = (in_channels if i == 0 else cout), start_filts * 2 ** i
+            cin, cout = (in_channels if i == 0 else cout), start_filts * 2**i
             self.down_convs.append(DownConv(cin, cout, pooling=i < depth - 1))
         self.up_convs = nn.ModuleList()
         for _ in range(depth - 1):
@@ -92,8 +92,12 @@ def plane_grid(p: torch.Tensor, plane: str, padding: float = 0.0) -> torch.Tenso
 
 def sample_planes(p: torch.Tensor, planes: dict[str, torch.Tensor], padding: float = 0.0) -> torch.Tensor:
     """(B, N, sum of channels): bilinear samples of every plane at the points, concatenated xz, xy, yz."""
-    out = [F.grid_sample(planes[k], plane_grid(p, k, padding), mode="bilinear", padding_mode="border",
-                         align_corners=True).squeeze(-1) for k in PLANES]
+    out = [
+        F.grid_sample(
+            planes[k], plane_grid(p, k, padding), mode="bilinear", padding_mode="border", align_corners=True
+        ).squeeze(-1)
+        for k in PLANES
+    ]
     return torch.cat(out, dim=1).transpose(1, 2)
 
 
@@ -131,26 +135,32 @@ class LocalDecoder(nn.Module):
         W = torch.stack([fc.weight for fc in self.fc_c])  # (n_blocks, hidden, c_dim)
         for k in PLANES:
             C = planes[k].shape[1]
-            w = W[:, :, start:start + C].reshape(-1, C)  # (n_blocks * hidden, C)
+            w = W[:, :, start : start + C].reshape(-1, C)  # (n_blocks * hidden, C)
             out[k] = torch.einsum("oc,bchw->bohw", w, planes[k])
             start += C
         return out
 
     def forward_projected(self, p: torch.Tensor, projected: dict[str, torch.Tensor]) -> torch.Tensor:
-        s = sum(F.grid_sample(projected[k], plane_grid(p, k, self.padding), mode="bilinear",
-                              padding_mode="border", align_corners=True).squeeze(-1) for k in PLANES)
+        s = sum(
+            F.grid_sample(
+                projected[k], plane_grid(p, k, self.padding), mode="bilinear", padding_mode="border", align_corners=True
+            ).squeeze(-1)
+            for k in PLANES
+        )
         s = s.transpose(1, 2)  # (B, N, n_blocks * hidden)
         hidden = self.fc_p.out_features
         bias = torch.stack([fc.bias for fc in self.fc_c])  # (n_blocks, hidden)
-        return self.run(p, lambda i: s[..., i * hidden:(i + 1) * hidden] + bias[i])
+        return self.run(p, lambda i: s[..., i * hidden : (i + 1) * hidden] + bias[i])
 
 
 def voxel_planes(features: torch.Tensor) -> dict[str, torch.Tensor]:
     """Dense (B, C, X, Y, Z) voxel features onto the three planes. Every plane cell receives exactly one
     column of voxels (GIGA's scatter-mean over voxel centres), so each plane is a mean along one axis."""
-    return {"xz": features.mean(dim=3).transpose(2, 3),  # (B, C, Z, X)
-            "xy": features.mean(dim=4).transpose(2, 3),  # (B, C, Y, X)
-            "yz": features.mean(dim=2).transpose(2, 3)}  # (B, C, Z, Y)
+    return {
+        "xz": features.mean(dim=3).transpose(2, 3),  # (B, C, Z, X)
+        "xy": features.mean(dim=4).transpose(2, 3),  # (B, C, Y, X)
+        "yz": features.mean(dim=2).transpose(2, 3),
+    }  # (B, C, Z, Y)
 
 
 def query_grid(resolution: int = 40) -> torch.Tensor:

@@ -90,8 +90,9 @@ class DatagenConfig:
 LEGACY = {"screen": False, "solver_iterations": 150}
 
 
-def occupancy_samples(world, uids: list[int], T_task_base: np.ndarray, rng: np.random.Generator, n: int,
-                      pad: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+def occupancy_samples(
+    world, uids: list[int], T_task_base: np.ndarray, rng: np.random.Generator, n: int, pad: float = 0.02
+) -> tuple[np.ndarray, np.ndarray]:
     """GIGA's occupancy data for the bodies `uids`: `n` points (task frame, float16 as GIGA stores them) drawn
     uniformly in their joint bounding box padded by `pad` and clipped to the workspace, and whether each lies
     inside any of them (decided on the stored float16 values)."""
@@ -137,8 +138,9 @@ def longest_run_middle(successes: list[bool]) -> int | None:
     return start + (best[0] - 1) // 2
 
 
-def unreachable_grasps(pts: np.ndarray, nrm: np.ndarray, top: float, rng: np.random.Generator, column: int,
-                       far: int) -> list[np.ndarray]:
+def unreachable_grasps(
+    pts: np.ndarray, nrm: np.ndarray, top: float, rng: np.random.Generator, column: int, far: int
+) -> list[np.ndarray]:
     """Grasp poses (world frame) from which the fingers (FINGER_DEPTH long) cannot reach the object, so they
     are negatives without a simulation: `column` pointing straight down over the target's top-facing points
     with the TCP 5.5-10 cm above its top (where a planner that only ever saw near-surface labels puts its
@@ -162,8 +164,17 @@ def unreachable_grasps(pts: np.ndarray, nrm: np.ndarray, top: float, rng: np.ran
 def grasp_row(T_task: np.ndarray, width: float, label: int) -> dict:
     """A grasps.csv row (without its scene_id) of a task-frame grasp pose."""
     q = Rotation.from_matrix(T_task[:3, :3]).as_quat()
-    return {"qx": q[0], "qy": q[1], "qz": q[2], "qw": q[3], "x": T_task[0, 3], "y": T_task[1, 3],
-            "z": T_task[2, 3], "width": width, "label": label}
+    return {
+        "qx": q[0],
+        "qy": q[1],
+        "qz": q[2],
+        "qw": q[3],
+        "x": T_task[0, 3],
+        "y": T_task[1, 3],
+        "z": T_task[2, 3],
+        "width": width,
+        "label": label,
+    }
 
 
 def clean(rows: list[dict], size: float = 0.3) -> list[dict]:
@@ -207,8 +218,9 @@ def antipodal_proposals(rgb, depth, seg, uid: int, world, T_task_base: np.ndarra
     return [world.workspace.T_base_task @ g.T_task_grasp for g in AntipodalPlanner().plan(obs).grasps[:n]]
 
 
-def _label(world, hand, state: int, T_world: np.ndarray, uid: int, screen: CandidateFilter | None,
-           solids: Scene | None) -> tuple[bool, float]:
+def _label(
+    world, hand, state: int, T_world: np.ndarray, uid: int, screen: CandidateFilter | None, solids: Scene | None
+) -> tuple[bool, float]:
     """Execute one grasp from `state`, unless the geometric filter knows it fails: then (False, opening), what
     the simulation returns for a blocked hand (a failure's width is never written). An auditing filter has
     every candidate simulated and counts the rejected ones that succeed."""
@@ -222,8 +234,14 @@ def _label(world, hand, state: int, T_world: np.ndarray, uid: int, screen: Candi
     return result
 
 
-def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = DatagenConfig(),
-                   counts: dict | None = None, audit: bool = False) -> list[dict]:
+def generate_scene(
+    index: int,
+    out: Path,
+    seed: int,
+    cfg: DatagenConfig = DatagenConfig(),
+    counts: dict | None = None,
+    audit: bool = False,
+) -> list[dict]:
     """One scene and all its targets into `out`; returns its grasp rows (also written to done/). With
     `cfg.screen`, the candidates the geometric filter rejects are not simulated; `counts` (if given) gains
     its verdicts; `audit` simulates them anyway and counts the rejected ones that succeed."""
@@ -255,8 +273,9 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
         poses[uid] = (f"targo-train/{world.bodies[uid].spec.name}", 1.0, T_task_base @ world.object_pose(uid))
     write_mesh_pose_dict(scratch / "mesh_pose_dict" / f"{name}_c.npz", poses)
     occ_rng = np.random.default_rng([seed, index, 2])  # its own stream: the grasps do not depend on it
-    write_occupancy(scratch / "occ" / f"{name}_c.npz",
-                    *occupancy_samples(world, uids, T_task_base, occ_rng, cfg.occupancy_points))
+    write_occupancy(
+        scratch / "occ" / f"{name}_c.npz", *occupancy_samples(world, uids, T_task_base, occ_rng, cfg.occupancy_points)
+    )
     for uid in uids:
         visible = int((seg == uid).sum())
         if visible < cfg.min_visible:
@@ -324,11 +343,23 @@ def generate_scene(index: int, out: Path, seed: int, cfg: DatagenConfig = Datage
                 label = int(_label(world, hand, clutter_state, T_world, uid, screen, clutter_solids)[0])
             rows.append({"scene_id": f"{name}_c_{uid}", **row, "label": label})
         world.restore_state(clutter_state)
-        write_scene(scratch / "scenes" / f"{name}_c_{uid}.npz",
-                    scene_arrays(depth, seg, uid, world.intrinsics, T_cam_task, ws, occ, scene_mask))
-        write_scene(scratch / "scenes" / f"{name}_s_{uid}.npz",
-                    scene_arrays(world.noisy_depth(single_clean), single_seg, uid, world.intrinsics, T_cam_task, ws,
-                                 0.0, complete=complete))
+        write_scene(
+            scratch / "scenes" / f"{name}_c_{uid}.npz",
+            scene_arrays(depth, seg, uid, world.intrinsics, T_cam_task, ws, occ, scene_mask),
+        )
+        write_scene(
+            scratch / "scenes" / f"{name}_s_{uid}.npz",
+            scene_arrays(
+                world.noisy_depth(single_clean),
+                single_seg,
+                uid,
+                world.intrinsics,
+                T_cam_task,
+                ws,
+                0.0,
+                complete=complete,
+            ),
+        )
         write_occupancy(scratch / "occ" / f"{name}_s_{uid}.npz", *single_occ)
         single_poses = {0: poses[0], uid: poses[uid]}
         write_mesh_pose_dict(scratch / "mesh_pose_dict" / f"{name}_s_{uid}.npz", single_poses)
@@ -372,8 +403,15 @@ def datagen_scene(args) -> tuple[int, int]:
     return index, len(generate_scene(index, Path(out), seed, cfg))
 
 
-def generate(out: Path, scenes: int, seed: int = 0, workers: int = 1, cfg: DatagenConfig = DatagenConfig(),
-             progress=None, ray: str | None = None) -> dict:
+def generate(
+    out: Path,
+    scenes: int,
+    seed: int = 0,
+    workers: int = 1,
+    cfg: DatagenConfig = DatagenConfig(),
+    progress=None,
+    ray: str | None = None,
+) -> dict:
     """Generate (or resume) `scenes` scenes in `out` over `workers` processes, or as Ray tasks when `ray` is
     "auto" (a local instance of `workers` CPUs) or a cluster's address (`out` must then be storage every node
     sees); then write setup.json, grasps_raw.csv and the cleaned grasps.csv."""
@@ -399,30 +437,47 @@ def _generate(out: Path, scenes: int, seed: int, workers: int, cfg: DatagenConfi
         # a folder from before an option existed was generated with its default
         old["config"] = {**json.loads(json.dumps(asdict(DatagenConfig()))), **LEGACY, **old.get("config", {})}
         if old != meta:
-            diff = ", ".join(f"{k} {old['config'].get(k)} (asked {v})" for k, v in meta["config"].items()
-                             if old["config"].get(k) != v)
+            diff = ", ".join(
+                f"{k} {old['config'].get(k)} (asked {v})"
+                for k, v in meta["config"].items()
+                if old["config"].get(k) != v
+            )
             if old.get("seed") != seed:
                 diff = f"seed {old.get('seed')} (asked {seed})" + (f", {diff}" if diff else "")
-            raise TargoError(f"{out} was generated with other settings: {diff}; resume with those or use "
-                             "another folder")
+            raise TargoError(
+                f"{out} was generated with other settings: {diff}; resume with those or use another folder"
+            )
     else:
         meta_path.write_text(json.dumps(meta, indent=2))
     shutil.rmtree(out / ".partial", ignore_errors=True)  # scratch of interrupted attempts (this run holds the lock)
 
     ws = Workspace()
-    (out / "setup.json").write_text(json.dumps(Setup(ws.size, TARGO_INTRINSICS.width, TARGO_INTRINSICS.height,
-                                                     TARGO_INTRINSICS.K, 0.08, ws.table_z).to_dict()))
+    (out / "setup.json").write_text(
+        json.dumps(
+            Setup(
+                ws.size, TARGO_INTRINSICS.width, TARGO_INTRINSICS.height, TARGO_INTRINSICS.K, 0.08, ws.table_z
+            ).to_dict()
+        )
+    )
     todo = [i for i in range(scenes) if not (out / "done" / f"{seed:04d}{i:06d}.csv").exists()]
     done = scenes - len(todo)
-    log.info("datagen %s: %d of %d scenes done, %d to generate with %d worker(s)", out, done, scenes, len(todo), workers)
+    log.info(
+        "datagen %s: %d of %d scenes done, %d to generate with %d worker(s)", out, done, scenes, len(todo), workers
+    )
     if progress:
         progress(done, scenes)
     jobs = [(i, str(out), seed, cfg) for i in todo]
     if ray:
         first = done
-        ray_map(datagen_scene, jobs, ray, num_cpus=workers, name="targo-datagen-scene",
-                progress=(lambda k: progress(first + k, scenes)) if progress else None,
-                describe=lambda job: f"scene {job[0]}")
+        ray_map(
+            datagen_scene,
+            jobs,
+            ray,
+            num_cpus=workers,
+            name="targo-datagen-scene",
+            progress=(lambda k: progress(first + k, scenes)) if progress else None,
+            describe=lambda job: f"scene {job[0]}",
+        )
     elif workers > 1 and len(jobs) > 1:
         with mp.get_context("spawn").Pool(workers) as pool:
             for _ in pool.imap_unordered(datagen_scene, jobs):
@@ -448,6 +503,10 @@ def finalize(out: Path, seed: int = 0) -> dict:
     kept = clean(rows)  # every negative kept: the trainer weighs the classes instead of dropping the far ones
     write_grasps(Path(out) / "grasps.csv", kept)
     positives = sum(int(r["label"]) for r in rows)
-    return {"scenes": len(list((Path(out) / "done").glob("*.csv"))), "grasps_raw": len(rows),
-            "positives_raw": positives, "grasps": len(kept), "positives": sum(int(r["label"]) for r in kept)}
-
+    return {
+        "scenes": len(list((Path(out) / "done").glob("*.csv"))),
+        "grasps_raw": len(rows),
+        "positives_raw": positives,
+        "grasps": len(kept),
+        "positives": sum(int(r["label"]) for r in kept),
+    }

@@ -53,13 +53,17 @@ class Setup:
 
     @property
     def intrinsics(self):
-        return Intrinsics(self.width, self.height, float(self.K[0, 0]), float(self.K[1, 1]), float(self.K[0, 2]),
-                          float(self.K[1, 2]))
+        return Intrinsics(
+            self.width, self.height, float(self.K[0, 0]), float(self.K[1, 1]), float(self.K[0, 2]), float(self.K[1, 2])
+        )
 
     def to_dict(self) -> dict:
-        return {"size": self.size, "intrinsic": {"width": self.width, "height": self.height,
-                                                 "K": self.K.ravel().tolist()},
-                "max_opening_width": self.max_opening_width, "finger_depth": self.finger_depth}
+        return {
+            "size": self.size,
+            "intrinsic": {"width": self.width, "height": self.height, "K": self.K.ravel().tolist()},
+            "max_opening_width": self.max_opening_width,
+            "finger_depth": self.finger_depth,
+        }
 
 
 def read_setup(root: Path) -> Setup:
@@ -67,17 +71,21 @@ def read_setup(root: Path) -> Setup:
     try:
         d = json.loads(path.read_text(encoding="utf-8"))
         intr = d["intrinsic"]
-        setup = Setup(float(d["size"]), int(intr["width"]), int(intr["height"]),
-                      np.asarray(intr["K"], float).reshape(3, 3), float(d.get("max_opening_width", 0.08)),
-                      float(d.get("finger_depth", 0.05)))
+        setup = Setup(
+            float(d["size"]),
+            int(intr["width"]),
+            int(intr["height"]),
+            np.asarray(intr["K"], float).reshape(3, 3),
+            float(d.get("max_opening_width", 0.08)),
+            float(d.get("finger_depth", 0.05)),
+        )
     except FileNotFoundError:
         raise DatasetError(f"{root} is not a dataset root: setup.json is missing") from None
     except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as e:
         raise DatasetError(f"{path} is not a valid setup file: {e}") from None
     lengths = (setup.size, setup.max_opening_width, setup.finger_depth)
     if not all(np.isfinite(v) and v > 0 for v in lengths) or setup.width <= 0 or setup.height <= 0:
-        raise DatasetError(f"{path}: size, image size, max_opening_width and finger_depth must be positive and "
-                           "finite")
+        raise DatasetError(f"{path}: size, image size, max_opening_width and finger_depth must be positive and finite")
     if not np.all(np.isfinite(setup.K)) or setup.K[0, 0] <= 0 or setup.K[1, 1] <= 0:
         raise DatasetError(f"{path}: the intrinsic K must be finite with positive focal lengths")
     return setup
@@ -161,17 +169,25 @@ def load_scene(path: Path) -> dict[str, np.ndarray]:
         if key in arrays:
             a = arrays[key]
             if a.ndim != len(shape) or any(n is not None and a.shape[i] != n for i, n in enumerate(shape)):
-                raise DatasetError(f"{path}: {key} has shape {list(a.shape)}, expected "
-                                   f"{['N' if n is None else n for n in shape]}")
+                raise DatasetError(
+                    f"{path}: {key} has shape {list(a.shape)}, expected {['N' if n is None else n for n in shape]}"
+                )
             if a.dtype.kind not in "fiub" or (key in FINITE_KEYS and not np.all(np.isfinite(a))):
                 raise DatasetError(f"{path}: {key} is not all finite numbers")
     return arrays
 
 
 # the arrays the toolkit reads, their shapes (None: any length) and that they are finite numbers
-SCENE_SHAPES = {"extrinsics": (1, 7), "grid_scene": (1, 40, 40, 40), "grid_targ": (1, 40, 40, 40),
-                "pc_depth_targ": (None, 3), "complete_target_pc": (None, 3), "depth_imgs": (1, None, None),
-                "mask_targ": (1, None, None), "occ_targ": ()}
+SCENE_SHAPES = {
+    "extrinsics": (1, 7),
+    "grid_scene": (1, 40, 40, 40),
+    "grid_targ": (1, 40, 40, 40),
+    "pc_depth_targ": (None, 3),
+    "complete_target_pc": (None, 3),
+    "depth_imgs": (1, None, None),
+    "mask_targ": (1, None, None),
+    "occ_targ": (),
+}
 FINITE_KEYS = ("extrinsics", "grid_scene", "grid_targ", "pc_depth_targ", "complete_target_pc", "occ_targ")
 
 
@@ -217,8 +233,9 @@ def info(root: Path) -> dict:
     names = {p.stem for p in files}
     missing = sorted({g["scene_id"] for g in grasps} - names)
     if missing:
-        raise DatasetError(f"{root}: grasps.csv names {len(missing)} scene(s) with no file in scenes/, "
-                           f"e.g. {missing[0]}.npz")
+        raise DatasetError(
+            f"{root}: grasps.csv names {len(missing)} scene(s) with no file in scenes/, e.g. {missing[0]}.npz"
+        )
     clutter = [p for p in files if SCENE_NAME.match(p.stem)["kind"] == "c"]
     occ = [scene_occlusion(p) for p in clutter]
     scenes = {SCENE_NAME.match(p.stem)["scene"] for p in files}
@@ -227,11 +244,15 @@ def info(root: Path) -> dict:
     labels = [int(float(g["label"])) for g in grasps]
     kinds = [SCENE_NAME.match(g["scene_id"])["kind"] if SCENE_NAME.match(g["scene_id"]) else "?" for g in grasps]
     return {
-        "root": str(root), "size": setup.size, "image": [setup.width, setup.height],
-        "scenes": len(scenes), "scene_files": {"cluttered": len(clutter), "single": len(files) - len(clutter)},
+        "root": str(root),
+        "size": setup.size,
+        "image": [setup.width, setup.height],
+        "scenes": len(scenes),
+        "scene_files": {"cluttered": len(clutter), "single": len(files) - len(clutter)},
         "targets": len({(m["scene"], m["target"]) for m in map(SCENE_NAME.match, names)}),
         "occlusion_histogram": _bins(occ),
-        "grasps": len(grasps), "positives": int(sum(labels)),
+        "grasps": len(grasps),
+        "positives": int(sum(labels)),
         "grasps_by_kind": {"cluttered": kinds.count("c"), "single": kinds.count("s")},
         "mesh_pose_dict_missing": len(missing_mpd),
         "occupancy_files": len(list((root / "occ").glob("*.npz"))) if (root / "occ").is_dir() else 0,
@@ -289,14 +310,26 @@ def perceive_scene(arrays: dict[str, np.ndarray], setup: Setup) -> dict[str, np.
             raise DatasetError(f"scene lacks {key!r}")
     depth = np.asarray(arrays["depth_imgs"])[0]
     if depth.shape != (setup.height, setup.width):
-        raise DatasetError(f"depth image is {depth.shape[1]}x{depth.shape[0]}, setup.json says "
-                           f"{setup.width}x{setup.height}")
+        raise DatasetError(
+            f"depth image is {depth.shape[1]}x{depth.shape[0]}, setup.json says {setup.width}x{setup.height}"
+        )
     target = np.asarray(arrays["mask_targ"])[0].astype(bool)
     scene = np.asarray(arrays["mask_scene"])[0].astype(bool) if "mask_scene" in arrays else target
-    got = model_inputs(depth, setup.intrinsics, extrinsic_to_matrix(arrays["extrinsics"][0]), setup.size, target,
-                       scene, table_z=setup.finger_depth)
-    return {"grid_scene": got["grid_scene"][None], "grid_targ": got["grid_targ"][None],
-            "pc_scene": got["pc_scene"], "pc_targ": got["pc_targ"]}
+    got = model_inputs(
+        depth,
+        setup.intrinsics,
+        extrinsic_to_matrix(arrays["extrinsics"][0]),
+        setup.size,
+        target,
+        scene,
+        table_z=setup.finger_depth,
+    )
+    return {
+        "grid_scene": got["grid_scene"][None],
+        "grid_targ": got["grid_targ"][None],
+        "pc_scene": got["pc_scene"],
+        "pc_targ": got["pc_targ"],
+    }
 
 
 @dataclass
@@ -310,10 +343,12 @@ class RebuildReport:
         def mean(v):
             return round(float(np.mean(v)), 6) if v else None
 
-        return {"scenes": self.scenes, "grid_scene_mean_abs_diff": mean(self.grid_scene_mae),
-                "grid_targ_mean_abs_diff": mean(self.grid_targ_mae),
-                "pc_targ_points_ours_vs_theirs": [int(sum(a for a, _ in self.points)),
-                                                  int(sum(b for _, b in self.points))]}
+        return {
+            "scenes": self.scenes,
+            "grid_scene_mean_abs_diff": mean(self.grid_scene_mae),
+            "grid_targ_mean_abs_diff": mean(self.grid_targ_mae),
+            "pc_targ_points_ours_vs_theirs": [int(sum(a for a, _ in self.points)), int(sum(b for _, b in self.points))],
+        }
 
 
 def rebuild(root: Path, out: Path, progress=None) -> RebuildReport:
@@ -368,23 +403,43 @@ def rebuild(root: Path, out: Path, progress=None) -> RebuildReport:
     return report
 
 
-def scene_arrays(depth: np.ndarray, seg: np.ndarray, target_uid: int, intr, T_cam_task: np.ndarray, workspace,
-                 occlusion: float, scene_mask: np.ndarray | None = None, complete: np.ndarray | None = None) -> dict:
+def scene_arrays(
+    depth: np.ndarray,
+    seg: np.ndarray,
+    target_uid: int,
+    intr,
+    T_cam_task: np.ndarray,
+    workspace,
+    occlusion: float,
+    scene_mask: np.ndarray | None = None,
+    complete: np.ndarray | None = None,
+) -> dict:
     """One view's arrays in the TARGO layout for `target_uid`: a cluttered scene when `scene_mask` is given
     (mask_scene, segmentation_map, pc_scene), a single scene with its `complete` target when that is."""
 
     target_mask = seg == target_uid
     inputs = model_inputs(depth, intr, T_cam_task, workspace.size, target_mask, scene_mask, workspace.table_z)
-    a = {"depth_imgs": depth[None].astype(np.float32), "extrinsics": matrix_to_extrinsic(T_cam_task)[None],
-         "mask_targ": target_mask[None].astype(np.int64),
-         "grid_scene": inputs["grid_scene"][None], "grid_targ": inputs["grid_targ"][None],
-         "pc_targ": inputs["pc_targ"], "pc_depth_targ": inputs["pc_depth_targ"], "occ_targ": np.float64(occlusion)}
+    a = {
+        "depth_imgs": depth[None].astype(np.float32),
+        "extrinsics": matrix_to_extrinsic(T_cam_task)[None],
+        "mask_targ": target_mask[None].astype(np.int64),
+        "grid_scene": inputs["grid_scene"][None],
+        "grid_targ": inputs["grid_targ"][None],
+        "pc_targ": inputs["pc_targ"],
+        "pc_depth_targ": inputs["pc_depth_targ"],
+        "occ_targ": np.float64(occlusion),
+    }
     if scene_mask is not None:
-        a.update(mask_scene=scene_mask[None].astype(np.int64), segmentation_map=seg[None].astype(np.float32),
-                 pc_scene=inputs["pc_scene"])
+        a.update(
+            mask_scene=scene_mask[None].astype(np.int64),
+            segmentation_map=seg[None].astype(np.float32),
+            pc_scene=inputs["pc_scene"],
+        )
     if complete is not None:
-        a.update(complete_target_pc=complete.astype(np.float32),
-                 complete_target_tsdf=hull_tsdf(complete, workspace.size)[None])
+        a.update(
+            complete_target_pc=complete.astype(np.float32),
+            complete_target_tsdf=hull_tsdf(complete, workspace.size)[None],
+        )
     return a
 
 
@@ -395,13 +450,24 @@ def scene_from_sim(cell, target_uid: int, frame=None) -> tuple[dict[str, np.ndar
     world, ws = cell.sim, cell.workspace
     frame = frame or cell.camera.capture()
     seg = frame.truth.segmentation
-    arrays = scene_arrays(frame.depth, seg, target_uid, frame.intrinsics, invert(cell.T_task_cam), ws,
-                          sim_occlusion_levels(world, [target_uid])[target_uid], np.isin(seg, list(world.bodies)))
+    arrays = scene_arrays(
+        frame.depth,
+        seg,
+        target_uid,
+        frame.intrinsics,
+        invert(cell.T_task_cam),
+        ws,
+        sim_occlusion_levels(world, [target_uid])[target_uid],
+        np.isin(seg, list(world.bodies)),
+    )
     T_task_base = invert(ws.T_base_task)
     poses = {0: ("setup/plane", 1.0, pose(translation=(ws.size / 2, ws.size / 2, ws.table_z)))}
     for uid, body in world.bodies.items():
-        poses[uid] = (body.spec.urdf or f"targo-sim/{body.spec.name}", float(body.spec.scale),
-                      T_task_base @ world.object_pose(uid))
+        poses[uid] = (
+            body.spec.urdf or f"targo-sim/{body.spec.name}",
+            float(body.spec.scale),
+            T_task_base @ world.object_pose(uid),
+        )
     return arrays, poses
 
 

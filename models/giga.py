@@ -51,18 +51,37 @@ class GIGA(nn.Module):
             return qual, rot, width, self.decoder_tsdf(p_occ, planes)
         return qual, rot, width
 
-    def train_step(self, ins: list[dict], pos: torch.Tensor, device: str, rng: np.random.Generator | None = None,
-                   occupancy_points: int = 2048, **_) -> TrainStep:
+    def train_step(
+        self,
+        ins: list[dict],
+        pos: torch.Tensor,
+        device: str,
+        rng: np.random.Generator | None = None,
+        occupancy_points: int = 2048,
+        **_,
+    ) -> TrainStep:
         """Training: the grasp decoders at the labelled points `pos` of each scene's TSDF; GIGA (not GIGA-Aff)
         adds the occupancy BCE at `occupancy_points` of the scene's samples (the first ones when `rng` is
         None, for a validation that does not change)."""
         grid = torch.from_numpy(np.stack([i["grid"] for i in ins])).to(device)
         if self.decoder_tsdf is None:
             return TrainStep(*self(grid, pos))
-        picks = [(rng.choice(len(i["occ"]), occupancy_points, replace=len(i["occ"]) < occupancy_points)
-                  if rng is not None else np.arange(occupancy_points) % len(i["occ"])) for i in ins]
+        picks = [
+            (
+                rng.choice(len(i["occ"]), occupancy_points, replace=len(i["occ"]) < occupancy_points)
+                if rng is not None
+                else np.arange(occupancy_points) % len(i["occ"])
+            )
+            for i in ins
+        ]
         p_occ = torch.from_numpy(np.stack([i["occ_points"][k] for i, k in zip(ins, picks)])).to(device)
         occ = torch.from_numpy(np.stack([i["occ"][k] for i, k in zip(ins, picks)])).float().to(device)
         qual, rot, width, logits = self(grid, pos, p_occ)
-        return TrainStep(qual, rot, width, F.binary_cross_entropy_with_logits(logits, occ),
-                         (logits > 0).cpu().numpy().ravel(), occ.cpu().numpy().ravel() > 0.5)
+        return TrainStep(
+            qual,
+            rot,
+            width,
+            F.binary_cross_entropy_with_logits(logits, occ),
+            (logits > 0).cpu().numpy().ravel(),
+            occ.cpu().numpy().ravel() > 0.5,
+        )

@@ -79,8 +79,14 @@ def points_in_boxes(points_grasp: np.ndarray, boxes, margin: float = 0.0) -> np.
     return hit
 
 
-def hand_collision(T_task_grasp: np.ndarray, scene_points: np.ndarray, table_z: float, margin: float = 0.004,
-                   max_hits: int = 2, table_clearance: float = 0.002) -> str | None:
+def hand_collision(
+    T_task_grasp: np.ndarray,
+    scene_points: np.ndarray,
+    table_z: float,
+    margin: float = 0.004,
+    max_hits: int = 2,
+    table_clearance: float = 0.002,
+) -> str | None:
     """Why the open hand and its approach stroke (APPROACH_DISTANCE back along -z) at this grasp collide,
     or None: more than `max_hits` scene points (task frame) inside its boxes grown by `margin` (a few are
     flying pixels and noise), or a box corner below the table top. The one check every planner's grasp

@@ -68,7 +68,7 @@ def hull_tsdf(points_task: np.ndarray, size: float, resolution: int = 40, trunc_
             return grid
     sdf = (centres @ eq[:, :3].T + eq[:, 3]).max(axis=1)
     values = np.where(np.abs(sdf) < trunc, (np.clip(sdf / trunc, -1, 1) + 1) / 2, 0.0)
-    grid[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] = values.reshape([b - a for a, b in zip(lo, hi)])
+    grid[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]] = values.reshape([b - a for a, b in zip(lo, hi)])
     return grid
 
 
@@ -80,8 +80,9 @@ def observed_target_shell(grid_targ: np.ndarray, iterations: int = 2) -> np.ndar
     return ndimage.binary_dilation(grid_targ > 0, iterations=iterations)
 
 
-def prepare_quality(qual: np.ndarray, width: np.ndarray, valid: np.ndarray | None,
-                    cfg: SamplingConfig = SamplingConfig()) -> np.ndarray:
+def prepare_quality(
+    qual: np.ndarray, width: np.ndarray, valid: np.ndarray | None, cfg: SamplingConfig = SamplingConfig()
+) -> np.ndarray:
     """The quality volume after smoothing, the target mask, the width gate and the border bounds."""
     q = ndimage.gaussian_filter(np.asarray(qual, np.float64), sigma=cfg.sigma, mode="nearest")
     if valid is not None:
@@ -97,12 +98,18 @@ def inside_bounds(resolution: int, cfg: SamplingConfig = SamplingConfig()) -> np
     b = cfg.border_xy
     if b:
         keep[:b], keep[-b:], keep[:, :b], keep[:, -b:] = False, False, False, False
-    keep[:, :, :cfg.min_z] = False
+    keep[:, :, : cfg.min_z] = False
     return keep
 
 
-def select_grasps(qual: np.ndarray, rot: np.ndarray, width: np.ndarray, size: float,
-                  valid: np.ndarray | None = None, cfg: SamplingConfig = SamplingConfig()) -> list[Grasp]:
+def select_grasps(
+    qual: np.ndarray,
+    rot: np.ndarray,
+    width: np.ndarray,
+    size: float,
+    valid: np.ndarray | None = None,
+    cfg: SamplingConfig = SamplingConfig(),
+) -> list[Grasp]:
     """Ranked grasps from (R, R, R) quality, (R, R, R, 4) quaternions (x, y, z, w) and (R, R, R) widths in
     units of the workspace size. A grasp at voxel (i, j, k) sits at (i, j, k) * voxel (the grid's
     convention: sim_pipeline.md §0), in the task frame."""

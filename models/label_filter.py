@@ -62,23 +62,32 @@ def solid_shell(spec: ObjectSpec, spacing: float = 0.002, depth: int = 2) -> np.
     return grid[shell]
 
 
-def hand_boxes(hand: HandGeometry, tail: float = 0.0) -> tuple[list[tuple[np.ndarray, np.ndarray]],
-                                                                 tuple[np.ndarray, np.ndarray]]:
+def hand_boxes(
+    hand: HandGeometry, tail: float = 0.0
+) -> tuple[list[tuple[np.ndarray, np.ndarray]], tuple[np.ndarray, np.ndarray]]:
     """The open hand's boxes swept along the approach (grasp frame) from the pre-grasp to `tail` short of the
     grasp, and the box the fingers sweep while closing."""
     o = hand.max_opening / 2
-    fingers = [(np.array([-FINGER_HALF_WIDTH, o, -FINGER_BACK]),
-                np.array([FINGER_HALF_WIDTH, o + FINGER_THICKNESS, hand.finger_depth])),
-               (np.array([-FINGER_HALF_WIDTH, -o - FINGER_THICKNESS, -FINGER_BACK]),
-                np.array([FINGER_HALF_WIDTH, -o, hand.finger_depth]))]
+    fingers = [
+        (
+            np.array([-FINGER_HALF_WIDTH, o, -FINGER_BACK]),
+            np.array([FINGER_HALF_WIDTH, o + FINGER_THICKNESS, hand.finger_depth]),
+        ),
+        (
+            np.array([-FINGER_HALF_WIDTH, -o - FINGER_THICKNESS, -FINGER_BACK]),
+            np.array([FINGER_HALF_WIDTH, -o, hand.finger_depth]),
+        ),
+    ]
     swept = []
     for lo, hi in (*fingers, *((np.asarray(a, float), np.asarray(b, float)) for a, b in hand.palm_boxes)):
         lo, hi = lo.copy(), hi.copy()
         lo[2] -= APPROACH_DISTANCE
         hi[2] -= tail
         swept.append((lo, hi))
-    closing = (np.array([-FINGER_HALF_WIDTH, -o - FINGER_THICKNESS, -FINGER_BACK]),
-               np.array([FINGER_HALF_WIDTH, o + FINGER_THICKNESS, hand.finger_depth]))
+    closing = (
+        np.array([-FINGER_HALF_WIDTH, -o - FINGER_THICKNESS, -FINGER_BACK]),
+        np.array([FINGER_HALF_WIDTH, o + FINGER_THICKNESS, hand.finger_depth]),
+    )
     return swept, closing
 
 
@@ -91,8 +100,12 @@ class Scene:
     table_z: float = 0.0
 
 
-def scene_solids(specs_and_poses: list[tuple[ObjectSpec, np.ndarray]], target_index: int,
-                 table_z: float = 0.0, shells: dict | None = None) -> Scene | None:
+def scene_solids(
+    specs_and_poses: list[tuple[ObjectSpec, np.ndarray]],
+    target_index: int,
+    table_z: float = 0.0,
+    shells: dict | None = None,
+) -> Scene | None:
     """A Scene of objects (spec, world pose of its body frame); None when one has no analytic solid.
     `shells` caches the object-frame shells by spec (they do not depend on the pose)."""
     shells = {} if shells is None else shells
@@ -112,8 +125,9 @@ class CandidateFilter:
     verdicts. With `audit` the caller simulates every candidate anyway and counts in
     `counts["rejected_but_succeeded"]` the rejected ones that succeed (the check against the physics)."""
 
-    def __init__(self, hand: HandGeometry, margin: float = 0.0015, reach: float = 0.005, tail: float = 0.012,
-                 audit: bool = False):
+    def __init__(
+        self, hand: HandGeometry, margin: float = 0.0015, reach: float = 0.005, tail: float = 0.012, audit: bool = False
+    ):
         self.swept, self.closing = hand_boxes(hand, tail)
         self.margin, self.reach, self.audit = margin, reach, audit
         self.counts = {"collides": 0, "empty": 0, "passed": 0, "rejected_but_succeeded": 0}

@@ -72,11 +72,11 @@ def decode_volumes(heads, planes: dict, mask: np.ndarray | None, resolution: int
     import torch.nn.functional as F
 
     R = resolution
-    sel = np.ones(R ** 3, bool) if (mask is None or not fast) else np.asarray(mask, bool).ravel()
+    sel = np.ones(R**3, bool) if (mask is None or not fast) else np.asarray(mask, bool).ravel()
     p = query_grid(R)[torch.from_numpy(sel)][None]
-    qual = np.zeros(R ** 3, np.float32)
-    rot = np.tile(np.array([0, 0, 0, 1], np.float32), (R ** 3, 1))
-    width = np.zeros(R ** 3, np.float32)
+    qual = np.zeros(R**3, np.float32)
+    rot = np.tile(np.array([0, 0, 0, 1], np.float32), (R**3, 1))
+    width = np.zeros(R**3, np.float32)
     if p.shape[1]:
         with torch.inference_mode():
             if fast:
@@ -268,8 +268,11 @@ class TargoNetPlanner(_Learned):
         self.completed = completed
         self.timings = {"completion": time.perf_counter() - t}
         t = time.perf_counter()
-        valid = target_shell(hull_tsdf(completed, ws.size, trunc_voxels=self.sampling.hull_trunc_voxels),
-                             self.sampling.target_out_th, self.sampling.dilation)
+        valid = target_shell(
+            hull_tsdf(completed, ws.size, trunc_voxels=self.sampling.hull_trunc_voxels),
+            self.sampling.target_out_th,
+            self.sampling.dilation,
+        )
         mask = query_mask(valid, self.sampling)
         self.last_queries = int(mask.sum())
         self.timings["target_tsdf"] = time.perf_counter() - t
@@ -278,8 +281,9 @@ class TargoNetPlanner(_Learned):
         tg = torch.from_numpy(normalize(target, ws.size)).float()[None]
         R = self.net.grasp.cfg.resolution
         with torch.inference_mode():
-            planes = self.net.grasp.encode(s, torch.ones(s.shape[:2], dtype=torch.bool), tg,
-                                           torch.ones(tg.shape[:2], dtype=torch.bool))
+            planes = self.net.grasp.encode(
+                s, torch.ones(s.shape[:2], dtype=torch.bool), tg, torch.ones(tg.shape[:2], dtype=torch.bool)
+            )
         self.timings["encoder"] = time.perf_counter() - t
         t = time.perf_counter()
         qual, rot, width = decode_volumes(self.net.grasp.grasp_heads(), planes, mask, R)

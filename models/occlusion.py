@@ -63,9 +63,17 @@ def target_proxy(points_task: np.ndarray, table_z: float):
     return hull
 
 
-def estimate_occlusion(depth: np.ndarray, intr, T_task_cam: np.ndarray, target_mask: np.ndarray, workspace,
-                       shape=None, tolerance: float = 0.01, min_points: int = 25,
-                       occluded_extent: float = OCCLUDED_EXTENT) -> OcclusionEstimate:
+def estimate_occlusion(
+    depth: np.ndarray,
+    intr,
+    T_task_cam: np.ndarray,
+    target_mask: np.ndarray,
+    workspace,
+    shape=None,
+    tolerance: float = 0.01,
+    min_points: int = 25,
+    occluded_extent: float = OCCLUDED_EXTENT,
+) -> OcclusionEstimate:
     """OL = 1 - visible / (visible + hidden), from what the camera sees.
 
     hidden is the larger of two counts:
@@ -85,15 +93,18 @@ def estimate_occlusion(depth: np.ndarray, intr, T_task_cam: np.ndarray, target_m
     valid = np.isfinite(pts).all(axis=-1)
     visible_pts = pts[mask & valid]
     if len(visible_pts) < min_points:
-        raise SegmentationError(f"the target mask has {len(visible_pts)} pixels with depth; at least {min_points} are needed")
+        raise SegmentationError(
+            f"the target mask has {len(visible_pts)} pixels with depth; at least {min_points} are needed"
+        )
     method = "given shape"
     if shape is None:
         shape = target_proxy(largest_cluster(visible_pts), workspace.table_z)
         method = "hull of the visible cloud extruded to the table"
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(shape))
-    dirs = transform_points(np.vstack([np.hstack([T_task_cam[:3, :3], np.zeros((3, 1))]), [0, 0, 0, 1]]),
-                            pixel_rays(intr).reshape(-1, 3))  # z = 1 in the camera: the hit distance is depth
+    dirs = transform_points(
+        np.vstack([np.hstack([T_task_cam[:3, :3], np.zeros((3, 1))]), [0, 0, 0, 1]]), pixel_rays(intr).reshape(-1, 3)
+    )  # z = 1 in the camera: the hit distance is depth
     rays = np.hstack([np.broadcast_to(T_task_cam[:3, 3], dirs.shape), dirs]).astype(np.float32)
     shape_depth = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().reshape(mask.shape)
     d = np.where(np.isfinite(depth) & (depth > 0), depth, np.inf)
@@ -109,5 +120,6 @@ def estimate_occlusion(depth: np.ndarray, intr, T_task_cam: np.ndarray, target_m
     if hidden_outline > hidden_shape:
         method = "outline along nearer objects"
     visible = int(mask.sum())
-    return OcclusionEstimate(occlusion_level(visible, visible + hidden), visible, hidden, method, hidden_shape,
-                             float(outline), z)
+    return OcclusionEstimate(
+        occlusion_level(visible, visible + hidden), visible, hidden, method, hidden_shape, float(outline), z
+    )

@@ -83,8 +83,13 @@ class Observation:
     target_cloud: np.ndarray  # (M, 3)
 
 
-def observe(frame: RGBDFrame, T_task_cam: np.ndarray, workspace: Workspace, target_mask: np.ndarray | None = None,
-            voxel: float = 0.003) -> Observation:
+def observe(
+    frame: RGBDFrame,
+    T_task_cam: np.ndarray,
+    workspace: Workspace,
+    target_mask: np.ndarray | None = None,
+    voxel: float = 0.003,
+) -> Observation:
     """Back-project the frame; `target_mask` (from the segmenter) selects the target's points."""
     pts = task_points(frame.depth, frame.intrinsics, T_task_cam)
     objects = object_pixels(pts, workspace)

@@ -78,11 +78,14 @@ def make_planner(name: str, checkpoint: str | Path | None = None, official: bool
             raise NoCheckpointError(
                 f"planner {name} needs trained weights and none were found: pass --checkpoint FILE (a targo "
                 f"checkpoint, or an official {name.upper()} .pt with --official-weights), or put one under "
-                "checkpoints/ (`targo models list` shows what is there)")
+                "checkpoints/ (`targo models list` shows what is there)"
+            )
     if official:
         if name == "targo-net":
-            raise CheckpointError("TARGO-Net's official weights cannot be loaded (its transformer code and key "
-                                  "names are unreleased); --official-weights is for GIGA and VGN files")
+            raise CheckpointError(
+                "TARGO-Net's official weights cannot be loaded (its transformer code and key "
+                "names are unreleased); --official-weights is for GIGA and VGN files"
+            )
         errors = []
         for model in models:  # giga, then giga-aff: the file's keys decide
             try:
@@ -92,13 +95,16 @@ def make_planner(name: str, checkpoint: str | Path | None = None, official: bool
                 errors.append(str(e))
         else:
             reasons = [e.split(" state dict: ", 1)[-1] for e in errors]
-            raise CheckpointError(errors[0] if len(errors) == 1 else
-                                  f"{checkpoint} is neither a GIGA state dict ({reasons[0]}) nor a GIGA-Aff one "
-                                  f"({reasons[1]})")
+            raise CheckpointError(
+                errors[0]
+                if len(errors) == 1
+                else f"{checkpoint} is neither a GIGA state dict ({reasons[0]}) nor a GIGA-Aff one ({reasons[1]})"
+            )
     else:
         meta, _ = load_checkpoint(checkpoint)
         if meta["model"] not in models:
-            raise CheckpointError(f"{checkpoint} is a {meta['model']} checkpoint; planner {name} takes "
-                                  f"{' or '.join(models)}")
+            raise CheckpointError(
+                f"{checkpoint} is a {meta['model']} checkpoint; planner {name} takes {' or '.join(models)}"
+            )
         net, meta = load_model(checkpoint)
     return cls(net, {**meta, "path": str(Path(checkpoint).resolve())})

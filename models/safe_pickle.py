@@ -18,9 +18,12 @@ import numpy as np
 from targo.core.errors import TargoError
 
 ALLOWED_GLOBALS = {
-    ("numpy.core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "_reconstruct"),
-    ("numpy.core.multiarray", "scalar"), ("numpy._core.multiarray", "scalar"),
-    ("numpy", "ndarray"), ("numpy", "dtype"),
+    ("numpy.core.multiarray", "_reconstruct"),
+    ("numpy._core.multiarray", "_reconstruct"),
+    ("numpy.core.multiarray", "scalar"),
+    ("numpy._core.multiarray", "scalar"),
+    ("numpy", "ndarray"),
+    ("numpy", "dtype"),
 }
 
 
@@ -85,8 +88,10 @@ def load_npz_member(path: str | Path, key: str):
             if member not in z.namelist():
                 raise TargoError(f"{path}: no {key!r} array (has {', '.join(n[:-4] for n in z.namelist())})")
             if z.getinfo(member).file_size > MAX_MEMBER_BYTES:
-                raise TargoError(f"{path}: {key!r} is {z.getinfo(member).file_size:,} bytes uncompressed, more "
-                                 f"than a mesh pose dict holds ({MAX_MEMBER_BYTES:,} at most)")
+                raise TargoError(
+                    f"{path}: {key!r} is {z.getinfo(member).file_size:,} bytes uncompressed, more "
+                    f"than a mesh pose dict holds ({MAX_MEMBER_BYTES:,} at most)"
+                )
             with z.open(member) as f:
                 version = np.lib.format.read_magic(f)
                 if version == (1, 0):
@@ -137,6 +142,13 @@ def _is_4x4(T) -> bool:
     if isinstance(T, np.ndarray):
         return T.shape == (4, 4) and T.dtype.kind in "fiu"
     number = (int, float, np.integer, np.floating)
-    return (isinstance(T, (list, tuple)) and len(T) == 4 and all(
-        isinstance(r, (list, tuple)) and len(r) == 4 and all(isinstance(x, number) and not isinstance(x, bool)
-                                                             for x in r) for r in T))
+    return (
+        isinstance(T, (list, tuple))
+        and len(T) == 4
+        and all(
+            isinstance(r, (list, tuple))
+            and len(r) == 4
+            and all(isinstance(x, number) and not isinstance(x, bool) for x in r)
+            for r in T
+        )
+    )

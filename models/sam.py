@@ -28,6 +28,7 @@ def _torchvision_shim() -> None:
     """Register a minimal `torchvision` if the real one is not importable (it is never preferred over it)."""
     try:
         import torchvision  # noqa: F401
+
         return
     except ImportError:
         pass
@@ -52,9 +53,15 @@ def _torchvision_shim() -> None:
     boxes.batched_nms = boxes.box_area = _amg_only
     tv.transforms, transforms.functional, tv.ops, ops.boxes = transforms, functional, ops, boxes
     tv.__targo_shim__ = True
-    sys.modules.update({"torchvision": tv, "torchvision.transforms": transforms,
-                        "torchvision.transforms.functional": functional, "torchvision.ops": ops,
-                        "torchvision.ops.boxes": boxes})
+    sys.modules.update(
+        {
+            "torchvision": tv,
+            "torchvision.transforms": transforms,
+            "torchvision.transforms.functional": functional,
+            "torchvision.ops": ops,
+            "torchvision.ops.boxes": boxes,
+        }
+    )
 
 
 def _device(device: str) -> str:
@@ -76,8 +83,10 @@ def load_sam(model: str, checkpoint: str | Path, device: str = "cpu"):
     path = Path(checkpoint)
     expected = CHECKPOINTS[model]
     if not path.is_file():
-        raise ConfigError(f"SAM checkpoint {str(path)!r} does not exist (a {model} model expects {expected}; "
-                          "weights are never downloaded)")
+        raise ConfigError(
+            f"SAM checkpoint {str(path)!r} does not exist (a {model} model expects {expected}; "
+            "weights are never downloaded)"
+        )
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:
@@ -86,12 +95,16 @@ def load_sam(model: str, checkpoint: str | Path, device: str = "cpu"):
         state = state["model"]
     pos = state.get("image_encoder.pos_embed") if isinstance(state, dict) else None
     if pos is None:
-        raise ConfigError(f"{path} is not a Segment Anything checkpoint (no image_encoder.pos_embed); "
-                          f"a {model} model expects {expected}")
+        raise ConfigError(
+            f"{path} is not a Segment Anything checkpoint (no image_encoder.pos_embed); "
+            f"a {model} model expects {expected}"
+        )
     found = EMBED_DIM.get(int(pos.shape[-1]))
     if found != model:
-        raise ConfigError(f"{path} holds a {found or 'unknown'} model, not {model}: a {model} model expects "
-                          f"{expected}" + (f" (use --sam-model {found})" if found else ""))
+        raise ConfigError(
+            f"{path} holds a {found or 'unknown'} model, not {model}: a {model} model expects "
+            f"{expected}" + (f" (use --sam-model {found})" if found else "")
+        )
     _torchvision_shim()
     from segment_anything import sam_model_registry
 
@@ -108,8 +121,14 @@ class SamSegmenter(Segmenter):
 
     name = "sam"
 
-    def __init__(self, checkpoint: str | Path, model: str = "vit_b", device: str = "cpu", config: str | None = None,
-                 max_fraction: float = 0.25):
+    def __init__(
+        self,
+        checkpoint: str | Path,
+        model: str = "vit_b",
+        device: str = "cpu",
+        config: str | None = None,
+        max_fraction: float = 0.25,
+    ):
         self.model_name = model
         self.max_fraction = max_fraction
         if config is not None:
@@ -153,6 +172,8 @@ def _sam2_predictor(config: str, checkpoint: str | Path, device: str):
     except ImportError:
         raise ConfigError("SAM 2 needs the `sam2` package, which is not installed") from None
     if not Path(checkpoint).is_file():
-        raise ConfigError(f"SAM 2 checkpoint {str(checkpoint)!r} does not exist (for {config}, e.g. "
-                          "sam2.1_hiera_tiny.pt; weights are never downloaded)")
+        raise ConfigError(
+            f"SAM 2 checkpoint {str(checkpoint)!r} does not exist (for {config}, e.g. "
+            "sam2.1_hiera_tiny.pt; weights are never downloaded)"
+        )
     return SAM2ImagePredictor(build_sam2(config, str(checkpoint), device=_device(device), mode="eval"))

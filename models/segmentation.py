@@ -129,7 +129,7 @@ class RegionGrowSegmenter(Segmenter):
         if prompt.box is not None:
             x0, y0, x1, y1 = prompt.box
             inside = np.zeros((H, W), bool)
-            inside[max(0, y0): y1 + 1, max(0, x0): x1 + 1] = True
+            inside[max(0, y0) : y1 + 1, max(0, x0) : x1 + 1] = True
             allowed = allowed & inside
         x, y = prompt.seed()
         if not allowed[y, x]:
@@ -138,7 +138,7 @@ class RegionGrowSegmenter(Segmenter):
         n, labels = cv2.connectedComponents(free.astype(np.uint8), connectivity=4)
         label = labels[y, x]
         if label == 0:  # the click fell on an edge pixel: take the nearest region within 6 px
-            ys, xs = np.nonzero(labels[max(0, y - 6): y + 7, max(0, x - 6): x + 7])
+            ys, xs = np.nonzero(labels[max(0, y - 6) : y + 7, max(0, x - 6) : x + 7])
             if len(ys) == 0:
                 raise SegmentationError(f"no object surface near prompt ({x}, {y})")
             k = np.argmin((ys - min(y, 6)) ** 2 + (xs - min(x, 6)) ** 2)

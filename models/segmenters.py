@@ -15,7 +15,9 @@ def make_segmenter(name: str, **options) -> Segmenter:
         return RegionGrowSegmenter()
     if name == "sam":
         if not options.get("checkpoint"):
-            raise TargoError("the sam segmenter needs a local checkpoint (--sam-checkpoint or [perception] "
-                             "sam_checkpoint), e.g. sam_vit_b_01ec64.pth")
+            raise TargoError(
+                "the sam segmenter needs a local checkpoint (--sam-checkpoint or [perception] "
+                "sam_checkpoint), e.g. sam_vit_b_01ec64.pth"
+            )
         return SamSegmenter(**options)
     raise UnknownNameError("segmenter", name, list(SEGMENTERS))

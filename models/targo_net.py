@@ -66,15 +66,16 @@ def quantize(points: torch.Tensor, feats: torch.Tensor, valid: torch.Tensor, res
         uniq, inv = torch.unique(k, return_inverse=True)  # sorted
         s = torch.zeros(len(uniq), C, dtype=feats.dtype, device=feats.device).index_add_(0, inv, f)
         n = torch.zeros(len(uniq), dtype=feats.dtype, device=feats.device).index_add_(
-            0, inv, torch.ones_like(inv, dtype=feats.dtype))
+            0, inv, torch.ones_like(inv, dtype=feats.dtype)
+        )
         toks.append(s / n.clamp(min=1)[:, None])
-        coords.append(torch.stack([uniq // resolution ** 2, (uniq // resolution) % resolution, uniq % resolution], -1))
+        coords.append(torch.stack([uniq // resolution**2, (uniq // resolution) % resolution, uniq % resolution], -1))
     M = max(1, max(len(t) for t in toks))
     tokens = torch.zeros(B, M, C, dtype=feats.dtype, device=feats.device)
     out_coords = torch.zeros(B, M, 3, dtype=torch.long, device=feats.device)
     pad = torch.ones(B, M, dtype=torch.bool, device=feats.device)
     for b, (t, c) in enumerate(zip(toks, coords)):
-        tokens[b, :len(t)], out_coords[b, :len(c)], pad[b, :len(t)] = t, c, False
+        tokens[b, : len(t)], out_coords[b, : len(c)], pad[b, : len(t)] = t, c, False
     return tokens, out_coords, pad
 
 
@@ -86,9 +87,14 @@ class CATLayer(nn.Module):
         super().__init__()
 
         def stream():
-            m = nn.ModuleDict({"norm2": nn.LayerNorm(d), "cross": nn.MultiheadAttention(d, heads, batch_first=True),
-                               "norm3": nn.LayerNorm(d), "ffn": nn.Sequential(nn.Linear(d, ff), nn.ReLU(),
-                                                                              nn.Linear(ff, d))})
+            m = nn.ModuleDict(
+                {
+                    "norm2": nn.LayerNorm(d),
+                    "cross": nn.MultiheadAttention(d, heads, batch_first=True),
+                    "norm3": nn.LayerNorm(d),
+                    "ffn": nn.Sequential(nn.Linear(d, ff), nn.ReLU(), nn.Linear(ff, d)),
+                }
+            )
             if self_attention:
                 m["norm1"] = nn.LayerNorm(d)
                 m["self"] = nn.MultiheadAttention(d, heads, batch_first=True)
@@ -121,10 +127,12 @@ class TargoGraspNet(nn.Module):
         self.cfg = cfg
         d = cfg.d
         self.point_conv = nn.Conv1d(3, d, 1)
-        self.pos_embed = nn.Sequential(nn.Linear(3, 32), nn.ReLU(), nn.Linear(32, 64), nn.ReLU(),
-                                       nn.Linear(64, 128), nn.ReLU(), nn.Linear(128, d))
-        self.layers = nn.ModuleList([CATLayer(d, cfg.heads, cfg.ff, cfg.self_attention, cfg.share_weights)
-                                     for _ in range(cfg.layers)])
+        self.pos_embed = nn.Sequential(
+            nn.Linear(3, 32), nn.ReLU(), nn.Linear(32, 64), nn.ReLU(), nn.Linear(64, 128), nn.ReLU(), nn.Linear(128, d)
+        )
+        self.layers = nn.ModuleList(
+            [CATLayer(d, cfg.heads, cfg.ff, cfg.self_attention, cfg.share_weights) for _ in range(cfg.layers)]
+        )
         self.norm_scene, self.norm_target = nn.LayerNorm(d), nn.LayerNorm(d)
         self.unet = UNet(2 * d, in_channels=2 * d, depth=3, start_filts=cfg.unet_start)
         c = 3 * 2 * d
@@ -173,8 +181,15 @@ def quaternion_loss(pred: torch.Tensor, truth: torch.Tensor) -> torch.Tensor:
     rz = torch.tensor([0.0, 0.0, 1.0, 0.0], dtype=truth.dtype, device=truth.device)  # pi about z
     x1, y1, z1, w1 = truth.unbind(-1)
     x2, y2, z2, w2 = rz.unbind(-1)
-    turned = torch.stack([w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2, w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                          w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2, w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2], dim=-1)
+    turned = torch.stack(
+        [
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        ],
+        dim=-1,
+    )
     l1 = 1 - (pred * truth).sum(-1).abs()
     l2 = 1 - (pred * turned).sum(-1).abs()
     return torch.minimum(l1, l2)
@@ -213,17 +228,33 @@ class TargoNet(nn.Module):
         self.completion = ShapeCompletion(COMPLETION_CONFIGS[config])
         self.grasp = TargoGraspNet(GRASP_CONFIGS[config])
 
-    def train_step(self, ins: list[dict], pos: torch.Tensor, device: str, rng: np.random.Generator | None = None,
-                   completed_fraction: float = 0.5, **_) -> TrainStep:
+    def train_step(
+        self,
+        ins: list[dict],
+        pos: torch.Tensor,
+        device: str,
+        rng: np.random.Generator | None = None,
+        completed_fraction: float = 0.5,
+        **_,
+    ) -> TrainStep:
         """Training the grasp network: the scene and target clouds of each target, the completed target (the
         completion's output, where the inputs hold one) in `completed_fraction` of them (all of them when `rng`
         is None, a validation), the ground truth in the others."""
-        done = [("target_completed" in i and (rng.random() < completed_fraction if rng is not None else True))
-                for i in ins]
+        done = [
+            ("target_completed" in i and (rng.random() < completed_fraction if rng is not None else True)) for i in ins
+        ]
         scenes = [i["scene_completed" if d else "scene"] for i, d in zip(ins, done)]
         scene = torch.nn.utils.rnn.pad_sequence([torch.from_numpy(x) for x in scenes], batch_first=True)
-        svalid = torch.nn.utils.rnn.pad_sequence([torch.ones(len(x), dtype=torch.bool) for x in scenes],
-                                                 batch_first=True)
+        svalid = torch.nn.utils.rnn.pad_sequence(
+            [torch.ones(len(x), dtype=torch.bool) for x in scenes], batch_first=True
+        )
         target = torch.from_numpy(np.stack([i["target_completed" if d else "target"] for i, d in zip(ins, done)]))
-        return TrainStep(*self.grasp(scene.to(device), svalid.to(device), target.to(device),
-                                     torch.ones(target.shape[:2], dtype=torch.bool, device=device), pos))
+        return TrainStep(
+            *self.grasp(
+                scene.to(device),
+                svalid.to(device),
+                target.to(device),
+                torch.ones(target.shape[:2], dtype=torch.bool, device=device),
+                pos,
+            )
+        )

@@ -65,9 +65,14 @@ def target_arrays(root: Path, scene_id: str, points: bool = True) -> dict[str, n
     occ_mask = scene_mask & ~c["mask_targ"][0].astype(bool) & (depth > 0)
     pts = backproject(np.where(occ_mask, depth, 0.0), setup.intrinsics)[occ_mask]
     occluders = transform_points(invert(extrinsic_to_matrix(c["extrinsics"][0])), pts)
-    return {"grid": c["grid_scene"][0], "partial": c["pc_depth_targ"],
-            "occluders": resample(occluders, 2048) if len(occluders) else np.zeros((0, 3)),
-            "complete": complete, "has_complete": np.asarray(has_complete), "occ_targ": occ_targ}
+    return {
+        "grid": c["grid_scene"][0],
+        "partial": c["pc_depth_targ"],
+        "occluders": resample(occluders, 2048) if len(occluders) else np.zeros((0, 3)),
+        "complete": complete,
+        "has_complete": np.asarray(has_complete),
+        "occ_targ": occ_targ,
+    }
 
 
 def read_cached(root: Path, scene_id: str) -> dict[str, np.ndarray]:
@@ -130,7 +135,14 @@ def write_cache(roots: list[Path] | Path, out: Path, progress=None) -> dict:
             progress(i + 1, len(ids))
     size = sum(f.stat().st_size for f in (out / "cache").glob("*.npz"))
     source = sum(f.stat().st_size for root in roots for f in (root / "scenes").glob("*.npz"))
-    report = {"version": CACHE_VERSION, "sources": [str(r) for r in roots], "targets": len(ids),
-              "grasps": len(rows), "written": written, "cache_bytes": size, "scene_bytes": source}
+    report = {
+        "version": CACHE_VERSION,
+        "sources": [str(r) for r in roots],
+        "targets": len(ids),
+        "grasps": len(rows),
+        "written": written,
+        "cache_bytes": size,
+        "scene_bytes": source,
+    }
     (out / "cache.json").write_text(json.dumps(report, indent=2))
     return report

@@ -136,8 +136,15 @@ class GraspSamples:
     """The labelled grasps grouped by target scene (cluttered and single, as the paper trains), with each
     scene's inputs loaded once. Every row of a target is decoded from one encoding of its scene."""
 
-    def __init__(self, root: Path, model: str, val_fraction: float, table_tokens: bool = False,
-                 resolution: int = 40, completion=None):
+    def __init__(
+        self,
+        root: Path,
+        model: str,
+        val_fraction: float,
+        table_tokens: bool = False,
+        resolution: int = 40,
+        completion=None,
+    ):
 
         self.root, self.model = Path(root), model
         # TARGO-Net: the completion module whose output on each target's partial cloud is the second input
@@ -159,11 +166,14 @@ class GraspSamples:
                 "pos": (np.array([[float(r[k]) for k in ("x", "y", "z")] for r in rs]) / size - 0.5).astype(np.float32),
                 "rot": np.array([[float(r[k]) for k in ("qx", "qy", "qz", "qw")] for r in rs], np.float32),
                 "width": (np.array([float(r["width"]) for r in rs]) / size).astype(np.float32),
-                "label": np.array([float(r["label"]) for r in rs], np.float32)}
+                "label": np.array([float(r["label"]) for r in rs], np.float32),
+            }
         self.train = [s for s in self.labels if not is_validation(_scene_of(s), val_fraction)]
         self.val = [s for s in self.labels if is_validation(_scene_of(s), val_fraction)]
-        self.rows = {"train": sum(len(self.labels[s]["label"]) for s in self.train),
-                     "val": sum(len(self.labels[s]["label"]) for s in self.val)}
+        self.rows = {
+            "train": sum(len(self.labels[s]["label"]) for s in self.train),
+            "val": sum(len(self.labels[s]["label"]) for s in self.val),
+        }
         self._cache: dict[str, dict] = {}
         self._occlusion: dict[str, float] = {}
 
@@ -190,14 +200,19 @@ class GraspSamples:
         if scene_id in self._cache:
             return self._cache[scene_id]
 
-        a = (read_cached(self.root, scene_id) if is_slim(self.root)
-             else target_arrays(self.root, scene_id, points=self.model == "targo-net"))
+        a = (
+            read_cached(self.root, scene_id)
+            if is_slim(self.root)
+            else target_arrays(self.root, scene_id, points=self.model == "targo-net")
+        )
         out = {"grid": a["grid"].astype(np.float32)}
         if self.model == "giga":
             occ = read_occupancy(self.root, scene_id)
             if occ is None:
-                raise TrainingError(f"{self.root}: {scene_id} has no occupancy samples under occ/ (generate the "
-                                    "data with this version's `targo datagen`, or train --model giga-aff)")
+                raise TrainingError(
+                    f"{self.root}: {scene_id} has no occupancy samples under occ/ (generate the "
+                    "data with this version's `targo datagen`, or train --model giga-aff)"
+                )
             out["occ_points"], out["occ"] = normalize(occ[0], self.setup.size).astype(np.float32), occ[1]
         if self.model == "targo-net":
             size = self.setup.size
@@ -209,7 +224,9 @@ class GraspSamples:
             out["target"] = normalize(resample(a["complete"], 2048), size).astype(np.float32)
             if self.completion is not None:
                 done = complete_target(self.completion, a["partial"], size, self.setup.finger_depth)
-                out["scene_completed"] = normalize(np.concatenate([parts[0], done, *parts[2:]]), size).astype(np.float32)
+                out["scene_completed"] = normalize(np.concatenate([parts[0], done, *parts[2:]]), size).astype(
+                    np.float32
+                )
                 out["target_completed"] = normalize(done, size).astype(np.float32)
         self._cache[scene_id] = out
         return out
@@ -220,14 +237,16 @@ def _stack_labels(data: GraspSamples, batch: list[tuple[str, np.ndarray]], devic
     import torch
 
     Q = max(1, max(len(idx) for _, idx in batch))
-    out = {k: np.zeros((len(batch), Q) + data.labels[batch[0][0]][k].shape[1:], np.float32)
-           for k in ("pos", "rot", "width", "label")}
+    out = {
+        k: np.zeros((len(batch), Q) + data.labels[batch[0][0]][k].shape[1:], np.float32)
+        for k in ("pos", "rot", "width", "label")
+    }
     out["rot"][..., 3] = 1.0
     valid = np.zeros((len(batch), Q), bool)
     for b, (sid, idx) in enumerate(batch):
         for k in ("pos", "rot", "width", "label"):
-            out[k][b, :len(idx)] = data.labels[sid][k][idx]
-        valid[b, :len(idx)] = True
+            out[k][b, : len(idx)] = data.labels[sid][k][idx]
+        valid[b, : len(idx)] = True
     t = {k: torch.from_numpy(v).to(device) for k, v in out.items()}
     return t["pos"], t["rot"], t["width"], t["label"], torch.from_numpy(valid).to(device)
 
@@ -245,16 +264,28 @@ class StepOut:
     occ_true: np.ndarray | None = None
 
 
-def _grasp_batch_loss(net, data: GraspSamples, batch: list[tuple[str, np.ndarray]],
-                      device: str = "cpu", rng: np.random.Generator | None = None,
-                      occupancy_points: int = 2048, completed_fraction: float = 0.5) -> StepOut:
+def _grasp_batch_loss(
+    net,
+    data: GraspSamples,
+    batch: list[tuple[str, np.ndarray]],
+    device: str = "cpu",
+    rng: np.random.Generator | None = None,
+    occupancy_points: int = 2048,
+    completed_fraction: float = 0.5,
+) -> StepOut:
     """The loss of a batch of targets, each with its picked rows, all decoded from one encoding of its scene
     (class-balanced BCE, see `grasp_loss_masked`); GIGA's occupancy queries are drawn from each scene's
     samples (the first `occupancy_points` when `rng` is None, for a validation that does not change). What
     each network reads and predicts is its own `train_step`."""
     pos, rot, width, label, valid = _stack_labels(data, batch, device)
-    out = net.train_step([data.inputs(sid) for sid, _ in batch], pos, device, rng,
-                         occupancy_points=occupancy_points, completed_fraction=completed_fraction)
+    out = net.train_step(
+        [data.inputs(sid) for sid, _ in batch],
+        pos,
+        device,
+        rng,
+        occupancy_points=occupancy_points,
+        completed_fraction=completed_fraction,
+    )
     loss = grasp_loss_masked(out.qual, out.rot, out.width, label, rot, width, valid)
     if out.extra_loss is not None:
         loss = loss + out.extra_loss
@@ -283,12 +314,22 @@ def _batches(items: list, batch: int, rng: np.random.Generator | None, weights: 
     else:
         order = rng.permutation(len(items))
     for i in range(0, len(items), batch):
-        yield [items[j] for j in order[i:i + batch]]
+        yield [items[j] for j in order[i : i + batch]]
 
 
-def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_name: str = "lite",
-          cfg: TrainConfig = TrainConfig(), resume: bool = False, progress=None, log=None,
-          evaluate=None, init: Path | None = None) -> dict:
+def train(
+    kind: str,
+    root: Path,
+    out: Path,
+    model: str = "targo-net",
+    config_name: str = "lite",
+    cfg: TrainConfig = TrainConfig(),
+    resume: bool = False,
+    progress=None,
+    log=None,
+    evaluate=None,
+    init: Path | None = None,
+) -> dict:
     """Train `kind` ("completion" or "grasp"). After every epoch: validation, a row of the metrics CSV and
     .rrd, and the resume file (weights and optimiser); `out` (a checkpoint whose metadata holds, per kind,
     the data, sample counts, settings and the metric history) is written when the epoch is the best so far.
@@ -331,12 +372,22 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
     else:
         grasp_cfg = net.grasp.cfg if model == "targo-net" else None
         completion = net.completion.eval() if model == "targo-net" and cfg.completed_fraction > 0 else None
-        data = GraspSamples(root, model, cfg.val_fraction, table_tokens=bool(grasp_cfg and grasp_cfg.table_tokens),
-                            resolution=grasp_cfg.resolution if grasp_cfg else 40, completion=completion)
+        data = GraspSamples(
+            root,
+            model,
+            cfg.val_fraction,
+            table_tokens=bool(grasp_cfg and grasp_cfg.table_tokens),
+            resolution=grasp_cfg.resolution if grasp_cfg else 40,
+            completion=completion,
+        )
         train_set, val_set = data.train, data.val
         module = net.grasp if model == "targo-net" else net
-        counts = {"train_targets": len(train_set), "val_targets": len(val_set), "train_samples": data.rows["train"],
-                  "val_samples": data.rows["val"]}
+        counts = {
+            "train_targets": len(train_set),
+            "val_targets": len(val_set),
+            "train_samples": data.rows["train"],
+            "val_samples": data.rows["val"],
+        }
     weights = None
     if kind == "grasp" and cfg.occlusion_balance > 0:
         weights = occlusion_weights([data.occlusion(s) for s in train_set], cfg.occlusion_balance)
@@ -374,8 +425,9 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
                 labels += len(batch)
             else:
                 picked = [(sid, data.pick(sid, cfg.queries, rng)) for sid in batch]
-                loss = _grasp_batch_loss(net, data, picked, device, rng, cfg.occupancy_points,
-                                         cfg.completed_fraction).loss
+                loss = _grasp_batch_loss(
+                    net, data, picked, device, rng, cfg.occupancy_points, cfg.completed_fraction
+                ).loss
                 labels += sum(len(i) for _, i in picked)
             opt.zero_grad()
             loss.backward()
@@ -392,9 +444,15 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
         val = _validate(kind, net, module, model, val_set, data if kind == "grasp" else None, cfg, device)
         if evaluate is not None and kind == "grasp":
             val.update(evaluate(net))
-        row = {"epoch": epoch + 1, "steps": steps, "labels": labels, "labels_per_s": round(labels / max(train_s, 1e-9), 1),
-               "train_loss": float(np.mean(losses)) if losses else None, **val,
-               "seconds": round(time.time() - started, 1)}
+        row = {
+            "epoch": epoch + 1,
+            "steps": steps,
+            "labels": labels,
+            "labels_per_s": round(labels / max(train_s, 1e-9), 1),
+            "train_loss": float(np.mean(losses)) if losses else None,
+            **val,
+            "seconds": round(time.time() - started, 1),
+        }
         history.append(row)
         logger.info("%s %s epoch %d: %s", model, kind, epoch + 1, row)
         _append_metrics(metrics_path, row)
@@ -403,13 +461,38 @@ def train(kind: str, root: Path, out: Path, model: str = "targo-net", config_nam
             log(row)
         best = _best_epoch(history)
         if best is history[-1] or not out.exists():
-            training = {**other_training, kind: {"data": str(root), **counts, "epochs": epoch + 1,
-                                                 **({"init": str(init)} if init is not None else {}),
-                                                 "labels_seen": labels_seen, "config": asdict(cfg), "device": device}}
-            ck.save_checkpoint(out, ck_model, _cpu_state(net), config_name=config_name, training=training,
-                               metrics={**other_metrics, kind: {"last": row, "best": best, "history": history}})
-        torch.save({"kind": kind, "model": ck_model, "epoch": epoch + 1, "labels_seen": labels_seen,
-                    "history": history, "state_dict": _cpu_state(net), "optimizer": opt.state_dict()}, resume_path)
+            training = {
+                **other_training,
+                kind: {
+                    "data": str(root),
+                    **counts,
+                    "epochs": epoch + 1,
+                    **({"init": str(init)} if init is not None else {}),
+                    "labels_seen": labels_seen,
+                    "config": asdict(cfg),
+                    "device": device,
+                },
+            }
+            ck.save_checkpoint(
+                out,
+                ck_model,
+                _cpu_state(net),
+                config_name=config_name,
+                training=training,
+                metrics={**other_metrics, kind: {"last": row, "best": best, "history": history}},
+            )
+        torch.save(
+            {
+                "kind": kind,
+                "model": ck_model,
+                "epoch": epoch + 1,
+                "labels_seen": labels_seen,
+                "history": history,
+                "state_dict": _cpu_state(net),
+                "optimizer": opt.state_dict(),
+            },
+            resume_path,
+        )
     best = _best_epoch(history)
     return {"checkpoint": str(out), "metrics": history[-1] if history else {}, "best": best, "epochs": len(history)}
 
@@ -433,7 +516,7 @@ def _best_epoch(history: list[dict]) -> dict | None:
 
 
 def resolve_device(device: str) -> str:
-    """"auto" is CUDA where torch sees a GPU, else the CPU; an unavailable CUDA is an error, not a fallback."""
+    """ "auto" is CUDA where torch sees a GPU, else the CPU; an unavailable CUDA is an error, not a fallback."""
     import torch
 
     if device == "auto":
@@ -470,8 +553,11 @@ def _validate(kind, net, module, model, val_set, data, cfg: TrainConfig, device:
                 union += int((step.occ_pred | step.occ_true).sum())
         q, y = np.concatenate(quals), np.concatenate(labels) > 0.5
         recall = [float(((q > 0.5) == c)[y == c].mean()) for c in (True, False) if (y == c).any()]
-        out = {"val_loss": round(sum(losses) / len(val_set), 5), "val_accuracy": round(float(((q > 0.5) == y).mean()), 4),
-               "val_balanced_accuracy": round(float(np.mean(recall)), 4)}
+        out = {
+            "val_loss": round(sum(losses) / len(val_set), 5),
+            "val_accuracy": round(float(((q > 0.5) == y).mean()), 4),
+            "val_balanced_accuracy": round(float(np.mean(recall)), 4),
+        }
         if model == "giga":
             out["val_occupancy_iou"] = round(inter / union, 4) if union else None
         return out
@@ -502,4 +588,3 @@ def _append_metrics(path: Path, row: dict) -> None:
         if new:
             w.writeheader()
         w.writerow(row)
-

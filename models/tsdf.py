@@ -29,18 +29,28 @@ def _clean_depth(depth: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
     return d
 
 
-def integrate(depth: np.ndarray, intr: Intrinsics, T_cam_task: np.ndarray, size: float, resolution: int = 40,
-              mask: np.ndarray | None = None):
+def integrate(
+    depth: np.ndarray,
+    intr: Intrinsics,
+    T_cam_task: np.ndarray,
+    size: float,
+    resolution: int = 40,
+    mask: np.ndarray | None = None,
+):
     """An Open3D UniformTSDFVolume over the workspace with one depth image fused in."""
     import open3d as o3d
 
     d = _clean_depth(depth, mask)
     vol = o3d.pipelines.integration.UniformTSDFVolume(
-        length=float(size), resolution=int(resolution), sdf_trunc=TRUNC_VOXELS * float(size) / resolution,
-        color_type=o3d.pipelines.integration.TSDFVolumeColorType.NoColor)
+        length=float(size),
+        resolution=int(resolution),
+        sdf_trunc=TRUNC_VOXELS * float(size) / resolution,
+        color_type=o3d.pipelines.integration.TSDFVolumeColorType.NoColor,
+    )
     colour = o3d.geometry.Image(np.zeros(d.shape + (3,), np.uint8))
     rgbd = o3d.geometry.RGBDImage.create_from_color_and_depth(
-        colour, o3d.geometry.Image(d), depth_scale=1.0, depth_trunc=DEPTH_TRUNC, convert_rgb_to_intensity=False)
+        colour, o3d.geometry.Image(d), depth_scale=1.0, depth_trunc=DEPTH_TRUNC, convert_rgb_to_intensity=False
+    )
     camera = o3d.camera.PinholeCameraIntrinsic(intr.width, intr.height, intr.fx, intr.fy, intr.cx, intr.cy)
     vol.integrate(rgbd, camera, np.asarray(T_cam_task, float))
     return vol
@@ -59,18 +69,32 @@ def grid_from_volume(vol, size: float, resolution: int = 40) -> np.ndarray:
     return grid
 
 
-def tsdf_grid(depth: np.ndarray, intr: Intrinsics, T_cam_task: np.ndarray, size: float, resolution: int = 40,
-              mask: np.ndarray | None = None) -> np.ndarray:
+def tsdf_grid(
+    depth: np.ndarray,
+    intr: Intrinsics,
+    T_cam_task: np.ndarray,
+    size: float,
+    resolution: int = 40,
+    mask: np.ndarray | None = None,
+) -> np.ndarray:
     """The (R, R, R) grid of one depth image (only the `mask` pixels, when given)."""
     return grid_from_volume(integrate(depth, intr, T_cam_task, size, resolution, mask), size, resolution)
 
 
-def surface_points(depth: np.ndarray, intr: Intrinsics, T_cam_task: np.ndarray, size: float, resolution: int = 40,
-                   mask: np.ndarray | None = None, crop: tuple | None = None) -> np.ndarray:
+def surface_points(
+    depth: np.ndarray,
+    intr: Intrinsics,
+    T_cam_task: np.ndarray,
+    size: float,
+    resolution: int = 40,
+    mask: np.ndarray | None = None,
+    crop: tuple | None = None,
+) -> np.ndarray:
     """(M, 3) float32 task-frame points on the TSDF's zero crossing (TARGO's pc_scene / pc_targ), cropped to
     `crop` = (low, high) corners when given."""
-    pts = np.asarray(integrate(depth, intr, T_cam_task, size, resolution, mask).extract_point_cloud().points,
-                     np.float32)
+    pts = np.asarray(
+        integrate(depth, intr, T_cam_task, size, resolution, mask).extract_point_cloud().points, np.float32
+    )
     if crop is not None and len(pts):
         lo, hi = np.asarray(crop[0]), np.asarray(crop[1])
         pts = pts[np.all((pts >= lo) & (pts <= hi), axis=1)]
@@ -105,9 +129,17 @@ def resample(points: np.ndarray, n: int = 2048) -> np.ndarray:
     return pts[:n]
 
 
-def model_inputs(depth: np.ndarray, intr: Intrinsics, T_cam_task: np.ndarray, size: float, target_mask: np.ndarray,
-                 scene_mask: np.ndarray | None = None, table_z: float = 0.05, resolution: int = 40,
-                 n_points: int = 2048) -> dict[str, np.ndarray]:
+def model_inputs(
+    depth: np.ndarray,
+    intr: Intrinsics,
+    T_cam_task: np.ndarray,
+    size: float,
+    target_mask: np.ndarray,
+    scene_mask: np.ndarray | None = None,
+    table_z: float = 0.05,
+    resolution: int = 40,
+    n_points: int = 2048,
+) -> dict[str, np.ndarray]:
     """What the models read, named as in the TARGO dataset (sim_pipeline.md §2.4):
 
     grid_scene (the whole depth image, table included), grid_targ (the target's pixels), pc_scene and pc_targ
@@ -122,7 +154,8 @@ def model_inputs(depth: np.ndarray, intr: Intrinsics, T_cam_task: np.ndarray, si
         "grid_scene": tsdf_grid(depth, intr, T_cam_task, size, resolution),
         "grid_targ": tsdf_grid(depth, intr, T_cam_task, size, resolution, target_mask),
         "pc_scene": surface_points(depth, intr, T_cam_task, size, resolution, scene_mask, crop)
-        if scene_mask is not None else np.zeros((0, 3), np.float32),
+        if scene_mask is not None
+        else np.zeros((0, 3), np.float32),
         "pc_targ": surface_points(depth, intr, T_cam_task, size, resolution, target_mask, crop),
     }
     d = _clean_depth(depth, target_mask)

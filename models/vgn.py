@@ -48,8 +48,9 @@ class VGN(nn.Module):
         rot = F.normalize(self.conv_rot(x), dim=1)
         return qual, rot, self.conv_width(x).squeeze(1)
 
-    def train_step(self, ins: list[dict], pos: torch.Tensor, device: str, rng: np.random.Generator | None = None,
-                   **_) -> TrainStep:
+    def train_step(
+        self, ins: list[dict], pos: torch.Tensor, device: str, rng: np.random.Generator | None = None, **_
+    ) -> TrainStep:
         """Training: the dense volumes of each scene's TSDF (`ins[i]["grid"]`), read at the labelled voxels
         `pos` (normalised; a grasp at voxel i sits at i * voxel)."""
         grid = torch.from_numpy(np.stack([i["grid"] for i in ins])).to(device)

@@ -53,8 +53,12 @@ class PlannerResult:
         def rate(sel):
             n, k = len(sel), sum(sel)
             lo, hi = wilson_interval(k, n) if n else (None, None)
-            return {"trials": n, "successes": k, "gsr": round(k / n, 4) if n else None,
-                    "ci95": [round(lo, 4), round(hi, 4)] if n else None}
+            return {
+                "trials": n,
+                "successes": k,
+                "gsr": round(k / n, 4) if n else None,
+                "ci95": [round(lo, 4), round(hi, 4)] if n else None,
+            }
 
         out = {"levels": {}, "bins": {}}
         for lvl in ("easy", "medium", "hard"):
@@ -74,8 +78,14 @@ class PlannerResult:
         return out
 
 
-def completion_metrics(pred_task: np.ndarray, truth_task: np.ndarray, size: float, rng: np.random.Generator,
-                       n: int = 2048, iou_points: int = 100_000) -> dict:
+def completion_metrics(
+    pred_task: np.ndarray,
+    truth_task: np.ndarray,
+    size: float,
+    rng: np.random.Generator,
+    n: int = 2048,
+    iou_points: int = 100_000,
+) -> dict:
     """CD-L1 x 1000 in metres and in normalised units (PoinTr's, Euclidean), 2048 points each side; IoU by
     Monte-Carlo over the truth's box padded by 0.02 normalised, inside = within the convex hull; and the
     sampling floor (two independent 2048-point draws of the truth)."""
@@ -97,8 +107,12 @@ def completion_metrics(pred_task: np.ndarray, truth_task: np.ndarray, size: floa
     except Exception:  # a degenerate prediction (flat or too few points) has no volume
         b = np.zeros(len(x), bool)
     union = (a | b).sum()
-    return {"cd_l1_x1000_m": 1000 * cd(pred, truth), "cd_l1_x1000_normalised": 1000 * cd(pred, truth) / size,
-            "iou": float((a & b).sum() / union) if union else 0.0, "floor_cd_l1_x1000_m": 1000 * floor}
+    return {
+        "cd_l1_x1000_m": 1000 * cd(pred, truth),
+        "cd_l1_x1000_normalised": 1000 * cd(pred, truth) / size,
+        "iou": float((a & b).sum() / union) if union else 0.0,
+        "floor_cd_l1_x1000_m": 1000 * floor,
+    }
 
 
 def occupancy_target_points(logits: np.ndarray, truth_task: np.ndarray, size: float) -> np.ndarray | None:
@@ -143,13 +157,17 @@ def benchmark_scene(planners: dict[str, Planner], k: int, seed: int, objects: st
     catalog_ = catalog(None)
     names = sorted(catalog_)
     world = SimWorld(SimConfig(seed=seed))
-    out = SceneResult(outcomes={n: [] for n in planners}, plan_s={n: [] for n in planners},
-                      completion={n: [] for n in planners})
+    out = SceneResult(
+        outcomes={n: [] for n in planners}, plan_s={n: [] for n in planners}, completion={n: [] for n in planners}
+    )
     rng = np.random.default_rng([seed, k])
     world.reset(seed=[seed, k, 1])
     count = int(rng.integers(5, 9))
-    chosen = (training_objects(rng, count) if objects == "train"
-              else [catalog_[n] for n in rng.choice(names, size=count, replace=False)])
+    chosen = (
+        training_objects(rng, count)
+        if objects == "train"
+        else [catalog_[n] for n in rng.choice(names, size=count, replace=False)]
+    )
     uids = world.place_packed(chosen, rng)
     levels = sim_occlusion_levels(world, uids, min_visible=80)
     rgb, depth_clean, seg = world.render()
@@ -183,8 +201,7 @@ def benchmark_scene(planners: dict[str, Planner], k: int, seed: int, objects: st
                 world.restore_state(state)
                 lo, hi = world.aabb(uid)
                 with world.alone(uid):  # rays must not stop on a neighbour
-                    pts, _ = world.surface_samples(uid, (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2), rng,
-                                                   n=8000)
+                    pts, _ = world.surface_samples(uid, (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2), rng, n=8000)
                 truth = (invert(world.workspace.T_base_task) @ np.c_[pts, np.ones(len(pts))].T).T[:, :3]
             if completed is None:
                 completed = occupancy_target_points(occupancy, truth, world.workspace.size)
@@ -212,11 +229,18 @@ def summarise(names: list[str], scenes: list[SceneResult], seed: int) -> dict:
     hist: dict[str, int] = {}
     for c in cases:
         hist[bin_of(c.occlusion)] = hist.get(bin_of(c.occlusion), 0) + 1
-    return {"scenes": len(scenes), "seed": seed, "cases": len(cases), "occlusion_histogram": dict(sorted(hist.items())),
-            "planners": {name: r.table() for name, r in results.items()}}
+    return {
+        "scenes": len(scenes),
+        "seed": seed,
+        "cases": len(cases),
+        "occlusion_histogram": dict(sorted(hist.items())),
+        "planners": {name: r.table() for name, r in results.items()},
+    }
 
 
-def run_benchmark(planners: dict[str, Planner], scenes: int, seed: int = 0, progress=None, objects: str = "test") -> dict:
+def run_benchmark(
+    planners: dict[str, Planner], scenes: int, seed: int = 0, progress=None, objects: str = "test"
+) -> dict:
     """Every planner on every case; returns {planner: table} plus the cases' occlusion histogram.
     `objects="train"` packs random training objects instead of the test set (the training's validation)."""
 
@@ -252,13 +276,28 @@ def _scene_task(args) -> SceneResult:
     return benchmark_scene(_PLANNERS[specs], k, seed, objects)
 
 
-def run_benchmark_ray(specs: list[PlannerSpec], scenes: int, address: str, seed: int = 0, workers: int | None = None,
-                      threads: int = 1, progress=None, objects: str = "test") -> dict:
+def run_benchmark_ray(
+    specs: list[PlannerSpec],
+    scenes: int,
+    address: str,
+    seed: int = 0,
+    workers: int | None = None,
+    threads: int = 1,
+    progress=None,
+    objects: str = "test",
+) -> dict:
     """`run_benchmark` with one Ray task per scene (`targo.core.cluster.ray_map`); the same result but for
     the plan times, which are each worker's own."""
     jobs = [(tuple(specs), k, seed, objects, threads) for k in range(scenes)]
-    done = ray_map(_scene_task, jobs, address, num_cpus=workers, name="targo-benchmark-scene",
-                   progress=(lambda k: progress(k, scenes)) if progress else None, describe=lambda job: f"scene {job[1]}")
+    done = ray_map(
+        _scene_task,
+        jobs,
+        address,
+        num_cpus=workers,
+        name="targo-benchmark-scene",
+        progress=(lambda k: progress(k, scenes)) if progress else None,
+        describe=lambda job: f"scene {job[1]}",
+    )
     return summarise([s.name for s in specs], done, seed)
 
 
@@ -302,13 +341,13 @@ def plot(result: dict, path) -> None:
 
     for i, b in enumerate(bins):
         cv2.putText(img, f"{BINS[i][0]:.1f}", (bx(i) - 12, y0 + 20), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
-        cv2.putText(img, f"n={counts.get(b, 0)}", (bx(i) - 18, y0 + 40), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
-                    (90, 90, 90), 1)
+        cv2.putText(img, f"n={counts.get(b, 0)}", (bx(i) - 18, y0 + 40), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (90, 90, 90), 1)
     for v in range(0, 101, 20):
         cv2.line(img, (x0, gy(v / 100)), (x1, gy(v / 100)), (225, 225, 225), 1)
         cv2.putText(img, f"{v}%", (x0 - 45, gy(v / 100) + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
-    cv2.putText(img, "occlusion level (bin start); n = cases", (x0 + 120, H - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.55,
-                (0, 0, 0), 1)
+    cv2.putText(
+        img, "occlusion level (bin start); n = cases", (x0 + 120, H - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1
+    )
     cv2.putText(img, "grasp success rate (95% Wilson interval)", (10, 35), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1)
     colours = [(40, 40, 220), (40, 160, 40), (220, 120, 30), (140, 60, 160), (30, 160, 200)]
     names = list(result["planners"])

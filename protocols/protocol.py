@@ -46,15 +46,32 @@ def judged_seeds(rows: list[dict], level: str, planner: str) -> set[int]:
     scene depends on its seed alone, so running one again is the same evidence twice."""
     out = set()
     for r in rows:
-        if (r["outcome"] in ("success", "failure") and r["level"] == (level or "") and r["planner"] == planner
-                and r["occlusion_source"].startswith("sim") and r["seed"].lstrip("-").isdigit()):
+        if (
+            r["outcome"] in ("success", "failure")
+            and r["level"] == (level or "")
+            and r["planner"] == planner
+            and r["occlusion_source"].startswith("sim")
+            and r["seed"].lstrip("-").isdigit()
+        ):
             out.add(int(r["seed"]))
     return out
 
 
-def run_trials(cell, operator, planner, segmenter, opts: TrialOptions, *, logs: Path, protocol: str, trials: int,
-               seed: int | None = None, on_result: Callable[[TrialResult], None] | None = None,
-               repeat: bool = False, on_skip: Callable[[int], None] | None = None) -> Iterator[TrialResult]:
+def run_trials(
+    cell,
+    operator,
+    planner,
+    segmenter,
+    opts: TrialOptions,
+    *,
+    logs: Path,
+    protocol: str,
+    trials: int,
+    seed: int | None = None,
+    on_result: Callable[[TrialResult], None] | None = None,
+    repeat: bool = False,
+    on_skip: Callable[[int], None] | None = None,
+) -> Iterator[TrialResult]:
     """Run `trials` trials, appending each finished row before the next starts.
 
     Trial k of this call uses seed `seed + k` (a random base seed when None), written in its row, so any
@@ -83,8 +100,17 @@ def run_trials(cell, operator, planner, segmenter, opts: TrialOptions, *, logs: 
                     on_skip(base + k)
                 continue
             trial_id = tracker.next_trial_id(prefix)
-            result = run_trial(cell, operator, planner, segmenter, opts, trial_id=trial_id, seed=base + k,
-                               recording_path=run.recordings() / f"{trial_id}.rrd", protocol_dir=run.directory)
+            result = run_trial(
+                cell,
+                operator,
+                planner,
+                segmenter,
+                opts,
+                trial_id=trial_id,
+                seed=base + k,
+                recording_path=run.recordings() / f"{trial_id}.rrd",
+                protocol_dir=run.directory,
+            )
             tracker.append(result.row)
             if result.error is not None:
                 raise result.error

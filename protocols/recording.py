@@ -21,8 +21,23 @@ import numpy as np
 
 from targo.models.grasp import gripper_lines
 
-STAGES = ("setup", "capture", "prompt", "segment", "occlusion", "perceive", "plan", "pre_grasp", "approach", "close", "lift",
-          "place", "release", "home", "judge")
+STAGES = (
+    "setup",
+    "capture",
+    "prompt",
+    "segment",
+    "occlusion",
+    "perceive",
+    "plan",
+    "pre_grasp",
+    "approach",
+    "close",
+    "lift",
+    "place",
+    "release",
+    "home",
+    "judge",
+)
 TARGET_CLASS = 1
 
 
@@ -99,8 +114,11 @@ class TrialRecording(TrialObserver):
         self.stage_index = 0
         self.tcp_path: list[np.ndarray] = []
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        self.rec.log("/", rr.AnnotationContext([(0, "background", (0, 0, 0, 0)),
-                                                (TARGET_CLASS, "target", (255, 40, 40, 160))]), static=True)
+        self.rec.log(
+            "/",
+            rr.AnnotationContext([(0, "background", (0, 0, 0, 0)), (TARGET_CLASS, "target", (255, 40, 40, 160))]),
+            static=True,
+        )
         self.set_stage("setup")
 
     # -------------------------------------------------------------------------------------------------
@@ -120,18 +138,33 @@ class TrialRecording(TrialObserver):
 
     def cell(self, T_base_task: np.ndarray, size: float, container) -> None:
         rr = self.rr
-        self.rec.log("world/task", rr.Transform3D(translation=T_base_task[:3, 3], mat3x3=T_base_task[:3, :3]), static=True)
-        self.rec.log("world/task/workspace", rr.Boxes3D(centers=[[size / 2] * 3], half_sizes=[[size / 2] * 3],
-                                                        colors=[(120, 120, 255)], labels=["workspace"]), static=True)
+        self.rec.log(
+            "world/task", rr.Transform3D(translation=T_base_task[:3, 3], mat3x3=T_base_task[:3, :3]), static=True
+        )
+        self.rec.log(
+            "world/task/workspace",
+            rr.Boxes3D(
+                centers=[[size / 2] * 3], half_sizes=[[size / 2] * 3], colors=[(120, 120, 255)], labels=["workspace"]
+            ),
+            static=True,
+        )
         c, h = np.asarray(container.center, float), np.asarray(container.half_extents, float)
-        self.rec.log("world/container", rr.Boxes3D(centers=[c + [0, 0, h[2]]], half_sizes=[h], colors=[(90, 90, 90)],
-                                                   labels=["container"]), static=True)
+        self.rec.log(
+            "world/container",
+            rr.Boxes3D(centers=[c + [0, 0, h[2]]], half_sizes=[h], colors=[(90, 90, 90)], labels=["container"]),
+            static=True,
+        )
 
     def camera(self, T_base_cam: np.ndarray, K: np.ndarray, width: int, height: int) -> None:
         rr = self.rr
-        self.rec.log("world/camera", rr.Transform3D(translation=T_base_cam[:3, 3], mat3x3=T_base_cam[:3, :3]), static=True)
-        self.rec.log("world/camera/image", rr.Pinhole(image_from_camera=K, resolution=[width, height],
-                                                      camera_xyz=rr.ViewCoordinates.RDF), static=True)
+        self.rec.log(
+            "world/camera", rr.Transform3D(translation=T_base_cam[:3, 3], mat3x3=T_base_cam[:3, :3]), static=True
+        )
+        self.rec.log(
+            "world/camera/image",
+            rr.Pinhole(image_from_camera=K, resolution=[width, height], camera_xyz=rr.ViewCoordinates.RDF),
+            static=True,
+        )
 
     def frame(self, rgb: np.ndarray, depth: np.ndarray) -> None:
         rr = self.rr
@@ -142,11 +175,15 @@ class TrialRecording(TrialObserver):
     def prompt(self, point=None, box=None) -> None:
         rr = self.rr
         if point is not None:
-            self.rec.log("world/camera/image/prompt", rr.Points2D([point], radii=6, colors=[(255, 255, 0)], labels=["prompt"]))
+            self.rec.log(
+                "world/camera/image/prompt", rr.Points2D([point], radii=6, colors=[(255, 255, 0)], labels=["prompt"])
+            )
         if box is not None:
             x0, y0, x1, y1 = box
-            self.rec.log("world/camera/image/prompt_box", rr.Boxes2D(array=[[x0, y0, x1, y1]],
-                                                                    array_format=rr.Box2DFormat.XYXY, colors=[(255, 255, 0)]))
+            self.rec.log(
+                "world/camera/image/prompt_box",
+                rr.Boxes2D(array=[[x0, y0, x1, y1]], array_format=rr.Box2DFormat.XYXY, colors=[(255, 255, 0)]),
+            )
 
     def mask(self, mask: np.ndarray) -> None:
         self.rec.log("world/camera/image/target_mask", self.rr.SegmentationImage(mask.astype(np.uint8) * TARGET_CLASS))
@@ -166,25 +203,38 @@ class TrialRecording(TrialObserver):
         rr = self.rr
         if candidates:
             strips = [s for g in candidates for s in gripper_lines(g.T_task_grasp)]
-            self.rec.log("world/task/grasps/candidates", rr.LineStrips3D(strips, radii=0.0008, colors=[(150, 150, 220)]))
+            self.rec.log(
+                "world/task/grasps/candidates", rr.LineStrips3D(strips, radii=0.0008, colors=[(150, 150, 220)])
+            )
         if chosen is not None:
-            self.rec.log("world/task/grasps/chosen", rr.LineStrips3D(gripper_lines(chosen.T_task_grasp), radii=0.002,
-                                                                    colors=[(40, 220, 40)], labels=[f"{chosen.score:.2f}", ""]))
+            self.rec.log(
+                "world/task/grasps/chosen",
+                rr.LineStrips3D(
+                    gripper_lines(chosen.T_task_grasp),
+                    radii=0.002,
+                    colors=[(40, 220, 40)],
+                    labels=[f"{chosen.score:.2f}", ""],
+                ),
+            )
 
     def tcp(self, points: list[np.ndarray]) -> None:
         """Append TCP positions (base frame) and redraw the path so far."""
         rr = self.rr
         self.tcp_path.extend(np.asarray(p, float) for p in points)
         if len(self.tcp_path) >= 2:
-            self.rec.log("world/tcp/path", rr.LineStrips3D([np.array(self.tcp_path)], radii=0.001, colors=[(255, 160, 0)]))
+            self.rec.log(
+                "world/tcp/path", rr.LineStrips3D([np.array(self.tcp_path)], radii=0.001, colors=[(255, 160, 0)])
+            )
         if self.tcp_path:
             self.rec.log("world/tcp/now", rr.Points3D([self.tcp_path[-1]], radii=0.006, colors=[(255, 160, 0)]))
 
     def gripper(self, T_base_tcp: np.ndarray, width: float) -> None:
         """The gripper at the TCP, fingers at their current opening (base frame)."""
 
-        self.rec.log("world/tcp/gripper", self.rr.LineStrips3D(gripper_lines(T_base_tcp, width), radii=0.0025,
-                                                               colors=[(255, 160, 0)]))
+        self.rec.log(
+            "world/tcp/gripper",
+            self.rr.LineStrips3D(gripper_lines(T_base_tcp, width), radii=0.0025, colors=[(255, 160, 0)]),
+        )
 
     def objects(self, boxes: list[tuple[str, np.ndarray, np.ndarray]], target: str) -> None:
         """Ground-truth object boxes (name, AABB min, AABB max; base frame): only a simulator has them."""
@@ -193,8 +243,12 @@ class TrialRecording(TrialObserver):
         lo = np.array([b[1] for b in boxes], float)
         hi = np.array([b[2] for b in boxes], float)
         colors = [(255, 60, 60) if name == target else (90, 160, 255) for name, _, _ in boxes]
-        self.rec.log("world/sim_truth/objects", self.rr.Boxes3D(centers=(lo + hi) / 2, half_sizes=(hi - lo) / 2,
-                                                               labels=[b[0] for b in boxes], colors=colors))
+        self.rec.log(
+            "world/sim_truth/objects",
+            self.rr.Boxes3D(
+                centers=(lo + hi) / 2, half_sizes=(hi - lo) / 2, labels=[b[0] for b in boxes], colors=colors
+            ),
+        )
 
     def outcome(self, outcome: str, reason: str) -> None:
         level = "INFO" if outcome == "success" else "WARN"

@@ -38,15 +38,27 @@ def status(rows: list[dict], target: int = ROUNDS_PER_LEVEL) -> list[dict]:
             k = (level, planner)
             if level == "any" and k not in judged and k not in aborted:
                 continue
-            out.append({"level": level, "planner": planner, "trials": judged[k], "aborted": aborted[k],
-                        "target": target, "remaining": max(0, target - judged[k])})
+            out.append(
+                {
+                    "level": level,
+                    "planner": planner,
+                    "trials": judged[k],
+                    "aborted": aborted[k],
+                    "target": target,
+                    "remaining": max(0, target - judged[k]),
+                }
+            )
     return out
 
 
 def _rate(succ: int, n: int) -> dict:
     lo, hi = wilson_interval(succ, n)
-    return {"trials": n, "successes": succ, "success_rate": (succ / n) if n else None,
-            "ci95": [round(lo, 4), round(hi, 4)]}
+    return {
+        "trials": n,
+        "successes": succ,
+        "success_rate": (succ / n) if n else None,
+        "ci95": [round(lo, 4), round(hi, 4)],
+    }
 
 
 def report(rows: list[dict]) -> dict:
@@ -76,9 +88,19 @@ def report(rows: list[dict]) -> dict:
         if not ok:
             reasons[planner][r.get("failure_reason") or "unknown"] += 1
     rank = {name: i for i, name in enumerate((*LEVELS, "any"))}
-    levels = [{"level": lvl, "planner": p, **_rate(s, n)}
-              for (lvl, p), (s, n) in sorted(by_level.items(), key=lambda kv: (kv[0][1], rank.get(kv[0][0], 99)))]
+    levels = [
+        {"level": lvl, "planner": p, **_rate(s, n)}
+        for (lvl, p), (s, n) in sorted(by_level.items(), key=lambda kv: (kv[0][1], rank.get(kv[0][0], 99)))
+    ]
     order = {f"[{lo:.1f}, {hi:.1f})": i for i, (lo, hi) in enumerate(BINS)}
-    bins = [{"bin": b, "planner": p, **_rate(s, n)} for (b, p), (s, n) in sorted(by_bin.items(), key=lambda kv: (kv[0][1], order[kv[0][0]]))]
-    return {"levels": levels, "bins": bins, "failure_reasons": {p: dict(v) for p, v in reasons.items()},
-            "aborted": dict(aborted), "total_trials": len(rows)}
+    bins = [
+        {"bin": b, "planner": p, **_rate(s, n)}
+        for (b, p), (s, n) in sorted(by_bin.items(), key=lambda kv: (kv[0][1], order[kv[0][0]]))
+    ]
+    return {
+        "levels": levels,
+        "bins": bins,
+        "failure_reasons": {p: dict(v) for p, v in reasons.items()},
+        "aborted": dict(aborted),
+        "total_trials": len(rows),
+    }

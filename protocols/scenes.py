@@ -24,8 +24,15 @@ class SceneSetup:
     draws: int  # scenes drawn until one fitted
 
 
-def draw_scene(world, objects: dict, rng: np.random.Generator, level: tuple[float, float],
-               n_objects: tuple[int, int] = (5, 8), max_draws: int = 40, min_visible: int = 80) -> SceneSetup:
+def draw_scene(
+    world,
+    objects: dict,
+    rng: np.random.Generator,
+    level: tuple[float, float],
+    n_objects: tuple[int, int] = (5, 8),
+    max_draws: int = 40,
+    min_visible: int = 80,
+) -> SceneSetup:
     """Place at least 5 test objects upright (packed), then pick at random a target whose OL is in
     [lo, hi). Targets that show fewer than `min_visible` pixels are never chosen: an operator must be able
     to click them."""

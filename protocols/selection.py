@@ -50,12 +50,21 @@ class Selection:
     exact: float | None = None  # the simulator's OL of the selected object, in the sim
 
     def to_dict(self) -> dict:
-        d = {"prompt": {"point": self.prompt.point, "box": self.prompt.box}, "mask_area": int(self.result.mask.sum()),
-             "score": round(float(self.result.score), 4), "segmenter": self.result.method,
-             "occlusion_estimate": None, "level_estimate": None}
+        d = {
+            "prompt": {"point": self.prompt.point, "box": self.prompt.box},
+            "mask_area": int(self.result.mask.sum()),
+            "score": round(float(self.result.score), 4),
+            "segmenter": self.result.method,
+            "occlusion_estimate": None,
+            "level_estimate": None,
+        }
         if self.estimate is not None:
-            d.update(occlusion_estimate=round(self.estimate.level, 4), level_estimate=level_of(self.estimate.level),
-                     visible_px=self.estimate.visible, hidden_px=self.estimate.hidden)
+            d.update(
+                occlusion_estimate=round(self.estimate.level, 4),
+                level_estimate=level_of(self.estimate.level),
+                visible_px=self.estimate.visible,
+                hidden_px=self.estimate.hidden,
+            )
         if self.exact is not None:
             d.update(occlusion_exact=round(self.exact, 4), level_exact=level_of(self.exact))
         return d
@@ -72,8 +81,7 @@ def select_target(cell, frame, prompt: Prompt, segmenter) -> Selection:
     result = segmenter.segment(frame, prompt, allowed)
     estimate = None
     if cell.T_base_cam is not None:
-        estimate = estimate_occlusion(frame.depth, frame.intrinsics, cell.T_task_cam, result.mask,
-                                      cell.workspace)
+        estimate = estimate_occlusion(frame.depth, frame.intrinsics, cell.T_task_cam, result.mask, cell.workspace)
     exact = None
     if cell.sim is not None and frame.truth is not None:
         truth = SimTruth(cell.sim)
@@ -101,8 +109,11 @@ class SelectionViewer:
             self.rec.set_sinks(rr.GrpcSink(), rr.FileSink(str(self.path)))
         else:
             self.rec.save(str(self.path))
-        self.rec.log("/", rr.AnnotationContext([(0, "background", (0, 0, 0, 0)),
-                                                (TARGET_CLASS, "target", (255, 40, 40, 160))]), static=True)
+        self.rec.log(
+            "/",
+            rr.AnnotationContext([(0, "background", (0, 0, 0, 0)), (TARGET_CLASS, "target", (255, 40, 40, 160))]),
+            static=True,
+        )
         self.step = 0
 
     def frame(self, frame) -> None:
@@ -121,8 +132,9 @@ class SelectionViewer:
         if prompt.point is not None:
             self.rec.log("image/prompt", rr.Points2D([prompt.point], radii=6, colors=[(255, 255, 0)]))
         else:
-            self.rec.log("image/prompt", rr.Boxes2D(array=[prompt.box], array_format=rr.Box2DFormat.XYXY,
-                                                    colors=[(255, 255, 0)]))
+            self.rec.log(
+                "image/prompt", rr.Boxes2D(array=[prompt.box], array_format=rr.Box2DFormat.XYXY, colors=[(255, 255, 0)])
+            )
         if sel is not None:
             self.rec.log("image/target_mask", rr.SegmentationImage(sel.result.mask.astype(np.uint8) * TARGET_CLASS))
         self.rec.log("log", rr.TextLog(note, level="INFO" if sel is not None else "WARN"))

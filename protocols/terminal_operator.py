@@ -18,8 +18,14 @@ class NoAnswerError(TargoError):
 
 
 class TerminalOperator(Operator):
-    def __init__(self, ask: Callable[[str], str] = input, say: Callable[[str], None] = print, viewer=None,
-                 accept_level_mismatch: bool = False, tries: int = 3):
+    def __init__(
+        self,
+        ask: Callable[[str], str] = input,
+        say: Callable[[str], None] = print,
+        viewer=None,
+        accept_level_mismatch: bool = False,
+        tries: int = 3,
+    ):
         self._ask, self.say, self.viewer = ask, say, viewer
         self.accept_level_mismatch = accept_level_mismatch
         self.tries = tries
@@ -33,8 +39,11 @@ class TerminalOperator(Operator):
     def set_up_scene(self, cell, level, rng):
         where = f" with the target at OL {level[0]:.1f}-{level[1]:.1f}" if level else ""
         self.say(f"Set up a cluttered scene of at least 5 objects in the workspace{where}.")
-        objects = [o.strip() for o in self.ask("Objects in the scene, comma-separated (Enter to skip): ").split(",")
-                   if o.strip()]
+        objects = [
+            o.strip()
+            for o in self.ask("Objects in the scene, comma-separated (Enter to skip): ").split(",")
+            if o.strip()
+        ]
         target = self.ask("Target object's name: ") or "target"
         self.ask("Press Enter when the scene is set and the arm's path is clear: ")
         return SceneInfo(objects, target, None, "estimate")
@@ -59,8 +68,10 @@ class TerminalOperator(Operator):
         if self.accept_level_mismatch:
             self.say(f"Estimated OL {estimate:.2f} is outside {level[0]:.1f}-{level[1]:.1f}: recorded, flagged.")
             return "accept"
-        answer = self.ask(f"Estimated OL {estimate:.2f} is outside {level[0]:.1f}-{level[1]:.1f}. Rearrange the "
-                          "scene and press Enter, or type 'accept' to record it anyway: ")
+        answer = self.ask(
+            f"Estimated OL {estimate:.2f} is outside {level[0]:.1f}-{level[1]:.1f}. Rearrange the "
+            "scene and press Enter, or type 'accept' to record it anyway: "
+        )
         return "accept" if answer.lower() == "accept" else "rearrange"
 
     def judge(self, cell, grasp_state):

@@ -22,9 +22,28 @@ from targo.core.errors import StorageError
 
 SCHEMA = 3  # 2 added occlusion_estimate and level_flag; 3 added checkpoint
 COLUMNS_V2 = (
-    "trial_id", "started_at", "cell", "planner", "level", "occlusion_level", "n_objects", "objects", "target",
-    "outcome", "failure_reason", "grasp_pose", "grasp_width", "stage_timings", "seed", "recording",
-    "occlusion_source", "mask_iou", "calibration", "occlusion_estimate", "level_flag", "schema",
+    "trial_id",
+    "started_at",
+    "cell",
+    "planner",
+    "level",
+    "occlusion_level",
+    "n_objects",
+    "objects",
+    "target",
+    "outcome",
+    "failure_reason",
+    "grasp_pose",
+    "grasp_width",
+    "stage_timings",
+    "seed",
+    "recording",
+    "occlusion_source",
+    "mask_iou",
+    "calibration",
+    "occlusion_estimate",
+    "level_flag",
+    "schema",
 )
 # checkpoint: {"path", "sha256"} of the planner's weights (empty for the analytic planner)
 COLUMNS = COLUMNS_V2[:-1] + ("checkpoint", "schema")
@@ -114,7 +133,7 @@ class Tracker:
         if not self.path.exists():
             return []
         data = self.path.read_bytes()
-        data = data[:last_record_end(data)]
+        data = data[: last_record_end(data)]
         try:
             text = data.decode("utf-8")
         except UnicodeDecodeError:
@@ -130,7 +149,9 @@ class Tracker:
                 n = sum(v is not None for k, v in r.items() if k is not None) + len(r.get(None, []))
                 raise StorageError(f"{self.path} line {i}: a row of {n} fields, not {len(reader.fieldnames)}")
             if r["outcome"] not in OUTCOMES:
-                raise StorageError(f"{self.path} line {i}: outcome {r['outcome']!r} is not one of {', '.join(OUTCOMES)}")
+                raise StorageError(
+                    f"{self.path} line {i}: outcome {r['outcome']!r} is not one of {', '.join(OUTCOMES)}"
+                )
             if not r["trial_id"] or not r["trial_id"].rsplit("-", 1)[-1].isdigit():
                 raise StorageError(f"{self.path} line {i}: trial id {r['trial_id']!r} is not <protocol>-<number>")
             rows.append(r)

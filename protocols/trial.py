@@ -209,8 +209,13 @@ def choose_executable(cell: Cell, grasps, opts: TrialOptions):
             T_lift[2, 3] = max(T_grasp[2, 3] + 0.10, rim + opts.lift_clearance + hang)
             T_above = T_pre.copy()
             T_above[2, 3] = max(T_pre[2, 3], T_lift[2, 3])
-            waypoints = {"above": T_above, "pre": T_pre, "grasp": T_grasp, "lift": T_lift,
-                         "drop": drop_pose(cell, opts, T_lift[2, 3])}
+            waypoints = {
+                "above": T_above,
+                "pre": T_pre,
+                "grasp": T_grasp,
+                "lift": T_lift,
+                "drop": drop_pose(cell, opts, T_lift[2, 3]),
+            }
             if all(cell.arm.reachable(T) for T in waypoints.values()):
                 return cand, waypoints
     return None, None
@@ -222,8 +227,18 @@ def drop_pose(cell: Cell, opts: TrialOptions, lift_z: float = 0.0) -> np.ndarray
     return pose(Rotation.from_euler("x", np.pi), [c[0], c[1], max(c[2] + opts.drop_height, lift_z)])
 
 
-def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts: TrialOptions, *, trial_id: str,
-              seed: int, recording_path: Path | None, protocol_dir: Path) -> TrialResult:
+def run_trial(
+    cell: Cell,
+    operator: Operator,
+    planner: Planner,
+    segmenter,
+    opts: TrialOptions,
+    *,
+    trial_id: str,
+    seed: int,
+    recording_path: Path | None,
+    protocol_dir: Path,
+) -> TrialResult:
     """Run one trial on a connected cell and return its complete tracker row (not yet written)."""
 
     rng = np.random.default_rng(seed)
@@ -234,11 +249,28 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
     rec = TrialRecording(recording_path, trial_id) if recorded else TrialObserver()
     stage = _Stages(rec)
     row = {
-        "trial_id": trial_id, "started_at": started, "cell": cell.name, "planner": opts.planner,
-        "level": opts.level or "", "occlusion_level": "", "n_objects": "", "objects": [], "target": "",
-        "outcome": "aborted", "failure_reason": "", "grasp_pose": "", "grasp_width": "", "stage_timings": {},
-        "seed": seed, "recording": "", "occlusion_source": "", "mask_iou": "", "calibration": cell.calibration_source,
-        "occlusion_estimate": "", "level_flag": "", "checkpoint": planner.provenance() or "",
+        "trial_id": trial_id,
+        "started_at": started,
+        "cell": cell.name,
+        "planner": opts.planner,
+        "level": opts.level or "",
+        "occlusion_level": "",
+        "n_objects": "",
+        "objects": [],
+        "target": "",
+        "outcome": "aborted",
+        "failure_reason": "",
+        "grasp_pose": "",
+        "grasp_width": "",
+        "stage_timings": {},
+        "seed": seed,
+        "recording": "",
+        "occlusion_source": "",
+        "mask_iou": "",
+        "calibration": cell.calibration_source,
+        "occlusion_estimate": "",
+        "level_flag": "",
+        "checkpoint": planner.provenance() or "",
     }
     grasps: list = []
     plan = None
@@ -247,18 +279,27 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
     try:
         rec.planner(opts.planner, planner.provenance())
         rec.cell(cell.workspace.T_base_task, cell.workspace.size, cell.container)
-        rec.camera(cell.T_base_cam, cell.camera.intrinsics.K, cell.camera.intrinsics.width,
-                   cell.camera.intrinsics.height)
+        rec.camera(
+            cell.T_base_cam, cell.camera.intrinsics.K, cell.camera.intrinsics.width, cell.camera.intrinsics.height
+        )
         with stage("setup"):
             cell.gripper.activate()
             cell.arm.home(opts.joint_speed)
             cell.gripper.open()
             scene = operator.set_up_scene(cell, level_range(opts.level) if opts.level else None, rng)
-        row.update(objects=scene.objects, n_objects=len(scene.objects), target=scene.target,
-                   occlusion_level=scene.occlusion_level if scene.occlusion_level is not None else "",
-                   occlusion_source=scene.occlusion_source)
-        rec.event("setup", f"{len(scene.objects)} objects, target {scene.target}, OL {scene.occlusion_level:.3f}"
-                  if scene.occlusion_level is not None else f"target {scene.target}")
+        row.update(
+            objects=scene.objects,
+            n_objects=len(scene.objects),
+            target=scene.target,
+            occlusion_level=scene.occlusion_level if scene.occlusion_level is not None else "",
+            occlusion_source=scene.occlusion_source,
+        )
+        rec.event(
+            "setup",
+            f"{len(scene.objects)} objects, target {scene.target}, OL {scene.occlusion_level:.3f}"
+            if scene.occlusion_level is not None
+            else f"target {scene.target}",
+        )
         rec.objects(operator.truth(cell), scene.target)
         level = level_range(opts.level) if opts.level else None
         for _ in range(opts.rearrangements + 1):
@@ -279,13 +320,14 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
             rec.set_stage("segment")
             rec.mask(masked.mask)
             with stage("occlusion"):
-                estimate = estimate_occlusion(frame.depth, frame.intrinsics, T_task_cam, masked.mask,
-                                              cell.workspace)
+                estimate = estimate_occlusion(frame.depth, frame.intrinsics, T_task_cam, masked.mask, cell.workspace)
             row["occlusion_estimate"] = round(estimate.level, 4)
             if scene.occlusion_level is None:  # a real cell: the estimate is the trial's OL
                 row.update(occlusion_level=row["occlusion_estimate"], occlusion_source="estimate")
-            rec.event("occlusion", f"estimated OL {estimate.level:.3f} ({estimate.visible} visible px, "
-                      f"{estimate.hidden} hidden)")
+            rec.event(
+                "occlusion",
+                f"estimated OL {estimate.level:.3f} ({estimate.visible} visible px, {estimate.hidden} hidden)",
+            )
             verdict = operator.level_check(cell, estimate.level, level)
             if verdict == "accept":
                 row["level_flag"] = "accepted-mismatch"
@@ -293,8 +335,9 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
                 break
             rec.event("occlusion", "outside the level: the operator rearranges the scene", "WARN")
         else:
-            raise SceneSetupError(f"the scene was not at the {opts.level} level after "
-                                  f"{opts.rearrangements} rearrangements")
+            raise SceneSetupError(
+                f"the scene was not at the {opts.level} level after {opts.rearrangements} rearrangements"
+            )
         with stage("perceive"):
             obs = observe(frame, T_task_cam, cell.workspace, masked.mask)
         rec.set_stage("perceive")
@@ -352,8 +395,9 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
         rec.tcp(arm.trace)
         if opts.dry_run:  # nothing moved: there is nothing to judge
             row.update(outcome="dry-run", failure_reason="")
-            rec.event("judge", f"dry run: {len(getattr(arm, 'commands', []))} arm commands checked and recorded, "
-                      "none sent")
+            rec.event(
+                "judge", f"dry run: {len(getattr(arm, 'commands', []))} arm commands checked and recorded, none sent"
+            )
         else:
             with stage("judge"):
                 verdict = operator.judge(cell, grasp_state)
@@ -365,8 +409,12 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
         if plan is not None and plan.completed is not None:
             rec.completed_target(plan.completed)
         if plan is not None and plan.rejections:
-            rec.event("plan", "no grasp; candidates rejected: " + ", ".join(
-                f"{why} {n}" for why, n in sorted(plan.rejections.items(), key=lambda kv: -kv[1])), "WARN")
+            rec.event(
+                "plan",
+                "no grasp; candidates rejected: "
+                + ", ".join(f"{why} {n}" for why, n in sorted(plan.rejections.items(), key=lambda kv: -kv[1])),
+                "WARN",
+            )
     except UnreachableError as e:
         row.update(outcome="failure", failure_reason="unreachable")  # one reason to count; the pose is recorded
         rec.event("plan" if grasp_state is None else "lift", f"unreachable: {e}", "WARN")
@@ -396,14 +444,22 @@ def run_trial(cell: Cell, operator: Operator, planner: Planner, segmenter, opts:
         interrupted = isinstance(e, (KeyboardInterrupt, SystemExit)) or STOP_REQUESTED.is_set()
         if interrupted and not isinstance(e, (KeyboardInterrupt, SystemExit)):
             e = KeyboardInterrupt()
-        row.update(outcome="aborted", failure_reason="interrupted" if interrupted else f"internal error: {type(e).__name__}: {e}")
+        row.update(
+            outcome="aborted",
+            failure_reason="interrupted" if interrupted else f"internal error: {type(e).__name__}: {e}",
+        )
         row["stage_timings"] = stage.timings
         log.error("trial %s aborted: %s", row["trial_id"], row["failure_reason"])
         rec.outcome(row["outcome"], row["failure_reason"])
         _finish(rec, row, protocol_dir)
         return TrialResult(row, recording_path if recorded else None, grasps, error=e)
     row["stage_timings"] = stage.timings
-    log.info("trial %s: %s%s", row["trial_id"], row["outcome"], f" ({row['failure_reason']})" if row["failure_reason"] else "")
+    log.info(
+        "trial %s: %s%s",
+        row["trial_id"],
+        row["outcome"],
+        f" ({row['failure_reason']})" if row["failure_reason"] else "",
+    )
     rec.outcome(row["outcome"], row["failure_reason"])
     _finish(rec, row, protocol_dir)
     return TrialResult(row, recording_path if recorded else None, grasps, fault=fault)

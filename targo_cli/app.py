@@ -20,27 +20,46 @@ from targo.core.errors import TargoError
 
 # name -> (module, attribute: a typer app or a command function, the one-line help `targo --help` shows)
 COMMANDS: dict[str, tuple[str, str, str]] = {
-    "run-trial": ("cmd_trial", "run_trial", "Run protocol trials: set up a scene at the level, capture, select "
-                  "the target, plan, grasp, place in the container, judge, and append one row per trial to the "
-                  "protocol's trials.csv."),
-    "select": ("cmd_select", "select", "Check a target prompt on one frame: the mask, its score and the "
-               "estimated occlusion."),
-    "review": ("cmd_review", "review", "Open a trial's recording in the rerun viewer, or print the command to "
-               "run when there is no display."),
-    "datagen": ("cmd_datagen", "datagen", "Packed scenes of training objects; per target its single scene, OL, "
-                "grasps labelled by executing them (single scene first, then the successes in clutter), and the "
-                "shape-completion pair."),
-    "benchmark": ("cmd_benchmark", "benchmark", "GSR per planner per 0.1 OL bin and per level with 95% "
-                  "intervals, TARGO-Net's completion metrics, a JSON file and a plot."),
+    "run-trial": (
+        "cmd_trial",
+        "run_trial",
+        "Run protocol trials: set up a scene at the level, capture, select "
+        "the target, plan, grasp, place in the container, judge, and append one row per trial to the "
+        "protocol's trials.csv.",
+    ),
+    "select": (
+        "cmd_select",
+        "select",
+        "Check a target prompt on one frame: the mask, its score and the estimated occlusion.",
+    ),
+    "review": (
+        "cmd_review",
+        "review",
+        "Open a trial's recording in the rerun viewer, or print the command to run when there is no display.",
+    ),
+    "datagen": (
+        "cmd_datagen",
+        "datagen",
+        "Packed scenes of training objects; per target its single scene, OL, "
+        "grasps labelled by executing them (single scene first, then the successes in clutter), and the "
+        "shape-completion pair.",
+    ),
+    "benchmark": (
+        "cmd_benchmark",
+        "benchmark",
+        "GSR per planner per 0.1 OL bin and per level with 95% "
+        "intervals, TARGO-Net's completion metrics, a JSON file and a plot.",
+    ),
     "protocol": ("cmd_protocol", "app", "Protocol progress and results from LOGS/PROTOCOL/trials.csv."),
     "drivers": ("cmd_drivers", "app", "Camera, arm and gripper drivers (built-in and plugins)."),
-    "calibrate": ("cmd_calibrate", "app", "Hand-eye calibration of the camera (ChArUco board, every OpenCV "
-                  "method, best kept)."),
-    "dataset": ("cmd_dataset", "app", "Read TARGO / VGN datasets (setup.json, grasps.csv, scenes/, "
-                "mesh_pose_dict/)."),
+    "calibrate": (
+        "cmd_calibrate",
+        "app",
+        "Hand-eye calibration of the camera (ChArUco board, every OpenCV method, best kept).",
+    ),
+    "dataset": ("cmd_dataset", "app", "Read TARGO / VGN datasets (setup.json, grasps.csv, scenes/, mesh_pose_dict/)."),
     "models": ("cmd_models", "app", "Model checkpoints (targo format; official GIGA / VGN state dicts load too)."),
-    "train": ("cmd_train", "app", "Train the completion module or a grasp network (checkpoints in targo's "
-              "format)."),
+    "train": ("cmd_train", "app", "Train the completion module or a grasp network (checkpoints in targo's format)."),
 }
 
 
@@ -64,8 +83,9 @@ class LazyGroup(TyperGroup):
 
     def __init__(self, **attrs):
         super().__init__(**attrs)
-        self.commands = {name: typer.core.TyperCommand(name, help=help_, callback=None)
-                         for name, (_, _, help_) in COMMANDS.items()}
+        self.commands = {
+            name: typer.core.TyperCommand(name, help=help_, callback=None) for name, (_, _, help_) in COMMANDS.items()
+        }
         self._loaded: set[str] = set()
 
     def resolve_command(self, ctx, args):
@@ -95,20 +115,37 @@ LOG_LEVELS = ("debug", "info", "warning", "error")
 
 
 @app.callback()
-def _root(version: Annotated[bool, typer.Option("--version", callback=_print_version, is_eager=True,
-                                                help="Print targo's version and exit.")] = False,
-          log_level: Annotated[str, typer.Option(autocompletion=complete(LOG_LEVELS), help=f"Library log lines on stderr at this level and above: "
-                                                      f"{', '.join(LOG_LEVELS)}.")] = "warning",
-          verbose: Annotated[bool, typer.Option("--verbose", "-v", help="The same as --log-level info: drivers "
-                                                "log connects and faults, long jobs each scene, epoch or trial."
-                                                )] = False) -> None:
+def _root(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_print_version, is_eager=True, help="Print targo's version and exit.")
+    ] = False,
+    log_level: Annotated[
+        str,
+        typer.Option(
+            autocompletion=complete(LOG_LEVELS),
+            help=f"Library log lines on stderr at this level and above: {', '.join(LOG_LEVELS)}.",
+        ),
+    ] = "warning",
+    verbose: Annotated[
+        bool,
+        typer.Option(
+            "--verbose",
+            "-v",
+            help="The same as --log-level info: drivers log connects and faults, long jobs each scene, epoch or trial.",
+        ),
+    ] = False,
+) -> None:
     """Run a TARGO target-driven grasping cell: protocol trials, recordings and reports. With no --cell it runs
     the simulated cell (PyBullet)."""
     level = "info" if verbose and log_level == "warning" else log_level.lower()
     if level not in LOG_LEVELS:
         raise TargoError(f"--log-level must be one of {', '.join(LOG_LEVELS)}, got {log_level!r}")
-    logging.basicConfig(stream=sys.stderr, level=getattr(logging, level.upper()),
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True)
+    logging.basicConfig(
+        stream=sys.stderr,
+        level=getattr(logging, level.upper()),
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        force=True,
+    )
 
 
 def _usage_errors() -> tuple[type, ...]:

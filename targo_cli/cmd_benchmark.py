@@ -19,19 +19,31 @@ from targo.protocols.offline_benchmark import PlannerSpec, plot, run_benchmark, 
 
 
 def benchmark(
-    planner: Annotated[Optional[list[str]], typer.Option(autocompletion=complete(PLANNERS), help="Planner to evaluate (repeat); default antipodal and "
-                                                              "every learned planner with a checkpoint.")] = None,
+    planner: Annotated[
+        Optional[list[str]],
+        typer.Option(
+            autocompletion=complete(PLANNERS),
+            help="Planner to evaluate (repeat); default antipodal and every learned planner with a checkpoint.",
+        ),
+    ] = None,
     checkpoint: Annotated[Optional[list[str]], typer.Option(help="PLANNER=FILE (repeat).")] = None,
-    official_weights: Annotated[bool, typer.Option(help="The --checkpoint files of GIGA / VGN are official state "
-                                                        "dicts (as run-trial's flag).")] = False,
+    official_weights: Annotated[
+        bool, typer.Option(help="The --checkpoint files of GIGA / VGN are official state dicts (as run-trial's flag).")
+    ] = False,
     scenes: Annotated[int, typer.Option(min=1, help="Test scenes (every visible target with OL < 0.9 counts).")] = 50,
     seed: Annotated[int, typer.Option(help="Seed of the test scenes.")] = 12345,
-    out: Annotated[Path, typer.Option(help="Folder for benchmark.json and gsr_vs_occlusion.png.")] = Path("logs/benchmark"),
+    out: Annotated[Path, typer.Option(help="Folder for benchmark.json and gsr_vs_occlusion.png.")] = Path(
+        "logs/benchmark"
+    ),
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
     threads: Annotated[int, typer.Option(min=1, help="torch CPU threads for planning.")] = 1,
-    ray: Annotated[Optional[str], typer.Option(
-        help="One Ray task per scene: 'auto' starts a local instance of --workers CPUs; an address (HOST:PORT) "
-        "joins a running cluster, whose nodes must all read the checkpoints at the same paths.")] = None,
+    ray: Annotated[
+        Optional[str],
+        typer.Option(
+            help="One Ray task per scene: 'auto' starts a local instance of --workers CPUs; an address (HOST:PORT) "
+            "joins a running cluster, whose nodes must all read the checkpoints at the same paths."
+        ),
+    ] = None,
     workers: Annotated[int, typer.Option(min=0, help="CPUs of the local Ray instance (--ray auto; 0: all).")] = 0,
 ) -> None:
     """GSR per planner per 0.1 OL bin and per level with 95% intervals, TARGO-Net's completion metrics, a
@@ -59,10 +71,12 @@ def benchmark(
     console = Console(stderr=as_json)
     with tracked(f"benchmark {', '.join(planners)}: scenes", scenes, console) as update:
         if ray:  # the planners were built here to check every file first; each worker builds its own
-            specs = [PlannerSpec(name, p.provenance().get("path") or None, official[name])
-                     for name, p in planners.items()]
-            result = run_benchmark_ray(specs, scenes, ray, seed, workers=workers or None, threads=threads,
-                                       progress=lambda k, n: update(k, n))
+            specs = [
+                PlannerSpec(name, p.provenance().get("path") or None, official[name]) for name, p in planners.items()
+            ]
+            result = run_benchmark_ray(
+                specs, scenes, ray, seed, workers=workers or None, threads=threads, progress=lambda k, n: update(k, n)
+            )
         else:
             result = run_benchmark(planners, scenes, seed, progress=lambda k, n: update(k, n))
     out.mkdir(parents=True, exist_ok=True)

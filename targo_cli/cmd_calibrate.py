@@ -20,8 +20,10 @@ from targo.config import build_cell, load_config
 from targo.core.errors import ConfigError, StorageError, TargoError
 from targo.progress import tracked
 
-app = typer.Typer(help="Hand-eye calibration of the camera (ChArUco board, every OpenCV method, best kept).",
-                  invoke_without_command=True)
+app = typer.Typer(
+    help="Hand-eye calibration of the camera (ChArUco board, every OpenCV method, best kept).",
+    invoke_without_command=True,
+)
 
 DictOpt = Annotated[str, typer.Option(help="ArUco dictionary, e.g. DICT_4X4_50.")]
 SquaresOpt = Annotated[str, typer.Option(help="Squares across x down, e.g. 5x7.")]
@@ -42,13 +44,27 @@ def _spec(dictionary: str, squares: str, square: float, marker: float):
 @app.callback()
 def calibrate(
     ctx: typer.Context,
-    mode: Annotated[str, typer.Option(autocompletion=complete(("eye-to-hand", "eye-in-hand")), help="eye-to-hand (fixed camera, board in the gripper) or eye-in-hand.")] = "eye-to-hand",
+    mode: Annotated[
+        str,
+        typer.Option(
+            autocompletion=complete(("eye-to-hand", "eye-in-hand")),
+            help="eye-to-hand (fixed camera, board in the gripper) or eye-in-hand.",
+        ),
+    ] = "eye-to-hand",
     poses: Annotated[int, typer.Option(min=3, help="Calibration poses to visit.")] = 15,
-    out: Annotated[Optional[Path], typer.Option(help="Calibration file to write (default: logs/calibration/<cell>.json).")] = None,
-    samples_dir: Annotated[Optional[Path], typer.Option(help="Where to keep the raw samples (default: beside --out).")] = None,
+    out: Annotated[
+        Optional[Path], typer.Option(help="Calibration file to write (default: logs/calibration/<cell>.json).")
+    ] = None,
+    samples_dir: Annotated[
+        Optional[Path], typer.Option(help="Where to keep the raw samples (default: beside --out).")
+    ] = None,
     from_samples: Annotated[Optional[Path], typer.Option(help="Re-solve offline from a samples folder.")] = None,
-    check: Annotated[Optional[Path], typer.Option(help="Re-verify this calibration file against fresh board views.")] = None,
-    cell: Annotated[Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")] = None,
+    check: Annotated[
+        Optional[Path], typer.Option(help="Re-verify this calibration file against fresh board views.")
+    ] = None,
+    cell: Annotated[
+        Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")
+    ] = None,
     seed: Annotated[int, typer.Option(help="Seed for the pose generator and the sim.")] = 0,
     yes: Annotated[bool, typer.Option("--yes", help="On a real cell: do not ask before the arm moves.")] = False,
     dictionary: DictOpt = "DICT_4X4_50",
@@ -76,31 +92,63 @@ def calibrate(
     if from_samples is not None:
         doc = load_samples(from_samples)
         solution, samples = solve_from_samples(doc)
-        run_mode, intr, board, cell_name, rejected, gt = doc["mode"], doc["intrinsics"], doc["board"], "offline", [], None
+        run_mode, intr, board, cell_name, rejected, gt = (
+            doc["mode"],
+            doc["intrinsics"],
+            doc["board"],
+            "offline",
+            [],
+            None,
+        )
         out = out or Path(from_samples).with_name(Path(from_samples).name + "_resolved.json")
     else:
         spec = _spec(dictionary, squares, square, marker)
         config = load_config(cell)
         with build_cell(config, seed=seed) as the_cell, tracked("calibration poses", poses, console) as update:
-            run = calibrate_cell(the_cell, spec, mode, poses, seed, guesses=config.guesses, confirm=confirm,
-                                 progress=lambda i: update(i + 1))
+            run = calibrate_cell(
+                the_cell,
+                spec,
+                mode,
+                poses,
+                seed,
+                guesses=config.guesses,
+                confirm=confirm,
+                progress=lambda i: update(i + 1),
+            )
         solution, samples, rejected, gt = run.solution, run.samples, run.rejected, run.ground_truth_error
         run_mode, intr, board, cell_name = mode, the_cell.camera.intrinsics.to_dict(), spec.to_dict(), the_cell.name
-        out = out or (Path(config.calibration) if config.calibration and mode == "eye-to-hand"
-                      else Path("logs") / "calibration" / f"{cell_name}.json")
-        save_samples(samples_dir or out.with_name(out.stem + "_samples"), samples, mode=mode, intrinsics=intr,
-                     board=board)
-    write_calibration(out, mode=run_mode, solution=solution, intrinsics=intr, board=board, samples=samples,
-                      cell=cell_name, rejected=rejected, ground_truth_error=gt)
+        out = out or (
+            Path(config.calibration)
+            if config.calibration and mode == "eye-to-hand"
+            else Path("logs") / "calibration" / f"{cell_name}.json"
+        )
+        save_samples(
+            samples_dir or out.with_name(out.stem + "_samples"), samples, mode=mode, intrinsics=intr, board=board
+        )
+    write_calibration(
+        out,
+        mode=run_mode,
+        solution=solution,
+        intrinsics=intr,
+        board=board,
+        samples=samples,
+        cell=cell_name,
+        rejected=rejected,
+        ground_truth_error=gt,
+    )
     t = Table(title=f"hand-eye ({run_mode}), {len(samples)} views")
     for c in ("method", "reprojection px", "spread mm", "spread deg"):
         t.add_column(c, justify="left" if c == "method" else "right")
     for r in solution.results:
         mark = " *" if r is solution.best else ""
-        t.add_row(r.method + mark, *(f"{v:.3f}" if r.ok else "-" for v in (r.reprojection_px, r.spread_mm, r.spread_deg)))
+        t.add_row(
+            r.method + mark, *(f"{v:.3f}" if r.ok else "-" for v in (r.reprojection_px, r.spread_mm, r.spread_deg))
+        )
     console.print(t)
     if gt:
-        console.print(f"error against the simulator's camera: {gt['translation_mm']:.2f} mm, {gt['rotation_deg']:.3f} deg")
+        console.print(
+            f"error against the simulator's camera: {gt['translation_mm']:.2f} mm, {gt['rotation_deg']:.3f} deg"
+        )
     for line in rejected:
         console.print(f"[yellow]rejected[/] {line}")
     console.print(f"best: {solution.best.method}; written {out}")
@@ -136,6 +184,8 @@ def board_cmd(
     out.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(out), img):
         raise StorageError(f"cannot write {out}")
-    print(f"wrote {out}: {spec.squares_x}x{spec.squares_y} squares of {spec.square_length * 1000:.1f} mm, markers "
-          f"{spec.marker_length * 1000:.1f} mm, {spec.dictionary}; print at {dpi} dpi so the page measures "
-          f"{spec.width * 1000:.1f} x {spec.height * 1000:.1f} mm (check one square: {spec.square_length * 1000:.1f} mm)")
+    print(
+        f"wrote {out}: {spec.squares_x}x{spec.squares_y} squares of {spec.square_length * 1000:.1f} mm, markers "
+        f"{spec.marker_length * 1000:.1f} mm, {spec.dictionary}; print at {dpi} dpi so the page measures "
+        f"{spec.width * 1000:.1f} x {spec.height * 1000:.1f} mm (check one square: {spec.square_length * 1000:.1f} mm)"
+    )

@@ -14,13 +14,16 @@ from rich.table import Table
 from targo.models.dataset import info, rebuild
 from targo.models.train_cache import write_cache
 
-app = typer.Typer(help="Read TARGO / VGN datasets (setup.json, grasps.csv, scenes/, mesh_pose_dict/).",
-                  no_args_is_help=True)
+app = typer.Typer(
+    help="Read TARGO / VGN datasets (setup.json, grasps.csv, scenes/, mesh_pose_dict/).", no_args_is_help=True
+)
 
 
 @app.command("info")
-def info_cmd(root: Annotated[Path, typer.Argument(help="Dataset root.")],
-             as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False) -> None:
+def info_cmd(
+    root: Annotated[Path, typer.Argument(help="Dataset root.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+) -> None:
     """Scenes, targets, the occlusion histogram, grasps and positives."""
 
     d = info(root)
@@ -29,11 +32,16 @@ def info_cmd(root: Annotated[Path, typer.Argument(help="Dataset root.")],
         return
     console = Console()
     console.print(f"[bold]{d['root']}[/]: workspace {d['size']:.3g} m, images {d['image'][0]}x{d['image'][1]}")
-    console.print(f"{d['scenes']} scenes ({d['scene_files']['cluttered']} cluttered and {d['scene_files']['single']} "
-                  f"single scene files), {d['targets']} targets; {d['grasps']} grasps, {d['positives']} positive "
-                  f"({d['grasps_by_kind']['cluttered']} in cluttered scenes)")
-    console.print(f"{d['occupancy_files']} occupancy sample files (occ/: GIGA's scene completion)"
-                  if d["occupancy_files"] else "no occupancy samples (occ/): GIGA trains as GIGA-Aff only")
+    console.print(
+        f"{d['scenes']} scenes ({d['scene_files']['cluttered']} cluttered and {d['scene_files']['single']} "
+        f"single scene files), {d['targets']} targets; {d['grasps']} grasps, {d['positives']} positive "
+        f"({d['grasps_by_kind']['cluttered']} in cluttered scenes)"
+    )
+    console.print(
+        f"{d['occupancy_files']} occupancy sample files (occ/: GIGA's scene completion)"
+        if d["occupancy_files"]
+        else "no occupancy samples (occ/): GIGA trains as GIGA-Aff only"
+    )
     if d["mesh_pose_dict_missing"]:
         console.print(f"[yellow]{d['mesh_pose_dict_missing']} scene(s) have no mesh_pose_dict file[/]")
     t = Table(title="occlusion of the cluttered targets")
@@ -45,9 +53,10 @@ def info_cmd(root: Annotated[Path, typer.Argument(help="Dataset root.")],
 
 
 @app.command("rebuild")
-def rebuild_cmd(root: Annotated[Path, typer.Argument(help="Dataset root.")],
-                out: Annotated[Path, typer.Option(help="New dataset root to write (must not exist or be empty).")]
-                ) -> None:
+def rebuild_cmd(
+    root: Annotated[Path, typer.Argument(help="Dataset root.")],
+    out: Annotated[Path, typer.Option(help="New dataset root to write (must not exist or be empty).")],
+) -> None:
     """Recompute every scene's grid_scene, grid_targ, pc_scene and pc_targ with this toolkit's perception
     and write the dataset in the same layout, to compare with the original."""
 
@@ -58,9 +67,10 @@ def rebuild_cmd(root: Annotated[Path, typer.Argument(help="Dataset root.")],
 
 
 @app.command("slim")
-def slim_cmd(roots: Annotated[list[Path], typer.Argument(help="Dataset roots (`targo datagen`), joined.")],
-             out: Annotated[Path, typer.Option(help="Slim training root to write (resumes one begun there).")]
-             ) -> None:
+def slim_cmd(
+    roots: Annotated[list[Path], typer.Argument(help="Dataset roots (`targo datagen`), joined.")],
+    out: Annotated[Path, typer.Option(help="Slim training root to write (resumes one begun there).")],
+) -> None:
     """A slim training root of one or more datagen roots: per target only the arrays `targo train` reads
     (scene TSDF, partial and complete target, occluder points), about 7x smaller than the scene files; train
     with --data OUT."""

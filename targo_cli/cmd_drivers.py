@@ -31,24 +31,35 @@ def options_markdown() -> str:
             continue
         for o in driver_options(kind, type_name):
             default = "required" if o["required"] else json.dumps(o["default"])
-            bounds = [f"min {o['min']}" if o["min"] is not None else "", f"max {o['max']}" if o["max"] is not None else ""]
+            bounds = [
+                f"min {o['min']}" if o["min"] is not None else "",
+                f"max {o['max']}" if o["max"] is not None else "",
+            ]
             what = "; ".join(x for x in [o["help"], ", ".join(b for b in bounds if b)] if x)
             lines.append(f"| [{kind}] | {type_name} | `{o['name']}` | {o['type']} | {default} | {what} |")
     return "\n".join(lines) + "\n"
 
 
 @app.command("list")
-def list_cmd(as_json: Annotated[bool, typer.Option("--json", help="Print JSON with each driver's options (type, "
-                                                    "default, bounds).")] = False,
-             markdown: Annotated[bool, typer.Option("--markdown", help="Print the README's table of the built-in "
-                                                     "drivers' options.")] = False) -> None:
+def list_cmd(
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print JSON with each driver's options (type, default, bounds).")
+    ] = False,
+    markdown: Annotated[
+        bool, typer.Option("--markdown", help="Print the README's table of the built-in drivers' options.")
+    ] = False,
+) -> None:
     """Every driver `type` a cell config can use, by kind, with where it comes from."""
     if markdown:
         print(options_markdown(), end="")
         return
     if as_json:
-        print(json.dumps([{"kind": k, "type": t, "source": s, "options": driver_options(k, t)}
-                          for k, t, s in all_drivers()], indent=2))
+        print(
+            json.dumps(
+                [{"kind": k, "type": t, "source": s, "options": driver_options(k, t)} for k, t, s in all_drivers()],
+                indent=2,
+            )
+        )
         return
 
     t = Table(title="drivers (cell.toml: [camera|arm|gripper] type = ...)")
@@ -63,8 +74,9 @@ def list_cmd(as_json: Annotated[bool, typer.Option("--json", help="Print JSON wi
 def check_cmd(
     cell: Annotated[Optional[Path], typer.Option(help="Cell config (default: the built-in sim cell).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
-    no_gripper_motion: Annotated[bool, typer.Option("--no-gripper-motion",
-                                                    help="Do not activate, open or close the gripper.")] = False,
+    no_gripper_motion: Annotated[
+        bool, typer.Option("--no-gripper-motion", help="Do not activate, open or close the gripper.")
+    ] = False,
 ) -> None:
     """Connect each configured driver, read one frame or state, activate and open/close the gripper (the arm
     never moves), and report. Exit 3 if any failed."""
@@ -88,11 +100,18 @@ def check_cmd(
 def emulate_cmd(
     device: Annotated[str, typer.Argument(help="robotiq-2f or onrobot-rg.")],
     port: Annotated[int, typer.Option(help="TCP port to serve on (127.0.0.1).")] = 5020,
-    framer: Annotated[str, typer.Option(help="socket (Modbus TCP) or rtu (RTU frames over TCP, as the Robotiq "
-                                             "RS-485 URCap; a serial client reaches it at socket://HOST:PORT).")] = "socket",
+    framer: Annotated[
+        str,
+        typer.Option(
+            help="socket (Modbus TCP) or rtu (RTU frames over TCP, as the Robotiq "
+            "RS-485 URCap; a serial client reaches it at socket://HOST:PORT)."
+        ),
+    ] = "socket",
     device_id: Annotated[Optional[int], typer.Option(help="Modbus device id (default: 9 Robotiq, 65 OnRobot).")] = None,
-    object_at: Annotated[Optional[float], typer.Option(help="Width (m) at which closing meets an object "
-                                                            "(default: nothing between the fingers).")] = None,
+    object_at: Annotated[
+        Optional[float],
+        typer.Option(help="Width (m) at which closing meets an object (default: nothing between the fingers)."),
+    ] = None,
 ) -> None:
     """Serve a gripper emulator (a real pymodbus server) until Ctrl-C, to bring a cell up without hardware."""
 
@@ -111,8 +130,11 @@ def emulate_cmd(
         emu.start()
     except OSError as e:
         raise ConfigError(f"cannot serve on 127.0.0.1:{port}: {e}") from None
-    print(f"serving {device} ({'Modbus TCP' if framer == 'socket' else 'RTU over TCP'}) on 127.0.0.1:{port}, "
-          f"device id {dev_id}; Ctrl-C stops", flush=True)
+    print(
+        f"serving {device} ({'Modbus TCP' if framer == 'socket' else 'RTU over TCP'}) on 127.0.0.1:{port}, "
+        f"device id {dev_id}; Ctrl-C stops",
+        flush=True,
+    )
     try:
         while emu.running:
             time.sleep(0.5)

@@ -14,13 +14,17 @@ from targo.core.errors import ConfigError
 from targo.models.checkpoints import find_checkpoints
 from targo.models.planners import checkpoint_dirs
 
-app = typer.Typer(help="Model checkpoints (targo format; official GIGA / VGN state dicts load too).",
-                  no_args_is_help=True)
+app = typer.Typer(
+    help="Model checkpoints (targo format; official GIGA / VGN state dicts load too).", no_args_is_help=True
+)
 
 
 @app.command("list")
 def list_cmd(
-    dirs: Annotated[Optional[list[Path]], typer.Argument(help="Folders to search (default: checkpoints/ here and the repository's).")] = None,
+    dirs: Annotated[
+        Optional[list[Path]],
+        typer.Argument(help="Folders to search (default: checkpoints/ here and the repository's)."),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Every .pt / .pth found: model, config, training data, metrics, sha256; unreadable files say why."""
@@ -30,8 +34,13 @@ def list_cmd(
         raise ConfigError(f"{missing[0]} is not a folder")
     found = find_checkpoints(list(dirs or checkpoint_dirs()))
     if as_json:
-        print(json.dumps([{"path": str(p), "ok": m is not None, "note": note, **(m or {})} for p, m, note in found],
-                         indent=2, default=str))
+        print(
+            json.dumps(
+                [{"path": str(p), "ok": m is not None, "note": note, **(m or {})} for p, m, note in found],
+                indent=2,
+                default=str,
+            )
+        )
         return
     console = Console()
     found = [f for f in found if not f[0].name.endswith(".resume.pt")]  # a training's resume state, not a model
@@ -39,15 +48,21 @@ def list_cmd(
         console.print(f"no checkpoints under {', '.join(str(d) for d in (dirs or checkpoint_dirs()))}")
         return
     t = Table(title="checkpoints", expand=False)
-    for c, kw in (("file", {"no_wrap": True}), ("model", {"no_wrap": True}), ("trained", {"justify": "right"}),
-                  ("val GSR", {"justify": "right"}), ("date", {})):
+    for c, kw in (
+        ("file", {"no_wrap": True}),
+        ("model", {"no_wrap": True}),
+        ("trained", {"justify": "right"}),
+        ("val GSR", {"justify": "right"}),
+        ("date", {}),
+    ):
         t.add_column(c, **kw)
     for p, m, note in found:
         if m is None:
             t.add_row(p.name, f"[red]{note}[/]", "", "", "")
             continue
-        t.add_row(p.name, f"{m['model']} {m['config_name']}", _trained(m), _val_gsr(m),
-                  str(m.get("created_at", ""))[:10])
+        t.add_row(
+            p.name, f"{m['model']} {m['config_name']}", _trained(m), _val_gsr(m), str(m.get("created_at", ""))[:10]
+        )
     console.print(t)
     console.print("--json shows everything (data, settings, metric history, sha256)")
 

@@ -40,8 +40,13 @@ def status_cmd(protocol: ProtocolOpt = "default", logs: LogsOpt = Path("logs"), 
     for c in ("planner", "level", "trials", "aborted", "remaining"):
         t.add_column(c, justify="right" if c in ("trials", "aborted", "remaining") else "left")
     for r in rows:
-        t.add_row(r["planner"], r["level"], str(r["trials"]), str(r["aborted"]),
-                  "[green]done[/]" if r["remaining"] == 0 else str(r["remaining"]))
+        t.add_row(
+            r["planner"],
+            r["level"],
+            str(r["trials"]),
+            str(r["aborted"]),
+            "[green]done[/]" if r["remaining"] == 0 else str(r["remaining"]),
+        )
     Console().print(t)
 
 
@@ -59,10 +64,18 @@ def report_cmd(protocol: ProtocolOpt = "default", logs: LogsOpt = Path("logs"), 
         t.add_column(c, justify="left" if c in ("planner", "level") else "right")
     for r in rep["levels"]:
         rate = "-" if r["success_rate"] is None else f"{100 * r['success_rate']:.1f}%"
-        t.add_row(r["planner"], r["level"], str(r["trials"]), str(r["successes"]), rate,
-                  f"{100 * r['ci95'][0]:.1f}-{100 * r['ci95'][1]:.1f}%")
+        t.add_row(
+            r["planner"],
+            r["level"],
+            str(r["trials"]),
+            str(r["successes"]),
+            rate,
+            f"{100 * r['ci95'][0]:.1f}-{100 * r['ci95'][1]:.1f}%",
+        )
     console.print(t)
     for planner, reasons in rep["failure_reasons"].items():
-        console.print(f"{planner} failures: " + ", ".join(f"{k} {v}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1])))
+        console.print(
+            f"{planner} failures: " + ", ".join(f"{k} {v}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1]))
+        )
     if rep["aborted"]:
         console.print("aborted (not counted): " + ", ".join(f"{k} {v}" for k, v in rep["aborted"].items()))

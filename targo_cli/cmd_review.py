@@ -19,8 +19,9 @@ from targo.protocols.tracker import Tracker
 def find_recording(logs: Path, trial_id: str, protocol: str | None) -> Path:
     """The .rrd of a trial, looked up in the trials CSV of `protocol` (or of every protocol under logs)."""
 
-    dirs = [protocol_dir(logs, protocol)] if protocol else sorted(
-        p for p in logs.glob("*") if (p / "trials.csv").exists())
+    dirs = (
+        [protocol_dir(logs, protocol)] if protocol else sorted(p for p in logs.glob("*") if (p / "trials.csv").exists())
+    )
     for d in dirs:
         for row in Tracker(d).rows():
             if row["trial_id"] == trial_id:
@@ -28,8 +29,10 @@ def find_recording(logs: Path, trial_id: str, protocol: str | None) -> Path:
                     raise StorageError(f"trial {trial_id} has no recording")
                 path = d / row["recording"]
                 if not path.resolve().is_relative_to(d.resolve()):
-                    raise StorageError(f"the recording of {trial_id} ({row['recording']!r}) is outside its protocol's "
-                                       f"folder {d}: refused")
+                    raise StorageError(
+                        f"the recording of {trial_id} ({row['recording']!r}) is outside its protocol's "
+                        f"folder {d}: refused"
+                    )
                 if not path.exists():
                     raise StorageError(f"recording of {trial_id} is missing: {path}")
                 return path

@@ -29,14 +29,28 @@ from targo.protocols.trial import SimOperator
 def select(
     point: Annotated[Optional[str], typer.Option(help="Prompt point X,Y in pixels.")] = None,
     box: Annotated[Optional[str], typer.Option(help="Prompt box X0,Y0,X1,Y1 in pixels.")] = None,
-    cell: Annotated[Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")] = None,
-    level: Annotated[Optional[str], typer.Option(autocompletion=complete(LEVELS), help="Sim only: set up a scene with a target at this level first.")] = None,
+    cell: Annotated[
+        Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")
+    ] = None,
+    level: Annotated[
+        Optional[str],
+        typer.Option(
+            autocompletion=complete(LEVELS), help="Sim only: set up a scene with a target at this level first."
+        ),
+    ] = None,
     seed: Annotated[int, typer.Option(help="Sim only: the scene's seed.")] = 0,
     calibration: Annotated[Optional[Path], typer.Option(help="Calibration file for the camera pose.")] = None,
-    segmenter: Annotated[Optional[str], typer.Option(autocompletion=complete(SEGMENTERS), help="region-grow or sam (default: [perception] segmenter).")] = None,
+    segmenter: Annotated[
+        Optional[str],
+        typer.Option(autocompletion=complete(SEGMENTERS), help="region-grow or sam (default: [perception] segmenter)."),
+    ] = None,
     sam_checkpoint: Annotated[Optional[str], typer.Option(help="Local SAM checkpoint.")] = None,
-    sam_model: Annotated[Optional[str], typer.Option(autocompletion=complete(SAM_MODELS), help="SAM model size: vit_b, vit_l or vit_h.")] = None,
-    sam_device: Annotated[Optional[str], typer.Option(autocompletion=complete(("auto", "cpu", "cuda")), help="cpu, cuda or auto.")] = None,
+    sam_model: Annotated[
+        Optional[str], typer.Option(autocompletion=complete(SAM_MODELS), help="SAM model size: vit_b, vit_l or vit_h.")
+    ] = None,
+    sam_device: Annotated[
+        Optional[str], typer.Option(autocompletion=complete(("auto", "cpu", "cuda")), help="cpu, cuda or auto.")
+    ] = None,
     out: Annotated[Optional[Path], typer.Option(help="Recording to write (default: logs/select/<time>.rrd).")] = None,
     viewer: Annotated[bool, typer.Option(help="Open the rerun viewer when there is a display.")] = True,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
@@ -58,7 +72,8 @@ def select(
         if the_cell.sim is not None:
             the_cell.sim.reset(seed=[seed, 1])
             SimOperator(catalog(config.objects_dir)).set_up_scene(
-                the_cell, level_range(level) if level else None, np.random.default_rng(seed))
+                the_cell, level_range(level) if level else None, np.random.default_rng(seed)
+            )
         elif level is not None:
             raise ConfigError("--level sets up a scene in the sim; on a real cell the operator does")
         frame = the_cell.camera.capture()
@@ -66,8 +81,10 @@ def select(
         try:
             rec.frame(frame)
             if prompt is None:
-                say(f"The frame is in {'the rerun viewer' if rec.live else str(out)}; type a prompt "
-                    "(X,Y or X0,Y0,X1,Y1), or q to quit.")
+                say(
+                    f"The frame is in {'the rerun viewer' if rec.live else str(out)}; type a prompt "
+                    "(X,Y or X0,Y0,X1,Y1), or q to quit."
+                )
             for _ in range(5):
                 if prompt is None:
                     say("prompt> ", end="")
@@ -92,9 +109,11 @@ def select(
             else:
                 raise SegmentationError("no usable prompt after 5 tries")
             d = sel.to_dict()
-            note = (f"mask {d['mask_area']} px, score {d['score']:.3f}" +
-                    (f", estimated OL {d['occlusion_estimate']:.3f} ({d['level_estimate'] or 'above hard'})"
-                     if d["occlusion_estimate"] is not None else ""))
+            note = f"mask {d['mask_area']} px, score {d['score']:.3f}" + (
+                f", estimated OL {d['occlusion_estimate']:.3f} ({d['level_estimate'] or 'above hard'})"
+                if d["occlusion_estimate"] is not None
+                else ""
+            )
             rec.selection(sel, prompt, note)
         finally:
             rec.close()
@@ -104,8 +123,10 @@ def select(
         return
     print(f"{d['segmenter']}: mask {d['mask_area']} px, score {d['score']:.3f}")
     if d["occlusion_estimate"] is not None:
-        print(f"estimated occlusion level {d['occlusion_estimate']:.3f} ({d['level_estimate'] or 'above hard'}; "
-              f"{d['visible_px']} px visible, {d['hidden_px']} hidden)")
+        print(
+            f"estimated occlusion level {d['occlusion_estimate']:.3f} ({d['level_estimate'] or 'above hard'}; "
+            f"{d['visible_px']} px visible, {d['hidden_px']} hidden)"
+        )
     else:
         print("no occlusion estimate: the camera pose is unknown (give a calibration)")
     if "occlusion_exact" in d:

@@ -33,37 +33,89 @@ from targo.protocols.trial import SimOperator, TrialOptions, request_stop
 
 
 def run_trial(
-    level: Annotated[Optional[str], typer.Option(autocompletion=complete(LEVELS), help="Occlusion level: easy [0, 0.3), medium [0.3, 0.6) or hard [0.6, 0.9).")] = None,
+    level: Annotated[
+        Optional[str],
+        typer.Option(
+            autocompletion=complete(LEVELS),
+            help="Occlusion level: easy [0, 0.3), medium [0.3, 0.6) or hard [0.6, 0.9).",
+        ),
+    ] = None,
     trials: Annotated[int, typer.Option(min=1, help="Number of trials to run.")] = 1,
-    planner: Annotated[str, typer.Option(autocompletion=complete(PLANNERS), help="Grasp planner: antipodal (no trained model needed), targo-net, giga "
-                                              "or vgn.")] = "antipodal",
-    checkpoint: Annotated[Optional[Path], typer.Option(help="Weights for a learned planner (a targo checkpoint).")] = None,
+    planner: Annotated[
+        str,
+        typer.Option(
+            autocompletion=complete(PLANNERS),
+            help="Grasp planner: antipodal (no trained model needed), targo-net, giga or vgn.",
+        ),
+    ] = "antipodal",
+    checkpoint: Annotated[
+        Optional[Path], typer.Option(help="Weights for a learned planner (a targo checkpoint).")
+    ] = None,
     official_weights: Annotated[bool, typer.Option(help="--checkpoint is an official GIGA / VGN state dict.")] = False,
     protocol: Annotated[str, typer.Option(help="Protocol name: trials go to LOGS/PROTOCOL/trials.csv.")] = "default",
     logs: Annotated[Path, typer.Option(help="Logs directory.")] = Path("logs"),
-    cell: Annotated[Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")] = None,
+    cell: Annotated[
+        Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")
+    ] = None,
     seed: Annotated[Optional[int], typer.Option(help="Base seed; trial k uses SEED + k (recorded per trial).")] = None,
-    calibration: Annotated[Optional[Path], typer.Option(help="Hand-eye calibration file (targo calibrate) to use "
-                                                               "for the camera pose.")] = None,
+    calibration: Annotated[
+        Optional[Path], typer.Option(help="Hand-eye calibration file (targo calibrate) to use for the camera pose.")
+    ] = None,
     record: Annotated[bool, typer.Option(help="Write a rerun recording per trial.")] = True,
-    segmenter: Annotated[Optional[str], typer.Option(autocompletion=complete(SEGMENTERS), help="Target segmenter: region-grow or sam (default: "
-                                                            "[perception] segmenter, else region-grow).")] = None,
-    sam_checkpoint: Annotated[Optional[str], typer.Option(help="Local SAM checkpoint (e.g. sam_vit_b_01ec64.pth).")] = None,
-    sam_model: Annotated[Optional[str], typer.Option(autocompletion=complete(SAM_MODELS), help="SAM model size: vit_b, vit_l or vit_h.")] = None,
-    sam_device: Annotated[Optional[str], typer.Option(autocompletion=complete(("auto", "cpu", "cuda")), help="cpu, cuda or auto.")] = None,
-    accept_level_mismatch: Annotated[bool, typer.Option(
-        help="Real cell: record a scene whose estimated OL is outside --level (flagged) instead of asking for "
-             "a rearrangement.")] = False,
-    dry_run: Annotated[bool, typer.Option(help="Capture, select, plan and record every motion, checked against the "
-                                               "limits, but send nothing to the arm or gripper. Rows go to "
-                                               "PROTOCOL-dry-run.")] = False,
+    segmenter: Annotated[
+        Optional[str],
+        typer.Option(
+            autocompletion=complete(SEGMENTERS),
+            help="Target segmenter: region-grow or sam (default: [perception] segmenter, else region-grow).",
+        ),
+    ] = None,
+    sam_checkpoint: Annotated[
+        Optional[str], typer.Option(help="Local SAM checkpoint (e.g. sam_vit_b_01ec64.pth).")
+    ] = None,
+    sam_model: Annotated[
+        Optional[str], typer.Option(autocompletion=complete(SAM_MODELS), help="SAM model size: vit_b, vit_l or vit_h.")
+    ] = None,
+    sam_device: Annotated[
+        Optional[str], typer.Option(autocompletion=complete(("auto", "cpu", "cuda")), help="cpu, cuda or auto.")
+    ] = None,
+    accept_level_mismatch: Annotated[
+        bool,
+        typer.Option(
+            help="Real cell: record a scene whose estimated OL is outside --level (flagged) instead of asking for "
+            "a rearrangement."
+        ),
+    ] = False,
+    dry_run: Annotated[
+        bool,
+        typer.Option(
+            help="Capture, select, plan and record every motion, checked against the "
+            "limits, but send nothing to the arm or gripper. Rows go to "
+            "PROTOCOL-dry-run."
+        ),
+    ] = False,
     yes: Annotated[bool, typer.Option("--yes", help="Real cell: do not ask before the first motion.")] = False,
-    threads: Annotated[int, typer.Option(min=1, help="torch CPU threads for planning (1: a camera driver and a "
-                                                     "viewer beside the planner cost it little).")] = 1,
-    repeat: Annotated[bool, typer.Option(help="Sim: run (and count) a seed again whose trial of this level and "
-                                              "planner the protocol already judged (default: skip it).")] = False,
-    as_json: Annotated[bool, typer.Option("--json", help="Print the run as JSON on stdout (its rows, the trials "
-                                                         "CSV, skipped seeds); progress and prompts go to stderr.")] = False,
+    threads: Annotated[
+        int,
+        typer.Option(
+            min=1,
+            help="torch CPU threads for planning (1: a camera driver and a viewer beside the planner cost it little).",
+        ),
+    ] = 1,
+    repeat: Annotated[
+        bool,
+        typer.Option(
+            help="Sim: run (and count) a seed again whose trial of this level and "
+            "planner the protocol already judged (default: skip it)."
+        ),
+    ] = False,
+    as_json: Annotated[
+        bool,
+        typer.Option(
+            "--json",
+            help="Print the run as JSON on stdout (its rows, the trials "
+            "CSV, skipped seeds); progress and prompts go to stderr.",
+        ),
+    ] = False,
 ) -> None:
     """Run protocol trials: set up a scene at the level, capture, select the target, plan, grasp, place in the
     container, judge, and append one row per trial to the protocol's trials.csv."""
@@ -89,10 +141,14 @@ def run_trial(
     viewer = None
     try:
         if the_cell.camera.mount != "fixed":
-            raise ConfigError("trials use the fixed side-view camera; a wrist camera is for `targo calibrate --mode eye-in-hand`")
+            raise ConfigError(
+                "trials use the fixed side-view camera; a wrist camera is for `targo calibrate --mode eye-in-hand`"
+            )
         if the_cell.calibration and the_cell.calibration["mode"] != "eye-to-hand":
-            raise ConfigError(f"{the_cell.calibration_path} is an {the_cell.calibration['mode']} calibration; "
-                              "the trial camera is fixed (eye-to-hand)")
+            raise ConfigError(
+                f"{the_cell.calibration_path} is an {the_cell.calibration['mode']} calibration; "
+                "the trial camera is fixed (eye-to-hand)"
+            )
         for warning in ready_to_move(the_cell, config.max_calibration_age_days):  # raises if a real cell may not move
             console.print(f"[yellow]warning:[/] {warning}", soft_wrap=True)
         seg_name, seg_options = config.segmenter_options(segmenter, sam_checkpoint, sam_model, sam_device)
@@ -100,11 +156,15 @@ def run_trial(
         if the_cell.sim is None:
             if has_display():
                 viewer = SelectionViewer(directory / "prompts" / f"{dt.datetime.now():%Y%m%d-%H%M%S}.rrd", live=True)
-            operator = TerminalOperator(viewer=viewer, accept_level_mismatch=accept_level_mismatch,
-                                        say=lambda text: console.print(text, highlight=False, soft_wrap=True))
+            operator = TerminalOperator(
+                viewer=viewer,
+                accept_level_mismatch=accept_level_mismatch,
+                say=lambda text: console.print(text, highlight=False, soft_wrap=True),
+            )
             if not dry_run and not yes:
-                answer = operator.ask(f"The arm will move: {the_cell.limits.describe()}. Type yes to start "
-                                      f"{trials} trial(s): ")
+                answer = operator.ask(
+                    f"The arm will move: {the_cell.limits.describe()}. Type yes to start {trials} trial(s): "
+                )
                 if answer.lower() not in ("y", "yes"):
                     raise TargoError("motion not confirmed: nothing moved")
         else:
@@ -112,22 +172,43 @@ def run_trial(
         opts = TrialOptions(level=level, planner=planner, record=record, segmenter=seg_name, dry_run=dry_run)
         results = []
         skipped: list[int] = []
-        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                      console=console, transient=True, disable=the_cell.sim is None) as progress:
+        with Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            console=console,
+            transient=True,
+            disable=the_cell.sim is None,
+        ) as progress:
             task = progress.add_task(f"{level or 'any'} trials", total=trials)
+
             def skip(s: int) -> None:
                 skipped.append(s)
                 progress.advance(task)
 
-            for r in run_trials(the_cell, operator, planner_obj, segmenter_obj, opts, logs=logs,
-                                protocol=protocol, trials=trials, seed=seed, repeat=repeat, on_skip=skip):
+            for r in run_trials(
+                the_cell,
+                operator,
+                planner_obj,
+                segmenter_obj,
+                opts,
+                logs=logs,
+                protocol=protocol,
+                trials=trials,
+                seed=seed,
+                repeat=repeat,
+                on_skip=skip,
+            ):
                 row = r.row
                 ol = row["occlusion_level"]
                 style = {"success": "green", "failure": "yellow", "aborted": "red", "dry-run": "cyan"}[row["outcome"]]
                 why = f" ({row['failure_reason']})" if row["failure_reason"] else ""
                 progress.console.print(
                     f"{row['trial_id']}  target {row['target']:<14} OL {ol:.3f}  [{style}]{row['outcome']}[/]{why}"
-                    if ol != "" else f"{row['trial_id']}  [{style}]{row['outcome']}[/]{why}")
+                    if ol != ""
+                    else f"{row['trial_id']}  [{style}]{row['outcome']}[/]{why}"
+                )
                 results.append(r)
                 progress.advance(task)
     finally:
@@ -137,24 +218,43 @@ def run_trial(
     run = ProtocolRun(logs, protocol)
     ok = sum(r.row["outcome"] == "success" for r in results)
     if as_json:
-        print(json.dumps({"protocol": protocol, "trials_csv": str(run.tracker().path), "succeeded": ok,
-                          "trials": len(results), "skipped_seeds": skipped, "dry_run": dry_run,
-                          "rows": [r.row for r in results]}, indent=2, default=str))
+        print(
+            json.dumps(
+                {
+                    "protocol": protocol,
+                    "trials_csv": str(run.tracker().path),
+                    "succeeded": ok,
+                    "trials": len(results),
+                    "skipped_seeds": skipped,
+                    "dry_run": dry_run,
+                    "rows": [r.row for r in results],
+                },
+                indent=2,
+                default=str,
+            )
+        )
     elif dry_run:
-        console.print(f"\ndry run: {len(results)} trial(s) planned and recorded, nothing moved. Trials: "
-                      f"{run.tracker().path}")
+        console.print(
+            f"\ndry run: {len(results)} trial(s) planned and recorded, nothing moved. Trials: {run.tracker().path}"
+        )
     else:
         console.print(f"\n{ok}/{len(results)} succeeded. Trials: {run.tracker().path}")
     if skipped and not as_json:
         seeds = ", ".join(map(str, skipped[:8])) + (", ..." if len(skipped) > 8 else "")
-        console.print(f"skipped {len(skipped)} trial(s), seeds {seeds}: protocol {protocol!r} has already judged "
-                      f"them ({level or 'any'} level, planner {planner}); --repeat runs them again", soft_wrap=True)
+        console.print(
+            f"skipped {len(skipped)} trial(s), seeds {seeds}: protocol {protocol!r} has already judged "
+            f"them ({level or 'any'} level, planner {planner}); --repeat runs them again",
+            soft_wrap=True,
+        )
     recs = [r.recording for r in results if r.recording]
     if recs and not as_json:
         exe = "targo" if shutil.which("targo") else str(Path(sys.executable).with_name("targo"))
         console.print(f"Recordings: {run.recordings()}/")
-        console.print(f"Open one with:  {exe} review {results[-1].row['trial_id']} --protocol {protocol}"
-                      f"{'' if logs == Path('logs') else f' --logs {logs}'}", soft_wrap=True)
+        console.print(
+            f"Open one with:  {exe} review {results[-1].row['trial_id']} --protocol {protocol}"
+            f"{'' if logs == Path('logs') else f' --logs {logs}'}",
+            soft_wrap=True,
+        )
         console.print(f"           or:  {rerun_executable()} {recs[-1]}", soft_wrap=True)
     if any(r.row["outcome"] == "aborted" for r in results):
         raise typer.Exit(code=exit_codes.DEVICE)

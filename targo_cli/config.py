@@ -1,35 +1,35 @@
 """The cell config (`cell.toml`) and building a Cell from it. No file means the built-in simulated cell.
 
-    [cell]
-    name = "sim-cell"            # used in the trials CSV and calibration files
-    calibration = "logs/calibration/lab.json"   # a real cell moves only with one (`targo calibrate`)
-    max_calibration_age_days = 30                # older: run-trial warns (default 30)
-    [workspace]                  # a real cell's task frame; the sim has its own
-    origin = [0.30, -0.15, -0.05]  # the task frame's corner in the arm's base frame, metres
-    size = 0.30                  # the cube's side (the paper's real cell: 0.7); the grid stays 40^3
-    table_z = 0.05               # the table top, task frame
-    [container]
-    center = [0.45, 0.33, 0.0]   # floor centre, base frame
-    half_extents = [0.10, 0.10, 0.06]
-    [calibration]                # rough guesses the pose generator aims from, real cells only
-    camera_guess = [0.45, -0.75, 0.55]   # eye-to-hand: camera position, base frame (it looks at the workspace)
-    wrist_camera_offset = [0.0, -0.07, 0.05]  # eye-in-hand: camera position in the TCP frame, looking along z
-    board_position = [0.45, 0.0, 0.0]    # eye-in-hand: board centre on the table, base frame
-    [sim]                        # only for simulated drivers
-    depth_noise = 0.002          # Gaussian sigma, metres
-    objects = "my_urdfs/"        # optional: a folder of URDFs to use instead of the 18 test objects
-    [perception]                 # target selection (any cell)
-    segmenter = "region-grow"    # or "sam"
-    sam_checkpoint = "weights/sam_vit_b_01ec64.pth"
-    sam_model = "vit_b"          # vit_b, vit_l, vit_h
-    sam_device = "cpu"           # cpu, cuda, auto
-    sam_config = "configs/sam2.1/sam2.1_hiera_t.yaml"   # SAM 2 only (with a SAM 2 checkpoint)
-    [camera]
-    type = "sim"                 # any registered driver; its other keys are the driver's options
-    [arm]
-    type = "sim"
-    [gripper]
-    type = "sim"
+[cell]
+name = "sim-cell"            # used in the trials CSV and calibration files
+calibration = "logs/calibration/lab.json"   # a real cell moves only with one (`targo calibrate`)
+max_calibration_age_days = 30                # older: run-trial warns (default 30)
+[workspace]                  # a real cell's task frame; the sim has its own
+origin = [0.30, -0.15, -0.05]  # the task frame's corner in the arm's base frame, metres
+size = 0.30                  # the cube's side (the paper's real cell: 0.7); the grid stays 40^3
+table_z = 0.05               # the table top, task frame
+[container]
+center = [0.45, 0.33, 0.0]   # floor centre, base frame
+half_extents = [0.10, 0.10, 0.06]
+[calibration]                # rough guesses the pose generator aims from, real cells only
+camera_guess = [0.45, -0.75, 0.55]   # eye-to-hand: camera position, base frame (it looks at the workspace)
+wrist_camera_offset = [0.0, -0.07, 0.05]  # eye-in-hand: camera position in the TCP frame, looking along z
+board_position = [0.45, 0.0, 0.0]    # eye-in-hand: board centre on the table, base frame
+[sim]                        # only for simulated drivers
+depth_noise = 0.002          # Gaussian sigma, metres
+objects = "my_urdfs/"        # optional: a folder of URDFs to use instead of the 18 test objects
+[perception]                 # target selection (any cell)
+segmenter = "region-grow"    # or "sam"
+sam_checkpoint = "weights/sam_vit_b_01ec64.pth"
+sam_model = "vit_b"          # vit_b, vit_l, vit_h
+sam_device = "cpu"           # cpu, cuda, auto
+sam_config = "configs/sam2.1/sam2.1_hiera_t.yaml"   # SAM 2 only (with a SAM 2 checkpoint)
+[camera]
+type = "sim"                 # any registered driver; its other keys are the driver's options
+[arm]
+type = "sim"
+[gripper]
+type = "sim"
 """
 
 from __future__ import annotations
@@ -59,8 +59,7 @@ DEFAULT = {
     "arm": {"type": "sim"},
     "gripper": {"type": "sim"},
 }
-SECTIONS = ("cell", "sim", "workspace", "container", "calibration", "perception", "safety", "camera", "arm",
-            "gripper")
+SECTIONS = ("cell", "sim", "workspace", "container", "calibration", "perception", "safety", "camera", "arm", "gripper")
 
 
 # One typed dataclass per section (targo.core.options): an unknown key, a wrong type, a non-finite number or
@@ -82,8 +81,10 @@ class CellSection:
     def __post_init__(self) -> None:
         # it names files (logs/calibration/<name>.json): a plain file name, nothing that walks elsewhere
         if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}", self.name):
-            raise ValueError(f"name must be 1-64 letters, digits, '.', '_' or '-' starting with a letter or "
-                             f"digit (it names files), got {key_name(self.name)}")
+            raise ValueError(
+                f"name must be 1-64 letters, digits, '.', '_' or '-' starting with a letter or "
+                f"digit (it names files), got {key_name(self.name)}"
+            )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -149,7 +150,6 @@ def given(section) -> dict:
     return {k: v for k, v in asdict(section).items() if v is not None}
 
 
-
 @dataclass
 class CellConfig:
     name: str = "sim-cell"
@@ -165,15 +165,22 @@ class CellConfig:
     perception: dict = field(default_factory=dict)  # [perception]: segmenter and SAM settings
     safety: dict = field(default_factory=dict)  # [safety]: motion limits (targo.drivers.safety.LIMIT_KEYS)
 
-    def segmenter_options(self, segmenter: str | None = None, checkpoint: str | None = None,
-                          model: str | None = None, device: str | None = None) -> tuple[str, dict]:
+    def segmenter_options(
+        self,
+        segmenter: str | None = None,
+        checkpoint: str | None = None,
+        model: str | None = None,
+        device: str | None = None,
+    ) -> tuple[str, dict]:
         """The segmenter to use and its options: command-line values over [perception] over defaults."""
         name = segmenter or self.perception.get("segmenter", "region-grow")
         if name != "sam":
             return name, {}
-        opts = {"checkpoint": checkpoint or self.perception.get("sam_checkpoint"),
-                "model": model or self.perception.get("sam_model", "vit_b"),
-                "device": device or self.perception.get("sam_device", "cpu")}
+        opts = {
+            "checkpoint": checkpoint or self.perception.get("sam_checkpoint"),
+            "model": model or self.perception.get("sam_model", "vit_b"),
+            "device": device or self.perception.get("sam_device", "cpu"),
+        }
         if self.perception.get("sam_config"):
             opts["config"] = self.perception["sam_config"]
         return name, opts
@@ -203,8 +210,10 @@ def config_from_table(raw: dict, p: Path) -> CellConfig:
     """Check a cell.toml's parsed table (`p`: its path, for messages and relative paths)."""
     unknown = set(raw) - set(SECTIONS)
     if unknown:
-        raise ConfigError(f"cell config {str(p)!r}: unknown section(s) {', '.join(map(key_name, sorted(unknown)))}; "
-                          f"known: {', '.join(SECTIONS)}")
+        raise ConfigError(
+            f"cell config {str(p)!r}: unknown section(s) {', '.join(map(key_name, sorted(unknown)))}; "
+            f"known: {', '.join(SECTIONS)}"
+        )
     for s in SECTIONS:
         if s in raw and not isinstance(raw[s], dict):
             raise ConfigError(f"cell config {str(p)!r}: {s} must be a table ([{s}])")
@@ -234,12 +243,28 @@ def config_from_table(raw: dict, p: Path) -> CellConfig:
     safety = dict(raw.get("safety", {}))
     unknown = sorted(set(safety) - set(LIMIT_KEYS))
     if unknown:
-        raise ConfigError(f"[safety]: unknown option(s) {', '.join(map(key_name, unknown))} (known: {', '.join(LIMIT_KEYS)})")
-    config = CellConfig(cell.name, sim.depth_noise, objects, drivers, str(p), calibration,
-                        cell.max_calibration_age_days, workspace, container, guesses, perception, safety)
+        raise ConfigError(
+            f"[safety]: unknown option(s) {', '.join(map(key_name, unknown))} (known: {', '.join(LIMIT_KEYS)})"
+        )
+    config = CellConfig(
+        cell.name,
+        sim.depth_noise,
+        objects,
+        drivers,
+        str(p),
+        calibration,
+        cell.max_calibration_age_days,
+        workspace,
+        container,
+        guesses,
+        perception,
+        safety,
+    )
     if config.is_sim and (workspace or container or calibration):
-        raise ConfigError("[workspace], [container] and [cell] calibration are for real cells; "
-                          "the simulated cell has its own (use run-trial --calibration to try a file)")
+        raise ConfigError(
+            "[workspace], [container] and [cell] calibration are for real cells; "
+            "the simulated cell has its own (use run-trial --calibration to try a file)"
+        )
     return config
 
 
@@ -258,12 +283,17 @@ def real_geometry(config: CellConfig):
 
     ws = Workspace()
     if config.workspace:
-        ws = Workspace(pose(translation=config.workspace.get("origin", ws.T_base_task[:3, 3])),
-                       float(config.workspace.get("size", ws.size)), float(config.workspace.get("table_z", ws.table_z)))
+        ws = Workspace(
+            pose(translation=config.workspace.get("origin", ws.T_base_task[:3, 3])),
+            float(config.workspace.get("size", ws.size)),
+            float(config.workspace.get("table_z", ws.table_z)),
+        )
     box = Container()
     if config.container:
-        box = Container(tuple(config.container.get("center", box.center)),
-                        tuple(config.container.get("half_extents", box.half_extents)))
+        box = Container(
+            tuple(config.container.get("center", box.center)),
+            tuple(config.container.get("half_extents", box.half_extents)),
+        )
     return ws, box
 
 
@@ -290,12 +320,21 @@ def build_cell(config: CellConfig, seed: int = 0, calibration: str | Path | None
     if world is not None:
         if not isinstance(devices["gripper"], SimGripper):  # only the sim's fingers hold a simulated object
             devices["gripper"] = MirroredGripper(devices["gripper"], shared)
-        cell = Cell(config.name, devices["camera"], devices["arm"], devices["gripper"], world.T_base_cam,
-                    world.workspace, world.container, sim=world)
+        cell = Cell(
+            config.name,
+            devices["camera"],
+            devices["arm"],
+            devices["gripper"],
+            world.T_base_cam,
+            world.workspace,
+            world.container,
+            sim=world,
+        )
     else:
         ws, box = real_geometry(config)
-        cell = Cell(config.name, devices["camera"], devices["arm"], devices["gripper"], None, ws, box,
-                    calibration_source="")
+        cell = Cell(
+            config.name, devices["camera"], devices["arm"], devices["gripper"], None, ws, box, calibration_source=""
+        )
     path = calibration if calibration is not None else (None if world is not None else config.calibration)
     if calibration is None and path is not None and not Path(path).exists():
         cell.calibration_path = str(path)  # configured but not made yet: `targo calibrate` writes it

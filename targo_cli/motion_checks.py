@@ -30,12 +30,17 @@ def ready_to_move(cell, max_age_days: float = 30.0, now: _dt.datetime | None = N
         return []
 
     if cell.calibration is None:
-        where = (f"its calibration file {cell.calibration_path} does not exist" if cell.calibration_path
-                 else "no calibration file is set ([cell] calibration, or --calibration)")
+        where = (
+            f"its calibration file {cell.calibration_path} does not exist"
+            if cell.calibration_path
+            else "no calibration file is set ([cell] calibration, or --calibration)"
+        )
         raise NotReadyError(f"refusing to move cell {cell.name!r}: {where}; run `targo calibrate --cell ...` first")
     if cell.T_base_cam is None:
-        raise NotReadyError(f"refusing to move cell {cell.name!r}: {cell.calibration_path} is an "
-                            f"{cell.calibration['mode']} calibration; trials need the fixed camera's (eye-to-hand)")
+        raise NotReadyError(
+            f"refusing to move cell {cell.name!r}: {cell.calibration_path} is an "
+            f"{cell.calibration['mode']} calibration; trials need the fixed camera's (eye-to-hand)"
+        )
     now = now or _dt.datetime.now(_dt.timezone.utc)
     doc, warnings = cell.calibration, []
     check = read_check(cell.calibration_path)
@@ -44,23 +49,30 @@ def ready_to_move(cell, max_age_days: float = 30.0, now: _dt.datetime | None = N
     if check is not None and (made is None or checked is None or checked < made):
         check = None  # a check of an earlier file with the same name
     if check is not None and not check.get("passed"):
-        warnings.append(f"the latest check of {cell.calibration_path} failed ({checked:%Y-%m-%d}): reprojection "
-                        f"{check.get('reprojection_px', float('nan')):.2f} px, spread {check.get('spread_mm', float('nan')):.1f} mm; "
-                        "re-run `targo calibrate`")
-    valid_since = max(t for t in (made, checked if check and check.get("passed") else None) if t is not None) \
-        if made else None
+        warnings.append(
+            f"the latest check of {cell.calibration_path} failed ({checked:%Y-%m-%d}): reprojection "
+            f"{check.get('reprojection_px', float('nan')):.2f} px, spread {check.get('spread_mm', float('nan')):.1f} mm; "
+            "re-run `targo calibrate`"
+        )
+    valid_since = (
+        max(t for t in (made, checked if check and check.get("passed") else None) if t is not None) if made else None
+    )
     if valid_since is None:
         warnings.append(f"{cell.calibration_path} does not say when it was made")
     else:
         age = (now - valid_since).total_seconds() / 86400
         if age > max_age_days:
-            warnings.append(f"{cell.calibration_path} was last made or checked {age:.0f} days ago (limit "
-                            f"{max_age_days:g}): run `targo calibrate --check {cell.calibration_path}`")
+            warnings.append(
+                f"{cell.calibration_path} was last made or checked {age:.0f} days ago (limit "
+                f"{max_age_days:g}): run `targo calibrate --check {cell.calibration_path}`"
+            )
     if doc.get("cell") not in (None, "offline", cell.name):
         warnings.append(f"{cell.calibration_path} was made on cell {doc.get('cell')!r}, this is {cell.name!r}")
     intr = doc.get("intrinsics") or {}
     now_i = cell.camera.intrinsics
-    if intr and ((intr.get("width"), intr.get("height")) != (now_i.width, now_i.height)
-                 or not np.allclose(np.asarray(intr.get("K"), float).reshape(3, 3), now_i.K, rtol=0.01)):
+    if intr and (
+        (intr.get("width"), intr.get("height")) != (now_i.width, now_i.height)
+        or not np.allclose(np.asarray(intr.get("K"), float).reshape(3, 3), now_i.K, rtol=0.01)
+    ):
         warnings.append(f"the camera's intrinsics differ from those {cell.calibration_path} was solved with")
     return warnings

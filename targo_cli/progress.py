@@ -19,13 +19,23 @@ def tracked(what: str, total: int | None, console: Console | None = None) -> Ite
     line `targo: scenes 3/50 (1m12s) note` on stderr each time `done` moves."""
     console = console or Console()
     if console.is_terminal:
-        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                      TimeElapsedColumn(), console=console, transient=True) as progress:
+        with Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            console=console,
+            transient=True,
+        ) as progress:
             task = progress.add_task(what, total=total)
 
             def update(done: int, total_now: int | None = None, note: str = "") -> None:
-                progress.update(task, completed=done, total=total_now if total_now is not None else total,
-                                description=f"{what} {note}".strip())
+                progress.update(
+                    task,
+                    completed=done,
+                    total=total_now if total_now is not None else total,
+                    description=f"{what} {note}".strip(),
+                )
 
             yield update
         return
@@ -37,7 +47,10 @@ def tracked(what: str, total: int | None, console: Console | None = None) -> Ite
         last[0] = done
         n = total_now if total_now is not None else total
         s = int(time.monotonic() - started)
-        print(f"targo: {what} {done}{'' if n is None else f'/{n}'} ({s // 60}m{s % 60:02d}s){' ' + note if note else ''}",
-              file=sys.stderr, flush=True)
+        print(
+            f"targo: {what} {done}{'' if n is None else f'/{n}'} ({s // 60}m{s % 60:02d}s){' ' + note if note else ''}",
+            file=sys.stderr,
+            flush=True,
+        )
 
     yield update

@@ -43,12 +43,14 @@ def real_cell(tmp_path, monkeypatch):
     (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: fake-real-cell\nVersion: 0.1\n")
     (dist / "entry_points.txt").write_text(
         "[targo.drivers]\ncamera.lab-cam = fake_real_cell:FakeCamera\narm.lab-arm = fake_real_cell:FakeArm\n"
-        "gripper.lab-gripper = fake_real_cell:FakeGripper\n")
+        "gripper.lab-gripper = fake_real_cell:FakeGripper\n"
+    )
     monkeypatch.syspath_prepend(str(site))
     monkeypatch.syspath_prepend(str(PLUGINS))
     log = tmp_path / "motion.jsonl"
     cfg = tmp_path / "cell.toml"
-    cfg.write_text(textwrap.dedent(f'''
+    cfg.write_text(
+        textwrap.dedent(f'''
         [cell]
         name = "lab-1"
         calibration = "calib/lab-1.json"
@@ -66,7 +68,8 @@ def real_cell(tmp_path, monkeypatch):
         [gripper]
         type = "lab-gripper"
         log = "{log}"
-    '''))
+    ''')
+    )
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), str(PLUGINS), os.environ.get("PYTHONPATH", "")]))
     return cfg, log, env
 

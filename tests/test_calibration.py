@@ -55,8 +55,9 @@ def test_calibrate_in_the_sim_then_offline_then_use_it(tmp_path):
     run = targo("calibrate", "--out", out, "--poses", "12", "--seed", "3", timeout=600)
     assert run.returncode == 0, run.stderr
     # not a terminal: a progress line per pose on stderr, not silence
-    assert [ln.split(" (")[0] for ln in run.stderr.splitlines() if ln.startswith("targo: calibration poses")] == \
-        [f"targo: calibration poses {i}/12" for i in range(1, 13)]
+    assert [ln.split(" (")[0] for ln in run.stderr.splitlines() if ln.startswith("targo: calibration poses")] == [
+        f"targo: calibration poses {i}/12" for i in range(1, 13)
+    ]
     doc = read_calibration(out)
     assert doc["mode"] == "eye-to-hand" and doc["transform_name"] == "T_base_cam"
     assert {m["method"] for m in doc["methods"]} == {"TSAI", "PARK", "HORAUD", "ANDREFF", "DANIILIDIS", "SHAH", "LI"}
@@ -133,7 +134,9 @@ def test_eye_in_hand_with_a_wrist_camera(tmp_path):
     report = json.loads(ok.stdout)
     assert report["mode"] == "eye-in-hand" and report["passed"] and report["views"] >= 3
     assert json.loads((tmp_path / "wrist.check.json").read_text())["passed"] is True
-    shifted = dict(doc, transform=(np.asarray(doc["transform"]) + np.pad([[0, 0, 0, 0.015]], ((2, 1), (0, 0)))).tolist())
+    shifted = dict(
+        doc, transform=(np.asarray(doc["transform"]) + np.pad([[0, 0, 0, 0.015]], ((2, 1), (0, 0)))).tolist()
+    )
     (tmp_path / "shifted.json").write_text(json.dumps(shifted))  # the camera 1.5 cm off along the TCP's z
     bad = targo("calibrate", "--cell", cfg, "--check", tmp_path / "shifted.json")
     assert bad.returncode == 4 and json.loads(bad.stdout)["passed"] is False
@@ -151,19 +154,27 @@ def test_damaged_calibration_files_are_refused(tmp_path):
     millimetres, a transform that is not numbers: each a one-line refusal, for read_calibration and run-trial."""
     import numpy as np
 
-    good = {"schema": 1, "kind": "targo-hand-eye", "mode": "eye-to-hand",
-            "transform": [[0, -1, 0, 0.5], [-1, 0, 0, 0.0], [0, 0, -1, 0.9], [0, 0, 0, 1]]}
+    good = {
+        "schema": 1,
+        "kind": "targo-hand-eye",
+        "mode": "eye-to-hand",
+        "transform": [[0, -1, 0, 0.5], [-1, 0, 0, 0.0], [0, 0, -1, 0.9], [0, 0, 0, 1]],
+    }
     (tmp_path / "good.json").write_text(json.dumps(good))
     assert read_calibration(tmp_path / "good.json")["mode"] == "eye-to-hand"
     T = np.array(good["transform"], float)
     cases = {
         "nomode": ({k: v for k, v in good.items() if k != "mode"}, "'mode' is None"),
         "nan": ({**good, "transform": np.where(np.eye(4) > 0, np.nan, T).tolist()}, "not a finite 4x4"),
-        "inf": ({**good, "transform": np.where(np.arange(16).reshape(4, 4) == 3, np.inf, T).tolist()},
-                "not a finite 4x4"),
+        "inf": (
+            {**good, "transform": np.where(np.arange(16).reshape(4, 4) == 3, np.inf, T).tolist()},
+            "not a finite 4x4",
+        ),
         "reflect": ({**good, "transform": (T @ np.diag([-1.0, 1, 1, 1])).tolist()}, "not a rigid transform"),
-        "mm": ({**good, "transform": np.vstack([np.c_[T[:3, :3], T[:3, 3] * 1000], T[3]]).tolist()},
-               "a transform in millimetres"),
+        "mm": (
+            {**good, "transform": np.vstack([np.c_[T[:3, :3], T[:3, 3] * 1000], T[3]]).tolist()},
+            "a transform in millimetres",
+        ),
         "text": ({**good, "transform": "identity"}, "not a 4x4 matrix of numbers"),
         "list": ([good], "not a targo hand-eye calibration"),
     }
@@ -179,12 +190,21 @@ def test_corrupted_samples_folders_are_one_line_refusals(tmp_path):
     """Issue 14's --from-samples reproductions: each corrupted samples.json is one line, nothing written."""
     import numpy as np
 
-    view = {"image": "view_000.png", "T_base_gripper": np.eye(4).tolist(), "ids": [0, 1, 2, 3],
-            "object_points": [[0, 0, 0], [0.02, 0, 0], [0, 0.02, 0], [0.02, 0.02, 0]],
-            "image_points": [[300, 200], [320, 200], [300, 220], [320, 220]]}
-    good = {"schema": 1, "kind": "targo-hand-eye-samples", "mode": "eye-to-hand",
-            "intrinsics": {"K": [[540, 0, 320], [0, 540, 240], [0, 0, 1]], "width": 640, "height": 480},
-            "board": {}, "views": [view]}
+    view = {
+        "image": "view_000.png",
+        "T_base_gripper": np.eye(4).tolist(),
+        "ids": [0, 1, 2, 3],
+        "object_points": [[0, 0, 0], [0.02, 0, 0], [0, 0.02, 0], [0.02, 0.02, 0]],
+        "image_points": [[300, 200], [320, 200], [300, 220], [320, 220]],
+    }
+    good = {
+        "schema": 1,
+        "kind": "targo-hand-eye-samples",
+        "mode": "eye-to-hand",
+        "intrinsics": {"K": [[540, 0, 320], [0, 540, 240], [0, 0, 1]], "width": 640, "height": 480},
+        "board": {},
+        "views": [view],
+    }
     cases = {
         "k_text": {**good, "intrinsics": {"K": "abc"}},
         "pose_2x2": {**good, "views": [{**view, "T_base_gripper": [[1, 0], [0, 1]]}]},

@@ -49,9 +49,11 @@ def test_help_imports_no_command_module():
     import subprocess
     import sys
 
-    code = ("import sys\nfrom targo.app import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
-            "print(sorted(m for m in sys.modules if m.startswith('targo.cmd_') or m.split('.')[0] in "
-            "('torch', 'open3d', 'pybullet', 'scipy', 'cv2', 'rerun')))")
+    code = (
+        "import sys\nfrom targo.app import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+        "print(sorted(m for m in sys.modules if m.startswith('targo.cmd_') or m.split('.')[0] in "
+        "('torch', 'open3d', 'pybullet', 'scipy', 'cv2', 'rerun')))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip().splitlines()[-1] == "[]"
 
@@ -71,12 +73,15 @@ def test_exit_codes_come_from_one_table():
     assert not any(hasattr(cls, "exit_code") for cls, _ in exit_codes.ERROR_CODES)
 
 
-@pytest.mark.parametrize("args, words", [
-    (["run-trial", "--bogus"], "No such option: --bogus"),
-    (["run-trial", "--trials", "0"], "--trials"),
-    (["datagen", "--out", "x", "--scenes", "0"], "--scenes"),
-    (["train", "grasp", "--data", "x", "--epochs", "0"], "--epochs"),
-])
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["run-trial", "--bogus"], "No such option: --bogus"),
+        (["run-trial", "--trials", "0"], "--trials"),
+        (["datagen", "--out", "x", "--scenes", "0"], "--scenes"),
+        (["train", "grasp", "--data", "x", "--epochs", "0"], "--epochs"),
+    ],
+)
 def test_bad_command_lines_are_usage_errors(tmp_path, args, words):
     p = targo(*args, cwd=tmp_path)
     assert p.returncode == 2 and "Traceback" not in p.stderr
@@ -104,16 +109,19 @@ def test_unknown_driver(tmp_path):
     assert not (tmp_path / "logs" / "default" / "trials.csv").exists()
 
 
-@pytest.mark.parametrize("text, words", [
-    ("[cell\nname = 1", ["not valid TOML"]),
-    ("[sim]\ndepth_noise = 'loud'\n", ['[sim] depth_noise: expected a number, got "loud"']),
-    ("[cell]\nname = 3\n", ["[cell] name: expected a string, got 3"]),
-    ("[cell]\nname = '../../tmp/evil'\n", ["[cell]: name must be 1-64 letters", "../../tmp/evil"]),
-    ("[camera]\ntype = 7\n", ["[camera] type: expected a string, got 7"]),
-    ("[safety]\nmax_speed = nan\n", ["[safety] max_speed must be a positive finite number"]),
-    ("[robot]\ntype = 'x'\n", ["unknown section(s) robot"]),
-    ("[sim]\nobjects = 'no/such/folder'\n", ["objects folder", "does not exist"]),
-])
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("[cell\nname = 1", ["not valid TOML"]),
+        ("[sim]\ndepth_noise = 'loud'\n", ['[sim] depth_noise: expected a number, got "loud"']),
+        ("[cell]\nname = 3\n", ["[cell] name: expected a string, got 3"]),
+        ("[cell]\nname = '../../tmp/evil'\n", ["[cell]: name must be 1-64 letters", "../../tmp/evil"]),
+        ("[camera]\ntype = 7\n", ["[camera] type: expected a string, got 7"]),
+        ("[safety]\nmax_speed = nan\n", ["[safety] max_speed must be a positive finite number"]),
+        ("[robot]\ntype = 'x'\n", ["unknown section(s) robot"]),
+        ("[sim]\nobjects = 'no/such/folder'\n", ["objects folder", "does not exist"]),
+    ],
+)
 def test_bad_config(tmp_path, text, words):
     cfg = tmp_path / "cell.toml"
     cfg.write_text(text)
@@ -154,8 +162,20 @@ def test_drivers_list():
 
 def test_trials_then_status_report_and_review(tmp_path, rerun_env):
     logs = tmp_path / "logs"
-    run = targo("run-trial", "--level", "easy", "--trials", "2", "--protocol", "p1", "--logs", logs, "--seed", "5",
-                env=rerun_env)
+    run = targo(
+        "run-trial",
+        "--level",
+        "easy",
+        "--trials",
+        "2",
+        "--protocol",
+        "p1",
+        "--logs",
+        logs,
+        "--seed",
+        "5",
+        env=rerun_env,
+    )
     assert run.returncode == 0, run.stderr
     assert "p1-0001" in run.stdout and "p1-0002" in run.stdout and "targo review" in run.stdout
     assert "INFO" not in run.stderr  # no library log lines without -v / --log-level
@@ -172,11 +192,38 @@ def test_trials_then_status_report_and_review(tmp_path, rerun_env):
     rev = targo("review", "p1-0002", "--logs", logs, env=env)
     assert rev.returncode == 0 and "no display" in rev.stdout and "p1-0002.rrd" in rev.stdout
     # the same seeds again are the same evidence: skipped unless --repeat; a new seed runs
-    again = targo("run-trial", "--level", "easy", "--trials", "3", "--protocol", "p1", "--logs", logs, "--seed", "5",
-                  "--no-record", env=rerun_env)
+    again = targo(
+        "run-trial",
+        "--level",
+        "easy",
+        "--trials",
+        "3",
+        "--protocol",
+        "p1",
+        "--logs",
+        logs,
+        "--seed",
+        "5",
+        "--no-record",
+        env=rerun_env,
+    )
     assert again.returncode == 0 and "skipped 2 trial(s), seeds 5, 6" in again.stdout and "p1-0003" in again.stdout
-    rep = targo("run-trial", "--level", "easy", "--trials", "1", "--protocol", "p1", "--logs", logs, "--seed", "5",
-                "--no-record", "--repeat", env=rerun_env)
+    rep = targo(
+        "run-trial",
+        "--level",
+        "easy",
+        "--trials",
+        "1",
+        "--protocol",
+        "p1",
+        "--logs",
+        logs,
+        "--seed",
+        "5",
+        "--no-record",
+        "--repeat",
+        env=rerun_env,
+    )
     assert rep.returncode == 0 and "p1-0004" in rep.stdout and "skipped" not in rep.stdout
     seeds = [int(r["seed"]) for r in csv.DictReader(open(logs / "p1" / "trials.csv"))]
     assert seeds == [5, 6, 7, 5]
@@ -208,8 +255,16 @@ BOX_URDF = """<?xml version="1.0"?>
 def test_trial_with_a_users_object_folder(tmp_path):
     objs = tmp_path / "objs"
     objs.mkdir()
-    for i, (x, y, z) in enumerate([(0.04, 0.05, 0.08), (0.045, 0.045, 0.1), (0.035, 0.07, 0.06),
-                                   (0.05, 0.05, 0.05), (0.04, 0.06, 0.12), (0.03, 0.05, 0.09)]):
+    for i, (x, y, z) in enumerate(
+        [
+            (0.04, 0.05, 0.08),
+            (0.045, 0.045, 0.1),
+            (0.035, 0.07, 0.06),
+            (0.05, 0.05, 0.05),
+            (0.04, 0.06, 0.12),
+            (0.03, 0.05, 0.09),
+        ]
+    ):
         (objs / f"block_{i}.urdf").write_text(BOX_URDF.format(name=f"block_{i}", x=x, y=y, z=z))
     cfg = tmp_path / "cell.toml"
     cfg.write_text('[cell]\nname = "user-objects"\n[sim]\nobjects = "objs"\n')
@@ -226,8 +281,20 @@ def test_trial_with_a_users_object_folder(tmp_path):
 
 def test_run_trial_json_and_the_log_level(tmp_path):
     """--json: stdout is the run as JSON, the per-trial lines go to stderr; -v logs each trial's outcome."""
-    p = targo("-v", "run-trial", "--level", "easy", "--trials", "1", "--seed", "3", "--no-record", "--json",
-              "--logs", tmp_path / "logs")
+    p = targo(
+        "-v",
+        "run-trial",
+        "--level",
+        "easy",
+        "--trials",
+        "1",
+        "--seed",
+        "3",
+        "--no-record",
+        "--json",
+        "--logs",
+        tmp_path / "logs",
+    )
     assert p.returncode == 0, p.stderr
     run = json.loads(p.stdout)
     assert run["trials"] == 1 and run["rows"][0]["trial_id"] == "default-0001" and run["rows"][0]["seed"] == 3
@@ -236,17 +303,21 @@ def test_run_trial_json_and_the_log_level(tmp_path):
     _one_line_error(targo("--log-level", "loud", "drivers", "list"), "--log-level must be one of")
 
 
-@pytest.mark.parametrize("words,expected", [
-    ("targo run-trial --planner t", ["targo-net"]),
-    ("targo run-trial --level ", ["easy", "hard", "medium"]),
-    ("targo benchmark --planner ", ["antipodal", "giga", "targo-net", "vgn"]),
-    ("targo train grasp --model gi", ["giga", "giga-aff"]),
-    ("targo select --segmenter ", ["region-grow", "sam"]),
-])
+@pytest.mark.parametrize(
+    "words,expected",
+    [
+        ("targo run-trial --planner t", ["targo-net"]),
+        ("targo run-trial --level ", ["easy", "hard", "medium"]),
+        ("targo benchmark --planner ", ["antipodal", "giga", "targo-net", "vgn"]),
+        ("targo train grasp --model gi", ["giga", "giga-aff"]),
+        ("targo select --segmenter ", ["region-grow", "sam"]),
+    ],
+)
 def test_shell_completion_offers_the_fixed_choices(words, expected):
     """bash completion (`targo --install-completion`) of the options that take a name from a list."""
     env = dict(os.environ, _TARGO_COMPLETE="complete_bash", COMP_WORDS=words, COMP_CWORD=str(len(words.split(" ")) - 1))
-    p = subprocess.run([str(Path(sys.executable).with_name("targo"))], env=env, capture_output=True, text=True,
-                       timeout=120)
+    p = subprocess.run(
+        [str(Path(sys.executable).with_name("targo"))], env=env, capture_output=True, text=True, timeout=120
+    )
     assert p.returncode == 0, p.stderr
     assert p.stdout.split() == expected

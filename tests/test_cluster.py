@@ -60,8 +60,21 @@ def test_cli_datagen_on_a_local_ray_instance_equals_the_local_pool(local_run, tm
     """`--ray auto` starts (and stops) its own local instance; the files equal a --workers 1 run's."""
     assert not ray.is_initialized()
     out = tmp_path / "ray"
-    r = targo("datagen", "--out", out, "--scenes", SCENES, "--seed", SEED, "--candidates", CANDIDATES,
-              "--workers", 2, "--ray", "auto")
+    r = targo(
+        "datagen",
+        "--out",
+        out,
+        "--scenes",
+        SCENES,
+        "--seed",
+        SEED,
+        "--candidates",
+        CANDIDATES,
+        "--workers",
+        2,
+        "--ray",
+        "auto",
+    )
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["scenes"] == SCENES
     assert not ray.is_initialized()
@@ -84,8 +97,14 @@ def test_an_unreachable_or_malformed_cluster_address_is_one_line(tmp_path):
 @pytest.fixture(scope="module")
 def cluster():
     """A Ray instance in this process (2 CPUs, loopback), as a cluster the library joins and leaves running."""
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1",
-             object_store_memory=256 * 1024**2, _system_config={"worker_niceness": 0})
+    ray.init(
+        num_cpus=2,
+        include_dashboard=False,
+        log_to_driver=False,
+        _node_ip_address="127.0.0.1",
+        object_store_memory=256 * 1024**2,
+        _system_config={"worker_niceness": 0},
+    )
     yield
     ray.shutdown()
 
@@ -157,8 +176,21 @@ def test_ctrl_c_cancels_the_tasks_and_keeps_the_finished_scenes(local_run, tmp_p
     from conftest import TARGO
 
     out = tmp_path / "int"
-    args = ["datagen", "--out", out, "--scenes", 8, "--seed", SEED, "--candidates", CANDIDATES, "--workers", 2,
-            "--ray", "auto"]
+    args = [
+        "datagen",
+        "--out",
+        out,
+        "--scenes",
+        8,
+        "--seed",
+        SEED,
+        "--candidates",
+        CANDIDATES,
+        "--workers",
+        2,
+        "--ray",
+        "auto",
+    ]
     p = subprocess.Popen([*TARGO, *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 180
     while time.time() < deadline and not ((out / "done").is_dir() and any((out / "done").iterdir())):

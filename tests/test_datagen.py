@@ -63,8 +63,11 @@ def test_dataset_layout_and_no_test_objects(small):
 
 def test_balancing():
     rng = np.random.default_rng(0)
-    rows = [{"scene_id": f"a_{k}_1", "x": 0.1, "y": 0.1, "z": 0.1, "label": int(i < 3)}
-            for k in ("c", "s") for i in range(10)]
+    rows = [
+        {"scene_id": f"a_{k}_1", "x": 0.1, "y": 0.1, "z": 0.1, "label": int(i < 3)}
+        for k in ("c", "s")
+        for i in range(10)
+    ]
     rows.append({"scene_id": "a_c_1", "x": 0.01, "y": 0.1, "z": 0.1, "label": 1})  # too near the edge: dropped
     out = balance(rows, rng)
     for kind in ("_c_", "_s_"):
@@ -122,10 +125,21 @@ def test_a_folder_from_before_the_faster_labeller_resumes_only_with_its_labeller
     (out / "datagen.json").write_text(json.dumps(meta))
     with pytest.raises(TargoError, match=r"screen False \(asked True\), solver_iterations 150 \(asked 50\)"):
         generate(out, 2, seed=5, workers=1, cfg=CFG)
-    p = targo("datagen", "--out", out, "--scenes", "1", "--seed", "5", "--candidates", "6", "--no-screen",
-              "--solver-iterations", "150")
+    p = targo(
+        "datagen",
+        "--out",
+        out,
+        "--scenes",
+        "1",
+        "--seed",
+        "5",
+        "--candidates",
+        "6",
+        "--no-screen",
+        "--solver-iterations",
+        "150",
+    )
     assert p.returncode == 0, p.stderr
-
 
 
 def test_occupancy_samples(small):

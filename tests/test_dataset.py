@@ -34,8 +34,21 @@ def sim_dataset(sim_cell, tmp_path_factory):
             name = f"scene{k:02d}_c_{uid}"
             ds.write_scene(root / "scenes" / f"{name}.npz", arrays)
             written[name] = arrays
-            grasps += [{"scene_id": name, "qx": 0, "qy": 0, "qz": 0, "qw": 1, "x": 0.15, "y": 0.15, "z": 0.1,
-                        "width": 0.05, "label": label} for label in (1, 0, 0)]
+            grasps += [
+                {
+                    "scene_id": name,
+                    "qx": 0,
+                    "qy": 0,
+                    "qz": 0,
+                    "qw": 1,
+                    "x": 0.15,
+                    "y": 0.15,
+                    "z": 0.1,
+                    "width": 0.05,
+                    "label": label,
+                }
+                for label in (1, 0, 0)
+            ]
         ds.write_mesh_pose_dict(root / "mesh_pose_dict" / f"scene{k:02d}_c.npz", poses)
     (root / "setup.json").write_text(json.dumps(ds.setup_from_cell(sim_cell).to_dict()))
     ds.write_grasps(root / "grasps.csv", grasps)
@@ -74,7 +87,8 @@ def test_info_and_rebuild(sim_dataset, tmp_path):
         for k in ds.REBUILT_KEYS:
             assert np.array_equal(back[k], arrays[k]), k
     assert (out / "mesh_pose_dict" / "scene01_c.npz").read_bytes() == (
-        root / "mesh_pose_dict" / "scene01_c.npz").read_bytes()
+        root / "mesh_pose_dict" / "scene01_c.npz"
+    ).read_bytes()
     again = targo("dataset", "rebuild", root, "--out", out)
     assert again.returncode != 0 and "is not empty" in again.stderr
 
@@ -168,22 +182,53 @@ def test_shared_references_are_bounded_work(tmp_path):
         load_mesh_pose_dict(tmp_path / "wide.npz")
 
 
-@pytest.mark.parametrize("command, damage, why", [
-    ("info", lambda r: (r / "grasps.csv").write_text((r / "grasps.csv").read_text().replace(",1\n", ",abc\n", 1)),
-     "label 'abc' is not a number"),
-    ("info", lambda r: (r / "grasps.csv").write_text((r / "grasps.csv").read_text().replace(",1\n", ",2\n", 1)),
-     "label '2' is not 0 or 1"),
-    ("info", lambda r: (r / "grasps.csv").write_bytes((r / "grasps.csv").read_bytes() + b"\xff\xfe,\n"), "not UTF-8"),
-    ("info", lambda r: (r / "setup.json").write_text((r / "setup.json").read_text().replace('"size": 0.3',
-                                                                                           '"size": NaN')),
-     "positive and finite"),
-    ("info", lambda r: sorted((r / "scenes").glob("*.npz"))[0].write_bytes(os.urandom(2000)), "not a readable .npz"),
-    ("info", lambda r: sorted((r / "scenes").glob("*.npz"))[0].write_bytes(b""), "not a readable .npz"),
-    ("rebuild", lambda r: np.savez(sorted((r / "scenes").glob("*.npz"))[0], grid_scene=np.zeros((40, 40)),
-                                   occ_targ=np.float64(0.1)), "grid_scene has shape \\[40, 40\\]"),
-    ("rebuild", lambda r: np.savez(sorted((r / "scenes").glob("*.npz"))[0], extrinsics=np.full((1, 7), np.nan),
-                                   occ_targ=np.float64(0.1)), "extrinsics is not all finite"),
-])
+@pytest.mark.parametrize(
+    "command, damage, why",
+    [
+        (
+            "info",
+            lambda r: (r / "grasps.csv").write_text((r / "grasps.csv").read_text().replace(",1\n", ",abc\n", 1)),
+            "label 'abc' is not a number",
+        ),
+        (
+            "info",
+            lambda r: (r / "grasps.csv").write_text((r / "grasps.csv").read_text().replace(",1\n", ",2\n", 1)),
+            "label '2' is not 0 or 1",
+        ),
+        (
+            "info",
+            lambda r: (r / "grasps.csv").write_bytes((r / "grasps.csv").read_bytes() + b"\xff\xfe,\n"),
+            "not UTF-8",
+        ),
+        (
+            "info",
+            lambda r: (r / "setup.json").write_text(
+                (r / "setup.json").read_text().replace('"size": 0.3', '"size": NaN')
+            ),
+            "positive and finite",
+        ),
+        (
+            "info",
+            lambda r: sorted((r / "scenes").glob("*.npz"))[0].write_bytes(os.urandom(2000)),
+            "not a readable .npz",
+        ),
+        ("info", lambda r: sorted((r / "scenes").glob("*.npz"))[0].write_bytes(b""), "not a readable .npz"),
+        (
+            "rebuild",
+            lambda r: np.savez(
+                sorted((r / "scenes").glob("*.npz"))[0], grid_scene=np.zeros((40, 40)), occ_targ=np.float64(0.1)
+            ),
+            "grid_scene has shape \\[40, 40\\]",
+        ),
+        (
+            "rebuild",
+            lambda r: np.savez(
+                sorted((r / "scenes").glob("*.npz"))[0], extrinsics=np.full((1, 7), np.nan), occ_targ=np.float64(0.1)
+            ),
+            "extrinsics is not all finite",
+        ),
+    ],
+)
 def test_damaged_dataset_files_are_one_line_refusals(sim_dataset, tmp_path, command, damage, why):
     """Issue 14's dataset reproductions: each is one line naming the file and what is wrong, never a
     traceback, never "interrupted"; a rebuild writes nothing."""

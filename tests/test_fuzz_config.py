@@ -18,31 +18,61 @@ from targo.core.geometry import pose
 from targo.drivers.registry import all_drivers, driver_options
 from targo.drivers.safety import LIMIT_KEYS, limits_for
 
-KNOWN_KEYS = sorted({o["name"] for k, t, _ in all_drivers() for o in driver_options(k, t)} | set(LIMIT_KEYS)
-                    | {"name", "calibration", "max_calibration_age_days", "depth_noise", "objects", "origin", "size",
-                       "table_z", "center", "half_extents", "camera_guess", "wrist_camera_offset", "board_position",
-                       "segmenter", "sam_checkpoint", "sam_model", "sam_device", "sam_config", "type"})
+KNOWN_KEYS = sorted(
+    {o["name"] for k, t, _ in all_drivers() for o in driver_options(k, t)}
+    | set(LIMIT_KEYS)
+    | {
+        "name",
+        "calibration",
+        "max_calibration_age_days",
+        "depth_noise",
+        "objects",
+        "origin",
+        "size",
+        "table_z",
+        "center",
+        "half_extents",
+        "camera_guess",
+        "wrist_camera_offset",
+        "board_position",
+        "segmenter",
+        "sam_checkpoint",
+        "sam_model",
+        "sam_device",
+        "sam_config",
+        "type",
+    }
+)
 TYPES = sorted({t for _, t, _ in all_drivers()} | {"sim", "nope", ""})
 
 # what TOML can hold: strings (unicode too), integers (huge ones), floats (nan, inf), booleans, datetimes,
 # arrays and nested tables
-scalars = st.one_of(st.text(max_size=12), st.integers(min_value=-2**63, max_value=2**63 - 1),
-                    st.floats(allow_nan=True, allow_infinity=True), st.booleans(), st.datetimes(),
-                    st.sampled_from(TYPES))
-values = st.recursive(scalars, lambda inner: st.one_of(st.lists(inner, max_size=4),
-                                                       st.dictionaries(st.text(max_size=6), inner, max_size=3)),
-                      max_leaves=8)
+scalars = st.one_of(
+    st.text(max_size=12),
+    st.integers(min_value=-(2**63), max_value=2**63 - 1),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.booleans(),
+    st.datetimes(),
+    st.sampled_from(TYPES),
+)
+values = st.recursive(
+    scalars,
+    lambda inner: st.one_of(st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=6), inner, max_size=3)),
+    max_leaves=8,
+)
 # mostly known names and plausible numbers, so that most documents get past the first check and the deeper
 # ones (each section's types and ranges, each driver's Options, the motion limits) are reached too
 numbers = st.one_of(st.floats(-2.0, 2.0), st.integers(-5, 300), st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3))
-tables = st.dictionaries(st.one_of(*[st.sampled_from(KNOWN_KEYS)] * 9, st.text(max_size=8)),
-                         st.one_of(numbers, numbers, values), max_size=4)
-documents = st.dictionaries(st.one_of(*[st.sampled_from(SECTIONS)] * 9, st.text(max_size=8)),
-                            st.one_of(*[tables] * 9, values), max_size=4)
+tables = st.dictionaries(
+    st.one_of(*[st.sampled_from(KNOWN_KEYS)] * 9, st.text(max_size=8)), st.one_of(numbers, numbers, values), max_size=4
+)
+documents = st.dictionaries(
+    st.one_of(*[st.sampled_from(SECTIONS)] * 9, st.text(max_size=8)), st.one_of(*[tables] * 9, values), max_size=4
+)
 
 
 def check_document(raw: dict) -> str:
-    """"config" or "refused", or the traceback's first line (a bug)."""
+    """ "config" or "refused", or the traceback's first line (a bug)."""
     try:
         config = config_from_table(raw, Path("/tmp/fuzz/cell.toml"))
         check_driver_tables(config)
@@ -74,8 +104,12 @@ def test_ten_thousand_cell_tables(capsys):
     counts: dict[str, int] = {}
     slow = []
 
-    @settings(max_examples=10_000, deadline=None, database=None,
-              suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+    @settings(
+        max_examples=10_000,
+        deadline=None,
+        database=None,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+    )
     @given(documents)
     def run(raw):
         t = time.perf_counter()
@@ -88,6 +122,8 @@ def test_ten_thousand_cell_tables(capsys):
     run()
     total = sum(counts.values())
     with capsys.disabled():
-        print(f"\ncell.toml fuzz: {total} examples, {counts.get('config', 0)} configs, {counts.get('refused', 0)} "
-              f"refused with one line, {counts.get('traceback', 0)} tracebacks, {len(slow)} hangs (> 60 s)")
+        print(
+            f"\ncell.toml fuzz: {total} examples, {counts.get('config', 0)} configs, {counts.get('refused', 0)} "
+            f"refused with one line, {counts.get('traceback', 0)} tracebacks, {len(slow)} hangs (> 60 s)"
+        )
     assert total >= 10_000 and counts.get("traceback", 0) == 0 and not slow

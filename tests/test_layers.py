@@ -16,8 +16,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 # A package may import its own modules and those of a lower rank; equal ranks are independent siblings.
-RANKS = {"targo": 4, "targo.protocols": 3, "targo.models": 2, "targo.calibration": 2, "targo.drivers": 1,
-         "targo.core": 0, "targo.checkpoints": 0}  # checkpoints/: package data, no code
+RANKS = {
+    "targo": 4,
+    "targo.protocols": 3,
+    "targo.models": 2,
+    "targo.calibration": 2,
+    "targo.drivers": 1,
+    "targo.core": 0,
+    "targo.checkpoints": 0,
+}  # checkpoints/: package data, no code
 
 
 def package_dirs(root: Path) -> dict[str, Path]:
@@ -93,7 +100,8 @@ def test_every_package_has_a_rank():
 
 def _house(tmp_path: Path, files: dict[str, str]) -> Path:
     (tmp_path / "pyproject.toml").write_text(
-        '[tool.setuptools]\npackage-dir = { "targo" = "cli", "targo.models" = "models", "targo.drivers" = "drivers" }\n')
+        '[tool.setuptools]\npackage-dir = { "targo" = "cli", "targo.models" = "models", "targo.drivers" = "drivers" }\n'
+    )
     for rel, text in files.items():
         (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / rel).write_text(text)
@@ -101,15 +109,18 @@ def _house(tmp_path: Path, files: dict[str, str]) -> Path:
 
 
 def test_a_back_edge_a_local_import_and_a_loop_are_each_reported(tmp_path):
-    root = _house(tmp_path, {
-        "cli/__init__.py": "",
-        "cli/app.py": "from targo.models import a\n",
-        "models/__init__.py": "",
-        "models/a.py": "from targo.models import b\n",
-        "models/b.py": "from targo.models.a import thing\n",
-        "drivers/__init__.py": "",
-        "drivers/d.py": "def f():\n    from targo.app import main\n",
-    })
+    root = _house(
+        tmp_path,
+        {
+            "cli/__init__.py": "",
+            "cli/app.py": "from targo.models import a\n",
+            "models/__init__.py": "",
+            "models/a.py": "from targo.models import b\n",
+            "models/b.py": "from targo.models.a import thing\n",
+            "drivers/__init__.py": "",
+            "drivers/d.py": "def f():\n    from targo.app import main\n",
+        },
+    )
     found = violations(root, {"targo": 4, "targo.models": 2, "targo.drivers": 1})
     assert any(v.startswith("drivers/d.py:2: imports targo inside") for v in found)
     assert any("targo.drivers may not import targo (targo.app)" in v for v in found)
@@ -145,17 +156,33 @@ def test_only_the_sim_sub_package_touches_pybullet():
 
 
 def test_the_pybullet_check_sees_a_raw_call(tmp_path):
-    root = _house(tmp_path, {"cli/__init__.py": "", "models/__init__.py": "",
-                             "models/m.py": "def f(world):\n    return world.p.getAABB(1)\n",
-                             "drivers/__init__.py": "", "drivers/d.py": "import pybullet_data\n",
-                             "drivers/sim/__init__.py": "", "drivers/sim/w.py": "import pybullet\n"})
+    root = _house(
+        tmp_path,
+        {
+            "cli/__init__.py": "",
+            "models/__init__.py": "",
+            "models/m.py": "def f(world):\n    return world.p.getAABB(1)\n",
+            "drivers/__init__.py": "",
+            "drivers/d.py": "import pybullet_data\n",
+            "drivers/sim/__init__.py": "",
+            "drivers/sim/w.py": "import pybullet\n",
+        },
+    )
     assert sorted(pybullet_uses(root)) == ["drivers/d.py:1: imports PyBullet", "models/m.py:2: .p.getAABB"]
 
 
 def test_a_sub_package_ranks_with_its_package(tmp_path):
-    root = _house(tmp_path, {"cli/__init__.py": "", "models/__init__.py": "", "drivers/__init__.py": "",
-                             "drivers/base.py": "", "drivers/sim/__init__.py": "",
-                             "drivers/sim/w.py": "from targo.drivers.base import x\nfrom targo.models import m\n"})
+    root = _house(
+        tmp_path,
+        {
+            "cli/__init__.py": "",
+            "models/__init__.py": "",
+            "drivers/__init__.py": "",
+            "drivers/base.py": "",
+            "drivers/sim/__init__.py": "",
+            "drivers/sim/w.py": "from targo.drivers.base import x\nfrom targo.models import m\n",
+        },
+    )
     assert "targo.drivers.sim.w" in modules(root)
     found = violations(root, {"targo": 4, "targo.models": 2, "targo.drivers": 1})
     assert found == ["drivers/sim/w.py:2: targo.drivers may not import targo.models (targo.models)"]

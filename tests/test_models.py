@@ -49,17 +49,27 @@ def official_giga_keys(affordance_only=False) -> dict:
 
 
 def official_vgn_keys() -> dict:
-    shapes = {"encoder.conv1": (16, 1, 5), "encoder.conv2": (32, 16, 3), "encoder.conv3": (64, 32, 3),
-              "decoder.conv1": (64, 64, 3), "decoder.conv2": (32, 64, 3), "decoder.conv3": (16, 32, 5),
-              "conv_qual": (1, 16, 5), "conv_rot": (4, 16, 5), "conv_width": (1, 16, 5)}
+    shapes = {
+        "encoder.conv1": (16, 1, 5),
+        "encoder.conv2": (32, 16, 3),
+        "encoder.conv3": (64, 32, 3),
+        "decoder.conv1": (64, 64, 3),
+        "decoder.conv2": (32, 64, 3),
+        "decoder.conv3": (16, 32, 5),
+        "conv_qual": (1, 16, 5),
+        "conv_rot": (4, 16, 5),
+        "conv_width": (1, 16, 5),
+    }
     keys = {}
     for name, (o, i, k) in shapes.items():
         keys[f"{name}.weight"], keys[f"{name}.bias"] = (o, i, k, k, k), (o,)
     return keys
 
 
-@pytest.mark.parametrize("model, keys", [("giga", official_giga_keys()), ("giga-aff", official_giga_keys(True)),
-                                         ("vgn", official_vgn_keys())])
+@pytest.mark.parametrize(
+    "model, keys",
+    [("giga", official_giga_keys()), ("giga-aff", official_giga_keys(True)), ("vgn", official_vgn_keys())],
+)
 def test_official_state_dicts_load_strictly(tmp_path, model, keys):
     assert len(keys) == {"giga": 164, "giga-aff": 130, "vgn": 18}[model]
     g = torch.Generator().manual_seed(0)
@@ -118,9 +128,10 @@ def test_speed_ups_give_identical_grasps():
 
     loose = SamplingConfig(width_range=(-10.0, 10.0))  # random weights: any width
     th = float(np.quantile(prepare_quality(plain[0], plain[2], valid, loose)[valid], 0.9))
-    for cfg in (SamplingConfig(width_range=(-10.0, 10.0), threshold=th, force_best=False),
-                SamplingConfig(width_range=(-10.0, 10.0), threshold=th, nms_size=1, max_grasps=10_000,
-                               force_best=False)):
+    for cfg in (
+        SamplingConfig(width_range=(-10.0, 10.0), threshold=th, force_best=False),
+        SamplingConfig(width_range=(-10.0, 10.0), threshold=th, nms_size=1, max_grasps=10_000, force_best=False),
+    ):
         ga = select_grasps(*plain, 0.3, valid, cfg)
         gb = select_grasps(*fast, 0.3, valid, cfg)
         assert [g.info["voxel"] for g in ga] == [g.info["voxel"] for g in gb]
@@ -175,8 +186,13 @@ def test_sampling_on_hand_built_volumes():
 
 def test_checkpoint_round_trip_and_rejections(tmp_path):
     net = GIGA()
-    meta = ck.save_checkpoint(tmp_path / "giga.pt", "giga", net.state_dict(),
-                              training={"scenes": 0, "note": "untrained, for tests"}, metrics={})
+    meta = ck.save_checkpoint(
+        tmp_path / "giga.pt",
+        "giga",
+        net.state_dict(),
+        training={"scenes": 0, "note": "untrained, for tests"},
+        metrics={},
+    )
     assert meta["format"] == "targo-checkpoint" and len(meta["sha256"]) == 64
     back, meta2 = ck.load_model(tmp_path / "giga.pt", "giga")
     assert meta2["sha256"] == meta["sha256"] and meta2["training"]["note"] == "untrained, for tests"
@@ -210,21 +226,50 @@ def _no_checkpoints(tmp_path):
 
 
 def test_learned_planners_in_a_sim_trial(tmp_path):
-    no = targo("run-trial", "--planner", "giga", "--logs", tmp_path / "logs", cwd=tmp_path, env=_no_checkpoints(tmp_path))
+    no = targo(
+        "run-trial", "--planner", "giga", "--logs", tmp_path / "logs", cwd=tmp_path, env=_no_checkpoints(tmp_path)
+    )
     assert no.returncode != 0 and "needs trained weights" in no.stderr and not (tmp_path / "logs").exists()
     for model, cls in (("giga", GIGA), ("vgn", VGN)):
         path = tmp_path / f"{model}-untrained.pt"
-        ck.save_checkpoint(path, model, _trained_looking(cls()).state_dict(),
-                           training={"note": "random weights, made by the test suite"})
-        p = targo("run-trial", "--planner", model, "--checkpoint", path, "--logs", tmp_path / "logs",
-                  "--protocol", model, "--seed", "4", "--level", "easy", "--no-record", cwd=tmp_path)
+        ck.save_checkpoint(
+            path,
+            model,
+            _trained_looking(cls()).state_dict(),
+            training={"note": "random weights, made by the test suite"},
+        )
+        p = targo(
+            "run-trial",
+            "--planner",
+            model,
+            "--checkpoint",
+            path,
+            "--logs",
+            tmp_path / "logs",
+            "--protocol",
+            model,
+            "--seed",
+            "4",
+            "--level",
+            "easy",
+            "--no-record",
+            cwd=tmp_path,
+        )
         assert p.returncode == 0, p.stderr
         with open(tmp_path / "logs" / model / "trials.csv", newline="") as f:
             (row,) = list(csv.DictReader(f))
         assert row["planner"] == model and row["outcome"] in ("success", "failure"), row
         assert "plan" in json.loads(row["stage_timings"])
-    wrong = targo("run-trial", "--planner", "vgn", "--checkpoint", tmp_path / "giga-untrained.pt",
-                  "--logs", tmp_path / "logs", cwd=tmp_path)
+    wrong = targo(
+        "run-trial",
+        "--planner",
+        "vgn",
+        "--checkpoint",
+        tmp_path / "giga-untrained.pt",
+        "--logs",
+        tmp_path / "logs",
+        cwd=tmp_path,
+    )
     assert wrong.returncode != 0 and "is a giga checkpoint; planner vgn takes vgn" in wrong.stderr
 
 
@@ -263,8 +308,16 @@ def test_damaged_checkpoints_are_refused_and_listed_not_fatal(tmp_path):
     p = targo("run-trial", "--planner", "giga", "--checkpoint", tmp_path / "nomodel.pt", "--logs", tmp_path / "l")
     assert p.returncode != 0 and "names model None" in p.stderr and len(p.stderr.strip().splitlines()) == 1
     torch.save({"encoder.weight": torch.zeros(2)}, tmp_path / "partial.pt")  # an official-style file of neither
-    p = targo("run-trial", "--planner", "giga", "--checkpoint", tmp_path / "partial.pt", "--official-weights",
-              "--logs", tmp_path / "l")
+    p = targo(
+        "run-trial",
+        "--planner",
+        "giga",
+        "--checkpoint",
+        tmp_path / "partial.pt",
+        "--official-weights",
+        "--logs",
+        tmp_path / "l",
+    )
     assert p.returncode != 0 and "neither a GIGA state dict (" in p.stderr and p.stderr.count("missing key(s)") == 2
     assert "unexpected key(s) (e.g. encoder.weight)" in p.stderr and len(p.stderr.strip().splitlines()) == 1
     missing = targo("models", "list", tmp_path / "nonexistent")

@@ -1,7 +1,6 @@
 """Occlusion level: the formula on counts and masks, and the simulator's exact value on hand-built scenes
 checked against an independent ray-casting computation."""
 
-
 import numpy as np
 import pytest
 
@@ -108,13 +107,13 @@ def test_estimate_matches_the_exact_level_for_a_wall_in_front(sim_cell, wall_hei
     base = lambda x, y, z: transform_points(ws.T_base_task, [[x, y, z]])[0]  # noqa: E731
     target = world.spawn(ObjectSpec("t", "box", (0.06, 0.05, 0.14)), base(0.15, 0.18, ws.table_z + 0.07))
     if wall_height:
-        wall = world.spawn(ObjectSpec("w", "box", (0.16, 0.01, wall_height), mass=0.0),
-                           base(0.15, 0.10, ws.table_z + wall_height / 2))
+        wall = world.spawn(
+            ObjectSpec("w", "box", (0.16, 0.01, wall_height), mass=0.0), base(0.15, 0.10, ws.table_z + wall_height / 2)
+        )
         world.p.changeDynamics(wall, -1, mass=0)
     exact = sim_occlusion_levels(world, [target])[target]
     frame = sim_cell.camera.capture()
-    est = estimate_occlusion(frame.depth, frame.intrinsics, sim_cell.T_task_cam,
-                             frame.truth.segmentation == target, ws)
+    est = estimate_occlusion(frame.depth, frame.intrinsics, sim_cell.T_task_cam, frame.truth.segmentation == target, ws)
     assert est.visible == int((frame.truth.segmentation == target).sum())
     assert est.level == pytest.approx(exact, abs=0.05)
     if wall_height >= 0.09:

@@ -29,17 +29,29 @@ def test_completion_metrics_on_known_shapes():
 
 
 def test_benchmark_command(tmp_path):
-    p = targo("benchmark", "--planner", "antipodal", "--scenes", "1", "--seed", "3", "--out", tmp_path, "--json",
-              cwd=tmp_path)
+    p = targo(
+        "benchmark", "--planner", "antipodal", "--scenes", "1", "--seed", "3", "--out", tmp_path, "--json", cwd=tmp_path
+    )
     assert p.returncode == 0, p.stderr
     d = json.loads(p.stdout)
     t = d["planners"]["antipodal"]
-    assert d["cases"] == t["all"]["trials"] > 0 and set(t["bins"]) == {f"[{i / 10:.1f}, {(i + 1) / 10:.1f})" for i in range(9)}
+    assert d["cases"] == t["all"]["trials"] > 0 and set(t["bins"]) == {
+        f"[{i / 10:.1f}, {(i + 1) / 10:.1f})" for i in range(9)
+    }
     assert sum(b["trials"] for b in t["bins"].values()) == d["cases"]
     assert json.loads((tmp_path / "benchmark.json").read_text()) == d
     assert (tmp_path / "gsr_vs_occlusion.png").stat().st_size > 5000
-    missing = targo("benchmark", "--planner", "giga", "--scenes", "1", "--out", tmp_path, cwd=tmp_path,
-                    env=dict(os.environ, TARGO_CHECKPOINTS=str(tmp_path / "none")))
+    missing = targo(
+        "benchmark",
+        "--planner",
+        "giga",
+        "--scenes",
+        "1",
+        "--out",
+        tmp_path,
+        cwd=tmp_path,
+        env=dict(os.environ, TARGO_CHECKPOINTS=str(tmp_path / "none")),
+    )
     assert missing.returncode != 0 and "needs trained weights" in missing.stderr
 
 
@@ -58,8 +70,12 @@ def test_giga_completion_keeps_the_component_on_the_target():
     assert len(pts) < 6 * 5 * 12  # the boundary only
     # a target the prediction missed entirely: the nearest component stands in
     far = truth + np.array([0.0, 0.0, 0.1])
-    assert np.round(occupancy_target_points(logits, far, size) / (size / R)).astype(int).min(axis=0).tolist() == [20, 22, 8]
-    assert occupancy_target_points(-logits ** 2, truth, size) is None
+    assert np.round(occupancy_target_points(logits, far, size) / (size / R)).astype(int).min(axis=0).tolist() == [
+        20,
+        22,
+        8,
+    ]
+    assert occupancy_target_points(-(logits**2), truth, size) is None
 
 
 def test_benchmark_scores_gigas_scene_completion():
@@ -71,8 +87,10 @@ def test_benchmark_scores_gigas_scene_completion():
     from targo.protocols.offline_benchmark import run_benchmark
 
     torch.manual_seed(0)
-    planners = {"giga": GigaPlanner(ck.build("giga"), {"model": "giga"}),
-                "giga-aff": GigaPlanner(ck.build("giga-aff"), {"model": "giga-aff"})}
+    planners = {
+        "giga": GigaPlanner(ck.build("giga"), {"model": "giga"}),
+        "giga-aff": GigaPlanner(ck.build("giga-aff"), {"model": "giga-aff"}),
+    }
     d = run_benchmark(planners, scenes=1, seed=3)
     comp = d["planners"]["giga"]["completion"]
     assert comp["cases"] == d["cases"] > 0 and 0.0 <= comp["iou"] <= 1.0
@@ -88,8 +106,20 @@ def test_benchmark_takes_official_weights(tmp_path):
     from targo.models import checkpoints as ck
 
     torch.save(ck.build("giga").state_dict(), tmp_path / "giga_official.pt")
-    args = ("benchmark", "--planner", "giga", "--checkpoint", f"giga={tmp_path / 'giga_official.pt'}", "--scenes",
-            "1", "--seed", "3", "--out", tmp_path, "--json")
+    args = (
+        "benchmark",
+        "--planner",
+        "giga",
+        "--checkpoint",
+        f"giga={tmp_path / 'giga_official.pt'}",
+        "--scenes",
+        "1",
+        "--seed",
+        "3",
+        "--out",
+        tmp_path,
+        "--json",
+    )
     refused = targo(*args, cwd=tmp_path)
     assert refused.returncode != 0 and "--official-weights" in refused.stderr and "Traceback" not in refused.stderr
     p = targo(*args, "--official-weights", cwd=tmp_path)

@@ -32,25 +32,28 @@ class Example:
             raise ValueError("name may not be bad")
 
 
-@pytest.mark.parametrize("table, message", [
-    ({}, "[t] name: required"),
-    ({"name": "x", "colour": 1}, "[t]: unknown option(s) colour (known: name, width"),
-    ({"name": "x", "width": "wide"}, '[t] width: expected an integer, got "wide"'),
-    ({"name": "x", "width": 30.5}, "[t] width: expected an integer, got 30.5"),
-    ({"name": "x", "width": True}, "[t] width: expected an integer, got True"),
-    ({"name": "x", "width": 0}, "[t] width: expected from 1 to 4096, got 0"),
-    ({"name": "x", "gain": math.nan}, "[t] gain: expected a finite number, got nan"),
-    ({"name": "x", "gain": -math.inf}, "[t] gain: expected a finite number, got -inf"),
-    ({"name": "x", "gain": -1}, "[t] gain: expected >= 0.0, got -1.0"),
-    ({"name": "x", "gain": "1"}, '[t] gain: expected a number, got "1"'),
-    ({"name": "x", "live": 1}, "[t] live: expected true or false, got 1"),
-    ({"name": "x", "mode": "c"}, '[t] mode: expected one of "a", "b", got "c"'),
-    ({"name": "x", "port": 1.5}, "[t] port: expected string or integer (optional), got 1.5"),
-    ({"name": "x", "tags": "a"}, '[t] tags: expected a list of string, got "a"'),
-    ({"name": "x", "tags": ["a", 2]}, "[t] tags[1]: expected a string, got 2"),
-    ({"name": "bad"}, "[t]: name may not be bad"),
-    ([1, 2], "[t]: expected a table, got [1, 2]"),
-])
+@pytest.mark.parametrize(
+    "table, message",
+    [
+        ({}, "[t] name: required"),
+        ({"name": "x", "colour": 1}, "[t]: unknown option(s) colour (known: name, width"),
+        ({"name": "x", "width": "wide"}, '[t] width: expected an integer, got "wide"'),
+        ({"name": "x", "width": 30.5}, "[t] width: expected an integer, got 30.5"),
+        ({"name": "x", "width": True}, "[t] width: expected an integer, got True"),
+        ({"name": "x", "width": 0}, "[t] width: expected from 1 to 4096, got 0"),
+        ({"name": "x", "gain": math.nan}, "[t] gain: expected a finite number, got nan"),
+        ({"name": "x", "gain": -math.inf}, "[t] gain: expected a finite number, got -inf"),
+        ({"name": "x", "gain": -1}, "[t] gain: expected >= 0.0, got -1.0"),
+        ({"name": "x", "gain": "1"}, '[t] gain: expected a number, got "1"'),
+        ({"name": "x", "live": 1}, "[t] live: expected true or false, got 1"),
+        ({"name": "x", "mode": "c"}, '[t] mode: expected one of "a", "b", got "c"'),
+        ({"name": "x", "port": 1.5}, "[t] port: expected string or integer (optional), got 1.5"),
+        ({"name": "x", "tags": "a"}, '[t] tags: expected a list of string, got "a"'),
+        ({"name": "x", "tags": ["a", 2]}, "[t] tags[1]: expected a string, got 2"),
+        ({"name": "bad"}, "[t]: name may not be bad"),
+        ([1, 2], "[t]: expected a table, got [1, 2]"),
+    ],
+)
 def test_bad_tables_are_one_line_naming_the_key(table, message):
     with pytest.raises(ConfigError) as e:
         parse_options(Example, table, "[t]")
@@ -71,9 +74,13 @@ def test_good_tables_keep_their_values_and_defaults():
 # a value of the wrong type for each kind of option (the described type's name decides)
 WRONG = {"integer": "wide", "number": "fast", "true or false": "yes", "string": 5}
 # the least each driver needs to be built, so that the option under test is the only thing wrong
-BASE = {("arm", "ur-rtde"): {"host": "10.0.0.2"}, ("gripper", "onrobot-rg"): {"host": "10.0.0.3"},
-        ("gripper", "robotiq-2f"): {"port": "/dev/ttyUSB0"}, ("camera", "replay"): {"frames": "f.npz"},
-        ("camera", "realsense-bag"): {"path": "s.bag"}}
+BASE = {
+    ("arm", "ur-rtde"): {"host": "10.0.0.2"},
+    ("gripper", "onrobot-rg"): {"host": "10.0.0.3"},
+    ("gripper", "robotiq-2f"): {"port": "/dev/ttyUSB0"},
+    ("camera", "replay"): {"frames": "f.npz"},
+    ("camera", "realsense-bag"): {"path": "s.bag"},
+}
 
 
 def _wrong(type_name: str):
@@ -103,8 +110,9 @@ def test_every_driver_refuses_a_wrongly_typed_value_for_each_option(kind, type_n
 
 def test_the_readme_table_is_the_code():
     readme = (ROOT / "README.md").read_text()
-    table = re.search(r"<!-- driver-options: targo drivers list --markdown -->\n(.*?)<!-- /driver-options -->",
-                      readme, re.S).group(1)
+    table = re.search(
+        r"<!-- driver-options: targo drivers list --markdown -->\n(.*?)<!-- /driver-options -->", readme, re.S
+    ).group(1)
     assert table == targo("drivers", "list", "--markdown").stdout
 
 
@@ -128,9 +136,14 @@ def test_every_cell_section_refuses_a_wrongly_typed_value_for_each_key(tmp_path)
     )
 
     cfg = tmp_path / "cell.toml"
-    for section, cls in (("cell", CellSection), ("sim", SimSection), ("workspace", WorkspaceSection),
-                         ("container", ContainerSection), ("calibration", CalibrationSection),
-                         ("perception", PerceptionSection)):
+    for section, cls in (
+        ("cell", CellSection),
+        ("sim", SimSection),
+        ("workspace", WorkspaceSection),
+        ("container", ContainerSection),
+        ("calibration", CalibrationSection),
+        ("perception", PerceptionSection),
+    ):
         for o in describe(cls):
             bad = _wrong(o["type"])
             value = f'"{bad}"' if isinstance(bad, str) else str(bad).lower()

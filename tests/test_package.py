@@ -25,8 +25,23 @@ def wheel(tmp_path_factory) -> Path:
         if (ROOT / rel).is_file():
             (src / rel).parent.mkdir(parents=True, exist_ok=True)
             (src / rel).write_bytes((ROOT / rel).read_bytes())
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                    "--disable-pip-version-check", "-w", str(out), str(src)], check=True, capture_output=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "--disable-pip-version-check",
+            "-w",
+            str(out),
+            str(src),
+        ],
+        check=True,
+        capture_output=True,
+    )
     (found,) = out.glob("targo-*.whl")
     return found
 
@@ -41,12 +56,28 @@ def test_the_wheel_carries_the_checkpoints_and_the_license(wheel):
 
 def test_an_install_of_the_wheel_finds_its_checkpoints(wheel, tmp_path):
     site = tmp_path / "site"
-    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--disable-pip-version-check",
-                    "--target", str(site), str(wheel)], check=True, capture_output=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--no-deps",
+            "-q",
+            "--disable-pip-version-check",
+            "--target",
+            str(site),
+            str(wheel),
+        ],
+        check=True,
+        capture_output=True,
+    )
     env = {**os.environ, "PYTHONPATH": str(site)}
     env.pop("TARGO_CHECKPOINTS", None)
-    code = ("import targo, sys\nfrom targo.app import main\nprint(targo.__file__)\n"
-            "sys.exit(main(['models', 'list', '--json']))")
+    code = (
+        "import targo, sys\nfrom targo.app import main\nprint(targo.__file__)\n"
+        "sys.exit(main(['models', 'list', '--json']))"
+    )
     run = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     first, rest = run.stdout.split("\n", 1)
@@ -55,6 +86,11 @@ def test_an_install_of_the_wheel_finds_its_checkpoints(wheel, tmp_path):
     paths = [Path(f["path"]) for f in found]
     assert sorted(p.name for p in paths) == SHIPPED
     assert all(p.is_relative_to(site / "targo" / "checkpoints") for p in paths)
-    version = subprocess.run([sys.executable, "-c", "from targo.app import main; main(['--version'])"],
-                             cwd=tmp_path, env=env, capture_output=True, text=True)
+    version = subprocess.run(
+        [sys.executable, "-c", "from targo.app import main; main(['--version'])"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
     assert version.stdout.strip() == "targo 0.1.0"

@@ -105,8 +105,14 @@ def test_a_neighbour_where_the_fingers_go_is_avoided():
     target = _box_surface((0.15, 0.15, 0.09), (0.04, 0.04, 0.08))
     alone = AntipodalPlanner().plan(_synthetic_obs(target, target)).grasps
     # tall walls on both x sides, 2 cm away: closing along x would put a finger inside them
-    wall = np.array([[x, y, z] for x in (0.15 - 0.047, 0.15 + 0.047) for y in np.arange(0.10, 0.20, 0.003)
-                     for z in np.arange(0.05, 0.17, 0.003)])
+    wall = np.array(
+        [
+            [x, y, z]
+            for x in (0.15 - 0.047, 0.15 + 0.047)
+            for y in np.arange(0.10, 0.20, 0.003)
+            for z in np.arange(0.05, 0.17, 0.003)
+        ]
+    )
     scene = np.concatenate([target, wall])
     crowded = AntipodalPlanner().plan(_synthetic_obs(target, scene)).grasps
     assert any(abs(g.T_task_grasp[0, 1]) > 0.9 for g in alone)
@@ -137,7 +143,7 @@ def test_zero_dilation_means_no_dilation():
     cube = rng.uniform([0.13, 0.13, 0.05], [0.17, 0.17, 0.10], (500, 3))
     t = hull_tsdf(cube, 0.3, trunc_voxels=2)
     shells = [target_shell(t, 0.15, k).sum() for k in (0, 1, 2)]
-    assert 0 < shells[0] < shells[1] < shells[2] < 40 ** 3 // 20
+    assert 0 < shells[0] < shells[1] < shells[2] < 40**3 // 20
 
 
 def test_hand_collision_against_the_scene_and_the_table():
@@ -169,8 +175,12 @@ def test_a_colliding_grasp_gives_way_to_the_next():
     def g(z, voxel, score):
         return Grasp(pose(down, (0.15, 0.15, z)), 0.04, score, {"voxel": voxel})
 
-    ranked = [g(0.08, (20, 20, 10), 0.99), g(0.13, (20, 20, 12), 0.98), g(0.135, (20, 20, 13), 0.97),
-              g(0.16, (20, 20, 20), 0.96)]
+    ranked = [
+        g(0.08, (20, 20, 10), 0.99),
+        g(0.13, (20, 20, 12), 0.98),
+        g(0.135, (20, 20, 13), 0.97),
+        g(0.16, (20, 20, 20), 0.96),
+    ]
     rejections = {}
     kept = collision_free(ranked, obs, rejections, limit=10, spacing=4)
     assert [k.info["voxel"] for k in kept] == [(20, 20, 12), (20, 20, 20)]

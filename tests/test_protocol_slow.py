@@ -10,8 +10,21 @@ from conftest import targo
 def test_full_protocol_of_ten_rounds_per_level(tmp_path):
     logs = tmp_path / "logs"
     for k, level in enumerate(("easy", "medium", "hard")):
-        run = targo("run-trial", "--level", level, "--trials", "10", "--protocol", "paper", "--logs", logs,
-                    "--seed", 500 + 100 * k, "--no-record", timeout=900)
+        run = targo(
+            "run-trial",
+            "--level",
+            level,
+            "--trials",
+            "10",
+            "--protocol",
+            "paper",
+            "--logs",
+            logs,
+            "--seed",
+            500 + 100 * k,
+            "--no-record",
+            timeout=900,
+        )
         assert run.returncode == 0, run.stderr
     status = json.loads(targo("protocol", "status", "--protocol", "paper", "--logs", logs, "--json").stdout)
     by_level = {r["level"]: r for r in status["status"]}

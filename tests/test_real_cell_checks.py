@@ -28,10 +28,19 @@ def _calibration(tmp_path: Path, cell="lab-1", age_days=0.0, mode="eye-to-hand")
     made = dt.datetime.now(dt.timezone.utc) - dt.timedelta(days=age_days)
     T = np.eye(4)
     T[:3, 3] = (0.45, -0.75, 0.55)
-    path.write_text(json.dumps({"schema": 1, "kind": "targo-hand-eye", "mode": mode, "transform": T.tolist(),
-                                "created_at": made.isoformat(timespec="seconds"), "cell": cell,
-                                "intrinsics": {"width": 640, "height": 480,
-                                               "K": [540.0, 0, 320.0, 0, 540.0, 240.0, 0, 0, 1]}}))
+    path.write_text(
+        json.dumps(
+            {
+                "schema": 1,
+                "kind": "targo-hand-eye",
+                "mode": mode,
+                "transform": T.tolist(),
+                "created_at": made.isoformat(timespec="seconds"),
+                "cell": cell,
+                "intrinsics": {"width": 640, "height": 480, "K": [540.0, 0, 320.0, 0, 540.0, 240.0, 0, 0, 1]},
+            }
+        )
+    )
     return path
 
 
@@ -106,14 +115,16 @@ def test_real_cell_config_errors(tmp_path):
     from targo.core.errors import ConfigError
 
     cfg = tmp_path / "c.toml"
-    for text, msg in [("[workspace]\nsize = 5.0\n[arm]\ntype = \"x\"\n", r"\[workspace\] size: expected from 0.05 to 2"),
-                      ("[workspace]\norigin = [1, 2]\n", r"\[workspace\]: origin must be a list of 3 numbers"),
-                      ("[workspace]\norigin = [1, 2, \"x\"]\n", r'\[workspace\] origin\[2\]: expected a number, got "x"'),
-                      ("[container]\nhalf_extents = [0.1, 0.1, 0]\n", "half_extents must be positive"),
-                      ("[calibration]\ncamera = [1, 2, 3]\n", r"\[calibration\]: unknown option\(s\) camera"),
-                      ("[cell]\nmax_calibration_age_days = 0\n", r"\[cell\] max_calibration_age_days: expected from"),
-                      ("[perception]\nsam_model = 3\n", r"\[perception\] sam_model: expected a string"),
-                      ("[cell]\ncalibration = \"c.json\"\n", "for real cells")]:
+    for text, msg in [
+        ('[workspace]\nsize = 5.0\n[arm]\ntype = "x"\n', r"\[workspace\] size: expected from 0.05 to 2"),
+        ("[workspace]\norigin = [1, 2]\n", r"\[workspace\]: origin must be a list of 3 numbers"),
+        ('[workspace]\norigin = [1, 2, "x"]\n', r'\[workspace\] origin\[2\]: expected a number, got "x"'),
+        ("[container]\nhalf_extents = [0.1, 0.1, 0]\n", "half_extents must be positive"),
+        ("[calibration]\ncamera = [1, 2, 3]\n", r"\[calibration\]: unknown option\(s\) camera"),
+        ("[cell]\nmax_calibration_age_days = 0\n", r"\[cell\] max_calibration_age_days: expected from"),
+        ("[perception]\nsam_model = 3\n", r"\[perception\] sam_model: expected a string"),
+        ('[cell]\ncalibration = "c.json"\n', "for real cells"),
+    ]:
         cfg.write_text(text)
         with pytest.raises(ConfigError, match=msg):
             load_config(cfg)
@@ -131,8 +142,9 @@ def replay_cell(real_cell, tmp_path, sim_cell):
     world = sim_cell.sim
     world.reset(seed=11)
     objs = {o.name: o for o in TEST_OBJECTS}
-    uids = world.place_packed([objs[n] for n in ("tea_box", "can", "bottle", "duck", "hex_tall")],
-                              np.random.default_rng(11))
+    uids = world.place_packed(
+        [objs[n] for n in ("tea_box", "can", "bottle", "duck", "hex_tall")], np.random.default_rng(11)
+    )
     frame = sim_cell.camera.capture()
     seg = frame.truth.segmentation
     target = max(uids, key=lambda u: int((seg == u).sum()))  # the most visible object: an easy target
@@ -141,12 +153,22 @@ def replay_cell(real_cell, tmp_path, sim_cell):
     T_base_cam = world.T_base_cam
     world.reset(seed=0)
     calib = tmp_path / "calib.json"
-    calib.write_text(json.dumps({
-        "schema": 1, "kind": "targo-hand-eye", "mode": "eye-to-hand", "transform": T_base_cam.tolist(),
-        "created_at": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"), "cell": "lab-2",
-        "intrinsics": frame.intrinsics.to_dict()}))
+    calib.write_text(
+        json.dumps(
+            {
+                "schema": 1,
+                "kind": "targo-hand-eye",
+                "mode": "eye-to-hand",
+                "transform": T_base_cam.tolist(),
+                "created_at": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+                "cell": "lab-2",
+                "intrinsics": frame.intrinsics.to_dict(),
+            }
+        )
+    )
     cfg = tmp_path / "replay.toml"
-    cfg.write_text(textwrap.dedent(f'''
+    cfg.write_text(
+        textwrap.dedent(f'''
         [cell]
         name = "lab-2"
         calibration = "calib.json"
@@ -159,7 +181,8 @@ def replay_cell(real_cell, tmp_path, sim_cell):
         [gripper]
         type = "lab-gripper"
         log = "{log}"
-    '''))
+    ''')
+    )
     return cfg, log, env, (x, y)
 
 
@@ -170,8 +193,14 @@ def test_a_real_cell_trial_with_the_terminal_operator(replay_cell, tmp_path):
 
     cfg, log, env, (x, y) = replay_cell
     answers = f"yes\ntea_box,can,bottle,duck,hex_tall\ntarget\n\n{x},{y}\n\n{x},{y}\naccept\nn\n1\n"
-    p = subprocess.run([*TARGO, "run-trial", "--cell", cfg, "--level", "hard", "--logs", tmp_path / "logs",
-                        "--no-record"], input=answers, capture_output=True, text=True, env=env, timeout=300)
+    p = subprocess.run(
+        [*TARGO, "run-trial", "--cell", cfg, "--level", "hard", "--logs", tmp_path / "logs", "--no-record"],
+        input=answers,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stdout + p.stderr
     assert "Rearrange the scene" in p.stdout and "Is the target in the container?" in p.stdout
     assert "The arm will move: tool box" in p.stdout
@@ -187,8 +216,14 @@ def test_a_real_cell_trial_with_the_terminal_operator(replay_cell, tmp_path):
 
 def test_a_real_cell_does_not_move_unless_confirmed(replay_cell, tmp_path):
     cfg, log, env, _ = replay_cell
-    p = subprocess.run([*TARGO, "run-trial", "--cell", cfg, "--logs", tmp_path / "logs", "--no-record"],
-                       input="no\n", capture_output=True, text=True, env=env, timeout=300)
+    p = subprocess.run(
+        [*TARGO, "run-trial", "--cell", cfg, "--logs", tmp_path / "logs", "--no-record"],
+        input="no\n",
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert p.returncode != 0 and "motion not confirmed: nothing moved" in p.stderr
     assert _moves(log) == []
 
@@ -199,8 +234,14 @@ def test_a_dry_run_on_a_real_cell_sends_nothing(replay_cell, tmp_path):
 
     cfg, log, env, (x, y) = replay_cell
     answers = f"tea_box,can\ntarget\n\n{x},{y}\n"
-    p = subprocess.run([*TARGO, "run-trial", "--cell", cfg, "--logs", tmp_path / "logs", "--dry-run"],
-                       input=answers, capture_output=True, text=True, env=env, timeout=300)
+    p = subprocess.run(
+        [*TARGO, "run-trial", "--cell", cfg, "--logs", tmp_path / "logs", "--dry-run"],
+        input=answers,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stdout + p.stderr
     assert "nothing moved" in p.stdout and "The arm will move" not in p.stdout
     with open(tmp_path / "logs" / "default-dry-run" / "trials.csv", newline="") as f:

@@ -30,8 +30,17 @@ def rs(monkeypatch):
 def test_live_camera(rs):
     from targo.drivers.realsense import RealSenseCamera
 
-    cam = RealSenseCamera({"serial": "123456", "width": 640, "height": 480, "fps": 15, "warmup_frames": 5,
-                           "filters": ["spatial", "hole-filling"]}, {})
+    cam = RealSenseCamera(
+        {
+            "serial": "123456",
+            "width": 640,
+            "height": 480,
+            "fps": 15,
+            "warmup_frames": 5,
+            "filters": ["spatial", "hole-filling"],
+        },
+        {},
+    )
     cam.connect()
     assert ("enable_device", "123456") in rs.CALLS
     assert ("enable_stream", ("depth", 640, 480, "z16", 15)) in rs.CALLS
@@ -70,8 +79,11 @@ def test_config_errors_and_a_missing_package(tmp_path, monkeypatch):
 
     with pytest.raises(ConfigError, match="does not exist"):
         RealSenseBagCamera({"path": "nope.bag"}, {"config_dir": str(tmp_path)})
-    with pytest.raises(ConfigError, match=r'filters\[0\]: expected one of "spatial", "temporal", "hole-filling", '
-                                          r'got "decimation"'):  # decimation would break the alignment
+    with pytest.raises(
+        ConfigError,
+        match=r'filters\[0\]: expected one of "spatial", "temporal", "hole-filling", '
+        r'got "decimation"',
+    ):  # decimation would break the alignment
         RealSenseCamera({"filters": ["decimation"]}, {})
     with pytest.raises(ConfigError, match="unknown option"):
         RealSenseCamera({"exposure": 3}, {})

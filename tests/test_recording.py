@@ -21,22 +21,46 @@ def _entities(path):
 
 def test_trial_recording_verifies_and_holds_the_trial(sim_cell, tmp_path, rerun_env):
     rrd = tmp_path / "recordings" / "t-0001.rrd"
-    result = run_trial(sim_cell, SimOperator(catalog()), AntipodalPlanner(), RegionGrowSegmenter(),
-                       TrialOptions(level="easy"), trial_id="t-0001", seed=5, recording_path=rrd, protocol_dir=tmp_path)
+    result = run_trial(
+        sim_cell,
+        SimOperator(catalog()),
+        AntipodalPlanner(),
+        RegionGrowSegmenter(),
+        TrialOptions(level="easy"),
+        trial_id="t-0001",
+        seed=5,
+        recording_path=rrd,
+        protocol_dir=tmp_path,
+    )
     assert result.row["outcome"] == "success", result.row  # this seed's trial grasps and places its target
     assert result.row["recording"] == "recordings/t-0001.rrd" and rrd.exists()
     assert not rrd.with_name("t-0001.rrd.partial").exists()
     rerun = Path(__import__("sys").executable).with_name("rerun")
-    verify = subprocess.run([str(rerun), "rrd", "verify", str(rrd)], capture_output=True, text=True, env=rerun_env, timeout=120)
+    verify = subprocess.run(
+        [str(rerun), "rrd", "verify", str(rrd)], capture_output=True, text=True, env=rerun_env, timeout=120
+    )
     assert verify.returncode == 0, verify.stderr
     assert "verified without error" in verify.stdout + verify.stderr
 
     ents = _entities(rrd)
-    for path in ("/world/camera", "/world/camera/image", "/world/camera/image/rgb", "/world/camera/image/depth",
-                 "/world/camera/image/prompt", "/world/camera/image/target_mask", "/world/task/scene_cloud",
-                 "/world/task/target_cloud", "/world/task/workspace", "/world/task/grasps/candidates",
-                 "/world/task/grasps/chosen", "/world/tcp/path", "/world/tcp/gripper", "/world/container",
-                 "/world/sim_truth/objects", "/events"):
+    for path in (
+        "/world/camera",
+        "/world/camera/image",
+        "/world/camera/image/rgb",
+        "/world/camera/image/depth",
+        "/world/camera/image/prompt",
+        "/world/camera/image/target_mask",
+        "/world/task/scene_cloud",
+        "/world/task/target_cloud",
+        "/world/task/workspace",
+        "/world/task/grasps/candidates",
+        "/world/task/grasps/chosen",
+        "/world/tcp/path",
+        "/world/tcp/gripper",
+        "/world/container",
+        "/world/sim_truth/objects",
+        "/events",
+    ):
         assert path in ents, f"{path} missing from the recording"
     assert "Pinhole:image_from_camera" in ents["/world/camera/image"]
     assert {"stage", "trial_time"} <= ents["/world/tcp/path"]
@@ -47,8 +71,17 @@ def test_trial_text_log_has_the_outcome(sim_cell, tmp_path):
     from rerun.chunk import RrdReader
 
     rrd = tmp_path / "r.rrd"
-    row = run_trial(sim_cell, SimOperator(catalog()), AntipodalPlanner(), RegionGrowSegmenter(), TrialOptions(),
-                    trial_id="x-0001", seed=3, recording_path=rrd, protocol_dir=tmp_path).row
+    row = run_trial(
+        sim_cell,
+        SimOperator(catalog()),
+        AntipodalPlanner(),
+        RegionGrowSegmenter(),
+        TrialOptions(),
+        trial_id="x-0001",
+        seed=3,
+        recording_path=rrd,
+        protocol_dir=tmp_path,
+    ).row
     texts = []
     for chunk in RrdReader(str(rrd)).store().stream().collect().stream():
         if str(chunk.entity_path) == "/events":

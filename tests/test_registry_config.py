@@ -25,7 +25,8 @@ def test_sim_driver_rejects_options():
 
 def test_entry_point_plugin_is_found(tmp_path, monkeypatch):
     """A third-party package registering `gripper.fake-2f` in the `targo.drivers` entry-point group."""
-    (tmp_path / "fake_targo_plugin.py").write_text(textwrap.dedent('''
+    (tmp_path / "fake_targo_plugin.py").write_text(
+        textwrap.dedent("""
         from targo.drivers.base import Gripper, GraspState
         class FakeGripper(Gripper):
             name = "fake"
@@ -35,7 +36,8 @@ def test_entry_point_plugin_is_found(tmp_path, monkeypatch):
             def open(self, width=None): pass
             def grasp(self, force=20.0, speed=0.05): return GraspState(0.01, True)
             def width(self): return 0.08
-    '''))
+    """)
+    )
     dist = tmp_path / "fake_targo_plugin-0.1.dist-info"
     dist.mkdir()
     (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: fake-targo-plugin\nVersion: 0.1\n")
@@ -71,7 +73,9 @@ def test_user_urdf_folder_becomes_the_catalog(tmp_path):
     from targo.drivers.sim.objects import catalog
 
     src = Path(pybullet_data.getDataPath()) / "cube_small.urdf"
-    text = src.read_text().replace('filename="cube.obj"', f'filename="{Path(pybullet_data.getDataPath()) / "cube.obj"}"')
+    text = src.read_text().replace(
+        'filename="cube.obj"', f'filename="{Path(pybullet_data.getDataPath()) / "cube.obj"}"'
+    )
     (tmp_path / "my_block.urdf").write_text(text)
     objs = catalog(tmp_path)
     assert list(objs) == ["my_block"] and objs["my_block"].shape == "urdf"

@@ -16,7 +16,13 @@ def test_wilson_interval_known_values():
 
 
 def _r(level, planner, outcome, ol, reason=""):
-    return {"level": level, "planner": planner, "outcome": outcome, "occlusion_level": str(ol), "failure_reason": reason}
+    return {
+        "level": level,
+        "planner": planner,
+        "outcome": outcome,
+        "occlusion_level": str(ol),
+        "failure_reason": reason,
+    }
 
 
 def test_status_and_report():

@@ -46,10 +46,18 @@ def test_register_codec_matches_the_manuals_frames():
 
     close = command_registers(True, True, 255, 255, 255)
     assert close == [0x0900, 0x00FF, 0xFFFF]
-    frame = FramerRTU(DecodePDU(False)).buildFrame(WriteMultipleRegistersRequest(address=1000, registers=close, dev_id=9))
+    frame = FramerRTU(DecodePDU(False)).buildFrame(
+        WriteMultipleRegistersRequest(address=1000, registers=close, dev_id=9)
+    )
     assert frame.hex(" ") == "09 10 03 e8 00 03 06 09 00 00 ff ff ff 42 29"  # the manual's "close" request
-    assert decode_command(close) == {"activate": True, "go": True, "auto_release": False, "position": 255,
-                                     "speed": 255, "force": 255}
+    assert decode_command(close) == {
+        "activate": True,
+        "go": True,
+        "auto_release": False,
+        "position": 255,
+        "speed": 255,
+        "force": 255,
+    }
     assert decode_status([0x3100, 0, 0]).ready  # 0x31: activation complete
     s = decode_status([0xB900, 0x00FF, 0xBD00])  # 0xB9: gOBJ 2, stopped on an object while closing
     assert (s.object, s.state, s.going, s.requested, s.position) == (2, 3, True, 255, 0xBD)
@@ -139,13 +147,18 @@ def test_config_errors():
 @pytest.mark.parametrize("framer, transport", [("socket", "tcp"), ("rtu", "rtu-over-tcp")])
 def test_drivers_check_against_the_emulator_started_by_hand(tmp_path, framer, transport):
     port = free_port()
-    emu = subprocess.Popen([*TARGO, "drivers", "emulate", "robotiq-2f", "--port", str(port), "--framer", framer,
-                            "--object-at", "0.04"], stdout=subprocess.PIPE, text=True)
+    emu = subprocess.Popen(
+        [*TARGO, "drivers", "emulate", "robotiq-2f", "--port", str(port), "--framer", framer, "--object-at", "0.04"],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert "serving robotiq-2f" in emu.stdout.readline()
         cfg = tmp_path / "cell.toml"
-        cfg.write_text(f'[cell]\nname = "bench"\n[gripper]\ntype = "robotiq-2f"\ntransport = "{transport}"\n'
-                       f'host = "127.0.0.1"\nport = {port}\n')
+        cfg.write_text(
+            f'[cell]\nname = "bench"\n[gripper]\ntype = "robotiq-2f"\ntransport = "{transport}"\n'
+            f'host = "127.0.0.1"\nport = {port}\n'
+        )
         p = targo("drivers", "check", "--cell", cfg, "--json")
         assert p.returncode == 0, p.stdout + p.stderr
         gripper = [r for r in json.loads(p.stdout) if r["kind"] == "gripper"][0]

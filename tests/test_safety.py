@@ -10,8 +10,16 @@ from targo.core.geometry import pose
 from targo.drivers.base import Arm
 from targo.drivers.safety import MotionLimits, SafeArm, limits_for
 
-LIMITS = MotionLimits(box_min=(0.1, -0.4, 0.0), box_max=(0.8, 0.4, 0.7), table_z=0.0, min_height=0.01,
-                      max_speed=0.25, max_joint_speed=1.0, max_step=0.5, max_tilt_deg=60.0)
+LIMITS = MotionLimits(
+    box_min=(0.1, -0.4, 0.0),
+    box_max=(0.8, 0.4, 0.7),
+    table_z=0.0,
+    min_height=0.01,
+    max_speed=0.25,
+    max_joint_speed=1.0,
+    max_step=0.5,
+    max_tilt_deg=60.0,
+)
 
 
 class RecordingArm(Arm):
@@ -61,8 +69,11 @@ def test_no_command_outside_the_limits_reaches_the_driver():
         p = rng.uniform([-0.2, -0.7, -0.2], [1.1, 0.7, 1.0])
         if k % 3 == 0:  # a third near the current pose, so that straight moves pass too
             p = inner.T[:3, 3] + rng.normal(0, 0.15, 3)
-        R = Rotation.random(random_state=int(rng.integers(2**31))) if k % 2 else \
-            Rotation.from_euler("x", 180, degrees=True) * Rotation.from_rotvec(rng.normal(0, 0.4, 3))
+        R = (
+            Rotation.random(random_state=int(rng.integers(2**31)))
+            if k % 2
+            else Rotation.from_euler("x", 180, degrees=True) * Rotation.from_rotvec(rng.normal(0, 0.4, 3))
+        )
         speed = float(rng.uniform(0, 3))
         try:
             (arm.move_linear if k % 4 else arm.move_joint_to)(pose(R, p), speed)
@@ -131,8 +142,12 @@ def test_default_limits_from_the_cell_and_safety_config():
     assert all(np.asarray(lim.box_min)[:2] <= ws.corners_base().min(axis=0)[:2]) and lim.box_max[2] >= 0.85
     custom = limits_for(ws, box, home, {"max_speed": 0.1, "box_max": [1, 1, 1]})
     assert custom.max_speed == 0.1 and custom.box_max == (1.0, 1.0, 1.0)
-    for bad, msg in [({"max_speed": -1}, "positive"), ({"box_min": [0, 0]}, "three finite numbers"),
-                     ({"speed": 1}, "unknown key"), ({"box_min": [2, 2, 2]}, "below box_max")]:
+    for bad, msg in [
+        ({"max_speed": -1}, "positive"),
+        ({"box_min": [0, 0]}, "three finite numbers"),
+        ({"speed": 1}, "unknown key"),
+        ({"box_min": [2, 2, 2]}, "below box_max"),
+    ]:
         with pytest.raises(ConfigError, match=msg):
             limits_for(ws, box, home, bad)
 
@@ -208,9 +223,22 @@ def test_no_nan_inf_negative_or_malformed_number_reaches_the_driver(data):
 
 
 @settings(max_examples=300, deadline=None)
-@given(key=st.sampled_from(["min_height", "max_speed", "max_joint_speed", "max_acceleration", "max_step",
-                            "max_tilt_deg", "max_joint_acceleration", "box_min", "box_max"]),
-       value=ANY_FLOAT | st.sampled_from(["1", True, None]) | st.lists(ANY_FLOAT, min_size=0, max_size=4))
+@given(
+    key=st.sampled_from(
+        [
+            "min_height",
+            "max_speed",
+            "max_joint_speed",
+            "max_acceleration",
+            "max_step",
+            "max_tilt_deg",
+            "max_joint_acceleration",
+            "box_min",
+            "box_max",
+        ]
+    ),
+    value=ANY_FLOAT | st.sampled_from(["1", True, None]) | st.lists(ANY_FLOAT, min_size=0, max_size=4),
+)
 def test_every_safety_key_refuses_what_would_switch_its_check_off(key, value):
     """`[safety]` values: NaN, inf, negative, zero, wrong types and shapes are one ConfigError; an accepted
     table gives limits whose every number is finite and positive (so no comparison with it is vacuous)."""
@@ -222,8 +250,15 @@ def test_every_safety_key_refuses_what_would_switch_its_check_off(key, value):
     except ConfigError as e:
         assert "[safety]" in str(e)
         return
-    for k in ("min_height", "max_speed", "max_joint_speed", "max_acceleration", "max_step", "max_tilt_deg",
-              "max_joint_acceleration"):
+    for k in (
+        "min_height",
+        "max_speed",
+        "max_joint_speed",
+        "max_acceleration",
+        "max_step",
+        "max_tilt_deg",
+        "max_joint_acceleration",
+    ):
         assert np.isfinite(getattr(lim, k)) and getattr(lim, k) > 0
     assert lim.max_tilt_deg <= 180
     assert np.all(np.isfinite(lim.box_min)) and np.all(np.isfinite(lim.box_max))
@@ -237,8 +272,13 @@ def test_driver_accelerations_are_checked_and_capped():
     inner = UrLike()
     SafeArm(inner, LIMITS)
     assert inner.acceleration == LIMITS.max_acceleration and inner.joint_acceleration == LIMITS.max_joint_acceleration
-    for key, bad in (("acceleration", float("nan")), ("acceleration", -5.0), ("joint_acceleration", float("inf")),
-                     ("joint_acceleration", -3.0), ("acceleration", "fast")):
+    for key, bad in (
+        ("acceleration", float("nan")),
+        ("acceleration", -5.0),
+        ("joint_acceleration", float("inf")),
+        ("joint_acceleration", -3.0),
+        ("acceleration", "fast"),
+    ):
         arm_ = UrLike()
         setattr(arm_, key, bad)
         with pytest.raises(SafetyLimitError, match=key):

@@ -42,7 +42,9 @@ def test_checkpoint_errors_name_the_expected_file(tmp_path):
     with pytest.raises(TargoError, match="needs a local checkpoint"):
         make_segmenter("sam")
     torch.save({"image_encoder.pos_embed": torch.zeros(1, 64, 64, 1024)}, tmp_path / "large.pth")
-    with pytest.raises(ConfigError, match="holds a vit_l model, not vit_b: .*expects sam_vit_b_01ec64.pth.*--sam-model vit_l"):
+    with pytest.raises(
+        ConfigError, match="holds a vit_l model, not vit_b: .*expects sam_vit_b_01ec64.pth.*--sam-model vit_l"
+    ):
         load_sam("vit_b", tmp_path / "large.pth")
     torch.save({"something": torch.zeros(3)}, tmp_path / "other.pth")
     with pytest.raises(ConfigError, match="not a Segment Anything checkpoint"):
@@ -71,8 +73,9 @@ def test_prompts_through_the_real_predictor(random_vit_b):
         seg.segment(frame, Prompt(point=(10, 10)), allowed)
     assert calls == []  # refused before the encoder ran
     got = seg.segment(frame, Prompt(point=(320, 240)))
-    masks, scores, _ = seg.predictor.predict(point_coords=np.array([[320.0, 240.0]]), point_labels=np.array([1]),
-                                             multimask_output=True)
+    masks, scores, _ = seg.predictor.predict(
+        point_coords=np.array([[320.0, 240.0]]), point_labels=np.array([1]), multimask_output=True
+    )
     assert masks.shape == (3, 480, 640) and got.mask.shape == (480, 640) and got.mask.dtype == bool
     assert np.array_equal(got.mask, masks[int(np.argmax(scores))]) and got.score == pytest.approx(scores.max())
     assert got.method == "sam-vit_b"

@@ -50,7 +50,9 @@ def test_camera_matches_its_intrinsics(sim_cell):
 
 def test_side_view_camera_pose(sim_cell):
     T_task_cam = invert(sim_cell.workspace.T_base_task) @ sim_cell.T_base_cam
-    assert np.allclose(T_task_cam[:3, 3], [0.15, 0.15 - 0.6 * np.sin(np.pi / 3), 0.1 + 0.6 * np.cos(np.pi / 3)], atol=1e-9)
+    assert np.allclose(
+        T_task_cam[:3, 3], [0.15, 0.15 - 0.6 * np.sin(np.pi / 3), 0.1 + 0.6 * np.cos(np.pi / 3)], atol=1e-9
+    )
     forward = T_task_cam[:3, 2]
     assert np.degrees(np.arccos(-forward[2])) == pytest.approx(60.0)  # optical axis 60 deg from vertical
 
@@ -82,11 +84,26 @@ def test_noise_has_the_configured_sigma(sim_cell):
 
 def test_same_seed_same_trial(sim_cell, tmp_path):
     def once(seed):
-        r = run_trial(sim_cell, SimOperator(catalog()), AntipodalPlanner(), RegionGrowSegmenter(),
-                      TrialOptions(level="medium"), trial_id="t", seed=seed, recording_path=None, protocol_dir=tmp_path)
+        r = run_trial(
+            sim_cell,
+            SimOperator(catalog()),
+            AntipodalPlanner(),
+            RegionGrowSegmenter(),
+            TrialOptions(level="medium"),
+            trial_id="t",
+            seed=seed,
+            recording_path=None,
+            protocol_dir=tmp_path,
+        )
         row = r.row
-        return (row["objects"], row["target"], row["occlusion_level"], row["outcome"], row["failure_reason"],
-                row["grasp_pose"])
+        return (
+            row["objects"],
+            row["target"],
+            row["occlusion_level"],
+            row["outcome"],
+            row["failure_reason"],
+            row["grasp_pose"],
+        )
 
     a = once(21)
     once(4)  # something else in between
@@ -106,8 +123,9 @@ def test_analytic_solids_match_bullet(sim_cell):
     specs = training_objects(rng, 8)
     assert {s.shape for s in specs} == {"box", "cylinder", "prism"}
     uids = world.place_packed(specs, rng)
-    probe = world.p.createMultiBody(0, world.p.createCollisionShape(world.p.GEOM_SPHERE, radius=1e-4),
-                                    basePosition=[5, 5, 5])
+    probe = world.p.createMultiBody(
+        0, world.p.createCollisionShape(world.p.GEOM_SPHERE, radius=1e-4), basePosition=[5, 5, 5]
+    )
     for uid in uids:
         lo, hi = (np.array(v) for v in world.p.getAABB(uid))
         pts = rng.uniform(lo - 0.01, hi + 0.01, (150, 3))

@@ -37,15 +37,26 @@ def test_grasp_net_shapes_padding_and_order(config):
         # padding points (valid False), wherever they are, change nothing
         junk = torch.rand(1, 400, 3) - 0.5
         scene_p = torch.cat([scene[:, :700], junk, scene[:, 700:]], dim=1)
-        valid_p = torch.cat([torch.ones(1, 700, dtype=torch.bool), torch.zeros(1, 400, dtype=torch.bool),
-                             torch.ones(1, 800, dtype=torch.bool)], dim=1)
+        valid_p = torch.cat(
+            [
+                torch.ones(1, 700, dtype=torch.bool),
+                torch.zeros(1, 400, dtype=torch.bool),
+                torch.ones(1, 800, dtype=torch.bool),
+            ],
+            dim=1,
+        )
         padded = net(scene_p, valid_p, target, ones(target), q)
         # the order of the input points changes nothing
         perm_s, perm_t = torch.randperm(scene.shape[1]), torch.randperm(target.shape[1])
         shuffled = net(scene[:, perm_s], ones(scene), target[:, perm_t], ones(target), q)
         # a batch of two with different token counts (padded tokens, masked in attention) gives the same
-        both = net(torch.cat([scene, scene_p[:, :1500]]), torch.cat([ones(scene), valid_p[:, :1500]]),
-                   torch.cat([target, target]), torch.cat([ones(target), ones(target)]), torch.cat([q, q]))
+        both = net(
+            torch.cat([scene, scene_p[:, :1500]]),
+            torch.cat([ones(scene), valid_p[:, :1500]]),
+            torch.cat([target, target]),
+            torch.cat([ones(target), ones(target)]),
+            torch.cat([q, q]),
+        )
     for a, b, c, d in zip((qual, rot, width), padded, shuffled, both):
         assert torch.allclose(a, b, atol=1e-5) and torch.allclose(a, c, atol=1e-5)
         assert torch.allclose(a, d[:1], atol=1e-5)
@@ -69,8 +80,14 @@ def test_quaternion_loss_is_symmetric_under_the_jaw_turn():
     other = torch.tensor((R * Rotation.from_euler("z", np.pi / 2)).as_quat(), dtype=torch.float64)
     assert (quaternion_loss(other, q) > 0.2).all()  # a quarter turn is another grasp
     label = torch.tensor([1.0, 0.0], dtype=torch.float64)
-    loss = grasp_loss(torch.tensor([0.7, 0.2], dtype=torch.float64), q[:2], torch.tensor([0.1, 0.1]).double(),
-                      label, q[:2], torch.tensor([0.1, 0.5]).double())
+    loss = grasp_loss(
+        torch.tensor([0.7, 0.2], dtype=torch.float64),
+        q[:2],
+        torch.tensor([0.1, 0.1]).double(),
+        label,
+        q[:2],
+        torch.tensor([0.1, 0.5]).double(),
+    )
     expected = (-np.log(0.7) - np.log(0.8)) / 2  # rotation and width count only for the positive, both exact
     assert loss.item() == pytest.approx(expected, rel=1e-9)
 
@@ -138,13 +155,38 @@ def test_run_trial_with_targo_net(tmp_path, rerun_env):
         net.grasp.decoder_qual.fc_out.weight.zero_()
         net.grasp.decoder_qual.fc_out.bias.fill_(3.0)
     path = tmp_path / "targo-net-test.pt"
-    ck.save_checkpoint(path, "targo-net", net.state_dict(), config_name="lite",
-                       training={"note": "random weights, made by the test suite"})
-    no = targo("run-trial", "--planner", "targo-net", "--logs", tmp_path / "logs", cwd=tmp_path,
-               env=dict(rerun_env, TARGO_CHECKPOINTS=str(tmp_path / "none")))
+    ck.save_checkpoint(
+        path,
+        "targo-net",
+        net.state_dict(),
+        config_name="lite",
+        training={"note": "random weights, made by the test suite"},
+    )
+    no = targo(
+        "run-trial",
+        "--planner",
+        "targo-net",
+        "--logs",
+        tmp_path / "logs",
+        cwd=tmp_path,
+        env=dict(rerun_env, TARGO_CHECKPOINTS=str(tmp_path / "none")),
+    )
     assert no.returncode != 0 and "needs trained weights" in no.stderr
-    p = targo("run-trial", "--planner", "targo-net", "--checkpoint", path, "--logs", tmp_path / "logs",
-              "--seed", "3", "--level", "easy", cwd=tmp_path, env=rerun_env)
+    p = targo(
+        "run-trial",
+        "--planner",
+        "targo-net",
+        "--checkpoint",
+        path,
+        "--logs",
+        tmp_path / "logs",
+        "--seed",
+        "3",
+        "--level",
+        "easy",
+        cwd=tmp_path,
+        env=rerun_env,
+    )
     assert p.returncode == 0, p.stderr
     with open(tmp_path / "logs" / "default" / "trials.csv", newline="") as f:
         (row,) = list(csv.DictReader(f))
@@ -176,10 +218,23 @@ def test_shipped_checkpoints_load_and_plan(tmp_path, rerun_env):
             assert meta["metrics"]["grasp"]["best"]["val_occupancy_iou"] > 0.3
     env = {k: v for k, v in rerun_env.items() if k != "TARGO_CHECKPOINTS"}
     for planner in ("targo-net", "giga", "vgn"):
-        p = targo("run-trial", "--planner", planner, "--logs", tmp_path / "logs", "--seed", "1", "--level", "easy",
-                  "--no-record", "--protocol", planner, cwd=tmp_path, env=env)
+        p = targo(
+            "run-trial",
+            "--planner",
+            planner,
+            "--logs",
+            tmp_path / "logs",
+            "--seed",
+            "1",
+            "--level",
+            "easy",
+            "--no-record",
+            "--protocol",
+            planner,
+            cwd=tmp_path,
+            env=env,
+        )
         assert p.returncode == 0, p.stderr
         with open(tmp_path / "logs" / planner / "trials.csv", newline="") as f:
             (row,) = list(csv.DictReader(f))
         assert row["planner"] == planner and row["outcome"] in ("success", "failure")
-

@@ -15,8 +15,12 @@ from targo.protocols.tracker import COLUMNS, Tracker
 
 def _row(i, outcome="success"):
     return {c: "" for c in COLUMNS if c != "schema"} | {
-        "trial_id": f"p-{i:04d}", "outcome": outcome, "objects": ["a", "b,c"], "stage_timings": {"plan": 0.1},
-        "occlusion_level": 0.5, "seed": i,
+        "trial_id": f"p-{i:04d}",
+        "outcome": outcome,
+        "objects": ["a", "b,c"],
+        "stage_timings": {"plan": 0.1},
+        "occlusion_level": 0.5,
+        "seed": i,
     }
 
 
@@ -71,8 +75,24 @@ def test_killed_trial_process_keeps_earlier_rows_and_resumes(tmp_path):
     a second run continues the numbering."""
     logs = tmp_path / "logs"
     csv_path = logs / "crash" / "trials.csv"
-    proc = subprocess.Popen([sys.executable, "-m", "targo", "run-trial", "--trials", "6", "--protocol", "crash",
-                             "--logs", str(logs), "--seed", "11"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "targo",
+            "run-trial",
+            "--trials",
+            "6",
+            "--protocol",
+            "crash",
+            "--logs",
+            str(logs),
+            "--seed",
+            "11",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         deadline = time.time() + 240
         while time.time() < deadline and len(_data_rows(csv_path)) < 1:
@@ -95,8 +115,26 @@ def test_killed_trial_process_keeps_earlier_rows_and_resumes(tmp_path):
     finished = sorted(p.name for p in (logs / "crash" / "recordings").glob("*.rrd"))
     assert finished == sorted(f"{i}.rrd" for i in ids)
 
-    out = subprocess.run([sys.executable, "-m", "targo", "run-trial", "--trials", "1", "--protocol", "crash",
-                          "--logs", str(logs), "--seed", "40", "--no-record"], capture_output=True, text=True, timeout=240)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "targo",
+            "run-trial",
+            "--trials",
+            "1",
+            "--protocol",
+            "crash",
+            "--logs",
+            str(logs),
+            "--seed",
+            "40",
+            "--no-record",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     assert out.returncode == 0, out.stderr
     rows2 = _data_rows(csv_path)
     assert [r["trial_id"] for r in rows2[: len(rows)]] == ids
@@ -109,8 +147,25 @@ def test_interrupted_trial_is_recorded_as_aborted(tmp_path, sig):
     and the command exits non-zero."""
     logs = tmp_path / "logs"
     csv_path = logs / "int" / "trials.csv"
-    proc = subprocess.Popen([sys.executable, "-m", "targo", "run-trial", "--trials", "5", "--protocol", "int",
-                             "--logs", str(logs), "--seed", "3"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "targo",
+            "run-trial",
+            "--trials",
+            "5",
+            "--protocol",
+            "int",
+            "--logs",
+            str(logs),
+            "--seed",
+            "3",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.time() + 240
     while time.time() < deadline and len(_data_rows(csv_path)) < 1:
         time.sleep(0.2)
@@ -218,11 +273,14 @@ def test_processes_creating_a_protocol_at_once_write_one_header(tmp_path):
         assert (d / "trials.csv").read_text() == ",".join(COLUMNS) + "\n", k
 
 
-@pytest.mark.parametrize("damage, why", [
-    (lambda text: text.replace("success", "weird"), "outcome 'weird'"),
-    (lambda text: text + "garbage\n", "a row of 1 fields"),
-    (lambda text: text.replace("p-0001", "nonsense"), "trial id 'nonsense'"),
-])
+@pytest.mark.parametrize(
+    "damage, why",
+    [
+        (lambda text: text.replace("success", "weird"), "outcome 'weird'"),
+        (lambda text: text + "garbage\n", "a row of 1 fields"),
+        (lambda text: text.replace("p-0001", "nonsense"), "trial id 'nonsense'"),
+    ],
+)
 def test_readers_validate_every_row(tmp_path, damage, why):
     t = Tracker(tmp_path / "p").open()
     t.append(_row(1))
@@ -231,8 +289,11 @@ def test_readers_validate_every_row(tmp_path, damage, why):
         t.rows()
     from conftest import targo
 
-    for cmd in (["protocol", "status", "--protocol", "p"], ["protocol", "report", "--protocol", "p"],
-                ["review", "p-0001", "--protocol", "p", "--print"]):
+    for cmd in (
+        ["protocol", "status", "--protocol", "p"],
+        ["protocol", "report", "--protocol", "p"],
+        ["review", "p-0001", "--protocol", "p", "--print"],
+    ):
         p = targo(*cmd, "--logs", tmp_path)
         assert p.returncode != 0 and "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, cmd
 
@@ -280,7 +341,7 @@ def test_a_damaged_trials_file_reads_as_rows_or_one_line_never_a_traceback(tmp_p
     @settings(max_examples=300, deadline=None)
     @given(st.integers(0, len(data)), st.integers(0, 40), st.binary(max_size=40), st.booleans())
     def damaged(at, cut, junk, insert):
-        broken = data[:at] + junk + data[at + (0 if insert else cut):]
+        broken = data[:at] + junk + data[at + (0 if insert else cut) :]
         folder = tmp_path_factory.mktemp("fuzz")
         (folder / "trials.csv").write_bytes(broken)
         t = Tracker(folder)

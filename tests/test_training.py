@@ -50,8 +50,14 @@ def test_train_completion_then_grasp_then_resume(small_dataset, tmp_path):
     assert set(meta["training"]) == {"completion", "grasp"} and set(meta["metrics"]) == {"completion", "grasp"}
     assert all(torch.equal(sd[k], v) for k, v in completion_before.items())  # the completion travels along
     # resume: a second epoch continues from the resume file and extends the history
-    r = train("grasp", root, out, model="targo-net", cfg=TrainConfig(epochs=2, batch=4, max_steps=2, val_fraction=0.5),
-              resume=True)
+    r = train(
+        "grasp",
+        root,
+        out,
+        model="targo-net",
+        cfg=TrainConfig(epochs=2, batch=4, max_steps=2, val_fraction=0.5),
+        resume=True,
+    )
     meta, _ = ck.load_checkpoint(out)
     assert r["epochs"] == 2 and meta["metrics"]["grasp"]["best"]["epoch"] in (1, 2)
     assert len(meta["metrics"]["completion"]["history"]) == 1
@@ -68,14 +74,33 @@ def test_train_completion_then_grasp_then_resume(small_dataset, tmp_path):
 
 # The GIGA cases through the CLI take 90 s and 16 s: slow, so the default suite stays under 10 minutes (VGN's
 # keeps the command tested; GIGA's occupancy training is tested on one batch, test_giga_learns_occupancy_on_one_batch)
-@pytest.mark.parametrize("model, ck_model", [pytest.param("giga", "giga", marks=pytest.mark.slow),
-                                             pytest.param("giga-aff", "giga-aff", marks=pytest.mark.slow),
-                                             ("vgn", "vgn")])
+@pytest.mark.parametrize(
+    "model, ck_model",
+    [
+        pytest.param("giga", "giga", marks=pytest.mark.slow),
+        pytest.param("giga-aff", "giga-aff", marks=pytest.mark.slow),
+        ("vgn", "vgn"),
+    ],
+)
 def test_train_baselines_through_the_cli(small_dataset, tmp_path, model, ck_model):
     root, _ = small_dataset
     out = tmp_path / f"{model}.pt"
-    p = targo("train", "grasp", "--model", model, "--data", root, "--out", out, "--epochs", "1", "--max-steps", "1",
-              "--batch", "4")
+    p = targo(
+        "train",
+        "grasp",
+        "--model",
+        model,
+        "--data",
+        root,
+        "--out",
+        out,
+        "--epochs",
+        "1",
+        "--max-steps",
+        "1",
+        "--batch",
+        "4",
+    )
     assert p.returncode == 0, p.stderr
     meta, _ = ck.load_checkpoint(out, ck_model)
     assert set(meta["training"]) == {"grasp"}
@@ -114,8 +139,20 @@ def test_giga_needs_occupancy_samples(small_dataset, tmp_path):
 
     root, _ = small_dataset
     shutil.copytree(root, tmp_path / "d", ignore=shutil.ignore_patterns("occ"))
-    p = targo("train", "grasp", "--model", "giga", "--data", tmp_path / "d", "--out", tmp_path / "g.pt",
-              "--epochs", "1", "--max-steps", "1")
+    p = targo(
+        "train",
+        "grasp",
+        "--model",
+        "giga",
+        "--data",
+        tmp_path / "d",
+        "--out",
+        tmp_path / "g.pt",
+        "--epochs",
+        "1",
+        "--max-steps",
+        "1",
+    )
     assert p.returncode != 0 and "no occupancy samples" in p.stderr and "Traceback" not in p.stderr
     assert not (tmp_path / "g.pt").exists()
 
@@ -141,7 +178,7 @@ def test_faithful_targo_net_trains_with_its_table_tokens(small_dataset):
     plain = GraspSamples(root, "targo-net", 0.0).inputs(sid)["scene"]
     with_table = GraspSamples(root, "targo-net", 0.0, table_tokens=True).inputs(sid)["scene"]
     assert len(with_table) == len(plain) + 40 * 40
-    table = with_table[len(plain):]
+    table = with_table[len(plain) :]
     assert np.allclose(table[:, 2], 0.05 / 0.3 - 0.5)  # on the table top, normalised
 
 
@@ -183,8 +220,7 @@ def test_many_labels_per_pass_match_one_label_per_pass(small_dataset, model):
     idx = np.arange(6)
     with torch.no_grad():
         together = _grasp_batch_loss(net, data, [(sid, idx)], occupancy_points=64).qual
-        alone = [_grasp_batch_loss(net, data, [(sid, idx[i:i + 1])], occupancy_points=64).qual[0]
-                 for i in range(6)]
+        alone = [_grasp_batch_loss(net, data, [(sid, idx[i : i + 1])], occupancy_points=64).qual[0] for i in range(6)]
     assert np.allclose(together, alone, atol=1e-5)
 
 

@@ -57,8 +57,15 @@ def test_model_inputs_of_a_sim_scene(sim_cell):
     seg = frame.truth.segmentation
     target = max(uids, key=lambda u: int((seg == u).sum()))
     ws = sim_cell.workspace
-    out = model_inputs(frame.depth, frame.intrinsics, invert(sim_cell.T_task_cam), ws.size, seg == target,
-                       np.isin(seg, uids), ws.table_z)
+    out = model_inputs(
+        frame.depth,
+        frame.intrinsics,
+        invert(sim_cell.T_task_cam),
+        ws.size,
+        seg == target,
+        np.isin(seg, uids),
+        ws.table_z,
+    )
     seen_scene, seen_targ = out["grid_scene"] > 0, out["grid_targ"] > 0
     assert seen_targ.sum() > 20 and seen_scene.sum() > 5 * seen_targ.sum()
     # the target grid holds nothing far from the target

@@ -102,8 +102,7 @@ class SimCamera(Camera):
         rgb, depth, seg = self.world.render(T)
         if self.rgb_supersample > 1:
             rgb = self.world.render_rgb(T, supersample=self.rgb_supersample)
-        return RGBDFrame(rgb, self.world.noisy_depth(depth), self.intrinsics, time.time(),
-                         truth=FrameTruth(seg, depth))
+        return RGBDFrame(rgb, self.world.noisy_depth(depth), self.intrinsics, time.time(), truth=FrameTruth(seg, depth))
 
 
 class SimWristCamera(SimCamera):

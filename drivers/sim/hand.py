@@ -35,8 +35,10 @@ class HandGeometry:
 def _box_xml(lo, hi) -> str:
     c = (np.asarray(lo) + np.asarray(hi)) / 2
     s = np.asarray(hi) - np.asarray(lo)
-    return (f'<collision><origin xyz="{c[0]:.4f} {c[1]:.4f} {c[2]:.4f}"/><geometry><box size="{s[0]:.4f} '
-            f'{s[1]:.4f} {s[2]:.4f}"/></geometry></collision>')
+    return (
+        f'<collision><origin xyz="{c[0]:.4f} {c[1]:.4f} {c[2]:.4f}"/><geometry><box size="{s[0]:.4f} '
+        f'{s[1]:.4f} {s[2]:.4f}"/></geometry></collision>'
+    )
 
 
 def hand_urdf(geometry: HandGeometry) -> str:
@@ -45,15 +47,23 @@ def hand_urdf(geometry: HandGeometry) -> str:
     if path and os.path.exists(path):
         return path
     palm = "".join(_box_xml(lo, hi) for lo, hi in geometry.palm_boxes)
-    finger = {side: _box_xml((-0.011, 0.0 if side > 0 else -0.018, -0.01),
-                             (0.011, 0.018 if side > 0 else 0.0, geometry.finger_depth)) for side in (1, -1)}
-    inertial = '<inertial><mass value="{m}"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>'
+    finger = {
+        side: _box_xml(
+            (-0.011, 0.0 if side > 0 else -0.018, -0.01), (0.011, 0.018 if side > 0 else 0.0, geometry.finger_depth)
+        )
+        for side in (1, -1)
+    }
+    inertial = (
+        '<inertial><mass value="{m}"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>'
+    )
     joints = ""
     for name, side in (("left", 1), ("right", -1)):
-        joints += (f'<link name="{name}">{inertial.format(m=0.05)}{finger[side]}</link>'
-                   f'<joint name="{name}_joint" type="prismatic"><parent link="palm"/><child link="{name}"/>'
-                   f'<axis xyz="0 {side} 0"/><limit lower="0" upper="{geometry.max_opening / 2}" effort="100" '
-                   'velocity="0.2"/></joint>')
+        joints += (
+            f'<link name="{name}">{inertial.format(m=0.05)}{finger[side]}</link>'
+            f'<joint name="{name}_joint" type="prismatic"><parent link="palm"/><child link="{name}"/>'
+            f'<axis xyz="0 {side} 0"/><limit lower="0" upper="{geometry.max_opening / 2}" effort="100" '
+            'velocity="0.2"/></joint>'
+        )
     text = f'<robot name="hand"><link name="palm">{inertial.format(m=0.6)}{palm}</link>{joints}</robot>'
     folder = tempfile.mkdtemp(prefix="targo-hand-")
     path = _URDF[geometry.key()] = os.path.join(folder, "hand.urdf")
@@ -109,8 +119,9 @@ class FloatingHand:
 
     def close(self, force: float = 20.0, steps: int = 120) -> None:
         for j in self.FINGERS:
-            self.p.setJointMotorControl2(self.uid, j, self.p.POSITION_CONTROL, targetPosition=0.0, force=force,
-                                         maxVelocity=0.1)
+            self.p.setJointMotorControl2(
+                self.uid, j, self.p.POSITION_CONTROL, targetPosition=0.0, force=force, maxVelocity=0.1
+            )
         for _ in range(steps):
             self.p.stepSimulation()
 
@@ -125,8 +136,9 @@ class FloatingHand:
         self.reset(pose(translation=(0, 0, 5.0)))
 
 
-def execute_grasp(world, hand: FloatingHand, T_world_grasp: np.ndarray, target_uid: int,
-                  allow_contact: bool = False) -> tuple[bool, float]:
+def execute_grasp(
+    world, hand: FloatingHand, T_world_grasp: np.ndarray, target_uid: int, allow_contact: bool = False
+) -> tuple[bool, float]:
     """One VGN-style trial from the current state: open at the pre-grasp (5 cm back), which must be free;
     approach (without touching anything, unless `allow_contact`: the offline evaluation's rule); close;
     retreat 5 cm back along the approach and lift 10 cm; then shake 2 cm along x and y.

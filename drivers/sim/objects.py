@@ -43,9 +43,18 @@ class ObjectSpec:
 
 # Distinct, saturated colours so a colour-aware segmenter has something to work with, as on a real table.
 PALETTE = [
-    (0.85, 0.15, 0.15, 1), (0.15, 0.55, 0.85, 1), (0.95, 0.75, 0.10, 1), (0.20, 0.70, 0.30, 1),
-    (0.60, 0.25, 0.75, 1), (0.95, 0.45, 0.10, 1), (0.10, 0.75, 0.70, 1), (0.85, 0.30, 0.60, 1),
-    (0.45, 0.30, 0.15, 1), (0.20, 0.20, 0.60, 1), (0.55, 0.75, 0.15, 1), (0.70, 0.10, 0.30, 1),
+    (0.85, 0.15, 0.15, 1),
+    (0.15, 0.55, 0.85, 1),
+    (0.95, 0.75, 0.10, 1),
+    (0.20, 0.70, 0.30, 1),
+    (0.60, 0.25, 0.75, 1),
+    (0.95, 0.45, 0.10, 1),
+    (0.10, 0.75, 0.70, 1),
+    (0.85, 0.30, 0.60, 1),
+    (0.45, 0.30, 0.15, 1),
+    (0.20, 0.20, 0.60, 1),
+    (0.55, 0.75, 0.15, 1),
+    (0.70, 0.10, 0.30, 1),
 ]
 
 
@@ -123,7 +132,11 @@ def training_objects(rng: np.random.Generator, n: int) -> list[ObjectSpec]:
         color = tuple(float(c) for c in rng.uniform(0.1, 0.95, 3)) + (1.0,)
         if kind == "box":
             narrow = rng.uniform(0.025, 0.065)
-            dims = (round(float(narrow), 4), round(float(rng.uniform(narrow, 0.11)), 4), round(float(rng.uniform(0.035, 0.15)), 4))
+            dims = (
+                round(float(narrow), 4),
+                round(float(rng.uniform(narrow, 0.11)), 4),
+                round(float(rng.uniform(0.035, 0.15)), 4),
+            )
             spec = ObjectSpec(f"train_box_{i}", "box", dims, mass=0.15, color=color)
         elif kind == "cylinder":
             dims = (round(float(rng.uniform(0.015, 0.032)), 4), round(float(rng.uniform(0.035, 0.15)), 4))

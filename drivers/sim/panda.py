@@ -94,8 +94,14 @@ class Kinematics:
         s = self.p.getLinkState(self.robot, HAND_LINK, computeForwardKinematics=True)
         return pose(Rotation.from_quat(s[5]), s[4]) @ T_HAND_TCP
 
-    def ik(self, T_base_tcp: np.ndarray, q_seed: np.ndarray, tol_pos=1e-3, tol_rot=math.radians(0.5),
-           local_first: bool = False):
+    def ik(
+        self,
+        T_base_tcp: np.ndarray,
+        q_seed: np.ndarray,
+        tol_pos=1e-3,
+        tol_rot=math.radians(0.5),
+        local_first: bool = False,
+    ):
         """A joint vector within the limits reaching T_base_tcp, starting near q_seed; None if there is none.
 
         PyBullet's null-space IK gives a first guess; joints are wrapped by 2 pi into their limits where that
@@ -114,8 +120,16 @@ class Kinematics:
         for seed in (q_seed, READY_JOINTS):
             self._set(seed)
             sol = self.p.calculateInverseKinematics(
-                self.robot, HAND_LINK, pos, quat, lowerLimits=lower, upperLimits=upper, jointRanges=ranges,
-                restPoses=list(seed) + [0.04, 0.04], maxNumIterations=100, residualThreshold=1e-5,
+                self.robot,
+                HAND_LINK,
+                pos,
+                quat,
+                lowerLimits=lower,
+                upperLimits=upper,
+                jointRanges=ranges,
+                restPoses=list(seed) + [0.04, 0.04],
+                maxNumIterations=100,
+                residualThreshold=1e-5,
             )
             q = np.array(sol[:7])
             for k in range(7):  # a revolute joint 2 pi away is the same pose

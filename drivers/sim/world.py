@@ -80,14 +80,17 @@ class SimWorld:
             self.rng = np.random.default_rng(seed)
         self.p.resetSimulation()
         self.p.setGravity(0, 0, -9.81)
-        self.p.setPhysicsEngineParameter(fixedTimeStep=TIME_STEP, numSolverIterations=150, deterministicOverlappingPairs=1)
+        self.p.setPhysicsEngineParameter(
+            fixedTimeStep=TIME_STEP, numSolverIterations=150, deterministicOverlappingPairs=1
+        )
         self.sim_time = 0.0
         self.bodies: dict[int, Body] = {}
         self._build_static()
         self.robot = self.p.loadURDF(panda_urdf(), useFixedBase=True)
         for link in (*FINGER_JOINTS, HAND_LINK):
-            self.p.changeDynamics(self.robot, link, lateralFriction=self.config.finger_friction,
-                                  spinningFriction=0.1, frictionAnchor=True)
+            self.p.changeDynamics(
+                self.robot, link, lateralFriction=self.config.finger_friction, spinningFriction=0.1, frictionAnchor=True
+            )
         if self.home_joints is None:
             self.home_joints = self._compute_home()
         self.set_joints(self.home_joints)
@@ -149,15 +152,17 @@ class SimWorld:
             elif spec.shape == "prism":
                 verts, idx, normals = prism_mesh(int(spec.dims[0]), spec.dims[1], spec.dims[2])
                 col = p.createCollisionShape(p.GEOM_MESH, vertices=verts)
-                vis = p.createVisualShape(p.GEOM_MESH, vertices=verts, indices=idx, normals=normals,
-                                          rgbaColor=list(spec.color))
+                vis = p.createVisualShape(
+                    p.GEOM_MESH, vertices=verts, indices=idx, normals=normals, rgbaColor=list(spec.color)
+                )
             else:
                 raise ValueError(f"unknown shape {spec.shape!r}")
             uid = p.createMultiBody(spec.mass, col, vis, basePosition=position, baseOrientation=quat)
         # Bullet multiplies the two bodies' coefficients: 0.1 x 0.07 = 0.007 m, the torsional friction of a
         # ~1 cm finger pad, which stops a held object from pivoting about the closing axis
-        p.changeDynamics(uid, -1, lateralFriction=self.config.object_friction, spinningFriction=0.07,
-                         rollingFriction=0.0005)
+        p.changeDynamics(
+            uid, -1, lateralFriction=self.config.object_friction, spinningFriction=0.07, rollingFriction=0.0005
+        )
         self.bodies[uid] = Body(uid, spec)
         return uid
 
@@ -209,8 +214,9 @@ class SimWorld:
         lo, hi = self.p.getAABB(uid)
         return np.array(lo), np.array(hi)
 
-    def surface_samples(self, uid: int, centre: np.ndarray, radius: float, rng: np.random.Generator,
-                        n: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+    def surface_samples(
+        self, uid: int, centre: np.ndarray, radius: float, rng: np.random.Generator, n: int = 4000
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Points and outward normals on body `uid` (world frame): rays from a sphere around it towards random
         points inside it; only hits on `uid` count."""
         d = rng.normal(size=(n, 3))
@@ -232,9 +238,7 @@ class SimWorld:
         while t < max_time:
             self.step(60)
             t += 60 * TIME_STEP
-            if all(
-                np.linalg.norm(np.concatenate(self.p.getBaseVelocity(uid))) < 0.01 for uid in self.bodies
-            ):
+            if all(np.linalg.norm(np.concatenate(self.p.getBaseVelocity(uid))) < 0.01 for uid in self.bodies):
                 return
 
     def is_upright(self, uid: int, max_tilt_deg: float = 12.0) -> bool:
@@ -315,7 +319,9 @@ class SimWorld:
 
     def set_pose(self, uid: int, T: np.ndarray) -> None:
         """Teleport a body (set-up, or a plate carried kinematically by the gripper)."""
-        self.p.resetBasePositionAndOrientation(uid, T[:3, 3].tolist(), Rotation.from_matrix(T[:3, :3]).as_quat().tolist())
+        self.p.resetBasePositionAndOrientation(
+            uid, T[:3, 3].tolist(), Rotation.from_matrix(T[:3, :3]).as_quat().tolist()
+        )
 
     def render_rgb(self, T_base_cam: np.ndarray | None = None, supersample: int = 2, noise: float = 2.0) -> np.ndarray:
         """A camera-like colour image: rendered at `supersample` x and area-averaged down (a real sensor
@@ -330,16 +336,20 @@ class SimWorld:
         return rgb
 
     # ----------------------------------------------------------------------------------- rendering
-    def render(self, T_base_cam: np.ndarray | None = None, intrinsics: Intrinsics | None = None,
-               supersample: int = 1):
+    def render(self, T_base_cam: np.ndarray | None = None, intrinsics: Intrinsics | None = None, supersample: int = 1):
         """Noise-free RGB (H, W, 3) uint8, depth (H, W) float32 metres (0 where nothing is within FAR), and the
         segmentation (H, W) int32 of body uids (-1 background), from an OpenCV-convention camera."""
         T = self.T_base_cam if T_base_cam is None else T_base_cam
         intr = intrinsics or self.intrinsics
         view, proj, (W, H) = opengl_matrices(T, intr, supersample)
         _, _, rgba, zbuf, seg = self.p.getCameraImage(
-            W, H, viewMatrix=view, projectionMatrix=proj, renderer=self.p.ER_TINY_RENDERER,
-            lightDirection=[0.3, -0.6, 1.0], shadow=0,
+            W,
+            H,
+            viewMatrix=view,
+            projectionMatrix=proj,
+            renderer=self.p.ER_TINY_RENDERER,
+            lightDirection=[0.3, -0.6, 1.0],
+            shadow=0,
         )
         rgba = np.asarray(rgba, np.uint8).reshape(H, W, 4)
         zbuf = np.asarray(zbuf, np.float32).reshape(H, W)
@@ -385,8 +395,12 @@ class SimWorld:
 
     def _command_joints(self, q: np.ndarray) -> None:
         self.p.setJointMotorControlArray(
-            self.robot, list(ARM_JOINTS), self.p.POSITION_CONTROL, targetPositions=list(map(float, q)),
-            forces=list(ARM_FORCES), positionGains=[0.3] * 7,
+            self.robot,
+            list(ARM_JOINTS),
+            self.p.POSITION_CONTROL,
+            targetPositions=list(map(float, q)),
+            forces=list(ARM_FORCES),
+            positionGains=[0.3] * 7,
         )
 
     def tcp_pose(self) -> np.ndarray:
@@ -395,8 +409,13 @@ class SimWorld:
 
     def hold_fingers(self, width: float, force: float) -> None:
         half = float(np.clip(width / 2, 0.0, 0.04))
-        self.p.setJointMotorControlArray(self.robot, list(FINGER_JOINTS), self.p.POSITION_CONTROL,
-                                         targetPositions=[half, half], forces=[force, force])
+        self.p.setJointMotorControlArray(
+            self.robot,
+            list(FINGER_JOINTS),
+            self.p.POSITION_CONTROL,
+            targetPositions=[half, half],
+            forces=[force, force],
+        )
 
     def finger_width(self) -> float:
         return float(sum(self.p.getJointState(self.robot, j)[0] for j in FINGER_JOINTS))

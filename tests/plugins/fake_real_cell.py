@@ -30,8 +30,9 @@ class FakeCamera(Camera):
         return Intrinsics(640, 480, 540.0, 540.0, 320.0, 240.0)
 
     def capture(self):
-        return RGBDFrame(np.full((480, 640, 3), 128, np.uint8), np.full((480, 640), 0.8, np.float32),
-                         self.intrinsics, time.time())
+        return RGBDFrame(
+            np.full((480, 640, 3), 128, np.uint8), np.full((480, 640), 0.8, np.float32), self.intrinsics, time.time()
+        )
 
 
 class FakeArm(Arm):
