@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from targo.drivers.context import DriverContext
 from targo.drivers.registry import make_driver
 
 
@@ -71,16 +72,16 @@ def _gripper(d, move: bool) -> tuple[str, dict]:
     )
 
 
-def check_drivers(drivers: dict[str, dict], shared: dict, move_gripper: bool = True) -> list[CheckResult]:
+def check_drivers(drivers: dict[str, dict], context: DriverContext, move_gripper: bool = True) -> list[CheckResult]:
     """One CheckResult per configured device, in camera, arm, gripper order. `drivers`: the cell's driver
-    tables by kind; `shared`: what they share (the config's `driver_shared`)."""
+    tables by kind; `context`: what they share (the config's `driver_context`)."""
     results = []
     built = []
     for kind in ("camera", "arm", "gripper"):
         options = drivers[kind]
         t = time.perf_counter()
         try:
-            d = make_driver(kind, options, shared)
+            d = make_driver(kind, options, context)
             built.append(d)
             d.connect()
             detail, facts = {"camera": _camera, "arm": _arm}.get(kind, lambda x: _gripper(x, move_gripper))(d)

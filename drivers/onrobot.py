@@ -14,6 +14,7 @@ from typing import Literal
 from targo.core.errors import DriverError, GripperFault
 from targo.core.options import option
 from targo.drivers.base import GraspState, Gripper
+from targo.drivers.context import DriverContext
 from targo.drivers.modbus import LinkSettings, ModbusLink
 
 log = logging.getLogger(__name__)
@@ -41,7 +42,7 @@ class OnRobotGripper(Gripper):
     name = "onrobot-rg"
     Options = OnRobotOptions
 
-    def __init__(self, options: dict | OnRobotOptions, shared: dict):
+    def __init__(self, options: dict | OnRobotOptions, context: DriverContext):
         super().__init__()
         if isinstance(options, dict) and isinstance(options.get("model"), str):  # "RG6" as printed on it
             options = {**options, "model": options["model"].lower()}

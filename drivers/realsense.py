@@ -12,7 +12,6 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -20,6 +19,7 @@ import numpy as np
 from targo.core.errors import CameraTimeout, ConfigError, DriverError
 from targo.core.options import option
 from targo.drivers.base import Camera, Intrinsics, RGBDFrame
+from targo.drivers.context import DriverContext
 
 log = logging.getLogger(__name__)
 
@@ -65,7 +65,7 @@ class RealSenseBagOptions(_StreamOptions):
 
 
 class _RealSense(Camera):
-    def __init__(self, options: dict | RealSenseOptions | RealSenseBagOptions, shared: dict):
+    def __init__(self, options: dict | RealSenseOptions | RealSenseBagOptions, context: DriverContext):
         super().__init__()
         o = self.options = self.parse(options)
         self.width, self.height, self.fps = o.width, o.height, o.fps
@@ -152,8 +152,8 @@ class RealSenseCamera(_RealSense):
     name = "realsense"
     Options = RealSenseOptions
 
-    def __init__(self, options: dict | RealSenseOptions, shared: dict):
-        super().__init__(options, shared)
+    def __init__(self, options: dict | RealSenseOptions, context: DriverContext):
+        super().__init__(options, context)
         self.serial = self.options.serial
 
     def _configure(self, rs, cfg) -> None:
@@ -171,14 +171,12 @@ class RealSenseBagCamera(_RealSense):
     name = "realsense-bag"
     Options = RealSenseBagOptions
 
-    def __init__(self, options: dict | RealSenseBagOptions, shared: dict):
-        super().__init__(options, shared)
+    def __init__(self, options: dict | RealSenseBagOptions, context: DriverContext):
+        super().__init__(options, context)
         path = self.options.path
         if not path:
             raise ConfigError("[camera] path: the .bag file is empty")
-        p = Path(path)
-        if not p.is_absolute() and shared.get("config_dir"):
-            p = Path(shared["config_dir"]) / p
+        p = context.resolve(path)
         if not p.is_file():
             raise ConfigError(f"[camera] realsense-bag: {str(p)!r} does not exist")
         self.path = p

@@ -6,8 +6,8 @@ packages add drivers through the entry-point group `targo.drivers`, named "<kind
     [project.entry-points."targo.drivers"]
     "gripper.my-gripper" = "my_pkg.gripper:MyGripper"
 
-A driver class takes `(options: dict, shared: dict)`: its config table, and a dict the drivers of one cell
-share (the simulated camera, arm and gripper share one PyBullet world through it).
+A driver class takes `(options: dict, context: DriverContext)`: its config table, and what the drivers of one
+cell share (the config's folder; the simulated camera, arm and gripper share one PyBullet world through it).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from importlib.metadata import entry_points
 
 from targo.core.errors import ConfigError, UnknownNameError
 from targo.core.options import describe
+from targo.drivers.context import DriverContext
 
 KINDS = ("camera", "arm", "gripper")
 ENTRY_POINT_GROUP = "targo.drivers"
@@ -80,10 +81,10 @@ def driver_options(kind: str, type_name: str) -> list[dict]:
     return describe(opts) if opts is not None and dataclasses.is_dataclass(opts) else []
 
 
-def make_driver(kind: str, options: dict, shared: dict):
+def make_driver(kind: str, options: dict, context: DriverContext):
     """Build (not connect) the driver a config table names."""
     type_name = options.get("type")
     if not isinstance(type_name, str):
         raise ConfigError(f"[{kind}] needs a string 'type' (known: {', '.join(known_types(kind))})")
     cls = driver_class(kind, type_name)
-    return cls({k: v for k, v in options.items() if k != "type"}, shared)
+    return cls({k: v for k, v in options.items() if k != "type"}, context)

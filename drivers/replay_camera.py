@@ -19,6 +19,7 @@ import numpy as np
 from targo.core.errors import ConfigError, DriverError
 from targo.core.options import option
 from targo.drivers.base import Camera, Intrinsics, RGBDFrame
+from targo.drivers.context import DriverContext
 
 
 def save_frames(path: str | Path, frames: list[RGBDFrame]) -> None:
@@ -46,12 +47,10 @@ class ReplayCamera(Camera):
     name = "replay camera"
     Options = ReplayOptions
 
-    def __init__(self, options: dict | ReplayOptions, shared: dict):
+    def __init__(self, options: dict | ReplayOptions, context: DriverContext):
         super().__init__()
         o = self.parse(options)
-        self.path = Path(o.frames)
-        if not self.path.is_absolute() and shared.get("config_dir"):
-            self.path = Path(shared["config_dir"]) / self.path  # relative to the cell.toml
+        self.path = context.resolve(o.frames)  # relative to the cell.toml
         self.loop = o.loop
         self.mount = o.mount
         try:

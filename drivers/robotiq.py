@@ -20,6 +20,7 @@ from typing import Literal
 from targo.core.errors import DriverError, GripperFault
 from targo.core.options import option
 from targo.drivers.base import GraspState, Gripper
+from targo.drivers.context import DriverContext
 from targo.drivers.modbus import LinkSettings, ModbusLink
 
 log = logging.getLogger(__name__)
@@ -149,7 +150,7 @@ class RobotiqGripper(Gripper):
     name = "robotiq-2f"
     Options = RobotiqOptions
 
-    def __init__(self, options: dict | RobotiqOptions, shared: dict):
+    def __init__(self, options: dict | RobotiqOptions, context: DriverContext):
         super().__init__()
         o = self.options = self.parse(options)
         self.model = o.model

@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 from targo.core.errors import ConfigError, ConnectionLost, DriverError, ProtectiveStop, UnreachableError
 from targo.core.options import option
 from targo.drivers.base import Arm
+from targo.drivers.context import DriverContext
 
 log = logging.getLogger(__name__)
 
@@ -85,7 +86,7 @@ class URArm(Arm):
     name = "ur-rtde"
     Options = UROptions
 
-    def __init__(self, options: dict | UROptions, shared: dict):
+    def __init__(self, options: dict | UROptions, context: DriverContext):
         super().__init__()
         o = self.parse(options)
         self.host = o.host

@@ -13,7 +13,7 @@ from rich.console import Console
 from rich.table import Table
 
 from targo import exit_codes
-from targo.config import driver_shared, load_config
+from targo.config import driver_context, load_config
 from targo.core.errors import ConfigError
 from targo.drivers.check import check_drivers
 from targo.drivers.emulators import ModbusEmulator, OnRobotModel, RobotiqModel
@@ -82,7 +82,7 @@ def check_cmd(
     never moves), and report. Exit 3 if any failed."""
 
     config = load_config(cell)
-    results = check_drivers(config.drivers, driver_shared(config), move_gripper=not no_gripper_motion)
+    results = check_drivers(config.drivers, driver_context(config), move_gripper=not no_gripper_motion)
     if as_json:
         print(json.dumps([r.to_dict() for r in results], indent=2))
     else:

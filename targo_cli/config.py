@@ -47,6 +47,7 @@ from targo.core.errors import ConfigError
 from targo.core.geometry import pose
 from targo.core.options import key_name, option, parse_options
 from targo.drivers.base import NoOptions
+from targo.drivers.context import DriverContext
 from targo.drivers.registry import driver_class, make_driver
 from targo.drivers.safety import LIMIT_KEYS, DryRunGripper, SafeArm, limits_for
 from targo.drivers.sim.devices import MirroredGripper, SimGripper
@@ -297,13 +298,13 @@ def real_geometry(config: CellConfig):
     return ws, box
 
 
-def driver_shared(config: CellConfig, seed: int = 0) -> dict:
+def driver_context(config: CellConfig, seed: int = 0) -> DriverContext:
     """What the drivers of one cell share: the config's folder (for relative paths) and the sim's settings."""
     from_file = config.source != CellConfig.source
-    shared: dict = {"config_dir": str(Path(config.source).parent) if from_file else None}
-    if config.is_sim:
-        shared["sim_config"] = SimConfig(depth_noise=config.depth_noise, seed=seed, objects_dir=config.objects_dir)
-    return shared
+    sim = (
+        SimConfig(depth_noise=config.depth_noise, seed=seed, objects_dir=config.objects_dir) if config.is_sim else None
+    )
+    return DriverContext(Path(config.source).parent if from_file else None, sim)
 
 
 def build_cell(config: CellConfig, seed: int = 0, calibration: str | Path | None = None, dry_run: bool = False):
@@ -314,12 +315,12 @@ def build_cell(config: CellConfig, seed: int = 0, calibration: str | Path | None
     one the Cell has T_base_cam None and may be used only to calibrate. Nothing moves here.
     """
 
-    shared = driver_shared(config, seed)
-    devices = {kind: make_driver(kind, config.drivers[kind], shared) for kind in ("camera", "arm", "gripper")}
-    world = shared.get("sim_world")
+    context = driver_context(config, seed)
+    devices = {kind: make_driver(kind, config.drivers[kind], context) for kind in ("camera", "arm", "gripper")}
+    world = context.world
     if world is not None:
         if not isinstance(devices["gripper"], SimGripper):  # only the sim's fingers hold a simulated object
-            devices["gripper"] = MirroredGripper(devices["gripper"], shared)
+            devices["gripper"] = MirroredGripper(devices["gripper"], context)
         cell = Cell(
             config.name,
             devices["camera"],

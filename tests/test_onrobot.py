@@ -5,6 +5,7 @@ import time
 import pytest
 
 from targo.core.errors import ConfigError, ConnectionLost, GripperFault
+from targo.drivers.context import DriverContext
 from targo.drivers.emulators import ModbusEmulator, OnRobotModel
 from targo.drivers.onrobot import OnRobotGripper
 
@@ -13,7 +14,7 @@ from targo.drivers.onrobot import OnRobotGripper
 def rig():
     model = OnRobotModel(travel_time=0.4, object_width=520)
     emu = ModbusEmulator("onrobot-rg", model, 65).start()
-    g = OnRobotGripper({"host": "127.0.0.1", "port": emu.port, "timeout": 0.3}, {})
+    g = OnRobotGripper({"host": "127.0.0.1", "port": emu.port, "timeout": 0.3}, DriverContext())
     g.connect()
     yield g, model, emu
     g.disconnect()
@@ -49,7 +50,7 @@ def test_safety_error_and_lost_link(rig):
 
 def test_config():
     with pytest.raises(ConfigError, match=r"\[gripper\] host: required"):
-        OnRobotGripper({}, {})
+        OnRobotGripper({}, DriverContext())
     with pytest.raises(ConfigError, match=r"\[gripper\] model: expected one of"):
-        OnRobotGripper({"host": "h", "model": "rg9"}, {})
-    assert OnRobotGripper({"host": "h", "model": "RG6"}, {}).max_width == 0.160
+        OnRobotGripper({"host": "h", "model": "rg9"}, DriverContext())
+    assert OnRobotGripper({"host": "h", "model": "RG6"}, DriverContext()).max_width == 0.160

@@ -13,6 +13,7 @@ from conftest import targo
 from targo.core.errors import ConfigError
 from targo.core.options import describe, option, parse_options
 from targo.drivers import registry
+from targo.drivers.context import DriverContext
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -101,11 +102,11 @@ def test_every_driver_refuses_a_wrongly_typed_value_for_each_option(kind, type_n
     for o in options:
         table = {"type": type_name, **BASE.get((kind, type_name), {}), o["name"]: _wrong(o["type"])}
         with pytest.raises(ConfigError) as e:
-            registry.make_driver(kind, table, {})
+            registry.make_driver(kind, table, DriverContext())
         assert str(e.value).startswith(f"[{kind}] {o['name']}: expected"), (o, str(e.value))
         assert "\n" not in str(e.value)
     with pytest.raises(ConfigError, match=re.escape(f"[{kind}]: unknown option(s) colour")):
-        registry.make_driver(kind, {"type": type_name, **BASE.get((kind, type_name), {}), "colour": 1}, {})
+        registry.make_driver(kind, {"type": type_name, **BASE.get((kind, type_name), {}), "colour": 1}, DriverContext())
 
 
 def test_the_readme_table_is_the_code():

@@ -13,6 +13,7 @@ import pytest
 from conftest import targo
 
 from targo.core.errors import CameraTimeout, ConfigError, DriverError
+from targo.drivers.context import DriverContext
 
 FAKES = Path(__file__).parent / "fakes"
 
@@ -39,7 +40,7 @@ def test_live_camera(rs):
             "warmup_frames": 5,
             "filters": ["spatial", "hole-filling"],
         },
-        {},
+        DriverContext(),
     )
     cam.connect()
     assert ("enable_device", "123456") in rs.CALLS
@@ -64,7 +65,7 @@ def test_bag_playback_then_its_end(rs, tmp_path):
     rgb = np.zeros((3, 480, 640, 3), np.uint8)
     with open(tmp_path / "session.bag", "wb") as fh:
         np.savez(fh, depth=depth, rgb=rgb)
-    cam = RealSenseBagCamera({"path": "session.bag"}, {"config_dir": str(tmp_path)})
+    cam = RealSenseBagCamera({"path": "session.bag"}, DriverContext(tmp_path))
     cam.connect()
     assert ("enable_device_from_file", (str(tmp_path / "session.bag"), False)) in rs.CALLS
     assert ("set_real_time", False) in rs.CALLS
@@ -78,18 +79,18 @@ def test_config_errors_and_a_missing_package(tmp_path, monkeypatch):
     from targo.drivers.realsense import RealSenseBagCamera, RealSenseCamera
 
     with pytest.raises(ConfigError, match="does not exist"):
-        RealSenseBagCamera({"path": "nope.bag"}, {"config_dir": str(tmp_path)})
+        RealSenseBagCamera({"path": "nope.bag"}, DriverContext(tmp_path))
     with pytest.raises(
         ConfigError,
         match=r'filters\[0\]: expected one of "spatial", "temporal", "hole-filling", '
         r'got "decimation"',
     ):  # decimation would break the alignment
-        RealSenseCamera({"filters": ["decimation"]}, {})
+        RealSenseCamera({"filters": ["decimation"]}, DriverContext())
     with pytest.raises(ConfigError, match="unknown option"):
-        RealSenseCamera({"exposure": 3}, {})
+        RealSenseCamera({"exposure": 3}, DriverContext())
     monkeypatch.setitem(sys.modules, "pyrealsense2", None)  # as if it could not be imported
     with pytest.raises(DriverError, match=r"pip install 'targo\[realsense\]'"):
-        RealSenseCamera({}, {}).connect()
+        RealSenseCamera({}, DriverContext()).connect()
 
 
 def test_drivers_check_with_a_recorded_bag(tmp_path):

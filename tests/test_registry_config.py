@@ -8,19 +8,20 @@ import pytest
 from targo.config import load_config
 from targo.core.errors import ConfigError, UnknownNameError
 from targo.drivers import registry
+from targo.drivers.context import DriverContext
 
 
 def test_unknown_type_lists_the_known_ones():
     with pytest.raises(UnknownNameError) as e:
-        registry.make_driver("arm", {"type": "ur99"}, {})
+        registry.make_driver("arm", {"type": "ur99"}, DriverContext())
     assert "unknown arm driver 'ur99'" in str(e.value) and "sim" in str(e.value)
     with pytest.raises(ConfigError, match="needs a string 'type'"):
-        registry.make_driver("camera", {}, {})
+        registry.make_driver("camera", {}, DriverContext())
 
 
 def test_sim_driver_rejects_options():
     with pytest.raises(ConfigError, match=r"\[gripper\]: unknown option\(s\) port \(known: fault, fault_at\)"):
-        registry.make_driver("gripper", {"type": "sim", "port": "/dev/ttyUSB0"}, {})
+        registry.make_driver("gripper", {"type": "sim", "port": "/dev/ttyUSB0"}, DriverContext())
 
 
 def test_entry_point_plugin_is_found(tmp_path, monkeypatch):
@@ -30,7 +31,7 @@ def test_entry_point_plugin_is_found(tmp_path, monkeypatch):
         from targo.drivers.base import Gripper, GraspState
         class FakeGripper(Gripper):
             name = "fake"
-            def __init__(self, options, shared):
+            def __init__(self, options, context):
                 super().__init__(); self.options = options
             def activate(self): pass
             def open(self, width=None): pass
@@ -44,7 +45,7 @@ def test_entry_point_plugin_is_found(tmp_path, monkeypatch):
     (dist / "entry_points.txt").write_text("[targo.drivers]\ngripper.fake-2f = fake_targo_plugin:FakeGripper\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     assert "fake-2f" in registry.known_types("gripper")
-    g = registry.make_driver("gripper", {"type": "fake-2f", "port": "x"}, {})
+    g = registry.make_driver("gripper", {"type": "fake-2f", "port": "x"}, DriverContext())
     assert type(g).__name__ == "FakeGripper" and g.options == {"port": "x"}
     assert ("gripper", "fake-2f") in {(k, t) for k, t, _ in registry.all_drivers()}
     sys.modules.pop("fake_targo_plugin", None)

@@ -9,6 +9,7 @@ import pytest
 from conftest import TARGO, targo
 
 from targo.core.errors import ConfigError, ConnectionLost, DriverError, GripperFault
+from targo.drivers.context import DriverContext
 from targo.drivers.emulators import ModbusEmulator, RobotiqModel, free_port
 from targo.drivers.robotiq import (
     RobotiqGripper,
@@ -32,7 +33,7 @@ def _options(transport, port):
 def rig(request):
     model = RobotiqModel(activation_time=0.3, stroke_time=0.5, object_at=150)
     emu = ModbusEmulator("robotiq-2f", model, 9, framer="socket" if request.param == "tcp" else "rtu").start()
-    g = RobotiqGripper(_options(request.param, emu.port), {})
+    g = RobotiqGripper(_options(request.param, emu.port), DriverContext())
     g.connect()
     yield g, model, emu
     g.disconnect()
@@ -133,15 +134,17 @@ def test_an_emulator_does_not_share_a_taken_port():
 
 def test_config_errors():
     with pytest.raises(ConfigError, match=r'over RTU, port = "/dev/ttyUSB0"'):
-        RobotiqGripper({"transport": "rtu"}, {}).connect()
+        RobotiqGripper({"transport": "rtu"}, DriverContext()).connect()
     with pytest.raises(ConfigError, match=r"\[gripper\] transport: expected one of"):
-        RobotiqGripper({"transport": "can", "host": "x"}, {}).connect()
+        RobotiqGripper({"transport": "can", "host": "x"}, DriverContext()).connect()
     with pytest.raises(ConfigError, match="unknown option"):
-        RobotiqGripper({"baud": 9600}, {})
+        RobotiqGripper({"baud": 9600}, DriverContext())
     with pytest.raises(ConfigError, match=r"\[gripper\] model: expected one of"):
-        RobotiqGripper({"model": "3f"}, {})
+        RobotiqGripper({"model": "3f"}, DriverContext())
     with pytest.raises(DriverError, match="cannot connect to 127.0.0.1"):
-        RobotiqGripper({"transport": "tcp", "host": "127.0.0.1", "port": free_port(), "timeout": 0.2}, {}).connect()
+        RobotiqGripper(
+            {"transport": "tcp", "host": "127.0.0.1", "port": free_port(), "timeout": 0.2}, DriverContext()
+        ).connect()
 
 
 @pytest.mark.parametrize("framer, transport", [("socket", "tcp"), ("rtu", "rtu-over-tcp")])

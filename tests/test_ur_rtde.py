@@ -8,6 +8,7 @@ from scipy.spatial.transform import Rotation
 from targo.core.errors import ConfigError, ConnectionLost, DriverError, ProtectiveStop, UnreachableError
 from targo.core.geometry import pose
 from targo.drivers import ur_rtde
+from targo.drivers.context import DriverContext
 from targo.drivers.safety import MotionLimits, SafeArm
 
 
@@ -94,7 +95,7 @@ def ur(monkeypatch):
         return fake, fake
 
     monkeypatch.setattr(ur_rtde, "interfaces", interfaces)
-    arm = ur_rtde.URArm({"host": "192.168.1.10", "home_joints": [0, -1.57, 1.57, -1.57, -1.57, 0]}, {})
+    arm = ur_rtde.URArm({"host": "192.168.1.10", "home_joints": [0, -1.57, 1.57, -1.57, -1.57, 0]}, DriverContext())
     arm.connect()
     return arm, fake, seen
 
@@ -152,11 +153,11 @@ def test_acceleration_is_capped_by_the_limits(ur):
 
 def test_config_and_missing_package(monkeypatch):
     with pytest.raises(ConfigError, match=r"\[arm\] host: required"):
-        ur_rtde.URArm({}, {})
+        ur_rtde.URArm({}, DriverContext())
     with pytest.raises(ConfigError, match="home_joints must be 6"):
-        ur_rtde.URArm({"host": "h", "home_joints": [0, 1]}, {})
+        ur_rtde.URArm({"host": "h", "home_joints": [0, 1]}, DriverContext())
     with pytest.raises(ConfigError, match="unknown option"):
-        ur_rtde.URArm({"host": "h", "speed": 1}, {})
+        ur_rtde.URArm({"host": "h", "speed": 1}, DriverContext())
     import builtins
 
     real_import = builtins.__import__
@@ -168,4 +169,4 @@ def test_config_and_missing_package(monkeypatch):
 
     monkeypatch.setattr(builtins, "__import__", no_rtde)
     with pytest.raises(DriverError, match=r"pip install 'targo\[ur\]'"):
-        ur_rtde.URArm({"host": "h"}, {}).connect()
+        ur_rtde.URArm({"host": "h"}, DriverContext()).connect()

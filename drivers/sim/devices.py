@@ -13,17 +13,10 @@ import numpy as np
 from targo.core.errors import CameraTimeout, ConnectionLost, GripperFault, ProtectiveStop, UnreachableError
 from targo.core.options import option
 from targo.drivers.base import Arm, Camera, FrameTruth, GraspState, Gripper, Intrinsics, RGBDFrame
+from targo.drivers.context import DriverContext
 from targo.drivers.sim.panda import T_TCP_WRIST_CAM
-from targo.drivers.sim.world import SimConfig, SimWorld
 
 log = logging.getLogger(__name__)
-
-
-def shared_world(shared: dict):
-    """The cell's one SimWorld, built on first use from `shared["sim_config"]`."""
-    if "sim_world" not in shared:
-        shared["sim_world"] = SimWorld(shared.get("sim_config") or SimConfig())
-    return shared["sim_world"]
 
 
 _AT = "which call fails: 1 = the first capture, motion or gripper command"
@@ -74,11 +67,11 @@ class SimCamera(Camera):
     name = "sim camera"
     Options = SimCameraOptions
 
-    def __init__(self, options: dict, shared: dict):
+    def __init__(self, options: dict, context: DriverContext):
         super().__init__()
         o = self.parse(options)
         self.drill = FaultDrill(o.fault, o.fault_at)
-        self.world = shared_world(shared)
+        self.world = context.sim_world()
         # colour rendered at N x and area-averaged down, as a sensor integrates light over a pixel; the
         # calibration uses 2 (the tiny renderer's one sample per pixel staircases a board's edges)
         self.rgb_supersample = 1
@@ -121,11 +114,11 @@ class SimArm(Arm):
     name = "sim arm"
     Options = SimArmOptions
 
-    def __init__(self, options: dict, shared: dict):
+    def __init__(self, options: dict, context: DriverContext):
         super().__init__()
         o = self.parse(options)
         self.drill = FaultDrill(o.fault, o.fault_at)
-        self.world = shared_world(shared)
+        self.world = context.sim_world()
         self.trace = []
         self.protective_stopped = False
 
@@ -186,11 +179,11 @@ class SimGripper(Gripper):
     Options = SimGripperOptions
     max_width = 0.08
 
-    def __init__(self, options: dict, shared: dict):
+    def __init__(self, options: dict, context: DriverContext):
         super().__init__()
         o = self.parse(options)
         self.drill = FaultDrill(o.fault, o.fault_at)
-        self.world = shared_world(shared)
+        self.world = context.sim_world()
         self.lost = False
 
     def _command(self) -> None:
@@ -239,10 +232,10 @@ class MirroredGripper(Gripper):
     fingers, so the trial is physically real and the judge reads the sim's grasp, not the emulator's
     "object detected" (which knows nothing of the simulated object)."""
 
-    def __init__(self, real: Gripper, shared: dict):
+    def __init__(self, real: Gripper, context: DriverContext):
         super().__init__()
         self.real = real
-        self.sim = SimGripper({}, shared)
+        self.sim = SimGripper({}, context)
         self.name = f"{real.name} (mirrored on the sim's fingers)"
         self.max_width = min(float(real.max_width), self.sim.max_width)
 

@@ -21,7 +21,7 @@ def _log(options, *entry):
 class FakeCamera(Camera):
     name = "fake camera"
 
-    def __init__(self, options, shared):
+    def __init__(self, options, context):
         super().__init__()
         self.mount = options.get("mount", "fixed")
 
@@ -38,7 +38,7 @@ class FakeCamera(Camera):
 class FakeArm(Arm):
     name = "fake arm"
 
-    def __init__(self, options, shared):
+    def __init__(self, options, context):
         super().__init__()
         self.options, self.T, self.trace = options, np.eye(4), []
 
@@ -72,7 +72,7 @@ class FakeArm(Arm):
 class FakeGripper(Gripper):
     name = "fake gripper"
 
-    def __init__(self, options, shared):
+    def __init__(self, options, context):
         super().__init__()
         self.options = options
 
