@@ -32,7 +32,7 @@ def main() -> None:
         net, meta = load_model(path, "targo-net")
         for trunc, dil in shells:
             planners[f"{name} shell {trunc}+{dil}"] = TargoNetPlanner(
-                net, meta, SamplingConfig(hull_trunc_voxels=trunc, dilation=dil)
+                net, meta, SamplingConfig(hull_trunc=trunc * 0.0075, dilation=dil * 0.0075)
             )
     r = run_benchmark(planners, a.scenes, a.seed)
     out = {"scenes": a.scenes, "seed": a.seed, "cases": r["cases"], "variants": {}}

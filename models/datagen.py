@@ -54,7 +54,7 @@ from targo.models.dataset import Setup, scene_arrays, write_grasps, write_mesh_p
 from targo.models.grasp import FINGER_DEPTH, MAX_OPENING, PALM_BOXES
 from targo.models.label_filter import CandidateFilter, Scene, scene_solids
 from targo.models.perception import observe
-from targo.models.tsdf import resample
+from targo.models.tsdf import CROP_MARGIN, resample
 
 log = logging.getLogger(__name__)
 
@@ -178,16 +178,16 @@ def grasp_row(T_task: np.ndarray, width: float, label: int) -> dict:
 
 
 def clean(rows: list[dict], size: float = 0.3) -> list[dict]:
-    """Drop grasps within 2 cm of the workspace's faces (scaled with its size), sorted by scene and position."""
-    m = 0.02 * size / 0.3
+    """Drop grasps within 2 cm (CROP_MARGIN) of the workspace's faces, sorted by scene and position."""
+    m = CROP_MARGIN
     out = [r for r in rows if all(m <= float(r[k]) <= size - m for k in ("x", "y", "z"))]
     return sorted(out, key=lambda r: (r["scene_id"], float(r["x"]), float(r["y"]), float(r["z"])))
 
 
 def balance(rows: list[dict], rng: np.random.Generator, size: float = 0.3) -> list[dict]:
-    """Clean (drop grasps within 2 cm of the workspace's faces, scaled with its size) and balance (drop random
+    """Clean (drop grasps within 2 cm, CROP_MARGIN, of the workspace's faces) and balance (drop random
     negatives until there are as many as positives), per kind of scene (cluttered, single)."""
-    m = 0.02 * size / 0.3
+    m = CROP_MARGIN
 
     def inside(r):
         return all(m <= float(r[k]) <= size - m for k in ("x", "y", "z"))

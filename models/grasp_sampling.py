@@ -10,22 +10,32 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial.transform import Rotation
 
+from targo.core.cell import Workspace
 from targo.models.grasp import Grasp
 
 
 @dataclass(frozen=True)
 class SamplingConfig:
+    """What may become a grasp. The physical bounds are in metres, so a 0.7 m cell (the paper's) gets the same
+    gripper widths, border and table clearance as the 0.3 m sim; smoothing and NMS act on the network's
+    40^3 grid and stay in voxels. Lengths become whole voxel steps by rounding (`voxel_steps`)."""
+
     sigma: float = 1.0  # voxels, Gaussian smoothing of the quality volume
     threshold: float = 0.9
     force_best: bool = True  # the local maxima below the threshold too (ranked after those above it)
     nms_size: int = 4  # voxels
-    width_range: tuple = (0.033, 0.233)  # normalised (x 0.3 m: 1-7 cm)
-    border_xy: int = 2  # voxels zeroed at each x and y edge
-    min_z: int = 7  # voxels (0.055 m): nothing at or below the table
+    width_range: tuple = (0.0099, 0.0699)  # metres the gripper can close to (TARGO's 0.033-0.233 of 0.3 m)
+    border: float = 0.015  # metres kept free at each x and y face of the workspace
+    clearance: float = 0.0025  # metres: grasp centres at least this far above the table
     target_out_th: float = 0.15  # completed-target TSDF: > this is outside (TARGO; GIGA used 0.5)
-    dilation: int = 2  # voxels the target's shell is grown by (0: none)
-    hull_trunc_voxels: int = 4  # TARGO-Net: truncation of the completed hull's TSDF, the shell's base width
+    dilation: float = 0.015  # metres the target's shell is grown by (0: none)
+    hull_trunc: float = 0.03  # metres: TARGO-Net's completed-hull TSDF truncation, the shell's base width
     max_grasps: int = 50
+
+
+def voxel_steps(length: float, voxel: float) -> int:
+    """A length in metres as whole voxels (rounded: 0.015 m is 2 voxels of 7.5 mm, 1 of 17.5 mm)."""
+    return int(round(length / voxel))
 
 
 def target_shell(target_tsdf: np.ndarray, out_th: float = 0.15, iterations: int = 2) -> np.ndarray:
@@ -81,40 +91,70 @@ def observed_target_shell(grid_targ: np.ndarray, iterations: int = 2) -> np.ndar
 
 
 def prepare_quality(
-    qual: np.ndarray, width: np.ndarray, valid: np.ndarray | None, cfg: SamplingConfig = SamplingConfig()
+    qual: np.ndarray,
+    width: np.ndarray,
+    valid: np.ndarray | None,
+    cfg: SamplingConfig = SamplingConfig(),
+    workspace: Workspace = Workspace(),
 ) -> np.ndarray:
-    """The quality volume after smoothing, the target mask, the width gate and the border bounds."""
+    """The quality volume after smoothing, the target mask, the width gate (`width` in units of the workspace
+    size, the gate in metres) and the border bounds."""
     q = ndimage.gaussian_filter(np.asarray(qual, np.float64), sigma=cfg.sigma, mode="nearest")
     if valid is not None:
         q[~valid] = 0.0
-    q[(width < cfg.width_range[0]) | (width > cfg.width_range[1])] = 0.0
-    q[~inside_bounds(q.shape[0], cfg)] = 0.0
+    w = np.asarray(width) * workspace.size
+    q[(w < cfg.width_range[0]) | (w > cfg.width_range[1])] = 0.0
+    q[~inside_bounds(workspace, cfg, q.shape[0])] = 0.0
     return q
 
 
-def inside_bounds(resolution: int, cfg: SamplingConfig = SamplingConfig()) -> np.ndarray:
-    """Voxels off the workspace's x and y borders and above the table: the only grasp centres allowed."""
+def inside_bounds(
+    workspace: Workspace = Workspace(), cfg: SamplingConfig = SamplingConfig(), resolution: int = 40
+) -> np.ndarray:
+    """Voxels off the workspace's x and y borders and above the table: the only grasp centres allowed. A grasp
+    at voxel (i, j, k) sits at (i, j, k) * voxel, so k * voxel >= table_z + clearance."""
+    voxel = workspace.size / resolution
     keep = np.ones((resolution,) * 3, bool)
-    b = cfg.border_xy
+    b = voxel_steps(cfg.border, voxel)
     if b:
         keep[:b], keep[-b:], keep[:, :b], keep[:, -b:] = False, False, False, False
-    keep[:, :, : cfg.min_z] = False
+    k_min = int(np.ceil((workspace.table_z + cfg.clearance) / voxel - 1e-6))
+    keep[:, :, : max(k_min, 0)] = False
     return keep
+
+
+def why_no_grasp(
+    width: np.ndarray, valid: np.ndarray | None, cfg: SamplingConfig, workspace: Workspace, default: str
+) -> str:
+    """Why `select_grasps` found nothing: `default`, or, when every allowed voxel's width is outside the
+    gripper's range, that and the widths seen (weights trained for another workspace size predict widths in
+    its units: a 0.3 m network in a 0.7 m cell asks for 10-27 cm)."""
+    keep = inside_bounds(workspace, cfg, width.shape[0])
+    if valid is not None:
+        keep &= valid
+    w = np.asarray(width)[keep] * workspace.size
+    lo, hi = cfg.width_range
+    if w.size and not np.any((w >= lo) & (w <= hi)):
+        return (
+            f"every width outside the gripper's {100 * lo:.1f}-{100 * hi:.1f} cm (median {100 * np.median(w):.1f} "
+            f"cm; weights trained for another workspace size?)"
+        )
+    return default
 
 
 def select_grasps(
     qual: np.ndarray,
     rot: np.ndarray,
     width: np.ndarray,
-    size: float,
+    workspace: Workspace,
     valid: np.ndarray | None = None,
     cfg: SamplingConfig = SamplingConfig(),
 ) -> list[Grasp]:
     """Ranked grasps from (R, R, R) quality, (R, R, R, 4) quaternions (x, y, z, w) and (R, R, R) widths in
     units of the workspace size. A grasp at voxel (i, j, k) sits at (i, j, k) * voxel (the grid's
     convention: sim_pipeline.md §0), in the task frame."""
-    R = qual.shape[0]
-    q = prepare_quality(qual, width, valid, cfg)
+    R, size = qual.shape[0], workspace.size
+    q = prepare_quality(qual, width, valid, cfg, workspace)
     # local maxima (NMS), best first; with force_best those below the threshold follow those above it, so a
     # grasp refused by the collision check has a next one
     keep = (q > (0.0 if cfg.force_best else cfg.threshold)) & (q == ndimage.maximum_filter(q, size=cfg.nms_size))
@@ -132,11 +172,16 @@ def select_grasps(
     return grasps
 
 
-def query_mask(valid: np.ndarray | None, cfg: SamplingConfig = SamplingConfig(), resolution: int = 40) -> np.ndarray:
+def query_mask(
+    valid: np.ndarray | None,
+    cfg: SamplingConfig = SamplingConfig(),
+    workspace: Workspace = Workspace(),
+    resolution: int = 40,
+) -> np.ndarray:
     """The voxels whose raw quality can change the selected grasps: those that survive the target mask and
     the border bounds, grown by the smoothing kernel's reach (gaussian_filter truncates at 4 sigma, a cube).
     Querying only these and leaving the rest at zero gives exactly the same grasps."""
-    keep = inside_bounds(resolution, cfg)
+    keep = inside_bounds(workspace, cfg, resolution)
     if valid is not None:
         keep &= np.asarray(valid, bool)
     reach = int(4.0 * cfg.sigma + 0.5)

@@ -19,9 +19,11 @@ from targo.models.grasp_sampling import (
     query_mask,
     select_grasps,
     target_shell,
+    voxel_steps,
+    why_no_grasp,
 )
 from targo.models.planning import Plan, Planner
-from targo.models.tsdf import denormalize, normalize, resample, tsdf_grid
+from targo.models.tsdf import CROP_MARGIN, denormalize, normalize, resample, tsdf_grid
 
 
 def collision_free(grasps: list, obs, rejections: dict, limit: int = 50, spacing: int = 4) -> list:
@@ -122,7 +124,7 @@ def complete_target(completion, partial: np.ndarray, size: float, table_z: float
     with torch.inference_mode():
         fine = completion(x.to(device))[1][0].cpu().numpy()
     completed = denormalize(fine, size)
-    m = 0.02 * size / 0.3
+    m = CROP_MARGIN
     lo, hi = np.array([m, m, table_z + 0.005]), np.array([size - m, size - m, size])
     completed = completed[np.all((completed >= lo) & (completed <= hi), axis=1)]
     if len(completed) < 4:
@@ -165,17 +167,19 @@ class _Learned(Planner):
         t = time.perf_counter()
         scene, target = _grids(obs)
         self.timings = {"tsdf": time.perf_counter() - t}
-        valid = observed_target_shell(target, self.sampling.dilation)
+        voxel = obs.workspace.size / target.shape[0]
+        valid = observed_target_shell(target, voxel_steps(self.sampling.dilation, voxel))
         if not valid.any():
             self.rejections = {"target not in the TSDF": 1}
             return []
         t = time.perf_counter()
-        qual, rot, width = self.volumes(scene, valid)
+        qual, rot, width = self.volumes(scene, valid, obs.workspace)
         self.timings["network"] = time.perf_counter() - t
         t = time.perf_counter()
-        grasps = select_grasps(qual, rot, width, obs.workspace.size, valid, _ranked(self.sampling))
+        grasps = select_grasps(qual, rot, width, obs.workspace, valid, _ranked(self.sampling))
         self.timings["sampling"] = time.perf_counter() - t
-        return self._finish(grasps, obs, "no voxel with quality near the target")
+        why = why_no_grasp(width, valid, self.sampling, obs.workspace, "no voxel with quality near the target")
+        return self._finish(grasps, obs, why)
 
     def _finish(self, grasps: list, obs, none_why: str) -> list:
         """Label, collision-check (timed as `collision`) and record why grasps were refused."""
@@ -201,8 +205,8 @@ class GigaPlanner(_Learned):
         self._planes = None
         return super().plan(obs)
 
-    def volumes(self, scene, valid):
-        mask = query_mask(valid, self.sampling)
+    def volumes(self, scene, valid, workspace):
+        mask = query_mask(valid, self.sampling, workspace, scene.shape[0])
         self.last_queries = int(mask.sum())
         self._planes = giga_planes(self.net, scene)  # kept for occupancy_volume()
         return decode_volumes(self.net.grasp_heads(), self._planes, mask, scene.shape[0])
@@ -219,7 +223,7 @@ class GigaPlanner(_Learned):
 class VgnPlanner(_Learned):
     model = "vgn"
 
-    def volumes(self, scene, valid):
+    def volumes(self, scene, valid, workspace):
         import torch
 
         with torch.inference_mode():
@@ -229,10 +233,10 @@ class VgnPlanner(_Learned):
         return q[0].numpy(), r[0].permute(1, 2, 3, 0).numpy(), w[0].numpy() / R
 
 
-# TARGO-Net's near-surface shell: 1.5 cm (hull TSDF truncation) + one 7.5 mm dilation beyond the completed
-# hull. Wider (4 voxels + 2 dilations, 4.5 cm) put every argmax at the shell's outer edge, out of the fingers'
-# reach of the target's top (issue 12's measurement: 2/42 -> 18/42 with the same weights).
-TARGO_SAMPLING = SamplingConfig(dilation=1, hull_trunc_voxels=2)
+# TARGO-Net's near-surface shell: 1.5 cm (hull TSDF truncation) + a 7.5 mm dilation beyond the completed
+# hull. Wider (3 cm + 1.5 cm) put every argmax at the shell's outer edge, out of the fingers' reach of the
+# target's top (issue 12's measurement: 2/42 -> 18/42 with the same weights).
+TARGO_SAMPLING = SamplingConfig(dilation=0.0075, hull_trunc=0.015)
 
 
 class TargoNetPlanner(_Learned):
@@ -268,18 +272,19 @@ class TargoNetPlanner(_Learned):
         self.completed = completed
         self.timings = {"completion": time.perf_counter() - t}
         t = time.perf_counter()
+        R = self.net.grasp.cfg.resolution
+        voxel = ws.size / R
         valid = target_shell(
-            hull_tsdf(completed, ws.size, trunc_voxels=self.sampling.hull_trunc_voxels),
+            hull_tsdf(completed, ws.size, R, voxel_steps(self.sampling.hull_trunc, voxel)),
             self.sampling.target_out_th,
-            self.sampling.dilation,
+            voxel_steps(self.sampling.dilation, voxel),
         )
-        mask = query_mask(valid, self.sampling)
+        mask = query_mask(valid, self.sampling, ws, R)
         self.last_queries = int(mask.sum())
         self.timings["target_tsdf"] = time.perf_counter() - t
         t = time.perf_counter()
         s = torch.from_numpy(normalize(scene, ws.size)).float()[None]
         tg = torch.from_numpy(normalize(target, ws.size)).float()[None]
-        R = self.net.grasp.cfg.resolution
         with torch.inference_mode():
             planes = self.net.grasp.encode(
                 s, torch.ones(s.shape[:2], dtype=torch.bool), tg, torch.ones(tg.shape[:2], dtype=torch.bool)
@@ -289,6 +294,7 @@ class TargoNetPlanner(_Learned):
         qual, rot, width = decode_volumes(self.net.grasp.grasp_heads(), planes, mask, R)
         self.timings["decoders"] = time.perf_counter() - t
         t = time.perf_counter()
-        grasps = select_grasps(qual, rot, width, ws.size, valid, _ranked(self.sampling))
+        grasps = select_grasps(qual, rot, width, ws, valid, _ranked(self.sampling))
         self.timings["sampling"] = time.perf_counter() - t
-        return self._finish(grasps, obs, "no voxel with quality in the target's shell")
+        why = why_no_grasp(width, valid, self.sampling, ws, "no voxel with quality in the target's shell")
+        return self._finish(grasps, obs, why)

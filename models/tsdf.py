@@ -19,6 +19,10 @@ from targo.models.perception import backproject
 TRUNC_VOXELS = 4
 DEPTH_TRUNC = 2.0
 
+# Metres: cloud points (and training grasps) this close to the workspace's x/y faces are left out, whatever
+# the workspace's size (TARGO's 2 cm in its 0.3 m cell).
+CROP_MARGIN = 0.02
+
 
 def _clean_depth(depth: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
     """float32 metres with 0 where there is no reading (NaN, inf, <= 0) or outside `mask`."""
@@ -147,7 +151,7 @@ def model_inputs(
     pc_depth_targ (the target's pixels back-projected, resampled to `n_points`). Task frame, metres.
     """
 
-    margin = 0.02 * size / 0.3
+    margin = CROP_MARGIN
     crop = ((margin, margin, table_z + 0.005), (size - margin, size - margin, size))
     target_mask = np.asarray(target_mask, bool)
     out = {

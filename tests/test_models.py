@@ -9,6 +9,7 @@ import pytest
 import torch
 from conftest import targo
 
+from targo.core.cell import Workspace
 from targo.models import checkpoints as ck
 from targo.models.convonet import query_grid
 from targo.models.giga import GIGA
@@ -132,8 +133,8 @@ def test_speed_ups_give_identical_grasps():
         SamplingConfig(width_range=(-10.0, 10.0), threshold=th, force_best=False),
         SamplingConfig(width_range=(-10.0, 10.0), threshold=th, nms_size=1, max_grasps=10_000, force_best=False),
     ):
-        ga = select_grasps(*plain, 0.3, valid, cfg)
-        gb = select_grasps(*fast, 0.3, valid, cfg)
+        ga = select_grasps(*plain, Workspace(), valid, cfg)
+        gb = select_grasps(*fast, Workspace(), valid, cfg)
         assert [g.info["voxel"] for g in ga] == [g.info["voxel"] for g in gb]
         assert np.allclose([g.score for g in ga], [g.score for g in gb], atol=1e-6)
         assert all(np.allclose(a.T_task_grasp, b.T_task_grasp, atol=1e-5) for a, b in zip(ga, gb))
@@ -147,25 +148,26 @@ def test_sampling_on_hand_built_volumes():
     width = np.full((R, R, R), 0.1)  # 3 cm
     qual[20, 20, 15] = 1.0  # a peak: after sigma = 1 smoothing 0.063, below 0.9
     cfg = SamplingConfig()
-    (g,) = select_grasps(qual, rot, width, 0.3, None, cfg)  # nothing above 0.9: force the best
+    (g,) = select_grasps(qual, rot, width, Workspace(), None, cfg)  # nothing above 0.9: force the best
     assert g.info["voxel"] == (20, 20, 15) and np.allclose(g.T_task_grasp[:3, 3], np.array([20, 20, 15]) * 0.0075)
     assert g.width == pytest.approx(0.03)
-    assert select_grasps(qual, rot, width, 0.3, None, SamplingConfig(force_best=False)) == []
+    assert select_grasps(qual, rot, width, Workspace(), None, SamplingConfig(force_best=False)) == []
     # two broad plateaus above the threshold, 10 voxels apart: NMS keeps one grasp each, best first
     qual[:] = 0
     qual[8:13, 8:13, 10:15] = 0.95
     qual[22:27, 22:27, 10:15] = 0.99
     qual[24, 24, 12] = 1.0
-    gs = select_grasps(qual, rot, width, 0.3, None, cfg)
+    gs = select_grasps(qual, rot, width, Workspace(), None, cfg)
     assert [g.info["voxel"] for g in gs] == [(24, 24, 12), (10, 10, 12)]  # one per plateau, its centre
     assert gs[0].score > gs[1].score > 0.9
     # the width gate, the border and the table bound
     qual[:] = 0.99
     narrow = np.full((R, R, R), 0.02)  # 6 mm
-    assert select_grasps(qual, rot, narrow, 0.3, None, SamplingConfig(force_best=False)) == []
-    gs = select_grasps(qual, rot, width, 0.3, None, SamplingConfig(max_grasps=10000))
+    assert select_grasps(qual, rot, narrow, Workspace(), None, SamplingConfig(force_best=False)) == []
+    gs = select_grasps(qual, rot, width, Workspace(), None, SamplingConfig(max_grasps=10000))
     v = np.array([g.info["voxel"] for g in gs])
     assert v[:, :2].min() >= 2 and v[:, :2].max() <= 37 and v[:, 2].min() >= 7
+    assert all(g.width == pytest.approx(0.03) for g in gs)
     # the completed target's shell: from a little inside its surface to 6 voxels out, never deep inside
     from targo.models.grasp_sampling import hull_tsdf
 
@@ -177,7 +179,7 @@ def test_sampling_on_hand_built_volumes():
     assert tsdf[20, 20, 20] == pytest.approx((1 + (centre[20] - hi[2]) / 0.03) / 2, abs=1e-5)  # above the top
     assert tsdf[20, 20, 18] < 0.5 < tsdf[20, 20, 20]
     shell = target_shell(tsdf)
-    gs = select_grasps(qual, rot, width, 0.3, shell, SamplingConfig(max_grasps=10000, nms_size=1))
+    gs = select_grasps(qual, rot, width, Workspace(), shell, SamplingConfig(max_grasps=10000, nms_size=1))
     v = np.array([g.info["voxel"] for g in gs])
     inner = lambda a, b, c: 18 <= a < 22 and 18 <= b < 22 and 10 <= c < 17  # noqa: E731  (4+ voxels inside)
     assert len(v) > 100 and not any(inner(a, b, c) for a, b, c in v)
@@ -322,3 +324,26 @@ def test_damaged_checkpoints_are_refused_and_listed_not_fatal(tmp_path):
     assert "unexpected key(s) (e.g. encoder.weight)" in p.stderr and len(p.stderr.strip().splitlines()) == 1
     missing = targo("models", "list", tmp_path / "nonexistent")
     assert missing.returncode != 0 and "is not a folder" in missing.stderr
+
+
+@pytest.mark.parametrize("size", [0.3, 0.7])
+def test_sampling_bounds_are_in_metres(size):
+    """The same gripper widths, border and table clearance in the 0.3 m sim and the paper's 0.7 m cell: a
+    network's width (units of the workspace size) is gated in metres, the x/y border is 1.5 cm and no grasp
+    centre is below 2.5 mm above the table, whatever the voxel size."""
+    R, ws = 40, Workspace(size=size, table_z=0.05)
+    voxel = size / R
+    qual = np.full((R, R, R), 0.99)
+    rot = np.tile([0.0, 0.0, 0.0, 1.0], (R, R, R, 1))
+    for width_m, taken in ((0.03, True), (0.123, False), (0.005, False)):
+        width = np.full((R, R, R), width_m / size)
+        gs = select_grasps(qual, rot, width, ws, None, SamplingConfig(max_grasps=100_000))
+        assert bool(gs) == taken, width_m
+        if taken:
+            assert all(g.width == pytest.approx(width_m) for g in gs)
+            p = np.array([g.T_task_grasp[:3, 3] for g in gs])
+            assert p[:, 2].min() >= 0.05 + 0.0025 - 1e-9 and p[:, 2].min() < 0.05 + 0.0025 + voxel
+            assert p[:, :2].min() >= 0.015 - voxel / 2 and p[:, :2].max() <= size - 0.015 + voxel / 2
+    from targo.models.grasp_sampling import voxel_steps
+
+    assert voxel_steps(0.015, voxel) == (2 if size == 0.3 else 1)

@@ -220,3 +220,41 @@ def test_a_flat_or_degenerate_completed_cloud_gives_a_shell_or_none_not_a_crash(
     point = np.argwhere(hull_tsdf(np.full((50, 3), 0.15), 0.3) > 0)  # one point repeated: joggled, a small shell
     assert len(point) and point.min() >= 20 - 4 and point.max() <= 20 + 4
     assert not hull_tsdf(np.array([[0.1, 0.1, 0.1], [0.2, 0.2, 0.2]]), 0.3).any()
+
+
+@pytest.mark.parametrize("planner", ["antipodal", "giga", "targo-net"])
+def test_a_0_7_m_cell_gets_grasps_the_gripper_can_take(planner):
+    """The paper's 0.7 m workspace (voxels of 17.5 mm): every planner's grasps open at most the gate's 7 cm
+    (the gripper opens 8), sit inside the 1.5 cm border and above the table, whatever the weights make of a
+    scene at a scale they were not trained on; a learned planner that finds none says why."""
+    from targo.core.geometry import invert, pose
+    from targo.drivers.sim.truth import sim_occlusion_levels
+    from targo.drivers.sim.world import SimConfig, SimWorld
+    from targo.models.planners import make_planner
+
+    ws = Workspace(T_base_task=pose(translation=(0.10, -0.35, -0.05)), size=0.7, table_z=0.05)
+    world = SimWorld(SimConfig(workspace=ws, seed=7))
+    try:
+        uids = world.place_packed([catalog()[n] for n in ("cube", "can", "puck")], np.random.default_rng(7))
+        levels = sim_occlusion_levels(world, uids, min_visible=80)
+        assert levels, "no target in view"
+        rgb, depth, seg = world.render()
+        frame = RGBDFrame(rgb, world.noisy_depth(depth), world.intrinsics, 0.0)
+        obs = observe(frame, invert(ws.T_base_task) @ world.T_base_cam, ws, seg == min(levels))
+        plan = make_planner(planner).plan(obs)
+    finally:
+        world.close()
+    grasps = plan.grasps
+    if planner == "antipodal":
+        assert grasps, plan.rejections
+    elif not grasps:  # the shipped weights are for the 0.3 m cell: they ask for widths no gripper opens to
+        (why,) = plan.rejections
+        assert why.startswith("every width outside the gripper's 1.0-7.0 cm") and "workspace size" in why
+    for g in grasps:
+        p = g.T_task_grasp[:3, 3]
+        if planner == "antipodal":
+            assert 0.0 < g.width <= 0.08
+        else:
+            assert 0.0099 - 1e-9 <= g.width <= 0.0699 + 1e-9
+            assert p[2] >= ws.table_z + 0.0025 - 1e-9 and np.all((p[:2] >= 0.0175) & (p[:2] <= ws.size - 0.0175))
+        assert ws.table_z < p[2] < ws.size
