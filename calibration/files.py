@@ -212,11 +212,13 @@ def _check_samples(doc: dict, path: Path) -> None:
             raise CalibrationFileError(f"{path}: {where} T_base_gripper is not a rigid transform")
         obj = _matrix(v.get("object_points"), (None, 3), f"{where} object_points", path)
         img = _matrix(v.get("image_points"), (None, 2), f"{where} image_points", path)
-        if not 4 <= len(obj) <= MAX_CORNERS or len(img) != len(obj) or len(v.get("ids") or []) != len(obj):
+        ids = v.get("ids")
+        if not isinstance(ids, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in ids):
+            raise CalibrationFileError(f"{path}: {where} ids is not a list of corner numbers")
+        if not 4 <= len(obj) <= MAX_CORNERS or len(img) != len(obj) or len(ids) != len(obj):
             raise CalibrationFileError(
                 f"{path}: {where} needs 4 to {MAX_CORNERS} corners with as many object "
-                f"points, image points and ids (has {len(obj)}, {len(img)}, "
-                f"{len(v.get('ids') or [])})"
+                f"points, image points and ids (has {len(obj)}, {len(img)}, {len(ids)})"
             )
 
 

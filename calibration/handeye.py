@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from targo.core.errors import TargoError
-from targo.core.geometry import invert, pose, to_pos_quat
+from targo.core.geometry import invert, pose, rigid_violation, to_pos_quat
 
 MODES = ("eye-to-hand", "eye-in-hand")
 HAND_EYE_METHODS = ("TSAI", "PARK", "HORAUD", "ANDREFF", "DANIILIDIS")
@@ -168,5 +168,8 @@ def solve(
 def _result(name, T, mode, T_base_gripper, T_cam_board, object_points, image_points, K) -> MethodResult:
     if not np.all(np.isfinite(T)):
         return MethodResult(name, np.eye(4), np.inf, np.inf, np.inf, False, "non-finite result")
+    bad = rigid_violation(T, tol=1e-3)  # inconsistent views (e.g. a wrong K) can give a reflection
+    if bad:
+        return MethodResult(name, np.eye(4), np.inf, np.inf, np.inf, False, f"not a rigid transform: {bad}")
     mm, deg, px, _ = score(mode, T, T_base_gripper, T_cam_board, object_points, image_points, K)
     return MethodResult(name, T, mm, deg, px)

@@ -153,7 +153,8 @@ def load_checkpoint(path: str | Path, model: str | None = None, config_name: str
         raise CheckpointError(
             f"{path}: the weights do not match their sha256: the file was changed after it was written"
         )
-    if doc.get("model") not in MODELS or not isinstance(doc.get("config_name"), str):
+    name, config = doc.get("model"), doc.get("config_name")
+    if not isinstance(name, str) or name not in MODELS or not isinstance(config, str):
         raise CheckpointError(
             f"{path} names model {doc.get('model')!r} / config {doc.get('config_name')!r}; known "
             f"models: {', '.join(sorted(MODELS))}"
@@ -162,6 +163,13 @@ def load_checkpoint(path: str | Path, model: str | None = None, config_name: str
         raise CheckpointError(f"{path} is a {doc.get('model')} checkpoint, not {model}")
     if config_name is not None and doc.get("config_name") != config_name:
         raise CheckpointError(f"{path} is for config {doc.get('config_name')!r}, not {config_name!r}")
+    if config not in MODELS[name].configs:
+        raise CheckpointError(
+            f"{path}: model {name} has no config {config!r} (known: {', '.join(sorted(MODELS[name].configs))})"
+        )
+    for key in ("training", "metrics"):
+        if not isinstance(doc.get(key, {}), dict):
+            raise CheckpointError(f"{path}: its {key!r} record is a {type(doc[key]).__name__}, not a table")
     meta = {k: v for k, v in doc.items() if k != "state_dict"}
     return meta, sd
 
