@@ -123,6 +123,8 @@ class Camera(Device):
     # colour rendered at N x and area-averaged down where the driver can (the sim, for the calibration's
     # board edges); a real camera ignores it
     rgb_supersample: int = 1
+    # its frames carry `truth` (FrameTruth): the sim's cameras; the simulated operator clicks the target from it
+    ground_truth: bool = False
 
     @property
     @abc.abstractmethod

@@ -50,8 +50,11 @@ COLUMNS = COLUMNS_V2[:-1] + ("checkpoint", "schema")
 OUTCOMES = ("success", "failure", "aborted", "dry-run")  # dry-run rows live in <protocol>-dry-run, never judged
 
 
-def check_writable(directory: Path) -> None:
-    """Fail early, with one line, if the logs directory cannot be made or written."""
+def check_writable(directory: Path, keep: bool = True) -> None:
+    """Fail early, with one line, if the logs directory cannot be made or written. With `keep` False the
+    folders the probe had to make are removed again, so a run refused later leaves nothing behind."""
+    directory = Path(directory)
+    made = [d for d in (directory, *directory.parents) if not d.exists()]
     try:
         directory.mkdir(parents=True, exist_ok=True)
         probe = directory / f".write-test-{os.getpid()}"
@@ -59,6 +62,12 @@ def check_writable(directory: Path) -> None:
         probe.unlink()
     except OSError as e:
         raise StorageError(f"logs directory {str(directory)!r} is not writable: {e.strerror or e}") from None
+    if not keep:
+        for d in made:  # deepest first
+            try:
+                d.rmdir()
+            except OSError:
+                break
 
 
 @dataclass

@@ -21,7 +21,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from targo.core.cell import Cell
-from targo.core.errors import DriverError, NoGraspError, TargoError, UnreachableError
+from targo.core.errors import ConfigError, DriverError, NoGraspError, TargoError, UnreachableError
 from targo.core.geometry import pose, rotation_angle
 from targo.core.levels import level_range
 from targo.drivers.sim.truth import SimTruth
@@ -103,7 +103,19 @@ class SimOperator(Operator):
         self.target_uid: int | None = None
         self.touched: set[int] = set()
 
+    @staticmethod
+    def check_cell(cell: Cell) -> None:
+        """The simulated operator clicks the target and judges from the sim's ground truth: a sim cell whose
+        camera is another driver (a replay of recorded frames) has none to give it."""
+        if not cell.camera.ground_truth:
+            raise ConfigError(
+                f"a simulated cell's operator clicks the target from the sim camera's ground truth, and this "
+                f'cell\'s camera ({cell.camera.name}) has none: use [camera] type = "sim", or real arm and '
+                "gripper drivers for a real cell"
+            )
+
     def set_up_scene(self, cell, level, rng):
+        self.check_cell(cell)
         setup = draw_scene(cell.sim, self.objects, rng, level or (0.0, 0.9))
         self.target_uid = setup.target_uid
         self.touched = set()

@@ -130,7 +130,7 @@ def run_trial(
     planner_obj = make_planner(planner, checkpoint, official_weights)
     protocol = f"{protocol}-dry-run" if dry_run else protocol  # rehearsals never mix with judged trials
     directory = protocol_dir(logs, protocol)
-    check_writable(directory)
+    check_writable(directory, keep=False)  # made when the first trial is written
     config = load_config(cell)
     objects = catalog(config.objects_dir)
     console = Console(stderr=as_json)
@@ -149,6 +149,8 @@ def run_trial(
                 f"{the_cell.calibration_path} is an {the_cell.calibration['mode']} calibration; "
                 "the trial camera is fixed (eye-to-hand)"
             )
+        if the_cell.sim is not None:
+            SimOperator.check_cell(the_cell)
         for warning in ready_to_move(the_cell, config.max_calibration_age_days):  # raises if a real cell may not move
             console.print(f"[yellow]warning:[/] {warning}", soft_wrap=True)
         seg_name, seg_options = config.segmenter_options(segmenter, sam_checkpoint, sam_model, sam_device)

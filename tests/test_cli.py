@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import targo
 
@@ -321,3 +322,19 @@ def test_shell_completion_offers_the_fixed_choices(words, expected):
     )
     assert p.returncode == 0, p.stderr
     assert p.stdout.split() == expected
+
+
+def test_a_sim_cell_with_a_camera_that_has_no_ground_truth_is_refused(tmp_path):
+    """A replay camera in an otherwise simulated cell: the simulated operator has no ground truth to click
+    the target with, so the run is refused with one line before anything is written (issue 14)."""
+    from targo.drivers.base import Intrinsics, RGBDFrame
+    from targo.drivers.replay_camera import save_frames
+
+    frame = RGBDFrame(
+        np.zeros((480, 640, 3), np.uint8), np.ones((480, 640), np.float32), Intrinsics(640, 480, 540, 540, 320, 240), 0
+    )
+    save_frames(tmp_path / "f.npz", [frame])
+    (tmp_path / "cell.toml").write_text('[camera]\ntype = "replay"\nframes = "f.npz"\n')
+    p = targo("run-trial", "--cell", tmp_path / "cell.toml", "--level", "easy", "--logs", tmp_path / "logs")
+    _one_line_error(p, "has none: use [camera] type", "replay camera")
+    assert p.returncode == 2 and not (tmp_path / "logs").exists()

@@ -66,6 +66,7 @@ class SimCamera(Camera):
 
     name = "sim camera"
     Options = SimCameraOptions
+    ground_truth = True
 
     def __init__(self, options: dict, context: DriverContext):
         super().__init__()
