@@ -118,6 +118,27 @@ def solve(
     if mode not in MODES:
         raise CalibrationError(f"unknown mode {mode!r}; known: {', '.join(MODES)}")
     check_views(T_base_gripper)
+    # a method that fails says so in its MethodResult; OpenCV's own "[ERROR] ... failed!" lines on stderr
+    # would only interleave with the CLI's output
+    level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    try:
+        return _solve_all(mode, T_base_gripper, T_cam_board, object_points, image_points, K)
+    finally:
+        cv2.utils.logging.setLogLevel(level)
+
+
+def _solve_all(
+    mode: str,
+    T_base_gripper: list[np.ndarray],
+    T_cam_board: list[np.ndarray],
+    object_points: list[np.ndarray],
+    image_points: list[np.ndarray],
+    K: np.ndarray,
+) -> Solution:
+    """`solve`'s work: each method in turn, its failure kept in its result."""
+    import cv2
+
     eye_to_hand = mode == "eye-to-hand"
     # calibrateHandEye solves AX = XB for cam2gripper; with the gripper poses inverted (base2gripper in the
     # gripper2base slots) the same call gives cam2base for a fixed camera
