@@ -31,16 +31,23 @@ class CheckpointError(TargoError):
 
 @dataclass(frozen=True)
 class ModelSpec:
+    """A network the toolkit builds: where its class is, its named configs, and what its training reads of a
+    target beside the scene TSDF (`grid`): "occupancy" (the scene's occupancy samples, GIGA's second loss),
+    "points" (the occluders' and the target's clouds, TARGO-Net's inputs). Its loss is its own `train_step`."""
+
     builder: str  # module:attr
     configs: dict  # config name -> constructor keyword arguments
+    reads: frozenset = frozenset({"grid"})
 
 
 MODELS = {
-    "giga": ModelSpec("targo.models.giga:GIGA", {"default": {}}),
+    "giga": ModelSpec("targo.models.giga:GIGA", {"default": {}}, frozenset({"grid", "occupancy"})),
     "giga-aff": ModelSpec("targo.models.giga:GIGA", {"default": {"affordance_only": True}}),
     "vgn": ModelSpec("targo.models.vgn:VGN", {"default": {}}),
     "targo-net": ModelSpec(
-        "targo.models.targo_net:TargoNet", {"lite": {"config": "lite"}, "faithful": {"config": "faithful"}}
+        "targo.models.targo_net:TargoNet",
+        {"lite": {"config": "lite"}, "faithful": {"config": "faithful"}},
+        frozenset({"grid", "points"}),
     ),
 }
 

@@ -147,6 +147,7 @@ class GraspSamples:
     ):
 
         self.root, self.model = Path(root), model
+        self.reads = ck.MODELS[model].reads  # what this model's training reads beside the grid
         # TARGO-Net: the completion module whose output on each target's partial cloud is the second input
         # variant (the planner's hand-off), computed once per target when first read
         self.completion = completion
@@ -203,10 +204,10 @@ class GraspSamples:
         a = (
             read_cached(self.root, scene_id)
             if is_slim(self.root)
-            else target_arrays(self.root, scene_id, points=self.model == "targo-net")
+            else target_arrays(self.root, scene_id, points="points" in self.reads)
         )
         out = {"grid": a["grid"].astype(np.float32)}
-        if self.model == "giga":
+        if "occupancy" in self.reads:
             occ = read_occupancy(self.root, scene_id)
             if occ is None:
                 raise TrainingError(
@@ -214,7 +215,7 @@ class GraspSamples:
                     "data with this version's `targo datagen`, or train --model giga-aff)"
                 )
             out["occ_points"], out["occ"] = normalize(occ[0], self.setup.size).astype(np.float32), occ[1]
-        if self.model == "targo-net":
+        if "points" in self.reads:
             size = self.setup.size
             parts = [a["occluders"], resample(a["complete"], 2048)]
             if self.table_tokens:
@@ -558,7 +559,7 @@ def _validate(kind, net, module, model, val_set, data, cfg: TrainConfig, device:
             "val_accuracy": round(float(((q > 0.5) == y).mean()), 4),
             "val_balanced_accuracy": round(float(np.mean(recall)), 4),
         }
-        if model == "giga":
+        if "occupancy" in data.reads:
             out["val_occupancy_iou"] = round(inter / union, 4) if union else None
         return out
 
