@@ -69,13 +69,15 @@ def select(
     seg = make_segmenter(seg_name, **seg_options)
     out = out or Path("logs") / "select" / f"{dt.datetime.now():%Y%m%d-%H%M%S}.rrd"
     with build_cell(config, seed=seed, calibration=calibration) as the_cell:
-        if the_cell.sim is not None:
+        if the_cell.sim is not None and the_cell.camera.ground_truth:
             the_cell.sim.reset(seed=[seed, 1])
             SimOperator(catalog(config.objects_dir)).set_up_scene(
                 the_cell, level_range(level) if level else None, np.random.default_rng(seed)
             )
-        elif level is not None:
-            raise ConfigError("--level sets up a scene in the sim; on a real cell the operator does")
+        elif level is not None:  # a real cell, or recorded frames (a replay camera) in a sim cell
+            raise ConfigError(
+                "--level sets up a scene in the sim camera's view; here the camera's frames are not the sim's"
+            )
         frame = the_cell.camera.capture()
         rec = SelectionViewer(out, live=viewer and has_display() and not as_json)
         try:
