@@ -10,6 +10,7 @@ A sample is (T_base_gripper, T_cam_board) for one view.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -113,30 +114,29 @@ def solve(
     K: np.ndarray,
 ) -> Solution:
     """Every method of cv2.calibrateHandEye and cv2.calibrateRobotWorldHandEye; the best by reprojection."""
-    import cv2
-
     if mode not in MODES:
         raise CalibrationError(f"unknown mode {mode!r}; known: {', '.join(MODES)}")
     check_views(T_base_gripper)
-    # a method that fails says so in its MethodResult; OpenCV's own "[ERROR] ... failed!" lines on stderr
-    # would only interleave with the CLI's output
+    with _opencv_quiet():
+        return _solve_all(mode, T_base_gripper, T_cam_board, object_points, image_points, K)
+
+
+@contextlib.contextmanager
+def _opencv_quiet():
+    """OpenCV's own "[ERROR] ... failed!" lines off stderr: a method that fails says so in its MethodResult,
+    and the lines would only interleave with the CLI's output."""
+    import cv2
+
     level = cv2.utils.logging.getLogLevel()
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
     try:
-        return _solve_all(mode, T_base_gripper, T_cam_board, object_points, image_points, K)
+        yield
     finally:
         cv2.utils.logging.setLogLevel(level)
 
 
-def _solve_all(
-    mode: str,
-    T_base_gripper: list[np.ndarray],
-    T_cam_board: list[np.ndarray],
-    object_points: list[np.ndarray],
-    image_points: list[np.ndarray],
-    K: np.ndarray,
-) -> Solution:
-    """`solve`'s work: each method in turn, its failure kept in its result."""
+def _solve_all(mode, T_base_gripper, T_cam_board, object_points, image_points, K) -> Solution:
+    """`solve`'s work (same arguments): each method in turn, its failure kept in its result."""
     import cv2
 
     eye_to_hand = mode == "eye-to-hand"

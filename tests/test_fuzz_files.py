@@ -44,9 +44,9 @@ numbers = st.one_of(
 anything = st.one_of(values, numbers, numbers)
 
 
-def mutations(paths: list[tuple]):
+def mutations(paths: list[tuple], values=anything):
     """One to three (path, value or DELETE) edits at known places of a document."""
-    return st.lists(st.tuples(st.sampled_from(paths), st.one_of(anything, st.just(DELETE))), min_size=1, max_size=3)
+    return st.lists(st.tuples(st.sampled_from(paths), st.one_of(values, st.just(DELETE))), min_size=1, max_size=3)
 
 
 DELETE = "<delete>"
@@ -247,9 +247,7 @@ def check_checkpoint(contents: dict, folder: Path) -> str:
 @settings(
     max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture]
 )
-@given(
-    st.lists(st.tuples(st.sampled_from(META_PATHS), st.one_of(meta_values, st.just(DELETE))), min_size=1, max_size=3)
-)
+@given(mutations(META_PATHS, meta_values))
 def test_any_damaged_checkpoint_metadata_is_listed_and_loaded_or_refused(vgn_file, tmp_path, edits):
     assert check_checkpoint(apply(vgn_file, edits), tmp_path / "m") in ("ok", "refused")
 
@@ -286,11 +284,7 @@ def test_ten_thousand_damaged_files(vgn_file, tmp_path, capsys):
         tally("samples", check_samples(apply(SAMPLES, edits), tmp_path / "s"), t0)
 
     @settings(**common)
-    @given(
-        st.lists(
-            st.tuples(st.sampled_from(META_PATHS), st.one_of(meta_values, st.just(DELETE))), min_size=1, max_size=3
-        )
-    )
+    @given(mutations(META_PATHS, meta_values))
     def metadata(edits):
         t0 = time.perf_counter()
         tally("checkpoint", check_checkpoint(apply(vgn_file, edits), tmp_path / "m"), t0)
