@@ -35,6 +35,14 @@ class Workspace:
         c = np.array([[x, y, z] for x in (0, s) for y in (0, s) for z in (0, s)], float)
         return transform_points(self.T_base_task, c)
 
+    def resized(self, size: float) -> "Workspace":
+        """The same cube's centre (in x and y) and table, `size` metres a side: the sim's 0.3 m cell grown to
+        the paper's 0.7 m one for the offline benchmark."""
+        corner = self.T_base_task[:3, 3] + [(self.size - size) / 2, (self.size - size) / 2, 0.0]
+        T = self.T_base_task.copy()
+        T[:3, 3] = corner
+        return Workspace(T_base_task=T, size=size, table_z=self.table_z, resolution=self.resolution)
+
 
 @dataclass(frozen=True)
 class Container:

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from targo.core.cell import Workspace
 from targo.core.cluster import ray_map
 from targo.core.errors import StorageError
 from targo.core.geometry import invert
@@ -150,13 +151,16 @@ class SceneResult:
     completion: dict[str, list] = field(default_factory=dict)
 
 
-def benchmark_scene(planners: dict[str, Planner], k: int, seed: int, objects: str = "test") -> SceneResult:
+def benchmark_scene(
+    planners: dict[str, Planner], k: int, seed: int, objects: str = "test", workspace_size: float = 0.3
+) -> SceneResult:
     """Scene `k` of the run seeded `seed`, in a world of its own: every planner on every target. A function
-    of (k, seed, planners) alone, so scenes can run in any order, in any process."""
+    of (k, seed, planners, workspace size) alone, so scenes can run in any order, in any process. The
+    workspace is the sim's, resized about its centre (the camera's view scales with it)."""
 
     catalog_ = catalog(None)
     names = sorted(catalog_)
-    world = SimWorld(SimConfig(seed=seed))
+    world = SimWorld(SimConfig(seed=seed, workspace=Workspace().resized(workspace_size)))
     out = SceneResult(
         outcomes={n: [] for n in planners}, plan_s={n: [] for n in planners}, completion={n: [] for n in planners}
     )
@@ -215,7 +219,7 @@ def benchmark_scene(planners: dict[str, Planner], k: int, seed: int, objects: st
     return out
 
 
-def summarise(names: list[str], scenes: list[SceneResult], seed: int) -> dict:
+def summarise(names: list[str], scenes: list[SceneResult], seed: int, workspace_size: float = 0.3) -> dict:
     """The benchmark's result from its scenes' (in scene order): {planner: table} and the occlusion
     histogram."""
     results = {name: PlannerResult(name) for name in names}
@@ -232,6 +236,7 @@ def summarise(names: list[str], scenes: list[SceneResult], seed: int) -> dict:
     return {
         "scenes": len(scenes),
         "seed": seed,
+        "workspace_size": workspace_size,
         "cases": len(cases),
         "occlusion_histogram": dict(sorted(hist.items())),
         "planners": {name: r.table() for name, r in results.items()},
@@ -239,18 +244,23 @@ def summarise(names: list[str], scenes: list[SceneResult], seed: int) -> dict:
 
 
 def run_benchmark(
-    planners: dict[str, Planner], scenes: int, seed: int = 0, progress=None, objects: str = "test"
+    planners: dict[str, Planner],
+    scenes: int,
+    seed: int = 0,
+    progress=None,
+    objects: str = "test",
+    workspace_size: float = 0.3,
 ) -> dict:
     """Every planner on every case; returns {planner: table} plus the cases' occlusion histogram.
     `objects="train"` packs random training objects instead of the test set (the training's validation)."""
 
     done = []
     for k in range(scenes):
-        done.append(benchmark_scene(planners, k, seed, objects))
+        done.append(benchmark_scene(planners, k, seed, objects, workspace_size))
         log.info("benchmark scene %d/%d: %d targets so far", k + 1, scenes, sum(len(s.cases) for s in done))
         if progress:
             progress(k + 1, scenes)
-    return summarise(list(planners), done, seed)
+    return summarise(list(planners), done, seed, workspace_size)
 
 
 @dataclass(frozen=True)
@@ -267,13 +277,13 @@ _PLANNERS: dict[tuple, dict[str, Planner]] = {}  # per worker process: planners 
 
 
 def _scene_task(args) -> SceneResult:
-    specs, k, seed, objects, threads = args
+    specs, k, seed, objects, threads, workspace_size = args
     import torch
 
     torch.set_num_threads(threads)
     if specs not in _PLANNERS:
         _PLANNERS[specs] = {s.name: make_planner(s.name, s.checkpoint, official=s.official) for s in specs}
-    return benchmark_scene(_PLANNERS[specs], k, seed, objects)
+    return benchmark_scene(_PLANNERS[specs], k, seed, objects, workspace_size)
 
 
 def run_benchmark_ray(
@@ -285,10 +295,11 @@ def run_benchmark_ray(
     threads: int = 1,
     progress=None,
     objects: str = "test",
+    workspace_size: float = 0.3,
 ) -> dict:
     """`run_benchmark` with one Ray task per scene (`targo.core.cluster.ray_map`); the same result but for
     the plan times, which are each worker's own."""
-    jobs = [(tuple(specs), k, seed, objects, threads) for k in range(scenes)]
+    jobs = [(tuple(specs), k, seed, objects, threads, workspace_size) for k in range(scenes)]
     done = ray_map(
         _scene_task,
         jobs,
@@ -298,7 +309,7 @@ def run_benchmark_ray(
         progress=(lambda k: progress(k, scenes)) if progress else None,
         describe=lambda job: f"scene {job[1]}",
     )
-    return summarise([s.name for s in specs], done, seed)
+    return summarise([s.name for s in specs], done, seed, workspace_size)
 
 
 VALIDATION_SEED = 777  # scenes of training objects; the datagen runs documented in the README use other seeds

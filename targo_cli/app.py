@@ -166,6 +166,13 @@ def _usage_errors() -> tuple[type, ...]:
     return tuple(classes)
 
 
+def _usage_line(e) -> str:
+    """click's usage block (usage, a hint, the error) as one line: the error and where the help is."""
+    message = " ".join(e.format_message().split())
+    ctx = getattr(e, "ctx", None)  # usage errors carry their command's context; other click errors do not
+    return f"{message} (see '{ctx.command_path} --help')" if ctx is not None else message
+
+
 def _caused_by_interrupt(e: BaseException) -> bool:
     seen = set()
     while e is not None and id(e) not in seen:
@@ -198,7 +205,8 @@ def main(argv: list[str] | None = None) -> int:
     except typer.Exit as e:
         code = e.exit_code
     except _usage_errors() as e:
-        e.show()
+        if e.format_message():  # a group run bare has printed its help and says nothing more
+            print(f"targo: error: {_usage_line(e)}", file=sys.stderr)
         code = e.exit_code
     except aborts:
         print("targo: interrupted", file=sys.stderr)

@@ -45,6 +45,15 @@ def benchmark(
         ),
     ] = None,
     workers: Annotated[int, typer.Option(min=0, help="CPUs of the local Ray instance (--ray auto; 0: all).")] = 0,
+    workspace_size: Annotated[
+        float,
+        typer.Option(
+            min=0.1,
+            max=2.0,
+            help="Side of the simulated workspace, m (the sim's 0.3; the paper's real cell 0.7), resized about its "
+            "centre; the objects and the gripper keep their sizes.",
+        ),
+    ] = 0.3,
 ) -> None:
     """GSR per planner per 0.1 OL bin and per level with 95% intervals, TARGO-Net's completion metrics, a
     JSON file and a plot."""
@@ -75,17 +84,29 @@ def benchmark(
                 PlannerSpec(name, p.provenance().get("path") or None, official[name]) for name, p in planners.items()
             ]
             result = run_benchmark_ray(
-                specs, scenes, ray, seed, workers=workers or None, threads=threads, progress=lambda k, n: update(k, n)
+                specs,
+                scenes,
+                ray,
+                seed,
+                workers=workers or None,
+                threads=threads,
+                progress=lambda k, n: update(k, n),
+                workspace_size=workspace_size,
             )
         else:
-            result = run_benchmark(planners, scenes, seed, progress=lambda k, n: update(k, n))
+            result = run_benchmark(
+                planners, scenes, seed, progress=lambda k, n: update(k, n), workspace_size=workspace_size
+            )
     out.mkdir(parents=True, exist_ok=True)
     (out / "benchmark.json").write_text(json.dumps(result, indent=2))
     plot(result, out / "gsr_vs_occlusion.png")
     if as_json:
         print(json.dumps(result, indent=2))
         return
-    t = Table(title=f"offline target-driven GSR: {result['cases']} targets in {scenes} scenes (seed {seed})")
+    t = Table(
+        title=f"offline target-driven GSR: {result['cases']} targets in {scenes} scenes (seed {seed}, "
+        f"{workspace_size:g} m workspace)"
+    )
     t.add_column("planner")
     for lvl in ("easy", "medium", "hard", "all"):
         t.add_column(lvl, justify="right")

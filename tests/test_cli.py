@@ -86,7 +86,8 @@ def test_exit_codes_come_from_one_table():
 def test_bad_command_lines_are_usage_errors(tmp_path, args, words):
     p = targo(*args, cwd=tmp_path)
     assert p.returncode == 2 and "Traceback" not in p.stderr
-    assert "Error:" in p.stderr and words in p.stderr
+    (line,) = p.stderr.strip().splitlines()  # one line, not click's usage block
+    assert line.startswith("targo: error: ") and words in line and f"'targo {args[0]}" in line
     assert not any(tmp_path.iterdir())
 
 

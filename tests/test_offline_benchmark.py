@@ -55,6 +55,40 @@ def test_benchmark_command(tmp_path):
     assert missing.returncode != 0 and "needs trained weights" in missing.stderr
 
 
+def test_the_benchmark_in_the_paper_s_0_7_m_cell(tmp_path):
+    """--workspace-size 0.7 (issue 14): the sim's workspace grown about its centre; the analytic planner's
+    top grasps open at most the gripper's 8 cm and some of them hold."""
+    from targo.core.cell import Workspace
+    from targo.models.antipodal import AntipodalPlanner
+    from targo.protocols.offline_benchmark import benchmark_scene
+
+    same = Workspace().resized(0.3)
+    assert np.array_equal(same.T_base_task, Workspace().T_base_task) and same.size == 0.3
+    big = Workspace().resized(0.7)
+    centre = lambda w: w.T_base_task[:2, 3] + w.size / 2  # noqa: E731
+    assert np.allclose(centre(big), centre(Workspace())) and big.table_z == Workspace().table_z
+
+    widths = []
+
+    class Recording(AntipodalPlanner):
+        def plan(self, obs):
+            assert obs.workspace.size == 0.7
+            plan = super().plan(obs)
+            widths.extend(g.width for g in plan.grasps[:1])
+            return plan
+
+    scene = benchmark_scene({"antipodal": Recording()}, 0, 3, workspace_size=0.7)
+    assert scene.cases and widths and max(widths) <= 0.08
+    p = targo(
+        "benchmark", "--planner", "antipodal", "--scenes", "1", "--seed", "3", "--workspace-size", "0.7",
+        "--out", tmp_path, "--json", cwd=tmp_path,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert d["workspace_size"] == 0.7 and d["planners"]["antipodal"]["all"]["trials"] == len(scene.cases)
+    assert d["planners"]["antipodal"]["all"]["successes"] == sum(ok for _, ok in scene.outcomes["antipodal"])
+
+
 def test_giga_completion_keeps_the_component_on_the_target():
     from targo.protocols.offline_benchmark import occupancy_target_points
 

@@ -250,3 +250,89 @@ def test_a_dry_run_on_a_real_cell_sends_nothing(replay_cell, tmp_path):
     assert (tmp_path / "logs" / "default-dry-run" / row["recording"]).stat().st_size > 10_000
     assert not (tmp_path / "logs" / "default").exists()
     assert _moves(log) == []
+
+
+@pytest.mark.parametrize("planner", ["antipodal", "giga"])
+def test_a_0_7_m_replay_cell_plans_grasps_the_gripper_can_take(real_cell, tmp_path, planner):
+    """The paper's 0.7 m cell (issue 14): recorded frames of a 0.7 m scene, a dry run. The analytic planner's
+    grasp opens at most the gripper's 8 cm and lies in the workspace above the table; the shipped (0.3 m)
+    GIGA weights ask for widths no gripper opens to, so the trial records "no grasp" rather than sending one."""
+    import csv
+
+    from targo.core.cell import Workspace
+    from targo.drivers.base import RGBDFrame
+    from targo.drivers.replay_camera import save_frames
+    from targo.drivers.sim.objects import catalog
+    from targo.drivers.sim.world import SimConfig, SimWorld
+    from targo.models.segmentation import operator_click
+
+    _, log, env = real_cell
+    ws = Workspace().resized(0.7)
+    world = SimWorld(SimConfig(workspace=ws, seed=7))
+    try:
+        names = ("cube", "can", "puck")
+        uids = world.place_packed([catalog()[n] for n in names], np.random.default_rng(7))
+        rgb, depth, seg = world.render()
+        frame = RGBDFrame(rgb, world.noisy_depth(depth), world.intrinsics, 0.0)
+        T_base_cam = world.T_base_cam
+        target = max(uids, key=lambda u: int((seg == u).sum()))
+        centre = (np.linalg.inv(ws.T_base_task) @ world.object_pose(target))[:3, 3]
+    finally:
+        world.close()
+    x, y = operator_click(seg == target)
+    save_frames(tmp_path / "frames.npz", [frame, frame])
+    (tmp_path / "calib.json").write_text(
+        json.dumps(
+            {
+                "schema": 1,
+                "kind": "targo-hand-eye",
+                "mode": "eye-to-hand",
+                "transform": T_base_cam.tolist(),
+                "created_at": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+                "cell": "lab-7",
+                "intrinsics": frame.intrinsics.to_dict(),
+            }
+        )
+    )
+    origin = [round(float(v), 6) for v in ws.T_base_task[:3, 3]]
+    cfg = tmp_path / "replay7.toml"
+    cfg.write_text(
+        textwrap.dedent(f'''
+        [cell]
+        name = "lab-7"
+        calibration = "calib.json"
+        [workspace]
+        origin = {origin}
+        size = 0.7
+        table_z = {ws.table_z}
+        [camera]
+        type = "replay"
+        frames = "frames.npz"
+        [arm]
+        type = "lab-arm"
+        log = "{log}"
+        [gripper]
+        type = "lab-gripper"
+        log = "{log}"
+    ''')
+    )
+    p = subprocess.run(
+        [*TARGO, "run-trial", "--cell", cfg, "--logs", tmp_path / "logs", "--dry-run", "--planner", planner],
+        input=f"{','.join(names)}\ntarget\n\n{x},{y}\n",
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stdout + p.stderr
+    with open(tmp_path / "logs" / "default-dry-run" / "trials.csv", newline="") as f:
+        (row,) = list(csv.DictReader(f))
+    assert _moves(log) == []
+    if planner == "giga":
+        assert row["outcome"] == "failure" and row["failure_reason"] == "no grasp" and not row["grasp_width"], row
+        return
+    assert row["outcome"] == "dry-run", row
+    assert 0.0 < float(row["grasp_width"]) <= 0.08
+    xyz = json.loads(row["grasp_pose"])[:3]
+    assert 0.0 < xyz[0] < 0.7 and 0.0 < xyz[1] < 0.7 and ws.table_z < xyz[2] < 0.7, xyz
+    assert np.linalg.norm(np.subtract(xyz[:2], centre[:2])) < 0.05, (xyz, centre)  # on the clicked target

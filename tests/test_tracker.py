@@ -324,31 +324,89 @@ def test_review_stays_inside_the_protocol_folder(tmp_path):
         assert p.returncode != 0 and "protocol name" in p.stderr and "Traceback" not in p.stderr
 
 
+def _good_trials(folder) -> bytes:
+    good = Tracker(folder).open()
+    for i in range(1, 5):
+        good.append(_row(i, "failure" if i % 2 else "success"))
+    return good.path.read_bytes()
+
+
+def damage_outcome(data: bytes, at: int, cut: int, junk: bytes, insert: bool, folder) -> str:
+    """`data` with `junk` inserted at `at` (or written over `cut` bytes there), read as status and report
+    do, repaired and appended to: "rows", "refused" (one StorageError line), "traceback", or "lost" when a
+    row wholly before the damage is not read back as written or the appended row is not the last."""
+    from targo.protocols.report import report, status
+
+    broken = data[:at] + junk + data[at + (0 if insert else cut) :]
+    (folder / "trials.csv").write_bytes(broken)
+    whole = data[:at].count(b"\n") - 1  # rows (after the header) that end before the damage
+    want = [f"p-{i:04d}" for i in range(1, whole + 1)]
+    t = Tracker(folder)
+    try:
+        rows = t.rows()
+        report(rows), status(rows)
+        if [r["trial_id"] for r in rows[: len(want)]] != want:
+            return "lost"
+        t.open().append(_row(9))
+        rows = t.rows()
+        if [r["trial_id"] for r in rows[: len(want)]] != want or rows[-1]["trial_id"] != "p-0009":
+            return "lost"
+        return "rows"
+    except StorageError as e:
+        return "refused" if "\n" not in str(e) else "traceback"
+    except Exception:
+        return "traceback"
+
+
+def test_the_damage_oracle_tells_them_apart(tmp_path_factory):
+    data = _good_trials(tmp_path_factory.mktemp("good"))
+    assert damage_outcome(data, len(data), 0, b"", True, tmp_path_factory.mktemp("a")) == "rows"
+    assert damage_outcome(data, 0, 10, b"", False, tmp_path_factory.mktemp("b")) == "refused"  # the header
+    assert damage_outcome(data, len(data) - 5, 0, b"\xff\xfe", True, tmp_path_factory.mktemp("c")) == "refused"
+
+
 def test_a_damaged_trials_file_reads_as_rows_or_one_line_never_a_traceback(tmp_path_factory):
     """Fuzz (issue 14): cut, overwrite or insert random bytes anywhere in a good trials.csv; reading it (as
-    status, report and review do), repairing it and appending to it give rows or one StorageError."""
+    status, report and review do), repairing it and appending to it give rows or one StorageError, and no row
+    before the damage is lost. The default suite runs 300 files; `make test-slow` 10,000."""
     from hypothesis import given, settings
     from hypothesis import strategies as st
 
-    from targo.protocols.report import report, status
-
-    base = tmp_path_factory.mktemp("good")
-    good = Tracker(base).open()
-    for i in range(1, 5):
-        good.append(_row(i, "failure" if i % 2 else "success"))
-    data = good.path.read_bytes()
+    data = _good_trials(tmp_path_factory.mktemp("good"))
 
     @settings(max_examples=300, deadline=None)
     @given(st.integers(0, len(data)), st.integers(0, 40), st.binary(max_size=40), st.booleans())
     def damaged(at, cut, junk, insert):
-        broken = data[:at] + junk + data[at + (0 if insert else cut) :]
-        folder = tmp_path_factory.mktemp("fuzz")
-        (folder / "trials.csv").write_bytes(broken)
-        t = Tracker(folder)
-        for step in (lambda: (report(t.rows()), status(t.rows())), lambda: t.open().append(_row(9))):
-            try:
-                step()
-            except StorageError as e:
-                assert "\n" not in str(e)
+        outcome = damage_outcome(data, at, cut, junk, insert, tmp_path_factory.mktemp("fuzz"))
+        assert outcome in ("rows", "refused"), (at, cut, junk, insert, outcome)
 
     damaged()
+
+
+@pytest.mark.slow
+def test_ten_thousand_damaged_trials_files(tmp_path_factory, capsys):
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    data = _good_trials(tmp_path_factory.mktemp("good"))
+    counts: dict[str, int] = {}
+    slow = []
+
+    @settings(max_examples=10_000, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
+    @given(st.integers(0, len(data)), st.integers(0, 40), st.binary(max_size=40), st.booleans())
+    def damaged(at, cut, junk, insert):
+        t = time.perf_counter()
+        outcome = damage_outcome(data, at, cut, junk, insert, tmp_path_factory.mktemp("fuzz", numbered=True))
+        counts[outcome] = counts.get(outcome, 0) + 1
+        if time.perf_counter() - t > 60:
+            slow.append((at, cut, junk, insert))
+
+    damaged()
+    total = sum(counts.values())
+    with capsys.disabled():
+        print(
+            f"\ntrials.csv fuzz: {total} files, {counts.get('rows', 0)} read and appended to, "
+            f"{counts.get('refused', 0)} refused with one line, {counts.get('traceback', 0)} tracebacks, "
+            f"{counts.get('lost', 0)} with a lost row, {len(slow)} hangs (> 60 s)"
+        )
+    assert total >= 10_000 and set(counts) <= {"rows", "refused"} and not slow
