@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from targo.core.storage import usable_path
 from targo.drivers.sim.world import SimConfig, SimWorld
 
 
@@ -24,7 +25,8 @@ class DriverContext:
             self.world = SimWorld(self.sim_config or SimConfig())
         return self.world
 
-    def resolve(self, path: str | Path) -> Path:
-        """A path from a driver's table: relative ones are read from the config's folder."""
-        p = Path(path)
+    def resolve(self, path: str | Path, what: str) -> Path:
+        """A path from a driver's table (`what`: its key, for the message): relative ones are read from the
+        config's folder."""
+        p = usable_path(path, what)
         return self.config_dir / p if not p.is_absolute() and self.config_dir is not None else p

@@ -176,7 +176,7 @@ class RealSenseBagCamera(_RealSense):
         path = self.options.path
         if not path:
             raise ConfigError("[camera] path: the .bag file is empty")
-        p = context.resolve(path)
+        p = context.resolve(path, "[camera] path")
         if not p.is_file():
             raise ConfigError(f"[camera] realsense-bag: {str(p)!r} does not exist")
         self.path = p

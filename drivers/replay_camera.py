@@ -50,7 +50,7 @@ class ReplayCamera(Camera):
     def __init__(self, options: dict | ReplayOptions, context: DriverContext):
         super().__init__()
         o = self.parse(options)
-        self.path = context.resolve(o.frames)  # relative to the cell.toml
+        self.path = context.resolve(o.frames, "[camera] frames")  # relative to the cell.toml
         self.loop = o.loop
         self.mount = o.mount
         try:

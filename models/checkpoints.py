@@ -15,7 +15,6 @@ import datetime as _dt
 import hashlib
 import importlib
 import os
-import pickle
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -137,9 +136,9 @@ def _read(path: Path) -> dict:
         raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError) as e:
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise CheckpointError(f"{path} is not a readable weights file: {first}") from None
+    except Exception as e:  # a file from outside: whatever the unpickler makes of its bytes is one line
+        first = str(e).strip().splitlines()[0] if str(e).strip() else ""
+        raise CheckpointError(f"{path} is not a readable weights file ({type(e).__name__}: {first})") from None
 
 
 def load_checkpoint(path: str | Path, model: str | None = None, config_name: str | None = None) -> tuple[dict, dict]:

@@ -41,7 +41,7 @@ from scipy.spatial.transform import Rotation
 
 from targo.core.cell import Workspace
 from targo.core.cluster import ray_map
-from targo.core.errors import TargoError
+from targo.core.errors import StorageError, TargoError
 from targo.core.geometry import invert, pose, transform_points
 from targo.core.levels import occlusion_level
 from targo.drivers.base import RGBDFrame
@@ -417,7 +417,12 @@ def generate(
     sees); then write setup.json, grasps_raw.csv and the cleaned grasps.csv."""
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise StorageError(f"{out} exists and is not a folder: --out takes a dataset folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise StorageError(f"cannot create {out}: {e.strerror or e}") from None
     lock = FileLock(out / ".datagen.lock")
     try:
         lock.acquire(timeout=0)
@@ -433,7 +438,12 @@ def _generate(out: Path, scenes: int, seed: int, workers: int, cfg: DatagenConfi
     meta = json.loads(json.dumps({"seed": seed, "config": asdict(cfg)}))
     meta_path = out / "datagen.json"
     if meta_path.exists():
-        old = json.loads(meta_path.read_text())
+        try:
+            old = json.loads(meta_path.read_text())
+            if not isinstance(old, dict) or not isinstance(old.get("config", {}), dict):
+                raise ValueError("not a table with a config table")
+        except (ValueError, UnicodeDecodeError) as e:
+            raise StorageError(f"{meta_path} is damaged ({e}); move it away to start this folder afresh") from None
         # a folder from before an option existed was generated with its default
         old["config"] = {**json.loads(json.dumps(asdict(DatagenConfig()))), **LEGACY, **old.get("config", {})}
         if old != meta:

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from targo.core.errors import TargoError
+from targo.core.storage import check_output_file
 from targo.models import checkpoints as ck
 from targo.models.dataset import (
     SCENE_NAME,
@@ -355,8 +356,10 @@ def train(
     resume_path = out.with_name(out.stem + ".resume.pt")
     start_epoch, history = 0, []
     other_training, other_metrics = {}, {}  # a TARGO-Net file keeps the record of the part not trained now
-    if out.exists() and (resume or kind == "completion" or model == "targo-net"):
+    check_output_file(out, "the checkpoint")  # before any work, not after the first epoch
+    if out.exists():  # a file there must be a checkpoint of this model: it is replaced, never a stranger's file
         meta, sd = ck.load_checkpoint(out, ck_model, config_name)
+    if out.exists() and (resume or kind == "completion" or model == "targo-net"):
         net.load_state_dict(sd)
         old_training, old_metrics = meta.get("training", {}), meta.get("metrics", {})
         other_training = {k: v for k, v in old_training.items() if k in ("completion", "grasp") and k != kind}

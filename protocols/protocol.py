@@ -11,8 +11,10 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 from targo.core.errors import ConfigError, StorageError
-from targo.protocols.tracker import Tracker, check_writable
-from targo.protocols.trial import STOP_REQUESTED, TrialOptions, TrialResult, check_stop, run_trial
+from targo.core.interrupts import check_stop, clear_stop
+from targo.core.storage import check_writable
+from targo.protocols.tracker import Tracker
+from targo.protocols.trial import TrialOptions, TrialResult, run_trial
 
 log = logging.getLogger(__name__)
 
@@ -85,7 +87,7 @@ def run_trials(
     base = secrets.randbelow(2**31) if seed is None else int(seed)
     prefix = run.protocol
 
-    STOP_REQUESTED.clear()
+    clear_stop()
     with _exclusive(run.directory / ".lock", protocol):
         # a run killed mid-trial left that trial's unfinished recording (its row was never written); the lock
         # says no other run is writing one now

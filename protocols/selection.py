@@ -101,14 +101,15 @@ class SelectionViewer:
 
         self.rr = rr
         self.path = Path(path)
+        self.partial = self.path.with_name(self.path.name + ".partial")  # `path` only once a mask is chosen
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.rec = rr.RecordingStream("targo-select")
         self.live = live
         if live:
             self.rec.spawn(connect=False)
-            self.rec.set_sinks(rr.GrpcSink(), rr.FileSink(str(self.path)))
+            self.rec.set_sinks(rr.GrpcSink(), rr.FileSink(str(self.partial)))
         else:
-            self.rec.save(str(self.path))
+            self.rec.save(str(self.partial))
         self.rec.log(
             "/",
             rr.AnnotationContext([(0, "background", (0, 0, 0, 0)), (TARGET_CLASS, "target", (255, 40, 40, 160))]),
@@ -139,7 +140,12 @@ class SelectionViewer:
             self.rec.log("image/target_mask", rr.SegmentationImage(sel.result.mask.astype(np.uint8) * TARGET_CLASS))
         self.rec.log("log", rr.TextLog(note, level="INFO" if sel is not None else "WARN"))
 
-    def close(self) -> Path:
+    def close(self, keep: bool) -> Path:
+        """End the recording: moved to `path` when `keep` (a selection was made), else removed."""
         self.rec.flush()
         self.rec.disconnect()
+        if keep:
+            self.partial.replace(self.path)
+        else:
+            self.partial.unlink(missing_ok=True)
         return self.path

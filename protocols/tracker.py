@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from targo.core.errors import StorageError
+from targo.core.storage import check_writable
 
 SCHEMA = 3  # 2 added occlusion_estimate and level_flag; 3 added checkpoint
 COLUMNS_V2 = (
@@ -48,26 +49,6 @@ COLUMNS_V2 = (
 # checkpoint: {"path", "sha256"} of the planner's weights (empty for the analytic planner)
 COLUMNS = COLUMNS_V2[:-1] + ("checkpoint", "schema")
 OUTCOMES = ("success", "failure", "aborted", "dry-run")  # dry-run rows live in <protocol>-dry-run, never judged
-
-
-def check_writable(directory: Path, keep: bool = True) -> None:
-    """Fail early, with one line, if the logs directory cannot be made or written. With `keep` False the
-    folders the probe had to make are removed again, so a run refused later leaves nothing behind."""
-    directory = Path(directory)
-    made = [d for d in (directory, *directory.parents) if not d.exists()]
-    try:
-        directory.mkdir(parents=True, exist_ok=True)
-        probe = directory / f".write-test-{os.getpid()}"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as e:
-        raise StorageError(f"logs directory {str(directory)!r} is not writable: {e.strerror or e}") from None
-    if not keep:
-        for d in made:  # deepest first
-            try:
-                d.rmdir()
-            except OSError:
-                break
 
 
 @dataclass

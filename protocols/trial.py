@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import logging
-import threading
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -23,6 +22,7 @@ from scipy.spatial.transform import Rotation
 from targo.core.cell import Cell
 from targo.core.errors import ConfigError, DriverError, NoGraspError, TargoError, UnreachableError
 from targo.core.geometry import pose, rotation_angle
+from targo.core.interrupts import STOP_REQUESTED, check_stop
 from targo.core.levels import level_range
 from targo.drivers.sim.truth import SimTruth
 from targo.models.occlusion import estimate_occlusion
@@ -157,21 +157,6 @@ class TrialResult:
     grasps: list = field(default_factory=list)
     error: BaseException | None = None  # an interrupt or a bug that ended the trial; re-raised by the caller
     fault: bool = False  # a device fault aborted it: the run stops, the cell needs a person
-
-
-STOP_REQUESTED = threading.Event()
-
-
-def request_stop(signum=None, frame=None) -> None:
-    """The handler for Ctrl-C and SIGTERM during trials: interrupt what runs now, and remember the request so
-    the next stage boundary stops the trial even if a library call swallowed the KeyboardInterrupt."""
-    STOP_REQUESTED.set()
-    raise KeyboardInterrupt
-
-
-def check_stop() -> None:
-    if STOP_REQUESTED.is_set():
-        raise KeyboardInterrupt
 
 
 class _Stages:

@@ -17,6 +17,7 @@ from typer.core import TyperGroup
 from targo import exit_codes
 from targo.choices import complete
 from targo.core.errors import TargoError
+from targo.core.interrupts import stop_signal
 
 # name -> (module, attribute: a typer app or a command function, the one-line help `targo --help` shows)
 COMMANDS: dict[str, tuple[str, str, str]] = {
@@ -218,6 +219,9 @@ def main(argv: list[str] | None = None) -> int:
         code = exit_codes.INTERRUPTED
     if code == exit_codes.INTERRUPTED:  # interrupted: a late second delivery must not turn the exit into a crash
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if stop_signal() == signal.SIGTERM:  # the convention: 128 + the signal's number
+            code = exit_codes.TERMINATED
     if argv is None:
         sys.exit(code)
     return code

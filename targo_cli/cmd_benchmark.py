@@ -31,7 +31,7 @@ def benchmark(
         bool, typer.Option(help="The --checkpoint files of GIGA / VGN are official state dicts (as run-trial's flag).")
     ] = False,
     scenes: Annotated[int, typer.Option(min=1, help="Test scenes (every visible target with OL < 0.9 counts).")] = 50,
-    seed: Annotated[int, typer.Option(help="Seed of the test scenes.")] = 12345,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the test scenes.")] = 12345,
     out: Annotated[Path, typer.Option(help="Folder for benchmark.json and gsr_vs_occlusion.png.")] = Path(
         "logs/benchmark"
     ),

@@ -65,7 +65,7 @@ def calibrate(
     cell: Annotated[
         Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")
     ] = None,
-    seed: Annotated[int, typer.Option(help="Seed for the pose generator and the sim.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed for the pose generator and the sim.")] = 0,
     yes: Annotated[bool, typer.Option("--yes", help="On a real cell: do not ask before the arm moves.")] = False,
     dictionary: DictOpt = "DICT_4X4_50",
     squares: SquaresOpt = "5x7",

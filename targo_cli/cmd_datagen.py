@@ -19,7 +19,7 @@ def datagen(
         Path, typer.Option(help="Dataset root to write (resumes if it holds a run with the same settings).")
     ],
     scenes: Annotated[int, typer.Option(min=1, help="Number of scenes.")] = 10,
-    seed: Annotated[int, typer.Option(help="Seed: scene k uses (seed, k).")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed: scene k uses (seed, k).")] = 0,
     workers: Annotated[int, typer.Option(min=0, help="Worker processes (0: the CPU count).")] = 0,
     candidates: Annotated[int, typer.Option(min=1, help="Grasp candidates per target (6 yaws each).")] = 40,
     antipodal_candidates: Annotated[

@@ -18,6 +18,7 @@ from targo.cmd_review import has_display
 from targo.config import build_cell, load_config
 from targo.core.errors import ConfigError
 from targo.core.levels import LEVELS, level_range
+from targo.core.storage import check_output_file
 from targo.drivers.sim.objects import catalog
 from targo.models.sam import CHECKPOINTS as SAM_MODELS
 from targo.models.segmentation import SegmentationError
@@ -38,7 +39,7 @@ def select(
             autocompletion=complete(LEVELS), help="Sim only: set up a scene with a target at this level first."
         ),
     ] = None,
-    seed: Annotated[int, typer.Option(help="Sim only: the scene's seed.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Sim only: the scene's seed.")] = 0,
     calibration: Annotated[Optional[Path], typer.Option(help="Calibration file for the camera pose.")] = None,
     segmenter: Annotated[
         Optional[str],
@@ -68,6 +69,8 @@ def select(
     seg_name, seg_options = config.segmenter_options(segmenter, sam_checkpoint, sam_model, sam_device)
     seg = make_segmenter(seg_name, **seg_options)
     out = out or Path("logs") / "select" / f"{dt.datetime.now():%Y%m%d-%H%M%S}.rrd"
+    made = [d for d in out.parents if not d.exists()]
+    check_output_file(out, "--out")  # before the cell is built or a frame taken
     with build_cell(config, seed=seed, calibration=calibration) as the_cell:
         if the_cell.sim is not None and the_cell.camera.ground_truth:
             the_cell.sim.reset(seed=[seed, 1])
@@ -80,6 +83,7 @@ def select(
             )
         frame = the_cell.camera.capture()
         rec = SelectionViewer(out, live=viewer and has_display() and not as_json)
+        selected = False
         try:
             rec.frame(frame)
             if prompt is None:
@@ -117,8 +121,14 @@ def select(
                 else ""
             )
             rec.selection(sel, prompt, note)
+            selected = True
         finally:
-            rec.close()
+            rec.close(keep=selected)  # a refused or abandoned prompt leaves no recording
+            for d in made if not selected else ():  # nor the folders made for it (deepest first)
+                try:
+                    d.rmdir()
+                except OSError:
+                    break
     d["recording"] = str(out)
     if as_json:
         print(json.dumps(d, indent=2))

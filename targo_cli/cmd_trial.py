@@ -19,7 +19,9 @@ from targo.choices import complete
 from targo.cmd_review import has_display, rerun_executable
 from targo.config import build_cell, load_config
 from targo.core.errors import ConfigError, TargoError
+from targo.core.interrupts import request_stop
 from targo.core.levels import LEVELS, level_range
+from targo.core.storage import check_writable
 from targo.drivers.sim.objects import catalog
 from targo.models.planners import PLANNERS, make_planner
 from targo.models.sam import CHECKPOINTS as SAM_MODELS
@@ -28,8 +30,7 @@ from targo.motion_checks import ready_to_move
 from targo.protocols.protocol import ProtocolRun, protocol_dir, run_trials
 from targo.protocols.selection import SelectionViewer
 from targo.protocols.terminal_operator import TerminalOperator
-from targo.protocols.tracker import check_writable
-from targo.protocols.trial import SimOperator, TrialOptions, request_stop
+from targo.protocols.trial import SimOperator, TrialOptions
 
 
 def run_trial(
@@ -57,7 +58,9 @@ def run_trial(
     cell: Annotated[
         Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")
     ] = None,
-    seed: Annotated[Optional[int], typer.Option(help="Base seed; trial k uses SEED + k (recorded per trial).")] = None,
+    seed: Annotated[
+        Optional[int], typer.Option(min=0, help="Base seed; trial k uses SEED + k (recorded per trial).")
+    ] = None,
     calibration: Annotated[
         Optional[Path], typer.Option(help="Hand-eye calibration file (targo calibrate) to use for the camera pose.")
     ] = None,
@@ -216,7 +219,7 @@ def run_trial(
     finally:
         the_cell.disconnect()
         if viewer is not None:
-            viewer.close()
+            viewer.close(keep=True)  # the prompts of every trial, for review
     run = ProtocolRun(logs, protocol)
     ok = sum(r.row["outcome"] == "success" for r in results)
     if as_json:

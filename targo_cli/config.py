@@ -46,6 +46,7 @@ from targo.core.cell import Cell, Container, Workspace
 from targo.core.errors import ConfigError
 from targo.core.geometry import pose
 from targo.core.options import key_name, option, parse_options
+from targo.core.storage import usable_path
 from targo.drivers.base import NoOptions
 from targo.drivers.context import DriverContext
 from targo.drivers.registry import driver_class, make_driver
@@ -225,13 +226,16 @@ def config_from_table(raw: dict, p: Path) -> CellConfig:
     guesses = given(parse_options(CalibrationSection, raw.get("calibration", {}), "[calibration]"))
     perception = given(parse_options(PerceptionSection, raw.get("perception", {}), "[perception]"))
 
-    def beside(path: str | None) -> str | None:  # a path relative to the cell.toml
-        return None if path is None or Path(path).is_absolute() else str((p.parent / path).resolve())
+    def beside(path: str | None, what: str) -> str | None:  # a path relative to the cell.toml
+        if path is None:
+            return None
+        path = str(usable_path(path, what))
+        return path if Path(path).is_absolute() else str((p.parent / path).resolve())
 
     if perception.get("sam_checkpoint"):
-        perception["sam_checkpoint"] = beside(perception["sam_checkpoint"]) or perception["sam_checkpoint"]
-    calibration = beside(cell.calibration) or cell.calibration
-    objects = beside(sim.objects) or sim.objects
+        perception["sam_checkpoint"] = beside(perception["sam_checkpoint"], "[perception] sam_checkpoint")
+    calibration = beside(cell.calibration, "[cell] calibration")
+    objects = beside(sim.objects, "[sim] objects")
     drivers = {}
     for kind in ("camera", "arm", "gripper"):
         table = dict(raw.get(kind, DEFAULT[kind]))

@@ -14,7 +14,8 @@ DEVICE = 3  # a device failed or the arm cannot reach a pose; a trial ended abor
 # cluster tasks failed after their retries
 LIMIT = 4  # a motion command outside the motion limits (nothing sent); a calibration check that failed
 NOT_READY = 5  # a real cell that must not move (no usable calibration)
-INTERRUPTED = 130  # Ctrl-C
+INTERRUPTED = 130  # Ctrl-C (128 + SIGINT)
+TERMINATED = 143  # SIGTERM during run-trial (128 + SIGTERM): the arm stopped, the trial recorded aborted
 
 # Most specific first: the first class the error is an instance of gives the code.
 ERROR_CODES: tuple[tuple[type[TargoError], int], ...] = (

@@ -81,6 +81,11 @@ def test_exit_codes_come_from_one_table():
         (["run-trial", "--trials", "0"], "--trials"),
         (["datagen", "--out", "x", "--scenes", "0"], "--scenes"),
         (["train", "grasp", "--data", "x", "--epochs", "0"], "--epochs"),
+        (["run-trial", "--seed", "-5"], "--seed"),
+        (["datagen", "--out", "x", "--seed", "-1"], "--seed"),
+        (["benchmark", "--seed", "-5"], "--seed"),
+        (["select", "--seed", "-5"], "--seed"),
+        (["benchmark", "--workspace-size", "nan"], "--workspace-size"),
     ],
 )
 def test_bad_command_lines_are_usage_errors(tmp_path, args, words):
@@ -122,14 +127,19 @@ def test_unknown_driver(tmp_path):
         ("[safety]\nmax_speed = nan\n", ["[safety] max_speed must be a positive finite number"]),
         ("[robot]\ntype = 'x'\n", ["unknown section(s) robot"]),
         ("[sim]\nobjects = 'no/such/folder'\n", ["objects folder", "does not exist"]),
+        (f"[sim]\nobjects = '{'x' * 300}'\n", ["[sim] objects: path too long (300 characters"]),
+        ('[sim]\nobjects = "a\\u0000b"\n', ["[sim] objects: a path cannot hold a NUL"]),
+        (f"[cell]\nname = 'x'\ncalibration = '{'c' * 256}.json'\n", ["[cell] calibration: path too long"]),
+        ('[camera]\ntype = "replay"\nframes = "f\\u0000.npz"\n', ["[camera] frames: a path cannot hold a NUL"]),
     ],
 )
 def test_bad_config(tmp_path, text, words):
     cfg = tmp_path / "cell.toml"
     cfg.write_text(text)
-    p = targo("run-trial", "--cell", cfg, "--logs", tmp_path / "logs")
-    _one_line_error(p, *words)
-    assert not (tmp_path / "logs" / "default" / "trials.csv").exists()
+    for dry in ([], ["--dry-run"]):
+        p = targo("run-trial", "--cell", cfg, "--logs", tmp_path / "logs", *dry)
+        _one_line_error(p, *words)
+        assert not (tmp_path / "logs").exists()  # not even an empty protocol folder
 
 
 def test_missing_config(tmp_path):
@@ -339,3 +349,23 @@ def test_a_sim_cell_with_a_camera_that_has_no_ground_truth_is_refused(tmp_path):
     p = targo("run-trial", "--cell", tmp_path / "cell.toml", "--level", "easy", "--logs", tmp_path / "logs")
     _one_line_error(p, "has none: use [camera] type", "replay camera")
     assert p.returncode == 2 and not (tmp_path / "logs").exists()
+
+
+def test_an_output_path_that_cannot_be_written_is_refused_before_any_work(tmp_path):
+    """datagen, train and select check --out first (issue 14): one line, and nothing written or overwritten."""
+    notes = tmp_path / "notes.txt"
+    notes.write_text("my notes\n")
+    _one_line_error(targo("datagen", "--out", notes, "--scenes", "1", cwd=tmp_path), "exists and is not a folder")
+    for out, why in ((notes, "is not a readable weights file"), (tmp_path, "is a folder")):
+        p = targo("train", "grasp", "--model", "vgn", "--data", tmp_path / "no-data", "--out", out, cwd=tmp_path)
+        _one_line_error(p, why)
+    assert notes.read_text() == "my notes\n"
+    for out, why in ((tmp_path, "is a folder"), (Path("/proc/no/x.rrd"), "is not writable")):
+        _one_line_error(targo("select", "--point", "320,240", "--out", out, cwd=tmp_path), why)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+
+
+def test_select_refusing_its_prompt_writes_no_recording(tmp_path):
+    p = targo("select", "--point", "5,5", "--out", tmp_path / "new" / "s.rrd", cwd=tmp_path)
+    _one_line_error(p, "on the table or background")
+    assert not any(tmp_path.iterdir())  # no recording, no .partial, no folder made for it

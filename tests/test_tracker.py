@@ -173,7 +173,7 @@ def test_interrupted_trial_is_recorded_as_aborted(tmp_path, sig):
     assert proc.poll() is None
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    assert proc.returncode == 128 + sig and "interrupted" in err and "Traceback" not in err  # 130, 143
     rows = _data_rows(csv_path)
     assert rows[-1]["outcome"] == "aborted" and rows[-1]["failure_reason"] == "interrupted"
     assert all(r["outcome"] in ("success", "failure") for r in rows[:-1])

@@ -107,8 +107,12 @@ def test_train_baselines_through_the_cli(small_dataset, tmp_path, model, ck_mode
     from targo.models.planners import make_planner
 
     assert make_planner("giga" if model.startswith("giga") else model, out).meta["model"] == ck_model
-    bad = targo("train", "grasp", "--model", "giga", "--data", tmp_path, "--out", out)
+    bad = targo("train", "grasp", "--model", "giga", "--data", tmp_path, "--out", tmp_path / "new.pt")
     assert bad.returncode != 0 and "setup.json is missing" in bad.stderr
+    other = "vgn" if model.startswith("giga") else "giga"  # another model's file is not overwritten
+    bad = targo("train", "grasp", "--model", other, "--data", root, "--out", out)
+    assert bad.returncode != 0 and f"is a {ck_model} checkpoint, not {other}" in bad.stderr
+    assert ck.load_checkpoint(out, ck_model)[0]["training"] == meta["training"]
 
 
 @pytest.mark.slow
