@@ -10,6 +10,7 @@ captured earlier (on the real cell, or saved from the sim with `save_frames`), w
 from __future__ import annotations
 
 import time
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -43,6 +44,40 @@ class ReplayOptions:
     mount: Literal["fixed", "wrist"] = option("fixed", "where the recording's camera was mounted")
 
 
+MAX_BYTES = 4_000_000_000  # what the arrays of a recording may hold once loaded (a 640x480 frame: 2.1 MB)
+
+
+def _check_declared_size(path: Path) -> None:
+    """Read the arrays' headers before their data: a file declaring more than MAX_BYTES (a zip bomb or a
+    mistake) is refused without being decompressed."""
+    with zipfile.ZipFile(path) as zf:
+        total = 0
+        for info in zf.infolist():
+            with zf.open(info) as f:
+                version = np.lib.format.read_magic(f)
+                read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+                shape, _, dtype = read(f)
+            total += int(np.prod(shape, dtype=object)) * dtype.itemsize
+        if total > MAX_BYTES:
+            raise ValueError(f"its arrays declare {total / 1e9:.1f} GB (at most {MAX_BYTES / 1e9:g} GB)")
+
+
+def _bad_frames(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray) -> str | None:
+    """Why recorded frames cannot be a camera's (None when they can): no frame, colour that is not 8-bit,
+    depth that is not metres (negative or infinite; NaN and 0 are holes), intrinsics that project nothing."""
+    if len(rgb) == 0:
+        return "no frame in the file"
+    if rgb.dtype != np.uint8:
+        return f"rgb is {rgb.dtype}, not uint8"
+    if not np.issubdtype(depth.dtype, np.floating):
+        return f"depth is {depth.dtype}, not metres as floats"
+    if np.isinf(depth).any() or (depth < 0).any():
+        return "depth holds infinite or negative values (holes are NaN or 0)"
+    if not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0 or K[0, 1] != 0 or list(K[2]) != [0, 0, 1]:
+        return "K is not a camera matrix (finite, positive focal lengths, last row 0 0 1)"
+    return None
+
+
 class ReplayCamera(Camera):
     name = "replay camera"
     Options = ReplayOptions
@@ -54,14 +89,18 @@ class ReplayCamera(Camera):
         self.loop = o.loop
         self.mount = o.mount
         try:
+            _check_declared_size(self.path)
             with np.load(self.path, allow_pickle=False) as z:
                 self.rgb, self.depth, K = z["rgb"], z["depth"], np.asarray(z["K"], float)
         except FileNotFoundError:
             raise ConfigError(f"replay frames {str(self.path)!r} do not exist") from None
-        except (OSError, ValueError, KeyError) as e:
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as e:
             raise ConfigError(f"replay frames {self.path} are not an npz with rgb, depth and K: {e}") from None
         if self.rgb.ndim != 4 or self.rgb.shape[:3] != self.depth.shape or self.rgb.shape[-1] != 3 or K.shape != (3, 3):
             raise ConfigError(f"replay frames {self.path}: rgb must be (N, H, W, 3), depth (N, H, W), K (3, 3)")
+        why = _bad_frames(self.rgb, self.depth, K)
+        if why:
+            raise ConfigError(f"replay frames {self.path}: {why}")
         h, w = self.depth.shape[1:]
         self._intrinsics = Intrinsics(w, h, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
         self.index = 0

@@ -3,6 +3,7 @@
 import sys
 import textwrap
 
+import numpy as np
 import pytest
 
 from targo.config import load_config
@@ -88,3 +89,51 @@ def _empty(tmp_path):
     d = tmp_path / "empty"
     d.mkdir()
     return d
+
+
+@pytest.mark.parametrize(
+    "arrays, why",
+    [
+        ({"rgb": np.zeros((0, 4, 5, 3), np.uint8), "depth": np.zeros((0, 4, 5), np.float32)}, "no frame"),
+        ({"rgb": np.zeros((1, 4, 5, 3), np.float64), "depth": np.zeros((1, 4, 5), np.float32)}, "not uint8"),
+        ({"rgb": np.zeros((1, 4, 5, 3), np.uint8), "depth": np.zeros((1, 4, 5), np.int64)}, "not metres"),
+        ({"rgb": np.zeros((1, 4, 5, 3), np.uint8), "depth": np.full((1, 4, 5), -1.0)}, "negative"),
+        ({"rgb": np.zeros((1, 4, 5, 3), np.uint8), "depth": np.full((1, 4, 5), np.inf)}, "infinite"),
+        ({"K": np.full((3, 3), np.nan)}, "K is not a camera matrix"),
+        ({"K": np.diag([-540.0, 540.0, 1.0])}, "K is not a camera matrix"),
+        ({"rgb": np.zeros((1, 4, 5), np.uint8)}, "rgb must be"),
+        ({"depth": None}, "not an npz with rgb, depth and K"),
+    ],
+)
+def test_damaged_replay_frames_are_one_line_refusals(tmp_path, arrays, why):
+    """Frames for the replay camera are validated before use (issue 14): a loop over no frames, NaN
+    intrinsics or negative depth would otherwise reach the perception."""
+    from targo.drivers.replay_camera import ReplayCamera
+
+    good = {
+        "rgb": np.zeros((2, 4, 5, 3), np.uint8),
+        "depth": np.full((2, 4, 5), 0.5, np.float32),
+        "K": np.array([[540.0, 0, 2.5], [0, 540.0, 2.0], [0, 0, 1]]),
+    }
+    np.savez(tmp_path / "good.npz", **good)
+    assert ReplayCamera({"frames": "good.npz", "loop": True}, DriverContext(tmp_path)).intrinsics.fx == 540.0
+    np.savez(tmp_path / "bad.npz", **{k: v for k, v in {**good, **arrays}.items() if v is not None})
+    with pytest.raises(ConfigError, match=why) as e:
+        ReplayCamera({"frames": "bad.npz", "loop": True}, DriverContext(tmp_path))
+    assert "\n" not in str(e.value)
+
+
+def test_a_replay_file_declaring_huge_arrays_is_refused_unread(tmp_path, monkeypatch):
+    from targo.drivers import replay_camera
+
+    np.savez_compressed(
+        tmp_path / "f.npz",
+        rgb=np.zeros((50, 480, 640, 3), np.uint8),  # 46 MB declared, a few kB on disk
+        depth=np.zeros((50, 480, 640), np.float32),
+        K=np.eye(3),
+    )
+    assert (tmp_path / "f.npz").stat().st_size < 1_000_000
+    monkeypatch.setattr(replay_camera, "MAX_BYTES", 10_000_000)
+    monkeypatch.setattr(np, "load", lambda *a, **k: pytest.fail("the data was read"))
+    with pytest.raises(ConfigError, match=r"declare 0.1 GB \(at most 0.01 GB\)"):
+        replay_camera.ReplayCamera({"frames": "f.npz"}, DriverContext(tmp_path))
