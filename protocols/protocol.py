@@ -83,7 +83,7 @@ def run_trials(
     """
     run = ProtocolRun(Path(logs), protocol)
     tracker = run.tracker().open()
-    check_writable(run.recordings())
+    check_writable(run.recordings(), keep=opts.record)  # --no-record: no recordings/ folder either
     base = secrets.randbelow(2**31) if seed is None else int(seed)
     prefix = run.protocol
 

@@ -74,6 +74,7 @@ def test_calibrate_in_the_sim_then_offline_then_use_it(tmp_path):
     assert np.allclose(re_doc["transform"], doc["transform"], atol=1e-6)
     trial = targo("run-trial", "--calibration", out, "--logs", tmp_path / "logs", "--seed", "5", "--no-record")
     assert trial.returncode == 0, trial.stderr
+    assert not (tmp_path / "logs" / "default" / "recordings").exists()  # --no-record: not even the folder
     import csv
 
     with open(tmp_path / "logs" / "default" / "trials.csv", newline="") as f:
