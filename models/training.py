@@ -357,6 +357,7 @@ def train(
     start_epoch, history = 0, []
     other_training, other_metrics = {}, {}  # a TARGO-Net file keeps the record of the part not trained now
     check_output_file(out, "the checkpoint")  # before any work, not after the first epoch
+    before = None  # the training record of the weights this run starts from: the chain of earlier rounds
     if out.exists():  # a file there must be a checkpoint of this model: it is replaced, never a stranger's file
         meta, sd = ck.load_checkpoint(out, ck_model, config_name)
     if out.exists() and (resume or kind == "completion" or model == "targo-net"):
@@ -364,11 +365,14 @@ def train(
         old_training, old_metrics = meta.get("training", {}), meta.get("metrics", {})
         other_training = {k: v for k, v in old_training.items() if k in ("completion", "grasp") and k != kind}
         other_metrics = {k: v for k, v in old_metrics.items() if k in ("completion", "grasp") and k != kind}
+        own = old_training.get(kind)
+        before = own.get("before") if resume and isinstance(own, dict) else own
         if resume:
             history = list(old_metrics.get(kind, {}).get("history", []))
     if init is not None and not resume:
-        _, sd = ck.load_checkpoint(init, ck_model, config_name)
+        init_meta, sd = ck.load_checkpoint(init, ck_model, config_name)
         net.load_state_dict(sd)
+        before = init_meta.get("training", {}).get(kind)
     if kind == "completion":
         module = net.completion
         train_set, val_set = completion_pairs(root, module.cfg.n_input, cfg.val_fraction)
@@ -475,6 +479,7 @@ def train(
                     "labels_seen": labels_seen,
                     "config": asdict(cfg),
                     "device": device,
+                    **({"before": before} if before else {}),
                 },
             }
             ck.save_checkpoint(

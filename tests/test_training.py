@@ -113,6 +113,13 @@ def test_train_baselines_through_the_cli(small_dataset, tmp_path, model, ck_mode
     bad = targo("train", "grasp", "--model", other, "--data", root, "--out", out)
     assert bad.returncode != 0 and f"is a {ck_model} checkpoint, not {other}" in bad.stderr
     assert ck.load_checkpoint(out, ck_model)[0]["training"] == meta["training"]
+    # a round started from that file keeps its record: the chain of rounds travels in the metadata
+    nxt = tmp_path / "round2.pt"
+    args = ("--data", root, "--epochs", "1", "--max-steps", "1", "--batch", "4")
+    p = targo("train", "grasp", "--model", model, *args, "--init", out, "--out", nxt)
+    assert p.returncode == 0, p.stderr
+    record = ck.load_checkpoint(nxt, ck_model)[0]["training"]["grasp"]
+    assert record["init"] == str(out) and record["before"] == meta["training"]["grasp"]
 
 
 @pytest.mark.slow
