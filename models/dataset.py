@@ -215,7 +215,7 @@ def scene_occlusion(path: Path) -> float:
     return float(occ)
 
 
-def _bins(values: list[float]) -> dict[str, int]:
+def occlusion_bins(values: list[float]) -> dict[str, int]:
     out: dict[str, int] = {}
     for v in values:
         b = bin_of(v) or "[0.9, 1.0]"
@@ -245,12 +245,13 @@ def info(root: Path) -> dict:
     kinds = [SCENE_NAME.match(g["scene_id"])["kind"] if SCENE_NAME.match(g["scene_id"]) else "?" for g in grasps]
     return {
         "root": str(root),
+        "format": "full",
         "size": setup.size,
         "image": [setup.width, setup.height],
         "scenes": len(scenes),
         "scene_files": {"cluttered": len(clutter), "single": len(files) - len(clutter)},
         "targets": len({(m["scene"], m["target"]) for m in map(SCENE_NAME.match, names)}),
-        "occlusion_histogram": _bins(occ),
+        "occlusion_histogram": occlusion_bins(occ),
         "grasps": len(grasps),
         "positives": int(sum(labels)),
         "grasps_by_kind": {"cluttered": kinds.count("c"), "single": kinds.count("s")},

@@ -23,8 +23,10 @@ from targo.models.dataset import (
     DatasetError,
     extrinsic_to_matrix,
     load_scene,
+    occlusion_bins,
     read_grasps,
     read_setup,
+    scene_occlusion,
     write_grasps,
 )
 from targo.models.perception import backproject
@@ -146,3 +148,44 @@ def write_cache(roots: list[Path] | Path, out: Path, progress=None) -> dict:
     }
     (out / "cache.json").write_text(json.dumps(report, indent=2))
     return report
+
+
+def slim_info(root: Path) -> dict:
+    """`targo dataset info` of a slim root, in the keys of a full root's (`dataset.info`): its targets from
+    cache/, the occlusion histogram from their occ_targ, the grasps and the sources it was made from; every
+    target grasps.csv names must have its cache file."""
+    root = Path(root)
+    setup = read_setup(root)
+    try:
+        report = json.loads((root / "cache.json").read_text())
+        if not isinstance(report, dict):
+            raise ValueError("not a table")
+    except (ValueError, UnicodeDecodeError) as e:
+        raise DatasetError(f"{root / 'cache.json'} is damaged: {e}") from None
+    grasps = read_grasps(root)
+    files = sorted(p for p in (root / "cache").glob("*.npz") if SCENE_NAME.match(p.stem))
+    names = {p.stem for p in files}
+    missing = sorted({g["scene_id"] for g in grasps} - names)
+    if missing:
+        raise DatasetError(
+            f"{root}: grasps.csv names {len(missing)} target(s) with no file in cache/, e.g. {missing[0]}"
+        )
+    clutter = [p for p in files if SCENE_NAME.match(p.stem)["kind"] == "c"]
+    kinds = [SCENE_NAME.match(g["scene_id"])["kind"] for g in grasps]
+    return {
+        "root": str(root),
+        "format": "slim",
+        "sources": report.get("sources"),
+        "size": setup.size,
+        "image": [setup.width, setup.height],
+        "scenes": len({SCENE_NAME.match(n)["scene"] for n in names}),
+        "scene_files": {"cluttered": len(clutter), "single": len(files) - len(clutter)},
+        "targets": len({(m["scene"], m["target"]) for m in map(SCENE_NAME.match, names)}),
+        "occlusion_histogram": occlusion_bins([scene_occlusion(p) for p in clutter]),
+        "grasps": len(grasps),
+        "positives": int(sum(int(float(g["label"])) for g in grasps)),
+        "grasps_by_kind": {"cluttered": kinds.count("c"), "single": kinds.count("s")},
+        "mesh_pose_dict_missing": None,  # a slim root carries none: rebuild reads the full roots
+        "occupancy_files": len(list((root / "occ").glob("*.npz"))) if (root / "occ").is_dir() else 0,
+        "cache_bytes": sum(p.stat().st_size for p in files),
+    }

@@ -12,7 +12,7 @@ from rich.progress import Progress
 from rich.table import Table
 
 from targo.models.dataset import info, rebuild
-from targo.models.train_cache import write_cache
+from targo.models.train_cache import is_slim, slim_info, write_cache
 
 app = typer.Typer(
     help="Read TARGO / VGN datasets (setup.json, grasps.csv, scenes/, mesh_pose_dict/).", no_args_is_help=True
@@ -24,19 +24,24 @@ def info_cmd(
     root: Annotated[Path, typer.Argument(help="Dataset root.")],
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
 ) -> None:
-    """Scenes, targets, the occlusion histogram, grasps and positives."""
+    """Scenes, targets, the occlusion histogram, grasps and positives (of a full root or a slim one)."""
 
-    d = info(root)
+    d = slim_info(root) if is_slim(root) else info(root)
     if as_json:
         print(json.dumps(d, indent=2))
         return
     console = Console()
     console.print(f"[bold]{d['root']}[/]: workspace {d['size']:.3g} m, images {d['image'][0]}x{d['image'][1]}")
+    files = "scene files" if d["format"] == "full" else "target files in cache/"
     console.print(
         f"{d['scenes']} scenes ({d['scene_files']['cluttered']} cluttered and {d['scene_files']['single']} "
-        f"single scene files), {d['targets']} targets; {d['grasps']} grasps, {d['positives']} positive "
+        f"single {files}), {d['targets']} targets; {d['grasps']} grasps, {d['positives']} positive "
         f"({d['grasps_by_kind']['cluttered']} in cluttered scenes)"
     )
+    if d["format"] == "slim":
+        console.print(
+            f"a slim training root ({d['cache_bytes'] / 1e6:.1f} MB) made from {', '.join(d['sources'] or [])}"
+        )
     console.print(
         f"{d['occupancy_files']} occupancy sample files (occ/: GIGA's scene completion)"
         if d["occupancy_files"]

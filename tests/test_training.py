@@ -1,6 +1,7 @@
 """`targo train`: completion and grasp training, checkpoints per epoch, resume, and the split by scene."""
 
 import csv
+import json
 
 import numpy as np
 import pytest
@@ -302,6 +303,13 @@ def test_a_slim_root_gives_the_trainers_the_same_inputs(small_dataset, tmp_path)
         assert len(x) == len(y) > 0 and all(np.array_equal(u, v) for pu, pv in zip(x, y) for u, v in zip(pu, pv))
     bad = targo("dataset", "slim", slim, "--out", tmp_path / "again")
     assert bad.returncode != 0 and "already a slim root" in bad.stderr and "Traceback" not in bad.stderr
+    full_info, slim_info = (json.loads(targo("dataset", "info", r, "--json").stdout) for r in (root, slim))
+    assert slim_info["format"] == "slim" and slim_info["sources"] == [str(root)]
+    for key in ("grasps", "positives", "grasps_by_kind", "size", "image", "occupancy_files"):
+        assert slim_info[key] == full_info[key], key
+    assert 0 < slim_info["targets"] <= full_info["targets"] and sum(slim_info["occlusion_histogram"].values()) > 0
+    table = targo("dataset", "info", slim)
+    assert table.returncode == 0 and "a slim training root" in table.stdout, table.stderr
     twice = targo("dataset", "slim", root, root, "--out", tmp_path / "twice")
     assert twice.returncode != 0 and "named twice" in twice.stderr and "Traceback" not in twice.stderr
 
