@@ -102,6 +102,7 @@ class SelectionViewer:
         self.rr = rr
         self.path = Path(path)
         self.partial = self.path.with_name(self.path.name + ".partial")  # `path` only once a mask is chosen
+        self._made = [d for d in self.path.parents if not d.exists()]  # deepest first
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.rec = rr.RecordingStream("targo-select")
         self.live = live
@@ -141,11 +142,17 @@ class SelectionViewer:
         self.rec.log("log", rr.TextLog(note, level="INFO" if sel is not None else "WARN"))
 
     def close(self, keep: bool) -> Path:
-        """End the recording: moved to `path` when `keep` (a selection was made), else removed."""
+        """End the recording: moved to `path` when `keep` (a selection was made), else removed with the
+        folders made for it, so a refused prompt leaves nothing."""
         self.rec.flush()
         self.rec.disconnect()
         if keep:
             self.partial.replace(self.path)
-        else:
-            self.partial.unlink(missing_ok=True)
+            return self.path
+        self.partial.unlink(missing_ok=True)
+        for d in self._made:
+            try:
+                d.rmdir()
+            except OSError:
+                break
         return self.path

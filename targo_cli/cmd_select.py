@@ -69,7 +69,6 @@ def select(
     seg_name, seg_options = config.segmenter_options(segmenter, sam_checkpoint, sam_model, sam_device)
     seg = make_segmenter(seg_name, **seg_options)
     out = out or Path("logs") / "select" / f"{dt.datetime.now():%Y%m%d-%H%M%S}.rrd"
-    made = [d for d in out.parents if not d.exists()]
     check_output_file(out, "--out")  # before the cell is built or a frame taken
     with build_cell(config, seed=seed, calibration=calibration) as the_cell:
         if the_cell.sim is not None and the_cell.camera.ground_truth:
@@ -88,7 +87,7 @@ def select(
             rec.frame(frame)
             if prompt is None:
                 say(
-                    f"The frame is in {'the rerun viewer' if rec.live else str(out)}; type a prompt "
+                    f"The frame is in {'the rerun viewer' if rec.live else str(rec.partial)}; type a prompt "
                     "(X,Y or X0,Y0,X1,Y1), or q to quit."
                 )
             for _ in range(5):
@@ -124,11 +123,6 @@ def select(
             selected = True
         finally:
             rec.close(keep=selected)  # a refused or abandoned prompt leaves no recording
-            for d in made if not selected else ():  # nor the folders made for it (deepest first)
-                try:
-                    d.rmdir()
-                except OSError:
-                    break
     d["recording"] = str(out)
     if as_json:
         print(json.dumps(d, indent=2))
