@@ -47,3 +47,12 @@ def usable_path(path: str | Path, what: str) -> Path:
     if len(os.fsencode(text)) > 4096 or any(len(os.fsencode(part)) > 255 for part in Path(text).parts):
         raise ConfigError(f"{what}: path too long ({len(text)} characters; at most 255 per name)")
     return Path(text)
+
+
+def check_output_folder(path: Path, what: str) -> None:
+    """Fail early, with one line, when the folder `path` cannot be made or written (a file is there, or its
+    parent cannot be written). Nothing is created."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise StorageError(f"{what} {str(path)!r} exists and is not a folder")
+    check_writable(path, keep=False, what=what)

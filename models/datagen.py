@@ -44,6 +44,7 @@ from targo.core.cluster import ray_map
 from targo.core.errors import StorageError, TargoError
 from targo.core.geometry import invert, pose, transform_points
 from targo.core.levels import occlusion_level
+from targo.core.storage import check_output_folder
 from targo.drivers.base import RGBDFrame
 from targo.drivers.sim.camera import TARGO_INTRINSICS
 from targo.drivers.sim.hand import FloatingHand, HandGeometry, execute_grasp
@@ -417,12 +418,8 @@ def generate(
     sees); then write setup.json, grasps_raw.csv and the cleaned grasps.csv."""
 
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise StorageError(f"{out} exists and is not a folder: --out takes a dataset folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise StorageError(f"cannot create {out}: {e.strerror or e}") from None
+    check_output_folder(out, "the dataset folder")
+    out.mkdir(parents=True, exist_ok=True)
     lock = FileLock(out / ".datagen.lock")
     try:
         lock.acquire(timeout=0)

@@ -27,6 +27,7 @@ import numpy as np
 from targo.core.errors import TargoError
 from targo.core.geometry import from_pos_quat, invert, pose, to_pos_quat
 from targo.core.levels import bin_of
+from targo.core.storage import check_output_folder
 from targo.drivers.base import Intrinsics
 from targo.drivers.sim.truth import sim_occlusion_levels
 from targo.models.grasp_sampling import hull_tsdf
@@ -360,6 +361,7 @@ def rebuild(root: Path, out: Path, progress=None) -> RebuildReport:
     """
 
     root, out = Path(root), Path(out)
+    check_output_folder(out, "the rebuilt dataset's folder")  # before any scene is read
     if out.exists() and any(out.iterdir()):
         raise DatasetError(f"{out} exists and is not empty")
     setup = read_setup(root)

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from targo.core.geometry import invert, transform_points
+from targo.core.storage import check_output_folder
 from targo.models.dataset import (
     SCENE_NAME,
     DatasetError,
@@ -95,6 +96,7 @@ def write_cache(roots: list[Path] | Path, out: Path, progress=None) -> dict:
     out = Path(out)
     if not roots:
         raise DatasetError("no dataset root to cache")
+    check_output_folder(out, "the slim root's folder")
     if len({r.resolve() for r in roots}) < len(roots):
         raise DatasetError(f"a dataset root is named twice: {', '.join(map(str, roots))}")
     setups = []

@@ -13,6 +13,7 @@ from rich.table import Table
 from targo.choices import complete
 from targo.core.cluster import check_address
 from targo.core.errors import ConfigError
+from targo.core.storage import check_output_folder
 from targo.models.planners import PLANNERS, NoCheckpointError, make_planner
 from targo.progress import tracked
 from targo.protocols.offline_benchmark import PlannerSpec, plot, run_benchmark, run_benchmark_ray
@@ -60,6 +61,7 @@ def benchmark(
     import torch
 
     torch.set_num_threads(threads)
+    check_output_folder(out, "--out")  # before any scene is run
     if ray:
         check_address(ray)  # before anything is written or loaded
     given = {}

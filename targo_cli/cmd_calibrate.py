@@ -18,6 +18,7 @@ from targo.calibration.files import load_samples, read_calibration, save_samples
 from targo.choices import complete
 from targo.config import build_cell, load_config
 from targo.core.errors import ConfigError, StorageError, TargoError
+from targo.core.storage import check_output_file, check_output_folder
 from targo.progress import tracked
 
 app = typer.Typer(
@@ -79,6 +80,10 @@ def calibrate(
 
     console = Console()
     confirm = _confirm(yes)
+    if out is not None:
+        check_output_file(out, "--out")  # before the board moves through its poses, not after
+    if samples_dir is not None:
+        check_output_folder(samples_dir, "--samples-dir")
     if check is not None:
         doc = read_calibration(check)
         config = load_config(cell)
@@ -180,6 +185,9 @@ def board_cmd(
     import cv2
 
     spec = _spec(dictionary, squares, square, marker)
+    if out.suffix.lower() not in (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp"):
+        raise ConfigError(f"--out {str(out)!r}: give an image file (.png, .jpg, .tif or .bmp)")
+    check_output_file(out, "--out")
     img = spec.image(px_per_m=dpi / 0.0254)
     out.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(out), img):

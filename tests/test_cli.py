@@ -362,6 +362,14 @@ def test_an_output_path_that_cannot_be_written_is_refused_before_any_work(tmp_pa
     assert notes.read_text() == "my notes\n"
     for out, why in ((tmp_path, "is a folder"), (Path("/proc/no/x.rrd"), "is not writable")):
         _one_line_error(targo("select", "--point", "320,240", "--out", out, cwd=tmp_path), why)
+    for args, why in [
+        (("benchmark", "--scenes", "1", "--planner", "antipodal", "--out", notes), "exists and is not a folder"),
+        (("calibrate", "--poses", "4", "--out", tmp_path), "is a folder"),  # before any pose is visited
+        (("calibrate", "board", "--out", tmp_path / "board.xyz"), "give an image file"),
+        (("dataset", "rebuild", tmp_path / "no-data", "--out", notes), "exists and is not a folder"),
+        (("dataset", "slim", tmp_path / "no-data", "--out", notes), "exists and is not a folder"),
+    ]:
+        _one_line_error(targo(*args, cwd=tmp_path), why)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
 
 
