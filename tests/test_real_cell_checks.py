@@ -130,11 +130,47 @@ def test_real_cell_config_errors(tmp_path):
             load_config(cfg)
 
 
+def _write_replay_cell(tmp_path: Path, frames, T_base_cam, name: str, log: Path, workspace: str = "") -> Path:
+    """A non-sim cell.toml beside its recorded frames and an eye-to-hand calibration at T_base_cam: the replay
+    camera, the plugin arm and gripper writing to `log`; `workspace` is an optional [workspace] table."""
+    from targo.drivers.replay_camera import save_frames
+
+    save_frames(tmp_path / "frames.npz", frames)
+    (tmp_path / "calib.json").write_text(
+        json.dumps(
+            {
+                "schema": 1,
+                "kind": "targo-hand-eye",
+                "mode": "eye-to-hand",
+                "transform": np.asarray(T_base_cam).tolist(),
+                "created_at": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+                "cell": name,
+                "intrinsics": frames[0].intrinsics.to_dict(),
+            }
+        )
+    )
+    cfg = tmp_path / f"{name}.toml"
+    cfg.write_text(
+        f'[cell]\nname = "{name}"\ncalibration = "calib.json"\n{workspace}'
+        + textwrap.dedent(f'''
+        [camera]
+        type = "replay"
+        frames = "frames.npz"
+        [arm]
+        type = "lab-arm"
+        log = "{log}"
+        [gripper]
+        type = "lab-gripper"
+        log = "{log}"
+    ''')
+    )
+    return cfg
+
+
 @pytest.fixture
 def replay_cell(real_cell, tmp_path, sim_cell):
     """A non-sim cell: recorded frames (the replay camera), the plugin arm and gripper, a calibration; and
     the pixel an operator clicks for an easy target."""
-    from targo.drivers.replay_camera import save_frames
     from targo.drivers.sim.objects import TEST_OBJECTS
     from targo.models.segmentation import operator_click
 
@@ -149,40 +185,8 @@ def replay_cell(real_cell, tmp_path, sim_cell):
     seg = frame.truth.segmentation
     target = max(uids, key=lambda u: int((seg == u).sum()))  # the most visible object: an easy target
     x, y = operator_click(seg == target)
-    save_frames(tmp_path / "frames.npz", [frame, frame])
-    T_base_cam = world.T_base_cam
+    cfg = _write_replay_cell(tmp_path, [frame, frame], world.T_base_cam, "lab-2", log)
     world.reset(seed=0)
-    calib = tmp_path / "calib.json"
-    calib.write_text(
-        json.dumps(
-            {
-                "schema": 1,
-                "kind": "targo-hand-eye",
-                "mode": "eye-to-hand",
-                "transform": T_base_cam.tolist(),
-                "created_at": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-                "cell": "lab-2",
-                "intrinsics": frame.intrinsics.to_dict(),
-            }
-        )
-    )
-    cfg = tmp_path / "replay.toml"
-    cfg.write_text(
-        textwrap.dedent(f'''
-        [cell]
-        name = "lab-2"
-        calibration = "calib.json"
-        [camera]
-        type = "replay"
-        frames = "frames.npz"
-        [arm]
-        type = "lab-arm"
-        log = "{log}"
-        [gripper]
-        type = "lab-gripper"
-        log = "{log}"
-    ''')
-    )
     return cfg, log, env, (x, y)
 
 
@@ -261,7 +265,6 @@ def test_a_0_7_m_replay_cell_plans_grasps_the_gripper_can_take(real_cell, tmp_pa
 
     from targo.core.cell import Workspace
     from targo.drivers.base import RGBDFrame
-    from targo.drivers.replay_camera import save_frames
     from targo.drivers.sim.objects import catalog
     from targo.drivers.sim.world import SimConfig, SimWorld
     from targo.models.segmentation import operator_click
@@ -280,42 +283,9 @@ def test_a_0_7_m_replay_cell_plans_grasps_the_gripper_can_take(real_cell, tmp_pa
     finally:
         world.close()
     x, y = operator_click(seg == target)
-    save_frames(tmp_path / "frames.npz", [frame, frame])
-    (tmp_path / "calib.json").write_text(
-        json.dumps(
-            {
-                "schema": 1,
-                "kind": "targo-hand-eye",
-                "mode": "eye-to-hand",
-                "transform": T_base_cam.tolist(),
-                "created_at": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-                "cell": "lab-7",
-                "intrinsics": frame.intrinsics.to_dict(),
-            }
-        )
-    )
     origin = [round(float(v), 6) for v in ws.T_base_task[:3, 3]]
-    cfg = tmp_path / "replay7.toml"
-    cfg.write_text(
-        textwrap.dedent(f'''
-        [cell]
-        name = "lab-7"
-        calibration = "calib.json"
-        [workspace]
-        origin = {origin}
-        size = 0.7
-        table_z = {ws.table_z}
-        [camera]
-        type = "replay"
-        frames = "frames.npz"
-        [arm]
-        type = "lab-arm"
-        log = "{log}"
-        [gripper]
-        type = "lab-gripper"
-        log = "{log}"
-    ''')
-    )
+    workspace = f"[workspace]\norigin = {origin}\nsize = 0.7\ntable_z = {ws.table_z}\n"
+    cfg = _write_replay_cell(tmp_path, [frame, frame], T_base_cam, "lab-7", log, workspace)
     p = subprocess.run(
         [*TARGO, "run-trial", "--cell", cfg, "--logs", tmp_path / "logs", "--dry-run", "--planner", planner],
         input=f"{','.join(names)}\ntarget\n\n{x},{y}\n",
