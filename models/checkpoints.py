@@ -100,8 +100,11 @@ def save_checkpoint(
     config_name: str = "default",
     training: dict | None = None,
     metrics: dict | None = None,
+    grid: dict | None = None,
 ) -> dict:
-    """Write a checkpoint (to a temporary name, then renamed); returns its metadata."""
+    """Write a checkpoint (to a temporary name, then renamed); returns its metadata. `grid` is the cube the
+    network was trained on ({"size", "table_z", "resolution"}: `PlanningGrid`), which the planner places
+    around the target in any cell."""
 
     import torch
 
@@ -117,6 +120,7 @@ def save_checkpoint(
         "config": dict(spec.configs[config_name]),
         "training": training or {},
         "metrics": metrics or {},
+        **({"grid": dict(grid)} if grid else {}),
         "code_version": code_version(),
         "created_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "sha256": weights_sha256(sd),

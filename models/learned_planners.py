@@ -4,6 +4,7 @@ observed target voxels, as TARGO evaluates them (model_spec.md §3)."""
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import replace
 
@@ -23,7 +24,10 @@ from targo.models.grasp_sampling import (
     why_no_grasp,
 )
 from targo.models.planning import Plan, Planner
+from targo.models.planning_grid import PlanningGrid, TargetTooLarge, grasps_to_task, grid_observation, place_grid
 from targo.models.tsdf import CROP_MARGIN, denormalize, normalize, resample, tsdf_grid
+
+log = logging.getLogger(__name__)
 
 
 def collision_free(grasps: list, obs, rejections: dict, limit: int = 50, spacing: int = 4) -> list:
@@ -142,13 +146,15 @@ def occupancy_logits(decoder, planes: dict, resolution: int = 40) -> np.ndarray:
 
 
 class _Learned(Planner):
-    """A network planner: `plan` runs `_grasps`, which fills `timings` and `rejections` stage by stage."""
+    """A network planner: `plan` places the network's grid around the target (`planning_grid`) and runs
+    `_grasps` on the Observation seen from that grid, which fills `timings` and `rejections` stage by stage."""
 
     model = ""
 
     def __init__(self, net, meta: dict, sampling: SamplingConfig = SamplingConfig()):
         self.net, self.meta, self.sampling = net, meta, sampling
         self.name = self.model
+        self.grid = PlanningGrid.from_meta(meta)
         self.timings: dict[str, float] = {}
         self.rejections: dict[str, int] = {}
         self.completed: np.ndarray | None = None
@@ -160,8 +166,20 @@ class _Learned(Planner):
 
     def plan(self, obs) -> Plan:
         self.timings, self.rejections, self.completed = {}, {}, None
-        grasps = self._grasps(obs)
-        return Plan(grasps, dict(self.rejections), dict(self.timings), self.completed)
+        try:
+            T_task_grid = place_grid(obs.target_cloud, obs.workspace, self.grid)
+        except TargetTooLarge as e:
+            log.warning("%s: no grasp", e)
+            return Plan([], {str(e): 1})
+        grasps = grasps_to_task(self._grasps(grid_observation(obs, T_task_grid, self.grid)), T_task_grid)
+        inside = [obs.workspace.contains(g.T_task_grasp[:3, 3][None])[0] for g in grasps]
+        if not all(inside):  # only where the cell is smaller than the grid
+            self.rejections["outside the workspace"] = self.rejections.get("outside the workspace", 0) + (
+                len(grasps) - sum(inside)
+            )
+            grasps = [g for g, ok in zip(grasps, inside) if ok]
+        completed = None if self.completed is None else self.completed + T_task_grid[:3, 3]
+        return Plan(grasps, dict(self.rejections), dict(self.timings), completed, T_task_grid, self.grid.size)
 
     def _grasps(self, obs) -> list:
         t = time.perf_counter()

@@ -15,13 +15,16 @@ from targo.models.grasp import Grasp
 @dataclass
 class Plan:
     """One plan: ranked task-frame grasps (best first, each past the hand collision check; empty if none),
-    why candidates were dropped (reason -> count), seconds per stage, and the completed target (task frame,
-    metres) where the planner completes one (TARGO-Net), else None."""
+    why candidates were dropped (reason -> count), seconds per stage, the completed target (task frame,
+    metres) where the planner completes one (TARGO-Net), else None, and the cube a learned planner's grid
+    covered (its corner `T_task_grid` and side `grid_size`), else None."""
 
     grasps: list[Grasp]
     rejections: dict[str, int] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
     completed: np.ndarray | None = None
+    T_task_grid: np.ndarray | None = None
+    grid_size: float | None = None
 
 
 class Planner(abc.ABC):

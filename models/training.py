@@ -357,6 +357,7 @@ def train(
     start_epoch, history = 0, []
     other_training, other_metrics = {}, {}  # a TARGO-Net file keeps the record of the part not trained now
     check_output_file(out, "the checkpoint")  # before any work, not after the first epoch
+    setup = read_setup(root)
     before = None  # the training record of the weights this run starts from: the chain of earlier rounds
     if out.exists():  # a file there must be a checkpoint of this model: it is replaced, never a stranger's file
         meta, sd = ck.load_checkpoint(out, ck_model, config_name)
@@ -489,6 +490,8 @@ def train(
                 config_name=config_name,
                 training=training,
                 metrics={**other_metrics, kind: {"last": row, "best": best, "history": history}},
+                # the data's cube, the table where the data layout puts it (the finger depth, as read above)
+                grid={"size": setup.size, "table_z": setup.finger_depth, "resolution": 40},
             )
         torch.save(
             {

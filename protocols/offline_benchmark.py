@@ -207,12 +207,16 @@ def benchmark_scene(
                 with world.alone(uid):  # rays must not stop on a neighbour
                     pts, _ = world.surface_samples(uid, (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2), rng, n=8000)
                 truth = (invert(world.workspace.T_base_task) @ np.c_[pts, np.ones(len(pts))].T).T[:, :3]
+            # a learned planner's grid is its own cube around the target: the metrics in its units
+            size = plan.grid_size or world.workspace.size
             if completed is None:
-                completed = occupancy_target_points(occupancy, truth, world.workspace.size)
+                offset = plan.T_task_grid[:3, 3] if plan.T_task_grid is not None else np.zeros(3)
+                completed = occupancy_target_points(occupancy, truth - offset, size)
+                completed = None if completed is None else completed + offset
             if completed is None:  # nothing occupied at all: no surface, no volume
                 out.completion[name].append({"iou": 0.0})
                 continue
-            out.completion[name].append(completion_metrics(completed, truth, world.workspace.size, rng))
+            out.completion[name].append(completion_metrics(completed, truth, size, rng))
         world.restore_state(state)
     world.remove_state(state)
     world.close()

@@ -224,9 +224,9 @@ def test_a_flat_or_degenerate_completed_cloud_gives_a_shell_or_none_not_a_crash(
 
 @pytest.mark.parametrize("planner", ["antipodal", "giga", "targo-net"])
 def test_a_0_7_m_cell_gets_grasps_the_gripper_can_take(planner):
-    """The paper's 0.7 m workspace (voxels of 17.5 mm): every planner's grasps open at most the gate's 7 cm
-    (the gripper opens 8), sit inside the 1.5 cm border and above the table, whatever the weights make of a
-    scene at a scale they were not trained on; a learned planner that finds none says why."""
+    """The paper's 0.7 m workspace: every planner grasps the target, opening at most the gate's 7 cm (the
+    gripper opens 8), inside the border and above the table; a learned planner's 0.3 m grid lies around the
+    target, inside the cell."""
     from targo.core.geometry import invert, pose
     from targo.drivers.sim.truth import sim_occlusion_levels
     from targo.drivers.sim.world import SimConfig, SimWorld
@@ -245,11 +245,13 @@ def test_a_0_7_m_cell_gets_grasps_the_gripper_can_take(planner):
     finally:
         world.close()
     grasps = plan.grasps
-    if planner == "antipodal":
-        assert grasps, plan.rejections
-    elif not grasps:  # the shipped weights are for the 0.3 m cell: they ask for widths no gripper opens to
-        (why,) = plan.rejections
-        assert why.startswith("every width outside the gripper's 1.0-7.0 cm") and "workspace size" in why
+    assert grasps, plan.rejections  # the learned ones plan on their 0.3 m grid around the target
+    if planner != "antipodal":
+        corner = plan.T_task_grid[:3, 3]
+        assert plan.grid_size == 0.3 and np.allclose(plan.T_task_grid[:3, :3], np.eye(3))
+        assert np.all(corner[:2] >= 0) and np.all(corner[:2] + 0.3 <= ws.size) and corner[2] == 0.0
+        target = obs.target_cloud[:, :2]
+        assert np.all(target.min(axis=0) >= corner[:2]) and np.all(target.max(axis=0) <= corner[:2] + 0.3)
     for g in grasps:
         p = g.T_task_grasp[:3, 3]
         if planner == "antipodal":

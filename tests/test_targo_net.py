@@ -210,6 +210,7 @@ def test_shipped_checkpoints_load_and_plan(tmp_path, rerun_env):
     shipped = CHECKPOINT_DIRS[1]
     for name, model in (("targo-net-lite.pt", "targo-net"), ("giga.pt", "giga"), ("vgn.pt", "vgn")):
         meta, _ = ck.load_checkpoint(shipped / name, model)
+        assert meta["grid"] == {"size": 0.3, "table_z": 0.05, "resolution": 40}  # the sim cube they learned on
         grasp = meta["training"]["grasp"]
         # trained by the many-labels trainer, kept by the planner in the loop
         assert grasp["labels_seen"] > 100_000 and grasp["train_targets"] > 1000
