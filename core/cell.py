@@ -51,6 +51,17 @@ class Container:
     center: tuple = (0.45, 0.33, 0.0)
     half_extents: tuple = (0.10, 0.10, 0.06)
 
+    @classmethod
+    def beside(cls, workspace: Workspace, half_extents: tuple = (0.10, 0.10, 0.06)) -> "Container":
+        """The sim's place for it: on the table beside the workspace's +y edge (8 cm clear of it), level with
+        the workspace's centre in x; for the 0.3 m sim cell, the default container."""
+        c = workspace.T_base_task @ [workspace.size / 2, workspace.size, 0.0, 1.0]
+        table = workspace.T_base_task @ [0.0, 0.0, workspace.table_z, 1.0]
+        return cls(
+            (round(float(c[0]), 9), round(float(c[1] + 0.08 + half_extents[1]), 9), round(float(table[2]), 9)),
+            half_extents,
+        )
+
     def contains(self, p_base: np.ndarray) -> bool:
         c, h = np.asarray(self.center), np.asarray(self.half_extents)
         d = np.asarray(p_base) - c

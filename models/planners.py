@@ -23,6 +23,10 @@ PLANNERS = {
     "targo-net": ("targo.models.learned_planners:TargoNetPlanner", ("targo-net",)),
 }
 NOT_BUILT: tuple[str, ...] = ()
+# what run-trial plans with unless told: TARGO-Net, the benchmark's best planner where the camera sees least,
+# when its weights are there; else the analytic planner, which needs none
+DEFAULT_PLANNER = "targo-net"
+FALLBACK_PLANNER = "antipodal"
 # checkpoints/ where the command runs, then the shipped ones (package data: the repository's checkpoints/ in
 # an editable install, site-packages/targo/checkpoints in a wheel's); TARGO_CHECKPOINTS (folders separated by
 # os.pathsep) replaces both
@@ -108,3 +112,26 @@ def make_planner(name: str, checkpoint: str | Path | None = None, official: bool
             )
         net, meta = load_model(checkpoint)
     return cls(net, {**meta, "path": str(Path(checkpoint).resolve())})
+
+
+def default_planner() -> tuple[Planner, str, str | None]:
+    """(planner, its name, why it is not the default) for a run that names none: TARGO-Net with the newest
+    TARGO-Net checkpoint found, else the antipodal planner and the reason (no checkpoint, or one that does not
+    load)."""
+    try:
+        return make_planner(DEFAULT_PLANNER), DEFAULT_PLANNER, None
+    except TargoError as e:
+        return make_planner(FALLBACK_PLANNER), FALLBACK_PLANNER, f"{DEFAULT_PLANNER} not used: {e}"
+
+
+def describe(name: str, planner: Planner) -> str:
+    """One line naming a planner and the weights it runs: "targo-net (checkpoints/x.pt, sha256 0b35694a)"."""
+    prov = planner.provenance()
+    if not prov:
+        return f"{name} (no weights)"
+    path = Path(prov["path"])
+    try:
+        path = path.relative_to(Path.cwd())
+    except ValueError:
+        pass
+    return f"{name} ({path}, sha256 {prov['sha256'][:12]})"

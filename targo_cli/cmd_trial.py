@@ -23,7 +23,7 @@ from targo.core.interrupts import request_stop
 from targo.core.levels import LEVELS, level_range
 from targo.core.storage import check_writable
 from targo.drivers.sim.objects import catalog
-from targo.models.planners import PLANNERS, make_planner
+from targo.models.planners import DEFAULT_PLANNER, PLANNERS, default_planner, describe, make_planner
 from targo.models.sam import CHECKPOINTS as SAM_MODELS
 from targo.models.segmenters import SEGMENTERS, make_segmenter
 from targo.motion_checks import ready_to_move
@@ -43,12 +43,13 @@ def run_trial(
     ] = None,
     trials: Annotated[int, typer.Option(min=1, help="Number of trials to run.")] = 1,
     planner: Annotated[
-        str,
+        Optional[str],
         typer.Option(
             autocompletion=complete(PLANNERS),
-            help="Grasp planner: antipodal (no trained model needed), targo-net, giga or vgn.",
+            help="Grasp planner: targo-net, giga, vgn or antipodal (analytic, no weights). Default: targo-net "
+            "with its newest checkpoint, else antipodal.",
         ),
-    ] = "antipodal",
+    ] = None,
     checkpoint: Annotated[
         Optional[Path], typer.Option(help="Weights for a learned planner (a targo checkpoint).")
     ] = None,
@@ -60,6 +61,14 @@ def run_trial(
     ] = None,
     seed: Annotated[
         Optional[int], typer.Option(min=0, help="Base seed; trial k uses SEED + k (recorded per trial).")
+    ] = None,
+    workspace_size: Annotated[
+        Optional[float],
+        typer.Option(
+            min=0.3,
+            max=1.0,
+            help="Sim: the workspace's side, m (default [workspace] size, else 0.3; the paper's real cell: 0.7).",
+        ),
     ] = None,
     calibration: Annotated[
         Optional[Path], typer.Option(help="Hand-eye calibration file (targo calibrate) to use for the camera pose.")
@@ -130,17 +139,27 @@ def run_trial(
         import torch
 
         torch.set_num_threads(threads)
-    planner_obj = make_planner(planner, checkpoint, official_weights)
+    fallback = None
+    if planner is None and checkpoint is None and not official_weights:
+        planner_obj, planner, fallback = default_planner()
+    else:
+        planner = planner or DEFAULT_PLANNER
+        planner_obj = make_planner(planner, checkpoint, official_weights)
     protocol = f"{protocol}-dry-run" if dry_run else protocol  # rehearsals never mix with judged trials
     directory = protocol_dir(logs, protocol)
     check_writable(directory, keep=False)  # made when the first trial is written
     config = load_config(cell)
     objects = catalog(config.objects_dir)
     console = Console(stderr=as_json)
+    console.print(f"planner: {describe(planner, planner_obj)}", soft_wrap=True, highlight=False)
+    if fallback:
+        console.print(f"[yellow]warning:[/] {fallback}", soft_wrap=True)
 
     for sig in (signal.SIGINT, signal.SIGTERM):  # both stop the arm, even if a library swallows the interrupt
         signal.signal(sig, request_stop)
-    the_cell = build_cell(config, seed=seed or 0, calibration=calibration, dry_run=dry_run)
+    the_cell = build_cell(
+        config, seed=seed or 0, calibration=calibration, dry_run=dry_run, workspace_size=workspace_size
+    )
     viewer = None
     try:
         if the_cell.camera.mount != "fixed":

@@ -44,7 +44,7 @@ import numpy as np
 from targo.calibration.files import read_calibration
 from targo.core.cell import Cell, Container, Workspace
 from targo.core.errors import ConfigError
-from targo.core.geometry import pose
+from targo.core.geometry import look_at, pose
 from targo.core.options import key_name, option, parse_options
 from targo.core.storage import usable_path
 from targo.drivers.base import NoOptions
@@ -95,11 +95,26 @@ class SimSection:
 
     depth_noise: float = option(0.002, "Gaussian depth noise sigma, m", min=0.0, max=0.05)
     objects: str | None = option(None, "a folder of URDFs to use instead of the 18 test objects")
+    camera_position: list[float] | None = option(
+        None, "the side camera's position, base frame, m (default: TARGO's side view, scaled with the workspace)"
+    )
+    camera_look_at: list[float] | None = option(
+        None, "the point it looks at, base frame, m (default: the workspace's centre on the table)"
+    )
+
+    def __post_init__(self) -> None:
+        _vector3("camera_position", self.camera_position)
+        _vector3("camera_look_at", self.camera_look_at)
+        if self.camera_look_at is not None and self.camera_position is None:
+            raise ValueError("camera_look_at needs camera_position")
+        if self.camera_position is not None and self.camera_position == self.camera_look_at:
+            raise ValueError("camera_position and camera_look_at must differ")
 
 
 @dataclass(frozen=True, kw_only=True)
 class WorkspaceSection:
-    """[workspace]: a real cell's task frame (unset keys: the sim's layout)."""
+    """[workspace]: the cell's task frame (unset keys: the sim's layout; in the sim the table top is at base
+    z = 0, so table_z is -origin[2])."""
 
     origin: list[float] | None = option(None, "the task frame's corner in the arm's base frame, m")
     size: float | None = option(None, "the cube's side, m (the grid stays 40^3)", min=0.05, max=2.0)
@@ -163,6 +178,7 @@ class CellConfig:
     max_calibration_age_days: float = 30.0
     workspace: dict = field(default_factory=dict)  # origin, size, table_z (real cells)
     container: dict = field(default_factory=dict)  # center, half_extents (real cells)
+    camera: dict = field(default_factory=dict)  # sim: [sim] camera_position, camera_look_at
     guesses: dict = field(default_factory=dict)  # [calibration]: camera_guess, wrist_camera_offset, board_position
     perception: dict = field(default_factory=dict)  # [perception]: segmenter and SAM settings
     safety: dict = field(default_factory=dict)  # [safety]: motion limits (targo.drivers.safety.LIMIT_KEYS)
@@ -251,6 +267,7 @@ def config_from_table(raw: dict, p: Path) -> CellConfig:
         raise ConfigError(
             f"[safety]: unknown option(s) {', '.join(map(key_name, unknown))} (known: {', '.join(LIMIT_KEYS)})"
         )
+    camera = {k: v for k, v in (("position", sim.camera_position), ("look_at", sim.camera_look_at)) if v}
     config = CellConfig(
         cell.name,
         sim.depth_noise,
@@ -261,15 +278,20 @@ def config_from_table(raw: dict, p: Path) -> CellConfig:
         cell.max_calibration_age_days,
         workspace,
         container,
+        camera,
         guesses,
         perception,
         safety,
     )
-    if config.is_sim and (workspace or container or calibration):
+    if config.is_sim and calibration:
         raise ConfigError(
-            "[workspace], [container] and [cell] calibration are for real cells; "
-            "the simulated cell has its own (use run-trial --calibration to try a file)"
+            "[cell] calibration is for real cells; the simulated camera's pose is known "
+            "(use run-trial --calibration to try a file)"
         )
+    if config.is_sim:
+        sim_geometry(config)  # a layout the sim cannot build is refused here, in one line
+    elif camera:
+        raise ConfigError("[sim] camera_position and camera_look_at are for simulated cells")
     return config
 
 
@@ -302,16 +324,65 @@ def real_geometry(config: CellConfig):
     return ws, box
 
 
-def driver_context(config: CellConfig, seed: int = 0) -> DriverContext:
+def sim_geometry(config: CellConfig, workspace_size: float | None = None):
+    """The simulated cell's (workspace, container, T_base_cam or None for TARGO's side view) from [workspace],
+    [container] and [sim] camera_*: the default is the 0.3 m sim cell; `workspace_size` (run-trial
+    --workspace-size) overrides [workspace] size. An origin places the cube's corner; without one the cube
+    keeps the sim cell's centre. The container goes beside the workspace unless [container] places it."""
+    w = config.workspace
+    size = float(workspace_size if workspace_size is not None else w.get("size", Workspace().size))
+    if "origin" in w:
+        origin = np.asarray(w["origin"], float)
+        ws = Workspace(pose(translation=origin), size, float(-origin[2]))
+    else:
+        ws = Workspace().resized(size)
+    if "table_z" in w and abs(float(w["table_z"]) - ws.table_z) > 1e-9:
+        raise ConfigError(
+            f"[workspace] table_z = {w['table_z']}: in the sim the table top is at base z = 0, so the task "
+            f"frame's table is at {ws.table_z:g} (-origin[2]); leave table_z out or set it so"
+        )
+    if "origin" in w and not 0.0 < ws.table_z < size:
+        raise ConfigError(
+            f"[workspace] origin z = {-ws.table_z:g}: the sim's table (base z = 0) must lie inside the cube, "
+            "so origin[2] must be between -size and 0"
+        )
+    box = Container.beside(ws)
+    if config.container:
+        box = Container(
+            tuple(config.container.get("center", box.center)),
+            tuple(config.container.get("half_extents", box.half_extents)),
+        )
+    camera = None
+    if config.camera:
+        centre = ws.T_base_task @ [size / 2, size / 2, ws.table_z, 1.0]
+        camera = look_at(config.camera["position"], config.camera.get("look_at", centre[:3]))
+    return ws, box, camera
+
+
+def driver_context(config: CellConfig, seed: int = 0, workspace_size: float | None = None) -> DriverContext:
     """What the drivers of one cell share: the config's folder (for relative paths) and the sim's settings."""
     from_file = config.source != CellConfig.source
-    sim = (
-        SimConfig(depth_noise=config.depth_noise, seed=seed, objects_dir=config.objects_dir) if config.is_sim else None
-    )
+    sim = None
+    if config.is_sim:
+        ws, box, camera = sim_geometry(config, workspace_size)
+        sim = SimConfig(
+            depth_noise=config.depth_noise,
+            seed=seed,
+            objects_dir=config.objects_dir,
+            workspace=ws,
+            container=box,
+            camera_pose=camera,
+        )
     return DriverContext(Path(config.source).parent if from_file else None, sim)
 
 
-def build_cell(config: CellConfig, seed: int = 0, calibration: str | Path | None = None, dry_run: bool = False):
+def build_cell(
+    config: CellConfig,
+    seed: int = 0,
+    calibration: str | Path | None = None,
+    dry_run: bool = False,
+    workspace_size: float | None = None,
+):
     """Build the drivers the config names (built-in or plugins), connect them, and assemble the Cell. The arm
     is wrapped in the motion limits ([safety]); with `dry_run` the arm and gripper are sent nothing.
 
@@ -319,7 +390,9 @@ def build_cell(config: CellConfig, seed: int = 0, calibration: str | Path | None
     one the Cell has T_base_cam None and may be used only to calibrate. Nothing moves here.
     """
 
-    context = driver_context(config, seed)
+    if workspace_size is not None and not config.is_sim:
+        raise ConfigError("--workspace-size resizes the simulated cell; a real cell's is [workspace] size")
+    context = driver_context(config, seed, workspace_size)
     devices = {kind: make_driver(kind, config.drivers[kind], context) for kind in ("camera", "arm", "gripper")}
     world = context.world
     if world is not None:

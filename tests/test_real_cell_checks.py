@@ -256,11 +256,11 @@ def test_a_dry_run_on_a_real_cell_sends_nothing(replay_cell, tmp_path):
     assert _moves(log) == []
 
 
-@pytest.mark.parametrize("planner", ["antipodal", "giga"])
+@pytest.mark.parametrize("planner", ["antipodal", "giga", "targo-net"])
 def test_a_0_7_m_replay_cell_plans_grasps_the_gripper_can_take(real_cell, tmp_path, planner):
-    """The paper's 0.7 m cell (issue 14): recorded frames of a 0.7 m scene, a dry run. The analytic planner's
-    grasp opens at most the gripper's 8 cm and lies in the workspace above the table; the shipped (0.3 m)
-    GIGA weights ask for widths no gripper opens to, so the trial records "no grasp" rather than sending one."""
+    """The paper's 0.7 m cell: recorded frames of a 0.7 m scene, a dry run. Every planner's grasp opens at
+    most the gripper's 8 cm and lies on the clicked target, in the workspace above the table (the learned
+    ones on their 0.3 m grid around the target)."""
     import csv
 
     from targo.core.cell import Workspace
@@ -298,9 +298,6 @@ def test_a_0_7_m_replay_cell_plans_grasps_the_gripper_can_take(real_cell, tmp_pa
     with open(tmp_path / "logs" / "default-dry-run" / "trials.csv", newline="") as f:
         (row,) = list(csv.DictReader(f))
     assert _moves(log) == []
-    if planner == "giga":
-        assert row["outcome"] == "failure" and row["failure_reason"] == "no grasp" and not row["grasp_width"], row
-        return
     assert row["outcome"] == "dry-run", row
     assert 0.0 < float(row["grasp_width"]) <= 0.08
     xyz = json.loads(row["grasp_pose"])[:3]

@@ -55,6 +55,7 @@ class SimConfig:
     objects_dir: str | None = None
     workspace: Workspace = field(default_factory=Workspace)
     container: Container = field(default_factory=Container)
+    camera_pose: np.ndarray | None = None  # T_base_cam; None: TARGO's side view, scaled with the workspace
     finger_friction: float = 1.2
     object_friction: float = 0.8
 
@@ -70,7 +71,11 @@ class SimWorld:
         self.container = self.config.container
         self.kin = Kinematics()
         self.intrinsics = TARGO_INTRINSICS
-        self.T_base_cam = self.workspace.T_base_task @ side_view_T_task_cam(self.workspace.size)
+        self.T_base_cam = (
+            self.workspace.T_base_task @ side_view_T_task_cam(self.workspace.size)
+            if self.config.camera_pose is None
+            else np.asarray(self.config.camera_pose, float)
+        )
         self.home_joints: np.ndarray | None = None
         self.reset()
 
@@ -247,12 +252,18 @@ class SimWorld:
 
     def place_packed(self, specs: list[ObjectSpec], rng: np.random.Generator, max_attempts: int = 12) -> list[int]:
         """VGN/TARGO packed scene: each object upright at a random xy and yaw in the middle of the workspace,
-        dropped from just above the table; one that interpenetrates or falls over is removed.
+        dropped from just above the table; one that interpenetrates or falls over is removed. In a workspace
+        larger than the 0.3 m one the packed area keeps its 0.14 m (the same clutter), at a random place at
+        least 0.15 m from the workspace's edges: scenes spread over the whole cell, as a lab sets them.
 
         Returns the uids placed (possibly fewer than asked after `max_attempts` per object).
         """
         ws = self.workspace
-        lo, hi = 0.08 / 0.3 * ws.size, 0.22 / 0.3 * ws.size
+        if ws.size > 0.3 + 1e-9:
+            centre = rng.uniform(0.15, ws.size - 0.15, 2)
+            lo, hi = centre - 0.07, centre + 0.07
+        else:
+            lo, hi = 0.08 / 0.3 * ws.size, 0.22 / 0.3 * ws.size
         placed = []
         for spec in specs:
             for _ in range(max_attempts):
