@@ -2,7 +2,7 @@
 `targo protocol report`. Prints JSON (successes / trials per planner and level, with Wilson intervals).
 
     python benchmarks/sim_protocol.py [--trials 10] [--seed 1000] [--planner antipodal --planner targo-net ...]
-        [--checkpoint PLANNER=FILE ...] [--logs DIR] [--threads 1]
+        [--checkpoint PLANNER=FILE ...] [--logs DIR] [--threads 1] [--cell CELL.toml] [--workspace-size 0.7]
 
 Trial k of a level uses seed S + k, so every planner meets the same scenes and targets. Rows land in
 `<logs>/sim-<planner>-<level>/trials.csv` (re-running resumes nothing: each run writes a fresh folder).
@@ -28,12 +28,20 @@ def main() -> None:
     ap.add_argument("--logs", default="logs/sim-protocol")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--levels", default="easy,medium,hard")
+    ap.add_argument("--cell", help="a sim cell.toml (layout, camera noise, perception settings)")
+    ap.add_argument("--workspace-size", type=float, help="run-trial --workspace-size")
     a = ap.parse_args()
     given = dict(c.split("=", 1) for c in a.checkpoint)
     planners = a.planner or ["antipodal", "vgn", "giga", "targo-net"]
     env = dict(os.environ, OMP_NUM_THREADS=str(a.threads), MKL_NUM_THREADS=str(a.threads))
     targo = [sys.executable, "-m", "targo"]
-    out = {"trials_per_level": a.trials, "seed": a.seed, "planners": {}}
+    out = {
+        "trials_per_level": a.trials,
+        "seed": a.seed,
+        "cell": Path(a.cell).read_text() if a.cell else "built-in sim cell",
+        "workspace_size": a.workspace_size,
+        "planners": {},
+    }
     for planner in planners:
         res = {}
         for level in a.levels.split(","):
@@ -58,6 +66,10 @@ def main() -> None:
             ]
             if planner in given:
                 cmd += ["--checkpoint", given[planner]]
+            if a.cell:
+                cmd += ["--cell", a.cell]
+            if a.workspace_size:
+                cmd += ["--workspace-size", str(a.workspace_size)]
             p = subprocess.run(cmd, capture_output=True, text=True, env=env)
             if p.returncode != 0:
                 res[level] = {"error": p.stderr.strip().splitlines()[-1:]}
@@ -78,9 +90,18 @@ def main() -> None:
                 "success_rate": row["success_rate"],
                 "ci95": row["ci95"],
                 "failures": dict(reasons.most_common()),
+                "plan_s_median": _median_plan_s(Path(a.logs) / protocol / "trials.csv"),
             }
         out["planners"][planner] = res
     print(json.dumps(out, indent=2))
+
+
+def _median_plan_s(trials_csv: Path) -> float | None:
+    """The median of the trials' plan-stage seconds."""
+    with open(trials_csv, newline="") as f:
+        times = sorted(json.loads(r["stage_timings"]).get("plan", float("nan")) for r in csv.DictReader(f))
+    times = [t for t in times if t == t]
+    return round(times[len(times) // 2], 3) if times else None
 
 
 if __name__ == "__main__":

@@ -3,7 +3,8 @@ workspace, with the table left out of the scene cloud (it is modelled as a plane
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import warnings
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -69,6 +70,34 @@ def largest_cluster(points: np.ndarray, voxel: float = 0.005) -> np.ndarray:
     return points[point_labels == biggest]
 
 
+def drop_isolated(points: np.ndarray, radius: float = 0.01, min_neighbours: int = 5) -> np.ndarray:
+    """The points with at least `min_neighbours` others within `radius`: a surface seen by the camera keeps
+    dozens, the flying pixels a depth camera leaves between a near and a far surface keep a few, and they
+    would stop a grasp as surely as a real object."""
+    from scipy.spatial import cKDTree
+
+    if len(points) <= min_neighbours:
+        return points.reshape(-1, 3)
+    counts = cKDTree(points).query_ball_point(points, radius, return_length=True) - 1
+    return points[counts >= min_neighbours]
+
+
+def fuse_frames(frames: list[RGBDFrame], min_valid: float = 0.5) -> RGBDFrame:
+    """Several frames of the static side camera as one: each pixel's median depth over the frames that read
+    it (the noise falls about as 1/sqrt(N), and a flying pixel seen in one frame is outvoted), no reading
+    where fewer than `min_valid` of the frames had one; the colour, intrinsics, time and truth of the last."""
+    if len(frames) == 1:
+        return frames[0]
+    depth = np.stack([np.where(f.depth > 0, f.depth, np.nan) for f in frames]).astype(np.float32)
+    valid = np.isfinite(depth).sum(axis=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # "All-NaN slice": those pixels are cleared below
+        fused = np.nanmedian(depth, axis=0)
+    fused[valid < max(1, int(np.ceil(min_valid * len(frames))))] = 0.0
+    last = frames[-1]
+    return replace(last, depth=fused.astype(np.float32))
+
+
 @dataclass
 class Observation:
     """One capture, made ready for planning. Clouds are in the task frame (metres)."""
@@ -89,11 +118,15 @@ def observe(
     workspace: Workspace,
     target_mask: np.ndarray | None = None,
     voxel: float = 0.003,
+    isolated: bool = False,
 ) -> Observation:
-    """Back-project the frame; `target_mask` (from the segmenter) selects the target's points."""
+    """Back-project the frame; `target_mask` (from the segmenter) selects the target's points. With
+    `isolated` the scene cloud (which every grasp's collision check reads) drops isolated points."""
     pts = task_points(frame.depth, frame.intrinsics, T_task_cam)
     objects = object_pixels(pts, workspace)
     tmask = np.zeros(objects.shape, bool) if target_mask is None else (target_mask.astype(bool) & objects)
     scene = voxel_downsample(pts[objects], voxel)
+    if isolated:
+        scene = drop_isolated(scene)
     target = largest_cluster(voxel_downsample(pts[tmask], voxel / 1.5))
     return Observation(frame, T_task_cam, workspace, pts, objects, tmask, scene, target)

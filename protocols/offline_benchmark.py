@@ -184,7 +184,7 @@ def benchmark_scene(
         if ol >= 0.9:
             continue
         out.cases.append(Case(k, world.bodies[uid].spec.name, ol))
-        obs = observe(frame, T_task_cam, world.workspace, seg == uid)
+        obs = observe(frame, T_task_cam, world.workspace, seg == uid, isolated=True)  # as a trial perceives
         truth = None
         for name, planner in planners.items():
             world.restore_state(state)

@@ -26,7 +26,7 @@ from targo.core.interrupts import STOP_REQUESTED, check_stop
 from targo.core.levels import level_range
 from targo.drivers.sim.truth import SimTruth
 from targo.models.occlusion import estimate_occlusion
-from targo.models.perception import object_pixels, observe, task_points
+from targo.models.perception import fuse_frames, object_pixels, observe, task_points
 from targo.models.planning import Planner
 from targo.models.segmentation import Prompt, operator_click
 from targo.protocols.recording import TrialObserver, TrialRecording
@@ -50,6 +50,8 @@ class TrialOptions:
     lift_clearance: float = 0.06  # the held target's bottom clears the container's rim by this much
     drop_height: float = 0.22  # TCP over the container floor when releasing (at least)
     dry_run: bool = False  # plan and record every motion, send none (the cell's arm and gripper are dry-run ones)
+    frames: int = 1  # depth frames of the static camera fused per capture (perception.fuse_frames)
+    drop_isolated: bool = True  # the scene cloud drops isolated points (a depth camera's flying pixels)
 
 
 @dataclass
@@ -301,7 +303,7 @@ def run_trial(
         level = level_range(opts.level) if opts.level else None
         for _ in range(opts.rearrangements + 1):
             with stage("capture"):
-                frame = cell.camera.capture()
+                frame = fuse_frames([cell.camera.capture() for _ in range(max(1, opts.frames))])
             rec.set_stage("capture")
             rec.frame(frame.rgb, frame.depth)
             with stage("prompt"):
@@ -336,7 +338,7 @@ def run_trial(
                 f"the scene was not at the {opts.level} level after {opts.rearrangements} rearrangements"
             )
         with stage("perceive"):
-            obs = observe(frame, T_task_cam, cell.workspace, masked.mask)
+            obs = observe(frame, T_task_cam, cell.workspace, masked.mask, isolated=opts.drop_isolated)
         rec.set_stage("perceive")
         rec.clouds(obs.scene_cloud, obs.target_cloud)
         with stage("plan"):

@@ -193,7 +193,15 @@ def run_trial(
                     raise TargoError("motion not confirmed: nothing moved")
         else:
             operator = SimOperator(objects)
-        opts = TrialOptions(level=level, planner=planner, record=record, segmenter=seg_name, dry_run=dry_run)
+        opts = TrialOptions(
+            level=level,
+            planner=planner,
+            record=record,
+            segmenter=seg_name,
+            dry_run=dry_run,
+            frames=config.frames,
+            drop_isolated=config.drop_isolated,
+        )
         results = []
         skipped: list[int] = []
         with Progress(

@@ -51,6 +51,7 @@ from targo.drivers.base import NoOptions
 from targo.drivers.context import DriverContext
 from targo.drivers.registry import driver_class, make_driver
 from targo.drivers.safety import LIMIT_KEYS, DryRunGripper, SafeArm, limits_for
+from targo.drivers.sim.camera import DepthNoise
 from targo.drivers.sim.devices import MirroredGripper, SimGripper
 from targo.drivers.sim.world import SimConfig
 
@@ -94,6 +95,11 @@ class SimSection:
     """[sim]: only for simulated drivers."""
 
     depth_noise: float = option(0.002, "Gaussian depth noise sigma, m", min=0.0, max=0.05)
+    depth_noise_per_m2: float = option(
+        0.0, "more sigma per squared metre of depth, m (a stereo camera's grows as z^2)", min=0.0, max=0.05
+    )
+    flying_pixels: float = option(0.0, "fraction of depth-edge pixels read between the two surfaces", min=0.0, max=1.0)
+    depth_holes: float = option(0.0, "fraction of depth-edge pixels with no reading", min=0.0, max=1.0)
     objects: str | None = option(None, "a folder of URDFs to use instead of the 18 test objects")
     camera_position: list[float] | None = option(
         None, "the side camera's position, base frame, m (default: TARGO's side view, scaled with the workspace)"
@@ -105,6 +111,8 @@ class SimSection:
     def __post_init__(self) -> None:
         _vector3("camera_position", self.camera_position)
         _vector3("camera_look_at", self.camera_look_at)
+        if self.flying_pixels + self.depth_holes > 1.0:
+            raise ValueError("flying_pixels + depth_holes must be at most 1")
         if self.camera_look_at is not None and self.camera_position is None:
             raise ValueError("camera_look_at needs camera_position")
         if self.camera_position is not None and self.camera_position == self.camera_look_at:
@@ -160,6 +168,10 @@ class PerceptionSection:
     sam_model: str | None = option(None, "vit_b (default), vit_l, vit_h")
     sam_device: str | None = option(None, "cpu (default), cuda, auto")
     sam_config: str | None = option(None, "SAM 2 only: its config")
+    frames: int | None = option(
+        None, "depth frames of the static camera fused per capture (default 1; noise falls as 1/sqrt(N))", min=1, max=32
+    )
+    drop_isolated: bool | None = option(None, "drop isolated points from the scene cloud (default true)")
 
 
 def given(section) -> dict:
@@ -170,7 +182,7 @@ def given(section) -> dict:
 @dataclass
 class CellConfig:
     name: str = "sim-cell"
-    depth_noise: float = 0.002
+    depth_noise: DepthNoise = field(default_factory=DepthNoise)
     objects_dir: str | None = None
     drivers: dict = field(default_factory=lambda: {k: dict(DEFAULT[k]) for k in ("camera", "arm", "gripper")})
     source: str = "built-in simulated cell"
@@ -202,6 +214,15 @@ class CellConfig:
         if self.perception.get("sam_config"):
             opts["config"] = self.perception["sam_config"]
         return name, opts
+
+    @property
+    def frames(self) -> int:
+        """Depth frames fused per capture ([perception] frames)."""
+        return int(self.perception.get("frames", 1))
+
+    @property
+    def drop_isolated(self) -> bool:
+        return bool(self.perception.get("drop_isolated", True))
 
     @property
     def is_sim(self) -> bool:
@@ -270,7 +291,7 @@ def config_from_table(raw: dict, p: Path) -> CellConfig:
     camera = {k: v for k, v in (("position", sim.camera_position), ("look_at", sim.camera_look_at)) if v}
     config = CellConfig(
         cell.name,
-        sim.depth_noise,
+        DepthNoise(sim.depth_noise, sim.depth_noise_per_m2, sim.flying_pixels, sim.depth_holes),
         objects,
         drivers,
         str(p),

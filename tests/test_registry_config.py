@@ -58,7 +58,7 @@ def test_config_defaults_and_values(tmp_path):
     cfg = tmp_path / "cell.toml"
     cfg.write_text('[cell]\nname = "lab-1"\n[sim]\ndepth_noise = 0.005\nobjects = "objs"\n[camera]\ntype = "sim"\n')
     c = load_config(cfg)
-    assert c.name == "lab-1" and c.depth_noise == 0.005 and c.objects_dir == str((tmp_path / "objs").resolve())
+    assert c.name == "lab-1" and c.depth_noise.sigma == 0.005 and c.objects_dir == str((tmp_path / "objs").resolve())
     cfg.write_text("[sim]\ndepth_noise = true\n")
     with pytest.raises(ConfigError, match=r"\[sim\] depth_noise: expected a number, got True"):
         load_config(cfg)

@@ -23,6 +23,7 @@ from targo.core.geometry import invert, pose, transform_points
 from targo.drivers.base import Intrinsics
 from targo.drivers.sim.camera import (
     TARGO_INTRINSICS,
+    DepthNoise,
     add_depth_noise,
     opengl_matrices,
     side_view_T_task_cam,
@@ -50,7 +51,7 @@ class Body:
 
 @dataclass
 class SimConfig:
-    depth_noise: float = 0.002
+    depth_noise: float | DepthNoise = 0.002  # a Gaussian sigma, m, or a camera's whole noise model
     seed: int = 0
     objects_dir: str | None = None
     workspace: Workspace = field(default_factory=Workspace)
