@@ -1,14 +1,19 @@
 """One rerun recording (.rrd) per trial, for review in the rerun viewer.
 
 Entity layout (world = the arm's base frame, z up):
-    world/camera                 T_base_cam;  world/camera/image: pinhole, rgb, depth, mask, prompt
+    world/camera                 T_base_cam;  world/camera/image: pinhole, rgb, the target mask, the prompt
+                                 and the target's name
     world/task                   T_base_task; workspace box, scene and target clouds, the completed target
-                                 (targo-net), grasps (gripper shapes)
+                                 (targo-net), the learned planner's grid, grasps (the chosen one with the
+                                 open hand's outline)
     world/container, world/tcp   the container box, the TCP path and the gripper
-    world/sim_truth/objects      the simulator's object boxes (sim only), target in red
+    world/sim_truth/objects      the simulator's object boxes (sim only), the target in red and named
+    depth                        the depth image, in a 2D view of its own (never back-projected in 3D)
+    summary                      planner, checkpoint, target, true and estimated OL, outcome and reason
     events                       stage events and the outcome (text log)
 Timelines: `stage` (sequence: one step per trial stage) and `trial_time` (seconds since the trial started).
-The file is written as <trial_id>.rrd.partial and renamed when complete.
+The file is written as <trial_id>.rrd.partial and renamed when complete. The blueprint (`blueprint`) frames
+the workspace from above and in front of the camera's side.
 """
 
 from __future__ import annotations
@@ -19,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from targo.models.grasp import gripper_lines
+from targo.core.geometry import transform_points
+from targo.models.grasp import FINGER_BOXES, PALM_BOXES, box_corners, gripper_lines
 
 STAGES = (
     "setup",
@@ -39,22 +45,55 @@ STAGES = (
     "judge",
 )
 TARGET_CLASS = 1
+# a box's 12 edges as index pairs into box_corners' order (x, y, z bits from the most significant)
+BOX_EDGES = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
 
 
-def blueprint():
+def review_eye(T_base_task: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
+    """(eye, look target), base frame: above the workspace and in front of it on the camera's (-y) side,
+    looking at its centre on the table, far enough back that the whole cube is in view."""
+    T = np.asarray(T_base_task, float)
+    centre = (T @ [size / 2, size / 2, 0.0, 1.0])[:3]
+    eye = (T @ [size / 2, -0.55 * size - 0.2, 0.8 * size + 0.3, 1.0])[:3]
+    return eye, centre
+
+
+def blueprint(T_base_task: np.ndarray | None = None, size: float = 0.3):
+    """The views a reviewer reads a trial in: the cell in 3D (clouds, grasps, grid, arm path; no image data)
+    seen from above and in front, the camera's RGB with the target mask and prompt, the depth image, the
+    summary and the events log."""
     import rerun.blueprint as rrb
 
+    eye, centre = review_eye(np.eye(4) if T_base_task is None else T_base_task, size)
+    cell = rrb.Spatial3DView(
+        origin="world",
+        name="cell",
+        contents=["+ /world/**", "- /world/camera/image/**"],
+        eye_controls=rrb.EyeControls3D(position=eye, look_target=centre, eye_up=[0.0, 0.0, 1.0]),
+    )
+    camera = rrb.Spatial2DView(
+        origin="world/camera/image",
+        name="camera: target mask and prompt",
+        contents=[
+            "+ /world/camera/image/rgb",
+            "+ /world/camera/image/target_mask",
+            "+ /world/camera/image/prompt",
+            "+ /world/camera/image/prompt_box",
+            "+ /world/camera/image/target_label",
+        ],
+    )
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(origin="world", name="cell"),
+            rrb.Vertical(cell, rrb.TextLogView(origin="events", name="events"), row_shares=[3, 1]),
             rrb.Vertical(
-                rrb.Spatial2DView(origin="world/camera/image", name="camera"),
-                rrb.TextLogView(origin="events", name="events"),
-                row_shares=[3, 2],
+                camera,
+                rrb.Spatial2DView(origin="depth", name="depth"),
+                rrb.TextDocumentView(origin="summary", name="summary"),
+                row_shares=[2, 2, 2],
             ),
             column_shares=[3, 2],
         ),
-        collapse_panels=False,
+        collapse_panels=True,
     )
 
 
@@ -77,13 +116,17 @@ class TrialObserver:
 
     def prompt(self, point=None, box=None) -> None: ...
 
-    def mask(self, mask: np.ndarray) -> None: ...
+    def mask(self, mask: np.ndarray, target: str = "") -> None: ...
 
     def clouds(self, scene: np.ndarray, target: np.ndarray) -> None: ...
 
     def completed_target(self, points: np.ndarray) -> None: ...
 
     def grasps(self, candidates, chosen=None) -> None: ...
+
+    def planning_grid(self, T_task_grid: np.ndarray, size: float) -> None: ...
+
+    def summary(self, **fields) -> None: ...
 
     def tcp(self, points: list[np.ndarray]) -> None: ...
 
@@ -113,6 +156,7 @@ class TrialRecording(TrialObserver):
         self.t0 = time.monotonic()
         self.stage_index = 0
         self.tcp_path: list[np.ndarray] = []
+        self.facts: dict[str, str] = {"trial": trial_id, "outcome": "running"}
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self.rec.log(
             "/",
@@ -135,23 +179,47 @@ class TrialRecording(TrialObserver):
         """Which planner and which weights (checkpoint path and sha256) produced this trial's grasps."""
         text = name if not provenance else f"{name}: {provenance['path']} (sha256 {provenance['sha256']})"
         self.rec.log("planner", self.rr.TextDocument(text), static=True)
+        self.summary(
+            planner=name,
+            checkpoint=(f"{provenance['path']} (sha256 {provenance['sha256'][:12]})" if provenance else "none"),
+        )
+
+    def summary(self, **fields) -> None:
+        """Add to the summary view (a Markdown table of the trial's facts so far) and log it again."""
+        self.facts.update({k: str(v) for k, v in fields.items() if v is not None and v != ""})
+        rows = "\n".join(f"| {k.replace('_', ' ')} | {v} |" for k, v in self.facts.items())
+        self.rec.log(
+            "summary",
+            self.rr.TextDocument(f"| | |\n|---|---|\n{rows}\n", media_type=self.rr.MediaType.MARKDOWN),
+        )
 
     def cell(self, T_base_task: np.ndarray, size: float, container) -> None:
         rr = self.rr
+        self.rec.send_blueprint(blueprint(T_base_task, size), make_active=True, make_default=True)
         self.rec.log(
             "world/task", rr.Transform3D(translation=T_base_task[:3, 3], mat3x3=T_base_task[:3, :3]), static=True
         )
         self.rec.log(
             "world/task/workspace",
             rr.Boxes3D(
-                centers=[[size / 2] * 3], half_sizes=[[size / 2] * 3], colors=[(120, 120, 255)], labels=["workspace"]
+                centers=[[size / 2] * 3],
+                half_sizes=[[size / 2] * 3],
+                colors=[(120, 120, 255)],
+                radii=0.001,
+                fill_mode=rr.components.FillMode.MajorWireframe,
             ),
             static=True,
         )
         c, h = np.asarray(container.center, float), np.asarray(container.half_extents, float)
         self.rec.log(
             "world/container",
-            rr.Boxes3D(centers=[c + [0, 0, h[2]]], half_sizes=[h], colors=[(90, 90, 90)], labels=["container"]),
+            rr.Boxes3D(
+                centers=[c + [0, 0, h[2]]],
+                half_sizes=[h],
+                colors=[(90, 90, 90)],
+                radii=0.001,
+                fill_mode=rr.components.FillMode.MajorWireframe,
+            ),
             static=True,
         )
 
@@ -170,7 +238,7 @@ class TrialRecording(TrialObserver):
         rr = self.rr
         self.rec.log("world/camera/image/rgb", rr.Image(rgb))
         depth_mm = np.clip(np.nan_to_num(depth, nan=0.0) * 1000.0, 0, 65535).astype(np.uint16)
-        self.rec.log("world/camera/image/depth", rr.DepthImage(depth_mm, meter=1000.0))
+        self.rec.log("depth", rr.DepthImage(depth_mm, meter=1000.0))  # outside world/: never drawn in 3D
 
     def prompt(self, point=None, box=None) -> None:
         rr = self.rr
@@ -185,35 +253,70 @@ class TrialRecording(TrialObserver):
                 rr.Boxes2D(array=[[x0, y0, x1, y1]], array_format=rr.Box2DFormat.XYXY, colors=[(255, 255, 0)]),
             )
 
-    def mask(self, mask: np.ndarray) -> None:
-        self.rec.log("world/camera/image/target_mask", self.rr.SegmentationImage(mask.astype(np.uint8) * TARGET_CLASS))
+    def mask(self, mask: np.ndarray, target: str = "") -> None:
+        """The target mask over the RGB (the annotation's red), and the target's name at its centre."""
+        rr = self.rr
+        self.rec.log("world/camera/image/target_mask", rr.SegmentationImage(mask.astype(np.uint8) * TARGET_CLASS))
+        if mask.any():
+            v, u = np.argwhere(mask).mean(axis=0)
+            self.rec.log(
+                "world/camera/image/target_label",
+                rr.Points2D(
+                    [[u, v]], radii=3, colors=[(255, 40, 40)], labels=[f"target: {target}" if target else "target"]
+                ),
+            )
 
     def clouds(self, scene: np.ndarray, target: np.ndarray) -> None:
+        """The scene cloud small and grey under the target's, large and red, so the target stays visible in
+        clutter."""
         rr = self.rr
-        self.rec.log("world/task/scene_cloud", rr.Points3D(scene, colors=[(170, 170, 170)], radii=0.0015))
-        self.rec.log("world/task/target_cloud", rr.Points3D(target, colors=[(255, 60, 60)], radii=0.002))
+        self.rec.log("world/task/scene_cloud", rr.Points3D(scene, colors=[(150, 150, 150)], radii=0.001))
+        self.rec.log("world/task/target_cloud", rr.Points3D(target, colors=[(255, 40, 40)], radii=0.0025))
 
     def completed_target(self, points: np.ndarray) -> None:
         """The shape-completion module's target (task frame), beside the partial target cloud."""
-        self.rec.log("world/task/completed_target", self.rr.Points3D(points, colors=[(60, 220, 255)], radii=0.0015))
+        self.rec.log("world/task/completed_target", self.rr.Points3D(points, colors=[(0, 200, 255)], radii=0.0018))
+
+    def planning_grid(self, T_task_grid: np.ndarray, size: float) -> None:
+        """The cube a learned planner's grid covered, around the target (task frame)."""
+        c = T_task_grid[:3, 3] + size / 2
+        self.rec.log(
+            "world/task/planning_grid",
+            self.rr.Boxes3D(
+                centers=[c],
+                half_sizes=[[size / 2] * 3],
+                colors=[(255, 200, 0)],
+                radii=0.0012,
+                fill_mode=self.rr.components.FillMode.MajorWireframe,
+            ),
+        )
 
     def grasps(self, candidates, chosen=None) -> None:
-        """Candidates as thin grey grippers, the chosen one in green (task frame)."""
+        """Candidates as thin lilac grippers; the chosen one thick and green with the open hand's outline
+        (finger and palm boxes, task frame)."""
 
         rr = self.rr
         if candidates:
             strips = [s for g in candidates for s in gripper_lines(g.T_task_grasp)]
             self.rec.log(
-                "world/task/grasps/candidates", rr.LineStrips3D(strips, radii=0.0008, colors=[(150, 150, 220)])
+                "world/task/grasps/candidates", rr.LineStrips3D(strips, radii=0.0006, colors=[(170, 150, 230)])
             )
         if chosen is not None:
             self.rec.log(
                 "world/task/grasps/chosen",
                 rr.LineStrips3D(
-                    gripper_lines(chosen.T_task_grasp),
-                    radii=0.002,
-                    colors=[(40, 220, 40)],
-                    labels=[f"{chosen.score:.2f}", ""],
+                    gripper_lines(chosen.T_task_grasp, chosen.width),
+                    radii=0.0025,
+                    colors=[(40, 230, 40)],
+                    labels=[f"chosen {chosen.score:.2f}, {100 * chosen.width:.1f} cm", ""],
+                ),
+            )
+            boxes = [(lo, hi) for lo, hi in (*FINGER_BOXES, *PALM_BOXES)]
+            corners = [transform_points(chosen.T_task_grasp, box_corners(lo, hi)) for lo, hi in boxes]
+            self.rec.log(
+                "world/task/grasps/chosen_hand",
+                rr.LineStrips3D(
+                    [c[list(edge)] for c in corners for edge in BOX_EDGES], radii=0.0008, colors=[(40, 230, 40)]
                 ),
             )
 
@@ -243,16 +346,23 @@ class TrialRecording(TrialObserver):
         lo = np.array([b[1] for b in boxes], float)
         hi = np.array([b[2] for b in boxes], float)
         colors = [(255, 60, 60) if name == target else (90, 160, 255) for name, _, _ in boxes]
+        # only the target is named: a label per object piles up over a packed scene
         self.rec.log(
             "world/sim_truth/objects",
             self.rr.Boxes3D(
-                centers=(lo + hi) / 2, half_sizes=(hi - lo) / 2, labels=[b[0] for b in boxes], colors=colors
+                centers=(lo + hi) / 2,
+                half_sizes=(hi - lo) / 2,
+                labels=[f"target: {b[0]}" if b[0] == target else "" for b in boxes],
+                colors=colors,
+                radii=0.0008,
+                fill_mode=self.rr.components.FillMode.MajorWireframe,
             ),
         )
 
     def outcome(self, outcome: str, reason: str) -> None:
         level = "INFO" if outcome == "success" else "WARN"
         self.event("judge", f"outcome: {outcome}" + (f" ({reason})" if reason else ""), level)
+        self.summary(outcome=outcome.upper(), reason=reason or "-")
 
     def close(self) -> Path:
         """Flush, finish the file and move it into place."""

@@ -300,6 +300,11 @@ def run_trial(
             else f"target {scene.target}",
         )
         rec.objects(operator.truth(cell), scene.target)
+        rec.summary(
+            level=opts.level or "any",
+            target=scene.target,
+            true_OL=f"{scene.occlusion_level:.3f}" if scene.occlusion_level is not None else "unknown (real cell)",
+        )
         level = level_range(opts.level) if opts.level else None
         for _ in range(opts.rearrangements + 1):
             with stage("capture"):
@@ -317,10 +322,11 @@ def run_trial(
             iou = operator.mask_iou(frame, masked.mask)
             row["mask_iou"] = round(iou, 4) if iou is not None else ""
             rec.set_stage("segment")
-            rec.mask(masked.mask)
+            rec.mask(masked.mask, scene.target)
             with stage("occlusion"):
                 estimate = estimate_occlusion(frame.depth, frame.intrinsics, T_task_cam, masked.mask, cell.workspace)
             row["occlusion_estimate"] = round(estimate.level, 4)
+            rec.summary(estimated_OL=f"{estimate.level:.3f}")
             if scene.occlusion_level is None:  # a real cell: the estimate is the trial's OL
                 row.update(occlusion_level=row["occlusion_estimate"], occlusion_source="estimate")
             rec.event(
@@ -344,10 +350,17 @@ def run_trial(
         with stage("plan"):
             plan = planner.plan(obs)
             grasps = plan.grasps
+            if plan.T_task_grid is not None and plan.grid_size:
+                rec.set_stage("plan")
+                rec.planning_grid(plan.T_task_grid, plan.grid_size)
             if not grasps:
                 raise NoGraspError("no grasp")
             chosen, wp = choose_executable(cell, grasps, opts)
         rec.set_stage("plan")
+        rec.summary(
+            grasps=len(grasps),
+            chosen=f"score {chosen.score:.2f}, width {100 * chosen.width:.1f} cm" if chosen else "none reachable",
+        )
         if plan.completed is not None:
             rec.completed_target(plan.completed)
         rec.grasps(grasps, chosen)

@@ -3,6 +3,8 @@
 import subprocess
 from pathlib import Path
 
+import numpy as np
+
 from targo.drivers.sim.objects import catalog
 from targo.models.antipodal import AntipodalPlanner
 from targo.models.segmentation import RegionGrowSegmenter
@@ -47,9 +49,11 @@ def test_trial_recording_verifies_and_holds_the_trial(sim_cell, tmp_path, rerun_
         "/world/camera",
         "/world/camera/image",
         "/world/camera/image/rgb",
-        "/world/camera/image/depth",
+        "/depth",
         "/world/camera/image/prompt",
         "/world/camera/image/target_mask",
+        "/world/camera/image/target_label",
+        "/summary",
         "/world/task/scene_cloud",
         "/world/task/target_cloud",
         "/world/task/workspace",
@@ -63,6 +67,9 @@ def test_trial_recording_verifies_and_holds_the_trial(sim_cell, tmp_path, rerun_
     ):
         assert path in ents, f"{path} missing from the recording"
     assert "Pinhole:image_from_camera" in ents["/world/camera/image"]
+    # the depth image is not under the pinhole: the 3D view cannot back-project it over the clouds
+    assert not any(p.startswith("/world") and "depth" in p for p in ents)
+    assert "/world/task/planning_grid" not in ents  # the antipodal planner has no grid
     assert {"stage", "trial_time"} <= ents["/world/tcp/path"]
     assert "LineStrips3D:strips" in ents["/world/task/grasps/chosen"]
 
@@ -88,3 +95,84 @@ def test_trial_text_log_has_the_outcome(sim_cell, tmp_path):
             col = chunk.to_record_batch().column("TextLog:text").to_pylist()
             texts += [t for cell in col for t in (cell if isinstance(cell, list) else [cell])]
     assert any(f"outcome: {row['outcome']}" in t for t in texts), texts
+
+
+def _views(container):
+    """Every view in a blueprint container, depth first."""
+    for item in container.contents:
+        if hasattr(item, "origin"):
+            yield item
+        else:
+            yield from _views(item)
+
+
+def test_the_blueprint_shows_what_a_reviewer_reads():
+    from targo.core.cell import Workspace
+    from targo.protocols.recording import blueprint
+
+    ws = Workspace().resized(0.7)
+    views = {
+        type(v).__name__ + ":" + str(v.origin): v for v in _views(blueprint(ws.T_base_task, ws.size).root_container)
+    }
+    cell = views["Spatial3DView:world"]
+    assert "+ /world/**" in cell.contents and "- /world/camera/image/**" in cell.contents  # no image data in 3D
+    eye = cell.properties["EyeControls3D"]
+    assert eye is not None
+    camera = views["Spatial2DView:world/camera/image"]
+    assert {
+        "+ /world/camera/image/rgb",
+        "+ /world/camera/image/target_mask",
+        "+ /world/camera/image/prompt",
+        "+ /world/camera/image/target_label",
+    } <= set(camera.contents)
+    assert not any("depth" in c for c in camera.contents)
+    assert "Spatial2DView:depth" in views and "TextDocumentView:summary" in views and "TextLogView:events" in views
+    assert len(views) == 5
+
+
+def test_eye_is_above_and_in_front_of_the_workspace():
+    from targo.core.cell import Workspace
+    from targo.protocols.recording import review_eye
+
+    for ws in (Workspace(), Workspace().resized(0.7)):
+        eye, target = review_eye(ws.T_base_task, ws.size)
+        lo, hi = ws.corners_base().min(axis=0), ws.corners_base().max(axis=0)
+        assert eye[2] > hi[2] and eye[1] < lo[1]  # above the cube, on the camera's side of it
+        assert np.all(target >= lo - 1e-9) and np.all(target <= hi + 1e-9)
+
+
+def test_a_learned_planner_trial_records_its_grid_and_summary(sim_cell, tmp_path):
+    from rerun.chunk import RrdReader
+
+    from targo.models.planners import make_planner
+
+    rrd = tmp_path / "g.rrd"
+    row = run_trial(
+        sim_cell,
+        SimOperator(catalog()),
+        make_planner("targo-net"),
+        RegionGrowSegmenter(),
+        TrialOptions(level="easy", planner="targo-net"),
+        trial_id="g-0001",
+        seed=5,
+        recording_path=rrd,
+        protocol_dir=tmp_path,
+    ).row
+    docs = []
+    ents = set()
+    for chunk in RrdReader(str(rrd)).store().stream().collect().stream():
+        ents.add(str(chunk.entity_path))
+        if str(chunk.entity_path) == "/summary":
+            col = chunk.to_record_batch().column("TextDocument:text").to_pylist()
+            docs += [t for cell in col for t in (cell if isinstance(cell, list) else [cell])]
+    assert {"/world/task/planning_grid", "/world/task/grasps/chosen_hand", "/world/task/completed_target"} <= ents
+    last = docs[-1]
+    for fact in (
+        "planner | targo-net",
+        f"target | {row['target']}",
+        f"outcome | {row['outcome'].upper()}",
+        "checkpoint | ",
+        "true OL | ",
+        "estimated OL | ",
+    ):
+        assert fact in last, last
