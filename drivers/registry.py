@@ -31,6 +31,7 @@ BUILTIN: dict[tuple[str, str], str] = {
     ("camera", "realsense-bag"): "targo.drivers.realsense:RealSenseBagCamera",
     ("arm", "sim"): "targo.drivers.sim.devices:SimArm",
     ("arm", "ur-rtde"): "targo.drivers.ur_rtde:URArm",
+    ("arm", "kinematic"): "targo.drivers.kinematic_arm:KinematicArm",
     ("gripper", "sim"): "targo.drivers.sim.devices:SimGripper",
     ("gripper", "robotiq-2f"): "targo.drivers.robotiq:RobotiqGripper",
     ("gripper", "onrobot-rg"): "targo.drivers.onrobot:OnRobotGripper",
