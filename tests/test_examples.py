@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import REPO, TARGO, targo
+
 from targo.config import check_driver_tables, load_config
 
 EXAMPLES = REPO / "examples"
