@@ -101,7 +101,7 @@ def run_trials(
                 if on_skip:
                     on_skip(base + k)
                 continue
-            trial_id = tracker.next_trial_id(prefix)
+            trial_id = tracker.next_trial_id(prefix, run.recordings())
             result = run_trial(
                 cell,
                 operator,

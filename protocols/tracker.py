@@ -3,7 +3,9 @@
 Rows are appended whole and fsynced, under an exclusive lock, so a crash loses at most the trial in progress
 and never an earlier row. A row never holds a raw newline (they are written as spaces), so every newline
 outside quotes ends a record; a torn last record (a kill during the write itself) is cut off on the next
-open, at the last newline outside quotes, and the protocol resumes with the next trial id. A write that
+open, at the last newline outside quotes, and the protocol resumes with the next trial id. A last record
+that is whole but for its newline (an editor's or a script's doing) is completed, never cut: a row once
+written is never lost, and its trial id never handed out again. A write that
 cannot complete (a full disk) is undone and reported in one line. Readers validate: the header, each row's
 outcome and id, UTF-8.
 """
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import fcntl
+import glob
 import io
 import json
 import os
@@ -75,7 +78,10 @@ class Tracker:
             with os.fdopen(os.dup(fd), "rb") as f:
                 data = f.read()
             end = last_record_end(data)
-            if end != len(data):
+            if end != len(data) and complete_record(data, end):
+                _write_all(fd, b"\n", self.path)  # a whole last row that only lost its newline: kept
+                data += b"\n"
+            elif end != len(data):
                 os.ftruncate(fd, end)
                 os.fsync(fd)
                 data = data[:end]
@@ -123,7 +129,8 @@ class Tracker:
         if not self.path.exists():
             return []
         data = self.path.read_bytes()
-        data = data[: last_record_end(data)]
+        end = last_record_end(data)
+        data = data + b"\n" if end != len(data) and complete_record(data, end) else data[:end]
         try:
             text = data.decode("utf-8")
         except UnicodeDecodeError:
@@ -147,12 +154,19 @@ class Tracker:
             rows.append(r)
         return rows
 
-    def next_trial_id(self, prefix: str) -> str:
+    def next_trial_id(self, prefix: str, recordings: Path | None = None) -> str:
+        """The id after every row's and every recording's in `recordings` (`<prefix>-NNNN.rrd`): an id is
+        never handed out twice, and a recording never overwritten, even where a row was lost by hand."""
         n = 0
         for r in self.rows():
             tail = r["trial_id"].rsplit("-", 1)[-1]
             if tail.isdigit():
                 n = max(n, int(tail))
+        if recordings is not None and recordings.is_dir():
+            for f in recordings.glob(f"{glob.escape(prefix)}-*.rrd*"):
+                tail = f.name[len(prefix) + 1 :].split(".", 1)[0]
+                if tail.isdigit():
+                    n = max(n, int(tail))
         return f"{prefix}-{n + 1:04d}"
 
     def append(self, row: dict) -> None:
@@ -187,6 +201,30 @@ def last_record_end(data: bytes) -> int:
         if quotes % 2 == 0:
             end = pos
     return end
+
+
+def complete_record(data: bytes, end: int) -> bool:
+    """Whether the text after the last complete record (`data[end:]`, no newline after it) is itself a whole
+    row that only lost its newline: the header, or a row of the header's width whose outcome and trial id
+    read and whose last field (the schema) is a number. A write torn earlier fails one of these."""
+    tail = data[end:]
+    if tail.count(b'"') % 2:  # a quoted field still open: torn
+        return False
+    try:
+        fields = next(csv.reader(io.StringIO(tail.decode("utf-8"), newline="")))
+        header = next(csv.reader([data[: data.index(b"\n")].decode("utf-8")])) if end else None
+    except (UnicodeDecodeError, csv.Error, StopIteration, ValueError):
+        return False
+    if end == 0:  # the header itself
+        return fields in (list(COLUMNS), list(COLUMNS_V2))
+    if header is None or len(fields) != len(header):
+        return False
+    row = dict(zip(header, fields))
+    return (
+        row.get("outcome") in OUTCOMES
+        and row.get("trial_id", "").rsplit("-", 1)[-1].isdigit()
+        and row.get("schema", "").isdigit()
+    )
 
 
 def _write_all(fd: int, data: bytes, path: Path) -> None:

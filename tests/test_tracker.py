@@ -410,3 +410,27 @@ def test_ten_thousand_damaged_trials_files(tmp_path_factory, capsys):
             f"{counts.get('lost', 0)} with a lost row, {len(slow)} hangs (> 60 s)"
         )
     assert total >= 10_000 and set(counts) <= {"rows", "refused"} and not slow
+
+
+# ------------------------------------------------------------------ a row once written is never lost
+def test_a_whole_last_row_without_its_newline_is_completed_not_cut(tmp_path):
+    t = Tracker(tmp_path).open()
+    t.append(_row(1))
+    t.append(_row(2, "failure"))
+    t.path.write_bytes(t.path.read_bytes().rstrip(b"\n"))  # printf '%s' "$(cat trials.csv)" > trials.csv
+    assert [r["trial_id"] for r in t.rows()] == ["p-0001", "p-0002"]  # read as it stands
+    Tracker(tmp_path).open()  # the next run completes it
+    assert t.path.read_bytes().endswith(b"\n")
+    assert t.next_trial_id("p") == "p-0003"
+    t.append(_row(3))
+    assert [r["trial_id"] for r in t.rows()] == ["p-0001", "p-0002", "p-0003"]
+
+
+def test_a_trial_id_whose_recording_exists_is_never_handed_out(tmp_path):
+    t = Tracker(tmp_path).open()
+    t.append(_row(1))
+    rec = tmp_path / "recordings"
+    rec.mkdir()
+    (rec / "p-0002.rrd").write_bytes(b"x")  # a trial whose row was removed by hand
+    (rec / "q-0009.rrd").write_bytes(b"x")  # another protocol's name: not this one's
+    assert t.next_trial_id("p", rec) == "p-0003"
