@@ -64,7 +64,10 @@ class OnRobotGripper(Gripper):
     def _status(self) -> tuple[int, int]:
         """(status bits, width in 1/10 mm)."""
         self._require_connected()
-        width, status = self.link.call("status read", "read_holding_registers", WIDTH, count=2).registers
+        regs = list(self.link.call("status read", "read_holding_registers", WIDTH, count=2).registers)
+        if len(regs) != 2 or not all(isinstance(r, int) and 0 <= r <= 0xFFFF for r in regs):
+            raise DriverError(f"{self.name}: the status reply is {regs}, not 2 registers (width, status)")
+        width, status = regs
         if status & SAFETY:
             log.warning("%s: safety circuit triggered", self.name)
             raise GripperFault(f"{self.name}: safety circuit triggered: power-cycle the gripper")

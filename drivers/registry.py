@@ -16,9 +16,10 @@ import dataclasses
 import importlib
 from importlib.metadata import entry_points
 
-from targo.core.errors import ConfigError, UnknownNameError
+from targo.core.errors import ConfigError, TargoError, UnknownNameError
 from targo.core.options import describe
 from targo.drivers.context import DriverContext
+from targo.drivers.guard import driver_failure, guard
 
 KINDS = ("camera", "arm", "gripper")
 ENTRY_POINT_GROUP = "targo.drivers"
@@ -82,10 +83,25 @@ def driver_options(kind: str, type_name: str) -> list[dict]:
     return describe(opts) if opts is not None and dataclasses.is_dataclass(opts) else []
 
 
+INTERFACES = {"camera": "Camera", "arm": "Arm", "gripper": "Gripper"}
+
+
 def make_driver(kind: str, options: dict, context: DriverContext):
-    """Build (not connect) the driver a config table names."""
+    """Build (not connect) the driver a config table names, its interface calls guarded (`guard`): whatever a
+    driver raises is a DriverError naming it."""
     type_name = options.get("type")
     if not isinstance(type_name, str):
         raise ConfigError(f"[{kind}] needs a string 'type' (known: {', '.join(known_types(kind))})")
     cls = driver_class(kind, type_name)
-    return cls({k: v for k, v in options.items() if k != "type"}, context)
+    if not isinstance(cls, type):
+        raise ConfigError(
+            f"{kind} driver {type_name!r} is a {type(cls).__name__}, not a class (a targo.drivers.base."
+            f"{INTERFACES[kind]})"
+        )
+    try:
+        device = cls({k: v for k, v in options.items() if k != "type"}, context)
+    except TargoError:
+        raise
+    except Exception as e:
+        raise driver_failure(kind, type_name, "constructor", e) from e
+    return guard(device, kind, type_name)

@@ -95,7 +95,13 @@ def encode_status(s: Status) -> list[int]:
 
 
 def decode_status(regs: list[int]) -> Status:
-    """The three status registers from 2000."""
+    """The three status registers from 2000; a reply of another length or with a value that is no 16-bit
+    register is a DriverError (a peer that is not a 2F gripper, or a damaged frame)."""
+    regs = list(regs)
+    if len(regs) != 3:
+        raise DriverError(f"robotiq-2f: the status reply holds {len(regs)} register(s), not 3")
+    if not all(isinstance(r, int) and 0 <= r <= 0xFFFF for r in regs):
+        raise DriverError(f"robotiq-2f: the status reply holds a value that is no 16-bit register: {regs}")
     status, fault, pos = regs[0] >> 8, regs[1] >> 8, regs[2]
     return Status(
         bool(status & 0x01),
