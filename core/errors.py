@@ -59,6 +59,11 @@ class StorageError(TargoError):
     """The logs directory (or another output) cannot be written or read."""
 
 
+class RowNotWritten(TargoError):
+    """A trial ran (the arm may have moved) but its row could not be written: the message holds the outcome,
+    so the operator still learns it."""
+
+
 class NoGraspError(TargoError):
     """The planner found no grasp; the trial is recorded as a failure with reason "no grasp"."""
 

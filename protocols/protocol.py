@@ -5,12 +5,13 @@ from __future__ import annotations
 import fcntl
 import logging
 import secrets
+import shutil
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator
 
-from targo.core.errors import ConfigError, StorageError
+from targo.core.errors import ConfigError, RowNotWritten, StorageError
 from targo.core.interrupts import check_stop, clear_stop
 from targo.core.storage import check_writable
 from targo.protocols.tracker import Tracker
@@ -88,6 +89,7 @@ def run_trials(
     prefix = run.protocol
 
     clear_stop()
+    need = opts.min_free_mb if opts.record else min(opts.min_free_mb, 1.0)
     with _exclusive(run.directory / ".lock", protocol):
         # a run killed mid-trial left that trial's unfinished recording (its row was never written); the lock
         # says no other run is writing one now
@@ -102,6 +104,7 @@ def run_trials(
                     on_skip(base + k)
                 continue
             trial_id = tracker.next_trial_id(prefix, run.recordings())
+            check_free_space(run.directory, need)  # before anything moves
             result = run_trial(
                 cell,
                 operator,
@@ -113,7 +116,14 @@ def run_trials(
                 recording_path=run.recordings() / f"{trial_id}.rrd",
                 protocol_dir=run.directory,
             )
-            tracker.append(result.row)
+            try:
+                tracker.append(result.row)
+            except StorageError as e:  # the arm may have moved: say how the trial ended, and that it is lost
+                r = result.row
+                raise RowNotWritten(
+                    f"trial {r['trial_id']} ended {r['outcome']}{' (' + r['failure_reason'] + ')' if r['failure_reason'] else ''}"
+                    f", but its row could not be written: {e}"
+                ) from None
             if result.error is not None:
                 raise result.error
             if on_result:
@@ -121,6 +131,17 @@ def run_trials(
             yield result
             if result.fault:  # a device fault: no further trial on this cell until a person has looked
                 break
+
+
+def check_free_space(directory: Path, need_mb: float) -> None:
+    """Refuse (one line) when the protocol folder's file system has less than `need_mb` free: a trial must
+    not move the arm and then find no room for its recording and row."""
+    free = shutil.disk_usage(directory).free / 1e6
+    if free < need_mb:
+        raise StorageError(
+            f"{directory} has {free:.1f} MB free, less than the {need_mb:g} MB a trial's recording and row need "
+            "(--min-free-mb): nothing moved"
+        )
 
 
 @contextmanager

@@ -18,6 +18,7 @@ the workspace from above and in front of the camera's side.
 
 from __future__ import annotations
 
+import logging
 import os
 import time
 from pathlib import Path
@@ -45,6 +46,7 @@ STAGES = (
     "judge",
 )
 TARGET_CLASS = 1
+log = logging.getLogger(__name__)
 # a box's 12 edges as index pairs into box_corners' order (x, y, z bits from the most significant)
 BOX_EDGES = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
 
@@ -136,13 +138,47 @@ class TrialObserver:
 
     def outcome(self, outcome: str, reason: str) -> None: ...
 
+    failure: str | None = None  # why the recording is missing, once writing it failed
+
     def close(self) -> Path | None:
         """Finish; the file written, if any."""
         return None
 
 
+class _Stream:
+    """The recording stream, never the reason a trial fails: the first error writing it (a full disk, a
+    folder gone) is kept in `failure` and every later call is dropped, so the trial goes on and its row is
+    written with the recording marked missing."""
+
+    def __init__(self, stream):
+        self.stream = stream
+        self.failure: str | None = None
+
+    def _do(self, call: str, *args, **kwargs) -> None:
+        if self.failure is not None:
+            return
+        try:
+            getattr(self.stream, call)(*args, **kwargs)
+        except Exception as e:
+            self.failure = f"{type(e).__name__}: {str(e).strip().splitlines()[0] if str(e).strip() else ''}"
+            log.warning("the trial's recording stopped (%s): its row says so", self.failure)
+
+    def log(self, *args, **kwargs) -> None:
+        self._do("log", *args, **kwargs)
+
+    def set_time(self, *args, **kwargs) -> None:
+        self._do("set_time", *args, **kwargs)
+
+    def send_blueprint(self, *args, **kwargs) -> None:
+        self._do("send_blueprint", *args, **kwargs)
+
+    def flush(self) -> None:
+        self._do("flush")
+
+
 class TrialRecording(TrialObserver):
-    """Log a trial's data as it happens; `close()` finishes the file."""
+    """Log a trial's data as it happens; `close()` finishes the file (or, when writing it failed, removes
+    what there is of it and says why in `failure`)."""
 
     def __init__(self, path: Path, trial_id: str):
         import rerun as rr
@@ -151,8 +187,9 @@ class TrialRecording(TrialObserver):
         self.path = Path(path)
         self.partial = self.path.with_name(self.path.name + ".partial")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.rec = rr.RecordingStream("targo", recording_id=trial_id)
-        self.rec.save(str(self.partial), default_blueprint=blueprint())
+        self.stream = rr.RecordingStream("targo", recording_id=trial_id)
+        self.rec = _Stream(self.stream)
+        self.rec._do("save", str(self.partial), default_blueprint=blueprint())
         self.t0 = time.monotonic()
         self.stage_index = 0
         self.tcp_path: list[np.ndarray] = []
@@ -364,9 +401,23 @@ class TrialRecording(TrialObserver):
         self.event("judge", f"outcome: {outcome}" + (f" ({reason})" if reason else ""), level)
         self.summary(outcome=outcome.upper(), reason=reason or "-")
 
-    def close(self) -> Path:
-        """Flush, finish the file and move it into place."""
+    def close(self) -> Path | None:
+        """Flush, finish the file and move it into place; None (the partial file removed) when writing it
+        failed, with the reason in `failure`."""
         self.rec.flush()
-        self.rec.disconnect()
-        os.replace(self.partial, self.path)
-        return self.path
+        try:
+            self.stream.disconnect()
+        except Exception as e:  # the file writer already gone: the failure is known, or this is it
+            self.rec.failure = self.rec.failure or f"{type(e).__name__}: {e}"
+        if self.rec.failure is None:
+            try:
+                os.replace(self.partial, self.path)
+                return self.path
+            except OSError as e:
+                self.rec.failure = f"{type(e).__name__}: {e.strerror or e}"
+        self.partial.unlink(missing_ok=True)
+        return None
+
+    @property
+    def failure(self) -> str | None:  # type: ignore[override]
+        return self.rec.failure

@@ -50,6 +50,7 @@ class TrialOptions:
     lift_clearance: float = 0.06  # the held target's bottom clears the container's rim by this much
     drop_height: float = 0.22  # TCP over the container floor when releasing (at least)
     dry_run: bool = False  # plan and record every motion, send none (the cell's arm and gripper are dry-run ones)
+    min_free_mb: float = 16.0  # free space a trial needs in the protocol folder before it moves (1 MB unrecorded)
     frames: int = 1  # depth frames of the static camera fused per capture (perception.fuse_frames)
     drop_isolated: bool = True  # the scene cloud drops isolated points (a depth camera's flying pixels)
 
@@ -245,7 +246,12 @@ def run_trial(
         cell.sim.reset(seed=[seed, 1])  # a sim trial depends on its seed alone (own stream for noise)
     started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     recorded = bool(opts.record and recording_path)
-    rec = TrialRecording(recording_path, trial_id) if recorded else TrialObserver()
+    rec: TrialObserver = TrialObserver()
+    if recorded:
+        try:
+            rec = TrialRecording(recording_path, trial_id)
+        except OSError as e:  # its folder cannot be made (a full disk): the trial runs, its row says so
+            rec.failure = f"{type(e).__name__}: {e.strerror or e}"
     stage = _Stages(rec)
     row = {
         "trial_id": trial_id,
@@ -464,7 +470,8 @@ def run_trial(
         log.error("trial %s aborted: %s", row["trial_id"], row["failure_reason"])
         rec.outcome(row["outcome"], row["failure_reason"])
         _finish(rec, row, protocol_dir)
-        return TrialResult(row, recording_path if recorded else None, grasps, error=e)
+        kept = recorded and bool(row["recording"]) and not row["recording"].startswith("missing")
+        return TrialResult(row, recording_path if kept else None, grasps, error=e)
     row["stage_timings"] = stage.timings
     log.info(
         "trial %s: %s%s",
@@ -474,12 +481,18 @@ def run_trial(
     )
     rec.outcome(row["outcome"], row["failure_reason"])
     _finish(rec, row, protocol_dir)
-    return TrialResult(row, recording_path if recorded else None, grasps, fault=fault)
+    kept = recorded and not row["recording"].startswith("missing")
+    return TrialResult(row, recording_path if kept else None, grasps, fault=fault)
 
 
 def _finish(rec: TrialObserver, row: dict, protocol_dir: Path) -> None:
+    """Close the recording and name it in the row; a recording that could not be written is marked missing
+    with the reason (the trial's outcome is worth more than its recording)."""
     path = rec.close()
     if path is None:
+        if rec.failure:
+            row["recording"] = f"missing: {rec.failure}"
+            log.error("trial %s: its recording could not be written (%s)", row["trial_id"], rec.failure)
         return
     try:
         row["recording"] = str(path.relative_to(protocol_dir))

@@ -74,6 +74,10 @@ def run_trial(
         Optional[Path], typer.Option(help="Hand-eye calibration file (targo calibrate) to use for the camera pose.")
     ] = None,
     record: Annotated[bool, typer.Option(help="Write a rerun recording per trial.")] = True,
+    min_free_mb: Annotated[
+        float,
+        typer.Option(min=0.0, help="Refuse a trial, before anything moves, when LOGS has less free space (MB)."),
+    ] = 16.0,
     segmenter: Annotated[
         Optional[str],
         typer.Option(
@@ -200,6 +204,7 @@ def run_trial(
             segmenter=seg_name,
             dry_run=dry_run,
             frames=config.frames,
+            min_free_mb=min_free_mb,
             drop_isolated=config.drop_isolated,
         )
         results = []
@@ -288,5 +293,13 @@ def run_trial(
             soft_wrap=True,
         )
         console.print(f"           or:  {rerun_executable()} {recs[-1]}", soft_wrap=True)
-    if any(r.row["outcome"] == "aborted" for r in results):
+    missing = [r.row for r in results if str(r.row["recording"]).startswith("missing")]
+    if missing:
+        ids = ", ".join(r["trial_id"] for r in missing[:4]) + (", ..." if len(missing) > 4 else "")
+        console.print(
+            f"[yellow]warning:[/] {len(missing)} trial(s) have no recording ({ids}; {missing[0]['recording']}); "
+            "their rows say so",
+            soft_wrap=True,
+        )
+    if any(r.row["outcome"] == "aborted" for r in results) or missing:
         raise typer.Exit(code=exit_codes.DEVICE)

@@ -5,12 +5,21 @@ The library raises typed errors and knows nothing of exit codes; only the CLI ma
 
 from __future__ import annotations
 
-from targo.core.errors import ClusterError, DriverError, NotReadyError, SafetyLimitError, TargoError, UnreachableError
+from targo.core.errors import (
+    ClusterError,
+    DriverError,
+    NotReadyError,
+    RowNotWritten,
+    SafetyLimitError,
+    TargoError,
+    UnreachableError,
+)
 
 OK = 0
 QUIT = 1  # the operator quit at a prompt
 BAD_INPUT = 2  # a config, command-line value, name or file that cannot be used; nothing was done
-DEVICE = 3  # a device failed or the arm cannot reach a pose; a trial ended aborted; a driver check failed;
+DEVICE = 3  # a device failed or the arm cannot reach a pose; a trial ended aborted or its row could not be
+# written; a driver check failed;
 # cluster tasks failed after their retries
 LIMIT = 4  # a motion command outside the motion limits (nothing sent); a calibration check that failed
 NOT_READY = 5  # a real cell that must not move (no usable calibration)
@@ -22,6 +31,7 @@ ERROR_CODES: tuple[tuple[type[TargoError], int], ...] = (
     (NotReadyError, NOT_READY),
     (SafetyLimitError, LIMIT),
     (DriverError, DEVICE),
+    (RowNotWritten, DEVICE),  # a trial ran and ended badly: never "nothing was done"
     (ClusterError, DEVICE),
     (UnreachableError, DEVICE),
     (TargoError, BAD_INPUT),

@@ -1,0 +1,161 @@
+"""A full disk never costs a trial its row: the free space is checked before anything moves, a recording
+that cannot be written is marked missing in the row, and a row that cannot be written is one line that still
+tells the trial's outcome, exit 3."""
+
+import csv
+import subprocess
+
+import pytest
+from conftest import targo
+
+from targo.core.errors import RowNotWritten, StorageError
+from targo.drivers.sim.objects import catalog
+from targo.models.antipodal import AntipodalPlanner
+from targo.models.segmentation import RegionGrowSegmenter
+from targo.protocols import tracker as tracker_module
+from targo.protocols.protocol import run_trials
+from targo.protocols.trial import SimOperator, TrialOptions
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 2 MB tmpfs (a full disk after about three recordings), where this machine lets the test mount one."""
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    p = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2M", "tmpfs", str(mnt)], capture_output=True, text=True)
+    if p.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {p.stderr.strip()}")
+    yield mnt
+    subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_a_disk_filling_while_recording_keeps_every_row(small_disk, tmp_path):
+    p = targo(
+        "run-trial",
+        "--logs",
+        small_disk,
+        "--trials",
+        "6",
+        "--seed",
+        "2",
+        "--protocol",
+        "full",
+        "--planner",
+        "antipodal",
+        "--min-free-mb",
+        "0",
+        cwd=tmp_path,
+    )
+    assert p.returncode == 3, p.stderr  # trials ended badly (recordings lost): not 0, not "nothing was done"
+    assert "Traceback" not in p.stderr and "have no recording" in p.stdout
+    rows = _rows(small_disk / "full" / "trials.csv")
+    assert [r["trial_id"] for r in rows] == [f"full-{i:04d}" for i in range(1, 7)]
+    assert all(r["outcome"] in ("success", "failure") for r in rows)
+    kept = [r for r in rows if r["recording"].startswith("recordings/")]
+    lost = [r for r in rows if r["recording"].startswith("missing: ")]
+    assert kept and lost and len(kept) + len(lost) == 6
+    for r in kept:
+        assert (small_disk / "full" / r["recording"]).stat().st_size > 10_000
+    assert not list((small_disk / "full" / "recordings").glob("*.partial"))
+    # the disk is still full: the next run is refused before anything moves
+    again = targo(
+        "run-trial", "--logs", small_disk, "--trials", "2", "--seed", "20", "--protocol", "full", cwd=tmp_path
+    )
+    assert again.returncode == 2, again.stderr
+    (line,) = [x for x in again.stderr.splitlines() if x.startswith("targo: error")]
+    assert "less than the 16 MB a trial's recording and row need (--min-free-mb): nothing moved" in line
+    assert len(_rows(small_disk / "full" / "trials.csv")) == 6
+
+
+def test_a_row_that_cannot_be_written_tells_the_outcome(tmp_path):
+    """The CSV's write fails in the real process (a file-size limit: writes past it fail as on a full disk)."""
+    import resource
+    import sys
+
+    from conftest import TARGO
+
+    logs = tmp_path / "logs"
+    first = targo(
+        "run-trial",
+        "--logs",
+        logs,
+        "--trials",
+        "1",
+        "--seed",
+        "2",
+        "--protocol",
+        "p",
+        "--no-record",
+        "--planner",
+        "antipodal",
+        cwd=tmp_path,
+    )
+    assert first.returncode == 0, first.stderr
+    tracker = tracker_module.Tracker(logs / "p")
+    (row,) = tracker.rows()
+    for i in range(2, 300):  # a file larger than any other the trial writes (the sim's URDF copies)
+        tracker.append({**row, "trial_id": f"p-{i:04d}", "seed": 1000 + i})
+    size = tracker.path.stat().st_size
+
+    def limit():  # CPython ignores SIGXFSZ: a write past the limit fails with EFBIG
+        resource.setrlimit(resource.RLIMIT_FSIZE, (size + 10, size + 10))
+
+    p = subprocess.run(
+        [
+            *TARGO,
+            "run-trial",
+            "--logs",
+            logs,
+            "--trials",
+            "1",
+            "--seed",
+            "3",
+            "--protocol",
+            "p",
+            "--no-record",
+            "--planner",
+            "antipodal",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        preexec_fn=limit,
+        timeout=300,
+    )
+    assert p.returncode == 3, p.stderr
+    assert "Traceback" not in p.stderr and sys.platform.startswith("linux")
+    (line,) = [x for x in p.stderr.splitlines() if x.startswith("targo: error")]
+    assert line.startswith("targo: error: trial p-0300 ended ") and "but its row could not be written" in line
+    assert "the file is as it was before" in line
+    assert len(_rows(logs / "p" / "trials.csv")) == 299  # the earlier rows intact
+
+
+def test_writes_that_fail_mark_the_recording_missing_and_the_lost_row_names_its_outcome(
+    sim_cell, tmp_path, monkeypatch
+):
+    """The same without a tmpfs: the recording's writer and the CSV's write fail as a full disk makes them."""
+    import rerun as rr
+
+    def broken_flush(self, *a, **k):
+        raise RuntimeError("File-writer thread shut down prematurely")
+
+    monkeypatch.setattr(rr.RecordingStream, "flush", broken_flush)
+    kwargs = dict(logs=tmp_path, protocol="w", trials=1, seed=5)
+    args = (sim_cell, SimOperator(catalog()), AntipodalPlanner(), RegionGrowSegmenter(), TrialOptions(level="easy"))
+    (result,) = list(run_trials(*args, **kwargs))
+    assert result.row["recording"] == "missing: RuntimeError: File-writer thread shut down prematurely"
+    assert result.recording is None and not list((tmp_path / "w" / "recordings").glob("*"))
+    (row,) = _rows(tmp_path / "w" / "trials.csv")
+    assert row["recording"].startswith("missing: ") and row["outcome"] == result.row["outcome"]
+
+    def no_space(fd, data, path):
+        raise StorageError(f"could not write {path}: No space left on device; the file is as it was before")
+
+    monkeypatch.setattr(tracker_module, "_write_all", no_space)
+    with pytest.raises(RowNotWritten, match=r"^trial w-0002 ended (success|failure).*but its row could not be"):
+        list(run_trials(*args, **{**kwargs, "seed": 6}))
