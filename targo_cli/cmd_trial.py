@@ -19,7 +19,7 @@ from targo.choices import complete
 from targo.cmd_review import has_display, rerun_executable
 from targo.config import build_cell, load_config
 from targo.core.errors import ConfigError, TargoError
-from targo.core.interrupts import request_stop
+from targo.core.interrupts import import_uninterrupted, request_stop
 from targo.core.levels import LEVELS, level_range
 from targo.core.storage import check_writable
 from targo.drivers.sim.objects import catalog
@@ -139,6 +139,10 @@ def run_trial(
     if level is not None:
         level_range(level)
         level = level.lower()
+    for sig in (signal.SIGINT, signal.SIGTERM):  # both stop the arm, even if a library swallows the interrupt
+        signal.signal(sig, request_stop)
+    # the native libraries load now, whole: an interrupt while one initialises waits until it has
+    import_uninterrupted(*(() if planner == "antipodal" else ("torch",)), "open3d", "pybullet", "rerun")
     if planner != "antipodal":
         import torch
 
@@ -159,8 +163,6 @@ def run_trial(
     if fallback:
         console.print(f"[yellow]warning:[/] {fallback}", soft_wrap=True)
 
-    for sig in (signal.SIGINT, signal.SIGTERM):  # both stop the arm, even if a library swallows the interrupt
-        signal.signal(sig, request_stop)
     the_cell = build_cell(
         config, seed=seed or 0, calibration=calibration, dry_run=dry_run, workspace_size=workspace_size
     )

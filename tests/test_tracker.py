@@ -434,3 +434,36 @@ def test_a_trial_id_whose_recording_exists_is_never_handed_out(tmp_path):
     (rec / "p-0002.rrd").write_bytes(b"x")  # a trial whose row was removed by hand
     (rec / "q-0009.rrd").write_bytes(b"x")  # another protocol's name: not this one's
     assert t.next_trial_id("p", rec) == "p-0003"
+
+
+@pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_an_interrupt_while_open3d_loads_exits_with_the_signals_code(tmp_path, sig, code):
+    """Open3D interrupted halfway through its import reports leaks at shutdown and turned the exit into 1; the
+    heavy libraries now load whole before the first trial, an interrupt waiting until they have."""
+    from conftest import PLUGINS, TARGO
+
+    hook = PLUGINS / "signal_in_import"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(hook), os.environ.get("PYTHONPATH", "")]))
+    for after in ("0.3", "1.0"):
+        env.update(TARGO_TEST_SIGNAL_IN_IMPORT=sig, TARGO_TEST_SIGNAL_AFTER=after)
+        p = subprocess.run(
+            [
+                *TARGO,
+                "run-trial",
+                "--logs",
+                tmp_path / "logs",
+                "--trials",
+                "2",
+                "--seed",
+                "1",
+                "--planner",
+                "antipodal",
+                "--no-record",
+            ],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=120,
+        )
+        assert p.returncode == code, (after, p.returncode, p.stderr[-2000:])
+        assert "Traceback" not in p.stderr and p.stderr.rstrip().endswith("targo: interrupted")
