@@ -103,7 +103,26 @@ def check(directory: Path, rerun: str, env: dict, k: int) -> list[str]:
         v = subprocess.run([rerun, "rrd", "verify", *new], capture_output=True, text=True, env=env)
         if v.returncode != 0:
             out.append(f"after kill {k}: rrd verify failed: {v.stderr.strip()[-300:]}")
+        for f in new:  # `rrd verify` passes an empty file: each must hold the trial it records
+            why = lacks_data(Path(f))
+            if why:
+                out.append(f"after kill {k}: {f} {why}")
     return out
+
+
+TRIAL_ENTITIES = ("/world/camera/image/rgb", "/depth", "/summary", "/events")
+
+
+def lacks_data(path: Path) -> str | None:
+    """Why a finished recording does not hold its trial (its frame, depth, summary and events), or None."""
+    from rerun.chunk import RrdReader
+
+    try:
+        found = {str(c.entity_path) for c in RrdReader(str(path)).store().stream().collect().stream()}
+    except Exception as e:
+        return f"cannot be read: {type(e).__name__}: {e}"
+    gone = [e for e in TRIAL_ENTITIES if e not in found]
+    return f"holds no {', '.join(gone)}" if gone else None
 
 
 if __name__ == "__main__":

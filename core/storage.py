@@ -4,6 +4,7 @@ start, not after an epoch or a scene, and the probe leaves no folder behind."""
 from __future__ import annotations
 
 import os
+import stat
 from pathlib import Path
 
 from targo.core.errors import ConfigError, StorageError
@@ -56,3 +57,36 @@ def check_output_folder(path: Path, what: str) -> None:
     if path.exists() and not path.is_dir():
         raise StorageError(f"{what} {str(path)!r} exists and is not a folder")
     check_writable(path, keep=False, what=what)
+
+
+def _kind(mode: int) -> str:
+    for test, name in (
+        (stat.S_ISDIR, "a folder"),
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+        (stat.S_ISLNK, "a symbolic link"),
+    ):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def check_regular_file(path: Path, what: str) -> None:
+    """One line when `path` exists and is not a regular file (a FIFO would block the reader forever, a device
+    or a folder cannot be appended to); nothing is opened. A missing path is fine: it will be made."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return
+    except OSError as e:
+        raise StorageError(f"{what} {str(path)!r} cannot be read: {e.strerror or e}") from None
+    if not stat.S_ISREG(mode):
+        raise StorageError(f"{what} {str(path)!r} is {_kind(mode)}, not a file")
+
+
+def check_folder(path: Path, what: str) -> None:
+    """One line when `path` exists and is not a folder; a missing one is fine."""
+    if path.exists() and not path.is_dir():
+        raise StorageError(f"{what} {str(path)!r} exists and is not a folder")

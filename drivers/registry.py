@@ -71,8 +71,14 @@ def driver_class(kind: str, type_name: str):
         raise UnknownNameError(f"{kind} driver", type_name, known_types(kind))
     try:
         return plugin.load()
+    except SystemExit as e:  # a plugin that exits at import must not end targo with its code (0: "success")
+        raise ConfigError(
+            f"{kind} driver {type_name!r} failed to load from {plugin.value}: it called sys.exit({e.code!r}) at import"
+        ) from None
     except Exception as e:  # a broken plugin is the user's environment, not our bug
-        raise ConfigError(f"{kind} driver {type_name!r} failed to load from {plugin.value}: {e}") from e
+        raise ConfigError(
+            f"{kind} driver {type_name!r} failed to load from {plugin.value}: {type(e).__name__}: {e}"
+        ) from e
 
 
 def driver_options(kind: str, type_name: str) -> list[dict]:

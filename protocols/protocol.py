@@ -13,7 +13,7 @@ from typing import Callable, Iterator
 
 from targo.core.errors import ConfigError, RowNotWritten, StorageError
 from targo.core.interrupts import check_stop, clear_stop
-from targo.core.storage import check_writable
+from targo.core.storage import check_folder, check_regular_file, check_writable
 from targo.protocols.tracker import Tracker
 from targo.protocols.trial import TrialOptions, TrialResult, run_trial
 
@@ -83,6 +83,10 @@ def run_trials(
     twice, unless `repeat`.
     """
     run = ProtocolRun(Path(logs), protocol)
+    # everything in the protocol folder checked before anything is made in it
+    check_regular_file(run.directory / "trials.csv", "the trials file")
+    check_regular_file(run.directory / ".lock", "the protocol's lock file")
+    check_folder(run.recordings(), "the recordings folder")
     tracker = run.tracker().open()
     check_writable(run.recordings(), keep=opts.record)  # --no-record: no recordings/ folder either
     base = secrets.randbelow(2**31) if seed is None else int(seed)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from targo.core.errors import StorageError
-from targo.core.storage import check_writable
+from targo.core.storage import check_regular_file, check_writable
 
 SCHEMA = 3  # 2 added occlusion_estimate and level_flag; 3 added checkpoint
 COLUMNS_V2 = (
@@ -65,6 +65,7 @@ class Tracker:
         return self.directory / "trials.csv"
 
     def open(self) -> "Tracker":
+        check_regular_file(self.path, "the trials file")
         check_writable(self.directory)
         self._repair()
         return self
@@ -128,6 +129,7 @@ class Tracker:
         trial id in each; a torn last record is not a row. Anything else is one StorageError."""
         if not self.path.exists():
             return []
+        check_regular_file(self.path, "the trials file")  # a FIFO would block the read forever
         data = self.path.read_bytes()
         end = last_record_end(data)
         data = data + b"\n" if end != len(data) and complete_record(data, end) else data[:end]

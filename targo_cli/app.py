@@ -124,9 +124,10 @@ def _root(
         str,
         typer.Option(
             autocompletion=complete(LOG_LEVELS),
-            help=f"Library log lines on stderr at this level and above: {', '.join(LOG_LEVELS)}.",
+            help=f"Library log lines on stderr at this level and above: {', '.join(LOG_LEVELS)} (default error: "
+            "a refusal stays one line; -v shows warnings and progress).",
         ),
-    ] = "warning",
+    ] = "error",
     verbose: Annotated[
         bool,
         typer.Option(
@@ -138,7 +139,7 @@ def _root(
 ) -> None:
     """Run a TARGO target-driven grasping cell: protocol trials, recordings and reports. With no --cell it runs
     the simulated cell (PyBullet)."""
-    level = "info" if verbose and log_level == "warning" else log_level.lower()
+    level = "info" if verbose and log_level == "error" else log_level.lower()
     if level not in LOG_LEVELS:
         raise TargoError(f"--log-level must be one of {', '.join(LOG_LEVELS)}, got {log_level!r}")
     logging.basicConfig(

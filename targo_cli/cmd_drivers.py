@@ -4,6 +4,7 @@ drivers, and gripper emulators to check against."""
 from __future__ import annotations
 
 import json
+import math
 import time
 from pathlib import Path
 from typing import Annotated, Optional
@@ -54,12 +55,13 @@ def list_cmd(
         print(options_markdown(), end="")
         return
     if as_json:
-        print(
-            json.dumps(
-                [{"kind": k, "type": t, "source": s, "options": driver_options(k, t)} for k, t, s in all_drivers()],
-                indent=2,
-            )
-        )
+        rows = []
+        for k, t, s in all_drivers():
+            try:  # one broken plugin is reported in its own entry, the others listed as usual
+                rows.append({"kind": k, "type": t, "source": s, "options": driver_options(k, t)})
+            except ConfigError as e:
+                rows.append({"kind": k, "type": t, "source": s, "options": [], "error": str(e)})
+        print(json.dumps(rows, indent=2))
         return
 
     t = Table(title="drivers (cell.toml: [camera|arm|gripper] type = ...)")
@@ -99,7 +101,7 @@ def check_cmd(
 @app.command("emulate")
 def emulate_cmd(
     device: Annotated[str, typer.Argument(help="robotiq-2f or onrobot-rg.")],
-    port: Annotated[int, typer.Option(help="TCP port to serve on (127.0.0.1).")] = 5020,
+    port: Annotated[int, typer.Option(min=1, max=65535, help="TCP port to serve on (127.0.0.1).")] = 5020,
     framer: Annotated[
         str,
         typer.Option(
@@ -107,7 +109,9 @@ def emulate_cmd(
             "RS-485 URCap; a serial client reaches it at socket://HOST:PORT)."
         ),
     ] = "socket",
-    device_id: Annotated[Optional[int], typer.Option(help="Modbus device id (default: 9 Robotiq, 65 OnRobot).")] = None,
+    device_id: Annotated[
+        Optional[int], typer.Option(min=0, max=247, help="Modbus device id (default: 9 Robotiq, 65 OnRobot).")
+    ] = None,
     object_at: Annotated[
         Optional[float],
         typer.Option(help="Width (m) at which closing meets an object (default: nothing between the fingers)."),
@@ -115,6 +119,8 @@ def emulate_cmd(
 ) -> None:
     """Serve a gripper emulator (a real pymodbus server) until Ctrl-C, to bring a cell up without hardware."""
 
+    if object_at is not None and not (math.isfinite(object_at) and 0.0 <= object_at <= 0.2):
+        raise ConfigError(f"--object-at must be a width from 0 to 0.2 m, got {object_at}")
     if framer not in ("socket", "rtu"):
         raise ConfigError(f"unknown framer {framer!r} (socket, rtu)")
     if device == "robotiq-2f":

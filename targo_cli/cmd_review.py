@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -60,7 +61,8 @@ def review(
     path = find_recording(logs, trial_id, protocol)
     cmd = [rerun_executable(), str(path)]
     if print_only or not has_display():
-        print(f"no display here; open the recording with:\n  {' '.join(cmd)}" if not print_only else " ".join(cmd))
+        line = shlex.join(cmd)  # a path with spaces stays one argument
+        print(f"no display here; open the recording with:\n  {line}" if not print_only else line)
         return
     subprocess.Popen(cmd, start_new_session=True)
     print(f"opened {path} in the rerun viewer")

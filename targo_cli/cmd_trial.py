@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import shlex
 import shutil
 import signal
 import sys
@@ -153,6 +154,11 @@ def run_trial(
     else:
         planner = planner or DEFAULT_PLANNER
         planner_obj = make_planner(planner, checkpoint, official_weights)
+    if protocol.endswith("-dry-run") and not dry_run:
+        raise ConfigError(
+            f"protocol names ending in -dry-run hold the rehearsals of --dry-run; {protocol!r} would mix judged "
+            f"trials into them (use --protocol {protocol[: -len('-dry-run')]!r} --dry-run, or another name)"
+        )
     protocol = f"{protocol}-dry-run" if dry_run else protocol  # rehearsals never mix with judged trials
     directory = protocol_dir(logs, protocol)
     check_writable(directory, keep=False)  # made when the first trial is written
@@ -289,12 +295,17 @@ def run_trial(
     if recs and not as_json:
         exe = "targo" if shutil.which("targo") else str(Path(sys.executable).with_name("targo"))
         console.print(f"Recordings: {run.recordings()}/")
+        q = shlex.quote  # a path with spaces still pastes as one argument
         console.print(
-            f"Open one with:  {exe} review {results[-1].row['trial_id']} --protocol {protocol}"
-            f"{'' if logs == Path('logs') else f' --logs {logs}'}",
+            f"Open one with:  {q(exe)} review {results[-1].row['trial_id']} --protocol {q(protocol)}"
+            f"{'' if logs == Path('logs') else f' --logs {q(str(logs))}'}",
             soft_wrap=True,
+            highlight=False,
+            markup=False,
         )
-        console.print(f"           or:  {rerun_executable()} {recs[-1]}", soft_wrap=True)
+        console.print(
+            f"           or:  {q(rerun_executable())} {q(str(recs[-1]))}", soft_wrap=True, highlight=False, markup=False
+        )
     missing = [r.row for r in results if str(r.row["recording"]).startswith("missing")]
     if missing:
         ids = ", ".join(r["trial_id"] for r in missing[:4]) + (", ..." if len(missing) > 4 else "")

@@ -176,3 +176,34 @@ def test_a_learned_planner_trial_records_its_grid_and_summary(sim_cell, tmp_path
         "estimated OL | ",
     ):
         assert fact in last, last
+
+
+def test_the_crash_benchmark_tells_an_empty_recording_from_a_trials(sim_cell, tmp_path):
+    """`rerun rrd verify` passes an empty .rrd: the crash-safety benchmark reads what each one holds."""
+    import importlib.util
+
+    import rerun as rr
+    from conftest import REPO
+
+    spec = importlib.util.spec_from_file_location("crash_safety", REPO / "benchmarks" / "crash_safety.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    empty = tmp_path / "empty.rrd"
+    stream = rr.RecordingStream("targo", recording_id="empty")
+    stream.save(str(empty))
+    stream.flush()
+    stream.disconnect()
+    assert "holds no /world/camera/image/rgb" in bench.lacks_data(empty)
+    full = tmp_path / "t.rrd"
+    run_trial(
+        sim_cell,
+        SimOperator(catalog()),
+        AntipodalPlanner(),
+        RegionGrowSegmenter(),
+        TrialOptions(),
+        trial_id="t-0001",
+        seed=3,
+        recording_path=full,
+        protocol_dir=tmp_path,
+    )
+    assert bench.lacks_data(full) is None
