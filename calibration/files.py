@@ -11,6 +11,7 @@ import numpy as np
 
 from targo.core.errors import TargoError
 from targo.core.geometry import rigid_violation, to_pos_quat
+from targo.core.storage import check_regular_file
 
 SCHEMA = 1
 
@@ -80,6 +81,7 @@ def write_calibration(
 
 
 def read_calibration(path: Path) -> dict:
+    check_regular_file(Path(path), "calibration file")
     try:
         doc = json.loads(Path(path).read_text())
     except FileNotFoundError:
@@ -153,6 +155,7 @@ def save_samples(folder: Path, samples: list, *, mode: str, intrinsics: dict, bo
 
 def load_samples(folder: Path) -> dict:
     path = Path(folder) / "samples.json"
+    check_regular_file(path, "calibration samples")
     try:
         doc = json.loads(path.read_text())
     except FileNotFoundError:
@@ -244,8 +247,9 @@ def write_check(calibration: Path, result: dict) -> Path:
 def read_check(calibration: Path) -> dict | None:
     """The latest check of this calibration file, or None if there is none (or it cannot be read)."""
     try:
+        check_regular_file(check_path(calibration), "calibration check")
         doc = json.loads(check_path(calibration).read_text())
-    except (OSError, json.JSONDecodeError):
+    except (OSError, json.JSONDecodeError, TargoError):
         return None
     if not isinstance(doc, dict) or doc.get("kind") != "targo-hand-eye-check" or doc.get("schema") != SCHEMA:
         return None

@@ -19,6 +19,7 @@ import numpy as np
 
 from targo.core.errors import ConfigError, DriverError
 from targo.core.options import option
+from targo.core.storage import check_regular_file
 from targo.drivers.base import Camera, Intrinsics, RGBDFrame
 from targo.drivers.context import DriverContext
 
@@ -88,6 +89,7 @@ class ReplayCamera(Camera):
         self.path = context.resolve(o.frames, "[camera] frames")  # relative to the cell.toml
         self.loop = o.loop
         self.mount = o.mount
+        check_regular_file(self.path, "replay frames")
         try:
             _check_declared_size(self.path)
             with np.load(self.path, allow_pickle=False) as z:

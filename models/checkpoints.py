@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from targo.core.errors import TargoError
+from targo.core.storage import check_regular_file
 
 FORMAT = "targo-checkpoint"
 VERSION = 1
@@ -136,8 +137,9 @@ def save_checkpoint(
 def _read(path: Path) -> dict:
     import torch
 
-    if not path.is_file():
+    if not path.exists():
         raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
+    check_regular_file(path, "checkpoint")  # a FIFO would block torch.load forever
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # a file from outside: whatever the unpickler makes of its bytes is one line

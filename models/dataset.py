@@ -27,7 +27,7 @@ import numpy as np
 from targo.core.errors import TargoError
 from targo.core.geometry import from_pos_quat, invert, pose, to_pos_quat
 from targo.core.levels import bin_of
-from targo.core.storage import check_output_folder
+from targo.core.storage import check_output_folder, check_regular_file
 from targo.drivers.base import Intrinsics
 from targo.drivers.sim.truth import sim_occlusion_levels
 from targo.models.grasp_sampling import hull_tsdf
@@ -69,6 +69,7 @@ class Setup:
 
 def read_setup(root: Path) -> Setup:
     path = Path(root) / "setup.json"
+    check_regular_file(path, "the data set's setup.json")
     try:
         d = json.loads(path.read_text(encoding="utf-8"))
         intr = d["intrinsic"]
@@ -159,6 +160,7 @@ def _is_float(text) -> bool:
 
 def load_scene(path: Path) -> dict[str, np.ndarray]:
     """Every array of a scene file (none of them pickled: a pickled array is refused)."""
+    check_regular_file(Path(path), "scene file")
     try:
         with np.load(path, allow_pickle=False) as z:
             if not hasattr(z, "files"):

@@ -46,7 +46,7 @@ from targo.core.cell import Cell, Container, Workspace
 from targo.core.errors import ConfigError
 from targo.core.geometry import look_at, pose
 from targo.core.options import key_name, option, parse_options
-from targo.core.storage import usable_path
+from targo.core.storage import check_regular_file, usable_path
 from targo.drivers.base import NoOptions
 from targo.drivers.context import DriverContext
 from targo.drivers.registry import driver_class, make_driver
@@ -234,6 +234,7 @@ def load_config(path: str | Path | None) -> CellConfig:
     if path is None:
         return CellConfig()
     p = Path(path)
+    check_regular_file(p, "cell config")
     try:
         raw = tomllib.loads(p.read_text())
     except FileNotFoundError:

@@ -123,3 +123,31 @@ def test_paths_with_spaces_are_quoted_and_warnings_wait_for_verbose(tmp_path):
         cwd=tmp_path,
     )
     assert v.returncode == 0 and "INFO" in v.stderr
+
+
+def test_a_fifo_where_an_input_file_belongs_is_one_line(tmp_path):
+    """cell.toml, a checkpoint, a calibration, replay frames, a data set's setup.json: each read would block
+    on a FIFO forever."""
+    for name in ("cell.toml", "w.pt", "calib.json", "frames.npz", "data/setup.json"):
+        _fifo(tmp_path / name)
+    calls = [
+        (("run-trial", "--cell", tmp_path / "cell.toml"), "cell config"),
+        (("run-trial", "--planner", "giga", "--checkpoint", tmp_path / "w.pt"), "checkpoint"),
+        (("run-trial", "--planner", "antipodal", "--calibration", tmp_path / "calib.json"), "calibration file"),
+        (("dataset", "info", tmp_path / "data"), "the data set's setup.json"),
+    ]
+    replay = tmp_path / "replay.toml"
+    replay.write_text(
+        f'[camera]\ntype = "replay"\nframes = "{tmp_path / "frames.npz"}"\n[arm]\ntype = "kinematic"\n'
+        '[gripper]\ntype = "sim"\n'
+    )
+    calls.append((("drivers", "check", "--cell", replay, "--json"), "replay frames"))
+    for args, what in calls:
+        p = (
+            targo(*args, "--logs", tmp_path / "logs", timeout=120)
+            if args[0] == "run-trial"
+            else targo(*args, timeout=120)
+        )
+        out = p.stderr + p.stdout
+        assert p.returncode in (2, 3) and f"{what} " in out and "is a FIFO, not a file" in out, (args, out[-500:])
+        assert "Traceback" not in p.stderr
