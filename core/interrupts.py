@@ -66,7 +66,7 @@ def deferred_interrupts():
 
 
 def import_uninterrupted(*modules: str) -> None:
-    """Import the heavy libraries a command will need (torch, open3d, pybullet, rerun) up front, with
+    """Import the heavy libraries a command will need (torch, open3d, rerun) up front, with
     interrupts deferred until each has finished initialising."""
     for name in modules:
         with deferred_interrupts():

@@ -319,6 +319,12 @@ def _batches(items: list, batch: int, rng: np.random.Generator | None, weights: 
         yield [items[j] for j in order[i : i + batch]]
 
 
+def _grid(setup) -> dict:
+    """The cube a network learns on: the data's workspace, the table where the data layout puts it (the
+    finger depth, as the datasets read it)."""
+    return {"size": setup.size, "table_z": setup.finger_depth, "resolution": 40}
+
+
 def train(
     kind: str,
     root: Path,
@@ -357,7 +363,6 @@ def train(
     start_epoch, history = 0, []
     other_training, other_metrics = {}, {}  # a TARGO-Net file keeps the record of the part not trained now
     check_output_file(out, "the checkpoint")  # before any work, not after the first epoch
-    setup = read_setup(root)
     before = None  # the training record of the weights this run starts from: the chain of earlier rounds
     if out.exists():  # a file there must be a checkpoint of this model: it is replaced, never a stranger's file
         meta, sd = ck.load_checkpoint(out, ck_model, config_name)
@@ -491,7 +496,7 @@ def train(
                 training=training,
                 metrics={**other_metrics, kind: {"last": row, "best": best, "history": history}},
                 # the data's cube, the table where the data layout puts it (the finger depth, as read above)
-                grid={"size": setup.size, "table_z": setup.finger_depth, "resolution": 40},
+                grid=_grid(read_setup(root)),
             )
         torch.save(
             {

@@ -143,7 +143,7 @@ def run_trial(
     for sig in (signal.SIGINT, signal.SIGTERM):  # both stop the arm, even if a library swallows the interrupt
         signal.signal(sig, request_stop)
     # the native libraries load now, whole: an interrupt while one initialises waits until it has
-    import_uninterrupted(*(() if planner == "antipodal" else ("torch",)), "open3d", "pybullet", "rerun")
+    import_uninterrupted(*(() if planner == "antipodal" else ("torch",)), "open3d", "rerun")
     if planner != "antipodal":
         import torch
 

@@ -193,7 +193,7 @@ def test_trials_then_status_report_and_review(tmp_path, rerun_env):
     assert "INFO" not in run.stderr  # no library log lines without -v / --log-level
     status = json.loads(targo("protocol", "status", "--protocol", "p1", "--logs", logs, "--json").stdout)
     easy = [r for r in status["status"] if r["level"] == "easy"][0]
-    assert easy["trials"] == 2 and easy["remaining"] == 8 and easy["planner"] == "antipodal"
+    assert easy["trials"] == 2 and easy["remaining"] == 8 and easy["planner"] == "targo-net"  # the default
     report = json.loads(targo("protocol", "report", "--protocol", "p1", "--logs", logs, "--json").stdout)
     lvl = report["levels"][0]
     assert lvl["level"] == "easy" and lvl["trials"] == 2 and 0 <= lvl["successes"] <= 2

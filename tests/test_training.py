@@ -105,6 +105,7 @@ def test_train_baselines_through_the_cli(small_dataset, tmp_path, model, ck_mode
     assert p.returncode == 0, p.stderr
     meta, _ = ck.load_checkpoint(out, ck_model)
     assert set(meta["training"]) == {"grasp"}
+    assert meta["grid"] == {"size": 0.3, "table_z": 0.05, "resolution": 40}  # the cube the planner places
     from targo.models.planners import make_planner
 
     assert make_planner("giga" if model.startswith("giga") else model, out).meta["model"] == ck_model
