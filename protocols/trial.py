@@ -470,8 +470,7 @@ def run_trial(
         log.error("trial %s aborted: %s", row["trial_id"], row["failure_reason"])
         rec.outcome(row["outcome"], row["failure_reason"])
         _finish(rec, row, protocol_dir)
-        kept = recorded and bool(row["recording"]) and not row["recording"].startswith("missing")
-        return TrialResult(row, recording_path if kept else None, grasps, error=e)
+        return TrialResult(row, recording_path if _kept(row) else None, grasps, error=e)
     row["stage_timings"] = stage.timings
     log.info(
         "trial %s: %s%s",
@@ -481,8 +480,12 @@ def run_trial(
     )
     rec.outcome(row["outcome"], row["failure_reason"])
     _finish(rec, row, protocol_dir)
-    kept = recorded and not row["recording"].startswith("missing")
-    return TrialResult(row, recording_path if kept else None, grasps, fault=fault)
+    return TrialResult(row, recording_path if _kept(row) else None, grasps, fault=fault)
+
+
+def _kept(row: dict) -> bool:
+    """Whether the trial's recording was written (its row names a file, not `missing: ...`)."""
+    return bool(row["recording"]) and not row["recording"].startswith("missing")
 
 
 def _finish(rec: TrialObserver, row: dict, protocol_dir: Path) -> None:
