@@ -291,13 +291,14 @@ def run_trial(
             f"them ({level or 'any'} level, planner {planner}); --repeat runs them again",
             soft_wrap=True,
         )
-    recs = [r.recording for r in results if r.recording]
+    recorded = [r for r in results if r.recording]
+    recs = [r.recording for r in recorded]
     if recs and not as_json:
         exe = "targo" if shutil.which("targo") else str(Path(sys.executable).with_name("targo"))
         console.print(f"Recordings: {run.recordings()}/")
         q = shlex.quote  # a path with spaces still pastes as one argument
         console.print(
-            f"Open one with:  {q(exe)} review {results[-1].row['trial_id']} --protocol {q(protocol)}"
+            f"Open one with:  {q(exe)} review {recorded[-1].row['trial_id']} --protocol {q(protocol)}"
             f"{'' if logs == Path('logs') else f' --logs {q(str(logs))}'}",
             soft_wrap=True,
             highlight=False,
