@@ -4,11 +4,11 @@
 name = "sim-cell"            # used in the trials CSV and calibration files
 calibration = "logs/calibration/lab.json"   # a real cell moves only with one (`targo calibrate`)
 max_calibration_age_days = 30                # older: run-trial warns (default 30)
-[workspace]                  # a real cell's task frame; the sim has its own
+[workspace]                  # the task frame (the sim's too: unset keys keep the 0.3 m sim cell)
 origin = [0.30, -0.15, -0.05]  # the task frame's corner in the arm's base frame, metres
-size = 0.30                  # the cube's side (the paper's real cell: 0.7); the grid stays 40^3
-table_z = 0.05               # the table top, task frame
-[container]
+size = 0.30                  # the cube's side (the paper's real cell: 0.7); learned planners keep their grid
+table_z = 0.05               # the table top, task frame (in the sim: -origin[2])
+[container]                  # default in the sim: beside the workspace
 center = [0.45, 0.33, 0.0]   # floor centre, base frame
 half_extents = [0.10, 0.10, 0.06]
 [calibration]                # rough guesses the pose generator aims from, real cells only
@@ -17,6 +17,11 @@ wrist_camera_offset = [0.0, -0.07, 0.05]  # eye-in-hand: camera position in the 
 board_position = [0.45, 0.0, 0.0]    # eye-in-hand: board centre on the table, base frame
 [sim]                        # only for simulated drivers
 depth_noise = 0.002          # Gaussian sigma, metres
+depth_noise_per_m2 = 0.0     # more sigma per squared metre of depth (a stereo camera's)
+flying_pixels = 0.0          # fractions of the pixels at depth edges read between two surfaces...
+depth_holes = 0.0            # ... or not at all
+camera_position = [0.45, -0.75, 0.55]   # optional: the side camera (default: TARGO's view, scaled)
+camera_look_at = [0.45, 0.0, 0.0]
 objects = "my_urdfs/"        # optional: a folder of URDFs to use instead of the 18 test objects
 [perception]                 # target selection (any cell)
 segmenter = "region-grow"    # or "sam"
@@ -24,6 +29,8 @@ sam_checkpoint = "weights/sam_vit_b_01ec64.pth"
 sam_model = "vit_b"          # vit_b, vit_l, vit_h
 sam_device = "cpu"           # cpu, cuda, auto
 sam_config = "configs/sam2.1/sam2.1_hiera_t.yaml"   # SAM 2 only (with a SAM 2 checkpoint)
+frames = 1                   # depth frames of the static camera fused per capture
+drop_isolated = true         # isolated points (flying pixels) out of the scene cloud
 [camera]
 type = "sim"                 # any registered driver; its other keys are the driver's options
 [arm]
