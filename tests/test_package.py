@@ -5,10 +5,12 @@ import json
 import os
 import subprocess
 import sys
+import tomllib
 import zipfile
 from pathlib import Path
 
 import pytest
+from conftest import REPO
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = sorted(p.name for p in (ROOT / "checkpoints").glob("*.pt") if not p.name.endswith(".resume.pt"))
@@ -93,4 +95,5 @@ def test_an_install_of_the_wheel_finds_its_checkpoints(wheel, tmp_path):
         capture_output=True,
         text=True,
     )
-    assert version.stdout.strip() == "targo 0.1.0"
+    declared = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["version"]
+    assert version.stdout.strip() == f"targo {declared}"

@@ -1,5 +1,7 @@
 """The learned planners' grid around the target (targo.models.planning_grid)."""
 
+import logging
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -87,7 +89,8 @@ def test_a_too_large_target_is_a_recorded_no_grasp(caplog):
     pts[0, 0], pts[0, 1] = [0.1, 0.1, 0.1], [0.5, 0.1, 0.1]
     mask = np.ones((1, 2), bool)
     obs = Observation(None, np.eye(4), ws, pts, mask, mask, pts[0], pts[0])
-    plan = GigaPlanner(ck.build("giga").eval(), {}).plan(obs)
+    with caplog.at_level(logging.WARNING, logger="targo.models.learned_planners"):
+        plan = GigaPlanner(ck.build("giga").eval(), {}).plan(obs)
     assert plan.grasps == [] and plan.rejections == {"the target spans 0.40 m, more than the planner's 0.30 m grid": 1}
     assert "the target spans 0.40 m" in caplog.text
 
