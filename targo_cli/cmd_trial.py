@@ -24,7 +24,7 @@ from targo.core.interrupts import import_uninterrupted, request_stop
 from targo.core.levels import LEVELS, level_range
 from targo.core.storage import check_writable
 from targo.drivers.sim.objects import catalog
-from targo.models.planners import DEFAULT_PLANNER, PLANNERS, default_planner, describe, make_planner
+from targo.models.planners import DEFAULT_PLANNER, PLANNERS, default_planner, describe, make_planner, planner_class
 from targo.models.sam import CHECKPOINTS as SAM_MODELS
 from targo.models.segmenters import SEGMENTERS, make_segmenter
 from targo.motion_checks import ready_to_move
@@ -140,6 +140,13 @@ def run_trial(
     if level is not None:
         level_range(level)
         level = level.lower()
+    if planner is not None:
+        planner_class(planner)  # an unknown name is refused before the heavy libraries load
+    if protocol.endswith("-dry-run") and not dry_run:
+        raise ConfigError(
+            f"protocol names ending in -dry-run hold the rehearsals of --dry-run; {protocol!r} would mix judged "
+            f"trials into them (use --protocol {protocol[: -len('-dry-run')]!r} --dry-run, or another name)"
+        )
     for sig in (signal.SIGINT, signal.SIGTERM):  # both stop the arm, even if a library swallows the interrupt
         signal.signal(sig, request_stop)
     # the native libraries load now, whole: an interrupt while one initialises waits until it has
@@ -154,11 +161,6 @@ def run_trial(
     else:
         planner = planner or DEFAULT_PLANNER
         planner_obj = make_planner(planner, checkpoint, official_weights)
-    if protocol.endswith("-dry-run") and not dry_run:
-        raise ConfigError(
-            f"protocol names ending in -dry-run hold the rehearsals of --dry-run; {protocol!r} would mix judged "
-            f"trials into them (use --protocol {protocol[: -len('-dry-run')]!r} --dry-run, or another name)"
-        )
     protocol = f"{protocol}-dry-run" if dry_run else protocol  # rehearsals never mix with judged trials
     directory = protocol_dir(logs, protocol)
     check_writable(directory, keep=False)  # made when the first trial is written
