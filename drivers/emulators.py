@@ -2,10 +2,10 @@
 a real pymodbus server (Modbus TCP or RTU framing over TCP) whose registers follow a model of the device
 over time. `targo drivers emulate robotiq-2f|onrobot-rg` serves one by hand.
 
-Robotiq 2F (ecosystem.md §3.1): activation takes `activation_time`; the fingers travel at a speed set by rSP;
+Robotiq 2F: activation takes `activation_time`; the fingers travel at a speed set by rSP;
 closing stops on an object at `object_at` (a gPO count) with gOBJ 2, else at the request with gOBJ 3; a
 command before activation sets gFLT 0x07; an injected fault stops the motion (a major one until rACT is
-cleared and set again). OnRobot RG (§3.2): holding registers, a grip command makes it busy for the travel
+cleared and set again). OnRobot RG: holding registers, a grip command makes it busy for the travel
 time, stopping on an object at `object_width`.
 """
 
@@ -116,7 +116,7 @@ class RobotiqModel:
 
 @dataclass
 class OnRobotModel:
-    """OnRobot RG2 / RG6 over Modbus TCP: widths and forces in 1/10 mm and 1/10 N (ecosystem.md §3.2)."""
+    """OnRobot RG2 / RG6 over Modbus TCP: widths and forces in 1/10 mm and 1/10 N."""
 
     max_width: int = 1100  # RG2 (RG6: 1600)
     travel_time: float = 0.5  # s for the full stroke

@@ -1,4 +1,4 @@
-"""OnRobot RG2 / RG6 over Modbus TCP through the Compute Box or Quick Changer (ecosystem.md §3.2): device
+"""OnRobot RG2 / RG6 over Modbus TCP through the Compute Box or Quick Changer: device
 id 65, holding registers. A move is one write of [force (1/10 N), width (1/10 mm), control] at 0 (control
 1 = grip, 8 = stop, 16 = grip with the fingertip offset); 267 is the width, 268 the status bits (0 busy,
 1 grip detected, 6 safety error). The gripper ignores new commands while busy.

@@ -1,5 +1,5 @@
 """Intel RealSense D4xx cameras through pyrealsense2 (`pip install 'targo[realsense]'`; it needs libusb-1.0),
-live (`type = "realsense"`) or from a recorded .bag (`type = "realsense-bag"`; ecosystem.md §5).
+live (`type = "realsense"`) or from a recorded .bag (`type = "realsense-bag"`).
 
 Depth is aligned to colour (`rs.align`, made once), scaled by the device's own depth scale, optionally
 filtered (spatial, temporal, hole-filling: filters that keep the resolution, so depth stays pixel-registered

@@ -1,4 +1,4 @@
-"""Robotiq 2F-85 / 2F-140 over Modbus (ecosystem.md §3.1): RTU on RS-485 (serial, 115200 8N1), RTU
+"""Robotiq 2F-85 / 2F-140 over Modbus: RTU on RS-485 (serial, 115200 8N1), RTU
 tunnelled over TCP (the RS-485 URCap, port 54321), or Modbus TCP; device id 9.
 
 Registers: commands from 1000 (byte 0 action request rACT | rGTO << 3 | rATR << 4 | rARD << 5, bytes 1-2

@@ -1,4 +1,4 @@
-"""Universal Robots arms over RTDE with the ur-rtde package (`pip install 'targo[ur]'`; ecosystem.md §4).
+"""Universal Robots arms over RTDE with the ur-rtde package (`pip install 'targo[ur]'`).
 
 A UR pose is [x, y, z, rx, ry, rz]: metres and an axis-angle rotation vector in the base frame. moveL / moveJ
 block and return False when the controller stops the motion (a protective or emergency stop); this driver

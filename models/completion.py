@@ -1,4 +1,4 @@
-"""Target shape completion, AdaPoinTr-style (model_spec.md §2), in plain torch.
+"""Target shape completion, AdaPoinTr-style, in plain torch.
 
     partial cloud -> point proxies (FPS centres, kNN groups through a mini-PointNet, + position embedding)
     -> geometry-aware encoder (block 0 adds a kNN graph branch to attention) -> adaptive queries (coarse
@@ -8,7 +8,7 @@
 
 Inputs and outputs are in the workspace's normalised units (p / size - 0.5), as TARGO feeds it; with
 `centre=True` the partial cloud's centroid is subtracted and the scale multiplied by `scale` before the
-network, and undone after (model_spec.md §2.3 (b)). Two configs: `faithful` (AdaPoinTr's 384-d sizes,
+network, and undone after. Two configs: `faithful` (AdaPoinTr's 384-d sizes,
 2048 points out as TARGO uses) and `lite` (the S config: trainable on a CPU).
 """
 

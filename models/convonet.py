@@ -1,5 +1,5 @@
 """The convolutional-occupancy-network parts GIGA and TARGO-Net share: a 2D U-Net run on three feature planes,
-and implicit decoders that read the planes at query points (model_spec.md §1.6-1.7, §3-4).
+and implicit decoders that read the planes at query points.
 
 Attribute names, shapes and conventions follow the official GIGA code, so its state dicts load strictly:
 planes are xz (rows z, columns x), xy (rows y) and yz (rows z, columns y); a query point p in [-0.5, 0.5]^3

@@ -1,4 +1,4 @@
-"""TARGO-Synthetic-style training data from the simulated cell (sim_pipeline.md §1.6, §2.1-2.2).
+"""TARGO-Synthetic-style training data from the simulated cell.
 
 Per scene (seeded by its index): 4-10 *training* objects packed and settled; the noisy side view; then every
 object seen in it in turn as the target:
@@ -17,7 +17,7 @@ object seen in it in turn as the target:
 Each scene is written whole to a scratch folder of its own attempt and moved into place under the scene's
 lock, with its grasp rows in `done/<scene>.csv` last; a run resumes by skipping scenes that have one, and a
 retried or duplicated task (Ray, `--ray`) finds its scene committed and writes nothing. `grasps_raw.csv` holds every row and
-`grasps.csv` the cleaned set (§2.2) with every negative kept (the trainer weighs the classes; `balance` is
+`grasps.csv` the cleaned set with every negative kept (the trainer weighs the classes; `balance` is
 the paper's drop-negatives alternative). Besides the simulated candidates each target gets negatives from
 which the fingers cannot reach it (`unreachable_grasps`): the column above its top and far along its normals,
 where a planner queries at run time.
@@ -114,7 +114,7 @@ def occupancy_samples(
 
 
 def grasp_frame(normal: np.ndarray) -> np.ndarray:
-    """z = -normal; x from the frame's x axis (its y when z is parallel to x); y = z cross x (§2.1)."""
+    """z = -normal; x from the frame's x axis (its y when z is parallel to x); y = z cross x."""
     z = -normal / np.linalg.norm(normal)
     x = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.99 else np.array([0.0, 1.0, 0.0])
     y = np.cross(z, x)

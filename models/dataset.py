@@ -1,4 +1,4 @@
-"""The published TARGO / VGN dataset layout (sim_pipeline.md §2.3-2.4): reading, summarising, writing, and
+"""The published TARGO / VGN dataset layout: reading, summarising, writing, and
 rebuilding each scene's grids and clouds with this toolkit's perception.
 
     ROOT/setup.json                    size, intrinsic {width, height, K}, max_opening_width, finger_depth

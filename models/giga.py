@@ -1,4 +1,4 @@
-"""GIGA and GIGA-Aff (model_spec.md §3): a scene TSDF through a 3D conv, onto three planes, a shared 2D U-Net,
+"""GIGA and GIGA-Aff: a scene TSDF through a 3D conv, onto three planes, a shared 2D U-Net,
 and implicit decoders for grasp quality, rotation (quaternion x, y, z, w), width (/ 0.3 m) and, for GIGA,
 occupancy. Key names and shapes are the official code's, so its `.pt` state dicts load strictly."""
 

@@ -1,4 +1,4 @@
-"""From dense quality, rotation and width volumes on the 40^3 grid to ranked grasps (model_spec.md §1.9):
+"""From dense quality, rotation and width volumes on the 40^3 grid to ranked grasps:
 smooth, keep only the near-surface shell outside the target, gate the width, bound the workspace border,
 non-maximum suppression, threshold (or rank every local maximum), poses in the task frame."""
 
@@ -152,7 +152,7 @@ def select_grasps(
 ) -> list[Grasp]:
     """Ranked grasps from (R, R, R) quality, (R, R, R, 4) quaternions (x, y, z, w) and (R, R, R) widths in
     units of the workspace size. A grasp at voxel (i, j, k) sits at (i, j, k) * voxel (the grid's
-    convention: sim_pipeline.md §0), in the task frame."""
+    convention), in the task frame."""
     R, size = qual.shape[0], workspace.size
     q = prepare_quality(qual, width, valid, cfg, workspace)
     # local maxima (NMS), best first; with force_best those below the threshold follow those above it, so a

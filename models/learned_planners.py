@@ -1,6 +1,6 @@
 """GIGA and VGN as planners: the trial's Observation in, ranked task-frame grasps out (the same interface as
 the antipodal planner). Both read the side view's scene TSDF (table included) and keep grasps near the
-observed target voxels, as TARGO evaluates them (model_spec.md §3)."""
+observed target voxels, as TARGO evaluates them."""
 
 from __future__ import annotations
 

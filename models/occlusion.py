@@ -1,5 +1,5 @@
 """The occlusion level of a target: the fraction of it that the camera would see alone but cannot see in
-the scene (paper §3; sim_pipeline.md §1.6 gives the code's meaning; `targo.core.levels.occlusion_level`).
+the scene (paper §3; `targo.core.levels.occlusion_level`).
 The simulator's exact OL is `targo.drivers.sim.truth.SimTruth.occlusion_levels`; this module estimates it
 from what a camera sees.
 """

@@ -1,4 +1,4 @@
-"""TARGO-Net's grasp network (model_spec.md §1), in plain torch: no MinkowskiEngine, no scatter extension.
+"""TARGO-Net's grasp network, in plain torch: no MinkowskiEngine, no scatter extension.
 
     scene points, target points (normalised) -> one shared point-wise Conv1d -> voxel quantisation (mean per
     occupied voxel of the 40^3 grid) -> tokens + position embedding -> two parallel cross-attention

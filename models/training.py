@@ -2,14 +2,14 @@
 
 - completion: (partial target cloud, complete target surface) pairs; each target's partial cloud from its
   cluttered view and from its single view, against the single scene's `complete_target_pc`. Loss CD-L1 on
-  the coarse and fine outputs (model_spec.md §2.4).
+  the coarse and fine outputs.
 - grasp: the labelled grasps of grasps.csv grouped by target (cluttered and single scenes, as the paper
   trains); each step encodes `batch` targets' scenes once and decodes `queries` labelled rows of each (up to
   half positives) from that one encoding. Loss: class-balanced BCE(quality) + over the positives
-  (pi-symmetric quaternion loss + 0.01 MSE of the width in voxels) (model_spec.md §1.8). TARGO-Net reads
+  (pi-symmetric quaternion loss + 0.01 MSE of the width in voxels). TARGO-Net reads
   the occluders' back-projected points plus the complete target (the ground truth stands in for the
-  completion at training, model_spec.md §1.8); GIGA, GIGA-Aff and VGN read the scene TSDF. GIGA adds its
-  occupancy loss: BCE over 2048 of the scene's occupancy samples (`occ/`) per target (model_spec.md §3).
+  completion at training); GIGA, GIGA-Aff and VGN read the scene TSDF. GIGA adds its
+  occupancy loss: BCE over 2048 of the scene's occupancy samples (`occ/`) per target.
 
 The split is by scene (a stable hash of its name), so no scene is in both. Each epoch writes a row of
 <out>.<kind>.metrics.csv (and .rrd) and a resume file (weights and optimiser); the checkpoint (the models

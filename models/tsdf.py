@@ -1,6 +1,6 @@
 """TSDF grids and TSDF surface clouds over the workspace, the inputs VGN, GIGA and TARGO-Net are trained on.
 
-Conventions (sim_pipeline.md §0, §2.4, §3.1), kept so the published datasets and checkpoints stay usable:
+Conventions, kept so the published datasets and checkpoints stay usable:
 the grid spans the workspace cube from the task frame's corner, `resolution`^3 voxels (40 whatever the cube's
 size), voxel (i, j, k) covering [i, i+1) * voxel on each axis. Open3D's UniformTSDFVolume integrates the depth
 (metres, truncated at 2 m) with the T_cam_task extrinsic and a truncation of 4 voxels; each voxel holds
@@ -144,7 +144,7 @@ def model_inputs(
     resolution: int = 40,
     n_points: int = 2048,
 ) -> dict[str, np.ndarray]:
-    """What the models read, named as in the TARGO dataset (sim_pipeline.md §2.4):
+    """What the models read, named as in the TARGO dataset:
 
     grid_scene (the whole depth image, table included), grid_targ (the target's pixels), pc_scene and pc_targ
     (TSDF surface points of the scene's and the target's pixels, cropped to the workspace above the table),

@@ -1,4 +1,4 @@
-"""VGN (model_spec.md §3): a fully convolutional 3D network from the scene TSDF to dense quality, rotation
+"""VGN: a fully convolutional 3D network from the scene TSDF to dense quality, rotation
 (x, y, z, w) and width (in voxels) volumes. Key names are the official code's, so its state dicts load."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""The paper's offline target-driven evaluation (sim_pipeline.md §4.6) on scenes of the 18 test objects, and
-the completion metrics (model_spec.md §5).
+"""The paper's offline target-driven evaluation on scenes of the 18 test objects, and
+the completion metrics.
 
 Test cases are generated, seeded: packed scenes of 5-8 test objects, every object with at least 80 visible
 pixels and an exact OL below 0.9 a target. Each planner sees the noisy side view and the true visible target
@@ -117,7 +117,7 @@ def completion_metrics(
 
 
 def occupancy_target_points(logits: np.ndarray, truth_task: np.ndarray, size: float) -> np.ndarray | None:
-    """GIGA's completed target for the completion table (model_spec.md §3): the occupied voxels (logit > 0),
+    """GIGA's completed target for the completion table: the occupied voxels (logit > 0),
     split into 6-connected components, the one holding the most ground-truth target points kept (the nearest
     to them when none does), its boundary voxels as the surface (voxel i at i * voxel). None when nothing is
     occupied."""

@@ -19,7 +19,7 @@ from targo.models.vgn import VGN
 
 
 def official_giga_keys(affordance_only=False) -> dict:
-    """GIGA's state-dict names and shapes as model_spec.md §4 lists them, written out independently."""
+    """GIGA's state-dict names and shapes as the official code has them, written out independently."""
     keys = {"encoder.conv_in.weight": (32, 1, 3, 3, 3), "encoder.conv_in.bias": (32,)}
     down = [((32, 32), (32, 32)), ((64, 32), (64, 64)), ((128, 64), (128, 128))]
     for i, (c1, c2) in enumerate(down):

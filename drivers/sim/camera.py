@@ -28,7 +28,7 @@ def opengl_matrices(T_world_cam: np.ndarray, intr: Intrinsics, supersample: int 
     """PyBullet view and projection matrices (column-major lists) for an OpenCV camera with intrinsics K.
 
     The tiny renderer draws one pixel high with the textbook projection; cy + 1 puts pixels where
-    K says (sim_calibration_notes.md).
+    K says.
     """
     s = supersample
     W, H = intr.width * s, intr.height * s

@@ -1,5 +1,4 @@
-"""Labelling grasps by executing them, VGN-style: a free-floating parallel-jaw hand in the simulated world
-(sim_pipeline.md §1.4-1.5). Its base frame is the grasp frame: origin at the TCP between the finger bases,
+"""Labelling grasps by executing them, VGN-style: a free-floating parallel-jaw hand in the simulated world. Its base frame is the grasp frame: origin at the TCP between the finger bases,
 +z the approach, fingers closing along +-y, reaching `HandGeometry.finger_depth` along +z; the palm is a set
 of boxes (the caller's gripper model: datagen and the benchmark pass the Panda hand's, `targo.models.grasp`).
 It is moved by a fixed constraint, so it pushes what it touches. Part of the simulator's door: only drivers
