@@ -34,16 +34,26 @@ def targo(*args, cwd=None, env=None, timeout=300):
     return subprocess.run([*TARGO, *map(str, args)], capture_output=True, text=True, cwd=cwd, env=env, timeout=timeout)
 
 
+def plugin_site(tmp_path, name: str, drivers: str) -> tuple[Path, dict]:
+    """A site folder holding an installed distribution `name` whose `targo.drivers` entry points are the lines
+    `drivers` (modules from tests/plugins), and the environment a `targo` subprocess finds them with."""
+    site = tmp_path / "site"
+    dist = site / f"{name.replace('-', '_')}-0.1.dist-info"
+    dist.mkdir(parents=True)
+    (dist / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text("[targo.drivers]\n" + drivers)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), str(PLUGINS), os.environ.get("PYTHONPATH", "")]))
+    return site, env
+
+
 @pytest.fixture
 def real_cell(tmp_path, monkeypatch):
     """A cell.toml naming plugin drivers (found through the entry-point group), and the motion log they write."""
-    site = tmp_path / "site"
-    dist = site / "fake_real_cell-0.1.dist-info"
-    dist.mkdir(parents=True)
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: fake-real-cell\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text(
-        "[targo.drivers]\ncamera.lab-cam = fake_real_cell:FakeCamera\narm.lab-arm = fake_real_cell:FakeArm\n"
-        "gripper.lab-gripper = fake_real_cell:FakeGripper\n"
+    site, env = plugin_site(
+        tmp_path,
+        "fake-real-cell",
+        "camera.lab-cam = fake_real_cell:FakeCamera\narm.lab-arm = fake_real_cell:FakeArm\n"
+        "gripper.lab-gripper = fake_real_cell:FakeGripper\n",
     )
     monkeypatch.syspath_prepend(str(site))
     monkeypatch.syspath_prepend(str(PLUGINS))
@@ -70,7 +80,6 @@ def real_cell(tmp_path, monkeypatch):
         log = "{log}"
     ''')
     )
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), str(PLUGINS), os.environ.get("PYTHONPATH", "")]))
     return cfg, log, env
 
 

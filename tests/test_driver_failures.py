@@ -5,24 +5,19 @@ import csv
 import json
 
 import pytest
-from conftest import PLUGINS, targo
+from conftest import plugin_site, targo
 
 from targo.core.errors import DriverError
 
 
 @pytest.fixture
 def plugins(tmp_path):
-    site = tmp_path / "site"
-    dist = site / "raising_driver-0.1.dist-info"
-    dist.mkdir(parents=True)
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: raising-driver\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text(
-        "[targo.drivers]\ngripper.raising = raising_driver:RaisingGripper\n"
-        "arm.bad-constructor = raising_driver:BadConstructorArm\ncamera.not-a-class = raising_driver:NOT_A_CLASS\n"
+    _, env = plugin_site(
+        tmp_path,
+        "raising-driver",
+        "gripper.raising = raising_driver:RaisingGripper\narm.bad-constructor = raising_driver:BadConstructorArm\n"
+        "camera.not-a-class = raising_driver:NOT_A_CLASS\n",
     )
-    import os
-
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), str(PLUGINS), os.environ.get("PYTHONPATH", "")]))
     return tmp_path, env
 
 

@@ -7,19 +7,16 @@ import os
 import shlex
 
 import pytest
-from conftest import PLUGINS, targo
+from conftest import plugin_site, targo
 
 
 @pytest.fixture
 def exiting_plugin(tmp_path):
-    site = tmp_path / "site"
-    dist = site / "exits-0.1.dist-info"
-    dist.mkdir(parents=True)
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: exits\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text(
-        "[targo.drivers]\ngripper.exits = exits_at_import:Gripper\ngripper.raising = raising_driver:RaisingGripper\n"
-    )
-    return dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), str(PLUGINS), os.environ.get("PYTHONPATH", "")]))
+    return plugin_site(
+        tmp_path,
+        "exits",
+        "gripper.exits = exits_at_import:Gripper\ngripper.raising = raising_driver:RaisingGripper\n",
+    )[1]
 
 
 def test_a_plugin_calling_sys_exit_at_import_is_one_line_not_success(tmp_path, exiting_plugin):
