@@ -253,7 +253,7 @@ class VgnPlanner(_Learned):
 
 # TARGO-Net's near-surface shell: 1.5 cm (hull TSDF truncation) + a 7.5 mm dilation beyond the completed
 # hull. Wider (3 cm + 1.5 cm) put every argmax at the shell's outer edge, out of the fingers' reach of the
-# target's top (issue 12's measurement: 2/42 -> 18/42 with the same weights).
+# target's top (on the offline benchmark's first 10 scenes: 2/42 -> 18/42 with the same weights).
 TARGO_SAMPLING = SamplingConfig(dilation=0.0075, hull_trunc=0.015)
 
 
