@@ -3,7 +3,6 @@ dry-runs against the Robotiq emulator, the real UR cell's driver tables check)."
 
 import csv
 import json
-import socket
 import subprocess
 from pathlib import Path
 
@@ -12,6 +11,7 @@ import pytest
 from conftest import REPO, TARGO, targo
 
 from targo.config import check_driver_tables, load_config
+from targo.drivers.emulators import free_port
 
 EXAMPLES = REPO / "examples"
 
@@ -20,12 +20,6 @@ def _row(logs: Path, protocol: str) -> dict:
     with open(logs / protocol / "trials.csv", newline="") as f:
         (row,) = list(csv.DictReader(f))
     return row
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_every_example_loads():
@@ -68,7 +62,7 @@ def test_the_replay_example_dry_runs_with_targo_net_against_the_gripper_emulator
     """The paper's 0.7 m cell rehearsed: recorded frames, the Robotiq emulator over Modbus TCP, the
     kinematic arm; TARGO-Net plans on the prompted target, every motion is checked and recorded, none sent."""
     scene = json.loads((EXAMPLES / "replay-0.7" / "scene.json").read_text())
-    port = _free_port()
+    port = free_port()
     text = (EXAMPLES / "replay-0.7.toml").read_text()
     assert "port = 5020" in text
     cfg = tmp_path / "replay-0.7.toml"  # the same cell on a free port, its files where they are
