@@ -4,8 +4,8 @@ one core), on the same scenes. Prints JSON.
     python benchmarks/datagen_rate.py [--scenes 4] [--candidates 40] [--seed 0] [--audit]
 
 A labelled grasp is one grasps_raw.csv row: a single-scene candidate tried at 6 yaws, or its clutter
-counterpart (re-executed when the single scene succeeded). "before" is the labeller of the folders written
-before issue 15 (every candidate simulated, 150 solver iterations: `--no-screen --solver-iterations 150`);
+counterpart (re-executed when the single scene succeeded). "before" is the labeller without pre-rejection
+(every candidate simulated, 150 solver iterations: `--no-screen --solver-iterations 150`);
 "screen" adds the geometric pre-rejection; "after" is today's default (the pre-rejection and 50 iterations).
 The rows of the three runs are the same candidates, so their labels are compared one by one. `--audit`
 also simulates every rejected candidate and counts those that succeed (the filter's check against the

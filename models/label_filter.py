@@ -1,4 +1,4 @@
-"""Rejecting grasp candidates the simulation would certainly fail, before simulating them (issue 15).
+"""Rejecting grasp candidates the simulation would certainly fail, before simulating them.
 
 datagen labels a candidate by executing it (`targo.drivers.sim.hand.execute_grasp`): the open hand must be
 free at the pre-grasp and on its approach, and a success needs the fingers to close on the target. Two

@@ -25,32 +25,47 @@ from targo.core.errors import StorageError
 from targo.core.storage import check_regular_file, check_writable
 
 SCHEMA = 3  # 2 added occlusion_estimate and level_flag; 3 added checkpoint
-COLUMNS_V2 = (
-    "trial_id",
-    "started_at",
-    "cell",
-    "planner",
-    "level",
-    "occlusion_level",
-    "n_objects",
-    "objects",
-    "target",
-    "outcome",
-    "failure_reason",
-    "grasp_pose",
-    "grasp_width",
-    "stage_timings",
-    "seed",
-    "recording",
-    "occlusion_source",
-    "mask_iou",
-    "calibration",
-    "occlusion_estimate",
-    "level_flag",
-    "schema",
+# Every column of trials.csv, in order, with what it holds: the file's header and the manual's table.
+COLUMN_DOCS: tuple[tuple[str, str], ...] = (
+    ("trial_id", "`<protocol>-NNNN`, never handed out twice (not even when a row was lost but its recording exists)"),
+    ("started_at", "ISO 8601 time the trial started, UTC"),
+    ("cell", "the cell's name (`[cell] name`)"),
+    ("planner", "targo-net, giga, vgn, antipodal or a plugin's name"),
+    ("level", "easy, medium or hard (the level asked for)"),
+    ("occlusion_level", "the trial's OL: exact in the sim, the estimate on a real cell"),
+    ("n_objects", "objects in the scene"),
+    ("objects", "their names, a JSON list"),
+    ("target", "the target's name"),
+    ("outcome", "success, failure, aborted (dry-run rows live in `<protocol>-dry-run`)"),
+    (
+        "failure_reason",
+        "no grasp, unreachable, empty grasp, dropped, grasped another object, wrong object, or the "
+        "error that aborted the trial and its stage",
+    ),
+    ("grasp_pose", "the executed grasp, `[x, y, z, qx, qy, qz, qw]` in the task frame"),
+    ("grasp_width", "the planned opening, m"),
+    ("stage_timings", "JSON: seconds per stage"),
+    ("seed", "the trial's seed: `--seed <it> --trials 1` runs it again"),
+    ("recording", "the `.rrd`, relative to the protocol folder, or `missing: <why>`"),
+    ("occlusion_source", "sim-exact, or estimate on a real cell"),
+    ("mask_iou", "sim only: the target mask against the true visible mask"),
+    ("calibration", "where the camera pose came from: the calibration file, or sim ground truth"),
+    ("occlusion_estimate", "the camera-only estimate, every trial"),
+    ("level_flag", "accepted-mismatch when the operator accepted an estimate outside the level"),
+    ("checkpoint", 'JSON `{"path", "sha256"}` of the planner\'s weights; empty for the analytic planner'),
+    ("schema", f"{SCHEMA}; a schema-2 file gains the checkpoint column in place, schema 1 is refused"),
 )
-# checkpoint: {"path", "sha256"} of the planner's weights (empty for the analytic planner)
-COLUMNS = COLUMNS_V2[:-1] + ("checkpoint", "schema")
+COLUMNS = tuple(name for name, _ in COLUMN_DOCS)
+COLUMNS_V2 = tuple(c for c in COLUMNS if c != "checkpoint")  # schema 2: the same without checkpoint
+
+
+def columns_markdown() -> str:
+    """The manual's table of the trials file's columns."""
+    lines = ["| column | what |", "|---|---|"]
+    lines += [f"| `{name}` | {doc} |" for name, doc in COLUMN_DOCS]
+    return "\n".join(lines) + "\n"
+
+
 OUTCOMES = ("success", "failure", "aborted", "dry-run")  # dry-run rows live in <protocol>-dry-run, never judged
 
 

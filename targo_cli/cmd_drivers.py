@@ -25,7 +25,7 @@ app = typer.Typer(help="Camera, arm and gripper drivers (built-in and plugins)."
 
 
 def options_markdown() -> str:
-    """The README's table of every built-in driver's options (`targo drivers list --markdown`)."""
+    """The manual's table of every built-in driver's options (`targo drivers list --markdown`)."""
     lines = ["| section | type | option | type of value | default | what |", "|---|---|---|---|---|---|"]
     for kind, type_name, source in all_drivers():
         if not source.startswith("built-in"):
@@ -47,7 +47,7 @@ def list_cmd(
         bool, typer.Option("--json", help="Print JSON with each driver's options (type, default, bounds).")
     ] = False,
     markdown: Annotated[
-        bool, typer.Option("--markdown", help="Print the README's table of the built-in drivers' options.")
+        bool, typer.Option("--markdown", help="Print the manual's table of the built-in drivers' options.")
     ] = False,
 ) -> None:
     """Every driver `type` a cell config can use, by kind, with where it comes from."""

@@ -38,6 +38,40 @@ ERROR_CODES: tuple[tuple[type[TargoError], int], ...] = (
 )
 
 
+# What each code means, for the manual's table (`tests/test_docs.py` keeps the two equal).
+CODE_DOCS: tuple[tuple[int, str], ...] = (
+    (OK, "done"),
+    (QUIT, "the operator quit at a prompt (`targo select`)"),
+    (
+        BAD_INPUT,
+        "bad input: a config, command-line value, name or file that cannot be used (`TargoError`); nothing was done",
+    ),
+    (
+        DEVICE,
+        "a device failed or the arm cannot reach a pose (`DriverError`, `UnreachableError`; any exception "
+        "out of a driver or plugin is one, naming the driver and the call); a trial ended aborted; a trial's "
+        "recording or row could not be written (`RowNotWritten`: the line says the trial's outcome); `drivers check` "
+        "found a failure; a Ray cluster did not answer or its tasks failed after their retries (`ClusterError`)",
+    ),
+    (
+        LIMIT,
+        "a motion command outside the motion limits, nothing sent (`SafetyLimitError`); `calibrate --check` failed",
+    ),
+    (NOT_READY, "a real cell that must not move: no usable calibration (`NotReadyError`)"),
+    (INTERRUPTED, "interrupted (Ctrl-C); every finished trial, scene or epoch is kept"),
+    (
+        TERMINATED,
+        "`run-trial` stopped by SIGTERM (128 + 15): the arm stopped, the trial in progress recorded as "
+        "aborted, every earlier one kept (other commands end as SIGTERM ends any process)",
+    ),
+)
+
+
+def codes_markdown() -> str:
+    """The manual's table of exit codes."""
+    return "\n".join(["| code | when |", "|---|---|"] + [f"| {c} | {d} |" for c, d in CODE_DOCS]) + "\n"
+
+
 def exit_code_for(error: TargoError) -> int:
     """The exit code of a typed error."""
     for cls, code in ERROR_CODES:

@@ -151,7 +151,7 @@ def test_eye_in_hand_with_a_wrist_camera(tmp_path):
 
 
 def test_damaged_calibration_files_are_refused(tmp_path):
-    """Issue 14's calibration reproductions: a missing mode, NaN, inf, a reflection, a transform in
+    """Calibration reproductions: a missing mode, NaN, inf, a reflection, a transform in
     millimetres, a transform that is not numbers: each a one-line refusal, for read_calibration and run-trial."""
     import numpy as np
 
@@ -188,7 +188,7 @@ def test_damaged_calibration_files_are_refused(tmp_path):
 
 
 def test_corrupted_samples_folders_are_one_line_refusals(tmp_path):
-    """Issue 14's --from-samples reproductions: each corrupted samples.json is one line, nothing written."""
+    """--from-samples reproductions: each corrupted samples.json is one line, nothing written."""
     import numpy as np
 
     view = {

@@ -337,7 +337,7 @@ def test_shell_completion_offers_the_fixed_choices(words, expected):
 
 def test_a_sim_cell_with_a_camera_that_has_no_ground_truth_is_refused(tmp_path):
     """A replay camera in an otherwise simulated cell: the simulated operator has no ground truth to click
-    the target with, so the run is refused with one line before anything is written (issue 14)."""
+    the target with, so the run is refused with one line before anything is written."""
     from targo.drivers.base import Intrinsics, RGBDFrame
     from targo.drivers.replay_camera import save_frames
 
@@ -352,7 +352,7 @@ def test_a_sim_cell_with_a_camera_that_has_no_ground_truth_is_refused(tmp_path):
 
 
 def test_an_output_path_that_cannot_be_written_is_refused_before_any_work(tmp_path):
-    """datagen, train and select check --out first (issue 14): one line, and nothing written or overwritten."""
+    """datagen, train and select check --out first: one line, and nothing written or overwritten."""
     notes = tmp_path / "notes.txt"
     notes.write_text("my notes\n")
     _one_line_error(targo("datagen", "--out", notes, "--scenes", "1", cwd=tmp_path), "exists and is not a folder")

@@ -230,7 +230,7 @@ def test_shared_references_are_bounded_work(tmp_path):
     ],
 )
 def test_damaged_dataset_files_are_one_line_refusals(sim_dataset, tmp_path, command, damage, why):
-    """Issue 14's dataset reproductions: each is one line naming the file and what is wrong, never a
+    """Dataset reproductions: each is one line naming the file and what is wrong, never a
     traceback, never "interrupted"; a rebuild writes nothing."""
     import re
     import shutil

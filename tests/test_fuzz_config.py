@@ -1,4 +1,4 @@
-"""Fuzzing the cell config (issue 14): any table a cell.toml can hold is either a config or one typed error
+"""Fuzzing the cell config: any table a cell.toml can hold is either a config or one typed error
 (`TargoError`, one line), never a traceback; each driver table is checked against its driver's Options and
 [safety] against the motion limits. The default suite runs 300 examples; `make test-slow` runs 10,000 and
 prints how many ended as a config, a refusal, a traceback or a hang (over 60 s)."""

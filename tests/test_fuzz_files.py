@@ -1,4 +1,4 @@
-"""Fuzzing the files a lab hands targo from outside (issue 14): a damaged calibration samples folder
+"""Fuzzing the files a lab hands targo from outside: a damaged calibration samples folder
 (`targo calibrate --from-samples`) and a checkpoint with damaged metadata (`targo models list`, then a planner
 loading it) either work or end with one typed error line, never a traceback. Each mutation starts from a valid
 file and replaces, adds or deletes one to three entries with any JSON / metadata value (NaN, inf, huge and

@@ -1,4 +1,4 @@
-"""Fuzzing the prompts an operator types or passes as --point / --box (issue 14): a prompt inside the image,
+"""Fuzzing the prompts an operator types or passes as --point / --box: a prompt inside the image,
 or one line saying why not; never a traceback. The default suite runs 400 texts; `make test-slow` 10,000 and
 prints the counts."""
 

@@ -1,4 +1,4 @@
-"""The layer contract (README "Layout"), checked over the AST of every module.
+"""The layer contract (docs/architecture.md), checked over the AST of every module.
 
 The design card's folders are mapped to `targo.*` names (pyproject's package-dir), which import-linter's
 graph builder cannot follow, so the contract is checked here: the trial's data flow is the dependency

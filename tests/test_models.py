@@ -289,7 +289,7 @@ def test_giga_planner_takes_an_official_giga_aff_file(tmp_path):
 
 
 def test_damaged_checkpoints_are_refused_and_listed_not_fatal(tmp_path):
-    """Issue 14's checkpoint reproductions: mixed-type keys, a sparse tensor, no model name; a listing of a
+    """Checkpoint reproductions: mixed-type keys, a sparse tensor, no model name; a listing of a
     folder holding them reports each and goes on; --official-weights names the real reasons."""
     net = GIGA()
     good = ck.save_checkpoint(tmp_path / "giga.pt", "giga", net.state_dict(), training={}, metrics={})

@@ -1,5 +1,5 @@
 """Typed config tables (targo.core.options) and every driver's options: a wrong key, type or range is one
-line naming the key, nothing is coerced silently, and the README's table is the code's."""
+line naming the key, nothing is coerced silently, and the manual's table is the code's."""
 
 import dataclasses
 import math
@@ -109,11 +109,9 @@ def test_every_driver_refuses_a_wrongly_typed_value_for_each_option(kind, type_n
         registry.make_driver(kind, {"type": type_name, **BASE.get((kind, type_name), {}), "colour": 1}, DriverContext())
 
 
-def test_the_readme_table_is_the_code():
-    readme = (ROOT / "README.md").read_text()
-    table = re.search(
-        r"<!-- driver-options: targo drivers list --markdown -->\n(.*?)<!-- /driver-options -->", readme, re.S
-    ).group(1)
+def test_the_manual_table_is_the_code():
+    manual = (ROOT / "docs" / "cells.md").read_text()
+    table = re.search(r"<!-- driver-options -->\n(.*?)<!-- /driver-options -->", manual, re.S).group(1)
     assert table == targo("drivers", "list", "--markdown").stdout
 
 

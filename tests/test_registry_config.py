@@ -106,7 +106,7 @@ def _empty(tmp_path):
     ],
 )
 def test_damaged_replay_frames_are_one_line_refusals(tmp_path, arrays, why):
-    """Frames for the replay camera are validated before use (issue 14): a loop over no frames, NaN
+    """Frames for the replay camera are validated before use: a loop over no frames, NaN
     intrinsics or negative depth would otherwise reach the perception."""
     from targo.drivers.replay_camera import ReplayCamera
 

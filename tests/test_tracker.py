@@ -200,7 +200,7 @@ def test_a_schema_2_file_gains_the_checkpoint_column(tmp_path):
     assert not list(d.glob("*.upgrade"))
 
 
-# ------------------------------------------------------------------ issue 14's reproductions
+# ------------------------------------------------------------------ reproductions of hostile input
 def test_a_header_only_file_without_its_newline_is_repaired(tmp_path):
     path = tmp_path / "trials.csv"
     path.write_text(",".join(COLUMNS))  # the header, torn before its newline
@@ -366,7 +366,7 @@ def test_the_damage_oracle_tells_them_apart(tmp_path_factory):
 
 
 def test_a_damaged_trials_file_reads_as_rows_or_one_line_never_a_traceback(tmp_path_factory):
-    """Fuzz (issue 14): cut, overwrite or insert random bytes anywhere in a good trials.csv; reading it (as
+    """Fuzz: cut, overwrite or insert random bytes anywhere in a good trials.csv; reading it (as
     status, report and review do), repairing it and appending to it give rows or one StorageError, and no row
     before the damage is lost. The default suite runs 300 files; `make test-slow` 10,000."""
     from hypothesis import given, settings

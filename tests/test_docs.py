@@ -1,0 +1,66 @@
+"""The README and the manual: short enough to read, their links resolve, the tables that mirror the code are
+the code's, and the repository names no document a reader of it cannot open."""
+
+import re
+import subprocess
+from pathlib import Path
+
+from targo import doc_tables
+
+ROOT = Path(__file__).resolve().parent.parent
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+
+
+def test_the_readme_is_short_and_points_to_the_manual():
+    lines = (ROOT / "README.md").read_text().splitlines()
+    assert len(lines) <= 200, len(lines)
+    assert "make test" in "\n".join(lines)
+    for page in (ROOT / "docs").glob("*.md"):
+        assert f"(docs/{page.name})" in "\n".join(lines), f"the README does not list {page.name}"
+
+
+def test_every_relative_link_resolves():
+    for page in PAGES:
+        for target in re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", page.read_text()):
+            if "://" in target:
+                continue
+            assert (page.parent / target).exists(), f"{page.name}: {target}"
+
+
+def test_the_tables_that_mirror_the_code_are_the_code():
+    for page in (ROOT / "docs").glob("*.md"):
+        text = page.read_text()
+        fresh, changed = doc_tables.stale(text)
+        assert not changed, f"{page.name}: {changed} differ from the code; run python -m targo.doc_tables"
+    found = "".join(p.read_text() for p in PAGES)
+    for name in doc_tables.TABLES:
+        assert f"<!-- {name} -->" in found, name
+
+
+def test_a_stale_table_is_found_and_rewritten():
+    text = "x\n<!-- exit-codes -->\n| 0 | gone |\n<!-- /exit-codes -->\ny\n"
+    fresh, changed = doc_tables.stale(text)
+    assert changed == ["exit-codes"]
+    assert "| 143 |" in fresh and "gone" not in fresh and fresh.startswith("x\n") and fresh.endswith("y\n")
+    assert doc_tables.stale(fresh)[1] == []
+
+
+def test_no_file_cites_an_outside_document_or_a_numbered_round_of_work():
+    outside = [n + ".md" for n in ("model_spec", "sim_pipeline", "ecosystem", "install_notes", "DESIGN")]
+    numbered = re.compile(r"\b(session|round|issue) \d+\b", re.I)
+    files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    bad = []
+    for name in files:
+        path = ROOT / name
+        if (
+            name == "tests/test_docs.py"
+            or name == "CHANGELOG.md"
+            or path.suffix not in {".py", ".md", ".toml", ".sh", ".txt", ""}
+        ):
+            continue
+        if not path.is_file():
+            continue
+        text = path.read_text(errors="replace")
+        bad += [f"{name}: {o}" for o in outside if o in text]
+        bad += [f"{name}: {m.group(0)}" for m in numbered.finditer(text)]
+    assert not bad, bad
