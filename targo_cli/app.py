@@ -5,7 +5,6 @@ module loads only when it runs (torch, PyBullet and Open3D are seconds to import
 from __future__ import annotations
 
 import importlib
-import importlib.metadata
 import logging
 import signal
 import sys
@@ -69,7 +68,7 @@ def load_command(name: str):
     (a one-command group stays a group)."""
     module, attr, _ = COMMANDS[name]
     obj = getattr(importlib.import_module(f"targo.{module}"), attr)
-    holder = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
+    holder = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
     holder.callback()(lambda: None)
     if isinstance(obj, typer.Typer):
         holder.add_typer(obj, name=name)
@@ -98,6 +97,7 @@ class LazyGroup(TyperGroup):
 
 
 app = typer.Typer(
+    rich_markup_mode=None,
     name="targo",
     cls=LazyGroup,
     no_args_is_help=True,
@@ -108,7 +108,9 @@ app = typer.Typer(
 
 def _print_version(value: bool) -> None:
     if value:
-        print(f"targo {importlib.metadata.version('targo')}")
+        from importlib.metadata import version  # 50 ms of imports that `targo --help` need not pay
+
+        print(f"targo {version('targo')}")
         raise typer.Exit()
 
 

@@ -29,7 +29,11 @@ def benchmark(
     ] = None,
     checkpoint: Annotated[Optional[list[str]], typer.Option(help="PLANNER=FILE (repeat).")] = None,
     official_weights: Annotated[
-        bool, typer.Option(help="The --checkpoint files of GIGA / VGN are official state dicts (as run-trial's flag).")
+        bool,
+        typer.Option(
+            "--official-weights",
+            help="The --checkpoint files of GIGA / VGN are official state dicts (as run-trial's flag).",
+        ),
     ] = False,
     scenes: Annotated[int, typer.Option(min=1, help="Test scenes (every visible target with OL < 0.9 counts).")] = 50,
     seed: Annotated[int, typer.Option(min=0, help="Seed of the test scenes.")] = 12345,

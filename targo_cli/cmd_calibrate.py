@@ -22,6 +22,7 @@ from targo.core.storage import check_output_file, check_output_folder
 from targo.progress import tracked
 
 app = typer.Typer(
+    rich_markup_mode=None,
     help="Hand-eye calibration of the camera (ChArUco board, every OpenCV method, best kept).",
     invoke_without_command=True,
 )

@@ -15,7 +15,9 @@ from targo.models.dataset import info, rebuild
 from targo.models.train_cache import is_slim, slim_info, write_cache
 
 app = typer.Typer(
-    help="Read TARGO / VGN datasets (setup.json, grasps.csv, scenes/, mesh_pose_dict/).", no_args_is_help=True
+    rich_markup_mode=None,
+    help="Read TARGO / VGN datasets (setup.json, grasps.csv, scenes/, mesh_pose_dict/).",
+    no_args_is_help=True,
 )
 
 

@@ -21,7 +21,9 @@ from targo.drivers.emulators import ModbusEmulator, OnRobotModel, RobotiqModel
 from targo.drivers.registry import all_drivers, driver_options
 from targo.drivers.robotiq import STROKES
 
-app = typer.Typer(help="Camera, arm and gripper drivers (built-in and plugins).", no_args_is_help=True)
+app = typer.Typer(
+    rich_markup_mode=None, help="Camera, arm and gripper drivers (built-in and plugins).", no_args_is_help=True
+)
 
 
 def options_markdown() -> str:

@@ -15,7 +15,9 @@ from targo.models.checkpoints import find_checkpoints
 from targo.models.planners import checkpoint_dirs
 
 app = typer.Typer(
-    help="Model checkpoints (targo format; official GIGA / VGN state dicts load too).", no_args_is_help=True
+    rich_markup_mode=None,
+    help="Model checkpoints (targo format; official GIGA / VGN state dicts load too).",
+    no_args_is_help=True,
 )
 
 

@@ -14,7 +14,9 @@ from targo.core.errors import StorageError
 from targo.protocols.protocol import ProtocolRun
 from targo.protocols.report import report, status
 
-app = typer.Typer(help="Protocol progress and results from LOGS/PROTOCOL/trials.csv.", no_args_is_help=True)
+app = typer.Typer(
+    rich_markup_mode=None, help="Protocol progress and results from LOGS/PROTOCOL/trials.csv.", no_args_is_help=True
+)
 
 ProtocolOpt = Annotated[str, typer.Option(help="Protocol name.")]
 LogsOpt = Annotated[Path, typer.Option(help="Logs directory.")]

@@ -15,7 +15,9 @@ from targo.models.training import GRASP_MODELS, TrainConfig, train
 from targo.protocols.offline_benchmark import planner_validation
 
 app = typer.Typer(
-    help="Train the completion module or a grasp network (checkpoints in targo's format).", no_args_is_help=True
+    rich_markup_mode=None,
+    help="Train the completion module or a grasp network (checkpoints in targo's format).",
+    no_args_is_help=True,
 )
 
 DataOpt = Annotated[Path, typer.Option(help="Dataset root (`targo datagen`).")]

@@ -54,7 +54,9 @@ def run_trial(
     checkpoint: Annotated[
         Optional[Path], typer.Option(help="Weights for a learned planner (a targo checkpoint).")
     ] = None,
-    official_weights: Annotated[bool, typer.Option(help="--checkpoint is an official GIGA / VGN state dict.")] = False,
+    official_weights: Annotated[
+        bool, typer.Option("--official-weights", help="--checkpoint is an official GIGA / VGN state dict.")
+    ] = False,
     protocol: Annotated[str, typer.Option(help="Protocol name: trials go to LOGS/PROTOCOL/trials.csv.")] = "default",
     logs: Annotated[Path, typer.Option(help="Logs directory.")] = Path("logs"),
     cell: Annotated[
@@ -98,16 +100,18 @@ def run_trial(
     accept_level_mismatch: Annotated[
         bool,
         typer.Option(
+            "--accept-level-mismatch",
             help="Real cell: record a scene whose estimated OL is outside --level (flagged) instead of asking for "
-            "a rearrangement."
+            "a rearrangement.",
         ),
     ] = False,
     dry_run: Annotated[
         bool,
         typer.Option(
+            "--dry-run",
             help="Capture, select, plan and record every motion, checked against the "
             "limits, but send nothing to the arm or gripper. Rows go to "
-            "PROTOCOL-dry-run."
+            "PROTOCOL-dry-run.",
         ),
     ] = False,
     yes: Annotated[bool, typer.Option("--yes", help="Real cell: do not ask before the first motion.")] = False,
@@ -121,8 +125,9 @@ def run_trial(
     repeat: Annotated[
         bool,
         typer.Option(
+            "--repeat",
             help="Sim: run (and count) a seed again whose trial of this level and "
-            "planner the protocol already judged (default: skip it)."
+            "planner the protocol already judged (default: skip it).",
         ),
     ] = False,
     as_json: Annotated[
