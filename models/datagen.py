@@ -47,12 +47,12 @@ from targo.core.levels import occlusion_level
 from targo.core.storage import check_output_folder
 from targo.drivers.base import RGBDFrame
 from targo.drivers.sim.camera import TARGO_INTRINSICS
-from targo.drivers.sim.hand import FloatingHand, HandGeometry, execute_grasp
+from targo.drivers.sim.hand import FloatingHand, execute_grasp
 from targo.drivers.sim.objects import contains, is_test_object, training_objects
 from targo.drivers.sim.world import SimConfig, SimWorld
 from targo.models.antipodal import AntipodalPlanner
 from targo.models.dataset import Setup, scene_arrays, write_grasps, write_mesh_pose_dict, write_occupancy, write_scene
-from targo.models.grasp import FINGER_DEPTH, MAX_OPENING, PALM_BOXES
+from targo.models.grasp import FINGER_DEPTH, HAND
 from targo.models.label_filter import CandidateFilter, Scene, scene_solids
 from targo.models.perception import observe
 from targo.models.tsdf import CROP_MARGIN, resample
@@ -60,7 +60,6 @@ from targo.models.tsdf import CROP_MARGIN, resample
 log = logging.getLogger(__name__)
 
 YAWS = np.linspace(0.0, np.pi, 6)
-HAND = HandGeometry(MAX_OPENING, FINGER_DEPTH, PALM_BOXES)  # the Panda hand's box model
 
 
 @dataclass(frozen=True)
@@ -315,7 +314,7 @@ def generate_scene(
             best = longest_run_middle([ok for ok, _ in results])
             yaw_i = best if best is not None else len(YAWS) - 1
             T_world = pose(R0 @ Rotation.from_euler("z", YAWS[yaw_i]).as_matrix(), tcp)
-            width = results[yaw_i][1] if best is not None else 0.08
+            width = results[yaw_i][1] if best is not None else HAND.max_opening
             ok = best is not None
             if ok and cfg.robust_depth > 0:
                 world.restore_state(single_state)
@@ -329,11 +328,11 @@ def generate_scene(
                 if ok and cfg.robust_depth > 0:
                     world.restore_state(single_state)
                     ok = robust_success(world, hand, T_world, uid, cfg.robust_depth)
-                row = grasp_row(T_task_base @ T_world, width if ok else 0.08, int(ok))
+                row = grasp_row(T_task_base @ T_world, width if ok else HAND.max_opening, int(ok))
                 single_rows.append(row)
                 tried.append((row, T_world))
         for T_world in unreachable_grasps(pts, nrm, hi[2], rng, cfg.column_negatives, cfg.far_negatives):
-            row = grasp_row(T_task_base @ T_world, 0.08, 0)
+            row = grasp_row(T_task_base @ T_world, HAND.max_opening, 0)
             single_rows.append(row)
             tried.append((row, T_world))
         for row in single_rows:
@@ -462,7 +461,13 @@ def _generate(out: Path, scenes: int, seed: int, workers: int, cfg: DatagenConfi
     (out / "setup.json").write_text(
         json.dumps(
             Setup(
-                ws.size, TARGO_INTRINSICS.width, TARGO_INTRINSICS.height, TARGO_INTRINSICS.K, 0.08, ws.table_z
+                ws.size,
+                TARGO_INTRINSICS.width,
+                TARGO_INTRINSICS.height,
+                TARGO_INTRINSICS.K,
+                HAND.max_opening,
+                HAND.finger_depth,
+                ws.table_z,
             ).to_dict()
         )
     )

@@ -26,6 +26,7 @@ import numpy as np
 
 from targo.core.errors import TargoError
 from targo.core.geometry import from_pos_quat, invert, pose, to_pos_quat
+from targo.core.gripper import PANDA_HAND
 from targo.core.levels import bin_of
 from targo.core.storage import check_output_folder, check_regular_file
 from targo.drivers.base import Intrinsics
@@ -51,6 +52,7 @@ class Setup:
     K: np.ndarray
     max_opening_width: float = 0.08
     finger_depth: float = 0.05
+    table_z: float = 0.05  # the table top in the task frame
 
     @property
     def intrinsics(self):
@@ -64,6 +66,7 @@ class Setup:
             "intrinsic": {"width": self.width, "height": self.height, "K": self.K.ravel().tolist()},
             "max_opening_width": self.max_opening_width,
             "finger_depth": self.finger_depth,
+            "table_z": self.table_z,
         }
 
 
@@ -81,6 +84,8 @@ def read_setup(root: Path) -> Setup:
             float(d.get("max_opening_width", 0.08)),
             float(d.get("finger_depth", 0.05)),
         )
+        # The published layout has no table_z: VGN's simulator puts the table at the finger depth.
+        setup.table_z = float(d.get("table_z", setup.finger_depth))
     except FileNotFoundError:
         raise DatasetError(f"{root} is not a dataset root: setup.json is missing") from None
     except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as e:
@@ -88,6 +93,8 @@ def read_setup(root: Path) -> Setup:
     lengths = (setup.size, setup.max_opening_width, setup.finger_depth)
     if not all(np.isfinite(v) and v > 0 for v in lengths) or setup.width <= 0 or setup.height <= 0:
         raise DatasetError(f"{path}: size, image size, max_opening_width and finger_depth must be positive and finite")
+    if not (np.isfinite(setup.table_z) and 0 <= setup.table_z < setup.size):
+        raise DatasetError(f"{path}: table_z must be finite, at least 0 and below the size")
     if not np.all(np.isfinite(setup.K)) or setup.K[0, 0] <= 0 or setup.K[1, 1] <= 0:
         raise DatasetError(f"{path}: the intrinsic K must be finite with positive focal lengths")
     return setup
@@ -326,7 +333,7 @@ def perceive_scene(arrays: dict[str, np.ndarray], setup: Setup) -> dict[str, np.
         setup.size,
         target,
         scene,
-        table_z=setup.finger_depth,
+        table_z=setup.table_z,
     )
     return {
         "grid_scene": got["grid_scene"][None],
@@ -478,4 +485,13 @@ def scene_from_sim(cell, target_uid: int, frame=None) -> tuple[dict[str, np.ndar
 
 def setup_from_cell(cell) -> Setup:
     intr = cell.camera.intrinsics
-    return Setup(cell.workspace.size, intr.width, intr.height, intr.K, 0.08, cell.workspace.table_z)
+    hand = PANDA_HAND
+    return Setup(
+        cell.workspace.size,
+        intr.width,
+        intr.height,
+        intr.K,
+        hand.max_opening,
+        hand.finger_depth,
+        cell.workspace.table_z,
+    )

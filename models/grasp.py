@@ -1,4 +1,4 @@
-"""Grasps and the parallel gripper's geometry, shared by the planners, the collision checks and the recording.
+"""Grasps and the hand collision check the planners share; the gripper itself is `targo.core.gripper`.
 
 Grasp frame (VGN/GIGA/TARGO): origin at the TCP between the finger bases, +z the approach direction, the
 fingers close along +-y and reach FINGER_DEPTH along +z.
@@ -12,21 +12,16 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from targo.core.geometry import invert, pose, transform_points
+from targo.core.gripper import PANDA_HAND
 
-MAX_OPENING = 0.08
-FINGER_DEPTH = 0.05
+HAND = PANDA_HAND  # the gripper the planners plan for
+MAX_OPENING = HAND.max_opening
+FINGER_DEPTH = HAND.finger_depth
 APPROACH_DISTANCE = 0.05  # pre-grasp: backed off along -z
 
-# Boxes (min xyz, max xyz) in the grasp frame at full opening; a conservative Panda hand.
-FINGER_BOXES = (
-    (np.array([-0.011, MAX_OPENING / 2, -0.01]), np.array([0.011, MAX_OPENING / 2 + 0.018, FINGER_DEPTH])),
-    (np.array([-0.011, -MAX_OPENING / 2 - 0.018, -0.01]), np.array([0.011, -MAX_OPENING / 2, FINGER_DEPTH])),
-)
-# The hand (collision mesh): 0.2 m along the closing axis, narrower near the fingers.
-PALM_BOXES = (
-    (np.array([-0.023, -0.104, -0.045]), np.array([0.023, 0.104, -0.003])),
-    (np.array([-0.033, -0.106, -0.096]), np.array([0.033, 0.106, -0.045])),
-)
+# Boxes (min xyz, max xyz) in the grasp frame at full opening.
+FINGER_BOXES = HAND.finger_boxes()
+PALM_BOXES = HAND.palm()
 
 
 @dataclass

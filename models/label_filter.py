@@ -27,13 +27,9 @@ import numpy as np
 from scipy import ndimage
 
 from targo.core.geometry import invert, transform_points
-from targo.drivers.sim.hand import HandGeometry
+from targo.core.gripper import GripperGeometry
 from targo.drivers.sim.objects import ObjectSpec, contains
 from targo.models.grasp import APPROACH_DISTANCE, box_corners, points_in_boxes
-
-FINGER_HALF_WIDTH = 0.011  # the fingers' extent along the grasp frame's x (the sim hand's finger boxes)
-FINGER_THICKNESS = 0.018  # along y, outwards from the opening
-FINGER_BACK = 0.01  # the fingers start this far behind the TCP (along -z)
 
 
 def _half_extents(spec: ObjectSpec) -> np.ndarray | None:
@@ -63,32 +59,17 @@ def solid_shell(spec: ObjectSpec, spacing: float = 0.002, depth: int = 2) -> np.
 
 
 def hand_boxes(
-    hand: HandGeometry, tail: float = 0.0
+    hand: GripperGeometry, tail: float = 0.0
 ) -> tuple[list[tuple[np.ndarray, np.ndarray]], tuple[np.ndarray, np.ndarray]]:
     """The open hand's boxes swept along the approach (grasp frame) from the pre-grasp to `tail` short of the
     grasp, and the box the fingers sweep while closing."""
-    o = hand.max_opening / 2
-    fingers = [
-        (
-            np.array([-FINGER_HALF_WIDTH, o, -FINGER_BACK]),
-            np.array([FINGER_HALF_WIDTH, o + FINGER_THICKNESS, hand.finger_depth]),
-        ),
-        (
-            np.array([-FINGER_HALF_WIDTH, -o - FINGER_THICKNESS, -FINGER_BACK]),
-            np.array([FINGER_HALF_WIDTH, -o, hand.finger_depth]),
-        ),
-    ]
     swept = []
-    for lo, hi in (*fingers, *((np.asarray(a, float), np.asarray(b, float)) for a, b in hand.palm_boxes)):
+    for lo, hi in (*hand.finger_boxes(), *hand.palm()):
         lo, hi = lo.copy(), hi.copy()
         lo[2] -= APPROACH_DISTANCE
         hi[2] -= tail
         swept.append((lo, hi))
-    closing = (
-        np.array([-FINGER_HALF_WIDTH, -o - FINGER_THICKNESS, -FINGER_BACK]),
-        np.array([FINGER_HALF_WIDTH, o + FINGER_THICKNESS, hand.finger_depth]),
-    )
-    return swept, closing
+    return swept, hand.closing_box()
 
 
 @dataclass
@@ -126,7 +107,12 @@ class CandidateFilter:
     `counts["rejected_but_succeeded"]` the rejected ones that succeed (the check against the physics)."""
 
     def __init__(
-        self, hand: HandGeometry, margin: float = 0.0015, reach: float = 0.005, tail: float = 0.012, audit: bool = False
+        self,
+        hand: GripperGeometry,
+        margin: float = 0.0015,
+        reach: float = 0.005,
+        tail: float = 0.012,
+        audit: bool = False,
     ):
         self.swept, self.closing = hand_boxes(hand, tail)
         self.margin, self.reach, self.audit = margin, reach, audit

@@ -103,8 +103,7 @@ def write_cache(roots: list[Path] | Path, out: Path, progress=None) -> dict:
     for root in roots:
         if is_slim(root):
             raise DatasetError(f"{root} is already a slim root")
-        read_setup(root)
-        setups.append(json.loads((root / "setup.json").read_text()))
+        setups.append(read_setup(root).to_dict())
     if any(s != setups[0] for s in setups[1:]):
         raise DatasetError(f"{', '.join(map(str, roots))}: their setup.json differ (workspace, camera)")
     rows, source_of = [], {}

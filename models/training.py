@@ -221,11 +221,11 @@ class GraspSamples:
             parts = [a["occluders"], resample(a["complete"], 2048)]
             if self.table_tokens:
                 # VGN's layout puts the table at the finger depth (setup.json), as perceive_scene reads it
-                parts.append(table_points(size, self.setup.finger_depth, self.resolution))
+                parts.append(table_points(size, self.setup.table_z, self.resolution))
             out["scene"] = normalize(np.concatenate(parts), size).astype(np.float32)
             out["target"] = normalize(resample(a["complete"], 2048), size).astype(np.float32)
             if self.completion is not None:
-                done = complete_target(self.completion, a["partial"], size, self.setup.finger_depth)
+                done = complete_target(self.completion, a["partial"], size, self.setup.table_z)
                 out["scene_completed"] = normalize(np.concatenate([parts[0], done, *parts[2:]]), size).astype(
                     np.float32
                 )
@@ -322,7 +322,7 @@ def _batches(items: list, batch: int, rng: np.random.Generator | None, weights: 
 def _grid(setup) -> dict:
     """The cube a network learns on: the data's workspace, the table where the data layout puts it (the
     finger depth, as the datasets read it)."""
-    return {"size": setup.size, "table_z": setup.finger_depth, "resolution": 40}
+    return {"size": setup.size, "table_z": setup.table_z, "resolution": 40}
 
 
 def train(

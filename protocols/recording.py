@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from targo.core.geometry import transform_points
-from targo.models.grasp import FINGER_BOXES, PALM_BOXES, box_corners, gripper_lines
+from targo.models.grasp import HAND, box_corners, gripper_lines
 
 STAGES = (
     "setup",
@@ -348,7 +348,7 @@ class TrialRecording(TrialObserver):
                     labels=[f"chosen {chosen.score:.2f}, {100 * chosen.width:.1f} cm", ""],
                 ),
             )
-            boxes = [(lo, hi) for lo, hi in (*FINGER_BOXES, *PALM_BOXES)]
+            boxes = [*HAND.finger_boxes(), *HAND.palm()]  # the open hand the collision check tests
             corners = [transform_points(chosen.T_task_grasp, box_corners(lo, hi)) for lo, hi in boxes]
             self.rec.log(
                 "world/task/grasps/chosen_hand",

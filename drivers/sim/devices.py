@@ -11,6 +11,7 @@ from typing import Literal
 import numpy as np
 
 from targo.core.errors import CameraTimeout, ConnectionLost, GripperFault, ProtectiveStop, UnreachableError
+from targo.core.gripper import PANDA_HAND
 from targo.core.options import option
 from targo.drivers.base import Arm, Camera, FrameTruth, GraspState, Gripper, Intrinsics, RGBDFrame
 from targo.drivers.context import DriverContext
@@ -178,7 +179,7 @@ class SimGripper(Gripper):
 
     name = "sim gripper"
     Options = SimGripperOptions
-    max_width = 0.08
+    max_width = PANDA_HAND.max_opening
 
     def __init__(self, options: dict, context: DriverContext):
         super().__init__()

@@ -1,6 +1,7 @@
 """Labelling grasps by executing them, VGN-style: a free-floating parallel-jaw hand in the simulated world. Its base frame is the grasp frame: origin at the TCP between the finger bases,
-+z the approach, fingers closing along +-y, reaching `HandGeometry.finger_depth` along +z; the palm is a set
-of boxes (the caller's gripper model: datagen and the benchmark pass the Panda hand's, `targo.models.grasp`).
++z the approach, fingers closing along +-y, reaching `GripperGeometry.finger_depth` along +z; the fingers and
+the palm are the boxes of the caller's gripper (`targo.core.gripper`: datagen and the benchmark pass the Panda
+hand, the same one the planners' collision check reads).
 It is moved by a fixed constraint, so it pushes what it touches. Part of the simulator's door: only drivers
 call PyBullet."""
 
@@ -8,27 +9,14 @@ from __future__ import annotations
 
 import os
 import tempfile
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from targo.core.geometry import pose
+from targo.core.gripper import GripperGeometry
 
 _URDF: dict[tuple, str] = {}
-
-
-@dataclass(frozen=True)
-class HandGeometry:
-    """The hand's shape: full opening and finger depth (m), and the palm's boxes (min xyz, max xyz) in the
-    grasp frame."""
-
-    max_opening: float
-    finger_depth: float
-    palm_boxes: tuple
-
-    def key(self) -> tuple:
-        return (self.max_opening, self.finger_depth, tuple((tuple(lo), tuple(hi)) for lo, hi in self.palm_boxes))
 
 
 def _box_xml(lo, hi) -> str:
@@ -40,18 +28,13 @@ def _box_xml(lo, hi) -> str:
     )
 
 
-def hand_urdf(geometry: HandGeometry) -> str:
+def hand_urdf(geometry: GripperGeometry) -> str:
     """The hand's URDF, written once per process (and geometry) to a temporary file."""
     path = _URDF.get(geometry.key())
     if path and os.path.exists(path):
         return path
     palm = "".join(_box_xml(lo, hi) for lo, hi in geometry.palm_boxes)
-    finger = {
-        side: _box_xml(
-            (-0.011, 0.0 if side > 0 else -0.018, -0.01), (0.011, 0.018 if side > 0 else 0.0, geometry.finger_depth)
-        )
-        for side in (1, -1)
-    }
+    finger = {side: _box_xml(*geometry.finger_box(side)) for side in (1, -1)}
     inertial = (
         '<inertial><mass value="{m}"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>'
     )
@@ -76,7 +59,7 @@ class FloatingHand:
 
     FINGERS = (0, 1)
 
-    def __init__(self, world, geometry: HandGeometry):
+    def __init__(self, world, geometry: GripperGeometry):
         p = self.p = world.p
         self.geometry = geometry
         friction = world.config.finger_friction

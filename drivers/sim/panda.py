@@ -31,7 +31,7 @@ READY_JOINTS = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
 # body behind it; the right finger's geometry is mirrored in y.
 # A finger's collision: a thin pad where it touches an object and the finger's body behind it (xyz in the
 # finger's frame, {s} the side's sign: "" left, "-" right).
-FINGER_BOXES = (("0 {s}0.003 0.037", "0.018 0.006 0.034"), ("0 {s}0.015 0.027", "0.02 0.018 0.054"))
+FINGER_PADS = (("0 {s}0.003 0.037", "0.018 0.006 0.034"), ("0 {s}0.015 0.027", "0.02 0.018 0.054"))
 
 
 def panda_urdf() -> str:
@@ -56,7 +56,7 @@ def panda_urdf() -> str:
         at = list(link).index(old[0])
         for c in old:
             link.remove(c)
-        for k, (xyz, size) in enumerate(FINGER_BOXES):
+        for k, (xyz, size) in enumerate(FINGER_PADS):
             collision = ElementTree.Element("collision")
             ElementTree.SubElement(collision, "origin", xyz=xyz.format(s="" if sign > 0 else "-"))
             ElementTree.SubElement(ElementTree.SubElement(collision, "geometry"), "box", size=size)

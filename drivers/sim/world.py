@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 from targo.core.cell import Container, Workspace
 from targo.core.errors import UnreachableError
 from targo.core.geometry import invert, pose, transform_points
+from targo.core.gripper import PANDA_HAND
 from targo.drivers.base import Intrinsics
 from targo.drivers.sim.camera import (
     TARGO_INTRINSICS,
@@ -102,7 +103,7 @@ class SimWorld:
         self.set_joints(self.home_joints)
         for j in FINGER_JOINTS:
             self.p.resetJointState(self.robot, j, 0.04)
-        self.hold_fingers(0.08, force=20.0)
+        self.hold_fingers(PANDA_HAND.max_opening, force=20.0)
 
     # ----------------------------------------------------------------------------------- construction
     def _box(self, half, pos, color, mass=0.0):
@@ -420,7 +421,7 @@ class SimWorld:
         return pose(Rotation.from_quat(s[5]), s[4]) @ T_HAND_TCP
 
     def hold_fingers(self, width: float, force: float) -> None:
-        half = float(np.clip(width / 2, 0.0, 0.04))
+        half = float(np.clip(width / 2, 0.0, PANDA_HAND.max_opening / 2))
         self.p.setJointMotorControlArray(
             self.robot,
             list(FINGER_JOINTS),
