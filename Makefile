@@ -22,10 +22,12 @@ demo: $(STAMP)
 	$(VENV)/bin/targo run-trial --level hard --trials 3 --protocol demo --seed 0
 	$(VENV)/bin/targo protocol report --protocol demo
 
-# ruff's lint rules and its formatter (pyproject [tool.ruff]); the layer contract is a test (tests/test_layers.py)
+# ruff's lint rules and its formatter (pyproject [tool.ruff]), then mypy on core/, drivers/ and protocols/
+# (pyproject [tool.mypy]); the layer contract is a test (tests/test_layers.py)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/python scripts/typecheck.py
 
 test: lint
 	$(PY) -m pytest -q -m "not slow" --durations=15

@@ -10,7 +10,7 @@ import time
 
 from targo.calibration.board import BoardSpec
 from targo.calibration.calibrate import calibrate_cell, ground_truth_error
-from targo.config import build_cell, load_config
+from targo.protocols.cell_config import build_cell, load_config
 
 
 def main() -> None:

@@ -17,7 +17,6 @@ import time
 
 import numpy as np
 
-from targo.config import build_cell, load_config
 from targo.core.levels import level_of
 from targo.drivers.sim.objects import catalog, training_objects
 from targo.drivers.sim.truth import sim_occlusion_levels
@@ -25,6 +24,7 @@ from targo.models.occlusion import OCCLUDED_EXTENT, estimate_occlusion
 from targo.models.perception import object_pixels, task_points
 from targo.models.segmentation import Prompt, SegmentationError, operator_click
 from targo.models.segmenters import make_segmenter
+from targo.protocols.cell_config import build_cell, load_config
 
 
 def summary(err: np.ndarray) -> dict:

@@ -26,13 +26,13 @@ def main() -> None:
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
-    from targo.config import build_cell, load_config
     from targo.drivers.sim.objects import catalog
     from targo.models.giga import GIGA
     from targo.models.learned_planners import GigaPlanner, TargoNetPlanner, VgnPlanner
     from targo.models.perception import observe
     from targo.models.targo_net import TargoNet
     from targo.models.vgn import VGN
+    from targo.protocols.cell_config import build_cell, load_config
     from targo.protocols.scenes import draw_scene
 
     cell = build_cell(load_config(None), seed=a.seed)

@@ -10,10 +10,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from targo.config import build_cell, load_config
 from targo.drivers.sim.objects import catalog
 from targo.models.planners import make_planner
 from targo.models.segmenters import make_segmenter
+from targo.protocols.cell_config import build_cell, load_config
 from targo.protocols.trial import SimOperator, TrialOptions, run_trial
 
 

@@ -12,6 +12,7 @@ import numpy as np
 from targo.core.errors import TargoError
 from targo.core.geometry import rigid_violation, to_pos_quat
 from targo.core.storage import check_regular_file
+from targo.drivers.cell import CellCalibration
 
 SCHEMA = 1
 
@@ -112,6 +113,20 @@ def read_calibration(path: Path) -> dict:
     if created is not None and not isinstance(created, str):
         raise CalibrationFileError(f"{path}: 'created_at' is not a date")
     return doc
+
+
+def load_cell_calibration(path: str | Path) -> CellCalibration:
+    """A calibration file, checked as `read_calibration` does, as the typed record a Cell holds."""
+    doc = read_calibration(Path(path))
+    return CellCalibration(
+        path=str(path),
+        mode=doc["mode"],
+        transform=np.asarray(doc["transform"], float),
+        created_at=doc.get("created_at"),
+        cell=doc.get("cell") if isinstance(doc.get("cell"), str) else None,
+        intrinsics=doc.get("intrinsics") if isinstance(doc.get("intrinsics"), dict) else None,
+        document=doc,
+    )
 
 
 MAX_CAMERA_DISTANCE = 5.0  # m: a camera farther than this from the base (or the gripper) is a unit error

@@ -1,4 +1,5 @@
-"""The cell as the trial runner sees it: drivers, the workspace (task frame) and the container."""
+"""The cell's geometry: the workspace (task frame) and the container. The Cell itself, with its drivers, is
+`targo.drivers.cell`."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from targo.core.geometry import invert, pose, transform_points
+from targo.core.geometry import pose, transform_points
 
 
 @dataclass(frozen=True)
@@ -66,50 +67,3 @@ class Container:
         c, h = np.asarray(self.center), np.asarray(self.half_extents)
         d = np.asarray(p_base) - c
         return bool(abs(d[0]) <= h[0] and abs(d[1]) <= h[1] and -0.01 <= d[2] <= 2 * h[2] + 0.05)
-
-
-@dataclass
-class Cell:
-    """Everything a trial needs: connected drivers, the camera extrinsic in use, and the cell's geometry.
-
-    `sim` is the PyBullet world when the cell is simulated (ground truth for set-up, occlusion and judging)
-    and None on a real cell. A real cell's `T_base_cam` comes from its calibration file and is None without one.
-    """
-
-    name: str
-    camera: object
-    arm: object
-    gripper: object
-    T_base_cam: np.ndarray | None
-    workspace: Workspace
-    container: Container
-    sim: object | None = None
-    calibration_source: str = "sim ground truth"
-    calibration: dict | None = None  # the calibration file's contents, when one was loaded
-    calibration_path: str | None = None
-    limits: object | None = None  # the MotionLimits every arm command is checked against
-
-    @property
-    def is_sim(self) -> bool:
-        return self.sim is not None
-
-    @property
-    def T_task_cam(self) -> np.ndarray:
-        return invert(self.workspace.T_base_task) @ self.T_base_cam
-
-    def connect(self) -> None:
-        for d in (self.camera, self.arm, self.gripper):
-            d.connect()
-
-    def disconnect(self) -> None:
-        for d in (self.camera, self.arm, self.gripper):
-            try:
-                d.disconnect()
-            except Exception:
-                pass
-
-    def __enter__(self) -> "Cell":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.disconnect()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 
@@ -24,7 +25,7 @@ def invert(T: np.ndarray) -> np.ndarray:
     return out
 
 
-def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
+def transform_points(T: np.ndarray, points: ArrayLike) -> np.ndarray:
     """Apply T to an (N, 3) array of points."""
     points = np.asarray(points, float)
     return points @ T[:3, :3].T + T[:3, 3]

@@ -13,10 +13,13 @@ Nothing is coerced silently: 30.5 is not an integer, "1" is not a number, 1 is n
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import math
 import types
 import typing
+from collections.abc import Mapping
 from typing import Any, Literal, Union
 
 from targo.core.errors import ConfigError
@@ -36,7 +39,7 @@ def option(
     if required or default is dataclasses.MISSING:
         return dataclasses.field(metadata=meta)
     if isinstance(default, (list, dict)):
-        return dataclasses.field(default_factory=lambda d=default: type(d)(d), metadata=meta)
+        return dataclasses.field(default_factory=functools.partial(copy.copy, default), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
 
 
@@ -66,7 +69,7 @@ def _type_name(tp: Any) -> str:
     )
 
 
-def _check(value: Any, tp: Any, meta: dict, where: str) -> Any:
+def _check(value: Any, tp: Any, meta: Mapping[str, Any], where: str) -> Any:
     """`value` as type `tp`, or a ConfigError naming `where`."""
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if origin in (Union, types.UnionType):

@@ -15,6 +15,7 @@ import asyncio
 import socket
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from targo.drivers.robotiq import COMMAND_ADDRESS, MAJOR_FAULTS, STATUS_ADDRESS, Status, decode_command, encode_status
@@ -28,7 +29,7 @@ class RobotiqModel:
     stroke_time: float = 0.6  # s for the full stroke at rSP 255
     object_at: int | None = None  # closing stops here with gOBJ 2 (None: nothing between the fingers)
     fault_on_close: int | None = None  # raise this gFLT when a closing motion is commanded (fault drills)
-    clock: object = time.monotonic
+    clock: Callable[[], float] = time.monotonic
     command: dict = field(default_factory=lambda: decode_command([0, 0, 0]))
     activated: bool = False
     state: int = 0
@@ -121,7 +122,7 @@ class OnRobotModel:
     max_width: int = 1100  # RG2 (RG6: 1600)
     travel_time: float = 0.5  # s for the full stroke
     object_width: int | None = None  # a grip stops here (1/10 mm) with grip detected
-    clock: object = time.monotonic
+    clock: Callable[[], float] = time.monotonic
     width: float = 1100.0
     target: float = 1100.0
     busy_until: float = 0.0

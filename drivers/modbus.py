@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 from targo.core.errors import ConnectionLost, DriverError
 
@@ -44,7 +44,7 @@ def modbus_client(link: LinkSettings):
     if link.transport == "rtu":
         return (
             ModbusSerialClient(
-                port=link.port,
+                port=str(link.port),
                 framer=FramerType.RTU,
                 baudrate=link.baudrate,
                 bytesize=8,
@@ -58,7 +58,7 @@ def modbus_client(link: LinkSettings):
     port = link.default_port if link.port is None else link.port
     framer = FramerType.SOCKET if link.transport == "tcp" else FramerType.RTU
     return (
-        ModbusTcpClient(link.host, port=port, framer=framer, timeout=link.timeout, retries=1),
+        ModbusTcpClient(str(link.host), port=int(port), framer=framer, timeout=link.timeout, retries=1),
         f"{link.host}:{port} ({link.transport})",
     )
 
@@ -68,7 +68,8 @@ class ModbusLink:
 
     def __init__(self, link: LinkSettings, name: str, device_id: int):
         self.link, self.name, self.device_id = link, name, device_id
-        self.client, self.where = None, ""
+        self.client: Any = None  # a pymodbus client once open
+        self.where = ""
 
     def open(self) -> None:
         self.client, self.where = modbus_client(self.link)

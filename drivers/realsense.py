@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -71,7 +71,8 @@ class _RealSense(Camera):
         self.width, self.height, self.fps = o.width, o.height, o.fps
         self.timeout_ms, self.warmup_frames = o.timeout_ms, o.warmup_frames
         self.filter_names = list(o.filters)
-        self.pipeline = self.align = None
+        self.pipeline: Any = None  # pyrealsense2 objects once started (the library has no stubs)
+        self.align: Any = None
         self.depth_scale = 0.001
         self._intrinsics: Intrinsics | None = None
         self._filters: list = []

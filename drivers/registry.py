@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-from importlib.metadata import entry_points
+from importlib.metadata import EntryPoint, entry_points
 
 from targo.core.errors import ConfigError, TargoError, UnknownNameError
 from targo.core.options import describe
@@ -39,7 +39,7 @@ BUILTIN: dict[tuple[str, str], str] = {
 }
 
 
-def _plugins() -> dict[tuple[str, str], object]:
+def _plugins() -> dict[tuple[str, str], EntryPoint]:
     found = {}
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         kind, _, type_name = ep.name.partition(".")
@@ -85,8 +85,8 @@ def driver_options(kind: str, type_name: str) -> list[dict]:
     """The options a driver's config table takes (name, type, default, help, bounds), from its Options
     dataclass; a plugin without one says nothing (an empty list)."""
     cls = driver_class(kind, type_name)
-    opts = getattr(cls, "Options", None)
-    return describe(opts) if opts is not None and dataclasses.is_dataclass(opts) else []
+    opts = getattr(cls, "Options", None)  # a plugin may declare none
+    return describe(opts) if isinstance(opts, type) and dataclasses.is_dataclass(opts) else []
 
 
 INTERFACES = {"camera": "Camera", "arm": "Arm", "gripper": "Gripper"}

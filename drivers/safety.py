@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from targo.core.cell import Container, Workspace
 from targo.core.errors import ConfigError, SafetyLimitError, UnreachableError
 from targo.core.geometry import rigid_violation, transform_points
 from targo.core.options import key_name
@@ -65,9 +66,9 @@ class MotionLimits:
             return ["not a finite 4x4 pose"]
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
             return ["not a finite 4x4 pose"]
-        why = rigid_violation(T)
-        if why:
-            return [why]
+        broken = rigid_violation(T)
+        if broken:
+            return [broken]
         p, why = T[:3, 3], []
         lo, hi = np.asarray(self.box_min), np.asarray(self.box_max)
         if np.any(p < lo) or np.any(p > hi):
@@ -117,7 +118,9 @@ def checked_speed(speed, cap: float, unit: str = "m/s") -> float:
     return min(v, cap)
 
 
-def limits_for(workspace, container, home_tcp: np.ndarray, options: dict | None = None) -> MotionLimits:
+def limits_for(
+    workspace: Workspace, container: Container | None, home_tcp: np.ndarray, options: dict | None = None
+) -> MotionLimits:
     """The cell's limits: [safety] values where given; the default box spans the workspace, the container
     and the home pose with 0.15 m around them, from the table up to 0.35 m over the highest of them."""
     options = dict(options or {})
@@ -129,11 +132,11 @@ def limits_for(workspace, container, home_tcp: np.ndarray, options: dict | None 
         )
 
     table_z = float(transform_points(workspace.T_base_task, np.array([[0.0, 0.0, workspace.table_z]]))[0, 2])
-    pts = [workspace.corners_base(), np.asarray(home_tcp, float)[None, :3, 3]]
+    parts = [workspace.corners_base(), np.asarray(home_tcp, float)[None, :3, 3]]
     if container is not None:  # its floor and the top of its walls
         c, h = np.asarray(container.center, float), np.asarray(container.half_extents, float)
-        pts.append(c + np.array([[-1, -1, 0], [1, 1, 2]]) * h)
-    pts = np.concatenate(pts)
+        parts.append(c + np.array([[-1, -1, 0], [1, 1, 2]]) * h)
+    pts = np.concatenate(parts)
     box_min = (pts.min(axis=0) - 0.15).tolist()
     box_max = (pts.max(axis=0) + np.array([0.15, 0.15, 0.35])).tolist()
     box_min[2] = table_z

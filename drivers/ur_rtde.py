@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -94,7 +95,8 @@ class URArm(Arm):
         self.acceleration = o.acceleration
         self.joint_acceleration = o.joint_acceleration
         self.frequency = o.frequency
-        self.control = self.receive = None
+        self.control: Any = None  # ur_rtde.RTDEControlInterface once connected (the library has no stubs)
+        self.receive: Any = None
         self.trace = []
 
     # --------------------------------------------------------------- connection and errors
@@ -182,12 +184,12 @@ class URArm(Arm):
 
     def move_joint(self, q: np.ndarray, speed: float = 0.5) -> None:
         self._ready("moveJ")
-        q = [float(x) for x in q]
-        if len(q) != 6:
+        joints = [float(x) for x in q]
+        if len(joints) != 6:
             raise ValueError("a UR joint target has 6 angles")
-        if not self._call("a joint-limit check", self.control.isJointsWithinSafetyLimits, q):
+        if not self._call("a joint-limit check", self.control.isJointsWithinSafetyLimits, joints):
             raise UnreachableError("joint target outside the UR's safety limits")
-        self._moved("moveJ", self._call("moveJ", self.control.moveJ, q, float(speed), self.joint_acceleration))
+        self._moved("moveJ", self._call("moveJ", self.control.moveJ, joints, float(speed), self.joint_acceleration))
 
     def move_joint_to(self, T_base_tcp: np.ndarray, speed: float = 0.5) -> None:
         self._ready("moveJ_IK")

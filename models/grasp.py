@@ -7,12 +7,16 @@ fingers close along +-y and reach FINGER_DEPTH along +z.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from targo.core.geometry import invert, pose, transform_points
 from targo.core.gripper import PANDA_HAND
+
+if TYPE_CHECKING:  # torch loads only where a network runs
+    from torch import Tensor
 
 HAND = PANDA_HAND  # the gripper the planners plan for
 MAX_OPENING = HAND.max_opening
@@ -30,10 +34,10 @@ class TrainStep:
     points (B, N, ...), an extra loss of its own (GIGA's occupancy BCE) or None, and the occupancy predictions
     and truth (flat bool arrays) for the validation's IoU, or None."""
 
-    qual: object
-    rot: object
-    width: object
-    extra_loss: object = None
+    qual: Tensor
+    rot: Tensor
+    width: Tensor
+    extra_loss: Tensor | None = None
     occ_pred: np.ndarray | None = None
     occ_true: np.ndarray | None = None
 

@@ -61,7 +61,7 @@ class PlannerResult:
                 "ci95": [round(lo, 4), round(hi, 4)] if n else None,
             }
 
-        out = {"levels": {}, "bins": {}}
+        out: dict = {"levels": {}, "bins": {}}
         for lvl in ("easy", "medium", "hard"):
             out["levels"][lvl] = rate([s for o, s in self.outcomes if level_of(o) == lvl])
         for lo, hi in BINS:
@@ -211,6 +211,7 @@ def benchmark_scene(
             size = plan.grid_size or world.workspace.size
             if completed is None:
                 offset = plan.T_task_grid[:3, 3] if plan.T_task_grid is not None else np.zeros(3)
+                assert occupancy is not None  # one of the two is given (checked above)
                 completed = occupancy_target_points(occupancy, truth - offset, size)
                 completed = None if completed is None else completed + offset
             if completed is None:  # nothing occupied at all: no surface, no volume
@@ -236,7 +237,8 @@ def summarise(names: list[str], scenes: list[SceneResult], seed: int, workspace_
             results[name].completion += sr.completion[name]
     hist: dict[str, int] = {}
     for c in cases:
-        hist[bin_of(c.occlusion)] = hist.get(bin_of(c.occlusion), 0) + 1
+        b = bin_of(c.occlusion) or "outside the bins"
+        hist[b] = hist.get(b, 0) + 1
     return {
         "scenes": len(scenes),
         "seed": seed,

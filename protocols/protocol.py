@@ -44,7 +44,7 @@ class ProtocolRun:
         return self.directory / "recordings"
 
 
-def judged_seeds(rows: list[dict], level: str, planner: str) -> set[int]:
+def judged_seeds(rows: list[dict], level: str | None, planner: str) -> set[int]:
     """Seeds of the sim trials of `level` and `planner` already judged (success or failure) in `rows`: a sim
     scene depends on its seed alone, so running one again is the same evidence twice."""
     out = set()

@@ -12,7 +12,7 @@ import numpy as np
 
 from targo.core.levels import level_of
 from targo.drivers.sim.truth import SimTruth
-from targo.models.occlusion import estimate_occlusion
+from targo.models.occlusion import OcclusionEstimate, estimate_occlusion
 from targo.models.perception import object_pixels, task_points
 from targo.models.segmentation import MaskResult, Prompt, SegmentationError
 from targo.protocols.recording import TARGET_CLASS
@@ -46,7 +46,7 @@ def parse_typed(text: str) -> Prompt:
 class Selection:
     prompt: Prompt
     result: MaskResult
-    estimate: object | None  # OcclusionEstimate, when the camera pose is known
+    estimate: OcclusionEstimate | None  # when the camera pose is known
     exact: float | None = None  # the simulator's OL of the selected object, in the sim
 
     def to_dict(self) -> dict:

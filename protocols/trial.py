@@ -15,15 +15,16 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from targo.core.cell import Cell
-from targo.core.errors import ConfigError, DriverError, NoGraspError, TargoError, UnreachableError
+from targo.core.errors import ConfigError, DriverError, NoGraspError, NotReadyError, TargoError, UnreachableError
 from targo.core.geometry import pose, rotation_angle
 from targo.core.interrupts import STOP_REQUESTED, check_stop
 from targo.core.levels import level_range
+from targo.drivers.cell import Cell
 from targo.drivers.sim.truth import SimTruth
 from targo.models.occlusion import estimate_occlusion
 from targo.models.perception import fuse_frames, object_pixels, observe, task_points
@@ -241,19 +242,21 @@ def run_trial(
 ) -> TrialResult:
     """Run one trial on a connected cell and return its complete tracker row (not yet written)."""
 
+    if cell.T_base_cam is None:  # the callers check first (ready_to_move); a trial cannot see without it
+        raise NotReadyError(f"cell {cell.name!r} has no camera pose: calibrate it (eye-to-hand) first")
     rng = np.random.default_rng(seed)
     if cell.sim is not None:
         cell.sim.reset(seed=[seed, 1])  # a sim trial depends on its seed alone (own stream for noise)
     started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     recorded = bool(opts.record and recording_path)
     rec: TrialObserver = TrialObserver()
-    if recorded:
+    if recorded and recording_path is not None:
         try:
             rec = TrialRecording(recording_path, trial_id)
         except OSError as e:  # its folder cannot be made (a full disk): the trial runs, its row says so
             rec.failure = f"{type(e).__name__}: {e.strerror or e}"
     stage = _Stages(rec)
-    row = {
+    row: dict[str, Any] = {
         "trial_id": trial_id,
         "started_at": started,
         "cell": cell.name,
@@ -339,10 +342,10 @@ def run_trial(
                 "occlusion",
                 f"estimated OL {estimate.level:.3f} ({estimate.visible} visible px, {estimate.hidden} hidden)",
             )
-            verdict = operator.level_check(cell, estimate.level, level)
-            if verdict == "accept":
+            answer = operator.level_check(cell, estimate.level, level)
+            if answer == "accept":
                 row["level_flag"] = "accepted-mismatch"
-            if verdict != "rearrange":
+            if answer != "rearrange":
                 break
             rec.event("occlusion", "outside the level: the operator rearranges the scene", "WARN")
         else:

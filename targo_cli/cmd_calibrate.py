@@ -16,10 +16,10 @@ from targo.calibration.board import BoardSpec
 from targo.calibration.calibrate import calibrate_cell, check_calibration, solve_from_samples
 from targo.calibration.files import load_samples, read_calibration, save_samples, write_calibration, write_check
 from targo.choices import complete
-from targo.config import build_cell, load_config
 from targo.core.errors import ConfigError, StorageError, TargoError
 from targo.core.storage import check_output_file, check_output_folder
 from targo.progress import tracked
+from targo.protocols.cell_config import build_cell, load_config
 
 app = typer.Typer(
     rich_markup_mode=None,

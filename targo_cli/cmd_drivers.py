@@ -14,12 +14,12 @@ from rich.console import Console
 from rich.table import Table
 
 from targo import exit_codes
-from targo.config import driver_context, load_config
 from targo.core.errors import ConfigError
 from targo.drivers.check import check_drivers
 from targo.drivers.emulators import ModbusEmulator, OnRobotModel, RobotiqModel
 from targo.drivers.registry import all_drivers, driver_options
 from targo.drivers.robotiq import STROKES
+from targo.protocols.cell_config import driver_context, load_config
 
 app = typer.Typer(
     rich_markup_mode=None, help="Camera, arm and gripper drivers (built-in and plugins).", no_args_is_help=True

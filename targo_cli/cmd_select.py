@@ -15,7 +15,6 @@ import typer
 from targo import exit_codes
 from targo.choices import complete
 from targo.cmd_review import has_display
-from targo.config import build_cell, load_config
 from targo.core.errors import ConfigError
 from targo.core.levels import LEVELS, level_range
 from targo.core.storage import check_output_file
@@ -23,6 +22,7 @@ from targo.drivers.sim.objects import catalog
 from targo.models.sam import CHECKPOINTS as SAM_MODELS
 from targo.models.segmentation import SegmentationError
 from targo.models.segmenters import SEGMENTERS, make_segmenter
+from targo.protocols.cell_config import build_cell, load_config
 from targo.protocols.selection import SelectionViewer, parse_prompt, parse_typed, select_target
 from targo.protocols.trial import SimOperator
 

@@ -18,7 +18,6 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from targo import exit_codes
 from targo.choices import complete
 from targo.cmd_review import has_display, rerun_executable
-from targo.config import build_cell, load_config
 from targo.core.errors import ConfigError, TargoError
 from targo.core.interrupts import import_uninterrupted, request_stop
 from targo.core.levels import LEVELS, level_range
@@ -27,7 +26,8 @@ from targo.drivers.sim.objects import catalog
 from targo.models.planners import DEFAULT_PLANNER, PLANNERS, default_planner, describe, make_planner, planner_class
 from targo.models.sam import CHECKPOINTS as SAM_MODELS
 from targo.models.segmenters import SEGMENTERS, make_segmenter
-from targo.motion_checks import ready_to_move
+from targo.protocols.cell_config import build_cell, load_config
+from targo.protocols.motion_checks import ready_to_move
 from targo.protocols.protocol import ProtocolRun, protocol_dir, run_trials
 from targo.protocols.selection import SelectionViewer
 from targo.protocols.terminal_operator import TerminalOperator
@@ -185,9 +185,9 @@ def run_trial(
             raise ConfigError(
                 "trials use the fixed side-view camera; a wrist camera is for `targo calibrate --mode eye-in-hand`"
             )
-        if the_cell.calibration and the_cell.calibration["mode"] != "eye-to-hand":
+        if the_cell.calibration and the_cell.calibration.mode != "eye-to-hand":
             raise ConfigError(
-                f"{the_cell.calibration_path} is an {the_cell.calibration['mode']} calibration; "
+                f"{the_cell.calibration_path} is an {the_cell.calibration.mode} calibration; "
                 "the trial camera is fixed (eye-to-hand)"
             )
         if the_cell.sim is not None:

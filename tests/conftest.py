@@ -14,7 +14,7 @@ PLUGINS = Path(__file__).parent / "plugins"
 @pytest.fixture(scope="session")
 def sim_cell():
     """One built-in simulated cell for the whole session (each trial resets its world)."""
-    from targo.config import build_cell, load_config
+    from targo.protocols.cell_config import build_cell, load_config
 
     cell = build_cell(load_config(None), seed=0)
     yield cell

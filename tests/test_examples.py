@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from conftest import REPO, TARGO, targo
 
-from targo.config import check_driver_tables, load_config
 from targo.drivers.emulators import free_port
+from targo.protocols.cell_config import check_driver_tables, load_config
 
 EXAMPLES = REPO / "examples"
 

@@ -11,12 +11,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from targo.config import SECTIONS, check_driver_tables, config_from_table
 from targo.core.cell import Container, Workspace
 from targo.core.errors import TargoError
 from targo.core.geometry import pose
 from targo.drivers.registry import all_drivers, driver_options
 from targo.drivers.safety import LIMIT_KEYS, limits_for
+from targo.protocols.cell_config import SECTIONS, check_driver_tables, config_from_table
 
 KNOWN_KEYS = sorted(
     {o["name"] for k, t, _ in all_drivers() for o in driver_options(k, t)}

@@ -3,7 +3,7 @@
 The design card's folders are mapped to `targo.*` names (pyproject's package-dir), which import-linter's
 graph builder cannot follow, so the contract is checked here: the trial's data flow is the dependency
 direction (CLI -> protocols -> models | calibration -> drivers -> core), every import of targo sits at the top
-of its module, and no two modules import each other, directly or round a loop.
+of its module (or in its `if TYPE_CHECKING:` block, for annotations), and no two modules import each other, directly or round a loop.
 """
 
 from __future__ import annotations
@@ -71,15 +71,22 @@ def violations(root: Path, ranks: dict[str, int] = RANKS) -> list[str]:
     for mod, path in mods.items():
         tree = ast.parse(path.read_text(), str(path))
         top = {id(n) for n in tree.body}
+        typing_only = {  # `if TYPE_CHECKING:` at the top: annotations only, so no edge of the import graph
+            id(n)
+            for block in tree.body
+            if isinstance(block, ast.If) and isinstance(block.test, ast.Name) and block.test.id == "TYPE_CHECKING"
+            for n in block.body
+        }
         src_pkg = package_of(mod, packages)
         for node, names in targo_imports(tree):
             where = f"{path.relative_to(root)}:{node.lineno}"
-            if id(node) not in top:
+            if id(node) not in top | typing_only:
                 out.append(f"{where}: imports targo inside a function or block")
             target = next((n for n in names if n in mods), None)
             if target is None:
                 continue
-            graph[mod].add(target)
+            if id(node) not in typing_only:
+                graph[mod].add(target)
             dst_pkg = package_of(target, packages)
             if dst_pkg != src_pkg and ranks[dst_pkg] >= ranks[src_pkg]:
                 out.append(f"{where}: {src_pkg} may not import {dst_pkg} ({target})")

@@ -124,7 +124,7 @@ def test_a_wrongly_typed_camera_option_in_a_cell_config_is_one_line(tmp_path):
 
 
 def test_every_cell_section_refuses_a_wrongly_typed_value_for_each_key(tmp_path):
-    from targo.config import (
+    from targo.protocols.cell_config import (
         CalibrationSection,
         CellSection,
         ContainerSection,

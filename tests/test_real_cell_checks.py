@@ -15,7 +15,7 @@ from targo.calibration.calibrate import calibrate_cell
 from targo.calibration.files import write_check
 from targo.calibration.handeye import CalibrationError
 from targo.core.errors import NotReadyError
-from targo.motion_checks import ready_to_move
+from targo.protocols.motion_checks import ready_to_move
 
 
 def _moves(log: Path) -> list:
@@ -54,7 +54,7 @@ def test_run_trial_refuses_to_move_without_a_calibration(real_cell, tmp_path):
 
 
 def test_ready_to_move_warnings(real_cell, tmp_path):
-    from targo.config import build_cell, load_config
+    from targo.protocols.cell_config import build_cell, load_config
 
     cfg, log, _ = real_cell
     config = load_config(cfg)
@@ -87,7 +87,7 @@ def test_ready_to_move_warnings(real_cell, tmp_path):
 
 
 def test_calibration_on_a_real_cell_asks_before_moving(real_cell, tmp_path):
-    from targo.config import build_cell, load_config
+    from targo.protocols.cell_config import build_cell, load_config
 
     cfg, log, env = real_cell
     config = load_config(cfg)
@@ -111,8 +111,8 @@ def test_calibration_on_a_real_cell_asks_before_moving(real_cell, tmp_path):
 
 
 def test_real_cell_config_errors(tmp_path):
-    from targo.config import load_config
     from targo.core.errors import ConfigError
+    from targo.protocols.cell_config import load_config
 
     cfg = tmp_path / "c.toml"
     for text, msg in [

@@ -6,10 +6,10 @@ import textwrap
 import numpy as np
 import pytest
 
-from targo.config import load_config
 from targo.core.errors import ConfigError, UnknownNameError
 from targo.drivers import registry
 from targo.drivers.context import DriverContext
+from targo.protocols.cell_config import load_config
 
 
 def test_unknown_type_lists_the_known_ones():

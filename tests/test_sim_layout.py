@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from targo.config import CellConfig, load_config, sim_geometry
 from targo.core.cell import Container, Workspace
 from targo.core.errors import ConfigError
+from targo.protocols.cell_config import CellConfig, load_config, sim_geometry
 
 
 def _config(tmp_path, text):

@@ -168,6 +168,8 @@ class SimArm(Arm):
         self.move_joint(q, speed)
 
     def home(self, speed: float = 0.5) -> None:
+        if self.world.home_joints is None:  # set by the world's first reset
+            raise UnreachableError("the simulated arm has no home yet: the world was never reset")
         self.move_joint(self.world.home_joints, speed)
 
     def stop(self) -> None:

@@ -130,6 +130,7 @@ def training_objects(rng: np.random.Generator, n: int) -> list[ObjectSpec]:
         kind = rng.choice(["box", "cylinder", "prism"], p=[0.45, 0.3, 0.25])
         i = len(out)
         color = tuple(float(c) for c in rng.uniform(0.1, 0.95, 3)) + (1.0,)
+        dims: tuple[float, ...]
         if kind == "box":
             narrow = rng.uniform(0.025, 0.065)
             dims = (
@@ -157,7 +158,9 @@ def prism_mesh(sides: int, radius: float, height: float):
     angles = [2 * math.pi * k / sides for k in range(sides)]
     ring = [(radius * math.cos(a), radius * math.sin(a)) for a in angles]
     h = height / 2
-    verts, normals, idx = [], [], []
+    verts: list[tuple[float, float, float]] = []
+    normals: list[tuple[float, float, float]] = []
+    idx: list[int] = []
 
     def face(points, normal):
         base = len(verts)

@@ -34,6 +34,14 @@ READY_JOINTS = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
 FINGER_PADS = (("0 {s}0.003 0.037", "0.018 0.006 0.034"), ("0 {s}0.015 0.027", "0.02 0.018 0.054"))
 
 
+def _child(element: ElementTree.Element, path: str) -> ElementTree.Element:
+    """The one child at `path` of pybullet_data's Panda URDF (it has them all)."""
+    found = element.find(path)
+    if found is None:
+        raise FileNotFoundError(f"pybullet_data's panda.urdf has no {path}")
+    return found
+
+
 def panda_urdf() -> str:
     """pybullet_data's Panda with flat finger pads: its finger collision meshes touch an object at a single
     point, a hinge a held object swings about. Patched as XML (each finger's collision mesh replaced by a pad
@@ -51,7 +59,7 @@ def panda_urdf() -> str:
         if name.startswith("package://meshes/"):
             mesh.set("filename", f"{root}/meshes/{name.removeprefix('package://meshes/')}")
     for side, sign in (("left", 1), ("right", -1)):
-        link = tree.getroot().find(f"link[@name='panda_{side}finger']")
+        link = _child(tree.getroot(), f"link[@name='panda_{side}finger']")
         old = link.findall("collision")
         at = list(link).index(old[0])
         for c in old:
@@ -61,7 +69,7 @@ def panda_urdf() -> str:
             ElementTree.SubElement(collision, "origin", xyz=xyz.format(s="" if sign > 0 else "-"))
             ElementTree.SubElement(ElementTree.SubElement(collision, "geometry"), "box", size=size)
             link.insert(at + k, collision)
-        contact = link.find("contact")
+        contact = _child(link, "contact")
         for tag in ("stiffness", "damping"):
             for e in contact.findall(tag):
                 contact.remove(e)

@@ -261,6 +261,8 @@ class SimWorld:
         Returns the uids placed (possibly fewer than asked after `max_attempts` per object).
         """
         ws = self.workspace
+        lo: np.ndarray | float
+        hi: np.ndarray | float
         if ws.size > 0.3 + 1e-9:
             centre = rng.uniform(0.15, ws.size - 0.15, 2)
             lo, hi = centre - 0.07, centre + 0.07

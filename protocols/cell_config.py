@@ -1,4 +1,5 @@
-"""The cell config (`cell.toml`) and building a Cell from it. No file means the built-in simulated cell.
+"""The cell config (`cell.toml`) and building a Cell from it (`build_cell`). No file means the built-in
+simulated cell.
 
 [cell]
 name = "sim-cell"            # used in the trials CSV and calibration files
@@ -48,16 +49,17 @@ from pathlib import Path
 
 import numpy as np
 
-from targo.calibration.files import read_calibration
-from targo.core.cell import Cell, Container, Workspace
+from targo.calibration.files import load_cell_calibration
+from targo.core.cell import Container, Workspace
 from targo.core.errors import ConfigError
 from targo.core.geometry import look_at, pose
 from targo.core.options import key_name, option, parse_options
 from targo.core.storage import check_regular_file, usable_path
 from targo.drivers.base import NoOptions
+from targo.drivers.cell import Cell
 from targo.drivers.context import DriverContext
 from targo.drivers.registry import driver_class, make_driver
-from targo.drivers.safety import LIMIT_KEYS, DryRunGripper, SafeArm, limits_for
+from targo.drivers.safety import LIMIT_KEYS, limits_for
 from targo.drivers.sim.camera import DepthNoise
 from targo.drivers.sim.devices import MirroredGripper, SimGripper
 from targo.drivers.sim.world import SimConfig
@@ -291,10 +293,10 @@ def config_from_table(raw: dict, p: Path) -> CellConfig:
         drivers[kind] = table
 
     safety = dict(raw.get("safety", {}))
-    unknown = sorted(set(safety) - set(LIMIT_KEYS))
-    if unknown:
+    unknown_keys = sorted(set(safety) - set(LIMIT_KEYS))
+    if unknown_keys:
         raise ConfigError(
-            f"[safety]: unknown option(s) {', '.join(map(key_name, unknown))} (known: {', '.join(LIMIT_KEYS)})"
+            f"[safety]: unknown option(s) {', '.join(map(key_name, unknown_keys))} (known: {', '.join(LIMIT_KEYS)})"
         )
     camera = {k: v for k, v in (("position", sim.camera_position), ("look_at", sim.camera_look_at)) if v}
     config = CellConfig(
@@ -411,9 +413,9 @@ def build_cell(
     calibration: str | Path | None = None,
     dry_run: bool = False,
     workspace_size: float | None = None,
-):
-    """Build the drivers the config names (built-in or plugins), connect them, and assemble the Cell. The arm
-    is wrapped in the motion limits ([safety]); with `dry_run` the arm and gripper are sent nothing.
+) -> Cell:
+    """Build the drivers the config names (built-in or plugins), connect them, and assemble the Cell, whose
+    arm is behind the motion limits ([safety]); with `dry_run` the arm and gripper are sent nothing.
 
     A real cell's camera pose comes from its calibration file (`calibration`, else [cell] calibration); without
     one the Cell has T_base_cam None and may be used only to calibrate. Nothing moves here.
@@ -422,44 +424,48 @@ def build_cell(
     if workspace_size is not None and not config.is_sim:
         raise ConfigError("--workspace-size resizes the simulated cell; a real cell's is [workspace] size")
     context = driver_context(config, seed, workspace_size)
-    devices = {kind: make_driver(kind, config.drivers[kind], context) for kind in ("camera", "arm", "gripper")}
+    camera = make_driver("camera", config.drivers["camera"], context)
+    arm = make_driver("arm", config.drivers["arm"], context)
+    gripper = make_driver("gripper", config.drivers["gripper"], context)
     world = context.world
     if world is not None:
-        if not isinstance(devices["gripper"], SimGripper):  # only the sim's fingers hold a simulated object
-            devices["gripper"] = MirroredGripper(devices["gripper"], context)
-        cell = Cell(
-            config.name,
-            devices["camera"],
-            devices["arm"],
-            devices["gripper"],
-            world.T_base_cam,
-            world.workspace,
-            world.container,
-            sim=world,
-        )
+        if not isinstance(gripper, SimGripper):  # only the sim's fingers hold a simulated object
+            gripper = MirroredGripper(gripper, context)
+        ws, box, T_base_cam = world.workspace, world.container, world.T_base_cam
     else:
-        ws, box = real_geometry(config)
-        cell = Cell(
-            config.name, devices["camera"], devices["arm"], devices["gripper"], None, ws, box, calibration_source=""
-        )
+        (ws, box), T_base_cam = real_geometry(config), None
     path = calibration if calibration is not None else (None if world is not None else config.calibration)
+    configured = None
     if calibration is None and path is not None and not Path(path).exists():
-        cell.calibration_path = str(path)  # configured but not made yet: `targo calibrate` writes it
-        path = None
-    if path is not None:
-        doc = read_calibration(path)
-        if doc["mode"] == "eye-to-hand":
-            cell.T_base_cam = np.asarray(doc["transform"], float)
-            cell.calibration_source = str(path)
-        cell.calibration = doc
-        cell.calibration_path = str(path)
+        configured, path = str(path), None  # configured but not made yet: `targo calibrate` writes it
+    calib = load_cell_calibration(path) if path is not None else None
+    source = "sim ground truth" if world is not None else ""
+    if calib is not None and calib.mode == "eye-to-hand":
+        T_base_cam, source = calib.transform, calib.path
+    devices = (camera, arm, gripper)
     try:
-        cell.connect()  # connecting moves nothing; the gripper is activated by the first command that moves
-        cell.limits = limits_for(cell.workspace, cell.container, cell.arm.tcp_pose(), config.safety)
-        cell.arm = SafeArm(cell.arm, cell.limits, dry_run=dry_run)
-        if dry_run:
-            cell.gripper = DryRunGripper(cell.gripper)
+        for d in devices:
+            d.connect()  # connecting moves nothing; the gripper is activated by the first command that moves
+        limits = limits_for(ws, box, arm.tcp_pose(), config.safety)
+        return Cell(
+            config.name,
+            camera,
+            arm,
+            gripper,
+            T_base_cam,
+            ws,
+            box,
+            limits,
+            dry_run=dry_run,
+            sim=world,
+            calibration_source=source,
+            calibration=calib,
+            calibration_path=calib.path if calib is not None else configured,
+        )
     except BaseException:
-        cell.disconnect()
+        for d in devices:
+            try:
+                d.disconnect()
+            except Exception:
+                pass
         raise
-    return cell

@@ -9,14 +9,18 @@ camera's intrinsics are not the ones it was solved with.
 from __future__ import annotations
 
 import datetime as _dt
+from pathlib import Path
 
 import numpy as np
 
 from targo.calibration.files import read_check
 from targo.core.errors import NotReadyError
+from targo.drivers.cell import Cell
 
 
 def _when(text: str | None) -> _dt.datetime | None:
+    if text is None:
+        return None
     try:
         t = _dt.datetime.fromisoformat(text)
     except (TypeError, ValueError):
@@ -24,7 +28,7 @@ def _when(text: str | None) -> _dt.datetime | None:
     return t if t.tzinfo else t.replace(tzinfo=_dt.timezone.utc)
 
 
-def ready_to_move(cell, max_age_days: float = 30.0, now: _dt.datetime | None = None) -> list[str]:
+def ready_to_move(cell: Cell, max_age_days: float = 30.0, now: _dt.datetime | None = None) -> list[str]:
     """Raise NotReadyError if the cell may not move; otherwise return the warnings to show first."""
     if cell.sim is not None:
         return []
@@ -39,12 +43,12 @@ def ready_to_move(cell, max_age_days: float = 30.0, now: _dt.datetime | None = N
     if cell.T_base_cam is None:
         raise NotReadyError(
             f"refusing to move cell {cell.name!r}: {cell.calibration_path} is an "
-            f"{cell.calibration['mode']} calibration; trials need the fixed camera's (eye-to-hand)"
+            f"{cell.calibration.mode} calibration; trials need the fixed camera's (eye-to-hand)"
         )
     now = now or _dt.datetime.now(_dt.timezone.utc)
-    doc, warnings = cell.calibration, []
-    check = read_check(cell.calibration_path)
-    made = _when(doc.get("created_at"))
+    calib, warnings = cell.calibration, []
+    check = read_check(Path(calib.path))
+    made = _when(calib.created_at)
     checked = _when(check.get("checked_at")) if check else None
     if check is not None and (made is None or checked is None or checked < made):
         check = None  # a check of an earlier file with the same name
@@ -66,9 +70,9 @@ def ready_to_move(cell, max_age_days: float = 30.0, now: _dt.datetime | None = N
                 f"{cell.calibration_path} was last made or checked {age:.0f} days ago (limit "
                 f"{max_age_days:g}): run `targo calibrate --check {cell.calibration_path}`"
             )
-    if doc.get("cell") not in (None, "offline", cell.name):
-        warnings.append(f"{cell.calibration_path} was made on cell {doc.get('cell')!r}, this is {cell.name!r}")
-    intr = doc.get("intrinsics") or {}
+    if calib.cell not in (None, "offline", cell.name):
+        warnings.append(f"{cell.calibration_path} was made on cell {calib.cell!r}, this is {cell.name!r}")
+    intr = calib.intrinsics or {}
     now_i = cell.camera.intrinsics
     if intr and (
         (intr.get("width"), intr.get("height")) != (now_i.width, now_i.height)
