@@ -18,42 +18,65 @@ import glob
 import io
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Any
 
 from targo.core.errors import StorageError
 from targo.core.storage import check_regular_file, check_writable
 
 SCHEMA = 3  # 2 added occlusion_estimate and level_flag; 3 added checkpoint
-# Every column of trials.csv, in order, with what it holds: the file's header and the manual's table.
-COLUMN_DOCS: tuple[tuple[str, str], ...] = (
-    ("trial_id", "`<protocol>-NNNN`, never handed out twice (not even when a row was lost but its recording exists)"),
-    ("started_at", "ISO 8601 time the trial started, UTC"),
-    ("cell", "the cell's name (`[cell] name`)"),
-    ("planner", "targo-net, giga, vgn, antipodal or a plugin's name"),
-    ("level", "easy, medium or hard (the level asked for)"),
-    ("occlusion_level", "the trial's OL: exact in the sim, the estimate on a real cell"),
-    ("n_objects", "objects in the scene"),
-    ("objects", "their names, a JSON list"),
-    ("target", "the target's name"),
-    ("outcome", "success, failure, aborted (dry-run rows live in `<protocol>-dry-run`)"),
-    (
-        "failure_reason",
-        "no grasp, unreachable, empty grasp, dropped, grasped another object, wrong object, or the "
-        "error that aborted the trial and its stage",
-    ),
-    ("grasp_pose", "the executed grasp, `[x, y, z, qx, qy, qz, qw]` in the task frame"),
-    ("grasp_width", "the planned opening, m"),
-    ("stage_timings", "JSON: seconds per stage"),
-    ("seed", "the trial's seed: `--seed <it> --trials 1` runs it again"),
-    ("recording", "the `.rrd`, relative to the protocol folder, or `missing: <why>`"),
-    ("occlusion_source", "sim-exact, or estimate on a real cell"),
-    ("mask_iou", "sim only: the target mask against the true visible mask"),
-    ("calibration", "where the camera pose came from: the calibration file, or sim ground truth"),
-    ("occlusion_estimate", "the camera-only estimate, every trial"),
-    ("level_flag", "accepted-mismatch when the operator accepted an estimate outside the level"),
-    ("checkpoint", 'JSON `{"path", "sha256"}` of the planner\'s weights; empty for the analytic planner'),
-    ("schema", f"{SCHEMA}; a schema-2 file gains the checkpoint column in place, schema 1 is refused"),
+
+
+def _column(doc: str, default: Any = "") -> Any:
+    """A TrialRow field: its default and what the column holds (the manual's table)."""
+    if isinstance(default, (list, dict)):
+        return field(default_factory=lambda: type(default)(), metadata={"doc": doc})
+    return field(default=default, metadata={"doc": doc})
+
+
+@dataclass
+class TrialRow:
+    """One trial as trials.csv holds it: the fields are the columns, in order (then `schema`). A trial fills
+    it stage by stage; what it never reaches stays empty."""
+
+    trial_id: str = _column(
+        "`<protocol>-NNNN`, never handed out twice (not even when a row was lost but its recording exists)"
+    )
+    started_at: str = _column("ISO 8601 time the trial started, UTC")
+    cell: str = _column("the cell's name (`[cell] name`)")
+    planner: str = _column("targo-net, giga, vgn, antipodal or a plugin's name")
+    level: str = _column("easy, medium or hard (the level asked for)")
+    occlusion_level: float | str = _column("the trial's OL: exact in the sim, the estimate on a real cell")
+    n_objects: int | str = _column("objects in the scene")
+    objects: list = _column("their names, a JSON list", [])
+    target: str = _column("the target's name")
+    outcome: str = _column("success, failure, aborted (dry-run rows live in `<protocol>-dry-run`)", "aborted")
+    failure_reason: str = _column(
+        "no grasp, unreachable, empty grasp, dropped, grasped another object, wrong object, or the error that "
+        "aborted the trial and its stage"
+    )
+    grasp_pose: list | str = _column("the executed grasp, `[x, y, z, qx, qy, qz, qw]` in the task frame")
+    grasp_width: float | str = _column("the planned opening, m")
+    stage_timings: dict = _column("JSON: seconds per stage", {})
+    seed: int | str = _column("the trial's seed: `--seed <it> --trials 1` runs it again")
+    recording: str = _column("the `.rrd`, relative to the protocol folder, or `missing: <why>`")
+    occlusion_source: str = _column("sim-exact, or estimate on a real cell")
+    mask_iou: float | str = _column("sim only: the target mask against the true visible mask")
+    calibration: str = _column("where the camera pose came from: the calibration file, or sim ground truth")
+    occlusion_estimate: float | str = _column("the camera-only estimate, every trial")
+    level_flag: str = _column("accepted-mismatch when the operator accepted an estimate outside the level")
+    checkpoint: dict | str = _column(
+        'JSON `{"path", "sha256"}` of the planner\'s weights; empty for the analytic planner'
+    )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+SCHEMA_DOC = f"{SCHEMA}; a schema-2 file gains the checkpoint column in place, schema 1 is refused"
+COLUMN_DOCS: tuple[tuple[str, str], ...] = tuple((f.name, f.metadata["doc"]) for f in fields(TrialRow)) + (
+    ("schema", SCHEMA_DOC),
 )
 COLUMNS = tuple(name for name, _ in COLUMN_DOCS)
 COLUMNS_V2 = tuple(c for c in COLUMNS if c != "checkpoint")  # schema 2: the same without checkpoint

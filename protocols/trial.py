@@ -15,7 +15,6 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -24,14 +23,18 @@ from targo.core.errors import ConfigError, DriverError, NoGraspError, NotReadyEr
 from targo.core.geometry import pose, rotation_angle
 from targo.core.interrupts import STOP_REQUESTED, check_stop
 from targo.core.levels import level_range
+from targo.drivers.base import GraspState
 from targo.drivers.cell import Cell
+from targo.drivers.safety import SafeArm
 from targo.drivers.sim.truth import SimTruth
+from targo.models.grasp import Grasp
 from targo.models.occlusion import estimate_occlusion
 from targo.models.perception import fuse_frames, object_pixels, observe, task_points
-from targo.models.planning import Planner
-from targo.models.segmentation import Prompt, operator_click
+from targo.models.planning import Plan, Planner
+from targo.models.segmentation import Prompt, Segmenter, operator_click
 from targo.protocols.recording import TrialObserver, TrialRecording
 from targo.protocols.scenes import SceneSetupError, draw_scene
+from targo.protocols.tracker import TrialRow
 
 log = logging.getLogger(__name__)
 
@@ -232,7 +235,7 @@ def run_trial(
     cell: Cell,
     operator: Operator,
     planner: Planner,
-    segmenter,
+    segmenter: Segmenter,
     opts: TrialOptions,
     *,
     trial_id: str,
@@ -240,131 +243,166 @@ def run_trial(
     recording_path: Path | None,
     protocol_dir: Path,
 ) -> TrialResult:
-    """Run one trial on a connected cell and return its complete tracker row (not yet written)."""
+    """Run one trial on a connected cell and return its complete tracker row (not yet written): its stages
+    in order (docs/trial.md), each a method of `_Trial`; a failure ends the trial with its reason."""
 
     if cell.T_base_cam is None:  # the callers check first (ready_to_move); a trial cannot see without it
         raise NotReadyError(f"cell {cell.name!r} has no camera pose: calibrate it (eye-to-hand) first")
-    rng = np.random.default_rng(seed)
     if cell.sim is not None:
         cell.sim.reset(seed=[seed, 1])  # a sim trial depends on its seed alone (own stream for noise)
-    started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-    recorded = bool(opts.record and recording_path)
-    rec: TrialObserver = TrialObserver()
-    if recorded and recording_path is not None:
-        try:
-            rec = TrialRecording(recording_path, trial_id)
-        except OSError as e:  # its folder cannot be made (a full disk): the trial runs, its row says so
-            rec.failure = f"{type(e).__name__}: {e.strerror or e}"
-    stage = _Stages(rec)
-    row: dict[str, Any] = {
-        "trial_id": trial_id,
-        "started_at": started,
-        "cell": cell.name,
-        "planner": opts.planner,
-        "level": opts.level or "",
-        "occlusion_level": "",
-        "n_objects": "",
-        "objects": [],
-        "target": "",
-        "outcome": "aborted",
-        "failure_reason": "",
-        "grasp_pose": "",
-        "grasp_width": "",
-        "stage_timings": {},
-        "seed": seed,
-        "recording": "",
-        "occlusion_source": "",
-        "mask_iou": "",
-        "calibration": cell.calibration_source,
-        "occlusion_estimate": "",
-        "level_flag": "",
-        "checkpoint": planner.provenance() or "",
-    }
-    grasps: list = []
-    plan = None
-    grasp_state = None
-    fault = False
+    trial = _Trial(cell, operator, planner, segmenter, opts, trial_id, seed, recording_path)
     try:
-        rec.planner(opts.planner, planner.provenance())
+        trial.set_up()
+        trial.see()
+        chosen, waypoints = trial.plan()
+        trial.execute(waypoints)
+        trial.judge()
+    except NoGraspError:
+        trial.no_grasp()
+    except UnreachableError as e:
+        trial.unreachable(e)
+    except DriverError as e:
+        trial.device_fault(e)
+    except TargoError as e:
+        trial.row.outcome, trial.row.failure_reason = "aborted", f"{type(e).__name__}: {e}"
+        _safe_home(cell)
+    except BaseException as e:
+        return trial.finish(protocol_dir, error=trial.interrupted(e))
+    return trial.finish(protocol_dir)
+
+
+class _Trial:
+    """One trial's state as its stages fill it: the row, the recording, what was seen and planned."""
+
+    def __init__(
+        self,
+        cell: Cell,
+        operator: Operator,
+        planner: Planner,
+        segmenter: Segmenter,
+        opts: TrialOptions,
+        trial_id: str,
+        seed: int,
+        recording_path: Path | None,
+    ):
+        self.cell, self.operator, self.planner, self.segmenter, self.opts = cell, operator, planner, segmenter, opts
+        self.rng = np.random.default_rng(seed)
+        self.recording_path = recording_path
+        self.rec: TrialObserver = TrialObserver()
+        if opts.record and recording_path is not None:
+            try:
+                self.rec = TrialRecording(recording_path, trial_id)
+            except OSError as e:  # its folder cannot be made (a full disk): the trial runs, its row says so
+                self.rec.failure = f"{type(e).__name__}: {e.strerror or e}"
+        self.stage = _Stages(self.rec)
+        self.row = TrialRow(
+            trial_id=trial_id,
+            started_at=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            cell=cell.name,
+            planner=opts.planner,
+            level=opts.level or "",
+            seed=seed,
+            calibration=cell.calibration_source,
+            checkpoint=planner.provenance() or "",
+        )
+        self.level = level_range(opts.level) if opts.level else None
+        self.grasps: list[Grasp] = []
+        self.plan_result: Plan | None = None
+        self.grasp_state: GraspState | None = None
+        self.fault = False
+
+    def set_up(self) -> None:
+        """Home, open, and the scene at the level (the sim draws it; a person sets a real one)."""
+        cell, rec = self.cell, self.rec
+        rec.planner(self.opts.planner, self.planner.provenance())
         rec.cell(cell.workspace.T_base_task, cell.workspace.size, cell.container)
-        rec.camera(
-            cell.T_base_cam, cell.camera.intrinsics.K, cell.camera.intrinsics.width, cell.camera.intrinsics.height
-        )
-        with stage("setup"):
+        assert cell.T_base_cam is not None  # run_trial checked
+        intr = cell.camera.intrinsics
+        rec.camera(cell.T_base_cam, intr.K, intr.width, intr.height)
+        with self.stage("setup"):
             cell.gripper.activate()
-            cell.arm.home(opts.joint_speed)
+            cell.arm.home(self.opts.joint_speed)
             cell.gripper.open()
-            scene = operator.set_up_scene(cell, level_range(opts.level) if opts.level else None, rng)
-        row.update(
-            objects=scene.objects,
-            n_objects=len(scene.objects),
-            target=scene.target,
-            occlusion_level=scene.occlusion_level if scene.occlusion_level is not None else "",
-            occlusion_source=scene.occlusion_source,
-        )
+            self.scene = self.operator.set_up_scene(cell, self.level, self.rng)
+        scene, row = self.scene, self.row
+        row.objects, row.n_objects, row.target = scene.objects, len(scene.objects), scene.target
+        row.occlusion_level = scene.occlusion_level if scene.occlusion_level is not None else ""
+        row.occlusion_source = scene.occlusion_source
         rec.event(
             "setup",
             f"{len(scene.objects)} objects, target {scene.target}, OL {scene.occlusion_level:.3f}"
             if scene.occlusion_level is not None
             else f"target {scene.target}",
         )
-        rec.objects(operator.truth(cell), scene.target)
+        rec.objects(self.operator.truth(cell), scene.target)
         rec.summary(
-            level=opts.level or "any",
+            level=self.opts.level or "any",
             target=scene.target,
             true_OL=f"{scene.occlusion_level:.3f}" if scene.occlusion_level is not None else "unknown (real cell)",
         )
-        level = level_range(opts.level) if opts.level else None
-        for _ in range(opts.rearrangements + 1):
-            with stage("capture"):
-                frame = fuse_frames([cell.camera.capture() for _ in range(max(1, opts.frames))])
-            rec.set_stage("capture")
-            rec.frame(frame.rgb, frame.depth)
-            with stage("prompt"):
-                prompt = operator.prompt(cell, frame)
-            rec.set_stage("prompt")
-            rec.prompt(point=prompt.point, box=prompt.box)
-            T_task_cam = cell.T_task_cam
-            with stage("segment"):
-                allowed = object_pixels(task_points(frame.depth, frame.intrinsics, T_task_cam), cell.workspace)
-                masked = segmenter.segment(frame, prompt, allowed)
-            iou = operator.mask_iou(frame, masked.mask)
-            row["mask_iou"] = round(iou, 4) if iou is not None else ""
-            rec.set_stage("segment")
-            rec.mask(masked.mask, scene.target)
-            with stage("occlusion"):
-                estimate = estimate_occlusion(frame.depth, frame.intrinsics, T_task_cam, masked.mask, cell.workspace)
-            row["occlusion_estimate"] = round(estimate.level, 4)
-            rec.summary(estimated_OL=f"{estimate.level:.3f}")
-            if scene.occlusion_level is None:  # a real cell: the estimate is the trial's OL
-                row.update(occlusion_level=row["occlusion_estimate"], occlusion_source="estimate")
-            rec.event(
-                "occlusion",
-                f"estimated OL {estimate.level:.3f} ({estimate.visible} visible px, {estimate.hidden} hidden)",
-            )
-            answer = operator.level_check(cell, estimate.level, level)
-            if answer == "accept":
-                row["level_flag"] = "accepted-mismatch"
-            if answer != "rearrange":
-                break
-            rec.event("occlusion", "outside the level: the operator rearranges the scene", "WARN")
-        else:
-            raise SceneSetupError(
-                f"the scene was not at the {opts.level} level after {opts.rearrangements} rearrangements"
-            )
-        with stage("perceive"):
-            obs = observe(frame, T_task_cam, cell.workspace, masked.mask, isolated=opts.drop_isolated)
+
+    def see(self) -> None:
+        """Capture, prompt, mask and occlusion estimate; on a real cell again after each rearrangement the
+        operator makes when the estimate is outside the level."""
+        for _ in range(self.opts.rearrangements + 1):
+            if self._look() != "rearrange":
+                return
+            self.rec.event("occlusion", "outside the level: the operator rearranges the scene", "WARN")
+        raise SceneSetupError(
+            f"the scene was not at the {self.opts.level} level after {self.opts.rearrangements} rearrangements"
+        )
+
+    def _look(self) -> str:
+        """One capture through to the occlusion estimate; the operator's answer to it."""
+        cell, rec, stage, row = self.cell, self.rec, self.stage, self.row
+        with stage("capture"):
+            self.frame = fuse_frames([cell.camera.capture() for _ in range(max(1, self.opts.frames))])
+        frame = self.frame
+        rec.set_stage("capture")
+        rec.frame(frame.rgb, frame.depth)
+        with stage("prompt"):
+            prompt = self.operator.prompt(cell, frame)
+        rec.set_stage("prompt")
+        rec.prompt(point=prompt.point, box=prompt.box)
+        self.T_task_cam = cell.T_task_cam
+        with stage("segment"):
+            allowed = object_pixels(task_points(frame.depth, frame.intrinsics, self.T_task_cam), cell.workspace)
+            self.mask = self.segmenter.segment(frame, prompt, allowed).mask
+        iou = self.operator.mask_iou(frame, self.mask)
+        row.mask_iou = round(iou, 4) if iou is not None else ""
+        rec.set_stage("segment")
+        rec.mask(self.mask, self.scene.target)
+        with stage("occlusion"):
+            estimate = estimate_occlusion(frame.depth, frame.intrinsics, self.T_task_cam, self.mask, cell.workspace)
+        row.occlusion_estimate = round(estimate.level, 4)
+        rec.summary(estimated_OL=f"{estimate.level:.3f}")
+        if self.scene.occlusion_level is None:  # a real cell: the estimate is the trial's OL
+            row.occlusion_level, row.occlusion_source = row.occlusion_estimate, "estimate"
+        rec.event(
+            "occlusion",
+            f"estimated OL {estimate.level:.3f} ({estimate.visible} visible px, {estimate.hidden} hidden)",
+        )
+        answer = self.operator.level_check(cell, estimate.level, self.level)
+        if answer == "accept":
+            row.level_flag = "accepted-mismatch"
+        return answer
+
+    def plan(self) -> tuple[Grasp, dict[str, np.ndarray]]:
+        """Perception, the planner, and the best grasp whose waypoints the arm reaches."""
+        rec = self.rec
+        with self.stage("perceive"):
+            obs = observe(self.frame, self.T_task_cam, self.cell.workspace, self.mask, isolated=self.opts.drop_isolated)
         rec.set_stage("perceive")
         rec.clouds(obs.scene_cloud, obs.target_cloud)
-        with stage("plan"):
-            plan = planner.plan(obs)
-            grasps = plan.grasps
+        with self.stage("plan"):
+            plan = self.plan_result = self.planner.plan(obs)
+            self.grasps = grasps = plan.grasps
             if plan.T_task_grid is not None and plan.grid_size:
                 rec.set_stage("plan")
                 rec.planning_grid(plan.T_task_grid, plan.grid_size)
             if not grasps:
                 raise NoGraspError("no grasp")
-            chosen, wp = choose_executable(cell, grasps, opts)
+            chosen, waypoints = choose_executable(self.cell, grasps, self.opts)
         rec.set_stage("plan")
         rec.summary(
             grasps=len(grasps),
@@ -374,90 +412,102 @@ def run_trial(
             rec.completed_target(plan.completed)
         rec.grasps(grasps, chosen)
         rec.event("plan", f"{len(grasps)} grasps" + (f", best {chosen.score:.2f}" if chosen else ""))
-        if chosen is None:
+        if chosen is None or waypoints is None:
             raise UnreachableError("unreachable")
-        row.update(grasp_pose=_grasp_row(chosen.T_task_grasp), grasp_width=round(chosen.width, 4))
-        arm, gripper = cell.arm, cell.gripper
+        self.row.grasp_pose, self.row.grasp_width = _grasp_row(chosen.T_task_grasp), round(chosen.width, 4)
+        return chosen, waypoints
 
-        def move(name, T, speed, joint=False, joint_if_no_line=False):
-            arm.trace = []
-            with stage(name):
-                if joint:
-                    arm.move_joint_to(T, speed)
-                else:
-                    try:
-                        arm.move_linear(T, speed)
-                    except UnreachableError:  # raised before any motion: no straight line within the limits
-                        if not joint_if_no_line:
-                            raise
-                        arm.move_joint_to(T, opts.joint_speed / 2)
-            rec.set_stage(name)
-            rec.tcp(arm.trace or [T[:3, 3]])
-            rec.gripper(arm.tcp_pose(), gripper.width())
+    def _move(self, name: str, T: np.ndarray, speed: float, joint: bool = False, or_joint: bool = False) -> None:
+        """One motion stage; `or_joint`: a joint move where no straight line stays within the limits."""
+        arm = self.cell.arm
+        arm.trace = []
+        with self.stage(name):
+            if joint:
+                arm.move_joint_to(T, speed)
+            else:
+                try:
+                    arm.move_linear(T, speed)
+                except UnreachableError:  # raised before any motion: no straight line within the limits
+                    if not or_joint:
+                        raise
+                    arm.move_joint_to(T, self.opts.joint_speed / 2)
+        self.rec.set_stage(name)
+        self.rec.tcp(arm.trace or [T[:3, 3]])
+        self.rec.gripper(arm.tcp_pose(), self.cell.gripper.width())
 
-        with stage("pre_grasp"):  # a fault here belongs to the pre-grasp, not to the plan
+    def execute(self, wp: dict[str, np.ndarray]) -> None:
+        """Above, pre-grasp, approach, close, lift, over the container, release, home."""
+        opts, arm, gripper = self.opts, self.cell.arm, self.cell.gripper
+        with self.stage("pre_grasp"):  # a fault here belongs to the pre-grasp, not to the plan
             gripper.open()
-        move("pre_grasp", wp["above"], opts.joint_speed, joint=True)
-        move("pre_grasp", wp["pre"], opts.free_speed, joint_if_no_line=True)  # down from above: free space
-        move("approach", wp["grasp"], opts.approach_speed)
-        with stage("close"):
-            grasp_state = gripper.grasp(opts.grasp_force)
+        self._move("pre_grasp", wp["above"], opts.joint_speed, joint=True)
+        self._move("pre_grasp", wp["pre"], opts.free_speed, or_joint=True)  # down from above: free space
+        self._move("approach", wp["grasp"], opts.approach_speed)
+        with self.stage("close"):
+            state = self.grasp_state = gripper.grasp(opts.grasp_force)
             if not opts.dry_run:
-                operator.after_close(cell, grasp_state)
-        rec.event("close", f"width {grasp_state.width:.4f} m, object detected: {grasp_state.object_detected}")
-        move("lift", wp["lift"], opts.free_speed / 2)
-        move("place", wp["drop"], opts.carry_speed, joint=True)
-        with stage("release"):
+                self.operator.after_close(self.cell, state)
+        self.rec.event("close", f"width {state.width:.4f} m, object detected: {state.object_detected}")
+        self._move("lift", wp["lift"], opts.free_speed / 2)
+        self._move("place", wp["drop"], opts.carry_speed, joint=True)
+        with self.stage("release"):
             gripper.open()
         arm.trace = []
-        with stage("home"):
+        with self.stage("home"):
             arm.home(opts.joint_speed)
-        rec.set_stage("home")
-        rec.tcp(arm.trace)
-        if opts.dry_run:  # nothing moved: there is nothing to judge
-            row.update(outcome="dry-run", failure_reason="")
-            rec.event(
-                "judge", f"dry run: {len(getattr(arm, 'commands', []))} arm commands checked and recorded, none sent"
-            )
-        else:
-            with stage("judge"):
-                verdict = operator.judge(cell, grasp_state)
-            rec.set_stage("judge")
-            rec.objects(operator.truth(cell), scene.target)
-            row.update(outcome="success" if verdict.success else "failure", failure_reason=verdict.reason)
-    except NoGraspError:
-        row.update(outcome="failure", failure_reason="no grasp")
+        self.rec.set_stage("home")
+        self.rec.tcp(arm.trace)
+
+    def judge(self) -> None:
+        """Success when the target is in the container (the sim's physics, or the operator's word)."""
+        row, rec = self.row, self.rec
+        if self.opts.dry_run:  # nothing moved: there is nothing to judge
+            row.outcome, row.failure_reason = "dry-run", ""
+            sent = len(self.cell.arm.commands) if isinstance(self.cell.arm, SafeArm) else 0
+            rec.event("judge", f"dry run: {sent} arm commands checked and recorded, none sent")
+            return
+        with self.stage("judge"):
+            verdict = self.operator.judge(self.cell, self.grasp_state)
+        rec.set_stage("judge")
+        rec.objects(self.operator.truth(self.cell), self.scene.target)
+        row.outcome, row.failure_reason = ("success" if verdict.success else "failure"), verdict.reason
+
+    def no_grasp(self) -> None:
+        self.row.outcome, self.row.failure_reason = "failure", "no grasp"
+        plan = self.plan_result
         if plan is not None and plan.completed is not None:
-            rec.completed_target(plan.completed)
+            self.rec.completed_target(plan.completed)
         if plan is not None and plan.rejections:
-            rec.event(
-                "plan",
-                "no grasp; candidates rejected: "
-                + ", ".join(f"{why} {n}" for why, n in sorted(plan.rejections.items(), key=lambda kv: -kv[1])),
-                "WARN",
+            rejected = sorted(plan.rejections.items(), key=lambda kv: -kv[1])
+            self.rec.event(
+                "plan", "no grasp; candidates rejected: " + ", ".join(f"{why} {n}" for why, n in rejected), "WARN"
             )
-    except UnreachableError as e:
-        row.update(outcome="failure", failure_reason="unreachable")  # one reason to count; the pose is recorded
-        rec.event("plan" if grasp_state is None else "lift", f"unreachable: {e}", "WARN")
-        _safe_home(cell)
-    except DriverError as e:
-        # a device fault (camera timeout, gripper fault, lost link, protective stop): stop, do not try to
-        # recover by moving; the run ends here and a person looks at the cell
-        fault = True
-        row.update(outcome="aborted", failure_reason=f"{type(e).__name__} in {stage.current or 'setup'}: {e}")
+
+    def unreachable(self, e: UnreachableError) -> None:
+        self.row.outcome, self.row.failure_reason = (
+            "failure",
+            "unreachable",
+        )  # one reason to count; the pose is recorded
+        self.rec.event("plan" if self.grasp_state is None else "lift", f"unreachable: {e}", "WARN")
+        _safe_home(self.cell)
+
+    def device_fault(self, e: DriverError) -> None:
+        """A camera timeout, gripper fault, lost link or protective stop: stop, do not try to recover by
+        moving; the run ends here and a person looks at the cell."""
+        self.fault = True
+        self.row.outcome = "aborted"
+        self.row.failure_reason = f"{type(e).__name__} in {self.stage.current or 'setup'}: {e}"
         try:
-            cell.arm.stop()
+            self.cell.arm.stop()
         except Exception:
             pass
-        rec.event(stage.current or "trial", f"device fault, motion stopped: {e}", "ERROR")
-    except TargoError as e:
-        row.update(outcome="aborted", failure_reason=f"{type(e).__name__}: {e}")
-        _safe_home(cell)
-    except BaseException as e:
-        # Ctrl-C, SIGTERM or a bug: stop the arm, record the trial as aborted, and hand the error back so the
-        # caller writes the row and then re-raises it
+        self.rec.event(self.stage.current or "trial", f"device fault, motion stopped: {e}", "ERROR")
+
+    def interrupted(self, e: BaseException) -> BaseException:
+        """Ctrl-C, SIGTERM or a bug: stop the arm, record the trial as aborted, and give back the error the
+        caller re-raises once the row is written."""
         try:
-            cell.arm.stop()
+            self.cell.arm.stop()
         except Exception:
             pass
         # after a stop request anything may fail (a library interrupted mid-call raises its own error): it is
@@ -465,45 +515,42 @@ def run_trial(
         interrupted = isinstance(e, (KeyboardInterrupt, SystemExit)) or STOP_REQUESTED.is_set()
         if interrupted and not isinstance(e, (KeyboardInterrupt, SystemExit)):
             e = KeyboardInterrupt()
-        row.update(
-            outcome="aborted",
-            failure_reason="interrupted" if interrupted else f"internal error: {type(e).__name__}: {e}",
-        )
-        row["stage_timings"] = stage.timings
-        log.error("trial %s aborted: %s", row["trial_id"], row["failure_reason"])
-        rec.outcome(row["outcome"], row["failure_reason"])
-        _finish(rec, row, protocol_dir)
-        return TrialResult(row, recording_path if _kept(row) else None, grasps, error=e)
-    row["stage_timings"] = stage.timings
-    log.info(
-        "trial %s: %s%s",
-        row["trial_id"],
-        row["outcome"],
-        f" ({row['failure_reason']})" if row["failure_reason"] else "",
-    )
-    rec.outcome(row["outcome"], row["failure_reason"])
-    _finish(rec, row, protocol_dir)
-    return TrialResult(row, recording_path if _kept(row) else None, grasps, fault=fault)
+        self.row.outcome = "aborted"
+        self.row.failure_reason = "interrupted" if interrupted else f"internal error: {type(e).__name__}: {e}"
+        log.error("trial %s aborted: %s", self.row.trial_id, self.row.failure_reason)
+        return e
+
+    def finish(self, protocol_dir: Path, error: BaseException | None = None) -> TrialResult:
+        """Close the recording, complete the row, and hand both back."""
+        row = self.row
+        row.stage_timings = self.stage.timings
+        if error is None:
+            reason = f" ({row.failure_reason})" if row.failure_reason else ""
+            log.info("trial %s: %s%s", row.trial_id, row.outcome, reason)
+        self.rec.outcome(row.outcome, row.failure_reason)
+        _finish(self.rec, row, protocol_dir)
+        kept = self.recording_path if _kept(row) else None
+        return TrialResult(row.to_dict(), kept, self.grasps, error=error, fault=self.fault)
 
 
-def _kept(row: dict) -> bool:
+def _kept(row: TrialRow) -> bool:
     """Whether the trial's recording was written (its row names a file, not `missing: ...`)."""
-    return bool(row["recording"]) and not row["recording"].startswith("missing")
+    return bool(row.recording) and not row.recording.startswith("missing")
 
 
-def _finish(rec: TrialObserver, row: dict, protocol_dir: Path) -> None:
+def _finish(rec: TrialObserver, row: TrialRow, protocol_dir: Path) -> None:
     """Close the recording and name it in the row; a recording that could not be written is marked missing
     with the reason (the trial's outcome is worth more than its recording)."""
     path = rec.close()
     if path is None:
         if rec.failure:
-            row["recording"] = f"missing: {rec.failure}"
-            log.error("trial %s: its recording could not be written (%s)", row["trial_id"], rec.failure)
+            row.recording = f"missing: {rec.failure}"
+            log.error("trial %s: its recording could not be written (%s)", row.trial_id, rec.failure)
         return
     try:
-        row["recording"] = str(path.relative_to(protocol_dir))
+        row.recording = str(path.relative_to(protocol_dir))
     except ValueError:
-        row["recording"] = str(path)
+        row.recording = str(path)
 
 
 def _safe_home(cell: Cell) -> None:
