@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from targo.calibration.files import read_check
-from targo.core.errors import NotReadyError
+from targo.core.errors import ConfigError, NotReadyError
 from targo.drivers.cell import Cell
+from targo.protocols.trial import SimOperator
 
 
 def _when(text: str | None) -> _dt.datetime | None:
@@ -80,3 +81,28 @@ def ready_to_move(cell: Cell, max_age_days: float = 30.0, now: _dt.datetime | No
     ):
         warnings.append(f"the camera's intrinsics differ from those {cell.calibration_path} was solved with")
     return warnings
+
+
+def check_protocol_name(protocol: str, dry_run: bool) -> None:
+    """Names ending in -dry-run hold the rehearsals of --dry-run: judged trials never go there."""
+    if protocol.endswith("-dry-run") and not dry_run:
+        raise ConfigError(
+            f"protocol names ending in -dry-run hold the rehearsals of --dry-run; {protocol!r} would mix judged "
+            f"trials into them (use --protocol {protocol[: -len('-dry-run')]!r} --dry-run, or another name)"
+        )
+
+
+def trial_cell_warnings(cell: Cell, max_age_days: float = 30.0) -> list[str]:
+    """Raise if the cell cannot run trials (a wrist camera, an eye-in-hand calibration, a sim cell without
+    the sim camera's ground truth) or a real cell may not move (`ready_to_move`); else its warnings."""
+    if cell.camera.mount != "fixed":
+        raise ConfigError(
+            "trials use the fixed side-view camera; a wrist camera is for `targo calibrate --mode eye-in-hand`"
+        )
+    if cell.calibration and cell.calibration.mode != "eye-to-hand":
+        raise ConfigError(
+            f"{cell.calibration_path} is an {cell.calibration.mode} calibration; the trial camera is fixed (eye-to-hand)"
+        )
+    if cell.sim is not None:
+        SimOperator.check_cell(cell)
+    return ready_to_move(cell, max_age_days)

@@ -18,47 +18,58 @@ from targo.models.planners import PLANNERS, NoCheckpointError, make_planner
 from targo.progress import tracked
 from targo.protocols.offline_benchmark import PlannerSpec, plot, run_benchmark, run_benchmark_ray
 
+# the command's options, one alias each (the signature stays a line per option)
+_Planner = Annotated[
+    Optional[list[str]],
+    typer.Option(
+        autocompletion=complete(PLANNERS),
+        help="Planner to evaluate (repeat); default antipodal and every learned planner with a checkpoint.",
+    ),
+]
+_Checkpoint = Annotated[Optional[list[str]], typer.Option(help="PLANNER=FILE (repeat).")]
+_OfficialWeights = Annotated[
+    bool,
+    typer.Option(
+        "--official-weights",
+        help="The --checkpoint files of GIGA / VGN are official state dicts (as run-trial's flag).",
+    ),
+]
+_Scenes = Annotated[int, typer.Option(min=1, help="Test scenes (every visible target with OL < 0.9 counts).")]
+_Seed = Annotated[int, typer.Option(min=0, help="Seed of the test scenes.")]
+_Out = Annotated[Path, typer.Option(help="Folder for benchmark.json and gsr_vs_occlusion.png.")]
+_AsJson = Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")]
+_Threads = Annotated[int, typer.Option(min=1, help="torch CPU threads for planning.")]
+_Ray = Annotated[
+    Optional[str],
+    typer.Option(
+        help="One Ray task per scene: 'auto' starts a local instance of --workers CPUs; an address (HOST:PORT) "
+        "joins a running cluster, whose nodes must all read the checkpoints at the same paths."
+    ),
+]
+_Workers = Annotated[int, typer.Option(min=0, help="CPUs of the local Ray instance (--ray auto; 0: all).")]
+_WorkspaceSize = Annotated[
+    float,
+    typer.Option(
+        min=0.1,
+        max=2.0,
+        help="Side of the simulated workspace, m (the sim's 0.3; the paper's real cell 0.7), resized about its "
+        "centre; the objects and the gripper keep their sizes.",
+    ),
+]
+
 
 def benchmark(
-    planner: Annotated[
-        Optional[list[str]],
-        typer.Option(
-            autocompletion=complete(PLANNERS),
-            help="Planner to evaluate (repeat); default antipodal and every learned planner with a checkpoint.",
-        ),
-    ] = None,
-    checkpoint: Annotated[Optional[list[str]], typer.Option(help="PLANNER=FILE (repeat).")] = None,
-    official_weights: Annotated[
-        bool,
-        typer.Option(
-            "--official-weights",
-            help="The --checkpoint files of GIGA / VGN are official state dicts (as run-trial's flag).",
-        ),
-    ] = False,
-    scenes: Annotated[int, typer.Option(min=1, help="Test scenes (every visible target with OL < 0.9 counts).")] = 50,
-    seed: Annotated[int, typer.Option(min=0, help="Seed of the test scenes.")] = 12345,
-    out: Annotated[Path, typer.Option(help="Folder for benchmark.json and gsr_vs_occlusion.png.")] = Path(
-        "logs/benchmark"
-    ),
-    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
-    threads: Annotated[int, typer.Option(min=1, help="torch CPU threads for planning.")] = 1,
-    ray: Annotated[
-        Optional[str],
-        typer.Option(
-            help="One Ray task per scene: 'auto' starts a local instance of --workers CPUs; an address (HOST:PORT) "
-            "joins a running cluster, whose nodes must all read the checkpoints at the same paths."
-        ),
-    ] = None,
-    workers: Annotated[int, typer.Option(min=0, help="CPUs of the local Ray instance (--ray auto; 0: all).")] = 0,
-    workspace_size: Annotated[
-        float,
-        typer.Option(
-            min=0.1,
-            max=2.0,
-            help="Side of the simulated workspace, m (the sim's 0.3; the paper's real cell 0.7), resized about its "
-            "centre; the objects and the gripper keep their sizes.",
-        ),
-    ] = 0.3,
+    planner: _Planner = None,
+    checkpoint: _Checkpoint = None,
+    official_weights: _OfficialWeights = False,
+    scenes: _Scenes = 50,
+    seed: _Seed = 12345,
+    out: _Out = Path("logs/benchmark"),
+    as_json: _AsJson = False,
+    threads: _Threads = 1,
+    ray: _Ray = None,
+    workers: _Workers = 0,
+    workspace_size: _WorkspaceSize = 0.3,
 ) -> None:
     """GSR per planner per 0.1 OL bin and per level with 95% intervals, TARGO-Net's completion metrics, a
     JSON file and a plot."""

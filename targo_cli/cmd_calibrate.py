@@ -43,36 +43,47 @@ def _spec(dictionary: str, squares: str, square: float, marker: float):
     return spec
 
 
+# the command's options, one alias each (the signature stays a line per option)
+_Ctx = typer.Context
+_Mode = Annotated[
+    str,
+    typer.Option(
+        autocompletion=complete(("eye-to-hand", "eye-in-hand")),
+        help="eye-to-hand (fixed camera, board in the gripper) or eye-in-hand.",
+    ),
+]
+_Poses = Annotated[int, typer.Option(min=3, help="Calibration poses to visit.")]
+_Out = Annotated[
+    Optional[Path], typer.Option(help="Calibration file to write (default: logs/calibration/<cell>.json).")
+]
+_SamplesDir = Annotated[Optional[Path], typer.Option(help="Where to keep the raw samples (default: beside --out).")]
+_FromSamples = Annotated[Optional[Path], typer.Option(help="Re-solve offline from a samples folder.")]
+_Check = Annotated[Optional[Path], typer.Option(help="Re-verify this calibration file against fresh board views.")]
+_Cell = Annotated[Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")]
+_Seed = Annotated[int, typer.Option(min=0, help="Seed for the pose generator and the sim.")]
+_Yes = Annotated[bool, typer.Option("--yes", help="On a real cell: do not ask before the arm moves.")]
+_Dictionary = DictOpt
+_Squares = SquaresOpt
+_Square = SquareOpt
+_Marker = MarkerOpt
+
+
 @app.callback()
 def calibrate(
-    ctx: typer.Context,
-    mode: Annotated[
-        str,
-        typer.Option(
-            autocompletion=complete(("eye-to-hand", "eye-in-hand")),
-            help="eye-to-hand (fixed camera, board in the gripper) or eye-in-hand.",
-        ),
-    ] = "eye-to-hand",
-    poses: Annotated[int, typer.Option(min=3, help="Calibration poses to visit.")] = 15,
-    out: Annotated[
-        Optional[Path], typer.Option(help="Calibration file to write (default: logs/calibration/<cell>.json).")
-    ] = None,
-    samples_dir: Annotated[
-        Optional[Path], typer.Option(help="Where to keep the raw samples (default: beside --out).")
-    ] = None,
-    from_samples: Annotated[Optional[Path], typer.Option(help="Re-solve offline from a samples folder.")] = None,
-    check: Annotated[
-        Optional[Path], typer.Option(help="Re-verify this calibration file against fresh board views.")
-    ] = None,
-    cell: Annotated[
-        Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")
-    ] = None,
-    seed: Annotated[int, typer.Option(min=0, help="Seed for the pose generator and the sim.")] = 0,
-    yes: Annotated[bool, typer.Option("--yes", help="On a real cell: do not ask before the arm moves.")] = False,
-    dictionary: DictOpt = "DICT_4X4_50",
-    squares: SquaresOpt = "5x7",
-    square: SquareOpt = 0.030,
-    marker: MarkerOpt = 0.022,
+    ctx: _Ctx,
+    mode: _Mode = "eye-to-hand",
+    poses: _Poses = 15,
+    out: _Out = None,
+    samples_dir: _SamplesDir = None,
+    from_samples: _FromSamples = None,
+    check: _Check = None,
+    cell: _Cell = None,
+    seed: _Seed = 0,
+    yes: _Yes = False,
+    dictionary: _Dictionary = "DICT_4X4_50",
+    squares: _Squares = "5x7",
+    square: _Square = 0.030,
+    marker: _Marker = 0.022,
 ) -> None:
     """Calibrate the camera to the arm: move the board through poses with rotation diversity, detect it, solve
     with Tsai, Park, Horaud, Andreff, Daniilidis, Shah and Li, keep the most consistent, write the file."""
@@ -86,14 +97,7 @@ def calibrate(
     if samples_dir is not None:
         check_output_folder(samples_dir, "--samples-dir")
     if check is not None:
-        doc = read_calibration(check)
-        config = load_config(cell)
-        with build_cell(config, seed=seed) as the_cell:
-            result = check_calibration(the_cell, doc, seed=seed + 1000, guesses=config.guesses, confirm=confirm)
-        written = write_check(check, result)
-        print(json.dumps({"calibration": str(check), "written": str(written), **result}, indent=2))
-        if not result["passed"]:
-            raise typer.Exit(code=exit_codes.LIMIT)
+        _check(check, cell, seed, confirm)
         return
     if from_samples is not None:
         doc = load_samples(from_samples)
@@ -142,7 +146,25 @@ def calibrate(
         rejected=rejected,
         ground_truth_error=gt,
     )
-    t = Table(title=f"hand-eye ({run_mode}), {len(samples)} views")
+    _print_solution(console, solution, f"hand-eye ({run_mode}), {len(samples)} views", gt, rejected)
+    console.print(f"best: {solution.best.method}; written {out}")
+
+
+def _check(check: Path, cell: Path | None, seed: int, confirm) -> None:
+    """`--check FILE`: fresh poses, the file's residuals on them, a check record beside it; exit 4 if failed."""
+    doc = read_calibration(check)
+    config = load_config(cell)
+    with build_cell(config, seed=seed) as the_cell:
+        result = check_calibration(the_cell, doc, seed=seed + 1000, guesses=config.guesses, confirm=confirm)
+    written = write_check(check, result)
+    print(json.dumps({"calibration": str(check), "written": str(written), **result}, indent=2))
+    if not result["passed"]:
+        raise typer.Exit(code=exit_codes.LIMIT)
+
+
+def _print_solution(console: Console, solution, title: str, gt: dict | None, rejected: list[str]) -> None:
+    """Every method's residuals, the best marked; the error against the sim's camera; the rejected views."""
+    t = Table(title=title)
     for c in ("method", "reprojection px", "spread mm", "spread deg"):
         t.add_column(c, justify="left" if c == "method" else "right")
     for r in solution.results:
@@ -157,7 +179,6 @@ def calibrate(
         )
     for line in rejected:
         console.print(f"[yellow]rejected[/] {line}")
-    console.print(f"best: {solution.best.method}; written {out}")
 
 
 def _confirm(yes: bool):

@@ -20,41 +20,52 @@ from targo.core.levels import LEVELS, level_range
 from targo.core.storage import check_output_file
 from targo.drivers.sim.objects import catalog
 from targo.models.sam import CHECKPOINTS as SAM_MODELS
-from targo.models.segmentation import SegmentationError
+from targo.models.segmentation import Prompt, SegmentationError, Segmenter
 from targo.models.segmenters import SEGMENTERS, make_segmenter
 from targo.protocols.cell_config import build_cell, load_config
 from targo.protocols.selection import SelectionViewer, parse_prompt, parse_typed, select_target
 from targo.protocols.trial import SimOperator
 
+# the command's options, one alias each (the signature stays a line per option)
+_Point = Annotated[Optional[str], typer.Option(help="Prompt point X,Y in pixels.")]
+_Box = Annotated[Optional[str], typer.Option(help="Prompt box X0,Y0,X1,Y1 in pixels.")]
+_Cell = Annotated[Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")]
+_Level = Annotated[
+    Optional[str],
+    typer.Option(autocompletion=complete(LEVELS), help="Sim only: set up a scene with a target at this level first."),
+]
+_Seed = Annotated[int, typer.Option(min=0, help="Sim only: the scene's seed.")]
+_Calibration = Annotated[Optional[Path], typer.Option(help="Calibration file for the camera pose.")]
+_Segmenter = Annotated[
+    Optional[str],
+    typer.Option(autocompletion=complete(SEGMENTERS), help="region-grow or sam (default: [perception] segmenter)."),
+]
+_SamCheckpoint = Annotated[Optional[str], typer.Option(help="Local SAM checkpoint.")]
+_SamModel = Annotated[
+    Optional[str], typer.Option(autocompletion=complete(SAM_MODELS), help="SAM model size: vit_b, vit_l or vit_h.")
+]
+_SamDevice = Annotated[
+    Optional[str], typer.Option(autocompletion=complete(("auto", "cpu", "cuda")), help="cpu, cuda or auto.")
+]
+_Out = Annotated[Optional[Path], typer.Option(help="Recording to write (default: logs/select/<time>.rrd).")]
+_Viewer = Annotated[bool, typer.Option(help="Open the rerun viewer when there is a display.")]
+_AsJson = Annotated[bool, typer.Option("--json", help="Print JSON.")]
+
 
 def select(
-    point: Annotated[Optional[str], typer.Option(help="Prompt point X,Y in pixels.")] = None,
-    box: Annotated[Optional[str], typer.Option(help="Prompt box X0,Y0,X1,Y1 in pixels.")] = None,
-    cell: Annotated[
-        Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")
-    ] = None,
-    level: Annotated[
-        Optional[str],
-        typer.Option(
-            autocompletion=complete(LEVELS), help="Sim only: set up a scene with a target at this level first."
-        ),
-    ] = None,
-    seed: Annotated[int, typer.Option(min=0, help="Sim only: the scene's seed.")] = 0,
-    calibration: Annotated[Optional[Path], typer.Option(help="Calibration file for the camera pose.")] = None,
-    segmenter: Annotated[
-        Optional[str],
-        typer.Option(autocompletion=complete(SEGMENTERS), help="region-grow or sam (default: [perception] segmenter)."),
-    ] = None,
-    sam_checkpoint: Annotated[Optional[str], typer.Option(help="Local SAM checkpoint.")] = None,
-    sam_model: Annotated[
-        Optional[str], typer.Option(autocompletion=complete(SAM_MODELS), help="SAM model size: vit_b, vit_l or vit_h.")
-    ] = None,
-    sam_device: Annotated[
-        Optional[str], typer.Option(autocompletion=complete(("auto", "cpu", "cuda")), help="cpu, cuda or auto.")
-    ] = None,
-    out: Annotated[Optional[Path], typer.Option(help="Recording to write (default: logs/select/<time>.rrd).")] = None,
-    viewer: Annotated[bool, typer.Option(help="Open the rerun viewer when there is a display.")] = True,
-    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+    point: _Point = None,
+    box: _Box = None,
+    cell: _Cell = None,
+    level: _Level = None,
+    seed: _Seed = 0,
+    calibration: _Calibration = None,
+    segmenter: _Segmenter = None,
+    sam_checkpoint: _SamCheckpoint = None,
+    sam_model: _SamModel = None,
+    sam_device: _SamDevice = None,
+    out: _Out = None,
+    viewer: _Viewer = True,
+    as_json: _AsJson = False,
 ) -> None:
     """Check a target prompt on one frame: the mask, its score and the estimated occlusion. Without --point or
     --box the frame is shown in rerun and the prompt is typed here (X,Y or X0,Y0,X1,Y1)."""
@@ -90,29 +101,7 @@ def select(
                     f"The frame is in {'the rerun viewer' if rec.live else str(rec.partial)}; type a prompt "
                     "(X,Y or X0,Y0,X1,Y1), or q to quit."
                 )
-            for _ in range(5):
-                if prompt is None:
-                    say("prompt> ", end="")
-                    text = input().strip()
-                    if text.lower() in ("q", "quit"):
-                        raise typer.Exit(code=exit_codes.QUIT)
-                    try:
-                        prompt = parse_typed(text)
-                    except SegmentationError as e:
-                        say(f"  {e}")
-                        continue
-                try:
-                    sel = select_target(the_cell, frame, prompt, seg)
-                except SegmentationError as e:
-                    rec.selection(None, prompt, str(e))
-                    if point is not None or box is not None:
-                        raise
-                    say(f"  {e}")
-                    prompt = None
-                    continue
-                break
-            else:
-                raise SegmentationError("no usable prompt after 5 tries")
+            sel, prompt = _select(the_cell, frame, prompt, seg, rec, point is not None or box is not None, say)
             d = sel.to_dict()
             note = f"mask {d['mask_area']} px, score {d['score']:.3f}" + (
                 f", estimated OL {d['occlusion_estimate']:.3f} ({d['level_estimate'] or 'above hard'})"
@@ -127,6 +116,35 @@ def select(
     if as_json:
         print(json.dumps(d, indent=2))
         return
+    _print_selection(d, out)
+
+
+def _select(cell, frame, prompt: Prompt | None, seg: Segmenter, rec: SelectionViewer, given: bool, say):
+    """The selection and the prompt that made it: a given prompt once (a refusal is the error), typed ones up
+    to 5 times (each refusal said, and asked again)."""
+    for _ in range(5):
+        if prompt is None:
+            say("prompt> ", end="")
+            text = input().strip()
+            if text.lower() in ("q", "quit"):
+                raise typer.Exit(code=exit_codes.QUIT)
+            try:
+                prompt = parse_typed(text)
+            except SegmentationError as e:
+                say(f"  {e}")
+                continue
+        try:
+            return select_target(cell, frame, prompt, seg), prompt
+        except SegmentationError as e:
+            rec.selection(None, prompt, str(e))
+            if given:
+                raise
+            say(f"  {e}")
+            prompt = None
+    raise SegmentationError("no usable prompt after 5 tries")
+
+
+def _print_selection(d: dict, out: Path) -> None:
     print(f"{d['segmenter']}: mask {d['mask_area']} px, score {d['score']:.3f}")
     if d["occlusion_estimate"] is not None:
         print(
