@@ -32,7 +32,7 @@ import multiprocessing as mp
 import os
 import shutil
 import uuid
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -234,6 +234,32 @@ def _label(
     return result
 
 
+@dataclass
+class _Scene:
+    """One cluttered scene being labelled: its world and hand, the saved clutter state, the view, and where
+    its files go (an attempt's own scratch folder)."""
+
+    name: str
+    cfg: DatagenConfig
+    world: SimWorld
+    hand: FloatingHand
+    uids: list[int]
+    clutter_state: int
+    depth: np.ndarray
+    rgb: np.ndarray
+    seg: np.ndarray
+    scene_mask: np.ndarray
+    T_task_base: np.ndarray
+    T_cam_task: np.ndarray
+    screen: CandidateFilter | None
+    clutter_poses: list
+    poses: dict
+    scratch: Path
+    rng: np.random.Generator
+    occ_rng: np.random.Generator
+    shells: dict = field(default_factory=dict)
+
+
 def generate_scene(
     index: int,
     out: Path,
@@ -252,7 +278,6 @@ def generate_scene(
     world.reset(seed=[seed, index, 1])
     ws = world.workspace
     T_task_base = invert(ws.T_base_task)
-    T_cam_task = invert(T_task_base @ world.T_base_cam)
     specs = training_objects(rng, int(rng.integers(cfg.objects[0], cfg.objects[1] + 1)))
     assert not any(is_test_object(s) for s in specs)
     uids = world.place_packed(specs, rng)
@@ -260,115 +285,145 @@ def generate_scene(
     clutter_state = world.save_state()
     rgb, depth_clean, seg = world.render()
     depth = world.noisy_depth(depth_clean)
-    scene_mask = np.isin(seg, uids)
     world.set_solver_iterations(cfg.solver_iterations)
-    screen = CandidateFilter(HAND, audit=audit) if cfg.screen else None
-    shells: dict = {}
-    clutter_poses = [(world.bodies[u].spec, world.object_pose(u)) for u in uids]
-    # an attempt's own scratch: a retried or duplicated task (Ray) never writes into another's
-    scratch = out / ".partial" / f"{name}.{os.getpid()}.{uuid.uuid4().hex[:8]}"
-    rows: list[dict] = []
     poses = {0: ("setup/plane", 1.0, pose(translation=(ws.size / 2, ws.size / 2, ws.table_z)))}
     for uid in uids:
         poses[uid] = (f"targo-train/{world.bodies[uid].spec.name}", 1.0, T_task_base @ world.object_pose(uid))
-    write_mesh_pose_dict(scratch / "mesh_pose_dict" / f"{name}_c.npz", poses)
-    occ_rng = np.random.default_rng([seed, index, 2])  # its own stream: the grasps do not depend on it
-    write_occupancy(
-        scratch / "occ" / f"{name}_c.npz", *occupancy_samples(world, uids, T_task_base, occ_rng, cfg.occupancy_points)
+    scene = _Scene(
+        name,
+        cfg,
+        world,
+        hand,
+        uids,
+        clutter_state,
+        depth,
+        rgb,
+        seg,
+        np.isin(seg, uids),
+        T_task_base,
+        invert(T_task_base @ world.T_base_cam),
+        CandidateFilter(HAND, audit=audit) if cfg.screen else None,
+        [(world.bodies[u].spec, world.object_pose(u)) for u in uids],
+        poses,
+        # an attempt's own scratch: a retried or duplicated task (Ray) never writes into another's
+        out / ".partial" / f"{name}.{os.getpid()}.{uuid.uuid4().hex[:8]}",
+        rng,
+        np.random.default_rng([seed, index, 2]),  # the occupancy's own stream: the grasps do not depend on it
     )
+    write_mesh_pose_dict(scene.scratch / "mesh_pose_dict" / f"{name}_c.npz", poses)
+    write_occupancy(
+        scene.scratch / "occ" / f"{name}_c.npz",
+        *occupancy_samples(world, uids, T_task_base, scene.occ_rng, cfg.occupancy_points),
+    )
+    rows: list[dict] = []
     for uid in uids:
-        visible = int((seg == uid).sum())
-        if visible < cfg.min_visible:
-            continue
-        world.restore_state(clutter_state)
-        world.isolate(uid)
-        single_state = world.save_state()
-        # drawn here for every candidate target (the stream does not depend on which are kept), written with
-        # the target's scene files
-        single_occ = occupancy_samples(world, [uid], T_task_base, occ_rng, cfg.occupancy_points)
-        _, single_clean, single_seg = world.render()
-        alone = int((single_seg == uid).sum())
-        if alone == 0:
-            continue
-        occ = occlusion_level(visible, alone)
-        if occ > cfg.max_occlusion:
-            continue
-        lo, hi = world.aabb(uid)
-        centre, radius = (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2)
-        pts, nrm = world.surface_samples(uid, centre, radius, rng)
-        if len(pts) < 10:
-            continue
-        complete = resample((T_task_base @ np.c_[pts, np.ones(len(pts))].T).T[:, :3], cfg.complete_points)
-        single_rows, tried = [], []
-        single_solids = scene_solids([clutter_poses[uids.index(uid)]], 0, shells=shells) if screen else None
-        clutter_solids = scene_solids(clutter_poses, uids.index(uid), shells=shells) if screen else None
-        ok_normals = np.flatnonzero(nrm[:, 2] > -0.1)
-        for k in rng.choice(ok_normals, size=min(cfg.candidates, len(ok_normals)), replace=False):
-            depth_in = rng.uniform(-0.1 * 0.05, 1.1 * 0.05)
-            R0 = grasp_frame(nrm[k])
-            tcp = pts[k] + nrm[k] * (0.05 - depth_in)
-            results = []
-            for yaw in YAWS:
-                T = pose(R0 @ Rotation.from_euler("z", yaw).as_matrix(), tcp)
-                results.append(_label(world, hand, single_state, T, uid, screen, single_solids))
-            best = longest_run_middle([ok for ok, _ in results])
-            yaw_i = best if best is not None else len(YAWS) - 1
-            T_world = pose(R0 @ Rotation.from_euler("z", YAWS[yaw_i]).as_matrix(), tcp)
-            width = results[yaw_i][1] if best is not None else HAND.max_opening
-            ok = best is not None
+        rows += _target(scene, uid)
+    world.close()
+    if counts is not None and scene.screen is not None:
+        for k, v in scene.screen.counts.items():
+            counts[k] = counts.get(k, 0) + v
+    _commit_scene(out, scene.scratch, name, rows)
+    return rows
+
+
+def _target(scene: _Scene, uid: int) -> list[dict]:
+    """Object `uid` as the target, if it is one (visible enough, not too occluded): its single scene, its
+    labelled rows (single scene, then clutter) and its files."""
+    world, cfg, name = scene.world, scene.cfg, scene.name
+    visible = int((scene.seg == uid).sum())
+    if visible < cfg.min_visible:
+        return []
+    world.restore_state(scene.clutter_state)
+    world.isolate(uid)
+    single_state = world.save_state()
+    # drawn here for every candidate target (the stream does not depend on which are kept), written with
+    # the target's scene files
+    single_occ = occupancy_samples(world, [uid], scene.T_task_base, scene.occ_rng, cfg.occupancy_points)
+    _, single_clean, single_seg = world.render()
+    alone = int((single_seg == uid).sum())
+    if alone == 0:
+        return []
+    occ = occlusion_level(visible, alone)
+    if occ > cfg.max_occlusion:
+        return []
+    lo, hi = world.aabb(uid)
+    centre, radius = (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2)
+    pts, nrm = world.surface_samples(uid, centre, radius, scene.rng)
+    if len(pts) < 10:
+        return []
+    T_task_base = scene.T_task_base
+    complete = resample((T_task_base @ np.c_[pts, np.ones(len(pts))].T).T[:, :3], cfg.complete_points)
+    i = scene.uids.index(uid)
+    single_solids = scene_solids([scene.clutter_poses[i]], 0, shells=scene.shells) if scene.screen else None
+    clutter_solids = scene_solids(scene.clutter_poses, i, shells=scene.shells) if scene.screen else None
+    tried = _single_scene_labels(scene, uid, single_state, pts, nrm, float(hi[2]), single_solids)
+    rows = [{"scene_id": f"{name}_s_{uid}", **row} for row, _ in tried]
+    for row, T_world in tried:
+        label = 0
+        if row["label"]:
+            label = int(_label(world, scene.hand, scene.clutter_state, T_world, uid, scene.screen, clutter_solids)[0])
+        rows.append({"scene_id": f"{name}_c_{uid}", **row, "label": label})
+    world.restore_state(scene.clutter_state)
+    folder, intr = scene.scratch, world.intrinsics
+    write_scene(
+        folder / "scenes" / f"{name}_c_{uid}.npz",
+        scene_arrays(scene.depth, scene.seg, uid, intr, scene.T_cam_task, world.workspace, occ, scene.scene_mask),
+    )
+    single = scene_arrays(
+        world.noisy_depth(single_clean),
+        single_seg,
+        uid,
+        intr,
+        scene.T_cam_task,
+        world.workspace,
+        0.0,
+        complete=complete,
+    )
+    write_scene(folder / "scenes" / f"{name}_s_{uid}.npz", single)
+    write_occupancy(folder / "occ" / f"{name}_s_{uid}.npz", *single_occ)
+    write_mesh_pose_dict(folder / "mesh_pose_dict" / f"{name}_s_{uid}.npz", {0: scene.poses[0], uid: scene.poses[uid]})
+    return rows
+
+
+def _single_scene_labels(
+    scene: _Scene, uid: int, single_state: int, pts: np.ndarray, nrm: np.ndarray, top_z: float, solids
+) -> list[tuple[dict, np.ndarray]]:
+    """The target's candidates labelled in its single scene, each with its world pose: surface candidates
+    at 6 yaws, the antipodal planner's proposals, and the geometric negatives the fingers cannot reach."""
+    world, hand, cfg, rng, screen = scene.world, scene.hand, scene.cfg, scene.rng, scene.screen
+    T_task_base = scene.T_task_base
+    tried = []
+    ok_normals = np.flatnonzero(nrm[:, 2] > -0.1)
+    for k in rng.choice(ok_normals, size=min(cfg.candidates, len(ok_normals)), replace=False):
+        depth_in = rng.uniform(-0.1 * 0.05, 1.1 * 0.05)
+        R0 = grasp_frame(nrm[k])
+        tcp = pts[k] + nrm[k] * (0.05 - depth_in)
+        results = []
+        for yaw in YAWS:
+            T = pose(R0 @ Rotation.from_euler("z", yaw).as_matrix(), tcp)
+            results.append(_label(world, hand, single_state, T, uid, screen, solids))
+        best = longest_run_middle([ok for ok, _ in results])
+        yaw_i = best if best is not None else len(YAWS) - 1
+        T_world = pose(R0 @ Rotation.from_euler("z", YAWS[yaw_i]).as_matrix(), tcp)
+        width = results[yaw_i][1] if best is not None else HAND.max_opening
+        ok = best is not None
+        if ok and cfg.robust_depth > 0:
+            world.restore_state(single_state)
+            ok = robust_success(world, hand, T_world, uid, cfg.robust_depth)
+        tried.append((grasp_row(T_task_base @ T_world, width, int(ok)), T_world))
+    if cfg.antipodal_candidates:
+        proposals = antipodal_proposals(
+            scene.rgb, scene.depth, scene.seg, uid, world, T_task_base, cfg.antipodal_candidates
+        )
+        for T_world in proposals:
+            ok, width = _label(world, hand, single_state, T_world, uid, screen, solids)
             if ok and cfg.robust_depth > 0:
                 world.restore_state(single_state)
                 ok = robust_success(world, hand, T_world, uid, cfg.robust_depth)
-            row = grasp_row(T_task_base @ T_world, width, int(ok))
-            single_rows.append(row)
-            tried.append((row, T_world))
-        if cfg.antipodal_candidates:
-            for T_world in antipodal_proposals(rgb, depth, seg, uid, world, T_task_base, cfg.antipodal_candidates):
-                ok, width = _label(world, hand, single_state, T_world, uid, screen, single_solids)
-                if ok and cfg.robust_depth > 0:
-                    world.restore_state(single_state)
-                    ok = robust_success(world, hand, T_world, uid, cfg.robust_depth)
-                row = grasp_row(T_task_base @ T_world, width if ok else HAND.max_opening, int(ok))
-                single_rows.append(row)
-                tried.append((row, T_world))
-        for T_world in unreachable_grasps(pts, nrm, hi[2], rng, cfg.column_negatives, cfg.far_negatives):
-            row = grasp_row(T_task_base @ T_world, HAND.max_opening, 0)
-            single_rows.append(row)
-            tried.append((row, T_world))
-        for row in single_rows:
-            rows.append({"scene_id": f"{name}_s_{uid}", **row})
-        for row, T_world in tried:
-            label = 0
-            if row["label"]:
-                label = int(_label(world, hand, clutter_state, T_world, uid, screen, clutter_solids)[0])
-            rows.append({"scene_id": f"{name}_c_{uid}", **row, "label": label})
-        world.restore_state(clutter_state)
-        write_scene(
-            scratch / "scenes" / f"{name}_c_{uid}.npz",
-            scene_arrays(depth, seg, uid, world.intrinsics, T_cam_task, ws, occ, scene_mask),
-        )
-        write_scene(
-            scratch / "scenes" / f"{name}_s_{uid}.npz",
-            scene_arrays(
-                world.noisy_depth(single_clean),
-                single_seg,
-                uid,
-                world.intrinsics,
-                T_cam_task,
-                ws,
-                0.0,
-                complete=complete,
-            ),
-        )
-        write_occupancy(scratch / "occ" / f"{name}_s_{uid}.npz", *single_occ)
-        single_poses = {0: poses[0], uid: poses[uid]}
-        write_mesh_pose_dict(scratch / "mesh_pose_dict" / f"{name}_s_{uid}.npz", single_poses)
-    world.close()
-    if counts is not None and screen is not None:
-        for k, v in screen.counts.items():
-            counts[k] = counts.get(k, 0) + v
-    _commit_scene(out, scratch, name, rows)
-    return rows
+            tried.append((grasp_row(T_task_base @ T_world, width if ok else HAND.max_opening, int(ok)), T_world))
+    for T_world in unreachable_grasps(pts, nrm, top_z, rng, cfg.column_negatives, cfg.far_negatives):
+        tried.append((grasp_row(T_task_base @ T_world, HAND.max_opening, 0), T_world))
+    return tried
 
 
 def _commit_scene(out: Path, scratch: Path, name: str, rows: list[dict]) -> None:

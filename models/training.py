@@ -24,7 +24,7 @@ import hashlib
 import logging
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -320,9 +320,122 @@ def _batches(items: list, batch: int, rng: np.random.Generator | None, weights: 
 
 
 def _grid(setup) -> dict:
-    """The cube a network learns on: the data's workspace, the table where the data layout puts it (the
-    finger depth, as the datasets read it)."""
+    """The cube a network learns on: the data's workspace, its table where the data's setup puts it."""
     return {"size": setup.size, "table_z": setup.table_z, "resolution": 40}
+
+
+class _Completion:
+    """Training TARGO-Net's completion module on (partial, complete) pairs: CD-L1 on coarse and fine."""
+
+    kind = "completion"
+
+    def __init__(self, root: Path, net, model: str, cfg: TrainConfig):
+        self.module = net.completion
+        self.train_set, self.val_set = completion_pairs(root, self.module.cfg.n_input, cfg.val_fraction)
+        self.counts = {"train_samples": len(self.train_set), "val_samples": len(self.val_set)}
+        self.weights = None
+        self.net, self.model, self.cfg = net, model, cfg
+
+    def loss(self, batch: list, rng: np.random.Generator, device: str):
+        import torch
+
+        part = torch.from_numpy(np.stack([b[0] for b in batch])).to(device)
+        comp = torch.from_numpy(np.stack([b[1] for b in batch])).to(device)
+        return self.module.loss(part, comp), len(batch)
+
+    def validate(self, device: str) -> dict:
+        return _validate("completion", self.net, self.module, self.model, self.val_set, None, self.cfg, device)
+
+
+class _Grasp:
+    """Training a grasp network on grasps.csv, many labels per encoding (`_grasp_batch_loss`), the epoch's
+    targets drawn with the occlusion balance."""
+
+    kind = "grasp"
+
+    def __init__(self, root: Path, net, model: str, cfg: TrainConfig):
+        grasp_cfg = net.grasp.cfg if model == "targo-net" else None
+        completion = net.completion.eval() if model == "targo-net" and cfg.completed_fraction > 0 else None
+        self.data = GraspSamples(
+            root,
+            model,
+            cfg.val_fraction,
+            table_tokens=bool(grasp_cfg and grasp_cfg.table_tokens),
+            resolution=grasp_cfg.resolution if grasp_cfg else 40,
+            completion=completion,
+        )
+        self.train_set, self.val_set = self.data.train, self.data.val
+        self.module = net.grasp if model == "targo-net" else net
+        self.counts = {
+            "train_targets": len(self.train_set),
+            "val_targets": len(self.val_set),
+            "train_samples": self.data.rows["train"],
+            "val_samples": self.data.rows["val"],
+        }
+        self.weights = None
+        if cfg.occlusion_balance > 0:
+            self.weights = occlusion_weights([self.data.occlusion(t) for t in self.train_set], cfg.occlusion_balance)
+        self.net, self.model, self.cfg = net, model, cfg
+
+    def loss(self, batch: list, rng: np.random.Generator, device: str):
+        cfg = self.cfg
+        picked = [(sid, self.data.pick(sid, cfg.queries, rng)) for sid in batch]
+        step = _grasp_batch_loss(self.net, self.data, picked, device, rng, cfg.occupancy_points, cfg.completed_fraction)
+        return step.loss, sum(len(i) for _, i in picked)
+
+    def validate(self, device: str) -> dict:
+        return _validate("grasp", self.net, self.module, self.model, self.val_set, self.data, self.cfg, device)
+
+
+@dataclass
+class _Start:
+    """What a training run starts from: the weights' earlier record, the other part's record (a TARGO-Net
+    file keeps the part not trained now), and the metric history to go on with."""
+
+    before: dict | None = None
+    other_training: dict = field(default_factory=dict)
+    other_metrics: dict = field(default_factory=dict)
+    history: list = field(default_factory=list)
+
+
+def _start(
+    net, kind: str, model: str, ck_model: str, config_name: str, out: Path, resume: bool, init: Path | None
+) -> _Start:
+    """Load the weights the run starts from: `out`'s own (resume, completion, TARGO-Net) or `init`'s."""
+    start = _Start()
+    check_output_file(out, "the checkpoint")  # before any work, not after the first epoch
+    if out.exists():  # a file there must be a checkpoint of this model: it is replaced, never a stranger's file
+        meta, sd = ck.load_checkpoint(out, ck_model, config_name)
+    if out.exists() and (resume or kind == "completion" or model == "targo-net"):
+        net.load_state_dict(sd)
+        old_training, old_metrics = meta.get("training", {}), meta.get("metrics", {})
+        start.other_training = {k: v for k, v in old_training.items() if k in ("completion", "grasp") and k != kind}
+        start.other_metrics = {k: v for k, v in old_metrics.items() if k in ("completion", "grasp") and k != kind}
+        own = old_training.get(kind)
+        start.before = own.get("before") if resume and isinstance(own, dict) else own
+        if resume:
+            start.history = list(old_metrics.get(kind, {}).get("history", []))
+    if init is not None and not resume:
+        init_meta, sd = ck.load_checkpoint(init, ck_model, config_name)
+        net.load_state_dict(sd)
+        start.before = init_meta.get("training", {}).get(kind)
+    return start
+
+
+def _resume(resume_path: Path, kind: str, ck_model: str, net, opt, start: _Start) -> tuple[int, int]:
+    """Continue from the resume file: the last epoch's weights and optimiser; (epochs done, labels seen)."""
+    import torch
+
+    if not resume_path.exists():
+        raise TrainingError(f"nothing to resume: {resume_path} does not exist")
+    state = torch.load(resume_path, map_location="cpu", weights_only=True)
+    if state.get("kind") != kind or state.get("model") != ck_model:
+        raise TrainingError(f"{resume_path} is a {state.get('kind')} run of {state.get('model')}")
+    if "state_dict" in state:  # the last epoch's weights (`out` holds the best epoch's)
+        net.load_state_dict(state["state_dict"])
+    opt.load_state_dict(state["optimizer"])
+    start.history = list(state.get("history", start.history))
+    return int(state["epoch"]), int(state.get("labels_seen", 0))
 
 
 def train(
@@ -360,158 +473,89 @@ def train(
     config_name = config_name if ck_model == "targo-net" else "default"
     net = ck.build(ck_model, config_name)
     resume_path = out.with_name(out.stem + ".resume.pt")
-    start_epoch, history = 0, []
-    other_training, other_metrics = {}, {}  # a TARGO-Net file keeps the record of the part not trained now
-    check_output_file(out, "the checkpoint")  # before any work, not after the first epoch
-    before = None  # the training record of the weights this run starts from: the chain of earlier rounds
-    if out.exists():  # a file there must be a checkpoint of this model: it is replaced, never a stranger's file
-        meta, sd = ck.load_checkpoint(out, ck_model, config_name)
-    if out.exists() and (resume or kind == "completion" or model == "targo-net"):
-        net.load_state_dict(sd)
-        old_training, old_metrics = meta.get("training", {}), meta.get("metrics", {})
-        other_training = {k: v for k, v in old_training.items() if k in ("completion", "grasp") and k != kind}
-        other_metrics = {k: v for k, v in old_metrics.items() if k in ("completion", "grasp") and k != kind}
-        own = old_training.get(kind)
-        before = own.get("before") if resume and isinstance(own, dict) else own
-        if resume:
-            history = list(old_metrics.get(kind, {}).get("history", []))
-    if init is not None and not resume:
-        init_meta, sd = ck.load_checkpoint(init, ck_model, config_name)
-        net.load_state_dict(sd)
-        before = init_meta.get("training", {}).get(kind)
-    if kind == "completion":
-        module = net.completion
-        train_set, val_set = completion_pairs(root, module.cfg.n_input, cfg.val_fraction)
-        counts = {"train_samples": len(train_set), "val_samples": len(val_set)}
-    else:
-        grasp_cfg = net.grasp.cfg if model == "targo-net" else None
-        completion = net.completion.eval() if model == "targo-net" and cfg.completed_fraction > 0 else None
-        data = GraspSamples(
-            root,
-            model,
-            cfg.val_fraction,
-            table_tokens=bool(grasp_cfg and grasp_cfg.table_tokens),
-            resolution=grasp_cfg.resolution if grasp_cfg else 40,
-            completion=completion,
-        )
-        train_set, val_set = data.train, data.val
-        module = net.grasp if model == "targo-net" else net
-        counts = {
-            "train_targets": len(train_set),
-            "val_targets": len(val_set),
-            "train_samples": data.rows["train"],
-            "val_samples": data.rows["val"],
-        }
-    weights = None
-    if kind == "grasp" and cfg.occlusion_balance > 0:
-        weights = occlusion_weights([data.occlusion(s) for s in train_set], cfg.occlusion_balance)
-    opt = torch.optim.Adam(module.parameters(), lr=cfg.lr)
-    labels_seen = 0
+    start = _start(net, kind, model, ck_model, config_name, out, resume, init)
+    job = _Completion(root, net, model, cfg) if kind == "completion" else _Grasp(root, net, model, cfg)
+    opt = torch.optim.Adam(job.module.parameters(), lr=cfg.lr)
+    start_epoch, labels_seen = 0, 0
     if resume:
-        if not resume_path.exists():
-            raise TrainingError(f"nothing to resume: {resume_path} does not exist")
-        state = torch.load(resume_path, map_location="cpu", weights_only=True)
-        if state.get("kind") != kind or state.get("model") != ck_model:
-            raise TrainingError(f"{resume_path} is a {state.get('kind')} run of {state.get('model')}")
-        if "state_dict" in state:  # the last epoch's weights (`out` holds the best epoch's)
-            net.load_state_dict(state["state_dict"])
-        opt.load_state_dict(state["optimizer"])
-        start_epoch = int(state["epoch"])
-        labels_seen = int(state.get("labels_seen", 0))
-        history = list(state.get("history", history))
+        start_epoch, labels_seen = _resume(resume_path, kind, ck_model, net, opt, start)
         rng = np.random.default_rng([cfg.seed, start_epoch])
-    net.to(device)
-    for group in opt.state.values():  # the optimiser's moments follow the weights to the device
-        for k, v in group.items():
-            if torch.is_tensor(v):
-                group[k] = v.to(device)
-    metrics_path = out.with_name(f"{out.stem}.{kind}.metrics.csv")
-    started = time.time()
+    _to_device(net, opt, device)
+    history, started = start.history, time.time()
     for epoch in range(start_epoch, cfg.epochs):
-        module.train()
-        losses, steps, labels = [], 0, 0
-        t0 = time.time()
-        for batch in _batches(train_set, cfg.batch, rng, weights):
-            if kind == "completion":
-                part = torch.from_numpy(np.stack([b[0] for b in batch])).to(device)
-                comp = torch.from_numpy(np.stack([b[1] for b in batch])).to(device)
-                loss = module.loss(part, comp)
-                labels += len(batch)
-            else:
-                picked = [(sid, data.pick(sid, cfg.queries, rng)) for sid in batch]
-                loss = _grasp_batch_loss(
-                    net, data, picked, device, rng, cfg.occupancy_points, cfg.completed_fraction
-                ).loss
-                labels += sum(len(i) for _, i in picked)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            losses.append(float(loss.detach()))
-            steps += 1
-            if progress:
-                progress(epoch, steps, losses[-1])
-            if cfg.max_steps and steps >= cfg.max_steps:
-                break
-        labels_seen += labels
-        train_s = time.time() - t0
-        module.eval()
-        val = _validate(kind, net, module, model, val_set, data if kind == "grasp" else None, cfg, device)
+        row = _epoch(job, opt, epoch, rng, device, progress, started)
         if evaluate is not None and kind == "grasp":
-            val.update(evaluate(net))
-        row = {
-            "epoch": epoch + 1,
-            "steps": steps,
-            "labels": labels,
-            "labels_per_s": round(labels / max(train_s, 1e-9), 1),
-            "train_loss": float(np.mean(losses)) if losses else None,
-            **val,
-            "seconds": round(time.time() - started, 1),
-        }
+            row.update(evaluate(net))
+        row["seconds"] = round(time.time() - started, 1)  # after the planner in the loop, as the epoch's end
+        labels_seen += row["labels"]
         history.append(row)
         logger.info("%s %s epoch %d: %s", model, kind, epoch + 1, row)
-        _append_metrics(metrics_path, row)
+        _append_metrics(out.with_name(f"{out.stem}.{kind}.metrics.csv"), row)
         _write_rrd(out.with_name(f"{out.stem}.{kind}.metrics.rrd"), history)
         if log:
             log(row)
         best = _best_epoch(history)
         if best is history[-1] or not out.exists():
-            training = {
-                **other_training,
-                kind: {
-                    "data": str(root),
-                    **counts,
-                    "epochs": epoch + 1,
-                    **({"init": str(init)} if init is not None else {}),
-                    "labels_seen": labels_seen,
-                    "config": asdict(cfg),
-                    "device": device,
-                    **({"before": before} if before else {}),
-                },
-            }
+            record = {"data": str(root), **job.counts, "epochs": epoch + 1, **({"init": str(init)} if init else {})}
+            record.update(labels_seen=labels_seen, config=asdict(cfg), device=device)
+            if start.before:
+                record["before"] = start.before
             ck.save_checkpoint(
                 out,
                 ck_model,
                 _cpu_state(net),
                 config_name=config_name,
-                training=training,
-                metrics={**other_metrics, kind: {"last": row, "best": best, "history": history}},
-                # the data's cube, the table where the data layout puts it (the finger depth, as read above)
-                grid=_grid(read_setup(root)),
+                training={**start.other_training, kind: record},
+                metrics={**start.other_metrics, kind: {"last": row, "best": best, "history": history}},
+                grid=_grid(read_setup(root)),  # the data's cube, which the planner rebuilds around the target
             )
+        resume_state = {"kind": kind, "model": ck_model, "epoch": epoch + 1, "labels_seen": labels_seen}
         torch.save(
-            {
-                "kind": kind,
-                "model": ck_model,
-                "epoch": epoch + 1,
-                "labels_seen": labels_seen,
-                "history": history,
-                "state_dict": _cpu_state(net),
-                "optimizer": opt.state_dict(),
-            },
+            {**resume_state, "history": history, "state_dict": _cpu_state(net), "optimizer": opt.state_dict()},
             resume_path,
         )
     best = _best_epoch(history)
     return {"checkpoint": str(out), "metrics": history[-1] if history else {}, "best": best, "epochs": len(history)}
+
+
+def _to_device(net, opt, device: str) -> None:
+    """The network and the optimiser's moments on `device`."""
+    import torch
+
+    net.to(device)
+    for group in opt.state.values():
+        for k, v in group.items():
+            if torch.is_tensor(v):
+                group[k] = v.to(device)
+
+
+def _epoch(job, opt, epoch: int, rng: np.random.Generator, device: str, progress, started: float) -> dict:
+    """One epoch of `job` (a `_Completion` or `_Grasp`), then its validation: the metrics row."""
+    job.module.train()
+    losses: list[float] = []
+    steps, labels, t0 = 0, 0, time.time()
+    for batch in _batches(job.train_set, job.cfg.batch, rng, job.weights):
+        loss, n = job.loss(batch, rng, device)
+        labels += n
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+        steps += 1
+        if progress:
+            progress(epoch, steps, losses[-1])
+        if job.cfg.max_steps and steps >= job.cfg.max_steps:
+            break
+    train_s = time.time() - t0
+    job.module.eval()
+    return {
+        "epoch": epoch + 1,
+        "steps": steps,
+        "labels": labels,
+        "labels_per_s": round(labels / max(train_s, 1e-9), 1),
+        "train_loss": float(np.mean(losses)) if losses else None,
+        **job.validate(device),
+    }
 
 
 def _cpu_state(net) -> dict:
