@@ -193,3 +193,28 @@ def test_a_sub_package_ranks_with_its_package(tmp_path):
     assert "targo.drivers.sim.w" in modules(root)
     found = violations(root, {"targo": 4, "targo.models": 2, "targo.drivers": 1})
     assert found == ["drivers/sim/w.py:2: targo.drivers may not import targo.models (targo.models)"]
+
+
+def long_functions(root: Path, limit: int = 80) -> list[str]:
+    """Every function or method of the installed package longer than `limit` lines (its def to its end)."""
+    out = []
+    for mod, path in modules(root).items():
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n = node.end_lineno - node.lineno + 1
+                if n > limit:
+                    out.append(f"{path.relative_to(root)}:{node.lineno} {node.name} is {n} lines")
+    return out
+
+
+def test_no_function_is_longer_than_80_lines():
+    assert long_functions(ROOT) == []
+
+
+def test_a_long_function_is_found(tmp_path):
+    (tmp_path / "pyproject.toml").write_text('[tool.setuptools]\npackage-dir = { "targo.core" = "core" }\n')
+    (tmp_path / "core").mkdir()
+    (tmp_path / "core" / "__init__.py").write_text("")
+    body = "\n".join(f"    x{i} = {i}" for i in range(85))
+    (tmp_path / "core" / "big.py").write_text(f"def big():\n{body}\n\n\ndef small():\n    return 1\n")
+    assert long_functions(tmp_path) == ["core/big.py:1 big is 86 lines"]
