@@ -18,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from targo.models.datagen import DatagenConfig, generate_scene
+from targo.models.learning.datagen import DatagenConfig, generate_scene
 
 RUNS = {
     "before": dict(screen=False, solver_iterations=150),

@@ -20,10 +20,10 @@ import numpy as np
 from targo.core.levels import level_of
 from targo.drivers.sim.objects import catalog, training_objects
 from targo.drivers.sim.truth import sim_occlusion_levels
-from targo.models.occlusion import OCCLUDED_EXTENT, estimate_occlusion
-from targo.models.perception import object_pixels, task_points
-from targo.models.segmentation import Prompt, SegmentationError, operator_click
-from targo.models.segmenters import make_segmenter
+from targo.models.perception.clouds import object_pixels, task_points
+from targo.models.perception.occlusion import OCCLUDED_EXTENT, estimate_occlusion
+from targo.models.perception.registry import make_segmenter
+from targo.models.perception.segmentation import Prompt, SegmentationError, operator_click
 from targo.protocols.cell_config import build_cell, load_config
 
 

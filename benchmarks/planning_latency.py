@@ -27,11 +27,11 @@ def main() -> None:
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
     from targo.drivers.sim.objects import catalog
-    from targo.models.giga import GIGA
-    from targo.models.learned_planners import GigaPlanner, TargoNetPlanner, VgnPlanner
-    from targo.models.perception import observe
-    from targo.models.targo_net import TargoNet
-    from targo.models.vgn import VGN
+    from targo.models.networks.giga import GIGA
+    from targo.models.networks.targo_net import TargoNet
+    from targo.models.networks.vgn import VGN
+    from targo.models.perception.clouds import observe
+    from targo.models.planning.learned import GigaPlanner, TargoNetPlanner, VgnPlanner
     from targo.protocols.cell_config import build_cell, load_config
     from targo.protocols.scenes import draw_scene
 

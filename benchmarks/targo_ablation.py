@@ -20,9 +20,9 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
-    from targo.models.checkpoints import load_model
-    from targo.models.grasp_sampling import SamplingConfig
-    from targo.models.learned_planners import TargoNetPlanner
+    from targo.models.networks.checkpoints import load_model
+    from targo.models.planning.grasp_sampling import SamplingConfig
+    from targo.models.planning.learned import TargoNetPlanner
     from targo.protocols.offline_benchmark import run_benchmark
 
     shells = [tuple(int(v) for v in s.split(",")) for s in (a.shell or ["4,2", "2,1"])]

@@ -23,8 +23,8 @@ def main() -> None:
     ap.add_argument("--models", default="targo-net,giga,vgn")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
-    from targo.models import checkpoints as ck
-    from targo.models.training import GraspSamples, _grasp_batch_loss
+    from targo.models.learning.training import GraspSamples, _grasp_batch_loss
+    from targo.models.networks import checkpoints as ck
 
     settings = {"one label per pass (32 x 1)": (32, 1), "many labels per pass (8 x 64)": (8, 64)}
     out = {"threads": a.threads, "steps": a.steps, "models": {}}

@@ -11,8 +11,8 @@ import time
 from pathlib import Path
 
 from targo.drivers.sim.objects import catalog
-from targo.models.planners import make_planner
-from targo.models.segmenters import make_segmenter
+from targo.models.perception.registry import make_segmenter
+from targo.models.planning.registry import make_planner
 from targo.protocols.cell_config import build_cell, load_config
 from targo.protocols.trial import SimOperator, TrialOptions, run_trial
 

@@ -27,10 +27,10 @@ from targo.drivers.sim.hand import FloatingHand, execute_grasp
 from targo.drivers.sim.objects import catalog, training_objects
 from targo.drivers.sim.truth import sim_occlusion_levels
 from targo.drivers.sim.world import SimConfig, SimWorld
-from targo.models.grasp import HAND
-from targo.models.perception import observe
-from targo.models.planners import make_planner, planner_class
-from targo.models.planning import Planner
+from targo.models.perception.clouds import observe
+from targo.models.planning.grasp import HAND
+from targo.models.planning.interface import Planner
+from targo.models.planning.registry import make_planner, planner_class
 from targo.protocols.report import wilson_interval
 
 log = logging.getLogger(__name__)

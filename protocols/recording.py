@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from targo.core.geometry import transform_points
-from targo.models.grasp import HAND, box_corners, gripper_lines
+from targo.models.planning.grasp import HAND, box_corners, gripper_lines
 
 STAGES = (
     "setup",

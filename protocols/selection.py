@@ -12,9 +12,9 @@ import numpy as np
 
 from targo.core.levels import level_of
 from targo.drivers.sim.truth import SimTruth
-from targo.models.occlusion import OcclusionEstimate, estimate_occlusion
-from targo.models.perception import object_pixels, task_points
-from targo.models.segmentation import MaskResult, Prompt, SegmentationError
+from targo.models.perception.clouds import object_pixels, task_points
+from targo.models.perception.occlusion import OcclusionEstimate, estimate_occlusion
+from targo.models.perception.segmentation import MaskResult, Prompt, SegmentationError
 from targo.protocols.recording import TARGET_CLASS
 
 # ASCII digits, spaces and tabs only (\s and \d would let control characters and other scripts' digits in)

@@ -6,7 +6,7 @@ from __future__ import annotations
 from typing import Callable
 
 from targo.core.errors import TargoError
-from targo.models.segmentation import SegmentationError
+from targo.models.perception.segmentation import SegmentationError
 from targo.protocols.selection import parse_typed
 from targo.protocols.trial import Judgement, Operator, SceneInfo
 

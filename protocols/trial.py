@@ -27,11 +27,11 @@ from targo.drivers.base import GraspState
 from targo.drivers.cell import Cell
 from targo.drivers.safety import SafeArm
 from targo.drivers.sim.truth import SimTruth
-from targo.models.grasp import Grasp
-from targo.models.occlusion import estimate_occlusion
-from targo.models.perception import fuse_frames, object_pixels, observe, task_points
-from targo.models.planning import Plan, Planner
-from targo.models.segmentation import Prompt, Segmenter, operator_click
+from targo.models.perception.clouds import fuse_frames, object_pixels, observe, task_points
+from targo.models.perception.occlusion import estimate_occlusion
+from targo.models.perception.segmentation import Prompt, Segmenter, operator_click
+from targo.models.planning.grasp import Grasp
+from targo.models.planning.interface import Plan, Planner
 from targo.protocols.recording import TrialObserver, TrialRecording
 from targo.protocols.scenes import SceneSetupError, draw_scene
 from targo.protocols.tracker import TrialRow

@@ -20,7 +20,7 @@ WORKERS=$(( $(nproc) - 2 ))
 # seed 2: a data set other than the CPU runs' (seeds 0 and 1); resumable, so a second call extends it
 timeout "$DATAGEN_S" targo datagen --out "$DATA" --scenes 5000 --seed 2 --workers "$WORKERS" \
   --antipodal-candidates 12 || true
-python3 -c "from targo.models.datagen import finalize; print(finalize('$DATA', 2))"
+python3 -c "from targo.models.learning.datagen import finalize; print(finalize('$DATA', 2))"
 mkdir -p "$OUT/checkpoints"
 for model in targo-net giga vgn; do
   name=$([ "$model" = targo-net ] && echo targo-net-lite || echo "$model")

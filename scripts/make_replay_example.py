@@ -24,7 +24,7 @@ from targo.drivers.sim.camera import DepthNoise
 from targo.drivers.sim.objects import catalog
 from targo.drivers.sim.truth import sim_occlusion_levels
 from targo.drivers.sim.world import SimConfig, SimWorld
-from targo.models.segmentation import operator_click
+from targo.models.perception.segmentation import operator_click
 
 NOISE = DepthNoise(sigma=0.001, sigma_per_m2=0.002, flying=0.3, holes=0.2)
 OBJECTS = ("tea_box", "can", "bottle", "duck", "hex_tall", "cube")

@@ -14,7 +14,7 @@ from targo.choices import complete
 from targo.core.cluster import check_address
 from targo.core.errors import ConfigError
 from targo.core.storage import check_output_folder
-from targo.models.planners import PLANNERS, NoCheckpointError, make_planner
+from targo.models.planning.registry import PLANNERS, NoCheckpointError, make_planner
 from targo.progress import tracked
 from targo.protocols.offline_benchmark import PlannerSpec, plot, run_benchmark, run_benchmark_ray
 

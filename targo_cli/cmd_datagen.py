@@ -10,7 +10,7 @@ from typing import Annotated, Optional
 import typer
 
 from targo.core.cluster import check_address
-from targo.models.datagen import DatagenConfig, generate
+from targo.models.learning.datagen import DatagenConfig, generate
 from targo.progress import tracked
 
 

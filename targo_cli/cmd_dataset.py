@@ -11,8 +11,8 @@ from rich.console import Console
 from rich.progress import Progress
 from rich.table import Table
 
-from targo.models.dataset import info, rebuild
-from targo.models.train_cache import is_slim, slim_info, write_cache
+from targo.models.learning.dataset import info, rebuild
+from targo.models.learning.train_cache import is_slim, slim_info, write_cache
 
 app = typer.Typer(
     rich_markup_mode=None,

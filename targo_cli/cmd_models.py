@@ -11,8 +11,8 @@ from rich.console import Console
 from rich.table import Table
 
 from targo.core.errors import ConfigError
-from targo.models.checkpoints import find_checkpoints
-from targo.models.planners import checkpoint_dirs
+from targo.models.networks.checkpoints import find_checkpoints
+from targo.models.planning.registry import checkpoint_dirs
 
 app = typer.Typer(
     rich_markup_mode=None,

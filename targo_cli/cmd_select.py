@@ -19,9 +19,9 @@ from targo.core.errors import ConfigError
 from targo.core.levels import LEVELS, level_range
 from targo.core.storage import check_output_file
 from targo.drivers.sim.objects import catalog
-from targo.models.sam import CHECKPOINTS as SAM_MODELS
-from targo.models.segmentation import Prompt, SegmentationError, Segmenter
-from targo.models.segmenters import SEGMENTERS, make_segmenter
+from targo.models.perception.registry import SEGMENTERS, make_segmenter
+from targo.models.perception.sam import CHECKPOINTS as SAM_MODELS
+from targo.models.perception.segmentation import Prompt, SegmentationError, Segmenter
 from targo.protocols.cell_config import build_cell, load_config
 from targo.protocols.selection import SelectionViewer, parse_prompt, parse_typed, select_target
 from targo.protocols.trial import SimOperator

@@ -11,7 +11,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from targo.choices import complete
-from targo.models.training import GRASP_MODELS, TrainConfig, train
+from targo.models.learning.training import GRASP_MODELS, TrainConfig, train
 from targo.protocols.offline_benchmark import planner_validation
 
 app = typer.Typer(

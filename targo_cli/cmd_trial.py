@@ -24,11 +24,18 @@ from targo.core.levels import LEVELS, level_range
 from targo.core.storage import check_writable
 from targo.drivers.cell import Cell
 from targo.drivers.sim.objects import catalog
-from targo.models.planners import DEFAULT_PLANNER, PLANNERS, default_planner, describe, make_planner, planner_class
-from targo.models.planning import Planner
-from targo.models.sam import CHECKPOINTS as SAM_MODELS
-from targo.models.segmentation import Segmenter
-from targo.models.segmenters import SEGMENTERS, make_segmenter
+from targo.models.perception.registry import SEGMENTERS, make_segmenter
+from targo.models.perception.sam import CHECKPOINTS as SAM_MODELS
+from targo.models.perception.segmentation import Segmenter
+from targo.models.planning.interface import Planner
+from targo.models.planning.registry import (
+    DEFAULT_PLANNER,
+    PLANNERS,
+    default_planner,
+    describe,
+    make_planner,
+    planner_class,
+)
 from targo.protocols.cell_config import build_cell, load_config
 from targo.protocols.motion_checks import check_protocol_name, trial_cell_warnings
 from targo.protocols.protocol import ProtocolRun, protocol_dir, run_trials

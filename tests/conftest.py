@@ -87,7 +87,7 @@ def real_cell(tmp_path, monkeypatch):
 def small_dataset(tmp_path_factory):
     """Two generated scenes of training objects (6 candidates per target), shared by the datagen and
     training tests."""
-    from targo.models.datagen import DatagenConfig, generate
+    from targo.models.learning.datagen import DatagenConfig, generate
 
     out = tmp_path_factory.mktemp("datagen")
     summary = generate(out, 2, seed=1, workers=1, cfg=DatagenConfig(candidates=6))

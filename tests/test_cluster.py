@@ -16,8 +16,8 @@ ray = pytest.importorskip("ray")
 
 from targo.core.cluster import ray_map  # noqa: E402
 from targo.core.errors import ClusterError  # noqa: E402
-from targo.models.datagen import DatagenConfig, datagen_scene, generate  # noqa: E402
-from targo.models.safe_pickle import load_mesh_pose_dict  # noqa: E402
+from targo.models.learning.datagen import DatagenConfig, datagen_scene, generate  # noqa: E402
+from targo.models.learning.safe_pickle import load_mesh_pose_dict  # noqa: E402
 
 SCENES, SEED, CANDIDATES = 2, 4, 4
 
@@ -156,7 +156,7 @@ def test_a_task_that_keeps_failing_is_reported_and_the_others_finish(cluster, tm
 
 
 def test_benchmark_over_ray_gives_the_local_result(cluster):
-    from targo.models.planners import make_planner
+    from targo.models.planning.registry import make_planner
     from targo.protocols.offline_benchmark import PlannerSpec, run_benchmark, run_benchmark_ray
 
     local = run_benchmark({"antipodal": make_planner("antipodal")}, 2, 12345)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from conftest import targo
 
-from targo.models.datagen import DatagenConfig, balance, generate, longest_run_middle
-from targo.models.safe_pickle import load_mesh_pose_dict
+from targo.models.learning.datagen import DatagenConfig, balance, generate, longest_run_middle
+from targo.models.learning.safe_pickle import load_mesh_pose_dict
 
 CFG = DatagenConfig(candidates=6)
 
@@ -44,7 +44,7 @@ def test_labels_clutter_success_implies_single_success(small):
 
 def test_dataset_layout_and_no_test_objects(small):
     from targo.drivers.sim.objects import TEST_OBJECTS
-    from targo.models import dataset as ds
+    from targo.models.learning import dataset as ds
 
     out, _ = small
     d = json.loads(targo("dataset", "info", out, "--json").stdout)
@@ -147,7 +147,7 @@ def test_occupancy_samples(small):
     occupied points lie in the hull of its complete surface."""
     from scipy.spatial import Delaunay
 
-    from targo.models import dataset as ds
+    from targo.models.learning import dataset as ds
 
     out, _ = small
     clutter = sorted((out / "occ").glob("*_c.npz"))
@@ -166,8 +166,8 @@ def test_occupancy_samples(small):
 def test_unreachable_grasps_cannot_reach_the_object():
     """The geometric negatives: pointing down over the top with the fingertips above it, or backed off along a
     normal with the fingertips short of the surface point."""
-    from targo.models.datagen import unreachable_grasps
-    from targo.models.grasp import FINGER_DEPTH
+    from targo.models.learning.datagen import unreachable_grasps
+    from targo.models.planning.grasp import FINGER_DEPTH
 
     rng = np.random.default_rng(0)
     top = 0.12
@@ -198,7 +198,7 @@ def test_generated_labels_keep_the_negatives_and_the_column(small):
     assert len(down) >= 8 * summary["scenes"]
     # the column: each target has negatives higher above its top than any simulated candidate can be (the
     # TCP of those is at most 5.5 cm off the surface), and nothing labelled there succeeds
-    from targo.models import dataset as ds
+    from targo.models.learning import dataset as ds
 
     for f in sorted((out / "scenes").glob("*_s_*.npz")):
         top = ds.load_scene(f)["complete_target_pc"][:, 2].max()
@@ -242,7 +242,7 @@ def test_the_robustness_label_refuses_a_rim_grasp_that_the_plain_label_accepts()
     from targo.drivers.sim.hand import FloatingHand, execute_grasp
     from targo.drivers.sim.objects import catalog
     from targo.drivers.sim.world import SimConfig, SimWorld
-    from targo.models.datagen import HAND, grasp_frame, robust_success
+    from targo.models.learning.datagen import HAND, grasp_frame, robust_success
 
     world = SimWorld(SimConfig(seed=0))
     world.reset(seed=0)

@@ -10,8 +10,8 @@ import pytest
 from conftest import targo
 
 from targo.drivers.sim.objects import TEST_OBJECTS
-from targo.models import dataset as ds
-from targo.models.safe_pickle import UnsafePickleError, load_mesh_pose_dict
+from targo.models.learning import dataset as ds
+from targo.models.learning.safe_pickle import UnsafePickleError, load_mesh_pose_dict
 
 
 @pytest.fixture(scope="module")
@@ -176,7 +176,7 @@ def test_shared_references_are_bounded_work(tmp_path):
     wide = np.empty((), dtype=object)  # many distinct values: refused by the budget, not walked forever
     wide[()] = {i: ("m", 1.0, [float(i)] * 4) for i in range(300_000)}
     np.savez(tmp_path / "wide.npz", pc=wide)
-    from targo.models.safe_pickle import UnsafePickleError
+    from targo.models.learning.safe_pickle import UnsafePickleError
 
     with pytest.raises(UnsafePickleError, match="more than 1,000,000 values"):
         load_mesh_pose_dict(tmp_path / "wide.npz")

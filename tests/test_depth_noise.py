@@ -5,7 +5,7 @@ import numpy as np
 
 from targo.drivers.base import Intrinsics, RGBDFrame
 from targo.drivers.sim.camera import DepthNoise, add_depth_noise, depth_edges
-from targo.models.perception import drop_isolated, fuse_frames
+from targo.models.perception.clouds import drop_isolated, fuse_frames
 
 INTR = Intrinsics(64, 48, 50.0, 50.0, 32.0, 24.0)
 

@@ -10,8 +10,8 @@ from conftest import targo
 
 from targo.core.errors import RowNotWritten, StorageError
 from targo.drivers.sim.objects import catalog
-from targo.models.antipodal import AntipodalPlanner
-from targo.models.segmentation import RegionGrowSegmenter
+from targo.models.perception.segmentation import RegionGrowSegmenter
+from targo.models.planning.antipodal import AntipodalPlanner
 from targo.protocols import tracker as tracker_module
 from targo.protocols.protocol import run_trials
 from targo.protocols.trial import SimOperator, TrialOptions

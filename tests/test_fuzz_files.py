@@ -186,7 +186,7 @@ def vgn_file(tmp_path_factory) -> dict:
     """A valid VGN checkpoint's contents (untrained weights: the fuzz is about the metadata)."""
     import torch
 
-    from targo.models import checkpoints as ck
+    from targo.models.networks import checkpoints as ck
 
     path = tmp_path_factory.mktemp("ck") / "vgn.pt"
     torch.manual_seed(0)
@@ -233,7 +233,7 @@ def check_checkpoint(contents: dict, folder: Path) -> str:
     if listing.startswith("traceback"):
         return listing
     from targo.core.errors import TargoError
-    from targo.models.planners import make_planner
+    from targo.models.planning.registry import make_planner
 
     try:
         make_planner("vgn", folder / "vgn.pt")

@@ -10,9 +10,9 @@ import pytest
 
 from targo.core.gripper import PANDA_HAND, GripperGeometry
 from targo.drivers.sim.hand import hand_urdf
-from targo.models import dataset as ds
-from targo.models import grasp
-from targo.models.label_filter import hand_boxes
+from targo.models.learning import dataset as ds
+from targo.models.learning.label_filter import hand_boxes
+from targo.models.planning import grasp
 
 
 def test_the_planners_boxes_are_the_geometry():

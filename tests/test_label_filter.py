@@ -1,4 +1,4 @@
-"""The datagen labeller's geometric pre-rejection (targo.models.label_filter): its verdicts on known poses,
+"""The datagen labeller's geometric pre-rejection (targo.models.learning.label_filter): its verdicts on known poses,
 its agreement with the physics (no rejected candidate would have succeeded), and the rows it keeps."""
 
 import numpy as np
@@ -6,8 +6,8 @@ import pytest
 
 from targo.core.geometry import pose
 from targo.drivers.sim.objects import ObjectSpec
-from targo.models.datagen import HAND, DatagenConfig, generate_scene, grasp_frame
-from targo.models.label_filter import CandidateFilter, scene_solids, solid_shell
+from targo.models.learning.datagen import HAND, DatagenConfig, generate_scene, grasp_frame
+from targo.models.learning.label_filter import CandidateFilter, scene_solids, solid_shell
 
 CUBE = ObjectSpec("c", "box", (0.04, 0.04, 0.04))
 DOWN = grasp_frame(np.array([0.0, 0.0, 1.0]))  # approach straight down, fingers closing along world y

@@ -25,6 +25,14 @@ RANKS = {
     "targo.core": 0,
     "targo.checkpoints": 0,
 }  # checkpoints/: package data, no code
+# Within models/, by job: the networks and perception know nothing of each other, planning builds on both, and
+# learning (data generation, data sets, training) on everything; only learning drives the simulator.
+MODEL_RANKS = {
+    "targo.models.networks": 0,
+    "targo.models.perception": 0,
+    "targo.models.planning": 1,
+    "targo.models.learning": 2,
+}
 
 
 def package_dirs(root: Path) -> dict[str, Path]:
@@ -50,6 +58,11 @@ def modules(root: Path) -> dict[str, Path]:
 def package_of(module: str, packages) -> str:
     """The longest installed package holding `module` (targo's own top-level modules are the CLI's)."""
     return max((p for p in packages if module == p or module.startswith(p + ".")), key=len)
+
+
+def job_of(module: str) -> str | None:
+    """The models/ sub-package (its job) holding `module`, if any."""
+    return next((j for j in MODEL_RANKS if module == j or module.startswith(j + ".")), None)
 
 
 def targo_imports(tree: ast.Module):
@@ -82,6 +95,9 @@ def violations(root: Path, ranks: dict[str, int] = RANKS) -> list[str]:
             where = f"{path.relative_to(root)}:{node.lineno}"
             if id(node) not in top | typing_only:
                 out.append(f"{where}: imports targo inside a function or block")
+            sim = next((n for n in names if n.startswith("targo.drivers.sim")), None)
+            if src_pkg == "targo.models" and sim and job_of(mod) != "targo.models.learning":
+                out.append(f"{where}: only targo.models.learning drives the simulator ({node.module})")
             target = next((n for n in names if n in mods), None)
             if target is None:
                 continue
@@ -90,6 +106,15 @@ def violations(root: Path, ranks: dict[str, int] = RANKS) -> list[str]:
             dst_pkg = package_of(target, packages)
             if dst_pkg != src_pkg and ranks[dst_pkg] >= ranks[src_pkg]:
                 out.append(f"{where}: {src_pkg} may not import {dst_pkg} ({target})")
+            src_job, dst_job = job_of(mod), job_of(target)
+            if src_job and dst_job and src_job != dst_job and MODEL_RANKS[dst_job] >= MODEL_RANKS[src_job]:
+                out.append(f"{where}: {src_job} may not import {dst_job} ({target})")
+            if (
+                src_pkg == "targo.models"
+                and target.startswith("targo.drivers.sim")
+                and src_job != "targo.models.learning"
+            ):
+                out.append(f"{where}: only targo.models.learning drives the simulator ({target})")
     try:
         tuple(graphlib.TopologicalSorter(graph).static_order())
     except graphlib.CycleError as e:
@@ -218,3 +243,23 @@ def test_a_long_function_is_found(tmp_path):
     body = "\n".join(f"    x{i} = {i}" for i in range(85))
     (tmp_path / "core" / "big.py").write_text(f"def big():\n{body}\n\n\ndef small():\n    return 1\n")
     assert long_functions(tmp_path) == ["core/big.py:1 big is 86 lines"]
+
+
+def test_models_jobs_keep_their_order(tmp_path):
+    (tmp_path / "pyproject.toml").write_text('[tool.setuptools]\npackage-dir = { "targo.models" = "models" }\n')
+    for job in ("networks", "planning", "learning", "perception"):
+        (tmp_path / "models" / job).mkdir(parents=True)
+        (tmp_path / "models" / job / "__init__.py").write_text("")
+    (tmp_path / "models" / "__init__.py").write_text("")
+    (tmp_path / "models" / "networks" / "net.py").write_text("from targo.models.planning.plan import x\n")
+    (tmp_path / "models" / "planning" / "plan.py").write_text("from targo.drivers.sim.world import w\n")
+    (tmp_path / "models" / "learning" / "train.py").write_text("from targo.models.planning.plan import x\n")
+    found = violations(tmp_path, {"targo.models": 2})
+    assert (
+        "models/networks/net.py:1: targo.models.networks may not import targo.models.planning (targo.models.planning.plan)"
+        in found
+    )
+    assert (
+        "models/planning/plan.py:1: only targo.models.learning drives the simulator (targo.drivers.sim.world)" in found
+    )
+    assert not any("learning/train.py" in v for v in found)

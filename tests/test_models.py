@@ -10,12 +10,12 @@ import torch
 from conftest import targo
 
 from targo.core.cell import Workspace
-from targo.models import checkpoints as ck
-from targo.models.convonet import query_grid
-from targo.models.giga import GIGA
-from targo.models.grasp_sampling import SamplingConfig, query_mask, select_grasps, target_shell
-from targo.models.learned_planners import giga_volumes
-from targo.models.vgn import VGN
+from targo.models.networks import checkpoints as ck
+from targo.models.networks.convonet import query_grid
+from targo.models.networks.giga import GIGA
+from targo.models.networks.vgn import VGN
+from targo.models.planning.grasp_sampling import SamplingConfig, query_mask, select_grasps, target_shell
+from targo.models.planning.learned import giga_volumes
 
 
 def official_giga_keys(affordance_only=False) -> dict:
@@ -125,7 +125,7 @@ def test_speed_ups_give_identical_grasps():
     fast = giga_volumes(net, tsdf, mask, fast=True)
     for a, b in zip(plain, fast):
         assert np.allclose(a[mask], b[mask], atol=1e-5)
-    from targo.models.grasp_sampling import prepare_quality
+    from targo.models.planning.grasp_sampling import prepare_quality
 
     loose = SamplingConfig(width_range=(-10.0, 10.0))  # random weights: any width
     th = float(np.quantile(prepare_quality(plain[0], plain[2], valid, loose)[valid], 0.9))
@@ -169,7 +169,7 @@ def test_sampling_on_hand_built_volumes():
     assert v[:, :2].min() >= 2 and v[:, :2].max() <= 37 and v[:, 2].min() >= 7
     assert all(g.width == pytest.approx(0.03) for g in gs)
     # the completed target's shell: from a little inside its surface to 6 voxels out, never deep inside
-    from targo.models.grasp_sampling import hull_tsdf
+    from targo.models.planning.grasp_sampling import hull_tsdf
 
     lo, hi = np.array([15, 15, 7]) * 0.0075, np.array([25, 25, 20]) * 0.0075  # a 7.5 x 7.5 x 9.75 cm box
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
@@ -276,7 +276,7 @@ def test_learned_planners_in_a_sim_trial(tmp_path):
 
 
 def test_giga_planner_takes_an_official_giga_aff_file(tmp_path):
-    from targo.models.planners import make_planner
+    from targo.models.planning.registry import make_planner
 
     g = torch.Generator().manual_seed(0)
     torch.save({k: torch.randn(s, generator=g) for k, s in official_giga_keys(True).items()}, tmp_path / "aff.pt")
@@ -344,6 +344,6 @@ def test_sampling_bounds_are_in_metres(size):
             p = np.array([g.T_task_grasp[:3, 3] for g in gs])
             assert p[:, 2].min() >= 0.05 + 0.0025 - 1e-9 and p[:, 2].min() < 0.05 + 0.0025 + voxel
             assert p[:, :2].min() >= 0.015 - voxel / 2 and p[:, :2].max() <= size - 0.015 + voxel / 2
-    from targo.models.grasp_sampling import voxel_steps
+    from targo.models.planning.grasp_sampling import voxel_steps
 
     assert voxel_steps(0.015, voxel) == (2 if size == 0.3 else 1)

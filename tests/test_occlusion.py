@@ -8,8 +8,8 @@ from targo.core.geometry import transform_points
 from targo.core.levels import bin_of, level_of, level_range, occlusion_level
 from targo.drivers.sim.objects import ObjectSpec
 from targo.drivers.sim.truth import sim_occlusion_levels
-from targo.models.occlusion import occlusion_from_segmentation
-from targo.models.perception import backproject
+from targo.models.perception.clouds import backproject
+from targo.models.perception.occlusion import occlusion_from_segmentation
 
 
 def test_formula_on_counts():
@@ -99,7 +99,7 @@ def test_target_alone_is_unoccluded_and_full_wall_hides_it(sim_cell):
 def test_estimate_matches_the_exact_level_for_a_wall_in_front(sim_cell, wall_height):
     """The estimate (visible cloud extruded to the table, hull projected) against the simulator's exact OL,
     with a wall in front of a box hiding its lower part; the depth is the camera's, noise included."""
-    from targo.models.occlusion import estimate_occlusion
+    from targo.models.perception.occlusion import estimate_occlusion
 
     world = sim_cell.sim
     world.reset(seed=0)
@@ -122,8 +122,8 @@ def test_estimate_matches_the_exact_level_for_a_wall_in_front(sim_cell, wall_hei
 
 
 def test_estimate_refuses_a_mask_with_too_few_points(sim_cell):
-    from targo.models.occlusion import estimate_occlusion
-    from targo.models.segmentation import SegmentationError
+    from targo.models.perception.occlusion import estimate_occlusion
+    from targo.models.perception.segmentation import SegmentationError
 
     frame = sim_cell.camera.capture()
     mask = np.zeros(frame.depth.shape, bool)

@@ -59,7 +59,7 @@ def test_the_benchmark_in_the_paper_s_0_7_m_cell(tmp_path):
     """--workspace-size 0.7: the sim's workspace grown about its centre; the analytic planner's
     top grasps open at most the gripper's 8 cm and some of them hold."""
     from targo.core.cell import Workspace
-    from targo.models.antipodal import AntipodalPlanner
+    from targo.models.planning.antipodal import AntipodalPlanner
     from targo.protocols.offline_benchmark import benchmark_scene
 
     same = Workspace().resized(0.3)
@@ -116,8 +116,8 @@ def test_benchmark_scores_gigas_scene_completion():
     """GIGA (with its occupancy decoder) gets completion metrics; GIGA-Aff has none to give."""
     import torch
 
-    from targo.models import checkpoints as ck
-    from targo.models.learned_planners import GigaPlanner
+    from targo.models.networks import checkpoints as ck
+    from targo.models.planning.learned import GigaPlanner
     from targo.protocols.offline_benchmark import run_benchmark
 
     torch.manual_seed(0)
@@ -137,7 +137,7 @@ def test_benchmark_takes_official_weights(tmp_path):
     and benchmarked with it; the plot shows each bin's count."""
     import torch
 
-    from targo.models import checkpoints as ck
+    from targo.models.networks import checkpoints as ck
 
     torch.save(ck.build("giga").state_dict(), tmp_path / "giga_official.pt")
     args = (

@@ -8,10 +8,10 @@ from targo.core.cell import Workspace
 from targo.drivers.base import Intrinsics, RGBDFrame
 from targo.drivers.sim.objects import catalog
 from targo.drivers.sim.panda import FINGER_JOINTS, HAND_LINK
-from targo.models.antipodal import AntipodalPlanner
-from targo.models.grasp import gripper_boxes, points_in_boxes
-from targo.models.perception import Observation, object_pixels, observe, task_points
-from targo.models.segmentation import Prompt, RegionGrowSegmenter, operator_click
+from targo.models.perception.clouds import Observation, object_pixels, observe, task_points
+from targo.models.perception.segmentation import Prompt, RegionGrowSegmenter, operator_click
+from targo.models.planning.antipodal import AntipodalPlanner
+from targo.models.planning.grasp import gripper_boxes, points_in_boxes
 from targo.protocols.scenes import draw_scene
 from targo.protocols.trial import TrialOptions, choose_executable
 
@@ -133,7 +133,7 @@ def test_no_grasp_for_a_target_wider_than_the_gripper():
 
 def test_zero_dilation_means_no_dilation():
     """scipy's iterations=0 dilates to convergence; a shell of 0 dilations is the band itself."""
-    from targo.models.grasp_sampling import hull_tsdf, observed_target_shell, target_shell
+    from targo.models.planning.grasp_sampling import hull_tsdf, observed_target_shell, target_shell
 
     g = np.zeros((40, 40, 40), np.float32)
     g[18:22, 18:22, 7:12] = 1.0
@@ -148,7 +148,7 @@ def test_zero_dilation_means_no_dilation():
 
 def test_hand_collision_against_the_scene_and_the_table():
     from targo.core.geometry import pose
-    from targo.models.grasp import hand_collision
+    from targo.models.planning.grasp import hand_collision
 
     down = np.diag([1.0, -1.0, -1.0])  # approach along -z
     scene = np.random.default_rng(0).uniform([0.13, 0.13, 0.05], [0.17, 0.17, 0.10], (400, 3))
@@ -164,8 +164,8 @@ def test_a_colliding_grasp_gives_way_to_the_next():
 
     from targo.core.cell import Workspace
     from targo.core.geometry import pose
-    from targo.models.grasp import Grasp
-    from targo.models.learned_planners import collision_free
+    from targo.models.planning.grasp import Grasp
+    from targo.models.planning.learned import collision_free
 
     ws = Workspace()
     down = np.diag([1.0, -1.0, -1.0])
@@ -191,10 +191,10 @@ def test_a_colliding_grasp_gives_way_to_the_next():
 def test_every_planner_implements_the_interface_and_a_plan_carries_its_record(sim_cell):
     import importlib
 
-    from targo.models import checkpoints as ck
-    from targo.models.learned_planners import GigaPlanner, TargoNetPlanner
-    from targo.models.planners import PLANNERS
-    from targo.models.planning import Plan, Planner
+    from targo.models.networks import checkpoints as ck
+    from targo.models.planning.interface import Plan, Planner
+    from targo.models.planning.learned import GigaPlanner, TargoNetPlanner
+    from targo.models.planning.registry import PLANNERS
 
     for target, _ in PLANNERS.values():
         module, _, attr = target.partition(":")
@@ -213,7 +213,7 @@ def test_every_planner_implements_the_interface_and_a_plan_carries_its_record(si
 
 
 def test_a_flat_or_degenerate_completed_cloud_gives_a_shell_or_none_not_a_crash():
-    from targo.models.grasp_sampling import hull_tsdf
+    from targo.models.planning.grasp_sampling import hull_tsdf
 
     flat = np.c_[np.random.default_rng(0).uniform(0.1, 0.2, (200, 2)), np.full(200, 0.1)]  # one plane
     assert hull_tsdf(flat, 0.3).any()
@@ -230,7 +230,7 @@ def test_a_0_7_m_cell_gets_grasps_the_gripper_can_take(planner):
     from targo.core.geometry import invert, pose
     from targo.drivers.sim.truth import sim_occlusion_levels
     from targo.drivers.sim.world import SimConfig, SimWorld
-    from targo.models.planners import make_planner
+    from targo.models.planning.registry import make_planner
 
     ws = Workspace(T_base_task=pose(translation=(0.10, -0.35, -0.05)), size=0.7, table_z=0.05)
     world = SimWorld(SimConfig(workspace=ws, seed=7))

@@ -1,4 +1,4 @@
-"""The learned planners' grid around the target (targo.models.planning_grid)."""
+"""The learned planners' grid around the target (targo.models.planning.grid)."""
 
 import logging
 
@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from targo.core.cell import Workspace
-from targo.models.planning import Plan, Planner
-from targo.models.planning_grid import PlanningGrid, TargetTooLarge, grid_observation, place_grid
+from targo.models.planning.grid import PlanningGrid, TargetTooLarge, grid_observation, place_grid
+from targo.models.planning.interface import Plan, Planner
 
 GRID = PlanningGrid()
 
@@ -52,7 +52,7 @@ def test_a_target_wider_than_the_grid_is_refused_in_one_line():
 
 
 def test_the_grid_observation_moves_every_cloud_and_keeps_the_whole_scene():
-    from targo.models.perception import Observation
+    from targo.models.perception.clouds import Observation
 
     ws = Workspace(size=0.7)
     pts = np.full((2, 3, 3), np.nan)
@@ -80,16 +80,16 @@ def test_the_checkpoint_says_its_grid():
 
 
 def test_a_too_large_target_is_a_recorded_no_grasp(caplog):
-    from targo.models import checkpoints as ck
-    from targo.models.learned_planners import GigaPlanner
-    from targo.models.perception import Observation
+    from targo.models.networks import checkpoints as ck
+    from targo.models.perception.clouds import Observation
+    from targo.models.planning.learned import GigaPlanner
 
     ws = Workspace(size=0.7)
     pts = np.zeros((1, 2, 3))
     pts[0, 0], pts[0, 1] = [0.1, 0.1, 0.1], [0.5, 0.1, 0.1]
     mask = np.ones((1, 2), bool)
     obs = Observation(None, np.eye(4), ws, pts, mask, mask, pts[0], pts[0])
-    with caplog.at_level(logging.WARNING, logger="targo.models.learned_planners"):
+    with caplog.at_level(logging.WARNING, logger="targo.models.planning.learned"):
         plan = GigaPlanner(ck.build("giga").eval(), {}).plan(obs)
     assert plan.grasps == [] and plan.rejections == {"the target spans 0.40 m, more than the planner's 0.30 m grid": 1}
     assert "the target spans 0.40 m" in caplog.text
@@ -112,7 +112,7 @@ class _BothPaths(Planner):
 def test_plans_in_the_0_3_m_cell_are_unchanged_by_the_grid(name):
     """On the 0.3 m benchmark's scenes (seed 12345) the grid is the cell's: every grasp of every target is
     the one the planner made on the cell's grid, bit for bit."""
-    from targo.models.planners import make_planner
+    from targo.models.planning.registry import make_planner
     from targo.protocols.offline_benchmark import benchmark_scene
 
     both = _BothPaths(make_planner(name))

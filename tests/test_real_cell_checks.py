@@ -172,7 +172,7 @@ def replay_cell(real_cell, tmp_path, sim_cell):
     """A non-sim cell: recorded frames (the replay camera), the plugin arm and gripper, a calibration; and
     the pixel an operator clicks for an easy target."""
     from targo.drivers.sim.objects import TEST_OBJECTS
-    from targo.models.segmentation import operator_click
+    from targo.models.perception.segmentation import operator_click
 
     _, log, env = real_cell
     world = sim_cell.sim
@@ -267,7 +267,7 @@ def test_a_0_7_m_replay_cell_plans_grasps_the_gripper_can_take(real_cell, tmp_pa
     from targo.drivers.base import RGBDFrame
     from targo.drivers.sim.objects import catalog
     from targo.drivers.sim.world import SimConfig, SimWorld
-    from targo.models.segmentation import operator_click
+    from targo.models.perception.segmentation import operator_click
 
     _, log, env = real_cell
     ws = Workspace().resized(0.7)

@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 
 from targo.drivers.sim.objects import catalog
-from targo.models.antipodal import AntipodalPlanner
-from targo.models.segmentation import RegionGrowSegmenter
+from targo.models.perception.segmentation import RegionGrowSegmenter
+from targo.models.planning.antipodal import AntipodalPlanner
 from targo.protocols.trial import SimOperator, TrialOptions, run_trial
 
 
@@ -144,7 +144,7 @@ def test_eye_is_above_and_in_front_of_the_workspace():
 def test_a_learned_planner_trial_records_its_grid_and_summary(sim_cell, tmp_path):
     from rerun.chunk import RrdReader
 
-    from targo.models.planners import make_planner
+    from targo.models.planning.registry import make_planner
 
     rrd = tmp_path / "g.rrd"
     row = run_trial(

@@ -8,13 +8,13 @@ import torch
 
 from targo.core.errors import ConfigError, TargoError
 from targo.drivers.base import Intrinsics, RGBDFrame
-from targo.models.segmentation import Prompt, SegmentationError
-from targo.models.segmenters import make_segmenter
+from targo.models.perception.registry import make_segmenter
+from targo.models.perception.segmentation import Prompt, SegmentationError
 
 
 @pytest.fixture(scope="module")
 def random_vit_b(tmp_path_factory):
-    from targo.models.sam import _torchvision_shim
+    from targo.models.perception.sam import _torchvision_shim
 
     _torchvision_shim()
     from segment_anything import sam_model_registry
@@ -35,7 +35,7 @@ def _frame():
 
 
 def test_checkpoint_errors_name_the_expected_file(tmp_path):
-    from targo.models.sam import load_sam
+    from targo.models.perception.sam import load_sam
 
     with pytest.raises(ConfigError, match="does not exist .*sam_vit_b_01ec64.pth"):
         load_sam("vit_b", tmp_path / "nothing.pth")

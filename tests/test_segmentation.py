@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from targo.drivers.sim.objects import catalog
-from targo.models.perception import object_pixels, task_points
-from targo.models.segmentation import Prompt, RegionGrowSegmenter, SegmentationError, operator_click
+from targo.models.perception.clouds import object_pixels, task_points
+from targo.models.perception.segmentation import Prompt, RegionGrowSegmenter, SegmentationError, operator_click
 from targo.protocols.scenes import draw_scene
 
 

@@ -11,7 +11,7 @@ from conftest import TARGO, targo
 def _replay_cell(tmp_path, sim_cell, calibrated=True):
     from targo.drivers.replay_camera import save_frames
     from targo.drivers.sim.objects import TEST_OBJECTS
-    from targo.models.segmentation import operator_click
+    from targo.models.perception.segmentation import operator_click
 
     world = sim_cell.sim
     world.reset(seed=21)

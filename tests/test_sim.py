@@ -5,8 +5,8 @@ import pytest
 
 from targo.core.geometry import invert, transform_points
 from targo.drivers.sim.objects import TEST_OBJECTS, ObjectSpec, catalog, is_test_object, training_objects
-from targo.models.antipodal import AntipodalPlanner
-from targo.models.segmentation import RegionGrowSegmenter
+from targo.models.perception.segmentation import RegionGrowSegmenter
+from targo.models.planning.antipodal import AntipodalPlanner
 from targo.protocols.scenes import draw_scene
 from targo.protocols.trial import SimOperator, TrialOptions, run_trial
 

@@ -10,10 +10,17 @@ import torch
 from conftest import targo
 from scipy.spatial.transform import Rotation
 
-from targo.models import checkpoints as ck
-from targo.models.completion import COMPLETION_CONFIGS, ShapeCompletion
-from targo.models.point_ops import chamfer_l1, farthest_point_sample, gather, knn
-from targo.models.targo_net import GRASP_CONFIGS, TargoGraspNet, TargoNet, grasp_loss, quantize, quaternion_loss
+from targo.models.networks import checkpoints as ck
+from targo.models.networks.completion import COMPLETION_CONFIGS, ShapeCompletion
+from targo.models.networks.point_ops import chamfer_l1, farthest_point_sample, gather, knn
+from targo.models.networks.targo_net import (
+    GRASP_CONFIGS,
+    TargoGraspNet,
+    TargoNet,
+    grasp_loss,
+    quantize,
+    quaternion_loss,
+)
 
 
 def _clouds(seed=0, n_scene=1500, n_target=600):
@@ -205,7 +212,7 @@ def test_run_trial_with_targo_net(tmp_path, rerun_env):
 
 def test_shipped_checkpoints_load_and_plan(tmp_path, rerun_env):
     """The repository's checkpoints: found without --checkpoint, their metadata say what they saw."""
-    from targo.models.planners import CHECKPOINT_DIRS
+    from targo.models.planning.registry import CHECKPOINT_DIRS
 
     shipped = CHECKPOINT_DIRS[1]
     for name, model in (("targo-net-lite.pt", "targo-net"), ("giga.pt", "giga"), ("vgn.pt", "vgn")):

@@ -8,8 +8,8 @@ import pytest
 import torch
 from conftest import targo
 
-from targo.models import checkpoints as ck
-from targo.models.training import TrainConfig, completion_pairs, is_validation, train
+from targo.models.learning.training import TrainConfig, completion_pairs, is_validation, train
+from targo.models.networks import checkpoints as ck
 
 
 def test_split_is_by_scene_and_stable():
@@ -19,7 +19,7 @@ def test_split_is_by_scene_and_stable():
 
 
 def test_completion_learns_on_one_batch(small_dataset):
-    from targo.models.completion import COMPLETION_CONFIGS, ShapeCompletion
+    from targo.models.networks.completion import COMPLETION_CONFIGS, ShapeCompletion
 
     root, _ = small_dataset
     pairs, _ = completion_pairs(root, 1024, 0.0)
@@ -66,7 +66,7 @@ def test_train_completion_then_grasp_then_resume(small_dataset, tmp_path):
     assert all(float(x["labels_per_s"]) > 0 and int(x["labels"]) > int(x["steps"]) for x in rows)
     assert [int(x["epoch"]) for x in rows] == [1, 2] and (tmp_path / "tn.grasp.metrics.rrd").exists()
     assert len(list(csv.DictReader(open(tmp_path / "tn.completion.metrics.csv")))) == 1
-    from targo.models.planners import make_planner
+    from targo.models.planning.registry import make_planner
 
     assert make_planner("targo-net", out).meta["model"] == "targo-net"
     with pytest.raises(Exception, match="nothing to resume"):
@@ -106,7 +106,7 @@ def test_train_baselines_through_the_cli(small_dataset, tmp_path, model, ck_mode
     meta, _ = ck.load_checkpoint(out, ck_model)
     assert set(meta["training"]) == {"grasp"}
     assert meta["grid"] == {"size": 0.3, "table_z": 0.05, "resolution": 40}  # the cube the planner places
-    from targo.models.planners import make_planner
+    from targo.models.planning.registry import make_planner
 
     assert make_planner("giga" if model.startswith("giga") else model, out).meta["model"] == ck_model
     bad = targo("train", "grasp", "--model", "giga", "--data", tmp_path, "--out", tmp_path / "new.pt")
@@ -127,7 +127,7 @@ def test_train_baselines_through_the_cli(small_dataset, tmp_path, model, ck_mode
 @pytest.mark.slow
 def test_giga_learns_occupancy_on_one_batch(small_dataset):
     """The occupancy branch: BCE over the scene's occupancy samples falls when one batch is fitted."""
-    from targo.models.training import GraspSamples, _grasp_batch_loss
+    from targo.models.learning.training import GraspSamples, _grasp_batch_loss
 
     root, _ = small_dataset
     data = GraspSamples(root, "giga", 0.0)
@@ -171,7 +171,7 @@ def test_giga_needs_occupancy_samples(small_dataset, tmp_path):
 
 
 def test_unavailable_cuda_is_an_error():
-    from targo.models.training import TrainingError, resolve_device
+    from targo.models.learning.training import TrainingError, resolve_device
 
     assert resolve_device("cpu") == "cpu"
     if not torch.cuda.is_available():
@@ -184,7 +184,7 @@ def test_unavailable_cuda_is_an_error():
 
 def test_faithful_targo_net_trains_with_its_table_tokens(small_dataset):
     """A config with table tokens sees them at training as the planner gives them at run time."""
-    from targo.models.training import GraspSamples
+    from targo.models.learning.training import GraspSamples
 
     root, _ = small_dataset
     sid = GraspSamples(root, "targo-net", 0.0).train[0]
@@ -223,7 +223,7 @@ def test_the_best_epoch_by_the_planner_in_the_loop_is_kept(small_dataset, tmp_pa
 def test_many_labels_per_pass_match_one_label_per_pass(small_dataset, model):
     """Decoding a target's rows together from one encoding gives each row the same prediction as decoding it
     alone (so the cheaper trainer learns the same function)."""
-    from targo.models.training import GraspSamples, _grasp_batch_loss
+    from targo.models.learning.training import GraspSamples, _grasp_batch_loss
 
     root, _ = small_dataset
     data = GraspSamples(root, model, 0.0)
@@ -238,7 +238,7 @@ def test_many_labels_per_pass_match_one_label_per_pass(small_dataset, model):
 
 
 def test_class_balanced_loss_weighs_each_class_half():
-    from targo.models.targo_net import grasp_loss_masked
+    from targo.models.networks.targo_net import grasp_loss_masked
 
     label = torch.tensor([[1.0, 0, 0, 0, 0, 0]])
     valid = torch.tensor([[True, True, True, True, True, False]])
@@ -254,7 +254,7 @@ def test_class_balanced_loss_weighs_each_class_half():
 
 
 def test_occlusion_balance_evens_out_the_bins():
-    from targo.models.training import _batches, occlusion_weights
+    from targo.models.learning.training import _batches, occlusion_weights
 
     # 900 targets in [0, 0.1), 90 in [0.5, 0.6), 10 in [0.8, 0.9): drawn by bin, each bin equally often at 1
     levels = [0.05] * 900 + [0.55] * 90 + [0.85] * 10
@@ -270,7 +270,7 @@ def test_occlusion_balance_evens_out_the_bins():
 
 
 def test_grasp_samples_read_each_targets_occlusion(small_dataset):
-    from targo.models.training import GraspSamples
+    from targo.models.learning.training import GraspSamples
 
     root, _ = small_dataset
     data = GraspSamples(root, "vgn", 0.0)
@@ -281,7 +281,7 @@ def test_grasp_samples_read_each_targets_occlusion(small_dataset):
 
 
 def test_a_slim_root_gives_the_trainers_the_same_inputs(small_dataset, tmp_path):
-    from targo.models.training import GraspSamples
+    from targo.models.learning.training import GraspSamples
 
     root, _ = small_dataset
     slim = tmp_path / "slim"
@@ -317,8 +317,8 @@ def test_a_slim_root_gives_the_trainers_the_same_inputs(small_dataset, tmp_path)
 
 @pytest.mark.slow  # generates a scene of its own (about 40 s); the slim root's inputs are tested above
 def test_a_slim_root_joins_datagen_runs(small_dataset, tmp_path):
-    from targo.models.datagen import DatagenConfig, generate
-    from targo.models.training import GraspSamples
+    from targo.models.learning.datagen import DatagenConfig, generate
+    from targo.models.learning.training import GraspSamples
 
     root, _ = small_dataset
     other = tmp_path / "seed2"

@@ -6,7 +6,7 @@ import pytest
 
 from targo.core.geometry import invert, look_at
 from targo.drivers.base import Intrinsics
-from targo.models.tsdf import denormalize, model_inputs, normalize, resample, surface_points, tsdf_grid
+from targo.models.perception.tsdf import denormalize, model_inputs, normalize, resample, surface_points, tsdf_grid
 
 INTR = Intrinsics(640, 480, 540.0, 540.0, 320.0, 240.0)
 

@@ -11,7 +11,7 @@ from scipy import ndimage
 from scipy.spatial.transform import Rotation
 
 from targo.core.cell import Workspace
-from targo.models.grasp import Grasp
+from targo.models.planning.grasp import Grasp
 
 
 @dataclass(frozen=True)

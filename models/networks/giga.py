@@ -9,8 +9,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from targo.models.convonet import LocalDecoder, UNet, voxel_planes
-from targo.models.grasp import TrainStep
+from targo.models.networks.convonet import LocalDecoder, UNet, voxel_planes
+from targo.models.networks.train_step import TrainStep
 
 
 class VoxelEncoder(nn.Module):

@@ -14,7 +14,7 @@ import numpy as np
 
 from targo.core.geometry import invert, transform_points
 from targo.drivers.base import Intrinsics
-from targo.models.perception import backproject
+from targo.models.perception.clouds import backproject
 
 TRUNC_VOXELS = 4
 DEPTH_TRUNC = 2.0

@@ -31,8 +31,7 @@ import numpy as np
 
 from targo.core.errors import TargoError
 from targo.core.storage import check_output_file
-from targo.models import checkpoints as ck
-from targo.models.dataset import (
+from targo.models.learning.dataset import (
     SCENE_NAME,
     load_scene,
     read_grasps,
@@ -41,11 +40,12 @@ from targo.models.dataset import (
     scene_files,
     scene_occlusion,
 )
-from targo.models.learned_planners import complete_target, table_points
-from targo.models.point_ops import chamfer_l1
-from targo.models.targo_net import grasp_loss_masked
-from targo.models.train_cache import cache_path, is_slim, read_cached, target_arrays
-from targo.models.tsdf import normalize, resample
+from targo.models.learning.train_cache import cache_path, is_slim, read_cached, target_arrays
+from targo.models.networks import checkpoints as ck
+from targo.models.networks.point_ops import chamfer_l1
+from targo.models.networks.targo_net import grasp_loss_masked
+from targo.models.perception.tsdf import normalize, resample
+from targo.models.planning.learned import complete_target, table_points
 
 logger = logging.getLogger(__name__)
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from targo.core.geometry import invert, transform_points
 from targo.core.storage import check_output_folder
-from targo.models.dataset import (
+from targo.models.learning.dataset import (
     SCENE_NAME,
     DatasetError,
     extrinsic_to_matrix,
@@ -30,8 +30,8 @@ from targo.models.dataset import (
     scene_occlusion,
     write_grasps,
 )
-from targo.models.perception import backproject
-from targo.models.tsdf import resample
+from targo.models.perception.clouds import backproject
+from targo.models.perception.tsdf import resample
 
 CACHE_KEYS = ("grid", "partial", "occluders", "complete", "has_complete", "occ_targ")
 CACHE_VERSION = 1

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from targo.core.errors import TargoError, UnknownNameError
-from targo.models.sam import SamSegmenter
-from targo.models.segmentation import RegionGrowSegmenter, Segmenter
+from targo.models.perception.sam import SamSegmenter
+from targo.models.perception.segmentation import RegionGrowSegmenter, Segmenter
 
 SEGMENTERS = ("region-grow", "sam")
 

@@ -17,7 +17,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from targo.core.geometry import invert, pose, transform_points
-from targo.models.grasp import (
+from targo.models.perception.clouds import Observation, voxel_downsample
+from targo.models.planning.grasp import (
     APPROACH_DISTANCE,
     FINGER_DEPTH,
     MAX_OPENING,
@@ -26,8 +27,7 @@ from targo.models.grasp import (
     gripper_boxes,
     hand_collision,
 )
-from targo.models.perception import Observation, voxel_downsample
-from targo.models.planning import Plan, Planner
+from targo.models.planning.interface import Plan, Planner
 
 
 @dataclass

@@ -41,11 +41,11 @@ class ModelSpec:
 
 
 MODELS = {
-    "giga": ModelSpec("targo.models.giga:GIGA", {"default": {}}, frozenset({"grid", "occupancy"})),
-    "giga-aff": ModelSpec("targo.models.giga:GIGA", {"default": {"affordance_only": True}}),
-    "vgn": ModelSpec("targo.models.vgn:VGN", {"default": {}}),
+    "giga": ModelSpec("targo.models.networks.giga:GIGA", {"default": {}}, frozenset({"grid", "occupancy"})),
+    "giga-aff": ModelSpec("targo.models.networks.giga:GIGA", {"default": {"affordance_only": True}}),
+    "vgn": ModelSpec("targo.models.networks.vgn:VGN", {"default": {}}),
     "targo-net": ModelSpec(
-        "targo.models.targo_net:TargoNet",
+        "targo.models.networks.targo_net:TargoNet",
         {"lite": {"config": "lite"}, "faithful": {"config": "faithful"}},
         frozenset({"grid", "points"}),
     ),

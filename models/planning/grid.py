@@ -18,8 +18,8 @@ import numpy as np
 
 from targo.core.cell import Workspace
 from targo.core.geometry import invert
-from targo.models.grasp import Grasp
-from targo.models.perception import Observation, object_pixels
+from targo.models.perception.clouds import Observation, object_pixels
+from targo.models.planning.grasp import Grasp
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 `RegionGrowSegmenter` needs no weights: it grows a region from the prompt over pixels joined without a depth
 discontinuity or a change of chromaticity, within the pixels where objects can be. SAM plugs in behind the
-same `Segmenter` interface (`targo.models.sam`).
+same `Segmenter` interface (`targo.models.perception.sam`).
 """
 
 from __future__ import annotations

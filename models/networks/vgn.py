@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from targo.models.grasp import TrainStep
+from targo.models.networks.train_step import TrainStep
 
 
 def _conv(cin: int, cout: int, k: int, stride: int = 1) -> nn.Conv3d:

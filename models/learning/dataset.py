@@ -31,9 +31,9 @@ from targo.core.levels import bin_of
 from targo.core.storage import check_output_folder, check_regular_file
 from targo.drivers.base import Intrinsics
 from targo.drivers.sim.truth import sim_occlusion_levels
-from targo.models.grasp_sampling import hull_tsdf
-from targo.models.safe_pickle import load_mesh_pose_dict
-from targo.models.tsdf import model_inputs
+from targo.models.learning.safe_pickle import load_mesh_pose_dict
+from targo.models.perception.tsdf import model_inputs
+from targo.models.planning.grasp_sampling import hull_tsdf
 
 SCENE_NAME = re.compile(r"^(?P<scene>.+)_(?P<kind>[cs])_(?P<target>\d+)$")
 GRASP_COLUMNS = ("scene_id", "qx", "qy", "qz", "qw", "x", "y", "z", "width", "label")

@@ -7,16 +7,12 @@ fingers close along +-y and reach FINGER_DEPTH along +z.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from targo.core.geometry import invert, pose, transform_points
 from targo.core.gripper import PANDA_HAND
-
-if TYPE_CHECKING:  # torch loads only where a network runs
-    from torch import Tensor
 
 HAND = PANDA_HAND  # the gripper the planners plan for
 MAX_OPENING = HAND.max_opening
@@ -26,20 +22,6 @@ APPROACH_DISTANCE = 0.05  # pre-grasp: backed off along -z
 # Boxes (min xyz, max xyz) in the grasp frame at full opening.
 FINGER_BOXES = HAND.finger_boxes()
 PALM_BOXES = HAND.palm()
-
-
-@dataclass
-class TrainStep:
-    """What a grasp network gives the trainer for one batch: quality, rotation and width at the labelled
-    points (B, N, ...), an extra loss of its own (GIGA's occupancy BCE) or None, and the occupancy predictions
-    and truth (flat bool arrays) for the validation's IoU, or None."""
-
-    qual: Tensor
-    rot: Tensor
-    width: Tensor
-    extra_loss: Tensor | None = None
-    occ_pred: np.ndarray | None = None
-    occ_true: np.ndarray | None = None
 
 
 @dataclass

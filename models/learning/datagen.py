@@ -50,12 +50,19 @@ from targo.drivers.sim.camera import TARGO_INTRINSICS
 from targo.drivers.sim.hand import FloatingHand, execute_grasp
 from targo.drivers.sim.objects import contains, is_test_object, training_objects
 from targo.drivers.sim.world import SimConfig, SimWorld
-from targo.models.antipodal import AntipodalPlanner
-from targo.models.dataset import Setup, scene_arrays, write_grasps, write_mesh_pose_dict, write_occupancy, write_scene
-from targo.models.grasp import FINGER_DEPTH, HAND
-from targo.models.label_filter import CandidateFilter, Scene, scene_solids
-from targo.models.perception import observe
-from targo.models.tsdf import CROP_MARGIN, resample
+from targo.models.learning.dataset import (
+    Setup,
+    scene_arrays,
+    write_grasps,
+    write_mesh_pose_dict,
+    write_occupancy,
+    write_scene,
+)
+from targo.models.learning.label_filter import CandidateFilter, Scene, scene_solids
+from targo.models.perception.clouds import observe
+from targo.models.perception.tsdf import CROP_MARGIN, resample
+from targo.models.planning.antipodal import AntipodalPlanner
+from targo.models.planning.grasp import FINGER_DEPTH, HAND
 
 log = logging.getLogger(__name__)
 

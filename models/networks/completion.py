@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from targo.models.point_ops import chamfer_l1, farthest_point_sample, gather, knn
+from targo.models.networks.point_ops import chamfer_l1, farthest_point_sample, gather, knn
 
 
 @dataclass(frozen=True)

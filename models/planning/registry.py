@@ -12,15 +12,21 @@ import os
 from pathlib import Path
 
 from targo.core.errors import TargoError, UnknownNameError
-from targo.models.checkpoints import CheckpointError, find_checkpoints, load_checkpoint, load_model, load_official
-from targo.models.planning import Planner
+from targo.models.networks.checkpoints import (
+    CheckpointError,
+    find_checkpoints,
+    load_checkpoint,
+    load_model,
+    load_official,
+)
+from targo.models.planning.interface import Planner
 
 # name -> (module:attr, checkpoint model names it accepts)
 PLANNERS = {
-    "antipodal": ("targo.models.antipodal:AntipodalPlanner", ()),
-    "giga": ("targo.models.learned_planners:GigaPlanner", ("giga", "giga-aff")),
-    "vgn": ("targo.models.learned_planners:VgnPlanner", ("vgn",)),
-    "targo-net": ("targo.models.learned_planners:TargoNetPlanner", ("targo-net",)),
+    "antipodal": ("targo.models.planning.antipodal:AntipodalPlanner", ()),
+    "giga": ("targo.models.planning.learned:GigaPlanner", ("giga", "giga-aff")),
+    "vgn": ("targo.models.planning.learned:VgnPlanner", ("vgn",)),
+    "targo-net": ("targo.models.planning.learned:TargoNetPlanner", ("targo-net",)),
 }
 NOT_BUILT: tuple[str, ...] = ()
 # what run-trial plans with unless told: TARGO-Net, the benchmark's best planner where the camera sees least,

@@ -11,9 +11,10 @@ from dataclasses import replace
 import numpy as np
 
 from targo.core.geometry import invert
-from targo.models.convonet import query_grid, sample_planes
-from targo.models.grasp import hand_collision
-from targo.models.grasp_sampling import (
+from targo.models.networks.convonet import query_grid, sample_planes
+from targo.models.perception.tsdf import CROP_MARGIN, denormalize, normalize, resample, tsdf_grid
+from targo.models.planning.grasp import hand_collision
+from targo.models.planning.grasp_sampling import (
     SamplingConfig,
     hull_tsdf,
     observed_target_shell,
@@ -23,9 +24,8 @@ from targo.models.grasp_sampling import (
     voxel_steps,
     why_no_grasp,
 )
-from targo.models.planning import Plan, Planner
-from targo.models.planning_grid import PlanningGrid, TargetTooLarge, grasps_to_task, grid_observation, place_grid
-from targo.models.tsdf import CROP_MARGIN, denormalize, normalize, resample, tsdf_grid
+from targo.models.planning.grid import PlanningGrid, TargetTooLarge, grasps_to_task, grid_observation, place_grid
+from targo.models.planning.interface import Plan, Planner
 
 log = logging.getLogger(__name__)
 

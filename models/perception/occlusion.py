@@ -12,8 +12,8 @@ import numpy as np
 
 from targo.core.geometry import transform_points
 from targo.core.levels import occlusion_level
-from targo.models.perception import largest_cluster, object_pixels, pixel_rays, task_points
-from targo.models.segmentation import SegmentationError
+from targo.models.perception.clouds import largest_cluster, object_pixels, pixel_rays, task_points
+from targo.models.perception.segmentation import SegmentationError
 
 
 def occlusion_from_segmentation(seg_scene: np.ndarray, seg_alone: np.ndarray, target_id: int) -> float:

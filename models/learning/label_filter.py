@@ -29,7 +29,7 @@ from scipy import ndimage
 from targo.core.geometry import invert, transform_points
 from targo.core.gripper import GripperGeometry
 from targo.drivers.sim.objects import ObjectSpec, contains
-from targo.models.grasp import APPROACH_DISTANCE, box_corners, points_in_boxes
+from targo.models.planning.grasp import APPROACH_DISTANCE, box_corners, points_in_boxes
 
 
 def _half_extents(spec: ObjectSpec) -> np.ndarray | None:

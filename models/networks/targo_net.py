@@ -20,9 +20,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from targo.models.completion import COMPLETION_CONFIGS, ShapeCompletion
-from targo.models.convonet import LocalDecoder, UNet, voxel_planes
-from targo.models.grasp import TrainStep
+from targo.models.networks.completion import COMPLETION_CONFIGS, ShapeCompletion
+from targo.models.networks.convonet import LocalDecoder, UNet, voxel_planes
+from targo.models.networks.train_step import TrainStep
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ import numpy as np
 
 from targo.core.errors import ConfigError
 from targo.drivers.base import RGBDFrame
-from targo.models.segmentation import MaskResult, Prompt, SegmentationError, Segmenter, check_mask
+from targo.models.perception.segmentation import MaskResult, Prompt, SegmentationError, Segmenter, check_mask
 
 CHECKPOINTS = {"vit_b": "sam_vit_b_01ec64.pth", "vit_l": "sam_vit_l_0b3195.pth", "vit_h": "sam_vit_h_4b8939.pth"}
 EMBED_DIM = {768: "vit_b", 1024: "vit_l", 1280: "vit_h"}  # image_encoder.pos_embed's last axis

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from targo.models.grasp import Grasp
+from targo.models.planning.grasp import Grasp
 
 
 @dataclass
@@ -34,7 +34,7 @@ class Planner(abc.ABC):
 
     @abc.abstractmethod
     def plan(self, obs) -> Plan:
-        """Plan grasps on the target of `obs` (a `targo.models.perception.Observation`)."""
+        """Plan grasps on the target of `obs` (a `targo.models.perception.clouds.Observation`)."""
 
     def provenance(self) -> dict:
         """{"path", "sha256"} of the weights behind the grasps; {} for a planner without weights."""
