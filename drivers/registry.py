@@ -13,11 +13,10 @@ cell share (the config's folder; the simulated camera, arm and gripper share one
 from __future__ import annotations
 
 import dataclasses
-import importlib
-from importlib.metadata import EntryPoint, entry_points
 
 from targo.core.errors import ConfigError, TargoError, UnknownNameError
 from targo.core.options import describe
+from targo.core.registry import Registry
 from targo.drivers.context import DriverContext
 from targo.drivers.guard import driver_failure, guard
 
@@ -39,46 +38,30 @@ BUILTIN: dict[tuple[str, str], str] = {
 }
 
 
-def _plugins() -> dict[tuple[str, str], EntryPoint]:
-    found = {}
-    for ep in entry_points(group=ENTRY_POINT_GROUP):
-        kind, _, type_name = ep.name.partition(".")
-        if kind in KINDS and type_name:
-            found[(kind, type_name)] = ep
-    return found
+REGISTRIES = {
+    kind: Registry(
+        f"{kind} driver",
+        {t: target for (k, t), target in BUILTIN.items() if k == kind},
+        group=ENTRY_POINT_GROUP,
+        prefix=f"{kind}.",
+    )
+    for kind in KINDS
+}
 
 
 def known_types(kind: str) -> list[str]:
-    names = {t for (k, t) in BUILTIN if k == kind} | {t for (k, t) in _plugins() if k == kind}
-    return sorted(names)
+    return REGISTRIES[kind].names()
 
 
 def all_drivers() -> list[tuple[str, str, str]]:
     """(kind, type, where it comes from) for `targo drivers list`."""
-    rows = [(k, t, f"built-in ({target})") for (k, t), target in BUILTIN.items()]
-    rows += [(k, t, f"plugin {ep.value}") for (k, t), ep in _plugins().items() if (k, t) not in BUILTIN]
-    return sorted(rows)
+    return sorted((kind, t, reg.source(t)) for kind, reg in REGISTRIES.items() for t in reg.names())
 
 
 def driver_class(kind: str, type_name: str):
     if kind not in KINDS:
         raise UnknownNameError("driver kind", kind, KINDS)
-    if (kind, type_name) in BUILTIN:
-        module, _, attr = BUILTIN[(kind, type_name)].partition(":")
-        return getattr(importlib.import_module(module), attr)
-    plugin = _plugins().get((kind, type_name))
-    if plugin is None:
-        raise UnknownNameError(f"{kind} driver", type_name, known_types(kind))
-    try:
-        return plugin.load()
-    except SystemExit as e:  # a plugin that exits at import must not end targo with its code (0: "success")
-        raise ConfigError(
-            f"{kind} driver {type_name!r} failed to load from {plugin.value}: it called sys.exit({e.code!r}) at import"
-        ) from None
-    except Exception as e:  # a broken plugin is the user's environment, not our bug
-        raise ConfigError(
-            f"{kind} driver {type_name!r} failed to load from {plugin.value}: {type(e).__name__}: {e}"
-        ) from e
+    return REGISTRIES[kind].load(type_name)
 
 
 def driver_options(kind: str, type_name: str) -> list[dict]:

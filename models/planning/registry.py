@@ -11,7 +11,8 @@ import importlib.resources
 import os
 from pathlib import Path
 
-from targo.core.errors import TargoError, UnknownNameError
+from targo.core.errors import TargoError
+from targo.core.registry import Registry
 from targo.models.networks.checkpoints import (
     CheckpointError,
     find_checkpoints,
@@ -28,7 +29,10 @@ PLANNERS = {
     "vgn": ("targo.models.planning.learned:VgnPlanner", ("vgn",)),
     "targo-net": ("targo.models.planning.learned:TargoNetPlanner", ("targo-net",)),
 }
-NOT_BUILT: tuple[str, ...] = ()
+# a lab's own planners: an installed package registers `my-model = "pkg.module:factory"` in this group; the
+# factory takes the checkpoint path (or None) and returns a Planner
+ENTRY_POINT_GROUP = "targo.planners"
+REGISTRY = Registry("planner", {name: target for name, (target, _) in PLANNERS.items()}, group=ENTRY_POINT_GROUP)
 # what run-trial plans with unless told: TARGO-Net, the benchmark's best planner where the camera sees least,
 # when its weights are there; else the analytic planner, which needs none
 DEFAULT_PLANNER = "targo-net"
@@ -50,7 +54,7 @@ class NoCheckpointError(TargoError):
 
 
 def planner_names() -> list[str]:
-    return sorted(PLANNERS)
+    return REGISTRY.names()
 
 
 def _default_checkpoint(models: tuple[str, ...]) -> Path | None:
@@ -62,21 +66,17 @@ def _default_checkpoint(models: tuple[str, ...]) -> Path | None:
 
 
 def planner_class(name: str):
-    """The class behind planner `name` and the checkpoint models it accepts."""
-
-    if name not in PLANNERS:
-        if name in NOT_BUILT:
-            raise UnknownNameError("planner", name, planner_names() + [f"({n}: not built yet)" for n in NOT_BUILT])
-        raise UnknownNameError("planner", name, planner_names())
-    target, models = PLANNERS[name]
-    module, _, attr = target.partition(":")
-    return getattr(importlib.import_module(module), attr), models
+    """The class behind planner `name` (a plugin's factory) and the checkpoint models it accepts (None for a
+    plugin: its factory reads its own checkpoint)."""
+    return REGISTRY.load(name), PLANNERS[name][1] if name in PLANNERS else None
 
 
 def make_planner(name: str, checkpoint: str | Path | None = None, official: bool = False) -> Planner:
     """The planner `name`; learned ones load `checkpoint` (a targo checkpoint, or with `official` a bare
     official GIGA / VGN state dict)."""
     cls, models = planner_class(name)
+    if models is None:
+        return _plugin_planner(name, cls, checkpoint, official)
     if not models:
         if checkpoint is not None:
             raise TargoError(f"planner {name} uses no checkpoint")
@@ -118,6 +118,22 @@ def make_planner(name: str, checkpoint: str | Path | None = None, official: bool
             )
         net, meta = load_model(checkpoint)
     return cls(net, {**meta, "path": str(Path(checkpoint).resolve())})
+
+
+def _plugin_planner(name: str, factory, checkpoint: str | Path | None, official: bool) -> Planner:
+    """A plugin's planner: its factory called with the checkpoint path (or None); anything it raises, or
+    anything but a Planner it returns, is one line."""
+    if official:
+        raise TargoError(f"--official-weights is for GIGA and VGN files, not planner {name}")
+    try:
+        planner = factory(Path(checkpoint) if checkpoint is not None else None)
+    except TargoError:
+        raise
+    except Exception as e:
+        raise TargoError(f"planner {name} ({REGISTRY.source(name)}) failed to build: {type(e).__name__}: {e}") from e
+    if not isinstance(planner, Planner):
+        raise TargoError(f"planner {name} ({REGISTRY.source(name)}) returned a {type(planner).__name__}, not a Planner")
+    return planner
 
 
 def default_planner() -> tuple[Planner, str, str | None]:
