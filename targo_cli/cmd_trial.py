@@ -177,11 +177,11 @@ def run_trial(
     check_protocol_name(protocol, dry_run)
     for sig in (signal.SIGINT, signal.SIGTERM):  # both stop the arm, even if a library swallows the interrupt
         signal.signal(sig, request_stop)
-    planner, planner_obj, fallback = _planner(planner, checkpoint, official_weights, threads)
     protocol = f"{protocol}-dry-run" if dry_run else protocol  # rehearsals never mix with judged trials
     directory = protocol_dir(logs, protocol)
     check_writable(directory, keep=False)  # made when the first trial is written
-    config = load_config(cell)
+    config = load_config(cell)  # a bad config is refused before seconds of native libraries load
+    planner, planner_obj, fallback = _planner(planner, checkpoint, official_weights, threads)
     console = Console(stderr=as_json)
     console.print(f"planner: {describe(planner, planner_obj)}", soft_wrap=True, highlight=False)
     if fallback:
