@@ -58,7 +58,11 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
         "Hand-eye calibration of the camera (ChArUco board, every OpenCV method, best kept).",
     ),
     "dataset": ("cmd_dataset", "app", "Read TARGO / VGN datasets (setup.json, grasps.csv, scenes/, mesh_pose_dict/)."),
-    "models": ("cmd_models", "app", "Model checkpoints (targo format; official GIGA / VGN state dicts load too)."),
+    "models": (
+        "cmd_models",
+        "app",
+        "Model checkpoints (targo format; official GIGA / VGN state dicts load too) and the planners.",
+    ),
     "train": ("cmd_train", "app", "Train the completion module or a grasp network (checkpoints in targo's format)."),
 }
 

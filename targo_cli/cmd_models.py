@@ -12,7 +12,7 @@ from rich.table import Table
 
 from targo.core.errors import ConfigError
 from targo.models.networks.checkpoints import find_checkpoints
-from targo.models.planning.registry import checkpoint_dirs
+from targo.models.planning.registry import PLANNERS, REGISTRY, checkpoint_dirs, planner_names
 
 app = typer.Typer(
     rich_markup_mode=None,
@@ -92,3 +92,22 @@ def _k(n) -> str:
         return "0"
     n = int(n)
     return f"{n / 1e6:.1f}M" if n >= 1e6 else f"{n / 1e3:.1f}k" if n >= 1e3 else str(n)
+
+
+@app.command("planners")
+def planners_cmd(as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False) -> None:
+    """The planners `--planner` takes: built in, or installed by a package (entry-point group targo.planners)."""
+    rows = []
+    for name in planner_names():
+        _, models = PLANNERS.get(name, (None, None))
+        weights = "none" if models == () else ", ".join(models) if models else "its own (--checkpoint)"
+        rows.append({"name": name, "source": REGISTRY.source(name), "checkpoints": weights})
+    if as_json:
+        print(json.dumps(rows, indent=2))
+        return
+    t = Table(title="planners (--planner)", expand=False)
+    for c in ("name", "source", "checkpoints"):
+        t.add_column(c)
+    for r in rows:
+        t.add_row(r["name"], "built-in" if r["source"].startswith("built-in") else r["source"], r["checkpoints"])
+    Console().print(t)

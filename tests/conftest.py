@@ -34,14 +34,14 @@ def targo(*args, cwd=None, env=None, timeout=300):
     return subprocess.run([*TARGO, *map(str, args)], capture_output=True, text=True, cwd=cwd, env=env, timeout=timeout)
 
 
-def plugin_site(tmp_path, name: str, drivers: str) -> tuple[Path, dict]:
-    """A site folder holding an installed distribution `name` whose `targo.drivers` entry points are the lines
+def plugin_site(tmp_path, name: str, drivers: str, group: str = "targo.drivers") -> tuple[Path, dict]:
+    """A site folder holding an installed distribution `name` whose entry points in `group` are the lines
     `drivers` (modules from tests/plugins), and the environment a `targo` subprocess finds them with."""
     site = tmp_path / "site"
     dist = site / f"{name.replace('-', '_')}-0.1.dist-info"
     dist.mkdir(parents=True)
     (dist / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text("[targo.drivers]\n" + drivers)
+    (dist / "entry_points.txt").write_text(f"[{group}]\n" + drivers)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), str(PLUGINS), os.environ.get("PYTHONPATH", "")]))
     return site, env
 
