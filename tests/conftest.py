@@ -29,9 +29,54 @@ def rerun_env(tmp_path):
     return env
 
 
-def targo(*args, cwd=None, env=None, timeout=300):
-    """Run the real `targo` command in a subprocess."""
-    return subprocess.run([*TARGO, *map(str, args)], capture_output=True, text=True, cwd=cwd, env=env, timeout=timeout)
+def targo(*args, cwd=None, env=None, timeout=300, process=False):
+    """Run the `targo` command: in this process (its `main`, as the console script calls it, with stdout and
+    stderr captured), or in a subprocess when the test needs one (`process`, or an `env` such as a plugin
+    site's). In-process runs skip seconds of interpreter and native-library start-up per call; what only a
+    process shows (signals, the console script itself) has tests of its own that run one."""
+    if process or env is not None:
+        return subprocess.run(
+            [*TARGO, *map(str, args)], capture_output=True, text=True, cwd=cwd, env=env, timeout=timeout
+        )
+    return run_in_process([str(a) for a in args], cwd)
+
+
+def run_in_process(argv: list[str], cwd=None) -> subprocess.CompletedProcess:
+    """`targo.app.main(argv)` as a process would see it: its own stdout/stderr, the working folder, and the
+    signal handlers and logging it changes put back afterwards; an exception that escapes main is a
+    traceback on stderr and exit 1, as the interpreter would make it."""
+    import contextlib
+    import io
+    import logging
+    import signal
+    import traceback
+
+    from targo.app import main
+
+    out, err = io.StringIO(), io.StringIO()
+    handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    root = logging.getLogger()
+    saved = (root.handlers[:], root.level)
+    here = os.getcwd()
+    code = 0
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(argv)
+            except SystemExit as e:
+                code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+            except BaseException:
+                traceback.print_exc()
+                code = 1
+    finally:
+        os.chdir(here)
+        for sig, h in handlers.items():
+            signal.signal(sig, h)
+        root.handlers[:] = saved[0]
+        root.setLevel(saved[1])
+    return subprocess.CompletedProcess(["targo", *argv], code, out.getvalue(), err.getvalue())
 
 
 def plugin_site(tmp_path, name: str, drivers: str, group: str = "targo.drivers") -> tuple[Path, dict]:
