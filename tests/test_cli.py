@@ -23,7 +23,7 @@ def _one_line_error(proc, *words):
 
 
 def test_help_lists_every_command():
-    out = targo("--help")
+    out = targo("--help", process=True)  # the real console command, in its own process
     assert out.returncode == 0
     for cmd in ("run-trial", "review", "protocol", "drivers"):
         assert cmd in out.stdout
@@ -97,7 +97,7 @@ def test_bad_command_lines_are_usage_errors(tmp_path, args, words):
 
 
 def test_unknown_level(tmp_path):
-    p = targo("run-trial", "--level", "extreme", "--logs", tmp_path)
+    p = targo("run-trial", "--level", "extreme", "--logs", tmp_path, process=True)  # bad input, as a process exits
     _one_line_error(p, "unknown level 'extreme'", "easy, hard, medium")
     assert not any(tmp_path.iterdir())
 
