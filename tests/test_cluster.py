@@ -74,21 +74,46 @@ def test_cli_datagen_on_a_local_ray_instance_equals_the_local_pool(local_run, tm
         2,
         "--ray",
         "auto",
+        process=True,
     )
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["scenes"] == SCENES
     assert not ray.is_initialized()
     _same_data(local_run, out)
     # resumable like the local pool: a second call finds every scene done and starts no task
-    r = targo("datagen", "--out", out, "--scenes", SCENES, "--seed", SEED, "--candidates", CANDIDATES, "--ray", "auto")
+    r = targo(
+        "datagen",
+        "--out",
+        out,
+        "--scenes",
+        SCENES,
+        "--seed",
+        SEED,
+        "--candidates",
+        CANDIDATES,
+        "--ray",
+        "auto",
+        process=True,
+    )
     assert r.returncode == 0, r.stderr
     _same_data(local_run, out)
 
 
 def test_an_unreachable_or_malformed_cluster_address_is_one_line(tmp_path):
-    r = targo("datagen", "--out", tmp_path / "x", "--scenes", 1, "--ray", "127.0.0.1:1")
+    r = targo("datagen", "--out", tmp_path / "x", "--scenes", 1, "--ray", "127.0.0.1:1", process=True)
     assert r.returncode == 3 and "cannot start or join Ray at '127.0.0.1:1'" in r.stderr
-    r = targo("benchmark", "--scenes", 1, "--planner", "antipodal", "--ray", "head-node", "--out", tmp_path / "b")
+    r = targo(
+        "benchmark",
+        "--scenes",
+        1,
+        "--planner",
+        "antipodal",
+        "--ray",
+        "head-node",
+        "--out",
+        tmp_path / "b",
+        process=True,
+    )
     assert r.returncode == 2 and "--ray takes 'auto' or a cluster's HOST:PORT" in r.stderr
     assert not (tmp_path / "x").exists() and not (tmp_path / "b").exists()  # refused before anything was written
     assert "Traceback" not in r.stderr
@@ -200,7 +225,7 @@ def test_ctrl_c_cancels_the_tasks_and_keeps_the_finished_scenes(local_run, tmp_p
     assert p.returncode == 130 and "interrupted" in err and "Traceback" not in err
     kept = sorted(f.name for f in (out / "done").iterdir())
     assert 1 <= len(kept) < 8 and not _scene_workers()
-    r = targo(*args)  # the same command resumes; its scenes equal the local run's
+    r = targo(*args, process=True)  # the same command resumes; its scenes equal the local run's
     assert r.returncode == 0, r.stderr
     assert len(list((out / "done").iterdir())) == 8
     for f in sorted((local_run / "done").iterdir()):
