@@ -29,14 +29,14 @@ def rerun_env(tmp_path):
     return env
 
 
-def targo(*args, cwd=None, env=None, timeout=300, process=False):
+def targo(*args, cwd=None, env=None, timeout=None, process=False):
     """Run the `targo` command: in this process (its `main`, as the console script calls it, with stdout and
-    stderr captured), or in a subprocess when the test needs one (`process`, or an `env` such as a plugin
-    site's). In-process runs skip seconds of interpreter and native-library start-up per call; what only a
+    stderr captured), or in a subprocess when the test needs one (`process`, an `env` such as a plugin
+    site's, or a `timeout` that a hang must not outlast). In-process runs skip seconds of interpreter and native-library start-up per call; what only a
     process shows (signals, the console script itself) has tests of its own that run one."""
-    if process or env is not None:
+    if process or env is not None or timeout is not None:
         return subprocess.run(
-            [*TARGO, *map(str, args)], capture_output=True, text=True, cwd=cwd, env=env, timeout=timeout
+            [*TARGO, *map(str, args)], capture_output=True, text=True, cwd=cwd, env=env, timeout=timeout or 300
         )
     return run_in_process([str(a) for a in args], cwd)
 

@@ -50,6 +50,7 @@ def test_a_disk_filling_while_recording_keeps_every_row(small_disk, tmp_path):
         "--min-free-mb",
         "0",
         cwd=tmp_path,
+        process=True,  # a writer thread that dies of a full disk must not outlive it into other tests
     )
     assert p.returncode == 3, p.stderr  # trials ended badly (recordings lost): not 0, not "nothing was done"
     assert "Traceback" not in p.stderr and "have no recording" in p.stdout
