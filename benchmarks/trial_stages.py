@@ -14,7 +14,8 @@ from targo.drivers.sim.objects import catalog
 from targo.models.perception.registry import make_segmenter
 from targo.models.planning.registry import make_planner
 from targo.protocols.cell_config import build_cell, load_config
-from targo.protocols.trial import SimOperator, TrialOptions, run_trial
+from targo.protocols.sim_operator import SimOperator
+from targo.protocols.trial import TrialOptions, run_trial
 
 
 def main() -> None:

@@ -16,7 +16,7 @@ import numpy as np
 from targo.calibration.files import read_check
 from targo.core.errors import ConfigError, NotReadyError
 from targo.drivers.cell import Cell
-from targo.protocols.trial import SimOperator
+from targo.protocols.sim_operator import SimOperator
 
 
 def _when(text: str | None) -> _dt.datetime | None:

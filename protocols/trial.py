@@ -19,21 +19,20 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from targo.core.errors import ConfigError, DriverError, NoGraspError, NotReadyError, TargoError, UnreachableError
+from targo.core.errors import DriverError, NoGraspError, NotReadyError, TargoError, UnreachableError
 from targo.core.geometry import pose, rotation_angle
 from targo.core.interrupts import STOP_REQUESTED, check_stop
 from targo.core.levels import level_range
 from targo.drivers.base import GraspState
 from targo.drivers.cell import Cell
 from targo.drivers.safety import SafeArm
-from targo.drivers.sim.truth import SimTruth
 from targo.models.perception.clouds import fuse_frames, object_pixels, observe, task_points
 from targo.models.perception.occlusion import estimate_occlusion
-from targo.models.perception.segmentation import Prompt, Segmenter, operator_click
+from targo.models.perception.segmentation import Prompt, Segmenter
 from targo.models.planning.grasp import Grasp
 from targo.models.planning.interface import Plan, Planner
 from targo.protocols.recording import TrialObserver, TrialRecording
-from targo.protocols.scenes import SceneSetupError, draw_scene
+from targo.protocols.scenes import SceneSetupError
 from targo.protocols.tracker import TrialRow
 
 log = logging.getLogger(__name__)
@@ -99,62 +98,6 @@ class Operator:
     def truth(self, cell: Cell) -> list:
         """Ground-truth object boxes for the recording, where the operator knows them (the sim does)."""
         return []
-
-
-class SimOperator(Operator):
-    """Sets packed scenes at the asked level, clicks the visible target, and judges by the container: what it
-    knows, it asks the simulator's ground truth (`SimTruth`, the frame's `truth`)."""
-
-    def __init__(self, objects: dict):
-        self.objects = objects
-        self.target_uid: int | None = None
-        self.touched: set[int] = set()
-
-    @staticmethod
-    def check_cell(cell: Cell) -> None:
-        """The simulated operator clicks the target and judges from the sim's ground truth: a sim cell whose
-        camera is another driver (a replay of recorded frames) has none to give it."""
-        if not cell.camera.ground_truth:
-            raise ConfigError(
-                f"a simulated cell's operator clicks the target from the sim camera's ground truth, and this "
-                f'cell\'s camera ({cell.camera.name}) has none: use [camera] type = "sim", or real arm and '
-                "gripper drivers for a real cell"
-            )
-
-    def set_up_scene(self, cell, level, rng):
-        self.check_cell(cell)
-        setup = draw_scene(cell.sim, self.objects, rng, level or (0.0, 0.9))
-        self.target_uid = setup.target_uid
-        self.touched = set()
-        return SceneInfo(setup.object_names, setup.target_name, setup.occlusion_level, "sim-exact")
-
-    def prompt(self, cell, frame):
-        return Prompt(point=operator_click(frame.truth.visible(self.target_uid)))
-
-    def after_close(self, cell, grasp_state):
-        self.touched = SimTruth(cell.sim).finger_contacts()
-
-    def judge(self, cell, grasp_state):
-        truth = SimTruth(cell.sim)
-        truth.settle(max_time=1.5)
-        inside = truth.inside(cell.container)
-        if self.target_uid in inside:
-            return Judgement(True)
-        if inside:
-            return Judgement(False, "wrong object")
-        if grasp_state is not None and grasp_state.object_detected:
-            if self.target_uid not in self.touched:
-                return Judgement(False, "grasped another object")
-            return Judgement(False, "dropped")
-        return Judgement(False, "empty grasp")
-
-    def truth(self, cell):
-        return SimTruth(cell.sim).boxes()
-
-    def mask_iou(self, frame, mask):
-        truth = frame.truth.visible(self.target_uid)
-        union = (truth | mask).sum()
-        return float((truth & mask).sum() / union) if union else None
 
 
 @dataclass

@@ -24,7 +24,7 @@ from targo.models.perception.sam import CHECKPOINTS as SAM_MODELS
 from targo.models.perception.segmentation import Prompt, SegmentationError, Segmenter
 from targo.protocols.cell_config import build_cell, load_config
 from targo.protocols.selection import SelectionViewer, parse_prompt, parse_typed, select_target
-from targo.protocols.trial import SimOperator
+from targo.protocols.sim_operator import SimOperator
 
 # the command's options, one alias each (the signature stays a line per option)
 _Point = Annotated[Optional[str], typer.Option(help="Prompt point X,Y in pixels.")]

@@ -40,8 +40,9 @@ from targo.protocols.cell_config import build_cell, load_config
 from targo.protocols.motion_checks import check_protocol_name, trial_cell_warnings
 from targo.protocols.protocol import ProtocolRun, protocol_dir, run_trials
 from targo.protocols.selection import SelectionViewer
+from targo.protocols.sim_operator import SimOperator
 from targo.protocols.terminal_operator import TerminalOperator
-from targo.protocols.trial import Operator, SimOperator, TrialOptions, TrialResult
+from targo.protocols.trial import Operator, TrialOptions, TrialResult
 
 # the command's options, one alias each (the signature stays a line per option)
 _Level = Annotated[

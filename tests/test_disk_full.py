@@ -14,7 +14,8 @@ from targo.models.perception.segmentation import RegionGrowSegmenter
 from targo.models.planning.antipodal import AntipodalPlanner
 from targo.protocols import tracker as tracker_module
 from targo.protocols.protocol import run_trials
-from targo.protocols.trial import SimOperator, TrialOptions
+from targo.protocols.sim_operator import SimOperator
+from targo.protocols.trial import TrialOptions
 
 
 @pytest.fixture

@@ -8,7 +8,8 @@ import numpy as np
 from targo.drivers.sim.objects import catalog
 from targo.models.perception.segmentation import RegionGrowSegmenter
 from targo.models.planning.antipodal import AntipodalPlanner
-from targo.protocols.trial import SimOperator, TrialOptions, run_trial
+from targo.protocols.sim_operator import SimOperator
+from targo.protocols.trial import TrialOptions, run_trial
 
 
 def _entities(path):

@@ -8,7 +8,8 @@ from targo.drivers.sim.objects import TEST_OBJECTS, ObjectSpec, catalog, is_test
 from targo.models.perception.segmentation import RegionGrowSegmenter
 from targo.models.planning.antipodal import AntipodalPlanner
 from targo.protocols.scenes import draw_scene
-from targo.protocols.trial import SimOperator, TrialOptions, run_trial
+from targo.protocols.sim_operator import SimOperator
+from targo.protocols.trial import TrialOptions, run_trial
 
 
 def test_catalog_has_18_graspable_test_objects():
