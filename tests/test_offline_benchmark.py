@@ -4,6 +4,7 @@ import json
 import os
 
 import numpy as np
+import pytest
 from conftest import targo
 
 from targo.protocols.offline_benchmark import completion_metrics
@@ -112,6 +113,7 @@ def test_giga_completion_keeps_the_component_on_the_target():
     assert occupancy_target_points(-(logits**2), truth, size) is None
 
 
+@pytest.mark.slow  # GIGA planning and its occupancy over a whole scene: about 2 minutes
 def test_benchmark_scores_gigas_scene_completion():
     """GIGA (with its occupancy decoder) gets completion metrics; GIGA-Aff has none to give."""
     import torch
@@ -132,6 +134,7 @@ def test_benchmark_scores_gigas_scene_completion():
     assert json.loads(json.dumps(d)) == d  # no NaN in the JSON
 
 
+@pytest.mark.slow  # two official state dicts through the benchmark command
 def test_benchmark_takes_official_weights(tmp_path):
     """An official GIGA state dict (a bare dict of tensors) is refused by name without --official-weights
     and benchmarked with it; the plot shows each bin's count."""

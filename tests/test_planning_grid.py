@@ -108,7 +108,7 @@ class _BothPaths(Planner):
         return plan
 
 
-@pytest.mark.parametrize("name", ["targo-net", "giga", "vgn"])
+@pytest.mark.parametrize("name", [pytest.param("targo-net", marks=pytest.mark.slow), "giga", "vgn"])
 def test_plans_in_the_0_3_m_cell_are_unchanged_by_the_grid(name):
     """On the 0.3 m benchmark's scenes (seed 12345) the grid is the cell's: every grasp of every target is
     the one the planner made on the cell's grid, bit for bit."""

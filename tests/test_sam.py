@@ -60,6 +60,7 @@ def test_checkpoint_errors_name_the_expected_file(tmp_path):
         load_sam("vit_b", tmp_path / "bad.pth")
 
 
+@pytest.mark.slow  # a vit_b image embedding on the CPU; loading and refusals stay in the default suite
 def test_prompts_through_the_real_predictor(random_vit_b):
     seg = make_segmenter("sam", checkpoint=random_vit_b, model="vit_b", max_fraction=1.0)
     frame = _frame()

@@ -18,6 +18,7 @@ def test_split_is_by_scene_and_stable():
     assert 150 < len(val) < 250 and val == [n for n in names if is_validation(n, 0.1)]
 
 
+@pytest.mark.slow  # the completion also trains, and resumes, in test_train_completion_then_grasp_then_resume
 def test_completion_learns_on_one_batch(small_dataset):
     from targo.models.networks.completion import COMPLETION_CONFIGS, ShapeCompletion
 
@@ -80,7 +81,7 @@ def test_train_completion_then_grasp_then_resume(small_dataset, tmp_path):
     [
         pytest.param("giga", "giga", marks=pytest.mark.slow),
         pytest.param("giga-aff", "giga-aff", marks=pytest.mark.slow),
-        ("vgn", "vgn"),
+        pytest.param("vgn", "vgn", marks=pytest.mark.slow),  # the CLI trains TARGO-Net in the default suite
     ],
 )
 def test_train_baselines_through_the_cli(small_dataset, tmp_path, model, ck_model):
