@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 from targo.core.errors import ConnectionLost, DriverError
 
@@ -44,7 +44,7 @@ def modbus_client(link: LinkSettings):
     if link.transport == "rtu":
         return (
             ModbusSerialClient(
-                port=str(link.port),
+                port=cast(str, link.port),  # the options require a device path for rtu
                 framer=FramerType.RTU,
                 baudrate=link.baudrate,
                 bytesize=8,
@@ -58,7 +58,7 @@ def modbus_client(link: LinkSettings):
     port = link.default_port if link.port is None else link.port
     framer = FramerType.SOCKET if link.transport == "tcp" else FramerType.RTU
     return (
-        ModbusTcpClient(str(link.host), port=int(port), framer=framer, timeout=link.timeout, retries=1),
+        ModbusTcpClient(cast(str, link.host), port=cast(int, port), framer=framer, timeout=link.timeout, retries=1),
         f"{link.host}:{port} ({link.transport})",
     )
 
