@@ -197,8 +197,7 @@ def run_trial(
     try:
         trial.set_up()
         trial.see()
-        chosen, waypoints = trial.plan()
-        trial.execute(waypoints)
+        trial.execute(trial.plan())
         trial.judge()
     except NoGraspError:
         trial.no_grasp()
@@ -330,8 +329,8 @@ class _Trial:
             row.level_flag = "accepted-mismatch"
         return answer
 
-    def plan(self) -> tuple[Grasp, dict[str, np.ndarray]]:
-        """Perception, the planner, and the best grasp whose waypoints the arm reaches."""
+    def plan(self) -> dict[str, np.ndarray]:
+        """Perception, the planner, and the waypoints of the best grasp the arm reaches (the row names it)."""
         rec = self.rec
         with self.stage("perceive"):
             obs = observe(self.frame, self.T_task_cam, self.cell.workspace, self.mask, isolated=self.opts.drop_isolated)
@@ -358,7 +357,7 @@ class _Trial:
         if chosen is None or waypoints is None:
             raise UnreachableError("unreachable")
         self.row.grasp_pose, self.row.grasp_width = _grasp_row(chosen.T_task_grasp), round(chosen.width, 4)
-        return chosen, waypoints
+        return waypoints
 
     def _move(self, name: str, T: np.ndarray, speed: float, joint: bool = False, or_joint: bool = False) -> None:
         """One motion stage; `or_joint`: a joint move where no straight line stays within the limits."""

@@ -60,41 +60,14 @@ def test_cli_datagen_on_a_local_ray_instance_equals_the_local_pool(local_run, tm
     """`--ray auto` starts (and stops) its own local instance; the files equal a --workers 1 run's."""
     assert not ray.is_initialized()
     out = tmp_path / "ray"
-    r = targo(
-        "datagen",
-        "--out",
-        out,
-        "--scenes",
-        SCENES,
-        "--seed",
-        SEED,
-        "--candidates",
-        CANDIDATES,
-        "--workers",
-        2,
-        "--ray",
-        "auto",
-        process=True,
-    )
+    cmd = ("datagen", "--out", out, "--scenes", SCENES, "--seed", SEED, "--candidates", CANDIDATES)
+    r = targo(*cmd, "--workers", 2, "--ray", "auto", process=True)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["scenes"] == SCENES
     assert not ray.is_initialized()
     _same_data(local_run, out)
     # resumable like the local pool: a second call finds every scene done and starts no task
-    r = targo(
-        "datagen",
-        "--out",
-        out,
-        "--scenes",
-        SCENES,
-        "--seed",
-        SEED,
-        "--candidates",
-        CANDIDATES,
-        "--ray",
-        "auto",
-        process=True,
-    )
+    r = targo(*cmd, "--ray", "auto", process=True)
     assert r.returncode == 0, r.stderr
     _same_data(local_run, out)
 
