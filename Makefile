@@ -30,10 +30,10 @@ lint: $(STAMP)
 	$(VENV)/bin/python scripts/typecheck.py
 
 test: lint
-	$(PY) -m pytest -q -m "not slow" --durations=15
+	$(PY) -m pytest -q -m "not slow" -n auto --dist worksteal --durations=15
 
 test-slow: $(STAMP)
-	$(PY) -m pytest -q -m slow
+	$(PY) -m pytest -q -m slow -n auto --dist worksteal
 
 bench: $(STAMP)
 	$(PY) benchmarks/cli_startup.py

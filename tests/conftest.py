@@ -1,3 +1,4 @@
+import contextlib
 import os
 import subprocess
 import sys
@@ -5,6 +6,13 @@ import textwrap
 from pathlib import Path
 
 import pytest
+
+# `make test` runs one pytest-xdist worker per core: each worker's native libraries (torch, Open3D, BLAS) keep
+# to one thread, and so do the subprocesses it starts, so the workers share the cores instead of fighting over
+# them.
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(_var, "1")
 
 REPO = Path(__file__).resolve().parents[1]
 TARGO = [sys.executable, "-m", "targo"]
@@ -31,21 +39,41 @@ def rerun_env(tmp_path):
 
 def targo(*args, cwd=None, env=None, timeout=None, process=False):
     """Run the `targo` command: in this process (its `main`, as the console script calls it, with stdout and
-    stderr captured), or in a subprocess when the test needs one (`process`, an `env` such as a plugin
-    site's, or a `timeout` that a hang must not outlast). In-process runs skip seconds of interpreter and native-library start-up per call; what only a
-    process shows (signals, the console script itself) has tests of its own that run one."""
-    if process or env is not None or timeout is not None:
+    stderr captured, under `env` where one is given), or in a subprocess when the test needs one (`process`,
+    or a `timeout` that a hang must not outlast). In-process runs skip seconds of interpreter and
+    native-library start-up per call; what only a process shows (signals, the console script itself, a plugin
+    that ends the interpreter) has tests of its own that run one."""
+    if process or timeout is not None:
         return subprocess.run(
             [*TARGO, *map(str, args)], capture_output=True, text=True, cwd=cwd, env=env, timeout=timeout or 300
         )
-    return run_in_process([str(a) for a in args], cwd)
+    return run_in_process([str(a) for a in args], cwd, env)
 
 
-def run_in_process(argv: list[str], cwd=None) -> subprocess.CompletedProcess:
-    """`targo.app.main(argv)` as a process would see it: its own stdout/stderr, the working folder, and the
-    signal handlers and logging it changes put back afterwards; an exception that escapes main is a
-    traceback on stderr and exit 1, as the interpreter would make it."""
-    import contextlib
+@contextlib.contextmanager
+def environment(env: dict | None):
+    """os.environ replaced by `env` (and its PYTHONPATH folders put first on sys.path, as a new interpreter
+    would), both put back afterwards."""
+    if env is None:
+        yield
+        return
+    saved, path = dict(os.environ), sys.path[:]
+    extra = [d for d in env.get("PYTHONPATH", "").split(os.pathsep) if d and d not in sys.path]
+    os.environ.clear()
+    os.environ.update(env)
+    sys.path[:0] = extra
+    try:
+        yield
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+        sys.path[:] = path
+
+
+def run_in_process(argv: list[str], cwd=None, env: dict | None = None) -> subprocess.CompletedProcess:
+    """`targo.app.main(argv)` as a process would see it: its own stdout/stderr, the working folder and
+    environment, and the signal handlers and logging it changes put back afterwards; an exception that
+    escapes main is a traceback on stderr and exit 1, as the interpreter would make it."""
     import io
     import logging
     import signal
@@ -62,7 +90,7 @@ def run_in_process(argv: list[str], cwd=None) -> subprocess.CompletedProcess:
     try:
         if cwd is not None:
             os.chdir(cwd)
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        with environment(env), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             try:
                 code = main(argv)
             except SystemExit as e:
