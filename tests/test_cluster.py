@@ -56,8 +56,10 @@ def local_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_cli_datagen_on_a_local_ray_instance_equals_the_local_pool(local_run, tmp_path):
-    """`--ray auto` starts (and stops) its own local instance; the files equal a --workers 1 run's."""
+    """`--ray auto` starts (and stops) its own local instance; the files equal a --workers 1 run's (the
+    library's Ray run is held to the same data by the killed-worker test of `make test`)."""
     assert not ray.is_initialized()
     out = tmp_path / "ray"
     cmd = ("datagen", "--out", out, "--scenes", SCENES, "--seed", SEED, "--candidates", CANDIDATES)

@@ -35,6 +35,7 @@ def _rows(path):
         return list(csv.DictReader(f))
 
 
+@pytest.mark.slow  # six trials on a real full disk; make test has the same failures injected, below
 def test_a_disk_filling_while_recording_keeps_every_row(small_disk, tmp_path):
     p = targo(
         "run-trial",

@@ -8,6 +8,7 @@ import sys
 import time
 
 import pytest
+from conftest import targo
 
 from targo.core.errors import StorageError
 from targo.protocols.tracker import COLUMNS, Tracker
@@ -89,6 +90,8 @@ def test_killed_trial_process_keeps_earlier_rows_and_resumes(tmp_path):
             str(logs),
             "--seed",
             "11",
+            "--planner",
+            "antipodal",  # the tracker is under test, not the planner: the quickest trials
         ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -115,26 +118,10 @@ def test_killed_trial_process_keeps_earlier_rows_and_resumes(tmp_path):
     finished = sorted(p.name for p in (logs / "crash" / "recordings").glob("*.rrd"))
     assert finished == sorted(f"{i}.rrd" for i in ids)
 
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "targo",
-            "run-trial",
-            "--trials",
-            "1",
-            "--protocol",
-            "crash",
-            "--logs",
-            str(logs),
-            "--seed",
-            "40",
-            "--no-record",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=240,
-    )
+    out = targo(
+        "run-trial", "--trials", 1, "--protocol", "crash", "--logs", logs, "--seed", 40, "--planner", "antipodal",
+        "--no-record",
+    )  # fmt: skip
     assert out.returncode == 0, out.stderr
     rows2 = _data_rows(csv_path)
     assert [r["trial_id"] for r in rows2[: len(rows)]] == ids
@@ -161,6 +148,8 @@ def test_interrupted_trial_is_recorded_as_aborted(tmp_path, sig):
             str(logs),
             "--seed",
             "3",
+            "--planner",
+            "antipodal",
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
