@@ -464,7 +464,7 @@ def draw_benchmark_set(
 VALIDATION_SEED = 777  # scenes of training objects; the datagen runs documented in the README use other seeds
 
 
-def planner_validation(model: str, scenes: int = 4, seed: int = VALIDATION_SEED):
+def planner_validation(model: str, scenes: int = 24, seed: int = VALIDATION_SEED):
     """The training's planner in the loop: `evaluate(net) -> {"val_gsr", "val_cases"}`, the offline GSR of a
     copy of `net` (CPU, eval mode) planning as at run time on `scenes` fixed packed scenes of training
     objects."""

@@ -144,9 +144,10 @@ def grasp_cmd(
         typer.Option(
             min=0,
             help="Planner in the loop after each epoch: offline GSR on this many fixed scenes of "
-            "training objects; the best epoch by it is kept (0: off, the lowest val_loss is kept).",
+            "training objects (24: 114 targets); the best epoch by it is kept (0: off, the lowest val_loss "
+            "is kept).",
         ),
-    ] = 4,
+    ] = 24,
     init: Annotated[
         Optional[Path], typer.Option(help="Start from this checkpoint's weights (same model), e.g. a shipped one.")
     ] = None,

@@ -220,9 +220,14 @@ def test_ctrl_c_cancels_the_tasks_and_keeps_the_finished_scenes(local_run, tmp_p
         "auto",
     ]
     p = subprocess.Popen([*TARGO, *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 180
-    while time.time() < deadline and not ((out / "done").is_dir() and any((out / "done").iterdir())):
+    deadline = time.time() + 600  # a loaded machine (the other test worker) starts Ray slowly
+
+    def started() -> bool:
+        return (out / "done").is_dir() and any((out / "done").iterdir())
+
+    while time.time() < deadline and not started() and p.poll() is None:
         time.sleep(0.5)
+    assert started() and p.poll() is None, "no scene finished before the deadline, or the run ended first"
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130 and "interrupted" in err and "Traceback" not in err

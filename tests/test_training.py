@@ -102,6 +102,8 @@ def test_train_baselines_through_the_cli(small_dataset, tmp_path, model, ck_mode
         "1",
         "--batch",
         "4",
+        "--validation-scenes",
+        "2",  # the planner in the loop runs; its size is not under test
     )
     assert p.returncode == 0, p.stderr
     meta, _ = ck.load_checkpoint(out, ck_model)
