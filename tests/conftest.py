@@ -41,8 +41,8 @@ def targo(*args, cwd=None, env=None, timeout=None, process=False):
     """Run the `targo` command: in this process (its `main`, as the console script calls it, with stdout and
     stderr captured, under `env` where one is given), or in a subprocess when the test needs one (`process`,
     or a `timeout` that a hang must not outlast). In-process runs skip seconds of interpreter and
-    native-library start-up per call; what only a process shows (signals, the console script itself, a plugin
-    that ends the interpreter) has tests of its own that run one."""
+    native-library start-up per call; what only a process shows (signals, the console script itself) has
+    tests of its own that run one."""
     if process or timeout is not None:
         return subprocess.run(
             [*TARGO, *map(str, args)], capture_output=True, text=True, cwd=cwd, env=env, timeout=timeout or 300
