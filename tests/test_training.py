@@ -120,7 +120,7 @@ def test_train_baselines_through_the_cli(small_dataset, tmp_path, model, ck_mode
     assert ck.load_checkpoint(out, ck_model)[0]["training"] == meta["training"]
     # a round started from that file keeps its record: the chain of rounds travels in the metadata
     nxt = tmp_path / "round2.pt"
-    args = ("--data", root, "--epochs", "1", "--max-steps", "1", "--batch", "4")
+    args = ("--data", root, "--epochs", "1", "--max-steps", "1", "--batch", "4", "--validation-scenes", "2")
     p = targo("train", "grasp", "--model", model, *args, "--init", out, "--out", nxt)
     assert p.returncode == 0, p.stderr
     record = ck.load_checkpoint(nxt, ck_model)[0]["training"]["grasp"]
