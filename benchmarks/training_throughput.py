@@ -1,7 +1,9 @@
 """Labelled rows trained per CPU-second, one label per encoder pass (the old trainer: 32 targets x 1 row)
-against many (8 targets x 64 rows, the trainer now), for TARGO-Net lite, GIGA and VGN. Prints JSON.
+against many (8 targets x 64 rows, the trainer now), for TARGO-Net lite, GIGA and VGN, in float32 and
+(`--precisions fp32,bf16`) under bfloat16 autocast (`targo train grasp --precision bf16`). Prints JSON.
 
     python benchmarks/training_throughput.py --data DATASET [--steps 10] [--threads 2]
+        [--models targo-net,giga,vgn] [--settings one,many] [--precisions fp32]
 
 Each setting runs `--steps` full optimiser steps (forward, backward, Adam) on the same cached inputs after
 one warm-up step (which also fills the input cache), so the figure is the network's, not the disk's.
@@ -21,14 +23,18 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--models", default="targo-net,giga,vgn")
+    ap.add_argument("--settings", default="one,many", help="one (32 x 1) and/or many (8 x 64)")
+    ap.add_argument("--precisions", default="fp32", help="fp32 and/or bf16")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     from targo.models.learning.training import GraspSamples, _grasp_batch_loss
     from targo.models.networks import checkpoints as ck
 
-    settings = {"one label per pass (32 x 1)": (32, 1), "many labels per pass (8 x 64)": (8, 64)}
-    out = {"threads": a.threads, "steps": a.steps, "models": {}}
-    for model in a.models.split(","):
+    every = {"one": ("one label per pass (32 x 1)", (32, 1)), "many": ("many labels per pass (8 x 64)", (8, 64))}
+    settings = dict(every[k] for k in a.settings.split(","))
+    precisions = a.precisions.split(",")
+    out = {"threads": a.threads, "steps": a.steps, "cpu": _cpu(), "models": {}}
+    for model, precision in ((m, p) for m in a.models.split(",") for p in precisions):
         torch.manual_seed(0)
         net = ck.build(model, "lite" if model == "targo-net" else "default")
         module = net.grasp if model == "targo-net" else net
@@ -44,7 +50,7 @@ def main() -> None:
                 for sid, _ in picked:
                     data.inputs(sid)  # cached before the clock starts
                 t = time.perf_counter()
-                loss = _grasp_batch_loss(net, data, picked, "cpu", rng, 2048).loss
+                loss = _grasp_batch_loss(net, data, picked, "cpu", rng, 2048, precision=precision).loss
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
@@ -57,9 +63,20 @@ def main() -> None:
                 "labels_per_s": round(labels / sum(times), 1),
             }
         names = list(settings)
-        res["speed-up"] = round(res[names[1]]["labels_per_s"] / res[names[0]]["labels_per_s"], 1)
-        out["models"][model] = res
+        if len(names) == 2:
+            res["speed-up"] = round(res[names[1]]["labels_per_s"] / res[names[0]]["labels_per_s"], 1)
+        out["models"][model if precisions == ["fp32"] else f"{model} {precision}"] = res
     print(json.dumps(out, indent=2))
+
+
+def _cpu() -> str:
+    """The CPU's model name and whether it has AMX (bfloat16 matrix units), which bf16's speed depends on."""
+    try:
+        info = open("/proc/cpuinfo").read()
+    except OSError:
+        return "unknown"
+    name = next((ln.split(":", 1)[1].strip() for ln in info.splitlines() if ln.startswith("model name")), "unknown")
+    return f"{name}{', AMX' if 'amx_bf16' in info else ''}"
 
 
 if __name__ == "__main__":

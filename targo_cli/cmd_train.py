@@ -11,7 +11,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from targo.choices import complete
-from targo.models.learning.training import GRASP_MODELS, TrainConfig, train
+from targo.models.learning.training import GRASP_MODELS, PRECISIONS, TrainConfig, train
 from targo.protocols.offline_benchmark import planner_validation
 
 app = typer.Typer(
@@ -54,6 +54,7 @@ def _run(
     validation_scenes: int = 0,
     init: Path | None = None,
     occlusion_balance: float = 0.0,
+    precision: str = "fp32",
 ) -> None:
     import torch
 
@@ -69,6 +70,7 @@ def _run(
         device=device,
         queries=queries,
         occlusion_balance=occlusion_balance,
+        precision=precision,
     )
     evaluate = None
     if validation_scenes:
@@ -160,6 +162,14 @@ def grasp_cmd(
             "each target once per epoch, 1 each bin equally often.",
         ),
     ] = 0.5,
+    precision: Annotated[
+        str,
+        typer.Option(
+            autocompletion=complete(PRECISIONS),
+            help="fp32, or bf16: the networks under bfloat16 autocast, the loss and weights in float32 (faster "
+            "where the CPU has AMX or on a GPU).",
+        ),
+    ] = "fp32",
 ) -> None:
     """A grasp network on the labelled grasps, every label of a target decoded from one encoding
     (class-balanced BCE + quaternion + width loss; GIGA adds occupancy BCE)."""
@@ -182,4 +192,5 @@ def grasp_cmd(
         validation_scenes,
         init,
         occlusion_balance,
+        precision,
     )

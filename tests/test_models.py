@@ -100,6 +100,21 @@ def test_output_shapes_and_ranges():
     assert grid[1].tolist() == pytest.approx([-0.5, -0.5, -0.5 + 1 / 40])
 
 
+def test_vgn_in_channels_last_layout_computes_what_the_plain_layout_does():
+    """VGN keeps its weights and input channels-last (oneDNN's fast layout); the outputs equal the same
+    weights' in the plain contiguous layout, and its state dict still loads into a fresh VGN."""
+    net = _trained_looking(VGN())
+    assert net.conv_qual.weight.is_contiguous(memory_format=torch.channels_last_3d)
+    plain = VGN().eval()
+    plain.load_state_dict(net.state_dict())
+    plain.to(memory_format=torch.contiguous_format)
+    assert plain.conv_qual.weight.is_contiguous()
+    tsdf = torch.rand(2, 40, 40, 40)
+    with torch.no_grad():
+        for a, b in zip(net(tsdf), plain(tsdf)):  # float32 sums in another order: equal to rounding
+            assert torch.allclose(a, b, atol=1e-4)
+
+
 def _trained_looking(net):
     """Random weights, with the zero-initialised residual layers made nonzero so every path is exercised."""
     torch.manual_seed(1)

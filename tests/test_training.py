@@ -240,6 +240,31 @@ def test_many_labels_per_pass_match_one_label_per_pass(small_dataset, model):
     assert np.allclose(together, alone, atol=1e-5)
 
 
+@pytest.mark.parametrize("model", ["giga", "vgn"])
+def test_bf16_steps_track_the_float32_loss_and_keep_float32_weights(small_dataset, model, tmp_path):
+    """`precision="bf16"`: the forward runs under bfloat16 autocast, the loss and the weights stay float32,
+    and the loss is the float32 one to bf16's precision (an unknown precision is refused)."""
+    from targo.models.learning.training import GraspSamples, TrainingError, _grasp_batch_loss
+
+    root, _ = small_dataset
+    data = GraspSamples(root, model, 0.0)
+    rows = [(sid, data.pick(sid, 16, None)) for sid in data.train][:4]
+    torch.manual_seed(0)
+    net = ck.build(model)
+    exact = _grasp_batch_loss(net, data, rows, occupancy_points=256)
+    half = _grasp_batch_loss(net, data, rows, occupancy_points=256, precision="bf16")
+    assert half.loss.dtype == torch.float32 and half.loss.requires_grad
+    assert abs(half.loss.item() - exact.loss.item()) < 0.02 * exact.loss.item()
+    half.loss.backward()
+    assert all(p.dtype == torch.float32 and p.grad.dtype == torch.float32 for p in net.parameters() if p.grad is not None)
+    with pytest.raises(TrainingError, match="unknown precision"):
+        _grasp_batch_loss(net, data, rows, occupancy_points=256, precision="fp8")
+    out = tmp_path / "x.pt"
+    p = targo("train", "grasp", "--model", model, "--data", root, "--out", out, "--precision", "fp8")
+    assert p.returncode == 2 and p.stderr.strip() == "targo: error: unknown precision 'fp8' (known: fp32, bf16)"
+    assert not out.exists()
+
+
 def test_class_balanced_loss_weighs_each_class_half():
     from targo.models.networks.targo_net import grasp_loss_masked
 

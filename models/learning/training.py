@@ -70,6 +70,12 @@ class TrainConfig:
     # per epoch, 1 every bin equally often (the paper balances per bin); in between, the rare high bins are
     # oversampled without repeating their few targets as often
     occlusion_balance: float = 0.0
+    # "bf16": the networks' forward and backward under bfloat16 autocast (the loss in float32); on a CPU with
+    # AMX (or a CUDA GPU) about 2-3x faster steps. "fp32" is exact float32.
+    precision: str = "fp32"
+
+
+PRECISIONS = ("fp32", "bf16")
 
 
 def is_validation(scene: str, fraction: float) -> bool:
@@ -274,25 +280,39 @@ def _grasp_batch_loss(
     rng: np.random.Generator | None = None,
     occupancy_points: int = 2048,
     completed_fraction: float = 0.5,
+    precision: str = "fp32",
 ) -> StepOut:
     """The loss of a batch of targets, each with its picked rows, all decoded from one encoding of its scene
     (class-balanced BCE, see `grasp_loss_masked`); GIGA's occupancy queries are drawn from each scene's
     samples (the first `occupancy_points` when `rng` is None, for a validation that does not change). What
     each network reads and predicts is its own `train_step`."""
     pos, rot, width, label, valid = _stack_labels(data, batch, device)
-    out = net.train_step(
-        [data.inputs(sid) for sid, _ in batch],
-        pos,
-        device,
-        rng,
-        occupancy_points=occupancy_points,
-        completed_fraction=completed_fraction,
-    )
-    loss = grasp_loss_masked(out.qual, out.rot, out.width, label, rot, width, valid)
+    with _autocast(device, precision):
+        out = net.train_step(
+            [data.inputs(sid) for sid, _ in batch],
+            pos,
+            device,
+            rng,
+            occupancy_points=occupancy_points,
+            completed_fraction=completed_fraction,
+        )
+    loss = grasp_loss_masked(out.qual.float(), out.rot.float(), out.width.float(), label, rot, width, valid)
     if out.extra_loss is not None:
-        loss = loss + out.extra_loss
+        loss = loss + out.extra_loss.float()
     v = valid.cpu().numpy()
-    return StepOut(loss, out.qual.detach().cpu().numpy()[v], label.cpu().numpy()[v], out.occ_pred, out.occ_true)
+    return StepOut(
+        loss, out.qual.detach().float().cpu().numpy()[v], label.cpu().numpy()[v], out.occ_pred, out.occ_true
+    )
+
+
+def _autocast(device: str, precision: str):
+    """bfloat16 autocast for `precision` "bf16" (matrix products and convolutions in bf16, reductions and
+    the loss in float32), else a no-op context."""
+    import torch
+
+    if precision not in PRECISIONS:
+        raise TrainingError(f"unknown precision {precision!r} (known: {', '.join(PRECISIONS)})")
+    return torch.autocast(device.split(":")[0], dtype=torch.bfloat16, enabled=precision == "bf16")
 
 
 def occlusion_weights(levels: list[float], balance: float) -> np.ndarray | None:
@@ -380,7 +400,9 @@ class _Grasp:
     def loss(self, batch: list, rng: np.random.Generator, device: str):
         cfg = self.cfg
         picked = [(sid, self.data.pick(sid, cfg.queries, rng)) for sid in batch]
-        step = _grasp_batch_loss(self.net, self.data, picked, device, rng, cfg.occupancy_points, cfg.completed_fraction)
+        step = _grasp_batch_loss(
+            self.net, self.data, picked, device, rng, cfg.occupancy_points, cfg.completed_fraction, cfg.precision
+        )
         return step.loss, sum(len(i) for _, i in picked)
 
     def validate(self, device: str) -> dict:
@@ -469,6 +491,8 @@ def train(
     ck_model = "targo-net" if kind == "completion" else (model if model in GRASP_MODELS else None)
     if ck_model is None:
         raise TrainingError(f"unknown model {model!r} (known: {', '.join(GRASP_MODELS)})")
+    if cfg.precision not in PRECISIONS:
+        raise TrainingError(f"unknown precision {cfg.precision!r} (known: {', '.join(PRECISIONS)})")
     device = resolve_device(cfg.device)
     config_name = config_name if ck_model == "targo-net" else "default"
     net = ck.build(ck_model, config_name)

@@ -40,10 +40,12 @@ class VGN(nn.Module):
         super().__init__()
         self.encoder, self.decoder = Encoder(), Decoder()
         self.conv_qual, self.conv_rot, self.conv_width = _conv(16, 1, 5), _conv(16, 4, 5), _conv(16, 1, 5)
+        # channels-last weights and input: oneDNN's 3D convolutions on the CPU take about half the time
+        self.to(memory_format=torch.channels_last_3d)
 
     def forward(self, tsdf: torch.Tensor):
         """(B, 40, 40, 40) -> quality (B, 40, 40, 40), rotation (B, 4, 40, 40, 40), width in voxels."""
-        x = self.decoder(self.encoder(tsdf.unsqueeze(1)))
+        x = self.decoder(self.encoder(tsdf.unsqueeze(1).contiguous(memory_format=torch.channels_last_3d)))
         qual = torch.sigmoid(self.conv_qual(x)).squeeze(1)
         rot = F.normalize(self.conv_rot(x), dim=1)
         return qual, rot, self.conv_width(x).squeeze(1)
