@@ -256,7 +256,9 @@ def test_bf16_steps_track_the_float32_loss_and_keep_float32_weights(small_datase
     assert half.loss.dtype == torch.float32 and half.loss.requires_grad
     assert abs(half.loss.item() - exact.loss.item()) < 0.02 * exact.loss.item()
     half.loss.backward()
-    assert all(p.dtype == torch.float32 and p.grad.dtype == torch.float32 for p in net.parameters() if p.grad is not None)
+    assert all(
+        p.dtype == torch.float32 and p.grad.dtype == torch.float32 for p in net.parameters() if p.grad is not None
+    )
     with pytest.raises(TrainingError, match="unknown precision"):
         _grasp_batch_loss(net, data, rows, occupancy_points=256, precision="fp8")
     out = tmp_path / "x.pt"

@@ -300,9 +300,7 @@ def _grasp_batch_loss(
     if out.extra_loss is not None:
         loss = loss + out.extra_loss.float()
     v = valid.cpu().numpy()
-    return StepOut(
-        loss, out.qual.detach().float().cpu().numpy()[v], label.cpu().numpy()[v], out.occ_pred, out.occ_true
-    )
+    return StepOut(loss, out.qual.detach().float().cpu().numpy()[v], label.cpu().numpy()[v], out.occ_pred, out.occ_true)
 
 
 def _autocast(device: str, precision: str):
