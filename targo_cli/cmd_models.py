@@ -11,7 +11,7 @@ from rich.console import Console
 from rich.table import Table
 
 from targo.core.errors import ConfigError
-from targo.models.networks.checkpoints import find_checkpoints
+from targo.models.networks.checkpoints import find_checkpoints, targets_over_rounds
 from targo.models.planning.registry import PLANNERS, REGISTRY, checkpoint_dirs, planner_names
 
 app = typer.Typer(
@@ -53,20 +53,29 @@ def list_cmd(
     for c, kw in (
         ("file", {"no_wrap": True}),
         ("model", {"no_wrap": True}),
-        ("trained", {"justify": "right"}),
+        ("trained (rows/steps)", {"justify": "right", "no_wrap": True}),
+        ("targets", {"justify": "right"}),
         ("val GSR", {"justify": "right"}),
-        ("date", {}),
     ):
         t.add_column(c, **kw)
     for p, m, note in found:
         if m is None:
             t.add_row(p.name, f"[red]{note}[/]", "", "", "")
             continue
+        grasp = m.get("training", {}).get("grasp")
+        targets = _k(targets_over_rounds(grasp)) if isinstance(grasp, dict) else "-"
         t.add_row(
-            p.name, f"{m['model']} {m['config_name']}", _trained(m), _val_gsr(m), str(m.get("created_at", ""))[:10]
+            p.name,
+            f"{m['model']} {m['config_name']}",
+            _trained(m),
+            targets,
+            _val_gsr(m),
         )
     console.print(t)
-    console.print("--json shows everything (data, settings, metric history, sha256)")
+    console.print(
+        "targets: the grasp network's training targets over all its recorded rounds (a data root once); "
+        "--json shows everything (data, settings, metric history, date, sha256)"
+    )
 
 
 def _trained(meta: dict) -> str:
@@ -78,7 +87,7 @@ def _trained(meta: dict) -> str:
         rows = tr.get("labels_seen") or tr.get("train_samples")
         steps = sum(int(h.get("steps", 0)) for h in meta.get("metrics", {}).get(kind, {}).get("history", []))
         parts.append(f"{kind[:5]} {_k(rows)}/{_k(steps)}")
-    return ", ".join(parts) or "-"
+    return "\n".join(parts) or "-"
 
 
 def _val_gsr(meta: dict) -> str:

@@ -303,6 +303,20 @@ def test_giga_planner_takes_an_official_giga_aff_file(tmp_path):
         make_planner("giga", tmp_path / "vgn.pt", official=True)
 
 
+def test_targets_over_rounds_count_each_data_root_once_at_its_largest():
+    chain = {"data": "/d/s5", "train_targets": 6000}
+    chain = {
+        **chain,
+        "before": {"data": "/d/s4", "train_targets": 2192, "before": {"data": "/d/s4", "train_targets": 1048}},
+    }
+    assert ck.targets_over_rounds(chain) == 6000 + 2192
+    assert ck.targets_over_rounds({"data": "/d/s4", "train_targets": 900, "before": chain["before"]}) == 2192
+    assert ck.targets_over_rounds(None) == 0 and ck.targets_over_rounds({"data": "x"}) == 0
+    looped: dict = {"data": "/d/x", "train_targets": "many"}
+    looped["before"] = looped  # a crafted file's record that refers to itself
+    assert ck.targets_over_rounds(looped) == 0
+
+
 def test_damaged_checkpoints_are_refused_and_listed_not_fatal(tmp_path):
     """Checkpoint reproductions: mixed-type keys, a sparse tensor, no model name; a listing of a
     folder holding them reports each and goes on; --official-weights names the real reasons."""

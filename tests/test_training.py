@@ -125,6 +125,8 @@ def test_train_baselines_through_the_cli(small_dataset, tmp_path, model, ck_mode
     assert p.returncode == 0, p.stderr
     record = ck.load_checkpoint(nxt, ck_model)[0]["training"]["grasp"]
     assert record["init"] == str(out) and record["before"] == meta["training"]["grasp"]
+    # the same root trained on again counts once: its targets are not learned twice
+    assert record["train_targets_over_rounds"] == record["train_targets"] == record["before"]["train_targets"]
 
 
 @pytest.mark.slow

@@ -522,6 +522,7 @@ def train(
             record.update(labels_seen=labels_seen, config=asdict(cfg), device=device)
             if start.before:
                 record["before"] = start.before
+            record["train_targets_over_rounds"] = ck.targets_over_rounds(record)
             ck.save_checkpoint(
                 out,
                 ck_model,

@@ -264,3 +264,18 @@ def find_checkpoints(dirs: list[Path]) -> list[tuple[Path, dict | None, str]]:
                     (p, None, f"{p} cannot be read: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
                 )
     return found
+
+
+def targets_over_rounds(record: dict | None) -> int:
+    """Training targets a network's weights have learned from over all its recorded rounds: each round's
+    `train_targets`, a data root met in several rounds (a folder grown and trained on again) counted once,
+    at its largest. A record's chain is its `before` entries (the round each started from)."""
+    largest: dict[str, int] = {}
+    for _ in range(1000):  # a file from outside may chain without end (a pickle can refer to itself)
+        if not isinstance(record, dict):
+            break
+        n = record.get("train_targets")
+        key = str(record.get("data"))
+        largest[key] = max(largest.get(key, 0), n if isinstance(n, int) and n > 0 else 0)
+        record = record.get("before")
+    return sum(largest.values())
