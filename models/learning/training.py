@@ -74,6 +74,10 @@ class TrainConfig:
     # AMX (or a CUDA GPU) about 2-3x faster steps. "fp32" is exact float32.
     precision: str = "fp32"
 
+    def __post_init__(self):
+        if self.precision not in PRECISIONS:
+            raise TrainingError(f"unknown precision {self.precision!r} (known: {', '.join(PRECISIONS)})")
+
 
 PRECISIONS = ("fp32", "bf16")
 
@@ -489,8 +493,6 @@ def train(
     ck_model = "targo-net" if kind == "completion" else (model if model in GRASP_MODELS else None)
     if ck_model is None:
         raise TrainingError(f"unknown model {model!r} (known: {', '.join(GRASP_MODELS)})")
-    if cfg.precision not in PRECISIONS:
-        raise TrainingError(f"unknown precision {cfg.precision!r} (known: {', '.join(PRECISIONS)})")
     device = resolve_device(cfg.device)
     config_name = config_name if ck_model == "targo-net" else "default"
     net = ck.build(ck_model, config_name)
