@@ -75,11 +75,15 @@ class TrainConfig:
     precision: str = "fp32"
 
     def __post_init__(self):
-        if self.precision not in PRECISIONS:
-            raise TrainingError(f"unknown precision {self.precision!r} (known: {', '.join(PRECISIONS)})")
+        check_precision(self.precision)
 
 
 PRECISIONS = ("fp32", "bf16")
+
+
+def check_precision(precision: str) -> None:
+    if precision not in PRECISIONS:
+        raise TrainingError(f"unknown precision {precision!r} (known: {', '.join(PRECISIONS)})")
 
 
 def is_validation(scene: str, fraction: float) -> bool:
@@ -312,8 +316,7 @@ def _autocast(device: str, precision: str):
     the loss in float32), else a no-op context."""
     import torch
 
-    if precision not in PRECISIONS:
-        raise TrainingError(f"unknown precision {precision!r} (known: {', '.join(PRECISIONS)})")
+    check_precision(precision)
     return torch.autocast(device.split(":")[0], dtype=torch.bfloat16, enabled=precision == "bf16")
 
 
