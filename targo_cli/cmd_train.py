@@ -94,8 +94,10 @@ def _run(
         result = train(
             kind, data, out, model, config, cfg, resume, progress=on_step, log=on_epoch, evaluate=evaluate, init=init
         )
-    best = result["best"] or {}
+    best, mark = result["best"] or {}, result["start"] or {}
     console.print(f"written {result['checkpoint']} (epoch {best.get('epoch')} of {result['epochs']}, the best)")
+    if mark.get("val_gsr") is not None and (best.get("val_gsr") or 0.0) <= mark["val_gsr"]:
+        console.print(f"no epoch beat the starting weights' val GSR {mark['val_gsr']} (best {best.get('val_gsr')})")
 
 
 @app.command("completion")

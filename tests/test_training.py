@@ -224,6 +224,43 @@ def test_the_best_epoch_by_the_planner_in_the_loop_is_kept(small_dataset, tmp_pa
     assert [float(x["val_gsr"]) for x in rows] == [0.5, 0.2, 0.1]
 
 
+def test_a_run_from_trained_weights_validates_them_first_and_never_keeps_them(small_dataset, tmp_path):
+    """From `init`, epoch 0 is the starting weights on the same validation (a row of the CSV, the mark the
+    run's epochs are compared with); the file holds a trained epoch even when the mark scored higher."""
+    root, _ = small_dataset
+    first = tmp_path / "first.pt"
+    cfg = TrainConfig(epochs=1, batch=2, max_steps=1, val_fraction=0.5, queries=16)
+    train("grasp", root, first, model="vgn", cfg=cfg)
+    _, start_sd = ck.load_checkpoint(first, "vgn")
+    scores, weights = iter([0.9, 0.4]), []
+
+    def evaluate(net):
+        weights.append({k: v.detach().clone() for k, v in net.state_dict().items()})
+        return {"val_gsr": next(scores), "val_cases": 3}
+
+    out = tmp_path / "next.pt"
+    r = train("grasp", root, out, model="vgn", cfg=cfg, evaluate=evaluate, init=first)
+    assert all(torch.equal(start_sd[k], v) for k, v in weights[0].items())  # epoch 0 saw the start
+    assert r["start"]["val_gsr"] == 0.9 and r["start"]["steps"] == 0
+    assert r["best"]["epoch"] == 1 and r["epochs"] == 1
+    _, sd = ck.load_checkpoint(out, "vgn")
+    assert all(torch.equal(sd[k], v) for k, v in weights[1].items())
+    assert not all(torch.equal(sd[k], start_sd[k]) for k in sd)
+    rows = list(csv.DictReader(open(tmp_path / "next.grasp.metrics.csv")))
+    assert [(x["epoch"], float(x["val_gsr"])) for x in rows] == [("0", 0.9), ("1", 0.4)]
+    assert rows[0]["train_loss"] == "" and rows[1]["train_loss"] != ""
+    resumed = train(
+        "grasp",
+        root,
+        out,
+        model="vgn",
+        cfg=TrainConfig(**{**vars(cfg), "epochs": 2}),
+        resume=True,
+        evaluate=lambda net: {"val_gsr": 0.5, "val_cases": 3},
+    )
+    assert resumed["start"]["val_gsr"] == 0.9 and resumed["epochs"] == 2  # no second mark on resume
+
+
 @pytest.mark.parametrize("model", ["targo-net", "giga", "vgn"])
 def test_many_labels_per_pass_match_one_label_per_pass(small_dataset, model):
     """Decoding a target's rows together from one encoding gives each row the same prediction as decoding it

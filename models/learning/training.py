@@ -423,6 +423,7 @@ class _Start:
     other_training: dict = field(default_factory=dict)
     other_metrics: dict = field(default_factory=dict)
     history: list = field(default_factory=list)
+    trained: bool = False  # the weights are a trained network's (validated before the first epoch)
 
 
 def _start(
@@ -440,12 +441,14 @@ def _start(
         start.other_metrics = {k: v for k, v in old_metrics.items() if k in ("completion", "grasp") and k != kind}
         own = old_training.get(kind)
         start.before = own.get("before") if resume and isinstance(own, dict) else own
+        start.trained = own is not None
         if resume:
             start.history = list(old_metrics.get(kind, {}).get("history", []))
     if init is not None and not resume:
         init_meta, sd = ck.load_checkpoint(init, ck_model, config_name)
         net.load_state_dict(sd)
         start.before = init_meta.get("training", {}).get(kind)
+        start.trained = True
     return start
 
 
@@ -509,18 +512,15 @@ def train(
         rng = np.random.default_rng([cfg.seed, start_epoch])
     _to_device(net, opt, device)
     history, started = start.history, time.time()
+    if evaluate is not None and kind == "grasp" and start.trained and not resume:
+        _record_row(out, kind, history, _start_mark(job, net, evaluate, device, started), log)
     for epoch in range(start_epoch, cfg.epochs):
         row = _epoch(job, opt, epoch, rng, device, progress, started)
         if evaluate is not None and kind == "grasp":
             row.update(evaluate(net))
         row["seconds"] = round(time.time() - started, 1)  # after the planner in the loop, as the epoch's end
         labels_seen += row["labels"]
-        history.append(row)
-        logger.info("%s %s epoch %d: %s", model, kind, epoch + 1, row)
-        _append_metrics(out.with_name(f"{out.stem}.{kind}.metrics.csv"), row)
-        _write_rrd(out.with_name(f"{out.stem}.{kind}.metrics.rrd"), history)
-        if log:
-            log(row)
+        _record_row(out, kind, history, row, log)
         best = _best_epoch(history)
         if best is history[-1] or not out.exists():
             record = {"data": str(root), **job.counts, "epochs": epoch + 1, **({"init": str(init)} if init else {})}
@@ -542,8 +542,36 @@ def train(
             {**resume_state, "history": history, "state_dict": _cpu_state(net), "optimizer": opt.state_dict()},
             resume_path,
         )
-    best = _best_epoch(history)
-    return {"checkpoint": str(out), "metrics": history[-1] if history else {}, "best": best, "epochs": len(history)}
+    return _result(out, history)
+
+
+def _result(out: Path, history: list[dict]) -> dict:
+    """What `train` returns: the file, the last row, the best epoch, the epochs trained and the start's mark."""
+    marks = [row for row in history if row["epoch"] == 0]
+    return {
+        "checkpoint": str(out),
+        "metrics": history[-1] if history else {},
+        "best": _best_epoch(history),
+        "epochs": len(history) - len(marks),
+        "start": marks[-1] if marks else None,
+    }
+
+
+def _start_mark(job, net, evaluate, device: str, started: float) -> dict:
+    """Epoch 0: the starting weights on the same validation as every epoch, the mark the run is to beat."""
+    job.module.eval()
+    row = {"epoch": 0, "steps": 0, "labels": 0, "labels_per_s": None, "train_loss": None, **job.validate(device)}
+    return {**row, **evaluate(net), "seconds": round(time.time() - started, 1)}
+
+
+def _record_row(out: Path, kind: str, history: list[dict], row: dict, log) -> None:
+    """An epoch's row into the history, the log, the metrics CSV and the .rrd."""
+    history.append(row)
+    logger.info("%s epoch %d: %s", kind, row["epoch"], row)
+    _append_metrics(out.with_name(f"{out.stem}.{kind}.metrics.csv"), row)
+    _write_rrd(out.with_name(f"{out.stem}.{kind}.metrics.rrd"), history)
+    if log:
+        log(row)
 
 
 def _to_device(net, opt, device: str) -> None:
@@ -592,7 +620,9 @@ def _cpu_state(net) -> dict:
 
 def _best_epoch(history: list[dict]) -> dict | None:
     """The epoch kept in the checkpoint: the highest planner-in-the-loop val_gsr where there is one (ties:
-    the lower val_loss), else the lowest val_loss (completion: the lowest CD), else the last."""
+    the lower val_loss), else the lowest val_loss (completion: the lowest CD), else the last. Epoch 0 (the
+    starting weights' validation) is a mark, never kept: the file holds what this run trained."""
+    history = [row for row in history if row["epoch"] > 0]
     if not history:
         return None
 
