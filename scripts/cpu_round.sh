@@ -7,6 +7,7 @@
 #   bash scripts/cpu_round.sh OUT SLIM EPOCHS ROOT:SEED [ROOT:SEED ...]
 #   e.g. nohup bash scripts/cpu_round.sh /work/ck /work/data/slim5 2 /work/data/s3:3 /work/data/s4:4 > round.log 2>&1 &
 #
+# VGN_BESIDE=1 trains VGN (one thread) beside the other two instead of after them (on two).
 # TRAIN_OPTS (split on spaces) go last to every `targo train grasp`, e.g. "--max-steps 1 --validation-scenes 1"
 # for a rehearsal. OUT gets <name>.pt (the best epoch by the planner in the loop), its metrics CSV and .rrd, and the resume
 # file; copy the .pt and .grasp.metrics.csv into checkpoints/ to ship them.
@@ -47,8 +48,13 @@ tn=$!
 train giga giga 1 &
 gi=$!
 status=0
+if [ "${VGN_BESIDE:-0}" = 1 ]; then  # all three at once, one thread each: no core idles while one finishes
+  train vgn vgn 1 --precision bf16 || status=$?
+fi
 wait $tn || status=$?
 wait $gi || status=$?
-train vgn vgn 2 --precision bf16 || status=$?
+if [ "${VGN_BESIDE:-0}" != 1 ]; then
+  train vgn vgn 2 --precision bf16 || status=$?
+fi
 ls -l "$OUT"
 exit $status
