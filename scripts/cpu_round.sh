@@ -33,10 +33,13 @@ train() {  # model, file name, threads, extra options
   shift 3
   if [ -f "$OUT/$name.resume.pt" ]; then
     start=(--resume)
-  elif [ "$model" = targo-net ]; then
-    cp "checkpoints/$name.pt" "$OUT/$name.pt"  # TARGO-Net trains its grasp network in the file it writes
-  else
-    start=(--init "checkpoints/$name.pt")
+  else  # a start over (one cut off before its first epoch ended leaves metrics rows: they go)
+    rm -f "$OUT/$name.grasp.metrics.csv" "$OUT/$name.grasp.metrics.rrd"
+    if [ "$model" = targo-net ]; then
+      cp "checkpoints/$name.pt" "$OUT/$name.pt"  # TARGO-Net trains its grasp network in the file it writes
+    else
+      start=(--init "checkpoints/$name.pt")
+    fi
   fi
   "$TARGO" train grasp --model "$model" --data "$SLIM" --out "$OUT/$name.pt" --epochs "$EPOCHS" --batch 8 \
     --queries 64 --threads "$threads" --validation-scenes 24 --occlusion-balance 0.5 --lr 1e-4 "${start[@]}" "$@" ${TRAIN_OPTS:-} \
