@@ -93,7 +93,7 @@ def completion_metrics(
     """CD-L1 x 1000 in metres and in normalised units (PoinTr's, Euclidean), 2048 points each side; IoU by
     Monte-Carlo over the truth's box padded by 0.02 normalised, inside = within the convex hull; and the
     sampling floor (two independent 2048-point draws of the truth)."""
-    from scipy.spatial import Delaunay, cKDTree
+    from scipy.spatial import cKDTree
 
     def cd(a, b):
         return 0.5 * (cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean())
@@ -105,9 +105,9 @@ def completion_metrics(
     floor = cd(draw(truth_task, n), draw(truth_task, n))
     lo, hi = truth_task.min(axis=0) - 0.02 * size, truth_task.max(axis=0) + 0.02 * size
     x = rng.uniform(lo, hi, (iou_points, 3))
-    a = Delaunay(truth_task).find_simplex(x) >= 0
+    a = inside_hull(truth_task, x)
     try:
-        b = Delaunay(pred_task).find_simplex(x) >= 0
+        b = inside_hull(pred_task, x)
     except Exception:  # a degenerate prediction (flat or too few points) has no volume
         b = np.zeros(len(x), bool)
     union = (a | b).sum()
@@ -117,6 +117,16 @@ def completion_metrics(
         "iou": float((a & b).sum() / union) if union else 0.0,
         "floor_cd_l1_x1000_m": 1000 * floor,
     }
+
+
+def inside_hull(points: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Which of `x` lie in the convex hull of `points`. The hull's vertices are triangulated, not every point:
+    the same hull, but a surface cloud's own triangulation is full of slivers that make point location 20-60
+    times slower. Raises scipy's QhullError for a flat or too small cloud."""
+    from scipy.spatial import ConvexHull, Delaunay
+
+    points = np.asarray(points, float)
+    return Delaunay(points[ConvexHull(points).vertices]).find_simplex(x) >= 0
 
 
 def occupancy_target_points(logits: np.ndarray, truth_task: np.ndarray, size: float) -> np.ndarray | None:
@@ -193,11 +203,13 @@ def benchmark_scene(
     objects: str = "test",
     workspace_size: float = 0.3,
     only: dict[int, SetCase] | None = None,
+    completion: bool = True,
 ) -> SceneResult:
     """Scene `k` of the run seeded `seed`, in a world of its own: every planner on every target (or on the
-    targets `only` names, a balanced set's, whose recorded OL must be the scene's). A function of (k, seed,
-    planners, workspace size) alone, so scenes can run in any order, in any process. The workspace is the
-    sim's, resized about its centre (the camera's view scales with it)."""
+    targets `only` names, a balanced set's, whose recorded OL must be the scene's), with the completion
+    metrics unless `completion` is False (outcomes only, as the training's validation reads). A function of
+    (k, seed, planners, workspace size) alone, so scenes can run in any order, in any process. The workspace
+    is the sim's, resized about its centre (the camera's view scales with it)."""
 
     world, levels, rng = _scene(k, seed, objects, workspace_size)
     out = SceneResult(
@@ -235,7 +247,7 @@ def benchmark_scene(
             out.outcomes[name].append((ol, bool(ok)))
             completed = plan.completed
             occupancy = planner.occupancy_volume()
-            if completed is None and occupancy is None:
+            if not completion or (completed is None and occupancy is None):
                 continue
             if truth is None:
                 world.restore_state(state)
@@ -365,15 +377,17 @@ def run_benchmark(
     workspace_size: float = 0.3,
     benchmark_set: BenchmarkSet | None = None,
     reference: str | None = None,
+    completion: bool = True,
 ) -> dict:
     """Every planner on every case; returns {planner: table} plus the cases' occlusion histogram.
     `objects="train"` packs random training objects instead of the test set (the training's validation).
-    With `benchmark_set`, its cases instead (its seed, objects and workspace size; `scenes` is ignored)."""
+    With `benchmark_set`, its cases instead (its seed, objects and workspace size; `scenes` is ignored).
+    `completion=False` skips the completion metrics (the tables' completion entries stay empty)."""
 
     seed, objects, workspace_size, todo = _scenes_to_run(scenes, seed, objects, workspace_size, benchmark_set)
     done = []
     for i, (k, only) in enumerate(todo):
-        done.append(benchmark_scene(planners, k, seed, objects, workspace_size, only))
+        done.append(benchmark_scene(planners, k, seed, objects, workspace_size, only, completion))
         log.info("benchmark scene %d (%d/%d): %d targets so far", k, i + 1, len(todo), sum(len(s.cases) for s in done))
         if progress:
             progress(i + 1, len(todo))
@@ -474,7 +488,8 @@ def planner_validation(model: str, scenes: int = 24, seed: int = VALIDATION_SEED
 
     def evaluate(net) -> dict:
         planner = cls(copy.deepcopy(net).cpu().eval(), {"model": model})
-        table = run_benchmark({name: planner}, scenes, seed, objects="train")["planners"][name]
+        # outcomes only: the completion metrics (half of a TARGO-Net validation's time) are not read here
+        table = run_benchmark({name: planner}, scenes, seed, objects="train", completion=False)["planners"][name]
         return {"val_gsr": table["all"]["gsr"], "val_cases": table["all"]["trials"]}
 
     return evaluate

@@ -29,6 +29,48 @@ def test_completion_metrics_on_known_shapes():
     assert 0.4 < half["iou"] < 0.6 and half["cd_l1_x1000_m"] > 5 * same["cd_l1_x1000_m"]
 
 
+@pytest.mark.parametrize("shape", ["sphere", "box"])
+def test_the_hull_test_is_the_whole_cloud_s_triangulation(shape):
+    """inside_hull (the hull's vertices triangulated) says what a triangulation of every point says, and a
+    flat cloud has no hull."""
+    from scipy.spatial import Delaunay, QhullError
+
+    from targo.protocols.offline_benchmark import inside_hull
+
+    rng = np.random.default_rng(1)
+    if shape == "sphere":
+        p = rng.normal(size=(1500, 3))
+        p = 0.03 * p / np.linalg.norm(p, axis=1, keepdims=True) + rng.normal(0, 0.001, (1500, 3))
+    else:
+        p = _box_surface(rng, np.array([-0.02, -0.03, -0.01]), np.array([0.03, 0.02, 0.04]), 1500)
+    x = rng.uniform(-0.04, 0.04, (20_000, 3))
+    inside = inside_hull(p, x)
+    assert 0.1 < inside.mean() < 0.9
+    assert np.array_equal(inside, Delaunay(p).find_simplex(x) >= 0)
+    with pytest.raises(QhullError):
+        inside_hull(np.c_[p[:, :2], np.zeros(len(p))], x)
+
+
+def test_a_benchmark_without_completion_metrics_has_the_same_outcomes(monkeypatch):
+    """completion=False (the training's validation): outcomes only, no metric computed, even for a planner
+    that gives its completed target."""
+    import dataclasses
+
+    from targo.models.planning.antipodal import AntipodalPlanner
+    from targo.protocols import offline_benchmark as ob
+
+    class Completing(AntipodalPlanner):
+        def plan(self, obs):
+            return dataclasses.replace(super().plan(obs), completed=np.asarray(obs.target_cloud, float))
+
+    def refuse(*_a, **_k):
+        raise AssertionError("a completion metric was computed")
+
+    monkeypatch.setattr(ob, "completion_metrics", refuse)
+    scene = ob.benchmark_scene({"a": Completing()}, 0, 3, completion=False)
+    assert scene.cases and len(scene.outcomes["a"]) == len(scene.cases) and scene.completion["a"] == []
+
+
 def test_benchmark_command(tmp_path):
     p = targo(
         "benchmark", "--planner", "antipodal", "--scenes", "1", "--seed", "3", "--out", tmp_path, "--json", cwd=tmp_path
