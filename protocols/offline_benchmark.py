@@ -335,6 +335,40 @@ def summarise(
     return out
 
 
+def merge_results(results: list[dict], reference: str | None = None) -> dict:
+    """One result from runs of different planners on the same cases (each a `run_benchmark` result, e.g. a
+    planner re-measured with new weights beside the others' earlier run): each planner's table from the
+    last run that has it, every case's outcomes, and the paired comparison over all of them. Raises
+    StorageError when the runs did not meet the same cases (scene, target, uid and OL, in order)."""
+
+    def key(r: dict) -> list:
+        return [(c["scene"], c["uid"], c["target"], c["occlusion"]) for c in r["case_outcomes"]]
+
+    if not results:
+        raise StorageError("no benchmark results to merge")
+    first = results[0]
+    for r in results[1:]:
+        if key(r) != key(first) or r.get("workspace_size") != first.get("workspace_size"):
+            raise StorageError("the benchmark results to merge did not run the same cases")
+    planners: dict[str, dict] = {}
+    owner: dict[str, int] = {}
+    for i, r in enumerate(results):
+        for name, table in r["planners"].items():
+            planners[name], owner[name] = table, i
+    out = {k: v for k, v in first.items() if k not in ("planners", "case_outcomes", "comparisons")}
+    out["planners"] = planners
+    out["case_outcomes"] = [
+        {**c, "success": {n: results[owner[n]]["case_outcomes"][i]["success"][n] for n in planners}}
+        for i, c in enumerate(first["case_outcomes"])
+    ]
+    if len(planners) > 1:
+        ref = reference or ("targo-net" if "targo-net" in planners else next(iter(planners)))
+        occlusion = [c["occlusion"] for c in out["case_outcomes"]]
+        success = {n: [c["success"][n] for c in out["case_outcomes"]] for n in planners}
+        out["comparisons"] = compare(occlusion, success, ref)
+    return out
+
+
 def compare(occlusion: list[float], success: dict[str, list[bool]], reference: str) -> dict:
     """Each planner against `reference` on the same cases (`success[name][i]` is case i's outcome): per level
     and overall, the difference reference - planner with its 95% interval and the exact McNemar p-value."""

@@ -205,3 +205,36 @@ def test_benchmark_takes_official_weights(tmp_path):
     assert p.returncode == 0, p.stderr
     d = json.loads(p.stdout)
     assert d["planners"]["giga"]["all"]["trials"] == d["cases"] > 0
+
+
+def test_runs_of_different_planners_on_the_same_cases_merge_into_one_comparison():
+    """merge_results: each planner's table from its own run, the outcomes case by case, the comparison over
+    all of them as if one run had held every planner; runs of other cases are refused."""
+    from targo.core.errors import StorageError
+    from targo.protocols.offline_benchmark import Case, SceneResult, merge_results, summarise
+
+    rng = np.random.default_rng(4)
+    cases = [Case(k, "can", float(ol), uid=k + 2) for k, ol in enumerate(rng.uniform(0, 0.9, 40))]
+    ok = {n: rng.random(40) < p for n, p in (("antipodal", 0.5), ("vgn", 0.4), ("targo-net", 0.8))}
+
+    def scenes(names):
+        return [
+            SceneResult(
+                [c],
+                {n: [(c.occlusion, bool(ok[n][i]))] for n in names},
+                {n: [0.1] for n in names},
+                {n: [] for n in names},
+            )
+            for i, c in enumerate(cases)
+        ]
+
+    whole = summarise(["antipodal", "vgn", "targo-net"], scenes(["antipodal", "vgn", "targo-net"]), 12345)
+    earlier = summarise(["antipodal", "vgn"], scenes(["antipodal", "vgn"]), 12345)
+    later = summarise(["targo-net"], scenes(["targo-net"]), 12345)
+    merged = merge_results([earlier, later])
+    assert merged["comparisons"] == whole["comparisons"] and merged["planners"] == whole["planners"]
+    assert merged["case_outcomes"] == whole["case_outcomes"]
+    assert merged["comparisons"]["against"]["vgn"]["all"]["difference"] > 0
+    other = summarise(["targo-net"], scenes(["targo-net"])[1:], 12345)
+    with pytest.raises(StorageError, match="same cases"):
+        merge_results([earlier, other])
