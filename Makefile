@@ -30,7 +30,7 @@ lint: $(STAMP)
 	$(VENV)/bin/python scripts/typecheck.py
 
 test: lint
-	$(PY) -m pytest -q -m "not slow" -n auto --dist worksteal --durations=15
+	$(PY) -m pytest -q -m "not slow" -n auto --dist worksteal --durations=25
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow -n auto --dist worksteal
