@@ -11,7 +11,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from targo.choices import complete
-from targo.models.learning.training import GRASP_MODELS, PRECISIONS, TrainConfig, train
+from targo.models.learning.training import GRASP_MODELS, PRECISIONS, TrainConfig, beats, train
 from targo.protocols.offline_benchmark import planner_validation
 
 app = typer.Typer(
@@ -96,8 +96,13 @@ def _run(
         )
     best, mark = result["best"] or {}, result["start"] or {}
     console.print(f"written {result['checkpoint']} (epoch {best.get('epoch')} of {result['epochs']}, the best)")
-    if mark.get("val_gsr") is not None and (best.get("val_gsr") or 0.0) <= mark["val_gsr"]:
-        console.print(f"no epoch beat the starting weights' val GSR {mark['val_gsr']} (best {best.get('val_gsr')})")
+    if not beats(result["best"], result["start"]):
+        console.print(
+            f"no epoch beat the starting weights (val GSR {mark.get('val_gsr')}, val loss {mark.get('val_loss')}; "
+            f"the best epoch: {best.get('val_gsr')}, {best.get('val_loss')}): keep shipping the start"
+        )
+    elif mark and best.get("val_gsr") == mark.get("val_gsr"):
+        console.print(f"epoch {best.get('epoch')} ties the starting weights' val GSR and has the lower val loss")
 
 
 @app.command("completion")

@@ -8,7 +8,7 @@ import pytest
 import torch
 from conftest import targo
 
-from targo.models.learning.training import TrainConfig, completion_pairs, is_validation, train
+from targo.models.learning.training import TrainConfig, beats, completion_pairs, is_validation, train
 from targo.models.networks import checkpoints as ck
 
 
@@ -259,6 +259,17 @@ def test_a_run_from_trained_weights_validates_them_first_and_never_keeps_them(sm
         evaluate=lambda net: {"val_gsr": 0.5, "val_cases": 3},
     )
     assert resumed["start"]["val_gsr"] == 0.9 and resumed["epochs"] == 2  # no second mark on resume
+    assert not beats(resumed["best"], resumed["start"])
+
+
+def test_an_epoch_beats_the_start_by_the_rule_that_keeps_epochs():
+    """A higher val GSR, or the same and a lower val loss; a lower GSR never, whatever its loss."""
+    mark = {"epoch": 0, "val_gsr": 0.6, "val_loss": 0.27}
+    assert beats({"epoch": 1, "val_gsr": 0.61, "val_loss": 0.3}, mark)
+    assert beats({"epoch": 1, "val_gsr": 0.6, "val_loss": 0.23}, mark)
+    assert not beats({"epoch": 1, "val_gsr": 0.6, "val_loss": 0.27}, mark)
+    assert not beats({"epoch": 1, "val_gsr": 0.59, "val_loss": 0.1}, mark)
+    assert not beats(None, mark) and beats({"epoch": 1, "val_gsr": 0.1}, None)
 
 
 @pytest.mark.parametrize("model", ["targo-net", "giga", "vgn"])

@@ -625,13 +625,22 @@ def _best_epoch(history: list[dict]) -> dict | None:
     history = [row for row in history if row["epoch"] > 0]
     if not history:
         return None
+    return min(history, key=lambda row: (*_rank(row), -row["epoch"]))
 
-    def key(row):
-        gsr = row.get("val_gsr")
-        loss = row.get("val_loss", row.get("val_cd_l1_x1000_normalised"))
-        return (-(gsr if gsr is not None else -1.0), loss if loss is not None else float("inf"), -row["epoch"])
 
-    return min(history, key=key)
+def _rank(row: dict) -> tuple[float, float]:
+    """The order of epochs, lower first: the higher val_gsr, then the lower validation loss (or CD)."""
+    gsr = row.get("val_gsr")
+    loss = row.get("val_loss", row.get("val_cd_l1_x1000_normalised"))
+    return (-(gsr if gsr is not None else -1.0), loss if loss is not None else float("inf"))
+
+
+def beats(row: dict | None, mark: dict | None) -> bool:
+    """Whether epoch `row` ranks above the starting weights' `mark` by the rule that picks the kept epoch
+    (a higher val GSR, or the same and a lower validation loss). True without a mark."""
+    if not mark:
+        return True
+    return row is not None and _rank(row) < _rank(mark)
 
 
 def resolve_device(device: str) -> str:
