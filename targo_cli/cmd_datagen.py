@@ -40,7 +40,7 @@ _Screen = Annotated[
 _SolverIterations = Annotated[
     int,
     typer.Option(
-        min=10, max=500, help="Constraint-solver iterations while labelling (folders from before this option: 150)."
+        min=5, max=500, help="Constraint-solver iterations while labelling (folders from before this option: 150)."
     ),
 ]
 _EarlyEnd = Annotated[
@@ -49,6 +49,21 @@ _EarlyEnd = Annotated[
         help="End each grasp's simulation once its outcome is decided (folders from before this option: "
         "--no-early-end)."
     ),
+]
+# The labelled grasp's motion; "before:" is what folders from before these options were labelled with.
+_StillSpeed = Annotated[
+    float,
+    typer.Option(
+        min=1e-4, max=0.05, help="With early end, a close ends once the fingers are slower (m/s; before: 0.001)."
+    ),
+]
+_SettleSteps = Annotated[int, typer.Option(min=1, max=50, help="Physics steps after each move (before: 10).")]
+_CloseSpeed = Annotated[float, typer.Option(min=0.01, max=0.5, help="Each finger's closing speed (m/s; before: 0.1).")]
+_LiftStep = Annotated[
+    float, typer.Option(min=5e-4, max=0.01, help="Metres per physics step on the lift (before: 0.002).")
+]
+_ShakeStep = Annotated[
+    float, typer.Option(min=5e-4, max=0.02, help="Metres per physics step in the shake (before: 0.004).")
 ]
 _ArmInWorld = Annotated[
     bool,
@@ -75,8 +90,13 @@ def datagen(
     antipodal_candidates: _AntipodalCandidates = 0,
     robust_depth: _RobustDepth = 0.0,
     screen: _Screen = True,
-    solver_iterations: _SolverIterations = 50,
+    solver_iterations: _SolverIterations = DatagenConfig.solver_iterations,
     early_end: _EarlyEnd = True,
+    still_speed: _StillSpeed = DatagenConfig.still_speed,
+    settle_steps: _SettleSteps = DatagenConfig.settle_steps,
+    close_speed: _CloseSpeed = DatagenConfig.close_speed,
+    lift_step: _LiftStep = DatagenConfig.lift_step,
+    shake_step: _ShakeStep = DatagenConfig.shake_step,
     arm_in_world: _ArmInWorld = False,
     ray: _Ray = None,
 ) -> None:
@@ -100,6 +120,11 @@ def datagen(
                 screen=screen,
                 solver_iterations=solver_iterations,
                 early_end=early_end,
+                still_speed=still_speed,
+                settle_steps=settle_steps,
+                close_speed=close_speed,
+                lift_step=lift_step,
+                shake_step=shake_step,
                 arm_in_world=arm_in_world,
             ),
             progress=lambda done, total: update(done, total),

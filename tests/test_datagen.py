@@ -112,24 +112,26 @@ def test_resume_after_an_interruption(tmp_path):
 
 
 def test_a_folder_from_before_the_faster_labeller_resumes_only_with_its_labeller(tmp_path):
-    """datagen.json of a folder written before `screen`, `solver_iterations`, `early_end` and `arm_in_world`
-    existed names none of them: it was labelled with every candidate simulated at 150 solver iterations, the
-    arm in the world and every grasp to its end, and resumes only with those."""
+    """datagen.json of a folder written before the labeller's options existed names none of them: it was
+    labelled with every candidate simulated at 150 solver iterations, the arm in the world and every grasp
+    to its end with the trial's motion, and resumes only with those."""
     from targo.core.errors import TargoError
+    from targo.models.learning.datagen import LEGACY
 
     out = tmp_path / "old"
-    legacy = DatagenConfig(candidates=6, screen=False, solver_iterations=150, early_end=False, arm_in_world=True)
-    generate(out, 1, seed=5, workers=1, cfg=legacy)
+    generate(out, 1, seed=5, workers=1, cfg=DatagenConfig(candidates=6, **LEGACY))
     meta = json.loads((out / "datagen.json").read_text())
-    for key in ("screen", "solver_iterations", "early_end", "arm_in_world"):
+    for key in LEGACY:
         del meta["config"][key]
     (out / "datagen.json").write_text(json.dumps(meta))
     with pytest.raises(
         TargoError,
-        match=r"screen False \(asked True\), solver_iterations 150 \(asked 50\), early_end False \(asked True\), "
-        r"arm_in_world True \(asked False\)",
+        match=r"screen False \(asked True\), solver_iterations 150 \(asked 10\), early_end False \(asked True\), "
+        r"still_speed 0.001 \(asked 0.005\), settle_steps 10 \(asked 3\), close_speed 0.1 \(asked 0.2\), "
+        r"lift_step 0.002 \(asked 0.004\), shake_step 0.004 \(asked 0.008\), arm_in_world True \(asked False\)",
     ):
         generate(out, 2, seed=5, workers=1, cfg=CFG)
+    old_motion = ["--still-speed", "0.001", "--settle-steps", "10", "--close-speed", "0.1", "--lift-step", "0.002"]
     p = targo(
         "datagen",
         "--out",
@@ -145,14 +147,18 @@ def test_a_folder_from_before_the_faster_labeller_resumes_only_with_its_labeller
         "150",
         "--no-early-end",
         "--arm-in-world",
+        *old_motion,
+        "--shake-step",
+        "0.004",
     )
     assert p.returncode == 0, p.stderr
 
 
 def test_the_fast_labeller_labels_the_same_candidates_alike():
-    """The labeller without the arm and with each grasp's simulation ended once decided labels the same
-    candidates as the one that simulates every grasp to its end with the arm in the world (the measured
-    agreement is in benchmarks/datagen_rate.py; here at least 98% of two scenes' rows)."""
+    """The default labeller (no arm, each grasp's simulation ended once decided, fewer solver iterations, a
+    quicker motion) labels the same candidates as the shipped data's, which simulates every grasp to its end
+    with the trial's motion and the arm in the world (the measured agreement is in
+    benchmarks/datagen_rate.py; here at least 98% of two scenes' rows)."""
     import tempfile
     from pathlib import Path
 
@@ -160,7 +166,19 @@ def test_the_fast_labeller_labels_the_same_candidates_alike():
 
     rows = {}
     for name, cfg in (
-        ("full", DatagenConfig(candidates=6, early_end=False, arm_in_world=True)),
+        (
+            "full",
+            DatagenConfig(
+                candidates=6,
+                solver_iterations=50,
+                early_end=False,
+                arm_in_world=True,
+                settle_steps=10,
+                close_speed=0.1,
+                lift_step=0.002,
+                shake_step=0.004,
+            ),
+        ),
         ("fast", DatagenConfig(candidates=6)),
     ):
         rows[name] = []
@@ -273,7 +291,7 @@ def test_the_robustness_label_refuses_a_rim_grasp_that_the_plain_label_accepts()
     """A cube grasped top-down 4.5 cm above its top (the fingers overlap it by 5 mm) survives the lift and
     the shake; 1 cm shallower it cannot be held, so the robustness label says no. 2 cm above, both say yes."""
     from targo.core.geometry import pose
-    from targo.drivers.sim.hand import FloatingHand, execute_grasp
+    from targo.drivers.sim.hand import FloatingHand, GraspMotion, execute_grasp
     from targo.drivers.sim.objects import catalog
     from targo.drivers.sim.world import SimConfig, SimWorld
     from targo.models.learning.datagen import HAND, grasp_frame, robust_success
@@ -292,6 +310,6 @@ def test_the_robustness_label_refuses_a_rim_grasp_that_the_plain_label_accepts()
         world.p.restoreState(state)
         plain = execute_grasp(world, hand, T, uid)[0]
         world.p.restoreState(state)
-        verdicts[h] = (plain, robust_success(world, hand, T, uid, 0.01))
+        verdicts[h] = (plain, robust_success(world, hand, T, uid, 0.01, GraspMotion()))
     world.p.disconnect()
     assert verdicts == {0.02: (True, True), 0.045: (True, False)}

@@ -24,12 +24,14 @@ _CLOSE_START_STEPS = 5  # the fingers are at rest when the close begins: no stal
 @dataclass(frozen=True)
 class GraspMotion:
     """How `execute_grasp` drives the hand, in physics steps (240 a second). The defaults are the trial's and
-    the offline benchmark's; `LABELLER_MOTION` is the labeller's."""
+    the offline benchmark's; the labeller's is its DatagenConfig's (`datagen.labeller_motion`)."""
 
-    step: float = 0.002  # m per step on the approach, the retreat and the lift
+    step: float = 0.002  # m per step on the approach and the retreat
+    lift_step: float = 0.002  # m per step on the lift
     shake_step: float = 0.004  # m per step in the shake
     settle_steps: int = 10  # after each move
     close_steps: int = 120  # at most
+    close_speed: float = 0.1  # m/s, each finger's
     # the close ends once both fingers have been slower than this (m/s) for `still_steps` steps (0: never):
     # stalled on an object or at the closed stop, further steps only hold them there
     still_speed: float = 0.0
@@ -37,9 +39,6 @@ class GraspMotion:
     # a decided outcome ends the simulation: a close on nothing (fingers shut) and a target no longer between
     # both fingers after the retreat fail without the lift
     early_end: bool = False
-
-
-LABELLER_MOTION = GraspMotion(still_speed=1e-3, early_end=True)
 
 
 def _box_xml(lo, hi) -> str:
@@ -124,12 +123,19 @@ class FloatingHand:
         self.T = T_goal.copy()
         return True
 
-    def close(self, force: float = 20.0, steps: int = 120, still_speed: float = 0.0, still_steps: int = 8) -> None:
-        """Close the fingers for `steps` physics steps, or (`still_speed` > 0) until both fingers have been
-        slower than `still_speed` (m/s) for `still_steps` steps."""
+    def close(
+        self,
+        force: float = 20.0,
+        steps: int = 120,
+        still_speed: float = 0.0,
+        still_steps: int = 8,
+        speed: float = 0.1,
+    ) -> None:
+        """Close the fingers (each at most `speed` m/s) for `steps` physics steps, or (`still_speed` > 0) until
+        both fingers have been slower than `still_speed` (m/s) for `still_steps` steps."""
         for j in self.FINGERS:
             self.p.setJointMotorControl2(
-                self.uid, j, self.p.POSITION_CONTROL, targetPosition=0.0, force=force, maxVelocity=0.1
+                self.uid, j, self.p.POSITION_CONTROL, targetPosition=0.0, force=force, maxVelocity=speed
             )
         still = 0
         for i in range(steps):
@@ -165,7 +171,7 @@ def execute_grasp(
     Success: both fingers still on the target and the fingers not closed (width above 10 % of the opening).
     A rim pinch that a lab would not accept tends to drop out in the shake. Returns (success, width).
 
-    `motion` sets the steps of each stage; the labeller's (`LABELLER_MOTION`) also ends a close once the
+    `motion` sets the steps of each stage; the labeller's also ends a close once the
     fingers are still and a grasp once it has failed. It changes a few marginal outcomes (another history of
     physics steps); `benchmarks/datagen_rate.py` counts them."""
     pre = T_world_grasp @ pose(translation=(0, 0, -0.05))
@@ -179,7 +185,7 @@ def execute_grasp(
     if not hand.move(T_world_grasp, m.step, abort_on_contact=not allow_contact, settle_steps=m.settle_steps):
         hand.park()
         return False, opening
-    hand.close(steps=m.close_steps, still_speed=m.still_speed, still_steps=m.still_steps)
+    hand.close(steps=m.close_steps, still_speed=m.still_speed, still_steps=m.still_steps, speed=m.close_speed)
     width = hand.width()
 
     def held() -> bool:
@@ -194,7 +200,7 @@ def execute_grasp(
         hand.park()
         return False, width
     lifted[2, 3] += 0.10
-    hand.move(lifted, m.step, settle_steps=m.settle_steps)
+    hand.move(lifted, m.lift_step, settle_steps=m.settle_steps)
 
     ok = held()
     if ok:

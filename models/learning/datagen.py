@@ -47,7 +47,7 @@ from targo.core.levels import occlusion_level
 from targo.core.storage import check_output_folder
 from targo.drivers.base import RGBDFrame
 from targo.drivers.sim.camera import TARGO_INTRINSICS
-from targo.drivers.sim.hand import LABELLER_MOTION, FloatingHand, GraspMotion, execute_grasp
+from targo.drivers.sim.hand import FloatingHand, GraspMotion, execute_grasp
 from targo.drivers.sim.objects import contains, is_test_object, training_objects
 from targo.drivers.sim.world import SimConfig, SimWorld
 from targo.models.learning.dataset import (
@@ -90,15 +90,34 @@ class DatagenConfig:
     # and PyBullet's restoreState is not fully free of it
     screen: bool = True
     # the constraint solver's iterations while labelling (the scene settles with the world's 150)
-    solver_iterations: int = 50
-    # stop simulating a grasp once its outcome is decided (`execute_grasp`'s early_end)
+    solver_iterations: int = 10
+    # stop simulating a grasp once its outcome is decided (`execute_grasp`'s early_end): the close once both
+    # fingers have been slower than `still_speed` (m/s) for 8 steps, a close on nothing and a target lost in
+    # the retreat at once
     early_end: bool = True
+    still_speed: float = 5e-3
+    # the labelled grasp's motion (`GraspMotion`; the trial's: 10 settling steps after each move, fingers
+    # closing at 0.1 m/s, 2 mm per step on the lift, 4 mm in the shake)
+    settle_steps: int = 3
+    close_speed: float = 0.2
+    lift_step: float = 0.004
+    shake_step: float = 0.008
     # keep the arm in the labelling world (it never moves there; without it every step is cheaper)
     arm_in_world: bool = False
 
 
 # What a folder written before an option existed was generated with, where that differs from the default.
-LEGACY = {"screen": False, "solver_iterations": 150, "early_end": False, "arm_in_world": True}
+LEGACY = {
+    "screen": False,
+    "solver_iterations": 150,
+    "early_end": False,
+    "arm_in_world": True,
+    "still_speed": 1e-3,
+    "settle_steps": 10,
+    "close_speed": 0.1,
+    "lift_step": 0.002,
+    "shake_step": 0.004,
+}
 
 
 def occupancy_samples(
@@ -213,18 +232,23 @@ def balance(rows: list[dict], rng: np.random.Generator, size: float = 0.3) -> li
     return sorted(out, key=lambda r: (r["scene_id"], float(r["x"]), float(r["y"]), float(r["z"])))
 
 
-def _motion(early_end: bool) -> GraspMotion:
-    """The labeller's hand motion (`DatagenConfig.early_end`), or the trial's."""
-    return LABELLER_MOTION if early_end else GraspMotion()
+def labeller_motion(cfg: DatagenConfig) -> GraspMotion:
+    """The hand motion of `cfg`'s labeller (the approach and retreat at the trial's 2 mm per step)."""
+    return GraspMotion(
+        lift_step=cfg.lift_step,
+        shake_step=cfg.shake_step,
+        settle_steps=cfg.settle_steps,
+        close_speed=cfg.close_speed,
+        still_speed=cfg.still_speed if cfg.early_end else 0.0,
+        early_end=cfg.early_end,
+    )
 
 
-def robust_success(world, hand, T_world: np.ndarray, uid: int, depth: float, early_end: bool = False) -> bool:
+def robust_success(world, hand, T_world: np.ndarray, uid: int, depth: float, motion: GraspMotion) -> bool:
     """The grasp `T_world` (already a success) also holds with the TCP `depth` shallower, from the state the
     caller restored."""
 
-    return bool(
-        execute_grasp(world, hand, T_world @ pose(translation=(0.0, 0.0, -depth)), uid, motion=_motion(early_end))[0]
-    )
+    return bool(execute_grasp(world, hand, T_world @ pose(translation=(0.0, 0.0, -depth)), uid, motion=motion)[0])
 
 
 def antipodal_proposals(rgb, depth, seg, uid: int, world, T_task_base: np.ndarray, n: int) -> list[np.ndarray]:
@@ -244,7 +268,7 @@ def _label(
     uid: int,
     screen: CandidateFilter | None,
     solids: Scene | None,
-    early_end: bool = False,
+    motion: GraspMotion,
 ) -> tuple[bool, float]:
     """Execute one grasp from `state`, unless the geometric filter knows it fails: then (False, opening), what
     the simulation returns for a blocked hand (a failure's width is never written). An auditing filter has
@@ -253,7 +277,7 @@ def _label(
     if why and not screen.audit:
         return False, HAND.max_opening
     world.restore_state(state)
-    result = execute_grasp(world, hand, T_world, uid, motion=_motion(early_end))
+    result = execute_grasp(world, hand, T_world, uid, motion=motion)
     if why and result[0]:
         screen.counts["rejected_but_succeeded"] += 1
     return result
@@ -282,6 +306,7 @@ class _Scene:
     scratch: Path
     rng: np.random.Generator
     occ_rng: np.random.Generator
+    motion: GraspMotion
     shells: dict = field(default_factory=dict)
 
 
@@ -336,6 +361,7 @@ def generate_scene(
         out / ".partial" / f"{name}.{os.getpid()}.{uuid.uuid4().hex[:8]}",
         rng,
         np.random.default_rng([seed, index, 2]),  # the occupancy's own stream: the grasps do not depend on it
+        labeller_motion(cfg),
     )
     write_mesh_pose_dict(scene.scratch / "mesh_pose_dict" / f"{name}_c.npz", poses)
     write_occupancy(
@@ -390,7 +416,7 @@ def _target(scene: _Scene, uid: int) -> list[dict]:
         if row["label"]:
             label = int(
                 _label(
-                    world, scene.hand, scene.clutter_state, T_world, uid, scene.screen, clutter_solids, cfg.early_end
+                    world, scene.hand, scene.clutter_state, T_world, uid, scene.screen, clutter_solids, scene.motion
                 )[0]
             )
         rows.append({"scene_id": f"{name}_c_{uid}", **row, "label": label})
@@ -432,7 +458,7 @@ def _single_scene_labels(
         results = []
         for yaw in YAWS:
             T = pose(R0 @ Rotation.from_euler("z", yaw).as_matrix(), tcp)
-            results.append(_label(world, hand, single_state, T, uid, screen, solids, cfg.early_end))
+            results.append(_label(world, hand, single_state, T, uid, screen, solids, scene.motion))
         best = longest_run_middle([ok for ok, _ in results])
         yaw_i = best if best is not None else len(YAWS) - 1
         T_world = pose(R0 @ Rotation.from_euler("z", YAWS[yaw_i]).as_matrix(), tcp)
@@ -440,17 +466,17 @@ def _single_scene_labels(
         ok = best is not None
         if ok and cfg.robust_depth > 0:
             world.restore_state(single_state)
-            ok = robust_success(world, hand, T_world, uid, cfg.robust_depth, cfg.early_end)
+            ok = robust_success(world, hand, T_world, uid, cfg.robust_depth, scene.motion)
         tried.append((grasp_row(T_task_base @ T_world, width, int(ok)), T_world))
     if cfg.antipodal_candidates:
         proposals = antipodal_proposals(
             scene.rgb, scene.depth, scene.seg, uid, world, T_task_base, cfg.antipodal_candidates
         )
         for T_world in proposals:
-            ok, width = _label(world, hand, single_state, T_world, uid, screen, solids, cfg.early_end)
+            ok, width = _label(world, hand, single_state, T_world, uid, screen, solids, scene.motion)
             if ok and cfg.robust_depth > 0:
                 world.restore_state(single_state)
-                ok = robust_success(world, hand, T_world, uid, cfg.robust_depth, cfg.early_end)
+                ok = robust_success(world, hand, T_world, uid, cfg.robust_depth, scene.motion)
             tried.append((grasp_row(T_task_base @ T_world, width if ok else HAND.max_opening, int(ok)), T_world))
     for T_world in unreachable_grasps(pts, nrm, top_z, rng, cfg.column_negatives, cfg.far_negatives):
         tried.append((grasp_row(T_task_base @ T_world, HAND.max_opening, 0), T_world))

@@ -275,7 +275,16 @@ def write_scene(path: Path, arrays: dict[str, np.ndarray]) -> None:
     for k, v in arrays.items():
         if np.asarray(v).dtype.hasobject:
             raise DatasetError(f"{path}: {k!r} would be pickled; scene arrays are plain numbers")
-    np.savez_compressed(path, **arrays)
+    save_npz(path, arrays)
+
+
+def save_npz(path: Path, arrays: dict[str, np.ndarray], level: int = 1) -> None:
+    """`np.savez_compressed` at zlib level `level`: the same files for `np.load`, written about twice as fast
+    as its level 6 for 3% more bytes (a scene's files cost the labeller more than that otherwise)."""
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=level) as zf:
+        for k, v in arrays.items():
+            with zf.open(f"{k}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(v), allow_pickle=False)
 
 
 def write_mesh_pose_dict(path: Path, poses: dict[int, tuple[str, float, np.ndarray]]) -> None:
@@ -289,7 +298,7 @@ def write_mesh_pose_dict(path: Path, poses: dict[int, tuple[str, float, np.ndarr
 def write_occupancy(path: Path, points: np.ndarray, occ: np.ndarray) -> None:
     """GIGA's occupancy file: `points` float16 (N, 3) in the task frame (metres) and `occ` bool (N,)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(path, points=np.asarray(points, np.float16), occ=np.asarray(occ, bool))
+    save_npz(path, {"points": np.asarray(points, np.float16), "occ": np.asarray(occ, bool)})
 
 
 def read_occupancy(root: Path, scene_id: str) -> tuple[np.ndarray, np.ndarray] | None:

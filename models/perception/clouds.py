@@ -42,13 +42,21 @@ def object_pixels(points_task: np.ndarray, workspace: Workspace, above_table: fl
 
 
 def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
-    """One point (the mean) per occupied voxel: keeps clouds small and their density even."""
+    """One point (the mean) per occupied voxel: keeps clouds small and their density even. The voxels come
+    out in lexicographic order of their (i, j, k) index; each voxel's index is packed into one integer, so the
+    sort is a one-dimensional one (several times faster than `np.unique(axis=0)`, the same result)."""
     if len(points) == 0:
         return points.reshape(0, 3)
     keys = np.floor(points / voxel).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    sums = np.zeros((len(counts), 3))
-    np.add.at(sums, inverse.ravel(), points)
+    keys -= keys.min(axis=0)
+    span = keys.max(axis=0) + 1
+    if float(np.prod(span.astype(float))) < 2.0**62:
+        packed = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
+        _, inverse, counts = np.unique(packed, return_inverse=True, return_counts=True)
+    else:  # a cloud too spread out for one integer per voxel
+        _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+        inverse = inverse.ravel()
+    sums = np.column_stack([np.bincount(inverse, weights=points[:, i], minlength=len(counts)) for i in range(3)])
     return sums / counts[:, None]
 
 

@@ -22,6 +22,7 @@ from targo.models.planning.grasp import (
     APPROACH_DISTANCE,
     FINGER_DEPTH,
     MAX_OPENING,
+    CloudIndex,
     Grasp,
     box_corners,
     gripper_boxes,
@@ -48,16 +49,22 @@ class AntipodalConfig:
 
 def extrude_to_table(points: np.ndarray, table_z: float, step: float = 0.005) -> np.ndarray:
     """Points filled in below every point down to the table: upright objects in packed scenes are solid
-    underneath what the camera sees."""
+    underneath what the camera sees. Each column's heights are those of
+    `np.arange(z - step, table_z + step / 2, -step)`, computed for all columns at once."""
     if len(points) == 0:
         return points
     cols = voxel_downsample(points, step)
-    out = [points]
-    for p in cols:
-        zs = np.arange(p[2] - step, table_z + step / 2, -step)
-        if len(zs):
-            out.append(np.column_stack([np.full(len(zs), p[0]), np.full(len(zs), p[1]), zs]))
-    return np.concatenate(out)
+    start = cols[:, 2] - step
+    n = np.maximum(np.ceil((table_z + step / 2 - start) / -step), 0).astype(np.int64)
+    # np.arange's own arithmetic: the first two values start and start + step, then start + i * delta with
+    # delta their difference
+    first = np.repeat(start, n)
+    i = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+    delta = np.repeat((start - step) - start, n)
+    zs = np.where(i == 1, first - step, first + i * delta)
+    zs[i == 0] = first[i == 0]
+    filled = np.column_stack([np.repeat(cols[:, 0], n), np.repeat(cols[:, 1], n), zs])
+    return np.concatenate([points, filled])
 
 
 def footprint(target: np.ndarray):
@@ -184,7 +191,7 @@ class AntipodalPlanner(Planner):
         normals = footprint_normals(model, hull)
         # the neighbours stand on the table too: what is under their visible points is occupied as well
         near = obs.scene_cloud[np.linalg.norm(obs.scene_cloud[:, :2] - np.median(target[:, :2], axis=0), axis=1) < 0.16]
-        obstacles = np.concatenate([voxel_downsample(extrude_to_table(near, ws.table_z), 0.004), model])
+        obstacles = CloudIndex(np.concatenate([voxel_downsample(extrude_to_table(near, ws.table_z), 0.004), model]))
         centre = np.median(target, axis=0)
         found: list[Grasp] = []
         faces = face_normals(target, hull)
