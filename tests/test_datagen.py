@@ -2,7 +2,9 @@
 object in training data."""
 
 import csv
+import dataclasses
 import json
+import re
 
 import numpy as np
 import pytest
@@ -124,12 +126,11 @@ def test_a_folder_from_before_the_faster_labeller_resumes_only_with_its_labeller
     for key in LEGACY:
         del meta["config"][key]
     (out / "datagen.json").write_text(json.dumps(meta))
-    with pytest.raises(
-        TargoError,
-        match=r"screen False \(asked True\), solver_iterations 150 \(asked 10\), early_end False \(asked True\), "
-        r"still_speed 0.001 \(asked 0.005\), settle_steps 10 \(asked 3\), close_speed 0.1 \(asked 0.2\), "
-        r"lift_step 0.002 \(asked 0.004\), shake_step 0.004 \(asked 0.008\), arm_in_world True \(asked False\)",
-    ):
+    asked = dataclasses.asdict(CFG)
+    # every labeller option, in the config's order, with its old value and the one asked for
+    changed = ", ".join(f"{k} {LEGACY[k]} (asked {v})" for k, v in asked.items() if k in LEGACY)
+    assert changed.startswith("screen False (asked True), solver_iterations 150 (asked ")
+    with pytest.raises(TargoError, match=re.escape(changed)):
         generate(out, 2, seed=5, workers=1, cfg=CFG)
     old_motion = ["--still-speed", "0.001", "--settle-steps", "10", "--close-speed", "0.1", "--lift-step", "0.002"]
     p = targo(

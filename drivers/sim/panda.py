@@ -3,6 +3,7 @@ patched with flat finger pads, and IK/FK on a physics-free client of its own."""
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import tempfile
@@ -80,6 +81,13 @@ def panda_urdf() -> str:
 
 
 _PANDA_URDF: str | None = None
+
+
+@functools.cache
+def shared_kinematics() -> "Kinematics":
+    """One Kinematics per process, for every world in it (each call sets the joints it reads, so the worlds
+    never see each other's queries; a world is built per datagen scene, and its IK client cost a third)."""
+    return Kinematics()
 
 
 class Kinematics:

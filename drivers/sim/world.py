@@ -39,8 +39,8 @@ from targo.drivers.sim.panda import (
     HAND_LINK,
     READY_JOINTS,
     T_HAND_TCP,
-    Kinematics,
     panda_urdf,
+    shared_kinematics,
 )
 
 
@@ -65,13 +65,14 @@ class SimConfig:
 class SimWorld:
     """The PyBullet cell. Base frame = world frame, robot base at the origin on the table top (z = 0)."""
 
-    def __init__(self, config: SimConfig | None = None):
+    def __init__(self, config: SimConfig | None = None, seed: int | list | None = None):
+        """The world built once, by `reset(seed)` (None: the config's seed)."""
         self.config = config or SimConfig()
         self.rng = np.random.default_rng(self.config.seed)
         self.p = bullet_client()
         self.workspace = self.config.workspace
         self.container = self.config.container
-        self.kin = Kinematics()
+        self.kin = shared_kinematics()
         self.intrinsics = TARGO_INTRINSICS
         self.T_base_cam = (
             self.workspace.T_base_task @ side_view_T_task_cam(self.workspace.size)
@@ -79,7 +80,7 @@ class SimWorld:
             else np.asarray(self.config.camera_pose, float)
         )
         self.home_joints: np.ndarray | None = None
-        self.reset()
+        self.reset(seed)
 
     def reset(self, seed: int | list | None = None) -> None:
         """Rebuild the world from nothing: the same seed then gives the same trial, whatever ran before."""

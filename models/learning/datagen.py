@@ -59,8 +59,8 @@ from targo.models.learning.dataset import (
     write_scene,
 )
 from targo.models.learning.label_filter import CandidateFilter, Scene, scene_solids
-from targo.models.perception.clouds import observe
-from targo.models.perception.tsdf import CROP_MARGIN, resample
+from targo.models.perception.clouds import Observation, observe, with_target
+from targo.models.perception.tsdf import CROP_MARGIN, resample, scene_inputs
 from targo.models.planning.antipodal import AntipodalPlanner
 from targo.models.planning.grasp import FINGER_DEPTH, HAND
 
@@ -90,12 +90,12 @@ class DatagenConfig:
     # and PyBullet's restoreState is not fully free of it
     screen: bool = True
     # the constraint solver's iterations while labelling (the scene settles with the world's 150)
-    solver_iterations: int = 10
+    solver_iterations: int = 6
     # stop simulating a grasp once its outcome is decided (`execute_grasp`'s early_end): the close once both
     # fingers have been slower than `still_speed` (m/s) for 8 steps, a close on nothing and a target lost in
     # the retreat at once
     early_end: bool = True
-    still_speed: float = 5e-3
+    still_speed: float = 1e-2
     # the labelled grasp's motion (`GraspMotion`; the trial's: 10 settling steps after each move, fingers
     # closing at 0.1 m/s, 2 mm per step on the lift, 4 mm in the shake)
     settle_steps: int = 3
@@ -251,12 +251,10 @@ def robust_success(world, hand, T_world: np.ndarray, uid: int, depth: float, mot
     return bool(execute_grasp(world, hand, T_world @ pose(translation=(0.0, 0.0, -depth)), uid, motion=motion)[0])
 
 
-def antipodal_proposals(rgb, depth, seg, uid: int, world, T_task_base: np.ndarray, n: int) -> list[np.ndarray]:
-    """World-frame poses of the antipodal planner's `n` best grasps on target `uid` in the cluttered view
-    (the trial's perception: noisy depth, the true visible mask). Deterministic: no random draw."""
-
-    frame = RGBDFrame(rgb, depth, world.intrinsics, 0.0)
-    obs = observe(frame, T_task_base @ world.T_base_cam, world.workspace, seg == uid)
+def antipodal_proposals(view: Observation, mask: np.ndarray, world, n: int) -> list[np.ndarray]:
+    """World-frame poses of the antipodal planner's `n` best grasps on the target of `mask` (its true visible
+    pixels) in the cluttered view (the trial's perception: noisy depth). Deterministic: no random draw."""
+    obs = with_target(view, mask)
     return [world.workspace.T_base_task @ g.T_task_grasp for g in AntipodalPlanner().plan(obs).grasps[:n]]
 
 
@@ -307,6 +305,8 @@ class _Scene:
     rng: np.random.Generator
     occ_rng: np.random.Generator
     motion: GraspMotion
+    view: Observation  # the cluttered view back-projected once, for the antipodal proposals
+    view_inputs: dict  # its grid_scene and pc_scene, the same for every target
     shells: dict = field(default_factory=dict)
 
 
@@ -324,8 +324,7 @@ def generate_scene(
 
     name = f"{seed:04d}{index:06d}"
     rng = np.random.default_rng([seed, index])
-    world = SimWorld(SimConfig(depth_noise=cfg.depth_noise, seed=seed))
-    world.reset(seed=[seed, index, 1])
+    world = SimWorld(SimConfig(depth_noise=cfg.depth_noise, seed=seed), seed=[seed, index, 1])
     ws = world.workspace
     T_task_base = invert(ws.T_base_task)
     specs = training_objects(rng, int(rng.integers(cfg.objects[0], cfg.objects[1] + 1)))
@@ -341,6 +340,7 @@ def generate_scene(
     poses = {0: ("setup/plane", 1.0, pose(translation=(ws.size / 2, ws.size / 2, ws.table_z)))}
     for uid in uids:
         poses[uid] = (f"targo-train/{world.bodies[uid].spec.name}", 1.0, T_task_base @ world.object_pose(uid))
+    T_cam_task, scene_mask = invert(T_task_base @ world.T_base_cam), np.isin(seg, uids)
     scene = _Scene(
         name,
         cfg,
@@ -351,9 +351,9 @@ def generate_scene(
         depth,
         rgb,
         seg,
-        np.isin(seg, uids),
+        scene_mask,
         T_task_base,
-        invert(T_task_base @ world.T_base_cam),
+        T_cam_task,
         CandidateFilter(HAND, audit=audit) if cfg.screen else None,
         [(world.bodies[u].spec, world.object_pose(u)) for u in uids],
         poses,
@@ -362,6 +362,8 @@ def generate_scene(
         rng,
         np.random.default_rng([seed, index, 2]),  # the occupancy's own stream: the grasps do not depend on it
         labeller_motion(cfg),
+        observe(RGBDFrame(rgb, depth, world.intrinsics, 0.0), T_task_base @ world.T_base_cam, ws),
+        scene_inputs(depth, world.intrinsics, T_cam_task, ws.size, scene_mask, ws.table_z),
     )
     write_mesh_pose_dict(scene.scratch / "mesh_pose_dict" / f"{name}_c.npz", poses)
     write_occupancy(
@@ -424,7 +426,17 @@ def _target(scene: _Scene, uid: int) -> list[dict]:
     folder, intr = scene.scratch, world.intrinsics
     write_scene(
         folder / "scenes" / f"{name}_c_{uid}.npz",
-        scene_arrays(scene.depth, scene.seg, uid, intr, scene.T_cam_task, world.workspace, occ, scene.scene_mask),
+        scene_arrays(
+            scene.depth,
+            scene.seg,
+            uid,
+            intr,
+            scene.T_cam_task,
+            world.workspace,
+            occ,
+            scene.scene_mask,
+            scene=scene.view_inputs,
+        ),
     )
     single = scene_arrays(
         world.noisy_depth(single_clean),
@@ -469,9 +481,7 @@ def _single_scene_labels(
             ok = robust_success(world, hand, T_world, uid, cfg.robust_depth, scene.motion)
         tried.append((grasp_row(T_task_base @ T_world, width, int(ok)), T_world))
     if cfg.antipodal_candidates:
-        proposals = antipodal_proposals(
-            scene.rgb, scene.depth, scene.seg, uid, world, T_task_base, cfg.antipodal_candidates
-        )
+        proposals = antipodal_proposals(scene.view, scene.seg == uid, world, cfg.antipodal_candidates)
         for T_world in proposals:
             ok, width = _label(world, hand, single_state, T_world, uid, screen, solids, scene.motion)
             if ok and cfg.robust_depth > 0:

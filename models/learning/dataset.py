@@ -434,12 +434,16 @@ def scene_arrays(
     occlusion: float,
     scene_mask: np.ndarray | None = None,
     complete: np.ndarray | None = None,
+    scene: dict | None = None,
 ) -> dict:
     """One view's arrays in the TARGO layout for `target_uid`: a cluttered scene when `scene_mask` is given
-    (mask_scene, segmentation_map, pc_scene), a single scene with its `complete` target when that is."""
+    (mask_scene, segmentation_map, pc_scene), a single scene with its `complete` target when that is.
+    `scene`: the view's `scene_inputs`, computed once for all its targets."""
 
     target_mask = seg == target_uid
-    inputs = model_inputs(depth, intr, T_cam_task, workspace.size, target_mask, scene_mask, workspace.table_z)
+    inputs = model_inputs(
+        depth, intr, T_cam_task, workspace.size, target_mask, scene_mask, workspace.table_z, scene=scene
+    )
     a = {
         "depth_imgs": depth[None].astype(np.float32),
         "extrinsics": matrix_to_extrinsic(T_cam_task)[None],

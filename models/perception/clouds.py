@@ -138,3 +138,11 @@ def observe(
         scene = drop_isolated(scene)
     target = largest_cluster(voxel_downsample(pts[tmask], voxel / 1.5))
     return Observation(frame, T_task_cam, workspace, pts, objects, tmask, scene, target)
+
+
+def with_target(obs: Observation, target_mask: np.ndarray, voxel: float = 0.003) -> Observation:
+    """The same view with another target: what `observe` returns for `target_mask` (and `voxel`), without
+    back-projecting the frame again (the labeller asks for every object of a view in turn)."""
+    tmask = target_mask.astype(bool) & obs.object_mask
+    target = largest_cluster(voxel_downsample(obs.points_task[tmask], voxel / 1.5))
+    return replace(obs, target_mask=tmask, target_cloud=target)

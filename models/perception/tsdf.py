@@ -96,9 +96,11 @@ def surface_points(
 ) -> np.ndarray:
     """(M, 3) float32 task-frame points on the TSDF's zero crossing (TARGO's pc_scene / pc_targ), cropped to
     `crop` = (low, high) corners when given."""
-    pts = np.asarray(
-        integrate(depth, intr, T_cam_task, size, resolution, mask).extract_point_cloud().points, np.float32
-    )
+    return _surface(integrate(depth, intr, T_cam_task, size, resolution, mask), crop)
+
+
+def _surface(vol, crop: tuple | None) -> np.ndarray:
+    pts = np.asarray(vol.extract_point_cloud().points, np.float32)
     if crop is not None and len(pts):
         lo, hi = np.asarray(crop[0]), np.asarray(crop[1])
         pts = pts[np.all((pts >= lo) & (pts <= hi), axis=1)]
@@ -143,26 +145,50 @@ def model_inputs(
     table_z: float = 0.05,
     resolution: int = 40,
     n_points: int = 2048,
+    scene: dict[str, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
     """What the models read, named as in the TARGO dataset:
 
     grid_scene (the whole depth image, table included), grid_targ (the target's pixels), pc_scene and pc_targ
     (TSDF surface points of the scene's and the target's pixels, cropped to the workspace above the table),
     pc_depth_targ (the target's pixels back-projected, resampled to `n_points`). Task frame, metres.
+    `scene`: this view's `scene_inputs`, when several targets of one view are asked for.
     """
 
-    margin = CROP_MARGIN
-    crop = ((margin, margin, table_z + 0.005), (size - margin, size - margin, size))
+    scene = scene_inputs(depth, intr, T_cam_task, size, scene_mask, table_z, resolution) if scene is None else scene
     target_mask = np.asarray(target_mask, bool)
+    vol = integrate(depth, intr, T_cam_task, size, resolution, target_mask)  # one volume: grid and surface
     out = {
-        "grid_scene": tsdf_grid(depth, intr, T_cam_task, size, resolution),
-        "grid_targ": tsdf_grid(depth, intr, T_cam_task, size, resolution, target_mask),
-        "pc_scene": surface_points(depth, intr, T_cam_task, size, resolution, scene_mask, crop)
-        if scene_mask is not None
-        else np.zeros((0, 3), np.float32),
-        "pc_targ": surface_points(depth, intr, T_cam_task, size, resolution, target_mask, crop),
+        "grid_scene": scene["grid_scene"],
+        "grid_targ": grid_from_volume(vol, size, resolution),
+        "pc_scene": scene["pc_scene"],
+        "pc_targ": _surface(vol, _crop(size, table_z)),
     }
     d = _clean_depth(depth, target_mask)
     cam = backproject(d, intr)[d > 0]
     out["pc_depth_targ"] = resample(transform_points(invert(T_cam_task), cam), n_points)
     return out
+
+
+def scene_inputs(
+    depth: np.ndarray,
+    intr: Intrinsics,
+    T_cam_task: np.ndarray,
+    size: float,
+    scene_mask: np.ndarray | None = None,
+    table_z: float = 0.05,
+    resolution: int = 40,
+) -> dict[str, np.ndarray]:
+    """The part of `model_inputs` that is the same for every target of a view: grid_scene and pc_scene."""
+    return {
+        "grid_scene": tsdf_grid(depth, intr, T_cam_task, size, resolution),
+        "pc_scene": surface_points(depth, intr, T_cam_task, size, resolution, scene_mask, _crop(size, table_z))
+        if scene_mask is not None
+        else np.zeros((0, 3), np.float32),
+    }
+
+
+def _crop(size: float, table_z: float) -> tuple:
+    """The workspace above the table, less the crop margin at its sides."""
+    margin = CROP_MARGIN
+    return ((margin, margin, table_z + 0.005), (size - margin, size - margin, size))

@@ -67,6 +67,26 @@ def extrude_to_table(points: np.ndarray, table_z: float, step: float = 0.005) ->
     return np.concatenate([points, filled])
 
 
+_Q = np.array([0.01, 0.99])
+
+
+def percentiles_1_99(x: np.ndarray) -> tuple[float, float]:
+    """`np.percentile(x, (1, 99))`, bit for bit (NumPy's linear method: the two order statistics around
+    (n - 1) q and its interpolation between them), without its general machinery: the planner asks for these
+    twice per candidate, thousands of times a plan, on small arrays."""
+    n = len(x)
+    virtual = (n - 1) * _Q
+    below = np.floor(virtual)
+    gamma = virtual - below
+    i = below.astype(np.intp)
+    j = np.minimum(i + 1, n - 1)
+    s = np.sort(x)
+    a, b = s[i], s[j]
+    diff = b - a
+    out = np.where(gamma >= 0.5, b - diff * (1 - gamma), a + diff * gamma)
+    return float(out[0]), float(out[1])
+
+
 def footprint(target: np.ndarray):
     """Convex hull of the target's points on the table plane (scipy ConvexHull), or None if degenerate."""
     from scipy.spatial import ConvexHull, QhullError
@@ -252,13 +272,13 @@ class AntipodalPlanner(Planner):
         if band.sum() < 5:
             return self._reject("no points under the fingers")
         v_band = v[band]
-        v_lo, v_hi = np.percentile(v_band, (1, 99))
+        v_lo, v_hi = percentiles_1_99(v_band)
         width = v_hi - v_lo
         if width + 2 * cfg.clearance > MAX_OPENING or width < 0.005:
             return self._reject("too wide" if width > 0.005 else "too thin")
         v_mid = (v_lo + v_hi) / 2
         # depth: fingertips go up to 0.035 past the first surface met along the approach, within the object
-        w_first, w_last = np.percentile(w[band], (1, 99))
+        w_first, w_last = percentiles_1_99(w[band])
         reach = min(0.035, max(0.01, (w_last - w_first) - 0.005))
         tcp = centre + v_mid * y_ax + (w_first + reach - FINGER_DEPTH) * z_ax
         T = pose(M, tcp)
