@@ -3,6 +3,7 @@ patched with flat finger pads, and IK/FK on a physics-free client of its own."""
 
 from __future__ import annotations
 
+import atexit
 import functools
 import math
 import os
@@ -86,7 +87,9 @@ _PANDA_URDF: str | None = None
 @functools.cache
 def shared_kinematics() -> "Kinematics":
     """One Kinematics per process, for every world in it (each call sets the joints it reads, so the worlds
-    never see each other's queries; a world is built per datagen scene, and its IK client cost a third)."""
+    never see each other's queries; a world is built per datagen scene, and its IK client cost a third).
+    Released at exit while PyBullet is still loaded (its client's finaliser fails once it is not)."""
+    atexit.register(shared_kinematics.cache_clear)
     return Kinematics()
 
 

@@ -100,7 +100,7 @@ class DatagenConfig:
     # closing at 0.1 m/s, 2 mm per step on the lift, 4 mm in the shake)
     settle_steps: int = 3
     close_speed: float = 0.2
-    lift_step: float = 0.004
+    lift_step: float = 0.006
     shake_step: float = 0.008
     # keep the arm in the labelling world (it never moves there; without it every step is cheaper)
     arm_in_world: bool = False
