@@ -14,9 +14,9 @@ a geometric negative, or its clutter counterpart (re-executed when the single sc
 - "early-end": as shipped, but no arm in the labelling world and each grasp's simulation ended once its
   outcome is decided (the close when the fingers are still; a close on nothing or a target lost in the
   retreat fails at once);
-- "after": today's default (`DatagenConfig()`): early-end with 10 solver iterations and a quicker motion: 3
-  settling steps after each move instead of 10, fingers closing at 0.2 m/s instead of 0.1, 4 mm per step on
-  the lift and 8 in the shake instead of 2 and 4, the close ended below 5 mm/s instead of 1.
+- "after": today's default (`DatagenConfig()`): early-end with 6 solver iterations and a quicker motion: 3
+  settling steps after each move instead of 10, fingers closing at 0.2 m/s instead of 0.1, 6 mm per step on
+  the lift and 8 in the shake instead of 2 and 4, the close ended below 10 mm/s instead of 1.
 
 The first run named is the reference: the others' rows are the same candidates, so their labels are compared
 with its one by one. The runs are interleaved scene by scene, so a change in the machine's load falls on all
@@ -135,7 +135,8 @@ def main() -> None:
         server.stdin.close()
         server.wait()
     for key, name in zip(keys, runs):
-        out[key] = {**RUNS[name], **_rate(rows[key], wall[key], a.scenes)}
+        cfg = DatagenConfig(candidates=a.candidates, antipodal_candidates=a.antipodal_candidates, **RUNS[name])
+        out[key] = {"config": asdict(cfg), **_rate(rows[key], wall[key], a.scenes)}
         if key != keys[0]:
             out[key] |= _agreement(rows[keys[0]], rows[key], wall[keys[0]], wall[key])
     last = keys[-1]
