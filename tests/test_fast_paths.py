@@ -11,7 +11,7 @@ from targo.core.geometry import invert, pose
 from targo.models.perception.clouds import observe, voxel_downsample, with_target
 from targo.models.perception.tsdf import model_inputs, scene_inputs
 from targo.models.planning.antipodal import extrude_to_table, percentiles_1_99
-from targo.models.planning.grasp import CloudIndex, gripper_boxes, hand_collision, points_in_boxes
+from targo.models.planning.grasp import gripper_boxes, points_in_boxes, points_near_boxes
 
 clouds = st.integers(1, 3000).flatmap(
     lambda n: st.integers(0, 2**32 - 1).map(lambda s: np.random.default_rng(s).uniform(-0.05, 0.35, (n, 3)))
@@ -64,12 +64,9 @@ def test_the_slab_before_the_box_test_keeps_every_point_in_the_boxes(points, see
     boxes = gripper_boxes(0.05)
     for margin in (0.004, 0.0, -0.0015):
         inside = points_in_boxes((points - T[:3, 3]) @ T[:3, :3], boxes, margin)
-        near = CloudIndex(points).near(T, boxes, margin)
-        assert len(near) >= inside.sum()
+        near = points_near_boxes(points, T, boxes, margin)
         near_inside = points_in_boxes((near - T[:3, 3]) @ T[:3, :3], boxes, margin)
         assert near_inside.sum() == inside.sum()
-    for z in (0.0, 0.1):
-        assert hand_collision(T, CloudIndex(points), z) == hand_collision(T, points, z)
 
 
 def test_one_view_back_projected_for_every_target_and_its_scene_inputs_once(sim_cell):

@@ -29,7 +29,7 @@ from scipy import ndimage
 from targo.core.geometry import invert, transform_points
 from targo.core.gripper import GripperGeometry
 from targo.drivers.sim.objects import ObjectSpec, contains
-from targo.models.planning.grasp import APPROACH_DISTANCE, CloudIndex, box_corners, points_in_boxes
+from targo.models.planning.grasp import APPROACH_DISTANCE, box_corners, points_in_boxes, points_near_boxes
 
 
 def _half_extents(spec: ObjectSpec) -> np.ndarray | None:
@@ -74,11 +74,10 @@ def hand_boxes(
 
 @dataclass
 class Scene:
-    """The solids a candidate can meet: every object's shell in the world frame, the target's apart (indexed:
-    each candidate looks only at the points near its hand)."""
+    """The solids a candidate can meet: every object's shell in the world frame, the target's apart."""
 
-    target: CloudIndex
-    obstacles: CloudIndex  # every object's shell points, the target's included
+    target: np.ndarray
+    obstacles: np.ndarray  # every object's shell points, the target's included
     table_z: float = 0.0
 
 
@@ -99,7 +98,7 @@ def scene_solids(
         if shell is None:
             return None
         world_pts.append(transform_points(T, shell))
-    return Scene(CloudIndex(world_pts[target_index]), CloudIndex(np.concatenate(world_pts)), table_z)
+    return Scene(world_pts[target_index], np.concatenate(world_pts), table_z)
 
 
 class CandidateFilter:
@@ -131,10 +130,10 @@ class CandidateFilter:
         if transform_points(T, corners)[:, 2].min() < scene.table_z - m:
             return "collides"
         # the boxes shrunk by the margin (a negative growth)
-        obstacles = scene.obstacles.near(T, self.swept, -m)
+        obstacles = points_near_boxes(scene.obstacles, T, self.swept, -m)
         if points_in_boxes(transform_points(T_inv, obstacles), self.swept, -m).any():
             return "collides"
-        target = scene.target.near(T, [self.closing], self.reach)
+        target = points_near_boxes(scene.target, T, [self.closing], self.reach)
         if not points_in_boxes(transform_points(T_inv, target), [self.closing], self.reach).any():
             return "empty"
         return None

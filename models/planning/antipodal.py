@@ -22,7 +22,6 @@ from targo.models.planning.grasp import (
     APPROACH_DISTANCE,
     FINGER_DEPTH,
     MAX_OPENING,
-    CloudIndex,
     Grasp,
     box_corners,
     gripper_boxes,
@@ -211,7 +210,7 @@ class AntipodalPlanner(Planner):
         normals = footprint_normals(model, hull)
         # the neighbours stand on the table too: what is under their visible points is occupied as well
         near = obs.scene_cloud[np.linalg.norm(obs.scene_cloud[:, :2] - np.median(target[:, :2], axis=0), axis=1) < 0.16]
-        obstacles = CloudIndex(np.concatenate([voxel_downsample(extrude_to_table(near, ws.table_z), 0.004), model]))
+        obstacles = np.concatenate([voxel_downsample(extrude_to_table(near, ws.table_z), 0.004), model])
         centre = np.median(target, axis=0)
         found: list[Grasp] = []
         faces = face_normals(target, hull)

@@ -71,28 +71,21 @@ def _within(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return (x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1]) & (z >= lo[2]) & (z <= hi[2])
 
 
-class CloudIndex:
-    """A cloud tested against many hand poses (a planner's candidates, a labeller's grasps). Each test first
-    keeps the points of the slab the hand's boxes span along their thinnest axis (one dot product per point),
-    and transforms only those into the hand's frame: most of a scene lies outside that slab. The answers
-    are those of testing every point."""
-
-    def __init__(self, points: np.ndarray):
-        self.points = np.asarray(points, float).reshape(-1, 3)
-
-    def near(self, T: np.ndarray, boxes, margin: float = 0.0) -> np.ndarray:
-        """The points that can lie inside the boxes (pose-`T` frame, grown by `margin`): those between the
-        planes that bound them along their thinnest axis (with a hair of slack for rounding)."""
-        lo = np.min([lo for lo, _ in boxes], axis=0) - margin
-        hi = np.max([hi for _, hi in boxes], axis=0) + margin
-        axis = int(np.argmin(hi - lo))
-        d = self.points @ T[:3, axis] - T[:3, 3] @ T[:3, axis]
-        return self.points[(d >= lo[axis] - 1e-9) & (d <= hi[axis] + 1e-9)]
+def points_near_boxes(points: np.ndarray, T: np.ndarray, boxes, margin: float = 0.0) -> np.ndarray:
+    """The points that can lie inside the boxes (pose-`T` frame, grown by `margin`): those between the planes
+    that bound them along their thinnest axis (with a hair of slack for rounding). One dot product per point
+    sets most of a scene aside before the hand's frame is computed for the rest (a planner tests hundreds of
+    hands against one cloud); the boxes' test on these gives the answer it gives on every point."""
+    lo = np.min([lo for lo, _ in boxes], axis=0) - margin
+    hi = np.max([hi for _, hi in boxes], axis=0) + margin
+    axis = int(np.argmin(hi - lo))
+    d = points @ T[:3, axis] - T[:3, 3] @ T[:3, axis]
+    return points[(d >= lo[axis] - 1e-9) & (d <= hi[axis] + 1e-9)]
 
 
 def hand_collision(
     T_task_grasp: np.ndarray,
-    scene_points: np.ndarray | CloudIndex,
+    scene_points: np.ndarray,
     table_z: float,
     margin: float = 0.004,
     max_hits: int = 2,
@@ -101,13 +94,10 @@ def hand_collision(
     """Why the open hand and its approach stroke (APPROACH_DISTANCE back along -z) at this grasp collide,
     or None: more than `max_hits` scene points (task frame) inside its boxes grown by `margin` (a few are
     flying pixels and noise), or a box corner below the table top. The one check every planner's grasp
-    passes before the arm moves; a planner testing many grasps against one cloud passes it as a CloudIndex."""
+    passes before the arm moves."""
 
     boxes = gripper_boxes(APPROACH_DISTANCE)
-    if isinstance(scene_points, CloudIndex):
-        near = scene_points.near(T_task_grasp, boxes, margin)
-    else:
-        near = np.asarray(scene_points, float).reshape(-1, 3)
+    near = points_near_boxes(np.asarray(scene_points, float).reshape(-1, 3), T_task_grasp, boxes, margin)
     pts = transform_points(invert(T_task_grasp), near)
     if points_in_boxes(pts, boxes, margin).sum() > max_hits:
         return "collides with the scene"

@@ -13,7 +13,7 @@ import numpy as np
 from targo.core.geometry import invert
 from targo.models.networks.convonet import query_grid, sample_planes
 from targo.models.perception.tsdf import CROP_MARGIN, denormalize, normalize, resample, tsdf_grid
-from targo.models.planning.grasp import CloudIndex, hand_collision
+from targo.models.planning.grasp import hand_collision
 from targo.models.planning.grasp_sampling import (
     SamplingConfig,
     hull_tsdf,
@@ -36,12 +36,11 @@ def collision_free(grasps: list, obs, rejections: dict, limit: int = 50, spacing
     planner's check), at least `spacing` voxels apart (the NMS, after the check, so a refused peak gives way
     to its best free neighbour); at most `limit`. Each refusal is counted in `rejections` by its reason."""
     kept, taken = [], []
-    scene = CloudIndex(obs.scene_cloud)
     for g in grasps:
         v = np.array(g.info["voxel"])
         if any(np.abs(v - t).max() < spacing for t in taken):
             continue
-        why = hand_collision(g.T_task_grasp, scene, obs.workspace.table_z)
+        why = hand_collision(g.T_task_grasp, obs.scene_cloud, obs.workspace.table_z)
         if why is None and not obs.workspace.contains(g.T_task_grasp[:3, 3][None], margin=0.0)[0]:
             why = "outside the workspace"
         if why:
