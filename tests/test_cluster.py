@@ -204,12 +204,13 @@ def test_ctrl_c_cancels_the_tasks_and_keeps_the_finished_scenes(local_run, tmp_p
     from conftest import TARGO
 
     out = tmp_path / "int"
+    scenes = 24  # the signal must find scenes still running: a fast labeller finishes 8 before it arrives
     args = [
         "datagen",
         "--out",
         out,
         "--scenes",
-        8,
+        scenes,
         "--seed",
         SEED,
         "--candidates",
@@ -232,9 +233,9 @@ def test_ctrl_c_cancels_the_tasks_and_keeps_the_finished_scenes(local_run, tmp_p
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130 and "interrupted" in err and "Traceback" not in err
     kept = sorted(f.name for f in (out / "done").iterdir())
-    assert 1 <= len(kept) < 8 and not _scene_workers()
+    assert 1 <= len(kept) < scenes and not _scene_workers()
     r = targo(*args, process=True)  # the same command resumes; its scenes equal the local run's
     assert r.returncode == 0, r.stderr
-    assert len(list((out / "done").iterdir())) == 8
+    assert len(list((out / "done").iterdir())) == scenes
     for f in sorted((local_run / "done").iterdir()):
         assert (out / "done" / f.name).read_bytes() == f.read_bytes()
