@@ -114,12 +114,16 @@ def main() -> None:
         out["reference_checkout"] = {"path": str(a.reference_checkout), "commit": commit}
         keys[0] = f"{ref}@{(commit or 'checkout')[:10]}"
         out["reference"] = keys[0]
+    cfgs = {
+        name: DatagenConfig(candidates=a.candidates, antipodal_candidates=a.antipodal_candidates, **RUNS[name])
+        for name in runs
+    }
     rows: dict = {key: [] for key in keys}
     wall = {key: 0.0 for key in keys}
     counts: dict = {}
     for k in range(a.scenes):
         for i, (key, name) in enumerate(zip(keys, runs)):
-            cfg = DatagenConfig(candidates=a.candidates, antipodal_candidates=a.antipodal_candidates, **RUNS[name])
+            cfg = cfgs[name]
             if server is not None and i == 0:
                 server.stdin.write(json.dumps({"scene": k, "seed": a.seed, "cfg": asdict(cfg)}) + "\n")
                 server.stdin.flush()
@@ -135,8 +139,7 @@ def main() -> None:
         server.stdin.close()
         server.wait()
     for key, name in zip(keys, runs):
-        cfg = DatagenConfig(candidates=a.candidates, antipodal_candidates=a.antipodal_candidates, **RUNS[name])
-        out[key] = {"config": asdict(cfg), **_rate(rows[key], wall[key], a.scenes)}
+        out[key] = {"config": asdict(cfgs[name]), **_rate(rows[key], wall[key], a.scenes)}
         if key != keys[0]:
             out[key] |= _agreement(rows[keys[0]], rows[key], wall[keys[0]], wall[key])
     last = keys[-1]

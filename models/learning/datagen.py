@@ -293,7 +293,6 @@ class _Scene:
     uids: list[int]
     clutter_state: int
     depth: np.ndarray
-    rgb: np.ndarray
     seg: np.ndarray
     scene_mask: np.ndarray
     T_task_base: np.ndarray
@@ -340,7 +339,8 @@ def generate_scene(
     poses = {0: ("setup/plane", 1.0, pose(translation=(ws.size / 2, ws.size / 2, ws.table_z)))}
     for uid in uids:
         poses[uid] = (f"targo-train/{world.bodies[uid].spec.name}", 1.0, T_task_base @ world.object_pose(uid))
-    T_cam_task, scene_mask = invert(T_task_base @ world.T_base_cam), np.isin(seg, uids)
+    T_task_cam, scene_mask = T_task_base @ world.T_base_cam, np.isin(seg, uids)
+    T_cam_task = invert(T_task_cam)
     scene = _Scene(
         name,
         cfg,
@@ -349,7 +349,6 @@ def generate_scene(
         uids,
         clutter_state,
         depth,
-        rgb,
         seg,
         scene_mask,
         T_task_base,
@@ -362,7 +361,7 @@ def generate_scene(
         rng,
         np.random.default_rng([seed, index, 2]),  # the occupancy's own stream: the grasps do not depend on it
         labeller_motion(cfg),
-        observe(RGBDFrame(rgb, depth, world.intrinsics, 0.0), T_task_base @ world.T_base_cam, ws),
+        observe(RGBDFrame(rgb, depth, world.intrinsics, 0.0), T_task_cam, ws),
         scene_inputs(depth, world.intrinsics, T_cam_task, ws.size, scene_mask, ws.table_z),
     )
     write_mesh_pose_dict(scene.scratch / "mesh_pose_dict" / f"{name}_c.npz", poses)

@@ -60,8 +60,7 @@ def extrude_to_table(points: np.ndarray, table_z: float, step: float = 0.005) ->
     first = np.repeat(start, n)
     i = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
     delta = np.repeat((start - step) - start, n)
-    zs = np.where(i == 1, first - step, first + i * delta)
-    zs[i == 0] = first[i == 0]
+    zs = np.where(i == 1, first - step, first + i * delta)  # i = 0: first + 0 is first
     filled = np.column_stack([np.repeat(cols[:, 0], n), np.repeat(cols[:, 1], n), zs])
     return np.concatenate([points, filled])
 
