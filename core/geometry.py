@@ -65,12 +65,19 @@ def rotation_angle(R_a: np.ndarray, R_b: np.ndarray) -> float:
     return float(Rotation.from_matrix(R_a.T @ R_b).magnitude())
 
 
+def rounded(v: np.ndarray, digits: int) -> list[float]:
+    """A vector rounded for a message; Python's round, since np.round overflows (a warning) on huge entries."""
+    return [round(float(x), digits) for x in np.ravel(v)]
+
+
 def rigid_violation(T: np.ndarray, tol: float = 1e-6) -> str | None:
     """Why a finite 4x4 matrix is not a rigid transform (None when it is): the bottom row must be 0 0 0 1
     and the rotation block orthonormal with determinant +1 (a reflection or a scaling is no pose)."""
     if not np.allclose(T[3], (0.0, 0.0, 0.0, 1.0), atol=tol, rtol=0.0):
-        return f"not a rigid transform: bottom row {np.round(T[3], 4).tolist()}, not [0, 0, 0, 1]"
+        return f"not a rigid transform: bottom row {rounded(T[3], 4)}, not [0, 0, 0, 1]"
     R = T[:3, :3]
-    if not np.allclose(R.T @ R, np.eye(3), atol=tol, rtol=0.0) or np.linalg.det(R) <= 0:
+    # no rotation has an entry beyond 1: tested first, it also keeps R.T @ R from overflowing
+    orthonormal = np.abs(R).max() <= 1.0 + tol and np.allclose(R.T @ R, np.eye(3), atol=tol, rtol=0.0)
+    if not orthonormal or np.linalg.det(R) <= 0:
         return "not a rigid transform: the rotation block is not orthonormal with determinant +1"
     return None

@@ -23,7 +23,7 @@ import numpy as np
 
 from targo.core.cell import Container, Workspace
 from targo.core.errors import ConfigError, SafetyLimitError, UnreachableError
-from targo.core.geometry import rigid_violation, transform_points
+from targo.core.geometry import rigid_violation, rounded, transform_points
 from targo.core.options import key_name
 from targo.drivers.base import Arm, GraspState, Gripper
 
@@ -72,7 +72,7 @@ class MotionLimits:
         p, why = T[:3, 3], []
         lo, hi = np.asarray(self.box_min), np.asarray(self.box_max)
         if np.any(p < lo) or np.any(p > hi):
-            why.append(f"TCP {np.round(p, 3).tolist()} outside the tool box {lo.tolist()}..{hi.tolist()}")
+            why.append(f"TCP {rounded(p, 3)} outside the tool box {lo.tolist()}..{hi.tolist()}")
         if p[2] < self.table_z + self.min_height:
             why.append(f"TCP {p[2]:.3f} m is below the minimum height {self.table_z + self.min_height:.3f} m")
         down = -T[:3, 2] / max(np.linalg.norm(T[:3, 2]), 1e-12)
@@ -234,7 +234,7 @@ class SafeArm(Arm):
 
     def _reach(self, T: np.ndarray) -> None:
         if not self.arm.reachable(T):
-            raise UnreachableError(f"pose at {np.round(T[:3, 3], 3).tolist()} is out of the arm's reach")
+            raise UnreachableError(f"pose at {rounded(T[:3, 3], 3)} is out of the arm's reach")
 
     def _send(self, kind: str, T: np.ndarray | None, speed: float, call) -> None:
         self._check_accelerations()  # a driver's value changed since: checked again before anything is sent

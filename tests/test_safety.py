@@ -94,6 +94,19 @@ def test_no_command_outside_the_limits_reaches_the_driver():
             assert np.linalg.norm(T[:3, 3] - before[:3, 3]) <= LIMITS.max_step + 1e-9
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize("where", [(0, 3), (3, 0), (0, 0)])
+def test_a_huge_finite_entry_is_refused_with_a_message_and_no_overflow(where):
+    """1e307 in the translation, the bottom row or the rotation block: a limit error naming it, not an
+    overflow warning from formatting or testing it."""
+    T = pose(Rotation.from_euler("x", 180, degrees=True), (0.4, 0.0, 0.3))
+    T[where] = 1e307
+    inner = RecordingArm()
+    with pytest.raises(SafetyLimitError, match="1e[+]?307|rigid transform"):
+        SafeArm(inner, LIMITS).move_linear(T)
+    assert inner.received == []
+
+
 def test_refusals_and_stop():
     inner = RecordingArm()
     arm = SafeArm(inner, LIMITS)
