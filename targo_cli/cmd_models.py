@@ -73,7 +73,8 @@ def list_cmd(
         )
     console.print(t)
     console.print(
-        "targets: the grasp network's training targets over all its recorded rounds (a data root once); "
+        "targets: the training targets in the data of all its recorded rounds (a data root once; an epoch draws "
+        "with replacement, and --max-steps ends it early, so not every one is drawn); "
         "--json shows everything (data, settings, metric history, date, sha256)"
     )
 
