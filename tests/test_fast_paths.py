@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from targo.core.geometry import invert, pose
+from targo.drivers.sim.objects import TEST_OBJECTS
 from targo.models.perception.clouds import observe, voxel_downsample, with_target
 from targo.models.perception.tsdf import model_inputs, scene_inputs
 from targo.models.planning.antipodal import extrude_to_table, percentiles_1_99
@@ -72,8 +73,6 @@ def test_the_slab_before_the_box_test_keeps_every_point_in_the_boxes(points, see
 def test_one_view_back_projected_for_every_target_and_its_scene_inputs_once(sim_cell):
     world = sim_cell.sim
     world.reset(seed=3)
-    from targo.drivers.sim.objects import TEST_OBJECTS
-
     uids = world.place_packed(list(TEST_OBJECTS[:4]), np.random.default_rng(3))
     frame = sim_cell.camera.capture()
     seg, ws = frame.truth.segmentation, sim_cell.workspace

@@ -269,8 +269,8 @@ def find_checkpoints(dirs: list[Path]) -> list[tuple[Path, dict | None, str]]:
 def targets_over_rounds(record: dict | None) -> int:
     """The training targets in the data of a network's recorded rounds: each round's `train_targets`, a
     data root met in several rounds (a folder grown and trained on again) counted once, at its largest. An
-    epoch draws from them with replacement (a `max_steps` one fewer times than there are targets). A
-    record's chain is its `before` entries (the round each started from)."""
+    epoch draws from them with replacement (one cut short by `max_steps`, steps x batch times). A record's
+    chain is its `before` entries (the round each started from)."""
     largest: dict[str, int] = {}
     for _ in range(1000):  # a file from outside may chain without end (a pickle can refer to itself)
         if not isinstance(record, dict):
