@@ -70,3 +70,8 @@ class NoGraspError(TargoError):
 
 class ClusterError(TargoError):
     """Ray is missing, the cluster cannot be reached, or tasks failed after their retries."""
+
+
+class PlannerError(TargoError):
+    """A planner (built-in or a plugin) raised, or returned something that is not a Plan: the trial is aborted
+    with this one line, a benchmark records the case as a planner error and goes on."""

@@ -64,6 +64,8 @@ def _type_name(tp: Any) -> str:
         return " or ".join(_type_name(a) for a in inner) + (" (optional)" if len(inner) < len(args) else "")
     if origin in (list, tuple):
         return f"list of {_type_name(args[0])}" if args else "list"
+    if dataclasses.is_dataclass(tp):
+        return "table"
     return {int: "integer", float: "number", bool: "true or false", str: "string"}.get(
         tp, getattr(tp, "__name__", str(tp))
     )
@@ -95,6 +97,8 @@ def _check(value: Any, tp: Any, meta: Mapping[str, Any], where: str) -> Any:
         item = args[0] if args else Any
         out = [value_ if item is Any else _check(value_, item, meta, f"{where}[{i}]") for i, value_ in enumerate(value)]
         return out if origin is list else tuple(out)
+    if dataclasses.is_dataclass(tp) and isinstance(tp, type):  # a nested table: its own typed options
+        return parse_options(tp, value, where)
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{where}: expected true or false, got {_show(value)}")

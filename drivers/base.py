@@ -11,7 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from targo.core.errors import DriverError
+from targo.core.errors import ConfigError, DriverError
+from targo.core.gripper import PANDA_HAND, GeometryOverrides, GripperGeometry, gripper_geometry
 from targo.core.options import parse_options
 
 
@@ -70,6 +71,17 @@ class GraspState:
 
     width: float
     object_detected: bool
+
+
+def declared_geometry(model: str, overrides: GeometryOverrides | None, where: str = "[gripper]") -> GripperGeometry:
+    """A gripper driver's geometry: its model's with the table's `geometry` overrides, or a ConfigError."""
+    try:
+        return gripper_geometry(model, overrides)
+    except ValueError as e:
+        raise ConfigError(f"{where} geometry: {e}") from None
+
+
+GEOMETRY_HELP = "the hand's sizes where they differ from the model's (max_opening, finger_depth, tcp_offset, ...; m)"
 
 
 @dataclass(frozen=True)
@@ -187,8 +199,16 @@ class Arm(Device):
 
 
 class Gripper(Device):
+    """`geometry` is the hand the planners plan for, the labeller labels with and the recording draws: each
+    driver declares its model's (targo.core.gripper.GRIPPER_MODELS), with the lab's `geometry` overrides."""
+
     kind = "gripper"
-    max_width: float = 0.08
+    geometry: GripperGeometry = PANDA_HAND
+
+    @property
+    def max_width(self) -> float:
+        """The opening the hand's geometry allows (the planners' width gate)."""
+        return self.geometry.max_opening
 
     @abc.abstractmethod
     def activate(self) -> None: ...

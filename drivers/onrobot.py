@@ -12,8 +12,9 @@ from dataclasses import dataclass
 from typing import Literal
 
 from targo.core.errors import DriverError, GripperFault
+from targo.core.gripper import GeometryOverrides
 from targo.core.options import option
-from targo.drivers.base import GraspState, Gripper
+from targo.drivers.base import GEOMETRY_HELP, GraspState, Gripper, declared_geometry
 from targo.drivers.context import DriverContext
 from targo.drivers.modbus import LinkSettings, ModbusLink
 
@@ -26,7 +27,8 @@ BUSY, GRIP, SAFETY = 1 << 0, 1 << 1, 1 << 6
 
 @dataclass(frozen=True, kw_only=True)
 class OnRobotOptions:
-    model: Literal["rg2", "rg6"] = option("rg2", "the gripper")
+    model: Literal["rg2", "rg6"] = option("rg2", "the gripper: its stroke and geometry")
+    geometry: GeometryOverrides | None = option(None, GEOMETRY_HELP)
     host: str = option(help="the Compute Box (192.168.1.1 by default)", required=True)
     port: int = option(502, "Modbus TCP port", min=1, max=65535)
     device_id: int = option(65, "Modbus device id", min=0, max=247)
@@ -48,7 +50,8 @@ class OnRobotGripper(Gripper):
             options = {**options, "model": options["model"].lower()}
         o = self.options = self.parse(options)
         self.model = o.model
-        self.max_width, self.max_force = MODELS[self.model]
+        self.stroke, self.max_force = MODELS[self.model]
+        self.geometry = declared_geometry(f"onrobot-{self.model}", o.geometry)
         self.device_id, self.motion_timeout, self.poll_interval = o.device_id, o.motion_timeout, o.poll_interval
         self.link = ModbusLink(LinkSettings("tcp", o.port, o.host, 115200, o.timeout), self.name, self.device_id)
 
@@ -74,7 +77,7 @@ class OnRobotGripper(Gripper):
         return status, width
 
     def _move(self, width_m: float, force_n: float) -> tuple[int, int]:
-        width = int(round(1e4 * min(max(width_m, 0.0), self.max_width)))
+        width = int(round(1e4 * min(max(width_m, 0.0), self.stroke)))
         force = int(round(10 * min(max(force_n, 0.0), self.max_force)))
         deadline = time.monotonic() + self.motion_timeout
         while self._status()[0] & BUSY:  # a command while busy would be ignored
@@ -95,7 +98,7 @@ class OnRobotGripper(Gripper):
         self._status()  # nothing to activate: an answer without a safety error is ready
 
     def open(self, width: float | None = None) -> None:
-        self._move(self.max_width if width is None else width, self.max_force / 2)
+        self._move(self.stroke if width is None else width, self.max_force / 2)
 
     def grasp(self, force: float = 20.0, speed: float = 0.05) -> GraspState:
         status, width = self._move(0.0, force)

@@ -18,8 +18,9 @@ from dataclasses import dataclass
 from typing import Literal
 
 from targo.core.errors import DriverError, GripperFault
+from targo.core.gripper import GeometryOverrides
 from targo.core.options import option
-from targo.drivers.base import GraspState, Gripper
+from targo.drivers.base import GEOMETRY_HELP, GraspState, Gripper, declared_geometry
 from targo.drivers.context import DriverContext
 from targo.drivers.modbus import LinkSettings, ModbusLink
 
@@ -122,7 +123,8 @@ def fault_message(code: int) -> str:
 
 @dataclass(frozen=True, kw_only=True)
 class RobotiqOptions:
-    model: Literal["2f-85", "2f-140"] = option("2f-85", "the gripper's stroke")
+    model: Literal["2f-85", "2f-140"] = option("2f-85", "the gripper: its stroke and geometry")
+    geometry: GeometryOverrides | None = option(None, GEOMETRY_HELP)
     transport: Literal["rtu", "rtu-over-tcp", "tcp"] = option(
         "rtu", "RS-485 serial, RTU tunnelled in TCP (the URCap, port 54321), or Modbus TCP"
     )
@@ -160,7 +162,8 @@ class RobotiqGripper(Gripper):
         super().__init__()
         o = self.options = self.parse(options)
         self.model = o.model
-        self.max_width = STROKES[self.model]
+        self.stroke = STROKES[self.model]  # the counts' scale; the planners read `geometry`
+        self.geometry = declared_geometry(f"robotiq-{self.model}", o.geometry)
         self.device_id = o.device_id
         self.open_count, self.closed_count = o.open_count, o.closed_count
         self.activation_timeout, self.motion_timeout, self.poll_interval = (
@@ -235,12 +238,12 @@ class RobotiqGripper(Gripper):
             raise DriverError(f"{self.name}: not activated (gSTA {s.state}); activate it first")
 
     def count_for_width(self, width: float) -> int:
-        frac = min(max(width / self.max_width, 0.0), 1.0)
+        frac = min(max(width / self.stroke, 0.0), 1.0)
         return int(round(self.closed_count - frac * (self.closed_count - self.open_count)))
 
     def width_for_count(self, count: int) -> float:
         frac = (self.closed_count - count) / (self.closed_count - self.open_count)
-        return float(min(max(frac, 0.0), 1.0) * self.max_width)
+        return float(min(max(frac, 0.0), 1.0) * self.stroke)
 
     def _move(self, position: int) -> Status:
         self._require_ready()

@@ -303,7 +303,7 @@ class DryRunGripper(Gripper):
         super().__init__()
         self.gripper = gripper
         self.name = gripper.name
-        self.max_width = gripper.max_width
+        self.geometry = gripper.geometry
         self.commands: list[str] = []
 
     @property

@@ -20,8 +20,9 @@ import numpy as np
 
 from targo.core.cell import Workspace
 from targo.core.cluster import ray_map
-from targo.core.errors import StorageError
+from targo.core.errors import PlannerError, StorageError
 from targo.core.geometry import invert
+from targo.core.gripper import PANDA_HAND, GripperGeometry
 from targo.core.levels import BINS, bin_of, level_of
 from targo.drivers.base import FrameTruth, RGBDFrame
 from targo.drivers.sim.hand import FloatingHand, execute_grasp
@@ -29,9 +30,9 @@ from targo.drivers.sim.objects import catalog, training_objects
 from targo.drivers.sim.truth import sim_occlusion_levels
 from targo.drivers.sim.world import SimConfig, SimWorld
 from targo.models.perception.clouds import observe
-from targo.models.planning.grasp import HAND
 from targo.models.planning.interface import Planner
 from targo.models.planning.registry import make_planner, planner_class
+from targo.models.planning.validation import checked_plan
 from targo.protocols.benchmark_sets import BenchmarkSet, SetCase, draw_set
 from targo.protocols.statistics import paired_comparison, wilson_interval
 
@@ -52,6 +53,7 @@ class PlannerResult:
     outcomes: list = field(default_factory=list)  # (occlusion, success)
     plan_s: list = field(default_factory=list)
     completion: list = field(default_factory=list)  # per-case completion metrics (TARGO-Net, GIGA)
+    errors: list = field(default_factory=list)  # the PlannerError lines of the cases where the planner failed
 
     def table(self) -> dict:
         def rate(sel):
@@ -72,6 +74,8 @@ class PlannerResult:
             out["bins"][b] = rate([s for o, s in self.outcomes if bin_of(o) == b])
         out["all"] = rate([s for _, s in self.outcomes])
         out["plan_s_median"] = round(float(np.median(self.plan_s)), 4) if self.plan_s else None
+        if self.errors:  # each such case counts as a failure above
+            out["planner_errors"] = {"cases": len(self.errors), "first": self.errors[0]}
         if self.completion:
             keys = max(self.completion, key=len)
             out["completion"] = {}
@@ -162,6 +166,7 @@ class SceneResult:
     outcomes: dict[str, list] = field(default_factory=dict)
     plan_s: dict[str, list] = field(default_factory=dict)
     completion: dict[str, list] = field(default_factory=dict)
+    errors: dict[str, list] = field(default_factory=dict)  # per planner, the PlannerError lines
 
 
 def _scene(
@@ -204,16 +209,21 @@ def benchmark_scene(
     workspace_size: float = 0.3,
     only: dict[int, SetCase] | None = None,
     completion: bool = True,
+    gripper: GripperGeometry = PANDA_HAND,
 ) -> SceneResult:
     """Scene `k` of the run seeded `seed`, in a world of its own: every planner on every target (or on the
     targets `only` names, a balanced set's, whose recorded OL must be the scene's), with the completion
-    metrics unless `completion` is False (outcomes only, as the training's validation reads). A function of
+    metrics unless `completion` is False (outcomes only, as the training's validation reads), each grasp
+    executed with the free-floating `gripper` (the paper's Panda hand by default). A function of
     (k, seed, planners, workspace size) alone, so scenes can run in any order, in any process. The workspace
     is the sim's, resized about its centre (the camera's view scales with it)."""
 
     world, levels, rng = _scene(k, seed, objects, workspace_size)
     out = SceneResult(
-        outcomes={n: [] for n in planners}, plan_s={n: [] for n in planners}, completion={n: [] for n in planners}
+        outcomes={n: [] for n in planners},
+        plan_s={n: [] for n in planners},
+        completion={n: [] for n in planners},
+        errors={n: [] for n in planners},
     )
     if only is not None:
         try:
@@ -226,18 +236,26 @@ def benchmark_scene(
     depth = world.noisy_depth(depth_clean)
     frame = RGBDFrame(rgb, depth, world.intrinsics, time.time(), truth=FrameTruth(seg, depth_clean))
     T_task_cam = invert(world.workspace.T_base_task) @ world.T_base_cam
-    hand = FloatingHand(world, HAND)
+    hand = FloatingHand(world, gripper)
     state = world.save_state()
     for uid, ol in sorted(levels.items()):
         if ol >= 0.9:
             continue
         out.cases.append(Case(k, world.bodies[uid].spec.name, ol, uid))
-        obs = observe(frame, T_task_cam, world.workspace, seg == uid, isolated=True)  # as a trial perceives
+        obs = observe(frame, T_task_cam, world.workspace, seg == uid, isolated=True, hand=gripper)  # as a trial
+        # perceives
         truth = None
         for name, planner in planners.items():
             world.restore_state(state)
             t = time.perf_counter()
-            plan = planner.plan(obs)
+            try:
+                plan = checked_plan(planner, obs)
+            except PlannerError as e:  # recorded as this case's failure; the run goes on
+                out.plan_s[name].append(time.perf_counter() - t)
+                out.outcomes[name].append((ol, False))
+                out.errors[name].append(str(e))
+                log.warning("scene %d, %s: %s", k, out.cases[-1].target, e)
+                continue
             grasps = plan.grasps
             out.plan_s[name].append(time.perf_counter() - t)
             ok = False
@@ -304,6 +322,7 @@ def summarise(
             results[name].outcomes += sr.outcomes[name]
             results[name].plan_s += sr.plan_s[name]
             results[name].completion += sr.completion[name]
+            results[name].errors += sr.errors.get(name, [])
     hist: dict[str, int] = {}
     for c in cases:
         b = bin_of(c.occlusion) or "outside the bins"

@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from targo.core.geometry import transform_points
-from targo.models.planning.grasp import HAND, box_corners, gripper_lines
+from targo.core.gripper import PANDA_HAND, GripperGeometry
+from targo.models.planning.grasp import box_corners, gripper_lines
 
 STAGES = (
     "setup",
@@ -110,7 +111,7 @@ class TrialObserver:
 
     def planner(self, name: str, provenance: dict) -> None: ...
 
-    def cell(self, T_base_task: np.ndarray, size: float, container) -> None: ...
+    def cell(self, T_base_task: np.ndarray, size: float, container, hand: GripperGeometry = PANDA_HAND) -> None: ...
 
     def camera(self, T_base_cam: np.ndarray, K: np.ndarray, width: int, height: int) -> None: ...
 
@@ -191,6 +192,7 @@ class TrialRecording(TrialObserver):
         self.rec = _Stream(self.stream)
         self.rec._do("save", str(self.partial), default_blueprint=blueprint())
         self.t0 = time.monotonic()
+        self.hand = PANDA_HAND  # until `cell` names the cell's
         self.stage_index = 0
         self.tcp_path: list[np.ndarray] = []
         self.facts: dict[str, str] = {"trial": trial_id, "outcome": "running"}
@@ -230,8 +232,10 @@ class TrialRecording(TrialObserver):
             self.rr.TextDocument(f"| | |\n|---|---|\n{rows}\n", media_type=self.rr.MediaType.MARKDOWN),
         )
 
-    def cell(self, T_base_task: np.ndarray, size: float, container) -> None:
+    def cell(self, T_base_task: np.ndarray, size: float, container, hand: GripperGeometry = PANDA_HAND) -> None:
+        """The workspace, the container and the cell's hand (the outline every grasp is drawn with)."""
         rr = self.rr
+        self.hand = hand
         self.rec.send_blueprint(blueprint(T_base_task, size), make_active=True, make_default=True)
         self.rec.log(
             "world/task", rr.Transform3D(translation=T_base_task[:3, 3], mat3x3=T_base_task[:3, :3]), static=True
@@ -334,7 +338,7 @@ class TrialRecording(TrialObserver):
 
         rr = self.rr
         if candidates:
-            strips = [s for g in candidates for s in gripper_lines(g.T_task_grasp)]
+            strips = [s for g in candidates for s in gripper_lines(g.T_task_grasp, self.hand)]
             self.rec.log(
                 "world/task/grasps/candidates", rr.LineStrips3D(strips, radii=0.0006, colors=[(170, 150, 230)])
             )
@@ -342,13 +346,13 @@ class TrialRecording(TrialObserver):
             self.rec.log(
                 "world/task/grasps/chosen",
                 rr.LineStrips3D(
-                    gripper_lines(chosen.T_task_grasp, chosen.width),
+                    gripper_lines(chosen.T_task_grasp, self.hand, chosen.width),
                     radii=0.0025,
                     colors=[(40, 230, 40)],
                     labels=[f"chosen {chosen.score:.2f}, {100 * chosen.width:.1f} cm", ""],
                 ),
             )
-            boxes = [*HAND.finger_boxes(), *HAND.palm()]  # the open hand the collision check tests
+            boxes = [*self.hand.finger_boxes(), *self.hand.palm()]  # the open hand the collision check tests
             corners = [transform_points(chosen.T_task_grasp, box_corners(lo, hi)) for lo, hi in boxes]
             self.rec.log(
                 "world/task/grasps/chosen_hand",
@@ -373,7 +377,7 @@ class TrialRecording(TrialObserver):
 
         self.rec.log(
             "world/tcp/gripper",
-            self.rr.LineStrips3D(gripper_lines(T_base_tcp, width), radii=0.0025, colors=[(255, 160, 0)]),
+            self.rr.LineStrips3D(gripper_lines(T_base_tcp, self.hand, width), radii=0.0025, colors=[(255, 160, 0)]),
         )
 
     def objects(self, boxes: list[tuple[str, np.ndarray, np.ndarray]], target: str) -> None:

@@ -31,6 +31,7 @@ from targo.models.perception.occlusion import estimate_occlusion
 from targo.models.perception.segmentation import Prompt, Segmenter
 from targo.models.planning.grasp import Grasp
 from targo.models.planning.interface import Plan, Planner
+from targo.models.planning.validation import checked_plan
 from targo.protocols.recording import TrialObserver, TrialRecording
 from targo.protocols.scenes import SceneSetupError
 from targo.protocols.tracker import TrialRow
@@ -257,7 +258,7 @@ class _Trial:
         """Home, open, and the scene at the level (the sim draws it; a person sets a real one)."""
         cell, rec = self.cell, self.rec
         rec.planner(self.opts.planner, self.planner.provenance())
-        rec.cell(cell.workspace.T_base_task, cell.workspace.size, cell.container)
+        rec.cell(cell.workspace.T_base_task, cell.workspace.size, cell.container, cell.gripper.geometry)
         assert cell.T_base_cam is not None  # run_trial checked
         intr = cell.camera.intrinsics
         rec.camera(cell.T_base_cam, intr.K, intr.width, intr.height)
@@ -333,11 +334,18 @@ class _Trial:
         """Perception, the planner, and the waypoints of the best grasp the arm reaches (the row names it)."""
         rec = self.rec
         with self.stage("perceive"):
-            obs = observe(self.frame, self.T_task_cam, self.cell.workspace, self.mask, isolated=self.opts.drop_isolated)
+            obs = observe(
+                self.frame,
+                self.T_task_cam,
+                self.cell.workspace,
+                self.mask,
+                isolated=self.opts.drop_isolated,
+                hand=self.cell.gripper.geometry,
+            )
         rec.set_stage("perceive")
         rec.clouds(obs.scene_cloud, obs.target_cloud)
         with self.stage("plan"):
-            plan = self.plan_result = self.planner.plan(obs)
+            plan = self.plan_result = checked_plan(self.planner, obs)
             self.grasps = grasps = plan.grasps
             if plan.T_task_grid is not None and plan.grid_size:
                 rec.set_stage("plan")

@@ -9,7 +9,9 @@ from typing import Annotated, Optional
 
 import typer
 
+from targo.choices import complete
 from targo.core.cluster import check_address
+from targo.core.gripper import GRIPPER_MODELS
 from targo.models.learning.datagen import DatagenConfig, generate
 from targo.progress import tracked
 
@@ -72,6 +74,13 @@ _ArmInWorld = Annotated[
         help="Keep the idle arm in the labelling world (folders from before this option were labelled so).",
     ),
 ]
+_Gripper = Annotated[
+    str,
+    typer.Option(
+        autocompletion=complete(GRIPPER_MODELS),
+        help="The hand the grasps are labelled with (its geometry: docs/real-cell.md).",
+    ),
+]
 _Ray = Annotated[
     Optional[str],
     typer.Option(
@@ -98,6 +107,7 @@ def datagen(
     lift_step: _LiftStep = DatagenConfig.lift_step,
     shake_step: _ShakeStep = DatagenConfig.shake_step,
     arm_in_world: _ArmInWorld = False,
+    gripper: _Gripper = DatagenConfig.gripper,
     ray: _Ray = None,
 ) -> None:
     """Packed scenes of training objects; per target its single scene, OL, grasps labelled by executing them
@@ -126,6 +136,7 @@ def datagen(
                 lift_step=lift_step,
                 shake_step=shake_step,
                 arm_in_world=arm_in_world,
+                gripper=gripper,
             ),
             progress=lambda done, total: update(done, total),
             ray=ray,

@@ -36,6 +36,7 @@ from targo.models.planning.registry import (
     make_planner,
     planner_class,
 )
+from targo.models.planning.validation import hand_mismatch
 from targo.protocols.cell_config import build_cell, load_config
 from targo.protocols.motion_checks import check_protocol_name, trial_cell_warnings
 from targo.protocols.protocol import ProtocolRun, protocol_dir, run_trials
@@ -184,13 +185,17 @@ def run_trial(
     config = load_config(cell)  # a bad config is refused before seconds of native libraries load
     planner, planner_obj, fallback = _planner(planner, checkpoint, official_weights, threads)
     console = Console(stderr=as_json)
-    console.print(f"planner: {describe(planner, planner_obj)}", soft_wrap=True, highlight=False)
-    if fallback:
-        console.print(f"[yellow]warning:[/] {fallback}", soft_wrap=True)
-
     the_cell = build_cell(
         config, seed=seed or 0, calibration=calibration, dry_run=dry_run, workspace_size=workspace_size
     )
+    mismatch = hand_mismatch(planner_obj, the_cell.gripper.geometry)
+    console.print(
+        f"planner: {describe(planner, planner_obj)}" + (f" - {mismatch}" if mismatch else ""),
+        soft_wrap=True,
+        highlight=False,
+    )
+    if fallback:
+        console.print(f"[yellow]warning:[/] {fallback}", soft_wrap=True)
     viewer = None
     try:
         for warning in trial_cell_warnings(the_cell, config.max_calibration_age_days):  # raises if it may not move

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from conftest import targo
 
+from targo.core.gripper import PANDA_HAND
 from targo.models.learning.datagen import DatagenConfig, balance, generate, longest_run_middle
 from targo.models.learning.safe_pickle import load_mesh_pose_dict
 
@@ -220,7 +221,8 @@ def test_unreachable_grasps_cannot_reach_the_object():
     """The geometric negatives: pointing down over the top with the fingertips above it, or backed off along a
     normal with the fingertips short of the surface point."""
     from targo.models.learning.datagen import unreachable_grasps
-    from targo.models.planning.grasp import FINGER_DEPTH
+
+    FINGER_DEPTH = PANDA_HAND.finger_depth
 
     rng = np.random.default_rng(0)
     top = 0.12
@@ -295,14 +297,14 @@ def test_the_robustness_label_refuses_a_rim_grasp_that_the_plain_label_accepts()
     from targo.drivers.sim.hand import FloatingHand, GraspMotion, execute_grasp
     from targo.drivers.sim.objects import catalog
     from targo.drivers.sim.world import SimConfig, SimWorld
-    from targo.models.learning.datagen import HAND, grasp_frame, robust_success
+    from targo.models.learning.datagen import grasp_frame, robust_success
 
     world = SimWorld(SimConfig(seed=0))
     world.reset(seed=0)
     c = world.workspace.T_base_task @ [0.15, 0.15, 0, 1]
     uid = world.spawn(catalog(None)["cube"], [c[0], c[1], world.workspace.table_z + 0.05])
     world.settle()
-    hand = FloatingHand(world, HAND)
+    hand = FloatingHand(world, PANDA_HAND)
     state = world.p.saveState()
     lo, hi = (np.asarray(v) for v in world.p.getAABB(uid))
     verdicts = {}

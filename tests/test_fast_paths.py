@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from targo.core.geometry import invert, pose
+from targo.core.gripper import PANDA_HAND
 from targo.drivers.sim.objects import TEST_OBJECTS
 from targo.models.perception.clouds import observe, voxel_downsample, with_target
 from targo.models.perception.tsdf import model_inputs, scene_inputs
@@ -62,7 +63,7 @@ def test_both_percentiles_by_one_sort_are_np_percentile(n, seed, rounded):
 def test_the_slab_before_the_box_test_keeps_every_point_in_the_boxes(points, seed):
     rng = np.random.default_rng(seed)
     T = pose(Rotation.random(random_state=seed).as_matrix(), rng.uniform(0.0, 0.3, 3))
-    boxes = gripper_boxes(0.05)
+    boxes = gripper_boxes(PANDA_HAND, 0.05)
     for margin in (0.004, 0.0, -0.0015):
         inside = points_in_boxes((points - T[:3, 3]) @ T[:3, :3], boxes, margin)
         near = points_near_boxes(points, T, boxes, margin)

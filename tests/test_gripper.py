@@ -16,10 +16,10 @@ from targo.models.planning import grasp
 
 
 def test_the_planners_boxes_are_the_geometry():
-    (lo_l, hi_l), (lo_r, hi_r) = grasp.FINGER_BOXES
+    (lo_l, hi_l), (lo_r, hi_r), *palm = grasp.gripper_boxes(PANDA_HAND)
     assert np.allclose(lo_l, [-0.011, 0.04, -0.01]) and np.allclose(hi_l, [0.011, 0.058, 0.05])
     assert np.allclose(lo_r, [-0.011, -0.058, -0.01]) and np.allclose(hi_r, [0.011, -0.04, 0.05])
-    assert grasp.MAX_OPENING == PANDA_HAND.max_opening and grasp.FINGER_DEPTH == PANDA_HAND.finger_depth
+    assert len(palm) == 2 and np.allclose(palm[1][0], [-0.033, -0.106, -0.096])
 
 
 def test_a_wider_gripper_changes_every_consumer():

@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from targo.core.geometry import pose
+from targo.core.gripper import PANDA_HAND as HAND
 from targo.drivers.sim.objects import ObjectSpec
-from targo.models.learning.datagen import HAND, DatagenConfig, generate_scene, grasp_frame
+from targo.models.learning.datagen import DatagenConfig, generate_scene, grasp_frame
 from targo.models.learning.label_filter import CandidateFilter, scene_solids, solid_shell
 
 CUBE = ObjectSpec("c", "box", (0.04, 0.04, 0.04))

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from targo.core.cell import Workspace
+from targo.core.gripper import PANDA_HAND
 from targo.drivers.base import Intrinsics, RGBDFrame
 from targo.drivers.sim.objects import catalog
 from targo.drivers.sim.panda import FINGER_JOINTS, HAND_LINK
@@ -67,7 +68,7 @@ def test_chosen_grasps_are_collision_free_in_the_true_scene(sim_cell):
             assert depth < 0.002, f"seed {seed}: the open gripper at {name} is {depth * 1000:.1f} mm inside the scene"
         # and against the planner's own model: no scene point inside the gripper's swept volume
         pts = transform_points(invert(chosen.T_task_grasp), obs.scene_cloud)
-        assert points_in_boxes(pts, gripper_boxes(0.05)).sum() <= AntipodalPlanner().cfg.max_hits
+        assert points_in_boxes(pts, gripper_boxes(PANDA_HAND, 0.05)).sum() <= AntipodalPlanner().cfg.max_hits
     assert checked >= 8, f"only {checked} of 12 scenes had an executable grasp"
 
 
@@ -120,7 +121,7 @@ def test_a_neighbour_where_the_fingers_go_is_avoided():
         assert abs(g.T_task_grasp[0, 1]) < 0.9, "a grasp closing along x would put a finger in the wall"
         from targo.core.geometry import invert, transform_points
 
-        inside = points_in_boxes(transform_points(invert(g.T_task_grasp), wall), gripper_boxes(0.05))
+        inside = points_in_boxes(transform_points(invert(g.T_task_grasp), wall), gripper_boxes(PANDA_HAND, 0.05))
         assert inside.sum() <= 2
 
 
@@ -152,9 +153,11 @@ def test_hand_collision_against_the_scene_and_the_table():
 
     down = np.diag([1.0, -1.0, -1.0])  # approach along -z
     scene = np.random.default_rng(0).uniform([0.13, 0.13, 0.05], [0.17, 0.17, 0.10], (400, 3))
-    assert hand_collision(pose(down, (0.15, 0.15, 0.13)), scene, 0.05) is None  # fingers either side of it
-    assert hand_collision(pose(down, (0.15, 0.15, 0.08)), scene, 0.05) == "collides with the scene"  # palm in it
-    assert hand_collision(pose(down, (0.25, 0.25, 0.08)), scene, 0.05) == "collides with the table"
+    assert hand_collision(pose(down, (0.15, 0.15, 0.13)), scene, 0.05, PANDA_HAND) is None  # fingers either side of it
+    assert (
+        hand_collision(pose(down, (0.15, 0.15, 0.08)), scene, 0.05, PANDA_HAND) == "collides with the scene"
+    )  # palm in it
+    assert hand_collision(pose(down, (0.25, 0.25, 0.08)), scene, 0.05, PANDA_HAND) == "collides with the table"
 
 
 def test_a_colliding_grasp_gives_way_to_the_next():
@@ -170,7 +173,7 @@ def test_a_colliding_grasp_gives_way_to_the_next():
     ws = Workspace()
     down = np.diag([1.0, -1.0, -1.0])
     scene = np.random.default_rng(0).uniform([0.13, 0.13, 0.05], [0.17, 0.17, 0.10], (400, 3))
-    obs = SimpleNamespace(scene_cloud=scene, workspace=ws)
+    obs = SimpleNamespace(scene_cloud=scene, workspace=ws, hand=PANDA_HAND)
 
     def g(z, voxel, score):
         return Grasp(pose(down, (0.15, 0.15, z)), 0.04, score, {"voxel": voxel})

@@ -181,7 +181,7 @@ class SimGripper(Gripper):
 
     name = "sim gripper"
     Options = SimGripperOptions
-    max_width = PANDA_HAND.max_opening
+    geometry = PANDA_HAND
 
     def __init__(self, options: dict, context: DriverContext):
         super().__init__()
@@ -241,7 +241,8 @@ class MirroredGripper(Gripper):
         self.real = real
         self.sim = SimGripper({}, context)
         self.name = f"{real.name} (mirrored on the sim's fingers)"
-        self.max_width = min(float(real.max_width), self.sim.max_width)
+        # the lab's hand, as far as the sim's fingers open
+        self.geometry = real.geometry.replaced(max_opening=min(real.geometry.max_opening, self.sim.max_width))
 
     @property
     def is_connected(self) -> bool:

@@ -41,8 +41,9 @@ from scipy.spatial.transform import Rotation
 
 from targo.core.cell import Workspace
 from targo.core.cluster import ray_map
-from targo.core.errors import StorageError, TargoError
+from targo.core.errors import StorageError, TargoError, UnknownNameError
 from targo.core.geometry import invert, pose, transform_points
+from targo.core.gripper import GRIPPER_MODELS, PANDA_HAND, GripperGeometry
 from targo.core.levels import occlusion_level
 from targo.core.storage import check_output_folder
 from targo.drivers.base import RGBDFrame
@@ -62,7 +63,6 @@ from targo.models.learning.label_filter import CandidateFilter, Scene, scene_sol
 from targo.models.perception.clouds import Observation, observe, with_target
 from targo.models.perception.tsdf import CROP_MARGIN, resample, scene_inputs
 from targo.models.planning.antipodal import AntipodalPlanner
-from targo.models.planning.grasp import FINGER_DEPTH, HAND
 
 log = logging.getLogger(__name__)
 
@@ -104,6 +104,16 @@ class DatagenConfig:
     shake_step: float = 0.008
     # keep the arm in the labelling world (it never moves there; without it every step is cheaper)
     arm_in_world: bool = False
+    # the hand the grasps are labelled with (targo.core.gripper.GRIPPER_MODELS): a lab's data for its own hand
+    gripper: str = "panda"
+
+    def __post_init__(self) -> None:
+        if self.gripper not in GRIPPER_MODELS:
+            raise UnknownNameError("gripper", self.gripper, list(GRIPPER_MODELS))
+
+    @property
+    def hand(self) -> GripperGeometry:
+        return GRIPPER_MODELS[self.gripper]
 
 
 # What a folder written before an option existed was generated with, where that differs from the default.
@@ -169,9 +179,15 @@ def longest_run_middle(successes: list[bool]) -> int | None:
 
 
 def unreachable_grasps(
-    pts: np.ndarray, nrm: np.ndarray, top: float, rng: np.random.Generator, column: int, far: int
+    pts: np.ndarray,
+    nrm: np.ndarray,
+    top: float,
+    rng: np.random.Generator,
+    column: int,
+    far: int,
+    finger_depth: float = PANDA_HAND.finger_depth,
 ) -> list[np.ndarray]:
-    """Grasp poses (world frame) from which the fingers (FINGER_DEPTH long) cannot reach the object, so they
+    """Grasp poses (world frame) from which the fingers (`finger_depth` long) cannot reach the object, so they
     are negatives without a simulation: `column` pointing straight down over the target's top-facing points
     with the TCP 5.5-10 cm above its top (where a planner that only ever saw near-surface labels puts its
     argmax), and `far` backed off 6-10 cm along surface normals. Drawn for every target (one stream)."""
@@ -181,11 +197,11 @@ def unreachable_grasps(
     out = []
     down = grasp_frame(np.array([0.0, 0.0, 1.0]))
     for k in rng.choice(src, size=column):
-        h = rng.uniform(FINGER_DEPTH + 0.005, 0.10)
+        h = rng.uniform(finger_depth + 0.005, max(0.10, finger_depth + 0.05))
         yaw = rng.uniform(0, np.pi)
         out.append(pose(down @ Rotation.from_euler("z", yaw).as_matrix(), (pts[k, 0], pts[k, 1], top + h)))
     for k in rng.choice(len(pts), size=far):
-        d = rng.uniform(FINGER_DEPTH + 0.01, 0.10)
+        d = rng.uniform(finger_depth + 0.01, max(0.10, finger_depth + 0.05))
         yaw = rng.uniform(0, np.pi)
         out.append(pose(grasp_frame(nrm[k]) @ Rotation.from_euler("z", yaw).as_matrix(), pts[k] + nrm[k] * d))
     return out
@@ -273,7 +289,7 @@ def _label(
     every candidate simulated and counts the rejected ones that succeed."""
     why = screen.reject(solids, T_world) if screen is not None and solids is not None else None
     if why and not screen.audit:
-        return False, HAND.max_opening
+        return False, hand.geometry.max_opening
     world.restore_state(state)
     result = execute_grasp(world, hand, T_world, uid, motion=motion)
     if why and result[0]:
@@ -329,7 +345,7 @@ def generate_scene(
     specs = training_objects(rng, int(rng.integers(cfg.objects[0], cfg.objects[1] + 1)))
     assert not any(is_test_object(s) for s in specs)
     uids = world.place_packed(specs, rng)
-    hand = FloatingHand(world, HAND)
+    hand = FloatingHand(world, cfg.hand)
     if not cfg.arm_in_world:
         world.remove_arm()  # out of the camera's view at home: the view is the same without it
     clutter_state = world.save_state()
@@ -353,7 +369,7 @@ def generate_scene(
         scene_mask,
         T_task_base,
         T_cam_task,
-        CandidateFilter(HAND, audit=audit) if cfg.screen else None,
+        CandidateFilter(cfg.hand, audit=audit) if cfg.screen else None,
         [(world.bodies[u].spec, world.object_pose(u)) for u in uids],
         poses,
         # an attempt's own scratch: a retried or duplicated task (Ray) never writes into another's
@@ -361,7 +377,7 @@ def generate_scene(
         rng,
         np.random.default_rng([seed, index, 2]),  # the occupancy's own stream: the grasps do not depend on it
         labeller_motion(cfg),
-        observe(RGBDFrame(rgb, depth, world.intrinsics, 0.0), T_task_cam, ws),
+        observe(RGBDFrame(rgb, depth, world.intrinsics, 0.0), T_task_cam, ws, hand=cfg.hand),
         scene_inputs(depth, world.intrinsics, T_cam_task, ws.size, scene_mask, ws.table_z),
     )
     write_mesh_pose_dict(scene.scratch / "mesh_pose_dict" / f"{name}_c.npz", poses)
@@ -460,12 +476,13 @@ def _single_scene_labels(
     at 6 yaws, the antipodal planner's proposals, and the geometric negatives the fingers cannot reach."""
     world, hand, cfg, rng, screen = scene.world, scene.hand, scene.cfg, scene.rng, scene.screen
     T_task_base = scene.T_task_base
+    opening, finger_depth = cfg.hand.max_opening, cfg.hand.finger_depth
     tried = []
     ok_normals = np.flatnonzero(nrm[:, 2] > -0.1)
     for k in rng.choice(ok_normals, size=min(cfg.candidates, len(ok_normals)), replace=False):
-        depth_in = rng.uniform(-0.1 * 0.05, 1.1 * 0.05)
+        depth_in = rng.uniform(-0.1 * finger_depth, 1.1 * finger_depth)  # VGN's: the TCP within the fingers' reach
         R0 = grasp_frame(nrm[k])
-        tcp = pts[k] + nrm[k] * (0.05 - depth_in)
+        tcp = pts[k] + nrm[k] * (finger_depth - depth_in)
         results = []
         for yaw in YAWS:
             T = pose(R0 @ Rotation.from_euler("z", yaw).as_matrix(), tcp)
@@ -473,7 +490,7 @@ def _single_scene_labels(
         best = longest_run_middle([ok for ok, _ in results])
         yaw_i = best if best is not None else len(YAWS) - 1
         T_world = pose(R0 @ Rotation.from_euler("z", YAWS[yaw_i]).as_matrix(), tcp)
-        width = results[yaw_i][1] if best is not None else HAND.max_opening
+        width = results[yaw_i][1] if best is not None else opening
         ok = best is not None
         if ok and cfg.robust_depth > 0:
             world.restore_state(single_state)
@@ -486,9 +503,9 @@ def _single_scene_labels(
             if ok and cfg.robust_depth > 0:
                 world.restore_state(single_state)
                 ok = robust_success(world, hand, T_world, uid, cfg.robust_depth, scene.motion)
-            tried.append((grasp_row(T_task_base @ T_world, width if ok else HAND.max_opening, int(ok)), T_world))
-    for T_world in unreachable_grasps(pts, nrm, top_z, rng, cfg.column_negatives, cfg.far_negatives):
-        tried.append((grasp_row(T_task_base @ T_world, HAND.max_opening, 0), T_world))
+            tried.append((grasp_row(T_task_base @ T_world, width if ok else opening, int(ok)), T_world))
+    for T_world in unreachable_grasps(pts, nrm, top_z, rng, cfg.column_negatives, cfg.far_negatives, finger_depth):
+        tried.append((grasp_row(T_task_base @ T_world, opening, 0), T_world))
     return tried
 
 
@@ -586,9 +603,10 @@ def _generate(out: Path, scenes: int, seed: int, workers: int, cfg: DatagenConfi
                 TARGO_INTRINSICS.width,
                 TARGO_INTRINSICS.height,
                 TARGO_INTRINSICS.K,
-                HAND.max_opening,
-                HAND.finger_depth,
+                cfg.hand.max_opening,
+                cfg.hand.finger_depth,
                 ws.table_z,
+                cfg.gripper,
             ).to_dict()
         )
     )

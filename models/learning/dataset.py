@@ -26,7 +26,6 @@ import numpy as np
 
 from targo.core.errors import TargoError
 from targo.core.geometry import from_pos_quat, invert, pose, to_pos_quat
-from targo.core.gripper import PANDA_HAND
 from targo.core.levels import bin_of
 from targo.core.storage import check_output_folder, check_regular_file
 from targo.drivers.base import Intrinsics
@@ -53,6 +52,7 @@ class Setup:
     max_opening_width: float = 0.08
     finger_depth: float = 0.05
     table_z: float = 0.05  # the table top in the task frame
+    gripper: str = "panda"  # the hand the grasps were labelled with (targo.core.gripper.GRIPPER_MODELS)
 
     @property
     def intrinsics(self):
@@ -67,6 +67,7 @@ class Setup:
             "max_opening_width": self.max_opening_width,
             "finger_depth": self.finger_depth,
             "table_z": self.table_z,
+            "gripper": self.gripper,
         }
 
 
@@ -86,6 +87,10 @@ def read_setup(root: Path) -> Setup:
         )
         # The published layout has no table_z: VGN's simulator puts the table at the finger depth.
         setup.table_z = float(d.get("table_z", setup.finger_depth))
+        gripper = d.get("gripper", "panda")  # folders from before the key: the Panda hand
+        if not isinstance(gripper, str) or not 0 < len(gripper) <= 64:
+            raise ValueError(f"gripper must be a name of at most 64 characters, got {gripper!r:.80}")
+        setup.gripper = gripper
     except FileNotFoundError:
         raise DatasetError(f"{root} is not a dataset root: setup.json is missing") from None
     except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as e:
@@ -498,7 +503,7 @@ def scene_from_sim(cell, target_uid: int, frame=None) -> tuple[dict[str, np.ndar
 
 def setup_from_cell(cell) -> Setup:
     intr = cell.camera.intrinsics
-    hand = PANDA_HAND
+    hand = cell.gripper.geometry
     return Setup(
         cell.workspace.size,
         intr.width,
@@ -507,4 +512,5 @@ def setup_from_cell(cell) -> Setup:
         hand.max_opening,
         hand.finger_depth,
         cell.workspace.table_z,
+        hand.name,
     )

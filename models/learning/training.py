@@ -524,7 +524,7 @@ def train(
         best = _best_epoch(history)
         if best is history[-1] or not out.exists():
             record = {"data": str(root), **job.counts, "epochs": epoch + 1, **({"init": str(init)} if init else {})}
-            record.update(labels_seen=labels_seen, config=asdict(cfg), device=device)
+            record.update(labels_seen=labels_seen, config=asdict(cfg), device=device, gripper=read_setup(root).gripper)
             if start.before:
                 record["before"] = start.before
             record["train_targets_over_rounds"] = ck.targets_over_rounds(record)

@@ -10,6 +10,7 @@ import numpy as np
 
 from targo.core.cell import Workspace
 from targo.core.geometry import transform_points
+from targo.core.gripper import PANDA_HAND, GripperGeometry
 from targo.drivers.base import Intrinsics, RGBDFrame
 
 
@@ -108,7 +109,8 @@ def fuse_frames(frames: list[RGBDFrame], min_valid: float = 0.5) -> RGBDFrame:
 
 @dataclass
 class Observation:
-    """One capture, made ready for planning. Clouds are in the task frame (metres)."""
+    """One capture, made ready for planning. Clouds are in the task frame (metres); `hand` is the cell's
+    gripper, the one every planner plans for."""
 
     frame: RGBDFrame
     T_task_cam: np.ndarray
@@ -118,6 +120,7 @@ class Observation:
     target_mask: np.ndarray  # (H, W) bool
     scene_cloud: np.ndarray  # (N, 3): every object point, target included
     target_cloud: np.ndarray  # (M, 3)
+    hand: GripperGeometry = PANDA_HAND
 
 
 def observe(
@@ -127,9 +130,11 @@ def observe(
     target_mask: np.ndarray | None = None,
     voxel: float = 0.003,
     isolated: bool = False,
+    hand: GripperGeometry = PANDA_HAND,
 ) -> Observation:
     """Back-project the frame; `target_mask` (from the segmenter) selects the target's points. With
-    `isolated` the scene cloud (which every grasp's collision check reads) drops isolated points."""
+    `isolated` the scene cloud (which every grasp's collision check reads) drops isolated points. `hand`: the
+    cell's gripper (the sim cell's and the shipped training data's is the Panda hand)."""
     pts = task_points(frame.depth, frame.intrinsics, T_task_cam)
     objects = object_pixels(pts, workspace)
     tmask = np.zeros(objects.shape, bool) if target_mask is None else (target_mask.astype(bool) & objects)
@@ -137,7 +142,7 @@ def observe(
     if isolated:
         scene = drop_isolated(scene)
     target = largest_cluster(voxel_downsample(pts[tmask], voxel / 1.5))
-    return Observation(frame, T_task_cam, workspace, pts, objects, tmask, scene, target)
+    return Observation(frame, T_task_cam, workspace, pts, objects, tmask, scene, target, hand)
 
 
 def with_target(obs: Observation, target_mask: np.ndarray, voxel: float = 0.003) -> Observation:

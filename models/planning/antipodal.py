@@ -17,11 +17,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from targo.core.geometry import invert, pose, transform_points
+from targo.core.gripper import GripperGeometry
 from targo.models.perception.clouds import Observation, voxel_downsample
 from targo.models.planning.grasp import (
     APPROACH_DISTANCE,
-    FINGER_DEPTH,
-    MAX_OPENING,
     Grasp,
     box_corners,
     gripper_boxes,
@@ -39,7 +38,7 @@ class AntipodalConfig:
     min_cos: float = 0.8  # contact normals vs the closing axis (friction cone, noisy normals)
     collision_margin: float = 0.004
     max_hits: int = 2  # scene points tolerated inside the gripper (flying pixels, noise)
-    finger_band: float = 0.011  # half-width of the fingers along x
+    finger_band: float | None = None  # half-width of the fingers along x (None: the hand's)
     avoid_hidden_space: bool = True  # refuse fingers behind other objects, where the camera cannot see
     hidden_depth: float = 0.06  # how far behind another object's visible surface its body may reach
     shifts: tuple = (0.0, 0.012, -0.012)  # grasp centre offsets along the finger width (metres)
@@ -176,16 +175,25 @@ class AntipodalPlanner(Planner):
         self.cfg = config or AntipodalConfig()
         self.rejections: dict[str, int] = {}  # why candidates were dropped in the last plan()
         self._hidden = None
-        self._finger_corners = np.concatenate([box_corners(lo, hi) for lo, hi in gripper_boxes()[:2]])
-        # sample points filling both fingers and their approach stroke (grasp frame)
-        self._finger_samples = np.concatenate(
-            [
-                np.stack(np.meshgrid(*[np.linspace(lo[i], hi[i], n) for i, n in enumerate((3, 3, 8))]), -1).reshape(
-                    -1, 3
-                )
-                for lo, hi in gripper_boxes(APPROACH_DISTANCE)[:2]
-            ]
-        )
+        self._fingers: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # per hand: corners, samples
+        self._hand: GripperGeometry | None = None
+
+    def _use_hand(self, hand: GripperGeometry) -> None:
+        """The hand of this plan: its fingers' corners, and sample points filling both fingers and their
+        approach stroke (grasp frame), computed once per geometry."""
+        self._hand = hand
+        if hand.key() not in self._fingers:
+            corners = np.concatenate([box_corners(lo, hi) for lo, hi in gripper_boxes(hand)[:2]])
+            samples = np.concatenate(
+                [
+                    np.stack(np.meshgrid(*[np.linspace(lo[i], hi[i], n) for i, n in enumerate((3, 3, 8))]), -1).reshape(
+                        -1, 3
+                    )
+                    for lo, hi in gripper_boxes(hand, APPROACH_DISTANCE)[:2]
+                ]
+            )
+            self._fingers[hand.key()] = (corners, samples)
+        self._finger_corners, self._finger_samples = self._fingers[hand.key()]
 
     def plan(self, obs: Observation) -> Plan:
         """Ranked, collision-free grasps on the target (best first); empty if there are none."""
@@ -198,6 +206,7 @@ class AntipodalPlanner(Planner):
         ws = obs.workspace
         target = obs.target_cloud
         self.rejections = {}
+        self._use_hand(obs.hand)
         self._prepare_hidden_space(obs)
         if len(target) < 10:
             self._reject("target has fewer than 10 points")
@@ -260,25 +269,27 @@ class AntipodalPlanner(Planner):
         return None
 
     def _candidate(self, R: Rotation, tilt: float, centre, model, normals, obstacles, ws) -> Grasp | None:
-        cfg = self.cfg
+        cfg, hand = self.cfg, self._hand
+        assert hand is not None  # _grasps set it
         M = R.as_matrix()
         x_ax, y_ax, z_ax = M[:, 0], M[:, 1], M[:, 2]
         rel = model - centre
         u, v, w = rel @ x_ax, rel @ y_ax, rel @ z_ax
         # the slab the fingers sweep through: around the centre line along x
-        band = np.abs(u) <= cfg.finger_band
+        band = np.abs(u) <= (hand.finger_half_width if cfg.finger_band is None else cfg.finger_band)
         if band.sum() < 5:
             return self._reject("no points under the fingers")
         v_band = v[band]
         v_lo, v_hi = percentiles_1_99(v_band)
         width = v_hi - v_lo
-        if width + 2 * cfg.clearance > MAX_OPENING or width < 0.005:
+        if width + 2 * cfg.clearance > hand.max_opening or width < 0.005:
             return self._reject("too wide" if width > 0.005 else "too thin")
         v_mid = (v_lo + v_hi) / 2
-        # depth: fingertips go up to 0.035 past the first surface met along the approach, within the object
+        # depth: fingertips go up to 15 mm short of the fingers' length (the Panda's 35 mm) past the first
+        # surface met along the approach, within the object
         w_first, w_last = percentiles_1_99(w[band])
-        reach = min(0.035, max(0.01, (w_last - w_first) - 0.005))
-        tcp = centre + v_mid * y_ax + (w_first + reach - FINGER_DEPTH) * z_ax
+        reach = min(hand.finger_depth - 0.015, max(0.01, (w_last - w_first) - 0.005))
+        tcp = centre + v_mid * y_ax + (w_first + reach - hand.finger_depth) * z_ax
         T = pose(M, tcp)
         # keep the fingertips off the table: raise the grasp along -z (back along the approach) if needed
         lowest = transform_points(T, self._finger_corners)[:, 2].min()
@@ -302,7 +313,7 @@ class AntipodalPlanner(Planner):
         if antipodal < cfg.min_cos:
             return self._reject("not antipodal")
         # collisions: the open gripper and its approach stroke against the scene and the extruded target
-        why = hand_collision(T, obstacles, ws.table_z, cfg.collision_margin, cfg.max_hits)
+        why = hand_collision(T, obstacles, ws.table_z, hand, cfg.collision_margin, cfg.max_hits)
         if why == "collides with the scene":
             return self._reject(why)
         if cfg.avoid_hidden_space and self._hidden is not None and self._enters_hidden_space(T):
@@ -314,7 +325,7 @@ class AntipodalPlanner(Planner):
         score = 0.55 * antipodal + 0.3 * math.cos(math.radians(tilt)) + 0.15 * min(1.0, reach / 0.03)
         return Grasp(
             T,
-            float(min(MAX_OPENING, width)),
+            float(min(hand.max_opening, width)),
             float(score),
             {"antipodal": antipodal, "tilt_deg": tilt, "reach": float(reach)},
         )

@@ -1,7 +1,8 @@
-"""Grasps and the hand collision check the planners share; the gripper itself is `targo.core.gripper`.
+"""Grasps and the hand collision check the planners share; the gripper itself is the cell's
+`targo.core.gripper.GripperGeometry` (the Observation carries it), passed to every function here.
 
 Grasp frame (VGN/GIGA/TARGO): origin at the TCP between the finger bases, +z the approach direction, the
-fingers close along +-y and reach FINGER_DEPTH along +z.
+fingers close along +-y and reach the hand's `finger_depth` along +z.
 """
 
 from __future__ import annotations
@@ -12,16 +13,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from targo.core.geometry import invert, pose, transform_points
-from targo.core.gripper import PANDA_HAND
+from targo.core.gripper import GripperGeometry
 
-HAND = PANDA_HAND  # the gripper the planners plan for
-MAX_OPENING = HAND.max_opening
-FINGER_DEPTH = HAND.finger_depth
 APPROACH_DISTANCE = 0.05  # pre-grasp: backed off along -z
-
-# Boxes (min xyz, max xyz) in the grasp frame at full opening.
-FINGER_BOXES = HAND.finger_boxes()
-PALM_BOXES = HAND.palm()
 
 
 @dataclass
@@ -42,10 +36,11 @@ class Grasp:
         return self.T_task_grasp @ pose(translation=(0, 0, -distance))
 
 
-def gripper_boxes(swept: float = 0.0) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The gripper's boxes in the grasp frame, extended back along -z by `swept` (the approach stroke)."""
+def gripper_boxes(hand: GripperGeometry, swept: float = 0.0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The open hand's boxes (min xyz, max xyz) in the grasp frame, the two fingers first, extended back along
+    -z by `swept` (the approach stroke)."""
     out = []
-    for lo, hi in (*FINGER_BOXES, *PALM_BOXES):
+    for lo, hi in (*hand.finger_boxes(), *hand.palm()):
         lo = lo.copy()
         lo[2] -= swept
         out.append((lo, hi))
@@ -87,6 +82,7 @@ def hand_collision(
     T_task_grasp: np.ndarray,
     scene_points: np.ndarray,
     table_z: float,
+    hand: GripperGeometry,
     margin: float = 0.004,
     max_hits: int = 2,
     table_clearance: float = 0.002,
@@ -96,7 +92,7 @@ def hand_collision(
     flying pixels and noise), or a box corner below the table top. The one check every planner's grasp
     passes before the arm moves."""
 
-    boxes = gripper_boxes(APPROACH_DISTANCE)
+    boxes = gripper_boxes(hand, APPROACH_DISTANCE)
     near = points_near_boxes(np.asarray(scene_points, float).reshape(-1, 3), T_task_grasp, boxes, margin)
     pts = transform_points(invert(T_task_grasp), near)
     if points_in_boxes(pts, boxes, margin).sum() > max_hits:
@@ -111,11 +107,13 @@ def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
 
 
-def gripper_lines(T: np.ndarray, width: float = MAX_OPENING) -> list[np.ndarray]:
-    """Line strips that draw a gripper (fingers at `width`, the palm, the approach stem) at pose T."""
-    h = width / 2
+def gripper_lines(T: np.ndarray, hand: GripperGeometry, width: float | None = None) -> list[np.ndarray]:
+    """Line strips that draw the hand (fingers at `width`, default fully open, the palm, the approach stem) at
+    pose T."""
+    h = (hand.max_opening if width is None else width) / 2
+    d = hand.finger_depth
     strips = [
-        [[0, -h, FINGER_DEPTH], [0, -h, 0], [0, h, 0], [0, h, FINGER_DEPTH]],
+        [[0, -h, d], [0, -h, 0], [0, h, 0], [0, h, d]],
         [[0, 0, 0], [0, 0, -0.04]],
     ]
     return [transform_points(T, np.array(s, float)) for s in strips]

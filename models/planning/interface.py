@@ -40,6 +40,11 @@ class Planner(abc.ABC):
         """{"path", "sha256"} of the weights behind the grasps; {} for a planner without weights."""
         return {}
 
+    def trained_hand(self) -> str | None:
+        """The gripper model (targo.core.gripper.GRIPPER_MODELS) the planner's weights were trained for, or
+        None for a planner that plans for whatever hand the Observation carries."""
+        return None
+
     def occupancy_volume(self) -> np.ndarray | None:
         """The scene completion of the last plan (occupancy logits on the 40^3 grid) where the planner has
         one (GIGA), else None."""

@@ -40,7 +40,7 @@ def collision_free(grasps: list, obs, rejections: dict, limit: int = 50, spacing
         v = np.array(g.info["voxel"])
         if any(np.abs(v - t).max() < spacing for t in taken):
             continue
-        why = hand_collision(g.T_task_grasp, obs.scene_cloud, obs.workspace.table_z)
+        why = hand_collision(g.T_task_grasp, obs.scene_cloud, obs.workspace.table_z, obs.hand)
         if why is None and not obs.workspace.contains(g.T_task_grasp[:3, 3][None], margin=0.0)[0]:
             why = "outside the workspace"
         if why:
@@ -53,10 +53,12 @@ def collision_free(grasps: list, obs, rejections: dict, limit: int = 50, spacing
     return kept
 
 
-def _ranked(cfg: SamplingConfig, candidates: int = 400) -> SamplingConfig:
+def _ranked(cfg: SamplingConfig, hand, candidates: int = 400) -> SamplingConfig:
     """`cfg` with every voxel a candidate (no NMS yet: `collision_free` spaces them after the check), the best
-    `candidates` of them."""
-    return replace(cfg, nms_size=1, max_grasps=candidates)
+    `candidates` of them, widths gated to what `hand` opens to less 1 cm of clearance (the Panda's 0.08 m:
+    the 0.07 m of TARGO's gate)."""
+    lo, hi = cfg.width_range
+    return replace(cfg, nms_size=1, max_grasps=candidates, width_range=(lo, min(hi, hand.max_opening - 0.0101)))
 
 
 def _grids(obs, resolution: int = 40) -> tuple[np.ndarray, np.ndarray]:
@@ -164,6 +166,13 @@ class _Learned(Planner):
         """The weights behind the grasps: {"path", "sha256"} (the path `make_planner` loaded them from)."""
         return {"path": str(self.meta.get("path", "")), "sha256": str(self.meta.get("sha256", ""))}
 
+    def trained_hand(self) -> str | None:
+        """The hand of the data the weights were trained on: the newest training record's `gripper`, else the
+        Panda hand (every file from before the key, and the authors' GIGA and VGN weights)."""
+        records = self.meta.get("training") or {}
+        hands = [r.get("gripper") for r in records.values() if isinstance(r, dict) and r.get("gripper")]
+        return str(hands[-1]) if hands else "panda"
+
     def plan(self, obs) -> Plan:
         self.timings, self.rejections, self.completed = {}, {}, None
         try:
@@ -194,7 +203,7 @@ class _Learned(Planner):
         qual, rot, width = self.volumes(scene, valid, obs.workspace)
         self.timings["network"] = time.perf_counter() - t
         t = time.perf_counter()
-        grasps = select_grasps(qual, rot, width, obs.workspace, valid, _ranked(self.sampling))
+        grasps = select_grasps(qual, rot, width, obs.workspace, valid, _ranked(self.sampling, obs.hand))
         self.timings["sampling"] = time.perf_counter() - t
         why = why_no_grasp(width, valid, self.sampling, obs.workspace, "no voxel with quality near the target")
         return self._finish(grasps, obs, why)
@@ -312,7 +321,7 @@ class TargoNetPlanner(_Learned):
         qual, rot, width = decode_volumes(self.net.grasp.grasp_heads(), planes, mask, R)
         self.timings["decoders"] = time.perf_counter() - t
         t = time.perf_counter()
-        grasps = select_grasps(qual, rot, width, ws, valid, _ranked(self.sampling))
+        grasps = select_grasps(qual, rot, width, ws, valid, _ranked(self.sampling, obs.hand))
         self.timings["sampling"] = time.perf_counter() - t
         why = why_no_grasp(width, valid, self.sampling, ws, "no voxel with quality in the target's shell")
         return self._finish(grasps, obs, why)
