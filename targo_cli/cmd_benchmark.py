@@ -150,6 +150,15 @@ def benchmark(
     out.mkdir(parents=True, exist_ok=True)
     (out / "benchmark.json").write_text(json.dumps(result, indent=2))
     plots = plot(result, out / "gsr_vs_occlusion")
+    for name, table in result["planners"].items():  # counted as failures; said on stderr, JSON or not
+        if "planner_errors" in table:
+            errors = table["planner_errors"]
+            Console(stderr=True).print(
+                f"[yellow]warning:[/] {name}: {errors['cases']} case(s) failed in the planner, counted as "
+                f"failures (first: {errors['first']})",
+                soft_wrap=True,
+                highlight=False,
+            )
     if as_json:
         print(json.dumps(result, indent=2))
         return
