@@ -75,6 +75,7 @@ def plan_calibration(
         raise CalibrationError("at least 3 calibration poses are needed (15 recommended)")
     spec.check()
     guesses = guesses or {}
+    refusals: list[str] = []
     ws = cell.workspace
     table_centre = (ws.T_base_task @ [ws.size / 2, ws.size / 2, ws.table_z + 0.001, 1.0])[:3]
     wrist = cell.camera.mount == "wrist"
@@ -92,7 +93,9 @@ def plan_calibration(
                 else T_TCP_WRIST_CAM
             )
         T_base_board = board_on_table(spec, guesses.get("board_position", table_centre))
-        poses = eye_in_hand_poses(spec, T_base_board, T_tcp_cam, cell.arm.reachable, n=n_poses, seed=seed)
+        poses = eye_in_hand_poses(
+            spec, T_base_board, T_tcp_cam, cell.arm.why_unreachable, n=n_poses, seed=seed, refusals=refusals
+        )
         setup = (
             f"lay the {spec.squares_x}x{spec.squares_y} board flat, printed side up, its centre at "
             f"{np.round(T_base_board[:3, :3] @ spec.centre + T_base_board[:3, 3], 3).tolist()} (base frame), "
@@ -110,14 +113,32 @@ def plan_calibration(
                     "camera_guess = [x, y, z] (metres, base frame) in the cell config"
                 )
             guess = look_at(guesses["camera_guess"], table_centre)
-        poses = calibration_poses(spec, guess, cell.arm.reachable, n=n_poses, seed=seed)
+        poses = calibration_poses(spec, guess, cell.arm.why_unreachable, n=n_poses, seed=seed, refusals=refusals)
         setup = (
             f"mount the {spec.squares_x}x{spec.squares_y} board rigidly on the gripper, printed side out, "
             "its centre about 6 cm in front of the fingertips, and clear the space between arm and camera"
         )
     if len(poses) < 3:
-        raise CalibrationError(f"only {len(poses)} calibration poses are reachable by the arm")
+        raise CalibrationError(
+            f"only {len(poses)} calibration poses are reachable by the arm ({len(refusals)} refused; "
+            f"{summarise_refusals(refusals)})"
+        )
     return CalibrationPlan(mode, poses, T_base_board, setup)
+
+
+def summarise_refusals(refusals: list[str], examples: int = 2) -> str:
+    """The limits that refused the most candidate poses, each with a count and its first pose:
+    "12 x tool tilted 95 deg from straight down (limit 90), e.g. pose 3: ...". The limit is the reason up to its
+    first number-free clause, so poses refused by the same limit are counted together."""
+    import re
+
+    groups: dict[str, list[str]] = {}
+    for r in refusals:
+        why = r.split(": ", 1)[1]
+        key = re.sub(r"-?\d+(\.\d+)?", "#", why.split(";")[0])
+        groups.setdefault(key, []).append(r)
+    ranked = sorted(groups.values(), key=len, reverse=True)[:examples]
+    return "; ".join(f"{len(g)} x, e.g. {g[0]}" for g in ranked) or "none drawn"
 
 
 def confirm_motion(cell, plan: CalibrationPlan, confirm) -> None:

@@ -46,23 +46,33 @@ def board_views(
 
 
 def calibration_poses(
-    spec: BoardSpec, T_base_cam_guess: np.ndarray, reachable, n: int = 15, seed: int = 0, max_draws: int = 400
+    spec: BoardSpec,
+    T_base_cam_guess: np.ndarray,
+    why_unreachable,
+    n: int = 15,
+    seed: int = 0,
+    max_draws: int = 400,
+    refusals: list[str] | None = None,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Up to `n` (T_base_tcp, expected T_cam_board) pairs the arm can reach, from a rough camera pose.
 
-    `reachable(T_base_tcp) -> bool` is the arm's check. Raises nothing: the caller decides whether the
+    `why_unreachable(T_base_tcp) -> str` is the arm's check behind the motion limits ("" when it may go);
+    each refusal is added to `refusals` as "pose K: why". Raises nothing: the caller decides whether the
     count is enough.
     """
     rng = np.random.default_rng(seed)
     T_tb = T_tcp_board(spec)
     out = []
-    for R, centre in board_views(rng, max_draws):
+    for k, (R, centre) in enumerate(board_views(rng, max_draws)):
         T_cam_board = pose(R, centre - R @ spec.centre)
         T_base_tcp = T_base_cam_guess @ T_cam_board @ invert(T_tb)
-        if reachable(T_base_tcp):
+        why = why_unreachable(T_base_tcp)
+        if not why:
             out.append((T_base_tcp, T_cam_board))
             if len(out) >= n:
                 break
+        elif refusals is not None:
+            refusals.append(f"pose {k + 1}: {why}")
     return out
 
 
@@ -77,21 +87,23 @@ def eye_in_hand_poses(
     spec: BoardSpec,
     T_base_board: np.ndarray,
     T_tcp_cam_guess: np.ndarray,
-    reachable,
+    why_unreachable,
     n: int = 15,
     seed: int = 0,
     distance=(0.30, 0.42),
     tilt_deg: float = 30.0,
     roll_deg: float = 45.0,
     max_draws: int = 400,
+    refusals: list[str] | None = None,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Up to `n` (T_base_tcp, expected T_cam_board) pairs that look down at a board on the table from up to
-    `tilt_deg` off vertical, turned up to `roll_deg` about the view axis, and that the arm can reach."""
+    `tilt_deg` off vertical, turned up to `roll_deg` about the view axis, and that the arm can reach
+    (`why_unreachable` as in `calibration_poses`)."""
 
     rng = np.random.default_rng(seed)
     centre = T_base_board[:3, :3] @ spec.centre + T_base_board[:3, 3]
     out = []
-    for _ in range(max_draws):
+    for k in range(max_draws):
         theta, phi = np.radians(rng.uniform(0, tilt_deg)), rng.uniform(0, 2 * np.pi)
         eye = centre + rng.uniform(*distance) * np.array(
             [np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)]
@@ -101,8 +113,11 @@ def eye_in_hand_poses(
             Rotation.from_euler("z", rng.uniform(-roll_deg, roll_deg), degrees=True)
         )
         T_base_tcp = T_base_cam @ invert(T_tcp_cam_guess)
-        if reachable(T_base_tcp):
+        why = why_unreachable(T_base_tcp)
+        if not why:
             out.append((T_base_tcp, invert(T_base_cam) @ T_base_board))
             if len(out) >= n:
                 break
+        elif refusals is not None:
+            refusals.append(f"pose {k + 1}: {why}")
     return out

@@ -162,6 +162,20 @@ class Arm(Device):
         # cannot sample leave it empty and the trial runner records the start and end of each move.
         self.trace: list = []
 
+    def set_tool(self, T_flange_tcp: np.ndarray) -> None:
+        """The cell's hand puts the TCP here on the flange (its geometry's `tcp_offset`): an arm that models its
+        own kinematics (the `kinematic` arm, the sim's UR) plans its TCP with it; one whose controller holds
+        the TCP (a real UR: set the same offset on the pendant) ignores it."""
+
+    def why_unreachable(self, T_base_tcp: np.ndarray) -> str:
+        """Why the arm cannot reach the pose ("" when it can): a driver with a kinematic model names the joint
+        and the limit; the default says only that there is no solution."""
+        return "" if self.reachable(T_base_tcp) else "no IK solution within the joint limits"
+
+    def home_pose(self) -> np.ndarray | None:
+        """T_base_tcp where `home` goes, where the driver knows it before moving (None: it does not)."""
+        return None
+
     def forward_kinematics(self, q: np.ndarray) -> np.ndarray | None:
         """T_base_tcp at joint angles `q`; None where the driver cannot compute it (then joint targets
         cannot be checked against the limits and are refused)."""

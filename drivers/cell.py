@@ -83,3 +83,34 @@ class Cell:
 
     def __exit__(self, *exc: object) -> None:
         self.disconnect()
+
+
+@dataclass
+class CameraView:
+    """What checking a prompt on a real cell needs, and no more: the camera (connected), where it looks from
+    (T_base_cam, None without a calibration) and the workspace. `targo select` opens only this, so it works
+    with the arm and the gripper off."""
+
+    name: str
+    camera: Camera
+    T_base_cam: np.ndarray | None
+    workspace: Workspace
+    sim: SimWorld | None = None
+
+    @property
+    def T_task_cam(self) -> np.ndarray:
+        if self.T_base_cam is None:
+            raise ValueError(f"cell {self.name!r} has no camera pose (no eye-to-hand calibration)")
+        return invert(self.workspace.T_base_task) @ self.T_base_cam
+
+    def disconnect(self) -> None:
+        try:
+            self.camera.disconnect()
+        except Exception:
+            pass
+
+    def __enter__(self) -> "CameraView":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.disconnect()

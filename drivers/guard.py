@@ -23,6 +23,9 @@ CALLS = {
         "home",
         "stop",
         "forward_kinematics",
+        "set_tool",
+        "why_unreachable",
+        "home_pose",
     ),
     "gripper": ("connect", "disconnect", "activate", "open", "grasp", "width"),
 }

@@ -1,45 +1,51 @@
-"""An arm with no hardware behind it, for rehearsals: it holds the TCP pose it was last sent and reaches what
-lies within a sphere about its shoulder. A cell whose arm is not connected yet (recorded frames, a gripper
-emulator) plans, checks and records every motion of a trial with it, and nothing anywhere moves."""
+"""An arm with no hardware behind it, for rehearsals: a UR e-Series model (targo.drivers.ur_kinematics) that
+holds its joints where it was last sent. A cell whose arm is not connected yet (recorded frames, a gripper
+emulator) plans, checks and records every motion of a trial with it, and nothing anywhere moves; a pose the
+real arm could not reach (out of reach, beyond a joint limit, at a singularity, or a straight line that
+flips the arm on the way) is refused here as it would be there, naming the joint and the limit."""
 
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 from targo.core.errors import UnreachableError
-from targo.core.geometry import pose
+from targo.core.geometry import invert, rounded
 from targo.core.options import option
 from targo.drivers.base import Arm
 from targo.drivers.context import DriverContext
+from targo.drivers.ur_kinematics import JOINTS, UR_MODELS, URModel, forward, solve
 
 log = logging.getLogger(__name__)
 
-
-def _vector(name: str, v: list[float], n: int) -> None:
-    if len(v) != n:
-        raise ValueError(f"{name} must be a list of {n} numbers, got {len(v)}")
+# The UR's home turned to face +x (the side of the base the cells' workspaces lie on): upper arm up, forearm
+# forward, the tool pointing straight down.
+HOME_JOINTS = [3.14159, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]
 
 
 @dataclass(frozen=True, kw_only=True)
 class KinematicArmOptions:
-    reach: float = option(0.85, "TCP poses within this distance of the shoulder are reachable, m", min=0.1, max=3.0)
-    shoulder: list[float] = option([0.0, 0.0, 0.163], "the shoulder's position, base frame, m (a UR5e's)")
-    home: list[float] = option([0.3, 0.0, 0.45], "the home TCP position, base frame, m (pointing down)")
+    model: Literal["ur3e", "ur5e", "ur10e", "ur16e"] = option("ur5e", "the UR whose kinematics it models")
+    home_joints: list[float] = option(HOME_JOINTS, "6 joint angles, rad, where `home` goes (and the arm starts)")
+    wrist_margin_deg: float = option(
+        5.0, "refuse wrist 2 within this of 0 or 180 deg (wrist singularity)", min=0.0, max=30.0
+    )
+    line_step: float = option(0.01, "a straight line is checked every this many metres (and 2 deg)", min=0.001, max=0.1)
 
     def __post_init__(self) -> None:
-        _vector("shoulder", self.shoulder, 3)
-        _vector("home", self.home, 3)
-        if np.linalg.norm(np.subtract(self.home, self.shoulder)) > self.reach:
-            raise ValueError(f"home {self.home} is beyond the reach ({self.reach} m) of the shoulder")
+        if len(self.home_joints) != 6 or any(abs(q) > 2 * math.pi for q in self.home_joints):
+            raise ValueError("home_joints must be 6 joint angles in radians, each within +-2 pi")
 
 
 class KinematicArm(Arm):
-    """type = "kinematic". Options: reach (m, 0.85), shoulder (base frame, m), home (TCP position, base
-    frame, m; the hand points down there). Moves are instant and touch nothing; joint moves are refused."""
+    """type = "kinematic". Options: model (ur3e | ur5e | ur10e | ur16e), home_joints (rad), wrist_margin_deg,
+    line_step (m). Moves are instant and touch nothing; the TCP is the flange times the cell's hand's offset
+    (`set_tool`)."""
 
     name = "kinematic"
     Options = KinematicArmOptions
@@ -47,42 +53,120 @@ class KinematicArm(Arm):
     def __init__(self, options: dict | KinematicArmOptions, context: DriverContext):
         super().__init__()
         o = self.parse(options)
-        self.reach, self.shoulder = o.reach, np.asarray(o.shoulder, float)
-        self.home_pose = pose(Rotation.from_euler("x", np.pi), o.home)
-        self.T = self.home_pose.copy()
+        self.model: URModel = UR_MODELS[o.model]
+        self.home_joints = np.asarray(o.home_joints, float)
+        lo, hi = self.model.limits()
+        for i, q in enumerate(self.home_joints):
+            if not lo[i] <= q <= hi[i]:
+                raise UnreachableError(
+                    f"{self.name}: home_joints {JOINTS[i]} {math.degrees(q):.1f} deg is beyond the {self.model.name}'s "
+                    f"limits [{math.degrees(lo[i]):.0f}, {math.degrees(hi[i]):.0f}] deg"
+                )
+        self.wrist_margin = math.radians(o.wrist_margin_deg)
+        self.line_step = o.line_step
+        self.q = self.home_joints.copy()
+        self.T_flange_tcp = np.eye(4)
+
+    def set_tool(self, T_flange_tcp: np.ndarray) -> None:
+        self.T_flange_tcp = np.asarray(T_flange_tcp, float).copy()
 
     def connect(self) -> None:
         self._connected = True
-        log.info("%s: an arm without hardware (reach %.2f m): nothing moves", self.name, self.reach)
+        log.info("%s: a %s without hardware: nothing moves", self.name, self.model.name)
+
+    # ------------------------------------------------------------------ kinematics
+    def forward_kinematics(self, q: np.ndarray) -> np.ndarray:
+        return forward(self.model, q) @ self.T_flange_tcp
+
+    def _solve(self, T_base_tcp: np.ndarray, ref: np.ndarray):
+        return solve(self.model, np.asarray(T_base_tcp, float) @ invert(self.T_flange_tcp), ref, self.wrist_margin)
+
+    def why_unreachable(self, T_base_tcp: np.ndarray) -> str:
+        """Why the pose cannot be reached from the current joints ("" if it can)."""
+        T = np.asarray(T_base_tcp, float)
+        if T.shape != (4, 4) or not np.isfinite(T).all():
+            return "the pose is not a finite 4x4 matrix"
+        return self._solve(T, self.q).why
 
     def tcp_pose(self) -> np.ndarray:
-        return self.T.copy()
+        return self.forward_kinematics(self.q)
+
+    def home_pose(self) -> np.ndarray:
+        return self.forward_kinematics(self.home_joints)
 
     def joint_positions(self) -> np.ndarray:
-        return np.zeros(6)
+        return self.q.copy()
 
     def reachable(self, T_base_tcp: np.ndarray) -> bool:
-        T = np.asarray(T_base_tcp, float)
-        return bool(np.isfinite(T).all() and np.linalg.norm(T[:3, 3] - self.shoulder) <= self.reach)
+        return not self.why_unreachable(T_base_tcp)
 
-    def _go(self, T_base_tcp: np.ndarray) -> None:
-        self._require_connected()
-        if not self.reachable(T_base_tcp):
-            raise UnreachableError(f"{self.name}: {np.round(T_base_tcp[:3, 3], 3).tolist()} is out of reach")
-        self.T = np.asarray(T_base_tcp, float).copy()
-        self.trace = [self.T[:3, 3].copy()]
+    def _refuse(self, T: np.ndarray, why: str) -> UnreachableError:
+        return UnreachableError(f"{self.name} ({self.model.name}): {rounded(np.asarray(T)[:3, 3], 3)}: {why}")
 
+    # ------------------------------------------------------------------ motions
     def move_linear(self, T_base_tcp: np.ndarray, speed: float = 0.1) -> None:
-        self._go(T_base_tcp)
+        """A straight TCP line: the joints solved along it, each step near the last, or refused before moving
+        where a step leaves the reach or the limits or would flip the arm."""
+        self._require_connected()
+        T0, T1 = self.tcp_pose(), np.asarray(T_base_tcp, float)
+        why = self.why_unreachable(T1)
+        if why:
+            raise self._refuse(T1, why)
+        angle = Rotation.from_matrix(T0[:3, :3] @ T1[:3, :3].T).magnitude()
+        n = int(
+            max(
+                1, math.ceil(np.linalg.norm(T1[:3, 3] - T0[:3, 3]) / self.line_step), math.ceil(angle / math.radians(2))
+            )
+        )
+        slerp = Slerp([0.0, 1.0], Rotation.from_matrix([T0[:3, :3], T1[:3, :3]]))
+        q, path = self.q.copy(), []
+        for k in range(1, n + 1):
+            s = k / n
+            T = np.eye(4)
+            T[:3, :3] = slerp([s]).as_matrix()[0]
+            T[:3, 3] = (1 - s) * T0[:3, 3] + s * T1[:3, 3]
+            sol = self._solve(T, q)
+            if sol.q is None:
+                raise self._refuse(T1, f"the line leaves the arm's range {100 * s:.0f}% of the way: {sol.why}")
+            if np.abs(sol.q - q).max() > math.radians(30):  # a branch change: the real arm would swing through
+                j = int(np.argmax(np.abs(sol.q - q)))
+                raise self._refuse(
+                    T1,
+                    f"the line needs a {JOINTS[j]} swing of {math.degrees(abs(sol.q[j] - q[j])):.0f} deg {100 * s:.0f}% of the way (a singularity on the line)",
+                )
+            q = sol.q
+            path.append(T[:3, 3].copy())
+        self.q, self.trace = q, path
 
     def move_joint_to(self, T_base_tcp: np.ndarray, speed: float = 0.5) -> None:
-        self._go(T_base_tcp)
+        self._require_connected()
+        sol = self._solve(T_base_tcp, self.q)
+        if sol.q is None:
+            raise self._refuse(np.asarray(T_base_tcp), sol.why)
+        self._go_joints(sol.q)
 
     def move_joint(self, q: np.ndarray, speed: float = 0.5) -> None:
-        raise UnreachableError(f"{self.name}: has no joints to move (it models the TCP only)")
+        self._require_connected()
+        q = np.asarray(q, float)
+        if q.shape != (6,) or not np.isfinite(q).all():
+            raise UnreachableError(f"{self.name}: a joint target is 6 finite angles, got shape {list(q.shape)}")
+        lo, hi = self.model.limits()
+        for i in range(6):
+            if not lo[i] <= q[i] <= hi[i]:
+                raise UnreachableError(
+                    f"{self.name} ({self.model.name}): {JOINTS[i]} {math.degrees(q[i]):.1f} deg is beyond its limits "
+                    f"[{math.degrees(lo[i]):.0f}, {math.degrees(hi[i]):.0f}] deg"
+                )
+        self._go_joints(q)
+
+    def _go_joints(self, q: np.ndarray) -> None:
+        """Joint-space interpolation; the trace is the TCP along it."""
+        steps = int(max(1, math.ceil(np.abs(q - self.q).max() / math.radians(5))))
+        self.trace = [self.forward_kinematics(self.q + (q - self.q) * k / steps)[:3, 3] for k in range(1, steps + 1)]
+        self.q = q.copy()
 
     def home(self, speed: float = 0.5) -> None:
-        self._go(self.home_pose)
+        self.move_joint(self.home_joints, speed)
 
     def stop(self) -> None:
         """Nothing is moving."""

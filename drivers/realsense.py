@@ -23,6 +23,8 @@ from targo.drivers.context import DriverContext
 
 log = logging.getLogger(__name__)
 
+MAX_SIDE = 4096  # pixels a side: larger than any RealSense stream
+
 
 def _rs():
     try:
@@ -94,6 +96,12 @@ class _RealSense(Camera):
         self._started(rs, profile)
         self.depth_scale = float(profile.get_device().first_depth_sensor().get_depth_scale())
         i = profile.get_stream(rs.stream.color).as_video_stream_profile().get_intrinsics()
+        if max(int(i.width), int(i.height)) > MAX_SIDE:  # a recording no RealSense made: refused before a frame
+            self.pipeline.stop()
+            raise DriverError(
+                f"{self.name}: its colour stream is {int(i.width)} x {int(i.height)} px, larger than any RealSense "
+                f"(at most {MAX_SIDE} a side)"
+            )
         self._intrinsics = Intrinsics(int(i.width), int(i.height), float(i.fx), float(i.fy), float(i.ppx), float(i.ppy))
         self.align = rs.align(rs.stream.color)
         make = {"spatial": rs.spatial_filter, "temporal": rs.temporal_filter, "hole-filling": rs.hole_filling_filter}

@@ -45,19 +45,31 @@ class ReplayOptions:
     mount: Literal["fixed", "wrist"] = option("fixed", "where the recording's camera was mounted")
 
 
-MAX_BYTES = 4_000_000_000  # what the arrays of a recording may hold once loaded (a 640x480 frame: 2.1 MB)
+MAX_BYTES = 1_000_000_000  # what the arrays of a recording may hold once loaded (a 640x480 frame: 2.1 MB)
+MAX_SIDE = 4096  # pixels: larger than any supported camera's frame (a D435's is 1920 x 1080 at most)
+MAX_ARRAYS = 16
 
 
 def _check_declared_size(path: Path) -> None:
-    """Read the arrays' headers before their data: a file declaring more than MAX_BYTES (a zip bomb or a
-    mistake) is refused without being decompressed."""
+    """Read the arrays' headers before their data: a file whose rgb or depth frames are larger than any camera
+    (MAX_SIDE a side), or whose arrays declare more than MAX_BYTES in all (a zip bomb or a mistake), is refused
+    without being decompressed."""
     with zipfile.ZipFile(path) as zf:
+        infos = zf.infolist()
+        if len(infos) > MAX_ARRAYS:
+            raise ValueError(f"it holds {len(infos)} arrays (at most {MAX_ARRAYS})")
         total = 0
-        for info in zf.infolist():
+        for info in infos:
             with zf.open(info) as f:
                 version = np.lib.format.read_magic(f)
                 read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
                 shape, _, dtype = read(f)
+            name = info.filename.removesuffix(".npy")
+            if name in ("rgb", "depth") and len(shape) >= 3 and max(shape[1:3]) > MAX_SIDE:
+                raise ValueError(
+                    f"its {name} frames are {shape[2]} x {shape[1]} px, larger than any supported camera "
+                    f"(at most {MAX_SIDE} a side)"
+                )
             total += int(np.prod(shape, dtype=object)) * dtype.itemsize
         if total > MAX_BYTES:
             raise ValueError(f"its arrays declare {total / 1e9:.1f} GB (at most {MAX_BYTES / 1e9:g} GB)")

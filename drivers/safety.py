@@ -72,7 +72,7 @@ class MotionLimits:
         p, why = T[:3, 3], []
         lo, hi = np.asarray(self.box_min), np.asarray(self.box_max)
         if np.any(p < lo) or np.any(p > hi):
-            why.append(f"TCP {rounded(p, 3)} outside the tool box {lo.tolist()}..{hi.tolist()}")
+            why.append(f"TCP {rounded(p, 3)} outside the [safety] tool box {rounded(lo, 3)}..{rounded(hi, 3)}")
         if p[2] < self.table_z + self.min_height:
             why.append(f"TCP {p[2]:.3f} m is below the minimum height {self.table_z + self.min_height:.3f} m")
         down = -T[:3, 2] / max(np.linalg.norm(T[:3, 2]), 1e-12)
@@ -223,6 +223,16 @@ class SafeArm(Arm):
     def forward_kinematics(self, q: np.ndarray) -> np.ndarray | None:
         return self.arm.forward_kinematics(q)
 
+    def set_tool(self, T_flange_tcp: np.ndarray) -> None:
+        self.arm.set_tool(T_flange_tcp)
+
+    def home_pose(self) -> np.ndarray | None:
+        return self.arm.home_pose()
+
+    def why_unreachable(self, T_base_tcp: np.ndarray) -> str:
+        """The motion limits' refusals first, then the arm's."""
+        return "; ".join(self.limits.violations(T_base_tcp)) or self.arm.why_unreachable(T_base_tcp)
+
     # --------------------------------------------------------------- checked motion
     def _check_pose(self, T: np.ndarray) -> None:
         why = self.limits.violations(T)
@@ -233,8 +243,9 @@ class SafeArm(Arm):
         return not self.limits.violations(T_base_tcp) and self.arm.reachable(T_base_tcp)
 
     def _reach(self, T: np.ndarray) -> None:
-        if not self.arm.reachable(T):
-            raise UnreachableError(f"pose at {rounded(T[:3, 3], 3)} is out of the arm's reach")
+        why = self.arm.why_unreachable(T)
+        if why:
+            raise UnreachableError(f"pose at {rounded(T[:3, 3], 3)} is out of the arm's reach: {why}")
 
     def _send(self, kind: str, T: np.ndarray | None, speed: float, call) -> None:
         self._check_accelerations()  # a driver's value changed since: checked again before anything is sent

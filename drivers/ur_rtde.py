@@ -164,6 +164,9 @@ class URArm(Arm):
             self._call("forward kinematics", self.control.getForwardKinematics, [float(x) for x in q], [0.0] * 6)
         )
 
+    def home_pose(self) -> np.ndarray | None:
+        return None if self.home_joints is None else self.forward_kinematics(self.home_joints)
+
     def reachable(self, T_base_tcp: np.ndarray) -> bool:
         p = matrix_to_pose(T_base_tcp)
         return bool(

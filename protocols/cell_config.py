@@ -56,7 +56,7 @@ from targo.core.geometry import look_at, pose
 from targo.core.options import key_name, option, parse_options
 from targo.core.storage import check_regular_file, usable_path
 from targo.drivers.base import NoOptions
-from targo.drivers.cell import Cell
+from targo.drivers.cell import CameraView, Cell
 from targo.drivers.context import DriverContext
 from targo.drivers.registry import driver_class, make_driver
 from targo.drivers.safety import LIMIT_KEYS, limits_for
@@ -407,6 +407,34 @@ def driver_context(config: CellConfig, seed: int = 0, workspace_size: float | No
     return DriverContext(Path(config.source).parent if from_file else None, sim)
 
 
+def _camera_pose(config: CellConfig, calibration: str | Path | None, world):
+    """(T_base_cam or None, where it came from, the calibration or None, the configured file not made yet or
+    None): the sim's true camera, else the calibration given or [cell] calibration."""
+    T_base_cam = world.T_base_cam if world is not None else None
+    path = calibration if calibration is not None else (None if world is not None else config.calibration)
+    configured = None
+    if calibration is None and path is not None and not Path(path).exists():
+        configured, path = str(path), None  # configured but not made yet: `targo calibrate` writes it
+    calib = load_cell_calibration(path) if path is not None else None
+    source = "sim ground truth" if world is not None else ""
+    if calib is not None and calib.mode == "eye-to-hand":
+        T_base_cam, source = calib.transform, calib.path
+    return T_base_cam, source, calib, configured
+
+
+def build_view(config: CellConfig, seed: int = 0, calibration: str | Path | None = None) -> Cell | CameraView:
+    """What `targo select` checks a prompt with: a real cell's camera alone, connected, with its pose from the
+    calibration (the arm and the gripper are neither built nor connected); a simulated cell whole (its camera
+    is the sim's, which needs the world)."""
+    if config.is_sim:
+        return build_cell(config, seed=seed, calibration=calibration)
+    camera = make_driver("camera", config.drivers["camera"], driver_context(config, seed))
+    ws, _ = real_geometry(config)
+    T_base_cam, _, _, _ = _camera_pose(config, calibration, None)
+    camera.connect()
+    return CameraView(config.name, camera, T_base_cam, ws)
+
+
 def build_cell(
     config: CellConfig,
     seed: int = 0,
@@ -427,21 +455,15 @@ def build_cell(
     camera = make_driver("camera", config.drivers["camera"], context)
     arm = make_driver("arm", config.drivers["arm"], context)
     gripper = make_driver("gripper", config.drivers["gripper"], context)
+    arm.set_tool(pose(translation=(0.0, 0.0, gripper.geometry.tcp_offset)))
     world = context.world
     if world is not None:
         if not isinstance(gripper, SimGripper):  # only the sim's fingers hold a simulated object
             gripper = MirroredGripper(gripper, context)
-        ws, box, T_base_cam = world.workspace, world.container, world.T_base_cam
+        ws, box = world.workspace, world.container
     else:
-        (ws, box), T_base_cam = real_geometry(config), None
-    path = calibration if calibration is not None else (None if world is not None else config.calibration)
-    configured = None
-    if calibration is None and path is not None and not Path(path).exists():
-        configured, path = str(path), None  # configured but not made yet: `targo calibrate` writes it
-    calib = load_cell_calibration(path) if path is not None else None
-    source = "sim ground truth" if world is not None else ""
-    if calib is not None and calib.mode == "eye-to-hand":
-        T_base_cam, source = calib.transform, calib.path
+        ws, box = real_geometry(config)
+    T_base_cam, source, calib, configured = _camera_pose(config, calibration, world)
     devices = (camera, arm, gripper)
     try:
         for d in devices:

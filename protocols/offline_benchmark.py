@@ -263,31 +263,39 @@ def benchmark_scene(
                 T_world = world.workspace.T_base_task @ grasps[0].T_task_grasp
                 ok = execute_grasp(world, hand, T_world, uid, allow_contact=True)[0]
             out.outcomes[name].append((ol, bool(ok)))
-            completed = plan.completed
             occupancy = planner.occupancy_volume()
-            if not completion or (completed is None and occupancy is None):
+            if not completion or (plan.completed is None and occupancy is None):
                 continue
             if truth is None:
                 world.restore_state(state)
-                lo, hi = world.aabb(uid)
-                with world.alone(uid):  # rays must not stop on a neighbour
-                    pts, _ = world.surface_samples(uid, (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2), rng, n=8000)
-                truth = (invert(world.workspace.T_base_task) @ np.c_[pts, np.ones(len(pts))].T).T[:, :3]
-            # a learned planner's grid is its own cube around the target: the metrics in its units
-            size = plan.grid_size or world.workspace.size
-            if completed is None:
-                offset = plan.T_task_grid[:3, 3] if plan.T_task_grid is not None else np.zeros(3)
-                assert occupancy is not None  # one of the two is given (checked above)
-                completed = occupancy_target_points(occupancy, truth - offset, size)
-                completed = None if completed is None else completed + offset
-            if completed is None:  # nothing occupied at all: no surface, no volume
-                out.completion[name].append({"iou": 0.0})
-                continue
-            out.completion[name].append(completion_metrics(completed, truth, size, rng))
+                truth = _true_surface(world, uid, rng)
+            out.completion[name].append(_completion(plan, occupancy, truth, world.workspace.size, rng))
         world.restore_state(state)
     world.remove_state(state)
     world.close()
     return out
+
+
+def _true_surface(world: SimWorld, uid: int, rng: np.random.Generator) -> np.ndarray:
+    """8000 points on the target's whole surface (task frame), rays cast with its neighbours away."""
+    lo, hi = world.aabb(uid)
+    with world.alone(uid):  # rays must not stop on a neighbour
+        pts, _ = world.surface_samples(uid, (lo + hi) / 2, float(np.linalg.norm(hi - lo) / 2), rng, n=8000)
+    return (invert(world.workspace.T_base_task) @ np.c_[pts, np.ones(len(pts))].T).T[:, :3]
+
+
+def _completion(plan, occupancy, truth: np.ndarray, workspace_size: float, rng: np.random.Generator) -> dict:
+    """The completion metrics of one plan's completed target (TARGO-Net) or scene occupancy (GIGA)."""
+    # a learned planner's grid is its own cube around the target: the metrics in its units
+    size = plan.grid_size or workspace_size
+    completed = plan.completed
+    if completed is None:
+        offset = plan.T_task_grid[:3, 3] if plan.T_task_grid is not None else np.zeros(3)
+        completed = occupancy_target_points(occupancy, truth - offset, size)
+        completed = None if completed is None else completed + offset
+    if completed is None:  # nothing occupied at all: no surface, no volume
+        return {"iou": 0.0}
+    return completion_metrics(completed, truth, size, rng)
 
 
 def _check_set_cases(world: SimWorld, levels: dict[int, float], k: int, only: dict[int, SetCase]) -> None:

@@ -11,15 +11,18 @@ from typing import Annotated, Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from targo import exit_codes
-from targo.core.errors import ConfigError
+from targo.core.errors import ConfigError, TargoError
 from targo.drivers.check import check_drivers
 from targo.drivers.emulators import ModbusEmulator, OnRobotModel, RobotiqModel
 from targo.drivers.registry import all_drivers, driver_options
 from targo.drivers.robotiq import STROKES
-from targo.protocols.cell_config import driver_context, load_config
+from targo.models.planning.registry import DEFAULT_PLANNER, default_planner, make_planner
+from targo.protocols.cell_config import build_cell, driver_context, load_config
+from targo.protocols.preflight import Finding, preflight
 
 app = typer.Typer(
     rich_markup_mode=None, help="Camera, arm and gripper drivers (built-in and plugins).", no_args_is_help=True
@@ -81,23 +84,61 @@ def check_cmd(
     no_gripper_motion: Annotated[
         bool, typer.Option("--no-gripper-motion", help="Do not activate, open or close the gripper.")
     ] = False,
+    planner: Annotated[
+        Optional[str],
+        typer.Option(help="The planner whose checkpoint's hand is checked against the cell's (default: the default)."),
+    ] = None,
+    checkpoint: Annotated[Optional[Path], typer.Option(help="That planner's checkpoint.")] = None,
 ) -> None:
-    """Connect each configured driver, read one frame or state, activate and open/close the gripper (the arm
-    never moves), and report. Exit 3 if any failed."""
+    """The pre-flight: connect each configured driver, read one frame or state, activate and open/close the
+    gripper (the arm never moves); then what would stop a real run: the calibration file, the SAM weights,
+    the workspace corners, the container and home inside [safety] and within the arm's reach, the planner's
+    hand. Each failure is one line saying what to change. Exit 3 if any failed (warnings do not)."""
 
     config = load_config(cell)
     results = check_drivers(config.drivers, driver_context(config), move_gripper=not no_gripper_motion)
+    planner_obj, name = None, ""
+    if planner is not None or checkpoint is not None:
+        name = planner or DEFAULT_PLANNER
+        planner_obj = make_planner(name, checkpoint)
+    else:
+        planner_obj, name, _ = default_planner()
+    findings = _preflight(config, planner_obj, name, all(r.ok for r in results))
+    rows = [r.to_dict() for r in results] + [
+        {"kind": "preflight", "type": f.check, "ok": f.ok, "detail": f.detail, "severity": "" if f.ok else f.severity}
+        for f in findings
+    ]
     if as_json:
-        print(json.dumps([r.to_dict() for r in results], indent=2))
+        print(json.dumps(rows, indent=2))
     else:
         t = Table(title=f"drivers of {cell or 'the built-in sim cell'}")
         for c in ("kind", "type", "", "detail", "s"):
             t.add_column(c)
-        for r in results:
-            t.add_row(r.kind, r.type, "[green]ok[/]" if r.ok else "[red]FAILED[/]", r.detail, f"{r.seconds:.2f}")
+        for r in rows:
+            mark = (
+                "[green]ok[/]"
+                if r["ok"]
+                else ("[yellow]warning[/]" if r.get("severity") == "warn" else "[red]FAILED[/]")
+            )
+            seconds = f"{r['seconds']:.2f}" if "seconds" in r else ""
+            t.add_row(r["kind"], escape(r["type"]), mark, escape(r["detail"]), seconds)
         Console().print(t)
-    if not all(r.ok for r in results):
+    if not all(r["ok"] or r.get("severity") == "warn" for r in rows):
         raise typer.Exit(code=exit_codes.DEVICE)
+
+
+def _preflight(config, planner, planner_name: str, connected: bool) -> list:
+    """The pre-flight findings on the cell built again (its drivers connected; nothing moves)."""
+    if not connected:
+        return preflight(config, None)
+    try:
+        the_cell = build_cell(config)
+    except TargoError as e:  # a calibration file that does not load, a limit that cannot be built
+        return [*preflight(config, None)[:-1], Finding("calibration", False, str(e))]
+    try:
+        return preflight(config, the_cell, planner, planner_name)
+    finally:
+        the_cell.disconnect()
 
 
 @app.command("emulate")

@@ -18,11 +18,12 @@ from targo.cmd_review import has_display
 from targo.core.errors import ConfigError
 from targo.core.levels import LEVELS, level_range
 from targo.core.storage import check_output_file
+from targo.drivers.cell import Cell
 from targo.drivers.sim.objects import catalog
 from targo.models.perception.registry import SEGMENTERS, make_segmenter
 from targo.models.perception.sam import CHECKPOINTS as SAM_MODELS
 from targo.models.perception.segmentation import Prompt, SegmentationError, Segmenter
-from targo.protocols.cell_config import build_cell, load_config
+from targo.protocols.cell_config import build_view, load_config
 from targo.protocols.selection import SelectionViewer, parse_prompt, parse_typed, select_target
 from targo.protocols.sim_operator import SimOperator
 
@@ -81,8 +82,8 @@ def select(
     seg = make_segmenter(seg_name, **seg_options)
     out = out or Path("logs") / "select" / f"{dt.datetime.now():%Y%m%d-%H%M%S}.rrd"
     check_output_file(out, "--out")  # before the cell is built or a frame taken
-    with build_cell(config, seed=seed, calibration=calibration) as the_cell:
-        if the_cell.sim is not None and the_cell.camera.ground_truth:
+    with build_view(config, seed=seed, calibration=calibration) as the_cell:
+        if isinstance(the_cell, Cell) and the_cell.sim is not None and the_cell.camera.ground_truth:
             the_cell.sim.reset(seed=[seed, 1])
             SimOperator(catalog(config.objects_dir)).set_up_scene(
                 the_cell, level_range(level) if level else None, np.random.default_rng(seed)

@@ -206,7 +206,7 @@ def run_trial(
             if has_display():
                 viewer = SelectionViewer(directory / "prompts" / f"{dt.datetime.now():%Y%m%d-%H%M%S}.rrd", live=True)
             operator: Operator = _terminal_operator(
-                the_cell, console, viewer, accept_level_mismatch, trials, dry_run or yes
+                the_cell, console, viewer, accept_level_mismatch, trials, yes, dry_run
             )
         else:
             operator = SimOperator(catalog(config.objects_dir))
@@ -248,15 +248,21 @@ def _terminal_operator(
     accept_level_mismatch: bool,
     trials: int,
     confirmed: bool,
+    dry_run: bool,
 ) -> TerminalOperator:
-    """The person at a real cell, asked to confirm before the arm's first motion unless `confirmed`."""
+    """The person at a real cell, asked to confirm before the arm's first motion unless `confirmed`. A dry run
+    asks the same question at the same point and answers it itself (nothing moves), so a rehearsed script of
+    answers stays in step with the real run."""
     operator = TerminalOperator(
         viewer=viewer,
         accept_level_mismatch=accept_level_mismatch,
         say=lambda text: console.print(text, highlight=False, soft_wrap=True),
     )
-    if not confirmed:
-        answer = operator.ask(f"The arm will move: {cell.limits.describe()}. Type yes to start {trials} trial(s): ")
+    question = f"The arm will move: {cell.limits.describe()}. Type yes to start {trials} trial(s): "
+    if dry_run:
+        console.print(question + "yes (answered by the dry run: nothing is sent to the arm)", highlight=False)
+    elif not confirmed:
+        answer = operator.ask(question)
         if answer.lower() not in ("y", "yes"):
             raise TargoError("motion not confirmed: nothing moved")
     return operator

@@ -3,16 +3,49 @@ docs/, `--check` says which differ (and exits 1). Each sits between `<!-- NAME -
 
 from __future__ import annotations
 
+import math
 import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
 
 from targo.cmd_drivers import options_markdown
+from targo.core.gripper import GRIPPER_MODELS
+from targo.drivers.ur_kinematics import UR_MODELS
 from targo.exit_codes import codes_markdown
 from targo.protocols.tracker import columns_markdown
 
+
+def grippers_markdown() -> str:
+    """Each gripper model's geometry and the TCP to set on the controller."""
+    lines = [
+        "| model | stroke | finger depth | pad width | finger thickness | TCP on the controller (from the flange) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, g in GRIPPER_MODELS.items():
+        lines.append(
+            f"| `{name}` | {1000 * g.max_opening:.0f} mm | {1000 * g.finger_depth:.0f} mm | "
+            f"{2000 * g.finger_half_width:.0f} mm | {1000 * g.finger_thickness:.0f} mm | "
+            f"z = {1000 * g.tcp_offset:.1f} mm (fingertips at {1000 * (g.tcp_offset + g.finger_depth):.0f} mm) |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def arms_markdown() -> str:
+    """Each UR model's DH lengths, reach and joint speeds."""
+    lines = [
+        "| model | d1 | a2 | a3 | d4 | d5 | d6 | reach | joint speeds (deg/s) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, m in UR_MODELS.items():
+        speeds = ", ".join(f"{math.degrees(v):.0f}" for v in m.max_joint_speed)
+        lines.append(f"| `{name}` | {m.d1} | {m.a2} | {m.a3} | {m.d4} | {m.d5} | {m.d6} | {m.reach:.2f} m | {speeds} |")
+    return "\n".join(lines) + "\n"
+
+
 TABLES: dict[str, Callable[[], str]] = {
+    "grippers": grippers_markdown,
+    "arms": arms_markdown,
     "driver-options": options_markdown,
     "exit-codes": codes_markdown,
     "trial-columns": columns_markdown,

@@ -19,25 +19,35 @@ def tracked(what: str, total: int | None, console: Console | None = None) -> Ite
     line `targo: scenes 3/50 (1m12s) note` on stderr each time `done` moves."""
     console = console or Console()
     if console.is_terminal:
-        with Progress(
+        # the bar is drawn from the first update on: a question asked before the work starts (the
+        # calibration's "the arm will move ...") is never drawn over
+        progress = Progress(
             TextColumn("[bold]{task.description}"),
             BarColumn(),
             MofNCompleteColumn(),
             TimeElapsedColumn(),
             console=console,
             transient=True,
-        ) as progress:
-            task = progress.add_task(what, total=total)
+        )
+        task = progress.add_task(what, total=total)
+        started_bar = [False]
 
-            def update(done: int, total_now: int | None = None, note: str = "") -> None:
-                progress.update(
-                    task,
-                    completed=done,
-                    total=total_now if total_now is not None else total,
-                    description=f"{what} {note}".strip(),
-                )
+        def update(done: int, total_now: int | None = None, note: str = "") -> None:
+            if not started_bar[0]:
+                progress.start()
+                started_bar[0] = True
+            progress.update(
+                task,
+                completed=done,
+                total=total_now if total_now is not None else total,
+                description=f"{what} {note}".strip(),
+            )
 
+        try:
             yield update
+        finally:
+            if started_bar[0]:
+                progress.stop()
         return
     started, last = time.monotonic(), [None]
 

@@ -18,7 +18,7 @@ from targo.core.geometry import rotation_angle
 def test_poses_are_reachable_and_rotationally_diverse(sim_cell):
     sim_cell.sim.reset(seed=0)
     spec = BoardSpec()
-    poses = calibration_poses(spec, sim_cell.T_base_cam, sim_cell.arm.reachable, n=15, seed=0)
+    poses = calibration_poses(spec, sim_cell.T_base_cam, sim_cell.arm.why_unreachable, n=15, seed=0)
     assert len(poses) == 15
     for T, _ in poses:
         assert sim_cell.arm.reachable(T)
@@ -36,7 +36,7 @@ def test_board_detected_on_a_rendered_image(sim_cell):
     world.reset(seed=0)
     spec = BoardSpec()
     plate = world.add_textured_plate(spec.image(), (spec.width, spec.height), (spec.margin, spec.margin))
-    poses = calibration_poses(spec, world.T_base_cam, sim_cell.arm.reachable, n=3, seed=1)
+    poses = calibration_poses(spec, world.T_base_cam, sim_cell.arm.why_unreachable, n=3, seed=1)
     T_base_tcp = poses[1][0]
     world.set_pose(plate, T_base_tcp @ T_tcp_board(spec))
     gray = cv2.cvtColor(world.render_rgb(), cv2.COLOR_RGB2GRAY)
@@ -228,3 +228,15 @@ def test_corrupted_samples_folders_are_one_line_refusals(tmp_path):
         assert p.returncode != 0 and "Traceback" not in p.stderr, (name, p.stderr)
         assert len(p.stderr.strip().splitlines()) == 1, (name, p.stderr)
         assert not (tmp_path / f"{name}.json").exists()
+
+
+def test_refused_calibration_poses_are_named_by_pose_and_limit(tmp_path):
+    # a [safety] tool box beyond the workspace, where no pose can show the board to the camera
+    cfg = tmp_path / "cell.toml"
+    cfg.write_text('[cell]\nname = "far"\n[safety]\nbox_min = [0.8, -1.0, 0.0]\nbox_max = [1.5, 1.0, 1.0]\n')
+    p = targo("calibrate", "--cell", cfg, "--yes", "--out", tmp_path / "c.json")
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    line = p.stderr.strip().splitlines()[-1]
+    assert "only 0 calibration poses are reachable by the arm (400 refused; 400 x, e.g. pose 1: TCP [" in line
+    assert "outside the [safety] tool box [0.8, -1.0, 0.0]..[1.5, 1.0, 1.0]" in line
+    assert not (tmp_path / "c.json").exists()

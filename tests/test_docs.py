@@ -64,3 +64,36 @@ def test_no_file_cites_an_outside_document_or_a_numbered_round_of_work():
         bad += [f"{name}: {o}" for o in outside if o in text]
         bad += [f"{name}: {m.group(0)}" for m in numbered.finditer(text)]
     assert not bad, bad
+
+
+def _cell_blocks(page: str) -> list[dict]:
+    """Every indented TOML block of a manual page that starts with `[cell]` (the "..." lines left out)."""
+    import tomllib
+
+    blocks, current = [], None
+    for line in (ROOT / "docs" / page).read_text().splitlines() + [""]:
+        if line.startswith("    ") and (current is not None or line.strip() == "[cell]"):
+            current = (current or []) + ([] if line.strip() == "..." else [line[4:]])
+        elif current is not None and line.strip() == "":
+            blocks.append(tomllib.loads("\n".join(current)))
+            current = None
+    return blocks
+
+
+def test_the_manual_describes_one_lab_cell_with_the_codes_safety_defaults():
+    import tomllib
+
+    from targo.drivers.safety import MotionLimits
+
+    example = tomllib.loads((ROOT / "examples" / "lab-ur5.toml").read_text())
+    blocks = [b for b in _cell_blocks("real-cell.md") + _cell_blocks("cells.md") if b["cell"]["name"] == "lab-ur5"]
+    assert len(blocks) == 2  # one on each page
+    for block in blocks:
+        for section in ("workspace", "container"):
+            assert block[section] == example[section], (section, block[section])
+        assert block["calibration"]["camera_guess"] == example["calibration"]["camera_guess"]
+        assert block["cell"]["calibration"] == example["cell"]["calibration"] == "calibration/lab-ur5.json"
+        for key, value in block.get("safety", {}).items():
+            assert value == getattr(MotionLimits, key), (
+                f"[safety] {key} = {value} in the manual, {getattr(MotionLimits, key)} in the code"
+            )

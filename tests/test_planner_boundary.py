@@ -115,7 +115,7 @@ def test_an_interrupt_in_a_planner_is_not_caught():
         checked_plan(_Fixed(KeyboardInterrupt()), _Obs())
 
 
-def test_hostile_plugins_in_run_trial_and_in_the_benchmark(tmp_path):
+def test_hostile_plugins_in_run_trial(tmp_path):
     _, env = plugin_site(tmp_path, "hostile-planners", ENTRIES, group="targo.planners")
     logs = tmp_path / "logs"
     codes = {}
@@ -137,6 +137,9 @@ def test_hostile_plugins_in_run_trial_and_in_the_benchmark(tmp_path):
         rows["returns-none"]["failure_reason"] == "PlannerError: planner 'returns-none' returned NoneType, not a Plan"
     )
 
+
+def test_a_failing_planner_fails_its_cases_and_the_benchmark_goes_on(tmp_path):
+    _, env = plugin_site(tmp_path, "hostile-planners", ENTRIES, group="targo.planners")
     out = tmp_path / "bench"
     b = targo(
         "benchmark", "--planner", "raising", "--planner", "wide", "--planner", "antipodal", "--scenes", "1",

@@ -247,7 +247,11 @@ def test_a_dry_run_on_a_real_cell_sends_nothing(replay_cell, tmp_path):
         timeout=300,
     )
     assert p.returncode == 0, p.stdout + p.stderr
-    assert "nothing moved" in p.stdout and "The arm will move" not in p.stdout
+    # the real run's motion question, at the same point, answered by the dry run itself
+    assert "nothing moved" in p.stdout
+    assert "Type yes to start 1 trial(s): yes (answered by the dry run: nothing is sent to the arm)" in " ".join(
+        p.stdout.split()
+    )
     with open(tmp_path / "logs" / "default-dry-run" / "trials.csv", newline="") as f:
         (row,) = list(csv.DictReader(f))
     assert row["outcome"] == "dry-run" and row["grasp_pose"], row

@@ -113,7 +113,7 @@ def test_refusals_and_stop():
     down = Rotation.from_euler("x", 180, degrees=True)
     with pytest.raises(SafetyLimitError, match="below the minimum height"):
         arm.move_linear(pose(down, (0.4, 0.0, 0.005)))
-    with pytest.raises(SafetyLimitError, match="outside the tool box"):
+    with pytest.raises(SafetyLimitError, match=r"outside the \[safety\] tool box"):
         arm.move_joint_to(pose(down, (0.9, 0.0, 0.3)))
     with pytest.raises(SafetyLimitError, match="tilted"):
         arm.move_linear(pose(Rotation.identity(), (0.4, 0.0, 0.3)))  # tool pointing up

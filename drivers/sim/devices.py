@@ -167,6 +167,9 @@ class SimArm(Arm):
             raise UnreachableError(f"pose at {np.round(T_base_tcp[:3, 3], 3).tolist()} is out of the arm's reach")
         self.move_joint(q, speed)
 
+    def home_pose(self) -> np.ndarray | None:
+        return None if self.world.home_joints is None else self.forward_kinematics(self.world.home_joints)
+
     def home(self, speed: float = 0.5) -> None:
         if self.world.home_joints is None:  # set by the world's first reset
             raise UnreachableError("the simulated arm has no home yet: the world was never reset")

@@ -18,7 +18,14 @@ import numpy as np
 
 from targo.core.errors import ConfigError
 from targo.drivers.base import RGBDFrame
-from targo.models.perception.segmentation import MaskResult, Prompt, SegmentationError, Segmenter, check_mask
+from targo.models.perception.segmentation import (
+    MaskResult,
+    Prompt,
+    SegmentationError,
+    Segmenter,
+    check_mask,
+    require_depth,
+)
 
 CHECKPOINTS = {"vit_b": "sam_vit_b_01ec64.pth", "vit_l": "sam_vit_l_0b3195.pth", "vit_h": "sam_vit_h_4b8939.pth"}
 EMBED_DIM = {768: "vit_b", 1024: "vit_l", 1280: "vit_h"}  # image_encoder.pos_embed's last axis
@@ -145,6 +152,7 @@ class SamSegmenter(Segmenter):
 
         H, W = frame.rgb.shape[:2]
         prompt.check(W, H)
+        require_depth(frame)
         if prompt.point is not None and allowed is not None and not allowed[prompt.point[1], prompt.point[0]]:
             raise SegmentationError(f"prompt {prompt.describe()} is on the table or background, not on an object")
         key = (id(frame), frame.timestamp)

@@ -125,6 +125,7 @@ class RegionGrowSegmenter(Segmenter):
 
         H, W = frame.depth.shape
         prompt.check(W, H)
+        require_depth(frame)
         allowed = np.ones((H, W), bool) if allowed is None else allowed.astype(bool)
         if prompt.box is not None:
             x0, y0, x1, y1 = prompt.box
@@ -150,6 +151,16 @@ class RegionGrowSegmenter(Segmenter):
         boundary = ~free | ~allowed
         score = float(boundary[ring].mean()) if ring.any() else 0.0
         return MaskResult(mask, score, self.name)
+
+
+def require_depth(frame: RGBDFrame) -> None:
+    """A frame without a single depth reading (every pixel NaN or 0: a camera whose depth stream failed, a
+    recording without depth) is said to be that, not a prompt on the background."""
+    depth = np.asarray(frame.depth)
+    if not np.any(np.isfinite(depth) & (depth > 0)):
+        raise SegmentationError(
+            f"the frame has no depth readings (all {depth.size} pixels NaN or 0): check the camera's depth stream"
+        )
 
 
 def check_mask(mask: np.ndarray, allowed: np.ndarray | None, max_fraction: float, what: str) -> None:

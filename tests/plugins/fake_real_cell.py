@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 
+from targo.core.gripper import GRIPPER_MODELS
 from targo.drivers.base import Arm, Camera, GraspState, Gripper, Intrinsics, RGBDFrame
 
 
@@ -75,6 +76,8 @@ class FakeGripper(Gripper):
     def __init__(self, options, context):
         super().__init__()
         self.options = options
+        if "model" in options:  # a lab's gripper of one of the known models
+            self.geometry = GRIPPER_MODELS[options["model"]]
 
     def activate(self):
         _log(self.options, "activate")
