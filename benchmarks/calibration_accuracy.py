@@ -1,6 +1,8 @@
 """Hand-eye calibration in the simulated cell: per-method error against the simulator's true camera pose (or
 the true wrist mount). Prints JSON.
-    python benchmarks/calibration_accuracy.py [--mode eye-to-hand|eye-in-hand] [--poses 15] [--runs 3] [--seed 0]
+    python benchmarks/calibration_accuracy.py [--cell examples/sim-0.7.toml] [--mode eye-to-hand|eye-in-hand]
+        [--poses 15] [--runs 3] [--seed 0]
+A cell's [calibration] board_square / board_marker set the board (default: 30 mm squares, 22 mm markers).
 """
 
 import argparse
@@ -19,8 +21,12 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--mode", default="eye-to-hand", choices=["eye-to-hand", "eye-in-hand"])
+    ap.add_argument("--cell", default=None, help="a simulated cell's config (default: the built-in 0.3 m cell)")
     a = ap.parse_args()
-    config = load_config(None)
+    config = load_config(a.cell)
+    board = BoardSpec(
+        square_length=config.guesses.get("board_square", 0.030), marker_length=config.guesses.get("board_marker", 0.022)
+    )
     if a.mode == "eye-in-hand":
         config.drivers["camera"] = {"type": "sim-wrist"}
     cell = build_cell(config, seed=a.seed)
@@ -32,7 +38,7 @@ def main() -> None:
     for k in range(a.runs):
         cell.sim.reset(seed=a.seed + k)
         t = time.perf_counter()
-        run = calibrate_cell(cell, BoardSpec(), mode=a.mode, n_poses=a.poses, seed=a.seed + k)
+        run = calibrate_cell(cell, board, mode=a.mode, n_poses=a.poses, seed=a.seed + k, guesses=config.guesses)
         times.append(time.perf_counter() - t)
         views.append(len(run.samples))
         for r in run.solution.results:
@@ -53,6 +59,9 @@ def main() -> None:
         json.dumps(
             {
                 "benchmark": "calibration_accuracy",
+                "cell": config.name,
+                "arm": cell.sim.kin.name,
+                "board_square_m": board.square_length,
                 "mode": a.mode,
                 "poses": a.poses,
                 "runs": a.runs,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -10,9 +11,19 @@ import numpy as np
 from targo.calibration.board import BoardSpec
 from targo.calibration.capture import Sample, capture_samples
 from targo.calibration.handeye import CalibrationError, Solution, score, solve
-from targo.calibration.poses import board_on_table, calibration_poses, eye_in_hand_poses
+from targo.calibration.poses import (
+    DISTANCE_BANDS,
+    MOUNTS,
+    BoardLimits,
+    T_tcp_board,
+    board_on_table,
+    calibration_poses,
+    eye_in_hand_poses,
+)
 from targo.core.geometry import look_at, pose, rotation_angle
 from targo.drivers.sim.panda import T_TCP_WRIST_CAM
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -51,6 +62,7 @@ class CalibrationPlan:
     poses: list  # (T_base_tcp, expected T_cam_board)
     T_base_board: np.ndarray | None  # eye-in-hand: the board on the table
     setup: str  # what to do before the arm moves
+    T_tcp_board: np.ndarray | None = None  # eye-to-hand: the board on the gripper, as planned
 
 
 def plan_calibration(
@@ -113,17 +125,72 @@ def plan_calibration(
                     "camera_guess = [x, y, z] (metres, base frame) in the cell config"
                 )
             guess = look_at(guesses["camera_guess"], table_centre)
-        poses = calibration_poses(spec, guess, cell.arm.why_unreachable, n=n_poses, seed=seed, refusals=refusals)
-        setup = (
-            f"mount the {spec.squares_x}x{spec.squares_y} board rigidly on the gripper, printed side out, "
-            "its centre about 6 cm in front of the fingertips, and clear the space between arm and camera"
+        mount, band, poses = _eye_to_hand_poses(cell, spec, guess, n_poses, seed, refusals)
+        fd = cell.gripper.geometry.finger_depth
+        T_tb = T_tcp_board(spec, mount, fd)
+        board = f"the {spec.squares_x}x{spec.squares_y} board"
+        held = (
+            f"mount {board} rigidly on the gripper, printed side out, its centre about 6 cm in front of the fingertips"
+            if mount == "front"
+            else f"close the gripper on {board}'s top margin, the board hanging below the fingers, its squares "
+            "starting at the fingertips, printed side facing along the fingers' closing axis"
         )
+        setup = f"{held}; the board will be {band[0]:.2f}-{band[1]:.2f} m from the camera: clear the space between arm and camera"
     if len(poses) < 3:
         raise CalibrationError(
             f"only {len(poses)} calibration poses are reachable by the arm ({len(refusals)} refused; "
             f"{summarise_refusals(refusals)})"
         )
-    return CalibrationPlan(mode, poses, T_base_board, setup)
+    return CalibrationPlan(mode, poses, T_base_board, setup, None if mode == "eye-in-hand" else T_tb)
+
+
+def _eye_to_hand_poses(cell, spec: BoardSpec, guess: np.ndarray, n: int, seed: int, refusals: list[str]):
+    """(mount, distance band, poses): the first way of holding the board and the nearest band from the camera
+    that give `n` poses inside the arm's reach, the [safety] limits, the image and above the table; else the
+    one that gives the most (every refusal collected, labelled with its mount and band)."""
+    intr = cell.camera.intrinsics
+    ws = cell.workspace
+    table_z = float((ws.T_base_task @ [0.0, 0.0, ws.table_z, 1.0])[2])
+    limits = BoardLimits(intr.K, (intr.width, intr.height), table_z)
+    fd = cell.gripper.geometry.finger_depth
+    best: tuple[str, tuple[float, float], list] = (MOUNTS[0], DISTANCE_BANDS[0], [])
+    for mount in MOUNTS:
+        for band in DISTANCE_BANDS:
+            tried: list[str] = []
+            poses = calibration_poses(
+                spec,
+                guess,
+                cell.arm.why_unreachable,
+                n,
+                seed,
+                refusals=tried,
+                mount=mount,
+                distance=band,
+                finger_depth=fd,
+                limits=limits,
+            )
+            refusals += [r.replace(": ", f" ({mount}, {band[0]:.2f}-{band[1]:.2f} m): ", 1) for r in tried]
+            if len(poses) >= n:
+                _warn_small_board(spec, intr.fx, band)
+                return mount, band, poses
+            if len(poses) > len(best[2]):
+                best = (mount, band, poses)
+    return best
+
+
+def _warn_small_board(spec: BoardSpec, fx: float, band: tuple[float, float], min_px: float = 25.0) -> None:
+    """A board whose squares are small in the image calibrates worse (2-10 mm in the 0.7 m sim with 30 mm
+    squares at 0.75-0.95 m, under 1.2 mm with 60 mm ones): say so before anything moves."""
+    px = fx * spec.square_length / ((band[0] + band[1]) / 2)
+    if px < min_px:
+        log.warning(
+            "the board's squares will be about %.0f px in the image (%.2f-%.2f m from the camera): a board with "
+            "larger squares calibrates better in this layout ([calibration] board_square = %.3f or more)",
+            px,
+            band[0],
+            band[1],
+            min_px * (band[0] + band[1]) / 2 / fx,
+        )
 
 
 def summarise_refusals(refusals: list[str], examples: int = 2) -> str:
@@ -170,7 +237,9 @@ def calibrate_cell(
     plan = plan_calibration(cell, spec, mode, n_poses, seed, guesses, T_base_cam_guess)
     confirm_motion(cell, plan, confirm)
     with _calibration_capture(cell):
-        samples, rejected = capture_samples(cell, spec, plan.poses, progress=progress, T_base_board=plan.T_base_board)
+        samples, rejected = capture_samples(
+            cell, spec, plan.poses, progress=progress, T_base_board=plan.T_base_board, T_tcp_board=plan.T_tcp_board
+        )
     K = cell.camera.intrinsics.K
     if len(samples) < 3:
         raise CalibrationError(
@@ -247,7 +316,9 @@ def check_calibration(
     plan = plan_calibration(cell, spec, mode, n_poses, seed, guesses, T)
     confirm_motion(cell, plan, confirm)
     with _calibration_capture(cell):
-        samples, rejected = capture_samples(cell, spec, plan.poses, T_base_board=plan.T_base_board)
+        samples, rejected = capture_samples(
+            cell, spec, plan.poses, T_base_board=plan.T_base_board, T_tcp_board=plan.T_tcp_board
+        )
     if len(samples) < 3:
         raise CalibrationError(
             f"board detected in {len(samples)} of {len(plan.poses)} check views; at least 3 are needed"

@@ -7,7 +7,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from targo.calibration.board import BoardError, BoardSpec, detect
-from targo.calibration.poses import T_tcp_board
 
 
 @dataclass
@@ -32,18 +31,18 @@ def capture_samples(
     speed: float = 0.6,
     progress=None,
     T_base_board: np.ndarray | None = None,
+    T_tcp_board: np.ndarray | None = None,
 ) -> tuple[list[Sample], list[str]]:
     """Visit each (T_base_tcp, _) in `poses`; returns the kept samples and a line per rejected view.
 
-    In the simulated cell the board is a textured plate: carried with the gripper (eye-to-hand), or lying at
-    `T_base_board` on the table (eye-in-hand).
+    In the simulated cell the board is a textured plate: carried with the gripper at `T_tcp_board`
+    (eye-to-hand, as planned), or lying at `T_base_board` on the table (eye-in-hand).
     """
     import cv2
 
     plate = None
     if cell.sim is not None:
         plate = cell.sim.add_textured_plate(spec.image(), (spec.width, spec.height), (spec.margin, spec.margin))
-        T_tb = T_tcp_board(spec)
         if T_base_board is not None:
             cell.sim.set_pose(plate, T_base_board)
     samples, rejected = [], []
@@ -51,8 +50,8 @@ def capture_samples(
     for i, (T_base_tcp, _) in enumerate(poses):
         cell.arm.move_joint_to(T_base_tcp, speed)
         T_base_gripper = cell.arm.tcp_pose()  # where the arm really is, not where it was sent
-        if plate is not None and T_base_board is None:
-            cell.sim.set_pose(plate, T_base_gripper @ T_tb)
+        if plate is not None and T_base_board is None and T_tcp_board is not None:
+            cell.sim.set_pose(plate, T_base_gripper @ T_tcp_board)
         frame = cell.camera.capture()
         gray = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY)
         try:

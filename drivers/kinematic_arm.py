@@ -12,26 +12,21 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
 
 from targo.core.errors import UnreachableError
 from targo.core.geometry import invert, rounded
 from targo.core.options import option
 from targo.drivers.base import Arm
 from targo.drivers.context import DriverContext
-from targo.drivers.ur_kinematics import JOINTS, UR_MODELS, URModel, forward, solve
+from targo.drivers.ur_kinematics import HOME_JOINTS, JOINTS, UR_MODELS, URModel, check_line, forward, solve
 
 log = logging.getLogger(__name__)
-
-# The UR's home turned to face +x (the side of the base the cells' workspaces lie on): upper arm up, forearm
-# forward, the tool pointing straight down.
-HOME_JOINTS = [3.14159, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]
 
 
 @dataclass(frozen=True, kw_only=True)
 class KinematicArmOptions:
     model: Literal["ur3e", "ur5e", "ur10e", "ur16e"] = option("ur5e", "the UR whose kinematics it models")
-    home_joints: list[float] = option(HOME_JOINTS, "6 joint angles, rad, where `home` goes (and the arm starts)")
+    home_joints: list[float] = option(list(HOME_JOINTS), "6 joint angles, rad, where `home` goes (and the arm starts)")
     wrist_margin_deg: float = option(
         5.0, "refuse wrist 2 within this of 0 or 180 deg (wrist singularity)", min=0.0, max=30.0
     )
@@ -108,34 +103,13 @@ class KinematicArm(Arm):
         """A straight TCP line: the joints solved along it, each step near the last, or refused before moving
         where a step leaves the reach or the limits or would flip the arm."""
         self._require_connected()
-        T0, T1 = self.tcp_pose(), np.asarray(T_base_tcp, float)
+        T1 = np.asarray(T_base_tcp, float)
         why = self.why_unreachable(T1)
         if why:
             raise self._refuse(T1, why)
-        angle = Rotation.from_matrix(T0[:3, :3] @ T1[:3, :3].T).magnitude()
-        n = int(
-            max(
-                1, math.ceil(np.linalg.norm(T1[:3, 3] - T0[:3, 3]) / self.line_step), math.ceil(angle / math.radians(2))
-            )
-        )
-        slerp = Slerp([0.0, 1.0], Rotation.from_matrix([T0[:3, :3], T1[:3, :3]]))
-        q, path = self.q.copy(), []
-        for k in range(1, n + 1):
-            s = k / n
-            T = np.eye(4)
-            T[:3, :3] = slerp([s]).as_matrix()[0]
-            T[:3, 3] = (1 - s) * T0[:3, 3] + s * T1[:3, 3]
-            sol = self._solve(T, q)
-            if sol.q is None:
-                raise self._refuse(T1, f"the line leaves the arm's range {100 * s:.0f}% of the way: {sol.why}")
-            if np.abs(sol.q - q).max() > math.radians(30):  # a branch change: the real arm would swing through
-                j = int(np.argmax(np.abs(sol.q - q)))
-                raise self._refuse(
-                    T1,
-                    f"the line needs a {JOINTS[j]} swing of {math.degrees(abs(sol.q[j] - q[j])):.0f} deg {100 * s:.0f}% of the way (a singularity on the line)",
-                )
-            q = sol.q
-            path.append(T[:3, 3].copy())
+        q, why, path = check_line(self.model, self.T_flange_tcp, self.q, T1, self.wrist_margin, self.line_step)
+        if q is None:
+            raise self._refuse(T1, why)
         self.q, self.trace = q, path
 
     def move_joint_to(self, T_base_tcp: np.ndarray, speed: float = 0.5) -> None:

@@ -19,6 +19,9 @@ import numpy as np
 
 JOINTS = ("base", "shoulder", "elbow", "wrist 1", "wrist 2", "wrist 3")
 TWO_PI = 2.0 * math.pi
+# A UR's home turned to face +x (the side of the base the cells' workspaces lie on): upper arm up, forearm
+# forward, the tool pointing straight down.
+HOME_JOINTS = (3.14159, -1.5708, 1.5708, -1.5708, -1.5708, 0.0)
 
 
 @dataclass(frozen=True)
@@ -232,9 +235,56 @@ def solve(
     return Solution(best)
 
 
-def urdf(model: URModel, T_flange_tcp: np.ndarray | None = None, radius: float = 0.045) -> str:
+def check_line(
+    model: URModel,
+    T_flange_tcp: np.ndarray,
+    q0: np.ndarray,
+    T1: np.ndarray,
+    wrist_margin: float = math.radians(5.0),
+    step: float = 0.01,
+    step_angle: float = math.radians(2.0),
+    max_jump: float = math.radians(30.0),
+) -> tuple[np.ndarray | None, str, list[np.ndarray]]:
+    """A straight TCP line from FK(q0) to T1, solved every `step` m (and `step_angle`), each solution near the
+    last: (the joints at its end, "", the TCP positions along it), or (None, why, []) where a step leaves the
+    reach or the limits or needs a joint to swing more than `max_jump` (a singularity on the line, where the
+    real arm would flip)."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    T_tcp_flange = np.linalg.inv(T_flange_tcp)
+    T0 = forward(model, q0) @ T_flange_tcp
+    T1 = np.asarray(T1, float)
+    angle = Rotation.from_matrix(T0[:3, :3] @ T1[:3, :3].T).magnitude()
+    n = int(max(1, math.ceil(np.linalg.norm(T1[:3, 3] - T0[:3, 3]) / step), math.ceil(angle / step_angle)))
+    slerp = Slerp([0.0, 1.0], Rotation.from_matrix([T0[:3, :3], T1[:3, :3]]))
+    q, path = np.asarray(q0, float).copy(), []
+    for k in range(1, n + 1):
+        s = k / n
+        T = np.eye(4)
+        T[:3, :3] = slerp([s]).as_matrix()[0]
+        T[:3, 3] = (1 - s) * T0[:3, 3] + s * T1[:3, 3]
+        sol = solve(model, T @ T_tcp_flange, q, wrist_margin)
+        if sol.q is None:
+            return None, f"the line leaves the arm's range {100 * s:.0f}% of the way: {sol.why}", []
+        if np.abs(sol.q - q).max() > max_jump:
+            j = int(np.argmax(np.abs(sol.q - q)))
+            return (
+                None,
+                f"the line needs a {JOINTS[j]} swing of {math.degrees(abs(sol.q[j] - q[j])):.0f} deg "
+                f"{100 * s:.0f}% of the way (a singularity on the line)",
+                [],
+            )
+        q = sol.q
+        path.append(T[:3, 3].copy())
+    return q, "", path
+
+
+def urdf(
+    model: URModel, T_flange_tcp: np.ndarray | None = None, radius: float = 0.045, tool: str = "", extra: str = ""
+) -> str:
     """A URDF of the arm from its DH table: one revolute joint about each link's z, capsule-like cylinder
-    links along each DH offset (collisions and inertia, not looks), and a fixed `tcp` link."""
+    links along each DH offset (collisions and inertia, not looks), and a fixed `tcp` link. `tool`: collision
+    elements of the tcp link (a hand's palm, in the TCP frame); `extra`: more links and joints (its fingers)."""
     a, d, alpha = model.dh
     lo, hi = model.limits()
     links = [
@@ -279,12 +329,14 @@ def urdf(model: URModel, T_flange_tcp: np.ndarray | None = None, radius: float =
     )
     xyz, rpy = _xyz_rpy(np.eye(4) if T_flange_tcp is None else T_flange_tcp)
     links.append(
-        '<link name="tcp"><inertial><mass value="0.01"/><inertia ixx="1e-5" iyy="1e-5" izz="1e-5" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+        '<link name="tcp"><inertial><mass value="0.3"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>'
+        + tool
+        + "</link>"
     )
     joints.append(
         f'<joint name="tcp" type="fixed"><parent link="flange"/><child link="tcp"/><origin xyz="{xyz}" rpy="{rpy}"/></joint>'
     )
-    return f'<robot name="{model.name}">' + "".join(links) + "".join(joints) + "</robot>"
+    return f'<robot name="{model.name}">' + "".join(links) + "".join(joints) + extra + "</robot>"
 
 
 def _xyz_rpy(T: np.ndarray) -> tuple[str, str]:

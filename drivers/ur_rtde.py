@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -22,6 +22,7 @@ from targo.core.errors import ConfigError, ConnectionLost, DriverError, Protecti
 from targo.core.options import option
 from targo.drivers.base import Arm
 from targo.drivers.context import DriverContext
+from targo.drivers.ur_kinematics import JOINTS, UR_MODELS, check_line, solve
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +60,10 @@ def interfaces(host: str, frequency: float):
 @dataclass(frozen=True, kw_only=True)
 class UROptions:
     host: str = option(help="the controller's address", required=True)
+    model: Literal["ur3e", "ur5e", "ur10e", "ur16e"] | None = option(
+        None, "the arm: its reach, joint limits and singularities checked before each motion, as in a dry run"
+    )
+    wrist_margin_deg: float = option(5.0, "with model: refuse wrist 2 within this of 0 or 180 deg", min=0.0, max=30.0)
     home_joints: list[float] | None = option(None, "6 joint angles, rad (`home` needs them)")
     acceleration: float = option(1.2, "m/s^2 for moveL (capped by [safety] max_acceleration)", min=0.01, max=15.0)
     joint_acceleration: float = option(
@@ -95,6 +100,9 @@ class URArm(Arm):
         self.acceleration = o.acceleration
         self.joint_acceleration = o.joint_acceleration
         self.frequency = o.frequency
+        self.model = None if o.model is None else UR_MODELS[o.model]
+        self.wrist_margin = math.radians(o.wrist_margin_deg)
+        self.T_flange_tcp = np.eye(4)
         self.control: Any = None  # ur_rtde.RTDEControlInterface once connected (the library has no stubs)
         self.receive: Any = None
         self.trace = []
@@ -167,19 +175,42 @@ class URArm(Arm):
     def home_pose(self) -> np.ndarray | None:
         return None if self.home_joints is None else self.forward_kinematics(self.home_joints)
 
+    def set_tool(self, T_flange_tcp: np.ndarray) -> None:
+        """The model's pre-checks put the TCP here; the controller's own TCP (set on the pendant) must match."""
+        self.T_flange_tcp = np.asarray(T_flange_tcp, float).copy()
+
+    def why_unreachable(self, T_base_tcp: np.ndarray) -> str:
+        """The model's refusal (joint and limit named) when `model` is set, then the controller's IK and
+        safety-limit checks."""
+        T = np.asarray(T_base_tcp, float)
+        if T.shape != (4, 4) or not np.isfinite(T).all():
+            return "the pose is not a finite 4x4 matrix"
+        if self.model is not None:
+            sol = solve(self.model, T @ np.linalg.inv(self.T_flange_tcp), self.joint_positions(), self.wrist_margin)
+            if sol.q is None:
+                return f"{self.model.name}: {sol.why}"
+        p = matrix_to_pose(T)
+        if not self._call("an IK check", self.control.getInverseKinematicsHasSolution, p):
+            return "the controller finds no IK solution"
+        if not self._call("a safety-limit check", self.control.isPoseWithinSafetyLimits, p):
+            return "outside the controller's safety limits"
+        return ""
+
     def reachable(self, T_base_tcp: np.ndarray) -> bool:
-        p = matrix_to_pose(T_base_tcp)
-        return bool(
-            self._call("an IK check", self.control.getInverseKinematicsHasSolution, p)
-            and self._call("a safety-limit check", self.control.isPoseWithinSafetyLimits, p)
-        )
+        return not self.why_unreachable(T_base_tcp)
+
+    def _refuse(self, T: np.ndarray, why: str) -> UnreachableError:
+        return UnreachableError(f"{self.name}: pose at {np.round(np.asarray(T)[:3, 3], 3).tolist()}: {why}")
 
     def move_linear(self, T_base_tcp: np.ndarray, speed: float = 0.1) -> None:
         self._ready("moveL")
-        if not self.reachable(T_base_tcp):
-            raise UnreachableError(
-                f"pose at {np.round(T_base_tcp[:3, 3], 3).tolist()} is out of the UR's reach or safety limits"
-            )
+        why = self.why_unreachable(T_base_tcp)
+        if why:
+            raise self._refuse(T_base_tcp, why)
+        if self.model is not None:  # the straight line itself, not only its end
+            q, why, _ = check_line(self.model, self.T_flange_tcp, self.joint_positions(), T_base_tcp, self.wrist_margin)
+            if q is None:
+                raise self._refuse(T_base_tcp, f"{self.model.name}: {why}")
         self._moved(
             "moveL",
             self._call("moveL", self.control.moveL, matrix_to_pose(T_base_tcp), float(speed), self.acceleration),
@@ -190,16 +221,23 @@ class URArm(Arm):
         joints = [float(x) for x in q]
         if len(joints) != 6:
             raise ValueError("a UR joint target has 6 angles")
+        if self.model is not None:
+            lo, hi = self.model.limits()
+            for i, v in enumerate(joints):
+                if not lo[i] <= v <= hi[i]:
+                    raise UnreachableError(
+                        f"{self.name} ({self.model.name}): {JOINTS[i]} {math.degrees(v):.1f} deg is beyond its "
+                        f"limits [{math.degrees(lo[i]):.0f}, {math.degrees(hi[i]):.0f}] deg"
+                    )
         if not self._call("a joint-limit check", self.control.isJointsWithinSafetyLimits, joints):
             raise UnreachableError("joint target outside the UR's safety limits")
         self._moved("moveJ", self._call("moveJ", self.control.moveJ, joints, float(speed), self.joint_acceleration))
 
     def move_joint_to(self, T_base_tcp: np.ndarray, speed: float = 0.5) -> None:
         self._ready("moveJ_IK")
-        if not self.reachable(T_base_tcp):
-            raise UnreachableError(
-                f"pose at {np.round(T_base_tcp[:3, 3], 3).tolist()} is out of the UR's reach or safety limits"
-            )
+        why = self.why_unreachable(T_base_tcp)
+        if why:
+            raise self._refuse(T_base_tcp, why)
         self._moved(
             "moveJ_IK",
             self._call(

@@ -16,6 +16,8 @@ half_extents = [0.10, 0.10, 0.06]
 camera_guess = [0.45, -0.75, 0.55]   # eye-to-hand: camera position, base frame (it looks at the workspace)
 wrist_camera_offset = [0.0, -0.07, 0.05]  # eye-in-hand: camera position in the TCP frame, looking along z
 board_position = [0.45, 0.0, 0.0]    # eye-in-hand: board centre on the table, base frame
+board_square = 0.030                 # the board `targo calibrate` expects (--square, --marker override)
+board_marker = 0.022
 [sim]                        # only for simulated drivers
 depth_noise = 0.002          # Gaussian sigma, metres
 depth_noise_per_m2 = 0.0     # more sigma per squared metre of depth (a stereo camera's)
@@ -44,7 +46,7 @@ from __future__ import annotations
 
 import re
 import tomllib
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -55,13 +57,14 @@ from targo.core.errors import ConfigError
 from targo.core.geometry import look_at, pose
 from targo.core.options import key_name, option, parse_options
 from targo.core.storage import check_regular_file, usable_path
-from targo.drivers.base import NoOptions
+from targo.drivers.base import NoOptions, declared_geometry
 from targo.drivers.cell import CameraView, Cell
 from targo.drivers.context import DriverContext
 from targo.drivers.registry import driver_class, make_driver
 from targo.drivers.safety import LIMIT_KEYS, limits_for
 from targo.drivers.sim.camera import DepthNoise
-from targo.drivers.sim.devices import MirroredGripper, SimGripper
+from targo.drivers.sim.devices import MirroredGripper, SimArm, SimArmOptions, SimGripper, SimGripperOptions
+from targo.drivers.sim.robots import sim_robot
 from targo.drivers.sim.world import SimConfig
 
 DEFAULT = {
@@ -162,10 +165,14 @@ class CalibrationSection:
     camera_guess: list[float] | None = option(None, "eye-to-hand: camera position, base frame, m")
     wrist_camera_offset: list[float] | None = option(None, "eye-in-hand: camera position in the TCP frame, m")
     board_position: list[float] | None = option(None, "eye-in-hand: board centre on the table, base frame, m")
+    board_square: float | None = option(
+        None, "the cell's ChArUco board: square side, m (default 0.030)", min=0.005, max=0.2
+    )
+    board_marker: float | None = option(None, "its marker side, m (default 0.022)", min=0.004, max=0.2)
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            _vector3(f.name, getattr(self, f.name))
+        for name in ("camera_guess", "wrist_camera_offset", "board_position"):
+            _vector3(name, getattr(self, name))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -321,6 +328,7 @@ def config_from_table(raw: dict, p: Path) -> CellConfig:
         )
     if config.is_sim:
         sim_geometry(config)  # a layout the sim cannot build is refused here, in one line
+        sim_arm_and_hand(config)  # and an arm that cannot carry the hand
     elif camera:
         raise ConfigError("[sim] camera_position and camera_look_at are for simulated cells")
     return config
@@ -390,12 +398,34 @@ def sim_geometry(config: CellConfig, workspace_size: float | None = None):
     return ws, box, camera
 
 
+def sim_arm_and_hand(config: CellConfig):
+    """The simulated arm's model and its hand (None: the arm's own) from [arm] model and [gripper] model and
+    geometry when those drivers are the sim's; a gripper that is not is mirrored by the arm's own hand, or by
+    its declared geometry (build_cell) on a UR."""
+    arm, grip = config.drivers["arm"], config.drivers["gripper"]
+    model = "panda"
+    if driver_class("arm", arm["type"]) is SimArm:
+        model = parse_options(SimArmOptions, {k: v for k, v in arm.items() if k != "type"}, "[arm]").model
+    hand = None
+    if driver_class("gripper", grip["type"]) is SimGripper:
+        o = parse_options(SimGripperOptions, {k: v for k, v in grip.items() if k != "type"}, "[gripper]")
+        if o.model is not None or o.geometry is not None:
+            base = o.model or ("panda" if model == "panda" else "robotiq-2f-85")
+            hand = declared_geometry(base, o.geometry)
+    try:
+        sim_robot(model, hand)
+    except ValueError as e:
+        raise ConfigError(f"[arm] / [gripper]: {e}") from None
+    return model, hand
+
+
 def driver_context(config: CellConfig, seed: int = 0, workspace_size: float | None = None) -> DriverContext:
     """What the drivers of one cell share: the config's folder (for relative paths) and the sim's settings."""
     from_file = config.source != CellConfig.source
     sim = None
     if config.is_sim:
         ws, box, camera = sim_geometry(config, workspace_size)
+        arm, hand = sim_arm_and_hand(config)
         sim = SimConfig(
             depth_noise=config.depth_noise,
             seed=seed,
@@ -403,6 +433,8 @@ def driver_context(config: CellConfig, seed: int = 0, workspace_size: float | No
             workspace=ws,
             container=box,
             camera_pose=camera,
+            arm=arm,
+            hand=hand,
         )
     return DriverContext(Path(config.source).parent if from_file else None, sim)
 
@@ -452,9 +484,12 @@ def build_cell(
     if workspace_size is not None and not config.is_sim:
         raise ConfigError("--workspace-size resizes the simulated cell; a real cell's is [workspace] size")
     context = driver_context(config, seed, workspace_size)
+    # the gripper first: a real one mirrored in the sim gives a UR there its declared hand
+    gripper = make_driver("gripper", config.drivers["gripper"], context)
+    if context.sim_config is not None and context.world is None and context.sim_config.arm != "panda":
+        context.sim_config = replace(context.sim_config, hand=gripper.geometry)
     camera = make_driver("camera", config.drivers["camera"], context)
     arm = make_driver("arm", config.drivers["arm"], context)
-    gripper = make_driver("gripper", config.drivers["gripper"], context)
     arm.set_tool(pose(translation=(0.0, 0.0, gripper.geometry.tcp_offset)))
     world = context.world
     if world is not None:

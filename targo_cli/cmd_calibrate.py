@@ -64,8 +64,6 @@ _Seed = Annotated[int, typer.Option(min=0, help="Seed for the pose generator and
 _Yes = Annotated[bool, typer.Option("--yes", help="On a real cell: do not ask before the arm moves.")]
 _Dictionary = DictOpt
 _Squares = SquaresOpt
-_Square = SquareOpt
-_Marker = MarkerOpt
 
 
 @app.callback()
@@ -82,8 +80,12 @@ def calibrate(
     yes: _Yes = False,
     dictionary: _Dictionary = "DICT_4X4_50",
     squares: _Squares = "5x7",
-    square: _Square = 0.030,
-    marker: _Marker = 0.022,
+    square: Annotated[
+        Optional[float], typer.Option(help="Square side, metres (default: [calibration] board_square, else 0.030).")
+    ] = None,
+    marker: Annotated[
+        Optional[float], typer.Option(help="Marker side, metres (default: [calibration] board_marker, else 0.022).")
+    ] = None,
 ) -> None:
     """Calibrate the camera to the arm: move the board through poses with rotation diversity, detect it, solve
     with Tsai, Park, Horaud, Andreff, Daniilidis, Shah and Li, keep the most consistent, write the file."""
@@ -112,8 +114,10 @@ def calibrate(
         )
         out = out or Path(from_samples).with_name(Path(from_samples).name + "_resolved.json")
     else:
-        spec = _spec(dictionary, squares, square, marker)
         config = load_config(cell)
+        square = square if square is not None else config.guesses.get("board_square", 0.030)
+        marker = marker if marker is not None else config.guesses.get("board_marker", 0.022)
+        spec = _spec(dictionary, squares, square, marker)
         with build_cell(config, seed=seed) as the_cell, tracked("calibration poses", poses, console) as update:
             run = calibrate_cell(
                 the_cell,

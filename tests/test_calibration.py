@@ -237,6 +237,8 @@ def test_refused_calibration_poses_are_named_by_pose_and_limit(tmp_path):
     p = targo("calibrate", "--cell", cfg, "--yes", "--out", tmp_path / "c.json")
     assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
     line = p.stderr.strip().splitlines()[-1]
-    assert "only 0 calibration poses are reachable by the arm (400 refused; 400 x, e.g. pose 1: TCP [" in line
+    # every way of holding the board and every distance band from the camera tried, 400 draws each
+    assert "only 0 calibration poses are reachable by the arm (3200 refused; " in line
+    assert "e.g. pose 1 (front, 0.40-0.55 m): TCP [" in line or "e.g. pose 2 (front, 0.40-0.55 m): TCP [" in line
     assert "outside the [safety] tool box [0.8, -1.0, 0.0]..[1.5, 1.0, 1.0]" in line
     assert not (tmp_path / "c.json").exists()

@@ -170,3 +170,25 @@ def test_config_and_missing_package(monkeypatch):
     monkeypatch.setattr(builtins, "__import__", no_rtde)
     with pytest.raises(DriverError, match=r"pip install 'targo\[ur\]'"):
         ur_rtde.URArm({"host": "h"}, DriverContext()).connect()
+
+
+def test_with_its_model_the_driver_refuses_what_the_ur_would_before_sending_anything(monkeypatch):
+    """`model = "ur5e"`: the same kinematic model as the rehearsal arm checks each target and each straight
+    line first, naming the joint and the limit; the fake controller here would have accepted them."""
+    fake = FakeController()
+    monkeypatch.setattr(ur_rtde, "interfaces", lambda host, frequency: (fake, fake))
+    arm = ur_rtde.URArm({"host": "10.0.0.2", "model": "ur5e"}, DriverContext())
+    arm.connect()
+    arm.set_tool(pose(translation=(0.0, 0.0, 0.132)))
+    fake.q = [np.pi, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]
+    down = Rotation.from_rotvec([np.pi, 0, 0])
+    over_base = pose(down, (0.02, 0.0, 0.4))
+    assert "ur5e" in arm.why_unreachable(over_base) and "shoulder offset" in arm.why_unreachable(over_base)
+    with pytest.raises(UnreachableError, match="shoulder offset"):
+        arm.move_linear(over_base)
+    with pytest.raises(UnreachableError, match="elbow .* beyond its limits"):
+        arm.move_joint([np.pi, -1.5, 3.6, -1.5, -1.5, 0.0])
+    assert not [c for c in fake.calls if c[0].startswith("move")]  # nothing was sent
+    assert arm.why_unreachable(pose(down, (0.45, 0.1, 0.2))) == ""  # a pose it reaches goes on to the controller
+    with pytest.raises(ConfigError, match="model"):
+        ur_rtde.URArm({"host": "10.0.0.2", "model": "ur7"}, DriverContext())

@@ -11,9 +11,9 @@ from typing import Literal
 import numpy as np
 
 from targo.core.errors import CameraTimeout, ConnectionLost, GripperFault, ProtectiveStop, UnreachableError
-from targo.core.gripper import PANDA_HAND
+from targo.core.gripper import GeometryOverrides
 from targo.core.options import option
-from targo.drivers.base import Arm, Camera, FrameTruth, GraspState, Gripper, Intrinsics, RGBDFrame
+from targo.drivers.base import GEOMETRY_HELP, Arm, Camera, FrameTruth, GraspState, Gripper, Intrinsics, RGBDFrame
 from targo.drivers.context import DriverContext
 from targo.drivers.sim.panda import T_TCP_WRIST_CAM
 
@@ -33,12 +33,22 @@ class SimCameraOptions:
 
 @dataclass(frozen=True)
 class SimArmOptions:
+    """`model`: the arm the world builds (read when the world is, by the cell's driver context)."""
+
+    model: Literal["panda", "ur3e", "ur5e", "ur10e", "ur16e"] = option("panda", "the simulated arm")
     fault: Literal["protective-stop"] | None = option(None, "fault drill: the motion that stops")
     fault_at: int = option(1, _AT, min=1)
 
 
 @dataclass(frozen=True)
 class SimGripperOptions:
+    """`model` and `geometry`: the hand the world builds on the arm (None: the arm's own, the Panda's hand, or
+    a 2F-85 on a UR)."""
+
+    model: Literal["panda", "robotiq-2f-85", "robotiq-2f-140", "onrobot-rg2", "onrobot-rg6"] | None = option(
+        None, "the simulated hand (default: the arm's own; a UR carries a 2F-85)"
+    )
+    geometry: GeometryOverrides | None = option(None, GEOMETRY_HELP)
     fault: Literal["fault", "disconnect"] | None = option(None, "fault drill: the command that fails")
     fault_at: int = option(1, _AT, min=1)
 
@@ -111,7 +121,8 @@ class SimWristCamera(SimCamera):
 
 
 class SimArm(Arm):
-    """The Panda, moved by IK within its joint limits through the physics engine."""
+    """The world's arm (the Panda, or a UR e-Series), moved by IK within its joint limits through the physics
+    engine."""
 
     name = "sim arm"
     Options = SimArmOptions
@@ -143,7 +154,13 @@ class SimArm(Arm):
         return self.world.kin.fk(np.asarray(q, float))
 
     def reachable(self, T_base_tcp: np.ndarray) -> bool:
-        return self.world.kin.ik(T_base_tcp, self.world.joints()) is not None
+        return not self.why_unreachable(T_base_tcp)
+
+    def why_unreachable(self, T_base_tcp: np.ndarray) -> str:
+        T = np.asarray(T_base_tcp, float)
+        if T.shape != (4, 4) or not np.isfinite(T).all():
+            return "the pose is not a finite 4x4 matrix"
+        return self.world.kin.why_unreachable(T, self.world.joints())
 
     def move_linear(self, T_base_tcp: np.ndarray, speed: float = 0.1) -> None:
         self._motion()
@@ -164,7 +181,8 @@ class SimArm(Arm):
     def move_joint_to(self, T_base_tcp: np.ndarray, speed: float = 0.5) -> None:
         q = self.world.kin.ik(T_base_tcp, self.world.joints())
         if q is None:
-            raise UnreachableError(f"pose at {np.round(T_base_tcp[:3, 3], 3).tolist()} is out of the arm's reach")
+            why = self.world.kin.why_unreachable(T_base_tcp, self.world.joints())
+            raise UnreachableError(f"pose at {np.round(T_base_tcp[:3, 3], 3).tolist()}: {why}")
         self.move_joint(q, speed)
 
     def home_pose(self) -> np.ndarray | None:
@@ -180,17 +198,18 @@ class SimArm(Arm):
 
 
 class SimGripper(Gripper):
-    """The Panda hand's two fingers (0.08 m max opening) under force-limited position control."""
+    """The world's hand (the Panda's, 0.08 m, or the cell's model on a UR): two fingers under force-limited
+    position control. Its geometry is the world's, built from this table by the driver context."""
 
     name = "sim gripper"
     Options = SimGripperOptions
-    geometry = PANDA_HAND
 
     def __init__(self, options: dict, context: DriverContext):
         super().__init__()
         o = self.parse(options)
         self.drill = FaultDrill(o.fault, o.fault_at)
         self.world = context.sim_world()
+        self.geometry = self.world.hand
         self.lost = False
 
     def _command(self) -> None:

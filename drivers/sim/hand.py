@@ -50,25 +50,37 @@ def _box_xml(lo, hi) -> str:
     )
 
 
+_INERTIAL = (
+    '<inertial><mass value="{m}"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>'
+)
+
+
+def palm_xml(geometry: GripperGeometry) -> str:
+    """The palm's collision boxes (grasp frame), for the link the fingers hang from."""
+    return "".join(_box_xml(lo, hi) for lo, hi in geometry.palm_boxes)
+
+
+def fingers_xml(geometry: GripperGeometry, parent: str) -> str:
+    """Two finger links on prismatic joints from `parent` (whose frame is the grasp frame): each joint's
+    position is half the opening, so the hand's width is the sum of the two."""
+    out = ""
+    for name, side in (("left", 1), ("right", -1)):
+        out += (
+            f'<link name="{name}">{_INERTIAL.format(m=0.05)}{_box_xml(*geometry.finger_box(side))}</link>'
+            f'<joint name="{name}_joint" type="prismatic"><parent link="{parent}"/><child link="{name}"/>'
+            f'<axis xyz="0 {side} 0"/><limit lower="0" upper="{geometry.max_opening / 2}" effort="100" '
+            'velocity="0.2"/></joint>'
+        )
+    return out
+
+
 def hand_urdf(geometry: GripperGeometry) -> str:
     """The hand's URDF, written once per process (and geometry) to a temporary file."""
     path = _URDF.get(geometry.key())
     if path and os.path.exists(path):
         return path
-    palm = "".join(_box_xml(lo, hi) for lo, hi in geometry.palm_boxes)
-    finger = {side: _box_xml(*geometry.finger_box(side)) for side in (1, -1)}
-    inertial = (
-        '<inertial><mass value="{m}"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>'
-    )
-    joints = ""
-    for name, side in (("left", 1), ("right", -1)):
-        joints += (
-            f'<link name="{name}">{inertial.format(m=0.05)}{finger[side]}</link>'
-            f'<joint name="{name}_joint" type="prismatic"><parent link="palm"/><child link="{name}"/>'
-            f'<axis xyz="0 {side} 0"/><limit lower="0" upper="{geometry.max_opening / 2}" effort="100" '
-            'velocity="0.2"/></joint>'
-        )
-    text = f'<robot name="hand"><link name="palm">{inertial.format(m=0.6)}{palm}</link>{joints}</robot>'
+    palm = f'<link name="palm">{_INERTIAL.format(m=0.6)}{palm_xml(geometry)}</link>'
+    text = f'<robot name="hand">{palm}{fingers_xml(geometry, "palm")}</robot>'
     folder = tempfile.mkdtemp(prefix="targo-hand-")
     path = _URDF[geometry.key()] = os.path.join(folder, "hand.urdf")
     with open(path, "w") as f:

@@ -1,5 +1,6 @@
 """The simulated TARGO cell: one headless PyBullet world with a table, a 0.3 m workspace, a container beside
-it, a Franka Panda with its parallel gripper, the TARGO side-view camera and packed object scenes.
+it, an arm with its parallel gripper (the Franka Panda by default, or a UR e-Series arm carrying the cell's
+hand: `robots.py`), the TARGO side-view camera and packed object scenes.
 
 The camera, arm and gripper drivers (devices.py) are thin views of this world; what only a simulator knows
 (scene set-up, exact occlusion, judging) reaches the layers above through it and `truth.py`, never through
@@ -20,7 +21,7 @@ from scipy.spatial.transform import Rotation
 from targo.core.cell import Container, Workspace
 from targo.core.errors import UnreachableError
 from targo.core.geometry import invert, pose, transform_points
-from targo.core.gripper import PANDA_HAND
+from targo.core.gripper import GripperGeometry
 from targo.drivers.base import Intrinsics
 from targo.drivers.sim.camera import (
     TARGO_INTRINSICS,
@@ -32,16 +33,7 @@ from targo.drivers.sim.camera import (
 )
 from targo.drivers.sim.client import TIME_STEP, bullet_client
 from targo.drivers.sim.objects import ObjectSpec, prism_mesh
-from targo.drivers.sim.panda import (
-    ARM_FORCES,
-    ARM_JOINTS,
-    FINGER_JOINTS,
-    HAND_LINK,
-    READY_JOINTS,
-    T_HAND_TCP,
-    panda_urdf,
-    shared_kinematics,
-)
+from targo.drivers.sim.robots import sim_robot
 
 
 @dataclass
@@ -60,6 +52,8 @@ class SimConfig:
     camera_pose: np.ndarray | None = None  # T_base_cam; None: TARGO's side view, scaled with the workspace
     finger_friction: float = 1.2
     object_friction: float = 0.8
+    arm: str = "panda"  # or a UR: ur3e, ur5e, ur10e, ur16e
+    hand: GripperGeometry | None = None  # None: the arm's own (the Panda's hand; a UR carries a 2F-85)
 
 
 class SimWorld:
@@ -72,7 +66,8 @@ class SimWorld:
         self.p = bullet_client()
         self.workspace = self.config.workspace
         self.container = self.config.container
-        self.kin = shared_kinematics()
+        self.kin = sim_robot(self.config.arm, self.config.hand)
+        self.hand = self.kin.hand
         self.intrinsics = TARGO_INTRINSICS
         self.T_base_cam = (
             self.workspace.T_base_task @ side_view_T_task_cam(self.workspace.size)
@@ -94,17 +89,17 @@ class SimWorld:
         self.sim_time = 0.0
         self.bodies: dict[int, Body] = {}
         self._build_static()
-        self.robot = self.p.loadURDF(panda_urdf(), useFixedBase=True)
-        for link in (*FINGER_JOINTS, HAND_LINK):
+        self.robot = self.p.loadURDF(self.kin.urdf(), useFixedBase=True)
+        for link in self.kin.grip_links():
             self.p.changeDynamics(
                 self.robot, link, lateralFriction=self.config.finger_friction, spinningFriction=0.1, frictionAnchor=True
             )
         if self.home_joints is None:
             self.home_joints = self._compute_home()
         self.set_joints(self.home_joints)
-        for j in FINGER_JOINTS:
-            self.p.resetJointState(self.robot, j, 0.04)
-        self.hold_fingers(PANDA_HAND.max_opening, force=20.0)
+        for j in self.kin.finger_joints:
+            self.p.resetJointState(self.robot, j, self.hand.max_opening / 2)
+        self.hold_fingers(self.hand.max_opening, force=20.0)
 
     # ----------------------------------------------------------------------------------- construction
     def _box(self, half, pos, color, mass=0.0):
@@ -130,9 +125,16 @@ class SimWorld:
     def _compute_home(self) -> np.ndarray:
         """Home: hand pointing down, high over the near edge of the workspace, out of the camera's view."""
         ws = self.workspace
-        p_home = transform_points(ws.T_base_task, [[0.0, ws.size / 2, ws.size + 0.25]])[0]
-        q = self.kin.ik(self.top_down(p_home), READY_JOINTS)
-        return READY_JOINTS.copy() if q is None else q
+        ready = self.kin.ready_joints
+        # the highest such pose the arm reaches, over the middle of the near edge, else over its far corner (a
+        # UR cannot hold its wrist over its own base), behind the scene as the camera sees it
+        for x, y in ((0.0, ws.size / 2), (0.0, ws.size)):
+            for up in np.arange(ws.size + 0.25, ws.size - 0.05, -0.05):
+                p_home = transform_points(ws.T_base_task, [[x, y, up]])[0]
+                q = self.kin.ik(self.top_down(p_home), ready)
+                if q is not None:
+                    return q
+        return ready.copy()
 
     @staticmethod
     def top_down(position, yaw: float = 0.0) -> np.ndarray:
@@ -406,45 +408,45 @@ class SimWorld:
 
     # ----------------------------------------------------------------------------------- robot
     def joints(self) -> np.ndarray:
-        return np.array([self.p.getJointState(self.robot, j)[0] for j in ARM_JOINTS])
+        return np.array([self.p.getJointState(self.robot, j)[0] for j in self.kin.arm_joints])
 
     def set_joints(self, q: np.ndarray) -> None:
         """Teleport the arm (set-up only) and hold it there."""
-        for j, v in zip(ARM_JOINTS, q):
+        for j, v in zip(self.kin.arm_joints, q):
             self.p.resetJointState(self.robot, j, float(v))
         self._command_joints(q)
 
     def _command_joints(self, q: np.ndarray) -> None:
         self.p.setJointMotorControlArray(
             self.robot,
-            list(ARM_JOINTS),
+            list(self.kin.arm_joints),
             self.p.POSITION_CONTROL,
             targetPositions=list(map(float, q)),
-            forces=list(ARM_FORCES),
-            positionGains=[0.3] * 7,
+            forces=list(self.kin.forces),
+            positionGains=[0.3] * len(self.kin.arm_joints),
         )
 
     def tcp_pose(self) -> np.ndarray:
-        s = self.p.getLinkState(self.robot, HAND_LINK, computeForwardKinematics=True)
-        return pose(Rotation.from_quat(s[5]), s[4]) @ T_HAND_TCP
+        s = self.p.getLinkState(self.robot, self.kin.tcp_link, computeForwardKinematics=True)
+        return pose(Rotation.from_quat(s[5]), s[4]) @ self.kin.T_link_tcp
 
     def hold_fingers(self, width: float, force: float) -> None:
-        half = float(np.clip(width / 2, 0.0, PANDA_HAND.max_opening / 2))
+        half = float(np.clip(width / 2, 0.0, self.hand.max_opening / 2))
         self.p.setJointMotorControlArray(
             self.robot,
-            list(FINGER_JOINTS),
+            list(self.kin.finger_joints),
             self.p.POSITION_CONTROL,
             targetPositions=[half, half],
             forces=[force, force],
         )
 
     def finger_width(self) -> float:
-        return float(sum(self.p.getJointState(self.robot, j)[0] for j in FINGER_JOINTS))
+        return float(sum(self.p.getJointState(self.robot, j)[0] for j in self.kin.finger_joints))
 
     def finger_contacts(self) -> set[int]:
         """Bodies touching either finger."""
         out = set()
-        for j in FINGER_JOINTS:
+        for j in self.kin.finger_joints:
             out |= {c[2] for c in self.p.getContactPoints(bodyA=self.robot, linkIndexA=j)}
         out.discard(self.robot)
         return out
