@@ -179,8 +179,8 @@ def _eye_to_hand_poses(cell, spec: BoardSpec, guess: np.ndarray, n: int, seed: i
 
 
 def _warn_small_board(spec: BoardSpec, fx: float, band: tuple[float, float], min_px: float = 25.0) -> None:
-    """A board whose squares are small in the image calibrates worse (2-10 mm in the 0.7 m sim with 30 mm
-    squares at 0.75-0.95 m, under 1.2 mm with 60 mm ones): say so before anything moves."""
+    """A board whose squares are small in the image calibrates worse (in the 0.7 m sim, 10 mm off with 30 mm
+    squares at 0.75-0.95 m, under 1.2 mm with 60 mm ones at 0.95-1.15 m): say so before anything moves."""
     px = fx * spec.square_length / ((band[0] + band[1]) / 2)
     if px < min_px:
         log.warning(

@@ -147,6 +147,16 @@ class Camera(Device):
         """One RGB-D frame, depth aligned to colour. Raises DriverError on a timeout or a dropped frame."""
 
 
+@dataclass(frozen=True)
+class Motion:
+    """One motion of a planned sequence: `kind` "joint" (move_joint_to), "line" (move_linear),
+    "line-or-joint" (a straight line, else a joint move) or "home" (`T` None); `stage` names it in a refusal."""
+
+    stage: str
+    kind: str
+    T: np.ndarray | None = None
+
+
 class Arm(Device):
     """Capabilities a driver may have are declared here with their "not available" default: `trace` (TCP
     positions sampled while moving), `forward_kinematics` (None: cannot), `acceleration` and
@@ -175,6 +185,17 @@ class Arm(Device):
     def home_pose(self) -> np.ndarray | None:
         """T_base_tcp where `home` goes, where the driver knows it before moving (None: it does not)."""
         return None
+
+    def check_motions(self, motions: list[Motion]) -> str:
+        """Why the sequence cannot be run from here ("stage: why"; "" when it can), before its first motion.
+        The default checks each target from the current joints; an arm with a kinematic model follows the
+        joints through the whole sequence, straight lines included, as the motions would."""
+        for m in motions:
+            if m.T is not None:
+                why = self.why_unreachable(m.T)
+                if why:
+                    return f"{m.stage}: {why}"
+        return ""
 
     def forward_kinematics(self, q: np.ndarray) -> np.ndarray | None:
         """T_base_tcp at joint angles `q`; None where the driver cannot compute it (then joint targets

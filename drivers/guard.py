@@ -26,6 +26,7 @@ CALLS = {
         "set_tool",
         "why_unreachable",
         "home_pose",
+        "check_motions",
     ),
     "gripper": ("connect", "disconnect", "activate", "open", "grasp", "width"),
 }

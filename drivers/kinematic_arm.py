@@ -16,9 +16,18 @@ import numpy as np
 from targo.core.errors import UnreachableError
 from targo.core.geometry import invert, rounded
 from targo.core.options import option
-from targo.drivers.base import Arm
+from targo.drivers.base import Arm, Motion
 from targo.drivers.context import DriverContext
-from targo.drivers.ur_kinematics import HOME_JOINTS, JOINTS, UR_MODELS, URModel, check_line, forward, solve
+from targo.drivers.ur_kinematics import (
+    HOME_JOINTS,
+    JOINTS,
+    UR_MODELS,
+    URModel,
+    check_line,
+    check_sequence,
+    forward,
+    solve,
+)
 
 log = logging.getLogger(__name__)
 
@@ -82,6 +91,9 @@ class KinematicArm(Arm):
         if T.shape != (4, 4) or not np.isfinite(T).all():
             return "the pose is not a finite 4x4 matrix"
         return self._solve(T, self.q).why
+
+    def check_motions(self, motions: list[Motion]) -> str:
+        return check_sequence(self.model, self.T_flange_tcp, self.q, motions, self.home_joints, self.wrist_margin)
 
     def tcp_pose(self) -> np.ndarray:
         return self.forward_kinematics(self.q)

@@ -25,7 +25,7 @@ from targo.core.cell import Container, Workspace
 from targo.core.errors import ConfigError, SafetyLimitError, UnreachableError
 from targo.core.geometry import rigid_violation, rounded, transform_points
 from targo.core.options import key_name
-from targo.drivers.base import Arm, GraspState, Gripper
+from targo.drivers.base import Arm, GraspState, Gripper, Motion
 
 
 @dataclass(frozen=True)
@@ -232,6 +232,15 @@ class SafeArm(Arm):
     def why_unreachable(self, T_base_tcp: np.ndarray) -> str:
         """The motion limits' refusals first, then the arm's."""
         return "; ".join(self.limits.violations(T_base_tcp)) or self.arm.why_unreachable(T_base_tcp)
+
+    def check_motions(self, motions: list[Motion]) -> str:
+        """Every target against the motion limits first, then the arm's check of the whole sequence."""
+        for m in motions:
+            if m.T is not None:
+                why = self.limits.violations(m.T)
+                if why:
+                    return f"{m.stage}: " + "; ".join(why)
+        return self.arm.check_motions(motions)
 
     # --------------------------------------------------------------- checked motion
     def _check_pose(self, T: np.ndarray) -> None:

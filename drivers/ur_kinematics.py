@@ -279,6 +279,39 @@ def check_line(
     return q, "", path
 
 
+def check_sequence(
+    model: URModel,
+    T_flange_tcp: np.ndarray,
+    q0: np.ndarray,
+    motions,
+    home: np.ndarray | None,
+    wrist_margin: float = math.radians(5.0),
+) -> str:
+    """Follow the joints from q0 through `motions` (targo.drivers.base.Motion): a joint move takes the IK
+    solution nearest the joints before it, a straight line is checked along its length (`check_line`), home
+    goes to `home`. "stage: why" for the first that the arm cannot make, "" when it can make them all."""
+    T_tcp_flange = np.linalg.inv(T_flange_tcp)
+    q = np.asarray(q0, float)
+    for m in motions:
+        if m.kind == "home":
+            if home is None:
+                return f"{m.stage}: the arm has no home joints"
+            q = np.asarray(home, float)
+            continue
+        if m.kind in ("line", "line-or-joint"):
+            q_end, why, _ = check_line(model, T_flange_tcp, q, m.T, wrist_margin)
+            if q_end is not None:
+                q = q_end
+                continue
+            if m.kind == "line":
+                return f"{m.stage}: {why}"
+        sol = solve(model, np.asarray(m.T, float) @ T_tcp_flange, q, wrist_margin)
+        if sol.q is None:
+            return f"{m.stage}: {sol.why}"
+        q = sol.q
+    return ""
+
+
 def urdf(
     model: URModel, T_flange_tcp: np.ndarray | None = None, radius: float = 0.045, tool: str = "", extra: str = ""
 ) -> str:

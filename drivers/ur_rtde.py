@@ -20,9 +20,9 @@ from scipy.spatial.transform import Rotation
 
 from targo.core.errors import ConfigError, ConnectionLost, DriverError, ProtectiveStop, UnreachableError
 from targo.core.options import option
-from targo.drivers.base import Arm
+from targo.drivers.base import Arm, Motion
 from targo.drivers.context import DriverContext
-from targo.drivers.ur_kinematics import JOINTS, UR_MODELS, check_line, solve
+from targo.drivers.ur_kinematics import JOINTS, UR_MODELS, check_line, check_sequence, solve
 
 log = logging.getLogger(__name__)
 
@@ -198,6 +198,16 @@ class URArm(Arm):
 
     def reachable(self, T_base_tcp: np.ndarray) -> bool:
         return not self.why_unreachable(T_base_tcp)
+
+    def check_motions(self, motions: list[Motion]) -> str:
+        """Each target past the controller's checks, then (with `model`) the whole sequence on the model."""
+        why = super().check_motions(motions)
+        if why or self.model is None:
+            return why
+        why = check_sequence(
+            self.model, self.T_flange_tcp, self.joint_positions(), motions, self.home_joints, self.wrist_margin
+        )
+        return f"{self.model.name}: {why}" if why else ""
 
     def _refuse(self, T: np.ndarray, why: str) -> UnreachableError:
         return UnreachableError(f"{self.name}: pose at {np.round(np.asarray(T)[:3, 3], 3).tolist()}: {why}")

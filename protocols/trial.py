@@ -23,7 +23,7 @@ from targo.core.errors import DriverError, NoGraspError, NotReadyError, TargoErr
 from targo.core.geometry import pose, rotation_angle
 from targo.core.interrupts import STOP_REQUESTED, check_stop
 from targo.core.levels import level_range
-from targo.drivers.base import GraspState
+from targo.drivers.base import GraspState, Motion
 from targo.drivers.cell import Cell
 from targo.drivers.safety import SafeArm
 from targo.models.perception.clouds import fuse_frames, object_pixels, observe, task_points
@@ -136,11 +136,25 @@ def _grasp_row(T_task_grasp: np.ndarray) -> list[float]:
     return [round(float(v), 5) for v in (*T_task_grasp[:3, 3], *q)]
 
 
-def choose_executable(cell: Cell, grasps, opts: TrialOptions):
-    """The best grasp (or its pi-flipped twin) whose every waypoint the arm can reach: (grasp, waypoints).
+def trial_motions(waypoints: dict[str, np.ndarray]) -> list[Motion]:
+    """The motions `execute` makes, in order, for the arm to check before the first (`Arm.check_motions`)."""
+    return [
+        Motion("pre_grasp", "joint", waypoints["above"]),
+        Motion("pre_grasp", "line-or-joint", waypoints["pre"]),
+        Motion("approach", "line", waypoints["grasp"]),
+        Motion("lift", "line", waypoints["lift"]),
+        Motion("place", "joint", waypoints["drop"]),
+        Motion("home", "home"),
+    ]
 
-    Of the two twins, the one needing less wrist rotation from the current (home) TCP goes first: it keeps
-    the wrist joint away from its limits along the approach.
+
+def choose_executable(cell: Cell, grasps, opts: TrialOptions):
+    """The best grasp (or its pi-flipped twin) whose whole motion the arm can make: (grasp, waypoints).
+
+    Every waypoint is checked against the motion limits, and the sequence (above, pre-grasp, approach, lift,
+    over the container, home) against the arm's model before anything moves. Of the two twins, the one
+    needing less wrist rotation from the current (home) TCP goes first: it keeps the wrist joint away from
+    its limits along the approach.
     """
     T_bt = cell.workspace.T_base_task
     R_now = cell.arm.tcp_pose()[:3, :3]
@@ -164,8 +178,10 @@ def choose_executable(cell: Cell, grasps, opts: TrialOptions):
                 "lift": T_lift,
                 "drop": drop_pose(cell, opts, T_lift[2, 3]),
             }
-            if all(cell.arm.reachable(T) for T in waypoints.values()):
+            why = cell.arm.check_motions(trial_motions(waypoints))
+            if not why:
                 return cand, waypoints
+            log.debug("grasp %.2f refused: %s", cand.score, why)
     return None, None
 
 

@@ -1,17 +1,20 @@
 """Write examples/replay-0.7/: recorded frames of a 0.7 m scene for the replay example cell.
 
 A seeded scene of the simulated 0.7 m cell, captured three times through a depth camera's noise (sigma
-growing with depth, flying pixels and holes at edges), the camera's pose as an eye-to-hand calibration file,
-and scene.json: the objects, the target, its centre (task frame) and the pixel an operator clicks on it. The same command writes the
-same files (the seed fixes the scene and the noise).
+growing with depth, flying pixels and holes at edges), and scene.json: the objects, the target, its centre
+(task frame) and the pixel an operator clicks on it. Then the camera's calibration as a lab makes it:
+`targo calibrate` in the same layout with the lab's arm (examples/sim-0.7.toml: a UR5e with a 2F-85, the
+60 mm board), its detections kept in calibration_samples/samples.json (without the images) so that
+`targo calibrate --from-samples` reproduces calibration.json, and its error against the camera the frames
+were rendered from. The same command writes the same files (the seed fixes the scene, the noise and the
+calibration poses).
 
-    python scripts/make_replay_example.py [--out examples/replay-0.7] [--seed 4]
+    python scripts/make_replay_example.py [--out examples/replay-0.7] [--seed 4] [--calibration-only]
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import json
 from pathlib import Path
 
@@ -34,7 +37,44 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", type=Path, default=Path("examples/replay-0.7"))
     ap.add_argument("--seed", type=int, default=4)
+    ap.add_argument("--calibration-only", action="store_true", help="keep the frames, calibrate again")
     a = ap.parse_args()
+    if not a.calibration_only:
+        write_frames(a)
+    write_calibration_example(a.out)
+
+
+def write_calibration_example(out: Path) -> None:
+    """calibration.json and calibration_samples/ from a calibration in the 0.7 m sim with the UR5e."""
+    from targo.calibration.board import BoardSpec
+    from targo.calibration.calibrate import calibrate_cell
+    from targo.calibration.files import save_samples, write_calibration
+    from targo.protocols.cell_config import build_cell, load_config
+
+    config = load_config(Path(__file__).resolve().parent.parent / "examples" / "sim-0.7.toml")
+    g = config.guesses
+    spec = BoardSpec(square_length=g["board_square"], marker_length=g["board_marker"])
+    with build_cell(config, seed=0) as cell:
+        run = calibrate_cell(cell, spec, "eye-to-hand", 15, 0, guesses=g)
+        intr = cell.camera.intrinsics.to_dict()
+    for sample in run.samples:
+        sample.gray = None  # the detections re-solve; the images stay out of the example
+    save_samples(out / "calibration_samples", run.samples, mode="eye-to-hand", intrinsics=intr, board=spec.to_dict())
+    write_calibration(
+        out / "calibration.json",
+        mode="eye-to-hand",
+        solution=run.solution,
+        intrinsics=intr,
+        board=spec.to_dict(),
+        samples=run.samples,
+        cell="replay-0.7",
+        rejected=run.rejected,
+        ground_truth_error=run.ground_truth_error,
+    )
+    print(json.dumps({"calibration": run.solution.best.method, "error_against_the_camera": run.ground_truth_error}))
+
+
+def write_frames(a: argparse.Namespace) -> None:
     ws = Workspace().resized(0.7)
     world = SimWorld(SimConfig(workspace=ws, depth_noise=NOISE, seed=a.seed))
     try:
@@ -45,22 +85,6 @@ def main() -> None:
         frames = [RGBDFrame(rgb, world.noisy_depth(clean), world.intrinsics, float(k)) for k in range(3)]
         a.out.mkdir(parents=True, exist_ok=True)
         save_frames(a.out / "frames.npz", frames)
-        (a.out / "calibration.json").write_text(
-            json.dumps(
-                {
-                    "schema": 1,
-                    "kind": "targo-hand-eye",
-                    "mode": "eye-to-hand",
-                    "transform": np.round(world.T_base_cam, 9).tolist(),
-                    "created_at": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-                    "cell": "replay-0.7",
-                    "intrinsics": world.intrinsics.to_dict(),
-                    "note": "the simulated camera's true pose (the frames were rendered there)",
-                },
-                indent=2,
-            )
-            + "\n"
-        )
         x, y = operator_click(seg == target)
         names = [world.bodies[u].spec.name for u in uids]
         lo, hi = world.aabb(target)

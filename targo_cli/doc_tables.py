@@ -3,6 +3,7 @@ docs/, `--check` says which differ (and exits 1). Each sits between `<!-- NAME -
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import sys
@@ -43,7 +44,33 @@ def arms_markdown() -> str:
     return "\n".join(lines) + "\n"
 
 
+RESULTS = Path(__file__).resolve().parent.parent / "benchmarks" / "results"
+
+
+def calibration_markdown(result: str) -> Callable[[], str]:
+    """Per-method error of a `benchmarks/calibration_accuracy.py` result file (mean / worst over its runs)."""
+
+    def make() -> str:
+        doc = json.loads((RESULTS / result).read_text())
+        lines = ["| method | translation mm | rotation ° | reprojection px (mean) |", "|---|---|---|---|"]
+        for method, m in doc["methods"].items():
+            t, r, px = m["translation_mm"], m["rotation_deg"], m["reprojection_px"]
+            lines.append(
+                f"| {method} | {t['mean']:.2f} / {t['max']:.2f} | {r['mean']:.3f} / {r['max']:.3f} | {px['mean']:.2f} |"
+            )
+        kept, methods = doc["kept"], ", ".join(k["method"] for k in doc["kept_method"])
+        t, r = kept["translation_mm"], kept["rotation_deg"]
+        lines.append(
+            f"| **kept ({methods})** | **{t['mean']:.2f} / {t['max']:.2f}** | **{r['mean']:.3f} / {r['max']:.3f}** | |"
+        )
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
 TABLES: dict[str, Callable[[], str]] = {
+    "calibration-0.3m": calibration_markdown("calibration_accuracy_0.3m_2026-12-24.json"),
+    "calibration-0.7m": calibration_markdown("calibration_accuracy_0.7m_ur5e_2026-12-24.json"),
     "grippers": grippers_markdown,
     "arms": arms_markdown,
     "driver-options": options_markdown,

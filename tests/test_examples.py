@@ -58,6 +58,22 @@ def test_the_sim_examples_run_a_trial(tmp_path, example, size):
         assert all(0.0 <= v <= size for v in xyz[:2])
 
 
+def test_the_replay_examples_calibration_is_reproduced_from_its_samples(tmp_path):
+    """calibration.json is what `targo calibrate` found in the 0.7 m sim with the UR5e (the
+    `scripts/make_replay_example.py` run); re-solving its kept detections gives the same transform, and the
+    file's error against the camera the frames were rendered from is inside the 2 mm / 0.3 deg aim."""
+    shipped = json.loads((EXAMPLES / "replay-0.7" / "calibration.json").read_text())
+    p = targo(
+        "calibrate", "--from-samples", EXAMPLES / "replay-0.7" / "calibration_samples", "--out", tmp_path / "c.json"
+    )
+    assert p.returncode == 0, p.stderr
+    again = json.loads((tmp_path / "c.json").read_text())
+    assert np.allclose(again["transform"], shipped["transform"], atol=1e-9)
+    assert again["method"] == shipped["method"]
+    err = shipped["ground_truth_error"]
+    assert err["translation_mm"] < 2.0 and err["rotation_deg"] < 0.3
+
+
 def test_the_replay_example_dry_runs_with_targo_net_against_the_gripper_emulator(tmp_path, rerun_env):
     """The paper's 0.7 m cell rehearsed: recorded frames, the Robotiq emulator over Modbus TCP, the
     kinematic arm; TARGO-Net plans on the prompted target, every motion is checked and recorded, none sent."""

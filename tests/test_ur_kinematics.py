@@ -120,3 +120,28 @@ def test_straight_lines_are_solved_along_their_length():
     arm.move_linear(pose(down, (0.2, -0.2, 0.3)))
     with pytest.raises(UnreachableError, match="of the way"):
         arm.move_linear(pose(down, (-0.2, 0.2, 0.3)))
+
+
+def test_a_trials_whole_motion_is_checked_on_the_model_before_the_first():
+    """Each target alone is reachable, but the straight approach between two of them passes the wrist
+    singularity: the sequence check follows the joints and names the stage; the same targets as joint moves
+    pass."""
+    from targo.drivers.base import Motion
+
+    arm = _arm()
+    model = arm.model
+    down = Rotation.from_euler("x", math.pi).as_matrix()
+    far, near = np.eye(4), np.eye(4)
+    far[:3, :3] = near[:3, :3] = down
+    far[:3, 3], near[:3, 3] = (0.5, 0.15, 0.3), (0.5, 0.15, 0.12)
+    fine = [Motion("pre_grasp", "joint", far), Motion("approach", "line", near), Motion("home", "home")]
+    assert arm.check_motions(fine) == ""
+    # a line that runs the wrist over the base's axis
+    over = near.copy()
+    over[:3, 3] = (-0.4, 0.1, 0.12)
+    assert arm.why_unreachable(over) == ""  # reachable on its own, as a joint move
+    why = arm.check_motions([Motion("pre_grasp", "joint", far), Motion("approach", "line", over)])
+    assert why.startswith("approach: the line ") and ("shoulder" in why or "swing" in why), why
+    assert arm.check_motions([Motion("pre_grasp", "joint", far), Motion("approach", "joint", over)]) == ""
+    assert arm.check_motions([Motion("pre_grasp", "line-or-joint", over)]) == ""  # falls back to a joint move
+    assert model.name == "ur5e"

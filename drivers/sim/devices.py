@@ -13,7 +13,17 @@ import numpy as np
 from targo.core.errors import CameraTimeout, ConnectionLost, GripperFault, ProtectiveStop, UnreachableError
 from targo.core.gripper import GeometryOverrides
 from targo.core.options import option
-from targo.drivers.base import GEOMETRY_HELP, Arm, Camera, FrameTruth, GraspState, Gripper, Intrinsics, RGBDFrame
+from targo.drivers.base import (
+    GEOMETRY_HELP,
+    Arm,
+    Camera,
+    FrameTruth,
+    GraspState,
+    Gripper,
+    Intrinsics,
+    Motion,
+    RGBDFrame,
+)
 from targo.drivers.context import DriverContext
 from targo.drivers.sim.panda import T_TCP_WRIST_CAM
 
@@ -161,6 +171,9 @@ class SimArm(Arm):
         if T.shape != (4, 4) or not np.isfinite(T).all():
             return "the pose is not a finite 4x4 matrix"
         return self.world.kin.why_unreachable(T, self.world.joints())
+
+    def check_motions(self, motions: list[Motion]) -> str:
+        return self.world.kin.check_motions(self.world.joints(), motions, self.world.home_joints)
 
     def move_linear(self, T_base_tcp: np.ndarray, speed: float = 0.1) -> None:
         self._motion()

@@ -18,7 +18,7 @@ from targo.core.geometry import invert, pose
 from targo.core.gripper import GRIPPER_MODELS, PANDA_HAND, GripperGeometry
 from targo.drivers.sim import panda
 from targo.drivers.sim.hand import fingers_xml, palm_xml
-from targo.drivers.ur_kinematics import HOME_JOINTS, UR_MODELS, URModel, forward, solve
+from targo.drivers.ur_kinematics import HOME_JOINTS, UR_MODELS, URModel, check_sequence, forward, solve
 from targo.drivers.ur_kinematics import urdf as ur_urdf
 
 ARM_MODELS = ("panda", *UR_MODELS)
@@ -61,6 +61,16 @@ class SimRobot(abc.ABC):
     @abc.abstractmethod
     def why_unreachable(self, T_base_tcp: np.ndarray, q_seed: np.ndarray) -> str:
         """Why the pose cannot be reached from q_seed ("" when it can)."""
+
+    def check_motions(self, q0: np.ndarray, motions: list, home: np.ndarray | None) -> str:
+        """Why the sequence cannot be run from q0 ("stage: why"; "" when it can): each target on its own
+        here; a model with analytic IK follows the joints through it."""
+        for m in motions:
+            if m.T is not None:
+                why = self.why_unreachable(m.T, q0)
+                if why:
+                    return f"{m.stage}: {why}"
+        return ""
 
     def grip_links(self) -> tuple[int, ...]:
         """The links whose friction is the fingers' (the fingers and the link they hang from)."""
@@ -145,6 +155,9 @@ class URRobot(SimRobot):
 
     def why_unreachable(self, T_base_tcp: np.ndarray, q_seed: np.ndarray) -> str:
         return self._solve(T_base_tcp, q_seed).why
+
+    def check_motions(self, q0: np.ndarray, motions: list, home: np.ndarray | None) -> str:
+        return check_sequence(self.model, self.T_flange_tcp, q0, motions, home, self.wrist_margin)
 
 
 def sim_robot(arm: str, hand: GripperGeometry | None = None) -> SimRobot:
