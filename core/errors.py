@@ -75,3 +75,7 @@ class ClusterError(TargoError):
 class PlannerError(TargoError):
     """A planner (built-in or a plugin) raised, or returned something that is not a Plan: the trial is aborted
     with this one line, a benchmark records the case as a planner error and goes on."""
+
+
+class StoppedByOperator(TargoError):
+    """The operator said stop at the go / stop step: nothing moved towards the grasp."""

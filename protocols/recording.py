@@ -37,6 +37,7 @@ STAGES = (
     "occlusion",
     "perceive",
     "plan",
+    "go",
     "pre_grasp",
     "approach",
     "close",

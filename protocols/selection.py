@@ -70,6 +70,32 @@ class Selection:
         return d
 
 
+def prompt_grid(rgb: np.ndarray, step: int = 50) -> np.ndarray:
+    """The frame (RGB) with a labelled pixel grid every `step` px, as BGR for a PNG: an operator without a
+    viewer reads a prompt's coordinates off it."""
+    import cv2
+
+    img = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)
+    h, w = img.shape[:2]
+    for x in range(0, w, step):
+        cv2.line(img, (x, 0), (x, h - 1), (0, 255, 255) if x % (2 * step) == 0 else (0, 160, 160), 1)
+        cv2.putText(img, str(x), (x + 2, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 255, 255), 1, cv2.LINE_AA)
+    for y in range(0, h, step):
+        cv2.line(img, (0, y), (w - 1, y), (0, 255, 255) if y % (2 * step) == 0 else (0, 160, 160), 1)
+        cv2.putText(img, str(y), (2, y + 12), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 255, 255), 1, cv2.LINE_AA)
+    return img
+
+
+def write_prompt_grid(path: Path, rgb: np.ndarray, step: int = 50) -> Path:
+    """`prompt_grid` written as a PNG at `path` (its folder made); the path."""
+    import cv2
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), prompt_grid(rgb, step)):
+        raise OSError(f"could not write {path}")
+    return path
+
+
 def select_target(cell, frame, prompt: Prompt, segmenter) -> Selection:
     """Segment the prompted object and estimate its occlusion (needs the camera pose: sim or calibrated)."""
 

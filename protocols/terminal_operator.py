@@ -1,14 +1,17 @@
 """The person at a real cell, asked on the terminal: set the scene, type the prompt (the frame is in the
-rerun viewer), rearrange when the estimated occlusion is outside the level, and judge the trial."""
+rerun viewer, or in a PNG with a pixel grid when there is none), rearrange when the estimated occlusion is
+outside the level, say go or stop on the chosen grasp, and judge the trial."""
 
 from __future__ import annotations
 
+from itertools import count
+from pathlib import Path
 from typing import Callable
 
 from targo.core.errors import TargoError
 from targo.models.perception.segmentation import SegmentationError
-from targo.protocols.selection import parse_typed
-from targo.protocols.trial import Judgement, Operator, SceneInfo
+from targo.protocols.selection import parse_typed, write_prompt_grid
+from targo.protocols.trial import GraspReview, Judgement, Operator, SceneInfo
 
 REASONS = ("empty grasp", "dropped", "wrong object", "grasped another object", "other")
 
@@ -25,10 +28,14 @@ class TerminalOperator(Operator):
         viewer=None,
         accept_level_mismatch: bool = False,
         tries: int = 3,
+        frames_dir: Path | None = None,
     ):
+        """`frames_dir`: where each prompt's frame goes as a PNG with a pixel grid when there is no `viewer`."""
         self._ask, self.say, self.viewer = ask, say, viewer
         self.accept_level_mismatch = accept_level_mismatch
         self.tries = tries
+        self.frames_dir = frames_dir
+        self._frames = count(1)
 
     def ask(self, question: str) -> str:
         try:
@@ -51,6 +58,12 @@ class TerminalOperator(Operator):
     def prompt(self, cell, frame):
         if self.viewer is not None:
             self.viewer.frame(frame)
+        elif self.frames_dir is not None:
+            try:
+                path = write_prompt_grid(self.frames_dir / f"frame-{next(self._frames):03d}.png", frame.rgb)
+                self.say(f"The frame, with a pixel grid every 50 px: {path}")
+            except OSError as e:
+                self.say(f"  (the frame could not be written: {e})")
         H, W = frame.depth.shape
         for attempt in range(self.tries):
             text = self.ask(f"Prompt on the {W}x{H} frame: point X,Y or box X0,Y0,X1,Y1: ")
@@ -73,6 +86,11 @@ class TerminalOperator(Operator):
             "scene and press Enter, or type 'accept' to record it anyway: "
         )
         return "accept" if answer.lower() == "accept" else "rearrange"
+
+    def confirm_grasp(self, cell, review: GraspReview) -> bool:
+        for line in review.lines():
+            self.say(line)
+        return self.ask("Execute this grasp? [y/N]: ").lower() in ("y", "yes")
 
     def judge(self, cell, grasp_state):
         for _ in range(self.tries):

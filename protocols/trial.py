@@ -19,7 +19,14 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from targo.core.errors import DriverError, NoGraspError, NotReadyError, TargoError, UnreachableError
+from targo.core.errors import (
+    DriverError,
+    NoGraspError,
+    NotReadyError,
+    StoppedByOperator,
+    TargoError,
+    UnreachableError,
+)
 from targo.core.geometry import pose, rotation_angle
 from targo.core.interrupts import STOP_REQUESTED, check_stop
 from targo.core.levels import level_range
@@ -73,6 +80,36 @@ class Judgement:
     reason: str = ""
 
 
+STOPPED = "stopped by the operator"  # the failure reason of a trial the operator stopped at go / stop
+
+
+@dataclass(frozen=True)
+class GraspReview:
+    """What the operator sees before the arm moves to the grasp: the mask, the estimate against the level,
+    the chosen grasp and the motions that carry it out."""
+
+    mask_score: float
+    mask_pixels: int
+    occlusion_estimate: float
+    level: tuple[float, float] | None
+    grasp_score: float
+    grasp_width: float
+    planner: str
+    checkpoint: str
+    motions: tuple[tuple[str, tuple[float, float, float]], ...]  # (stage, TCP position in the base frame)
+
+    def lines(self) -> list[str]:
+        """The review as the terminal prints it."""
+        level = f" (level {self.level[0]:.1f}-{self.level[1]:.1f})" if self.level else ""
+        path = ", ".join(f"{stage} [{p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}]" for stage, p in self.motions)
+        return [
+            f"mask: {self.mask_pixels} px, score {self.mask_score:.2f}; estimated OL {self.occlusion_estimate:.2f}{level}",
+            f"grasp: score {self.grasp_score:.2f}, width {100 * self.grasp_width:.1f} cm, planner {self.planner}"
+            + (f" ({self.checkpoint})" if self.checkpoint else ""),
+            f"motion: {path}, then home",
+        ]
+
+
 class Operator:
     """The person at the cell (or the simulator standing in for them)."""
 
@@ -89,6 +126,10 @@ class Operator:
         """After the occlusion estimate: "ok", "accept" (outside the level, recorded and flagged) or
         "rearrange" (capture again). The sim's scenes are drawn on the exact OL, so it says "ok"."""
         return "ok"
+
+    def confirm_grasp(self, cell: Cell, review: GraspReview) -> bool:
+        """Go (True) or stop (False) before the arm moves to the grasp; the sim always goes."""
+        return True
 
     def after_close(self, cell: Cell, grasp_state) -> None:
         """Called once the gripper has closed (the sim notes what the fingers touch)."""
@@ -214,10 +255,16 @@ def run_trial(
     try:
         trial.set_up()
         trial.see()
-        trial.execute(trial.plan())
+        waypoints = trial.plan()
+        trial.go_or_stop(waypoints)
+        trial.execute(waypoints)
         trial.judge()
     except NoGraspError:
         trial.no_grasp()
+    except StoppedByOperator as e:
+        trial.row.outcome, trial.row.failure_reason = "aborted", STOPPED
+        trial.rec.event("go", str(e), "WARN")
+        _safe_home(cell)
     except UnreachableError as e:
         trial.unreachable(e)
     except DriverError as e:
@@ -326,7 +373,8 @@ class _Trial:
         self.T_task_cam = cell.T_task_cam
         with stage("segment"):
             allowed = object_pixels(task_points(frame.depth, frame.intrinsics, self.T_task_cam), cell.workspace)
-            self.mask = self.segmenter.segment(frame, prompt, allowed).mask
+            result = self.segmenter.segment(frame, prompt, allowed)
+            self.mask, self.mask_score = result.mask, float(result.score)
         iou = self.operator.mask_iou(frame, self.mask)
         row.mask_iou = round(iou, 4) if iou is not None else ""
         rec.set_stage("segment")
@@ -334,6 +382,7 @@ class _Trial:
         with stage("occlusion"):
             estimate = estimate_occlusion(frame.depth, frame.intrinsics, self.T_task_cam, self.mask, cell.workspace)
         row.occlusion_estimate = round(estimate.level, 4)
+        self.estimate = estimate.level
         rec.summary(estimated_OL=f"{estimate.level:.3f}")
         if self.scene.occlusion_level is None:  # a real cell: the estimate is the trial's OL
             row.occlusion_level, row.occlusion_source = row.occlusion_estimate, "estimate"
@@ -381,7 +430,31 @@ class _Trial:
         if chosen is None or waypoints is None:
             raise UnreachableError("unreachable")
         self.row.grasp_pose, self.row.grasp_width = _grasp_row(chosen.T_task_grasp), round(chosen.width, 4)
+        self.chosen = chosen
         return waypoints
+
+    def go_or_stop(self, waypoints: dict[str, np.ndarray]) -> None:
+        """The operator's go / stop on the chosen grasp, before anything moves towards it."""
+        review = GraspReview(
+            mask_score=self.mask_score,
+            mask_pixels=int(self.mask.sum()),
+            occlusion_estimate=self.estimate,
+            level=self.level,
+            grasp_score=float(self.chosen.score),
+            grasp_width=float(self.chosen.width),
+            planner=self.opts.planner,
+            checkpoint=_weights(self.planner.provenance()),
+            motions=tuple(
+                (m.stage, (float(m.T[0, 3]), float(m.T[1, 3]), float(m.T[2, 3])))
+                for m in trial_motions(waypoints)
+                if m.T is not None
+            ),
+        )
+        with self.stage("go"):
+            go = self.operator.confirm_grasp(self.cell, review)
+        self.rec.event("go", "the operator said go" if go else "the operator said stop")
+        if not go:
+            raise StoppedByOperator("the operator stopped the trial before the grasp")
 
     def _move(self, name: str, T: np.ndarray, speed: float, joint: bool = False, or_joint: bool = False) -> None:
         """One motion stage; `or_joint`: a joint move where no straight line stays within the limits."""
@@ -497,6 +570,13 @@ class _Trial:
         _finish(self.rec, row, protocol_dir)
         kept = self.recording_path if _kept(row) else None
         return TrialResult(row.to_dict(), kept, self.grasps, error=error, fault=self.fault)
+
+
+def _weights(provenance: dict) -> str:
+    """A planner's weights as the operator reads them: the file and the start of its sha256."""
+    if not provenance:
+        return ""
+    return f"{provenance.get('path', '?')}, sha256 {str(provenance.get('sha256', ''))[:12]}"
 
 
 def _kept(row: TrialRow) -> bool:

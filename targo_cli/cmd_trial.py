@@ -43,7 +43,7 @@ from targo.protocols.protocol import ProtocolRun, protocol_dir, run_trials
 from targo.protocols.selection import SelectionViewer
 from targo.protocols.sim_operator import SimOperator
 from targo.protocols.terminal_operator import TerminalOperator
-from targo.protocols.trial import Operator, TrialOptions, TrialResult
+from targo.protocols.trial import STOPPED, Operator, TrialOptions, TrialResult
 
 # the command's options, one alias each (the signature stays a line per option)
 _Level = Annotated[
@@ -206,7 +206,7 @@ def run_trial(
             if has_display():
                 viewer = SelectionViewer(directory / "prompts" / f"{dt.datetime.now():%Y%m%d-%H%M%S}.rrd", live=True)
             operator: Operator = _terminal_operator(
-                the_cell, console, viewer, accept_level_mismatch, trials, yes, dry_run
+                the_cell, console, viewer, accept_level_mismatch, trials, yes, dry_run, directory / "prompts"
             )
         else:
             operator = SimOperator(catalog(config.objects_dir))
@@ -249,6 +249,7 @@ def _terminal_operator(
     trials: int,
     confirmed: bool,
     dry_run: bool,
+    frames_dir: Path,
 ) -> TerminalOperator:
     """The person at a real cell, asked to confirm before the arm's first motion unless `confirmed`. A dry run
     asks the same question at the same point and answers it itself (nothing moves), so a rehearsed script of
@@ -257,6 +258,7 @@ def _terminal_operator(
         viewer=viewer,
         accept_level_mismatch=accept_level_mismatch,
         say=lambda text: console.print(text, highlight=False, soft_wrap=True),
+        frames_dir=None if viewer is not None else frames_dir,
     )
     question = f"The arm will move: {cell.limits.describe()}. Type yes to start {trials} trial(s): "
     if dry_run:
@@ -330,7 +332,8 @@ def _report(
     level: str | None,
     planner: str,
 ) -> None:
-    """What the run did, where its rows and recordings are; exit 3 when a trial aborted or lost its recording."""
+    """What the run did, where its rows and recordings are; exit 3 when a trial aborted (other than by the
+    operator's stop) or lost its recording."""
     run = ProtocolRun(logs, protocol)
     ok = sum(r.row["outcome"] == "success" for r in results)
     if as_json:
@@ -368,7 +371,9 @@ def _report(
             "their rows say so",
             soft_wrap=True,
         )
-    if any(r.row["outcome"] == "aborted" for r in results) or missing:
+    # an operator's stop is a decision, not a fault: it alone does not fail the run
+    faults = [r for r in results if r.row["outcome"] == "aborted" and r.row["failure_reason"] != STOPPED]
+    if faults or missing:
         raise typer.Exit(code=exit_codes.DEVICE)
 
 

@@ -18,7 +18,7 @@ from targo.core.errors import (
 OK = 0
 QUIT = 1  # the operator quit at a prompt
 BAD_INPUT = 2  # a config, command-line value, name or file that cannot be used; nothing was done
-DEVICE = 3  # a device failed or the arm cannot reach a pose; a trial ended aborted or its row could not be
+DEVICE = 3  # a device failed or the arm cannot reach a pose; a trial ended aborted (not by the operator's stop) or its row could not be
 # written; a driver check failed;
 # cluster tasks failed after their retries
 LIMIT = 4  # a motion command outside the motion limits (nothing sent); a calibration check that failed
@@ -49,7 +49,7 @@ CODE_DOCS: tuple[tuple[int, str], ...] = (
     (
         DEVICE,
         "a device failed or the arm cannot reach a pose (`DriverError`, `UnreachableError`; any exception "
-        "out of a driver or plugin is one, naming the driver and the call); a trial ended aborted; a trial's "
+        "out of a driver or plugin is one, naming the driver and the call); a trial ended aborted (not by the operator's stop at go / stop); a trial's "
         "recording or row could not be written (`RowNotWritten`: the line says the trial's outcome); `drivers check` "
         "found a failure; a Ray cluster did not answer or its tasks failed after their retries (`ClusterError`)",
     ),

@@ -91,7 +91,7 @@ def test_the_replay_example_dry_runs_with_targo_net_against_the_gripper_emulator
         x, y = scene["click"]
         p = subprocess.run(
             [*TARGO, "run-trial", "--cell", cfg, "--dry-run", "--logs", tmp_path / "logs", "--protocol", "rehearsal"],
-            input=f"{','.join(scene['objects'])}\n{scene['target']}\n\n{x},{y}\n",
+            input=f"{','.join(scene['objects'])}\n{scene['target']}\n\n{x},{y}\ny\n",
             capture_output=True,
             text=True,
             env=rerun_env,

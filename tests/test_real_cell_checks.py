@@ -196,7 +196,7 @@ def test_a_real_cell_trial_with_the_terminal_operator(replay_cell, tmp_path):
     import csv
 
     cfg, log, env, (x, y) = replay_cell
-    answers = f"yes\ntea_box,can,bottle,duck,hex_tall\ntarget\n\n{x},{y}\n\n{x},{y}\naccept\nn\n1\n"
+    answers = f"yes\ntea_box,can,bottle,duck,hex_tall\ntarget\n\n{x},{y}\n\n{x},{y}\naccept\ny\nn\n1\n"
     p = subprocess.run(
         [*TARGO, "run-trial", "--cell", cfg, "--level", "hard", "--logs", tmp_path / "logs", "--no-record"],
         input=answers,
@@ -218,6 +218,40 @@ def test_a_real_cell_trial_with_the_terminal_operator(replay_cell, tmp_path):
     assert moves[0] == "activate" and "grasp" in moves and "move_linear" in moves
 
 
+def test_the_operator_sees_the_frame_and_the_grasp_and_can_stop_before_the_arm_moves(replay_cell, tmp_path):
+    """No viewer: the frame is written as a PNG with a pixel grid, and the run says where. After the plan the
+    operator reads the mask's score, the estimate, the grasp's score and width and the motion, and answers
+    the go / stop question: "n" records the trial as aborted by the operator and nothing moves to the grasp."""
+    import csv
+
+    import cv2
+
+    cfg, log, env, (x, y) = replay_cell
+    answers = f"yes\ntea_box,can\ntarget\n\n{x},{y}\nn\n"
+    p = subprocess.run(
+        [*TARGO, "run-trial", "--cell", cfg, "--logs", tmp_path / "logs", "--no-record"],
+        input=answers,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stdout + p.stderr
+    out = " ".join(p.stdout.split())
+    assert "Execute this grasp? [y/N]:" in out
+    assert "mask: " in out and "estimated OL" in out and "grasp: score" in out and "motion: pre_grasp [" in out
+    png = tmp_path / "logs" / "default" / "prompts" / "frame-001.png"
+    assert f"pixel grid every 50 px: {png}" in out
+    image = cv2.imread(str(png))
+    assert image.shape == (480, 640, 3)
+    assert (image[:, 100] == (0, 255, 255)).all(axis=1).mean() > 0.5  # a grid line at x = 100
+    with open(tmp_path / "logs" / "default" / "trials.csv", newline="") as f:
+        (row,) = list(csv.DictReader(f))
+    assert row["outcome"] == "aborted" and row["failure_reason"] == "stopped by the operator", row
+    moves = _moves(log)
+    assert "grasp" not in moves and "move_linear" not in moves and "move_joint_to" not in moves, moves
+
+
 def test_a_real_cell_does_not_move_unless_confirmed(replay_cell, tmp_path):
     cfg, log, env, _ = replay_cell
     p = subprocess.run(
@@ -237,7 +271,7 @@ def test_a_dry_run_on_a_real_cell_sends_nothing(replay_cell, tmp_path):
     import csv
 
     cfg, log, env, (x, y) = replay_cell
-    answers = f"tea_box,can\ntarget\n\n{x},{y}\n"
+    answers = f"tea_box,can\ntarget\n\n{x},{y}\ny\n"
     p = subprocess.run(
         [*TARGO, "run-trial", "--cell", cfg, "--logs", tmp_path / "logs", "--dry-run"],
         input=answers,
@@ -292,7 +326,7 @@ def test_a_0_7_m_replay_cell_plans_grasps_the_gripper_can_take(real_cell, tmp_pa
     cfg = _write_replay_cell(tmp_path, [frame, frame], T_base_cam, "lab-7", log, workspace)
     p = subprocess.run(
         [*TARGO, "run-trial", "--cell", cfg, "--logs", tmp_path / "logs", "--dry-run", "--planner", planner],
-        input=f"{','.join(names)}\ntarget\n\n{x},{y}\n",
+        input=f"{','.join(names)}\ntarget\n\n{x},{y}\ny\n",
         capture_output=True,
         text=True,
         env=env,
