@@ -34,6 +34,10 @@ sam_device = "cpu"           # cpu, cuda, auto
 sam_config = "configs/sam2.1/sam2.1_hiera_t.yaml"   # SAM 2 only (with a SAM 2 checkpoint)
 frames = 1                   # depth frames of the static camera fused per capture
 drop_isolated = true         # isolated points (flying pixels) out of the scene cloud
+[operator]                   # how the person at the cell answers (run-trial --operator overrides)
+type = "terminal"            # or "web": a console in a browser on http://127.0.0.1:PORT/?token=...
+port = 8765                  # the console's port (0: any free one)
+bind = "127.0.0.1"           # another interface exposes the console (token-protected) to that network
 [camera]
 type = "sim"                 # any registered driver; its other keys are the driver's options
 [arm]
@@ -48,6 +52,7 @@ import re
 import tomllib
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -74,7 +79,19 @@ DEFAULT = {
     "arm": {"type": "sim"},
     "gripper": {"type": "sim"},
 }
-SECTIONS = ("cell", "sim", "workspace", "container", "calibration", "perception", "safety", "camera", "arm", "gripper")
+SECTIONS = (
+    "cell",
+    "sim",
+    "workspace",
+    "container",
+    "calibration",
+    "perception",
+    "operator",
+    "safety",
+    "camera",
+    "arm",
+    "gripper",
+)
 
 
 # One typed dataclass per section (targo.core.options): an unknown key, a wrong type, a non-finite number or
@@ -176,6 +193,15 @@ class CalibrationSection:
 
 
 @dataclass(frozen=True, kw_only=True)
+class OperatorSection:
+    """[operator]: how the person at the cell answers (run-trial --operator, --port, --bind override it)."""
+
+    type: Literal["terminal", "web"] = option("terminal", "terminal, or web: a console in a browser")
+    port: int = option(8765, "the web console's port (0: any free one)", min=0, max=65535)
+    bind: str = option("127.0.0.1", "the web console's interface (another exposes it to that network)")
+
+
+@dataclass(frozen=True, kw_only=True)
 class PerceptionSection:
     """[perception]: target selection (any cell)."""
 
@@ -210,6 +236,7 @@ class CellConfig:
     guesses: dict = field(default_factory=dict)  # [calibration]: camera_guess, wrist_camera_offset, board_position
     perception: dict = field(default_factory=dict)  # [perception]: segmenter and SAM settings
     safety: dict = field(default_factory=dict)  # [safety]: motion limits (targo.drivers.safety.LIMIT_KEYS)
+    operator: OperatorSection = field(default_factory=OperatorSection)  # [operator], kept typed
 
     def segmenter_options(
         self,
@@ -279,6 +306,7 @@ def config_from_table(raw: dict, p: Path) -> CellConfig:
     container = given(parse_options(ContainerSection, raw.get("container", {}), "[container]"))
     guesses = given(parse_options(CalibrationSection, raw.get("calibration", {}), "[calibration]"))
     perception = given(parse_options(PerceptionSection, raw.get("perception", {}), "[perception]"))
+    operator = parse_options(OperatorSection, raw.get("operator", {}), "[operator]")
 
     def beside(path: str | None, what: str) -> str | None:  # a path relative to the cell.toml
         if path is None:
@@ -320,6 +348,7 @@ def config_from_table(raw: dict, p: Path) -> CellConfig:
         guesses,
         perception,
         safety,
+        operator,
     )
     if config.is_sim and calibration:
         raise ConfigError(

@@ -93,6 +93,9 @@ class TerminalOperator(Operator):
         return self.ask("Execute this grasp? [y/N]: ").lower() in ("y", "yes")
 
     def judge(self, cell, grasp_state):
+        if grasp_state is not None:
+            seen = "detects an object" if grasp_state.object_detected else "detects no object"
+            self.say(f"The gripper {seen} (width {100 * grasp_state.width:.1f} cm).")
         for _ in range(self.tries):
             answer = self.ask("Is the target in the container? [y/n]: ").lower()
             if answer in ("y", "yes"):

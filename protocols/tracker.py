@@ -25,7 +25,7 @@ from typing import Any
 from targo.core.errors import StorageError
 from targo.core.storage import check_regular_file, check_writable
 
-SCHEMA = 3  # 2 added occlusion_estimate and level_flag; 3 added checkpoint
+SCHEMA = 4  # 2 added occlusion_estimate and level_flag; 3 added checkpoint; 4 added gripper_object
 
 
 def _column(doc: str, default: Any = "") -> Any:
@@ -69,17 +69,22 @@ class TrialRow:
     checkpoint: dict | str = _column(
         'JSON `{"path", "sha256"}` of the planner\'s weights; empty for the analytic planner'
     )
+    gripper_object: str = _column(
+        "the gripper's own object detection after the close (yes, no; empty where it did not close)"
+    )
 
     def to_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-SCHEMA_DOC = f"{SCHEMA}; a schema-2 file gains the checkpoint column in place, schema 1 is refused"
+SCHEMA_DOC = f"{SCHEMA}; a schema-2 or -3 file gains the later columns (empty) in place, schema 1 is refused"
 COLUMN_DOCS: tuple[tuple[str, str], ...] = tuple((f.name, f.metadata["doc"]) for f in fields(TrialRow)) + (
     ("schema", SCHEMA_DOC),
 )
 COLUMNS = tuple(name for name, _ in COLUMN_DOCS)
-COLUMNS_V2 = tuple(c for c in COLUMNS if c != "checkpoint")  # schema 2: the same without checkpoint
+COLUMNS_V3 = tuple(c for c in COLUMNS if c != "gripper_object")  # schema 3: without gripper_object
+COLUMNS_V2 = tuple(c for c in COLUMNS_V3 if c != "checkpoint")  # schema 2: without checkpoint too
+OLDER = (list(COLUMNS_V2), list(COLUMNS_V3))  # headers a file is upgraded from in place
 
 
 def columns_markdown() -> str:
@@ -133,21 +138,21 @@ class Tracker:
             header = data.split(b"\n", 1)[0].decode("utf-8").rstrip("\r")
         except UnicodeDecodeError:
             raise StorageError(f"{self.path} is not a targo trials file (not UTF-8 text)") from None
-        if header.split(",") == list(COLUMNS_V2):
-            self._upgrade_v2()
+        if header.split(",") in OLDER:
+            self._upgrade()
         elif header.split(",") != list(COLUMNS):
             raise StorageError(f"{self.path} is not a targo trials file of schema {SCHEMA} (header differs)")
 
-    def _upgrade_v2(self) -> None:
-        """A schema-2 file gains the empty checkpoint column, rewritten whole under the lock and renamed into
-        place (its rows keep schema 2: they name no checkpoint)."""
+    def _upgrade(self) -> None:
+        """A schema-2 or -3 file gains the later columns, empty, rewritten whole under the lock and renamed
+        into place (its rows keep their schema: they hold no such values)."""
         with open(self.path, "r+", newline="") as f:
             fcntl.flock(f, fcntl.LOCK_EX)
             rows = list(csv.DictReader(f))
             buf = io.StringIO()
             w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
             w.writeheader()
-            w.writerows({**r, "checkpoint": ""} for r in rows)
+            w.writerows({**{c: "" for c in COLUMNS}, **r} for r in rows)
             tmp = self.path.with_name(self.path.name + ".upgrade")
             tmp.write_text(buf.getvalue())
             with open(tmp, "rb") as t:
@@ -178,7 +183,7 @@ class Tracker:
         reader = csv.DictReader(io.StringIO(text, newline=""))
         if reader.fieldnames is None:
             return []
-        if list(reader.fieldnames) not in (list(COLUMNS), list(COLUMNS_V2)):
+        if list(reader.fieldnames) not in (list(COLUMNS), *OLDER):
             raise StorageError(f"{self.path} is not a targo trials file of schema {SCHEMA} (header differs)")
         rows = []
         for i, r in enumerate(reader, start=2):
@@ -191,7 +196,7 @@ class Tracker:
                 )
             if not r["trial_id"] or not r["trial_id"].rsplit("-", 1)[-1].isdigit():
                 raise StorageError(f"{self.path} line {i}: trial id {r['trial_id']!r} is not <protocol>-<number>")
-            rows.append(r)
+            rows.append({**{c: "" for c in COLUMNS}, **r})  # an older file's rows: the later columns empty
         return rows
 
     def next_trial_id(self, prefix: str, recordings: Path | None = None) -> str:
@@ -256,7 +261,7 @@ def complete_record(data: bytes, end: int) -> bool:
     except (UnicodeDecodeError, csv.Error, StopIteration, ValueError):
         return False
     if end == 0:  # the header itself
-        return fields in (list(COLUMNS), list(COLUMNS_V2))
+        return fields in (list(COLUMNS), *OLDER)
     if header is None or len(fields) != len(header):
         return False
     row = dict(zip(header, fields))

@@ -15,6 +15,7 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -58,6 +59,7 @@ class TrialOptions:
     carry_speed: float = 0.4  # rad/s, carrying the target to the container
     approach_speed: float = 0.05
     rearrangements: int = 5  # real cell: how often the operator may rearrange a scene outside the level
+    reprompts: int = 5  # how often a console's operator may prompt again on the same frame
     lift_clearance: float = 0.06  # the held target's bottom clears the container's rim by this much
     drop_height: float = 0.22  # TCP over the container floor when releasing (at least)
     dry_run: bool = False  # plan and record every motion, send none (the cell's arm and gripper are dry-run ones)
@@ -80,6 +82,17 @@ class Judgement:
     reason: str = ""
 
 
+@dataclass(frozen=True)
+class MaskReview:
+    """What the operator sees after a prompt: the frame, the mask and its score, the estimate and the level."""
+
+    frame: Any
+    mask: np.ndarray
+    score: float
+    occlusion_estimate: float
+    level: tuple[float, float] | None
+
+
 STOPPED = "stopped by the operator"  # the failure reason of a trial the operator stopped at go / stop
 
 
@@ -97,6 +110,7 @@ class GraspReview:
     planner: str
     checkpoint: str
     motions: tuple[tuple[str, tuple[float, float, float]], ...]  # (stage, TCP position in the base frame)
+    T_base_grasp: np.ndarray | None = None  # the grasp itself, for a console to draw the hand
 
     def lines(self) -> list[str]:
         """The review as the terminal prints it."""
@@ -130,6 +144,12 @@ class Operator:
     def confirm_grasp(self, cell: Cell, review: GraspReview) -> bool:
         """Go (True) or stop (False) before the arm moves to the grasp; the sim always goes."""
         return True
+
+    def review_mask(self, cell: Cell, review: "MaskReview") -> str:
+        """After the mask and the estimate: "ok", "accept" (outside the level, recorded and flagged),
+        "rearrange" (capture again) or "reprompt" (prompt again on the same frame). The default is the
+        level check alone."""
+        return self.level_check(cell, review.occlusion_estimate, review.level)
 
     def after_close(self, cell: Cell, grasp_state) -> None:
         """Called once the gripper has closed (the sim notes what the fingers touch)."""
@@ -359,13 +379,24 @@ class _Trial:
         )
 
     def _look(self) -> str:
-        """One capture through to the occlusion estimate; the operator's answer to it."""
-        cell, rec, stage, row = self.cell, self.rec, self.stage, self.row
+        """One capture through to the occlusion estimate; the operator's answer to it (a console's operator
+        may prompt again on the same frame: up to `opts.reprompts` times)."""
+        cell, rec, stage = self.cell, self.rec, self.stage
         with stage("capture"):
             self.frame = fuse_frames([cell.camera.capture() for _ in range(max(1, self.opts.frames))])
         frame = self.frame
         rec.set_stage("capture")
         rec.frame(frame.rgb, frame.depth)
+        for _ in range(self.opts.reprompts + 1):
+            answer = self._select(frame)
+            if answer != "reprompt":
+                return answer
+            rec.event("segment", "the operator prompts again", "WARN")
+        raise SceneSetupError(f"no accepted mask after {self.opts.reprompts} prompts again")
+
+    def _select(self, frame) -> str:
+        """Prompt, mask and occlusion estimate on `frame`; the operator's review of them."""
+        cell, rec, stage, row = self.cell, self.rec, self.stage, self.row
         with stage("prompt"):
             prompt = self.operator.prompt(cell, frame)
         rec.set_stage("prompt")
@@ -390,7 +421,9 @@ class _Trial:
             "occlusion",
             f"estimated OL {estimate.level:.3f} ({estimate.visible} visible px, {estimate.hidden} hidden)",
         )
-        answer = self.operator.level_check(cell, estimate.level, self.level)
+        answer = self.operator.review_mask(
+            cell, MaskReview(frame, self.mask, self.mask_score, estimate.level, self.level)
+        )
         if answer == "accept":
             row.level_flag = "accepted-mismatch"
         return answer
@@ -444,6 +477,7 @@ class _Trial:
             grasp_width=float(self.chosen.width),
             planner=self.opts.planner,
             checkpoint=_weights(self.planner.provenance()),
+            T_base_grasp=waypoints["grasp"],
             motions=tuple(
                 (m.stage, (float(m.T[0, 3]), float(m.T[1, 3]), float(m.T[2, 3])))
                 for m in trial_motions(waypoints)
@@ -484,6 +518,7 @@ class _Trial:
         self._move("approach", wp["grasp"], opts.approach_speed)
         with self.stage("close"):
             state = self.grasp_state = gripper.grasp(opts.grasp_force)
+            self.row.gripper_object = "yes" if state.object_detected else "no"
             if not opts.dry_run:
                 self.operator.after_close(self.cell, state)
         self.rec.event("close", f"width {state.width:.4f} m, object detected: {state.object_detected}")

@@ -66,6 +66,14 @@ _Dictionary = DictOpt
 _Squares = SquaresOpt
 
 
+_CellSquare = Annotated[
+    Optional[float], typer.Option(help="Square side, metres (default: [calibration] board_square, else 0.030).")
+]
+_CellMarker = Annotated[
+    Optional[float], typer.Option(help="Marker side, metres (default: [calibration] board_marker, else 0.022).")
+]
+
+
 @app.callback()
 def calibrate(
     ctx: _Ctx,
@@ -80,12 +88,8 @@ def calibrate(
     yes: _Yes = False,
     dictionary: _Dictionary = "DICT_4X4_50",
     squares: _Squares = "5x7",
-    square: Annotated[
-        Optional[float], typer.Option(help="Square side, metres (default: [calibration] board_square, else 0.030).")
-    ] = None,
-    marker: Annotated[
-        Optional[float], typer.Option(help="Marker side, metres (default: [calibration] board_marker, else 0.022).")
-    ] = None,
+    square: _CellSquare = None,
+    marker: _CellMarker = None,
 ) -> None:
     """Calibrate the camera to the arm: move the board through poses with rotation diversity, detect it, solve
     with Tsai, Park, Horaud, Andreff, Daniilidis, Shah and Li, keep the most consistent, write the file."""
@@ -115,9 +119,7 @@ def calibrate(
         out = out or Path(from_samples).with_name(Path(from_samples).name + "_resolved.json")
     else:
         config = load_config(cell)
-        square = square if square is not None else config.guesses.get("board_square", 0.030)
-        marker = marker if marker is not None else config.guesses.get("board_marker", 0.022)
-        spec = _spec(dictionary, squares, square, marker)
+        spec = _cell_board(config, dictionary, squares, square, marker)
         with build_cell(config, seed=seed) as the_cell, tracked("calibration poses", poses, console) as update:
             run = calibrate_cell(
                 the_cell,
@@ -152,6 +154,13 @@ def calibrate(
     )
     _print_solution(console, solution, f"hand-eye ({run_mode}), {len(samples)} views", gt, rejected)
     console.print(f"best: {solution.best.method}; written {out}")
+
+
+def _cell_board(config, dictionary: str, squares: str, square: float | None, marker: float | None):
+    """The board: --square and --marker over the cell's [calibration] board_square and board_marker."""
+    square = square if square is not None else config.guesses.get("board_square", 0.030)
+    marker = marker if marker is not None else config.guesses.get("board_marker", 0.022)
+    return _spec(dictionary, squares, square, marker)
 
 
 def _check(check: Path, cell: Path | None, seed: int, confirm) -> None:

@@ -18,7 +18,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from targo import exit_codes
 from targo.choices import complete
 from targo.cmd_review import has_display, rerun_executable
-from targo.core.errors import TargoError
+from targo.core.errors import ConfigError, TargoError
 from targo.core.interrupts import import_uninterrupted, request_stop
 from targo.core.levels import LEVELS, level_range
 from targo.core.storage import check_writable
@@ -38,12 +38,15 @@ from targo.models.planning.registry import (
 )
 from targo.models.planning.validation import hand_mismatch
 from targo.protocols.cell_config import build_cell, load_config
+from targo.protocols.console import ConsoleState, console_summary, new_token
+from targo.protocols.console_server import ConsoleServer
 from targo.protocols.motion_checks import check_protocol_name, trial_cell_warnings
 from targo.protocols.protocol import ProtocolRun, protocol_dir, run_trials
 from targo.protocols.selection import SelectionViewer
 from targo.protocols.sim_operator import SimOperator
 from targo.protocols.terminal_operator import TerminalOperator
 from targo.protocols.trial import STOPPED, Operator, TrialOptions, TrialResult
+from targo.protocols.web_operator import WebOperator
 
 # the command's options, one alias each (the signature stays a line per option)
 _Level = Annotated[
@@ -118,6 +121,22 @@ _DryRun = Annotated[
     ),
 ]
 _Yes = Annotated[bool, typer.Option("--yes", help="Real cell: do not ask before the first motion.")]
+_Operator = Annotated[
+    Optional[str],
+    typer.Option(
+        "--operator",
+        autocompletion=complete(("terminal", "web")),
+        help="terminal, or web: a console in a browser (prompt on the frame, see the mask and the grasp, go / "
+        "stop, judge). Default: [operator] type, else terminal.",
+    ),
+]
+_Port = Annotated[
+    Optional[int], typer.Option(min=0, max=65535, help="The web console's port (default: [operator] port, 8765).")
+]
+_Bind = Annotated[
+    Optional[str],
+    typer.Option(help="The web console's interface (default 127.0.0.1); another one exposes it to that network."),
+]
 _Threads = Annotated[
     int,
     typer.Option(
@@ -164,6 +183,9 @@ def run_trial(
     accept_level_mismatch: _AcceptLevelMismatch = False,
     dry_run: _DryRun = False,
     yes: _Yes = False,
+    operator: _Operator = None,
+    port: _Port = None,
+    bind: _Bind = None,
     threads: _Threads = 1,
     repeat: _Repeat = False,
     as_json: _AsJson = False,
@@ -171,24 +193,74 @@ def run_trial(
     """Run protocol trials: set up a scene at the level, capture, select the target, plan, grasp, place in the
     container, judge, and append one row per trial to the protocol's trials.csv."""
 
-    if level is not None:
-        level_range(level)  # an unknown level, planner or protocol name is refused before anything loads
-        level = level.lower()
-    if planner is not None:
-        planner_class(planner)
-    check_protocol_name(protocol, dry_run)
-    for sig in (signal.SIGINT, signal.SIGTERM):  # both stop the arm, even if a library swallows the interrupt
-        signal.signal(sig, request_stop)
+    level = _checked_names(level, planner, protocol, dry_run)
     protocol = f"{protocol}-dry-run" if dry_run else protocol  # rehearsals never mix with judged trials
     directory = protocol_dir(logs, protocol)
     check_writable(directory, keep=False)  # made when the first trial is written
     config = load_config(cell)  # a bad config is refused before seconds of native libraries load
-    planner, planner_obj, fallback = _planner(planner, checkpoint, official_weights, threads)
     console = Console(stderr=as_json)
-    the_cell = build_cell(
-        config, seed=seed or 0, calibration=calibration, dry_run=dry_run, workspace_size=workspace_size
-    )
-    mismatch = hand_mismatch(planner_obj, the_cell.gripper.geometry)
+    web = _console(config, operator, port, bind, console)
+    try:
+        planner, planner_obj, fallback = _planner(planner, checkpoint, official_weights, threads)
+        the_cell = build_cell(
+            config, seed=seed or 0, calibration=calibration, dry_run=dry_run, workspace_size=workspace_size
+        )
+    except BaseException:
+        if web is not None:
+            web.stop()
+        raise
+    _say_planner(console, planner, planner_obj, the_cell, fallback)
+    viewer = None
+    try:
+        for warning in trial_cell_warnings(the_cell, config.max_calibration_age_days):  # raises if it may not move
+            console.print(f"[yellow]warning:[/] {warning}", soft_wrap=True)
+        seg_name, seg_options = config.segmenter_options(segmenter, sam_checkpoint, sam_model, sam_device)
+        segmenter_obj = make_segmenter(seg_name, **seg_options)
+        refresh = None
+        if web is not None:
+            person, refresh = _web_operator(
+                web, the_cell, config, console, trials, yes, dry_run, logs, protocol, planner
+            )
+        elif the_cell.sim is None:
+            viewer = _live_viewer(directory)
+            person = _terminal_operator(
+                the_cell, console, viewer, accept_level_mismatch, trials, yes, dry_run, directory / "prompts"
+            )
+        else:
+            person = SimOperator(catalog(config.objects_dir))
+        perception = dict(segmenter=seg_name, frames=config.frames, drop_isolated=config.drop_isolated)
+        opts = TrialOptions(
+            level=level, planner=planner, record=record, dry_run=dry_run, min_free_mb=min_free_mb, **perception
+        )
+        results, skipped = _run(
+            the_cell, person, planner_obj, segmenter_obj, opts, console, logs, protocol, trials, seed, repeat, refresh
+        )
+    finally:
+        the_cell.disconnect()
+        if viewer is not None:
+            viewer.close(keep=True)  # the prompts of every trial, for review
+        if web is not None:
+            web.stop()
+    _report(results, skipped, console, logs, protocol, as_json, dry_run, level, planner)
+
+
+def _checked_names(level: str | None, planner: str | None, protocol: str, dry_run: bool) -> str | None:
+    """An unknown level, planner or protocol name refused before anything loads; Ctrl-C and SIGTERM set to
+    stop the arm (even if a library swallows the interrupt). The level, lower-cased."""
+    if level is not None:
+        level_range(level)
+        level = level.lower()
+    if planner is not None:
+        planner_class(planner)
+    check_protocol_name(protocol, dry_run)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, request_stop)
+    return level
+
+
+def _say_planner(console: Console, planner: str, planner_obj: Planner, cell: Cell, fallback: str | None) -> None:
+    """The planner line (and whether its weights were trained for another hand than the cell's)."""
+    mismatch = hand_mismatch(planner_obj, cell.gripper.geometry)
     console.print(
         f"planner: {describe(planner, planner_obj)}" + (f" - {mismatch}" if mismatch else ""),
         soft_wrap=True,
@@ -196,32 +268,13 @@ def run_trial(
     )
     if fallback:
         console.print(f"[yellow]warning:[/] {fallback}", soft_wrap=True)
-    viewer = None
-    try:
-        for warning in trial_cell_warnings(the_cell, config.max_calibration_age_days):  # raises if it may not move
-            console.print(f"[yellow]warning:[/] {warning}", soft_wrap=True)
-        seg_name, seg_options = config.segmenter_options(segmenter, sam_checkpoint, sam_model, sam_device)
-        segmenter_obj = make_segmenter(seg_name, **seg_options)
-        if the_cell.sim is None:
-            if has_display():
-                viewer = SelectionViewer(directory / "prompts" / f"{dt.datetime.now():%Y%m%d-%H%M%S}.rrd", live=True)
-            operator: Operator = _terminal_operator(
-                the_cell, console, viewer, accept_level_mismatch, trials, yes, dry_run, directory / "prompts"
-            )
-        else:
-            operator = SimOperator(catalog(config.objects_dir))
-        perception = dict(segmenter=seg_name, frames=config.frames, drop_isolated=config.drop_isolated)
-        opts = TrialOptions(
-            level=level, planner=planner, record=record, dry_run=dry_run, min_free_mb=min_free_mb, **perception
-        )
-        results, skipped = _run(
-            the_cell, operator, planner_obj, segmenter_obj, opts, console, logs, protocol, trials, seed, repeat
-        )
-    finally:
-        the_cell.disconnect()
-        if viewer is not None:
-            viewer.close(keep=True)  # the prompts of every trial, for review
-    _report(results, skipped, console, logs, protocol, as_json, dry_run, level, planner)
+
+
+def _live_viewer(directory: Path) -> SelectionViewer | None:
+    """The rerun viewer that shows a real cell's frames while prompting, where there is a display."""
+    if not has_display():
+        return None
+    return SelectionViewer(directory / "prompts" / f"{dt.datetime.now():%Y%m%d-%H%M%S}.rrd", live=True)
 
 
 def _planner(
@@ -260,14 +313,62 @@ def _terminal_operator(
         say=lambda text: console.print(text, highlight=False, soft_wrap=True),
         frames_dir=None if viewer is not None else frames_dir,
     )
+    _confirm_motion(cell, console, trials, confirmed, dry_run, operator.ask)
+    return operator
+
+
+def _web_operator(
+    web: ConsoleServer,
+    cell: Cell,
+    config,
+    console: Console,
+    trials: int,
+    confirmed: bool,
+    dry_run: bool,
+    logs: Path,
+    protocol: str,
+    planner: str,
+):
+    """(the console's operator, what refreshes its protocol figures after each trial). A real cell's motion
+    question is still asked on the terminal; in the sim the simulator sets the scene and judges."""
+    objects = catalog(config.objects_dir)
+    sim = SimOperator(objects) if cell.sim is not None else None
+    person = WebOperator(web.state, sorted(objects), sim)
+    if sim is None:
+        _confirm_motion(cell, console, trials, confirmed, dry_run, TerminalOperator().ask)
+
+    def refresh() -> None:
+        tracker = ProtocolRun(logs, protocol).tracker()
+        rows = tracker.rows() if tracker.path.exists() else []
+        web.state.summary = console_summary(rows, planner, protocol_dir(logs, protocol))
+
+    refresh()
+    return person, refresh
+
+
+def _confirm_motion(cell: Cell, console: Console, trials: int, confirmed: bool, dry_run: bool, ask) -> None:
+    """The question a real cell asks on the terminal before its first motion (a dry run answers it itself)."""
     question = f"The arm will move: {cell.limits.describe()}. Type yes to start {trials} trial(s): "
     if dry_run:
         console.print(question + "yes (answered by the dry run: nothing is sent to the arm)", highlight=False)
     elif not confirmed:
-        answer = operator.ask(question)
+        answer = ask(question)
         if answer.lower() not in ("y", "yes"):
             raise TargoError("motion not confirmed: nothing moved")
-    return operator
+
+
+def _console(config, operator: str | None, port: int | None, bind: str | None, console: Console):
+    """The web console started, its URL (with the token) on the run's first line; None for the terminal."""
+    kind = operator or config.operator.type
+    if kind not in ("terminal", "web"):
+        raise ConfigError(f"--operator {kind!r}: terminal or web")
+    if kind == "terminal":
+        return None
+    o = config.operator
+    server = ConsoleServer(ConsoleState(), new_token(), bind or o.bind, o.port if port is None else port)
+    url = server.start()
+    console.print(f"operator console: {url}", soft_wrap=True, highlight=False)
+    return server
 
 
 def _run(
@@ -282,8 +383,10 @@ def _run(
     trials: int,
     seed: int | None,
     repeat: bool,
+    refresh=None,
 ) -> tuple[list[TrialResult], list[int]]:
-    """The trials with a progress bar in the sim and a line per trial; (results, seeds skipped)."""
+    """The trials with a progress bar in the sim and a line per trial; (results, seeds skipped). `refresh`
+    is called after each trial (the web console's protocol figures)."""
     results: list[TrialResult] = []
     skipped: list[int] = []
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
@@ -318,6 +421,8 @@ def _run(
             )
             results.append(r)
             progress.advance(task)
+            if refresh is not None:
+                refresh()
     return results, skipped
 
 

@@ -21,7 +21,9 @@ def test_unknown_type_lists_the_known_ones():
 
 
 def test_sim_driver_rejects_options():
-    with pytest.raises(ConfigError, match=r"\[gripper\]: unknown option\(s\) port \(known: fault, fault_at\)"):
+    with pytest.raises(
+        ConfigError, match=r"\[gripper\]: unknown option\(s\) port \(known: model, geometry, fault, fault_at\)"
+    ):
         registry.make_driver("gripper", {"type": "sim", "port": "/dev/ttyUSB0"}, DriverContext())
 
 

@@ -11,7 +11,7 @@ import pytest
 from conftest import targo
 
 from targo.core.errors import StorageError
-from targo.protocols.tracker import COLUMNS, Tracker
+from targo.protocols.tracker import COLUMNS, SCHEMA, Tracker
 
 
 def _row(i, outcome="success"):
@@ -110,7 +110,7 @@ def test_killed_trial_process_keeps_earlier_rows_and_resumes(tmp_path):
     rows = _data_rows(csv_path)
     assert 1 <= len(rows) < 6
     for r in rows:
-        assert r["outcome"] in ("success", "failure") and r["schema"] == "3"
+        assert r["outcome"] in ("success", "failure") and r["schema"] == str(SCHEMA)
         assert r["recording"].endswith(".rrd") and (logs / "crash" / r["recording"]).exists()
     ids = [r["trial_id"] for r in rows]
     assert ids == [f"crash-{i:04d}" for i in range(1, len(rows) + 1)]
@@ -185,8 +185,29 @@ def test_a_schema_2_file_gains_the_checkpoint_column(tmp_path):
     rows = t.rows()
     assert [r["trial_id"] for r in rows] == ["p-0001", "p-0002"]
     assert rows[0]["schema"] == "2" and rows[0]["checkpoint"] == ""
-    assert rows[1]["schema"] == "3" and '"sha256":"abab' in rows[1]["checkpoint"]
+    assert rows[1]["schema"] == str(SCHEMA) and '"sha256":"abab' in rows[1]["checkpoint"]
+    assert rows[0]["gripper_object"] == ""  # and the column schema 4 added
     assert not list(d.glob("*.upgrade"))
+
+
+def test_a_schema_3_file_gains_the_gripper_object_column(tmp_path):
+    """Protocols recorded before schema 4 keep their rows (no gripper detection) and take new rows that
+    say what the gripper detected."""
+    from targo.protocols.tracker import COLUMNS_V3
+
+    d = tmp_path / "p"
+    d.mkdir()
+    old = {c: "" for c in COLUMNS_V3} | {"trial_id": "p-0001", "outcome": "failure", "schema": "3"}
+    with open(d / "trials.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS_V3, lineterminator="\n")
+        w.writeheader()
+        w.writerow(old)
+    assert Tracker(d).rows()[0]["gripper_object"] == ""  # read before the upgrade: the column is empty
+    t = Tracker(d).open()
+    t.append(_row(2) | {"gripper_object": "yes"})
+    rows = t.rows()
+    assert [(r["schema"], r["gripper_object"]) for r in rows] == [("3", ""), (str(SCHEMA), "yes")]
+    assert (d / "trials.csv").read_text().splitlines()[0] == ",".join(COLUMNS)
 
 
 # ------------------------------------------------------------------ reproductions of hostile input

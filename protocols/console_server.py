@@ -1,0 +1,200 @@
+"""The operator console served over HTTP (Starlette on uvicorn, in a thread beside the run): a plain page
+and a small script from the package (`console_static/`, no CDN, no build step) and a JSON API onto the
+console's state.
+
+Every request but the static files carries the run's token (the page's URL has it; answers send it in a
+header a page from another site cannot set), the Host must be the console's own (no DNS rebinding), bodies
+are bounded, and the page may not be framed. The API only reads the state and hands answers to
+`ConsoleState.answer`, which checks them; nothing here touches a driver.
+"""
+
+from __future__ import annotations
+
+import hmac
+import ipaddress
+import json
+import logging
+import threading
+import time
+from importlib import resources
+from typing import Any
+
+from targo.core.errors import ConfigError
+from targo.protocols.console import ConsoleError, ConsoleState
+
+log = logging.getLogger(__name__)
+
+MAX_BODY = 8192  # bytes of an answer
+STATIC = {"console.js": "text/javascript", "console.css": "text/css"}
+HEADERS = {
+    "Content-Security-Policy": "default-src 'self'; img-src 'self' data:; frame-ancestors 'none'",
+    "X-Frame-Options": "DENY",
+    "X-Content-Type-Options": "nosniff",
+    "Cache-Control": "no-store",
+    "Referrer-Policy": "no-referrer",
+}
+
+
+def _static(name: str) -> bytes:
+    return resources.files("targo.protocols").joinpath("console_static", name).read_bytes()
+
+
+def check_bind(host: str) -> str:
+    """The interface to serve on: an address, or ConfigError (the token is always in the URL; another
+    interface than loopback also exposes the console to that network, which `--bind` says on purpose)."""
+    try:
+        ipaddress.ip_address(host)
+    except ValueError:
+        if host != "localhost":
+            raise ConfigError(f"--bind {host!r}: give an interface's IP address (or 127.0.0.1)") from None
+    return host
+
+
+def _refused(status: int, why: str):
+    from starlette.responses import JSONResponse
+
+    return JSONResponse({"error": why}, status_code=status, headers=HEADERS)
+
+
+def _client_of(value: Any) -> str:
+    if not isinstance(value, str) or not 8 <= len(value) <= 64 or not value.isalnum():
+        raise ConsoleError("the page's client id is missing")
+    return value
+
+
+def _why_not(host: str, hosts: set[str], token_given: str | None, token: str) -> str:
+    """Why a request may not be served ("" when it may): another Host (DNS rebinding), no or a wrong token."""
+    if host not in hosts:
+        return "unknown host"
+    if token_given is None or not hmac.compare_digest(token_given.encode(), token.encode()):
+        return "open the console with the URL the run printed (its token is missing or wrong)"
+    return ""
+
+
+def make_app(state: ConsoleState, token: str, hosts: set[str]):
+    """The Starlette app: `hosts` are the Host headers it answers (its address and port)."""
+    from starlette.applications import Starlette
+    from starlette.requests import Request
+    from starlette.responses import JSONResponse, Response
+    from starlette.routing import Route
+
+    refused, client_of = _refused, _client_of
+
+    def allowed(request: Request, token_given: str | None) -> str:
+        return _why_not(request.headers.get("host", ""), hosts, token_given, token)
+
+    async def index(request: Request) -> Response:
+        why = allowed(request, request.query_params.get("token"))
+        if why:
+            return Response(why + "\n", status_code=403, media_type="text/plain", headers=HEADERS)
+        return Response(_static("index.html"), media_type="text/html", headers=HEADERS)
+
+    async def static(request: Request) -> Response:
+        name = request.path_params["name"]
+        if name not in STATIC:
+            return refused(404, "not found")
+        return Response(_static(name), media_type=STATIC[name], headers=HEADERS)
+
+    async def view(request: Request) -> Response:
+        why = allowed(request, request.headers.get("x-targo-token"))
+        if why:
+            return refused(403, why)
+        try:
+            client = client_of(request.query_params.get("client"))
+        except ConsoleError as e:
+            return refused(400, str(e))
+        return JSONResponse(state.view(client), headers=HEADERS)
+
+    async def image(request: Request) -> Response:
+        why = allowed(request, request.query_params.get("token"))
+        if why:
+            return refused(403, why)
+        try:
+            step = int(request.path_params["step"])
+        except ValueError:
+            return refused(404, "no such image")
+        data = state.image(step)
+        if data is None:
+            return refused(404, "that step is over")
+        return Response(data, media_type="image/png", headers=HEADERS)
+
+    async def answer(request: Request) -> Response:
+        why = allowed(request, request.headers.get("x-targo-token"))
+        if why:
+            return refused(403, why)
+        if request.headers.get("content-type", "").split(";")[0].strip() != "application/json":
+            return refused(415, "answers are JSON")
+        body = b""
+        async for chunk in request.stream():
+            body += chunk
+            if len(body) > MAX_BODY:
+                return refused(413, f"an answer is at most {MAX_BODY} bytes")
+        try:
+            doc = json.loads(body)
+            if not isinstance(doc, dict):
+                raise ConsoleError("an answer is a JSON object")
+            taken = state.answer(client_of(doc.get("client")), doc.get("step"), doc.get("answer"))
+        except (ValueError, ConsoleError) as e:
+            return refused(409 if isinstance(e, ConsoleError) else 400, str(e).splitlines()[0])
+        return JSONResponse({"ok": True, "answer": taken}, headers=HEADERS)
+
+    routes = [
+        Route("/", index),
+        Route("/static/{name}", static),
+        Route("/api/state", view),
+        Route("/api/image/{step}", image),
+        Route("/api/answer", answer, methods=["POST"]),
+    ]
+    return Starlette(routes=routes)
+
+
+class ConsoleServer:
+    """The console on `host:port` (0: a free port) in a daemon thread; `url` has the token."""
+
+    def __init__(self, state: ConsoleState, token: str, host: str = "127.0.0.1", port: int = 0):
+        self.state, self.token, self.host, self.port = state, token, check_bind(host), port
+        self.server: Any = None
+        self.thread: threading.Thread | None = None
+
+    def start(self, timeout: float = 10.0) -> str:
+        import socket
+
+        import uvicorn
+
+        sock = socket.socket(socket.AF_INET6 if ":" in self.host else socket.AF_INET, socket.SOCK_STREAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind((self.host, self.port))
+        except OSError as e:
+            sock.close()
+            raise ConfigError(f"the console cannot listen on {self.host}:{self.port}: {e.strerror or e}") from None
+        self.port = sock.getsockname()[1]
+        name = f"[{self.host}]" if ":" in self.host else self.host
+        hosts = {f"{name}:{self.port}"} | ({f"localhost:{self.port}"} if self.host == "127.0.0.1" else set())
+        app = make_app(self.state, self.token, hosts)
+        config = uvicorn.Config(app, log_level="warning", lifespan="off", access_log=False)
+        self.server = uvicorn.Server(config)
+        self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [sock]}, daemon=True)
+        self.thread.start()
+        deadline = time.monotonic() + timeout
+        while not self.server.started and time.monotonic() < deadline and self.thread.is_alive():
+            time.sleep(0.02)
+        if not self.server.started:
+            raise ConfigError(f"the console did not start on {self.host}:{self.port}")
+        return self.url
+
+    @property
+    def url(self) -> str:
+        name = f"[{self.host}]" if ":" in self.host else self.host
+        return f"http://{name}:{self.port}/?token={self.token}"
+
+    def stop(self, linger_s: float = 10.0) -> None:
+        """End the console: the run is over. A page that was open gets up to `linger_s` to read the final
+        figures before the server goes."""
+        self.state.close()
+        if self.state.controller is not None:
+            self.state.final_seen.wait(linger_s)
+        if self.server is not None:
+            self.server.should_exit = True
+        if self.thread is not None:
+            self.thread.join(5)
