@@ -208,7 +208,8 @@ def solve(
         dist = float(np.linalg.norm(T[:3, 3] - [0.0, 0.0, model.d1]))
         return Solution(
             None,
-            f"out of the {model.name}'s reach (the flange {dist:.3f} m from the shoulder, reach {model.reach:.2f} m)",
+            f"out of the {model.name}'s reach (the flange {dist:.3f} m from the shoulder, the tool turned this "
+            f"way; its published reach is {model.reach:.2f} m)",
         )
     ref = np.asarray(q_ref, float)
     lo, hi = model.limits()

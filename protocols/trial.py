@@ -28,7 +28,7 @@ from targo.core.errors import (
     TargoError,
     UnreachableError,
 )
-from targo.core.geometry import pose, rotation_angle
+from targo.core.geometry import pose, rotation_angle, rounded
 from targo.core.interrupts import STOP_REQUESTED, check_stop
 from targo.core.levels import level_range
 from targo.drivers.base import GraspState, Motion
@@ -242,7 +242,7 @@ def choose_executable(cell: Cell, grasps, opts: TrialOptions):
             why = cell.arm.check_motions(trial_motions(waypoints))
             if not why:
                 return cand, waypoints
-            log.debug("grasp %.2f refused: %s", cand.score, why)
+            log.debug("grasp %.2f at %s refused: %s", cand.score, rounded(T_grasp[:3, 3], 3), why)
     return None, None
 
 

@@ -68,7 +68,44 @@ def calibration_markdown(result: str) -> Callable[[], str]:
     return make
 
 
+def protocol_markdown(result: str, baseline: str) -> Callable[[], str]:
+    """Successes per level of a `benchmarks/sim_protocol.py` result file, its unreachable trials and each
+    planner against TARGO-Net trial by trial; then `baseline`'s TARGO-Net (the same protocol, another cell)."""
+
+    def row(name: str, levels: dict) -> list[str]:
+        n = [levels[lv]["trials"] for lv in ("easy", "medium", "hard")]
+        ok = [levels[lv]["successes"] for lv in ("easy", "medium", "hard")]
+        unreachable = sum(levels[lv]["failures"].get("unreachable", 0) for lv in ("easy", "medium", "hard"))
+        cells = [f"{o}/{t} ({100 * o / t:.0f}%)" for o, t in zip(ok, n)]
+        return [name, *cells, f"{sum(ok)}/{sum(n)} ({100 * sum(ok) / sum(n):.1f}%)", str(unreachable)]
+
+    def make() -> str:
+        doc = json.loads((RESULTS / result).read_text())
+        base = json.loads((RESULTS / baseline).read_text())
+        against = doc["comparisons"]["against"]
+        lines = [
+            "| planner | easy | medium | hard | all | unreachable | TARGO-Net − planner, all (95% CI, McNemar p) |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for name, levels in doc["planners"].items():
+            c = against.get(name, {}).get("all")
+            vs = (
+                f"{100 * c['difference']:+.1f} ({100 * c['difference_ci95'][0]:+.1f}, "
+                f"{100 * c['difference_ci95'][1]:+.1f}), p = {c['mcnemar_p']:.2g}"
+                if c
+                else ""
+            )
+            lines.append("| " + " | ".join([*row(name, levels), vs]) + " |")
+        lines.append("| " + " | ".join([*row("targo-net, the sim's Panda", base["planners"]["targo-net"]), ""]) + " |")
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
 TABLES: dict[str, Callable[[], str]] = {
+    "protocol-0.7m-ur5e": protocol_markdown(
+        "sim_protocol_30_0.7m_ur5e_2026-12-24.json", "sim_protocol_30_0.7m_panda_targo-net_2026-12-24.json"
+    ),
     "calibration-0.3m": calibration_markdown("calibration_accuracy_0.3m_2026-12-24.json"),
     "calibration-0.7m": calibration_markdown("calibration_accuracy_0.7m_ur5e_2026-12-24.json"),
     "grippers": grippers_markdown,
