@@ -192,8 +192,9 @@ class ConsoleServer:
         """End the console: the run is over. A page that was open gets up to `linger_s` to read the final
         figures before the server goes."""
         self.state.close()
-        if self.state.controller is not None:
-            self.state.final_seen.wait(linger_s)
+        state = self.state
+        if state.controller is not None and time.monotonic() - state.seen_at < state.lease_s:  # a page is open
+            state.final_seen.wait(linger_s)
         if self.server is not None:
             self.server.should_exit = True
         if self.thread is not None:

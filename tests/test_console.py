@@ -115,7 +115,7 @@ def test_the_server_wants_its_token_its_host_and_small_json_answers():
         _, page = _request(url)
         assert "cdn" not in page.lower() and "/static/console.js" in page
     finally:
-        server.stop()
+        server.stop(linger_s=0)
     with pytest.raises(Exception, match="IP address"):
         ConsoleServer(state, token, "my laptop", 0)
 
