@@ -122,6 +122,7 @@ def _scene_workers():
     return found
 
 
+@pytest.mark.slow  # a worker killed mid-scene: about 25 s of Ray start-up and datagen
 def test_a_killed_worker_s_scene_is_retried_and_the_data_is_complete(cluster, local_run, tmp_path):
     out = tmp_path / "killed"
     killed = []
