@@ -326,3 +326,19 @@ def test_the_console_runs_the_replay_example_from_set_up_to_the_verdict(browser,
     assert row["outcome"] == "failure" and row["failure_reason"] == "dropped", row
     assert row["gripper_object"] == "yes" and row["target"] == scene["target"]
     assert (tmp_path / "logs" / "rehearsal" / row["recording"]).stat().st_size > 10_000
+
+
+def test_the_terminal_asks_the_same_go_or_stop_after_printing_the_review():
+    import numpy as np
+
+    from targo.protocols.terminal_operator import TerminalOperator
+    from targo.protocols.trial import GraspReview
+
+    review = GraspReview(0.93, 5120, 0.64, (0.6, 0.9), 0.81, 0.052, "targo-net", "", (("approach", (0.4, 0.0, 0.1)),), np.eye(4))
+    for answer, go in (("y", True), ("yes", True), ("", False), ("n", False), ("go", False)):
+        said: list[str] = []
+        person = TerminalOperator(ask=lambda q, a=answer: a, say=said.append)
+        assert person.confirm_grasp(None, review) is go
+        assert said[0] == "mask: 5120 px, score 0.93; estimated OL 0.64 (level 0.6-0.9)"
+        assert said[1].startswith("grasp: score 0.81, width 5.2 cm, planner targo-net")
+        assert said[2] == "motion: approach [0.40, 0.00, 0.10], then home"

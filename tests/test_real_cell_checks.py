@@ -208,6 +208,19 @@ def test_a_real_cell_trial_with_the_terminal_operator(replay_cell, tmp_path):
     assert p.returncode == 0, p.stdout + p.stderr
     assert "Rearrange the scene" in p.stdout and "Is the target in the container?" in p.stdout
     assert "The arm will move: tool box" in p.stdout
+    # no viewer: the frame is a PNG with a pixel grid, and the run says where
+    out = " ".join(p.stdout.split())
+    png = tmp_path / "logs" / "default" / "prompts" / "frame-001.png"
+    assert f"pixel grid every 50 px: {png}" in out
+    import cv2
+
+    image = cv2.imread(str(png))
+    assert image.shape == (480, 640, 3) and (image[:, 100] == (0, 255, 255)).all(axis=1).mean() > 0.5
+    # the go / stop step shows the mask, the estimate, the grasp and the motion before the arm moves to it;
+    # the verdict is asked beside what the gripper detected
+    assert "Execute this grasp? [y/N]:" in out and "motion: pre_grasp [" in out
+    assert "mask: " in out and "estimated OL" in out and "grasp: score" in out
+    assert "The gripper detects" in out
     with open(tmp_path / "logs" / "default" / "trials.csv", newline="") as f:
         (row,) = list(csv.DictReader(f))
     assert row["outcome"] == "failure" and row["failure_reason"] == "empty grasp", row
@@ -216,40 +229,6 @@ def test_a_real_cell_trial_with_the_terminal_operator(replay_cell, tmp_path):
     assert row["calibration"] == str(tmp_path / "calib.json") and row["cell"] == "lab-2"
     moves = _moves(log)
     assert moves[0] == "activate" and "grasp" in moves and "move_linear" in moves
-
-
-def test_the_operator_sees_the_frame_and_the_grasp_and_can_stop_before_the_arm_moves(replay_cell, tmp_path):
-    """No viewer: the frame is written as a PNG with a pixel grid, and the run says where. After the plan the
-    operator reads the mask's score, the estimate, the grasp's score and width and the motion, and answers
-    the go / stop question: "n" records the trial as aborted by the operator and nothing moves to the grasp."""
-    import csv
-
-    import cv2
-
-    cfg, log, env, (x, y) = replay_cell
-    answers = f"yes\ntea_box,can\ntarget\n\n{x},{y}\nn\n"
-    p = subprocess.run(
-        [*TARGO, "run-trial", "--cell", cfg, "--logs", tmp_path / "logs", "--no-record"],
-        input=answers,
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=300,
-    )
-    assert p.returncode == 0, p.stdout + p.stderr
-    out = " ".join(p.stdout.split())
-    assert "Execute this grasp? [y/N]:" in out
-    assert "mask: " in out and "estimated OL" in out and "grasp: score" in out and "motion: pre_grasp [" in out
-    png = tmp_path / "logs" / "default" / "prompts" / "frame-001.png"
-    assert f"pixel grid every 50 px: {png}" in out
-    image = cv2.imread(str(png))
-    assert image.shape == (480, 640, 3)
-    assert (image[:, 100] == (0, 255, 255)).all(axis=1).mean() > 0.5  # a grid line at x = 100
-    with open(tmp_path / "logs" / "default" / "trials.csv", newline="") as f:
-        (row,) = list(csv.DictReader(f))
-    assert row["outcome"] == "aborted" and row["failure_reason"] == "stopped by the operator", row
-    moves = _moves(log)
-    assert "grasp" not in moves and "move_linear" not in moves and "move_joint_to" not in moves, moves
 
 
 def test_a_real_cell_does_not_move_unless_confirmed(replay_cell, tmp_path):
