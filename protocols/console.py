@@ -163,6 +163,15 @@ class ConsoleState:
                 "closed": self.closed,
             }
 
+    def recording_of(self, trial: Any) -> Path | None:
+        """The recording of a trial the summary lists (the page may open nothing else), if it exists."""
+        with self.lock:
+            for item in self.summary.get("trials", []):
+                if isinstance(trial, str) and item.get("trial_id") == trial and item.get("recording_path"):
+                    path = Path(item["recording_path"])
+                    return path if path.is_file() else None
+        return None
+
     def image(self, step_id: int) -> bytes | None:
         with self.lock:
             step = self.step
@@ -213,5 +222,6 @@ def console_summary(rows: list[dict], planner: str, protocol_dir: Path, last: in
         if rec and not str(rec).startswith("missing"):
             path = shlex.quote(str(protocol_dir / rec))
             item["web_viewer"], item["viewer"] = f"rerun --web-viewer {path}", f"rerun {path}"
+            item["recording_path"] = str(protocol_dir / rec)
         trials.append(item)
     return {"planner": planner, "levels": levels, "trials": trials}

@@ -14,10 +14,15 @@ import hmac
 import ipaddress
 import json
 import logging
+import os
+import signal
+import subprocess
 import threading
 import time
 from importlib import resources
+from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 from targo.core.errors import ConfigError
 from targo.protocols.console import ConsoleError, ConsoleState
@@ -71,8 +76,9 @@ def _why_not(host: str, hosts: set[str], token_given: str | None, token: str) ->
     return ""
 
 
-def make_app(state: ConsoleState, token: str, hosts: set[str]):
-    """The Starlette app: `hosts` are the Host headers it answers (its address and port)."""
+def make_app(state: ConsoleState, token: str, hosts: set[str], viewer: RecordingViewer | None = None):
+    """The Starlette app: `hosts` are the Host headers it answers (its address and port); `viewer` opens a
+    listed trial's recording in rerun's web viewer."""
     from starlette.applications import Starlette
     from starlette.requests import Request
     from starlette.responses import JSONResponse, Response
@@ -138,23 +144,105 @@ def make_app(state: ConsoleState, token: str, hosts: set[str]):
             return refused(409 if isinstance(e, ConsoleError) else 400, str(e).splitlines()[0])
         return JSONResponse({"ok": True, "answer": taken}, headers=HEADERS)
 
+    async def view_recording(request: Request) -> Response:
+        """Open a trial of the page's list in the web viewer: only a recording the protocol lists."""
+        why = allowed(request, request.headers.get("x-targo-token"))
+        if why:
+            return refused(403, why)
+        if viewer is None:
+            return refused(404, "this console opens no viewer: use the commands beside each trial")
+        body = await request.body()
+        try:
+            doc = json.loads(body[:MAX_BODY]) if len(body) <= MAX_BODY else None
+            trial = doc.get("trial") if isinstance(doc, dict) else None
+        except ValueError:
+            trial = None
+        path = state.recording_of(trial)
+        if path is None:
+            return refused(404, "no recording of that trial in this protocol")
+        return JSONResponse({"url": viewer.open(path)}, headers=HEADERS)
+
     routes = [
         Route("/", index),
         Route("/static/{name}", static),
         Route("/api/state", view),
         Route("/api/image/{step}", image),
         Route("/api/answer", answer, methods=["POST"]),
+        Route("/api/view", view_recording, methods=["POST"]),
     ]
     return Starlette(routes=routes)
+
+
+class RecordingViewer:
+    """One rerun web viewer at a time (`rerun --web-viewer`, served locally by the rerun-sdk package) on a
+    trial's recording: a new one replaces the last; the console's end stops it."""
+
+    def __init__(self, rerun: str, host: str):
+        self.rerun, self.host = rerun, host
+        self.proc: subprocess.Popen | None = None
+        self.lock = threading.Lock()
+
+    def open(self, recording: Path) -> str:
+        """Serve `recording`; the viewer's URL."""
+        import socket
+
+        ports = []
+        for _ in range(2):
+            with socket.socket() as s:
+                s.bind((self.host, 0))
+                ports.append(s.getsockname()[1])
+        web, grpc = ports
+        with self.lock:
+            self.close()
+            # no terminal to prompt on (rerun asks about analytics once per HOME), nothing written to ours
+            self.proc = subprocess.Popen(
+                [
+                    self.rerun,
+                    "--web-viewer",
+                    "--bind",
+                    self.host,
+                    "--web-viewer-port",
+                    str(web),
+                    "--port",
+                    str(grpc),
+                    str(recording),
+                ],
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                start_new_session=True,  # its own group: the rerun wrapper starts the viewer as a child
+            )
+        name = f"[{self.host}]" if ":" in self.host else self.host
+        proxy = quote(f"rerun+http://{name}:{grpc}/proxy", safe="")
+        return f"http://{name}:{web}/?url={proxy}"
+
+    def close(self) -> None:
+        if self.proc is not None:
+            for sig in (signal.SIGTERM, signal.SIGKILL):
+                try:
+                    os.killpg(self.proc.pid, sig)
+                except ProcessLookupError:
+                    break
+                try:
+                    self.proc.wait(5)
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+        self.proc = None
 
 
 class ConsoleServer:
     """The console on `host:port` (0: a free port) in a daemon thread; `url` has the token."""
 
-    def __init__(self, state: ConsoleState, token: str, host: str = "127.0.0.1", port: int = 0):
+    def __init__(
+        self, state: ConsoleState, token: str, host: str = "127.0.0.1", port: int = 0, rerun: str | None = None
+    ):
+        """`rerun`: the rerun executable the page's "open in the web viewer" starts (None: the page shows the
+        commands only)."""
         self.state, self.token, self.host, self.port = state, token, check_bind(host), port
         self.server: Any = None
         self.thread: threading.Thread | None = None
+        self.viewer = RecordingViewer(rerun, self.host) if rerun else None
 
     def start(self, timeout: float = 10.0) -> str:
         import socket
@@ -171,7 +259,7 @@ class ConsoleServer:
         self.port = sock.getsockname()[1]
         name = f"[{self.host}]" if ":" in self.host else self.host
         hosts = {f"{name}:{self.port}"} | ({f"localhost:{self.port}"} if self.host == "127.0.0.1" else set())
-        app = make_app(self.state, self.token, hosts)
+        app = make_app(self.state, self.token, hosts, self.viewer)
         config = uvicorn.Config(app, log_level="warning", lifespan="off", access_log=False)
         self.server = uvicorn.Server(config)
         self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [sock]}, daemon=True)
@@ -195,6 +283,8 @@ class ConsoleServer:
         state = self.state
         if state.controller is not None and time.monotonic() - state.seen_at < state.lease_s:  # a page is open
             state.final_seen.wait(linger_s)
+        if self.viewer is not None:
+            self.viewer.close()
         if self.server is not None:
             self.server.should_exit = True
         if self.thread is not None:

@@ -365,7 +365,9 @@ def _console(config, operator: str | None, port: int | None, bind: str | None, c
     if kind == "terminal":
         return None
     o = config.operator
-    server = ConsoleServer(ConsoleState(), new_token(), bind or o.bind, o.port if port is None else port)
+    server = ConsoleServer(
+        ConsoleState(), new_token(), bind or o.bind, o.port if port is None else port, rerun=rerun_executable()
+    )
     url = server.start()
     console.print(f"operator console: {url}", soft_wrap=True, highlight=False)
     return server

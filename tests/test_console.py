@@ -10,6 +10,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import threading
 import time
@@ -289,7 +290,7 @@ def test_the_console_runs_the_replay_example_from_set_up_to_the_verdict(browser,
     cfg.write_text(
         text.replace("port = 5020", f"port = {emulator}").replace('"replay-0.7/', f'"{EXAMPLES}/replay-0.7/')
     )
-    proc, url = _start(["--cell", str(cfg), "--protocol", "rehearsal"], tmp_path, env=rerun_env)
+    proc, url = _start(["--cell", str(cfg), "--protocol", "rehearsal", "--trials", "2"], tmp_path, env=rerun_env)
     try:
         proc.stdin.write("yes\n")  # the terminal's motion question of a real cell
         proc.stdin.flush()
@@ -312,17 +313,35 @@ def test_the_console_runs_the_replay_example_from_set_up_to_the_verdict(browser,
         _shot(browser, "4-judge")
         Select(box.find_element(By.ID, "reason")).select_by_value("dropped")
         _press(browser, "failure")
-        deadline = time.monotonic() + 30
-        while "rehearsal-0001" not in browser.find_element(By.ID, "summary").text and time.monotonic() < deadline:
-            time.sleep(0.2)
+        _wait_step(browser, "setup")  # the second trial; the first is listed with its recording
         summary = browser.find_element(By.ID, "summary").text
+        assert "rerun --web-viewer" in summary and "rehearsal-0001 can: failure (dropped)" in summary, summary
         _shot(browser, "5-protocol")
-        assert "rerun --web-viewer" in summary and "rehearsal-0001" in summary, summary
-        assert proc.wait(120) in (0, 3), proc.stdout.read()
+        first = browser.current_window_handle
+        browser.find_element(By.CSS_SELECTOR, 'button.open[data-trial="rehearsal-0001"]').click()
+        deadline = time.monotonic() + 30
+        link = browser.find_element(By.ID, "viewer-link")
+        while not link.get_attribute("href").startswith("http://127.0.0.1:") and time.monotonic() < deadline:
+            time.sleep(0.2)
+        viewer = link.get_attribute("href")
+        assert "?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A" in viewer, viewer
+        while time.monotonic() < deadline:  # rerun's own web viewer, served locally, answers
+            try:
+                with urllib.request.urlopen(viewer.split("?")[0], timeout=2) as r:
+                    if r.status == 200 and b"rerun" in r.read().lower():
+                        break
+            except OSError:
+                time.sleep(0.5)
+        else:
+            raise AssertionError(f"rerun's web viewer never answered at {viewer}")
+        browser.switch_to.window(first)
+        proc.send_signal(signal.SIGINT)  # the run stops at the second trial's set-up, which it records
+        assert proc.wait(120) == 130, proc.stdout.read()
     finally:
         if proc.poll() is None:
             proc.kill()
-    (row,) = _rows(tmp_path / "logs" / "rehearsal" / "trials.csv")
+    row, second = _rows(tmp_path / "logs" / "rehearsal" / "trials.csv")
+    assert second["outcome"] == "aborted" and second["failure_reason"] == "interrupted", second
     assert row["outcome"] == "failure" and row["failure_reason"] == "dropped", row
     assert row["gripper_object"] == "yes" and row["target"] == scene["target"]
     assert (tmp_path / "logs" / "rehearsal" / row["recording"]).stat().st_size > 10_000
@@ -334,7 +353,9 @@ def test_the_terminal_asks_the_same_go_or_stop_after_printing_the_review():
     from targo.protocols.terminal_operator import TerminalOperator
     from targo.protocols.trial import GraspReview
 
-    review = GraspReview(0.93, 5120, 0.64, (0.6, 0.9), 0.81, 0.052, "targo-net", "", (("approach", (0.4, 0.0, 0.1)),), np.eye(4))
+    review = GraspReview(
+        0.93, 5120, 0.64, (0.6, 0.9), 0.81, 0.052, "targo-net", "", (("approach", (0.4, 0.0, 0.1)),), np.eye(4)
+    )
     for answer, go in (("y", True), ("yes", True), ("", False), ("n", False), ("go", False)):
         said: list[str] = []
         person = TerminalOperator(ask=lambda q, a=answer: a, say=said.append)

@@ -162,12 +162,33 @@ function drawSummary(s) {
   const list = el("ul", { id: "trials" });
   for (const r of s.trials || []) {
     const item = el("li", {}, `${r.trial_id} ${r.level || ""} ${r.target}: ${r.outcome}${r.failure_reason ? " (" + r.failure_reason + ")" : ""}`);
+    if (r.recording_path) {
+      item.append(" ", el("button", { class: "open", "data-trial": r.trial_id, onclick: () => openViewer(r.trial_id) }, "open in the web viewer"));
+    }
     if (r.web_viewer) item.append(" ", el("code", { text: r.web_viewer }));
     if (r.viewer) item.append(" or ", el("code", { text: r.viewer }));
     list.append(item);
   }
   box.append(list);
 }
+
+async function openViewer(trial) {
+  showError("");
+  const r = await fetch("/api/view", {
+    method: "POST",
+    headers: { "Content-Type": "application/json", "X-Targo-Token": token },
+    body: JSON.stringify({ trial }),
+  });
+  const doc = await r.json().catch(() => ({ error: r.statusText }));
+  if (!r.ok) { showError(doc.error); return; }
+  const link = document.getElementById("viewer-link");
+  link.href = doc.url;
+  link.textContent = `the recording of ${trial} in rerun's web viewer`;
+  link.hidden = false;
+  window.open(doc.url, "_blank", "noopener");
+}
+
+let summaryKey = "";
 
 async function poll() {
   try {
@@ -179,11 +200,12 @@ async function poll() {
     badge.textContent = role === "controller" ? "you answer" : "read-only: another page is answering";
     badge.className = "role " + role;
     document.getElementById("message").textContent = s.closed ? "the run has ended" : s.message;
-    drawSummary(s.summary);
+    const key = JSON.stringify(s.summary);
+    if (key !== summaryKey) { summaryKey = key; drawSummary(s.summary); }
     const box = document.getElementById("step");
-    const key = s.step ? `${s.step.id}/${role}` : `none/${role}`;
-    if (key !== shown) {
-      shown = key;
+    const stepKey = s.step ? `${s.step.id}/${role}` : `none/${role}`;
+    if (stepKey !== shown) {
+      shown = stepKey;
       box.replaceChildren();
       box.dataset.kind = s.step ? s.step.kind : "";
       box.dataset.step = s.step ? String(s.step.id) : "";
