@@ -281,10 +281,9 @@ def run_trial(
         trial.judge()
     except NoGraspError:
         trial.no_grasp()
-    except StoppedByOperator as e:
+    except StoppedByOperator as e:  # the arm is still at home: nothing moves
         trial.row.outcome, trial.row.failure_reason = "aborted", STOPPED
         trial.rec.event("go", str(e), "WARN")
-        _safe_home(cell)
     except UnreachableError as e:
         trial.unreachable(e)
     except DriverError as e:

@@ -363,3 +363,22 @@ def test_the_terminal_asks_the_same_go_or_stop_after_printing_the_review():
         assert said[0] == "mask: 5120 px, score 0.93; estimated OL 0.64 (level 0.6-0.9)"
         assert said[1].startswith("grasp: score 0.81, width 5.2 cm, planner targo-net")
         assert said[2] == "motion: approach [0.40, 0.00, 0.10], then home"
+
+
+def test_the_cell_names_its_operator_and_a_wrong_one_is_one_line(tmp_path):
+    from targo.core.errors import ConfigError
+    from targo.protocols.cell_config import load_config
+
+    cfg = tmp_path / "cell.toml"
+    cfg.write_text('[operator]\ntype = "web"\nport = 0\n')
+    o = load_config(cfg).operator
+    assert (o.type, o.port, o.bind) == ("web", 0, "127.0.0.1")
+    assert load_config(None).operator.type == "terminal"
+    cfg.write_text('[operator]\ntype = "browser"\n')
+    with pytest.raises(ConfigError, match=r"\[operator\] type"):
+        load_config(cfg)
+    cfg.write_text("[operator]\nport = 70000\n")
+    with pytest.raises(ConfigError, match="port"):
+        load_config(cfg)
+    p = subprocess.run([*TARGO, "run-trial", "--operator", "phone"], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "--operator 'phone': terminal or web" in p.stderr and "Traceback" not in p.stderr
