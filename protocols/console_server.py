@@ -76,6 +76,25 @@ def _why_not(host: str, hosts: set[str], token_given: str | None, token: str) ->
     return ""
 
 
+async def _json_body(request):
+    """(the request's JSON object, None) or (None, the refusal): JSON only, at most MAX_BODY bytes, read in
+    chunks so a larger body is refused before it is all read."""
+    if request.headers.get("content-type", "").split(";")[0].strip() != "application/json":
+        return None, _refused(415, "the body must be JSON")
+    body = b""
+    async for chunk in request.stream():
+        body += chunk
+        if len(body) > MAX_BODY:
+            return None, _refused(413, f"a body is at most {MAX_BODY} bytes")
+    try:
+        doc = json.loads(body)
+    except ValueError:
+        return None, _refused(400, "the body is not JSON")
+    if not isinstance(doc, dict):
+        return None, _refused(400, "the body must be a JSON object")
+    return doc, None
+
+
 def make_app(state: ConsoleState, token: str, hosts: set[str], viewer: RecordingViewer | None = None):
     """The Starlette app: `hosts` are the Host headers it answers (its address and port); `viewer` opens a
     listed trial's recording in rerun's web viewer."""
@@ -126,40 +145,24 @@ def make_app(state: ConsoleState, token: str, hosts: set[str], viewer: Recording
 
     async def answer(request: Request) -> Response:
         why = allowed(request, request.headers.get("x-targo-token"))
-        if why:
-            return refused(403, why)
-        if request.headers.get("content-type", "").split(";")[0].strip() != "application/json":
-            return refused(415, "answers are JSON")
-        body = b""
-        async for chunk in request.stream():
-            body += chunk
-            if len(body) > MAX_BODY:
-                return refused(413, f"an answer is at most {MAX_BODY} bytes")
+        doc, bad = (None, refused(403, why)) if why else await _json_body(request)
+        if doc is None:
+            return bad
         try:
-            doc = json.loads(body)
-            if not isinstance(doc, dict):
-                raise ConsoleError("an answer is a JSON object")
             taken = state.answer(client_of(doc.get("client")), doc.get("step"), doc.get("answer"))
-        except (ValueError, ConsoleError) as e:
-            return refused(409 if isinstance(e, ConsoleError) else 400, str(e).splitlines()[0])
+        except ConsoleError as e:
+            return refused(409, str(e).splitlines()[0])
         return JSONResponse({"ok": True, "answer": taken}, headers=HEADERS)
 
     async def view_recording(request: Request) -> Response:
         """Open a trial of the page's list in the web viewer: only a recording the protocol lists."""
         why = allowed(request, request.headers.get("x-targo-token"))
-        if why:
-            return refused(403, why)
-        if viewer is None:
-            return refused(404, "this console opens no viewer: use the commands beside each trial")
-        body = await request.body()
-        try:
-            doc = json.loads(body[:MAX_BODY]) if len(body) <= MAX_BODY else None
-            trial = doc.get("trial") if isinstance(doc, dict) else None
-        except ValueError:
-            trial = None
-        path = state.recording_of(trial)
-        if path is None:
-            return refused(404, "no recording of that trial in this protocol")
+        doc, bad = (None, refused(403, why)) if why else await _json_body(request)
+        if doc is None:
+            return bad
+        path = state.recording_of(doc.get("trial"))
+        if viewer is None or path is None:
+            return refused(404, "no recording of that trial to open here (the commands beside it open it)")
         return JSONResponse({"url": viewer.open(path)}, headers=HEADERS)
 
     routes = [

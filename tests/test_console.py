@@ -113,6 +113,10 @@ def test_the_server_wants_its_token_its_host_and_small_json_answers():
         code, body = _request(base + "/api/answer", json.dumps({"client": CLIENT_A, "step": 1}).encode(), post)
         assert code == 409 and "step is over" in body  # nothing is being asked
         assert _request(base + "/static/../../etc/passwd")[0] == 404
+        # the viewer opens only a recording the protocol lists, never a path the page names
+        code, body = _request(base + "/api/view", json.dumps({"trial": "/etc/passwd"}).encode(), post)
+        assert code == 404 and "no recording of that trial" in body
+        assert _request(base + "/api/view", b"[" * 9000, post)[0] == 413
         _, page = _request(url)
         assert "cdn" not in page.lower() and "/static/console.js" in page
     finally:
