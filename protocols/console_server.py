@@ -67,9 +67,11 @@ def _client_of(value: Any) -> str:
     return value
 
 
-def _why_not(host: str, hosts: set[str], token_given: str | None, token: str) -> str:
-    """Why a request may not be served ("" when it may): another Host (DNS rebinding), no or a wrong token."""
-    if host not in hosts:
+def _why_not(host: str, hosts: set[str] | None, token_given: str | None, token: str) -> str:
+    """Why a request may not be served ("" when it may): another Host (DNS rebinding; `hosts` None on a
+    wildcard bind, where the address a page uses is not known: the token alone guards it), no or a wrong
+    token."""
+    if hosts is not None and host not in hosts:
         return "unknown host"
     if token_given is None or not hmac.compare_digest(token_given.encode(), token.encode()):
         return "open the console with the URL the run printed (its token is missing or wrong)"
@@ -95,7 +97,7 @@ async def _json_body(request):
     return doc, None
 
 
-def make_app(state: ConsoleState, token: str, hosts: set[str], viewer: RecordingViewer | None = None):
+def make_app(state: ConsoleState, token: str, hosts: set[str] | None, viewer: RecordingViewer | None = None):
     """The Starlette app: `hosts` are the Host headers it answers (its address and port); `viewer` opens a
     listed trial's recording in rerun's web viewer."""
     from starlette.applications import Starlette
@@ -261,7 +263,11 @@ class ConsoleServer:
             raise ConfigError(f"the console cannot listen on {self.host}:{self.port}: {e.strerror or e}") from None
         self.port = sock.getsockname()[1]
         name = f"[{self.host}]" if ":" in self.host else self.host
-        hosts = {f"{name}:{self.port}"} | ({f"localhost:{self.port}"} if self.host == "127.0.0.1" else set())
+        hosts: set[str] | None = {f"{name}:{self.port}"} | (
+            {f"localhost:{self.port}"} if self.host == "127.0.0.1" else set()
+        )
+        if self.host in ("0.0.0.0", "::"):
+            hosts = None
         app = make_app(self.state, self.token, hosts, self.viewer)
         config = uvicorn.Config(app, log_level="warning", lifespan="off", access_log=False)
         self.server = uvicorn.Server(config)

@@ -123,6 +123,15 @@ def test_the_server_wants_its_token_its_host_and_small_json_answers():
         server.stop(linger_s=0)
     with pytest.raises(Exception, match="IP address"):
         ConsoleServer(state, token, "my laptop", 0)
+    # on every interface the address a page uses is not known: any Host, the token still wanted
+    wide = ConsoleServer(ConsoleState(), token, "0.0.0.0", 0)
+    wide.start()
+    try:
+        base = f"http://127.0.0.1:{wide.port}"
+        assert _request(f"{base}/?token={token}", headers={"Host": f"192.0.2.7:{wide.port}"})[0] == 200
+        assert _request(f"{base}/", headers={"Host": f"192.0.2.7:{wide.port}"})[0] == 403
+    finally:
+        wide.stop(linger_s=0)
 
 
 # ------------------------------------------------------------------ the page in a real browser
