@@ -200,10 +200,19 @@ def _click_at(driver, img, x: int, y: int, width: int = 640, height: int = 480) 
     ActionChains(driver).move_to_element_with_offset(img, int(round(dx)), int(round(dy))).click().perform()
 
 
-def _press(driver, choice: str) -> None:
+def _press(driver, choice: str, timeout: float = 10.0) -> None:
+    """Click the step's button for `choice` once the page has drawn it (and enabled it)."""
     from selenium.webdriver.common.by import By
 
-    driver.find_element(By.CSS_SELECTOR, f'#step button[data-choice="{choice}"]').click()
+    css = f'#step button[data-choice="{choice}"]'
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        found = driver.find_elements(By.CSS_SELECTOR, css)
+        if found and found[0].is_enabled():
+            found[0].click()
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"the page never offered {choice!r}")
 
 
 def _start(args: list, tmp_path: Path, env=None) -> tuple[subprocess.Popen, str]:
@@ -252,7 +261,12 @@ def test_the_console_runs_a_sim_trial_a_stop_and_survives_a_reload(browser, tmp_
         box = _wait_step(browser, "go")
         assert "grasp: score" in box.find_element(By.ID, "grasp-info").text
         _shot(browser, "3-go")
-        browser.refresh()  # a reload: the same page resumes at the current step, still answering
+        browser.get("about:blank")  # the page gone: nothing answers for the operator, the run waits
+        time.sleep(1.5)
+        assert proc.poll() is None and not _rows(tmp_path / "logs" / "web" / "trials.csv")
+        browser.get(url)  # the same tab again: it resumes at the current step, still answering
+        box = _wait_step(browser, "go")
+        browser.refresh()  # and a reload the same
         box = _wait_step(browser, "go")
         assert browser.find_element(By.ID, "role").text == "you answer"
         first = browser.current_window_handle

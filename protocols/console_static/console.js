@@ -11,6 +11,7 @@ if (!client) {
   sessionStorage.setItem("targo-client", client); // a reload keeps it: the page resumes as itself
 }
 let shown = null; // "id/role" of the step on screen
+let shownId = null; // the id of the step on screen (null: none)
 let role = "";
 
 function el(tag, attrs = {}, ...children) {
@@ -42,6 +43,12 @@ async function send(step, answer) {
     const doc = await r.json().catch(() => ({ error: r.statusText }));
     showError(doc.error);
     for (const b of document.querySelectorAll("#step button")) b.disabled = role !== "controller";
+    return;
+  }
+  // the next step (a mask, the grasp) follows within a second: look for it often until it is there
+  for (let i = 0; i < 80 && (shownId === null || shownId === step.id); i++) {
+    await new Promise((done) => setTimeout(done, 50));
+    await poll();
   }
 }
 
@@ -207,6 +214,7 @@ async function poll() {
     if (stepKey !== shown) {
       shown = stepKey;
       box.replaceChildren();
+      shownId = s.step ? s.step.id : null;
       box.dataset.kind = s.step ? s.step.kind : "";
       box.dataset.step = s.step ? String(s.step.id) : "";
       if (s.step) DRAW[s.step.kind](box, s.step);
