@@ -273,7 +273,11 @@ def test_a_dry_run_on_a_real_cell_sends_nothing(replay_cell, tmp_path):
     assert _moves(log) == []
 
 
-@pytest.mark.parametrize("planner", ["antipodal", "giga", "targo-net"])
+# the default planner in `make test`, the others among the long cases
+@pytest.mark.parametrize(
+    "planner",
+    [pytest.param("antipodal", marks=pytest.mark.slow), pytest.param("giga", marks=pytest.mark.slow), "targo-net"],
+)
 def test_a_0_7_m_replay_cell_plans_grasps_the_gripper_can_take(real_cell, tmp_path, planner):
     """The paper's 0.7 m cell: recorded frames of a 0.7 m scene, a dry run. Every planner's grasp opens at
     most the gripper's 8 cm and lies on the clicked target, in the workspace above the table (the learned
