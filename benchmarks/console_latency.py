@@ -113,13 +113,12 @@ def console_trials(trials: int, seed: int) -> dict:
                 while not driver.find_elements(By.CSS_SELECTOR, stop) and time.monotonic() < deadline:
                     time.sleep(0.05)
                 if not driver.find_elements(By.CSS_SELECTOR, stop):
-                    driver.save_screenshot("/tmp/console-latency-fail.png")
-                    raise RuntimeError(driver.find_element(By.ID, "step").get_attribute("outerHTML")[:500])
+                    raise RuntimeError("the go step drew no Stop button")
                 driver.find_element(By.CSS_SELECTOR, stop).click()
         proc.kill()  # the last trial waits at its go step: the measurements are taken
     except RuntimeError:
         proc.kill()
-        print(proc.stdout.read()[-2000:], file=sys.stderr)
+        print(proc.stdout.read()[-2000:], file=sys.stderr)  # the run's own lines say where it stopped
         raise
     finally:
         driver.quit()
