@@ -41,7 +41,11 @@ def main() -> None:
         cell.sim.reset(seed=[a.seed, k, 1])
         s = draw_scene(cell.sim, catalog(None), np.random.default_rng([a.seed, k]), (0.0, 0.9))
         f = cell.camera.capture()
-        observations.append(observe(f, cell.T_task_cam, cell.workspace, f.truth.segmentation == s.target_uid))
+        observations.append(
+            observe(
+                f, cell.T_task_cam, cell.workspace, f.truth.segmentation == s.target_uid, hand=cell.gripper.geometry
+            )
+        )
     cell.disconnect()
     planners = {
         "targo-net lite": TargoNetPlanner(TargoNet("lite").eval(), {}),

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from targo.core.errors import ConfigError, DriverError
-from targo.core.gripper import PANDA_HAND, GeometryOverrides, GripperGeometry, gripper_geometry
+from targo.core.gripper import GeometryOverrides, GripperGeometry, gripper_geometry
 from targo.core.options import parse_options
 
 
@@ -235,10 +235,11 @@ class Arm(Device):
 
 class Gripper(Device):
     """`geometry` is the hand the planners plan for, the labeller labels with and the recording draws: each
-    driver declares its model's (targo.core.gripper.GRIPPER_MODELS), with the lab's `geometry` overrides."""
+    driver sets its model's (targo.core.gripper.GRIPPER_MODELS), with the lab's `geometry` overrides, in its
+    constructor; a gripper that sets none is refused when it is built (`make_driver`)."""
 
     kind = "gripper"
-    geometry: GripperGeometry = PANDA_HAND
+    geometry: GripperGeometry
 
     @property
     def max_width(self) -> float:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 
 from targo.core.errors import ConfigError, TargoError, UnknownNameError
+from targo.core.gripper import GripperGeometry
 from targo.core.options import describe
 from targo.core.registry import Registry
 from targo.drivers.context import DriverContext
@@ -93,4 +94,9 @@ def make_driver(kind: str, options: dict, context: DriverContext):
         raise
     except Exception as e:
         raise driver_failure(kind, type_name, "constructor", e) from e
+    if kind == "gripper" and not isinstance(getattr(device, "geometry", None), GripperGeometry):
+        raise ConfigError(
+            f"gripper driver {type_name!r} declares no geometry: its constructor sets `geometry` (a "
+            "targo.core.gripper.GripperGeometry, e.g. GRIPPER_MODELS['robotiq-2f-85']), the hand the planners plan for"
+        )
     return guard(device, kind, type_name)

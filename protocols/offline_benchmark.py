@@ -22,7 +22,7 @@ from targo.core.cell import Workspace
 from targo.core.cluster import ray_map
 from targo.core.errors import PlannerError, StorageError
 from targo.core.geometry import invert
-from targo.core.gripper import PANDA_HAND, GripperGeometry
+from targo.core.gripper import GripperGeometry
 from targo.core.levels import BINS, bin_of, level_of
 from targo.drivers.base import FrameTruth, RGBDFrame
 from targo.drivers.sim.hand import FloatingHand, execute_grasp
@@ -209,16 +209,17 @@ def benchmark_scene(
     workspace_size: float = 0.3,
     only: dict[int, SetCase] | None = None,
     completion: bool = True,
-    gripper: GripperGeometry = PANDA_HAND,
+    gripper: GripperGeometry | None = None,
 ) -> SceneResult:
     """Scene `k` of the run seeded `seed`, in a world of its own: every planner on every target (or on the
     targets `only` names, a balanced set's, whose recorded OL must be the scene's), with the completion
     metrics unless `completion` is False (outcomes only, as the training's validation reads), each grasp
-    executed with the free-floating `gripper` (the paper's Panda hand by default). A function of
+    executed with the free-floating `gripper` (default: the hand of the benchmark's simulated cell). A function of
     (k, seed, planners, workspace size) alone, so scenes can run in any order, in any process. The workspace
     is the sim's, resized about its centre (the camera's view scales with it)."""
 
     world, levels, rng = _scene(k, seed, objects, workspace_size)
+    gripper = world.hand if gripper is None else gripper
     out = SceneResult(
         outcomes={n: [] for n in planners},
         plan_s={n: [] for n in planners},

@@ -229,7 +229,7 @@ def test_unreachable_grasps_cannot_reach_the_object():
     pts = np.c_[rng.uniform(-0.02, 0.02, (50, 2)), np.full(50, top)]
     side = np.c_[np.full(50, 0.02), rng.uniform(-0.02, 0.02, 50), rng.uniform(0.05, top, 50)]
     nrm = np.r_[np.tile([0, 0, 1.0], (50, 1)), np.tile([1.0, 0, 0], (50, 1))]
-    poses = unreachable_grasps(np.r_[pts, side], nrm, top, rng, column=8, far=6)
+    poses = unreachable_grasps(np.r_[pts, side], nrm, top, rng, column=8, far=6, finger_depth=PANDA_HAND.finger_depth)
     assert len(poses) == 14
     for T in poses[:8]:
         assert T[2, 2] < -0.999  # approach straight down

@@ -77,13 +77,13 @@ def test_one_view_back_projected_for_every_target_and_its_scene_inputs_once(sim_
     uids = world.place_packed(list(TEST_OBJECTS[:4]), np.random.default_rng(3))
     frame = sim_cell.camera.capture()
     seg, ws = frame.truth.segmentation, sim_cell.workspace
-    view = observe(frame, sim_cell.T_task_cam, ws)
+    view = observe(frame, sim_cell.T_task_cam, ws, hand=sim_cell.gripper.geometry)
     T_cam_task, scene_mask = invert(sim_cell.T_task_cam), np.isin(seg, uids)
     shared = scene_inputs(frame.depth, frame.intrinsics, T_cam_task, ws.size, scene_mask, ws.table_z)
     seen = [u for u in uids if (seg == u).sum() > 50]
     assert len(seen) >= 2
     for uid in seen:
-        plain = observe(frame, sim_cell.T_task_cam, ws, seg == uid)
+        plain = observe(frame, sim_cell.T_task_cam, ws, seg == uid, hand=sim_cell.gripper.geometry)
         fast = with_target(view, seg == uid)
         assert np.array_equal(fast.target_mask, plain.target_mask)
         assert np.array_equal(fast.target_cloud, plain.target_cloud)

@@ -47,7 +47,7 @@ def _plan_scene(cell, seed):
     allowed = object_pixels(task_points(frame.depth, frame.intrinsics, cell.T_task_cam), cell.workspace)
     prompt = Prompt(point=operator_click(frame.truth.segmentation == setup.target_uid))
     mask = RegionGrowSegmenter().segment(frame, prompt, allowed).mask
-    obs = observe(frame, cell.T_task_cam, cell.workspace, mask)
+    obs = observe(frame, cell.T_task_cam, cell.workspace, mask, hand=cell.gripper.geometry)
     return world, obs, AntipodalPlanner().plan(obs).grasps
 
 
@@ -76,7 +76,7 @@ def _synthetic_obs(target_pts, scene_pts):
     ws = Workspace()
     frame = RGBDFrame(np.zeros((4, 4, 3), np.uint8), np.zeros((4, 4), np.float32), Intrinsics(4, 4, 1, 1, 2, 2), 0.0)
     empty = np.zeros((4, 4), bool)
-    return Observation(frame, np.eye(4), ws, np.zeros((4, 4, 3)), empty, empty, scene_pts, target_pts)
+    return Observation(frame, np.eye(4), ws, np.zeros((4, 4, 3)), empty, empty, scene_pts, target_pts, PANDA_HAND)
 
 
 def _box_surface(centre, size, step=0.003):
@@ -243,7 +243,7 @@ def test_a_0_7_m_cell_gets_grasps_the_gripper_can_take(planner):
         assert levels, "no target in view"
         rgb, depth, seg = world.render()
         frame = RGBDFrame(rgb, world.noisy_depth(depth), world.intrinsics, 0.0)
-        obs = observe(frame, invert(ws.T_base_task) @ world.T_base_cam, ws, seg == min(levels))
+        obs = observe(frame, invert(ws.T_base_task) @ world.T_base_cam, ws, seg == min(levels), hand=world.hand)
         plan = make_planner(planner).plan(obs)
     finally:
         world.close()

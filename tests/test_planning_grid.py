@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from targo.core.cell import Workspace
+from targo.core.gripper import PANDA_HAND
 from targo.models.planning.grid import PlanningGrid, TargetTooLarge, grid_observation, place_grid
 from targo.models.planning.interface import Plan, Planner
 
@@ -62,7 +63,7 @@ def test_the_grid_observation_moves_every_cloud_and_keeps_the_whole_scene():
     objects = np.isfinite(pts).all(axis=-1)
     tmask = np.zeros_like(objects)
     tmask[1, 1] = True
-    obs = Observation(None, np.eye(4), ws, pts, objects, tmask, pts[objects], pts[tmask])
+    obs = Observation(None, np.eye(4), ws, pts, objects, tmask, pts[objects], pts[tmask], PANDA_HAND)
     T = place_grid(obs.target_cloud, ws, GRID)
     sub = grid_observation(obs, T, GRID)
     assert np.allclose(T[:3, 3], [0.35, 0.35, 0.0])
@@ -88,7 +89,7 @@ def test_a_too_large_target_is_a_recorded_no_grasp(caplog):
     pts = np.zeros((1, 2, 3))
     pts[0, 0], pts[0, 1] = [0.1, 0.1, 0.1], [0.5, 0.1, 0.1]
     mask = np.ones((1, 2), bool)
-    obs = Observation(None, np.eye(4), ws, pts, mask, mask, pts[0], pts[0])
+    obs = Observation(None, np.eye(4), ws, pts, mask, mask, pts[0], pts[0], PANDA_HAND)
     with caplog.at_level(logging.WARNING, logger="targo.models.planning.learned"):
         plan = GigaPlanner(ck.build("giga").eval(), {}).plan(obs)
     assert plan.grasps == [] and plan.rejections == {"the target spans 0.40 m, more than the planner's 0.30 m grid": 1}

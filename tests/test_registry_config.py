@@ -31,11 +31,13 @@ def test_entry_point_plugin_is_found(tmp_path, monkeypatch):
     """A third-party package registering `gripper.fake-2f` in the `targo.drivers` entry-point group."""
     (tmp_path / "fake_targo_plugin.py").write_text(
         textwrap.dedent("""
+        from targo.core.gripper import GRIPPER_MODELS
         from targo.drivers.base import Gripper, GraspState
         class FakeGripper(Gripper):
             name = "fake"
             def __init__(self, options, context):
                 super().__init__(); self.options = options
+                self.geometry = GRIPPER_MODELS["panda"]
             def activate(self): pass
             def open(self, width=None): pass
             def grasp(self, force=20.0, speed=0.05): return GraspState(0.01, True)
@@ -139,3 +141,31 @@ def test_a_replay_file_declaring_huge_arrays_is_refused_unread(tmp_path, monkeyp
     monkeypatch.setattr(np, "load", lambda *a, **k: pytest.fail("the data was read"))
     with pytest.raises(ConfigError, match=r"declare 0.1 GB \(at most 0.01 GB\)"):
         replay_camera.ReplayCamera({"frames": "f.npz"}, DriverContext(tmp_path))
+
+
+def test_a_gripper_that_declares_no_geometry_is_refused_when_built(monkeypatch):
+    """The cell's gripper decides the hand the planners plan for: a driver that sets no `geometry` gets none
+    by default, it is refused in one line."""
+    from targo.drivers.base import GraspState, Gripper
+
+    class Handless(Gripper):
+        name = "handless"
+
+        def __init__(self, options, context):
+            super().__init__()
+
+        def activate(self):
+            pass
+
+        def open(self, width=None):
+            pass
+
+        def grasp(self, force=20.0, speed=0.05):
+            return GraspState(0.0, False)
+
+        def width(self):
+            return 0.0
+
+    monkeypatch.setattr(registry, "driver_class", lambda kind, name: Handless)
+    with pytest.raises(ConfigError, match="gripper driver 'handless' declares no geometry"):
+        registry.make_driver("gripper", {"type": "handless"}, DriverContext())

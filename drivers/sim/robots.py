@@ -164,7 +164,7 @@ def sim_robot(arm: str, hand: GripperGeometry | None = None) -> SimRobot:
     """The sim's arm `arm` (panda or a UR) carrying `hand` (None: the Panda's own, a 2F-85 on a UR); ValueError
     for a pairing the sim cannot build."""
     if arm == "panda":
-        if hand is not None and hand.key() != PANDA_HAND.key():
+        if hand is not None and hand.key() != PandaRobot.hand.key():
             raise ValueError(
                 f"the sim's Panda carries its own hand, not a {hand.name}: set [arm] model to a UR "
                 f"({', '.join(UR_MODELS)}) to carry it"

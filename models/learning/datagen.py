@@ -43,7 +43,7 @@ from targo.core.cell import Workspace
 from targo.core.cluster import ray_map
 from targo.core.errors import StorageError, TargoError, UnknownNameError
 from targo.core.geometry import invert, pose, transform_points
-from targo.core.gripper import GRIPPER_MODELS, PANDA_HAND, GripperGeometry
+from targo.core.gripper import GRIPPER_MODELS, GripperGeometry
 from targo.core.levels import occlusion_level
 from targo.core.storage import check_output_folder
 from targo.drivers.base import RGBDFrame
@@ -185,7 +185,7 @@ def unreachable_grasps(
     rng: np.random.Generator,
     column: int,
     far: int,
-    finger_depth: float = PANDA_HAND.finger_depth,
+    finger_depth: float,
 ) -> list[np.ndarray]:
     """Grasp poses (world frame) from which the fingers (`finger_depth` long) cannot reach the object, so they
     are negatives without a simulation: `column` pointing straight down over the target's top-facing points

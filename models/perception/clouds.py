@@ -10,7 +10,7 @@ import numpy as np
 
 from targo.core.cell import Workspace
 from targo.core.geometry import transform_points
-from targo.core.gripper import PANDA_HAND, GripperGeometry
+from targo.core.gripper import GripperGeometry
 from targo.drivers.base import Intrinsics, RGBDFrame
 
 
@@ -120,7 +120,7 @@ class Observation:
     target_mask: np.ndarray  # (H, W) bool
     scene_cloud: np.ndarray  # (N, 3): every object point, target included
     target_cloud: np.ndarray  # (M, 3)
-    hand: GripperGeometry = PANDA_HAND
+    hand: GripperGeometry  # the cell's gripper: the collision check and the width gate plan for it
 
 
 def observe(
@@ -130,11 +130,12 @@ def observe(
     target_mask: np.ndarray | None = None,
     voxel: float = 0.003,
     isolated: bool = False,
-    hand: GripperGeometry = PANDA_HAND,
+    *,
+    hand: GripperGeometry,
 ) -> Observation:
     """Back-project the frame; `target_mask` (from the segmenter) selects the target's points. With
     `isolated` the scene cloud (which every grasp's collision check reads) drops isolated points. `hand`: the
-    cell's gripper (the sim cell's and the shipped training data's is the Panda hand)."""
+    cell's gripper (its driver's `geometry`)."""
     pts = task_points(frame.depth, frame.intrinsics, T_task_cam)
     objects = object_pixels(pts, workspace)
     tmask = np.zeros(objects.shape, bool) if target_mask is None else (target_mask.astype(bool) & objects)

@@ -76,8 +76,7 @@ class FakeGripper(Gripper):
     def __init__(self, options, context):
         super().__init__()
         self.options = options
-        if "model" in options:  # a lab's gripper of one of the known models
-            self.geometry = GRIPPER_MODELS[options["model"]]
+        self.geometry = GRIPPER_MODELS[options.get("model", "panda")]  # a lab's gripper of a known model
 
     def activate(self):
         _log(self.options, "activate")

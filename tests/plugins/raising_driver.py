@@ -1,6 +1,7 @@
 """Plugin drivers that fail the ways a lab's code can: a gripper raising an arbitrary exception at a chosen
 call, an arm whose constructor or connect raises, an entry point that is not a class."""
 
+from targo.core.gripper import GRIPPER_MODELS
 from targo.drivers.base import Arm, GraspState, Gripper
 
 ERRORS = {"IndexError": IndexError, "ValueError": ValueError, "RuntimeError": RuntimeError, "KeyError": KeyError}
@@ -15,6 +16,7 @@ class RaisingGripper(Gripper):
         super().__init__()
         self.raise_in, self.error = options.get("raise_in", ""), ERRORS[options.get("error", "IndexError")]
         self.at, self.calls, self.w = int(options.get("at", 1)), {}, 0.08
+        self.geometry = GRIPPER_MODELS["panda"]
 
     def _maybe(self, call):
         self.calls[call] = self.calls.get(call, 0) + 1
