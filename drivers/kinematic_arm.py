@@ -14,7 +14,7 @@ from typing import Literal
 import numpy as np
 
 from targo.core.errors import UnreachableError
-from targo.core.geometry import invert, rounded
+from targo.core.geometry import rounded
 from targo.core.options import option
 from targo.drivers.base import Arm, Motion
 from targo.drivers.context import DriverContext
@@ -23,10 +23,11 @@ from targo.drivers.ur_kinematics import (
     JOINTS,
     UR_MODELS,
     URModel,
+    beyond_limits,
     check_line,
     check_sequence,
     forward,
-    solve,
+    solve_tcp,
 )
 
 log = logging.getLogger(__name__)
@@ -83,7 +84,7 @@ class KinematicArm(Arm):
         return forward(self.model, q) @ self.T_flange_tcp
 
     def _solve(self, T_base_tcp: np.ndarray, ref: np.ndarray):
-        return solve(self.model, np.asarray(T_base_tcp, float) @ invert(self.T_flange_tcp), ref, self.wrist_margin)
+        return solve_tcp(self.model, self.T_flange_tcp, T_base_tcp, ref, self.wrist_margin)
 
     def why_unreachable(self, T_base_tcp: np.ndarray) -> str:
         """Why the pose cannot be reached from the current joints ("" if it can)."""
@@ -136,13 +137,9 @@ class KinematicArm(Arm):
         q = np.asarray(q, float)
         if q.shape != (6,) or not np.isfinite(q).all():
             raise UnreachableError(f"{self.name}: a joint target is 6 finite angles, got shape {list(q.shape)}")
-        lo, hi = self.model.limits()
-        for i in range(6):
-            if not lo[i] <= q[i] <= hi[i]:
-                raise UnreachableError(
-                    f"{self.name} ({self.model.name}): {JOINTS[i]} {math.degrees(q[i]):.1f} deg is beyond its limits "
-                    f"[{math.degrees(lo[i]):.0f}, {math.degrees(hi[i]):.0f}] deg"
-                )
+        why = beyond_limits(self.model, q)
+        if why:
+            raise UnreachableError(f"{self.name} ({self.model.name}): {why}")
         self._go_joints(q)
 
     def _go_joints(self, q: np.ndarray) -> None:

@@ -236,6 +236,25 @@ def solve(
     return Solution(best)
 
 
+def solve_tcp(
+    model: URModel, T_flange_tcp: np.ndarray, T_base_tcp: np.ndarray, q_ref, wrist_margin: float = math.radians(5.0)
+) -> Solution:
+    """`solve` for a TCP pose: the flange where the tool's offset puts the TCP at `T_base_tcp`."""
+    return solve(model, np.asarray(T_base_tcp, float) @ np.linalg.inv(T_flange_tcp), q_ref, wrist_margin)
+
+
+def beyond_limits(model: URModel, q) -> str:
+    """The first joint of `q` beyond the model's limits, named with the limits ("" when all are within)."""
+    lo, hi = model.limits()
+    for i, v in enumerate(q):
+        if not lo[i] <= v <= hi[i]:
+            return (
+                f"{JOINTS[i]} {math.degrees(v):.1f} deg is beyond its limits "
+                f"[{math.degrees(lo[i]):.0f}, {math.degrees(hi[i]):.0f}] deg"
+            )
+    return ""
+
+
 def check_line(
     model: URModel,
     T_flange_tcp: np.ndarray,

@@ -22,7 +22,7 @@ from targo.core.errors import ConfigError, ConnectionLost, DriverError, Protecti
 from targo.core.options import option
 from targo.drivers.base import Arm, Motion
 from targo.drivers.context import DriverContext
-from targo.drivers.ur_kinematics import JOINTS, UR_MODELS, check_line, check_sequence, solve
+from targo.drivers.ur_kinematics import UR_MODELS, beyond_limits, check_line, check_sequence, solve_tcp
 
 log = logging.getLogger(__name__)
 
@@ -186,7 +186,7 @@ class URArm(Arm):
         if T.shape != (4, 4) or not np.isfinite(T).all():
             return "the pose is not a finite 4x4 matrix"
         if self.model is not None:
-            sol = solve(self.model, T @ np.linalg.inv(self.T_flange_tcp), self.joint_positions(), self.wrist_margin)
+            sol = solve_tcp(self.model, self.T_flange_tcp, T, self.joint_positions(), self.wrist_margin)
             if sol.q is None:
                 return f"{self.model.name}: {sol.why}"
         p = matrix_to_pose(T)
@@ -232,13 +232,9 @@ class URArm(Arm):
         if len(joints) != 6:
             raise ValueError("a UR joint target has 6 angles")
         if self.model is not None:
-            lo, hi = self.model.limits()
-            for i, v in enumerate(joints):
-                if not lo[i] <= v <= hi[i]:
-                    raise UnreachableError(
-                        f"{self.name} ({self.model.name}): {JOINTS[i]} {math.degrees(v):.1f} deg is beyond its "
-                        f"limits [{math.degrees(lo[i]):.0f}, {math.degrees(hi[i]):.0f}] deg"
-                    )
+            why = beyond_limits(self.model, joints)
+            if why:
+                raise UnreachableError(f"{self.name} ({self.model.name}): {why}")
         if not self._call("a joint-limit check", self.control.isJointsWithinSafetyLimits, joints):
             raise UnreachableError("joint target outside the UR's safety limits")
         self._moved("moveJ", self._call("moveJ", self.control.moveJ, joints, float(speed), self.joint_acceleration))

@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from conftest import targo
@@ -169,17 +170,23 @@ def test_interrupted_trial_is_recorded_as_aborted(tmp_path, sig):
     assert (logs / "int" / rows[-1]["recording"]).exists()
 
 
+def _older_file(tmp_path: Path, columns: tuple, schema: str, outcome: str) -> Path:
+    """A protocol folder whose trials.csv has an older schema's header and one row of it."""
+    d = tmp_path / "p"
+    d.mkdir()
+    old = {c: "" for c in columns} | {"trial_id": "p-0001", "outcome": outcome, "schema": schema}
+    with open(d / "trials.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=columns, lineterminator="\n")
+        w.writeheader()
+        w.writerow(old)
+    return d
+
+
 def test_a_schema_2_file_gains_the_checkpoint_column(tmp_path):
     """Protocols recorded before schema 3 keep their rows (naming no checkpoint) and take new rows."""
     from targo.protocols.tracker import COLUMNS_V2
 
-    d = tmp_path / "p"
-    d.mkdir()
-    old = {c: "" for c in COLUMNS_V2} | {"trial_id": "p-0001", "outcome": "success", "schema": "2"}
-    with open(d / "trials.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS_V2, lineterminator="\n")
-        w.writeheader()
-        w.writerow(old)
+    d = _older_file(tmp_path, COLUMNS_V2, "2", "success")
     t = Tracker(d).open()
     t.append(_row(2) | {"checkpoint": {"path": "/x/targo-net-lite.pt", "sha256": "ab" * 32}})
     rows = t.rows()
@@ -195,13 +202,7 @@ def test_a_schema_3_file_gains_the_gripper_object_column(tmp_path):
     say what the gripper detected."""
     from targo.protocols.tracker import COLUMNS_V3
 
-    d = tmp_path / "p"
-    d.mkdir()
-    old = {c: "" for c in COLUMNS_V3} | {"trial_id": "p-0001", "outcome": "failure", "schema": "3"}
-    with open(d / "trials.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS_V3, lineterminator="\n")
-        w.writeheader()
-        w.writerow(old)
+    d = _older_file(tmp_path, COLUMNS_V3, "3", "failure")
     assert Tracker(d).rows()[0]["gripper_object"] == ""  # read before the upgrade: the column is empty
     t = Tracker(d).open()
     t.append(_row(2) | {"gripper_object": "yes"})

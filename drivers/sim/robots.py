@@ -14,11 +14,11 @@ import tempfile
 
 import numpy as np
 
-from targo.core.geometry import invert, pose
+from targo.core.geometry import pose
 from targo.core.gripper import GRIPPER_MODELS, PANDA_HAND, GripperGeometry
 from targo.drivers.sim import panda
 from targo.drivers.sim.hand import fingers_xml, palm_xml
-from targo.drivers.ur_kinematics import HOME_JOINTS, UR_MODELS, URModel, check_sequence, forward, solve
+from targo.drivers.ur_kinematics import HOME_JOINTS, UR_MODELS, URModel, check_sequence, forward, solve_tcp
 from targo.drivers.ur_kinematics import urdf as ur_urdf
 
 ARM_MODELS = ("panda", *UR_MODELS)
@@ -147,8 +147,7 @@ class URRobot(SimRobot):
         return forward(self.model, q) @ self.T_flange_tcp
 
     def _solve(self, T_base_tcp: np.ndarray, q_seed: np.ndarray):
-        T = np.asarray(T_base_tcp, float) @ invert(self.T_flange_tcp)
-        return solve(self.model, T, np.asarray(q_seed, float), self.wrist_margin)
+        return solve_tcp(self.model, self.T_flange_tcp, T_base_tcp, np.asarray(q_seed, float), self.wrist_margin)
 
     def ik(self, T_base_tcp: np.ndarray, q_seed: np.ndarray, local_first: bool = False) -> np.ndarray | None:
         return self._solve(T_base_tcp, q_seed).q
