@@ -61,7 +61,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "models": (
         "cmd_models",
         "app",
-        "Model checkpoints (targo format; official GIGA / VGN state dicts load too) and the planners.",
+        "Model checkpoints (targo format; official GIGA / VGN / EdgeGraspNet state dicts load too) and the planners.",
     ),
     "train": ("cmd_train", "app", "Train the completion module or a grasp network (checkpoints in targo's format)."),
 }

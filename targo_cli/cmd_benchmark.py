@@ -40,7 +40,7 @@ _OfficialWeights = Annotated[
     bool,
     typer.Option(
         "--official-weights",
-        help="The --checkpoint files of GIGA / VGN are official state dicts (as run-trial's flag).",
+        help="The --checkpoint files of GIGA / VGN / EdgeGraspNet are official state dicts (as run-trial's flag).",
     ),
 ]
 _Scenes = Annotated[

@@ -16,7 +16,7 @@ from targo.models.planning.registry import PLANNERS, REGISTRY, checkpoint_dirs, 
 
 app = typer.Typer(
     rich_markup_mode=None,
-    help="Model checkpoints (targo format; official GIGA / VGN state dicts load too) and the planners.",
+    help="Model checkpoints (targo format; official GIGA / VGN / EdgeGraspNet state dicts load too) and the planners.",
     no_args_is_help=True,
 )
 

@@ -61,13 +61,17 @@ _Planner = Annotated[
     Optional[str],
     typer.Option(
         autocompletion=complete(PLANNERS),
-        help="Grasp planner: targo-net, giga, vgn or antipodal (analytic, no weights). Default: targo-net "
+        help="Grasp planner: targo-net, giga, vgn, edge-grasp, vn-edge-grasp or antipodal (analytic, no weights). Default: targo-net "
         "with its newest checkpoint, else antipodal.",
     ),
 ]
 _Checkpoint = Annotated[Optional[Path], typer.Option(help="Weights for a learned planner (a targo checkpoint).")]
 _OfficialWeights = Annotated[
-    bool, typer.Option("--official-weights", help="--checkpoint is an official GIGA / VGN state dict.")
+    bool,
+    typer.Option(
+        "--official-weights",
+        help="--checkpoint is an official GIGA / VGN state dict, or the folder of the authors' EdgeGraspNet / VN-EdgeGraspNet files.",
+    ),
 ]
 _Protocol = Annotated[str, typer.Option(help="Protocol name: trials go to LOGS/PROTOCOL/trials.csv.")]
 _Logs = Annotated[Path, typer.Option(help="Logs directory.")]

@@ -49,7 +49,13 @@ MODELS = {
         {"lite": {"config": "lite"}, "faithful": {"config": "faithful"}},
         frozenset({"grid", "points"}),
     ),
+    "edge-grasp": ModelSpec("targo.models.networks.edge_grasp:EdgeGraspNet", {"default": {}}, frozenset({"edges"})),
+    "vn-edge-grasp": ModelSpec(
+        "targo.models.networks.edge_grasp:VNEdgeGraspNet", {"default": {}}, frozenset({"edges"})
+    ),
 }
+# models whose authors publish one state dict per submodule, in a folder: `<file>-ckpt-<epoch>.pt`
+SPLIT_OFFICIAL = ("edge-grasp", "vn-edge-grasp")
 
 
 def build(model: str, config_name: str = "default"):
@@ -199,9 +205,8 @@ def load_model(path: str | Path, model: str | None = None, config_name: str | No
     return net.eval(), meta
 
 
-def load_official(path: str | Path, model: str):
-    """An official GIGA / GIGA-Aff / VGN `.pt` (a bare state dict, strict keys) as a network in eval mode."""
-    path = Path(path)
+def _bare_state_dict(path: Path) -> dict:
+    """A bare state dict of tensors from an outside file, DataParallel's `module.` prefix dropped."""
     import torch
 
     sd = _read(path)
@@ -211,7 +216,56 @@ def load_official(path: str | Path, model: str):
         or not all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in sd.items())
     ):
         raise CheckpointError(f"{path} is not a bare state dict of tensors (parameter name -> tensor)")
-    sd = {k[len("module.") :] if k.startswith("module.") else k: v for k, v in sd.items()}
+    return {k[len("module.") :] if k.startswith("module.") else k: v for k, v in sd.items()}
+
+
+def official_split_files(folder: Path, files: dict[str, str]) -> tuple[int, dict[str, Path]]:
+    """The newest epoch in `folder` (or its `checkpoints/`) with every file of `files` (submodule -> file
+    stem), as `<stem>-ckpt-<epoch>.pt`: (epoch, submodule -> path)."""
+    if not folder.is_dir():
+        raise CheckpointError(f"{folder} is not a folder (the authors' weights are one .pt per submodule)")
+    sets: dict[int, dict[str, Path]] = {}
+    for d in (folder, folder / "checkpoints"):
+        for p in sorted(d.glob("*-ckpt-*.pt")) if d.is_dir() else []:
+            stem, _, epoch = p.stem.rpartition("-ckpt-")
+            sub = next((k for k, v in files.items() if v == stem), None)
+            if sub is not None and epoch.isdigit():
+                sets.setdefault(int(epoch), {})[sub] = p
+    complete = [e for e, found in sets.items() if len(found) == len(files)]
+    if not complete:
+        names = ", ".join(f"{v}-ckpt-N.pt" for v in files.values())
+        raise CheckpointError(f"{folder} holds no complete set of {names}")
+    return max(complete), sets[max(complete)]
+
+
+def _load_split_official(folder: Path, model: str):
+    """An official EdgeGraspNet / VN-EdgeGraspNet folder: each submodule's file loaded strictly."""
+    net = build(model)
+    epoch, paths = official_split_files(folder, type(net).official_files)
+    whole = {}
+    for sub, path in paths.items():
+        sd = _bare_state_dict(path)
+        module = getattr(net, sub)
+        why = key_mismatch(module.state_dict(), sd)
+        if why:
+            raise CheckpointError(f"{path} is not a {model} {sub} state dict: {why}")
+        module.load_state_dict(sd, strict=True)
+        whole.update({f"{sub}.{k}": v for k, v in sd.items()})
+    return net.eval(), {
+        "model": model,
+        "config_name": "default",
+        "source": f"official state dicts (epoch {epoch})",
+        "sha256": weights_sha256(whole),
+    }
+
+
+def load_official(path: str | Path, model: str):
+    """An official GIGA / GIGA-Aff / VGN `.pt` (a bare state dict, strict keys), or an official EdgeGraspNet
+    / VN-EdgeGraspNet folder (one state dict per submodule), as a network in eval mode."""
+    path = Path(path)
+    if model in SPLIT_OFFICIAL:
+        return _load_split_official(path, model)
+    sd = _bare_state_dict(path)
     net = build(model)
     why = key_mismatch(net.state_dict(), sd)
     if why:

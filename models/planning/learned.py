@@ -147,20 +147,11 @@ def occupancy_logits(decoder, planes: dict, resolution: int = 40) -> np.ndarray:
     return logits[0].numpy().reshape((resolution,) * 3)
 
 
-class _Learned(Planner):
-    """A network planner: `plan` places the network's grid around the target (`planning_grid`) and runs
-    `_grasps` on the Observation seen from that grid, which fills `timings` and `rejections` stage by stage."""
+class NetworkPlanner(Planner):
+    """A planner that runs a trained network: the weights' provenance and the hand they were trained for."""
 
-    model = ""
-
-    def __init__(self, net, meta: dict, sampling: SamplingConfig = SamplingConfig()):
-        self.net, self.meta, self.sampling = net, meta, sampling
-        self.name = self.model
-        self.grid = PlanningGrid.from_meta(meta)
-        self.timings: dict[str, float] = {}
-        self.rejections: dict[str, int] = {}
-        self.completed: np.ndarray | None = None
-        self.last_queries = 0  # voxels decoded in the last plan (the latency benchmark reports it)
+    def __init__(self, net, meta: dict):
+        self.net, self.meta = net, meta
 
     def provenance(self) -> dict:
         """The weights behind the grasps: {"path", "sha256"} (the path `make_planner` loaded them from)."""
@@ -168,10 +159,27 @@ class _Learned(Planner):
 
     def trained_hand(self) -> str | None:
         """The hand of the data the weights were trained on: the newest training record's `gripper`, else the
-        Panda hand (every file from before the key, and the authors' GIGA and VGN weights)."""
+        Panda hand (every file from before the key, and the authors' GIGA, VGN and EdgeGraspNet weights)."""
         records = self.meta.get("training") or {}
         hands = [r.get("gripper") for r in records.values() if isinstance(r, dict) and r.get("gripper")]
         return str(hands[-1]) if hands else "panda"
+
+
+class _Learned(NetworkPlanner):
+    """A network planner: `plan` places the network's grid around the target (`planning_grid`) and runs
+    `_grasps` on the Observation seen from that grid, which fills `timings` and `rejections` stage by stage."""
+
+    model = ""
+
+    def __init__(self, net, meta: dict, sampling: SamplingConfig = SamplingConfig()):
+        super().__init__(net, meta)
+        self.sampling = sampling
+        self.name = self.model
+        self.grid = PlanningGrid.from_meta(meta)
+        self.timings: dict[str, float] = {}
+        self.rejections: dict[str, int] = {}
+        self.completed: np.ndarray | None = None
+        self.last_queries = 0  # voxels decoded in the last plan (the latency benchmark reports it)
 
     def plan(self, obs) -> Plan:
         self.timings, self.rejections, self.completed = {}, {}, None

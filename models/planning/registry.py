@@ -28,6 +28,8 @@ PLANNERS = {
     "giga": ("targo.models.planning.learned:GigaPlanner", ("giga", "giga-aff")),
     "vgn": ("targo.models.planning.learned:VgnPlanner", ("vgn",)),
     "targo-net": ("targo.models.planning.learned:TargoNetPlanner", ("targo-net",)),
+    "edge-grasp": ("targo.models.planning.edge:EdgePlanner", ("edge-grasp",)),
+    "vn-edge-grasp": ("targo.models.planning.edge:VnEdgePlanner", ("vn-edge-grasp",)),
 }
 # a lab's own planners: an installed package registers `my-model = "pkg.module:factory"` in this group; the
 # factory takes the checkpoint path (or None) and returns a Planner
@@ -73,7 +75,7 @@ def planner_class(name: str):
 
 def make_planner(name: str, checkpoint: str | Path | None = None, official: bool = False) -> Planner:
     """The planner `name`; learned ones load `checkpoint` (a targo checkpoint, or with `official` a bare
-    official GIGA / VGN state dict)."""
+    official GIGA / VGN state dict, or the authors' EdgeGraspNet / VN-EdgeGraspNet folder)."""
     cls, models = planner_class(name)
     if models is None:
         return _plugin_planner(name, cls, checkpoint, official)
@@ -87,14 +89,14 @@ def make_planner(name: str, checkpoint: str | Path | None = None, official: bool
         if checkpoint is None:
             raise NoCheckpointError(
                 f"planner {name} needs trained weights and none were found: pass --checkpoint FILE (a targo "
-                f"checkpoint, or an official {name.upper()} .pt with --official-weights), or put one under "
+                f"checkpoint, or the authors' {name.upper()} weights with --official-weights), or put one under "
                 "checkpoints/ (`targo models list` shows what is there)"
             )
     if official:
         if name == "targo-net":
             raise CheckpointError(
                 "TARGO-Net's official weights cannot be loaded (its transformer code and key "
-                "names are unreleased); --official-weights is for GIGA and VGN files"
+                "names are unreleased); --official-weights is for GIGA, VGN and EdgeGraspNet files"
             )
         errors = []
         for model in models:  # giga, then giga-aff: the file's keys decide
@@ -124,7 +126,7 @@ def _plugin_planner(name: str, factory, checkpoint: str | Path | None, official:
     """A plugin's planner: its factory called with the checkpoint path (or None); anything it raises, or
     anything but a Planner it returns, is one line."""
     if official:
-        raise TargoError(f"--official-weights is for GIGA and VGN files, not planner {name}")
+        raise TargoError(f"--official-weights is for GIGA, VGN and EdgeGraspNet files, not planner {name}")
     try:
         planner = factory(Path(checkpoint) if checkpoint is not None else None)
     except TargoError:
