@@ -1,7 +1,7 @@
 """Hand-eye calibration in the simulated cell: per-method error against the simulator's true camera pose (or
 the true wrist mount). Prints JSON.
     python benchmarks/calibration_accuracy.py [--cell examples/sim-0.7.toml] [--mode eye-to-hand|eye-in-hand]
-        [--poses 15] [--runs 3] [--seed 0]
+        [--poses 20] [--runs 8] [--seed 0]
 A cell's [calibration] board_square / board_marker set the board (default: 30 mm squares, 22 mm markers).
 """
 
@@ -17,8 +17,8 @@ from targo.protocols.cell_config import build_cell, load_config
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--poses", type=int, default=15)
-    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--poses", type=int, default=20)
+    ap.add_argument("--runs", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--mode", default="eye-to-hand", choices=["eye-to-hand", "eye-in-hand"])
     ap.add_argument("--cell", default=None, help="a simulated cell's config (default: the built-in 0.3 m cell)")

@@ -20,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 
-from targo.core.cell import Workspace
 from targo.drivers.base import RGBDFrame
 from targo.drivers.replay_camera import save_frames
 from targo.drivers.sim.camera import DepthNoise
@@ -29,6 +28,7 @@ from targo.drivers.sim.truth import sim_occlusion_levels
 from targo.drivers.sim.world import SimConfig, SimWorld
 from targo.models.perception.segmentation import operator_click
 
+SIM_07 = Path(__file__).resolve().parent.parent / "examples" / "sim-0.7.toml"
 NOISE = DepthNoise(sigma=0.001, sigma_per_m2=0.002, flying=0.3, holes=0.2)
 OBJECTS = ("tea_box", "can", "bottle", "duck", "hex_tall", "cube")
 
@@ -51,11 +51,11 @@ def write_calibration_example(out: Path) -> None:
     from targo.calibration.files import save_samples, write_calibration
     from targo.protocols.cell_config import build_cell, load_config
 
-    config = load_config(Path(__file__).resolve().parent.parent / "examples" / "sim-0.7.toml")
+    config = load_config(SIM_07)
     g = config.guesses
     spec = BoardSpec(square_length=g["board_square"], marker_length=g["board_marker"])
     with build_cell(config, seed=0) as cell:
-        run = calibrate_cell(cell, spec, "eye-to-hand", 15, 0, guesses=g)
+        run = calibrate_cell(cell, spec, "eye-to-hand", 20, 0, guesses=g)
         intr = cell.camera.intrinsics.to_dict()
     for sample in run.samples:
         sample.gray = None  # the detections re-solve; the images stay out of the example
@@ -75,7 +75,9 @@ def write_calibration_example(out: Path) -> None:
 
 
 def write_frames(a: argparse.Namespace) -> None:
-    ws = Workspace().resized(0.7)
+    from targo.protocols.cell_config import load_config, sim_geometry
+
+    ws, _, _ = sim_geometry(load_config(SIM_07))  # the layout the calibration is made in
     world = SimWorld(SimConfig(workspace=ws, depth_noise=NOISE, seed=a.seed))
     try:
         uids = world.place_packed([catalog()[n] for n in OBJECTS], np.random.default_rng(a.seed))

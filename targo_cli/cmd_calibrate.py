@@ -78,7 +78,7 @@ _CellMarker = Annotated[
 def calibrate(
     ctx: _Ctx,
     mode: _Mode = "eye-to-hand",
-    poses: _Poses = 15,
+    poses: _Poses = 20,
     out: _Out = None,
     samples_dir: _SamplesDir = None,
     from_samples: _FromSamples = None,

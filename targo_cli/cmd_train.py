@@ -129,7 +129,8 @@ def grasp_cmd(
     model: Annotated[
         str,
         typer.Option(
-            autocompletion=complete(GRASP_MODELS), help="targo-net, giga (with its occupancy decoder), giga-aff or vgn."
+            autocompletion=complete(GRASP_MODELS),
+            help="targo-net, giga (with its occupancy decoder), giga-aff, vgn, edge-grasp or vn-edge-grasp.",
         ),
     ] = "targo-net",
     out: Annotated[

@@ -104,10 +104,10 @@ def protocol_markdown(result: str, baseline: str) -> Callable[[], str]:
 
 TABLES: dict[str, Callable[[], str]] = {
     "protocol-0.7m-ur5e": protocol_markdown(
-        "sim_protocol_30_0.7m_ur5e_2026-12-24.json", "sim_protocol_30_0.7m_panda_targo-net_2026-12-24.json"
+        "sim_protocol_30_0.7m_ur5e_2026-12-25.json", "sim_protocol_30_0.7m_panda_targo-net_2026-12-25.json"
     ),
-    "calibration-0.3m": calibration_markdown("calibration_accuracy_0.3m_2026-12-24.json"),
-    "calibration-0.7m": calibration_markdown("calibration_accuracy_0.7m_ur5e_2026-12-24.json"),
+    "calibration-0.3m": calibration_markdown("calibration_accuracy_0.3m_2026-12-25.json"),
+    "calibration-0.7m": calibration_markdown("calibration_accuracy_0.7m_ur5e_2026-12-25.json"),
     "grippers": grippers_markdown,
     "arms": arms_markdown,
     "driver-options": options_markdown,

@@ -24,7 +24,7 @@ import hashlib
 import logging
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -40,8 +40,10 @@ from targo.models.learning.dataset import (
     scene_files,
     scene_occlusion,
 )
+from targo.models.learning.edge_data import EdgeSamples, edge_batch
 from targo.models.learning.train_cache import cache_path, is_slim, read_cached, target_arrays
 from targo.models.networks import checkpoints as ck
+from targo.models.networks.edge_grasp import Balls, edge_loss
 from targo.models.networks.point_ops import chamfer_l1
 from targo.models.networks.targo_net import grasp_loss_masked
 from targo.models.perception.tsdf import normalize, resample
@@ -268,7 +270,8 @@ def _stack_labels(data: GraspSamples, batch: list[tuple[str, np.ndarray]], devic
 
 
 # ------------------------------------------------------------------------------------------- steps
-GRASP_MODELS = ("targo-net", "giga", "giga-aff", "vgn")  # also the checkpoint model each one writes
+EDGE_MODELS = ("edge-grasp", "vn-edge-grasp")
+GRASP_MODELS = ("targo-net", "giga", "giga-aff", "vgn", *EDGE_MODELS)  # also the checkpoint model each one writes
 
 
 @dataclass
@@ -414,6 +417,86 @@ class _Grasp:
         return _validate("grasp", self.net, self.module, self.model, self.val_set, self.data, self.cfg, device)
 
 
+class _EdgeGrasp:
+    """Training EdgeGraspNet or VN-EdgeGraspNet on the labelled edges of each target's stored view
+    (`edge_data`): `batch` targets a step, up to `queries` edges of each (up to half positives)."""
+
+    kind = "grasp"
+
+    def __init__(self, root: Path, net, model: str, cfg: TrainConfig):
+        self.data = EdgeSamples(root)
+        targets = list(self.data.rows)
+        self.train_set = [s for s in targets if not is_validation(_scene_of(s), cfg.val_fraction)]
+        self.val_set = [s for s in targets if is_validation(_scene_of(s), cfg.val_fraction)]
+        rows = {
+            k: sum(len(self.data.rows[s][1]) for s in v) for k, v in (("train", self.train_set), ("val", self.val_set))
+        }
+        self.counts = {
+            "train_targets": len(self.train_set),
+            "val_targets": len(self.val_set),
+            "train_samples": rows["train"],
+            "val_samples": rows["val"],
+        }
+        self.weights = None
+        if cfg.occlusion_balance > 0:
+            levels = [0.0 if "_s_" in t else scene_occlusion(root / "scenes" / f"{t}.npz") for t in self.train_set]
+            self.weights = occlusion_weights(levels, cfg.occlusion_balance)
+        self.net, self.module, self.model, self.cfg = net, net, model, cfg
+
+    def _step(self, batch: list, n: int, rng: np.random.Generator | None, device: str):
+        """(loss, logits, labels) of the targets' picked edges; None when none of them has one."""
+        import torch
+
+        samples = [s for s in (self.data.sample(t) for t in batch) if s is not None]
+        if not samples:
+            return None
+        picks = [_pick(s.label, n, rng) for s in samples]
+        balls, label = edge_batch(samples, picks)
+        balls = Balls(*(getattr(balls, f.name).to(device) for f in fields(balls)))
+        with _autocast(device, self.cfg.precision):
+            logits = self.net(balls).float()
+        y = torch.as_tensor(label, device=device)
+        return edge_loss(logits, y), logits, label
+
+    def loss(self, batch: list, rng: np.random.Generator, device: str):
+        import torch
+
+        out = self._step(batch, self.cfg.queries, rng, device)
+        if out is None:  # no labelled edge in these targets: a step that changes nothing
+            return torch.zeros((), requires_grad=True, device=device), 0
+        return out[0], len(out[2])
+
+    def validate(self, device: str) -> dict:
+        import torch
+
+        losses, quals, labels = [], [], []
+        with torch.no_grad():
+            for b in _batches(self.val_set, self.cfg.batch, None):
+                out = self._step(b, 4 * self.cfg.queries, None, device)
+                if out is not None:
+                    losses.append(float(out[0]) * len(b))
+                    quals.append(torch.sigmoid(out[1]).cpu().numpy())
+                    labels.append(out[2])
+        if not labels:
+            return {"val_loss": None}
+        q, y = np.concatenate(quals), np.concatenate(labels) > 0.5
+        recall = [float(((q > 0.5) == c)[y == c].mean()) for c in (True, False) if (y == c).any()]
+        return {
+            "val_loss": round(sum(losses) / len(self.val_set), 5),
+            "val_accuracy": round(float(((q > 0.5) == y).mean()), 4),
+            "val_balanced_accuracy": round(float(np.mean(recall)), 4),
+        }
+
+
+def _pick(label: np.ndarray, n: int, rng: np.random.Generator | None) -> np.ndarray:
+    """Up to `n` edges: up to half positives (drawn), negatives for the rest; the first `n` without `rng`."""
+    if rng is None:
+        return np.arange(min(n, len(label)))
+    pos, neg = np.flatnonzero(label > 0.5), np.flatnonzero(label <= 0.5)
+    k = min(len(pos), max(n // 2, n - len(neg)))
+    return np.concatenate([rng.choice(pos, k, replace=False), rng.choice(neg, min(len(neg), n - k), replace=False)])
+
+
 @dataclass
 class _Start:
     """What a training run starts from: the weights' earlier record, the other part's record (a TARGO-Net
@@ -504,7 +587,8 @@ def train(
     net = ck.build(ck_model, config_name)
     resume_path = out.with_name(out.stem + ".resume.pt")
     start = _start(net, kind, model, ck_model, config_name, out, resume, init)
-    job = _Completion(root, net, model, cfg) if kind == "completion" else _Grasp(root, net, model, cfg)
+    jobs = {"completion": _Completion, "grasp": _EdgeGrasp if model in EDGE_MODELS else _Grasp}
+    job = jobs[kind](root, net, model, cfg)
     opt = torch.optim.Adam(job.module.parameters(), lr=cfg.lr)
     start_epoch, labels_seen = 0, 0
     if resume:

@@ -279,3 +279,17 @@ class VNEdgeGraspNet(nn.Module):
         vecs = [b.approach[:, None], b.pos[e, p][:, None], b.normals[e, p][:, None], h3[e, p], ball[e]]
         x = self.std(torch.cat(vecs, dim=-2))
         return self.classifier_fail(x.flatten(1))[:, 0]
+
+
+def edge_loss(logits: torch.Tensor, label: torch.Tensor) -> torch.Tensor:
+    """Class-balanced BCE over the labelled edges: positives and negatives each carry half of the loss
+    (all of it where there is only one class), as the authors balance them."""
+    import torch.nn.functional as F
+
+    pos = label > 0.5
+    n_pos, n_neg = int(pos.sum()), int((~pos).sum())
+    if n_pos and n_neg:
+        w = torch.where(pos, 0.5 / n_pos, 0.5 / n_neg)
+    else:
+        w = torch.full_like(label, 1.0 / max(len(label), 1))
+    return (F.binary_cross_entropy_with_logits(logits, label, reduction="none") * w).sum()

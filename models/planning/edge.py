@@ -73,17 +73,23 @@ class Edges:
 
 
 def edge_cloud(obs: Observation, cfg: EdgeConfig = EdgeConfig()) -> EdgeCloud:
-    """The target's and the other objects' points at the authors' voxel size, normals by Open3D (a local
-    plane fit) turned towards the camera: a single view sees only surfaces that face it."""
+    """The planner's cloud of an Observation: its target and the other objects' points (`points_cloud`)."""
+    others = obs.points_task[obs.object_mask & ~obs.target_mask]
+    return points_cloud(obs.target_cloud, others, obs.T_task_cam[:3, 3], cfg)
+
+
+def points_cloud(target: np.ndarray, others: np.ndarray, camera: np.ndarray, cfg: EdgeConfig) -> EdgeCloud:
+    """The target's and the other objects' points (task frame) at the authors' voxel size, normals by
+    Open3D (a local plane fit) turned towards the camera at `camera`: a single view sees only surfaces that
+    face it."""
     import open3d as o3d
 
-    others = obs.points_task[obs.object_mask & ~obs.target_mask]
+    target = voxel_downsample(target[np.isfinite(target).all(axis=1)], cfg.voxel)
     others = voxel_downsample(others[np.isfinite(others).all(axis=1)], cfg.voxel)
-    target = voxel_downsample(obs.target_cloud, cfg.voxel)
     points = np.concatenate([target, others]).astype(float)
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=cfg.normal_radius, max_nn=cfg.normal_neighbours))
-    pc.orient_normals_towards_camera_location(np.asarray(obs.T_task_cam[:3, 3], float))
+    pc.orient_normals_towards_camera_location(np.asarray(camera, float))
     is_target = np.zeros(len(points), bool)
     is_target[: len(target)] = True
     return EdgeCloud(points, np.asarray(pc.normals), is_target)
