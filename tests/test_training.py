@@ -205,10 +205,10 @@ def test_faithful_targo_net_trains_with_its_table_tokens(small_dataset):
 
 def test_the_best_epoch_by_the_planner_in_the_loop_is_kept(small_dataset, tmp_path):
     """The checkpoint holds the epoch whose planner-in-the-loop GSR was highest, not the last one; the
-    resume file holds the last, and the metrics CSV every epoch's figure."""
+    resume file holds the last, and the metrics CSV every epoch's figure, after the untrained start's mark."""
     root, _ = small_dataset
     out = tmp_path / "v.pt"
-    scores = iter([0.5, 0.2, 0.1])
+    scores = iter([0.05, 0.5, 0.2, 0.1])
     weights = []
 
     def evaluate(net):
@@ -217,14 +217,14 @@ def test_the_best_epoch_by_the_planner_in_the_loop_is_kept(small_dataset, tmp_pa
 
     cfg = TrainConfig(epochs=3, batch=2, max_steps=2, val_fraction=0.5, queries=16)
     r = train("grasp", root, out, model="vgn", cfg=cfg, evaluate=evaluate)
-    assert r["best"]["epoch"] == 1
+    assert r["best"]["epoch"] == 1 and r["start"]["val_gsr"] == 0.05 and beats(r["best"], r["start"])
     _, sd = ck.load_checkpoint(out, "vgn")
-    assert all(torch.equal(sd[k], v) for k, v in weights[0].items())
-    assert not all(torch.equal(sd[k], v) for k, v in weights[2].items())
+    assert all(torch.equal(sd[k], v) for k, v in weights[1].items())
+    assert not all(torch.equal(sd[k], v) for k, v in weights[3].items())
     last = torch.load(out.with_name("v.resume.pt"), weights_only=True)
-    assert last["epoch"] == 3 and all(torch.equal(last["state_dict"][k], v) for k, v in weights[2].items())
+    assert last["epoch"] == 3 and all(torch.equal(last["state_dict"][k], v) for k, v in weights[3].items())
     rows = list(csv.DictReader(open(tmp_path / "v.grasp.metrics.csv")))
-    assert [float(x["val_gsr"]) for x in rows] == [0.5, 0.2, 0.1]
+    assert [float(x["val_gsr"]) for x in rows] == [0.05, 0.5, 0.2, 0.1]
 
 
 def test_a_run_from_trained_weights_validates_them_first_and_never_keeps_them(small_dataset, tmp_path):

@@ -42,7 +42,7 @@ class EdgeMatch:
     position: float = 0.008  # metres between the TCPs
     angle: float = 15.0  # degrees, approach axes and closing axes (up to the half-turn)
     approach_points: int = 64  # sampled on the target: more than a plan's 32, for more labelled edges
-    balls: int = 8  # kept per target, those with the most labelled edges
+    balls: int = 4  # kept per target, those with the most labelled edges (a CPU step of 8 targets: ~3 s)
 
 
 @dataclass

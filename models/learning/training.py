@@ -596,7 +596,7 @@ def train(
         rng = np.random.default_rng([cfg.seed, start_epoch])
     _to_device(net, opt, device)
     history, started = start.history, time.time()
-    if evaluate is not None and kind == "grasp" and start.trained and not resume:
+    if evaluate is not None and kind == "grasp" and not resume:  # the mark: the start, trained or not
         _record_row(out, kind, history, _start_mark(job, net, evaluate, device, started), log)
     for epoch in range(start_epoch, cfg.epochs):
         row = _epoch(job, opt, epoch, rng, device, progress, started)

@@ -69,9 +69,13 @@ class PointConv(nn.Module):
         self.local_nn = nn.Sequential(nn.Linear(cin + 3, cout), nn.ReLU(), nn.Linear(cout, cout))
 
     def forward(self, x, pos, nbr, nbr_ok):
-        rel = _gather(pos, nbr) - pos[:, :, None]
-        h = self.local_nn(torch.cat([_gather(x, nbr), rel], dim=-1))
-        return _masked_max(h, nbr_ok[..., None], dim=2)
+        # local_nn's first linear map of [x_j, p_j - p_i] is W_x x_j + W_p p_j - W_p p_i: its per-point parts are
+        # mapped once and gathered, not mapped again for each of the k neighbours (the same numbers)
+        first, second = self.local_nn[0], self.local_nn[2]
+        w_x, w_p = first.weight[:, : x.shape[-1]], first.weight[:, x.shape[-1] :]
+        at_p = pos @ w_p.T
+        h = _gather(x @ w_x.T + at_p, nbr) - at_p[:, :, None] + first.bias
+        return _masked_max(second(h.relu()), nbr_ok[..., None], dim=2)
 
 
 class LocalEmbedding(nn.Module):
@@ -140,27 +144,22 @@ class EdgeGraspNet(nn.Module):
         return self.classifier_fail(x)[:, 0]
 
 
-# --- VN-EdgeGraspNet: features are (..., channels, 3) -------------------------------------------------------
-
-
-def _vn(linear: nn.Linear, x: torch.Tensor) -> torch.Tensor:
-    """A channel map on vector features: (..., C, 3) -> (..., C', 3)."""
-    return linear(x.transpose(-1, -2)).transpose(-1, -2)
+# --- VN-EdgeGraspNet: a feature is C vectors, stored (..., 3, C) so each channel map is one matrix product ----
 
 
 def _vn_relu(p: torch.Tensor, d: torch.Tensor, slope: float = 0.0) -> torch.Tensor:
     """Each vector's component against its learned direction `d` cut where it points away (VN-ReLU)."""
-    dot = (p * d).sum(-1, keepdim=True)
-    d_sq = (d * d).sum(-1, keepdim=True)
+    dot = (p * d).sum(-2, keepdim=True)
+    d_sq = (d * d).sum(-2, keepdim=True)
     cut = torch.where(dot >= 0, p, p - (dot / (d_sq + EPS)) * d)
     return slope * p + (1 - slope) * cut
 
 
 def _vn_max(x: torch.Tensor, d: torch.Tensor, mask: torch.Tensor, dim: int) -> torch.Tensor:
     """Per channel, the vector of x (over `dim`) most aligned with its direction d; masked entries never win."""
-    dot = (x * d).sum(-1).masked_fill(~mask, float("-inf"))  # (..., n, C)
-    idx = dot.argmax(dim=dim, keepdim=True)  # (..., 1, C)
-    return torch.take_along_dim(x, idx[..., None], dim=dim).squeeze(dim)
+    dot = (x * d).sum(-2).masked_fill(~mask, float("-inf"))  # (..., n, C)
+    idx = dot.argmax(dim=dim, keepdim=True).unsqueeze(-2)  # (..., 1, 1, C)
+    return torch.take_along_dim(x, idx, dim=dim).squeeze(dim)
 
 
 class VNLinear(nn.Module):
@@ -169,7 +168,7 @@ class VNLinear(nn.Module):
         self.map_to_feat = nn.Linear(cin, cout, bias=False)
 
     def forward(self, x):
-        return _vn(self.map_to_feat, x)
+        return self.map_to_feat(x)
 
 
 class VNLeakyReLU(nn.Module):
@@ -179,7 +178,7 @@ class VNLeakyReLU(nn.Module):
         self.slope = slope
 
     def forward(self, x):
-        return _vn_relu(x, _vn(self.map_to_dir, x), self.slope)
+        return _vn_relu(x, self.map_to_dir(x), self.slope)
 
 
 class VNLinearLeakyReLU(nn.Module):
@@ -190,7 +189,7 @@ class VNLinearLeakyReLU(nn.Module):
         self.slope = slope
 
     def forward(self, x):
-        return _vn_relu(_vn(self.map_to_feat, x), _vn(self.map_to_dir, x), self.slope)
+        return _vn_relu(self.map_to_feat(x), self.map_to_dir(x), self.slope)
 
 
 class VNPointConv(nn.Module):
@@ -205,8 +204,15 @@ class VNPointConv(nn.Module):
         self.map_to_dir = VNLinear(cout, cout)
 
     def forward(self, x, pos, nbr, nbr_ok):
-        rel = _gather(pos, nbr) - pos[:, :, None]  # (S, P, k, 1, 3)
-        h = self.vn_linear_2(self.relu_1(self.vn_linear_1(torch.cat([_gather(x, nbr), rel], dim=-2))))
+        # the first map and the ReLU's direction map are linear in [x_j, p_j - p_i]: their per-point parts are
+        # mapped once and gathered (as in `PointConv`)
+        w = self.vn_linear_1.map_to_feat.weight
+        w_x, w_p, w_dir = w[:, : x.shape[-1]], w[:, x.shape[-1] :], self.relu_1.map_to_dir.weight
+        at_p = pos @ w_p.T  # (S, P, 3, C)
+        at_j = x @ w_x.T + at_p
+        h = _gather(at_j, nbr) - at_p[:, :, None]
+        d = _gather(at_j @ w_dir.T, nbr) - (at_p @ w_dir.T)[:, :, None]
+        h = self.vn_linear_2(_vn_relu(h, d))
         return _vn_max(h, self.map_to_dir(h), nbr_ok[..., None], dim=2)
 
 
@@ -218,8 +224,8 @@ class VNLocalEmbedding(nn.Module):
         self.conv3, self.relu3 = VNPointConv(channels[1] + 1, channels[2]), VNLeakyReLU(channels[2])
 
     def forward(self, pos, normals, nbr, nbr_ok):
-        pos = pos[..., None, :]  # (S, P, 1, 3)
-        h1 = self.relu1(self.conv1(torch.cat([pos, normals[..., None, :]], dim=-2), pos, nbr, nbr_ok))
+        pos = pos[..., None]  # (S, P, 3, 1)
+        h1 = self.relu1(self.conv1(torch.cat([pos, normals[..., None]], dim=-1), pos, nbr, nbr_ok))
         h2 = self.relu2(self.conv2(h1, pos, nbr, nbr_ok))
         h3 = self.relu3(self.conv3(h2, pos, nbr, nbr_ok))
         return h1, h2, h3
@@ -238,7 +244,7 @@ class VNGlobalEmbedding(nn.Module):
         mask = valid[..., None]
         g = self.vn3(self.vn2(self.vn1(f)))
         g = self.relu3(_vn_max(g, self.map_to_dir_1(g), mask, dim=1))
-        g = torch.cat([f, g[:, None].expand(-1, f.shape[1], -1, -1)], dim=-2)
+        g = torch.cat([f, g[:, None].expand(-1, f.shape[1], -1, -1)], dim=-1)
         g = self.vn5(self.vn4(g))
         return self.relu5(_vn_max(g, self.map_to_dir_2(g), mask, dim=1))
 
@@ -253,8 +259,8 @@ class VNStdFeature(nn.Module):
         self.vn_lin = nn.Linear(channels // 4, 3, bias=False)
 
     def forward(self, x):
-        frame = _vn(self.vn_lin, self.vn2(self.vn1(x)))  # (E, 3, 3): three vectors
-        return torch.einsum("eci,eki->eck", x, frame)
+        frame = self.vn_lin(self.vn2(self.vn1(x)))  # (E, 3, 3): three vectors, as columns
+        return torch.einsum("eic,eik->eck", x, frame)  # (E, C, 3): each vector's coordinates in the frame
 
 
 class VNEdgeGraspNet(nn.Module):
@@ -274,10 +280,10 @@ class VNEdgeGraspNet(nn.Module):
     def forward(self, b: Balls) -> torch.Tensor:
         nbr, nbr_ok = neighbours(b.pos, b.valid)
         h1, h2, h3 = self.local_emd_model(b.pos, b.normals, nbr, nbr_ok)
-        ball = self.global_emd_model(torch.cat([h1, h2, h3], dim=-2), b.valid)
+        ball = self.global_emd_model(torch.cat([h1, h2, h3], dim=-1), b.valid)
         e, p = b.ball, b.point
-        vecs = [b.approach[:, None], b.pos[e, p][:, None], b.normals[e, p][:, None], h3[e, p], ball[e]]
-        x = self.std(torch.cat(vecs, dim=-2))
+        vecs = [b.approach[..., None], b.pos[e, p][..., None], b.normals[e, p][..., None], h3[e, p], ball[e]]
+        x = self.std(torch.cat(vecs, dim=-1))
         return self.classifier_fail(x.flatten(1))[:, 0]
 
 
