@@ -16,7 +16,7 @@ from targo.comparison import comparison_table
 from targo.core.cluster import check_address
 from targo.core.errors import ConfigError, StorageError
 from targo.core.storage import check_output_file, check_output_folder
-from targo.models.planning.registry import PLANNERS, NoCheckpointError, make_planner
+from targo.models.planning.registry import OFFICIAL_PLANNERS, PLANNERS, NoCheckpointError, make_planner
 from targo.progress import tracked
 from targo.protocols.benchmark_sets import BenchmarkSet, load_set, save_set
 from targo.protocols.offline_benchmark import (
@@ -176,9 +176,9 @@ def _planners(names: list[str] | None, checkpoint: list[str] | None, official_we
             raise ConfigError(f"--checkpoint takes PLANNER=FILE, got {item!r}")
         given[name] = path
     planners, official = {}, {}
-    for name in names or ["antipodal", "targo-net", "giga", "vgn"]:
+    for name in names or list(PLANNERS):
         try:
-            official[name] = official_weights and name in given and name in ("giga", "vgn")
+            official[name] = official_weights and name in given and name in OFFICIAL_PLANNERS
             planners[name] = make_planner(name, given.get(name), official=official[name])
         except NoCheckpointError:
             if names:  # asked for by name: say why not

@@ -11,7 +11,8 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from targo.choices import complete
-from targo.models.learning.training import GRASP_MODELS, PRECISIONS, TrainConfig, beats, train
+from targo.models.learning.dataset import read_setup
+from targo.models.learning.training import GRASP_MODELS, PRECISIONS, TrainConfig, beats, model_grid, train
 from targo.protocols.offline_benchmark import planner_validation
 
 app = typer.Typer(
@@ -74,7 +75,7 @@ def _run(
     )
     evaluate = None
     if validation_scenes:
-        evaluate = planner_validation(model, validation_scenes)
+        evaluate = planner_validation(model, validation_scenes, grid=model_grid(read_setup(data), model))
     with Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -130,7 +131,8 @@ def grasp_cmd(
         str,
         typer.Option(
             autocompletion=complete(GRASP_MODELS),
-            help="targo-net, giga (with its occupancy decoder), giga-aff, vgn, edge-grasp or vn-edge-grasp.",
+            help="targo-net, giga (with its occupancy decoder), giga-hr (GIGA on a 60^3 grid), giga-aff, vgn, edge-grasp "
+            "or vn-edge-grasp.",
         ),
     ] = "targo-net",
     out: Annotated[

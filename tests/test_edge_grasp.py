@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 from scipy.spatial.transform import Rotation
+from test_planner import _plan_scene
 
 from targo.core.gripper import GRIPPER_MODELS, PANDA_HAND
 from targo.models.networks.checkpoints import CheckpointError, load_official
@@ -217,3 +218,53 @@ def test_balls_hold_each_neighbourhood_relative_to_its_approach_point():
         assert np.allclose(got, cloud.points[members] - cloud.points[edges.approach_idx[i]], atol=1e-6)
         assert b.valid[i, : len(members)].all() and not b.valid[i, len(members) :].any()
         assert (np.linalg.norm(got, axis=1) <= EdgeConfig().ball_radius + 1e-6).all()
+
+
+def test_edge_grasp_trains_on_the_labelled_edges_of_each_view_and_plans(small_dataset, tmp_path):
+    """`targo train grasp --model edge-grasp`: each target's stored view gives the planner's own candidate
+    edges, those matching a labelled grasp carry its label; a step lowers the loss on them, and the
+    checkpoint plans through the registry."""
+    from targo.models.learning.edge_data import EdgeSamples
+    from targo.models.learning.training import TrainConfig, train
+    from targo.models.networks import checkpoints as ck
+
+    root, _ = small_dataset
+    data = EdgeSamples(root)
+    samples = [data.sample(t) for t in data.rows]
+    kept = [s for s in samples if s is not None]
+    assert kept and all(set(np.unique(s.label)) <= {0.0, 1.0} for s in kept)
+    assert all(s.pos.shape[0] <= data.match.balls and s.valid.any(axis=1).all() for s in kept)
+    assert sum((s.label > 0.5).sum() for s in kept) > 0 and sum((s.label < 0.5).sum() for s in kept) > 0
+    out = tmp_path / "edge.pt"
+    cfg = TrainConfig(epochs=1, batch=2, max_steps=2, val_fraction=0.5, queries=16)
+    r = train("grasp", root, out, model="edge-grasp", cfg=cfg)
+    assert r["epochs"] == 1 and r["metrics"]["labels"] > 0 and r["metrics"]["val_loss"] is not None
+    meta, _ = ck.load_checkpoint(out, "edge-grasp")
+    assert meta["training"]["grasp"]["train_targets"] > 0
+    planner = make_planner("edge-grasp", out)
+    assert planner.name == "edge-grasp" and planner.provenance()["sha256"] == meta["sha256"]
+
+
+def test_giga_hr_trains_and_plans_on_a_60_cubed_grid(small_dataset, tmp_path, sim_cell):
+    """GIGA-HR: its training integrates each view at 60^3 from the depth image (the stored grids are 40^3),
+    its checkpoint records the 60^3 grid, and its planner decodes 60^3 volumes."""
+    from targo.models.learning.train_cache import scene_grid
+    from targo.models.learning.training import GraspSamples, TrainConfig, train
+    from targo.models.networks import checkpoints as ck
+
+    root, _ = small_dataset
+    data = GraspSamples(root, "giga-hr", 0.5)
+    sid = data.train[0]
+    assert data.inputs(sid)["grid"].shape == (60, 60, 60)
+    assert np.array_equal(data.inputs(sid)["grid"], scene_grid(root, sid, 60).astype(np.float32))
+    out = tmp_path / "giga-hr.pt"
+    train("grasp", root, out, model="giga-hr", cfg=TrainConfig(epochs=1, batch=2, max_steps=1, val_fraction=0.5))
+    meta, _ = ck.load_checkpoint(out, "giga-hr")
+    assert meta["grid"]["resolution"] == 60
+    planner = make_planner("giga-hr", out)
+    assert planner.name == "giga-hr" and planner.grid.resolution == 60
+    _, obs, _ = _plan_scene(sim_cell, 1)
+    planner.plan(obs)
+    assert planner.occupancy_volume().shape == (60, 60, 60)
+    ck.save_checkpoint(tmp_path / "giga.pt", "giga", ck.build("giga").state_dict())
+    assert make_planner("giga", tmp_path / "giga.pt").grid.resolution == 40  # GIGA keeps its 40^3

@@ -31,7 +31,7 @@ from targo.models.learning.dataset import (
     write_grasps,
 )
 from targo.models.perception.clouds import backproject
-from targo.models.perception.tsdf import resample
+from targo.models.perception.tsdf import resample, tsdf_grid
 
 CACHE_KEYS = ("grid", "partial", "occluders", "complete", "has_complete", "occ_targ")
 CACHE_VERSION = 1
@@ -76,6 +76,17 @@ def target_arrays(root: Path, scene_id: str, points: bool = True) -> dict[str, n
         "has_complete": np.asarray(has_complete),
         "occ_targ": occ_targ,
     }
+
+
+def scene_grid(root: Path, scene_id: str, resolution: int) -> np.ndarray:
+    """A view's scene TSDF at another resolution than the stored 40^3 (GIGA-HR's 60^3), integrated from its
+    depth image as the planner integrates a capture. Full roots only: a slim one keeps no depth image."""
+    if is_slim(root):
+        raise DatasetError(f"{root} is a slim root: a {resolution}^3 grid is made from the full root's depth images")
+    setup = read_setup(root)
+    c = load_scene(Path(root) / "scenes" / f"{scene_id}.npz")
+    T_cam_task = extrinsic_to_matrix(c["extrinsics"][0])
+    return tsdf_grid(c["depth_imgs"][0], setup.intrinsics, T_cam_task, setup.size, resolution)
 
 
 def read_cached(root: Path, scene_id: str) -> dict[str, np.ndarray]:

@@ -41,7 +41,7 @@ from targo.models.learning.dataset import (
     scene_occlusion,
 )
 from targo.models.learning.edge_data import EdgeSamples, edge_batch
-from targo.models.learning.train_cache import cache_path, is_slim, read_cached, target_arrays
+from targo.models.learning.train_cache import cache_path, is_slim, read_cached, scene_grid, target_arrays
 from targo.models.networks import checkpoints as ck
 from targo.models.networks.edge_grasp import Balls, edge_loss
 from targo.models.networks.point_ops import chamfer_l1
@@ -170,6 +170,7 @@ class GraspSamples:
         self.completion = completion
         # TARGO-Net configs with table tokens see them at training as at run time
         self.table_tokens, self.resolution = table_tokens, resolution
+        self.grid_resolution = ck.MODELS[model].resolution  # the stored grids are 40^3; GIGA-HR reads 60^3
         self.setup = read_setup(self.root)
         rows = read_grasps(self.root)
         if not any("_c_" in r["scene_id"] for r in rows):
@@ -223,7 +224,10 @@ class GraspSamples:
             if is_slim(self.root)
             else target_arrays(self.root, scene_id, points="points" in self.reads)
         )
-        out = {"grid": a["grid"].astype(np.float32)}
+        grid = a["grid"]
+        if grid.shape[0] != self.grid_resolution:
+            grid = scene_grid(self.root, scene_id, self.grid_resolution)
+        out = {"grid": grid.astype(np.float32)}
         if "occupancy" in self.reads:
             occ = read_occupancy(self.root, scene_id)
             if occ is None:
@@ -271,7 +275,14 @@ def _stack_labels(data: GraspSamples, batch: list[tuple[str, np.ndarray]], devic
 
 # ------------------------------------------------------------------------------------------- steps
 EDGE_MODELS = ("edge-grasp", "vn-edge-grasp")
-GRASP_MODELS = ("targo-net", "giga", "giga-aff", "vgn", *EDGE_MODELS)  # also the checkpoint model each one writes
+GRASP_MODELS = (
+    "targo-net",
+    "giga",
+    "giga-hr",
+    "giga-aff",
+    "vgn",
+    *EDGE_MODELS,
+)  # also the checkpoint model each one writes
 
 
 @dataclass
@@ -347,9 +358,11 @@ def _batches(items: list, batch: int, rng: np.random.Generator | None, weights: 
         yield [items[j] for j in order[i : i + batch]]
 
 
-def _grid(setup) -> dict:
-    """The cube a network learns on: the data's workspace, its table where the data's setup puts it."""
-    return {"size": setup.size, "table_z": setup.table_z, "resolution": 40}
+def model_grid(setup, model: str) -> dict:
+    """The cube a network learns on: the data's workspace, its table where the data's setup puts it, at the
+    model's resolution."""
+    spec = ck.MODELS.get(model)
+    return {"size": setup.size, "table_z": setup.table_z, "resolution": spec.resolution if spec else 40}
 
 
 class _Completion:
@@ -619,7 +632,9 @@ def train(
                 config_name=config_name,
                 training={**start.other_training, kind: record},
                 metrics={**start.other_metrics, kind: {"last": row, "best": best, "history": history}},
-                grid=_grid(read_setup(root)),  # the data's cube, which the planner rebuilds around the target
+                grid=model_grid(
+                    read_setup(root), ck_model
+                ),  # the data's cube, which the planner rebuilds around the target
             )
         resume_state = {"kind": kind, "model": ck_model, "epoch": epoch + 1, "labels_seen": labels_seen}
         torch.save(

@@ -38,10 +38,14 @@ class ModelSpec:
     builder: str  # module:attr
     configs: dict  # config name -> constructor keyword arguments
     reads: frozenset = frozenset({"grid"})
+    resolution: int = 40  # voxels a side of the grid it reads (GIGA-HR: 60)
 
 
 MODELS = {
     "giga": ModelSpec("targo.models.networks.giga:GIGA", {"default": {}}, frozenset({"grid", "occupancy"})),
+    "giga-hr": ModelSpec(
+        "targo.models.networks.giga:GIGA", {"default": {}}, frozenset({"grid", "occupancy"}), resolution=60
+    ),
     "giga-aff": ModelSpec("targo.models.networks.giga:GIGA", {"default": {"affordance_only": True}}),
     "vgn": ModelSpec("targo.models.networks.vgn:VGN", {"default": {}}),
     "targo-net": ModelSpec(
@@ -279,6 +283,8 @@ def load_official(path: str | Path, model: str):
         "config_name": "default",
         "source": "official state dict",
         "sha256": weights_sha256(sd),
+        # the authors trained in the 0.3 m sim cell, on the model's grid
+        "grid": {"size": 0.30, "table_z": 0.05, "resolution": MODELS[model].resolution},
     }
 
 

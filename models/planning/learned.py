@@ -200,7 +200,7 @@ class _Learned(NetworkPlanner):
 
     def _grasps(self, obs) -> list:
         t = time.perf_counter()
-        scene, target = _grids(obs)
+        scene, target = _grids(obs, self.grid.resolution)
         self.timings = {"tsdf": time.perf_counter() - t}
         voxel = obs.workspace.size / target.shape[0]
         valid = observed_target_shell(target, voxel_steps(self.sampling.dilation, voxel))
@@ -253,6 +253,12 @@ class GigaPlanner(_Learned):
         if decoder is None or self._planes is None:
             return None
         return occupancy_logits(decoder, self._planes, next(iter(self._planes.values())).shape[-1])
+
+
+class GigaHrPlanner(GigaPlanner):
+    """GIGA-HR: GIGA on a 60^3 scene TSDF (its checkpoint's grid), grasps decoded at every 60^3 voxel."""
+
+    model = "giga-hr"
 
 
 class VgnPlanner(_Learned):

@@ -26,11 +26,14 @@ from targo.models.planning.interface import Planner
 PLANNERS = {
     "antipodal": ("targo.models.planning.antipodal:AntipodalPlanner", ()),
     "giga": ("targo.models.planning.learned:GigaPlanner", ("giga", "giga-aff")),
+    "giga-hr": ("targo.models.planning.learned:GigaHrPlanner", ("giga-hr",)),
     "vgn": ("targo.models.planning.learned:VgnPlanner", ("vgn",)),
     "targo-net": ("targo.models.planning.learned:TargoNetPlanner", ("targo-net",)),
     "edge-grasp": ("targo.models.planning.edge:EdgePlanner", ("edge-grasp",)),
     "vn-edge-grasp": ("targo.models.planning.edge:VnEdgePlanner", ("vn-edge-grasp",)),
 }
+# the planners whose authors' published weights load with --official-weights
+OFFICIAL_PLANNERS = ("giga", "giga-hr", "vgn", "edge-grasp", "vn-edge-grasp")
 # a lab's own planners: an installed package registers `my-model = "pkg.module:factory"` in this group; the
 # factory takes the checkpoint path (or None) and returns a Planner
 ENTRY_POINT_GROUP = "targo.planners"
