@@ -36,6 +36,7 @@ from targo.models.planning.validation import checked_plan
 from targo.protocols.benchmark_sets import BenchmarkSet, SetCase, draw_set
 from targo.protocols.statistics import paired_comparison, wilson_interval
 
+DEPTH_NOISE = 0.002  # the camera's Gaussian sigma, m: TARGO's
 log = logging.getLogger(__name__)
 
 
@@ -170,14 +171,15 @@ class SceneResult:
 
 
 def _scene(
-    k: int, seed: int, objects: str, workspace_size: float
+    k: int, seed: int, objects: str, workspace_size: float, depth_noise: float = DEPTH_NOISE
 ) -> tuple[SimWorld, dict[int, float], np.random.Generator]:
     """Scene `k` of the run seeded `seed`, packed in a world of its own, the exact OL of every object showing
     at least 80 pixels, and the scene's random stream where the packing left it (the completion metrics draw
-    from it). A function of its arguments alone: the same scene in any process."""
+    from it). A function of its arguments alone: the same scene in any process; `depth_noise` (the camera's
+    Gaussian sigma, m) changes the views, never the scene or its OLs."""
     catalog_ = catalog(None)
     names = sorted(catalog_)
-    world = SimWorld(SimConfig(seed=seed, workspace=Workspace().resized(workspace_size)))
+    world = SimWorld(SimConfig(seed=seed, workspace=Workspace().resized(workspace_size), depth_noise=depth_noise))
     rng = np.random.default_rng([seed, k])
     world.reset(seed=[seed, k, 1])
     count = int(rng.integers(5, 9))
@@ -210,6 +212,7 @@ def benchmark_scene(
     only: dict[int, SetCase] | None = None,
     completion: bool = True,
     gripper: GripperGeometry | None = None,
+    depth_noise: float = DEPTH_NOISE,
 ) -> SceneResult:
     """Scene `k` of the run seeded `seed`, in a world of its own: every planner on every target (or on the
     targets `only` names, a balanced set's, whose recorded OL must be the scene's), with the completion
@@ -218,7 +221,7 @@ def benchmark_scene(
     (k, seed, planners, workspace size) alone, so scenes can run in any order, in any process. The workspace
     is the sim's, resized about its centre (the camera's view scales with it)."""
 
-    world, levels, rng = _scene(k, seed, objects, workspace_size)
+    world, levels, rng = _scene(k, seed, objects, workspace_size, depth_noise)
     gripper = world.hand if gripper is None else gripper
     out = SceneResult(
         outcomes={n: [] for n in planners},
@@ -319,6 +322,7 @@ def summarise(
     workspace_size: float = 0.3,
     benchmark_set: dict | None = None,
     reference: str | None = None,
+    depth_noise: float = DEPTH_NOISE,
 ) -> dict:
     """The benchmark's result from its scenes' (in scene order): {planner: table}, the occlusion histogram,
     every case's outcomes, and with two or more planners their paired comparison with `reference` (default:
@@ -340,6 +344,7 @@ def summarise(
         "scenes": len(scenes),
         "seed": seed,
         "workspace_size": workspace_size,
+        "depth_noise": depth_noise,
         "cases": len(cases),
         "set": benchmark_set,
         "occlusion_histogram": dict(sorted(hist.items())),
@@ -440,6 +445,7 @@ def run_benchmark(
     benchmark_set: BenchmarkSet | None = None,
     reference: str | None = None,
     completion: bool = True,
+    depth_noise: float = DEPTH_NOISE,
 ) -> dict:
     """Every planner on every case; returns {planner: table} plus the cases' occlusion histogram.
     `objects="train"` packs random training objects instead of the test set (the training's validation).
@@ -449,12 +455,14 @@ def run_benchmark(
     seed, objects, workspace_size, todo = _scenes_to_run(scenes, seed, objects, workspace_size, benchmark_set)
     done = []
     for i, (k, only) in enumerate(todo):
-        done.append(benchmark_scene(planners, k, seed, objects, workspace_size, only, completion))
+        done.append(
+            benchmark_scene(planners, k, seed, objects, workspace_size, only, completion, depth_noise=depth_noise)
+        )
         log.info("benchmark scene %d (%d/%d): %d targets so far", k, i + 1, len(todo), sum(len(s.cases) for s in done))
         if progress:
             progress(i + 1, len(todo))
     summary = benchmark_set.summary() if benchmark_set is not None else None
-    return summarise(list(planners), done, seed, workspace_size, summary, reference)
+    return summarise(list(planners), done, seed, workspace_size, summary, reference, depth_noise)
 
 
 @dataclass(frozen=True)
@@ -471,13 +479,13 @@ _PLANNERS: dict[tuple, dict[str, Planner]] = {}  # per worker process: planners 
 
 
 def _scene_task(args) -> SceneResult:
-    specs, k, seed, objects, threads, workspace_size, only = args
+    specs, k, seed, objects, threads, workspace_size, only, depth_noise = args
     import torch
 
     torch.set_num_threads(threads)
     if specs not in _PLANNERS:
         _PLANNERS[specs] = {s.name: make_planner(s.name, s.checkpoint, official=s.official) for s in specs}
-    return benchmark_scene(_PLANNERS[specs], k, seed, objects, workspace_size, only)
+    return benchmark_scene(_PLANNERS[specs], k, seed, objects, workspace_size, only, depth_noise=depth_noise)
 
 
 def run_benchmark_ray(
@@ -492,11 +500,12 @@ def run_benchmark_ray(
     workspace_size: float = 0.3,
     benchmark_set: BenchmarkSet | None = None,
     reference: str | None = None,
+    depth_noise: float = DEPTH_NOISE,
 ) -> dict:
     """`run_benchmark` with one Ray task per scene (`targo.core.cluster.ray_map`); the same result but for
     the plan times, which are each worker's own."""
     seed, objects, workspace_size, todo = _scenes_to_run(scenes, seed, objects, workspace_size, benchmark_set)
-    jobs = [(tuple(specs), k, seed, objects, threads, workspace_size, only) for k, only in todo]
+    jobs = [(tuple(specs), k, seed, objects, threads, workspace_size, only, depth_noise) for k, only in todo]
     done = ray_map(
         _scene_task,
         jobs,
@@ -507,7 +516,7 @@ def run_benchmark_ray(
         describe=lambda job: f"scene {job[1]}",
     )
     summary = benchmark_set.summary() if benchmark_set is not None else None
-    return summarise([s.name for s in specs], done, seed, workspace_size, summary, reference)
+    return summarise([s.name for s in specs], done, seed, workspace_size, summary, reference, depth_noise)
 
 
 def _targets_task(args) -> list[tuple[int, str, float]]:

@@ -22,7 +22,8 @@ DEVICE=${DEVICE:-cuda}
 BASE_SEED=${BASE_SEED:-100}
 MODELS=${MODELS:-"targo-net giga giga-hr vgn edge-grasp vn-edge-grasp"}
 export PYTHONUNBUFFERED=1
-python3 -m pip install -q --no-deps --no-build-isolation --no-index -e . >/dev/null 2>&1 || true
+# this folder into the machine's python3 (NO_INSTALL=1 where it is installed already)
+[ -n "${NO_INSTALL:-}" ] || python3 -m pip install -q --no-deps --no-build-isolation --no-index -e . >/dev/null 2>&1 || true
 DATA=${DATA:-/tmp/targo-round-data}
 WORKERS=$(( $(nproc) > 3 ? $(nproc) - 2 : 1 ))
 SEED=$(( BASE_SEED + STEP ))

@@ -20,6 +20,7 @@ from targo.models.planning.registry import OFFICIAL_PLANNERS, PLANNERS, NoCheckp
 from targo.progress import tracked
 from targo.protocols.benchmark_sets import BenchmarkSet, load_set, save_set
 from targo.protocols.offline_benchmark import (
+    DEPTH_NOISE,
     PlannerSpec,
     draw_benchmark_set,
     plot,
@@ -87,6 +88,14 @@ _WorkspaceSize = Annotated[
         "centre; the objects and the gripper keep their sizes [default: 0.3].",
     ),
 ]
+_DepthNoise = Annotated[
+    float,
+    typer.Option(
+        min=0.0,
+        max=0.02,
+        help="The sim camera's Gaussian depth noise, sigma in m (TARGO's 0.002; the paper also 0.005).",
+    ),
+]
 
 
 def benchmark(
@@ -104,6 +113,7 @@ def benchmark(
     ray: _Ray = None,
     workers: _Workers = 0,
     workspace_size: _WorkspaceSize = None,
+    depth_noise: _DepthNoise = DEPTH_NOISE,
 ) -> None:
     """GSR per planner per 0.1 OL bin and per level with 95% intervals, each planner against the reference
     case by case (difference, interval, McNemar p), TARGO-Net's completion metrics, a JSON file and plots."""
@@ -134,6 +144,7 @@ def benchmark(
                 workspace_size=run.workspace_size,
                 benchmark_set=run.cases,
                 reference=reference,
+                depth_noise=depth_noise,
             )
         else:
             result = run_benchmark(
@@ -144,6 +155,7 @@ def benchmark(
                 workspace_size=run.workspace_size,
                 benchmark_set=run.cases,
                 reference=reference,
+                depth_noise=depth_noise,
             )
     if run.set_path is not None:
         result["set"]["file"] = str(run.set_path)

@@ -238,3 +238,38 @@ def test_runs_of_different_planners_on_the_same_cases_merge_into_one_comparison(
     other = summarise(["targo-net"], scenes(["targo-net"])[1:], 12345)
     with pytest.raises(StorageError, match="same cases"):
         merge_results([earlier, other])
+
+
+def test_depth_noise_changes_the_views_never_the_cases():
+    """`--depth-noise`: the same scene, objects and OLs (the balanced set's cases stay valid), views whose
+    depth scatters by the sigma asked for."""
+    from targo.protocols.offline_benchmark import _scene
+
+    worlds = {s: _scene(3, 12345, "test", 0.3, s) for s in (0.0, 0.005)}
+    try:
+        (w0, levels0, _), (w5, levels5, _) = worlds[0.0], worlds[0.005]
+        assert levels0 == levels5
+        _, clean, _ = w0.render()
+        valid = clean > 0
+        assert np.array_equal(w0.noisy_depth(clean)[valid], clean[valid])
+        spread = np.std(w5.noisy_depth(clean)[valid] - clean[valid])
+        assert 0.004 < spread < 0.006
+    finally:
+        for w, _, _ in worlds.values():
+            w.close()
+
+
+def test_the_paper_comparison_reads_each_planner_s_decline():
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    from paper_comparison import declines
+
+    def table(first, last):
+        bins = {"[0.0, 0.1)": {"gsr": first}, "[0.4, 0.5)": {"gsr": 0.5}, "[0.8, 0.9)": {"gsr": last}}
+        return {"bins": bins}
+
+    got = declines({"planners": {"a": table(0.9, 0.6), "b": table(0.8, None)}})
+    assert got["a"] == {"first_bin": 0.9, "last_bin": 0.6, "decline_points": 30.0}
+    assert got["b"]["decline_points"] is None

@@ -1,0 +1,94 @@
+"""The paper's comparison in one command: every planner on the balanced set under the camera's σ 2 mm and
+σ 5 mm depth noise (the same cases for both), then the sim protocol at each level; one JSON with the GSR
+per 0.1 OL bin, each planner's decline from [0, 0.1) to [0.8, 0.9), the paired comparisons against
+TARGO-Net, and the protocol's table. The benchmark's own plots (one line per planner) land beside it.
+
+    python benchmarks/paper_comparison.py --out logs/paper [--per-bin 50] [--trials 50] [--planner P ...]
+        [--checkpoint PLANNER=FILE ...] [--skip-protocol] [--ray auto --workers 2]
+
+Re-running with the same --out reuses the set (OUT/set.json) and any finished noise level or protocol run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+PLANNERS = ["antipodal", "vgn", "giga", "giga-hr", "edge-grasp", "vn-edge-grasp", "targo-net"]
+NOISE = {"sigma_2mm": 0.002, "sigma_5mm": 0.005}
+FIRST_BIN, LAST_BIN = "[0.0, 0.1)", "[0.8, 0.9)"
+
+
+def declines(result: dict) -> dict:
+    """Per planner: its GSR in the first and the last occlusion bin and the drop between them, in points
+    (None where a bin has no case)."""
+    out = {}
+    for name, table in result["planners"].items():
+        first, last = table["bins"].get(FIRST_BIN, {}).get("gsr"), table["bins"].get(LAST_BIN, {}).get("gsr")
+        drop = None if first is None or last is None else round(100 * (first - last), 1)
+        out[name] = {"first_bin": first, "last_bin": last, "decline_points": drop}
+    return out
+
+
+def summary(result: dict) -> dict:
+    """What the docs read of one noise level: GSR per bin and overall, the declines, the comparisons."""
+    return {
+        "cases": result["cases"],
+        "depth_noise": result.get("depth_noise"),
+        "gsr_per_bin": {n: {b: r["gsr"] for b, r in t["bins"].items()} for n, t in result["planners"].items()},
+        "all": {n: t["all"] for n, t in result["planners"].items()},
+        "declines": declines(result),
+        "comparisons": result.get("comparisons"),
+    }
+
+
+def _benchmark(a, level: str, sigma: float, out: Path) -> dict:
+    folder = out / level
+    done = folder / "benchmark.json"
+    if not done.exists():
+        cmd = [sys.executable, "-m", "targo", "benchmark", "--set", str(out / "set.json"), "--depth-noise", str(sigma)]
+        cmd += ["--out", str(folder), "--json", "--threads", "1"]
+        if "targo-net" in a.planner:
+            cmd += ["--reference", "targo-net"]
+        if not (out / "set.json").exists():
+            cmd += ["--per-bin", str(a.per_bin)]
+        for p in a.planner:
+            cmd += ["--planner", p]
+        for c in a.checkpoint:
+            cmd += ["--checkpoint", c]
+        if a.ray:
+            cmd += ["--ray", a.ray, "--workers", str(a.workers)]
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    return json.loads(done.read_text())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", type=Path, default=Path("logs/paper"))
+    ap.add_argument("--per-bin", type=int, default=50)
+    ap.add_argument("--trials", type=int, default=50)
+    ap.add_argument("--planner", action="append")
+    ap.add_argument("--checkpoint", action="append", default=[])
+    ap.add_argument("--skip-protocol", action="store_true")
+    ap.add_argument("--ray")
+    ap.add_argument("--workers", type=int, default=2)
+    a = ap.parse_args()
+    a.planner = a.planner or PLANNERS
+    a.out.mkdir(parents=True, exist_ok=True)
+    result = {"planners": a.planner, "per_bin": a.per_bin, "command": " ".join(sys.argv)}
+    for level, sigma in NOISE.items():
+        result[level] = summary(_benchmark(a, level, sigma, a.out))
+    if not a.skip_protocol:
+        cmd = [sys.executable, str(Path(__file__).with_name("sim_protocol.py")), "--trials", str(a.trials)]
+        cmd += ["--logs", str(a.out / "protocol")] + [x for p in a.planner for x in ("--planner", p)]
+        cmd += [x for c in a.checkpoint for x in ("--checkpoint", c)]
+        result["protocol"] = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
+    (a.out / "paper_comparison.json").write_text(json.dumps(result, indent=2) + "\n")
+    print(json.dumps({k: v for k, v in result.items() if k != "protocol"}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
