@@ -140,7 +140,11 @@ def grasp_cmd(
         typer.Option(help="Checkpoint (default checkpoints/<model>.pt; for targo-net the completion's checkpoint)."),
     ] = None,
     config: Annotated[
-        str, typer.Option(autocompletion=complete(("lite", "faithful")), help="TARGO-Net: lite or faithful.")
+        str,
+        typer.Option(
+            autocompletion=complete(("lite", "faithful", "lite-no-sc")),
+            help="TARGO-Net: lite, faithful or lite-no-sc (w/o shape completion, the paper's ablation).",
+        ),
     ] = "lite",
     epochs: EpochsOpt = 10,
     batch: Annotated[int, typer.Option(min=1, help="Targets per step (each scene encoded once).")] = 8,

@@ -246,3 +246,34 @@ def test_shipped_checkpoints_load_and_plan(tmp_path, rerun_env):
         with open(tmp_path / "logs" / planner / "trials.csv", newline="") as f:
             (row,) = list(csv.DictReader(f))
         assert row["planner"] == planner and row["outcome"] in ("success", "failure")
+
+
+def test_targo_net_without_shape_completion_trains_and_plans_on_the_observed_target(small_dataset, tmp_path, sim_cell):
+    """The paper's w/o SC ablation (`--config lite-no-sc`): no completion module in the network or the file,
+    the training reads the target's observed points where lite reads its complete surface, and the planner
+    plans on the observed points and completes nothing."""
+    from test_planner import _plan_scene
+
+    from targo.models.learning.train_cache import target_arrays
+    from targo.models.learning.training import GraspSamples, TrainConfig, train
+    from targo.models.networks import checkpoints as ck
+    from targo.models.perception.tsdf import normalize, resample
+    from targo.models.planning.registry import make_planner
+
+    net = ck.build("targo-net", "lite-no-sc")
+    assert net.completion is None and not any(k.startswith("completion.") for k in net.state_dict())
+    root, _ = small_dataset
+    sid = GraspSamples(root, "targo-net", 0.5).train[0]
+    a = target_arrays(root, sid)
+    observed = GraspSamples(root, "targo-net", 0.5, observed_target=True).inputs(sid)["target"]
+    assert np.allclose(observed, normalize(resample(a["partial"], 2048), 0.3).astype(np.float32))
+    out = tmp_path / "no-sc.pt"
+    cfg = TrainConfig(epochs=1, batch=2, max_steps=1, val_fraction=0.5, queries=16)
+    train("grasp", root, out, model="targo-net", config_name="lite-no-sc", cfg=cfg)
+    meta, _ = ck.load_checkpoint(out, "targo-net", "lite-no-sc")
+    assert meta["training"]["grasp"]["train_targets"] > 0
+    with pytest.raises(Exception, match="no shape completion"):
+        train("completion", root, tmp_path / "c.pt", model="targo-net", config_name="lite-no-sc", cfg=cfg)
+    _, obs, _ = _plan_scene(sim_cell, 1)
+    plan = make_planner("targo-net", out).plan(obs)
+    assert plan.completed is None

@@ -161,6 +161,7 @@ class GraspSamples:
         table_tokens: bool = False,
         resolution: int = 40,
         completion=None,
+        observed_target: bool = False,
     ):
 
         self.root, self.model = Path(root), model
@@ -168,6 +169,8 @@ class GraspSamples:
         # TARGO-Net: the completion module whose output on each target's partial cloud is the second input
         # variant (the planner's hand-off), computed once per target when first read
         self.completion = completion
+        # TARGO-Net w/o SC reads the target's observed points where the others read its complete surface
+        self.observed_target = observed_target
         # TARGO-Net configs with table tokens see them at training as at run time
         self.table_tokens, self.resolution = table_tokens, resolution
         self.grid_resolution = ck.MODELS[model].resolution  # the stored grids are 40^3; GIGA-HR reads 60^3
@@ -238,12 +241,13 @@ class GraspSamples:
             out["occ_points"], out["occ"] = normalize(occ[0], self.setup.size).astype(np.float32), occ[1]
         if "points" in self.reads:
             size = self.setup.size
-            parts = [a["occluders"], resample(a["complete"], 2048)]
+            target = resample(a["partial" if self.observed_target else "complete"], 2048)
+            parts = [a["occluders"], target]
             if self.table_tokens:
                 # VGN's layout puts the table at the finger depth (setup.json), as perceive_scene reads it
                 parts.append(table_points(size, self.setup.table_z, self.resolution))
             out["scene"] = normalize(np.concatenate(parts), size).astype(np.float32)
-            out["target"] = normalize(resample(a["complete"], 2048), size).astype(np.float32)
+            out["target"] = normalize(target, size).astype(np.float32)
             if self.completion is not None:
                 done = complete_target(self.completion, a["partial"], size, self.setup.table_z)
                 out["scene_completed"] = normalize(np.concatenate([parts[0], done, *parts[2:]]), size).astype(
@@ -372,6 +376,8 @@ class _Completion:
     kind = "completion"
 
     def __init__(self, root: Path, net, model: str, cfg: TrainConfig):
+        if net.completion is None:
+            raise TrainingError(f"TARGO-Net {net.config_name} has no shape completion to train")
         self.module = net.completion
         self.train_set, self.val_set = completion_pairs(root, self.module.cfg.n_input, cfg.val_fraction)
         self.counts = {"train_samples": len(self.train_set), "val_samples": len(self.val_set)}
@@ -397,7 +403,8 @@ class _Grasp:
 
     def __init__(self, root: Path, net, model: str, cfg: TrainConfig):
         grasp_cfg = net.grasp.cfg if model == "targo-net" else None
-        completion = net.completion.eval() if model == "targo-net" and cfg.completed_fraction > 0 else None
+        with_completion = model == "targo-net" and net.completion is not None and cfg.completed_fraction > 0
+        completion = net.completion.eval() if with_completion else None
         self.data = GraspSamples(
             root,
             model,
@@ -405,6 +412,7 @@ class _Grasp:
             table_tokens=bool(grasp_cfg and grasp_cfg.table_tokens),
             resolution=grasp_cfg.resolution if grasp_cfg else 40,
             completion=completion,
+            observed_target=bool(grasp_cfg and not grasp_cfg.shape_completion),
         )
         self.train_set, self.val_set = self.data.train, self.data.val
         self.module = net.grasp if model == "targo-net" else net

@@ -50,7 +50,7 @@ MODELS = {
     "vgn": ModelSpec("targo.models.networks.vgn:VGN", {"default": {}}),
     "targo-net": ModelSpec(
         "targo.models.networks.targo_net:TargoNet",
-        {"lite": {"config": "lite"}, "faithful": {"config": "faithful"}},
+        {"lite": {"config": "lite"}, "faithful": {"config": "faithful"}, "lite-no-sc": {"config": "lite-no-sc"}},
         frozenset({"grid", "points"}),
     ),
     "edge-grasp": ModelSpec("targo.models.networks.edge_grasp:EdgeGraspNet", {"default": {}}, frozenset({"edges"})),

@@ -35,6 +35,9 @@ class GraspNetConfig:
     self_attention: bool = False
     table_tokens: bool = False
     target_stream: str = "completed"  # or "partial" (the released inference code)
+    # False: TARGO-Net w/o SC, the paper's ablation: no completion module; the scene holds the occluders and
+    # the target's observed points, the target stream the observed points, the shell their hull's
+    shape_completion: bool = True
     unet_start: int = 16
     hidden: int = 32
     resolution: int = 40
@@ -46,6 +49,7 @@ class GraspNetConfig:
 GRASP_CONFIGS = {
     "lite": GraspNetConfig(),
     "faithful": GraspNetConfig(d=32, self_attention=True, table_tokens=True, unet_start=32, hidden=64),
+    "lite-no-sc": GraspNetConfig(target_stream="partial", shape_completion=False),
 }
 
 
@@ -225,8 +229,9 @@ class TargoNet(nn.Module):
         if config not in GRASP_CONFIGS:
             raise ValueError(f"unknown TARGO-Net config {config!r} (known: {', '.join(GRASP_CONFIGS)})")
         self.config_name = config
-        self.completion = ShapeCompletion(COMPLETION_CONFIGS[config])
-        self.grasp = TargoGraspNet(GRASP_CONFIGS[config])
+        cfg = GRASP_CONFIGS[config]
+        self.completion = ShapeCompletion(COMPLETION_CONFIGS[config]) if cfg.shape_completion else None
+        self.grasp = TargoGraspNet(cfg)
 
     def train_step(
         self,

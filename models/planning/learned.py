@@ -297,7 +297,10 @@ class TargoNetPlanner(_Learned):
         pts = obs.points_task
         partial = pts[obs.target_mask & np.isfinite(pts).all(axis=-1)]
         occluders = pts[obs.object_mask & ~obs.target_mask]
-        completed = complete_target(self.net.completion, partial, ws.size, ws.table_z)
+        if self.net.completion is None:  # w/o SC: the observed target stands in for the completed one
+            completed = resample(partial, 2048) if len(partial) else partial.reshape(0, 3)
+        else:
+            completed = complete_target(self.net.completion, partial, ws.size, ws.table_z)
         scene = [occluders, completed]
         if cfg.table_tokens:
             scene.append(table_points(ws.size, ws.table_z, cfg.resolution))
@@ -310,7 +313,7 @@ class TargoNetPlanner(_Learned):
         ws = obs.workspace
         t = time.perf_counter()
         scene, target, completed = self.inputs(obs)
-        self.completed = completed
+        self.completed = completed if self.net.completion is not None else None  # w/o SC completes nothing
         self.timings = {"completion": time.perf_counter() - t}
         t = time.perf_counter()
         R = self.net.grasp.cfg.resolution
