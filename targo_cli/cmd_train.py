@@ -75,7 +75,9 @@ def _run(
     )
     evaluate = None
     if validation_scenes:
-        evaluate = planner_validation(model, validation_scenes, grid=model_grid(read_setup(data), model))
+        # the grid the checkpoint will record (a root without setup.json is refused by the training itself)
+        grid = model_grid(read_setup(data), model) if (Path(data) / "setup.json").is_file() else None
+        evaluate = planner_validation(model, validation_scenes, grid=grid)
     with Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -104,6 +106,15 @@ def _run(
         )
     elif mark and best.get("val_gsr") == mark.get("val_gsr"):
         console.print(f"epoch {best.get('epoch')} ties the starting weights' val GSR and has the lower val loss")
+
+
+_GraspConfig = Annotated[
+    str,
+    typer.Option(
+        autocompletion=complete(("lite", "faithful", "lite-no-sc")),
+        help="TARGO-Net: lite, faithful or lite-no-sc (w/o shape completion, the paper's ablation).",
+    ),
+]
 
 
 @app.command("completion")
@@ -139,13 +150,7 @@ def grasp_cmd(
         Optional[Path],
         typer.Option(help="Checkpoint (default checkpoints/<model>.pt; for targo-net the completion's checkpoint)."),
     ] = None,
-    config: Annotated[
-        str,
-        typer.Option(
-            autocompletion=complete(("lite", "faithful", "lite-no-sc")),
-            help="TARGO-Net: lite, faithful or lite-no-sc (w/o shape completion, the paper's ablation).",
-        ),
-    ] = "lite",
+    config: _GraspConfig = "lite",
     epochs: EpochsOpt = 10,
     batch: Annotated[int, typer.Option(min=1, help="Targets per step (each scene encoded once).")] = 8,
     queries: Annotated[int, typer.Option(min=1, help="Labelled rows decoded per target per step.")] = 64,

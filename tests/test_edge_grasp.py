@@ -268,3 +268,10 @@ def test_giga_hr_trains_and_plans_on_a_60_cubed_grid(small_dataset, tmp_path, si
     assert planner.occupancy_volume().shape == (60, 60, 60)
     ck.save_checkpoint(tmp_path / "giga.pt", "giga", ck.build("giga").state_dict())
     assert make_planner("giga", tmp_path / "giga.pt").grid.resolution == 40  # GIGA keeps its 40^3
+
+
+def test_a_target_without_points_gives_no_edges_not_a_crash():
+    cloud = _box_cloud()
+    cloud.is_target[:] = False
+    edges = candidate_edges(cloud, np.zeros(0, int), EdgeConfig())
+    assert len(edges.ball) == 0 and edges.balls == []

@@ -12,7 +12,7 @@ train on a subset of the balls per scene too), so that a CPU epoch stays bounded
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -97,7 +97,7 @@ def edge_target(
     cloud: EdgeCloud, T_rows: np.ndarray, labels: np.ndarray, hand: GripperGeometry, cfg: EdgeConfig, match: EdgeMatch
 ) -> EdgeTarget | None:
     """A target's sample from its cloud and labelled grasps, or None when no edge matches a label."""
-    uncapped = EdgeConfig(**{**cfg.__dict__, "max_edges": 10**9})
+    uncapped = replace(cfg, max_edges=10**9)  # every candidate may match a label
     edges = candidate_edges(cloud, approach_points(cloud, match.approach_points), uncapped)
     T, _ = edge_poses(cloud, edges, hand, cfg)
     lab = match_labels(T, T_rows, labels, match)

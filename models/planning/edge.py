@@ -109,6 +109,9 @@ def approach_points(cloud: EdgeCloud, n: int) -> np.ndarray:
 def candidate_edges(cloud: EdgeCloud, approach_idx: np.ndarray, cfg: EdgeConfig, seed: int = 0) -> Edges:
     """Every edge from an approach point to a target point of its ball that makes a grasp the hand can
     take (the authors' geometric rules), at most `max_edges` of them (a seeded draw)."""
+    if not len(approach_idx):
+        empty = np.zeros(0, int)
+        return Edges(empty, [], empty, empty, empty, np.zeros((0, 3)), np.zeros(0))
     tree = cKDTree(cloud.points)
     a = cloud.points[approach_idx]
     d, idx = tree.query(a, k=min(cfg.ball_points, len(cloud.points)), distance_upper_bound=cfg.ball_radius)
