@@ -149,10 +149,10 @@ class EdgeGraspNet(nn.Module):
 
 def _vn_relu(p: torch.Tensor, d: torch.Tensor, slope: float = 0.0) -> torch.Tensor:
     """Each vector's component against its learned direction `d` cut where it points away (VN-ReLU)."""
-    dot = (p * d).sum(-2, keepdim=True)
-    d_sq = (d * d).sum(-2, keepdim=True)
-    cut = torch.where(dot >= 0, p, p - (dot / (d_sq + EPS)) * d)
-    return slope * p + (1 - slope) * cut
+    # where <p, d> >= 0 the coefficient is 0 and p passes: one product and one difference over the features
+    coef = torch.linalg.vecdot(p, d, dim=-2).unsqueeze(-2).clamp(max=0.0) / ((d * d).sum(-2, keepdim=True) + EPS)
+    cut = p - coef * d
+    return cut if slope == 0.0 else slope * p + (1 - slope) * cut
 
 
 def _vn_max(x: torch.Tensor, d: torch.Tensor, mask: torch.Tensor, dim: int) -> torch.Tensor:
