@@ -279,15 +279,9 @@ def _stack_labels(data: GraspSamples, batch: list[tuple[str, np.ndarray]], devic
 
 # ------------------------------------------------------------------------------------------- steps
 EDGE_MODELS = ("edge-grasp", "vn-edge-grasp")
-EDGE_VAL_TARGETS = 400
-GRASP_MODELS = (
-    "targo-net",
-    "giga",
-    "giga-hr",
-    "giga-aff",
-    "vgn",
-    *EDGE_MODELS,
-)  # also the checkpoint model each one writes
+EDGE_VAL_TARGETS = 400  # the edge networks' loss validation: each target's sample is built once, ~0.2 s
+# also the checkpoint model each one writes
+GRASP_MODELS = ("targo-net", "giga", "giga-hr", "giga-aff", "vgn", *EDGE_MODELS)
 
 
 @dataclass
@@ -449,7 +443,6 @@ class _EdgeGrasp:
         self.data = EdgeSamples(root)
         targets = list(self.data.rows)
         self.train_set = [s for s in targets if not is_validation(_scene_of(s), cfg.val_fraction)]
-        # the loss's validation reads at most EDGE_VAL_TARGETS targets (each one's sample is built once, 0.2 s)
         self.val_set = [s for s in targets if is_validation(_scene_of(s), cfg.val_fraction)][:EDGE_VAL_TARGETS]
         rows = {
             k: sum(len(self.data.rows[s][1]) for s in v) for k, v in (("train", self.train_set), ("val", self.val_set))
