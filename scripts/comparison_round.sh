@@ -48,9 +48,14 @@ for name in $MODELS; do
     giga | vgn) train "$name" --model "$name" --data "$SLIM" --lr 1e-4 --precision "$([ "$name" = vgn ] && echo bf16 || echo fp32)" ;;
     giga-hr) train "$name" --model giga-hr --data "$ROOT" ;;
     edge-grasp | vn-edge-grasp) train "$name" --model "$name" --data "$ROOT" --precision bf16 ;;
-    targo-net-faithful)
-      [ -f "$OUT/$name.pt" ] || "$TARGO" train completion --config faithful --data "$SLIM" --out "$OUT/$name.pt" \
-        --epochs "$EPOCHS" --threads 2 ${TRAIN_OPTS:-} >> "$OUT/$name.log" 2>&1
+    targo-net-faithful)  # the completion first; its resume file steps aside for the grasp network's
+      if [ ! -f "$OUT/$name.completion.done" ]; then
+        resume=(); [ -f "$OUT/$name.resume.pt" ] && resume=(--resume)
+        "$TARGO" train completion --config faithful --data "$SLIM" --out "$OUT/$name.pt" --epochs "$EPOCHS" \
+          --threads 2 "${resume[@]}" ${TRAIN_OPTS:-} >> "$OUT/$name.log" 2>&1
+        mv "$OUT/$name.resume.pt" "$OUT/$name.completion.resume.pt"
+        touch "$OUT/$name.completion.done"
+      fi
       train "$name" --model targo-net --config faithful --data "$SLIM" ;;
     *) echo "unknown network $name" >&2; exit 2 ;;
   esac
