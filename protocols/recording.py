@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from targo.core.geometry import transform_points
-from targo.core.gripper import PANDA_HAND, GripperGeometry
+from targo.core.gripper import GripperGeometry
 from targo.models.planning.grasp import box_corners, gripper_lines
 
 STAGES = (
@@ -112,7 +112,7 @@ class TrialObserver:
 
     def planner(self, name: str, provenance: dict) -> None: ...
 
-    def cell(self, T_base_task: np.ndarray, size: float, container, hand: GripperGeometry = PANDA_HAND) -> None: ...
+    def cell(self, T_base_task: np.ndarray, size: float, container, hand: GripperGeometry) -> None: ...
 
     def camera(self, T_base_cam: np.ndarray, K: np.ndarray, width: int, height: int) -> None: ...
 
@@ -193,7 +193,7 @@ class TrialRecording(TrialObserver):
         self.rec = _Stream(self.stream)
         self.rec._do("save", str(self.partial), default_blueprint=blueprint())
         self.t0 = time.monotonic()
-        self.hand = PANDA_HAND  # until `cell` names the cell's
+        self._hand: GripperGeometry | None = None  # the cell's, once `cell` names it
         self.stage_index = 0
         self.tcp_path: list[np.ndarray] = []
         self.facts: dict[str, str] = {"trial": trial_id, "outcome": "running"}
@@ -204,6 +204,13 @@ class TrialRecording(TrialObserver):
             static=True,
         )
         self.set_stage("setup")
+
+    @property
+    def hand(self) -> GripperGeometry:
+        """The cell's hand, every grasp's outline: `cell` names it before anything is drawn with it."""
+        if self._hand is None:
+            raise RuntimeError("the recording draws a hand before cell() named the cell's")
+        return self._hand
 
     # -------------------------------------------------------------------------------------------------
     def set_stage(self, stage: str) -> None:
@@ -233,10 +240,10 @@ class TrialRecording(TrialObserver):
             self.rr.TextDocument(f"| | |\n|---|---|\n{rows}\n", media_type=self.rr.MediaType.MARKDOWN),
         )
 
-    def cell(self, T_base_task: np.ndarray, size: float, container, hand: GripperGeometry = PANDA_HAND) -> None:
+    def cell(self, T_base_task: np.ndarray, size: float, container, hand: GripperGeometry) -> None:
         """The workspace, the container and the cell's hand (the outline every grasp is drawn with)."""
         rr = self.rr
-        self.hand = hand
+        self._hand = hand
         self.rec.send_blueprint(blueprint(T_base_task, size), make_active=True, make_default=True)
         self.rec.log(
             "world/task", rr.Transform3D(translation=T_base_task[:3, 3], mat3x3=T_base_task[:3, :3]), static=True

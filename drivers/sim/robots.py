@@ -15,7 +15,7 @@ import tempfile
 import numpy as np
 
 from targo.core.geometry import pose
-from targo.core.gripper import GRIPPER_MODELS, PANDA_HAND, GripperGeometry
+from targo.core.gripper import GRIPPER_MODELS, GripperGeometry
 from targo.drivers.sim import panda
 from targo.drivers.sim.hand import fingers_xml, palm_xml
 from targo.drivers.ur_kinematics import HOME_JOINTS, UR_MODELS, URModel, check_sequence, forward, solve_tcp
@@ -81,7 +81,7 @@ class PandaRobot(SimRobot):
     """The Franka Panda with its own hand: pybullet_data's model, IK on a physics-free client."""
 
     name = "panda"
-    hand = PANDA_HAND
+    hand = GRIPPER_MODELS["panda"]  # the Panda carries only its own hand
     arm_joints = panda.ARM_JOINTS
     finger_joints = panda.FINGER_JOINTS
     tcp_link = panda.HAND_LINK
