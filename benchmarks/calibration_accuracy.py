@@ -9,9 +9,11 @@ import argparse
 import json
 import statistics
 import time
+from dataclasses import replace
 
 from targo.calibration.board import BoardSpec
 from targo.calibration.calibrate import calibrate_cell, ground_truth_error
+from targo.drivers.registry import driver_section
 from targo.protocols.cell_config import build_cell, load_config
 
 
@@ -24,11 +26,9 @@ def main() -> None:
     ap.add_argument("--cell", default=None, help="a simulated cell's config (default: the built-in 0.3 m cell)")
     a = ap.parse_args()
     config = load_config(a.cell)
-    board = BoardSpec(
-        square_length=config.guesses.get("board_square", 0.030), marker_length=config.guesses.get("board_marker", 0.022)
-    )
+    board = BoardSpec(square_length=config.calibration.board_square, marker_length=config.calibration.board_marker)
     if a.mode == "eye-in-hand":
-        config.drivers["camera"] = {"type": "sim-wrist"}
+        config = replace(config, camera=driver_section("camera", {"type": "sim-wrist"}))
     cell = build_cell(config, seed=a.seed)
     from targo.drivers.sim.panda import T_TCP_WRIST_CAM
 
@@ -38,7 +38,7 @@ def main() -> None:
     for k in range(a.runs):
         cell.sim.reset(seed=a.seed + k)
         t = time.perf_counter()
-        run = calibrate_cell(cell, board, mode=a.mode, n_poses=a.poses, seed=a.seed + k, guesses=config.guesses)
+        run = calibrate_cell(cell, board, mode=a.mode, n_poses=a.poses, seed=a.seed + k, guesses=config.calibration)
         times.append(time.perf_counter() - t)
         views.append(len(run.samples))
         for r in run.solution.results:

@@ -30,7 +30,7 @@ def main() -> None:
     cell = build_cell(load_config(None), seed=a.seed)
     build_s = time.perf_counter() - t0
     opts = TrialOptions(level=a.level, planner=a.planner, record=a.record)
-    planner, segmenter, operator = make_planner(a.planner), make_segmenter(opts.segmenter), SimOperator(catalog())
+    planner, segmenter, operator = make_planner(a.planner), make_segmenter(opts.perception.segmenter), SimOperator(catalog())
     stages: dict[str, list[float]] = {}
     totals, outcomes, ious = [], {}, []
     with tempfile.TemporaryDirectory() as tmp:

@@ -21,9 +21,34 @@ from targo.calibration.poses import (
     eye_in_hand_poses,
 )
 from targo.core.geometry import look_at, pose, rotation_angle
+from targo.core.options import option
 from targo.drivers.sim.panda import T_TCP_WRIST_CAM
 
 log = logging.getLogger(__name__)
+
+
+def _vector3(name: str, v: list[float] | None) -> None:
+    if v is not None and len(v) != 3:
+        raise ValueError(f"{name} must be a list of 3 numbers, got {len(v)}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class CalibrationSection:
+    """[calibration]: the cell's board and the rough guesses the pose generator aims from (real cells)."""
+
+    camera_guess: list[float] | None = option(None, "eye-to-hand: camera position, base frame, m")
+    wrist_camera_offset: list[float] | None = option(None, "eye-in-hand: camera position in the TCP frame, m")
+    board_position: list[float] | None = option(
+        None, "eye-in-hand: board centre on the table, base frame, m (default: the workspace centre)"
+    )
+    board_square: float = option(
+        BoardSpec.square_length, "the cell's ChArUco board: square side, m", min=0.005, max=0.2
+    )
+    board_marker: float = option(BoardSpec.marker_length, "its marker side, m", min=0.004, max=0.2)
+
+    def __post_init__(self) -> None:
+        for name in ("camera_guess", "wrist_camera_offset", "board_position"):
+            _vector3(name, getattr(self, name))
 
 
 @dataclass
@@ -71,7 +96,7 @@ def plan_calibration(
     mode: str,
     n_poses: int,
     seed: int,
-    guesses: dict | None = None,
+    guesses: CalibrationSection | None = None,
     T_calibrated: np.ndarray | None = None,
 ) -> CalibrationPlan:
     """Reachable board poses with rotation diversity, aimed from the best camera pose known.
@@ -86,7 +111,7 @@ def plan_calibration(
     if n_poses < 3:
         raise CalibrationError("at least 3 calibration poses are needed (15 recommended)")
     spec.check()
-    guesses = guesses or {}
+    guesses = guesses or CalibrationSection()
     refusals: list[str] = []
     ws = cell.workspace
     table_centre = (ws.T_base_task @ [ws.size / 2, ws.size / 2, ws.table_z + 0.001, 1.0])[:3]
@@ -99,12 +124,10 @@ def plan_calibration(
 
         T_tcp_cam = T_calibrated
         if T_tcp_cam is None:
-            T_tcp_cam = (
-                pose(translation=guesses["wrist_camera_offset"])
-                if "wrist_camera_offset" in guesses
-                else T_TCP_WRIST_CAM
-            )
-        T_base_board = board_on_table(spec, guesses.get("board_position", table_centre))
+            offset = guesses.wrist_camera_offset
+            T_tcp_cam = pose(translation=offset) if offset is not None else T_TCP_WRIST_CAM
+        centre = np.asarray(guesses.board_position) if guesses.board_position is not None else table_centre
+        T_base_board = board_on_table(spec, centre)
         poses = eye_in_hand_poses(
             spec, T_base_board, T_tcp_cam, cell.arm.why_unreachable, n=n_poses, seed=seed, refusals=refusals
         )
@@ -119,12 +142,12 @@ def plan_calibration(
         T_base_board = None
         guess = T_calibrated if T_calibrated is not None else cell.T_base_cam
         if guess is None:
-            if "camera_guess" not in guesses:
+            if guesses.camera_guess is None:
                 raise CalibrationError(
                     "the arm needs to know roughly where the camera is: set [calibration] "
                     "camera_guess = [x, y, z] (metres, base frame) in the cell config"
                 )
-            guess = look_at(guesses["camera_guess"], table_centre)
+            guess = look_at(guesses.camera_guess, table_centre)
         mount, band, poses = _eye_to_hand_poses(cell, spec, guess, n_poses, seed, refusals)
         fd = cell.gripper.geometry.finger_depth
         T_tb = T_tcp_board(spec, mount, fd)
@@ -226,7 +249,7 @@ def calibrate_cell(
     seed: int = 0,
     T_base_cam_guess: np.ndarray | None = None,
     progress=None,
-    guesses: dict | None = None,
+    guesses: CalibrationSection | None = None,
     confirm=None,
 ) -> CalibrationRun:
     """Plan reachable board poses, capture them, solve with every method and keep the best.
@@ -302,7 +325,7 @@ def check_calibration(
     seed: int = 1000,
     max_px: float = 2.0,
     max_mm: float = 5.0,
-    guesses: dict | None = None,
+    guesses: CalibrationSection | None = None,
     confirm=None,
 ) -> dict:
     """Re-verify a calibration file against fresh board views: the residuals of the stored transform.

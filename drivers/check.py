@@ -8,12 +8,13 @@ failure is reported with its message, not raised, so one command shows everythin
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
 from targo.drivers.context import DriverContext
-from targo.drivers.registry import make_driver
+from targo.drivers.registry import DriverSection, make_driver
 
 
 @dataclass
@@ -72,31 +73,25 @@ def _gripper(d, move: bool) -> tuple[str, dict]:
     )
 
 
-def check_drivers(drivers: dict[str, dict], context: DriverContext, move_gripper: bool = True) -> list[CheckResult]:
-    """One CheckResult per configured device, in camera, arm, gripper order. `drivers`: the cell's driver
-    tables by kind; `context`: what they share (the config's `driver_context`)."""
+def check_drivers(
+    sections: Sequence[DriverSection], context: DriverContext, move_gripper: bool = True
+) -> list[CheckResult]:
+    """One CheckResult per configured device, in the order given (the cell's camera, arm, gripper);
+    `context`: what they share (the config's `driver_context`)."""
     results = []
     built = []
-    for kind in ("camera", "arm", "gripper"):
-        options = drivers[kind]
+    for section in sections:
+        kind = section.kind
         t = time.perf_counter()
         try:
-            d = make_driver(kind, options, context)
+            d = make_driver(section, context)
             built.append(d)
             d.connect()
             detail, facts = {"camera": _camera, "arm": _arm}.get(kind, lambda x: _gripper(x, move_gripper))(d)
-            results.append(
-                CheckResult(kind, options.get("type", ""), True, detail, round(time.perf_counter() - t, 3), facts)
-            )
+            results.append(CheckResult(kind, section.type, True, detail, round(time.perf_counter() - t, 3), facts))
         except Exception as e:  # reported, not raised: the check's job is to show every failure
             results.append(
-                CheckResult(
-                    kind,
-                    str(options.get("type", "")),
-                    False,
-                    f"{type(e).__name__}: {e}",
-                    round(time.perf_counter() - t, 3),
-                )
+                CheckResult(kind, section.type, False, f"{type(e).__name__}: {e}", round(time.perf_counter() - t, 3))
             )
     for d in built:
         try:

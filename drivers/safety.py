@@ -24,25 +24,73 @@ import numpy as np
 from targo.core.cell import Container, Workspace
 from targo.core.errors import ConfigError, SafetyLimitError, UnreachableError
 from targo.core.geometry import rigid_violation, rounded, transform_points
-from targo.core.options import key_name
+from targo.core.options import option
 from targo.drivers.base import Arm, GraspState, Gripper, Motion
+
+
+def _positive(name: str, v: float) -> None:
+    if v <= 0:
+        raise ValueError(f"{name} must be a positive finite number, not {v!r}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SafetySection:
+    """[safety]: the cell's motion limits, the one place they are read and checked (a key that is unknown,
+    mistyped, not finite or not positive is one line naming it). Unset boxes span the cell (`limits_for`)."""
+
+    box_min: list[float] | None = option(None, "the TCP box's low corner, base frame, m (default: around the cell)")
+    box_max: list[float] | None = option(None, "its high corner, base frame, m")
+    min_height: float = option(0.005, "the TCP's lowest height above the table, m", max=1.0)
+    max_speed: float = option(0.25, "straight-line moves, m/s", max=3.0)
+    max_joint_speed: float = option(1.0, "joint-space moves, rad/s", max=6.3)
+    max_acceleration: float = option(1.2, "for drivers that take one, m/s^2", max=20.0)
+    max_step: float = option(0.8, "the longest straight-line move, m", max=3.0)
+    max_tilt_deg: float = option(90.0, "the tool's z axis from straight down, deg", max=180.0)
+    max_joint_acceleration: float = option(1.4, "for drivers that take one, rad/s^2", max=40.0)
+
+    def __post_init__(self) -> None:
+        for name in ("box_min", "box_max"):
+            v = getattr(self, name)
+            if v is not None and len(v) != 3:
+                raise ValueError(f"{name} must be three finite numbers [x, y, z] (m, base frame)")
+        for name in RATE_KEYS:
+            _positive(name, getattr(self, name))
+        if self.box_min is not None and self.box_max is not None:
+            if any(a >= b for a, b in zip(self.box_min, self.box_max)):
+                raise ValueError("box_min must be below box_max on every axis")
+
+
+RATE_KEYS = (
+    "min_height",
+    "max_speed",
+    "max_joint_speed",
+    "max_acceleration",
+    "max_step",
+    "max_tilt_deg",
+    "max_joint_acceleration",
+)
+_DEFAULT = SafetySection()
 
 
 @dataclass(frozen=True)
 class MotionLimits:
+    """The limits in force: the TCP box (base frame), the table's height and [safety]'s rates (its defaults
+    are SafetySection's)."""
+
     box_min: tuple[float, float, float]  # TCP position bounds, base frame (m)
     box_max: tuple[float, float, float]
     table_z: float
-    min_height: float = 0.005  # the TCP's lowest height above the table (m)
-    max_speed: float = 0.25  # m/s, straight-line moves
-    max_joint_speed: float = 1.0  # rad/s
-    max_acceleration: float = 1.2  # m/s^2, for drivers that take one
-    max_step: float = 0.8  # m, the longest straight-line move
-    max_tilt_deg: float = 90.0  # the tool's z axis from straight down
-    max_joint_acceleration: float = 1.4  # rad/s^2, for drivers that take one
+    min_height: float = _DEFAULT.min_height
+    max_speed: float = _DEFAULT.max_speed
+    max_joint_speed: float = _DEFAULT.max_joint_speed
+    max_acceleration: float = _DEFAULT.max_acceleration
+    max_step: float = _DEFAULT.max_step
+    max_tilt_deg: float = _DEFAULT.max_tilt_deg
+    max_joint_acceleration: float = _DEFAULT.max_joint_acceleration
 
     def __post_init__(self):
-        """Limits that cannot switch a check off: finite, positive, the box ordered, the tilt at most 180 deg."""
+        """Limits that cannot switch a check off, however they were built: finite, positive, the box ordered,
+        the tilt at most 180 deg."""
         for k in ("box_min", "box_max"):
             v = getattr(self, k)
             if len(v) != 3 or not all(_finite(x) for x in v):
@@ -51,7 +99,7 @@ class MotionLimits:
             raise ConfigError("[safety] box_min must be below box_max on every axis")
         if not _finite(self.table_z):
             raise ConfigError(f"the table height {self.table_z!r} is not a finite number")
-        for k in LIMIT_KEYS[2:]:
+        for k in RATE_KEYS:
             v = getattr(self, k)
             if not _finite(v) or v <= 0:
                 raise ConfigError(f"[safety] {k} must be a positive finite number, not {v!r}")
@@ -89,19 +137,6 @@ class MotionLimits:
         )
 
 
-LIMIT_KEYS = (
-    "box_min",
-    "box_max",
-    "min_height",
-    "max_speed",
-    "max_joint_speed",
-    "max_acceleration",
-    "max_step",
-    "max_tilt_deg",
-    "max_joint_acceleration",
-)
-
-
 def _finite(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
@@ -119,18 +154,10 @@ def checked_speed(speed, cap: float, unit: str = "m/s") -> float:
 
 
 def limits_for(
-    workspace: Workspace, container: Container | None, home_tcp: np.ndarray, options: dict | None = None
+    workspace: Workspace, container: Container | None, home_tcp: np.ndarray, safety: SafetySection = _DEFAULT
 ) -> MotionLimits:
-    """The cell's limits: [safety] values where given; the default box spans the workspace, the container
-    and the home pose with 0.15 m around them, from the table up to 0.35 m over the highest of them."""
-    options = dict(options or {})
-    unknown = set(options) - set(LIMIT_KEYS)
-    if unknown:
-        raise ConfigError(
-            f"[safety]: unknown key(s) {', '.join(map(key_name, sorted(unknown, key=str)))}; known: "
-            f"{', '.join(LIMIT_KEYS)}"
-        )
-
+    """The cell's limits: [safety]'s where given; the default box spans the workspace, the container and the
+    home pose with 0.15 m around them, from the table up to 0.35 m over the highest of them."""
     table_z = float(transform_points(workspace.T_base_task, np.array([[0.0, 0.0, workspace.table_z]]))[0, 2])
     parts = [workspace.corners_base(), np.asarray(home_tcp, float)[None, :3, 3]]
     if container is not None:  # its floor and the top of its walls
@@ -140,19 +167,10 @@ def limits_for(
     box_min = (pts.min(axis=0) - 0.15).tolist()
     box_max = (pts.max(axis=0) + np.array([0.15, 0.15, 0.35])).tolist()
     box_min[2] = table_z
-    values: dict = {"box_min": tuple(box_min), "box_max": tuple(box_max)}
-    for k, v in options.items():
-        if k in ("box_min", "box_max"):
-            if not (isinstance(v, list) and len(v) == 3 and all(_finite(x) for x in v)):
-                raise ConfigError(f"[safety] {k} must be three finite numbers [x, y, z] (m, base frame)")
-            values[k] = tuple(float(x) for x in v)
-        elif not _finite(v) or v <= 0:
-            raise ConfigError(f"[safety] {k} must be a positive finite number")
-        else:
-            values[k] = float(v)
-    if any(a >= b for a, b in zip(values["box_min"], values["box_max"])):
-        raise ConfigError("[safety] box_min must be below box_max on every axis")
-    return MotionLimits(table_z=table_z, **values)
+    lo = tuple(float(x) for x in (safety.box_min or box_min))
+    hi = tuple(float(x) for x in (safety.box_max or box_max))
+    rates = {k: getattr(safety, k) for k in RATE_KEYS}
+    return MotionLimits(lo, hi, table_z, **rates)  # type: ignore[arg-type]
 
 
 @dataclass

@@ -1,101 +1,48 @@
-"""The cell config (`cell.toml`) and building a Cell from it (`build_cell`). No file means the built-in
-simulated cell.
+"""The cell config (`cell.toml`) as typed sections, and building a Cell from it (`build_cell`). No file
+means the built-in simulated cell.
 
-[cell]
-name = "sim-cell"            # used in the trials CSV and calibration files
-calibration = "logs/calibration/lab.json"   # a real cell moves only with one (`targo calibrate`)
-max_calibration_age_days = 30                # older: run-trial warns (default 30)
-[workspace]                  # the task frame (the sim's too: unset keys keep the 0.3 m sim cell)
-origin = [0.30, -0.15, -0.05]  # the task frame's corner in the arm's base frame, metres
-size = 0.30                  # the cube's side (the paper's real cell: 0.7); learned planners keep their grid
-table_z = 0.05               # the table top, task frame (in the sim: -origin[2])
-[container]                  # default in the sim: beside the workspace
-center = [0.45, 0.33, 0.0]   # floor centre, base frame
-half_extents = [0.10, 0.10, 0.06]
-[calibration]                # rough guesses the pose generator aims from, real cells only
-camera_guess = [0.45, -0.75, 0.55]   # eye-to-hand: camera position, base frame (it looks at the workspace)
-wrist_camera_offset = [0.0, -0.07, 0.05]  # eye-in-hand: camera position in the TCP frame, looking along z
-board_position = [0.45, 0.0, 0.0]    # eye-in-hand: board centre on the table, base frame
-board_square = 0.030                 # the board `targo calibrate` expects (--square, --marker override)
-board_marker = 0.022
-[sim]                        # only for simulated drivers
-depth_noise = 0.002          # Gaussian sigma, metres
-depth_noise_per_m2 = 0.0     # more sigma per squared metre of depth (a stereo camera's)
-flying_pixels = 0.0          # fractions of the pixels at depth edges read between two surfaces...
-depth_holes = 0.0            # ... or not at all
-camera_position = [0.45, -0.75, 0.55]   # optional: the side camera (default: TARGO's view, scaled)
-camera_look_at = [0.45, 0.0, 0.0]
-objects = "my_urdfs/"        # optional: a folder of URDFs to use instead of the 18 test objects
-[perception]                 # target selection (any cell)
-segmenter = "region-grow"    # or "sam"
-sam_checkpoint = "weights/sam_vit_b_01ec64.pth"
-sam_model = "vit_b"          # vit_b, vit_l, vit_h
-sam_device = "cpu"           # cpu, cuda, auto
-sam_config = "configs/sam2.1/sam2.1_hiera_t.yaml"   # SAM 2 only (with a SAM 2 checkpoint)
-frames = 1                   # depth frames of the static camera fused per capture
-drop_isolated = true         # isolated points (flying pixels) out of the scene cloud
-[operator]                   # how the person at the cell answers (run-trial --operator overrides)
-type = "terminal"            # or "web": a console in a browser on http://127.0.0.1:PORT/?token=...
-port = 8765                  # the console's port (0: any free one)
-bind = "127.0.0.1"           # another interface exposes the console (token-protected) to that network
-[camera]
-type = "sim"                 # any registered driver; its other keys are the driver's options
-[arm]
-type = "sim"
-[gripper]
-type = "sim"
+Each section is a dataclass of `targo.core.options` fields, kept typed to the part that reads it: [cell],
+[sim], [workspace], [container], [perception], [operator] and [motion] here, [safety] the motion limits'
+(`targo.drivers.safety.SafetySection`), [calibration] the pose generator's, and [camera] / [arm] /
+[gripper] each its driver's `Options` (`targo.drivers.registry.driver_section`). docs/cells.md lists every
+key with its default, written from these classes (`python -m targo.doc_tables`).
 """
 
 from __future__ import annotations
 
 import re
 import tomllib
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
+from targo.calibration.calibrate import CalibrationSection
 from targo.calibration.files import load_cell_calibration
 from targo.core.cell import Container, Workspace
 from targo.core.errors import ConfigError
 from targo.core.geometry import look_at, pose
+from targo.core.gripper import GripperGeometry
 from targo.core.options import key_name, option, parse_options
 from targo.core.storage import check_regular_file, usable_path
-from targo.drivers.base import NoOptions, declared_geometry
+from targo.drivers.base import declared_geometry
 from targo.drivers.cell import CameraView, Cell
 from targo.drivers.context import DriverContext
-from targo.drivers.registry import driver_class, make_driver
-from targo.drivers.safety import LIMIT_KEYS, limits_for
+from targo.drivers.registry import DriverSection, driver_section, make_driver
+from targo.drivers.safety import SafetySection, limits_for
 from targo.drivers.sim.camera import DepthNoise
-from targo.drivers.sim.devices import MirroredGripper, SimArm, SimArmOptions, SimGripper, SimGripperOptions
+from targo.drivers.sim.devices import MirroredGripper, SimArmOptions, SimGripper, SimGripperOptions
 from targo.drivers.sim.robots import sim_robot
 from targo.drivers.sim.world import SimConfig
 
-DEFAULT = {
-    "cell": {"name": "sim-cell"},
-    "sim": {},
-    "camera": {"type": "sim"},
-    "arm": {"type": "sim"},
-    "gripper": {"type": "sim"},
-}
-SECTIONS = (
-    "cell",
-    "sim",
-    "workspace",
-    "container",
-    "calibration",
-    "perception",
-    "operator",
-    "safety",
-    "camera",
-    "arm",
-    "gripper",
-)
+BUILT_IN = "built-in simulated cell"
+DRIVER_KINDS = ("camera", "arm", "gripper")
 
 
-# One typed dataclass per section (targo.core.options): an unknown key, a wrong type, a non-finite number or
-# one out of range is one line naming the key. [safety] is the motion limits' own (targo.drivers.safety), the
+# One typed dataclass per section (targo.core.options), kept typed all the way to what reads it: an unknown
+# key, a wrong type, a non-finite number or one out of range is one line naming the key. [safety] is the
+# motion limits' own (targo.drivers.safety), [calibration] the pose generator's (targo.calibration), the
 # driver sections their drivers' Options.
 def _vector3(name: str, v: list[float] | None) -> None:
     if v is not None and len(v) != 3:
@@ -106,7 +53,7 @@ def _vector3(name: str, v: list[float] | None) -> None:
 class CellSection:
     """[cell]"""
 
-    name: str = option("cell", "used in the trials CSV and calibration files")
+    name: str = option("sim-cell", "used in the trials CSV and calibration files (a real cell names itself)")
     calibration: str | None = option(None, "the calibration file a real cell moves with (relative to the cell.toml)")
     max_calibration_age_days: float = option(30.0, "older: run-trial warns", min=0.001, max=36500.0)
 
@@ -147,6 +94,10 @@ class SimSection:
         if self.camera_position is not None and self.camera_position == self.camera_look_at:
             raise ValueError("camera_position and camera_look_at must differ")
 
+    @property
+    def noise(self) -> DepthNoise:
+        return DepthNoise(self.depth_noise, self.depth_noise_per_m2, self.flying_pixels, self.depth_holes)
+
 
 @dataclass(frozen=True, kw_only=True)
 class WorkspaceSection:
@@ -154,7 +105,7 @@ class WorkspaceSection:
     z = 0, so table_z is -origin[2])."""
 
     origin: list[float] | None = option(None, "the task frame's corner in the arm's base frame, m")
-    size: float | None = option(None, "the cube's side, m (the grid stays 40^3)", min=0.05, max=2.0)
+    size: float | None = option(None, "the cube's side, m (default 0.30; the grid stays 40^3)", min=0.05, max=2.0)
     table_z: float | None = option(None, "the table top, task frame, m", min=-1.0, max=2.0)
 
     def __post_init__(self) -> None:
@@ -176,23 +127,6 @@ class ContainerSection:
 
 
 @dataclass(frozen=True, kw_only=True)
-class CalibrationSection:
-    """[calibration]: rough guesses the pose generator aims from (real cells)."""
-
-    camera_guess: list[float] | None = option(None, "eye-to-hand: camera position, base frame, m")
-    wrist_camera_offset: list[float] | None = option(None, "eye-in-hand: camera position in the TCP frame, m")
-    board_position: list[float] | None = option(None, "eye-in-hand: board centre on the table, base frame, m")
-    board_square: float | None = option(
-        None, "the cell's ChArUco board: square side, m (default 0.030)", min=0.005, max=0.2
-    )
-    board_marker: float | None = option(None, "its marker side, m (default 0.022)", min=0.004, max=0.2)
-
-    def __post_init__(self) -> None:
-        for name in ("camera_guess", "wrist_camera_offset", "board_position"):
-            _vector3(name, getattr(self, name))
-
-
-@dataclass(frozen=True, kw_only=True)
 class OperatorSection:
     """[operator]: how the person at the cell answers (run-trial --operator, --port, --bind override it)."""
 
@@ -205,38 +139,100 @@ class OperatorSection:
 class PerceptionSection:
     """[perception]: target selection (any cell)."""
 
-    segmenter: str | None = option(None, "region-grow (default) or sam")
+    segmenter: str = option("region-grow", "region-grow or sam")
     sam_checkpoint: str | None = option(None, "a local SAM checkpoint (relative to the cell.toml)")
-    sam_model: str | None = option(None, "vit_b (default), vit_l, vit_h")
-    sam_device: str | None = option(None, "cpu (default), cuda, auto")
+    sam_model: str = option("vit_b", "vit_b, vit_l, vit_h")
+    sam_device: str = option("cpu", "cpu, cuda, auto")
     sam_config: str | None = option(None, "SAM 2 only: its config")
-    frames: int | None = option(
-        None, "depth frames of the static camera fused per capture (default 1; noise falls as 1/sqrt(N))", min=1, max=32
+    frames: int = option(
+        1, "depth frames of the static camera fused per capture (noise falls as 1/sqrt(N))", min=1, max=32
     )
-    drop_isolated: bool | None = option(None, "drop isolated points from the scene cloud (default true)")
+    drop_isolated: bool = option(True, "drop isolated points (flying pixels) from the scene cloud")
+
+    def segmenter_options(self) -> dict:
+        """The segmenter's keyword options (SAM's; none for region growing)."""
+        if self.segmenter != "sam":
+            return {}
+        opts = {"checkpoint": self.sam_checkpoint, "model": self.sam_model, "device": self.sam_device}
+        return opts | ({"config": self.sam_config} if self.sam_config else {})
 
 
-def given(section) -> dict:
-    """The keys a section's table set (None: not given), as a dict."""
-    return {k: v for k, v in asdict(section).items() if v is not None}
+@dataclass(frozen=True, kw_only=True)
+class MotionSection:
+    """[motion]: how a trial moves the arm and the gripper; every speed within [safety]'s caps."""
+
+    grasp_force: float = option(
+        20.0, "the gripper's grasp force, N (each driver keeps to its hand's range)", min=1.0, max=400.0
+    )
+    free_speed: float = option(0.25, "straight-line moves in free space, m/s (lifting: half)", min=0.001, max=3.0)
+    approach_speed: float = option(0.05, "the straight-line approach to the grasp, m/s", min=0.001, max=3.0)
+    joint_speed: float = option(0.8, "joint-space moves high above the table, rad/s", min=0.01, max=6.3)
+    carry_speed: float = option(0.4, "carrying the target to the container, rad/s", min=0.01, max=6.3)
+    lift_clearance: float = option(
+        0.06, "the held target's bottom clears the container's rim by this much, m", min=0.0, max=0.5
+    )
+    drop_height: float = option(0.22, "the TCP over the container floor when releasing (at least), m", min=0.0, max=1.0)
+
+    def check_against(self, safety: SafetySection) -> None:
+        """A speed over [safety]'s cap would be capped silently at every move: refused here instead."""
+        for name, cap, key in (
+            ("free_speed", safety.max_speed, "max_speed"),
+            ("approach_speed", safety.max_speed, "max_speed"),
+            ("joint_speed", safety.max_joint_speed, "max_joint_speed"),
+            ("carry_speed", safety.max_joint_speed, "max_joint_speed"),
+        ):
+            if getattr(self, name) > cap:
+                raise ConfigError(f"[motion] {name} = {getattr(self, name):g} is over [safety] {key} = {cap:g}")
 
 
-@dataclass
+# the sections that are this module's (or a layer's below) dataclasses; the driver sections are their drivers'
+SECTION_TYPES: dict[str, type] = {
+    "cell": CellSection,
+    "sim": SimSection,
+    "workspace": WorkspaceSection,
+    "container": ContainerSection,
+    "calibration": CalibrationSection,
+    "perception": PerceptionSection,
+    "operator": OperatorSection,
+    "safety": SafetySection,
+    "motion": MotionSection,
+}
+
+
+SECTIONS = (*SECTION_TYPES, *DRIVER_KINDS)
+
+
+@dataclass(frozen=True)
 class CellConfig:
-    name: str = "sim-cell"
-    depth_noise: DepthNoise = field(default_factory=DepthNoise)
-    objects_dir: str | None = None
-    drivers: dict = field(default_factory=lambda: {k: dict(DEFAULT[k]) for k in ("camera", "arm", "gripper")})
-    source: str = "built-in simulated cell"
-    calibration: str | None = None  # the file a real cell's camera pose comes from
-    max_calibration_age_days: float = 30.0
-    workspace: dict = field(default_factory=dict)  # origin, size, table_z (real cells)
-    container: dict = field(default_factory=dict)  # center, half_extents (real cells)
-    camera: dict = field(default_factory=dict)  # sim: [sim] camera_position, camera_look_at
-    guesses: dict = field(default_factory=dict)  # [calibration]: camera_guess, wrist_camera_offset, board_position
-    perception: dict = field(default_factory=dict)  # [perception]: segmenter and SAM settings
-    safety: dict = field(default_factory=dict)  # [safety]: motion limits (targo.drivers.safety.LIMIT_KEYS)
-    operator: OperatorSection = field(default_factory=OperatorSection)  # [operator], kept typed
+    """A cell.toml as its typed sections (paths in them resolved against the file's folder), from the file to
+    each part that reads it; `source`: the file, or BUILT_IN for the built-in simulated cell."""
+
+    cell: CellSection
+    sim: SimSection
+    workspace: WorkspaceSection
+    container: ContainerSection
+    calibration: CalibrationSection
+    perception: PerceptionSection
+    operator: OperatorSection
+    safety: SafetySection
+    motion: MotionSection
+    camera: DriverSection
+    arm: DriverSection
+    gripper: DriverSection
+    source: str = BUILT_IN
+
+    @property
+    def name(self) -> str:
+        return self.cell.name
+
+    @property
+    def drivers(self) -> tuple[DriverSection, DriverSection, DriverSection]:
+        """The driver sections in the order a cell builds its devices' checks: camera, arm, gripper."""
+        return (self.camera, self.arm, self.gripper)
+
+    @property
+    def is_sim(self) -> bool:
+        return any(d.type.startswith("sim") for d in self.drivers)
 
     def segmenter_options(
         self,
@@ -245,37 +241,22 @@ class CellConfig:
         model: str | None = None,
         device: str | None = None,
     ) -> tuple[str, dict]:
-        """The segmenter to use and its options: command-line values over [perception] over defaults."""
-        name = segmenter or self.perception.get("segmenter", "region-grow")
-        if name != "sam":
-            return name, {}
-        opts = {
-            "checkpoint": checkpoint or self.perception.get("sam_checkpoint"),
-            "model": model or self.perception.get("sam_model", "vit_b"),
-            "device": device or self.perception.get("sam_device", "cpu"),
-        }
-        if self.perception.get("sam_config"):
-            opts["config"] = self.perception["sam_config"]
-        return name, opts
-
-    @property
-    def frames(self) -> int:
-        """Depth frames fused per capture ([perception] frames)."""
-        return int(self.perception.get("frames", 1))
-
-    @property
-    def drop_isolated(self) -> bool:
-        return bool(self.perception.get("drop_isolated", True))
-
-    @property
-    def is_sim(self) -> bool:
-        return any(d["type"].startswith("sim") for d in self.drivers.values())
+        """The segmenter to use and its options: command-line values over [perception] (and its defaults)."""
+        p = self.perception
+        chosen = replace(
+            p,
+            segmenter=segmenter or p.segmenter,
+            sam_checkpoint=checkpoint or p.sam_checkpoint,
+            sam_model=model or p.sam_model,
+            sam_device=device or p.sam_device,
+        )
+        return chosen.segmenter, chosen.segmenter_options()
 
 
 def load_config(path: str | Path | None) -> CellConfig:
     """Read and check a cell.toml; None gives the built-in sim cell."""
     if path is None:
-        return CellConfig()
+        return config_from_table({}, None)
     p = Path(path)
     check_regular_file(p, "cell config")
     try:
@@ -289,107 +270,75 @@ def load_config(path: str | Path | None) -> CellConfig:
     return config_from_table(raw, p)
 
 
-def config_from_table(raw: dict, p: Path) -> CellConfig:
-    """Check a cell.toml's parsed table (`p`: its path, for messages and relative paths)."""
+def _beside(p: Path | None, path: str | None, what: str) -> str | None:
+    """A path of the config's, relative to the cell.toml's folder."""
+    if path is None:
+        return None
+    path = str(usable_path(path, what))
+    return path if Path(path).is_absolute() or p is None else str((p.parent / path).resolve())
+
+
+def _sections(raw: dict, p: Path | None) -> dict:
+    """Each section's typed value, paths resolved (`p`: the file, None for the built-in cell)."""
+    where = "the built-in cell" if p is None else f"cell config {str(p)!r}"
     unknown = set(raw) - set(SECTIONS)
     if unknown:
         raise ConfigError(
-            f"cell config {str(p)!r}: unknown section(s) {', '.join(map(key_name, sorted(unknown)))}; "
+            f"{where}: unknown section(s) {', '.join(map(key_name, sorted(unknown, key=str)))}; "
             f"known: {', '.join(SECTIONS)}"
         )
     for s in SECTIONS:
         if s in raw and not isinstance(raw[s], dict):
-            raise ConfigError(f"cell config {str(p)!r}: {s} must be a table ([{s}])")
-    cell = parse_options(CellSection, raw.get("cell", {}), "[cell]")
-    sim = parse_options(SimSection, raw.get("sim", {}), "[sim]")
-    workspace = given(parse_options(WorkspaceSection, raw.get("workspace", {}), "[workspace]"))
-    container = given(parse_options(ContainerSection, raw.get("container", {}), "[container]"))
-    guesses = given(parse_options(CalibrationSection, raw.get("calibration", {}), "[calibration]"))
-    perception = given(parse_options(PerceptionSection, raw.get("perception", {}), "[perception]"))
-    operator = parse_options(OperatorSection, raw.get("operator", {}), "[operator]")
+            raise ConfigError(f"{where}: {s} must be a table ([{s}])")
+    out = {name: parse_options(cls, raw.get(name, {}), f"[{name}]") for name, cls in SECTION_TYPES.items()}
+    out["cell"] = replace(out["cell"], calibration=_beside(p, out["cell"].calibration, "[cell] calibration"))
+    out["sim"] = replace(out["sim"], objects=_beside(p, out["sim"].objects, "[sim] objects"))
+    ckpt = _beside(p, out["perception"].sam_checkpoint, "[perception] sam_checkpoint")
+    out["perception"] = replace(out["perception"], sam_checkpoint=ckpt)
+    for kind in DRIVER_KINDS:
+        out[kind] = driver_section(kind, raw.get(kind, {"type": "sim"}))
+    return out
 
-    def beside(path: str | None, what: str) -> str | None:  # a path relative to the cell.toml
-        if path is None:
-            return None
-        path = str(usable_path(path, what))
-        return path if Path(path).is_absolute() else str((p.parent / path).resolve())
 
-    if perception.get("sam_checkpoint"):
-        perception["sam_checkpoint"] = beside(perception["sam_checkpoint"], "[perception] sam_checkpoint")
-    calibration = beside(cell.calibration, "[cell] calibration")
-    objects = beside(sim.objects, "[sim] objects")
-    drivers = {}
-    for kind in ("camera", "arm", "gripper"):
-        table = dict(raw.get(kind, DEFAULT[kind]))
-        if "type" not in table:
-            raise ConfigError(f"[{kind}] needs a 'type'")
-        if not isinstance(table["type"], str):
-            raise ConfigError(f"[{kind}] type: expected a string, got {table['type']!r}")
-        drivers[kind] = table
-
-    safety = dict(raw.get("safety", {}))
-    unknown_keys = sorted(set(safety) - set(LIMIT_KEYS))
-    if unknown_keys:
-        raise ConfigError(
-            f"[safety]: unknown option(s) {', '.join(map(key_name, unknown_keys))} (known: {', '.join(LIMIT_KEYS)})"
-        )
-    camera = {k: v for k, v in (("position", sim.camera_position), ("look_at", sim.camera_look_at)) if v}
-    config = CellConfig(
-        cell.name,
-        DepthNoise(sim.depth_noise, sim.depth_noise_per_m2, sim.flying_pixels, sim.depth_holes),
-        objects,
-        drivers,
-        str(p),
-        calibration,
-        cell.max_calibration_age_days,
-        workspace,
-        container,
-        camera,
-        guesses,
-        perception,
-        safety,
-        operator,
-    )
-    if config.is_sim and calibration:
-        raise ConfigError(
-            "[cell] calibration is for real cells; the simulated camera's pose is known "
-            "(use run-trial --calibration to try a file)"
-        )
+def config_from_table(raw: dict, p: Path | None) -> CellConfig:
+    """Check a cell.toml's parsed table (`p`: its path, for messages and relative paths; None: the built-in
+    cell) into its typed sections, and the checks across sections."""
+    config = CellConfig(**_sections(raw, p), source=BUILT_IN if p is None else str(p))
+    config.motion.check_against(config.safety)
     if config.is_sim:
+        if config.cell.calibration:
+            raise ConfigError(
+                "[cell] calibration is for real cells; the simulated camera's pose is known "
+                "(use run-trial --calibration to try a file)"
+            )
         sim_geometry(config)  # a layout the sim cannot build is refused here, in one line
         sim_arm_and_hand(config)  # and an arm that cannot carry the hand
-    elif camera:
-        raise ConfigError("[sim] camera_position and camera_look_at are for simulated cells")
+    else:
+        if config.sim.camera_position is not None:
+            raise ConfigError("[sim] camera_position and camera_look_at are for simulated cells")
+        if "name" not in raw.get("cell", {}):
+            raise ConfigError("[cell] name: required for a real cell (it names its calibration and trial rows)")
     return config
 
 
-def check_driver_tables(config: CellConfig) -> None:
-    """Each driver table against its driver's typed Options, without building the driver (a plugin that
-    declares none is checked when it is built)."""
-    for kind in ("camera", "arm", "gripper"):
-        table = config.drivers[kind]
-        cls = driver_class(kind, table["type"])
-        if getattr(cls, "Options", NoOptions) is not NoOptions:  # a plugin may not derive from the bases
-            parse_options(cls.Options, {k: v for k, v in table.items() if k != "type"}, f"[{kind}]")
-
-
-def real_geometry(config: CellConfig):
-    """A real cell's workspace and container from [workspace] and [container] (defaults: the sim's layout)."""
-
-    ws = Workspace()
-    if config.workspace:
+def real_geometry(config: CellConfig) -> tuple[Workspace, Container]:
+    """A real cell's workspace and container from [workspace] and [container] (unset: the sim's layout)."""
+    w, c, ws, box = config.workspace, config.container, Workspace(), Container()
+    if w.origin is not None or w.size is not None or w.table_z is not None:
         ws = Workspace(
-            pose(translation=config.workspace.get("origin", ws.T_base_task[:3, 3])),
-            float(config.workspace.get("size", ws.size)),
-            float(config.workspace.get("table_z", ws.table_z)),
+            pose(translation=w.origin if w.origin is not None else ws.T_base_task[:3, 3]),
+            w.size if w.size is not None else ws.size,
+            w.table_z if w.table_z is not None else ws.table_z,
         )
-    box = Container()
-    if config.container:
-        box = Container(
-            tuple(config.container.get("center", box.center)),
-            tuple(config.container.get("half_extents", box.half_extents)),
-        )
-    return ws, box
+    return ws, _placed(c, box)
+
+
+def _placed(c: ContainerSection, box: Container) -> Container:
+    """The container [container] places, its unset keys from `box`."""
+    return Container(
+        tuple(c.center) if c.center is not None else box.center,
+        tuple(c.half_extents) if c.half_extents is not None else box.half_extents,
+    )
 
 
 def sim_geometry(config: CellConfig, workspace_size: float | None = None):
@@ -398,49 +347,41 @@ def sim_geometry(config: CellConfig, workspace_size: float | None = None):
     --workspace-size) overrides [workspace] size. An origin places the cube's corner; without one the cube
     keeps the sim cell's centre. The container goes beside the workspace unless [container] places it."""
     w = config.workspace
-    size = float(workspace_size if workspace_size is not None else w.get("size", Workspace().size))
-    if "origin" in w:
-        origin = np.asarray(w["origin"], float)
+    size = workspace_size if workspace_size is not None else (w.size if w.size is not None else Workspace().size)
+    if w.origin is not None:
+        origin = np.asarray(w.origin, float)
         ws = Workspace(pose(translation=origin), size, float(-origin[2]))
     else:
         ws = Workspace().resized(size)
-    if "table_z" in w and abs(float(w["table_z"]) - ws.table_z) > 1e-9:
+    if w.table_z is not None and abs(w.table_z - ws.table_z) > 1e-9:
         raise ConfigError(
-            f"[workspace] table_z = {w['table_z']}: in the sim the table top is at base z = 0, so the task "
+            f"[workspace] table_z = {w.table_z}: in the sim the table top is at base z = 0, so the task "
             f"frame's table is at {ws.table_z:g} (-origin[2]); leave table_z out or set it so"
         )
-    if "origin" in w and not 0.0 < ws.table_z < size:
+    if w.origin is not None and not 0.0 < ws.table_z < size:
         raise ConfigError(
             f"[workspace] origin z = {-ws.table_z:g}: the sim's table (base z = 0) must lie inside the cube, "
             "so origin[2] must be between -size and 0"
         )
-    box = Container.beside(ws)
-    if config.container:
-        box = Container(
-            tuple(config.container.get("center", box.center)),
-            tuple(config.container.get("half_extents", box.half_extents)),
-        )
+    box = _placed(config.container, Container.beside(ws))
     camera = None
-    if config.camera:
-        centre = ws.T_base_task @ [size / 2, size / 2, ws.table_z, 1.0]
-        camera = look_at(config.camera["position"], config.camera.get("look_at", centre[:3]))
+    if config.sim.camera_position is not None:
+        centre = (ws.T_base_task @ [size / 2, size / 2, ws.table_z, 1.0])[:3]
+        look = config.sim.camera_look_at if config.sim.camera_look_at is not None else centre
+        camera = look_at(config.sim.camera_position, look)
     return ws, box, camera
 
 
-def sim_arm_and_hand(config: CellConfig):
+def sim_arm_and_hand(config: CellConfig) -> tuple[str, GripperGeometry | None]:
     """The simulated arm's model and its hand (None: the arm's own) from [arm] model and [gripper] model and
     geometry when those drivers are the sim's; a gripper that is not is mirrored by the arm's own hand, or by
     its declared geometry (build_cell) on a UR."""
-    arm, grip = config.drivers["arm"], config.drivers["gripper"]
-    model = "panda"
-    if driver_class("arm", arm["type"]) is SimArm:
-        model = parse_options(SimArmOptions, {k: v for k, v in arm.items() if k != "type"}, "[arm]").model
+    arm, grip = config.arm.options, config.gripper.options
+    model = arm.model if isinstance(arm, SimArmOptions) else "panda"
     hand = None
-    if driver_class("gripper", grip["type"]) is SimGripper:
-        o = parse_options(SimGripperOptions, {k: v for k, v in grip.items() if k != "type"}, "[gripper]")
-        if o.model is not None or o.geometry is not None:
-            base = o.model or ("panda" if model == "panda" else "robotiq-2f-85")
-            hand = declared_geometry(base, o.geometry)
+    if isinstance(grip, SimGripperOptions) and (grip.model is not None or grip.geometry is not None):
+        base = grip.model or ("panda" if model == "panda" else "robotiq-2f-85")
+        hand = declared_geometry(base, grip.geometry)
     try:
         sim_robot(model, hand)
     except ValueError as e:
@@ -450,29 +391,28 @@ def sim_arm_and_hand(config: CellConfig):
 
 def driver_context(config: CellConfig, seed: int = 0, workspace_size: float | None = None) -> DriverContext:
     """What the drivers of one cell share: the config's folder (for relative paths) and the sim's settings."""
-    from_file = config.source != CellConfig.source
     sim = None
     if config.is_sim:
         ws, box, camera = sim_geometry(config, workspace_size)
         arm, hand = sim_arm_and_hand(config)
         sim = SimConfig(
-            depth_noise=config.depth_noise,
+            depth_noise=config.sim.noise,
             seed=seed,
-            objects_dir=config.objects_dir,
+            objects_dir=config.sim.objects,
             workspace=ws,
             container=box,
             camera_pose=camera,
             arm=arm,
             hand=hand,
         )
-    return DriverContext(Path(config.source).parent if from_file else None, sim)
+    return DriverContext(None if config.source == BUILT_IN else Path(config.source).parent, sim)
 
 
 def _camera_pose(config: CellConfig, calibration: str | Path | None, world):
     """(T_base_cam or None, where it came from, the calibration or None, the configured file not made yet or
     None): the sim's true camera, else the calibration given or [cell] calibration."""
     T_base_cam = world.T_base_cam if world is not None else None
-    path = calibration if calibration is not None else (None if world is not None else config.calibration)
+    path = calibration if calibration is not None else (None if world is not None else config.cell.calibration)
     configured = None
     if calibration is None and path is not None and not Path(path).exists():
         configured, path = str(path), None  # configured but not made yet: `targo calibrate` writes it
@@ -489,7 +429,7 @@ def build_view(config: CellConfig, seed: int = 0, calibration: str | Path | None
     is the sim's, which needs the world)."""
     if config.is_sim:
         return build_cell(config, seed=seed, calibration=calibration)
-    camera = make_driver("camera", config.drivers["camera"], driver_context(config, seed))
+    camera = make_driver(config.camera, driver_context(config, seed))
     ws, _ = real_geometry(config)
     T_base_cam, _, _, _ = _camera_pose(config, calibration, None)
     camera.connect()
@@ -514,11 +454,11 @@ def build_cell(
         raise ConfigError("--workspace-size resizes the simulated cell; a real cell's is [workspace] size")
     context = driver_context(config, seed, workspace_size)
     # the gripper first: a real one mirrored in the sim gives a UR there its declared hand
-    gripper = make_driver("gripper", config.drivers["gripper"], context)
+    gripper = make_driver(config.gripper, context)
     if context.sim_config is not None and context.world is None and context.sim_config.arm != "panda":
         context.sim_config = replace(context.sim_config, hand=gripper.geometry)
-    camera = make_driver("camera", config.drivers["camera"], context)
-    arm = make_driver("arm", config.drivers["arm"], context)
+    camera = make_driver(config.camera, context)
+    arm = make_driver(config.arm, context)
     arm.set_tool(pose(translation=(0.0, 0.0, gripper.geometry.tcp_offset)))
     world = context.world
     if world is not None:

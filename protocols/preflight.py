@@ -23,9 +23,9 @@ from targo.core.geometry import pose, rounded
 from targo.drivers.cell import Cell
 from targo.models.planning.interface import Planner
 from targo.models.planning.validation import hand_mismatch
-from targo.protocols.cell_config import CellConfig
+from targo.protocols.cell_config import CellConfig, MotionSection
 from targo.protocols.motion_checks import ready_to_move
-from targo.protocols.trial import TrialOptions, drop_pose
+from targo.protocols.trial import drop_pose
 
 GRASP_HEIGHT = 0.05  # m above the table: where the corners' poses are checked (a low grasp's TCP)
 
@@ -56,7 +56,7 @@ def check_files(config: CellConfig) -> list[Finding]:
                 Finding(
                     "sam weights",
                     False,
-                    f"[perception] sam_checkpoint {path} does not exist: put the {options.get('model', 'vit_b')} "
+                    f"[perception] sam_checkpoint {path} does not exist: put the {options['model']} "
                     'weights there (nothing is downloaded), or set segmenter = "region-grow"',
                 )
             )
@@ -77,7 +77,7 @@ def check_calibration(cell: Cell, max_age_days: float) -> list[Finding]:
     return out + [Finding("calibration", False, w, "warn") for w in warnings]
 
 
-def cell_poses(cell: Cell, opts: TrialOptions = TrialOptions()) -> dict[str, np.ndarray]:
+def cell_poses(cell: Cell, motion: MotionSection) -> dict[str, np.ndarray]:
     """The poses a trial's motions start from or end at, by name (base frame, tool pointing down): each
     workspace corner at grasp height, the container's drop pose, and home."""
     ws = cell.workspace
@@ -86,17 +86,17 @@ def cell_poses(cell: Cell, opts: TrialOptions = TrialOptions()) -> dict[str, np.
     for x, y in ((0.0, 0.0), (ws.size, 0.0), (0.0, ws.size), (ws.size, ws.size)):
         p = ws.T_base_task @ [x, y, ws.table_z + GRASP_HEIGHT, 1.0]
         out[f"workspace corner {rounded(p[:2], 3)}"] = pose(down, p[:3])
-    out["container drop"] = drop_pose(cell, opts)
+    out["container drop"] = drop_pose(cell, motion)
     home = cell.arm.home_pose()
     if home is not None:
         out["home"] = home
     return out
 
 
-def check_reach(cell: Cell) -> list[Finding]:
+def check_reach(cell: Cell, motion: MotionSection) -> list[Finding]:
     """Each of `cell_poses` inside [safety] and reachable by the arm, or the limit that refuses it."""
     out = []
-    for name, T in cell_poses(cell).items():
+    for name, T in cell_poses(cell, motion).items():
         why = cell.arm.why_unreachable(T)  # the motion limits first, then the arm's kinematics
         where = rounded(T[:3, 3], 3)
         if why:
@@ -138,9 +138,9 @@ def preflight(
     out = check_files(config)
     if cell is None:
         return out + [Finding("reach", False, "skipped: a driver did not connect (see above)")]
-    out += check_calibration(cell, config.max_calibration_age_days)
+    out += check_calibration(cell, config.cell.max_calibration_age_days)
     try:
-        out += check_reach(cell)
+        out += check_reach(cell, config.motion)
     except TargoError as e:  # a driver that cannot say (its kinematics need the connection it lost)
         out.append(Finding("reach", False, f"could not be checked: {e}"))
     out += check_hand(cell, planner, planner_name)

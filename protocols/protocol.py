@@ -100,7 +100,11 @@ def run_trials(
         for stale in sorted(run.recordings().glob("*.rrd.partial")):
             log.warning("removing %s: the recording of a trial a killed run did not finish", stale)
             stale.unlink(missing_ok=True)
-        done = set() if repeat or cell.sim is None else judged_seeds(tracker.rows(), opts.level, opts.planner)
+        done = (
+            set()
+            if repeat or cell.sim is None
+            else judged_seeds(tracker.rows(), opts.level, opts.planner or planner.name)
+        )
         for k in range(trials):
             check_stop()
             if base + k in done:

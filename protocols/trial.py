@@ -40,6 +40,7 @@ from targo.models.perception.segmentation import Prompt, Segmenter
 from targo.models.planning.grasp import Grasp
 from targo.models.planning.interface import Plan, Planner
 from targo.models.planning.validation import checked_plan
+from targo.protocols.cell_config import MotionSection, PerceptionSection
 from targo.protocols.recording import TrialObserver, TrialRecording
 from targo.protocols.scenes import SceneSetupError
 from targo.protocols.tracker import TrialRow
@@ -47,25 +48,19 @@ from targo.protocols.tracker import TrialRow
 log = logging.getLogger(__name__)
 
 
-@dataclass
+@dataclass(frozen=True)
 class TrialOptions:
+    """What one protocol's trials are run with beside the cell: the level, the planner's name in the rows,
+    the cell's [motion] and [perception] sections, and what the runner allows before it gives up."""
+
     level: str | None = None
-    planner: str = "antipodal"
-    segmenter: str = "region-grow"
+    planner: str | None = None  # the name the rows carry (run-trial's --planner); None: the planner's own
     record: bool = True
-    grasp_force: float = 20.0
-    free_speed: float = 0.3  # m/s, straight-line moves
-    joint_speed: float = 0.8  # rad/s, joint-space moves high above the table
-    carry_speed: float = 0.4  # rad/s, carrying the target to the container
-    approach_speed: float = 0.05
+    motion: MotionSection = field(default_factory=MotionSection)
+    perception: PerceptionSection = field(default_factory=PerceptionSection)
     rearrangements: int = 5  # real cell: how often the operator may rearrange a scene outside the level
     reprompts: int = 5  # how often a console's operator may prompt again on the same frame
-    lift_clearance: float = 0.06  # the held target's bottom clears the container's rim by this much
-    drop_height: float = 0.22  # TCP over the container floor when releasing (at least)
-    dry_run: bool = False  # plan and record every motion, send none (the cell's arm and gripper are dry-run ones)
     min_free_mb: float = 16.0  # free space a trial needs in the protocol folder before it moves (1 MB unrecorded)
-    frames: int = 1  # depth frames of the static camera fused per capture (perception.fuse_frames)
-    drop_isolated: bool = True  # the scene cloud drops isolated points (a depth camera's flying pixels)
 
 
 @dataclass
@@ -209,7 +204,7 @@ def trial_motions(waypoints: dict[str, np.ndarray]) -> list[Motion]:
     ]
 
 
-def choose_executable(cell: Cell, grasps, opts: TrialOptions):
+def choose_executable(cell: Cell, grasps, motion: MotionSection):
     """The best grasp (or its pi-flipped twin) whose whole motion the arm can make: (grasp, waypoints).
 
     Every waypoint is checked against the motion limits, and the sequence (above, pre-grasp, approach, lift,
@@ -229,7 +224,7 @@ def choose_executable(cell: Cell, grasps, opts: TrialOptions):
             # the target hangs from the fingers down to where the table was: lift it clear of the rim
             rim = cell.container.center[2] + 2 * cell.container.half_extents[2]
             hang = T_grasp[2, 3] - table_z  # how far below the TCP the target reaches
-            T_lift[2, 3] = max(T_grasp[2, 3] + 0.10, rim + opts.lift_clearance + hang)
+            T_lift[2, 3] = max(T_grasp[2, 3] + 0.10, rim + motion.lift_clearance + hang)
             T_above = T_pre.copy()
             T_above[2, 3] = max(T_pre[2, 3], T_lift[2, 3])
             waypoints = {
@@ -237,7 +232,7 @@ def choose_executable(cell: Cell, grasps, opts: TrialOptions):
                 "pre": T_pre,
                 "grasp": T_grasp,
                 "lift": T_lift,
-                "drop": drop_pose(cell, opts, T_lift[2, 3]),
+                "drop": drop_pose(cell, motion, T_lift[2, 3]),
             }
             why = cell.arm.check_motions(trial_motions(waypoints))
             if not why:
@@ -246,10 +241,10 @@ def choose_executable(cell: Cell, grasps, opts: TrialOptions):
     return None, None
 
 
-def drop_pose(cell: Cell, opts: TrialOptions, lift_z: float = 0.0) -> np.ndarray:
+def drop_pose(cell: Cell, motion: MotionSection, lift_z: float = 0.0) -> np.ndarray:
     """Straight down over the container, no lower than the lift so the carried target clears the rim."""
     c = np.asarray(cell.container.center, float)
-    return pose(Rotation.from_euler("x", np.pi), [c[0], c[1], max(c[2] + opts.drop_height, lift_z)])
+    return pose(Rotation.from_euler("x", np.pi), [c[0], c[1], max(c[2] + motion.drop_height, lift_z)])
 
 
 def run_trial(
@@ -324,7 +319,7 @@ class _Trial:
             trial_id=trial_id,
             started_at=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             cell=cell.name,
-            planner=opts.planner,
+            planner=opts.planner or planner.name,
             level=opts.level or "",
             seed=seed,
             calibration=cell.calibration_source,
@@ -339,14 +334,14 @@ class _Trial:
     def set_up(self) -> None:
         """Home, open, and the scene at the level (the sim draws it; a person sets a real one)."""
         cell, rec = self.cell, self.rec
-        rec.planner(self.opts.planner, self.planner.provenance())
+        rec.planner(self.row.planner, self.planner.provenance())
         rec.cell(cell.workspace.T_base_task, cell.workspace.size, cell.container, cell.gripper.geometry)
         assert cell.T_base_cam is not None  # run_trial checked
         intr = cell.camera.intrinsics
         rec.camera(cell.T_base_cam, intr.K, intr.width, intr.height)
         with self.stage("setup"):
             cell.gripper.activate()
-            cell.arm.home(self.opts.joint_speed)
+            cell.arm.home(self.opts.motion.joint_speed)
             cell.gripper.open()
             self.scene = self.operator.set_up_scene(cell, self.level, self.rng)
         scene, row = self.scene, self.row
@@ -382,7 +377,7 @@ class _Trial:
         may prompt again on the same frame: up to `opts.reprompts` times)."""
         cell, rec, stage = self.cell, self.rec, self.stage
         with stage("capture"):
-            self.frame = fuse_frames([cell.camera.capture() for _ in range(max(1, self.opts.frames))])
+            self.frame = fuse_frames([cell.camera.capture() for _ in range(self.opts.perception.frames)])
         frame = self.frame
         rec.set_stage("capture")
         rec.frame(frame.rgb, frame.depth)
@@ -436,7 +431,7 @@ class _Trial:
                 self.T_task_cam,
                 self.cell.workspace,
                 self.mask,
-                isolated=self.opts.drop_isolated,
+                isolated=self.opts.perception.drop_isolated,
                 hand=self.cell.gripper.geometry,
             )
         rec.set_stage("perceive")
@@ -449,7 +444,7 @@ class _Trial:
                 rec.planning_grid(plan.T_task_grid, plan.grid_size)
             if not grasps:
                 raise NoGraspError("no grasp")
-            chosen, waypoints = choose_executable(self.cell, grasps, self.opts)
+            chosen, waypoints = choose_executable(self.cell, grasps, self.opts.motion)
         rec.set_stage("plan")
         rec.summary(
             grasps=len(grasps),
@@ -474,7 +469,7 @@ class _Trial:
             level=self.level,
             grasp_score=float(self.chosen.score),
             grasp_width=float(self.chosen.width),
-            planner=self.opts.planner,
+            planner=self.row.planner,
             checkpoint=_weights(self.planner.provenance()),
             T_base_grasp=waypoints["grasp"],
             motions=tuple(
@@ -502,14 +497,14 @@ class _Trial:
                 except UnreachableError:  # raised before any motion: no straight line within the limits
                     if not or_joint:
                         raise
-                    arm.move_joint_to(T, self.opts.joint_speed / 2)
+                    arm.move_joint_to(T, self.opts.motion.joint_speed / 2)
         self.rec.set_stage(name)
         self.rec.tcp(arm.trace or [T[:3, 3]])
         self.rec.gripper(arm.tcp_pose(), self.cell.gripper.width())
 
     def execute(self, wp: dict[str, np.ndarray]) -> None:
         """Above, pre-grasp, approach, close, lift, over the container, release, home."""
-        opts, arm, gripper = self.opts, self.cell.arm, self.cell.gripper
+        opts, arm, gripper = self.opts.motion, self.cell.arm, self.cell.gripper
         with self.stage("pre_grasp"):  # a fault here belongs to the pre-grasp, not to the plan
             gripper.open()
         self._move("pre_grasp", wp["above"], opts.joint_speed, joint=True)
@@ -518,7 +513,7 @@ class _Trial:
         with self.stage("close"):
             state = self.grasp_state = gripper.grasp(opts.grasp_force)
             self.row.gripper_object = "yes" if state.object_detected else "no"
-            if not opts.dry_run:
+            if not self.cell.dry_run:
                 self.operator.after_close(self.cell, state)
         self.rec.event("close", f"width {state.width:.4f} m, object detected: {state.object_detected}")
         self._move("lift", wp["lift"], opts.free_speed / 2)
@@ -534,7 +529,7 @@ class _Trial:
     def judge(self) -> None:
         """Success when the target is in the container (the sim's physics, or the operator's word)."""
         row, rec = self.row, self.rec
-        if self.opts.dry_run:  # nothing moved: there is nothing to judge
+        if self.cell.dry_run:  # nothing moved: there is nothing to judge
             row.outcome, row.failure_reason = "dry-run", ""
             sent = len(self.cell.arm.commands) if isinstance(self.cell.arm, SafeArm) else 0
             rec.event("judge", f"dry run: {sent} arm commands checked and recorded, none sent")

@@ -52,8 +52,8 @@ def write_calibration_example(out: Path) -> None:
     from targo.protocols.cell_config import build_cell, load_config
 
     config = load_config(SIM_07)
-    g = config.guesses
-    spec = BoardSpec(square_length=g["board_square"], marker_length=g["board_marker"])
+    g = config.calibration
+    spec = BoardSpec(square_length=g.board_square, marker_length=g.board_marker)
     with build_cell(config, seed=0) as cell:
         run = calibrate_cell(cell, spec, "eye-to-hand", 20, 0, guesses=g)
         intr = cell.camera.intrinsics.to_dict()

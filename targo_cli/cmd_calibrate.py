@@ -127,15 +127,15 @@ def calibrate(
                 mode,
                 poses,
                 seed,
-                guesses=config.guesses,
+                guesses=config.calibration,
                 confirm=confirm,
                 progress=lambda i: update(i + 1),
             )
         solution, samples, rejected, gt = run.solution, run.samples, run.rejected, run.ground_truth_error
         run_mode, intr, board, cell_name = mode, the_cell.camera.intrinsics.to_dict(), spec.to_dict(), the_cell.name
         out = out or (
-            Path(config.calibration)
-            if config.calibration and mode == "eye-to-hand"
+            Path(config.cell.calibration)
+            if config.cell.calibration and mode == "eye-to-hand"
             else Path("logs") / "calibration" / f"{cell_name}.json"
         )
         save_samples(
@@ -158,8 +158,8 @@ def calibrate(
 
 def _cell_board(config, dictionary: str, squares: str, square: float | None, marker: float | None):
     """The board: --square and --marker over the cell's [calibration] board_square and board_marker."""
-    square = square if square is not None else config.guesses.get("board_square", 0.030)
-    marker = marker if marker is not None else config.guesses.get("board_marker", 0.022)
+    square = square if square is not None else config.calibration.board_square
+    marker = marker if marker is not None else config.calibration.board_marker
     return _spec(dictionary, squares, square, marker)
 
 
@@ -168,7 +168,7 @@ def _check(check: Path, cell: Path | None, seed: int, confirm) -> None:
     doc = read_calibration(check)
     config = load_config(cell)
     with build_cell(config, seed=seed) as the_cell:
-        result = check_calibration(the_cell, doc, seed=seed + 1000, guesses=config.guesses, confirm=confirm)
+        result = check_calibration(the_cell, doc, seed=seed + 1000, guesses=config.calibration, confirm=confirm)
     written = write_check(check, result)
     print(json.dumps({"calibration": str(check), "written": str(written), **result}, indent=2))
     if not result["passed"]:

@@ -29,6 +29,15 @@ app = typer.Typer(
 )
 
 
+def option_row(cells: list[str], o: dict) -> str:
+    """One option's row of the manual's tables (`cells`: the columns before it): name, type, default, help
+    and bounds, as `targo.core.options.describe` gives them."""
+    default = "required" if o["required"] else json.dumps(o["default"])
+    bounds = [f"min {o['min']}" if o["min"] is not None else "", f"max {o['max']}" if o["max"] is not None else ""]
+    what = "; ".join(x for x in [o["help"], ", ".join(b for b in bounds if b)] if x)
+    return "| " + " | ".join([*cells, f"`{o['name']}`", o["type"], default, what]) + " |"
+
+
 def options_markdown() -> str:
     """The manual's table of every built-in driver's options (`targo drivers list --markdown`)."""
     lines = ["| section | type | option | type of value | default | what |", "|---|---|---|---|---|---|"]
@@ -36,13 +45,7 @@ def options_markdown() -> str:
         if not source.startswith("built-in"):
             continue
         for o in driver_options(kind, type_name):
-            default = "required" if o["required"] else json.dumps(o["default"])
-            bounds = [
-                f"min {o['min']}" if o["min"] is not None else "",
-                f"max {o['max']}" if o["max"] is not None else "",
-            ]
-            what = "; ".join(x for x in [o["help"], ", ".join(b for b in bounds if b)] if x)
-            lines.append(f"| [{kind}] | {type_name} | `{o['name']}` | {o['type']} | {default} | {what} |")
+            lines.append(option_row([f"[{kind}]", type_name], o))
     return "\n".join(lines) + "\n"
 
 

@@ -85,7 +85,7 @@ def select(
     with build_view(config, seed=seed, calibration=calibration) as the_cell:
         if isinstance(the_cell, Cell) and the_cell.sim is not None and the_cell.camera.ground_truth:
             the_cell.sim.reset(seed=[seed, 1])
-            SimOperator(catalog(config.objects_dir)).set_up_scene(
+            SimOperator(catalog(config.sim.objects)).set_up_scene(
                 the_cell, level_range(level) if level else None, np.random.default_rng(seed)
             )
         elif level is not None:  # a real cell, or recorded frames (a replay camera) in a sim cell

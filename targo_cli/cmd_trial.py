@@ -8,6 +8,7 @@ import shlex
 import shutil
 import signal
 import sys
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -37,7 +38,7 @@ from targo.models.planning.registry import (
     planner_class,
 )
 from targo.models.planning.validation import hand_mismatch
-from targo.protocols.cell_config import build_cell, load_config
+from targo.protocols.cell_config import CellConfig, OperatorSection, PerceptionSection, build_cell, load_config
 from targo.protocols.console import ConsoleState, console_summary, new_token
 from targo.protocols.console_server import ConsoleServer
 from targo.protocols.motion_checks import check_protocol_name, trial_cell_warnings
@@ -196,18 +197,77 @@ def run_trial(
 ) -> None:
     """Run protocol trials: set up a scene at the level, capture, select the target, plan, grasp, place in the
     container, judge, and append one row per trial to the protocol's trials.csv."""
+    _run_trial(RunTrialConfig(**locals()))
 
-    level = _checked_names(level, planner, protocol, dry_run)
-    protocol = f"{protocol}-dry-run" if dry_run else protocol  # rehearsals never mix with judged trials
-    directory = protocol_dir(logs, protocol)
+
+@dataclass(frozen=True)
+class RunTrialConfig:
+    """run-trial's parameters as one value (typer gives them one by one)."""
+
+    level: str | None
+    trials: int
+    planner: str | None
+    checkpoint: Path | None
+    official_weights: bool
+    protocol: str
+    logs: Path
+    cell: Path | None
+    seed: int | None
+    workspace_size: float | None
+    calibration: Path | None
+    record: bool
+    min_free_mb: float
+    segmenter: str | None
+    sam_checkpoint: str | None
+    sam_model: str | None
+    sam_device: str | None
+    accept_level_mismatch: bool
+    dry_run: bool
+    yes: bool
+    operator: str | None
+    port: int | None
+    bind: str | None
+    threads: int
+    repeat: bool
+    as_json: bool
+
+    def operator_section(self, config: CellConfig) -> OperatorSection:
+        """[operator] with --operator, --port and --bind over it."""
+        o = config.operator
+        kind = self.operator or o.type
+        if kind not in ("terminal", "web"):
+            raise ConfigError(f"--operator {kind!r}: terminal or web")
+        return replace(o, type=kind, port=o.port if self.port is None else self.port, bind=self.bind or o.bind)
+
+    def perception_section(self, config: CellConfig) -> PerceptionSection:
+        """[perception] with --segmenter and the --sam-* options over it."""
+        p = config.perception
+        return replace(
+            p,
+            segmenter=self.segmenter or p.segmenter,
+            sam_checkpoint=self.sam_checkpoint or p.sam_checkpoint,
+            sam_model=self.sam_model or p.sam_model,
+            sam_device=self.sam_device or p.sam_device,
+        )
+
+
+def _run_trial(args: RunTrialConfig) -> None:
+    level = _checked_names(args.level, args.planner, args.protocol, args.dry_run)
+    protocol = f"{args.protocol}-dry-run" if args.dry_run else args.protocol  # rehearsals never mix with judged trials
+    args = replace(args, level=level, protocol=protocol)
+    directory = protocol_dir(args.logs, protocol)
     check_writable(directory, keep=False)  # made when the first trial is written
-    config = load_config(cell)  # a bad config is refused before seconds of native libraries load
-    console = Console(stderr=as_json)
-    web = _console(config, operator, port, bind, console)
+    config = load_config(args.cell)  # a bad config is refused before seconds of native libraries load
+    console = Console(stderr=args.as_json)
+    web = _console(args.operator_section(config), console)
     try:
-        planner, planner_obj, fallback = _planner(planner, checkpoint, official_weights, threads)
+        planner, planner_obj, fallback = _planner(args.planner, args.checkpoint, args.official_weights, args.threads)
         the_cell = build_cell(
-            config, seed=seed or 0, calibration=calibration, dry_run=dry_run, workspace_size=workspace_size
+            config,
+            seed=args.seed or 0,
+            calibration=args.calibration,
+            dry_run=args.dry_run,
+            workspace_size=args.workspace_size,
         )
     except BaseException:
         if web is not None:
@@ -216,36 +276,34 @@ def run_trial(
     _say_planner(console, planner, planner_obj, the_cell, fallback)
     viewer = None
     try:
-        for warning in trial_cell_warnings(the_cell, config.max_calibration_age_days):  # raises if it may not move
+        for warning in trial_cell_warnings(the_cell, config.cell.max_calibration_age_days):  # raises if it may not move
             console.print(f"[yellow]warning:[/] {warning}", soft_wrap=True)
-        seg_name, seg_options = config.segmenter_options(segmenter, sam_checkpoint, sam_model, sam_device)
-        segmenter_obj = make_segmenter(seg_name, **seg_options)
+        perception = args.perception_section(config)
+        segmenter_obj = make_segmenter(perception.segmenter, **perception.segmenter_options())
         refresh = None
         if web is not None:
-            person, refresh = _web_operator(
-                web, the_cell, config, console, trials, yes, dry_run, logs, protocol, planner
-            )
+            person, refresh = _web_operator(web, the_cell, config, console, args, planner)
         elif the_cell.sim is None:
             viewer = _live_viewer(directory)
-            person = _terminal_operator(
-                the_cell, console, viewer, accept_level_mismatch, trials, yes, dry_run, directory / "prompts"
-            )
+            person = _terminal_operator(the_cell, console, viewer, args, directory / "prompts")
         else:
-            person = SimOperator(catalog(config.objects_dir))
-        perception = dict(segmenter=seg_name, frames=config.frames, drop_isolated=config.drop_isolated)
+            person = SimOperator(catalog(config.sim.objects))
         opts = TrialOptions(
-            level=level, planner=planner, record=record, dry_run=dry_run, min_free_mb=min_free_mb, **perception
+            level=level,
+            planner=planner,
+            record=args.record,
+            min_free_mb=args.min_free_mb,
+            motion=config.motion,
+            perception=perception,
         )
-        results, skipped = _run(
-            the_cell, person, planner_obj, segmenter_obj, opts, console, logs, protocol, trials, seed, repeat, refresh
-        )
+        results, skipped = _run(the_cell, person, planner_obj, segmenter_obj, opts, console, args, refresh)
     finally:
         the_cell.disconnect()
         if viewer is not None:
             viewer.close(keep=True)  # the prompts of every trial, for review
         if web is not None:
             web.stop()
-    _report(results, skipped, console, logs, protocol, as_json, dry_run, level, planner)
+    _report(results, skipped, console, args, planner)
 
 
 def _checked_names(level: str | None, planner: str | None, protocol: str, dry_run: bool) -> str | None:
@@ -299,47 +357,32 @@ def _planner(
 
 
 def _terminal_operator(
-    cell: Cell,
-    console: Console,
-    viewer: SelectionViewer | None,
-    accept_level_mismatch: bool,
-    trials: int,
-    confirmed: bool,
-    dry_run: bool,
-    frames_dir: Path,
+    cell: Cell, console: Console, viewer: SelectionViewer | None, args: RunTrialConfig, frames_dir: Path
 ) -> TerminalOperator:
-    """The person at a real cell, asked to confirm before the arm's first motion unless `confirmed`. A dry run
+    """The person at a real cell, asked to confirm before the arm's first motion unless --yes. A dry run
     asks the same question at the same point and answers it itself (nothing moves), so a rehearsed script of
     answers stays in step with the real run."""
     operator = TerminalOperator(
         viewer=viewer,
-        accept_level_mismatch=accept_level_mismatch,
+        accept_level_mismatch=args.accept_level_mismatch,
         say=lambda text: console.print(text, highlight=False, soft_wrap=True),
         frames_dir=None if viewer is not None else frames_dir,
     )
-    _confirm_motion(cell, console, trials, confirmed, dry_run, operator.ask)
+    _confirm_motion(cell, console, args, operator.ask)
     return operator
 
 
 def _web_operator(
-    web: ConsoleServer,
-    cell: Cell,
-    config,
-    console: Console,
-    trials: int,
-    confirmed: bool,
-    dry_run: bool,
-    logs: Path,
-    protocol: str,
-    planner: str,
+    web: ConsoleServer, cell: Cell, config: CellConfig, console: Console, args: RunTrialConfig, planner: str
 ):
     """(the console's operator, what refreshes its protocol figures after each trial). A real cell's motion
     question is still asked on the terminal; in the sim the simulator sets the scene and judges."""
-    objects = catalog(config.objects_dir)
+    objects = catalog(config.sim.objects)
     sim = SimOperator(objects) if cell.sim is not None else None
     person = WebOperator(web.state, sorted(objects), sim)
     if sim is None:
-        _confirm_motion(cell, console, trials, confirmed, dry_run, TerminalOperator().ask)
+        _confirm_motion(cell, console, args, TerminalOperator().ask)
+    logs, protocol = args.logs, args.protocol
 
     def refresh() -> None:
         tracker = ProtocolRun(logs, protocol).tracker()
@@ -350,28 +393,22 @@ def _web_operator(
     return person, refresh
 
 
-def _confirm_motion(cell: Cell, console: Console, trials: int, confirmed: bool, dry_run: bool, ask) -> None:
+def _confirm_motion(cell: Cell, console: Console, args: RunTrialConfig, ask) -> None:
     """The question a real cell asks on the terminal before its first motion (a dry run answers it itself)."""
-    question = f"The arm will move: {cell.limits.describe()}. Type yes to start {trials} trial(s): "
-    if dry_run:
+    question = f"The arm will move: {cell.limits.describe()}. Type yes to start {args.trials} trial(s): "
+    if args.dry_run:
         console.print(question + "yes (answered by the dry run: nothing is sent to the arm)", highlight=False)
-    elif not confirmed:
+    elif not args.yes:
         answer = ask(question)
         if answer.lower() not in ("y", "yes"):
             raise TargoError("motion not confirmed: nothing moved")
 
 
-def _console(config, operator: str | None, port: int | None, bind: str | None, console: Console):
+def _console(o: OperatorSection, console: Console) -> ConsoleServer | None:
     """The web console started, its URL (with the token) on the run's first line; None for the terminal."""
-    kind = operator or config.operator.type
-    if kind not in ("terminal", "web"):
-        raise ConfigError(f"--operator {kind!r}: terminal or web")
-    if kind == "terminal":
+    if o.type == "terminal":
         return None
-    o = config.operator
-    server = ConsoleServer(
-        ConsoleState(), new_token(), bind or o.bind, o.port if port is None else port, rerun=rerun_executable()
-    )
+    server = ConsoleServer(ConsoleState(), new_token(), o.bind, o.port, rerun=rerun_executable())
     url = server.start()
     console.print(f"operator console: {url}", soft_wrap=True, highlight=False)
     return server
@@ -384,11 +421,7 @@ def _run(
     segmenter: Segmenter,
     opts: TrialOptions,
     console: Console,
-    logs: Path,
-    protocol: str,
-    trials: int,
-    seed: int | None,
-    repeat: bool,
+    args: RunTrialConfig,
     refresh=None,
 ) -> tuple[list[TrialResult], list[int]]:
     """The trials with a progress bar in the sim and a line per trial; (results, seeds skipped). `refresh`
@@ -397,7 +430,7 @@ def _run(
     skipped: list[int] = []
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns, console=console, transient=True, disable=cell.sim is None) as progress:
-        task = progress.add_task(f"{opts.level or 'any'} trials", total=trials)
+        task = progress.add_task(f"{opts.level or 'any'} trials", total=args.trials)
 
         def skip(s: int) -> None:
             skipped.append(s)
@@ -409,11 +442,11 @@ def _run(
             planner,
             segmenter,
             opts,
-            logs=logs,
-            protocol=protocol,
-            trials=trials,
-            seed=seed,
-            repeat=repeat,
+            logs=args.logs,
+            protocol=args.protocol,
+            trials=args.trials,
+            seed=args.seed,
+            repeat=args.repeat,
             on_skip=skip,
         ):
             row = r.row
@@ -433,18 +466,11 @@ def _run(
 
 
 def _report(
-    results: list[TrialResult],
-    skipped: list[int],
-    console: Console,
-    logs: Path,
-    protocol: str,
-    as_json: bool,
-    dry_run: bool,
-    level: str | None,
-    planner: str,
+    results: list[TrialResult], skipped: list[int], console: Console, args: RunTrialConfig, planner: str
 ) -> None:
     """What the run did, where its rows and recordings are; exit 3 when a trial aborted (other than by the
     operator's stop) or lost its recording."""
+    logs, protocol, as_json, dry_run, level = args.logs, args.protocol, args.as_json, args.dry_run, args.level
     run = ProtocolRun(logs, protocol)
     ok = sum(r.row["outcome"] == "success" for r in results)
     if as_json:

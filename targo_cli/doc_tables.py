@@ -10,11 +10,21 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from targo.cmd_drivers import options_markdown
+from targo.cmd_drivers import option_row, options_markdown
 from targo.core.gripper import GRIPPER_MODELS
+from targo.core.options import describe
 from targo.drivers.ur_kinematics import UR_MODELS
 from targo.exit_codes import codes_markdown
+from targo.protocols.cell_config import SECTION_TYPES
 from targo.protocols.tracker import columns_markdown
+
+
+def sections_markdown() -> str:
+    """Every key of the cell config's own sections, with the code's defaults (the drivers' are their table)."""
+    lines = ["| section | option | type of value | default | what |", "|---|---|---|---|---|"]
+    for section, cls in SECTION_TYPES.items():
+        lines += [option_row([f"[{section}]"], o) for o in describe(cls)]
+    return "\n".join(lines) + "\n"
 
 
 def grippers_markdown() -> str:
@@ -111,6 +121,7 @@ TABLES: dict[str, Callable[[], str]] = {
     "grippers": grippers_markdown,
     "arms": arms_markdown,
     "driver-options": options_markdown,
+    "cell-sections": sections_markdown,
     "exit-codes": codes_markdown,
     "trial-columns": columns_markdown,
 }

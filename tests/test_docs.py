@@ -83,7 +83,7 @@ def _cell_blocks(page: str) -> list[dict]:
 def test_the_manual_describes_one_lab_cell_with_the_codes_safety_defaults():
     import tomllib
 
-    from targo.drivers.safety import MotionLimits
+    from targo.drivers.safety import SafetySection
 
     example = tomllib.loads((ROOT / "examples" / "lab-ur5.toml").read_text())
     blocks = [b for b in _cell_blocks("real-cell.md") + _cell_blocks("cells.md") if b["cell"]["name"] == "lab-ur5"]
@@ -94,6 +94,32 @@ def test_the_manual_describes_one_lab_cell_with_the_codes_safety_defaults():
         assert block["calibration"]["camera_guess"] == example["calibration"]["camera_guess"]
         assert block["cell"]["calibration"] == example["cell"]["calibration"] == "calibration/lab-ur5.json"
         for key, value in block.get("safety", {}).items():
-            assert value == getattr(MotionLimits, key), (
-                f"[safety] {key} = {value} in the manual, {getattr(MotionLimits, key)} in the code"
+            assert value == getattr(SafetySection(), key), (
+                f"[safety] {key} = {value} in the manual, {getattr(SafetySection(), key)} in the code"
             )
+
+
+def test_every_default_the_manual_names_is_the_codes():
+    """A config line the manual comments as "the default" (in any page's or example's TOML) holds the value
+    of that section's dataclass; the section table itself is written from the code (doc_tables)."""
+    import tomllib
+
+    from targo.protocols.cell_config import SECTION_TYPES
+
+    code = {name: cls() for name, cls in SECTION_TYPES.items()}
+    named, wrong = 0, []
+    for path in [*(ROOT / "docs").glob("*.md"), *(ROOT / "examples").glob("*.toml"), ROOT / "README.md"]:
+        section = None
+        for line in path.read_text().splitlines():
+            head = re.match(r"\s*\[(\w+)\]", line)
+            if head:
+                section = head.group(1)
+            m = re.match(r"\s*#?\s*(\w+) = ([^#]+?)\s+#.*\bthe default\b", line)
+            if m and section in code:
+                named += 1
+                value = tomllib.loads(f"v = {m.group(2)}")["v"]
+                if value != getattr(code[section], m.group(1)):
+                    wrong.append(
+                        f"{path.name}: [{section}] {m.group(1)} = {value}, the code's is {getattr(code[section], m.group(1))}"
+                    )
+    assert named >= 2 and not wrong, wrong

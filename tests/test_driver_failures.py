@@ -75,7 +75,11 @@ def test_a_plugin_failing_to_build_or_connect_is_one_line(plugins):
         assert want in line, line
         assert not (tmp_path / "logs" / "default").exists()  # nothing was written
         c = targo("drivers", "check", "--cell", cfg, "--json", env=env)
-        assert c.returncode == 3 and "Traceback" not in c.stderr
+        assert "Traceback" not in c.stderr
+        if "not a class" in want:  # no driver to check: the config itself is refused, before any device
+            assert c.returncode == 2 and want in c.stderr, c.stderr
+            continue
+        assert c.returncode == 3
         failed = [r for r in json.loads(c.stdout) if not r["ok"]]
         assert any(want in r["detail"] for r in failed), failed
 

@@ -11,7 +11,8 @@ import pytest
 from conftest import REPO, TARGO, targo
 
 from targo.drivers.emulators import free_port
-from targo.protocols.cell_config import check_driver_tables, load_config
+from targo.drivers.robotiq import RobotiqOptions
+from targo.protocols.cell_config import load_config
 
 EXAMPLES = REPO / "examples"
 
@@ -26,11 +27,11 @@ def test_every_example_loads():
     names = sorted(p.name for p in EXAMPLES.glob("*.toml"))
     assert names == ["lab-ur5.toml", "replay-0.7.toml", "sim-0.7.toml", "sim.toml"]
     for p in EXAMPLES.glob("*.toml"):
-        config = load_config(p)
-        check_driver_tables(config)
-    assert load_config(EXAMPLES / "sim-0.7.toml").workspace["size"] == 0.7
+        load_config(p)  # every section typed, each driver table against its driver's Options
+    assert load_config(EXAMPLES / "sim-0.7.toml").workspace.size == 0.7
     ur = load_config(EXAMPLES / "lab-ur5.toml")
-    assert not ur.is_sim and ur.frames == 5 and ur.drivers["arm"]["type"] == "ur-rtde"
+    assert not ur.is_sim and ur.perception.frames == 5 and ur.arm.type == "ur-rtde"
+    assert isinstance(ur.gripper.options, RobotiqOptions)  # the driver gets its typed options, not the table
 
 
 @pytest.mark.parametrize("example, size", [("sim.toml", 0.3), ("sim-0.7.toml", 0.7)])

@@ -1,6 +1,6 @@
 """Fuzzing the cell config: any table a cell.toml can hold is either a config or one typed error
 (`TargoError`, one line), never a traceback; each driver table is checked against its driver's Options and
-[safety] against the motion limits. The default suite runs 300 examples; `make test-slow` runs 10,000 and
+[safety] against the motion limits, when the config is read. The default suite runs 300 examples; `make test-slow` runs 10,000 and
 prints how many ended as a config, a refusal, a traceback or a hang (over 60 s)."""
 
 import math
@@ -14,34 +14,15 @@ from hypothesis import strategies as st
 from targo.core.cell import Container, Workspace
 from targo.core.errors import TargoError
 from targo.core.geometry import pose
+from targo.core.options import describe
 from targo.drivers.registry import all_drivers, driver_options
-from targo.drivers.safety import LIMIT_KEYS, limits_for
-from targo.protocols.cell_config import SECTIONS, check_driver_tables, config_from_table
+from targo.drivers.safety import limits_for
+from targo.protocols.cell_config import SECTION_TYPES, SECTIONS, config_from_table
 
 KNOWN_KEYS = sorted(
     {o["name"] for k, t, _ in all_drivers() for o in driver_options(k, t)}
-    | set(LIMIT_KEYS)
-    | {
-        "name",
-        "calibration",
-        "max_calibration_age_days",
-        "depth_noise",
-        "objects",
-        "origin",
-        "size",
-        "table_z",
-        "center",
-        "half_extents",
-        "camera_guess",
-        "wrist_camera_offset",
-        "board_position",
-        "segmenter",
-        "sam_checkpoint",
-        "sam_model",
-        "sam_device",
-        "sam_config",
-        "type",
-    }
+    | {o["name"] for cls in SECTION_TYPES.values() for o in describe(cls)}
+    | {"type"}
 )
 TYPES = sorted({t for _, t, _ in all_drivers()} | {"sim", "nope", ""})
 
@@ -75,7 +56,6 @@ def check_document(raw: dict) -> str:
     """ "config" or "refused", or the traceback's first line (a bug)."""
     try:
         config = config_from_table(raw, Path("/tmp/fuzz/cell.toml"))
-        check_driver_tables(config)
         limits_for(Workspace(), Container(), pose(translation=(0.3, 0.0, 0.5)), config.safety)
         return "config"
     except TargoError as e:

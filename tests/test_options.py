@@ -62,6 +62,11 @@ def test_bad_tables_are_one_line_naming_the_key(table, message):
     assert "\n" not in str(e.value)
 
 
+def build_driver(kind: str, table: dict, context: DriverContext):
+    """A driver from a config table, as a cell config builds it: the table checked, then the driver made."""
+    return registry.make_driver(registry.driver_section(kind, table), context)
+
+
 def test_good_tables_keep_their_values_and_defaults():
     o = parse_options(Example, {"name": "x", "gain": 2, "port": 502, "tags": ["a"]}, "[t]")
     assert (o.name, o.width, o.gain, o.live, o.mode, o.port, o.tags) == ("x", 640, 2.0, False, "a", 502, ["a"])
@@ -102,11 +107,11 @@ def test_every_driver_refuses_a_wrongly_typed_value_for_each_option(kind, type_n
     for o in options:
         table = {"type": type_name, **BASE.get((kind, type_name), {}), o["name"]: _wrong(o["type"])}
         with pytest.raises(ConfigError) as e:
-            registry.make_driver(kind, table, DriverContext())
+            build_driver(kind, table, DriverContext())
         assert str(e.value).startswith(f"[{kind}] {o['name']}: expected"), (o, str(e.value))
         assert "\n" not in str(e.value)
     with pytest.raises(ConfigError, match=re.escape(f"[{kind}]: unknown option(s) colour")):
-        registry.make_driver(kind, {"type": type_name, **BASE.get((kind, type_name), {}), "colour": 1}, DriverContext())
+        build_driver(kind, {"type": type_name, **BASE.get((kind, type_name), {}), "colour": 1}, DriverContext())
 
 
 def test_the_manual_table_is_the_code():

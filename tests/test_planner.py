@@ -13,8 +13,9 @@ from targo.models.perception.clouds import Observation, object_pixels, observe, 
 from targo.models.perception.segmentation import Prompt, RegionGrowSegmenter, operator_click
 from targo.models.planning.antipodal import AntipodalPlanner
 from targo.models.planning.grasp import gripper_boxes, points_in_boxes
+from targo.protocols.cell_config import MotionSection
 from targo.protocols.scenes import draw_scene
-from targo.protocols.trial import TrialOptions, choose_executable
+from targo.protocols.trial import choose_executable
 
 
 def _penetration(world, T_base_tcp):
@@ -59,7 +60,7 @@ def test_chosen_grasps_are_collision_free_in_the_true_scene(sim_cell):
     checked = 0
     for seed in range(1, 13):
         world, obs, grasps = _plan_scene(sim_cell, seed)
-        chosen, waypoints = choose_executable(sim_cell, grasps, TrialOptions())
+        chosen, waypoints = choose_executable(sim_cell, grasps, MotionSection())
         if chosen is None:
             continue
         checked += 1

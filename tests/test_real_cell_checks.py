@@ -94,9 +94,9 @@ def test_calibration_on_a_real_cell_asks_before_moving(real_cell, tmp_path):
     asked = []
     with build_cell(config) as cell:
         with pytest.raises(CalibrationError, match="cancelled before any motion"):
-            calibrate_cell(cell, BoardSpec(), guesses=config.guesses, confirm=lambda m: asked.append(m) or False)
+            calibrate_cell(cell, BoardSpec(), guesses=config.calibration, confirm=lambda m: asked.append(m) or False)
         with pytest.raises(CalibrationError, match="cancelled"):
-            calibrate_cell(cell, BoardSpec(), guesses=config.guesses)  # no one to ask: no motion
+            calibrate_cell(cell, BoardSpec(), guesses=config.calibration)  # no one to ask: no motion
         with pytest.raises(CalibrationError, match="camera_guess"):
             calibrate_cell(cell, BoardSpec(), guesses={}, confirm=lambda m: True)
     assert "mount the 5x7 board rigidly on the gripper" in asked[0] and "visit 15 poses" in asked[0]

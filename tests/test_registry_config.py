@@ -12,19 +12,24 @@ from targo.drivers.context import DriverContext
 from targo.protocols.cell_config import load_config
 
 
+def build_driver(kind: str, table: dict, context: DriverContext):
+    """A driver from a config table, as a cell config builds it: the table checked, then the driver made."""
+    return registry.make_driver(registry.driver_section(kind, table), context)
+
+
 def test_unknown_type_lists_the_known_ones():
     with pytest.raises(UnknownNameError) as e:
-        registry.make_driver("arm", {"type": "ur99"}, DriverContext())
+        build_driver("arm", {"type": "ur99"}, DriverContext())
     assert "unknown arm driver 'ur99'" in str(e.value) and "sim" in str(e.value)
     with pytest.raises(ConfigError, match="needs a string 'type'"):
-        registry.make_driver("camera", {}, DriverContext())
+        build_driver("camera", {}, DriverContext())
 
 
 def test_sim_driver_rejects_options():
     with pytest.raises(
         ConfigError, match=r"\[gripper\]: unknown option\(s\) port \(known: model, geometry, fault, fault_at\)"
     ):
-        registry.make_driver("gripper", {"type": "sim", "port": "/dev/ttyUSB0"}, DriverContext())
+        build_driver("gripper", {"type": "sim", "port": "/dev/ttyUSB0"}, DriverContext())
 
 
 def test_entry_point_plugin_is_found(tmp_path, monkeypatch):
@@ -50,19 +55,20 @@ def test_entry_point_plugin_is_found(tmp_path, monkeypatch):
     (dist / "entry_points.txt").write_text("[targo.drivers]\ngripper.fake-2f = fake_targo_plugin:FakeGripper\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     assert "fake-2f" in registry.known_types("gripper")
-    g = registry.make_driver("gripper", {"type": "fake-2f", "port": "x"}, DriverContext())
+    g = build_driver("gripper", {"type": "fake-2f", "port": "x"}, DriverContext())
     assert type(g).__name__ == "FakeGripper" and g.options == {"port": "x"}
     assert ("gripper", "fake-2f") in {(k, t) for k, t, _ in registry.all_drivers()}
     sys.modules.pop("fake_targo_plugin", None)
 
 
 def test_config_defaults_and_values(tmp_path):
-    assert load_config(None).drivers["arm"] == {"type": "sim"}
+    built_in = load_config(None)
+    assert built_in.arm.type == "sim" and built_in.name == "sim-cell" and built_in.perception.segmenter == "region-grow"
     (tmp_path / "objs").mkdir()
     cfg = tmp_path / "cell.toml"
     cfg.write_text('[cell]\nname = "lab-1"\n[sim]\ndepth_noise = 0.005\nobjects = "objs"\n[camera]\ntype = "sim"\n')
     c = load_config(cfg)
-    assert c.name == "lab-1" and c.depth_noise.sigma == 0.005 and c.objects_dir == str((tmp_path / "objs").resolve())
+    assert c.name == "lab-1" and c.sim.noise.sigma == 0.005 and c.sim.objects == str((tmp_path / "objs").resolve())
     cfg.write_text("[sim]\ndepth_noise = true\n")
     with pytest.raises(ConfigError, match=r"\[sim\] depth_noise: expected a number, got True"):
         load_config(cfg)
@@ -168,4 +174,4 @@ def test_a_gripper_that_declares_no_geometry_is_refused_when_built(monkeypatch):
 
     monkeypatch.setattr(registry, "driver_class", lambda kind, name: Handless)
     with pytest.raises(ConfigError, match="gripper driver 'handless' declares no geometry"):
-        registry.make_driver("gripper", {"type": "handless"}, DriverContext())
+        build_driver("gripper", {"type": "handless"}, DriverContext())

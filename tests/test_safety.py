@@ -7,8 +7,9 @@ from scipy.spatial.transform import Rotation
 
 from targo.core.errors import ConfigError, SafetyLimitError, UnreachableError
 from targo.core.geometry import pose
+from targo.core.options import parse_options
 from targo.drivers.base import Arm
-from targo.drivers.safety import MotionLimits, SafeArm, limits_for
+from targo.drivers.safety import MotionLimits, SafeArm, SafetySection, limits_for
 
 LIMITS = MotionLimits(
     box_min=(0.1, -0.4, 0.0),
@@ -20,6 +21,11 @@ LIMITS = MotionLimits(
     max_step=0.5,
     max_tilt_deg=60.0,
 )
+
+
+def safety(table: dict) -> SafetySection:
+    """[safety] as the cell config reads it."""
+    return parse_options(SafetySection, table, "[safety]")
 
 
 class RecordingArm(Arm):
@@ -153,16 +159,16 @@ def test_default_limits_from_the_cell_and_safety_config():
     lim = limits_for(ws, box, home)
     assert lim.table_z == pytest.approx(0.0)  # the sim's table is the base's z = 0
     assert all(np.asarray(lim.box_min)[:2] <= ws.corners_base().min(axis=0)[:2]) and lim.box_max[2] >= 0.85
-    custom = limits_for(ws, box, home, {"max_speed": 0.1, "box_max": [1, 1, 1]})
+    custom = limits_for(ws, box, home, safety({"max_speed": 0.1, "box_max": [1, 1, 1]}))
     assert custom.max_speed == 0.1 and custom.box_max == (1.0, 1.0, 1.0)
     for bad, msg in [
         ({"max_speed": -1}, "positive"),
         ({"box_min": [0, 0]}, "three finite numbers"),
-        ({"speed": 1}, "unknown key"),
+        ({"speed": 1}, "unknown option"),
         ({"box_min": [2, 2, 2]}, "below box_max"),
     ]:
         with pytest.raises(ConfigError, match=msg):
-            limits_for(ws, box, home, bad)
+            limits_for(ws, box, home, safety(bad))
 
 
 # ------------------------------------------------------------------ NaN, inf, negative and malformed input
@@ -259,7 +265,7 @@ def test_every_safety_key_refuses_what_would_switch_its_check_off(key, value):
 
     home = pose(Rotation.from_euler("x", 180, degrees=True), (0.3, 0.0, 0.5))
     try:
-        lim = limits_for(Workspace(), Container(), home, {key: value})
+        lim = limits_for(Workspace(), Container(), home, safety({key: value}))
     except ConfigError as e:
         assert "[safety]" in str(e)
         return

@@ -5,7 +5,7 @@ import pytest
 
 from targo.core.cell import Container, Workspace
 from targo.core.errors import ConfigError
-from targo.protocols.cell_config import CellConfig, load_config, sim_geometry
+from targo.protocols.cell_config import load_config, sim_geometry
 
 
 def _config(tmp_path, text):
@@ -15,7 +15,7 @@ def _config(tmp_path, text):
 
 
 def test_the_default_is_the_0_3_m_sim_cell():
-    ws, box, camera = sim_geometry(CellConfig())
+    ws, box, camera = sim_geometry(load_config(None))
     assert np.array_equal(ws.T_base_task, Workspace().T_base_task) and ws.size == 0.3 and ws.table_z == 0.05
     assert box == Container() and camera is None
 
@@ -26,7 +26,7 @@ def test_a_size_keeps_the_centre_and_moves_the_container_beside_it(tmp_path):
     assert np.allclose(centre[:2], [0.45, 0.0]) and ws.table_z == 0.05
     ymax = (ws.T_base_task @ [0, 0.7, 0, 1])[1]
     assert box.center[1] - box.half_extents[1] == pytest.approx(ymax + 0.08)  # clear of the workspace
-    ws2, _, _ = sim_geometry(CellConfig(), workspace_size=0.5)  # run-trial --workspace-size
+    ws2, _, _ = sim_geometry(load_config(None), workspace_size=0.5)  # run-trial --workspace-size
     assert ws2.size == 0.5
 
 
@@ -55,7 +55,7 @@ def test_an_origin_a_container_and_a_camera_pose(tmp_path):
         ("[sim]\nflying_pixels = 0.7\ndepth_holes = 0.5\n", "flying_pixels \\+ depth_holes must be at most 1"),
         (
             '[sim]\ncamera_position = [0.4, 0, 0.5]\n[camera]\ntype = "replay"\nframes = "f.npz"\n[arm]\ntype = "kinematic"\n'
-            '[gripper]\ntype = "robotiq-2f"\n',
+            '[gripper]\ntype = "robotiq-2f"\nport = "/dev/ttyUSB0"\n',
             "are for simulated cells",
         ),
     ],

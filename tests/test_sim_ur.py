@@ -85,10 +85,10 @@ def test_the_paper_layout_plans_calibration_poses_for_a_ur5e(tmp_path):
     """The 0.7 m sim example: board poses the UR5e reaches inside [safety], the board wholly in view and
     clear of the table, at the band and with the mount that give them."""
     config = load_config(EXAMPLES / "sim-0.7.toml")
-    spec = BoardSpec(square_length=config.guesses["board_square"], marker_length=config.guesses["board_marker"])
+    spec = BoardSpec(square_length=config.calibration.board_square, marker_length=config.calibration.board_marker)
     with build_cell(config) as cell:
         assert cell.sim.kin.name == "ur5e" and cell.gripper.geometry.name == "robotiq-2f-85"
-        plan = plan_calibration(cell, spec, "eye-to-hand", 15, 0, config.guesses)
+        plan = plan_calibration(cell, spec, "eye-to-hand", 15, 0, config.calibration)
         assert len(plan.poses) == 15
         assert "m from the camera" in plan.setup
         T_tb = plan.T_tcp_board
