@@ -91,10 +91,10 @@ def check(directory: Path, rerun: str, env: dict, k: int) -> list[str]:
         rows = Tracker(directory).rows()
     except Exception as e:  # the benchmark's finding, reported, not raised
         return [f"after kill {k}: the rows do not parse: {e}"]
-    ids = [int(r["trial_id"].rsplit("-", 1)[1]) for r in rows]
+    ids = [int(r.trial_id.rsplit("-", 1)[1]) for r in rows]
     if ids != list(range(1, len(ids) + 1)):
         out.append(f"after kill {k}: trial ids are not 1..{len(ids)}: {ids[-5:]}")
-    files = [directory / r["recording"] for r in rows if r["recording"]]
+    files = [directory / r.recording for r in rows if r.recording]
     missing = [str(f) for f in files if not f.is_file()]
     if missing:
         out.append(f"after kill {k}: recordings missing: {missing[:3]}")

@@ -30,7 +30,11 @@ def main() -> None:
     cell = build_cell(load_config(None), seed=a.seed)
     build_s = time.perf_counter() - t0
     opts = TrialOptions(level=a.level, planner=a.planner, record=a.record)
-    planner, segmenter, operator = make_planner(a.planner), make_segmenter(opts.perception.segmenter), SimOperator(catalog())
+    planner, segmenter, operator = (
+        make_planner(a.planner),
+        make_segmenter(opts.perception.segmenter),
+        SimOperator(catalog()),
+    )
     stages: dict[str, list[float]] = {}
     totals, outcomes, ious = [], {}, []
     with tempfile.TemporaryDirectory() as tmp:
@@ -48,10 +52,10 @@ def main() -> None:
                 protocol_dir=Path(tmp),
             ).row
             totals.append(time.perf_counter() - t)
-            outcomes[row["outcome"]] = outcomes.get(row["outcome"], 0) + 1
-            if row["mask_iou"] != "":
-                ious.append(row["mask_iou"])
-            for name, secs in row["stage_timings"].items():
+            outcomes[row.outcome] = outcomes.get(row.outcome, 0) + 1
+            if row.mask_iou is not None:
+                ious.append(row.mask_iou)
+            for name, secs in row.stage_timings.items():
                 stages.setdefault(name, []).append(secs)
     print(
         json.dumps(

@@ -22,6 +22,7 @@ from typing import Any
 from targo.core.errors import TargoError
 from targo.core.interrupts import STOP_REQUESTED
 from targo.protocols.report import report, status
+from targo.protocols.tracker import TrialRow
 
 KINDS = ("setup", "prompt", "mask", "go", "judge")
 MAX_TEXT = 200  # characters in any string of an answer
@@ -197,11 +198,11 @@ def new_token() -> str:
     return secrets.token_urlsafe(24)
 
 
-def console_summary(rows: list[dict], planner: str, protocol_dir: Path, last: int = 20) -> dict:
+def console_summary(rows: list[TrialRow], planner: str, protocol_dir: Path, last: int = 20) -> dict:
     """The protocol as the console shows it: per level, this planner's judged trials, how many the paper's
     10 rounds still need and the success with its Wilson interval; the latest trials, each with the commands
     that open its recording in rerun's web viewer (served locally by the rerun-sdk package) and desktop viewer."""
-    mine = [r for r in rows if r.get("planner") == planner]
+    mine = [r for r in rows if r.planner == planner]
     rates = {r["level"]: r for r in report(mine)["levels"]}
     levels = []
     for s in status(mine):
@@ -217,9 +218,9 @@ def console_summary(rows: list[dict], planner: str, protocol_dir: Path, last: in
         )
     trials = []
     for r in rows[-last:][::-1]:
-        item = {k: r.get(k, "") for k in ("trial_id", "level", "target", "outcome", "failure_reason", "planner")}
-        rec = r.get("recording", "")
-        if rec and not str(rec).startswith("missing"):
+        item = {k: getattr(r, k) for k in ("trial_id", "level", "target", "outcome", "failure_reason", "planner")}
+        rec = r.recording
+        if rec and not rec.startswith("missing"):
             path = shlex.quote(str(protocol_dir / rec))
             item["web_viewer"], item["viewer"] = f"rerun --web-viewer {path}", f"rerun {path}"
             item["recording_path"] = str(protocol_dir / rec)

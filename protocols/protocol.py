@@ -14,7 +14,7 @@ from typing import Callable, Iterator
 from targo.core.errors import ConfigError, RowNotWritten, StorageError
 from targo.core.interrupts import check_stop, clear_stop
 from targo.core.storage import check_folder, check_regular_file, check_writable
-from targo.protocols.tracker import Tracker
+from targo.protocols.tracker import Tracker, TrialRow
 from targo.protocols.trial import TrialOptions, TrialResult, run_trial
 
 log = logging.getLogger(__name__)
@@ -44,20 +44,18 @@ class ProtocolRun:
         return self.directory / "recordings"
 
 
-def judged_seeds(rows: list[dict], level: str | None, planner: str) -> set[int]:
+def judged_seeds(rows: list[TrialRow], level: str | None, planner: str) -> set[int]:
     """Seeds of the sim trials of `level` and `planner` already judged (success or failure) in `rows`: a sim
     scene depends on its seed alone, so running one again is the same evidence twice."""
-    out = set()
-    for r in rows:
-        if (
-            r["outcome"] in ("success", "failure")
-            and r["level"] == (level or "")
-            and r["planner"] == planner
-            and r["occlusion_source"].startswith("sim")
-            and r["seed"].lstrip("-").isdigit()
-        ):
-            out.add(int(r["seed"]))
-    return out
+    return {
+        r.seed
+        for r in rows
+        if r.outcome in ("success", "failure")
+        and r.level == (level or "")
+        and r.planner == planner
+        and r.occlusion_source.startswith("sim")
+        and r.seed is not None
+    }
 
 
 def run_trials(
@@ -129,7 +127,7 @@ def run_trials(
             except StorageError as e:  # the arm may have moved: say how the trial ended, and that it is lost
                 r = result.row
                 raise RowNotWritten(
-                    f"trial {r['trial_id']} ended {r['outcome']}{' (' + r['failure_reason'] + ')' if r['failure_reason'] else ''}"
+                    f"trial {r.trial_id} ended {r.outcome}{' (' + r.failure_reason + ')' if r.failure_reason else ''}"
                     f", but its row could not be written: {e}"
                 ) from None
             if result.error is not None:

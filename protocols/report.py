@@ -7,20 +7,21 @@ from collections import defaultdict
 
 from targo.core.levels import BINS, LEVELS, ROUNDS_PER_LEVEL, bin_of
 from targo.protocols.statistics import paired_comparison, wilson_interval
+from targo.protocols.tracker import TrialRow
 
 
-def _key(row: dict) -> tuple[str, str]:
-    return (row.get("level") or "any", row.get("planner", ""))
+def _key(row: TrialRow) -> tuple[str, str]:
+    return (row.level or "any", row.planner)
 
 
-def status(rows: list[dict], target: int = ROUNDS_PER_LEVEL) -> list[dict]:
+def status(rows: list[TrialRow], target: int = ROUNDS_PER_LEVEL) -> list[dict]:
     """Per level and planner: trials judged, aborted, and how many remain to reach `target`."""
     judged: dict = defaultdict(int)
     aborted: dict = defaultdict(int)
-    rows = [r for r in rows if r["outcome"] != "dry-run"]  # rehearsals count for nothing
-    planners = sorted({r.get("planner", "") for r in rows}) or []
+    rows = [r for r in rows if r.outcome != "dry-run"]  # rehearsals count for nothing
+    planners = sorted({r.planner for r in rows})
     for r in rows:
-        (aborted if r["outcome"] == "aborted" else judged)[_key(r)] += 1
+        (aborted if r.outcome == "aborted" else judged)[_key(r)] += 1
     out = []
     for planner in planners:
         for level in (*LEVELS, "any"):
@@ -50,32 +51,29 @@ def _rate(succ: int, n: int) -> dict:
     }
 
 
-def report(rows: list[dict]) -> dict:
+def report(rows: list[TrialRow]) -> dict:
     """Success rates per level and planner, per 0.1 occlusion bin, and the failure reasons."""
     by_level: dict = defaultdict(lambda: [0, 0])
     by_bin: dict = defaultdict(lambda: [0, 0])
     reasons: dict = defaultdict(lambda: defaultdict(int))
     aborted: dict = defaultdict(int)
     for r in rows:
-        planner = r.get("planner", "")
-        if r["outcome"] == "dry-run":
+        planner = r.planner
+        if r.outcome == "dry-run":
             continue
-        if r["outcome"] == "aborted":
+        if r.outcome == "aborted":
             aborted[planner] += 1
             continue
-        ok = r["outcome"] == "success"
+        ok = r.outcome == "success"
         cell = by_level[_key(r)]
         cell[0] += ok
         cell[1] += 1
-        try:
-            b = bin_of(float(r["occlusion_level"]))
-        except (TypeError, ValueError):
-            b = None
+        b = bin_of(r.occlusion_level) if r.occlusion_level is not None else None
         if b:
             by_bin[(b, planner)][0] += ok
             by_bin[(b, planner)][1] += 1
         if not ok:
-            reasons[planner][r.get("failure_reason") or "unknown"] += 1
+            reasons[planner][r.failure_reason or "unknown"] += 1
     rank = {name: i for i, name in enumerate((*LEVELS, "any"))}
     levels = [
         {"level": lvl, "planner": p, **_rate(s, n)}
@@ -95,23 +93,22 @@ def report(rows: list[dict]) -> dict:
     }
 
 
-def compare_trials(rows: list[dict], reference: str | None = None) -> dict:
+def compare_trials(rows: list[TrialRow], reference: str | None = None) -> dict:
     """Each planner against `reference` (default: targo-net when it ran, else the first planner by name) on
     the trials both ran with the same level and seed (the same scene and target): per level and overall, the
     difference reference - planner with its 95% interval and the exact McNemar p-value. Aborted and dry-run
     trials pair with nothing; a planner's second trial of the same level and seed is left out."""
-    outcomes: dict[str, dict[tuple[str, str], bool]] = defaultdict(dict)
+    outcomes: dict[str, dict[tuple[str, int], bool]] = defaultdict(dict)
     repeated: dict[str, int] = defaultdict(int)
     for r in rows:
-        seed = str(r.get("seed", "")).strip()
-        if r["outcome"] in ("dry-run", "aborted") or not seed:
+        if r.outcome in ("dry-run", "aborted") or r.seed is None:
             continue
-        key = (r.get("level") or "any", seed)
-        mine = outcomes[r.get("planner", "")]
+        key = (r.level or "any", r.seed)
+        mine = outcomes[r.planner]
         if key in mine:
-            repeated[r.get("planner", "")] += 1
+            repeated[r.planner] += 1
             continue
-        mine[key] = r["outcome"] == "success"
+        mine[key] = r.outcome == "success"
     names = sorted(outcomes)
     if not names:
         return {"reference": reference, "difference": None, "against": {}, "repeated": {}}

@@ -17,7 +17,10 @@ import fcntl
 import glob
 import io
 import json
+import math
 import os
+import typing
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -38,7 +41,7 @@ def _column(doc: str, default: Any = "") -> Any:
 @dataclass
 class TrialRow:
     """One trial as trials.csv holds it: the fields are the columns, in order (then `schema`). A trial fills
-    it stage by stage; what it never reaches stays empty."""
+    it stage by stage; what it never reaches stays empty (None, or "" for text), an empty cell in the CSV."""
 
     trial_id: str = _column(
         "`<protocol>-NNNN`, never handed out twice (not even when a row was lost but its recording exists)"
@@ -47,8 +50,8 @@ class TrialRow:
     cell: str = _column("the cell's name (`[cell] name`)")
     planner: str = _column("targo-net, giga, vgn, edge-grasp, vn-edge-grasp, antipodal or a plugin's name")
     level: str = _column("easy, medium or hard (the level asked for)")
-    occlusion_level: float | str = _column("the trial's OL: exact in the sim, the estimate on a real cell")
-    n_objects: int | str = _column("objects in the scene")
+    occlusion_level: float | None = _column("the trial's OL: exact in the sim, the estimate on a real cell", None)
+    n_objects: int | None = _column("objects in the scene", None)
     objects: list = _column("their names, a JSON list", [])
     target: str = _column("the target's name")
     outcome: str = _column("success, failure, aborted (dry-run rows live in `<protocol>-dry-run`)", "aborted")
@@ -56,18 +59,18 @@ class TrialRow:
         "no grasp, unreachable, empty grasp, dropped, grasped another object, wrong object, or the error that "
         "aborted the trial and its stage"
     )
-    grasp_pose: list | str = _column("the executed grasp, `[x, y, z, qx, qy, qz, qw]` in the task frame")
-    grasp_width: float | str = _column("the planned opening, m")
+    grasp_pose: list[float] | None = _column("the executed grasp, `[x, y, z, qx, qy, qz, qw]` in the task frame", None)
+    grasp_width: float | None = _column("the planned opening, m", None)
     stage_timings: dict = _column("JSON: seconds per stage", {})
-    seed: int | str = _column("the trial's seed: `--seed <it> --trials 1` runs it again")
+    seed: int | None = _column("the trial's seed: `--seed <it> --trials 1` runs it again", None)
     recording: str = _column("the `.rrd`, relative to the protocol folder, or `missing: <why>`")
     occlusion_source: str = _column("sim-exact, or estimate on a real cell")
-    mask_iou: float | str = _column("sim only: the target mask against the true visible mask")
+    mask_iou: float | None = _column("sim only: the target mask against the true visible mask", None)
     calibration: str = _column("where the camera pose came from: the calibration file, or sim ground truth")
-    occlusion_estimate: float | str = _column("the camera-only estimate, every trial")
+    occlusion_estimate: float | None = _column("the camera-only estimate, every trial", None)
     level_flag: str = _column("accepted-mismatch when the operator accepted an estimate outside the level")
-    checkpoint: dict | str = _column(
-        'JSON `{"path", "sha256"}` of the planner\'s weights; empty for the analytic planner'
+    checkpoint: dict | None = _column(
+        'JSON `{"path", "sha256"}` of the planner\'s weights; empty for the analytic planner', None
     )
     gripper_object: str = _column(
         "the gripper's own object detection after the close (yes, no; empty where it did not close)"
@@ -75,6 +78,57 @@ class TrialRow:
 
     def to_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_record(cls, record: dict[str, str]) -> "TrialRow":
+        """A row read back from its CSV record (text per column; an older file lacks the later columns, which
+        keep their defaults): ValueError naming the column whose text is not of its type."""
+        hints = typing.get_type_hints(cls)
+        values: dict[str, Any] = {}
+        for f in fields(cls):
+            text = record.get(f.name, "")
+            read = _READ.get(hints[f.name])
+            if read is None:
+                values[f.name] = text
+            elif text != "":
+                try:
+                    values[f.name] = read(text)
+                except (ValueError, TypeError):
+                    raise ValueError(f"column {f.name}: {text[:40]!r} is not {read.__doc__}") from None
+        return cls(**values)
+
+
+def _json_of(kind: type) -> Callable[[str], Any]:
+    def read(text: str) -> Any:
+        value = json.loads(text)
+        if not isinstance(value, kind):
+            raise ValueError(text)
+        return value
+
+    read.__doc__ = f"a JSON {kind.__name__}"
+    return read
+
+
+def _number(kind: type) -> Callable[[str], Any]:
+    def read(text: str) -> Any:
+        value = kind(text)
+        if not math.isfinite(value):
+            raise ValueError(text)
+        return value
+
+    read.__doc__ = "an integer" if kind is int else "a finite number"
+    return read
+
+
+# how a typed column's text reads back (text columns stay text)
+_READ: dict[Any, Callable[[str], Any]] = {
+    float | None: _number(float),
+    int | None: _number(int),
+    list: _json_of(list),
+    list[float] | None: _json_of(list),
+    dict: _json_of(dict),
+    dict | None: _json_of(dict),
+}
 
 
 SCHEMA_DOC = f"{SCHEMA}; a schema-2 or -3 file gains the later columns (empty) in place, schema 1 is refused"
@@ -167,7 +221,7 @@ class Tracker:
         finally:
             os.close(fd)
 
-    def rows(self) -> list[dict]:
+    def rows(self) -> list[TrialRow]:
         """Every complete row, validated: the header of this schema (or 2), an outcome of OUTCOMES and a
         trial id in each; a torn last record is not a row. Anything else is one StorageError."""
         if not self.path.exists():
@@ -196,7 +250,10 @@ class Tracker:
                 )
             if not r["trial_id"] or not r["trial_id"].rsplit("-", 1)[-1].isdigit():
                 raise StorageError(f"{self.path} line {i}: trial id {r['trial_id']!r} is not <protocol>-<number>")
-            rows.append({**{c: "" for c in COLUMNS}, **r})  # an older file's rows: the later columns empty
+            try:
+                rows.append(TrialRow.from_record(r))  # an older file's rows: the later columns empty
+            except ValueError as e:
+                raise StorageError(f"{self.path} line {i}: {e}") from None
         return rows
 
     def next_trial_id(self, prefix: str, recordings: Path | None = None) -> str:
@@ -204,7 +261,7 @@ class Tracker:
         never handed out twice, and a recording never overwritten, even where a row was lost by hand."""
         n = 0
         for r in self.rows():
-            tail = r["trial_id"].rsplit("-", 1)[-1]
+            tail = r.trial_id.rsplit("-", 1)[-1]
             if tail.isdigit():
                 n = max(n, int(tail))
         if recordings is not None and recordings.is_dir():
@@ -214,21 +271,23 @@ class Tracker:
                     n = max(n, int(tail))
         return f"{prefix}-{n + 1:04d}"
 
-    def append(self, row: dict) -> None:
-        """Write one complete row (all columns) in a single write, then fsync."""
-        missing = set(COLUMNS) - set(row) - {"schema", "checkpoint"}
-        if missing:
-            raise ValueError(f"row lacks {sorted(missing)}")
-        if row["outcome"] not in OUTCOMES:
+    def append(self, row: TrialRow) -> None:
+        """Write one row in a single write, then fsync."""
+        if not row.trial_id:
+            raise ValueError("a row needs its trial_id")
+        if row.outcome not in OUTCOMES:
             raise ValueError(f"outcome must be one of {OUTCOMES}")
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
-        w.writerow({**{k: _cell(row.get(k, "")) for k in COLUMNS}, "schema": SCHEMA})
+        w.writerow({**{k: _cell(v) for k, v in row.to_dict().items()}, "schema": SCHEMA})
         self._write_raw(buf.getvalue())
 
 
 def _cell(v) -> str:
-    """A field's text: JSON for containers (newlines escaped), and no raw newline in any text."""
+    """A field's text: empty for None, JSON for containers (newlines escaped), and no raw newline in any
+    text."""
+    if v is None:
+        return ""
     if isinstance(v, (dict, list, tuple)):
         return json.dumps(v, separators=(",", ":"))
     if isinstance(v, float):

@@ -159,7 +159,7 @@ class Operator:
 
 @dataclass
 class TrialResult:
-    row: dict
+    row: TrialRow
     recording: Path | None
     grasps: list = field(default_factory=list)
     error: BaseException | None = None  # an interrupt or a bug that ended the trial; re-raised by the caller
@@ -323,7 +323,7 @@ class _Trial:
             level=opts.level or "",
             seed=seed,
             calibration=cell.calibration_source,
-            checkpoint=planner.provenance() or "",
+            checkpoint=planner.provenance() or None,
         )
         self.level = level_range(opts.level) if opts.level else None
         self.grasps: list[Grasp] = []
@@ -346,7 +346,7 @@ class _Trial:
             self.scene = self.operator.set_up_scene(cell, self.level, self.rng)
         scene, row = self.scene, self.row
         row.objects, row.n_objects, row.target = scene.objects, len(scene.objects), scene.target
-        row.occlusion_level = scene.occlusion_level if scene.occlusion_level is not None else ""
+        row.occlusion_level = scene.occlusion_level
         row.occlusion_source = scene.occlusion_source
         rec.event(
             "setup",
@@ -401,7 +401,7 @@ class _Trial:
             result = self.segmenter.segment(frame, prompt, allowed)
             self.mask, self.mask_score = result.mask, float(result.score)
         iou = self.operator.mask_iou(frame, self.mask)
-        row.mask_iou = round(iou, 4) if iou is not None else ""
+        row.mask_iou = round(iou, 4) if iou is not None else None
         rec.set_stage("segment")
         rec.mask(self.mask, self.scene.target)
         with stage("occlusion"):
@@ -598,7 +598,7 @@ class _Trial:
         self.rec.outcome(row.outcome, row.failure_reason)
         _finish(self.rec, row, protocol_dir)
         kept = self.recording_path if _kept(row) else None
-        return TrialResult(row.to_dict(), kept, self.grasps, error=error, fault=self.fault)
+        return TrialResult(row, kept, self.grasps, error=error, fault=self.fault)
 
 
 def _weights(provenance: dict) -> str:

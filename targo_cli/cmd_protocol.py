@@ -14,6 +14,7 @@ from targo.comparison import comparison_table
 from targo.core.errors import ConfigError, StorageError
 from targo.protocols.protocol import ProtocolRun
 from targo.protocols.report import compare_trials, report, status
+from targo.protocols.tracker import TrialRow
 
 app = typer.Typer(
     rich_markup_mode=None, help="Protocol progress and results from LOGS/PROTOCOL/trials.csv.", no_args_is_help=True
@@ -24,7 +25,7 @@ LogsOpt = Annotated[Path, typer.Option(help="Logs directory.")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")]
 
 
-def _rows(logs: Path, protocol: str) -> list[dict]:
+def _rows(logs: Path, protocol: str) -> list[TrialRow]:
     tracker = ProtocolRun(logs, protocol).tracker()
     if not tracker.path.exists():
         raise StorageError(f"no trials recorded for protocol {protocol!r} ({tracker.path} does not exist)")

@@ -25,14 +25,14 @@ def find_recording(logs: Path, trial_id: str, protocol: str | None) -> Path:
     )
     for d in dirs:
         for row in Tracker(d).rows():
-            if row["trial_id"] == trial_id:
-                if not row.get("recording") or row["recording"].startswith("missing"):
-                    why = f" ({row['recording']})" if row.get("recording") else ""
+            if row.trial_id == trial_id:
+                if not row.recording or row.recording.startswith("missing"):
+                    why = f" ({row.recording})" if row.recording else ""
                     raise StorageError(f"trial {trial_id} has no recording{why}")
-                path = d / row["recording"]
+                path = d / row.recording
                 if not path.resolve().is_relative_to(d.resolve()):
                     raise StorageError(
-                        f"the recording of {trial_id} ({row['recording']!r}) is outside its protocol's "
+                        f"the recording of {trial_id} ({row.recording!r}) is outside its protocol's "
                         f"folder {d}: refused"
                     )
                 if not path.exists():

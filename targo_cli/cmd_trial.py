@@ -235,7 +235,7 @@ class RunTrialConfig:
         """[operator] with --operator, --port and --bind over it."""
         o = config.operator
         kind = self.operator or o.type
-        if kind not in ("terminal", "web"):
+        if kind != "terminal" and kind != "web":
             raise ConfigError(f"--operator {kind!r}: terminal or web")
         return replace(o, type=kind, port=o.port if self.port is None else self.port, bind=self.bind or o.bind)
 
@@ -450,13 +450,13 @@ def _run(
             on_skip=skip,
         ):
             row = r.row
-            ol = row["occlusion_level"]
-            style = {"success": "green", "failure": "yellow", "aborted": "red", "dry-run": "cyan"}[row["outcome"]]
-            why = f" ({row['failure_reason']})" if row["failure_reason"] else ""
+            ol = row.occlusion_level
+            style = {"success": "green", "failure": "yellow", "aborted": "red", "dry-run": "cyan"}[row.outcome]
+            why = f" ({row.failure_reason})" if row.failure_reason else ""
             progress.console.print(
-                f"{row['trial_id']}  target {row['target']:<14} OL {ol:.3f}  [{style}]{row['outcome']}[/]{why}"
-                if ol != ""
-                else f"{row['trial_id']}  [{style}]{row['outcome']}[/]{why}"
+                f"{row.trial_id}  target {row.target:<14} OL {ol:.3f}  [{style}]{row.outcome}[/]{why}"
+                if ol is not None
+                else f"{row.trial_id}  [{style}]{row.outcome}[/]{why}"
             )
             results.append(r)
             progress.advance(task)
@@ -472,7 +472,7 @@ def _report(
     operator's stop) or lost its recording."""
     logs, protocol, as_json, dry_run, level = args.logs, args.protocol, args.as_json, args.dry_run, args.level
     run = ProtocolRun(logs, protocol)
-    ok = sum(r.row["outcome"] == "success" for r in results)
+    ok = sum(r.row.outcome == "success" for r in results)
     if as_json:
         doc = {
             "protocol": protocol,
@@ -481,7 +481,7 @@ def _report(
             "trials": len(results),
             "skipped_seeds": skipped,
             "dry_run": dry_run,
-            "rows": [r.row for r in results],
+            "rows": [r.row.to_dict() for r in results],
         }
         print(json.dumps(doc, indent=2, default=str))
     elif dry_run:
@@ -500,16 +500,16 @@ def _report(
     recorded = [r for r in results if r.recording]
     if recorded and not as_json:
         _how_to_review(console, run, recorded[-1], logs, protocol)
-    missing = [r.row for r in results if str(r.row["recording"]).startswith("missing")]
+    missing = [r.row for r in results if r.row.recording.startswith("missing")]
     if missing:
-        ids = ", ".join(r["trial_id"] for r in missing[:4]) + (", ..." if len(missing) > 4 else "")
+        ids = ", ".join(r.trial_id for r in missing[:4]) + (", ..." if len(missing) > 4 else "")
         console.print(
-            f"[yellow]warning:[/] {len(missing)} trial(s) have no recording ({ids}; {missing[0]['recording']}); "
+            f"[yellow]warning:[/] {len(missing)} trial(s) have no recording ({ids}; {missing[0].recording}); "
             "their rows say so",
             soft_wrap=True,
         )
     # an operator's stop is a decision, not a fault: it alone does not fail the run
-    faults = [r for r in results if r.row["outcome"] == "aborted" and r.row["failure_reason"] != STOPPED]
+    faults = [r for r in results if r.row.outcome == "aborted" and r.row.failure_reason != STOPPED]
     if faults or missing:
         raise typer.Exit(code=exit_codes.DEVICE)
 
@@ -519,7 +519,7 @@ def _how_to_review(console: Console, run: ProtocolRun, last: TrialResult, logs: 
     console.print(f"Recordings: {run.recordings()}/")
     q = shlex.quote  # a path with spaces still pastes as one argument
     console.print(
-        f"Open one with:  {q(exe)} review {last.row['trial_id']} --protocol {q(protocol)}"
+        f"Open one with:  {q(exe)} review {last.row.trial_id} --protocol {q(protocol)}"
         f"{'' if logs == Path('logs') else f' --logs {q(str(logs))}'}",
         soft_wrap=True,
         highlight=False,

@@ -161,4 +161,4 @@ def test_a_trial_plans_and_records_with_the_cells_hand(sim_cell, tmp_path, monke
     )
     assert spy.hands == [lab]
     assert drawn and all(h is lab for h in drawn)
-    assert result.row["grasp_width"] == "" or float(result.row["grasp_width"]) <= 0.07
+    assert result.row.grasp_width is None or result.row.grasp_width <= 0.07

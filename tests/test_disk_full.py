@@ -4,6 +4,7 @@ tells the trial's outcome, exit 3."""
 
 import csv
 import subprocess
+from dataclasses import replace
 
 import pytest
 from conftest import targo
@@ -102,7 +103,7 @@ def test_a_row_that_cannot_be_written_tells_the_outcome(tmp_path):
     tracker = tracker_module.Tracker(logs / "p")
     (row,) = tracker.rows()
     for i in range(2, 300):  # a file larger than any other the trial writes (the sim's URDF copies)
-        tracker.append({**row, "trial_id": f"p-{i:04d}", "seed": 1000 + i})
+        tracker.append(replace(row, trial_id=f"p-{i:04d}", seed=1000 + i))
     size = tracker.path.stat().st_size
 
     def limit():  # CPython ignores SIGXFSZ: a write past the limit fails with EFBIG
@@ -151,10 +152,10 @@ def test_writes_that_fail_mark_the_recording_missing_and_the_lost_row_names_its_
     kwargs = dict(logs=tmp_path, protocol="w", trials=1, seed=5)
     args = (sim_cell, SimOperator(catalog()), AntipodalPlanner(), RegionGrowSegmenter(), TrialOptions(level="easy"))
     (result,) = list(run_trials(*args, **kwargs))
-    assert result.row["recording"] == "missing: RuntimeError: File-writer thread shut down prematurely"
+    assert result.row.recording == "missing: RuntimeError: File-writer thread shut down prematurely"
     assert result.recording is None and not list((tmp_path / "w" / "recordings").glob("*"))
     (row,) = _rows(tmp_path / "w" / "trials.csv")
-    assert row["recording"].startswith("missing: ") and row["outcome"] == result.row["outcome"]
+    assert row["recording"].startswith("missing: ") and row["outcome"] == result.row.outcome
 
     def no_space(fd, data, path):
         raise StorageError(f"could not write {path}: No space left on device; the file is as it was before")

@@ -35,8 +35,8 @@ def test_trial_recording_verifies_and_holds_the_trial(sim_cell, tmp_path, rerun_
         recording_path=rrd,
         protocol_dir=tmp_path,
     )
-    assert result.row["outcome"] == "success", result.row  # this seed's trial grasps and places its target
-    assert result.row["recording"] == "recordings/t-0001.rrd" and rrd.exists()
+    assert result.row.outcome == "success", result.row  # this seed's trial grasps and places its target
+    assert result.row.recording == "recordings/t-0001.rrd" and rrd.exists()
     assert not rrd.with_name("t-0001.rrd.partial").exists()
     rerun = Path(__import__("sys").executable).with_name("rerun")
     verify = subprocess.run(
@@ -95,7 +95,7 @@ def test_trial_text_log_has_the_outcome(sim_cell, tmp_path):
         if str(chunk.entity_path) == "/events":
             col = chunk.to_record_batch().column("TextLog:text").to_pylist()
             texts += [t for cell in col for t in (cell if isinstance(cell, list) else [cell])]
-    assert any(f"outcome: {row['outcome']}" in t for t in texts), texts
+    assert any(f"outcome: {row.outcome}" in t for t in texts), texts
 
 
 def _views(container):
@@ -170,8 +170,8 @@ def test_a_learned_planner_trial_records_its_grid_and_summary(sim_cell, tmp_path
     last = docs[-1]
     for fact in (
         "planner | targo-net",
-        f"target | {row['target']}",
-        f"outcome | {row['outcome'].upper()}",
+        f"target | {row.target}",
+        f"outcome | {row.outcome.upper()}",
         "checkpoint | ",
         "true OL | ",
         "estimated OL | ",

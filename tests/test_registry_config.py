@@ -21,7 +21,7 @@ def test_unknown_type_lists_the_known_ones():
     with pytest.raises(UnknownNameError) as e:
         build_driver("arm", {"type": "ur99"}, DriverContext())
     assert "unknown arm driver 'ur99'" in str(e.value) and "sim" in str(e.value)
-    with pytest.raises(ConfigError, match="needs a string 'type'"):
+    with pytest.raises(ConfigError, match="needs a 'type'"):
         build_driver("camera", {}, DriverContext())
 
 

@@ -6,6 +6,7 @@ import pytest
 
 from targo.protocols.report import report, status
 from targo.protocols.statistics import wilson_interval
+from targo.protocols.tracker import TrialRow
 
 
 def test_wilson_interval_known_values():
@@ -19,13 +20,7 @@ def test_wilson_interval_known_values():
 
 
 def _r(level, planner, outcome, ol, reason=""):
-    return {
-        "level": level,
-        "planner": planner,
-        "outcome": outcome,
-        "occlusion_level": str(ol),
-        "failure_reason": reason,
-    }
+    return TrialRow(level=level, planner=planner, outcome=outcome, occlusion_level=ol, failure_reason=reason)
 
 
 def test_status_and_report():
@@ -44,7 +39,7 @@ def test_status_and_report():
 
 
 def _t(planner, level, seed, outcome):
-    return {"planner": planner, "level": level, "seed": str(seed), "outcome": outcome, "occlusion_level": "0.5"}
+    return TrialRow(planner=planner, level=level, seed=seed, outcome=outcome, occlusion_level=0.5)
 
 
 def test_compare_pairs_the_trials_of_the_same_level_and_seed():
@@ -74,14 +69,15 @@ def test_compare_pairs_the_trials_of_the_same_level_and_seed():
 def test_protocol_report_compare_reads_several_protocols(tmp_path):
     from conftest import targo
 
-    from targo.protocols.tracker import COLUMNS, Tracker
+    from dataclasses import replace
+
+    from targo.protocols.tracker import Tracker
 
     for planner, wins in (("targo-net", 8), ("giga", 3)):
         t = Tracker(tmp_path / f"sim-{planner}").open()
         for seed in range(10):
-            row = {c: "" for c in COLUMNS if c != "schema"}
             outcome = "success" if seed < wins else "failure"
-            t.append(row | _t(planner, "medium", 1000 + seed, outcome) | {"trial_id": f"sim-{planner}-{seed:04d}"})
+            t.append(replace(_t(planner, "medium", 1000 + seed, outcome), trial_id=f"sim-{planner}-{seed:04d}"))
     args = ("protocol", "report", "--logs", tmp_path, "--protocol", "sim-targo-net", "--protocol", "sim-giga")
     p = targo(*args, "--compare", "--json")
     assert p.returncode == 0, p.stderr

@@ -98,12 +98,12 @@ def test_same_seed_same_trial(sim_cell, tmp_path):
         )
         row = r.row
         return (
-            row["objects"],
-            row["target"],
-            row["occlusion_level"],
-            row["outcome"],
-            row["failure_reason"],
-            row["grasp_pose"],
+            row.objects,
+            row.target,
+            row.occlusion_level,
+            row.outcome,
+            row.failure_reason,
+            row.grasp_pose,
         )
 
     a = once(21)

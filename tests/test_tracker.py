@@ -12,18 +12,24 @@ import pytest
 from conftest import targo
 
 from targo.core.errors import StorageError
-from targo.protocols.tracker import COLUMNS, SCHEMA, Tracker
+from targo.protocols.tracker import COLUMNS, SCHEMA, Tracker, TrialRow
 
 
-def _row(i, outcome="success"):
-    return {c: "" for c in COLUMNS if c != "schema"} | {
-        "trial_id": f"p-{i:04d}",
-        "outcome": outcome,
-        "objects": ["a", "b,c"],
-        "stage_timings": {"plan": 0.1},
-        "occlusion_level": 0.5,
-        "seed": i,
-    }
+def _row(i, outcome="success", **more):
+    return TrialRow(
+        trial_id=f"p-{i:04d}",
+        outcome=outcome,
+        objects=["a", "b,c"],
+        stage_timings={"plan": 0.1},
+        occlusion_level=0.5,
+        seed=i,
+        **more,
+    )
+
+
+def _records(folder: Path) -> list[dict]:
+    with open(folder / "trials.csv", newline="") as f:
+        return list(csv.DictReader(f))
 
 
 def test_append_and_read_back(tmp_path):
@@ -31,8 +37,9 @@ def test_append_and_read_back(tmp_path):
     t.append(_row(1))
     t.append(_row(2, "failure"))
     rows = t.rows()
-    assert [r["trial_id"] for r in rows] == ["p-0001", "p-0002"]
-    assert rows[0]["objects"] == '["a","b,c"]' and rows[1]["outcome"] == "failure"
+    assert [r.trial_id for r in rows] == ["p-0001", "p-0002"]
+    assert rows[0] == _row(1) and rows[1].outcome == "failure"  # read back as written, typed
+    assert rows[0].objects == ["a", "b,c"] and rows[0].grasp_width is None  # a cell never filled: None
     assert t.next_trial_id("p") == "p-0003"
     with open(t.path, newline="") as f:
         assert next(csv.reader(f)) == list(COLUMNS)
@@ -41,7 +48,7 @@ def test_append_and_read_back(tmp_path):
 def test_rejects_incomplete_rows(tmp_path):
     t = Tracker(tmp_path).open()
     with pytest.raises(ValueError):
-        t.append({"trial_id": "x", "outcome": "success"})
+        t.append(TrialRow(outcome="success"))  # no trial id
     with pytest.raises(ValueError):
         t.append(_row(1, "maybe"))
     assert t.rows() == []
@@ -52,11 +59,11 @@ def test_torn_last_line_is_cut_on_open(tmp_path):
     t.append(_row(1))
     with open(t.path, "a") as f:
         f.write("p-0002,2026-01-01,sim-cell,antip")  # a kill during the write
-    assert [r["trial_id"] for r in t.rows()] == ["p-0001"]  # readers skip it
+    assert [r.trial_id for r in t.rows()] == ["p-0001"]  # readers skip it
     Tracker(tmp_path).open()  # the next run repairs it
     assert t.path.read_text().endswith("\n")
     t.append(_row(2))
-    assert [r["trial_id"] for r in t.rows()] == ["p-0001", "p-0002"]
+    assert [r.trial_id for r in t.rows()] == ["p-0001", "p-0002"]
 
 
 def test_foreign_csv_is_refused(tmp_path):
@@ -188,12 +195,12 @@ def test_a_schema_2_file_gains_the_checkpoint_column(tmp_path):
 
     d = _older_file(tmp_path, COLUMNS_V2, "2", "success")
     t = Tracker(d).open()
-    t.append(_row(2) | {"checkpoint": {"path": "/x/targo-net-lite.pt", "sha256": "ab" * 32}})
+    t.append(_row(2, checkpoint={"path": "/x/targo-net-lite.pt", "sha256": "ab" * 32}))
     rows = t.rows()
-    assert [r["trial_id"] for r in rows] == ["p-0001", "p-0002"]
-    assert rows[0]["schema"] == "2" and rows[0]["checkpoint"] == ""
-    assert rows[1]["schema"] == str(SCHEMA) and '"sha256":"abab' in rows[1]["checkpoint"]
-    assert rows[0]["gripper_object"] == ""  # and the column schema 4 added
+    assert [r.trial_id for r in rows] == ["p-0001", "p-0002"]
+    assert rows[0].checkpoint is None and rows[1].checkpoint["sha256"] == "ab" * 32
+    assert [r["schema"] for r in _records(d)] == ["2", str(SCHEMA)]  # each row keeps its schema
+    assert rows[0].gripper_object == ""  # and the column schema 4 added
     assert not list(d.glob("*.upgrade"))
 
 
@@ -203,11 +210,12 @@ def test_a_schema_3_file_gains_the_gripper_object_column(tmp_path):
     from targo.protocols.tracker import COLUMNS_V3
 
     d = _older_file(tmp_path, COLUMNS_V3, "3", "failure")
-    assert Tracker(d).rows()[0]["gripper_object"] == ""  # read before the upgrade: the column is empty
+    assert Tracker(d).rows()[0].gripper_object == ""  # read before the upgrade: the column is empty
     t = Tracker(d).open()
-    t.append(_row(2) | {"gripper_object": "yes"})
+    t.append(_row(2, gripper_object="yes"))
     rows = t.rows()
-    assert [(r["schema"], r["gripper_object"]) for r in rows] == [("3", ""), (str(SCHEMA), "yes")]
+    assert [r.gripper_object for r in rows] == ["", "yes"]
+    assert [r["schema"] for r in _records(d)] == ["3", str(SCHEMA)]
     assert (d / "trials.csv").read_text().splitlines()[0] == ",".join(COLUMNS)
 
 
@@ -217,7 +225,7 @@ def test_a_header_only_file_without_its_newline_is_repaired(tmp_path):
     path.write_text(",".join(COLUMNS))  # the header, torn before its newline
     t = Tracker(tmp_path).open()
     t.append(_row(1))
-    assert [r["trial_id"] for r in t.rows()] == ["p-0001"]
+    assert [r.trial_id for r in t.rows()] == ["p-0001"]
     assert path.read_text().splitlines()[0] == ",".join(COLUMNS)
     Tracker(tmp_path).open()  # and the protocol stays usable
 
@@ -227,19 +235,19 @@ def test_a_torn_row_with_a_quoted_newline_is_cut_whole(tmp_path):
     t.append(_row(1))
     with open(t.path, "a") as f:  # a row whose quoted field held a newline, torn after it
         f.write('p-0002,2026-01-01,sim-cell,antipodal,,,,,,aborted,"internal error: [[1 2]\n [3')
-    assert [r["trial_id"] for r in t.rows()] == ["p-0001"]
+    assert [r.trial_id for r in t.rows()] == ["p-0001"]
     Tracker(tmp_path).open()
     t.append(_row(2))
     t.append(_row(3))
-    assert [r["trial_id"] for r in t.rows()] == ["p-0001", "p-0002", "p-0003"]
+    assert [r.trial_id for r in t.rows()] == ["p-0001", "p-0002", "p-0003"]
     assert t.next_trial_id("p") == "p-0004"
 
 
 def test_no_row_holds_a_raw_newline(tmp_path):
     t = Tracker(tmp_path).open()
-    t.append(_row(1) | {"failure_reason": "internal error: [[1 2]\n [3 4]]\r\nend"})
+    t.append(_row(1, failure_reason="internal error: [[1 2]\n [3 4]]\r\nend"))
     assert t.path.read_text().count("\n") == 2
-    assert t.rows()[0]["failure_reason"] == "internal error: [[1 2]  [3 4]] end"
+    assert t.rows()[0].failure_reason == "internal error: [[1 2]  [3 4]] end"
 
 
 def test_a_write_that_cannot_complete_leaves_the_file_as_it_was(tmp_path, monkeypatch):
@@ -260,7 +268,7 @@ def test_a_write_that_cannot_complete_leaves_the_file_as_it_was(tmp_path, monkey
     monkeypatch.setattr(os, "write", real_write)
     assert t.path.read_bytes() == before and len(calls) == 2
     t.append(_row(2))  # short writes that go on complete
-    assert [r["trial_id"] for r in t.rows()] == ["p-0001", "p-0002"]
+    assert [r.trial_id for r in t.rows()] == ["p-0001", "p-0002"]
 
 
 def _open_at(path, start):
@@ -327,7 +335,7 @@ def test_review_stays_inside_the_protocol_folder(tmp_path):
     from conftest import targo
 
     t = Tracker(tmp_path / "p").open()
-    t.append(_row(1) | {"recording": "../../../../etc/passwd"})
+    t.append(_row(1, recording="../../../../etc/passwd"))
     p = targo("review", "p-0001", "--protocol", "p", "--logs", tmp_path, "--print")
     assert p.returncode != 0 and "outside its protocol's folder" in p.stderr
     for bad in ("../../../etc", "/etc"):
@@ -356,11 +364,11 @@ def damage_outcome(data: bytes, at: int, cut: int, junk: bytes, insert: bool, fo
     try:
         rows = t.rows()
         report(rows), status(rows)
-        if [r["trial_id"] for r in rows[: len(want)]] != want:
+        if [r.trial_id for r in rows[: len(want)]] != want:
             return "lost"
         t.open().append(_row(9))
         rows = t.rows()
-        if [r["trial_id"] for r in rows[: len(want)]] != want or rows[-1]["trial_id"] != "p-0009":
+        if [r.trial_id for r in rows[: len(want)]] != want or rows[-1].trial_id != "p-0009":
             return "lost"
         return "rows"
     except StorageError as e:
@@ -429,12 +437,12 @@ def test_a_whole_last_row_without_its_newline_is_completed_not_cut(tmp_path):
     t.append(_row(1))
     t.append(_row(2, "failure"))
     t.path.write_bytes(t.path.read_bytes().rstrip(b"\n"))  # printf '%s' "$(cat trials.csv)" > trials.csv
-    assert [r["trial_id"] for r in t.rows()] == ["p-0001", "p-0002"]  # read as it stands
+    assert [r.trial_id for r in t.rows()] == ["p-0001", "p-0002"]  # read as it stands
     Tracker(tmp_path).open()  # the next run completes it
     assert t.path.read_bytes().endswith(b"\n")
     assert t.next_trial_id("p") == "p-0003"
     t.append(_row(3))
-    assert [r["trial_id"] for r in t.rows()] == ["p-0001", "p-0002", "p-0003"]
+    assert [r.trial_id for r in t.rows()] == ["p-0001", "p-0002", "p-0003"]
 
 
 def test_a_trial_id_whose_recording_exists_is_never_handed_out(tmp_path):
