@@ -32,8 +32,7 @@ def find_recording(logs: Path, trial_id: str, protocol: str | None) -> Path:
                 path = d / row.recording
                 if not path.resolve().is_relative_to(d.resolve()):
                     raise StorageError(
-                        f"the recording of {trial_id} ({row.recording!r}) is outside its protocol's "
-                        f"folder {d}: refused"
+                        f"the recording of {trial_id} ({row.recording!r}) is outside its protocol's folder {d}: refused"
                     )
                 if not path.exists():
                     raise StorageError(f"recording of {trial_id} is missing: {path}")

@@ -67,9 +67,9 @@ def test_compare_pairs_the_trials_of_the_same_level_and_seed():
 
 
 def test_protocol_report_compare_reads_several_protocols(tmp_path):
-    from conftest import targo
-
     from dataclasses import replace
+
+    from conftest import targo
 
     from targo.protocols.tracker import Tracker
 
