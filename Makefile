@@ -22,7 +22,7 @@ demo: $(STAMP)
 	$(VENV)/bin/targo run-trial --level hard --trials 3 --protocol demo --seed 0
 	$(VENV)/bin/targo protocol report --protocol demo
 
-# ruff's lint rules and its formatter (pyproject [tool.ruff]), then mypy on core/, drivers/, calibration/, protocols/
+# ruff's lint rules and its formatter (pyproject [tool.ruff]), then mypy on every package with check_untyped_defs
 # (pyproject [tool.mypy]); the layer contract is a test (tests/test_layers.py)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

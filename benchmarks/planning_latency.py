@@ -73,7 +73,7 @@ def main() -> None:
             totals.append(total)
             for stage, v in plan.timings.items():
                 per_stage.setdefault(stage, []).append(v)
-            queries.append(planner.last_queries)
+            queries.append(plan.queries)
         out["planners"][name] = {
             "total_s": {"median": round(statistics.median(totals), 4), "max": round(max(totals), 4)},
             "stage_median_s": {k: round(statistics.median(v), 4) for k, v in per_stage.items()},

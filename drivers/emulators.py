@@ -17,6 +17,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 from targo.drivers.robotiq import COMMAND_ADDRESS, MAJOR_FAULTS, STATUS_ADDRESS, Status, decode_command, encode_status
 
@@ -186,7 +187,7 @@ class ModbusEmulator:
         self.drop_on_close = drop_on_close  # pull the cable when a closing command arrives (fault drills)
         self._lock = threading.Lock()
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._server = None
+        self._server: Any = None  # pymodbus's ModbusTcpServer, built on the server's loop
         self._thread: threading.Thread | None = None
 
     # ------------------------------------------------------------------ the device's memory
@@ -240,9 +241,9 @@ class ModbusEmulator:
         framer = FramerType.SOCKET if self.framer == "socket" else FramerType.RTU
 
         async def serve():
-            self._server = ModbusTcpServer(self._device(), framer=framer, address=(self.host, self.port))
+            server = self._server = ModbusTcpServer(self._device(), framer=framer, address=(self.host, self.port))
             self._loop = asyncio.get_running_loop()
-            task = asyncio.create_task(self._server.serve_forever())
+            task = asyncio.create_task(server.serve_forever())
             for _ in range(200):  # until the port is open
                 try:
                     with socket.create_connection((self.host, self.port), timeout=0.05):

@@ -59,13 +59,10 @@ class PlannerResult:
     def table(self) -> dict:
         def rate(sel):
             n, k = len(sel), sum(sel)
-            lo, hi = wilson_interval(k, n) if n else (None, None)
-            return {
-                "trials": n,
-                "successes": k,
-                "gsr": round(k / n, 4) if n else None,
-                "ci95": [round(lo, 4), round(hi, 4)] if n else None,
-            }
+            if not n:
+                return {"trials": 0, "successes": 0, "gsr": None, "ci95": None}
+            lo, hi = wilson_interval(k, n)
+            return {"trials": n, "successes": k, "gsr": round(k / n, 4), "ci95": [round(lo, 4), round(hi, 4)]}
 
         out: dict = {"levels": {}, "bins": {}}
         for lvl in ("easy", "medium", "hard"):
@@ -267,7 +264,7 @@ def benchmark_scene(
                 T_world = world.workspace.T_base_task @ grasps[0].T_task_grasp
                 ok = execute_grasp(world, hand, T_world, uid, allow_contact=True)[0]
             out.outcomes[name].append((ol, bool(ok)))
-            occupancy = planner.occupancy_volume()
+            occupancy = plan.occupancy() if plan.occupancy is not None else None
             if not completion or (plan.completed is None and occupancy is None):
                 continue
             if truth is None:

@@ -1,6 +1,6 @@
 """Type-check targo with mypy (`make lint` runs it). The folders install under one import name (pyproject's
 package-dir: core/ is `targo.core`), which mypy cannot map, so this lays them out as an installed `targo`
-would be, in symlinks under .typecheck/, and checks the packages named (default: core, drivers, calibration, protocols)
+would be, in symlinks under .typecheck/, and checks the packages named (default: all of `targo`)
 with the [tool.mypy] settings of pyproject.toml.
 
     python scripts/typecheck.py [PACKAGE ...]
@@ -14,7 +14,7 @@ import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-CHECKED = ("targo.core", "targo.drivers", "targo.calibration", "targo.protocols")
+CHECKED = ("targo",)
 
 
 def lay_out(tree: Path) -> None:

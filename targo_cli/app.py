@@ -8,7 +8,7 @@ import importlib
 import logging
 import signal
 import sys
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from typer.core import TyperGroup
@@ -156,9 +156,9 @@ def _root(
     )
 
 
-def _usage_errors() -> tuple[type, ...]:
+def _usage_errors() -> tuple[type[Any], ...]:
     """The exception classes for bad command lines: typer >= 0.29 runs on its own copy of click."""
-    classes = []
+    classes: list[type[Any]] = []
     try:
         from typer._click.exceptions import ClickException as TyperClickException
 
@@ -183,11 +183,12 @@ def _usage_line(e) -> str:
 
 def _caused_by_interrupt(e: BaseException) -> bool:
     seen = set()
-    while e is not None and id(e) not in seen:
-        if isinstance(e, KeyboardInterrupt):
+    cause: BaseException | None = e
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
             return True
-        seen.add(id(e))
-        e = e.__cause__ or e.__context__
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
     return False
 
 
@@ -195,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point: user errors become one line on stderr and a non-zero exit, never a traceback."""
     # pymodbus logs every failed connection attempt itself; the driver's error already says it in one line
     logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
-    aborts = (typer.Abort, KeyboardInterrupt)
+    aborts: tuple[type[BaseException], ...] = (typer.Abort, KeyboardInterrupt)
     try:
         import click
 

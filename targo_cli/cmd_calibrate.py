@@ -44,7 +44,6 @@ def _spec(dictionary: str, squares: str, square: float, marker: float):
 
 
 # the command's options, one alias each (the signature stays a line per option)
-_Ctx = typer.Context
 _Mode = Annotated[
     str,
     typer.Option(
@@ -76,7 +75,7 @@ _CellMarker = Annotated[
 
 @app.callback()
 def calibrate(
-    ctx: _Ctx,
+    ctx: typer.Context,
     mode: _Mode = "eye-to-hand",
     poses: _Poses = 20,
     out: _Out = None,

@@ -169,6 +169,7 @@ def emulate_cmd(
         raise ConfigError(f"--object-at must be a width from 0 to 0.2 m, got {object_at}")
     if framer not in ("socket", "rtu"):
         raise ConfigError(f"unknown framer {framer!r} (socket, rtu)")
+    model: RobotiqModel | OnRobotModel
     if device == "robotiq-2f":
         at = None if object_at is None else int(round(255 * (1 - min(max(object_at / STROKES["2f-85"], 0), 1))))
         model, dev_id = RobotiqModel(object_at=at), device_id or 9

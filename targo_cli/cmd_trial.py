@@ -22,6 +22,7 @@ from targo.cmd_review import has_display, rerun_executable
 from targo.core.errors import ConfigError, TargoError
 from targo.core.interrupts import import_uninterrupted, request_stop
 from targo.core.levels import LEVELS, level_range
+from targo.core.options import parse_options
 from targo.core.storage import check_writable
 from targo.drivers.cell import Cell
 from targo.drivers.sim.objects import catalog
@@ -235,9 +236,10 @@ class RunTrialConfig:
         """[operator] with --operator, --port and --bind over it."""
         o = config.operator
         kind = self.operator or o.type
-        if kind != "terminal" and kind != "web":
+        if kind not in ("terminal", "web"):
             raise ConfigError(f"--operator {kind!r}: terminal or web")
-        return replace(o, type=kind, port=o.port if self.port is None else self.port, bind=self.bind or o.bind)
+        port = o.port if self.port is None else self.port
+        return parse_options(OperatorSection, {"type": kind, "port": port, "bind": self.bind or o.bind}, "run-trial")
 
     def perception_section(self, config: CellConfig) -> PerceptionSection:
         """[perception] with --segmenter and the --sam-* options over it."""

@@ -49,9 +49,10 @@ def tracked(what: str, total: int | None, console: Console | None = None) -> Ite
             if started_bar[0]:
                 progress.stop()
         return
-    started, last = time.monotonic(), [None]
+    started = time.monotonic()
+    last: list[int | None] = [None]
 
-    def update(done: int, total_now: int | None = None, note: str = "") -> None:
+    def update_line(done: int, total_now: int | None = None, note: str = "") -> None:
         if done == last[0]:
             return
         last[0] = done
@@ -63,4 +64,4 @@ def tracked(what: str, total: int | None, console: Console | None = None) -> Ite
             flush=True,
         )
 
-    yield update
+    yield update_line

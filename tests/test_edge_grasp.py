@@ -264,8 +264,7 @@ def test_giga_hr_trains_and_plans_on_a_60_cubed_grid(small_dataset, tmp_path, si
     planner = make_planner("giga-hr", out)
     assert planner.name == "giga-hr" and planner.grid.resolution == 60
     _, obs, _ = _plan_scene(sim_cell, 1)
-    planner.plan(obs)
-    assert planner.occupancy_volume().shape == (60, 60, 60)
+    assert planner.plan(obs).occupancy().shape == (60, 60, 60)
     ck.save_checkpoint(tmp_path / "giga.pt", "giga", ck.build("giga").state_dict())
     assert make_planner("giga", tmp_path / "giga.pt").grid.resolution == 40  # GIGA keeps its 40^3
 

@@ -208,10 +208,10 @@ def test_every_planner_implements_the_interface_and_a_plan_carries_its_record(si
     assert isinstance(plan, Plan) and plan.completed is not None and plan.completed.shape[1] == 3
     assert {"completion", "encoder", "decoders"} <= set(plan.timings)
     giga = GigaPlanner(ck.build("giga").eval(), {})
-    assert giga.occupancy_volume() is None  # before a plan
     g = giga.plan(obs)
-    assert g.completed is None and giga.occupancy_volume().shape == (40, 40, 40)
-    assert GigaPlanner(ck.build("giga-aff").eval(), {}).occupancy_volume() is None
+    assert g.completed is None and g.occupancy is not None and g.occupancy().shape == (40, 40, 40)
+    assert g.queries > 0 and vars(giga).keys() == {"net", "meta", "sampling", "name", "grid"}  # nothing kept
+    assert GigaPlanner(ck.build("giga-aff").eval(), {}).plan(obs).occupancy is None  # GIGA-Aff completes nothing
     a = AntipodalPlanner().plan(obs)
     assert a.completed is None and "plan" in a.timings
 

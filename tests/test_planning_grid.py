@@ -11,6 +11,7 @@ from targo.core.cell import Workspace
 from targo.core.gripper import PANDA_HAND
 from targo.models.planning.grid import PlanningGrid, TargetTooLarge, grid_observation, place_grid
 from targo.models.planning.interface import Plan, Planner
+from targo.models.planning.learned import _Run
 
 GRID = PlanningGrid()
 
@@ -103,7 +104,7 @@ class _BothPaths(Planner):
         self.inner, self.pairs = inner, []
 
     def plan(self, obs) -> Plan:
-        direct = [(g.T_task_grasp.copy(), g.width, g.score) for g in self.inner._grasps(obs)]
+        direct = [(g.T_task_grasp.copy(), g.width, g.score) for g in self.inner._grasps(obs, _Run())]
         plan = self.inner.plan(obs)
         self.pairs.append((direct, [(g.T_task_grasp, g.width, g.score) for g in plan.grasps]))
         return plan

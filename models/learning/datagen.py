@@ -164,7 +164,8 @@ def grasp_frame(normal: np.ndarray) -> np.ndarray:
 
 def longest_run_middle(successes: list[bool]) -> int | None:
     """Index of the middle of the longest run of consecutive successes (None if there is none)."""
-    best, start, run_start = (0, None), None, None
+    best: tuple[int, int | None] = (0, None)
+    run_start: int | None = None
     for i, s in enumerate(list(successes) + [False]):
         if s and run_start is None:
             run_start = i
@@ -287,7 +288,10 @@ def _label(
     """Execute one grasp from `state`, unless the geometric filter knows it fails: then (False, opening), what
     the simulation returns for a blocked hand (a failure's width is never written). An auditing filter has
     every candidate simulated and counts the rejected ones that succeed."""
-    why = screen.reject(solids, T_world) if screen is not None and solids is not None else None
+    if screen is None or solids is None:
+        world.restore_state(state)
+        return execute_grasp(world, hand, T_world, uid, motion=motion)
+    why = screen.reject(solids, T_world)
     if why and not screen.audit:
         return False, hand.geometry.max_opening
     world.restore_state(state)

@@ -39,6 +39,14 @@ GRASP_COLUMNS = ("scene_id", "qx", "qy", "qz", "qw", "x", "y", "z", "width", "la
 REBUILT_KEYS = ("grid_scene", "grid_targ", "pc_scene", "pc_targ")
 
 
+def scene_name(name: str) -> re.Match[str]:
+    """A target's file name parsed (`<scene>_<c|s>_<target>`), or a DatasetError."""
+    m = SCENE_NAME.match(name)
+    if m is None:
+        raise DatasetError(f"{name!r} is not a scene file name (<scene>_<c|s>_<target>)")
+    return m
+
+
 class DatasetError(TargoError):
     """A dataset root that is missing a file, or holds one that does not fit the layout."""
 
@@ -251,13 +259,13 @@ def info(root: Path) -> dict:
         raise DatasetError(
             f"{root}: grasps.csv names {len(missing)} scene(s) with no file in scenes/, e.g. {missing[0]}.npz"
         )
-    clutter = [p for p in files if SCENE_NAME.match(p.stem)["kind"] == "c"]
+    clutter = [p for p in files if scene_name(p.stem)["kind"] == "c"]
     occ = [scene_occlusion(p) for p in clutter]
-    scenes = {SCENE_NAME.match(p.stem)["scene"] for p in files}
+    scenes = {scene_name(p.stem)["scene"] for p in files}
     mpd = root / "mesh_pose_dict"
     missing_mpd = sorted(s for s in scenes if not (mpd / f"{s}_c.npz").exists())
     labels = [int(float(g["label"])) for g in grasps]
-    kinds = [SCENE_NAME.match(g["scene_id"])["kind"] if SCENE_NAME.match(g["scene_id"]) else "?" for g in grasps]
+    kinds = [m["kind"] if (m := SCENE_NAME.match(g["scene_id"])) else "?" for g in grasps]
     return {
         "root": str(root),
         "format": "full",
@@ -265,7 +273,7 @@ def info(root: Path) -> dict:
         "image": [setup.width, setup.height],
         "scenes": len(scenes),
         "scene_files": {"cluttered": len(clutter), "single": len(files) - len(clutter)},
-        "targets": len({(m["scene"], m["target"]) for m in map(SCENE_NAME.match, names)}),
+        "targets": len({(m["scene"], m["target"]) for m in map(scene_name, names)}),
         "occlusion_histogram": occlusion_bins(occ),
         "grasps": len(grasps),
         "positives": int(sum(labels)),

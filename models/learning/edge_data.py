@@ -170,9 +170,9 @@ class EdgeSamples:
     def __init__(self, root: Path, cfg: EdgeConfig = EdgeConfig(), match: EdgeMatch = EdgeMatch()):
         self.root, self.cfg, self.match = Path(root), cfg, match
         setup = read_setup(self.root)
-        self.hand = GRIPPER_MODELS.get(setup.gripper)
-        if self.hand is None:
+        if setup.gripper not in GRIPPER_MODELS:
             raise DatasetError(f"{root}: setup.json names gripper {setup.gripper!r}, not a known model")
+        self.hand = GRIPPER_MODELS[setup.gripper]
         rows: dict[str, list[dict]] = {}
         for r in read_grasps(self.root):
             rows.setdefault(r["scene_id"], []).append(r)

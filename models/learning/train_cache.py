@@ -27,6 +27,7 @@ from targo.models.learning.dataset import (
     occlusion_bins,
     read_grasps,
     read_setup,
+    scene_name,
     scene_occlusion,
     write_grasps,
 )
@@ -117,7 +118,8 @@ def write_cache(roots: list[Path] | Path, out: Path, progress=None) -> dict:
         setups.append(read_setup(root).to_dict())
     if any(s != setups[0] for s in setups[1:]):
         raise DatasetError(f"{', '.join(map(str, roots))}: their setup.json differ (workspace, camera)")
-    rows, source_of = [], {}
+    rows: list[dict] = []
+    source_of: dict[str, Path] = {}
     for root in roots:
         for r in read_grasps(root):
             sid = r["scene_id"]
@@ -142,7 +144,7 @@ def write_cache(roots: list[Path] | Path, out: Path, progress=None) -> dict:
         dst = cache_path(out, sid)
         if not dst.exists():
             tmp = dst.with_name(f".{dst.stem}.tmp.npz")
-            np.savez_compressed(tmp, **target_arrays(source_of[sid], sid))
+            np.savez_compressed(tmp, allow_pickle=False, **target_arrays(source_of[sid], sid))
             os.replace(tmp, dst)
             written += 1
         if progress:
@@ -182,17 +184,17 @@ def slim_info(root: Path) -> dict:
         raise DatasetError(
             f"{root}: grasps.csv names {len(missing)} target(s) with no file in cache/, e.g. {missing[0]}"
         )
-    clutter = [p for p in files if SCENE_NAME.match(p.stem)["kind"] == "c"]
-    kinds = [SCENE_NAME.match(g["scene_id"])["kind"] for g in grasps]
+    clutter = [p for p in files if scene_name(p.stem)["kind"] == "c"]
+    kinds = [scene_name(g["scene_id"])["kind"] for g in grasps]
     return {
         "root": str(root),
         "format": "slim",
         "sources": report.get("sources"),
         "size": setup.size,
         "image": [setup.width, setup.height],
-        "scenes": len({SCENE_NAME.match(n)["scene"] for n in names}),
+        "scenes": len({scene_name(n)["scene"] for n in names}),
         "scene_files": {"cluttered": len(clutter), "single": len(files) - len(clutter)},
-        "targets": len({(m["scene"], m["target"]) for m in map(SCENE_NAME.match, names)}),
+        "targets": len({(m["scene"], m["target"]) for m in map(scene_name, names)}),
         "occlusion_histogram": occlusion_bins([scene_occlusion(p) for p in clutter]),
         "grasps": len(grasps),
         "positives": int(sum(int(float(g["label"])) for g in grasps)),

@@ -26,6 +26,7 @@ import os
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -108,7 +109,8 @@ def completion_pairs(root: Path, n_input: int, val_fraction: float):
     for f in scene_files(root):
         scene, kind, tid = f.stem.rsplit("_", 2)
         by_target.setdefault(f"{scene}_{tid}", {})[kind] = f
-    train, val = [], []
+    train: list[tuple[np.ndarray, np.ndarray]] = []
+    val: list[tuple[np.ndarray, np.ndarray]] = []
     for key, files in sorted(by_target.items()):
         if "s" not in files:
             continue
@@ -132,7 +134,8 @@ def _cached_completion_pairs(root: Path, size: float, n_input: int, val_fraction
 
     ids = {r["scene_id"] for r in read_grasps(root)}
     keys = sorted({(m["scene"], m["target"]) for m in map(SCENE_NAME.match, ids) if m})
-    train, val = [], []
+    train: list[tuple[np.ndarray, np.ndarray]] = []
+    val: list[tuple[np.ndarray, np.ndarray]] = []
     for scene, tid in keys:
         for kind in ("c", "s"):
             sid = f"{scene}_{kind}_{tid}"
@@ -286,7 +289,7 @@ GRASP_MODELS = ("targo-net", "giga", "giga-hr", "giga-aff", "vgn", *EDGE_MODELS)
 
 @dataclass
 class StepOut:
-    loss: "object"  # the batch's loss tensor
+    loss: Any  # the batch's loss tensor (torch loads inside the functions that use it)
     qual: np.ndarray  # predicted quality per real row
     label: np.ndarray  # its label
     occ_pred: np.ndarray | None = None  # GIGA: occupied (logit > 0) per query point
@@ -783,7 +786,7 @@ def _validate(kind, net, module, model, val_set, data, cfg: TrainConfig, device:
                 union += int((step.occ_pred | step.occ_true).sum())
         q, y = np.concatenate(quals), np.concatenate(labels) > 0.5
         recall = [float(((q > 0.5) == c)[y == c].mean()) for c in (True, False) if (y == c).any()]
-        out = {
+        out: dict[str, float | None] = {
             "val_loss": round(sum(losses) / len(val_set), 5),
             "val_accuracy": round(float(((q > 0.5) == y).mean()), 4),
             "val_balanced_accuracy": round(float(np.mean(recall)), 4),

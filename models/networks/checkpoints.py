@@ -309,7 +309,7 @@ def key_mismatch(expected: dict, given: dict) -> str:
 
 def find_checkpoints(dirs: list[Path]) -> list[tuple[Path, dict | None, str]]:
     """Every .pt / .pth under `dirs`: (path, metadata or None, note)."""
-    found = []
+    found: list[tuple[Path, dict | None, str]] = []
     for d in dirs:
         for p in sorted(Path(d).glob("**/*.pt*")) if Path(d).is_dir() else []:
             if p.suffix not in (".pt", ".pth"):

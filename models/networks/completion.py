@@ -111,7 +111,7 @@ class Block(nn.Module):
     def forward(self, x, knn_idx=None, memory=None):
         h = self.norm1(x)
         a = self.attn(h, h, h, need_weights=False)[0]
-        if self.graph is not None:
+        if self.graph is not None and self.merge is not None:
             nb = gather(h, knn_idx)  # (B, N, k, dim)
             g = self.graph(torch.cat([nb - h[:, :, None], h[:, :, None].expand_as(nb)], dim=-1)).max(dim=2).values
             a = self.merge(torch.cat([a, g], dim=-1))

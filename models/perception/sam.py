@@ -13,6 +13,7 @@ from __future__ import annotations
 import sys
 import types
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -46,7 +47,7 @@ def _torchvision_shim() -> None:
 
     def resize(img, size):
         h, w = size
-        return img.resize((int(w), int(h)), Image.BILINEAR)
+        return img.resize((int(w), int(h)), Image.Resampling.BILINEAR)
 
     def _amg_only(*args, **kwargs):
         raise RuntimeError("SAM's automatic mask generator needs the real torchvision; prompts do not")
@@ -56,10 +57,11 @@ def _torchvision_shim() -> None:
     functional = types.ModuleType("torchvision.transforms.functional")
     ops = types.ModuleType("torchvision.ops")
     boxes = types.ModuleType("torchvision.ops.boxes")
-    functional.resize, functional.to_pil_image = resize, to_pil_image
-    boxes.batched_nms = boxes.box_area = _amg_only
-    tv.transforms, transforms.functional, tv.ops, ops.boxes = transforms, functional, ops, boxes
-    tv.__targo_shim__ = True
+    vars(functional).update(resize=resize, to_pil_image=to_pil_image)
+    vars(boxes).update(batched_nms=_amg_only, box_area=_amg_only)
+    vars(tv).update(transforms=transforms, ops=ops, __targo_shim__=True)
+    vars(transforms).update(functional=functional)
+    vars(ops).update(boxes=boxes)
     sys.modules.update(
         {
             "torchvision": tv,
@@ -145,7 +147,7 @@ class SamSegmenter(Segmenter):
             from segment_anything import SamPredictor
 
             self.predictor = SamPredictor(load_sam(model, checkpoint, device))
-        self._frame_key = None
+        self._frame_key: tuple[int, float] | None = None
 
     def segment(self, frame: RGBDFrame, prompt: Prompt, allowed: np.ndarray | None = None) -> MaskResult:
         import torch
@@ -160,7 +162,7 @@ class SamSegmenter(Segmenter):
             if key != self._frame_key:
                 self.predictor.set_image(np.ascontiguousarray(frame.rgb), image_format="RGB")
                 self._frame_key = key
-            kwargs = {"multimask_output": True}
+            kwargs: dict[str, Any] = {"multimask_output": True}
             if prompt.point is not None:
                 kwargs.update(point_coords=np.array([prompt.point], float), point_labels=np.array([1]))
             else:

@@ -30,18 +30,23 @@ class Prompt:
     def seed(self) -> tuple[int, int]:
         if self.point is not None:
             return int(self.point[0]), int(self.point[1])
+        if self.box is None:
+            raise SegmentationError("a prompt needs a point or a box")
         x0, y0, x1, y1 = self.box
         return int((x0 + x1) // 2), int((y0 + y1) // 2)
 
     def check(self, width: int, height: int) -> None:
-        xs, ys = ([self.point[0]], [self.point[1]]) if self.point is not None else (self.box[0::2], self.box[1::2])
-        if self.point is None and self.box is None:
+        if self.point is not None:
+            xs, ys = [self.point[0]], [self.point[1]]
+        elif self.box is not None:
+            xs, ys = [self.box[0], self.box[2]], [self.box[1], self.box[3]]
+        else:
             raise SegmentationError("a prompt needs a point or a box")
         if min(xs) < 0 or min(ys) < 0 or max(xs) >= width or max(ys) >= height:
             raise SegmentationError(f"prompt {self.describe()} is outside the {width}x{height} image")
 
     def describe(self) -> str:
-        return f"point {tuple(self.point)}" if self.point is not None else f"box {tuple(self.box)}"
+        return f"point {tuple(self.point)}" if self.point is not None else f"box {tuple(self.box or ())}"
 
 
 @dataclass
@@ -78,11 +83,11 @@ class RegionGrowSegmenter(Segmenter):
         import cv2
 
         depth = np.nan_to_num(frame.depth.astype(np.float32), nan=0.0)
-        smooth = cv2.medianBlur(depth, 5)
+        smooth: np.ndarray = cv2.medianBlur(depth, 5)
         rgb = frame.rgb.astype(np.float32)
         s = rgb.sum(axis=2, keepdims=True) + 1.0
-        chroma = cv2.GaussianBlur(rgb[..., :2] / s, (3, 3), 0)
-        edge = np.zeros(depth.shape, bool)
+        chroma: np.ndarray = cv2.GaussianBlur(rgb[..., :2] / s, (3, 3), 0)
+        edge: np.ndarray = np.zeros(depth.shape, bool)
         for dy, dx in ((0, 1), (1, 0)):
             d0 = smooth[: smooth.shape[0] - dy, : smooth.shape[1] - dx]
             d1 = smooth[dy:, dx:]

@@ -9,15 +9,17 @@ the gripper must clear and the faces it closes on.
 
 from __future__ import annotations
 
+import functools
 import math
-import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from targo.core.geometry import invert, pose, transform_points
 from targo.core.gripper import GripperGeometry
+from targo.core.timing import Timings
 from targo.models.perception.clouds import Observation, voxel_downsample
 from targo.models.planning.grasp import (
     APPROACH_DISTANCE,
@@ -102,11 +104,11 @@ def hull_walls(target: np.ndarray, hull, table_z: float, step: float = 0.004, ra
     if hull is None:
         return np.zeros((0, 3))
     ring = target[hull.vertices, :2]
-    pts = []
+    ring_points: list[np.ndarray] = []
     for a, b in zip(ring, np.roll(ring, -1, axis=0)):
         n = max(1, int(np.linalg.norm(b - a) / step))
-        pts.extend(a + (b - a) * t for t in np.arange(n) / n)
-    pts = np.array(pts)
+        ring_points.extend(a + (b - a) * t for t in np.arange(n) / n)
+    pts = np.array(ring_points)
     tree = cKDTree(target[:, :2])
     walls = []
     for p, near in zip(pts, tree.query_ball_point(pts, radius)):
@@ -141,12 +143,12 @@ def face_normals(target: np.ndarray, hull, min_edge: float = 0.012) -> np.ndarra
 
 def candidate_yaws(R_app: Rotation, faces: np.ndarray, n_uniform: int) -> np.ndarray:
     """Yaws about the approach axis: a uniform set over [0, pi), plus one closing squarely on each face."""
-    yaws = list(np.linspace(0, np.pi, n_uniform, endpoint=False))
+    found = list(np.linspace(0, np.pi, n_uniform, endpoint=False))
     for n in faces:
         local = R_app.inv().apply(n)  # closing axis y = Rz(yaw) e_y = (-sin, cos) must follow n's projection
         if np.hypot(local[0], local[1]) > 0.5:
-            yaws.append(float(np.arctan2(-local[0], local[1]) % np.pi))
-    yaws = np.array(yaws)
+            found.append(float(np.arctan2(-local[0], local[1]) % np.pi))
+    yaws = np.array(found)
     keep = [0]
     for i in range(1, len(yaws)):
         if np.min(np.abs(((yaws[keep] - yaws[i]) + np.pi / 2) % np.pi - np.pi / 2)) > np.radians(2):
@@ -168,48 +170,74 @@ def approach_rotations(cfg: AntipodalConfig):
     return out
 
 
+@functools.cache
+def finger_points(hand: GripperGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """The fingers' corners, and sample points filling both fingers and their approach stroke (grasp frame),
+    computed once per hand."""
+    corners = np.concatenate([box_corners(lo, hi) for lo, hi in gripper_boxes(hand)[:2]])
+    samples = np.concatenate(
+        [
+            np.stack(np.meshgrid(*[np.linspace(lo[i], hi[i], n) for i, n in enumerate((3, 3, 8))]), -1).reshape(-1, 3)
+            for lo, hi in gripper_boxes(hand, APPROACH_DISTANCE)[:2]
+        ]
+    )
+    return corners, samples
+
+
+@dataclass(frozen=True)
+class HiddenSpace:
+    """Per pixel, the depth of the nearest non-target surface: what the camera cannot see behind the other
+    objects may hold more of them."""
+
+    depth: np.ndarray
+    intrinsics: Any
+    T_cam_task: np.ndarray
+
+
+@dataclass
+class _Run:
+    """One plan's hand, hidden space and refusals: returned in the Plan, never kept on the planner."""
+
+    hand: GripperGeometry
+    hidden: HiddenSpace | None
+    rejections: dict[str, int] = field(default_factory=dict)
+
+    def reject(self, why: str) -> None:
+        self.rejections[why] = self.rejections.get(why, 0) + 1
+
+
+def hidden_space(obs: Observation) -> HiddenSpace | None:
+    """The hidden space behind the other objects of `obs` (None without an object mask of the frame's size)."""
+    frame = obs.frame
+    if frame.depth.shape != obs.object_mask.shape or not obs.object_mask.any():
+        return None
+    import cv2
+
+    others = obs.object_mask & ~cv2.dilate(obs.target_mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    depth = np.where(others, frame.depth, np.inf).astype(np.float32)
+    return HiddenSpace(depth, frame.intrinsics, invert(obs.T_task_cam))
+
+
 class AntipodalPlanner(Planner):
     name = "antipodal"
 
     def __init__(self, config: AntipodalConfig | None = None):
         self.cfg = config or AntipodalConfig()
-        self.rejections: dict[str, int] = {}  # why candidates were dropped in the last plan()
-        self._hidden = None
-        self._fingers: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # per hand: corners, samples
-        self._hand: GripperGeometry | None = None
-
-    def _use_hand(self, hand: GripperGeometry) -> None:
-        """The hand of this plan: its fingers' corners, and sample points filling both fingers and their
-        approach stroke (grasp frame), computed once per geometry."""
-        self._hand = hand
-        if hand.key() not in self._fingers:
-            corners = np.concatenate([box_corners(lo, hi) for lo, hi in gripper_boxes(hand)[:2]])
-            samples = np.concatenate(
-                [
-                    np.stack(np.meshgrid(*[np.linspace(lo[i], hi[i], n) for i, n in enumerate((3, 3, 8))]), -1).reshape(
-                        -1, 3
-                    )
-                    for lo, hi in gripper_boxes(hand, APPROACH_DISTANCE)[:2]
-                ]
-            )
-            self._fingers[hand.key()] = (corners, samples)
-        self._finger_corners, self._finger_samples = self._fingers[hand.key()]
 
     def plan(self, obs: Observation) -> Plan:
         """Ranked, collision-free grasps on the target (best first); empty if there are none."""
-        t = time.perf_counter()
-        grasps = self._grasps(obs)
-        return Plan(grasps, dict(self.rejections), {"plan": time.perf_counter() - t})
+        timings = Timings()
+        run = _Run(obs.hand, hidden_space(obs))
+        with timings.stage("plan"):
+            grasps = self._grasps(obs, run)
+        return Plan(grasps, run.rejections, timings.seconds)
 
-    def _grasps(self, obs: Observation) -> list[Grasp]:
+    def _grasps(self, obs: Observation, run: _Run) -> list[Grasp]:
         cfg = self.cfg
         ws = obs.workspace
         target = obs.target_cloud
-        self.rejections = {}
-        self._use_hand(obs.hand)
-        self._prepare_hidden_space(obs)
         if len(target) < 10:
-            self._reject("target has fewer than 10 points")
+            run.reject("target has fewer than 10 points")
             return []
         hull = footprint(target)
         model = voxel_downsample(
@@ -227,7 +255,7 @@ class AntipodalPlanner(Planner):
                 R = R_app * Rotation.from_euler("z", yaw)
                 x_ax = R.as_matrix()[:, 0]
                 for shift in cfg.shifts:  # finger positions along the object, off its middle too
-                    g = self._candidate(R, tilt, centre + shift * x_ax, model, normals, obstacles, ws)
+                    g = self._candidate(run, R, tilt, centre + shift * x_ax, model, normals, obstacles, ws)
                     if g is not None:
                         g.score -= 0.1 * abs(shift) / max(max(cfg.shifts), 1e-9)
                         found.append(g)
@@ -235,42 +263,24 @@ class AntipodalPlanner(Planner):
         found.sort(key=lambda g: -g.score)
         return found[: cfg.top_k]
 
-    def _prepare_hidden_space(self, obs: Observation) -> None:
-        """What the camera cannot see behind the *other* objects may hold more of them: remember, per pixel,
-        the depth of the nearest non-target surface, so finger samples behind it can be refused."""
-        self._hidden = None
-        frame = obs.frame
-        if frame.depth.shape != obs.object_mask.shape or not obs.object_mask.any():
-            return
-        import cv2
-
-        others = obs.object_mask & ~cv2.dilate(obs.target_mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
-        self._hidden = (
-            np.where(others, frame.depth, np.inf).astype(np.float32),
-            frame.intrinsics,
-            invert(obs.T_task_cam),
-        )
-
-    def _enters_hidden_space(self, T_task_grasp: np.ndarray, margin: float = 0.01) -> bool:
-        depth, K, T_cam_task = self._hidden
-        pts = transform_points(T_cam_task @ T_task_grasp, self._finger_samples)
+    def _enters_hidden_space(self, run: _Run, T_task_grasp: np.ndarray, margin: float = 0.01) -> bool:
+        hidden = run.hidden
+        assert hidden is not None  # the caller checked
+        K = hidden.intrinsics
+        pts = transform_points(hidden.T_cam_task @ T_task_grasp, finger_points(run.hand)[1])
         z = pts[:, 2]
         ok = z > 0.05
         u = np.round(pts[ok, 0] / z[ok] * K.fx + K.cx).astype(int)
         v = np.round(pts[ok, 1] / z[ok] * K.fy + K.cy).astype(int)
         inside = (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
-        gap = z[ok][inside] - depth[v[inside], u[inside]]
+        gap = z[ok][inside] - hidden.depth[v[inside], u[inside]]
         # within an object's own thickness behind its visible surface: likely that object
         behind = (gap > margin) & (gap < self.cfg.hidden_depth)
         return int(behind.sum()) > self.cfg.max_hits
 
-    def _reject(self, why: str) -> None:
-        self.rejections[why] = self.rejections.get(why, 0) + 1
-        return None
-
-    def _candidate(self, R: Rotation, tilt: float, centre, model, normals, obstacles, ws) -> Grasp | None:
-        cfg, hand = self.cfg, self._hand
-        assert hand is not None  # _grasps set it
+    def _candidate(self, run: _Run, R: Rotation, tilt: float, centre, model, normals, obstacles, ws) -> Grasp | None:
+        """The grasp at `centre` with rotation `R`, or None with its refusal counted in `run`."""
+        cfg, hand = self.cfg, run.hand
         M = R.as_matrix()
         x_ax, y_ax, z_ax = M[:, 0], M[:, 1], M[:, 2]
         rel = model - centre
@@ -278,12 +288,14 @@ class AntipodalPlanner(Planner):
         # the slab the fingers sweep through: around the centre line along x
         band = np.abs(u) <= (hand.finger_half_width if cfg.finger_band is None else cfg.finger_band)
         if band.sum() < 5:
-            return self._reject("no points under the fingers")
+            run.reject("no points under the fingers")
+            return None
         v_band = v[band]
         v_lo, v_hi = percentiles_1_99(v_band)
         width = v_hi - v_lo
         if width + 2 * cfg.clearance > hand.max_opening or width < 0.005:
-            return self._reject("too wide" if width > 0.005 else "too thin")
+            run.reject("too wide" if width > 0.005 else "too thin")
+            return None
         v_mid = (v_lo + v_hi) / 2
         # depth: fingertips go up to 15 mm short of the fingers' length (the Panda's 35 mm) past the first
         # surface met along the approach, within the object
@@ -292,36 +304,44 @@ class AntipodalPlanner(Planner):
         tcp = centre + v_mid * y_ax + (w_first + reach - hand.finger_depth) * z_ax
         T = pose(M, tcp)
         # keep the fingertips off the table: raise the grasp along -z (back along the approach) if needed
-        lowest = transform_points(T, self._finger_corners)[:, 2].min()
+        lowest = transform_points(T, finger_points(hand)[0])[:, 2].min()
         floor = ws.table_z + 0.004
         if lowest < floor:
             if z_ax[2] > -0.3:  # not pointing down enough for raising to help
-                return self._reject("fingers below the table")
+                run.reject("fingers below the table")
+                return None
             T = pose(M, tcp - z_ax * (floor - lowest) / max(-z_ax[2], 1e-6))
             reach -= (floor - lowest) / max(-z_ax[2], 1e-6)
             if reach < 0.008:  # the fingers would barely touch the object
-                return self._reject("too shallow")
+                run.reject("too shallow")
+                return None
         # antipodal: the surface normals where the fingers land face along the closing axis
         contacts = band & (np.abs(w - (w_first + reach)) < reach + 0.004)
         left = contacts & (v > v_hi - 0.006)
         right = contacts & (v < v_lo + 0.006)
         if left.sum() < 2 or right.sum() < 2:
-            return self._reject("no contact points")
+            run.reject("no contact points")
+            return None
         cos_l = float(np.mean(np.abs(normals[left] @ y_ax)))
         cos_r = float(np.mean(np.abs(normals[right] @ y_ax)))
         antipodal = min(cos_l, cos_r)
         if antipodal < cfg.min_cos:
-            return self._reject("not antipodal")
+            run.reject("not antipodal")
+            return None
         # collisions: the open gripper and its approach stroke against the scene and the extruded target
         why = hand_collision(T, obstacles, ws.table_z, hand, cfg.collision_margin, cfg.max_hits)
         if why == "collides with the scene":
-            return self._reject(why)
-        if cfg.avoid_hidden_space and self._hidden is not None and self._enters_hidden_space(T):
-            return self._reject("enters space hidden behind another object")
+            run.reject(why)
+            return None
+        if cfg.avoid_hidden_space and run.hidden is not None and self._enters_hidden_space(run, T):
+            run.reject("enters space hidden behind another object")
+            return None
         if why:
-            return self._reject(why)
+            run.reject(why)
+            return None
         if not ws.contains(T[:3, 3][None], margin=0.0)[0]:
-            return self._reject("outside the workspace")
+            run.reject("outside the workspace")
+            return None
         score = 0.55 * antipodal + 0.3 * math.cos(math.radians(tilt)) + 0.15 * min(1.0, reach / 0.03)
         return Grasp(
             T,

@@ -10,13 +10,13 @@ fingertips reach a little past the contact. Each stage is a plain function that 
 from __future__ import annotations
 
 import logging
-import time
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from targo.core.gripper import GripperGeometry
+from targo.core.timing import Timings
 from targo.models.networks.edge_grasp import Balls
 from targo.models.networks.point_ops import farthest_point_sample
 from targo.models.perception.clouds import Observation, voxel_downsample
@@ -196,31 +196,29 @@ class EdgePlanner(NetworkPlanner):
         self.name = self.model
 
     def plan(self, obs: Observation) -> Plan:
-        cfg, timings = self.config, {}
-        t = time.perf_counter()
-        cloud = edge_cloud(obs, cfg)
-        edges = candidate_edges(cloud, approach_points(cloud, cfg.approach_points), cfg)
-        timings["edges"] = time.perf_counter() - t
+        cfg, timings = self.config, Timings()
+        with timings.stage("edges"):
+            cloud = edge_cloud(obs, cfg)
+            edges = candidate_edges(cloud, approach_points(cloud, cfg.approach_points), cfg)
         if not len(edges.ball):
-            return Plan([], {"no edge on the target meets the grasp geometry": 1}, timings)
-        t = time.perf_counter()
-        scores = edge_scores(self.net, edge_balls(cloud, edges))
-        timings["network"] = time.perf_counter() - t
-        t = time.perf_counter()
-        T, widths = edge_poses(cloud, edges, obs.hand, cfg)
-        grasps, rejections = [], {}
-        for i in np.argsort(-scores, kind="stable"):
-            why = hand_collision(T[i], obs.scene_cloud, obs.workspace.table_z, obs.hand)
-            if why is None and not obs.workspace.contains(T[i][None, :3, 3], margin=0.0)[0]:
-                why = "outside the workspace"
-            if why:
-                rejections[why] = rejections.get(why, 0) + 1
-                continue
-            grasps.append(Grasp(T[i], float(widths[i]), float(scores[i]), {"planner": self.model}))
-            if len(grasps) >= cfg.max_grasps:
-                break
-        timings["collision"] = time.perf_counter() - t
-        return Plan(grasps, rejections, timings)
+            return Plan([], {"no edge on the target meets the grasp geometry": 1}, timings.seconds)
+        with timings.stage("network"):
+            scores = edge_scores(self.net, edge_balls(cloud, edges))
+        grasps: list[Grasp] = []
+        rejections: dict[str, int] = {}
+        with timings.stage("collision"):
+            T, widths = edge_poses(cloud, edges, obs.hand, cfg)
+            for i in np.argsort(-scores, kind="stable"):
+                why = hand_collision(T[i], obs.scene_cloud, obs.workspace.table_z, obs.hand)
+                if why is None and not obs.workspace.contains(T[i][None, :3, 3], margin=0.0)[0]:
+                    why = "outside the workspace"
+                if why:
+                    rejections[why] = rejections.get(why, 0) + 1
+                    continue
+                grasps.append(Grasp(T[i], float(widths[i]), float(scores[i]), {"planner": self.model}))
+                if len(grasps) >= cfg.max_grasps:
+                    break
+        return Plan(grasps, rejections, timings.seconds, queries=len(scores))
 
 
 class VnEdgePlanner(EdgePlanner):

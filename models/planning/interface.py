@@ -1,10 +1,12 @@
 """The planner interface: what the trial runner and the benchmark ask of a planner, and what one plan gives
-back. Every planner (antipodal, GIGA, VGN, TARGO-Net) implements it, so callers read a plan's fields
-instead of probing the planner for optional attributes."""
+back. Every planner (antipodal, GIGA, VGN, TARGO-Net, the edge networks, a plugin) implements it, and a
+plan returns everything a caller reads: a planner keeps nothing between plans, so a plugin that implements
+only this gets the same row, review and recording as a built-in one."""
 
 from __future__ import annotations
 
 import abc
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,7 +19,10 @@ class Plan:
     """One plan: ranked task-frame grasps (best first, each past the hand collision check; empty if none),
     why candidates were dropped (reason -> count), seconds per stage, the completed target (task frame,
     metres) where the planner completes one (TARGO-Net), else None, and the cube a learned planner's grid
-    covered (its corner `T_task_grid` and side `grid_size`), else None."""
+    covered (its corner `T_task_grid` and side `grid_size`), else None. `queries`: the grid points (or
+    edges) the network scored; `occupancy`: where the planner completes the scene (GIGA), what decodes its
+    occupancy logits on the grid's 40^3 voxels (voxel i at i * voxel), on demand, since only the benchmark's
+    completion metrics need them."""
 
     grasps: list[Grasp]
     rejections: dict[str, int] = field(default_factory=dict)
@@ -25,6 +30,8 @@ class Plan:
     completed: np.ndarray | None = None
     T_task_grid: np.ndarray | None = None
     grid_size: float | None = None
+    queries: int = 0
+    occupancy: Callable[[], np.ndarray] | None = None
 
 
 class Planner(abc.ABC):
@@ -43,9 +50,4 @@ class Planner(abc.ABC):
     def trained_hand(self) -> str | None:
         """The gripper model (targo.core.gripper.GRIPPER_MODELS) the planner's weights were trained for, or
         None for a planner that plans for whatever hand the Observation carries."""
-        return None
-
-    def occupancy_volume(self) -> np.ndarray | None:
-        """The scene completion of the last plan (occupancy logits on the 40^3 grid) where the planner has
-        one (GIGA), else None."""
         return None

@@ -4,13 +4,15 @@ observed target voxels, as TARGO evaluates them."""
 
 from __future__ import annotations
 
+import functools
 import logging
-import time
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from targo.core.geometry import invert
+from targo.core.timing import Timings
 from targo.models.networks.convonet import query_grid, sample_planes
 from targo.models.perception.tsdf import CROP_MARGIN, denormalize, normalize, resample, tsdf_grid
 from targo.models.planning.grasp import hand_collision
@@ -35,7 +37,8 @@ def collision_free(grasps: list, obs, rejections: dict, limit: int = 50, spacing
     whose open hand and approach stroke clear the observed scene cloud and the table (the antipodal
     planner's check), at least `spacing` voxels apart (the NMS, after the check, so a refused peak gives way
     to its best free neighbour); at most `limit`. Each refusal is counted in `rejections` by its reason."""
-    kept, taken = [], []
+    kept: list = []
+    taken: list[np.ndarray] = []
     for g in grasps:
         v = np.array(g.info["voxel"])
         if any(np.abs(v - t).max() < spacing for t in taken):
@@ -165,9 +168,20 @@ class NetworkPlanner(Planner):
         return str(hands[-1]) if hands else "panda"
 
 
+@dataclass
+class _Run:
+    """What one plan gathers as its stages run: returned in its Plan, never kept on the planner."""
+
+    timings: Timings = field(default_factory=Timings)
+    rejections: dict[str, int] = field(default_factory=dict)
+    completed: np.ndarray | None = None
+    queries: int = 0
+    occupancy: Callable[[], np.ndarray] | None = None
+
+
 class _Learned(NetworkPlanner):
     """A network planner: `plan` places the network's grid around the target (`planning_grid`) and runs
-    `_grasps` on the Observation seen from that grid, which fills `timings` and `rejections` stage by stage."""
+    `_grasps` on the Observation seen from that grid, which fills the plan's `_Run` stage by stage."""
 
     model = ""
 
@@ -176,83 +190,68 @@ class _Learned(NetworkPlanner):
         self.sampling = sampling
         self.name = self.model
         self.grid = PlanningGrid.from_meta(meta)
-        self.timings: dict[str, float] = {}
-        self.rejections: dict[str, int] = {}
-        self.completed: np.ndarray | None = None
-        self.last_queries = 0  # voxels decoded in the last plan (the latency benchmark reports it)
 
     def plan(self, obs) -> Plan:
-        self.timings, self.rejections, self.completed = {}, {}, None
+        run = _Run()
         try:
             T_task_grid = place_grid(obs.target_cloud, obs.workspace, self.grid)
         except TargetTooLarge as e:
             log.warning("%s: no grasp", e)
             return Plan([], {str(e): 1})
-        grasps = grasps_to_task(self._grasps(grid_observation(obs, T_task_grid, self.grid)), T_task_grid)
+        grasps = grasps_to_task(self._grasps(grid_observation(obs, T_task_grid, self.grid), run), T_task_grid)
         inside = [obs.workspace.contains(g.T_task_grasp[:3, 3][None])[0] for g in grasps]
         if not all(inside):  # only where the cell is smaller than the grid
-            self.rejections["outside the workspace"] = self.rejections.get("outside the workspace", 0) + (
-                len(grasps) - sum(inside)
-            )
+            outside = len(grasps) - sum(inside)
+            run.rejections["outside the workspace"] = run.rejections.get("outside the workspace", 0) + outside
             grasps = [g for g, ok in zip(grasps, inside) if ok]
-        completed = None if self.completed is None else self.completed + T_task_grid[:3, 3]
-        return Plan(grasps, dict(self.rejections), dict(self.timings), completed, T_task_grid, self.grid.size)
+        completed = None if run.completed is None else run.completed + T_task_grid[:3, 3]
+        timings = run.timings.seconds
+        return Plan(grasps, run.rejections, timings, completed, T_task_grid, self.grid.size, run.queries, run.occupancy)
 
-    def _grasps(self, obs) -> list:
-        t = time.perf_counter()
-        scene, target = _grids(obs, self.grid.resolution)
-        self.timings = {"tsdf": time.perf_counter() - t}
+    def volumes(self, scene: np.ndarray, valid: np.ndarray, workspace, run: _Run):
+        """(quality, rotation, width) volumes of the scene TSDF around the `valid` voxels."""
+        raise NotImplementedError
+
+    def _grasps(self, obs, run: _Run) -> list:
+        stage = run.timings.stage
+        with stage("tsdf"):
+            scene, target = _grids(obs, self.grid.resolution)
         voxel = obs.workspace.size / target.shape[0]
         valid = observed_target_shell(target, voxel_steps(self.sampling.dilation, voxel))
         if not valid.any():
-            self.rejections = {"target not in the TSDF": 1}
+            run.rejections["target not in the TSDF"] = 1
             return []
-        t = time.perf_counter()
-        qual, rot, width = self.volumes(scene, valid, obs.workspace)
-        self.timings["network"] = time.perf_counter() - t
-        t = time.perf_counter()
-        grasps = select_grasps(qual, rot, width, obs.workspace, valid, _ranked(self.sampling, obs.hand))
-        self.timings["sampling"] = time.perf_counter() - t
+        with stage("network"):
+            qual, rot, width = self.volumes(scene, valid, obs.workspace, run)
+        with stage("sampling"):
+            grasps = select_grasps(qual, rot, width, obs.workspace, valid, _ranked(self.sampling, obs.hand))
         why = why_no_grasp(width, valid, self.sampling, obs.workspace, "no voxel with quality near the target")
-        return self._finish(grasps, obs, why)
+        return self._checked(grasps, obs, why, run)
 
-    def _finish(self, grasps: list, obs, none_why: str) -> list:
+    def _checked(self, grasps: list, obs, none_why: str, run: _Run) -> list:
         """Label, collision-check (timed as `collision`) and record why grasps were refused."""
-        t = time.perf_counter()
-        self.rejections = {} if grasps else {none_why: 1}
-        grasps = collision_free(grasps, obs, self.rejections, self.sampling.max_grasps, self.sampling.nms_size)
-        self.timings["collision"] = time.perf_counter() - t
+        with run.timings.stage("collision"):
+            if not grasps:
+                run.rejections[none_why] = 1
+            grasps = collision_free(grasps, obs, run.rejections, self.sampling.max_grasps, self.sampling.nms_size)
         for g in grasps:
             g.info["planner"] = self.model
         return grasps
 
 
 class GigaPlanner(_Learned):
-    """GIGA or GIGA-Aff; with GIGA's occupancy decoder, `occupancy_volume()` completes the last planned scene."""
+    """GIGA or GIGA-Aff; with GIGA's occupancy decoder, the plan's `occupancy` completes the planned scene."""
 
     model = "giga"
 
-    def __init__(self, net, meta: dict, sampling: SamplingConfig = SamplingConfig()):
-        super().__init__(net, meta, sampling)
-        self._planes: dict | None = None
-
-    def plan(self, obs) -> Plan:
-        self._planes = None
-        return super().plan(obs)
-
-    def volumes(self, scene, valid, workspace):
+    def volumes(self, scene, valid, workspace, run: _Run):
         mask = query_mask(valid, self.sampling, workspace, scene.shape[0])
-        self.last_queries = int(mask.sum())
-        self._planes = giga_planes(self.net, scene)  # kept for occupancy_volume()
-        return decode_volumes(self.net.grasp_heads(), self._planes, mask, scene.shape[0])
-
-    def occupancy_volume(self) -> np.ndarray | None:
-        """Occupancy logits (40^3, voxel i at i * voxel) of the last planned scene; None for GIGA-Aff or before
-        a plan reached the network."""
+        run.queries = int(mask.sum())
+        planes = giga_planes(self.net, scene)
         decoder = self.net.decoder_tsdf
-        if decoder is None or self._planes is None:
-            return None
-        return occupancy_logits(decoder, self._planes, next(iter(self._planes.values())).shape[-1])
+        if decoder is not None:  # GIGA (not GIGA-Aff): the scene's occupancy, decoded if a caller asks
+            run.occupancy = functools.partial(occupancy_logits, decoder, planes, next(iter(planes.values())).shape[-1])
+        return decode_volumes(self.net.grasp_heads(), planes, mask, scene.shape[0])
 
 
 class GigaHrPlanner(GigaPlanner):
@@ -264,12 +263,13 @@ class GigaHrPlanner(GigaPlanner):
 class VgnPlanner(_Learned):
     model = "vgn"
 
-    def volumes(self, scene, valid, workspace):
+    def volumes(self, scene, valid, workspace, run: _Run):
         import torch
 
         with torch.inference_mode():
             q, r, w = self.net(torch.from_numpy(np.asarray(scene, np.float32))[None])
         R = scene.shape[0]
+        run.queries = int(R**3)
         # VGN's width is in voxels: in units of the workspace size it is w / R
         return q[0].numpy(), r[0].permute(1, 2, 3, 0).numpy(), w[0].numpy() / R
 
@@ -282,8 +282,8 @@ TARGO_SAMPLING = SamplingConfig(dilation=0.0075, hull_trunc=0.015)
 
 class TargoNetPlanner(_Learned):
     """Complete the target from its partial cloud, then run the grasp network on the scene and the target
-    and keep grasps in the completed target's near-surface shell. `completed` holds the last completed
-    target (task frame) for the recording."""
+    and keep grasps in the completed target's near-surface shell; the plan carries the completed target
+    (task frame) for the recording."""
 
     model = "targo-net"
 
@@ -307,38 +307,33 @@ class TargoNetPlanner(_Learned):
         target = completed if cfg.target_stream == "completed" else resample(partial, 2048)
         return np.concatenate(scene), target, completed
 
-    def _grasps(self, obs) -> list:
+    def _grasps(self, obs, run: _Run) -> list:
         import torch
 
-        ws = obs.workspace
-        t = time.perf_counter()
-        scene, target, completed = self.inputs(obs)
-        self.completed = completed if self.net.completion is not None else None  # w/o SC completes nothing
-        self.timings = {"completion": time.perf_counter() - t}
-        t = time.perf_counter()
+        ws, stage = obs.workspace, run.timings.stage
+        with stage("completion"):
+            scene, target, completed = self.inputs(obs)
+        run.completed = completed if self.net.completion is not None else None  # w/o SC completes nothing
         R = self.net.grasp.cfg.resolution
         voxel = ws.size / R
-        valid = target_shell(
-            hull_tsdf(completed, ws.size, R, voxel_steps(self.sampling.hull_trunc, voxel)),
-            self.sampling.target_out_th,
-            voxel_steps(self.sampling.dilation, voxel),
-        )
-        mask = query_mask(valid, self.sampling, ws, R)
-        self.last_queries = int(mask.sum())
-        self.timings["target_tsdf"] = time.perf_counter() - t
-        t = time.perf_counter()
-        s = torch.from_numpy(normalize(scene, ws.size)).float()[None]
-        tg = torch.from_numpy(normalize(target, ws.size)).float()[None]
-        with torch.inference_mode():
-            planes = self.net.grasp.encode(
-                s, torch.ones(s.shape[:2], dtype=torch.bool), tg, torch.ones(tg.shape[:2], dtype=torch.bool)
+        with stage("target_tsdf"):
+            valid = target_shell(
+                hull_tsdf(completed, ws.size, R, voxel_steps(self.sampling.hull_trunc, voxel)),
+                self.sampling.target_out_th,
+                voxel_steps(self.sampling.dilation, voxel),
             )
-        self.timings["encoder"] = time.perf_counter() - t
-        t = time.perf_counter()
-        qual, rot, width = decode_volumes(self.net.grasp.grasp_heads(), planes, mask, R)
-        self.timings["decoders"] = time.perf_counter() - t
-        t = time.perf_counter()
-        grasps = select_grasps(qual, rot, width, ws, valid, _ranked(self.sampling, obs.hand))
-        self.timings["sampling"] = time.perf_counter() - t
+            mask = query_mask(valid, self.sampling, ws, R)
+        run.queries = int(mask.sum())
+        with stage("encoder"):
+            s = torch.from_numpy(normalize(scene, ws.size)).float()[None]
+            tg = torch.from_numpy(normalize(target, ws.size)).float()[None]
+            with torch.inference_mode():
+                planes = self.net.grasp.encode(
+                    s, torch.ones(s.shape[:2], dtype=torch.bool), tg, torch.ones(tg.shape[:2], dtype=torch.bool)
+                )
+        with stage("decoders"):
+            qual, rot, width = decode_volumes(self.net.grasp.grasp_heads(), planes, mask, R)
+        with stage("sampling"):
+            grasps = select_grasps(qual, rot, width, ws, valid, _ranked(self.sampling, obs.hand))
         why = why_no_grasp(width, valid, self.sampling, ws, "no voxel with quality in the target's shell")
-        return self._finish(grasps, obs, why)
+        return self._checked(grasps, obs, why, run)
