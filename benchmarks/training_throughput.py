@@ -12,6 +12,7 @@ one warm-up step (which also fills the input cache), so the figure is the networ
 import argparse
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -72,7 +73,7 @@ def main() -> None:
 def _cpu() -> str:
     """The CPU's model name and whether it has AMX (bfloat16 matrix units), which bf16's speed depends on."""
     try:
-        info = open("/proc/cpuinfo").read()
+        info = Path("/proc/cpuinfo").read_text()
     except OSError:
         return "unknown"
     name = next((ln.split(":", 1)[1].strip() for ln in info.splitlines() if ln.startswith("model name")), "unknown")

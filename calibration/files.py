@@ -72,7 +72,7 @@ def write_calibration(
             for s in samples
         ],
         "rejected_views": rejected,
-        "created_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "created_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "cell": cell,
     }
     if ground_truth_error is not None:
@@ -252,7 +252,7 @@ def write_check(calibration: Path, result: dict) -> Path:
         "schema": SCHEMA,
         "kind": "targo-hand-eye-check",
         "calibration": Path(calibration).name,
-        "checked_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "checked_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         **result,
     }
     _atomic_write(path, json.dumps(doc, indent=2))

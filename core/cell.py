@@ -36,7 +36,7 @@ class Workspace:
         c = np.array([[x, y, z] for x in (0, s) for y in (0, s) for z in (0, s)], float)
         return transform_points(self.T_base_task, c)
 
-    def resized(self, size: float) -> "Workspace":
+    def resized(self, size: float) -> Workspace:
         """The same cube's centre (in x and y) and table, `size` metres a side: the sim's 0.3 m cell grown to
         the paper's 0.7 m one for the offline benchmark."""
         corner = self.T_base_task[:3, 3] + [(self.size - size) / 2, (self.size - size) / 2, 0.0]
@@ -53,7 +53,7 @@ class Container:
     half_extents: tuple = (0.10, 0.10, 0.06)
 
     @classmethod
-    def beside(cls, workspace: Workspace, half_extents: tuple = (0.10, 0.10, 0.06)) -> "Container":
+    def beside(cls, workspace: Workspace, half_extents: tuple = (0.10, 0.10, 0.06)) -> Container:
         """The sim's place for it: on the table beside the workspace's +y edge (8 cm clear of it), level with
         the workspace's centre in x; for the 0.3 m sim cell, the default container."""
         c = workspace.T_base_task @ [workspace.size / 2, workspace.size, 0.0, 1.0]

@@ -76,7 +76,7 @@ class GripperGeometry:
             self.palm_boxes,
         )
 
-    def replaced(self, **changes) -> "GripperGeometry":
+    def replaced(self, **changes) -> GripperGeometry:
         """This geometry with some fields changed (a lab's own fingers), checked."""
         out = replace(self, **changes)
         out.check()

@@ -35,7 +35,7 @@ class Intrinsics:
         return {"width": self.width, "height": self.height, "K": self.K.ravel().tolist()}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Intrinsics":
+    def from_dict(cls, d: dict) -> Intrinsics:
         K = np.asarray(d["K"], float).reshape(3, 3)
         return cls(int(d["width"]), int(d["height"]), K[0, 0], K[1, 1], K[0, 2], K[1, 2])
 
@@ -89,7 +89,7 @@ class NoOptions:
     """A driver that takes no options in its config table."""
 
 
-class Device(abc.ABC):
+class Device:
     """connect/disconnect with context-manager use; `name` is the config's type string.
 
     `Options` is the driver's typed config table (a dataclass of `targo.core.options.option` fields): the
@@ -129,7 +129,7 @@ class Device(abc.ABC):
         self.disconnect()
 
 
-class Camera(Device):
+class Camera(Device, abc.ABC):
     kind = "camera"
     mount: str = "fixed"  # or "wrist": moves with the arm (eye-in-hand)
     # colour rendered at N x and area-averaged down where the driver can (the sim, for the calibration's
@@ -157,7 +157,7 @@ class Motion:
     T: np.ndarray | None = None
 
 
-class Arm(Device):
+class Arm(Device, abc.ABC):
     """Capabilities a driver may have are declared here with their "not available" default: `trace` (TCP
     positions sampled while moving), `forward_kinematics` (None: cannot), `acceleration` and
     `joint_acceleration` (None: the driver takes none; else checked and capped by the motion limits)."""
@@ -233,7 +233,7 @@ class Arm(Device):
         """Stop now (decelerate); safe to call from a signal handler's aftermath."""
 
 
-class Gripper(Device):
+class Gripper(Device, abc.ABC):
     """`geometry` is the hand the planners plan for, the labeller labels with and the recording draws: each
     driver sets its model's (targo.core.gripper.GRIPPER_MODELS), with the lab's `geometry` overrides, in its
     constructor; a gripper that sets none is refused when it is built (`make_driver`)."""

@@ -11,6 +11,7 @@ import numpy as np
 
 from targo.core.cell import Container, Workspace
 from targo.core.geometry import invert
+from targo.core.teardown import disconnect_all
 from targo.drivers.base import Arm, Camera, Gripper
 from targo.drivers.safety import DryRunGripper, MotionLimits, SafeArm
 
@@ -72,13 +73,9 @@ class Cell:
             d.connect()
 
     def disconnect(self) -> None:
-        for d in (self.camera, self.arm, self.gripper):
-            try:
-                d.disconnect()
-            except Exception:
-                pass
+        disconnect_all((self.camera, self.arm, self.gripper))
 
-    def __enter__(self) -> "Cell":
+    def __enter__(self) -> Cell:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -104,12 +101,9 @@ class CameraView:
         return invert(self.workspace.T_base_task) @ self.T_base_cam
 
     def disconnect(self) -> None:
-        try:
-            self.camera.disconnect()
-        except Exception:
-            pass
+        disconnect_all((self.camera,))
 
-    def __enter__(self) -> "CameraView":
+    def __enter__(self) -> CameraView:
         return self
 
     def __exit__(self, *exc: object) -> None:

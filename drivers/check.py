@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from targo.core.teardown import disconnect_all
 from targo.drivers.context import DriverContext
 from targo.drivers.registry import DriverSection, make_driver
 
@@ -93,9 +94,5 @@ def check_drivers(
             results.append(
                 CheckResult(kind, section.type, False, f"{type(e).__name__}: {e}", round(time.perf_counter() - t, 3))
             )
-    for d in built:
-        try:
-            d.disconnect()
-        except Exception:
-            pass
+    disconnect_all(built)
     return results

@@ -19,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from targo.core.teardown import best_effort
 from targo.drivers.robotiq import COMMAND_ADDRESS, MAJOR_FAULTS, STATUS_ADDRESS, Status, decode_command, encode_status
 
 
@@ -229,7 +230,7 @@ class ModbusEmulator:
         return None
 
     # ------------------------------------------------------------------ serving
-    def start(self) -> "ModbusEmulator":
+    def start(self) -> ModbusEmulator:
         from pymodbus import FramerType
         from pymodbus.server import ModbusTcpServer
 
@@ -284,10 +285,10 @@ class ModbusEmulator:
     def drop(self) -> None:
         """Shut the server and its connections down, as if the cable were pulled."""
         if self._loop is not None and self._server is not None and self._loop.is_running():
-            try:
-                asyncio.run_coroutine_threadsafe(self._server.shutdown(), self._loop).result(5)
-            except Exception:
-                pass
+            server, loop = self._server, self._loop
+            best_effort(
+                lambda: asyncio.run_coroutine_threadsafe(server.shutdown(), loop).result(5), "emulator shutdown"
+            )
         if self._thread is not None:
             self._thread.join(5)
         self._loop = self._server = self._thread = None

@@ -9,6 +9,7 @@ from the device or the file. A live camera drops its first frames while auto-exp
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from dataclasses import dataclass
@@ -121,10 +122,8 @@ class _RealSense(Camera):
 
     def disconnect(self) -> None:
         if self.pipeline is not None and self._connected:
-            try:
+            with contextlib.suppress(RuntimeError):  # the pipeline was never started
                 self.pipeline.stop()
-            except RuntimeError:
-                pass
         self._connected = False
 
     @property

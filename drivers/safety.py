@@ -55,9 +55,9 @@ class SafetySection:
                 raise ValueError(f"{name} must be three finite numbers [x, y, z] (m, base frame)")
         for name in RATE_KEYS:
             _positive(name, getattr(self, name))
-        if self.box_min is not None and self.box_max is not None:
-            if any(a >= b for a, b in zip(self.box_min, self.box_max)):
-                raise ValueError("box_min must be below box_max on every axis")
+        lo, hi = self.box_min, self.box_max
+        if lo is not None and hi is not None and any(a >= b for a, b in zip(lo, hi)):
+            raise ValueError("box_min must be below box_max on every axis")
 
 
 RATE_KEYS = (

@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from targo.core.errors import ConfigError, ConnectionLost, DriverError, ProtectiveStop, UnreachableError
 from targo.core.options import option
+from targo.core.teardown import best_effort, disconnect_all
 from targo.drivers.base import Arm, Motion
 from targo.drivers.context import DriverContext
 from targo.drivers.ur_kinematics import UR_MODELS, beyond_limits, check_line, check_sequence, solve_tcp
@@ -119,12 +120,7 @@ class URArm(Arm):
         )
 
     def disconnect(self) -> None:
-        for iface in (self.control, self.receive):
-            try:
-                if iface is not None:
-                    iface.disconnect()
-            except Exception:
-                pass
+        disconnect_all(i for i in (self.control, self.receive) if i is not None)
         self._connected = False
 
     def _call(self, what: str, fn, *args):
@@ -260,7 +256,4 @@ class URArm(Arm):
         """Decelerate whatever runs (stopJ covers both; a blocking move is already stopped by the controller)."""
         if self.control is None:
             return
-        try:
-            self.control.stopJ(2.0)
-        except Exception:
-            pass
+        best_effort(lambda: self.control.stopJ(2.0), f"{self.name}: stopJ")

@@ -26,6 +26,7 @@ from targo.core.geometry import look_at, pose
 from targo.core.gripper import GripperGeometry
 from targo.core.options import key_name, option, parse_options
 from targo.core.storage import check_regular_file, usable_path
+from targo.core.teardown import disconnect_all
 from targo.drivers.base import declared_geometry
 from targo.drivers.cell import CameraView, Cell
 from targo.drivers.context import DriverContext
@@ -489,9 +490,5 @@ def build_cell(
             calibration_path=calib.path if calib is not None else configured,
         )
     except BaseException:
-        for d in devices:
-            try:
-                d.disconnect()
-            except Exception:
-                pass
+        disconnect_all(devices)
         raise

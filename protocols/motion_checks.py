@@ -26,7 +26,7 @@ def _when(text: str | None) -> _dt.datetime | None:
         t = _dt.datetime.fromisoformat(text)
     except (TypeError, ValueError):
         return None
-    return t if t.tzinfo else t.replace(tzinfo=_dt.timezone.utc)
+    return t if t.tzinfo else t.replace(tzinfo=_dt.UTC)
 
 
 def ready_to_move(cell: Cell, max_age_days: float = 30.0, now: _dt.datetime | None = None) -> list[str]:
@@ -46,7 +46,7 @@ def ready_to_move(cell: Cell, max_age_days: float = 30.0, now: _dt.datetime | No
             f"refusing to move cell {cell.name!r}: {cell.calibration_path} is an "
             f"{cell.calibration.mode} calibration; trials need the fixed camera's (eye-to-hand)"
         )
-    now = now or _dt.datetime.now(_dt.timezone.utc)
+    now = now or _dt.datetime.now(_dt.UTC)
     calib, warnings = cell.calibration, []
     check = read_check(Path(calib.path))
     made = _when(calib.created_at)

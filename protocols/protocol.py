@@ -6,10 +6,10 @@ import fcntl
 import logging
 import secrets
 import shutil
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator
 
 from targo.core.errors import ConfigError, RowNotWritten, StorageError
 from targo.core.interrupts import check_stop, clear_stop

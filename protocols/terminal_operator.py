@@ -4,9 +4,9 @@ outside the level, say go or stop on the chosen grasp, and judge the trial."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from itertools import count
 from pathlib import Path
-from typing import Callable
 
 from targo.core.errors import TargoError
 from targo.models.perception.segmentation import SegmentationError
@@ -65,7 +65,7 @@ class TerminalOperator(Operator):
             except OSError as e:
                 self.say(f"  (the frame could not be written: {e})")
         H, W = frame.depth.shape
-        for attempt in range(self.tries):
+        for _ in range(self.tries):
             text = self.ask(f"Prompt on the {W}x{H} frame: point X,Y or box X0,Y0,X1,Y1: ")
             try:
                 p = parse_typed(text)

@@ -80,7 +80,7 @@ class TrialRow:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @classmethod
-    def from_record(cls, record: dict[str, str]) -> "TrialRow":
+    def from_record(cls, record: dict[str, str]) -> TrialRow:
         """A row read back from its CSV record (text per column; an older file lacks the later columns, which
         keep their defaults): ValueError naming the column whose text is not of its type."""
         hints = typing.get_type_hints(cls)
@@ -161,7 +161,7 @@ class Tracker:
     def path(self) -> Path:
         return self.directory / "trials.csv"
 
-    def open(self) -> "Tracker":
+    def open(self) -> Tracker:
         check_regular_file(self.path, "the trials file")
         check_writable(self.directory)
         self._repair()

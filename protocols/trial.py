@@ -31,6 +31,7 @@ from targo.core.errors import (
 from targo.core.geometry import pose, rotation_angle, rounded
 from targo.core.interrupts import STOP_REQUESTED, check_stop
 from targo.core.levels import level_range
+from targo.core.teardown import best_effort
 from targo.drivers.base import GraspState, Motion
 from targo.drivers.cell import Cell
 from targo.drivers.safety import SafeArm
@@ -140,7 +141,7 @@ class Operator:
         """Go (True) or stop (False) before the arm moves to the grasp; the sim always goes."""
         return True
 
-    def review_mask(self, cell: Cell, review: "MaskReview") -> str:
+    def review_mask(self, cell: Cell, review: MaskReview) -> str:
         """After the mask and the estimate: "ok", "accept" (outside the level, recorded and flagged),
         "rearrange" (capture again) or "reprompt" (prompt again on the same frame). The default is the
         level check alone."""
@@ -317,7 +318,7 @@ class _Trial:
         self.stage = _Stages(self.rec)
         self.row = TrialRow(
             trial_id=trial_id,
-            started_at=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            started_at=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             cell=cell.name,
             planner=opts.planner or planner.name,
             level=opts.level or "",
@@ -565,19 +566,13 @@ class _Trial:
         self.fault = True
         self.row.outcome = "aborted"
         self.row.failure_reason = f"{type(e).__name__} in {self.stage.current or 'setup'}: {e}"
-        try:
-            self.cell.arm.stop()
-        except Exception:
-            pass
+        best_effort(self.cell.arm.stop, "stopping the arm after a device fault")
         self.rec.event(self.stage.current or "trial", f"device fault, motion stopped: {e}", "ERROR")
 
     def interrupted(self, e: BaseException) -> BaseException:
         """Ctrl-C, SIGTERM or a bug: stop the arm, record the trial as aborted, and give back the error the
         caller re-raises once the row is written."""
-        try:
-            self.cell.arm.stop()
-        except Exception:
-            pass
+        best_effort(self.cell.arm.stop, "stopping the arm after an interrupt")
         # after a stop request anything may fail (a library interrupted mid-call raises its own error): it is
         # the interrupt all the same
         interrupted = isinstance(e, (KeyboardInterrupt, SystemExit)) or STOP_REQUESTED.is_set()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -30,13 +30,13 @@ from targo.protocols.offline_benchmark import (
 
 # the command's options, one alias each (the signature stays a line per option)
 _Planner = Annotated[
-    Optional[list[str]],
+    list[str] | None,
     typer.Option(
         autocompletion=complete(PLANNERS),
         help="Planner to evaluate (repeat); default antipodal and every learned planner with a checkpoint.",
     ),
 ]
-_Checkpoint = Annotated[Optional[list[str]], typer.Option(help="PLANNER=FILE (repeat).")]
+_Checkpoint = Annotated[list[str] | None, typer.Option(help="PLANNER=FILE (repeat).")]
 _OfficialWeights = Annotated[
     bool,
     typer.Option(
@@ -45,10 +45,10 @@ _OfficialWeights = Annotated[
     ),
 ]
 _Scenes = Annotated[
-    Optional[int], typer.Option(min=1, help="Test scenes, every visible target with OL < 0.9 a case [default: 50].")
+    int | None, typer.Option(min=1, help="Test scenes, every visible target with OL < 0.9 a case [default: 50].")
 ]
 _PerBin = Annotated[
-    Optional[int],
+    int | None,
     typer.Option(
         min=1,
         max=1000,
@@ -57,22 +57,22 @@ _PerBin = Annotated[
     ),
 ]
 _Set = Annotated[
-    Optional[Path],
+    Path | None,
     typer.Option(
         "--set",
         help="A balanced set's file: run its cases if it exists; with --per-bin and no such file, draw it there.",
     ),
 ]
 _Reference = Annotated[
-    Optional[str],
+    str | None,
     typer.Option(help="The planner the others are compared with, case by case [default: targo-net, else the first]."),
 ]
-_Seed = Annotated[Optional[int], typer.Option(min=0, help="Seed of the test scenes [default: 12345].")]
+_Seed = Annotated[int | None, typer.Option(min=0, help="Seed of the test scenes [default: 12345].")]
 _Out = Annotated[Path, typer.Option(help="Folder for benchmark.json and gsr_vs_occlusion.png / .pdf / .svg.")]
 _AsJson = Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")]
 _Threads = Annotated[int, typer.Option(min=1, help="torch CPU threads for planning.")]
 _Ray = Annotated[
-    Optional[str],
+    str | None,
     typer.Option(
         help="One Ray task per scene: 'auto' starts a local instance of --workers CPUs; an address (HOST:PORT) "
         "joins a running cluster, whose nodes must all read the checkpoints at the same paths."
@@ -80,7 +80,7 @@ _Ray = Annotated[
 ]
 _Workers = Annotated[int, typer.Option(min=0, help="CPUs of the local Ray instance (--ray auto; 0: all).")]
 _WorkspaceSize = Annotated[
-    Optional[float],
+    float | None,
     typer.Option(
         min=0.1,
         max=2.0,

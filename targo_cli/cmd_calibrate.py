@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -52,13 +52,11 @@ _Mode = Annotated[
     ),
 ]
 _Poses = Annotated[int, typer.Option(min=3, help="Calibration poses to visit.")]
-_Out = Annotated[
-    Optional[Path], typer.Option(help="Calibration file to write (default: logs/calibration/<cell>.json).")
-]
-_SamplesDir = Annotated[Optional[Path], typer.Option(help="Where to keep the raw samples (default: beside --out).")]
-_FromSamples = Annotated[Optional[Path], typer.Option(help="Re-solve offline from a samples folder.")]
-_Check = Annotated[Optional[Path], typer.Option(help="Re-verify this calibration file against fresh board views.")]
-_Cell = Annotated[Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")]
+_Out = Annotated[Path | None, typer.Option(help="Calibration file to write (default: logs/calibration/<cell>.json).")]
+_SamplesDir = Annotated[Path | None, typer.Option(help="Where to keep the raw samples (default: beside --out).")]
+_FromSamples = Annotated[Path | None, typer.Option(help="Re-solve offline from a samples folder.")]
+_Check = Annotated[Path | None, typer.Option(help="Re-verify this calibration file against fresh board views.")]
+_Cell = Annotated[Path | None, typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")]
 _Seed = Annotated[int, typer.Option(min=0, help="Seed for the pose generator and the sim.")]
 _Yes = Annotated[bool, typer.Option("--yes", help="On a real cell: do not ask before the arm moves.")]
 _Dictionary = DictOpt
@@ -66,10 +64,10 @@ _Squares = SquaresOpt
 
 
 _CellSquare = Annotated[
-    Optional[float], typer.Option(help="Square side, metres (default: [calibration] board_square, else 0.030).")
+    float | None, typer.Option(help="Square side, metres (default: [calibration] board_square, else 0.030).")
 ]
 _CellMarker = Annotated[
-    Optional[float], typer.Option(help="Marker side, metres (default: [calibration] board_marker, else 0.022).")
+    float | None, typer.Option(help="Marker side, metres (default: [calibration] board_marker, else 0.022).")
 ]
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -82,7 +82,7 @@ _Gripper = Annotated[
     ),
 ]
 _Ray = Annotated[
-    Optional[str],
+    str | None,
     typer.Option(
         help="Run the scenes as Ray tasks: 'auto' starts a local instance of --workers CPUs; an address "
         "(HOST:PORT) joins a running cluster, whose nodes must all see --out."

@@ -7,7 +7,7 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -82,16 +82,16 @@ def list_cmd(
 
 @app.command("check")
 def check_cmd(
-    cell: Annotated[Optional[Path], typer.Option(help="Cell config (default: the built-in sim cell).")] = None,
+    cell: Annotated[Path | None, typer.Option(help="Cell config (default: the built-in sim cell).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
     no_gripper_motion: Annotated[
         bool, typer.Option("--no-gripper-motion", help="Do not activate, open or close the gripper.")
     ] = False,
     planner: Annotated[
-        Optional[str],
+        str | None,
         typer.Option(help="The planner whose checkpoint's hand is checked against the cell's (default: the default)."),
     ] = None,
-    checkpoint: Annotated[Optional[Path], typer.Option(help="That planner's checkpoint.")] = None,
+    checkpoint: Annotated[Path | None, typer.Option(help="That planner's checkpoint.")] = None,
 ) -> None:
     """The pre-flight: connect each configured driver, read one frame or state, activate and open/close the
     gripper (the arm never moves); then what would stop a real run: the calibration file, the SAM weights,
@@ -156,10 +156,10 @@ def emulate_cmd(
         ),
     ] = "socket",
     device_id: Annotated[
-        Optional[int], typer.Option(min=0, max=247, help="Modbus device id (default: 9 Robotiq, 65 OnRobot).")
+        int | None, typer.Option(min=0, max=247, help="Modbus device id (default: 9 Robotiq, 65 OnRobot).")
     ] = None,
     object_at: Annotated[
-        Optional[float],
+        float | None,
         typer.Option(help="Width (m) at which closing meets an object (default: nothing between the fingers)."),
     ] = None,
 ) -> None:

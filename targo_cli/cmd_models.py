@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -24,7 +24,7 @@ app = typer.Typer(
 @app.command("list")
 def list_cmd(
     dirs: Annotated[
-        Optional[list[Path]],
+        list[Path] | None,
         typer.Argument(help="Folders to search (default: checkpoints/ here and the repository's)."),
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,

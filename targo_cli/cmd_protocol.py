@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -55,7 +55,7 @@ def status_cmd(protocol: ProtocolOpt = "default", logs: LogsOpt = Path("logs"), 
 
 
 ProtocolsOpt = Annotated[
-    Optional[list[str]], typer.Option("--protocol", help="Protocol name (repeat to report several together).")
+    list[str] | None, typer.Option("--protocol", help="Protocol name (repeat to report several together).")
 ]
 CompareOpt = Annotated[
     bool,
@@ -66,7 +66,7 @@ CompareOpt = Annotated[
     ),
 ]
 ReferenceOpt = Annotated[
-    Optional[str], typer.Option(help="The planner --compare compares with [default: targo-net, else the first].")
+    str | None, typer.Option(help="The planner --compare compares with [default: targo-net, else the first].")
 ]
 
 

@@ -8,7 +8,7 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -52,7 +52,7 @@ def has_display() -> bool:
 
 def review(
     trial_id: Annotated[str, typer.Argument(help="Trial id, e.g. default-0003.")],
-    protocol: Annotated[Optional[str], typer.Option(help="Protocol name (default: search every protocol).")] = None,
+    protocol: Annotated[str | None, typer.Option(help="Protocol name (default: search every protocol).")] = None,
     logs: Annotated[Path, typer.Option(help="Logs directory.")] = Path("logs"),
     print_only: Annotated[bool, typer.Option("--print", help="Only print the command that opens it.")] = False,
 ) -> None:

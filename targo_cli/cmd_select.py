@@ -7,7 +7,7 @@ import datetime as dt
 import json
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import numpy as np
 import typer
@@ -28,27 +28,27 @@ from targo.protocols.selection import SelectionViewer, parse_prompt, parse_typed
 from targo.protocols.sim_operator import SimOperator
 
 # the command's options, one alias each (the signature stays a line per option)
-_Point = Annotated[Optional[str], typer.Option(help="Prompt point X,Y in pixels.")]
-_Box = Annotated[Optional[str], typer.Option(help="Prompt box X0,Y0,X1,Y1 in pixels.")]
-_Cell = Annotated[Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")]
+_Point = Annotated[str | None, typer.Option(help="Prompt point X,Y in pixels.")]
+_Box = Annotated[str | None, typer.Option(help="Prompt box X0,Y0,X1,Y1 in pixels.")]
+_Cell = Annotated[Path | None, typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")]
 _Level = Annotated[
-    Optional[str],
+    str | None,
     typer.Option(autocompletion=complete(LEVELS), help="Sim only: set up a scene with a target at this level first."),
 ]
 _Seed = Annotated[int, typer.Option(min=0, help="Sim only: the scene's seed.")]
-_Calibration = Annotated[Optional[Path], typer.Option(help="Calibration file for the camera pose.")]
+_Calibration = Annotated[Path | None, typer.Option(help="Calibration file for the camera pose.")]
 _Segmenter = Annotated[
-    Optional[str],
+    str | None,
     typer.Option(autocompletion=complete(SEGMENTERS), help="region-grow or sam (default: [perception] segmenter)."),
 ]
-_SamCheckpoint = Annotated[Optional[str], typer.Option(help="Local SAM checkpoint.")]
+_SamCheckpoint = Annotated[str | None, typer.Option(help="Local SAM checkpoint.")]
 _SamModel = Annotated[
-    Optional[str], typer.Option(autocompletion=complete(SAM_MODELS), help="SAM model size: vit_b, vit_l or vit_h.")
+    str | None, typer.Option(autocompletion=complete(SAM_MODELS), help="SAM model size: vit_b, vit_l or vit_h.")
 ]
 _SamDevice = Annotated[
-    Optional[str], typer.Option(autocompletion=complete(("auto", "cpu", "cuda")), help="cpu, cuda or auto.")
+    str | None, typer.Option(autocompletion=complete(("auto", "cpu", "cuda")), help="cpu, cuda or auto.")
 ]
-_Out = Annotated[Optional[Path], typer.Option(help="Recording to write (default: logs/select/<time>.rrd).")]
+_Out = Annotated[Path | None, typer.Option(help="Recording to write (default: logs/select/<time>.rrd).")]
 _Viewer = Annotated[bool, typer.Option(help="Open the rerun viewer when there is a display.")]
 _AsJson = Annotated[bool, typer.Option("--json", help="Print JSON.")]
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -25,7 +25,7 @@ DataOpt = Annotated[Path, typer.Option(help="Dataset root (`targo datagen`).")]
 OutOpt = Annotated[Path, typer.Option(help="Checkpoint to write after every epoch.")]
 EpochsOpt = Annotated[int, typer.Option(min=1, help="Epochs.")]
 BatchOpt = Annotated[int, typer.Option(min=1, help="Batch size.")]
-StepsOpt = Annotated[Optional[int], typer.Option(help="At most this many steps per epoch (short runs).")]
+StepsOpt = Annotated[int | None, typer.Option(help="At most this many steps per epoch (short runs).")]
 ResumeOpt = Annotated[bool, typer.Option(help="Continue from OUT's resume file (optimiser and epoch).")]
 SeedOpt = Annotated[int, typer.Option(help="Seed.")]
 ThreadsOpt = Annotated[int, typer.Option(help="torch CPU threads (0: torch's default).")]
@@ -147,7 +147,7 @@ def grasp_cmd(
         ),
     ] = "targo-net",
     out: Annotated[
-        Optional[Path],
+        Path | None,
         typer.Option(help="Checkpoint (default checkpoints/<model>.pt; for targo-net the completion's checkpoint)."),
     ] = None,
     config: _GraspConfig = "lite",
@@ -170,7 +170,7 @@ def grasp_cmd(
         ),
     ] = 24,
     init: Annotated[
-        Optional[Path], typer.Option(help="Start from this checkpoint's weights (same model), e.g. a shipped one.")
+        Path | None, typer.Option(help="Start from this checkpoint's weights (same model), e.g. a shipped one.")
     ] = None,
     occlusion_balance: Annotated[
         float,

@@ -10,7 +10,7 @@ import signal
 import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -52,7 +52,7 @@ from targo.protocols.web_operator import WebOperator
 
 # the command's options, one alias each (the signature stays a line per option)
 _Level = Annotated[
-    Optional[str],
+    str | None,
     typer.Option(
         autocompletion=complete(LEVELS),
         help="Occlusion level: easy [0, 0.3), medium [0.3, 0.6) or hard [0.6, 0.9).",
@@ -60,14 +60,14 @@ _Level = Annotated[
 ]
 _Trials = Annotated[int, typer.Option(min=1, help="Number of trials to run.")]
 _Planner = Annotated[
-    Optional[str],
+    str | None,
     typer.Option(
         autocompletion=complete(PLANNERS),
         help="Grasp planner: targo-net, giga, vgn, edge-grasp, vn-edge-grasp or antipodal (analytic, no weights). Default: targo-net "
         "with its newest checkpoint, else antipodal.",
     ),
 ]
-_Checkpoint = Annotated[Optional[Path], typer.Option(help="Weights for a learned planner (a targo checkpoint).")]
+_Checkpoint = Annotated[Path | None, typer.Option(help="Weights for a learned planner (a targo checkpoint).")]
 _OfficialWeights = Annotated[
     bool,
     typer.Option(
@@ -77,10 +77,10 @@ _OfficialWeights = Annotated[
 ]
 _Protocol = Annotated[str, typer.Option(help="Protocol name: trials go to LOGS/PROTOCOL/trials.csv.")]
 _Logs = Annotated[Path, typer.Option(help="Logs directory.")]
-_Cell = Annotated[Optional[Path], typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")]
-_Seed = Annotated[Optional[int], typer.Option(min=0, help="Base seed; trial k uses SEED + k (recorded per trial).")]
+_Cell = Annotated[Path | None, typer.Option("--cell", help="Cell config (TOML). Default: the simulated cell.")]
+_Seed = Annotated[int | None, typer.Option(min=0, help="Base seed; trial k uses SEED + k (recorded per trial).")]
 _WorkspaceSize = Annotated[
-    Optional[float],
+    float | None,
     typer.Option(
         min=0.3,
         max=1.0,
@@ -88,7 +88,7 @@ _WorkspaceSize = Annotated[
     ),
 ]
 _Calibration = Annotated[
-    Optional[Path], typer.Option(help="Hand-eye calibration file (targo calibrate) to use for the camera pose.")
+    Path | None, typer.Option(help="Hand-eye calibration file (targo calibrate) to use for the camera pose.")
 ]
 _Record = Annotated[bool, typer.Option(help="Write a rerun recording per trial.")]
 _MinFreeMb = Annotated[
@@ -96,18 +96,18 @@ _MinFreeMb = Annotated[
     typer.Option(min=0.0, help="Refuse a trial, before anything moves, when LOGS has less free space (MB)."),
 ]
 _Segmenter = Annotated[
-    Optional[str],
+    str | None,
     typer.Option(
         autocompletion=complete(SEGMENTERS),
         help="Target segmenter: region-grow or sam (default: [perception] segmenter, else region-grow).",
     ),
 ]
-_SamCheckpoint = Annotated[Optional[str], typer.Option(help="Local SAM checkpoint (e.g. sam_vit_b_01ec64.pth).")]
+_SamCheckpoint = Annotated[str | None, typer.Option(help="Local SAM checkpoint (e.g. sam_vit_b_01ec64.pth).")]
 _SamModel = Annotated[
-    Optional[str], typer.Option(autocompletion=complete(SAM_MODELS), help="SAM model size: vit_b, vit_l or vit_h.")
+    str | None, typer.Option(autocompletion=complete(SAM_MODELS), help="SAM model size: vit_b, vit_l or vit_h.")
 ]
 _SamDevice = Annotated[
-    Optional[str], typer.Option(autocompletion=complete(("auto", "cpu", "cuda")), help="cpu, cuda or auto.")
+    str | None, typer.Option(autocompletion=complete(("auto", "cpu", "cuda")), help="cpu, cuda or auto.")
 ]
 _AcceptLevelMismatch = Annotated[
     bool,
@@ -128,7 +128,7 @@ _DryRun = Annotated[
 ]
 _Yes = Annotated[bool, typer.Option("--yes", help="Real cell: do not ask before the first motion.")]
 _Operator = Annotated[
-    Optional[str],
+    str | None,
     typer.Option(
         "--operator",
         autocompletion=complete(("terminal", "web")),
@@ -137,10 +137,10 @@ _Operator = Annotated[
     ),
 ]
 _Port = Annotated[
-    Optional[int], typer.Option(min=0, max=65535, help="The web console's port (default: [operator] port, 8765).")
+    int | None, typer.Option(min=0, max=65535, help="The web console's port (default: [operator] port, 8765).")
 ]
 _Bind = Annotated[
-    Optional[str],
+    str | None,
     typer.Option(help="The web console's interface (default 127.0.0.1); another one exposes it to that network."),
 ]
 _Threads = Annotated[

@@ -3,6 +3,7 @@ docs/, `--check` says which differ (and exits 1). Each sits between `<!-- NAME -
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import re
@@ -131,6 +132,10 @@ def _pattern(name: str) -> re.Pattern[str]:
     return re.compile(rf"(<!-- {name} -->\n)(.*?)(<!-- /{name} -->)", re.S)
 
 
+def _put(table: str, m: re.Match[str]) -> str:
+    return m.group(1) + table + m.group(3)
+
+
 def stale(text: str) -> tuple[str, list[str]]:
     """The text with every table rewritten from the code, and the names of those that differed."""
     changed = []
@@ -139,7 +144,7 @@ def stale(text: str) -> tuple[str, list[str]]:
         for m in list(_pattern(name).finditer(text)):
             if m.group(2) != table:
                 changed.append(name)
-        text = _pattern(name).sub(lambda m: m.group(1) + table + m.group(3), text)
+        text = _pattern(name).sub(functools.partial(_put, table), text)
     return text, changed
 
 

@@ -285,7 +285,7 @@ def test_the_console_runs_a_sim_trial_a_stop_and_survives_a_reload(browser, tmp_
             proc.kill()
     (row,) = _rows(tmp_path / "logs" / "web" / "trials.csv")
     assert row["outcome"] == "aborted" and row["failure_reason"] == "stopped by the operator", row
-    assert row["gripper_object"] == "" and not row["grasp_width"] == ""  # planned, never closed
+    assert row["gripper_object"] == "" and row["grasp_width"] != ""  # planned, never closed
 
 
 @pytest.fixture

@@ -223,7 +223,7 @@ def test_a_sub_package_ranks_with_its_package(tmp_path):
 def long_functions(root: Path, limit: int = 80) -> list[str]:
     """Every function or method of the installed package longer than `limit` lines (its def to its end)."""
     out = []
-    for mod, path in modules(root).items():
+    for path in modules(root).values():
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 n = node.end_lineno - node.lineno + 1

@@ -25,7 +25,7 @@ def _moves(log: Path) -> list:
 def _calibration(tmp_path: Path, cell="lab-1", age_days=0.0, mode="eye-to-hand") -> Path:
     path = tmp_path / "calib" / "lab-1.json"
     path.parent.mkdir(exist_ok=True)
-    made = dt.datetime.now(dt.timezone.utc) - dt.timedelta(days=age_days)
+    made = dt.datetime.now(dt.UTC) - dt.timedelta(days=age_days)
     T = np.eye(4)
     T[:3, 3] = (0.45, -0.75, 0.55)
     path.write_text(
@@ -58,9 +58,8 @@ def test_ready_to_move_warnings(real_cell, tmp_path):
 
     cfg, log, _ = real_cell
     config = load_config(cfg)
-    with build_cell(config) as cell:
-        with pytest.raises(NotReadyError, match="does not exist"):
-            ready_to_move(cell)
+    with build_cell(config) as cell, pytest.raises(NotReadyError, match="does not exist"):
+        ready_to_move(cell)
     assert cell.workspace.size == 0.7 and cell.T_base_cam is None
     path = _calibration(tmp_path, age_days=2)
     with build_cell(config) as cell:
@@ -80,9 +79,8 @@ def test_ready_to_move_warnings(real_cell, tmp_path):
     with build_cell(config) as cell:
         assert any("made on cell 'other-cell'" in w for w in ready_to_move(cell))
     _calibration(tmp_path, mode="eye-in-hand")
-    with build_cell(config) as cell:
-        with pytest.raises(NotReadyError, match="eye-in-hand"):
-            ready_to_move(cell)
+    with build_cell(config) as cell, pytest.raises(NotReadyError, match="eye-in-hand"):
+        ready_to_move(cell)
     assert _moves(log) == []
 
 
@@ -143,7 +141,7 @@ def _write_replay_cell(tmp_path: Path, frames, T_base_cam, name: str, log: Path,
                 "kind": "targo-hand-eye",
                 "mode": "eye-to-hand",
                 "transform": np.asarray(T_base_cam).tolist(),
-                "created_at": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+                "created_at": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
                 "cell": name,
                 "intrinsics": frames[0].intrinsics.to_dict(),
             }

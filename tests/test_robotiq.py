@@ -127,9 +127,8 @@ def test_a_dropped_connection_is_reported(rig):
 
 
 def test_an_emulator_does_not_share_a_taken_port():
-    with ModbusEmulator("robotiq-2f", RobotiqModel(), 9) as first:
-        with pytest.raises(OSError):
-            ModbusEmulator("robotiq-2f", RobotiqModel(), 9, port=first.port).start()
+    with ModbusEmulator("robotiq-2f", RobotiqModel(), 9) as first, pytest.raises(OSError):
+        ModbusEmulator("robotiq-2f", RobotiqModel(), 9, port=first.port).start()
 
 
 def test_config_errors():

@@ -85,7 +85,7 @@ _PANDA_URDF: str | None = None
 
 
 @functools.cache
-def shared_kinematics() -> "Kinematics":
+def shared_kinematics() -> Kinematics:
     """One Kinematics per process, for every world in it (each call sets the joints it reads, so the worlds
     never see each other's queries; a world is built per datagen scene, and its IK client cost a third).
     Released at exit while PyBullet is still loaded (its client's finaliser fails once it is not)."""

@@ -576,7 +576,7 @@ def train(
     out: Path,
     model: str = "targo-net",
     config_name: str = "lite",
-    cfg: TrainConfig = TrainConfig(),
+    cfg: TrainConfig | None = None,
     resume: bool = False,
     progress=None,
     log=None,
@@ -593,6 +593,7 @@ def train(
     targo-net one whose grasp part is whatever `out` held before (or untrained): the completion module
     trains alone and then travels with the grasp network.
     """
+    cfg = cfg or TrainConfig()
     import torch
 
     torch.manual_seed(cfg.seed)

@@ -133,7 +133,7 @@ def save_checkpoint(
         "metrics": metrics or {},
         **({"grid": dict(grid)} if grid else {}),
         "code_version": code_version(),
-        "created_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "created_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "sha256": weights_sha256(sd),
     }
     path = Path(path)

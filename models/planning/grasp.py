@@ -27,7 +27,7 @@ class Grasp:
     score: float
     info: dict = field(default_factory=dict)
 
-    def flipped(self) -> "Grasp":
+    def flipped(self) -> Grasp:
         """The same grasp turned by pi about its approach axis (parallel-jaw symmetry)."""
         T = self.T_task_grasp @ pose(Rotation.from_euler("z", np.pi))
         return Grasp(T, self.width, self.score, dict(self.info))

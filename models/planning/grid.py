@@ -34,7 +34,7 @@ class PlanningGrid:
         return {"size": self.size, "table_z": self.table_z, "resolution": self.resolution}
 
     @classmethod
-    def from_meta(cls, meta: dict) -> "PlanningGrid":
+    def from_meta(cls, meta: dict) -> PlanningGrid:
         """The grid a checkpoint records (`meta["grid"]`); a file without one was trained in the 0.3 m sim
         cell, as the authors' published weights were."""
         g = meta.get("grid") if isinstance(meta, dict) else None

@@ -157,8 +157,6 @@ def describe(name: str, planner: Planner) -> str:
     if not prov:
         return f"{name} (no weights)"
     path = Path(prov["path"])
-    try:
+    if path.is_relative_to(Path.cwd()):
         path = path.relative_to(Path.cwd())
-    except ValueError:
-        pass
     return f"{name} ({path}, sha256 {prov['sha256'][:12]})"
