@@ -9,9 +9,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from targo.core.cell import Container, Workspace
 from targo.core.geometry import invert
 from targo.core.teardown import disconnect_all
+from targo.core.workspace import Container, Workspace
 from targo.drivers.base import Arm, Camera, Gripper
 from targo.drivers.safety import DryRunGripper, MotionLimits, SafeArm
 
@@ -57,10 +57,6 @@ class Cell:
             self.arm = SafeArm(self.arm, self.limits, dry_run=self.dry_run)
         if self.dry_run and not isinstance(self.gripper, DryRunGripper):
             self.gripper = DryRunGripper(self.gripper)
-
-    @property
-    def is_sim(self) -> bool:
-        return self.sim is not None
 
     @property
     def T_task_cam(self) -> np.ndarray:

@@ -24,7 +24,7 @@ from targo.core.options import describe, parse_options
 from targo.core.registry import Registry
 from targo.drivers.base import NoOptions
 from targo.drivers.context import DriverContext
-from targo.drivers.guard import driver_failure, guard
+from targo.drivers.driver_errors import driver_failure, guard
 
 KINDS = ("camera", "arm", "gripper")
 ENTRY_POINT_GROUP = "targo.drivers"

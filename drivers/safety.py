@@ -21,10 +21,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from targo.core.cell import Container, Workspace
 from targo.core.errors import ConfigError, SafetyLimitError, UnreachableError
 from targo.core.geometry import rigid_violation, rounded, transform_points
 from targo.core.options import option
+from targo.core.workspace import Container, Workspace
 from targo.drivers.base import Arm, GraspState, Gripper, Motion
 
 

@@ -86,9 +86,7 @@ class BenchmarkSet:
         }
 
 
-# (scene index) -> [(uid, name, occlusion)] of the scene's candidate targets, uid order
-SceneTargets = Callable[[int], list[tuple[int, str, float]]]
-# (scene indices) -> their targets, in the same order (a pool or Ray may run them side by side)
+# (scene indices) -> [(uid, name, occlusion)] of each scene's candidate targets, uid order, in the same order (a pool or Ray may run them side by side)
 SceneBatch = Callable[[list[int]], list[list[tuple[int, str, float]]]]
 
 

@@ -20,13 +20,13 @@ import numpy as np
 
 from targo.calibration.calibrate import CalibrationSection
 from targo.calibration.files import load_cell_calibration
-from targo.core.cell import Container, Workspace
 from targo.core.errors import ConfigError
 from targo.core.geometry import look_at, pose
 from targo.core.gripper import GripperGeometry
 from targo.core.options import key_name, option, parse_options
 from targo.core.storage import check_regular_file, usable_path
 from targo.core.teardown import disconnect_all
+from targo.core.workspace import Container, Workspace
 from targo.drivers.base import declared_geometry
 from targo.drivers.cell import CameraView, Cell
 from targo.drivers.context import DriverContext

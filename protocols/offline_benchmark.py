@@ -18,12 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from targo.core.cell import Workspace
 from targo.core.cluster import ray_map
 from targo.core.errors import PlannerError, StorageError
 from targo.core.geometry import invert
 from targo.core.gripper import GripperGeometry
 from targo.core.levels import BINS, bin_of, level_of
+from targo.core.workspace import Workspace
 from targo.drivers.base import FrameTruth, RGBDFrame
 from targo.drivers.sim.hand import FloatingHand, execute_grasp
 from targo.drivers.sim.objects import catalog, training_objects

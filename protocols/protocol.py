@@ -69,7 +69,6 @@ def run_trials(
     protocol: str,
     trials: int,
     seed: int | None = None,
-    on_result: Callable[[TrialResult], None] | None = None,
     repeat: bool = False,
     on_skip: Callable[[int], None] | None = None,
 ) -> Iterator[TrialResult]:
@@ -132,8 +131,6 @@ def run_trials(
                 ) from None
             if result.error is not None:
                 raise result.error
-            if on_result:
-                on_result(result)
             yield result
             if result.fault:  # a device fault: no further trial on this cell until a person has looked
                 break

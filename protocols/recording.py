@@ -28,6 +28,7 @@ import numpy as np
 from targo.core.geometry import transform_points
 from targo.core.gripper import GripperGeometry
 from targo.models.planning.grasp import box_corners, gripper_lines
+from targo.models.planning.interface import describe_weights
 
 STAGES = (
     "setup",
@@ -223,13 +224,10 @@ class TrialRecording(TrialObserver):
         self.rec.log("events", self.rr.TextLog(f"[{stage}] {text}", level=level))
 
     def planner(self, name: str, provenance: dict) -> None:
-        """Which planner and which weights (checkpoint path and sha256) produced this trial's grasps."""
-        text = name if not provenance else f"{name}: {provenance['path']} (sha256 {provenance['sha256']})"
+        """Which planner and which weights (checkpoint path and the weights' sha256) produced the grasps."""
+        text = name if not provenance else f"{name}: {describe_weights(provenance, 64)}"
         self.rec.log("planner", self.rr.TextDocument(text), static=True)
-        self.summary(
-            planner=name,
-            checkpoint=(f"{provenance['path']} (sha256 {provenance['sha256'][:12]})" if provenance else "none"),
-        )
+        self.summary(planner=name, checkpoint=describe_weights(provenance) or "none")
 
     def summary(self, **fields) -> None:
         """Add to the summary view (a Markdown table of the trial's facts so far) and log it again."""

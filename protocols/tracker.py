@@ -70,7 +70,9 @@ class TrialRow:
     occlusion_estimate: float | None = _column("the camera-only estimate, every trial", None)
     level_flag: str = _column("accepted-mismatch when the operator accepted an estimate outside the level")
     checkpoint: dict | None = _column(
-        'JSON `{"path", "sha256"}` of the planner\'s weights; empty for the analytic planner', None
+        'JSON `{"path", "weights_sha256", "file_sha256"}` of the planner\'s weights (schema 3 and 4 files before '
+        'these names: `{"path", "sha256"}`, the weights\' hash); empty for the analytic planner',
+        None,
     )
     gripper_object: str = _column(
         "the gripper's own object detection after the close (yes, no; empty where it did not close)"

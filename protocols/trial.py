@@ -39,7 +39,7 @@ from targo.models.perception.clouds import fuse_frames, object_pixels, observe, 
 from targo.models.perception.occlusion import estimate_occlusion
 from targo.models.perception.segmentation import Prompt, Segmenter
 from targo.models.planning.grasp import Grasp
-from targo.models.planning.interface import Plan, Planner
+from targo.models.planning.interface import Plan, Planner, describe_weights
 from targo.models.planning.validation import checked_plan
 from targo.protocols.cell_config import MotionSection, PerceptionSection
 from targo.protocols.recording import TrialObserver, TrialRecording
@@ -188,7 +188,8 @@ class _Stages:
         check_stop()
 
 
-def _grasp_row(T_task_grasp: np.ndarray) -> list[float]:
+def _pose_vector(T_task_grasp: np.ndarray) -> list[float]:
+    """A pose as the row's `grasp_pose`: [x, y, z, qx, qy, qz, qw]."""
     q = Rotation.from_matrix(T_task_grasp[:3, :3]).as_quat()
     return [round(float(v), 5) for v in (*T_task_grasp[:3, 3], *q)]
 
@@ -457,7 +458,7 @@ class _Trial:
         rec.event("plan", f"{len(grasps)} grasps" + (f", best {chosen.score:.2f}" if chosen else ""))
         if chosen is None or waypoints is None:
             raise UnreachableError("unreachable")
-        self.row.grasp_pose, self.row.grasp_width = _grasp_row(chosen.T_task_grasp), round(chosen.width, 4)
+        self.row.grasp_pose, self.row.grasp_width = _pose_vector(chosen.T_task_grasp), round(chosen.width, 4)
         self.chosen = chosen
         return waypoints
 
@@ -471,7 +472,7 @@ class _Trial:
             grasp_score=float(self.chosen.score),
             grasp_width=float(self.chosen.width),
             planner=self.row.planner,
-            checkpoint=_weights(self.planner.provenance()),
+            checkpoint=describe_weights(self.planner.provenance()),
             T_base_grasp=waypoints["grasp"],
             motions=tuple(
                 (m.stage, (float(m.T[0, 3]), float(m.T[1, 3]), float(m.T[2, 3])))
@@ -591,16 +592,9 @@ class _Trial:
             reason = f" ({row.failure_reason})" if row.failure_reason else ""
             log.info("trial %s: %s%s", row.trial_id, row.outcome, reason)
         self.rec.outcome(row.outcome, row.failure_reason)
-        _finish(self.rec, row, protocol_dir)
+        _close_recording(self.rec, row, protocol_dir)
         kept = self.recording_path if _kept(row) else None
         return TrialResult(row, kept, self.grasps, error=error, fault=self.fault)
-
-
-def _weights(provenance: dict) -> str:
-    """A planner's weights as the operator reads them: the file and the start of its sha256."""
-    if not provenance:
-        return ""
-    return f"{provenance.get('path', '?')}, sha256 {str(provenance.get('sha256', ''))[:12]}"
 
 
 def _kept(row: TrialRow) -> bool:
@@ -608,7 +602,7 @@ def _kept(row: TrialRow) -> bool:
     return bool(row.recording) and not row.recording.startswith("missing")
 
 
-def _finish(rec: TrialObserver, row: TrialRow, protocol_dir: Path) -> None:
+def _close_recording(rec: TrialObserver, row: TrialRow, protocol_dir: Path) -> None:
     """Close the recording and name it in the row; a recording that could not be written is marked missing
     with the reason (the trial's outcome is worth more than its recording)."""
     path = rec.close()

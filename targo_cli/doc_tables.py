@@ -28,6 +28,14 @@ def sections_markdown() -> str:
     return "\n".join(lines) + "\n"
 
 
+def planner_line() -> str:
+    """The planner line a run without --planner prints first (the shipped default and its weights)."""
+    from targo.models.planning.registry import default_planner, describe
+
+    planner, name, _ = default_planner()
+    return f"    planner: {describe(name, planner)}\n"
+
+
 def grippers_markdown() -> str:
     """Each gripper model's geometry and the TCP to set on the controller."""
     lines = [
@@ -123,6 +131,7 @@ TABLES: dict[str, Callable[[], str]] = {
     "arms": arms_markdown,
     "driver-options": options_markdown,
     "cell-sections": sections_markdown,
+    "planner-line": planner_line,
     "exit-codes": codes_markdown,
     "trial-columns": columns_markdown,
 }

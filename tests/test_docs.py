@@ -123,3 +123,31 @@ def test_every_default_the_manual_names_is_the_codes():
                         f"{path.name}: [{section}] {m.group(1)} = {value}, the code's is {getattr(code[section], m.group(1))}"
                     )
     assert named >= 2 and not wrong, wrong
+
+
+def test_the_architecture_page_names_every_module_and_no_other():
+    """docs/architecture.md's table names each package's modules: every .py file there (but __init__),
+    and none that is not."""
+    wrong = []
+    for line in (ROOT / "docs" / "architecture.md").read_text().splitlines():
+        m = re.match(r"\| `([\w/]+)/` \| `targo[\w.]*`", line)
+        if not m:
+            continue
+        folder = ROOT / m.group(1)
+        named = set(re.findall(r"\b(\w+)\.py\b", line.split("|")[3]))
+        if m.group(1) == "targo_cli":
+            named = {n for n in named if not n.startswith("cmd_")} | {p.stem for p in folder.glob("cmd_*.py")}
+        actual = {p.stem for p in folder.glob("*.py")} - {"__init__"}
+        wrong += [f"{m.group(1)}/{n}.py named but not there" for n in sorted(named - actual)]
+        wrong += [f"{m.group(1)}/{n}.py there but not named" for n in sorted(actual - named)]
+    assert not wrong, wrong
+
+
+def test_the_readmes_layout_names_the_folders_as_they_are():
+    """The README's layout block: each folder it names exists, and each package folder is named."""
+    text = (ROOT / "README.md").read_text()
+    named = set(re.findall(r"^    ([\w/]+)/\s", text, re.M))
+    assert named, "the README has no layout block"
+    packages = {"core", "drivers", "calibration", "protocols", "models", "targo_cli", "checkpoints", "tests"}
+    assert packages <= named, packages - named
+    assert all((ROOT / n).is_dir() for n in named), [n for n in named if not (ROOT / n).is_dir()]

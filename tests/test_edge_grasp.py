@@ -107,7 +107,7 @@ def test_the_authors_files_load_strictly(tmp_path, model, files, epoch):
         for k, v in sd.items():
             assert torch.equal(mine[k], v), k
     planner = make_planner(model, tmp_path, official=True)
-    assert planner.name == model and planner.provenance()["sha256"] == meta["sha256"]
+    assert planner.name == model and planner.provenance()["weights_sha256"] == meta["weights_sha256"]
 
 
 def test_a_file_of_another_shape_or_a_missing_one_is_one_line(tmp_path):
@@ -242,7 +242,7 @@ def test_edge_grasp_trains_on_the_labelled_edges_of_each_view_and_plans(small_da
     meta, _ = ck.load_checkpoint(out, "edge-grasp")
     assert meta["training"]["grasp"]["train_targets"] > 0
     planner = make_planner("edge-grasp", out)
-    assert planner.name == "edge-grasp" and planner.provenance()["sha256"] == meta["sha256"]
+    assert planner.name == "edge-grasp" and planner.provenance()["weights_sha256"] == meta["weights_sha256"]
 
 
 def test_giga_hr_trains_and_plans_on_a_60_cubed_grid(small_dataset, tmp_path, sim_cell):

@@ -11,10 +11,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from targo.core.cell import Container, Workspace
 from targo.core.errors import TargoError
 from targo.core.geometry import pose
 from targo.core.options import describe
+from targo.core.workspace import Container, Workspace
 from targo.drivers.registry import all_drivers, driver_options
 from targo.drivers.safety import limits_for
 from targo.protocols.cell_config import SECTION_TYPES, SECTIONS, config_from_table

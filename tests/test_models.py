@@ -9,7 +9,7 @@ import pytest
 import torch
 from conftest import targo
 
-from targo.core.cell import Workspace
+from targo.core.workspace import Workspace
 from targo.models.networks import checkpoints as ck
 from targo.models.networks.convonet import query_grid
 from targo.models.networks.giga import GIGA
@@ -210,9 +210,9 @@ def test_checkpoint_round_trip_and_rejections(tmp_path):
         training={"scenes": 0, "note": "untrained, for tests"},
         metrics={},
     )
-    assert meta["format"] == "targo-checkpoint" and len(meta["sha256"]) == 64
+    assert meta["format"] == "targo-checkpoint" and len(meta["weights_sha256"]) == 64
     back, meta2 = ck.load_model(tmp_path / "giga.pt", "giga")
-    assert meta2["sha256"] == meta["sha256"] and meta2["training"]["note"] == "untrained, for tests"
+    assert meta2["weights_sha256"] == meta["weights_sha256"] and meta2["training"]["note"] == "untrained, for tests"
     assert all(torch.equal(a, b) for a, b in zip(back.state_dict().values(), net.state_dict().values()))
     with pytest.raises(ck.CheckpointError, match="is a giga checkpoint, not vgn"):
         ck.load_checkpoint(tmp_path / "giga.pt", "vgn")
@@ -332,7 +332,7 @@ def test_damaged_checkpoints_are_refused_and_listed_not_fatal(tmp_path):
     p = targo("models", "list", tmp_path, "--json")
     assert p.returncode == 0 and "Traceback" not in p.stderr, p.stderr
     by_name = {r["path"].rsplit("/", 1)[-1]: r for r in json.loads(p.stdout)}
-    assert by_name["giga.pt"]["ok"] and by_name["giga.pt"]["sha256"] == good["sha256"]
+    assert by_name["giga.pt"]["ok"] and by_name["giga.pt"]["weights_sha256"] == good["weights_sha256"]
     assert all(not by_name[f"{n}.pt"]["ok"] for n in ("mixed", "sparse", "nomodel"))
     table = targo("models", "list", tmp_path)
     assert table.returncode == 0 and "Traceback" not in table.stderr

@@ -101,7 +101,7 @@ def test_benchmark_command(tmp_path):
 def test_the_benchmark_in_the_paper_s_0_7_m_cell(tmp_path):
     """--workspace-size 0.7: the sim's workspace grown about its centre; the analytic planner's
     top grasps open at most the gripper's 8 cm and some of them hold."""
-    from targo.core.cell import Workspace
+    from targo.core.workspace import Workspace
     from targo.models.planning.antipodal import AntipodalPlanner
     from targo.protocols.offline_benchmark import benchmark_scene
 

@@ -4,8 +4,8 @@ its collision test rejects what it should."""
 import numpy as np
 import pytest
 
-from targo.core.cell import Workspace
 from targo.core.gripper import PANDA_HAND
+from targo.core.workspace import Workspace
 from targo.drivers.base import Intrinsics, RGBDFrame
 from targo.drivers.sim.objects import catalog
 from targo.drivers.sim.panda import FINGER_JOINTS, HAND_LINK
@@ -166,8 +166,8 @@ def test_a_colliding_grasp_gives_way_to_the_next():
     applies only around grasps kept, and every refusal is counted."""
     from types import SimpleNamespace
 
-    from targo.core.cell import Workspace
     from targo.core.geometry import pose
+    from targo.core.workspace import Workspace
     from targo.models.planning.grasp import Grasp
     from targo.models.planning.learned import collision_free
 

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from targo.core.cell import Workspace
 from targo.core.gripper import PANDA_HAND
+from targo.core.workspace import Workspace
 from targo.models.planning.grid import PlanningGrid, TargetTooLarge, grid_observation, place_grid
 from targo.models.planning.interface import Plan, Planner
 from targo.models.planning.learned import _Run

@@ -282,7 +282,7 @@ def test_a_0_7_m_replay_cell_plans_grasps_the_gripper_can_take(real_cell, tmp_pa
     ones on their 0.3 m grid around the target)."""
     import csv
 
-    from targo.core.cell import Workspace
+    from targo.core.workspace import Workspace
     from targo.drivers.base import RGBDFrame
     from targo.drivers.sim.objects import catalog
     from targo.drivers.sim.world import SimConfig, SimWorld

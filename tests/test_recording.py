@@ -108,7 +108,7 @@ def _views(container):
 
 
 def test_the_blueprint_shows_what_a_reviewer_reads():
-    from targo.core.cell import Workspace
+    from targo.core.workspace import Workspace
     from targo.protocols.recording import blueprint
 
     ws = Workspace().resized(0.7)
@@ -132,7 +132,7 @@ def test_the_blueprint_shows_what_a_reviewer_reads():
 
 
 def test_eye_is_above_and_in_front_of_the_workspace():
-    from targo.core.cell import Workspace
+    from targo.core.workspace import Workspace
     from targo.protocols.recording import review_eye
 
     for ws in (Workspace(), Workspace().resized(0.7)):

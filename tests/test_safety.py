@@ -152,7 +152,7 @@ def test_a_dry_run_sends_nothing_but_tracks_the_pose():
 
 
 def test_default_limits_from_the_cell_and_safety_config():
-    from targo.core.cell import Container, Workspace
+    from targo.core.workspace import Container, Workspace
 
     ws, box = Workspace(), Container()
     home = pose(Rotation.from_euler("x", 180, degrees=True), (0.3, 0.0, 0.5))
@@ -261,7 +261,7 @@ def test_no_nan_inf_negative_or_malformed_number_reaches_the_driver(data):
 def test_every_safety_key_refuses_what_would_switch_its_check_off(key, value):
     """`[safety]` values: NaN, inf, negative, zero, wrong types and shapes are one ConfigError; an accepted
     table gives limits whose every number is finite and positive (so no comparison with it is vacuous)."""
-    from targo.core.cell import Container, Workspace
+    from targo.core.workspace import Container, Workspace
 
     home = pose(Rotation.from_euler("x", 180, degrees=True), (0.3, 0.0, 0.5))
     try:

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from targo.core.cell import Container, Workspace
 from targo.core.errors import ConfigError
+from targo.core.workspace import Container, Workspace
 from targo.protocols.cell_config import load_config, sim_geometry
 
 

@@ -2,6 +2,7 @@
 operations, the completion module, checkpoints, and a simulated trial with --planner targo-net."""
 
 import csv
+import hashlib
 import json
 
 import numpy as np
@@ -200,8 +201,13 @@ def test_run_trial_with_targo_net(tmp_path, rerun_env):
     assert row["planner"] == "targo-net" and row["failure_reason"] != "no grasp", row
     assert "plan" in json.loads(row["stage_timings"])
     # provenance: the row names the weights (path and sha256), and so does the recording
-    sha = ck.load_checkpoint(path)[0]["sha256"]
-    assert json.loads(row["checkpoint"]) == {"path": str(path.resolve()), "sha256": sha}
+    meta = ck.load_checkpoint(path)[0]
+    assert json.loads(row["checkpoint"]) == {
+        "path": str(path.resolve()),
+        "weights_sha256": meta["weights_sha256"],
+        "file_sha256": meta["file_sha256"],
+    }
+    assert meta["file_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()  # what sha256sum prints
     from rerun.chunk import RrdReader
 
     rrd = tmp_path / "logs" / "default" / row["recording"]

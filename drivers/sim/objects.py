@@ -15,8 +15,6 @@ import numpy as np
 
 from targo.core.errors import ConfigError, UnknownNameError
 
-SHAPES = ("box", "cylinder", "prism", "urdf")
-
 
 @dataclass(frozen=True)
 class ObjectSpec:

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from targo.core.cell import Container
 from targo.core.levels import occlusion_level
+from targo.core.workspace import Container
 from targo.drivers.base import FrameTruth
 from targo.drivers.sim.world import SimWorld
 

@@ -18,10 +18,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from targo.core.cell import Container, Workspace
 from targo.core.errors import UnreachableError
 from targo.core.geometry import invert, pose, transform_points
 from targo.core.gripper import GripperGeometry
+from targo.core.workspace import Container, Workspace
 from targo.drivers.base import Intrinsics
 from targo.drivers.sim.camera import (
     TARGO_INTRINSICS,

@@ -39,13 +39,13 @@ import numpy as np
 from filelock import FileLock, Timeout
 from scipy.spatial.transform import Rotation
 
-from targo.core.cell import Workspace
 from targo.core.cluster import ray_map
 from targo.core.errors import StorageError, TargoError, UnknownNameError
 from targo.core.geometry import invert, pose, transform_points
 from targo.core.gripper import GRIPPER_MODELS, GripperGeometry
 from targo.core.levels import occlusion_level
 from targo.core.storage import check_output_folder
+from targo.core.workspace import Workspace
 from targo.drivers.base import RGBDFrame
 from targo.drivers.sim.camera import TARGO_INTRINSICS
 from targo.drivers.sim.hand import FloatingHand, GraspMotion, execute_grasp

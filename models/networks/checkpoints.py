@@ -141,7 +141,7 @@ def save_checkpoint(
     tmp = path.with_name(path.name + ".tmp")
     torch.save({**meta, "state_dict": sd}, tmp)
     os.replace(tmp, path)
-    return meta
+    return _public(meta, path)
 
 
 def _read(path: Path) -> dict:
@@ -192,8 +192,23 @@ def load_checkpoint(path: str | Path, model: str | None = None, config_name: str
     for key in ("training", "metrics"):
         if not isinstance(doc.get(key, {}), dict):
             raise CheckpointError(f"{path}: its {key!r} record is a {type(doc[key]).__name__}, not a table")
-    meta = {k: v for k, v in doc.items() if k != "state_dict"}
-    return meta, sd
+    return _public(doc, path), sd
+
+
+def _public(doc: dict, path: Path) -> dict:
+    """A checkpoint's metadata as callers read it, with one name per hash: `weights_sha256` (of the tensors,
+    what the file stores as "sha256") and `file_sha256` (of the file, what sha256sum prints)."""
+    meta = {k: v for k, v in doc.items() if k not in ("state_dict", "sha256")}
+    return {**meta, "weights_sha256": doc["sha256"], "file_sha256": file_sha256(path)}
+
+
+def file_sha256(path: Path) -> str:
+    """The file's own sha256 (`sha256sum`'s), read in 1 MB blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def load_model(path: str | Path, model: str | None = None, config_name: str | None = None):
@@ -259,7 +274,7 @@ def _load_split_official(folder: Path, model: str):
         "model": model,
         "config_name": "default",
         "source": f"official state dicts (epoch {epoch})",
-        "sha256": weights_sha256(whole),
+        "weights_sha256": weights_sha256(whole),
     }
 
 
@@ -282,7 +297,8 @@ def load_official(path: str | Path, model: str):
         "model": model,
         "config_name": "default",
         "source": "official state dict",
-        "sha256": weights_sha256(sd),
+        "weights_sha256": weights_sha256(sd),
+        "file_sha256": file_sha256(path),
         # the authors trained in the 0.3 m sim cell, on the model's grid
         "grid": {"size": 0.30, "table_z": 0.05, "resolution": MODELS[model].resolution},
     }

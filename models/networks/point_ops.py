@@ -43,9 +43,3 @@ def chamfer_l1(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """PoinTr's CD-L1 per sample: (mean nearest distance a->b + b->a) / 2, Euclidean (not squared)."""
     d = torch.cdist(a, b, compute_mode="donot_use_mm_for_euclid_dist")  # exact: no |a|^2 - 2ab + |b|^2 noise
     return 0.5 * (d.min(dim=2).values.mean(dim=1) + d.min(dim=1).values.mean(dim=1))
-
-
-def chamfer_l2(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Squared-distance Chamfer per sample: mean d^2 a->b + mean d^2 b->a."""
-    d = torch.cdist(a, b, compute_mode="donot_use_mm_for_euclid_dist") ** 2
-    return d.min(dim=2).values.mean(dim=1) + d.min(dim=1).values.mean(dim=1)

@@ -8,9 +8,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from targo.core.cell import Workspace
 from targo.core.geometry import transform_points
 from targo.core.gripper import GripperGeometry
+from targo.core.workspace import Workspace
 from targo.drivers.base import Intrinsics, RGBDFrame
 
 

@@ -266,13 +266,13 @@ class AntipodalPlanner(Planner):
     def _enters_hidden_space(self, run: _Run, T_task_grasp: np.ndarray, margin: float = 0.01) -> bool:
         hidden = run.hidden
         assert hidden is not None  # the caller checked
-        K = hidden.intrinsics
+        intr = hidden.intrinsics
         pts = transform_points(hidden.T_cam_task @ T_task_grasp, finger_points(run.hand)[1])
         z = pts[:, 2]
         ok = z > 0.05
-        u = np.round(pts[ok, 0] / z[ok] * K.fx + K.cx).astype(int)
-        v = np.round(pts[ok, 1] / z[ok] * K.fy + K.cy).astype(int)
-        inside = (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+        u = np.round(pts[ok, 0] / z[ok] * intr.fx + intr.cx).astype(int)
+        v = np.round(pts[ok, 1] / z[ok] * intr.fy + intr.cy).astype(int)
+        inside = (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height)
         gap = z[ok][inside] - hidden.depth[v[inside], u[inside]]
         # within an object's own thickness behind its visible surface: likely that object
         behind = (gap > margin) & (gap < self.cfg.hidden_depth)

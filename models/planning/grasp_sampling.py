@@ -10,7 +10,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial.transform import Rotation
 
-from targo.core.cell import Workspace
+from targo.core.workspace import Workspace
 from targo.models.planning.grasp import Grasp
 
 

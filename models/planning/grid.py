@@ -16,8 +16,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from targo.core.cell import Workspace
+from targo.core.errors import TargoError
 from targo.core.geometry import invert
+from targo.core.workspace import Workspace
 from targo.models.perception.clouds import Observation, object_pixels
 from targo.models.planning.grasp import Grasp
 
@@ -48,7 +49,7 @@ class PlanningGrid:
         return grid if ok else cls()
 
 
-class TargetTooLarge(Exception):
+class TargetTooLarge(TargoError):
     """The target does not fit in the planner's grid (the message says by how much)."""
 
 

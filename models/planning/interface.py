@@ -34,6 +34,13 @@ class Plan:
     occupancy: Callable[[], np.ndarray] | None = None
 
 
+def describe_weights(provenance: dict, digits: int = 12) -> str:
+    """A planner's weights as people read them: "path, weights sha256 0b35694a..." ("" without weights)."""
+    if not provenance:
+        return ""
+    return f"{provenance.get('path', '?')}, weights sha256 {str(provenance.get('weights_sha256', '?'))[:digits]}"
+
+
 class Planner(abc.ABC):
     """A grasp planner on the trial's Observation."""
 
@@ -44,7 +51,8 @@ class Planner(abc.ABC):
         """Plan grasps on the target of `obs` (a `targo.models.perception.clouds.Observation`)."""
 
     def provenance(self) -> dict:
-        """{"path", "sha256"} of the weights behind the grasps; {} for a planner without weights."""
+        """{"path", "weights_sha256", "file_sha256"} of the weights behind the grasps (the tensors' hash and
+        the file's); {} for a planner without weights."""
         return {}
 
     def trained_hand(self) -> str | None:

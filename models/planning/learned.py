@@ -157,8 +157,13 @@ class NetworkPlanner(Planner):
         self.net, self.meta = net, meta
 
     def provenance(self) -> dict:
-        """The weights behind the grasps: {"path", "sha256"} (the path `make_planner` loaded them from)."""
-        return {"path": str(self.meta.get("path", "")), "sha256": str(self.meta.get("sha256", ""))}
+        """The weights behind the grasps: {"path", "weights_sha256", "file_sha256"} (the path `make_planner`
+        loaded them from; an official folder of state dicts has no one file to hash)."""
+        return {
+            "path": str(self.meta.get("path", "")),
+            "weights_sha256": str(self.meta.get("weights_sha256", "")),
+            "file_sha256": str(self.meta.get("file_sha256", "")),
+        }
 
     def trained_hand(self) -> str | None:
         """The hand of the data the weights were trained on: the newest training record's `gripper`, else the

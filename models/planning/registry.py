@@ -152,11 +152,12 @@ def default_planner() -> tuple[Planner, str, str | None]:
 
 
 def describe(name: str, planner: Planner) -> str:
-    """One line naming a planner and the weights it runs: "targo-net (checkpoints/x.pt, sha256 0b35694a)"."""
+    """One line naming a planner and the weights it runs: "targo-net (checkpoints/x.pt, weights sha256
+    0b35694a)"."""
     prov = planner.provenance()
     if not prov:
         return f"{name} (no weights)"
     path = Path(prov["path"])
     if path.is_relative_to(Path.cwd()):
         path = path.relative_to(Path.cwd())
-    return f"{name} ({path}, sha256 {prov['sha256'][:12]})"
+    return f"{name} ({path}, weights sha256 {str(prov.get('weights_sha256', '?'))[:12]})"
