@@ -1,5 +1,7 @@
-"""The manual's tables that mirror the code, written from it: `python -m targo.doc_tables` rewrites them in
-docs/, `--check` says which differ (and exits 1). Each sits between `<!-- NAME -->` and `<!-- /NAME -->`."""
+"""The README's and the manual's tables that mirror the code or a result file, written from it: `python -m
+targo.doc_tables` rewrites them in README.md and docs/, `--check` says which differ (and exits 1). Each sits
+between `<!-- NAME -->` and `<!-- /NAME -->`, so a new measurement is a new result file and this command,
+never a hand edit."""
 
 from __future__ import annotations
 
@@ -121,7 +123,79 @@ def protocol_markdown(result: str, baseline: str) -> Callable[[], str]:
     return make
 
 
+README_NAMES = {"antipodal": "antipodal (analytic)", "vgn": "VGN", "giga": "GIGA", "targo-net": "**TARGO-Net lite**"}
+SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def p_value(p: float) -> str:
+    """A p-value as the manual writes it: two digits, and a power of ten below 0.001 (6.6·10⁻⁵)."""
+    if p >= 0.001:
+        return f"{p:.2g}"
+    mantissa, exponent = f"{p:.1e}".split("e")
+    return f"{mantissa}·10{str(int(exponent)).translate(SUPERSCRIPT)}"
+
+
+def points(x: float) -> str:
+    """A difference of rates in points, signed, with a true minus sign."""
+    return f"{100 * x:+.1f}".replace("-", "−")
+
+
+def difference(c: dict) -> str:
+    """A paired comparison: points with the 95% interval and McNemar's p."""
+    lo, hi = c["difference_ci95"]
+    return f"{points(c['difference'])} ({points(lo)}, {points(hi)}), p = {p_value(c['mcnemar_p'])}"
+
+
+def balanced_markdown(result: str) -> Callable[[], str]:
+    """The README's balanced-set table: GSR per level, the decline over the bins, TARGO-Net against each."""
+
+    def make() -> str:
+        doc = json.loads((RESULTS / result).read_text())
+        lines = [
+            "| planner | easy | medium | hard | all | bin [0, 0.1) → [0.8, 0.9) | TARGO-Net − planner at hard |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for name, res in doc["planners"].items():
+            cells = [res["levels"][lv] for lv in ("easy", "medium", "hard")] + [res["all"]]
+            rates = [f"{c['successes']}/{c['trials']} ({100 * c['gsr']:.1f}%)" for c in cells]
+            first, last = res["bins"]["[0.0, 0.1)"]["gsr"], res["bins"]["[0.8, 0.9)"]["gsr"]
+            vs = doc["comparisons"]["against"].get(name, {}).get("hard")
+            row = [README_NAMES.get(name, name), *rates, f"{100 * first:.0f}% → {100 * last:.0f}%"]
+            lines.append("| " + " | ".join([*row, difference(vs) if vs else "—"]) + " |")
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
+def protocol50_markdown(result: str) -> Callable[[], str]:
+    """The README's sim-protocol table: successes per level, TARGO-Net against each at hard and overall."""
+
+    def make() -> str:
+        doc = json.loads((RESULTS / result).read_text())
+        n = 3 * doc["trials_per_level"]
+        lines = [
+            f"| planner | easy | medium | hard | all | TARGO-Net − planner at hard | over all {n} |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for name, levels in doc["planners"].items():
+            cells = [levels[lv] for lv in ("easy", "medium", "hard")]
+            counts = [f"{c['successes']}/{c['trials']}" for c in cells]
+            total = f"{sum(c['successes'] for c in cells)}/{sum(c['trials'] for c in cells)}"
+            vs = doc["comparisons"]["against"].get(name)
+            against = (
+                [difference(vs["hard"]), f"{points(vs['all']['difference'])}, p = {p_value(vs['all']['mcnemar_p'])}"]
+                if vs
+                else ["—", "—"]
+            )
+            lines.append("| " + " | ".join([README_NAMES.get(name, name), *counts, total, *against]) + " |")
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
 TABLES: dict[str, Callable[[], str]] = {
+    "readme-balanced": balanced_markdown("offline_balanced_per-bin-50_2026-12-24_giga-vgn-seed-5.json"),
+    "readme-protocol-50": protocol50_markdown("sim_protocol_50_0.3m_2026-12-24_giga-vgn-seed-5.json"),
     "protocol-0.7m-ur5e": protocol_markdown(
         "sim_protocol_30_0.7m_ur5e_2026-12-25.json", "sim_protocol_30_0.7m_panda_targo-net_2026-12-25.json"
     ),
@@ -159,9 +233,9 @@ def stale(text: str) -> tuple[str, list[str]]:
 
 def main(argv: list[str]) -> int:
     check = "--check" in argv
-    root = Path(__file__).resolve().parent.parent / "docs"
+    root = Path(__file__).resolve().parent.parent
     bad = []
-    for path in sorted(root.glob("*.md")):
+    for path in [root / "README.md", *sorted((root / "docs").glob("*.md"))]:
         text, changed = stale(path.read_text())
         if changed:
             bad += [f"{path.name}: {name}" for name in changed]

@@ -28,11 +28,12 @@ def test_every_relative_link_resolves():
 
 
 def test_the_tables_that_mirror_the_code_are_the_code():
-    for page in (ROOT / "docs").glob("*.md"):
+    """Every generated table of the README and the manual is what the code and the result files give now."""
+    for page in [ROOT / "README.md", *(ROOT / "docs").glob("*.md")]:
         text = page.read_text()
         fresh, changed = doc_tables.stale(text)
         assert not changed, f"{page.name}: {changed} differ from the code; run python -m targo.doc_tables"
-    found = "".join(p.read_text() for p in PAGES)
+    found = "".join(p.read_text() for p in [*PAGES, ROOT / "README.md"])
     for name in doc_tables.TABLES:
         assert f"<!-- {name} -->" in found, name
 
