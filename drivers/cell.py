@@ -64,6 +64,12 @@ class Cell:
             raise ValueError(f"cell {self.name!r} has no camera pose (no eye-to-hand calibration)")
         return invert(self.workspace.T_base_task) @ self.T_base_cam
 
+    @property
+    def commands(self) -> list:
+        """Every arm command the limits let through: sent, or in a dry run recorded instead."""
+        assert isinstance(self.arm, SafeArm)  # __post_init__ made it one
+        return self.arm.commands
+
     def connect(self) -> None:
         for d in (self.camera, self.arm, self.gripper):
             d.connect()

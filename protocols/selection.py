@@ -96,18 +96,26 @@ def write_prompt_grid(path: Path, rgb: np.ndarray, step: int = 50) -> Path:
     return path
 
 
-def select_target(cell, frame, prompt: Prompt, segmenter) -> Selection:
-    """Segment the prompted object and estimate its occlusion (needs the camera pose: sim or calibrated)."""
-
+def segment_target(cell, frame, prompt: Prompt, segmenter) -> MaskResult:
+    """The prompted object's mask; where the camera pose is known, only pixels on objects in the workspace
+    (not the table, not the background) may be prompted and grown into."""
     H, W = frame.depth.shape
     prompt.check(W, H)
     allowed = None
     if cell.T_base_cam is not None:
         allowed = object_pixels(task_points(frame.depth, frame.intrinsics, cell.T_task_cam), cell.workspace)
-    result = segmenter.segment(frame, prompt, allowed)
-    estimate = None
-    if cell.T_base_cam is not None:
-        estimate = estimate_occlusion(frame.depth, frame.intrinsics, cell.T_task_cam, result.mask, cell.workspace)
+    return segmenter.segment(frame, prompt, allowed)
+
+
+def target_occlusion(cell, frame, mask: np.ndarray) -> OcclusionEstimate:
+    """The masked target's occlusion estimated from the camera alone (needs the camera pose)."""
+    return estimate_occlusion(frame.depth, frame.intrinsics, cell.T_task_cam, mask, cell.workspace)
+
+
+def select_target(cell, frame, prompt: Prompt, segmenter) -> Selection:
+    """Segment the prompted object and estimate its occlusion (needs the camera pose: sim or calibrated)."""
+    result = segment_target(cell, frame, prompt, segmenter)
+    estimate = target_occlusion(cell, frame, result.mask) if cell.T_base_cam is not None else None
     exact = None
     if cell.sim is not None and frame.truth is not None:
         truth = SimTruth(cell.sim)

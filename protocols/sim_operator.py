@@ -31,6 +31,11 @@ class SimOperator(Operator):
                 "gripper drivers for a real cell"
             )
 
+    def begin(self, cell, seed):
+        """The world reset to the trial's seed (its own stream for the depth noise): a sim trial depends on
+        its seed alone."""
+        cell.sim.reset(seed=[seed, 1])
+
     def set_up_scene(self, cell, level, rng):
         self.check_cell(cell)
         setup = draw_scene(cell.sim, self.objects, rng, level or (0.0, 0.9))

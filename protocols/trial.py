@@ -34,9 +34,7 @@ from targo.core.levels import level_range
 from targo.core.teardown import best_effort
 from targo.drivers.base import GraspState, Motion
 from targo.drivers.cell import Cell
-from targo.drivers.safety import SafeArm
-from targo.models.perception.clouds import fuse_frames, object_pixels, observe, task_points
-from targo.models.perception.occlusion import estimate_occlusion
+from targo.models.perception.clouds import fuse_frames, observe
 from targo.models.perception.segmentation import Prompt, Segmenter
 from targo.models.planning.grasp import Grasp
 from targo.models.planning.interface import Plan, Planner, describe_weights
@@ -44,6 +42,7 @@ from targo.models.planning.validation import checked_plan
 from targo.protocols.cell_config import MotionSection, PerceptionSection
 from targo.protocols.recording import TrialObserver, TrialRecording
 from targo.protocols.scenes import SceneSetupError
+from targo.protocols.selection import segment_target, target_occlusion
 from targo.protocols.tracker import TrialRow
 
 log = logging.getLogger(__name__)
@@ -123,6 +122,10 @@ class GraspReview:
 class Operator:
     """The person at the cell (or the simulator standing in for them)."""
 
+    def begin(self, cell: Cell, seed: int) -> None:
+        """Before the trial's first stage (the sim's operator resets the world to the trial's seed, so a sim
+        trial depends on its seed alone)."""
+
     def set_up_scene(self, cell: Cell, level: tuple[float, float] | None, rng: np.random.Generator) -> SceneInfo:
         raise NotImplementedError
 
@@ -185,6 +188,7 @@ class _Stages:
             yield
         finally:
             self.timings[name] = round(self.timings.get(name, 0.0) + time.perf_counter() - t, 4)
+            self.recording.set_stage(name)  # what is logged next lands at the stage's end
         check_stop()
 
 
@@ -266,8 +270,7 @@ def run_trial(
 
     if cell.T_base_cam is None:  # the callers check first (ready_to_move); a trial cannot see without it
         raise NotReadyError(f"cell {cell.name!r} has no camera pose: calibrate it (eye-to-hand) first")
-    if cell.sim is not None:
-        cell.sim.reset(seed=[seed, 1])  # a sim trial depends on its seed alone (own stream for noise)
+    operator.begin(cell, seed)
     trial = _Trial(cell, operator, planner, segmenter, opts, trial_id, seed, recording_path)
     try:
         trial.set_up()
@@ -381,7 +384,6 @@ class _Trial:
         with stage("capture"):
             self.frame = fuse_frames([cell.camera.capture() for _ in range(self.opts.perception.frames)])
         frame = self.frame
-        rec.set_stage("capture")
         rec.frame(frame.rgb, frame.depth)
         for _ in range(self.opts.reprompts + 1):
             answer = self._select(frame)
@@ -395,19 +397,16 @@ class _Trial:
         cell, rec, stage, row = self.cell, self.rec, self.stage, self.row
         with stage("prompt"):
             prompt = self.operator.prompt(cell, frame)
-        rec.set_stage("prompt")
         rec.prompt(point=prompt.point, box=prompt.box)
         self.T_task_cam = cell.T_task_cam
         with stage("segment"):
-            allowed = object_pixels(task_points(frame.depth, frame.intrinsics, self.T_task_cam), cell.workspace)
-            result = self.segmenter.segment(frame, prompt, allowed)
+            result = segment_target(cell, frame, prompt, self.segmenter)
             self.mask, self.mask_score = result.mask, float(result.score)
         iou = self.operator.mask_iou(frame, self.mask)
         row.mask_iou = round(iou, 4) if iou is not None else None
-        rec.set_stage("segment")
         rec.mask(self.mask, self.scene.target)
         with stage("occlusion"):
-            estimate = estimate_occlusion(frame.depth, frame.intrinsics, self.T_task_cam, self.mask, cell.workspace)
+            estimate = target_occlusion(cell, frame, self.mask)
         row.occlusion_estimate = round(estimate.level, 4)
         self.estimate = estimate.level
         rec.summary(estimated_OL=f"{estimate.level:.3f}")
@@ -436,18 +435,15 @@ class _Trial:
                 isolated=self.opts.perception.drop_isolated,
                 hand=self.cell.gripper.geometry,
             )
-        rec.set_stage("perceive")
         rec.clouds(obs.scene_cloud, obs.target_cloud)
         with self.stage("plan"):
             plan = self.plan_result = checked_plan(self.planner, obs)
             self.grasps = grasps = plan.grasps
-            if plan.T_task_grid is not None and plan.grid_size:
-                rec.set_stage("plan")
-                rec.planning_grid(plan.T_task_grid, plan.grid_size)
-            if not grasps:
-                raise NoGraspError("no grasp")
-            chosen, waypoints = choose_executable(self.cell, grasps, self.opts.motion)
-        rec.set_stage("plan")
+            chosen, waypoints = choose_executable(self.cell, grasps, self.opts.motion) if grasps else (None, None)
+        if plan.T_task_grid is not None and plan.grid_size:
+            rec.planning_grid(plan.T_task_grid, plan.grid_size)
+        if not grasps:
+            raise NoGraspError("no grasp")
         rec.summary(
             grasps=len(grasps),
             chosen=f"score {chosen.score:.2f}, width {100 * chosen.width:.1f} cm" if chosen else "none reachable",
@@ -500,7 +496,6 @@ class _Trial:
                     if not or_joint:
                         raise
                     arm.move_joint_to(T, self.opts.motion.joint_speed / 2)
-        self.rec.set_stage(name)
         self.rec.tcp(arm.trace or [T[:3, 3]])
         self.rec.gripper(arm.tcp_pose(), self.cell.gripper.width())
 
@@ -525,7 +520,6 @@ class _Trial:
         arm.trace = []
         with self.stage("home"):
             arm.home(opts.joint_speed)
-        self.rec.set_stage("home")
         self.rec.tcp(arm.trace)
 
     def judge(self) -> None:
@@ -533,12 +527,10 @@ class _Trial:
         row, rec = self.row, self.rec
         if self.cell.dry_run:  # nothing moved: there is nothing to judge
             row.outcome, row.failure_reason = "dry-run", ""
-            sent = len(self.cell.arm.commands) if isinstance(self.cell.arm, SafeArm) else 0
-            rec.event("judge", f"dry run: {sent} arm commands checked and recorded, none sent")
+            rec.event("judge", f"dry run: {len(self.cell.commands)} arm commands checked and recorded, none sent")
             return
         with self.stage("judge"):
             verdict = self.operator.judge(self.cell, self.grasp_state)
-        rec.set_stage("judge")
         rec.objects(self.operator.truth(self.cell), self.scene.target)
         row.outcome, row.failure_reason = ("success" if verdict.success else "failure"), verdict.reason
 

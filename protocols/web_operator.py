@@ -70,6 +70,10 @@ class WebOperator(Operator):
         self.frame = None
         self.mask: np.ndarray | None = None
 
+    def begin(self, cell, seed):
+        if self.sim is not None:
+            self.sim.begin(cell, seed)
+
     def set_up_scene(self, cell, level, rng):
         if self.sim is not None:
             self.console.say("the simulator sets the scene")

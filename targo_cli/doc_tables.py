@@ -18,6 +18,7 @@ from targo.core.gripper import GRIPPER_MODELS
 from targo.core.options import describe
 from targo.drivers.ur_kinematics import UR_MODELS
 from targo.exit_codes import codes_markdown
+from targo.models.planning import registry as planners
 from targo.protocols.cell_config import SECTION_TYPES
 from targo.protocols.tracker import columns_markdown
 
@@ -32,10 +33,8 @@ def sections_markdown() -> str:
 
 def planner_line() -> str:
     """The planner line a run without --planner prints first (the shipped default and its weights)."""
-    from targo.models.planning.registry import default_planner, describe
-
-    planner, name, _ = default_planner()
-    return f"    planner: {describe(name, planner)}\n"
+    planner, name, _ = planners.default_planner()
+    return f"    planner: {planners.describe(name, planner)}\n"
 
 
 def grippers_markdown() -> str:

@@ -256,7 +256,7 @@ def test_giga_hr_trains_and_plans_on_a_60_cubed_grid(small_dataset, tmp_path, si
     data = GraspSamples(root, "giga-hr", 0.5)
     sid = data.train[0]
     assert data.inputs(sid)["grid"].shape == (60, 60, 60)
-    assert np.array_equal(data.inputs(sid)["grid"], scene_grid(root, sid, 60).astype(np.float32))
+    assert np.array_equal(data.inputs(sid)["grid"], scene_grid(root, sid, 60).astype(np.float16))
     out = tmp_path / "giga-hr.pt"
     train("grasp", root, out, model="giga-hr", cfg=TrainConfig(epochs=1, batch=2, max_steps=1, val_fraction=0.5))
     meta, _ = ck.load_checkpoint(out, "giga-hr")

@@ -233,7 +233,9 @@ class GraspSamples:
         grid = a["grid"]
         if grid.shape[0] != self.grid_resolution:
             grid = scene_grid(self.root, scene_id, self.grid_resolution)
-        out = {"grid": grid.astype(np.float32)}
+        # kept as float16 (a TSDF in [-1, 1] needs no more; the networks read it as float32): a round's
+        # 20k targets hold 2.6 GB of 40^3 grids, 8.6 GB of GIGA-HR's 60^3 ones, half of float32's
+        out = {"grid": grid.astype(np.float16)}
         if "occupancy" in self.reads:
             occ = read_occupancy(self.root, scene_id)
             if occ is None:

@@ -63,7 +63,7 @@ class GIGA(nn.Module):
         """Training: the grasp decoders at the labelled points `pos` of each scene's TSDF; GIGA (not GIGA-Aff)
         adds the occupancy BCE at `occupancy_points` of the scene's samples (the first ones when `rng` is
         None, for a validation that does not change)."""
-        grid = torch.from_numpy(np.stack([i["grid"] for i in ins])).to(device)
+        grid = torch.from_numpy(np.stack([i["grid"] for i in ins])).to(device).float()
         if self.decoder_tsdf is None:
             return TrainStep(*self(grid, pos))
         picks = [

@@ -55,7 +55,7 @@ class VGN(nn.Module):
     ) -> TrainStep:
         """Training: the dense volumes of each scene's TSDF (`ins[i]["grid"]`), read at the labelled voxels
         `pos` (normalised; a grasp at voxel i sits at i * voxel)."""
-        grid = torch.from_numpy(np.stack([i["grid"] for i in ins])).to(device)
+        grid = torch.from_numpy(np.stack([i["grid"] for i in ins])).to(device).float()
         q, r_, w = self(grid)
         R = grid.shape[-1]
         idx = ((pos + 0.5) * R).round().long().clamp(0, R - 1)
