@@ -23,7 +23,7 @@ demo: $(STAMP)
 	$(VENV)/bin/targo protocol report --protocol demo
 
 # ruff's lint rules and its formatter (pyproject [tool.ruff]), then mypy on every package with check_untyped_defs
-# (pyproject [tool.mypy]); the layer contract is a test (tests/test_layers.py)
+# (pyproject [tool.mypy]); the layer contract is a test (tests/repository/test_layers.py)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .

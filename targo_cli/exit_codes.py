@@ -38,7 +38,7 @@ ERROR_CODES: tuple[tuple[type[TargoError], int], ...] = (
 )
 
 
-# What each code means, for the manual's table (`tests/test_docs.py` keeps the two equal).
+# What each code means, for the manual's table (`tests/repository/test_docs.py` keeps the two equal).
 CODE_DOCS: tuple[tuple[int, str], ...] = (
     (OK, "done"),
     (QUIT, "the operator quit at a prompt (`targo select`)"),

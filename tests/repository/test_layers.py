@@ -13,7 +13,9 @@ import graphlib
 import tomllib
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from conftest import REPO as REPO_ROOT
+
+ROOT = REPO_ROOT
 
 # A package may import its own modules and those of a lower rank; equal ranks are independent siblings.
 RANKS = {

@@ -11,8 +11,9 @@ from pathlib import Path
 
 import pytest
 from conftest import REPO
+from conftest import REPO as REPO_ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO_ROOT
 SHIPPED = sorted(p.name for p in (ROOT / "checkpoints").glob("*.pt") if not p.name.endswith(".resume.pt"))
 
 

@@ -8,9 +8,10 @@ import shutil
 import textwrap
 from pathlib import Path
 
+from conftest import REPO as REPO_ROOT
 from conftest import targo
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "replay-0.7"
+EXAMPLE = REPO_ROOT / "examples" / "replay-0.7"
 
 
 def _cell(tmp_path, **changes) -> Path:

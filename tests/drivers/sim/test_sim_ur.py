@@ -2,10 +2,9 @@
 rehearsal arm and the ur-rtde pre-checks use, `[gripper] model` its hand from the same geometry the planners
 read; the Panda stays the 0.3 m cell's default; the 0.7 m layout calibrates with the UR."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from conftest import REPO as REPO_ROOT
 
 from targo.calibration.board import BoardSpec
 from targo.calibration.calibrate import plan_calibration
@@ -16,7 +15,7 @@ from targo.core.gripper import GRIPPER_MODELS, PANDA_HAND
 from targo.drivers.ur_kinematics import UR_MODELS, forward
 from targo.protocols.cell_config import build_cell, load_config
 
-EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+EXAMPLES = REPO_ROOT / "examples"
 
 
 def _cell(tmp_path, arm: str, gripper: str = "", size: float = 0.7):

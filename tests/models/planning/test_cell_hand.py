@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from test_planner import _box_surface, _synthetic_obs
+from scenes import box_surface, synthetic_obs
 
 from targo.core.errors import ConfigError
 from targo.core.geometry import pose
@@ -77,10 +77,10 @@ def test_the_collision_check_reads_the_hand():
 
 
 def test_the_antipodal_planner_plans_for_the_hand():
-    target = _box_surface((0.15, 0.15, 0.09), (0.10, 0.10, 0.08))  # 10 cm a side: wider than a Panda opens
-    panda = AntipodalPlanner().plan(_synthetic_obs(target, target))
+    target = box_surface((0.15, 0.15, 0.09), (0.10, 0.10, 0.08))  # 10 cm a side: wider than a Panda opens
+    panda = AntipodalPlanner().plan(synthetic_obs(target, target))
     assert not panda.grasps and panda.rejections.get("too wide", 0) > 0
-    obs = replace(_synthetic_obs(target, target), hand=F140)
+    obs = replace(synthetic_obs(target, target), hand=F140)
     wide = AntipodalPlanner().plan(obs)
     assert wide.grasps and wide.grasps[0].width == pytest.approx(0.10, abs=0.01)
     # the fingertips reach no further than the 2F-140's fingers below the TCP

@@ -3,11 +3,12 @@ the code's, and the repository names no document a reader of it cannot open."""
 
 import re
 import subprocess
-from pathlib import Path
+
+from conftest import REPO as REPO_ROOT
 
 from targo import doc_tables
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = REPO_ROOT
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 
 
@@ -54,7 +55,7 @@ def test_no_file_cites_an_outside_document_or_a_numbered_round_of_work():
     for name in files:
         path = ROOT / name
         if (
-            name == "tests/test_docs.py"
+            name == "tests/repository/test_docs.py"
             or name == "CHANGELOG.md"
             or path.suffix not in {".py", ".md", ".toml", ".sh", ".txt", ""}
         ):

@@ -6,10 +6,10 @@ be checked with the arm and the gripper off."""
 import json
 import resource
 import zipfile
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import REPO as REPO_ROOT
 from conftest import targo
 
 from targo.core.errors import ConfigError
@@ -68,7 +68,7 @@ def test_a_frame_without_depth_says_so(hole):
 def test_select_opens_only_the_camera(tmp_path):
     # the replay example's frames with a gripper nobody serves: select still checks the prompt
     cell = tmp_path / "cell.toml"
-    root = Path(__file__).resolve().parents[1] / "examples"
+    root = REPO_ROOT / "examples"
     scene = json.loads((root / "replay-0.7" / "scene.json").read_text())
     x, y = scene["click"]
     cell.write_text(

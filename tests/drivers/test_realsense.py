@@ -6,16 +6,16 @@ import importlib
 import json
 import os
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import REPO as REPO_ROOT
 from conftest import targo
 
 from targo.core.errors import CameraTimeout, ConfigError, DriverError
 from targo.drivers.context import DriverContext
 
-FAKES = Path(__file__).parent / "fakes"
+FAKES = REPO_ROOT / "tests" / "fakes"
 
 
 @pytest.fixture

@@ -3,18 +3,17 @@ its collision test rejects what it should."""
 
 import numpy as np
 import pytest
+from scenes import box_surface, plan_scene, synthetic_obs
 
 from targo.core.gripper import PANDA_HAND
 from targo.core.workspace import Workspace
-from targo.drivers.base import Intrinsics, RGBDFrame
+from targo.drivers.base import RGBDFrame
 from targo.drivers.sim.objects import catalog
 from targo.drivers.sim.panda import FINGER_JOINTS, HAND_LINK
-from targo.models.perception.clouds import Observation, object_pixels, observe, task_points
-from targo.models.perception.segmentation import Prompt, RegionGrowSegmenter, operator_click
+from targo.models.perception.clouds import observe
 from targo.models.planning.antipodal import AntipodalPlanner
 from targo.models.planning.grasp import gripper_boxes, points_in_boxes
 from targo.protocols.cell_config import MotionSection
-from targo.protocols.scenes import draw_scene
 from targo.protocols.trial import choose_executable
 
 
@@ -39,19 +38,6 @@ def _penetration(world, T_base_tcp):
         world.p.removeState(state)
 
 
-def _plan_scene(cell, seed):
-    world = cell.sim
-    world.reset(seed=[seed, 1])
-    cell.arm.home()
-    setup = draw_scene(world, catalog(), np.random.default_rng(seed), (0.0, 0.9))
-    frame = cell.camera.capture()
-    allowed = object_pixels(task_points(frame.depth, frame.intrinsics, cell.T_task_cam), cell.workspace)
-    prompt = Prompt(point=operator_click(frame.truth.segmentation == setup.target_uid))
-    mask = RegionGrowSegmenter().segment(frame, prompt, allowed).mask
-    obs = observe(frame, cell.T_task_cam, cell.workspace, mask, hand=cell.gripper.geometry)
-    return world, obs, AntipodalPlanner().plan(obs).grasps
-
-
 def test_chosen_grasps_are_collision_free_in_the_true_scene(sim_cell):
     """Over a dozen seeded packed scenes: every grasp the runner would execute leaves the open gripper, at the
     pre-grasp and at the grasp, clear of every object and the table (PyBullet's exact geometry)."""
@@ -59,7 +45,7 @@ def test_chosen_grasps_are_collision_free_in_the_true_scene(sim_cell):
 
     checked = 0
     for seed in range(1, 13):
-        world, obs, grasps = _plan_scene(sim_cell, seed)
+        world, obs, grasps = plan_scene(sim_cell, seed)
         chosen, waypoints = choose_executable(sim_cell, grasps, MotionSection())
         if chosen is None:
             continue
@@ -73,28 +59,9 @@ def test_chosen_grasps_are_collision_free_in_the_true_scene(sim_cell):
     assert checked >= 8, f"only {checked} of 12 scenes had an executable grasp"
 
 
-def _synthetic_obs(target_pts, scene_pts):
-    ws = Workspace()
-    frame = RGBDFrame(np.zeros((4, 4, 3), np.uint8), np.zeros((4, 4), np.float32), Intrinsics(4, 4, 1, 1, 2, 2), 0.0)
-    empty = np.zeros((4, 4), bool)
-    return Observation(frame, np.eye(4), ws, np.zeros((4, 4, 3)), empty, empty, scene_pts, target_pts, PANDA_HAND)
-
-
-def _box_surface(centre, size, step=0.003):
-    """Points on the visible top and -y face of an upright box (a side camera's view)."""
-    cx, cy, cz = centre
-    sx, sy, sz = size
-    xs = np.arange(cx - sx / 2, cx + sx / 2 + 1e-9, step)
-    ys = np.arange(cy - sy / 2, cy + sy / 2 + 1e-9, step)
-    zs = np.arange(cz - sz / 2, cz + sz / 2 + 1e-9, step)
-    top = np.array([[x, y, cz + sz / 2] for x in xs for y in ys])
-    front = np.array([[x, cy - sy / 2, z] for x in xs for z in zs])
-    return np.concatenate([top, front])
-
-
 def test_grasp_on_a_lone_box_closes_across_its_narrow_side():
-    target = _box_surface((0.15, 0.15, 0.09), (0.04, 0.10, 0.08))
-    grasps = AntipodalPlanner().plan(_synthetic_obs(target, target)).grasps
+    target = box_surface((0.15, 0.15, 0.09), (0.04, 0.10, 0.08))
+    grasps = AntipodalPlanner().plan(synthetic_obs(target, target)).grasps
     assert grasps
     best = grasps[0]
     closing = best.T_task_grasp[:3, 1]
@@ -104,8 +71,8 @@ def test_grasp_on_a_lone_box_closes_across_its_narrow_side():
 
 
 def test_a_neighbour_where_the_fingers_go_is_avoided():
-    target = _box_surface((0.15, 0.15, 0.09), (0.04, 0.04, 0.08))
-    alone = AntipodalPlanner().plan(_synthetic_obs(target, target)).grasps
+    target = box_surface((0.15, 0.15, 0.09), (0.04, 0.04, 0.08))
+    alone = AntipodalPlanner().plan(synthetic_obs(target, target)).grasps
     # tall walls on both x sides, 2 cm away: closing along x would put a finger inside them
     wall = np.array(
         [
@@ -116,7 +83,7 @@ def test_a_neighbour_where_the_fingers_go_is_avoided():
         ]
     )
     scene = np.concatenate([target, wall])
-    crowded = AntipodalPlanner().plan(_synthetic_obs(target, scene)).grasps
+    crowded = AntipodalPlanner().plan(synthetic_obs(target, scene)).grasps
     assert any(abs(g.T_task_grasp[0, 1]) > 0.9 for g in alone)
     for g in crowded:
         assert abs(g.T_task_grasp[0, 1]) < 0.9, "a grasp closing along x would put a finger in the wall"
@@ -127,9 +94,9 @@ def test_a_neighbour_where_the_fingers_go_is_avoided():
 
 
 def test_no_grasp_for_a_target_wider_than_the_gripper():
-    target = _box_surface((0.15, 0.15, 0.09), (0.10, 0.10, 0.08))
+    target = box_surface((0.15, 0.15, 0.09), (0.10, 0.10, 0.08))
     planner = AntipodalPlanner()
-    plan = planner.plan(_synthetic_obs(target, target))
+    plan = planner.plan(synthetic_obs(target, target))
     assert plan.grasps == [] and plan.rejections.get("too wide", 0) > 0
 
 
@@ -203,7 +170,7 @@ def test_every_planner_implements_the_interface_and_a_plan_carries_its_record(si
     for target, _ in PLANNERS.values():
         module, _, attr = target.partition(":")
         assert issubclass(getattr(importlib.import_module(module), attr), Planner), target
-    _, obs, _ = _plan_scene(sim_cell, 1)
+    _, obs, _ = plan_scene(sim_cell, 1)
     plan = TargoNetPlanner(ck.build("targo-net", "lite").eval(), {}).plan(obs)
     assert isinstance(plan, Plan) and plan.completed is not None and plan.completed.shape[1] == 3
     assert {"completion", "encoder", "decoders"} <= set(plan.timings)

@@ -4,8 +4,8 @@ invariant, and the planner's edges make the grasps the edge representation defin
 import numpy as np
 import pytest
 import torch
+from scenes import plan_scene
 from scipy.spatial.transform import Rotation
-from test_planner import _plan_scene
 
 from targo.core.gripper import GRIPPER_MODELS, PANDA_HAND
 from targo.models.networks.checkpoints import CheckpointError, load_official
@@ -263,7 +263,7 @@ def test_giga_hr_trains_and_plans_on_a_60_cubed_grid(small_dataset, tmp_path, si
     assert meta["grid"]["resolution"] == 60
     planner = make_planner("giga-hr", out)
     assert planner.name == "giga-hr" and planner.grid.resolution == 60
-    _, obs, _ = _plan_scene(sim_cell, 1)
+    _, obs, _ = plan_scene(sim_cell, 1)
     assert planner.plan(obs).occupancy().shape == (60, 60, 60)
     ck.save_checkpoint(tmp_path / "giga.pt", "giga", ck.build("giga").state_dict())
     assert make_planner("giga", tmp_path / "giga.pt").grid.resolution == 40  # GIGA keeps its 40^3

@@ -258,7 +258,7 @@ def test_targo_net_without_shape_completion_trains_and_plans_on_the_observed_tar
     """The paper's w/o SC ablation (`--config lite-no-sc`): no completion module in the network or the file,
     the training reads the target's observed points where lite reads its complete surface, and the planner
     plans on the observed points and completes nothing."""
-    from test_planner import _plan_scene
+    from scenes import plan_scene
 
     from targo.models.learning.train_cache import target_arrays
     from targo.models.learning.training import GraspSamples, TrainConfig, train
@@ -280,6 +280,6 @@ def test_targo_net_without_shape_completion_trains_and_plans_on_the_observed_tar
     assert meta["training"]["grasp"]["train_targets"] > 0
     with pytest.raises(Exception, match="no shape completion"):
         train("completion", root, tmp_path / "c.pt", model="targo-net", config_name="lite-no-sc", cfg=cfg)
-    _, obs, _ = _plan_scene(sim_cell, 1)
+    _, obs, _ = plan_scene(sim_cell, 1)
     plan = make_planner("targo-net", out).plan(obs)
     assert plan.completed is None

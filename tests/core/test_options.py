@@ -4,10 +4,10 @@ line naming the key, nothing is coerced silently, and the manual's table is the 
 import dataclasses
 import math
 import re
-from pathlib import Path
 from typing import Literal
 
 import pytest
+from conftest import REPO as REPO_ROOT
 from conftest import targo
 
 from targo.core.errors import ConfigError
@@ -15,7 +15,7 @@ from targo.core.options import describe, option, parse_options
 from targo.drivers import registry
 from targo.drivers.context import DriverContext
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO_ROOT
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

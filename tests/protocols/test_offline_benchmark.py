@@ -5,6 +5,7 @@ import os
 
 import numpy as np
 import pytest
+from conftest import REPO as REPO_ROOT
 from conftest import targo
 
 from targo.protocols.offline_benchmark import completion_metrics
@@ -261,9 +262,8 @@ def test_depth_noise_changes_the_views_never_the_cases():
 
 def test_the_paper_comparison_reads_each_planner_s_decline():
     import sys
-    from pathlib import Path
 
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
     from paper_comparison import declines
 
     def table(first, last):
