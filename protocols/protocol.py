@@ -80,23 +80,12 @@ def run_trials(
     twice, unless `repeat`.
     """
     run = ProtocolRun(Path(logs), protocol)
-    # everything in the protocol folder checked before anything is made in it
-    check_regular_file(run.directory / "trials.csv", "the trials file")
-    check_regular_file(run.directory / ".lock", "the protocol's lock file")
-    check_folder(run.recordings(), "the recordings folder")
-    tracker = run.tracker().open()
-    check_writable(run.recordings(), keep=opts.record)  # --no-record: no recordings/ folder either
+    tracker = _open_protocol(run, opts.record)
     base = secrets.randbelow(2**31) if seed is None else int(seed)
-    prefix = run.protocol
-
     clear_stop()
     need = opts.min_free_mb if opts.record else min(opts.min_free_mb, 1.0)
     with _exclusive(run.directory / ".lock", protocol):
-        # a run killed mid-trial left that trial's unfinished recording (its row was never written); the lock
-        # says no other run is writing one now
-        for stale in sorted(run.recordings().glob("*.rrd.partial")):
-            log.warning("removing %s: the recording of a trial a killed run did not finish", stale)
-            stale.unlink(missing_ok=True)
+        _remove_unfinished_recordings(run)
         done = (
             set()
             if repeat or cell.sim is None
@@ -108,7 +97,7 @@ def run_trials(
                 if on_skip:
                     on_skip(base + k)
                 continue
-            trial_id = tracker.next_trial_id(prefix, run.recordings())
+            trial_id = tracker.next_trial_id(run.protocol, run.recordings())
             check_free_space(run.directory, need)  # before anything moves
             result = run_trial(
                 cell,
@@ -121,19 +110,43 @@ def run_trials(
                 recording_path=run.recordings() / f"{trial_id}.rrd",
                 protocol_dir=run.directory,
             )
-            try:
-                tracker.append(result.row)
-            except StorageError as e:  # the arm may have moved: say how the trial ended, and that it is lost
-                r = result.row
-                raise RowNotWritten(
-                    f"trial {r.trial_id} ended {r.outcome}{' (' + r.failure_reason + ')' if r.failure_reason else ''}"
-                    f", but its row could not be written: {e}"
-                ) from None
+            _write_row(tracker, result)
             if result.error is not None:
                 raise result.error
             yield result
             if result.fault:  # a device fault: no further trial on this cell until a person has looked
                 break
+
+
+def _open_protocol(run: ProtocolRun, record: bool) -> Tracker:
+    """The protocol's tracker, everything in its folder checked before anything is made in it."""
+    check_regular_file(run.directory / "trials.csv", "the trials file")
+    check_regular_file(run.directory / ".lock", "the protocol's lock file")
+    check_folder(run.recordings(), "the recordings folder")
+    tracker = run.tracker().open()
+    check_writable(run.recordings(), keep=record)  # --no-record: no recordings/ folder either
+    return tracker
+
+
+def _remove_unfinished_recordings(run: ProtocolRun) -> None:
+    """A run killed mid-trial left that trial's unfinished recording (its row was never written); the lock
+    says no other run is writing one now."""
+    for stale in sorted(run.recordings().glob("*.rrd.partial")):
+        log.warning("removing %s: the recording of a trial a killed run did not finish", stale)
+        stale.unlink(missing_ok=True)
+
+
+def _write_row(tracker: Tracker, result: TrialResult) -> None:
+    """The trial's row appended; a row that cannot be written says how the trial ended (the arm may have
+    moved) and that its row is lost."""
+    try:
+        tracker.append(result.row)
+    except StorageError as e:
+        r = result.row
+        why = f" ({r.failure_reason})" if r.failure_reason else ""
+        raise RowNotWritten(
+            f"trial {r.trial_id} ended {r.outcome}{why}, but its row could not be written: {e}"
+        ) from None
 
 
 def check_free_space(directory: Path, need_mb: float) -> None:

@@ -631,26 +631,33 @@ def train(
         if best is history[-1] or not out.exists():
             record = {"data": str(root), **job.counts, "epochs": epoch + 1, **({"init": str(init)} if init else {})}
             record.update(labels_seen=labels_seen, config=asdict(cfg), device=device, gripper=read_setup(root).gripper)
-            if start.before:
-                record["before"] = start.before
-            record["train_targets_over_rounds"] = ck.targets_over_rounds(record)
-            ck.save_checkpoint(
-                out,
-                ck_model,
-                _cpu_state(net),
-                config_name=config_name,
-                training={**start.other_training, kind: record},
-                metrics={**start.other_metrics, kind: {"last": row, "best": best, "history": history}},
-                grid=model_grid(
-                    read_setup(root), ck_model
-                ),  # the data's cube, which the planner rebuilds around the target
-            )
+            metrics = {"last": row, "best": best, "history": history}
+            _save_best(out, kind, ck_model, config_name, net, start, record, metrics, root)
         resume_state = {"kind": kind, "model": ck_model, "epoch": epoch + 1, "labels_seen": labels_seen}
         torch.save(
             {**resume_state, "history": history, "state_dict": _cpu_state(net), "optimizer": opt.state_dict()},
             resume_path,
         )
     return _result(out, history)
+
+
+def _save_best(
+    out: Path, kind: str, ck_model: str, config_name: str, net, start, record: dict, metrics: dict, root: Path
+) -> None:
+    """The best epoch's checkpoint: its training record (beside the other part's, and the record of the file
+    it started from), its metrics, and the data's cube, which the planner rebuilds around the target."""
+    if start.before:
+        record["before"] = start.before
+    record["train_targets_over_rounds"] = ck.targets_over_rounds(record)
+    ck.save_checkpoint(
+        out,
+        ck_model,
+        _cpu_state(net),
+        config_name=config_name,
+        training={**start.other_training, kind: record},
+        metrics={**start.other_metrics, kind: metrics},
+        grid=model_grid(read_setup(root), ck_model),
+    )
 
 
 def _result(out: Path, history: list[dict]) -> dict:

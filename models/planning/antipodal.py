@@ -263,6 +263,21 @@ class AntipodalPlanner(Planner):
         found.sort(key=lambda g: -g.score)
         return found[: cfg.top_k]
 
+    def _blocked(self, run: _Run, T: np.ndarray, obstacles: np.ndarray, ws) -> str | None:
+        """Why the open gripper and its approach stroke may not go to `T` (None when they may): the scene and
+        the extruded target, the space hidden behind other objects, the workspace."""
+        cfg = self.cfg
+        why = hand_collision(T, obstacles, ws.table_z, run.hand, cfg.collision_margin, cfg.max_hits)
+        if why == "collides with the scene":
+            return why
+        if cfg.avoid_hidden_space and run.hidden is not None and self._enters_hidden_space(run, T):
+            return "enters space hidden behind another object"
+        if why:
+            return why
+        if not ws.contains(T[:3, 3][None], margin=0.0)[0]:
+            return "outside the workspace"
+        return None
+
     def _enters_hidden_space(self, run: _Run, T_task_grasp: np.ndarray, margin: float = 0.01) -> bool:
         hidden = run.hidden
         assert hidden is not None  # the caller checked
@@ -328,19 +343,9 @@ class AntipodalPlanner(Planner):
         if antipodal < cfg.min_cos:
             run.reject("not antipodal")
             return None
-        # collisions: the open gripper and its approach stroke against the scene and the extruded target
-        why = hand_collision(T, obstacles, ws.table_z, hand, cfg.collision_margin, cfg.max_hits)
-        if why == "collides with the scene":
-            run.reject(why)
-            return None
-        if cfg.avoid_hidden_space and run.hidden is not None and self._enters_hidden_space(run, T):
-            run.reject("enters space hidden behind another object")
-            return None
+        why = self._blocked(run, T, obstacles, ws)
         if why:
             run.reject(why)
-            return None
-        if not ws.contains(T[:3, 3][None], margin=0.0)[0]:
-            run.reject("outside the workspace")
             return None
         score = 0.55 * antipodal + 0.3 * math.cos(math.radians(tilt)) + 0.15 * min(1.0, reach / 0.03)
         return Grasp(
