@@ -121,50 +121,69 @@ def plan_calibration(
             raise CalibrationError(
                 'eye-in-hand needs a camera on the wrist (the sim\'s is [camera] type = "sim-wrist")'
             )
-
-        T_tcp_cam = T_calibrated
-        if T_tcp_cam is None:
-            offset = guesses.wrist_camera_offset
-            T_tcp_cam = pose(translation=offset) if offset is not None else T_TCP_WRIST_CAM
-        centre = np.asarray(guesses.board_position) if guesses.board_position is not None else table_centre
-        T_base_board = board_on_table(spec, centre)
-        poses = eye_in_hand_poses(
-            spec, T_base_board, T_tcp_cam, cell.arm.why_unreachable, n=n_poses, seed=seed, refusals=refusals
+        poses, T_base_board, setup = _eye_in_hand_plan(
+            cell, spec, guesses, T_calibrated, table_centre, n_poses, seed, refusals
         )
-        setup = (
-            f"lay the {spec.squares_x}x{spec.squares_y} board flat, printed side up, its centre at "
-            f"{np.round(T_base_board[:3, :3] @ spec.centre + T_base_board[:3, 3], 3).tolist()} (base frame), "
-            "and clear the table around it"
-        )
+        T_tb = None
     else:
         if wrist:
             raise CalibrationError("this cell's camera is on the wrist: use --mode eye-in-hand")
         T_base_board = None
-        guess = T_calibrated if T_calibrated is not None else cell.T_base_cam
-        if guess is None:
-            if guesses.camera_guess is None:
-                raise CalibrationError(
-                    "the arm needs to know roughly where the camera is: set [calibration] "
-                    "camera_guess = [x, y, z] (metres, base frame) in the cell config"
-                )
-            guess = look_at(guesses.camera_guess, table_centre)
-        mount, band, poses = _eye_to_hand_poses(cell, spec, guess, n_poses, seed, refusals)
-        fd = cell.gripper.geometry.finger_depth
-        T_tb = T_tcp_board(spec, mount, fd)
-        board = f"the {spec.squares_x}x{spec.squares_y} board"
-        held = (
-            f"mount {board} rigidly on the gripper, printed side out, its centre about 6 cm in front of the fingertips"
-            if mount == "front"
-            else f"close the gripper on {board}'s top margin, the board hanging below the fingers, its squares "
-            "starting at the fingertips, printed side facing along the fingers' closing axis"
-        )
-        setup = f"{held}; the board will be {band[0]:.2f}-{band[1]:.2f} m from the camera: clear the space between arm and camera"
+        poses, setup, T_tb = _eye_to_hand_plan(cell, spec, guesses, T_calibrated, table_centre, n_poses, seed, refusals)
     if len(poses) < 3:
         raise CalibrationError(
             f"only {len(poses)} calibration poses are reachable by the arm ({len(refusals)} refused; "
             f"{summarise_refusals(refusals)})"
         )
-    return CalibrationPlan(mode, poses, T_base_board, setup, None if mode == "eye-in-hand" else T_tb)
+    return CalibrationPlan(mode, poses, T_base_board, setup, T_tb)
+
+
+def _eye_in_hand_plan(
+    cell, spec: BoardSpec, guesses, T_calibrated, table_centre, n: int, seed: int, refusals: list[str]
+):
+    """(poses, the board on the table, what to set up): looking down at the board through the wrist camera's
+    calibrated mount, else `wrist_camera_offset`, else the sim mount."""
+    T_tcp_cam = T_calibrated
+    if T_tcp_cam is None:
+        offset = guesses.wrist_camera_offset
+        T_tcp_cam = pose(translation=offset) if offset is not None else T_TCP_WRIST_CAM
+    centre = np.asarray(guesses.board_position) if guesses.board_position is not None else table_centre
+    T_base_board = board_on_table(spec, centre)
+    poses = eye_in_hand_poses(
+        spec, T_base_board, T_tcp_cam, cell.arm.why_unreachable, n=n, seed=seed, refusals=refusals
+    )
+    setup = (
+        f"lay the {spec.squares_x}x{spec.squares_y} board flat, printed side up, its centre at "
+        f"{np.round(T_base_board[:3, :3] @ spec.centre + T_base_board[:3, 3], 3).tolist()} (base frame), "
+        "and clear the table around it"
+    )
+    return poses, T_base_board, setup
+
+
+def _eye_to_hand_plan(
+    cell, spec: BoardSpec, guesses, T_calibrated, table_centre, n: int, seed: int, refusals: list[str]
+):
+    """(poses, what to set up, the board on the gripper): aimed from the calibrated camera pose, else the
+    cell's, else `[calibration] camera_guess`."""
+    guess = T_calibrated if T_calibrated is not None else cell.T_base_cam
+    if guess is None:
+        if guesses.camera_guess is None:
+            raise CalibrationError(
+                "the arm needs to know roughly where the camera is: set [calibration] "
+                "camera_guess = [x, y, z] (metres, base frame) in the cell config"
+            )
+        guess = look_at(guesses.camera_guess, table_centre)
+    mount, band, poses = _eye_to_hand_poses(cell, spec, guess, n, seed, refusals)
+    T_tb = T_tcp_board(spec, mount, cell.gripper.geometry.finger_depth)
+    board = f"the {spec.squares_x}x{spec.squares_y} board"
+    held = (
+        f"mount {board} rigidly on the gripper, printed side out, its centre about 6 cm in front of the fingertips"
+        if mount == "front"
+        else f"close the gripper on {board}'s top margin, the board hanging below the fingers, its squares "
+        "starting at the fingertips, printed side facing along the fingers' closing axis"
+    )
+    setup = f"{held}; the board will be {band[0]:.2f}-{band[1]:.2f} m from the camera: clear the space between arm and camera"
+    return poses, setup, T_tb
 
 
 def _eye_to_hand_poses(cell, spec: BoardSpec, guess: np.ndarray, n: int, seed: int, refusals: list[str]):

@@ -233,9 +233,7 @@ def benchmark_scene(
             world.close()
             raise
         levels = {uid: levels[uid] for uid in only}
-    rgb, depth_clean, seg = world.render()
-    depth = world.noisy_depth(depth_clean)
-    frame = RGBDFrame(rgb, depth, world.intrinsics, time.time(), truth=FrameTruth(seg, depth_clean))
+    frame, seg = _view(world)
     T_task_cam = invert(world.workspace.T_base_task) @ world.T_base_cam
     hand = FloatingHand(world, gripper)
     state = world.save_state()
@@ -248,22 +246,9 @@ def benchmark_scene(
         truth = None
         for name, planner in planners.items():
             world.restore_state(state)
-            t = time.perf_counter()
-            try:
-                plan = checked_plan(planner, obs)
-            except PlannerError as e:  # recorded as this case's failure; the run goes on
-                out.plan_s[name].append(time.perf_counter() - t)
-                out.outcomes[name].append((ol, False))
-                out.errors[name].append(str(e))
-                log.warning("scene %d, %s: %s", k, out.cases[-1].target, e)
+            plan = _plan_and_grasp(out, name, planner, obs, world, hand, uid, ol)
+            if plan is None:
                 continue
-            grasps = plan.grasps
-            out.plan_s[name].append(time.perf_counter() - t)
-            ok = False
-            if grasps:
-                T_world = world.workspace.T_base_task @ grasps[0].T_task_grasp
-                ok = execute_grasp(world, hand, T_world, uid, allow_contact=True)[0]
-            out.outcomes[name].append((ol, bool(ok)))
             occupancy = plan.occupancy() if plan.occupancy is not None else None
             if not completion or (plan.completed is None and occupancy is None):
                 continue
@@ -275,6 +260,34 @@ def benchmark_scene(
     world.remove_state(state)
     world.close()
     return out
+
+
+def _view(world: SimWorld) -> tuple[RGBDFrame, np.ndarray]:
+    """The scene as the trial's camera sees it (the noisy depth, the truth beside it), and its segmentation."""
+    rgb, depth_clean, seg = world.render()
+    depth = world.noisy_depth(depth_clean)
+    return RGBDFrame(rgb, depth, world.intrinsics, time.time(), truth=FrameTruth(seg, depth_clean)), seg
+
+
+def _plan_and_grasp(out: SceneResult, name: str, planner: Planner, obs, world, hand, uid: int, ol: float):
+    """One planner on one case: its plan, timed, and its best grasp executed (both recorded in `out`); None
+    where the planner failed (recorded as the case's failure: the run goes on)."""
+    t = time.perf_counter()
+    try:
+        plan = checked_plan(planner, obs)
+    except PlannerError as e:
+        out.plan_s[name].append(time.perf_counter() - t)
+        out.outcomes[name].append((ol, False))
+        out.errors[name].append(str(e))
+        log.warning("scene %s, %s: %s", out.cases[-1].scene, out.cases[-1].target, e)
+        return None
+    out.plan_s[name].append(time.perf_counter() - t)
+    ok = False
+    if plan.grasps:
+        T_world = world.workspace.T_base_task @ plan.grasps[0].T_task_grasp
+        ok = execute_grasp(world, hand, T_world, uid, allow_contact=True)[0]
+    out.outcomes[name].append((ol, bool(ok)))
+    return plan
 
 
 def _true_surface(world: SimWorld, uid: int, rng: np.random.Generator) -> np.ndarray:
