@@ -101,81 +101,97 @@ def make_app(state: ConsoleState, token: str, hosts: set[str] | None, viewer: Re
     """The Starlette app: `hosts` are the Host headers it answers (its address and port); `viewer` opens a
     listed trial's recording in rerun's web viewer."""
     from starlette.applications import Starlette
-    from starlette.requests import Request
-    from starlette.responses import JSONResponse, Response
     from starlette.routing import Route
 
-    refused, client_of = _refused, _client_of
+    h = _Handlers(state, token, hosts, viewer)
+    routes = [
+        Route("/", h.index),
+        Route("/static/{name}", h.static),
+        Route("/api/state", h.view),
+        Route("/api/image/{step}", h.image),
+        Route("/api/answer", h.answer, methods=["POST"]),
+        Route("/api/view", h.view_recording, methods=["POST"]),
+    ]
+    return Starlette(routes=routes)
 
-    def allowed(request: Request, token_given: str | None) -> str:
-        return _why_not(request.headers.get("host", ""), hosts, token_given, token)
 
-    async def index(request: Request) -> Response:
-        why = allowed(request, request.query_params.get("token"))
+class _Handlers:
+    """The console's routes: every one but the page's static files wants the token and a Host it serves."""
+
+    def __init__(self, state: ConsoleState, token: str, hosts: set[str] | None, viewer: RecordingViewer | None):
+        self.state, self.token, self.hosts, self.viewer = state, token, hosts, viewer
+
+    def allowed(self, request, token_given: str | None) -> str:
+        return _why_not(request.headers.get("host", ""), self.hosts, token_given, self.token)
+
+    async def index(self, request):
+        from starlette.responses import Response
+
+        why = self.allowed(request, request.query_params.get("token"))
         if why:
             return Response(why + "\n", status_code=403, media_type="text/plain", headers=HEADERS)
         return Response(_static("index.html"), media_type="text/html", headers=HEADERS)
 
-    async def static(request: Request) -> Response:
+    async def static(self, request):
+        from starlette.responses import Response
+
         name = request.path_params["name"]
         if name not in STATIC:
-            return refused(404, "not found")
+            return _refused(404, "not found")
         return Response(_static(name), media_type=STATIC[name], headers=HEADERS)
 
-    async def view(request: Request) -> Response:
-        why = allowed(request, request.headers.get("x-targo-token"))
-        if why:
-            return refused(403, why)
-        try:
-            client = client_of(request.query_params.get("client"))
-        except ConsoleError as e:
-            return refused(400, str(e))
-        return JSONResponse(state.view(client), headers=HEADERS)
+    async def view(self, request):
+        from starlette.responses import JSONResponse
 
-    async def image(request: Request) -> Response:
-        why = allowed(request, request.query_params.get("token"))
+        why = self.allowed(request, request.headers.get("x-targo-token"))
         if why:
-            return refused(403, why)
+            return _refused(403, why)
+        try:
+            client = _client_of(request.query_params.get("client"))
+        except ConsoleError as e:
+            return _refused(400, str(e))
+        return JSONResponse(self.state.view(client), headers=HEADERS)
+
+    async def image(self, request):
+        from starlette.responses import Response
+
+        why = self.allowed(request, request.query_params.get("token"))
+        if why:
+            return _refused(403, why)
         try:
             step = int(request.path_params["step"])
         except ValueError:
-            return refused(404, "no such image")
-        data = state.image(step)
+            return _refused(404, "no such image")
+        data = self.state.image(step)
         if data is None:
-            return refused(404, "that step is over")
+            return _refused(404, "that step is over")
         return Response(data, media_type="image/png", headers=HEADERS)
 
-    async def answer(request: Request) -> Response:
-        why = allowed(request, request.headers.get("x-targo-token"))
-        doc, bad = (None, refused(403, why)) if why else await _json_body(request)
+    async def answer(self, request):
+        from starlette.responses import JSONResponse
+
+        why = self.allowed(request, request.headers.get("x-targo-token"))
+        doc, bad = (None, _refused(403, why)) if why else await _json_body(request)
         if doc is None:
             return bad
         try:
-            taken = state.answer(client_of(doc.get("client")), doc.get("step"), doc.get("answer"))
+            taken = self.state.answer(_client_of(doc.get("client")), doc.get("step"), doc.get("answer"))
         except ConsoleError as e:
-            return refused(409, str(e).splitlines()[0])
+            return _refused(409, str(e).splitlines()[0])
         return JSONResponse({"ok": True, "answer": taken}, headers=HEADERS)
 
-    async def view_recording(request: Request) -> Response:
+    async def view_recording(self, request):
         """Open a trial of the page's list in the web viewer: only a recording the protocol lists."""
-        why = allowed(request, request.headers.get("x-targo-token"))
-        doc, bad = (None, refused(403, why)) if why else await _json_body(request)
+        from starlette.responses import JSONResponse
+
+        why = self.allowed(request, request.headers.get("x-targo-token"))
+        doc, bad = (None, _refused(403, why)) if why else await _json_body(request)
         if doc is None:
             return bad
-        path = state.recording_of(doc.get("trial"))
-        if viewer is None or path is None:
-            return refused(404, "no recording of that trial to open here (the commands beside it open it)")
-        return JSONResponse({"url": viewer.open(path)}, headers=HEADERS)
-
-    routes = [
-        Route("/", index),
-        Route("/static/{name}", static),
-        Route("/api/state", view),
-        Route("/api/image/{step}", image),
-        Route("/api/answer", answer, methods=["POST"]),
-        Route("/api/view", view_recording, methods=["POST"]),
-    ]
-    return Starlette(routes=routes)
+        path = self.state.recording_of(doc.get("trial"))
+        if self.viewer is None or path is None:
+            return _refused(404, "no recording of that trial to open here (the commands beside it open it)")
+        return JSONResponse({"url": self.viewer.open(path)}, headers=HEADERS)
 
 
 class RecordingViewer:
