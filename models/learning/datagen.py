@@ -442,6 +442,15 @@ def _target(scene: _Scene, uid: int) -> list[dict]:
             )
         rows.append({"scene_id": f"{name}_c_{uid}", **row, "label": label})
     world.restore_state(scene.clutter_state)
+    _write_target(scene, uid, occ, (single_clean, single_seg), complete, single_occ)
+    return rows
+
+
+def _write_target(scene: _Scene, uid: int, occ: float, single_view, complete: np.ndarray, single_occ) -> None:
+    """The target's files: its cluttered and single scenes (the single one's depth noise drawn here, after
+    its labels), the single scene's occupancy samples and its mesh-pose dict."""
+    world, name = scene.world, scene.name
+    single_clean, single_seg = single_view
     folder, intr = scene.scratch, world.intrinsics
     write_scene(
         folder / "scenes" / f"{name}_c_{uid}.npz",
@@ -470,7 +479,6 @@ def _target(scene: _Scene, uid: int) -> list[dict]:
     write_scene(folder / "scenes" / f"{name}_s_{uid}.npz", single)
     write_occupancy(folder / "occ" / f"{name}_s_{uid}.npz", *single_occ)
     write_mesh_pose_dict(folder / "mesh_pose_dict" / f"{name}_s_{uid}.npz", {0: scene.poses[0], uid: scene.poses[uid]})
-    return rows
 
 
 def _single_scene_labels(
