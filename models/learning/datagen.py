@@ -343,19 +343,9 @@ def generate_scene(
 
     name = f"{seed:04d}{index:06d}"
     rng = np.random.default_rng([seed, index])
-    world = SimWorld(SimConfig(depth_noise=cfg.depth_noise, seed=seed), seed=[seed, index, 1])
+    world, uids, hand, clutter_state, (rgb, depth, seg) = _packed_scene(seed, index, cfg, rng)
     ws = world.workspace
     T_task_base = invert(ws.T_base_task)
-    specs = training_objects(rng, int(rng.integers(cfg.objects[0], cfg.objects[1] + 1)))
-    assert not any(is_test_object(s) for s in specs)
-    uids = world.place_packed(specs, rng)
-    hand = FloatingHand(world, cfg.hand)
-    if not cfg.arm_in_world:
-        world.remove_arm()  # out of the camera's view at home: the view is the same without it
-    clutter_state = world.save_state()
-    rgb, depth_clean, seg = world.render()
-    depth = world.noisy_depth(depth_clean)
-    world.set_solver_iterations(cfg.solver_iterations)
     poses = {0: ("setup/plane", 1.0, pose(translation=(ws.size / 2, ws.size / 2, ws.table_z)))}
     for uid in uids:
         poses[uid] = (f"targo-train/{world.bodies[uid].spec.name}", 1.0, T_task_base @ world.object_pose(uid))
@@ -398,6 +388,23 @@ def generate_scene(
             counts[k] = counts.get(k, 0) + v
     _commit_scene(out, scene.scratch, name, rows)
     return rows
+
+
+def _packed_scene(seed: int, index: int, cfg: DatagenConfig, rng: np.random.Generator):
+    """(world, object uids, the free hand, the clutter's saved state, (rgb, noisy depth, segmentation)): the
+    scene's training objects packed in a world of its own, seen once by the side camera."""
+    world = SimWorld(SimConfig(depth_noise=cfg.depth_noise, seed=seed), seed=[seed, index, 1])
+    specs = training_objects(rng, int(rng.integers(cfg.objects[0], cfg.objects[1] + 1)))
+    assert not any(is_test_object(s) for s in specs)
+    uids = world.place_packed(specs, rng)
+    hand = FloatingHand(world, cfg.hand)
+    if not cfg.arm_in_world:
+        world.remove_arm()  # out of the camera's view at home: the view is the same without it
+    clutter_state = world.save_state()
+    rgb, depth_clean, seg = world.render()
+    depth = world.noisy_depth(depth_clean)
+    world.set_solver_iterations(cfg.solver_iterations)
+    return world, uids, hand, clutter_state, (rgb, depth, seg)
 
 
 def _target(scene: _Scene, uid: int) -> list[dict]:
@@ -581,6 +588,23 @@ def generate(
 
 
 def _generate(out: Path, scenes: int, seed: int, workers: int, cfg: DatagenConfig, progress, ray: str | None) -> dict:
+    _check_settings(out, seed, cfg)
+    shutil.rmtree(out / ".partial", ignore_errors=True)  # scratch of interrupted attempts (this run holds the lock)
+    _write_setup(out, cfg)
+    todo = [i for i in range(scenes) if not (out / "done" / f"{seed:04d}{i:06d}.csv").exists()]
+    done = scenes - len(todo)
+    log.info(
+        "datagen %s: %d of %d scenes done, %d to generate with %d worker(s)", out, done, scenes, len(todo), workers
+    )
+    if progress:
+        progress(done, scenes)
+    _run_scenes([(i, str(out), seed, cfg) for i in todo], done, scenes, workers, progress, ray)
+    shutil.rmtree(out / ".partial", ignore_errors=True)  # a killed worker's scratch; every task has ended
+    return finalize(out, seed)
+
+
+def _check_settings(out: Path, seed: int, cfg: DatagenConfig) -> None:
+    """A folder resumes only with the settings it was started with (datagen.json, written on the first run)."""
     meta = json.loads(json.dumps({"seed": seed, "config": asdict(cfg)}))
     meta_path = out / "datagen.json"
     if meta_path.exists():
@@ -605,8 +629,10 @@ def _generate(out: Path, scenes: int, seed: int, workers: int, cfg: DatagenConfi
             )
     else:
         meta_path.write_text(json.dumps(meta, indent=2))
-    shutil.rmtree(out / ".partial", ignore_errors=True)  # scratch of interrupted attempts (this run holds the lock)
 
+
+def _write_setup(out: Path, cfg: DatagenConfig) -> None:
+    """setup.json: the workspace, the camera and the hand the data describes."""
     ws = Workspace()
     (out / "setup.json").write_text(
         json.dumps(
@@ -622,14 +648,10 @@ def _generate(out: Path, scenes: int, seed: int, workers: int, cfg: DatagenConfi
             ).to_dict()
         )
     )
-    todo = [i for i in range(scenes) if not (out / "done" / f"{seed:04d}{i:06d}.csv").exists()]
-    done = scenes - len(todo)
-    log.info(
-        "datagen %s: %d of %d scenes done, %d to generate with %d worker(s)", out, done, scenes, len(todo), workers
-    )
-    if progress:
-        progress(done, scenes)
-    jobs = [(i, str(out), seed, cfg) for i in todo]
+
+
+def _run_scenes(jobs: list, done: int, scenes: int, workers: int, progress, ray: str | None) -> None:
+    """Every job's scene: on Ray, in a pool of `workers` processes, or here; `progress(done, scenes)` after each."""
     if ray:
         first = done
         ray_map(
@@ -653,8 +675,6 @@ def _generate(out: Path, scenes: int, seed: int, workers: int, cfg: DatagenConfi
             done += 1
             if progress:
                 progress(done, scenes)
-    shutil.rmtree(out / ".partial", ignore_errors=True)  # a killed worker's scratch; every task has ended
-    return finalize(out, seed)
 
 
 def finalize(out: Path, seed: int = 0) -> dict:
