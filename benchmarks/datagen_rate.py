@@ -83,7 +83,6 @@ def main() -> None:
     runs = a.runs.split(",")
     if not runs or any(r not in RUNS for r in runs):
         ap.error(f"--runs takes names from {', '.join(RUNS)}")
-    ref = runs[0]
     server = None
     if a.reference_checkout:
         python = a.reference_checkout / ".venv" / "bin" / "python"
@@ -96,15 +95,34 @@ def main() -> None:
             stdout=subprocess.PIPE,
             text=True,
         )
+    out, keys = _header(a, runs)
+    cfgs = {
+        name: DatagenConfig(candidates=a.candidates, antipodal_candidates=a.antipodal_candidates, **RUNS[name])
+        for name in runs
+    }
+    counts: dict = {}
+    rows, wall = _label_scenes(a, keys, runs, cfgs, server, counts)
+    for key, name in zip(keys, runs):
+        out[key] = {"config": asdict(cfgs[name]), **_rate(rows[key], wall[key], a.scenes)}
+        if key != keys[0]:
+            out[key] |= _agreement(rows[keys[0]], rows[key], wall[keys[0]], wall[key])
+    _pre_rejected(out[keys[-1]], counts)
+    if a.audit:
+        out["audit"] = _audit(a)
+    print(json.dumps(out, indent=2))
+
+
+def _header(a, runs: list[str]) -> tuple[dict, list[str]]:
+    """The JSON's settings, and each run's key in it: its name, the reference's with the checkout's commit
+    when it ran there."""
     out: dict = {
         "benchmark": "datagen_rate",
         "scenes": a.scenes,
         "candidates_per_target": a.candidates,
         "antipodal_candidates_per_target": a.antipodal_candidates,
         "seed": a.seed,
-        "reference": ref,
+        "reference": runs[0],
     }
-    # a run's key in the JSON: its name, the reference's with the checkout's commit when it ran there
     keys = list(runs)
     if a.reference_checkout:
         rev = subprocess.run(
@@ -112,15 +130,16 @@ def main() -> None:
         )
         commit = rev.stdout.strip() or None
         out["reference_checkout"] = {"path": str(a.reference_checkout), "commit": commit}
-        keys[0] = f"{ref}@{(commit or 'checkout')[:10]}"
+        keys[0] = f"{runs[0]}@{(commit or 'checkout')[:10]}"
         out["reference"] = keys[0]
-    cfgs = {
-        name: DatagenConfig(candidates=a.candidates, antipodal_candidates=a.antipodal_candidates, **RUNS[name])
-        for name in runs
-    }
+    return out, keys
+
+
+def _label_scenes(a, keys: list[str], runs: list[str], cfgs: dict, server, counts: dict) -> tuple[dict, dict]:
+    """Every scene labelled by every run (the reference's in its checkout when `server` serves it): each
+    run's rows and wall seconds; the last run's filter verdicts are added to `counts`."""
     rows: dict = {key: [] for key in keys}
     wall = {key: 0.0 for key in keys}
-    counts: dict = {}
     for k in range(a.scenes):
         for i, (key, name) in enumerate(zip(keys, runs)):
             cfg = cfgs[name]
@@ -138,31 +157,30 @@ def main() -> None:
     if server is not None:
         server.stdin.close()
         server.wait()
-    for key, name in zip(keys, runs):
-        out[key] = {"config": asdict(cfgs[name]), **_rate(rows[key], wall[key], a.scenes)}
-        if key != keys[0]:
-            out[key] |= _agreement(rows[keys[0]], rows[key], wall[keys[0]], wall[key])
-    last = keys[-1]
+    return rows, wall
+
+
+def _pre_rejected(last: dict, counts: dict) -> None:
+    """The geometric filter's verdicts on the last run's candidates."""
     decided = counts.get("collides", 0) + counts.get("empty", 0)
     tried = decided + counts.get("passed", 0)
     if tried:
-        out[last]["candidate_trials"] = tried
-        out[last]["pre_rejected"] = {
+        last["candidate_trials"] = tried
+        last["pre_rejected"] = {
             "collides": counts.get("collides", 0),
             "empty": counts.get("empty", 0),
             "fraction": round(decided / tried, 4),
         }
-    if a.audit:
-        audit: dict = {}
-        for k in range(a.scenes):
-            with tempfile.TemporaryDirectory() as d:
-                cfg = DatagenConfig(candidates=a.candidates, antipodal_candidates=a.antipodal_candidates)
-                generate_scene(k, Path(d), a.seed, cfg, audit, audit=True)
-        out["audit"] = {
-            "rejected": audit["collides"] + audit["empty"],
-            "rejected_but_succeeded": audit["rejected_but_succeeded"],
-        }
-    print(json.dumps(out, indent=2))
+
+
+def _audit(a) -> dict:
+    """Every candidate the filter rejects simulated anyway: how many of them would have succeeded."""
+    audit: dict = {}
+    for k in range(a.scenes):
+        with tempfile.TemporaryDirectory() as d:
+            cfg = DatagenConfig(candidates=a.candidates, antipodal_candidates=a.antipodal_candidates)
+            generate_scene(k, Path(d), a.seed, cfg, audit, audit=True)
+    return {"rejected": audit["collides"] + audit["empty"], "rejected_but_succeeded": audit["rejected_but_succeeded"]}
 
 
 def _rate(rows: list[dict], wall: float, scenes: int) -> dict:
