@@ -56,46 +56,45 @@ def main() -> None:
                     res[level] = _level_result(targo, protocol, level, a.logs, env)
                 continue
             shutil.rmtree(Path(a.logs) / protocol, ignore_errors=True)
-            cmd = [
-                *targo,
-                "run-trial",
-                "--level",
-                level,
-                "--trials",
-                str(a.trials),
-                "--planner",
-                planner,
-                "--protocol",
-                protocol,
-                "--seed",
-                str(a.seed),
-                "--logs",
-                a.logs,
-                "--no-record",
-            ]
-            if planner in given:
-                cmd += ["--checkpoint", given[planner]]
-            if a.cell:
-                cmd += ["--cell", a.cell]
-            if a.workspace_size:
-                cmd += ["--workspace-size", str(a.workspace_size)]
-            p = subprocess.run(cmd, capture_output=True, text=True, env=env)
+            p = subprocess.run(_trial_command(targo, a, planner, level, given), capture_output=True, text=True, env=env)
             if p.returncode != 0:
                 res[level] = {"error": p.stderr.strip().splitlines()[-1:]}
                 continue
             res[level] = _level_result(targo, protocol, level, a.logs, env)
         out["planners"][planner] = res
+    comparisons = _comparisons(targo, a, planners)
+    if comparisons is not None:
+        out["comparisons"] = comparisons
+    print(json.dumps(out, indent=2))
+
+
+def _trial_command(targo: list, a, planner: str, level: str, given: dict) -> list[str]:
+    """The run-trial command of one planner's trials at one level (unrecorded, into its own protocol)."""
+    cmd = [*targo, "run-trial", "--level", level, "--trials", str(a.trials), "--planner", planner]
+    cmd += ["--protocol", f"sim-{planner}-{level}", "--seed", str(a.seed), "--logs", a.logs, "--no-record"]
+    if planner in given:
+        cmd += ["--checkpoint", given[planner]]
+    if a.cell:
+        cmd += ["--cell", a.cell]
+    if a.workspace_size:
+        cmd += ["--workspace-size", str(a.workspace_size)]
+    return cmd
+
+
+def _comparisons(targo: list, a, planners: list[str]):
+    """Every planner against TARGO-Net trial by trial (`targo protocol report --compare`), where more than
+    one planner has trials; the error's text where the report failed."""
     folders = [
         f"sim-{planner}-{level}"
         for planner in planners
         for level in a.levels.split(",")
         if (Path(a.logs) / f"sim-{planner}-{level}" / "trials.csv").exists()
     ]
-    if len({f.rsplit("-", 1)[0] for f in folders}) > 1:
-        args = [*targo, "protocol", "report", "--logs", a.logs, "--json", "--compare"]
-        rep = subprocess.run([*args, *(x for f in folders for x in ("--protocol", f))], capture_output=True, text=True)
-        out["comparisons"] = json.loads(rep.stdout)["comparisons"] if rep.returncode == 0 else rep.stderr.strip()
-    print(json.dumps(out, indent=2))
+    if len({f.rsplit("-", 1)[0] for f in folders}) <= 1:
+        return None
+    args = [*targo, "protocol", "report", "--logs", a.logs, "--json", "--compare"]
+    rep = subprocess.run([*args, *(x for f in folders for x in ("--protocol", f))], capture_output=True, text=True)
+    return json.loads(rep.stdout)["comparisons"] if rep.returncode == 0 else rep.stderr.strip()
 
 
 def _level_result(targo: list, protocol: str, level: str, logs: str, env: dict) -> dict:
