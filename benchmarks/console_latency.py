@@ -56,32 +56,10 @@ def wait_kind(driver, kinds, timeout: float = 120.0) -> tuple[str, float]:
 
 
 def console_trials(trials: int, seed: int) -> dict:
-    from selenium.webdriver.common.action_chains import ActionChains
-    from selenium.webdriver.common.by import By
-
     logs = Path(tempfile.mkdtemp(prefix="targo-console-"))
-    proc = subprocess.Popen(
-        [
-            *TARGO,
-            "run-trial",
-            "--operator",
-            "web",
-            "--port",
-            "0",
-            "--level",
-            "easy",
-            "--seed",
-            str(seed),
-            "--trials",
-            str(trials),
-            "--logs",
-            str(logs),
-            "--no-record",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
+    command = ["run-trial", "--operator", "web", "--port", "0", "--level", "easy", "--seed", str(seed)]
+    command += ["--trials", str(trials), "--logs", str(logs), "--no-record"]
+    proc = subprocess.Popen([*TARGO, *command], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     url = re.search(r"(http://\S+)", proc.stdout.readline()).group(1)
     driver = browser()
     paints, masks = [], []
@@ -92,29 +70,10 @@ def console_trials(trials: int, seed: int) -> dict:
         )
         paints.append(paint)
         while len(masks) < trials:
-            wait_kind(driver, "prompt")
-            time.sleep(0.3)  # the page's image loaded
-            box = driver.find_element(By.ID, "step")
-            hint = box.find_element(By.ID, "sim-click")
-            img = box.find_element(By.ID, "frame")
-            x, y = int(hint.get_attribute("data-x")), int(hint.get_attribute("data-y"))
-            r = img.rect
-            dx, dy = (x + 0.5) * r["width"] / 640 - r["width"] / 2, (y + 0.5) * r["height"] / 480 - r["height"] / 2
-            t0 = time.monotonic()
-            ActionChains(driver).move_to_element_with_offset(img, int(dx), int(dy)).click().perform()
-            masks.append(wait_kind(driver, "mask")[1] - t0)
-            driver.find_element(By.CSS_SELECTOR, 'button[data-choice="accept"]').click()
+            masks.append(_click_to_mask(driver))
             if len(masks) == trials:
                 break
-            kind, _ = wait_kind(driver, ("go", "prompt"))  # a trial without a grasp goes on to the next
-            if kind == "go":
-                stop = 'button[data-choice="stop"]'
-                deadline = time.monotonic() + 10
-                while not driver.find_elements(By.CSS_SELECTOR, stop) and time.monotonic() < deadline:
-                    time.sleep(0.05)
-                if not driver.find_elements(By.CSS_SELECTOR, stop):
-                    raise RuntimeError("the go step drew no Stop button")
-                driver.find_element(By.CSS_SELECTOR, stop).click()
+            _stop_at_go(driver)
         proc.kill()  # the last trial waits at its go step: the measurements are taken
     except RuntimeError:
         proc.kill()
@@ -130,6 +89,42 @@ def console_trials(trials: int, seed: int) -> dict:
         "click_to_mask_s": [round(m, 3) for m in masks],
         "click_to_mask_s_max": round(max(masks), 3),
     }
+
+
+def _click_to_mask(driver) -> float:
+    """Click the sim's target on the prompt step; seconds until the mask step shows (then accept it)."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+
+    wait_kind(driver, "prompt")
+    time.sleep(0.3)  # the page's image loaded
+    box = driver.find_element(By.ID, "step")
+    hint = box.find_element(By.ID, "sim-click")
+    img = box.find_element(By.ID, "frame")
+    x, y = int(hint.get_attribute("data-x")), int(hint.get_attribute("data-y"))
+    r = img.rect
+    dx, dy = (x + 0.5) * r["width"] / 640 - r["width"] / 2, (y + 0.5) * r["height"] / 480 - r["height"] / 2
+    t0 = time.monotonic()
+    ActionChains(driver).move_to_element_with_offset(img, int(dx), int(dy)).click().perform()
+    seconds = wait_kind(driver, "mask")[1] - t0
+    driver.find_element(By.CSS_SELECTOR, 'button[data-choice="accept"]').click()
+    return seconds
+
+
+def _stop_at_go(driver) -> None:
+    """Stop the trial at its go step (a trial without a grasp goes on to the next prompt by itself)."""
+    from selenium.webdriver.common.by import By
+
+    kind, _ = wait_kind(driver, ("go", "prompt"))
+    if kind != "go":
+        return
+    stop = 'button[data-choice="stop"]'
+    deadline = time.monotonic() + 10
+    while not driver.find_elements(By.CSS_SELECTOR, stop) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    if not driver.find_elements(By.CSS_SELECTOR, stop):
+        raise RuntimeError("the go step drew no Stop button")
+    driver.find_element(By.CSS_SELECTOR, stop).click()
 
 
 def sam_cpu_time(model: str, runs: int = 2) -> dict:
