@@ -53,19 +53,9 @@ def main() -> None:
         p.wait()
         problems += check(logs / "crash", rerun, env, k)
         mid_write += len(list((logs / "crash" / "recordings").glob("*.partial")))
-    # the next run works and leaves no unfinished recording behind
-    final = subprocess.run([*targo, "--trials", "1", "--seed", "999999"], capture_output=True, text=True, env=env)
-    if final.returncode != 0:
-        problems.append(f"the run after the kills failed: {final.stderr.strip()[-300:]}")
-    problems += check(logs / "crash", rerun, env, a.kills)
-    left = sorted(p.name for p in (logs / "crash" / "recordings").glob("*.partial"))
-    if left:
-        problems.append(f"unfinished recordings left after a good run: {left}")
+    problems += _after_the_kills(targo, logs, rerun, env, a.kills)
     rows = Tracker(logs / "crash").rows()
     every = sorted(str(f) for f in (logs / "crash" / "recordings").glob("*.rrd"))
-    v = subprocess.run([rerun, "rrd", "verify", *every], capture_output=True, text=True, env=env) if every else None
-    if v is not None and v.returncode != 0:
-        problems.append(f"rrd verify of every recording failed: {v.stderr.strip()[-300:]}")
     print(
         json.dumps(
             {
@@ -82,6 +72,23 @@ def main() -> None:
             indent=2,
         )
     )
+
+
+def _after_the_kills(targo: list, logs: Path, rerun: str, env: dict, kills: int) -> list[str]:
+    """The next run works and leaves no unfinished recording behind, and every recording verifies."""
+    problems = []
+    final = subprocess.run([*targo, "--trials", "1", "--seed", "999999"], capture_output=True, text=True, env=env)
+    if final.returncode != 0:
+        problems.append(f"the run after the kills failed: {final.stderr.strip()[-300:]}")
+    problems += check(logs / "crash", rerun, env, kills)
+    left = sorted(p.name for p in (logs / "crash" / "recordings").glob("*.partial"))
+    if left:
+        problems.append(f"unfinished recordings left after a good run: {left}")
+    every = sorted(str(f) for f in (logs / "crash" / "recordings").glob("*.rrd"))
+    v = subprocess.run([rerun, "rrd", "verify", *every], capture_output=True, text=True, env=env) if every else None
+    if v is not None and v.returncode != 0:
+        problems.append(f"rrd verify of every recording failed: {v.stderr.strip()[-300:]}")
+    return problems
 
 
 def check(directory: Path, rerun: str, env: dict, k: int) -> list[str]:

@@ -26,27 +26,12 @@ def main() -> None:
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
-    from targo.drivers.sim.objects import catalog
     from targo.models.networks.giga import GIGA
     from targo.models.networks.targo_net import TargoNet
     from targo.models.networks.vgn import VGN
-    from targo.models.perception.clouds import observe
     from targo.models.planning.learned import GigaPlanner, TargoNetPlanner, VgnPlanner
-    from targo.protocols.cell_config import build_cell, load_config
-    from targo.protocols.scenes import draw_scene
 
-    cell = build_cell(load_config(None), seed=a.seed)
-    observations = []
-    for k in range(a.scenes + 1):
-        cell.sim.reset(seed=[a.seed, k, 1])
-        s = draw_scene(cell.sim, catalog(None), np.random.default_rng([a.seed, k]), (0.0, 0.9))
-        f = cell.camera.capture()
-        observations.append(
-            observe(
-                f, cell.T_task_cam, cell.workspace, f.truth.segmentation == s.target_uid, hand=cell.gripper.geometry
-            )
-        )
-    cell.disconnect()
+    observations = _observations(a.scenes + 1, a.seed)
     planners = {
         "targo-net lite": TargoNetPlanner(TargoNet("lite").eval(), {}),
         "targo-net faithful": TargoNetPlanner(TargoNet("faithful").eval(), {}),
@@ -62,24 +47,48 @@ def main() -> None:
         "planners": {},
     }
     for name, planner in planners.items():
-        per_stage: dict[str, list] = {}
-        totals, queries = [], []
-        for i, obs in enumerate(observations):
-            t = time.perf_counter()
-            plan = planner.plan(obs)
-            total = time.perf_counter() - t
-            if i == 0:
-                continue  # warm-up
-            totals.append(total)
-            for stage, v in plan.timings.items():
-                per_stage.setdefault(stage, []).append(v)
-            queries.append(plan.queries)
-        out["planners"][name] = {
-            "total_s": {"median": round(statistics.median(totals), 4), "max": round(max(totals), 4)},
-            "stage_median_s": {k: round(statistics.median(v), 4) for k, v in per_stage.items()},
-            **({"decoder_queries_median": int(statistics.median(queries))} if queries else {}),
-        }
+        out["planners"][name] = _timed(planner, observations)
     print(json.dumps(out, indent=2))
+
+
+def _observations(n: int, seed: int) -> list:
+    """The trial's Observation of `n` packed sim scenes' targets."""
+    from targo.drivers.sim.objects import catalog
+    from targo.models.perception.clouds import observe
+    from targo.protocols.cell_config import build_cell, load_config
+    from targo.protocols.scenes import draw_scene
+
+    cell = build_cell(load_config(None), seed=seed)
+    observations = []
+    for k in range(n):
+        cell.sim.reset(seed=[seed, k, 1])
+        s = draw_scene(cell.sim, catalog(None), np.random.default_rng([seed, k]), (0.0, 0.9))
+        f = cell.camera.capture()
+        mask = f.truth.segmentation == s.target_uid
+        observations.append(observe(f, cell.T_task_cam, cell.workspace, mask, hand=cell.gripper.geometry))
+    cell.disconnect()
+    return observations
+
+
+def _timed(planner, observations: list) -> dict:
+    """A planner's seconds per plan and per stage, the first plan a warm-up."""
+    per_stage: dict[str, list] = {}
+    totals, queries = [], []
+    for i, obs in enumerate(observations):
+        t = time.perf_counter()
+        plan = planner.plan(obs)
+        total = time.perf_counter() - t
+        if i == 0:
+            continue  # warm-up
+        totals.append(total)
+        for stage, v in plan.timings.items():
+            per_stage.setdefault(stage, []).append(v)
+        queries.append(plan.queries)
+    return {
+        "total_s": {"median": round(statistics.median(totals), 4), "max": round(max(totals), 4)},
+        "stage_median_s": {k: round(statistics.median(v), 4) for k, v in per_stage.items()},
+        **({"decoder_queries_median": int(statistics.median(queries))} if queries else {}),
+    }
 
 
 if __name__ == "__main__":

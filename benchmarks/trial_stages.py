@@ -57,28 +57,15 @@ def main() -> None:
                 ious.append(row.mask_iou)
             for name, secs in row.stage_timings.items():
                 stages.setdefault(name, []).append(secs)
-    print(
-        json.dumps(
-            {
-                "benchmark": "trial_stages",
-                "level": a.level,
-                "planner": a.planner,
-                "trials": a.trials,
-                "record": a.record,
-                "cell_build_s": round(build_s, 3),
-                "trial_total_s": {
-                    "median": round(statistics.median(totals), 3),
-                    "mean": round(statistics.mean(totals), 3),
-                },
-                "stage_median_s": {k: round(statistics.median(v), 4) for k, v in stages.items()},
-                "stage_mean_s": {k: round(statistics.mean(v), 4) for k, v in stages.items()},
-                "stage_runs": {k: len(v) for k, v in stages.items()},
-                "outcomes": outcomes,
-                "mask_iou": {"mean": round(statistics.mean(ious), 4), "min": round(min(ious), 4)} if ious else None,
-            },
-            indent=2,
-        )
-    )
+    out = {"benchmark": "trial_stages", "level": a.level, "planner": a.planner, "trials": a.trials}
+    out |= {"record": a.record, "cell_build_s": round(build_s, 3)}
+    out["trial_total_s"] = {"median": round(statistics.median(totals), 3), "mean": round(statistics.mean(totals), 3)}
+    out["stage_median_s"] = {k: round(statistics.median(v), 4) for k, v in stages.items()}
+    out["stage_mean_s"] = {k: round(statistics.mean(v), 4) for k, v in stages.items()}
+    out["stage_runs"] = {k: len(v) for k, v in stages.items()}
+    out["outcomes"] = outcomes
+    out["mask_iou"] = {"mean": round(statistics.mean(ious), 4), "min": round(min(ious), 4)} if ious else None
+    print(json.dumps(out, indent=2))
 
 
 if __name__ == "__main__":
