@@ -111,34 +111,15 @@ def write_cache(roots: list[Path] | Path, out: Path, progress=None) -> dict:
     check_output_folder(out, "the slim root's folder")
     if len({r.resolve() for r in roots}) < len(roots):
         raise DatasetError(f"a dataset root is named twice: {', '.join(map(str, roots))}")
-    setups = []
-    for root in roots:
-        if is_slim(root):
-            raise DatasetError(f"{root} is already a slim root")
-        setups.append(read_setup(root).to_dict())
-    if any(s != setups[0] for s in setups[1:]):
-        raise DatasetError(f"{', '.join(map(str, roots))}: their setup.json differ (workspace, camera)")
-    rows: list[dict] = []
-    source_of: dict[str, Path] = {}
-    for root in roots:
-        for r in read_grasps(root):
-            sid = r["scene_id"]
-            if source_of.setdefault(sid, root) != root:
-                raise DatasetError(f"{sid} is in both {source_of[sid]} and {root}")
-            rows.append(r)
+    setup = _one_setup(roots)
+    rows, source_of = _joined_grasps(roots)
     ids = sorted(source_of)
     (out / "cache").mkdir(parents=True, exist_ok=True)
-    (out / "setup.json").write_text(json.dumps(setups[0]))
+    (out / "setup.json").write_text(json.dumps(setup))
     tmp = out / ".grasps.csv.tmp"
     write_grasps(tmp, rows)
     os.replace(tmp, out / "grasps.csv")
-    for root in roots:
-        if (root / "occ").is_dir():
-            (out / "occ").mkdir(exist_ok=True)
-            for f in sorted((root / "occ").glob("*.npz")):
-                if not (out / "occ" / f.name).exists():
-                    shutil.copyfile(f, out / "occ" / f".{f.name}.tmp")
-                    os.replace(out / "occ" / f".{f.name}.tmp", out / "occ" / f.name)
+    _copy_occupancy(roots, out)
     written = 0
     for i, sid in enumerate(ids):
         dst = cache_path(out, sid)
@@ -162,6 +143,42 @@ def write_cache(roots: list[Path] | Path, out: Path, progress=None) -> dict:
     }
     (out / "cache.json").write_text(json.dumps(report, indent=2))
     return report
+
+
+def _one_setup(roots: list[Path]) -> dict:
+    """The setup.json the full roots share (a slim root, or roots that disagree, are refused)."""
+    setups = []
+    for root in roots:
+        if is_slim(root):
+            raise DatasetError(f"{root} is already a slim root")
+        setups.append(read_setup(root).to_dict())
+    if any(s != setups[0] for s in setups[1:]):
+        raise DatasetError(f"{', '.join(map(str, roots))}: their setup.json differ (workspace, camera)")
+    return setups[0]
+
+
+def _joined_grasps(roots: list[Path]) -> tuple[list[dict], dict[str, Path]]:
+    """Every root's grasp rows, and the root each target comes from (a target in two roots is refused)."""
+    rows: list[dict] = []
+    source_of: dict[str, Path] = {}
+    for root in roots:
+        for r in read_grasps(root):
+            sid = r["scene_id"]
+            if source_of.setdefault(sid, root) != root:
+                raise DatasetError(f"{sid} is in both {source_of[sid]} and {root}")
+            rows.append(r)
+    return rows, source_of
+
+
+def _copy_occupancy(roots: list[Path], out: Path) -> None:
+    """The roots' occupancy samples into out/occ/, each file moved into place whole."""
+    for root in roots:
+        if (root / "occ").is_dir():
+            (out / "occ").mkdir(exist_ok=True)
+            for f in sorted((root / "occ").glob("*.npz")):
+                if not (out / "occ" / f.name).exists():
+                    shutil.copyfile(f, out / "occ" / f".{f.name}.tmp")
+                    os.replace(out / "occ" / f".{f.name}.tmp", out / "occ" / f.name)
 
 
 def slim_info(root: Path) -> dict:

@@ -595,22 +595,18 @@ def train(
     targo-net one whose grasp part is whatever `out` held before (or untrained): the completion module
     trains alone and then travels with the grasp network.
     """
-    cfg = cfg or TrainConfig()
     import torch
 
+    cfg = cfg or TrainConfig()
     torch.manual_seed(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
-    out = Path(out)
-    ck_model = "targo-net" if kind == "completion" else (model if model in GRASP_MODELS else None)
-    if ck_model is None:
-        raise TrainingError(f"unknown model {model!r} (known: {', '.join(GRASP_MODELS)})")
+    rng, out = np.random.default_rng(cfg.seed), Path(out)
+    ck_model = _checkpoint_model(kind, model)
     device = resolve_device(cfg.device)
     config_name = config_name if ck_model == "targo-net" else "default"
     net = ck.build(ck_model, config_name)
     resume_path = out.with_name(out.stem + ".resume.pt")
     start = _start(net, kind, model, ck_model, config_name, out, resume, init)
-    jobs = {"completion": _Completion, "grasp": _EdgeGrasp if model in EDGE_MODELS else _Grasp}
-    job = jobs[kind](root, net, model, cfg)
+    job = _job(kind, model)(root, net, model, cfg)
     opt = torch.optim.Adam(job.module.parameters(), lr=cfg.lr)
     start_epoch, labels_seen = 0, 0
     if resume:
@@ -632,20 +628,31 @@ def train(
             record = {"data": str(root), **job.counts, "epochs": epoch + 1, **({"init": str(init)} if init else {})}
             record.update(labels_seen=labels_seen, config=asdict(cfg), device=device, gripper=read_setup(root).gripper)
             metrics = {"last": row, "best": best, "history": history}
-            _save_best(out, kind, ck_model, config_name, net, start, record, metrics, root)
-        resume_state = {"kind": kind, "model": ck_model, "epoch": epoch + 1, "labels_seen": labels_seen}
-        torch.save(
-            {**resume_state, "history": history, "state_dict": _cpu_state(net), "optimizer": opt.state_dict()},
-            resume_path,
-        )
+            _save_best(out, (kind, ck_model, config_name), net, start, record, metrics, root)
+        state = {"kind": kind, "model": ck_model, "epoch": epoch + 1, "labels_seen": labels_seen, "history": history}
+        torch.save({**state, "state_dict": _cpu_state(net), "optimizer": opt.state_dict()}, resume_path)
     return _result(out, history)
 
 
-def _save_best(
-    out: Path, kind: str, ck_model: str, config_name: str, net, start, record: dict, metrics: dict, root: Path
-) -> None:
-    """The best epoch's checkpoint: its training record (beside the other part's, and the record of the file
-    it started from), its metrics, and the data's cube, which the planner rebuilds around the target."""
+def _job(kind: str, model: str) -> type:
+    """What trains: the completion module, an edge network, or a grid or point network's grasp heads."""
+    return {"completion": _Completion, "grasp": _EdgeGrasp if model in EDGE_MODELS else _Grasp}[kind]
+
+
+def _checkpoint_model(kind: str, model: str) -> str:
+    """The checkpoint model a training writes: TARGO-Net's for completion, the grasp network's own."""
+    if kind == "completion":
+        return "targo-net"
+    if model not in GRASP_MODELS:
+        raise TrainingError(f"unknown model {model!r} (known: {', '.join(GRASP_MODELS)})")
+    return model
+
+
+def _save_best(out: Path, what: tuple[str, str, str], net, start, record: dict, metrics: dict, root: Path) -> None:
+    """The best epoch's checkpoint (`what`: the part trained, the checkpoint's model and config): its
+    training record (beside the other part's, and the record of the file it started from), its metrics, and
+    the data's cube, which the planner rebuilds around the target."""
+    kind, ck_model, config_name = what
     if start.before:
         record["before"] = start.before
     record["train_targets_over_rounds"] = ck.targets_over_rounds(record)

@@ -305,8 +305,7 @@ class AntipodalPlanner(Planner):
         if band.sum() < 5:
             run.reject("no points under the fingers")
             return None
-        v_band = v[band]
-        v_lo, v_hi = percentiles_1_99(v_band)
+        v_lo, v_hi = percentiles_1_99(v[band])
         width = v_hi - v_lo
         if width + 2 * cfg.clearance > hand.max_opening or width < 0.005:
             run.reject("too wide" if width > 0.005 else "too thin")
