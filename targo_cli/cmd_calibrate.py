@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -103,54 +104,73 @@ def calibrate(
         _check(check, cell, seed, confirm)
         return
     if from_samples is not None:
-        doc = load_samples(from_samples)
-        solution, samples = solve_from_samples(doc)
-        run_mode, intr, board, cell_name, rejected, gt = (
-            doc["mode"],
-            doc["intrinsics"],
-            doc["board"],
-            "offline",
-            [],
-            None,
-        )
-        out = out or Path(from_samples).with_name(Path(from_samples).name + "_resolved.json")
+        done = _solve_saved(from_samples, out)
     else:
         config = load_config(cell)
-        spec = _cell_board(config, dictionary, squares, square, marker)
-        with build_cell(config, seed=seed) as the_cell, tracked("calibration poses", poses, console) as update:
-            run = calibrate_cell(
-                the_cell,
-                spec,
-                mode,
-                poses,
-                seed,
-                guesses=config.calibration,
-                confirm=confirm,
-                progress=lambda i: update(i + 1),
-            )
-        solution, samples, rejected, gt = run.solution, run.samples, run.rejected, run.ground_truth_error
-        run_mode, intr, board, cell_name = mode, the_cell.camera.intrinsics.to_dict(), spec.to_dict(), the_cell.name
-        out = out or (
-            Path(config.cell.calibration)
-            if config.cell.calibration and mode == "eye-to-hand"
-            else Path("logs") / "calibration" / f"{cell_name}.json"
-        )
-        save_samples(
-            samples_dir or out.with_name(out.stem + "_samples"), samples, mode=mode, intrinsics=intr, board=board
-        )
+        board = _cell_board(config, dictionary, squares, square, marker)
+        done = _capture_and_solve(config, board, mode, poses, seed, confirm, out, samples_dir, console)
     write_calibration(
-        out,
-        mode=run_mode,
-        solution=solution,
-        intrinsics=intr,
-        board=board,
-        samples=samples,
-        cell=cell_name,
-        rejected=rejected,
-        ground_truth_error=gt,
+        done.out,
+        mode=done.mode,
+        solution=done.solution,
+        intrinsics=done.intrinsics,
+        board=done.board,
+        samples=done.samples,
+        cell=done.cell,
+        rejected=done.rejected,
+        ground_truth_error=done.ground_truth,
     )
-    _print_solution(console, solution, f"hand-eye ({run_mode}), {len(samples)} views", gt, rejected)
-    console.print(f"best: {solution.best.method}; written {out}")
+    title = f"hand-eye ({done.mode}), {len(done.samples)} views"
+    _print_solution(console, done.solution, title, done.ground_truth, done.rejected)
+    console.print(f"best: {done.solution.best.method}; written {done.out}")
+
+
+@dataclass
+class _Solved:
+    """A solved calibration, with what its file records."""
+
+    mode: str
+    intrinsics: dict
+    board: dict
+    cell: str
+    solution: Any
+    samples: list
+    rejected: list
+    ground_truth: dict | None
+    out: Path
+
+
+def _solve_saved(from_samples: Path, out: Path | None) -> _Solved:
+    """`--from-samples DIR`: solved again from saved detections (offline: no cell, no ground truth)."""
+    doc = load_samples(from_samples)
+    solution, samples = solve_from_samples(doc)
+    out = out or Path(from_samples).with_name(Path(from_samples).name + "_resolved.json")
+    return _Solved(doc["mode"], doc["intrinsics"], doc["board"], "offline", solution, samples, [], None, out)
+
+
+def _capture_and_solve(config, spec, mode, poses, seed, confirm, out, samples_dir, console) -> _Solved:
+    """The board moved through its poses on the cell, detected and solved; the samples saved beside the file."""
+    with build_cell(config, seed=seed) as the_cell, tracked("calibration poses", poses, console) as update:
+        run = calibrate_cell(
+            the_cell,
+            spec,
+            mode,
+            poses,
+            seed,
+            guesses=config.calibration,
+            confirm=confirm,
+            progress=lambda i: update(i + 1),
+        )
+    intr, board, cell_name = the_cell.camera.intrinsics.to_dict(), spec.to_dict(), the_cell.name
+    out = out or (
+        Path(config.cell.calibration)
+        if config.cell.calibration and mode == "eye-to-hand"
+        else Path("logs") / "calibration" / f"{cell_name}.json"
+    )
+    save_samples(
+        samples_dir or out.with_name(out.stem + "_samples"), run.samples, mode=mode, intrinsics=intr, board=board
+    )
+    return _Solved(mode, intr, board, cell_name, run.solution, run.samples, run.rejected, run.ground_truth_error, out)
 
 
 def _cell_board(config, dictionary: str, squares: str, square: float | None, marker: float | None):
