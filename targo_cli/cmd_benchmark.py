@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -129,40 +129,33 @@ def benchmark(
     console = Console(stderr=as_json)
     run = _cases(scenes, per_bin, set_file, seed, workspace_size, out, ray, workers, console)
     with tracked(f"benchmark {', '.join(planners)}: scenes", run.scenes, console) as update:
+        settings: dict[str, Any] = dict(workspace_size=run.workspace_size, benchmark_set=run.cases, reference=reference)
+        settings |= dict(depth_noise=depth_noise, progress=lambda k, n: update(k, n))
         if ray:  # the planners were built here to check every file first; each worker builds its own
             specs = [
                 PlannerSpec(name, p.provenance().get("path") or None, official[name]) for name, p in planners.items()
             ]
             result = run_benchmark_ray(
-                specs,
-                run.scenes,
-                ray,
-                run.seed,
-                workers=workers or None,
-                threads=threads,
-                progress=lambda k, n: update(k, n),
-                workspace_size=run.workspace_size,
-                benchmark_set=run.cases,
-                reference=reference,
-                depth_noise=depth_noise,
+                specs, run.scenes, ray, run.seed, workers=workers or None, threads=threads, **settings
             )
         else:
-            result = run_benchmark(
-                planners,
-                run.scenes,
-                run.seed,
-                progress=lambda k, n: update(k, n),
-                workspace_size=run.workspace_size,
-                benchmark_set=run.cases,
-                reference=reference,
-                depth_noise=depth_noise,
-            )
+            result = run_benchmark(planners, run.scenes, run.seed, **settings)
     if run.set_path is not None:
         result["set"]["file"] = str(run.set_path)
     out.mkdir(parents=True, exist_ok=True)
     (out / "benchmark.json").write_text(json.dumps(result, indent=2))
     plots = plot(result, out / "gsr_vs_occlusion")
-    for name, table in result["planners"].items():  # counted as failures; said on stderr, JSON or not
+    _warn_planner_errors(result)
+    if as_json:
+        print(json.dumps(result, indent=2))
+        return
+    _print_tables(console, result, run.scenes)
+    console.print(f"written {out / 'benchmark.json'} and {', '.join(p.name for p in plots)}")
+
+
+def _warn_planner_errors(result: dict) -> None:
+    """Cases a planner failed on are counted as failures; said on stderr, JSON or not."""
+    for name, table in result["planners"].items():
         if "planner_errors" in table:
             errors = table["planner_errors"]
             Console(stderr=True).print(
@@ -171,11 +164,6 @@ def benchmark(
                 soft_wrap=True,
                 highlight=False,
             )
-    if as_json:
-        print(json.dumps(result, indent=2))
-        return
-    _print_tables(console, result, run.scenes)
-    console.print(f"written {out / 'benchmark.json'} and {', '.join(p.name for p in plots)}")
 
 
 def _planners(names: list[str] | None, checkpoint: list[str] | None, official_weights: bool) -> tuple[dict, dict]:
