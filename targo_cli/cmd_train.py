@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
@@ -38,65 +39,59 @@ DeviceOpt = Annotated[
 
 
 def _run(
-    kind: str,
-    data: Path,
-    out: Path,
-    model: str,
-    config: str,
-    epochs: int,
-    batch: int,
-    lr: float,
-    max_steps: int | None,
-    resume: bool,
-    seed: int,
-    threads: int,
-    device: str,
-    queries: int = 64,
-    validation_scenes: int = 0,
-    init: Path | None = None,
-    occlusion_balance: float = 0.0,
-    precision: str = "fp32",
+    kind: str, data: Path, out: Path, model: str, config: str, cfg: TrainConfig, resume: bool, threads: int, **more
 ) -> None:
+    """A training with a progress line and an epoch's row of JSON each; `more`: validation_scenes, init."""
     import torch
 
     if threads:
         torch.set_num_threads(threads)
     console = Console()
-    cfg = TrainConfig(
-        epochs=epochs,
-        batch=batch,
-        lr=lr,
-        max_steps=max_steps,
-        seed=seed,
-        device=device,
-        queries=queries,
-        occlusion_balance=occlusion_balance,
-        precision=precision,
-    )
-    evaluate = None
-    if validation_scenes:
-        # the grid the checkpoint will record (a root without setup.json is refused by the training itself)
-        grid = model_grid(read_setup(data), model) if (Path(data) / "setup.json").is_file() else None
-        evaluate = planner_validation(model, validation_scenes, grid=grid)
-    with Progress(
+    evaluate = _evaluator(data, model, more.get("validation_scenes", 0))
+    columns = (
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         TextColumn("{task.fields[loss]}"),
         TimeElapsedColumn(),
-        console=console,
-        transient=True,
-    ) as progress:
+    )
+    with Progress(*columns, console=console, transient=True) as progress:
         task = progress.add_task(f"{kind} epoch 1", total=None, loss="")
 
         def on_step(epoch, step, loss):
-            progress.update(task, description=f"{kind} epoch {epoch + 1}/{epochs} step {step}", loss=f"loss {loss:.4f}")
+            progress.update(
+                task, description=f"{kind} epoch {epoch + 1}/{cfg.epochs} step {step}", loss=f"loss {loss:.4f}"
+            )
 
         def on_epoch(row):
             progress.console.print(json.dumps(row))
 
         result = train(
-            kind, data, out, model, config, cfg, resume, progress=on_step, log=on_epoch, evaluate=evaluate, init=init
+            kind,
+            data,
+            out,
+            model,
+            config,
+            cfg,
+            resume,
+            progress=on_step,
+            log=on_epoch,
+            evaluate=evaluate,
+            init=more.get("init"),
         )
+    _say_result(console, result)
+
+
+def _evaluator(data: Path, model: str, scenes: int):
+    """The planner in the loop on `scenes` fixed validation scenes (None: off)."""
+    if not scenes:
+        return None
+    # the grid the checkpoint will record (a root without setup.json is refused by the training itself)
+    grid = model_grid(read_setup(data), model) if (Path(data) / "setup.json").is_file() else None
+    return planner_validation(model, scenes, grid=grid)
+
+
+def _say_result(console: Console, result: dict) -> None:
+    """The file written, its epoch, and whether it beat the weights it started from."""
     best, mark = result["best"] or {}, result["start"] or {}
     console.print(f"written {result['checkpoint']} (epoch {best.get('epoch')} of {result['epochs']}, the best)")
     if not beats(result["best"], result["start"]):
@@ -108,6 +103,50 @@ def _run(
         console.print(f"epoch {best.get('epoch')} ties the starting weights' val GSR and has the lower val loss")
 
 
+_Model = Annotated[
+    str,
+    typer.Option(
+        autocompletion=complete(GRASP_MODELS),
+        help="targo-net, giga (with its occupancy decoder), giga-hr (GIGA on a 60^3 grid), giga-aff, vgn, edge-grasp "
+        "or vn-edge-grasp.",
+    ),
+]
+_GraspOut = Annotated[
+    Path | None,
+    typer.Option(help="Checkpoint (default checkpoints/<model>.pt; for targo-net the completion's checkpoint)."),
+]
+_Targets = Annotated[int, typer.Option(min=1, help="Targets per step (each scene encoded once).")]
+_Queries = Annotated[int, typer.Option(min=1, help="Labelled rows decoded per target per step.")]
+_Lr = Annotated[float, typer.Option(help="Learning rate.")]
+_ValidationScenes = Annotated[
+    int,
+    typer.Option(
+        min=0,
+        help="Planner in the loop after each epoch: offline GSR on this many fixed scenes of "
+        "training objects (24: 114 targets); the best epoch by it is kept (0: off, the lowest val_loss "
+        "is kept).",
+    ),
+]
+_Init = Annotated[
+    Path | None, typer.Option(help="Start from this checkpoint's weights (same model), e.g. a shipped one.")
+]
+_OcclusionBalance = Annotated[
+    float,
+    typer.Option(
+        min=0.0,
+        max=1.0,
+        help="Draw targets with weight (targets in their 0.1 occlusion bin)^-this: 0 "
+        "each target once per epoch, 1 each bin equally often.",
+    ),
+]
+_Precision = Annotated[
+    str,
+    typer.Option(
+        autocompletion=complete(PRECISIONS),
+        help="fp32, or bf16: the networks under bfloat16 autocast, the loss and weights in float32 (faster "
+        "where the CPU has AMX or on a GPU).",
+    ),
+]
 _GraspConfig = Annotated[
     str,
     typer.Option(
@@ -124,7 +163,7 @@ def completion_cmd(
     config: Annotated[str, typer.Option(help="lite or faithful.")] = "lite",
     epochs: EpochsOpt = 10,
     batch: BatchOpt = 16,
-    lr: Annotated[float, typer.Option(help="Learning rate.")] = 1e-4,
+    lr: _Lr = 1e-4,
     max_steps: StepsOpt = None,
     resume: ResumeOpt = False,
     seed: SeedOpt = 0,
@@ -132,84 +171,33 @@ def completion_cmd(
     device: DeviceOpt = "auto",
 ) -> None:
     """TARGO-Net's shape completion on (partial, complete) target pairs; CD-L1 loss."""
-    _run("completion", data, out, "targo-net", config, epochs, batch, lr, max_steps, resume, seed, threads, device)
+    cfg = TrainConfig(epochs=epochs, batch=batch, lr=lr, max_steps=max_steps, seed=seed, device=device)
+    _run("completion", data, out, "targo-net", config, cfg, resume, threads)
 
 
 @app.command("grasp")
 def grasp_cmd(
     data: DataOpt,
-    model: Annotated[
-        str,
-        typer.Option(
-            autocompletion=complete(GRASP_MODELS),
-            help="targo-net, giga (with its occupancy decoder), giga-hr (GIGA on a 60^3 grid), giga-aff, vgn, edge-grasp "
-            "or vn-edge-grasp.",
-        ),
-    ] = "targo-net",
-    out: Annotated[
-        Path | None,
-        typer.Option(help="Checkpoint (default checkpoints/<model>.pt; for targo-net the completion's checkpoint)."),
-    ] = None,
+    model: _Model = "targo-net",
+    out: _GraspOut = None,
     config: _GraspConfig = "lite",
     epochs: EpochsOpt = 10,
-    batch: Annotated[int, typer.Option(min=1, help="Targets per step (each scene encoded once).")] = 8,
-    queries: Annotated[int, typer.Option(min=1, help="Labelled rows decoded per target per step.")] = 64,
-    lr: Annotated[float, typer.Option(help="Learning rate.")] = 2e-4,
+    batch: _Targets = 8,
+    queries: _Queries = 64,
+    lr: _Lr = 2e-4,
     max_steps: StepsOpt = None,
     resume: ResumeOpt = False,
     seed: SeedOpt = 0,
     threads: ThreadsOpt = 0,
     device: DeviceOpt = "auto",
-    validation_scenes: Annotated[
-        int,
-        typer.Option(
-            min=0,
-            help="Planner in the loop after each epoch: offline GSR on this many fixed scenes of "
-            "training objects (24: 114 targets); the best epoch by it is kept (0: off, the lowest val_loss "
-            "is kept).",
-        ),
-    ] = 24,
-    init: Annotated[
-        Path | None, typer.Option(help="Start from this checkpoint's weights (same model), e.g. a shipped one.")
-    ] = None,
-    occlusion_balance: Annotated[
-        float,
-        typer.Option(
-            min=0.0,
-            max=1.0,
-            help="Draw targets with weight (targets in their 0.1 occlusion bin)^-this: 0 "
-            "each target once per epoch, 1 each bin equally often.",
-        ),
-    ] = 0.5,
-    precision: Annotated[
-        str,
-        typer.Option(
-            autocompletion=complete(PRECISIONS),
-            help="fp32, or bf16: the networks under bfloat16 autocast, the loss and weights in float32 (faster "
-            "where the CPU has AMX or on a GPU).",
-        ),
-    ] = "fp32",
+    validation_scenes: _ValidationScenes = 24,
+    init: _Init = None,
+    occlusion_balance: _OcclusionBalance = 0.5,
+    precision: _Precision = "fp32",
 ) -> None:
     """A grasp network on the labelled grasps, every label of a target decoded from one encoding
     (class-balanced BCE + quaternion + width loss; GIGA adds occupancy BCE)."""
     out = out or Path("checkpoints") / (f"targo-net-{config}.pt" if model == "targo-net" else f"{model}.pt")
-    _run(
-        "grasp",
-        data,
-        out,
-        model,
-        config,
-        epochs,
-        batch,
-        lr,
-        max_steps,
-        resume,
-        seed,
-        threads,
-        device,
-        queries,
-        validation_scenes,
-        init,
-        occlusion_balance,
-        precision,
-    )
+    cfg = TrainConfig(epochs=epochs, batch=batch, lr=lr, max_steps=max_steps, seed=seed, device=device)
+    cfg = replace(cfg, queries=queries, occlusion_balance=occlusion_balance, precision=precision)
+    _run("grasp", data, out, model, config, cfg, resume, threads, validation_scenes=validation_scenes, init=init)
