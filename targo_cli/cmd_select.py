@@ -83,15 +83,7 @@ def select(
     out = out or Path("logs") / "select" / f"{dt.datetime.now():%Y%m%d-%H%M%S}.rrd"
     check_output_file(out, "--out")  # before the cell is built or a frame taken
     with build_view(config, seed=seed, calibration=calibration) as the_cell:
-        if isinstance(the_cell, Cell) and the_cell.sim is not None and the_cell.camera.ground_truth:
-            the_cell.sim.reset(seed=[seed, 1])
-            SimOperator(catalog(config.sim.objects)).set_up_scene(
-                the_cell, level_range(level) if level else None, np.random.default_rng(seed)
-            )
-        elif level is not None:  # a real cell, or recorded frames (a replay camera) in a sim cell
-            raise ConfigError(
-                "--level sets up a scene in the sim camera's view; here the camera's frames are not the sim's"
-            )
+        _set_the_scene(the_cell, config, level, seed)
         frame = the_cell.camera.capture()
         rec = SelectionViewer(out, live=viewer and has_display() and not as_json)
         selected = False
@@ -104,12 +96,7 @@ def select(
                 )
             sel, prompt = _select(the_cell, frame, prompt, seg, rec, point is not None or box is not None, say)
             d = sel.to_dict()
-            note = f"mask {d['mask_area']} px, score {d['score']:.3f}" + (
-                f", estimated OL {d['occlusion_estimate']:.3f} ({d['level_estimate'] or 'above hard'})"
-                if d["occlusion_estimate"] is not None
-                else ""
-            )
-            rec.selection(sel, prompt, note)
+            rec.selection(sel, prompt, _note(d))
             selected = True
         finally:
             rec.close(keep=selected)  # a refused or abandoned prompt leaves no recording
@@ -118,6 +105,27 @@ def select(
         print(json.dumps(d, indent=2))
         return
     _print_selection(d, out)
+
+
+def _set_the_scene(cell, config, level: str | None, seed: int) -> None:
+    """In the sim camera's view, a packed scene drawn on `seed` (at `level`, if named); elsewhere the scene
+    is whatever the camera sees, and --level is refused."""
+    if isinstance(cell, Cell) and cell.sim is not None and cell.camera.ground_truth:
+        operator = SimOperator(catalog(config.sim.objects))
+        operator.begin(cell, seed)
+        operator.set_up_scene(cell, level_range(level) if level else None, np.random.default_rng(seed))
+    elif level is not None:  # a real cell, or recorded frames (a replay camera) in a sim cell
+        raise ConfigError(
+            "--level sets up a scene in the sim camera's view; here the camera's frames are not the sim's"
+        )
+
+
+def _note(d: dict) -> str:
+    """The selection in one line: the mask, its score and the occlusion estimate where there is one."""
+    note = f"mask {d['mask_area']} px, score {d['score']:.3f}"
+    if d["occlusion_estimate"] is not None:
+        note += f", estimated OL {d['occlusion_estimate']:.3f} ({d['level_estimate'] or 'above hard'})"
+    return note
 
 
 def _select(cell, frame, prompt: Prompt | None, seg: Segmenter, rec: SelectionViewer, given: bool, say):
