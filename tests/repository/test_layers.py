@@ -222,10 +222,16 @@ def test_a_sub_package_ranks_with_its_package(tmp_path):
     assert found == ["drivers/sim/w.py:2: targo.drivers may not import targo.models (targo.models)"]
 
 
-def long_functions(root: Path, limit: int = 80) -> list[str]:
-    """Every function or method of the installed package longer than `limit` lines (its def to its end)."""
+def long_functions(root: Path, limit: int = 60) -> list[str]:
+    """Every function or method longer than `limit` lines (its def to its end) in the installed package,
+    benchmarks/ and scripts/."""
+    files = [
+        *modules(root).values(),
+        *sorted((root / "benchmarks").glob("*.py")),
+        *sorted((root / "scripts").glob("*.py")),
+    ]
     out = []
-    for path in modules(root).values():
+    for path in files:
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 n = node.end_lineno - node.lineno + 1
@@ -234,7 +240,7 @@ def long_functions(root: Path, limit: int = 80) -> list[str]:
     return out
 
 
-def test_no_function_is_longer_than_80_lines():
+def test_no_function_is_longer_than_60_lines():
     assert long_functions(ROOT) == []
 
 
@@ -242,9 +248,11 @@ def test_a_long_function_is_found(tmp_path):
     (tmp_path / "pyproject.toml").write_text('[tool.setuptools]\npackage-dir = { "targo.core" = "core" }\n')
     (tmp_path / "core").mkdir()
     (tmp_path / "core" / "__init__.py").write_text("")
-    body = "\n".join(f"    x{i} = {i}" for i in range(85))
+    body = "\n".join(f"    x{i} = {i}" for i in range(65))
     (tmp_path / "core" / "big.py").write_text(f"def big():\n{body}\n\n\ndef small():\n    return 1\n")
-    assert long_functions(tmp_path) == ["core/big.py:1 big is 86 lines"]
+    (tmp_path / "benchmarks").mkdir()
+    (tmp_path / "benchmarks" / "run.py").write_text(f"def main():\n{body}\n")
+    assert long_functions(tmp_path) == ["core/big.py:1 big is 66 lines", "benchmarks/run.py:1 main is 66 lines"]
 
 
 def test_models_jobs_keep_their_order(tmp_path):
