@@ -198,14 +198,26 @@ def _pose_vector(T_task_grasp: np.ndarray) -> list[float]:
     return [round(float(v), 5) for v in (*T_task_grasp[:3, 3], *q)]
 
 
-def trial_motions(waypoints: dict[str, np.ndarray]) -> list[Motion]:
+@dataclass(frozen=True)
+class Waypoints:
+    """The TCP poses (base frame) a grasp's motion passes: over the pre-grasp at the lift's height, the
+    pre-grasp, the grasp, the lift clear of the container's rim, and the drop over the container."""
+
+    above: np.ndarray
+    pre: np.ndarray
+    grasp: np.ndarray
+    lift: np.ndarray
+    drop: np.ndarray
+
+
+def trial_motions(waypoints: Waypoints) -> list[Motion]:
     """The motions `execute` makes, in order, for the arm to check before the first (`Arm.check_motions`)."""
     return [
-        Motion("pre_grasp", "joint", waypoints["above"]),
-        Motion("pre_grasp", "line-or-joint", waypoints["pre"]),
-        Motion("approach", "line", waypoints["grasp"]),
-        Motion("lift", "line", waypoints["lift"]),
-        Motion("place", "joint", waypoints["drop"]),
+        Motion("pre_grasp", "joint", waypoints.above),
+        Motion("pre_grasp", "line-or-joint", waypoints.pre),
+        Motion("approach", "line", waypoints.grasp),
+        Motion("lift", "line", waypoints.lift),
+        Motion("place", "joint", waypoints.drop),
         Motion("home", "home"),
     ]
 
@@ -233,13 +245,7 @@ def choose_executable(cell: Cell, grasps, motion: MotionSection):
             T_lift[2, 3] = max(T_grasp[2, 3] + 0.10, rim + motion.lift_clearance + hang)
             T_above = T_pre.copy()
             T_above[2, 3] = max(T_pre[2, 3], T_lift[2, 3])
-            waypoints = {
-                "above": T_above,
-                "pre": T_pre,
-                "grasp": T_grasp,
-                "lift": T_lift,
-                "drop": drop_pose(cell, motion, T_lift[2, 3]),
-            }
+            waypoints = Waypoints(T_above, T_pre, T_grasp, T_lift, drop_pose(cell, motion, T_lift[2, 3]))
             why = cell.arm.check_motions(trial_motions(waypoints))
             if not why:
                 return cand, waypoints
@@ -423,7 +429,7 @@ class _Trial:
             row.level_flag = "accepted-mismatch"
         return answer
 
-    def plan(self) -> dict[str, np.ndarray]:
+    def plan(self) -> Waypoints:
         """Perception, the planner, and the waypoints of the best grasp the arm reaches (the row names it)."""
         rec = self.rec
         with self.stage("perceive"):
@@ -458,7 +464,7 @@ class _Trial:
         self.chosen = chosen
         return waypoints
 
-    def go_or_stop(self, waypoints: dict[str, np.ndarray]) -> None:
+    def go_or_stop(self, waypoints: Waypoints) -> None:
         """The operator's go / stop on the chosen grasp, before anything moves towards it."""
         review = GraspReview(
             mask_score=self.mask_score,
@@ -469,7 +475,7 @@ class _Trial:
             grasp_width=float(self.chosen.width),
             planner=self.row.planner,
             checkpoint=describe_weights(self.planner.provenance()),
-            T_base_grasp=waypoints["grasp"],
+            T_base_grasp=waypoints.grasp,
             motions=tuple(
                 (m.stage, (float(m.T[0, 3]), float(m.T[1, 3]), float(m.T[2, 3])))
                 for m in trial_motions(waypoints)
@@ -499,22 +505,22 @@ class _Trial:
         self.rec.tcp(arm.trace or [T[:3, 3]])
         self.rec.gripper(arm.tcp_pose(), self.cell.gripper.width())
 
-    def execute(self, wp: dict[str, np.ndarray]) -> None:
+    def execute(self, wp: Waypoints) -> None:
         """Above, pre-grasp, approach, close, lift, over the container, release, home."""
         opts, arm, gripper = self.opts.motion, self.cell.arm, self.cell.gripper
         with self.stage("pre_grasp"):  # a fault here belongs to the pre-grasp, not to the plan
             gripper.open()
-        self._move("pre_grasp", wp["above"], opts.joint_speed, joint=True)
-        self._move("pre_grasp", wp["pre"], opts.free_speed, or_joint=True)  # down from above: free space
-        self._move("approach", wp["grasp"], opts.approach_speed)
+        self._move("pre_grasp", wp.above, opts.joint_speed, joint=True)
+        self._move("pre_grasp", wp.pre, opts.free_speed, or_joint=True)  # down from above: free space
+        self._move("approach", wp.grasp, opts.approach_speed)
         with self.stage("close"):
             state = self.grasp_state = gripper.grasp(opts.grasp_force)
             self.row.gripper_object = "yes" if state.object_detected else "no"
             if not self.cell.dry_run:
                 self.operator.after_close(self.cell, state)
         self.rec.event("close", f"width {state.width:.4f} m, object detected: {state.object_detected}")
-        self._move("lift", wp["lift"], opts.free_speed / 2)
-        self._move("place", wp["drop"], opts.carry_speed, joint=True)
+        self._move("lift", wp.lift, opts.free_speed / 2)
+        self._move("place", wp.drop, opts.carry_speed, joint=True)
         with self.stage("release"):
             gripper.open()
         arm.trace = []

@@ -51,7 +51,7 @@ def test_chosen_grasps_are_collision_free_in_the_true_scene(sim_cell):
             continue
         checked += 1
         for name in ("pre", "grasp"):
-            depth = _penetration(world, waypoints[name])
+            depth = _penetration(world, getattr(waypoints, name))
             assert depth < 0.002, f"seed {seed}: the open gripper at {name} is {depth * 1000:.1f} mm inside the scene"
         # and against the planner's own model: no scene point inside the gripper's swept volume
         pts = transform_points(invert(chosen.T_task_grasp), obs.scene_cloud)
