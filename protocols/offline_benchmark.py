@@ -34,7 +34,7 @@ from targo.models.planning.interface import Planner
 from targo.models.planning.registry import make_planner, planner_class
 from targo.models.planning.validation import checked_plan
 from targo.protocols.benchmark_sets import BenchmarkSet, SetCase, draw_set
-from targo.protocols.statistics import paired_comparison, wilson_interval
+from targo.protocols.statistics import Comparisons, PairedComparison, paired_comparison, wilson_interval
 
 DEPTH_NOISE = 0.002  # the camera's Gaussian sigma, m: TARGO's
 log = logging.getLogger(__name__)
@@ -374,7 +374,7 @@ def summarise(
         ref = reference or ("targo-net" if "targo-net" in names else names[0])
         occlusion = [c.occlusion for c in cases]
         success = {name: [ok for _, ok in results[name].outcomes] for name in names}
-        out["comparisons"] = compare(occlusion, success, ref)
+        out["comparisons"] = compare(occlusion, success, ref).to_dict()
     return out
 
 
@@ -408,17 +408,17 @@ def merge_results(results: list[dict], reference: str | None = None) -> dict:
         ref = reference or ("targo-net" if "targo-net" in planners else next(iter(planners)))
         occlusion = [c["occlusion"] for c in out["case_outcomes"]]
         success = {n: [c["success"][n] for c in out["case_outcomes"]] for n in planners}
-        out["comparisons"] = compare(occlusion, success, ref)
+        out["comparisons"] = compare(occlusion, success, ref).to_dict()
     return out
 
 
-def compare(occlusion: list[float], success: dict[str, list[bool]], reference: str) -> dict:
+def compare(occlusion: list[float], success: dict[str, list[bool]], reference: str) -> Comparisons:
     """Each planner against `reference` on the same cases (`success[name][i]` is case i's outcome): per level
     and overall, the difference reference - planner with its 95% interval and the exact McNemar p-value."""
     if reference not in success:
         raise ValueError(f"the reference planner {reference!r} did not run")
     levels = [level_of(o) for o in occlusion]
-    against: dict = {}
+    against: dict[str, dict[str, PairedComparison]] = {}
     for name, outcomes in success.items():
         if name == reference:
             continue
@@ -431,7 +431,7 @@ def compare(occlusion: list[float], success: dict[str, list[bool]], reference: s
         }
         row["all"] = paired_comparison(ref, outcomes)
         against[name] = row
-    return {"reference": reference, "difference": f"{reference} - planner", "against": against}
+    return Comparisons(reference, against, f"{reference} - planner")
 
 
 def _scenes_to_run(

@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections import defaultdict
 
 from targo.core.levels import BINS, LEVELS, ROUNDS_PER_LEVEL, bin_of
-from targo.protocols.statistics import paired_comparison, wilson_interval
+from targo.protocols.statistics import Comparisons, PairedComparison, paired_comparison, wilson_interval
 from targo.protocols.tracker import TrialRow
 
 
@@ -93,7 +93,7 @@ def report(rows: list[TrialRow]) -> dict:
     }
 
 
-def compare_trials(rows: list[TrialRow], reference: str | None = None) -> dict:
+def compare_trials(rows: list[TrialRow], reference: str | None = None) -> Comparisons:
     """Each planner against `reference` (default: targo-net when it ran, else the first planner by name) on
     the trials both ran with the same level and seed (the same scene and target): per level and overall, the
     difference reference - planner with its 95% interval and the exact McNemar p-value. Aborted and dry-run
@@ -111,11 +111,11 @@ def compare_trials(rows: list[TrialRow], reference: str | None = None) -> dict:
         mine[key] = r.outcome == "success"
     names = sorted(outcomes)
     if not names:
-        return {"reference": reference, "difference": None, "against": {}, "repeated": {}}
+        return Comparisons(reference, {}, None, {})
     ref = reference or ("targo-net" if "targo-net" in names else names[0])
     if ref not in outcomes:
         raise ValueError(f"the reference planner {ref!r} has no judged trials")
-    against: dict = {}
+    against: dict[str, dict[str, PairedComparison]] = {}
     for name in names:
         if name == ref:
             continue
@@ -125,4 +125,4 @@ def compare_trials(rows: list[TrialRow], reference: str | None = None) -> dict:
             keys = [k for k in shared if level == "all" or k[0] == level]
             row[level] = paired_comparison([outcomes[ref][k] for k in keys], [outcomes[name][k] for k in keys])
         against[name] = row
-    return {"reference": ref, "difference": f"{ref} - planner", "against": against, "repeated": dict(repeated)}
+    return Comparisons(ref, against, f"{ref} - planner", dict(repeated))

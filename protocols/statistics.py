@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
 
 Z95 = 1.959964
 
@@ -53,9 +54,50 @@ def paired_difference_interval(a: int, b: int, c: int, d: int, z: float = Z95) -
     return (max(-1.0, lower), min(1.0, upper))
 
 
-def paired_comparison(first: Sequence[bool], second: Sequence[bool]) -> dict:
-    """`first` against `second`, outcomes of the same cases in the same order: both rates, the difference
-    first - second with its 95% interval, the discordant pairs and the exact McNemar p-value."""
+@dataclass(frozen=True)
+class PairedComparison:
+    """Two planners on the same cases: both rates, the difference first - second with its 95% interval
+    (None without cases), the discordant pairs and the exact McNemar p-value."""
+
+    cases: int
+    gsr_first: float | None
+    gsr_second: float | None
+    difference: float | None
+    difference_ci95: list[float] | None
+    only_first: int
+    only_second: int
+    mcnemar_p: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Comparisons:
+    """Every planner against the reference, per level and "all" (a result file's `comparisons`)."""
+
+    reference: str | None
+    against: dict[str, dict[str, PairedComparison]] = field(default_factory=dict)
+    difference: str | None = None  # what a difference is: "<reference> - planner"
+    repeated: dict[str, int] | None = None  # a planner's second trials of a scene, left out (protocols only)
+
+    def to_dict(self) -> dict:
+        out = {
+            "reference": self.reference,
+            "difference": self.difference,
+            "against": {n: {lvl: c.to_dict() for lvl, c in row.items()} for n, row in self.against.items()},
+        }
+        return out | ({"repeated": self.repeated} if self.repeated is not None else {})
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Comparisons:
+        """As a result file holds it."""
+        against = {n: {lvl: PairedComparison(**c) for lvl, c in row.items()} for n, row in d["against"].items()}
+        return cls(d.get("reference"), against, d.get("difference"), d.get("repeated"))
+
+
+def paired_comparison(first: Sequence[bool], second: Sequence[bool]) -> PairedComparison:
+    """`first` against `second`, outcomes of the same cases in the same order."""
     if len(first) != len(second):
         raise ValueError(f"paired outcomes of unequal length: {len(first)} and {len(second)}")
     a = sum(1 for x, y in zip(first, second) if x and y)
@@ -64,13 +106,13 @@ def paired_comparison(first: Sequence[bool], second: Sequence[bool]) -> dict:
     d = len(first) - a - b - c
     n = len(first)
     lo, hi = paired_difference_interval(a, b, c, d)
-    return {
-        "cases": n,
-        "gsr_first": round((a + b) / n, 4) if n else None,
-        "gsr_second": round((a + c) / n, 4) if n else None,
-        "difference": round((b - c) / n, 4) if n else None,
-        "difference_ci95": [round(lo, 4), round(hi, 4)] if n else None,
-        "only_first": b,
-        "only_second": c,
-        "mcnemar_p": float(f"{mcnemar_exact(b, c):.4g}"),  # 4 significant digits: small p-values stay readable
-    }
+    return PairedComparison(
+        cases=n,
+        gsr_first=round((a + b) / n, 4) if n else None,
+        gsr_second=round((a + c) / n, 4) if n else None,
+        difference=round((b - c) / n, 4) if n else None,
+        difference_ci95=[round(lo, 4), round(hi, 4)] if n else None,
+        only_first=b,
+        only_second=c,
+        mcnemar_p=float(f"{mcnemar_exact(b, c):.4g}"),  # 4 significant digits: small p-values stay readable
+    )

@@ -27,6 +27,7 @@ from targo.protocols.offline_benchmark import (
     run_benchmark,
     run_benchmark_ray,
 )
+from targo.protocols.statistics import Comparisons
 
 # the command's options, one alias each (the signature stays a line per option)
 _Planner = Annotated[
@@ -247,7 +248,7 @@ def _print_tables(console: Console, result: dict, scenes: int) -> None:
         t.add_row(name, *cells)
     console.print(t)
     if "comparisons" in result:
-        console.print(comparison_table(result["comparisons"]))
+        console.print(comparison_table(Comparisons.from_dict(result["comparisons"])))
     for name, table in result["planners"].items():
         if "completion" in table:
             console.print(f"{name} completion: {json.dumps(table['completion'])}")

@@ -14,6 +14,7 @@ from targo.comparison import comparison_table
 from targo.core.errors import ConfigError, StorageError
 from targo.protocols.protocol import ProtocolRun
 from targo.protocols.report import compare_trials, report, status
+from targo.protocols.statistics import Comparisons
 from targo.protocols.tracker import TrialRow
 
 app = typer.Typer(
@@ -85,7 +86,8 @@ def report_cmd(
     rep = report(rows)
     if compare:
         try:
-            rep["comparisons"] = compare_trials(rows, reference)
+            comparisons = compare_trials(rows, reference)
+            rep["comparisons"] = comparisons.to_dict()
         except ValueError as e:
             raise ConfigError(f"--reference: {e}") from None
     if as_json:
@@ -113,4 +115,4 @@ def report_cmd(
     if rep["aborted"]:
         console.print("aborted (not counted): " + ", ".join(f"{k} {v}" for k, v in rep["aborted"].items()))
     if compare:
-        console.print(comparison_table(rep["comparisons"], "trials of the same level and seed"))
+        console.print(comparison_table(Comparisons.from_dict(rep["comparisons"]), "trials of the same level and seed"))

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from targo.protocols.report import report, status
-from targo.protocols.statistics import wilson_interval
+from targo.protocols.statistics import Comparisons, wilson_interval
 from targo.protocols.tracker import TrialRow
 
 
@@ -54,14 +54,15 @@ def test_compare_pairs_the_trials_of_the_same_level_and_seed():
     rows.append(_t("antipodal", "easy", 3, "aborted"))  # aborted: no pair
     rows.append(_t("antipodal", "hard", 0, "success"))  # a second trial of the same scene: left out
     comp = compare_trials(rows)
-    assert comp["reference"] == "targo-net" and comp["repeated"] == {"antipodal": 1}
-    hard = comp["against"]["antipodal"]["hard"]
-    assert (hard["cases"], hard["only_first"], hard["only_second"], hard["difference"]) == (10, 7, 0, 0.7)
-    assert hard["mcnemar_p"] == pytest.approx(2 / 2**7, rel=1e-3) and hard["difference_ci95"][0] > 0.25
-    assert comp["against"]["antipodal"]["easy"]["cases"] == 0
-    assert comp["against"]["antipodal"]["all"]["cases"] == 10
-    flipped = compare_trials(rows, reference="antipodal")["against"]["targo-net"]["hard"]
-    assert flipped["difference"] == -0.7 and flipped["mcnemar_p"] == hard["mcnemar_p"]
+    assert comp.reference == "targo-net" and comp.repeated == {"antipodal": 1}
+    hard = comp.against["antipodal"]["hard"]
+    assert (hard.cases, hard.only_first, hard.only_second, hard.difference) == (10, 7, 0, 0.7)
+    assert hard.mcnemar_p == pytest.approx(2 / 2**7, rel=1e-3) and hard.difference_ci95[0] > 0.25
+    assert comp.against["antipodal"]["easy"].cases == 0
+    assert comp.against["antipodal"]["all"].cases == 10
+    assert Comparisons.from_dict(comp.to_dict()) == comp  # as a result file holds it, and back
+    flipped = compare_trials(rows, reference="antipodal").against["targo-net"]["hard"]
+    assert flipped.difference == -0.7 and flipped.mcnemar_p == hard.mcnemar_p
     with pytest.raises(ValueError, match="has no judged trials"):
         compare_trials(rows, reference="vgn")
 

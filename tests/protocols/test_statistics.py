@@ -67,8 +67,8 @@ def test_paired_comparison_counts_the_pairs():
     first = [True, True, False, True, False, True]
     second = [True, False, False, False, True, True]
     r = paired_comparison(first, second)
-    assert (r["cases"], r["only_first"], r["only_second"]) == (6, 2, 1)
-    assert r["gsr_first"] == round(4 / 6, 4) and r["gsr_second"] == 0.5 and r["difference"] == round(1 / 6, 4)
-    assert r["mcnemar_p"] == 1.0
+    assert (r.cases, r.only_first, r.only_second) == (6, 2, 1)
+    assert r.gsr_first == round(4 / 6, 4) and r.gsr_second == 0.5 and r.difference == round(1 / 6, 4)
+    assert r.mcnemar_p == 1.0
     empty = paired_comparison([], [])
-    assert empty["cases"] == 0 and empty["difference"] is None and empty["mcnemar_p"] == 1.0
+    assert empty.cases == 0 and empty.difference is None and empty.mcnemar_p == 1.0
