@@ -156,6 +156,7 @@ def test_a_task_that_keeps_failing_is_reported_and_the_others_finish(cluster, tm
         assert len(list(csv.DictReader(f))) > 0  # the good scene was committed
 
 
+@pytest.mark.slow  # about 20 s of benchmark twice; the default suite keeps the failing-task case's Ray
 def test_benchmark_over_ray_gives_the_local_result(cluster):
     from targo.models.planning.registry import make_planner
     from targo.protocols.offline_benchmark import PlannerSpec, run_benchmark, run_benchmark_ray
