@@ -192,7 +192,80 @@ def protocol50_markdown(result: str) -> Callable[[], str]:
     return make
 
 
+NAMES = {"antipodal": "antipodal", "vgn": "VGN", "giga": "GIGA", "targo-net": "TARGO-Net lite"}
+
+
+def p_ascii(p: float) -> str:
+    """A p-value in the manual's plain form: two digits, 6.6e-5 below 0.001."""
+    if p >= 0.001:
+        return f"{p:.2g}"
+    mantissa, exponent = f"{p:.1e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def paired_cell(c: dict, pairs: bool) -> str:
+    """One paired comparison: points, 95% interval, McNemar p (and the discordant pairs)."""
+    lo, hi = c["difference_ci95"]
+    cell = f"{100 * c['difference']:+.1f} ({100 * lo:+.1f}, {100 * hi:+.1f}), p = {p_ascii(c['mcnemar_p'])}"
+    return cell + (f", {c['only_first']}:{c['only_second']}" if pairs else "")
+
+
+def paired_markdown(result: str, pairs: bool) -> Callable[[], str]:
+    """Each planner against TARGO-Net per level and overall, from a result file's comparisons."""
+
+    def make() -> str:
+        against = json.loads((RESULTS / result).read_text())["comparisons"]["against"]
+        lines = ["| planner | easy | medium | hard | all |", "|---|---|---|---|---|"]
+        for name, row in against.items():
+            cells = [paired_cell(row[lv], pairs) for lv in ("easy", "medium", "hard", "all")]
+            lines.append("| " + " | ".join([NAMES.get(name, name), *cells]) + " |")
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
+def per_bin_markdown(result: str) -> Callable[[], str]:
+    """Successes per 0.1 occlusion bin and the median plan time, per planner."""
+
+    def make() -> str:
+        doc = json.loads((RESULTS / result).read_text())
+        bins = list(next(iter(doc["planners"].values()))["bins"])
+        lines = ["| planner | " + " | ".join(bins) + " | plan s |", "|---" * (len(bins) + 2) + "|"]
+        for name, res in doc["planners"].items():
+            cells = [str(res["bins"][b]["successes"]) for b in bins] + [f"{res['plan_s_median']:.2f}"]
+            lines.append("| " + " | ".join([NAMES.get(name, name), *cells]) + " |")
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
+def protocol_levels_markdown(result: str) -> Callable[[], str]:
+    """Successes per level, the median plan time and the failures at hard, per planner."""
+
+    def make() -> str:
+        doc = json.loads((RESULTS / result).read_text())
+        lines = [
+            "| planner | easy | medium | hard | plan s (median, hard) | failures at hard |",
+            "|---|---|---|---|---|---|",
+        ]
+        for name, levels in doc["planners"].items():
+            counts = [f"{levels[lv]['successes']}/{levels[lv]['trials']}" for lv in ("easy", "medium", "hard")]
+            hard = levels["hard"]
+            failures = sorted(hard["failures"].items(), key=lambda kv: -kv[1])
+            why = ", ".join(f"{k} {v}" for k, v in failures)
+            lines.append(
+                "| " + " | ".join([NAMES.get(name, name), *counts, f"{hard['plan_s_median']:.2f}", why]) + " |"
+            )
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
 TABLES: dict[str, Callable[[], str]] = {
+    "balanced-per-bin": per_bin_markdown("offline_balanced_per-bin-50_2026-12-24_giga-vgn-seed-5.json"),
+    "balanced-paired": paired_markdown("offline_balanced_per-bin-50_2026-12-24_giga-vgn-seed-5.json", pairs=True),
+    "protocol-50-levels": protocol_levels_markdown("sim_protocol_50_0.3m_2026-12-24_giga-vgn-seed-5.json"),
+    "protocol-50-paired": paired_markdown("sim_protocol_50_0.3m_2026-12-24_giga-vgn-seed-5.json", pairs=False),
     "readme-balanced": balanced_markdown("offline_balanced_per-bin-50_2026-12-24_giga-vgn-seed-5.json"),
     "readme-protocol-50": protocol50_markdown("sim_protocol_50_0.3m_2026-12-24_giga-vgn-seed-5.json"),
     "protocol-0.7m-ur5e": protocol_markdown(
