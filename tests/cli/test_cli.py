@@ -183,22 +183,15 @@ def test_drivers_list():
     assert "sim" in out.stdout
 
 
+def _easy_trials(logs, trials: int, *more, env):
+    """run-trial of protocol p1 at easy from seed 5."""
+    args = ("--level", "easy", "--trials", str(trials), "--protocol", "p1", "--logs", logs, "--seed", "5")
+    return targo("run-trial", *args, *more, env=env)
+
+
 def test_trials_then_status_report_and_review(tmp_path, rerun_env):
     logs = tmp_path / "logs"
-    run = targo(
-        "run-trial",
-        "--level",
-        "easy",
-        "--trials",
-        "2",
-        "--protocol",
-        "p1",
-        "--logs",
-        logs,
-        "--seed",
-        "5",
-        env=rerun_env,
-    )
+    run = _easy_trials(logs, 2, env=rerun_env)
     assert run.returncode == 0, run.stderr
     assert "p1-0001" in run.stdout and "p1-0002" in run.stdout and "targo review" in run.stdout
     assert "INFO" not in run.stderr  # no library log lines without -v / --log-level
@@ -215,40 +208,12 @@ def test_trials_then_status_report_and_review(tmp_path, rerun_env):
     rev = targo("review", "p1-0002", "--logs", logs, env=env)
     assert rev.returncode == 0 and "no display" in rev.stdout and "p1-0002.rrd" in rev.stdout
     # the same seeds again are the same evidence: skipped unless --repeat; a new seed runs
-    again = targo(
-        "run-trial",
-        "--level",
-        "easy",
-        "--trials",
-        "3",
-        "--protocol",
-        "p1",
-        "--logs",
-        logs,
-        "--seed",
-        "5",
-        "--no-record",
-        env=rerun_env,
-    )
+    again = _easy_trials(logs, 3, "--no-record", env=rerun_env)
     assert again.returncode == 0 and "skipped 2 trial(s), seeds 5, 6" in again.stdout and "p1-0003" in again.stdout
-    rep = targo(
-        "run-trial",
-        "--level",
-        "easy",
-        "--trials",
-        "1",
-        "--protocol",
-        "p1",
-        "--logs",
-        logs,
-        "--seed",
-        "5",
-        "--no-record",
-        "--repeat",
-        env=rerun_env,
-    )
+    rep = _easy_trials(logs, 1, "--no-record", "--repeat", env=rerun_env)
     assert rep.returncode == 0 and "p1-0004" in rep.stdout and "skipped" not in rep.stdout
-    seeds = [int(r["seed"]) for r in csv.DictReader(open(logs / "p1" / "trials.csv"))]
+    with open(logs / "p1" / "trials.csv", newline="") as f:
+        seeds = [int(r["seed"]) for r in csv.DictReader(f)]
     assert seeds == [5, 6, 7, 5]
 
 

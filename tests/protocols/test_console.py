@@ -304,6 +304,30 @@ def emulator():
         emu.wait(10)
 
 
+def _open_in_rerun(browser, trial: str) -> None:
+    """The page's button opens the trial's recording in rerun's web viewer (served locally), which answers."""
+    from selenium.webdriver.common.by import By
+
+    first = browser.current_window_handle
+    browser.find_element(By.CSS_SELECTOR, f'button.open[data-trial="{trial}"]').click()
+    deadline = time.monotonic() + 30
+    link = browser.find_element(By.ID, "viewer-link")
+    while not link.get_attribute("href").startswith("http://127.0.0.1:") and time.monotonic() < deadline:
+        time.sleep(0.2)
+    viewer = link.get_attribute("href")
+    assert "?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A" in viewer, viewer
+    while time.monotonic() < deadline:
+        try:
+            with urllib.request.urlopen(viewer.split("?")[0], timeout=2) as r:
+                if r.status == 200 and b"rerun" in r.read().lower():
+                    break
+        except OSError:
+            time.sleep(0.5)
+    else:
+        raise AssertionError(f"rerun's web viewer never answered at {viewer}")
+    browser.switch_to.window(first)
+
+
 def test_the_console_runs_the_replay_example_from_set_up_to_the_verdict(browser, tmp_path, emulator, rerun_env):
     """The replay example with the Robotiq emulator (the rehearsal arm moves nothing): the person names the scene, clicks the
     example's target, accepts the mask, presses go, sees the gripper's object detection and judges; the row
@@ -344,24 +368,7 @@ def test_the_console_runs_the_replay_example_from_set_up_to_the_verdict(browser,
         summary = browser.find_element(By.ID, "summary").text
         assert "rerun --web-viewer" in summary and "rehearsal-0001 can: failure (dropped)" in summary, summary
         _shot(browser, "5-protocol")
-        first = browser.current_window_handle
-        browser.find_element(By.CSS_SELECTOR, 'button.open[data-trial="rehearsal-0001"]').click()
-        deadline = time.monotonic() + 30
-        link = browser.find_element(By.ID, "viewer-link")
-        while not link.get_attribute("href").startswith("http://127.0.0.1:") and time.monotonic() < deadline:
-            time.sleep(0.2)
-        viewer = link.get_attribute("href")
-        assert "?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A" in viewer, viewer
-        while time.monotonic() < deadline:  # rerun's own web viewer, served locally, answers
-            try:
-                with urllib.request.urlopen(viewer.split("?")[0], timeout=2) as r:
-                    if r.status == 200 and b"rerun" in r.read().lower():
-                        break
-            except OSError:
-                time.sleep(0.5)
-        else:
-            raise AssertionError(f"rerun's web viewer never answered at {viewer}")
-        browser.switch_to.window(first)
+        _open_in_rerun(browser, "rehearsal-0001")
         proc.send_signal(signal.SIGINT)  # the run stops at the second trial's set-up, which it records
         assert proc.wait(120) == 130, proc.stdout.read()
     finally:

@@ -84,21 +84,8 @@ def test_a_row_that_cannot_be_written_tells_the_outcome(tmp_path):
     from conftest import TARGO
 
     logs = tmp_path / "logs"
-    first = targo(
-        "run-trial",
-        "--logs",
-        logs,
-        "--trials",
-        "1",
-        "--seed",
-        "2",
-        "--protocol",
-        "p",
-        "--no-record",
-        "--planner",
-        "antipodal",
-        cwd=tmp_path,
-    )
+    args = ["--logs", logs, "--trials", "1", "--protocol", "p", "--no-record", "--planner", "antipodal"]
+    first = targo("run-trial", *args, "--seed", "2", cwd=tmp_path)
     assert first.returncode == 0, first.stderr
     tracker = tracker_module.Tracker(logs / "p")
     (row,) = tracker.rows()
@@ -110,21 +97,7 @@ def test_a_row_that_cannot_be_written_tells_the_outcome(tmp_path):
         resource.setrlimit(resource.RLIMIT_FSIZE, (size + 10, size + 10))
 
     p = subprocess.run(
-        [
-            *TARGO,
-            "run-trial",
-            "--logs",
-            logs,
-            "--trials",
-            "1",
-            "--seed",
-            "3",
-            "--protocol",
-            "p",
-            "--no-record",
-            "--planner",
-            "antipodal",
-        ],
+        [*TARGO, "run-trial", *args, "--seed", "3"],
         capture_output=True,
         text=True,
         cwd=tmp_path,

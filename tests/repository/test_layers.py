@@ -224,12 +224,9 @@ def test_a_sub_package_ranks_with_its_package(tmp_path):
 
 def long_functions(root: Path, limit: int = 60) -> list[str]:
     """Every function or method longer than `limit` lines (its def to its end) in the installed package,
-    benchmarks/ and scripts/."""
-    files = [
-        *modules(root).values(),
-        *sorted((root / "benchmarks").glob("*.py")),
-        *sorted((root / "scripts").glob("*.py")),
-    ]
+    benchmarks/, scripts/ and tests/."""
+    more = [f for d in ("benchmarks", "scripts", "tests") for f in sorted((root / d).rglob("*.py"))]
+    files = [*modules(root).values(), *more]
     out = []
     for path in files:
         for node in ast.walk(ast.parse(path.read_text(), str(path))):

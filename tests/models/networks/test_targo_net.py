@@ -150,10 +150,9 @@ def test_targo_net_checkpoints(tmp_path):
         ck.load_model(tmp_path / "relabelled.pt")
 
 
-def test_run_trial_with_targo_net(tmp_path, rerun_env):
-    """End to end in the sim with a checkpoint made here: random weights, except the heads' output layers,
-    set to one quality (0.95), straight-down grasps and 4.5 cm widths, so grasps get through the width gate
-    and some through the hand collision check. It tests the pipeline, not grasping skill."""
+def _pipeline_checkpoint(path):
+    """A TARGO-Net lite file of random weights but for the heads' output layers: one quality (0.95),
+    straight-down grasps and 4.5 cm widths, so grasps get through the width gate."""
     torch.manual_seed(0)
     net = TargoNet("lite")
     with torch.no_grad():
@@ -162,7 +161,6 @@ def test_run_trial_with_targo_net(tmp_path, rerun_env):
         net.grasp.decoder_rot.fc_out.bias.copy_(torch.tensor([1.0, 0, 0, 0]))  # pi about x: pointing down
         net.grasp.decoder_qual.fc_out.weight.zero_()
         net.grasp.decoder_qual.fc_out.bias.fill_(3.0)
-    path = tmp_path / "targo-net-test.pt"
     ck.save_checkpoint(
         path,
         "targo-net",
@@ -170,18 +168,18 @@ def test_run_trial_with_targo_net(tmp_path, rerun_env):
         config_name="lite",
         training={"note": "random weights, made by the test suite"},
     )
-    no = targo(
-        "run-trial",
-        "--planner",
-        "targo-net",
-        "--logs",
-        tmp_path / "logs",
-        cwd=tmp_path,
-        env=dict(rerun_env, TARGO_CHECKPOINTS=str(tmp_path / "none")),
-    )
+    return path
+
+
+def test_run_trial_with_targo_net(tmp_path, rerun_env):
+    """End to end in the sim with a checkpoint made here: random weights, except the heads' output layers,
+    set to one quality (0.95), straight-down grasps and 4.5 cm widths, so grasps get through the width gate
+    and some through the hand collision check. It tests the pipeline, not grasping skill."""
+    path = _pipeline_checkpoint(tmp_path / "targo-net-test.pt")
+    none = dict(rerun_env, TARGO_CHECKPOINTS=str(tmp_path / "none"))
+    no = targo("run-trial", "--planner", "targo-net", "--logs", tmp_path / "logs", cwd=tmp_path, env=none)
     assert no.returncode != 0 and "needs trained weights" in no.stderr
-    p = targo(
-        "run-trial",
+    args = (
         "--planner",
         "targo-net",
         "--checkpoint",
@@ -192,9 +190,8 @@ def test_run_trial_with_targo_net(tmp_path, rerun_env):
         "3",
         "--level",
         "easy",
-        cwd=tmp_path,
-        env=rerun_env,
     )
+    p = targo("run-trial", *args, cwd=tmp_path, env=rerun_env)
     assert p.returncode == 0, p.stderr
     with open(tmp_path / "logs" / "default" / "trials.csv", newline="") as f:
         (row,) = list(csv.DictReader(f))
