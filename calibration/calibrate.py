@@ -21,15 +21,10 @@ from targo.calibration.poses import (
     eye_in_hand_poses,
 )
 from targo.core.geometry import look_at, pose, rotation_angle
-from targo.core.options import option
+from targo.core.options import check_vector3, option
 from targo.drivers.sim.panda import T_TCP_WRIST_CAM
 
 log = logging.getLogger(__name__)
-
-
-def _vector3(name: str, v: list[float] | None) -> None:
-    if v is not None and len(v) != 3:
-        raise ValueError(f"{name} must be a list of 3 numbers, got {len(v)}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -48,7 +43,7 @@ class CalibrationSection:
 
     def __post_init__(self) -> None:
         for name in ("camera_guess", "wrist_camera_offset", "board_position"):
-            _vector3(name, getattr(self, name))
+            check_vector3(name, getattr(self, name))
 
 
 @dataclass

@@ -43,6 +43,12 @@ def option(
     return dataclasses.field(default=default, metadata=meta)
 
 
+def check_vector3(name: str, v: list[float] | None) -> None:
+    """A section's optional [x, y, z] (a __post_init__ check: the ValueError becomes the table's one line)."""
+    if v is not None and len(v) != 3:
+        raise ValueError(f"{name} must be a list of 3 numbers, got {len(v)}")
+
+
 def _show(value: Any) -> str:
     """A value for a one-line message: a plain string in quotes, anything else (or a string with a newline or
     other control character) as repr, cut to 60 characters."""

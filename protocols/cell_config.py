@@ -23,7 +23,7 @@ from targo.calibration.files import load_cell_calibration
 from targo.core.errors import ConfigError
 from targo.core.geometry import look_at, pose
 from targo.core.gripper import GripperGeometry
-from targo.core.options import key_name, option, parse_options
+from targo.core.options import check_vector3, key_name, option, parse_options
 from targo.core.storage import check_regular_file, usable_path
 from targo.core.teardown import disconnect_all
 from targo.core.workspace import Container, Workspace
@@ -45,11 +45,6 @@ DRIVER_KINDS = ("camera", "arm", "gripper")
 # key, a wrong type, a non-finite number or one out of range is one line naming the key. [safety] is the
 # motion limits' own (targo.drivers.safety), [calibration] the pose generator's (targo.calibration), the
 # driver sections their drivers' Options.
-def _vector3(name: str, v: list[float] | None) -> None:
-    if v is not None and len(v) != 3:
-        raise ValueError(f"{name} must be a list of 3 numbers, got {len(v)}")
-
-
 @dataclass(frozen=True, kw_only=True)
 class CellSection:
     """[cell]"""
@@ -86,8 +81,8 @@ class SimSection:
     )
 
     def __post_init__(self) -> None:
-        _vector3("camera_position", self.camera_position)
-        _vector3("camera_look_at", self.camera_look_at)
+        check_vector3("camera_position", self.camera_position)
+        check_vector3("camera_look_at", self.camera_look_at)
         if self.flying_pixels + self.depth_holes > 1.0:
             raise ValueError("flying_pixels + depth_holes must be at most 1")
         if self.camera_look_at is not None and self.camera_position is None:
@@ -110,7 +105,7 @@ class WorkspaceSection:
     table_z: float | None = option(None, "the table top, task frame, m", min=-1.0, max=2.0)
 
     def __post_init__(self) -> None:
-        _vector3("origin", self.origin)
+        check_vector3("origin", self.origin)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -121,8 +116,8 @@ class ContainerSection:
     half_extents: list[float] | None = option(None, "inner half-extents, m")
 
     def __post_init__(self) -> None:
-        _vector3("center", self.center)
-        _vector3("half_extents", self.half_extents)
+        check_vector3("center", self.center)
+        check_vector3("half_extents", self.half_extents)
         if self.half_extents is not None and any(h <= 0 for h in self.half_extents):
             raise ValueError("half_extents must be positive")
 
@@ -149,6 +144,18 @@ class PerceptionSection:
         1, "depth frames of the static camera fused per capture (noise falls as 1/sqrt(N))", min=1, max=32
     )
     drop_isolated: bool = option(True, "drop isolated points (flying pixels) from the scene cloud")
+
+    def overridden(
+        self, segmenter: str | None, checkpoint: str | None, model: str | None, device: str | None
+    ) -> PerceptionSection:
+        """This section with the command line's --segmenter and --sam-* values over it, where given."""
+        return replace(
+            self,
+            segmenter=segmenter or self.segmenter,
+            sam_checkpoint=checkpoint or self.sam_checkpoint,
+            sam_model=model or self.sam_model,
+            sam_device=device or self.sam_device,
+        )
 
     def segmenter_options(self) -> dict:
         """The segmenter's keyword options (SAM's; none for region growing)."""
@@ -243,14 +250,7 @@ class CellConfig:
         device: str | None = None,
     ) -> tuple[str, dict]:
         """The segmenter to use and its options: command-line values over [perception] (and its defaults)."""
-        p = self.perception
-        chosen = replace(
-            p,
-            segmenter=segmenter or p.segmenter,
-            sam_checkpoint=checkpoint or p.sam_checkpoint,
-            sam_model=model or p.sam_model,
-            sam_device=device or p.sam_device,
-        )
+        chosen = self.perception.overridden(segmenter, checkpoint, model, device)
         return chosen.segmenter, chosen.segmenter_options()
 
 

@@ -243,14 +243,7 @@ class RunTrialConfig:
 
     def perception_section(self, config: CellConfig) -> PerceptionSection:
         """[perception] with --segmenter and the --sam-* options over it."""
-        p = config.perception
-        return replace(
-            p,
-            segmenter=self.segmenter or p.segmenter,
-            sam_checkpoint=self.sam_checkpoint or p.sam_checkpoint,
-            sam_model=self.sam_model or p.sam_model,
-            sam_device=self.sam_device or p.sam_device,
-        )
+        return config.perception.overridden(self.segmenter, self.sam_checkpoint, self.sam_model, self.sam_device)
 
 
 def _run_trial(args: RunTrialConfig) -> None:

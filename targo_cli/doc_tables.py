@@ -126,23 +126,27 @@ README_NAMES = {"antipodal": "antipodal (analytic)", "vgn": "VGN", "giga": "GIGA
 SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
 
 
-def p_value(p: float) -> str:
-    """A p-value as the manual writes it: two digits, and a power of ten below 0.001 (6.6·10⁻⁵)."""
+def p_value(p: float, unicode: bool = True) -> str:
+    """A p-value as the manual writes it: two digits, a power of ten below 0.001 (6.6·10⁻⁵ in the README,
+    6.6e-5 in the manual's plain tables)."""
     if p >= 0.001:
         return f"{p:.2g}"
     mantissa, exponent = f"{p:.1e}".split("e")
-    return f"{mantissa}·10{str(int(exponent)).translate(SUPERSCRIPT)}"
+    return f"{mantissa}·10{str(int(exponent)).translate(SUPERSCRIPT)}" if unicode else f"{mantissa}e{int(exponent)}"
 
 
-def points(x: float) -> str:
-    """A difference of rates in points, signed, with a true minus sign."""
-    return f"{100 * x:+.1f}".replace("-", "−")
+def points(x: float, unicode: bool = True) -> str:
+    """A difference of rates in points, signed (a true minus sign in the README)."""
+    text = f"{100 * x:+.1f}"
+    return text.replace("-", "−") if unicode else text
 
 
-def difference(c: dict) -> str:
-    """A paired comparison: points with the 95% interval and McNemar's p."""
+def difference(c: dict, unicode: bool = True, pairs: bool = False) -> str:
+    """A paired comparison: points with the 95% interval and McNemar's p (and the discordant pairs)."""
     lo, hi = c["difference_ci95"]
-    return f"{points(c['difference'])} ({points(lo)}, {points(hi)}), p = {p_value(c['mcnemar_p'])}"
+    u = unicode
+    cell = f"{points(c['difference'], u)} ({points(lo, u)}, {points(hi, u)}), p = {p_value(c['mcnemar_p'], u)}"
+    return cell + (f", {c['only_first']}:{c['only_second']}" if pairs else "")
 
 
 def balanced_markdown(result: str) -> Callable[[], str]:
@@ -195,21 +199,6 @@ def protocol50_markdown(result: str) -> Callable[[], str]:
 NAMES = {"antipodal": "antipodal", "vgn": "VGN", "giga": "GIGA", "targo-net": "TARGO-Net lite"}
 
 
-def p_ascii(p: float) -> str:
-    """A p-value in the manual's plain form: two digits, 6.6e-5 below 0.001."""
-    if p >= 0.001:
-        return f"{p:.2g}"
-    mantissa, exponent = f"{p:.1e}".split("e")
-    return f"{mantissa}e{int(exponent)}"
-
-
-def paired_cell(c: dict, pairs: bool) -> str:
-    """One paired comparison: points, 95% interval, McNemar p (and the discordant pairs)."""
-    lo, hi = c["difference_ci95"]
-    cell = f"{100 * c['difference']:+.1f} ({100 * lo:+.1f}, {100 * hi:+.1f}), p = {p_ascii(c['mcnemar_p'])}"
-    return cell + (f", {c['only_first']}:{c['only_second']}" if pairs else "")
-
-
 def paired_markdown(result: str, pairs: bool) -> Callable[[], str]:
     """Each planner against TARGO-Net per level and overall, from a result file's comparisons."""
 
@@ -217,7 +206,7 @@ def paired_markdown(result: str, pairs: bool) -> Callable[[], str]:
         against = json.loads((RESULTS / result).read_text())["comparisons"]["against"]
         lines = ["| planner | easy | medium | hard | all |", "|---|---|---|---|---|"]
         for name, row in against.items():
-            cells = [paired_cell(row[lv], pairs) for lv in ("easy", "medium", "hard", "all")]
+            cells = [difference(row[lv], unicode=False, pairs=pairs) for lv in ("easy", "medium", "hard", "all")]
             lines.append("| " + " | ".join([NAMES.get(name, name), *cells]) + " |")
         return "\n".join(lines) + "\n"
 
