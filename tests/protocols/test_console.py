@@ -312,9 +312,12 @@ def _open_in_rerun(browser, trial: str) -> None:
     browser.find_element(By.CSS_SELECTOR, f'button.open[data-trial="{trial}"]').click()
     deadline = time.monotonic() + 30
     link = browser.find_element(By.ID, "viewer-link")
-    while not link.get_attribute("href").startswith("http://127.0.0.1:") and time.monotonic() < deadline:
+    # The link is set when the console's /api/view answers; until then it is empty or names an earlier trial.
+    while time.monotonic() < deadline and not (
+        trial in (link.get_attribute("textContent") or "") and "?url=" in (link.get_attribute("href") or "")
+    ):
         time.sleep(0.2)
-    viewer = link.get_attribute("href")
+    viewer = link.get_attribute("href") or ""
     assert "?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A" in viewer, viewer
     while time.monotonic() < deadline:
         try:
