@@ -4,9 +4,10 @@ per 0.1 OL bin, each planner's decline from [0, 0.1) to [0.8, 0.9), the paired c
 TARGO-Net, and the protocol's table. The benchmark's own plots (one line per planner) land beside it.
 
     python benchmarks/paper_comparison.py --out logs/paper [--per-bin 50] [--trials 50] [--planner P ...]
-        [--checkpoint PLANNER=FILE ...] [--skip-protocol] [--ray auto --workers 2]
+        [--checkpoint PLANNER=FILE ...] [--set FILE] [--skip-protocol] [--ray auto --workers 2]
 
-Re-running with the same --out reuses the set (OUT/set.json) and any finished noise level or protocol run.
+The set is the README's balanced set unless --set names another (drawn there with --per-bin when missing).
+Re-running with the same --out reuses any finished noise level or protocol run.
 """
 
 from __future__ import annotations
@@ -17,7 +18,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-PLANNERS = ["antipodal", "vgn", "giga", "giga-hr", "edge-grasp", "vn-edge-grasp", "targo-net"]
+import numpy as np
+
+PLANNERS = ["antipodal", "vgn", "giga", "giga-hr", "edge-grasp", "vn-edge-grasp", "targo-net-no-sc", "targo-net"]
+# the README's balanced set: every planner, here and there, meets the same 450 cases
+SET = Path(__file__).with_name("sets") / "per-bin-50_seed-12345.json"
 NOISE = {"sigma_2mm": 0.002, "sigma_5mm": 0.005}
 FIRST_BIN, LAST_BIN = "[0.0, 0.1)", "[0.8, 0.9)"
 
@@ -45,15 +50,31 @@ def summary(result: dict) -> dict:
     }
 
 
+def figure(results: dict[str, dict], stem: Path) -> list[Path]:
+    """The paper's figure: GSR per occlusion bin, one line per planner, a panel per depth noise."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from targo.protocols.offline_benchmark import draw_gsr, save_figure
+
+    fig, axes = plt.subplots(1, len(results), figsize=(7 * len(results), 4.8), layout="constrained", sharey=True)
+    for ax, (level, result) in zip(np.atleast_1d(axes), results.items()):
+        draw_gsr(ax, result)
+        ax.set_title(f"{result['cases']} targets, depth noise σ {1000 * NOISE[level]:.0f} mm", fontsize=10)
+    return save_figure(fig, stem)
+
+
 def _benchmark(a, level: str, sigma: float, out: Path) -> dict:
     folder = out / level
     done = folder / "benchmark.json"
     if not done.exists():
-        cmd = [sys.executable, "-m", "targo", "benchmark", "--set", str(out / "set.json"), "--depth-noise", str(sigma)]
+        cmd = [sys.executable, "-m", "targo", "benchmark", "--set", str(a.set), "--depth-noise", str(sigma)]
         cmd += ["--out", str(folder), "--json", "--threads", "1"]
         if "targo-net" in a.planner:
             cmd += ["--reference", "targo-net"]
-        if not (out / "set.json").exists():
+        if not a.set.exists():  # drawn by the first level's run, met again by the second's
             cmd += ["--per-bin", str(a.per_bin)]
         for p in a.planner:
             cmd += ["--planner", p]
@@ -68,6 +89,7 @@ def _benchmark(a, level: str, sigma: float, out: Path) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", type=Path, default=Path("logs/paper"))
+    ap.add_argument("--set", type=Path, default=SET, help="a balanced set; drawn there with --per-bin if missing")
     ap.add_argument("--per-bin", type=int, default=50)
     ap.add_argument("--trials", type=int, default=50)
     ap.add_argument("--planner", action="append")
@@ -79,8 +101,10 @@ def main() -> None:
     a.planner = a.planner or PLANNERS
     a.out.mkdir(parents=True, exist_ok=True)
     result = {"planners": a.planner, "per_bin": a.per_bin, "command": " ".join(sys.argv)}
-    for level, sigma in NOISE.items():
-        result[level] = summary(_benchmark(a, level, sigma, a.out))
+    runs = {level: _benchmark(a, level, sigma, a.out) for level, sigma in NOISE.items()}
+    for level, run in runs.items():
+        result[level] = summary(run)
+    result["figure"] = [str(p) for p in figure(runs, a.out / "gsr_vs_occlusion")]
     if not a.skip_protocol:
         cmd = [sys.executable, str(Path(__file__).with_name("sim_protocol.py")), "--trials", str(a.trials)]
         cmd += ["--logs", str(a.out / "protocol")] + [x for p in a.planner for x in ("--planner", p)]

@@ -1,7 +1,8 @@
-"""Planning latency per stage of the learned planners on simulated scenes, CPU (2 threads by default) or a
-GPU when one is there. Prints JSON.
+"""Planning latency per stage of the learned planners on simulated scenes, on the CPU with T torch threads,
+the machine idle or beside B single-threaded CPU burners (as a camera driver and a viewer would be on a
+cell PC): one run per (T, B) given. Prints JSON.
 
-    python benchmarks/planning_latency.py [--scenes 5] [--threads 2] [--device cpu|cuda]
+    python benchmarks/planning_latency.py [--scenes 5] [--threads 1 --threads 2] [--busy 0 --busy 2]
 
 Weights are random (latency does not depend on them, except through how many voxels the completed
 target's shell makes the decoders query; the query counts are printed). TARGO-Net stages: completion,
@@ -10,7 +11,10 @@ network, sampling. Every planner runs on the same scenes and targets; the first 
 """
 
 import argparse
+import contextlib
 import json
+import multiprocessing
+import os
 import statistics
 import time
 
@@ -21,34 +25,65 @@ import torch
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenes", type=int, default=5)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, action="append", help="torch threads (repeat; default 1 and 2)")
+    ap.add_argument("--busy", type=int, action="append", help="CPU burners beside (repeat; default 0 and 2)")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
-    torch.set_num_threads(a.threads)
     torch.manual_seed(0)
+    observations = _observations(a.scenes + 1, a.seed)
+    planners = _planners()
+    out = {"benchmark": "planning_latency", "device": "cpu", "scenes": a.scenes, "cpu_count": os.cpu_count()}
+    out["runs"] = []
+    for threads in a.threads or [1, 2]:
+        for busy in a.busy or [0, 2]:
+            torch.set_num_threads(threads)
+            with _burners(busy):
+                timed = {name: _timed(planner, observations) for name, planner in planners.items()}
+            out["runs"].append({"threads": threads, "busy": busy, "planners": timed})
+    print(json.dumps(out, indent=2))
+
+
+def _planners() -> dict:
+    """Every learned planner at its shipped size, random weights."""
+    from targo.models.networks.edge_grasp import EdgeGraspNet, VNEdgeGraspNet
     from targo.models.networks.giga import GIGA
     from targo.models.networks.targo_net import TargoNet
     from targo.models.networks.vgn import VGN
-    from targo.models.planning.learned import GigaPlanner, TargoNetPlanner, VgnPlanner
+    from targo.models.planning.edge import EdgePlanner, VnEdgePlanner
+    from targo.models.planning.learned import GigaHrPlanner, GigaPlanner, TargoNetPlanner, VgnPlanner
 
-    observations = _observations(a.scenes + 1, a.seed)
-    planners = {
+    return {
         "targo-net lite": TargoNetPlanner(TargoNet("lite").eval(), {}),
         "targo-net faithful": TargoNetPlanner(TargoNet("faithful").eval(), {}),
         "giga": GigaPlanner(GIGA().eval(), {}),
+        "giga-hr": GigaHrPlanner(GIGA().eval(), {"grid": {"size": 0.3, "table_z": 0.05, "resolution": 60}}),
         "vgn": VgnPlanner(VGN().eval(), {}),
+        "edge-grasp": EdgePlanner(EdgeGraspNet().eval(), {}),
+        "vn-edge-grasp": VnEdgePlanner(VNEdgeGraspNet().eval(), {}),
     }
-    out = {
-        "benchmark": "planning_latency",
-        "device": "cpu",
-        "threads": a.threads,
-        "scenes": a.scenes,
-        "cpu_count": __import__("os").cpu_count(),
-        "planners": {},
-    }
-    for name, planner in planners.items():
-        out["planners"][name] = _timed(planner, observations)
-    print(json.dumps(out, indent=2))
+
+
+def _burn() -> None:
+    """One core's worth of work until killed (numpy on one thread, as a single-threaded process is)."""
+    x = np.random.default_rng(0).random((200, 200))
+    while True:
+        x = np.tanh(x @ x)
+
+
+@contextlib.contextmanager
+def _burners(n: int):
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"  # read by the burners' numpy, not by this process's (already loaded)
+    procs = [multiprocessing.get_context("spawn").Process(target=_burn, daemon=True) for _ in range(n)]
+    for p in procs:
+        p.start()
+    time.sleep(1.0 if n else 0.0)  # running before the first plan
+    try:
+        yield
+    finally:
+        for p in procs:
+            p.kill()
+            p.join()
 
 
 def _observations(n: int, seed: int) -> list:

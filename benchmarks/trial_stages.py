@@ -23,7 +23,7 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=10)
     ap.add_argument("--level", default="hard")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--planner", default="antipodal")
+    ap.add_argument("--planner", default="targo-net")
     ap.add_argument("--record", action="store_true")
     a = ap.parse_args()
     t0 = time.perf_counter()

@@ -579,22 +579,16 @@ def planner_validation(model: str, scenes: int = 24, seed: int = VALIDATION_SEED
 PLOT_FORMATS = ("png", "pdf", "svg")
 
 
-def plot(result: dict, stem: Path, formats: tuple[str, ...] = PLOT_FORMATS) -> list[Path]:
-    """GSR against the OL bin, one line per planner with its 95% Wilson interval at each bin (the planners
-    side by side), each bin's number of cases under the axis; a line joins only neighbouring bins that both
-    have cases. Written as `stem`.png (and .pdf, .svg for a paper); returns the files."""
-    import matplotlib
-
-    matplotlib.use("Agg")  # files only, no display
-    import matplotlib.pyplot as plt
-
+def draw_gsr(ax, result: dict) -> None:
+    """GSR against the OL bin on `ax`, one line per planner with its 95% Wilson interval at each bin (the
+    planners side by side), each bin's number of cases under the axis; a line joins only neighbouring bins
+    that both have cases."""
     bins = [f"[{lo:.1f}, {hi:.1f})" for lo, hi in BINS]
     counts = result.get("occlusion_histogram", {})
     names = list(result["planners"])
-    fig, ax = plt.subplots(figsize=(8, 4.8), layout="constrained")
     for j, name in enumerate(names):
         table = result["planners"][name]
-        dx = (j - (len(names) - 1) / 2) * 0.08  # intervals side by side, not on top of each other
+        dx = (j - (len(names) - 1) / 2) * min(0.08, 0.6 / len(names))  # intervals side by side, not on top
         rows = [table["bins"][b] for b in bins]
         # an empty bin is a gap in the line (NaN), not a zero
         xs = [i + dx if r["gsr"] is not None else np.nan for i, r in enumerate(rows)]
@@ -607,12 +601,14 @@ def plot(result: dict, stem: Path, formats: tuple[str, ...] = PLOT_FORMATS) -> l
     ax.set_ylim(0, 100)
     ax.set_xlabel("occlusion level bin (n = targets)")
     ax.set_ylabel("grasp success rate, % (95% Wilson interval)")
-    title = f"offline target-driven GSR, {result.get('cases', '?')} targets"
-    if result.get("set"):
-        title += f", balanced set {result['set']['sha256'][:12]}"
-    ax.set_title(title, fontsize=10)
     ax.grid(axis="y", color="0.9")
     ax.legend(loc="lower left", fontsize=8)
+
+
+def save_figure(fig, stem: Path, formats: tuple[str, ...] = PLOT_FORMATS) -> list[Path]:
+    """`fig` as `stem`.png (and .pdf, .svg for a paper), then closed; returns the files."""
+    import matplotlib.pyplot as plt
+
     written = []
     try:
         for fmt in formats:
@@ -624,3 +620,19 @@ def plot(result: dict, stem: Path, formats: tuple[str, ...] = PLOT_FORMATS) -> l
     finally:
         plt.close(fig)
     return written
+
+
+def plot(result: dict, stem: Path, formats: tuple[str, ...] = PLOT_FORMATS) -> list[Path]:
+    """The benchmark's GSR-per-bin plot (`draw_gsr`) as `stem`.png, .pdf and .svg; returns the files."""
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only, no display
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.8), layout="constrained")
+    draw_gsr(ax, result)
+    title = f"offline target-driven GSR, {result.get('cases', '?')} targets"
+    if result.get("set"):
+        title += f", balanced set {result['set']['sha256'][:12]}"
+    ax.set_title(title, fontsize=10)
+    return save_figure(fig, stem, formats)

@@ -48,7 +48,9 @@ class TrialRow:
     )
     started_at: str = _column("ISO 8601 time the trial started, UTC")
     cell: str = _column("the cell's name (`[cell] name`)")
-    planner: str = _column("targo-net, giga, vgn, edge-grasp, vn-edge-grasp, antipodal or a plugin's name")
+    planner: str = _column(
+        "targo-net, targo-net-no-sc, giga, giga-hr, vgn, edge-grasp, vn-edge-grasp, antipodal or a plugin's name"
+    )
     level: str = _column("easy, medium or hard (the level asked for)")
     occlusion_level: float | None = _column("the trial's OL: exact in the sim, the estimate on a real cell", None)
     n_objects: int | None = _column("objects in the scene", None)

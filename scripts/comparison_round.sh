@@ -1,17 +1,20 @@
 #!/usr/bin/env bash
-# The paper comparison's training round on this machine's CPU: every network on the same data root, one
-# after another on both cores, each selected on one planner-in-the-loop validation (VALIDATION_SCENES fixed
-# scenes of training objects; 64 give about 300 cases), resumable: run again, each network goes on from its
-# resume file up to EPOCHS, and a finished one is skipped. The grid networks read a slim copy of the root,
+# The paper comparison's training round on this machine's CPU: every network on the same data root, in two
+# queues side by side on one thread each (two one-thread trainings get more done on 2 cores than one on
+# two threads), each network selected on one planner-in-the-loop validation (VALIDATION_SCENES fixed scenes
+# of training objects; 64 give about 300 cases), resumable: run again, each network goes on from its resume
+# file up to EPOCHS, and one already trained to EPOCHS is skipped (so EPOCHS=1 gives every network a full
+# pass first, and the same command with EPOCHS=2 a second). The grid networks read a slim copy of the root,
 # GIGA-HR and the edge networks the full root (its depth images).
 #
 #   bash scripts/comparison_round.sh OUT ROOT SEED EPOCHS
-#   e.g. nohup bash scripts/comparison_round.sh /work/round /work/data/s6 6 3 > round.log 2>&1 &
+#   e.g. nohup bash scripts/comparison_round.sh /work/round /work/data/s6 6 1 > round.log 2>&1 &
 #
-# MODELS (default all): any of targo-net-lite targo-net-no-sc giga giga-hr vgn edge-grasp vn-edge-grasp
-# targo-net-faithful. Networks with a shipped checkpoint start from it, the others from scratch (the
-# faithful TARGO-Net trains its completion first). TRAIN_OPTS (split on spaces) go last to every `targo
-# train`, e.g. "--max-steps 1" for a rehearsal. OUT gets <name>.pt, its logs, metrics and resume file.
+# QUEUE_A and QUEUE_B (defaults below) name the networks of each queue, any of targo-net-lite
+# targo-net-no-sc giga giga-hr vgn edge-grasp vn-edge-grasp targo-net-faithful; THREADS (default 1) each.
+# Networks with a shipped checkpoint start from it, TARGO-Net w/o SC from lite's and GIGA-HR from GIGA's
+# (START below), VN-EdgeGraspNet from scratch; the faithful TARGO-Net trains its completion first.
+# TRAIN_OPTS (split on spaces) go last to every `targo train`, e.g. "--max-steps 1" for a rehearsal. OUT gets <name>.pt, its logs, metrics and resume file.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ $# -eq 4 ] || { echo "usage: $0 OUT ROOT SEED EPOCHS" >&2; exit 2; }
@@ -19,29 +22,38 @@ OUT=$1 ROOT=$2 SEED=$3 EPOCHS=$4
 TARGO=${TARGO:-.venv/bin/targo}
 PY=${PY:-.venv/bin/python}
 VALIDATION_SCENES=${VALIDATION_SCENES:-64}
-MODELS=${MODELS:-"targo-net-lite targo-net-no-sc giga vgn giga-hr edge-grasp vn-edge-grasp targo-net-faithful"}
+QUEUE_A=${QUEUE_A:-"targo-net-lite giga giga-hr edge-grasp"}
+QUEUE_B=${QUEUE_B:-"targo-net-no-sc vgn vn-edge-grasp targo-net-faithful"}
+THREADS=${THREADS:-1}
 export PYTHONUNBUFFERED=1
 "$PY" -c "import sys; from targo.models.learning.datagen import finalize; print(finalize(sys.argv[1], int(sys.argv[2])))" "$ROOT" "$SEED"
 SLIM="$ROOT.slim"
 "$TARGO" dataset slim "$ROOT" --out "$SLIM"
 mkdir -p "$OUT"
 
+# where a network without a shipped file of its own starts: the file whose tensors cover its (`--init`), so
+# the ablation and GIGA-HR start where TARGO-Net lite and GIGA stand
+declare -A START=([targo-net-no-sc]=checkpoints/targo-net-lite.pt [giga-hr]=checkpoints/giga.pt)
+[ -f checkpoints/giga-hr.pt ] && START[giga-hr]=checkpoints/giga-hr.pt
+
 train() {  # name, then `targo train grasp` options
   local name=$1 start=()
   shift
-  [ -f "$OUT/$name.done" ] && return 0
+  [ -f "$OUT/$name.done-$EPOCHS" ] && return 0
+  local from=${START[$name]:-checkpoints/$name.pt}
   if [ -f "$OUT/$name.resume.pt" ]; then
     start=(--resume)
-  elif [ -f "checkpoints/$name.pt" ]; then
-    case $name in targo-net-*) cp "checkpoints/$name.pt" "$OUT/$name.pt" ;; *) start=(--init "checkpoints/$name.pt") ;; esac
+  elif [ -f "$from" ]; then
+    case $name in targo-net-lite | targo-net-faithful) cp "$from" "$OUT/$name.pt" ;; *) start=(--init "$from") ;; esac
   fi
-  "$TARGO" train grasp --out "$OUT/$name.pt" --epochs "$EPOCHS" --batch 8 --queries 64 --threads 2 \
+  "$TARGO" train grasp --out "$OUT/$name.pt" --epochs "$EPOCHS" --batch 8 --queries 64 --threads "$THREADS" \
     --validation-scenes "$VALIDATION_SCENES" --occlusion-balance 0.5 "${start[@]}" "$@" ${TRAIN_OPTS:-} \
-    >> "$OUT/$name.log" 2>&1
-  touch "$OUT/$name.done"
+    >> "$OUT/$name.log" 2>&1 || return 1
+  touch "$OUT/$name.done-$EPOCHS"
 }
 
-for name in $MODELS; do
+one() {  # one network of the round
+  local name=$1
   case $name in
     targo-net-lite) train "$name" --model targo-net --config lite --data "$SLIM" --lr 1e-4 ;;
     targo-net-no-sc) train "$name" --model targo-net --config lite-no-sc --data "$SLIM" ;;
@@ -52,12 +64,25 @@ for name in $MODELS; do
       if [ ! -f "$OUT/$name.completion.done" ]; then
         resume=(); [ -f "$OUT/$name.resume.pt" ] && resume=(--resume)
         "$TARGO" train completion --config faithful --data "$SLIM" --out "$OUT/$name.pt" --epochs "$EPOCHS" \
-          --threads 2 "${resume[@]}" ${TRAIN_OPTS:-} >> "$OUT/$name.log" 2>&1
+          --threads "$THREADS" "${resume[@]}" ${TRAIN_OPTS:-} >> "$OUT/$name.log" 2>&1 || return 1
         mv "$OUT/$name.resume.pt" "$OUT/$name.completion.resume.pt"
         touch "$OUT/$name.completion.done"
       fi
       train "$name" --model targo-net --config faithful --data "$SLIM" ;;
-    *) echo "unknown network $name" >&2; exit 2 ;;
+    *) echo "unknown network $name" >&2; return 2 ;;
   esac
-done
+}
+
+queue() {  # the networks named, one after another; a network that fails stops its queue
+  for name in "$@"; do one "$name" || { echo "$name failed: see $OUT/$name.log" >&2; return 1; }; done
+}
+
+# shellcheck disable=SC2086
+queue $QUEUE_A & a=$!
+# shellcheck disable=SC2086
+queue $QUEUE_B & b=$!
+status=0
+wait $a || status=1
+wait $b || status=1
 ls -l "$OUT"
+exit $status

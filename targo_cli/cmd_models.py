@@ -109,8 +109,8 @@ def planners_cmd(as_json: Annotated[bool, typer.Option("--json", help="Print JSO
     """The planners `--planner` takes: built in, or installed by a package (entry-point group targo.planners)."""
     rows = []
     for name in planner_names():
-        _, models = PLANNERS.get(name, (None, None))
-        weights = "none" if models == () else ", ".join(models) if models else "its own (--checkpoint)"
+        entry = PLANNERS.get(name)
+        weights = entry.files() if entry else "its own (--checkpoint)"
         rows.append({"name": name, "source": REGISTRY.source(name), "checkpoints": weights})
     if as_json:
         print(json.dumps(rows, indent=2))

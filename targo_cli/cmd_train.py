@@ -128,7 +128,11 @@ _ValidationScenes = Annotated[
     ),
 ]
 _Init = Annotated[
-    Path | None, typer.Option(help="Start from this checkpoint's weights (same model), e.g. a shipped one.")
+    Path | None,
+    typer.Option(
+        help="Start from this checkpoint's weights: the same model (e.g. a shipped file) or any whose tensors "
+        "cover the network's (GIGA's file for GIGA-HR, TARGO-Net lite's for lite-no-sc)."
+    ),
 ]
 _OcclusionBalance = Annotated[
     float,

@@ -6,7 +6,6 @@ never a hand edit."""
 from __future__ import annotations
 
 import functools
-import json
 import math
 import re
 import sys
@@ -21,6 +20,21 @@ from targo.exit_codes import codes_markdown
 from targo.models.planning import registry as planners
 from targo.protocols.cell_config import SECTION_TYPES
 from targo.protocols.tracker import columns_markdown
+from targo.result_tables import (
+    balanced_markdown,
+    calibration_markdown,
+    completion_markdown,
+    depth_noise_markdown,
+    labeller_markdown,
+    paired_markdown,
+    per_bin_markdown,
+    plain_runs_markdown,
+    protocol50_markdown,
+    protocol_levels_markdown,
+    protocol_markdown,
+    stages_markdown,
+    throughput_markdown,
+)
 
 
 def sections_markdown() -> str:
@@ -64,192 +78,6 @@ def arms_markdown() -> str:
     return "\n".join(lines) + "\n"
 
 
-RESULTS = Path(__file__).resolve().parent.parent / "benchmarks" / "results"
-
-
-def calibration_markdown(result: str) -> Callable[[], str]:
-    """Per-method error of a `benchmarks/calibration_accuracy.py` result file (mean / worst over its runs)."""
-
-    def make() -> str:
-        doc = json.loads((RESULTS / result).read_text())
-        lines = ["| method | translation mm | rotation ° | reprojection px (mean) |", "|---|---|---|---|"]
-        for method, m in doc["methods"].items():
-            t, r, px = m["translation_mm"], m["rotation_deg"], m["reprojection_px"]
-            lines.append(
-                f"| {method} | {t['mean']:.2f} / {t['max']:.2f} | {r['mean']:.3f} / {r['max']:.3f} | {px['mean']:.2f} |"
-            )
-        kept, methods = doc["kept"], ", ".join(k["method"] for k in doc["kept_method"])
-        t, r = kept["translation_mm"], kept["rotation_deg"]
-        lines.append(
-            f"| **kept ({methods})** | **{t['mean']:.2f} / {t['max']:.2f}** | **{r['mean']:.3f} / {r['max']:.3f}** | |"
-        )
-        return "\n".join(lines) + "\n"
-
-    return make
-
-
-def protocol_markdown(result: str, baseline: str) -> Callable[[], str]:
-    """Successes per level of a `benchmarks/sim_protocol.py` result file, its unreachable trials and each
-    planner against TARGO-Net trial by trial; then `baseline`'s TARGO-Net (the same protocol, another cell)."""
-
-    def row(name: str, levels: dict) -> list[str]:
-        n = [levels[lv]["trials"] for lv in ("easy", "medium", "hard")]
-        ok = [levels[lv]["successes"] for lv in ("easy", "medium", "hard")]
-        unreachable = sum(levels[lv]["failures"].get("unreachable", 0) for lv in ("easy", "medium", "hard"))
-        cells = [f"{o}/{t} ({100 * o / t:.0f}%)" for o, t in zip(ok, n)]
-        return [name, *cells, f"{sum(ok)}/{sum(n)} ({100 * sum(ok) / sum(n):.1f}%)", str(unreachable)]
-
-    def make() -> str:
-        doc = json.loads((RESULTS / result).read_text())
-        base = json.loads((RESULTS / baseline).read_text())
-        against = doc["comparisons"]["against"]
-        lines = [
-            "| planner | easy | medium | hard | all | unreachable | TARGO-Net − planner, all (95% CI, McNemar p) |",
-            "|---|---|---|---|---|---|---|",
-        ]
-        for name, levels in doc["planners"].items():
-            c = against.get(name, {}).get("all")
-            vs = (
-                f"{100 * c['difference']:+.1f} ({100 * c['difference_ci95'][0]:+.1f}, "
-                f"{100 * c['difference_ci95'][1]:+.1f}), p = {c['mcnemar_p']:.2g}"
-                if c
-                else ""
-            )
-            lines.append("| " + " | ".join([*row(name, levels), vs]) + " |")
-        lines.append("| " + " | ".join([*row("targo-net, the sim's Panda", base["planners"]["targo-net"]), ""]) + " |")
-        return "\n".join(lines) + "\n"
-
-    return make
-
-
-README_NAMES = {"antipodal": "antipodal (analytic)", "vgn": "VGN", "giga": "GIGA", "targo-net": "**TARGO-Net lite**"}
-SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
-
-
-def p_value(p: float, unicode: bool = True) -> str:
-    """A p-value as the manual writes it: two digits, a power of ten below 0.001 (6.6·10⁻⁵ in the README,
-    6.6e-5 in the manual's plain tables)."""
-    if p >= 0.001:
-        return f"{p:.2g}"
-    mantissa, exponent = f"{p:.1e}".split("e")
-    return f"{mantissa}·10{str(int(exponent)).translate(SUPERSCRIPT)}" if unicode else f"{mantissa}e{int(exponent)}"
-
-
-def points(x: float, unicode: bool = True) -> str:
-    """A difference of rates in points, signed (a true minus sign in the README)."""
-    text = f"{100 * x:+.1f}"
-    return text.replace("-", "−") if unicode else text
-
-
-def difference(c: dict, unicode: bool = True, pairs: bool = False) -> str:
-    """A paired comparison: points with the 95% interval and McNemar's p (and the discordant pairs)."""
-    lo, hi = c["difference_ci95"]
-    u = unicode
-    cell = f"{points(c['difference'], u)} ({points(lo, u)}, {points(hi, u)}), p = {p_value(c['mcnemar_p'], u)}"
-    return cell + (f", {c['only_first']}:{c['only_second']}" if pairs else "")
-
-
-def balanced_markdown(result: str) -> Callable[[], str]:
-    """The README's balanced-set table: GSR per level, the decline over the bins, TARGO-Net against each."""
-
-    def make() -> str:
-        doc = json.loads((RESULTS / result).read_text())
-        lines = [
-            "| planner | easy | medium | hard | all | bin [0, 0.1) → [0.8, 0.9) | TARGO-Net − planner at hard |",
-            "|---|---|---|---|---|---|---|",
-        ]
-        for name, res in doc["planners"].items():
-            cells = [res["levels"][lv] for lv in ("easy", "medium", "hard")] + [res["all"]]
-            rates = [f"{c['successes']}/{c['trials']} ({100 * c['gsr']:.1f}%)" for c in cells]
-            first, last = res["bins"]["[0.0, 0.1)"]["gsr"], res["bins"]["[0.8, 0.9)"]["gsr"]
-            vs = doc["comparisons"]["against"].get(name, {}).get("hard")
-            row = [README_NAMES.get(name, name), *rates, f"{100 * first:.0f}% → {100 * last:.0f}%"]
-            lines.append("| " + " | ".join([*row, difference(vs) if vs else "—"]) + " |")
-        return "\n".join(lines) + "\n"
-
-    return make
-
-
-def protocol50_markdown(result: str) -> Callable[[], str]:
-    """The README's sim-protocol table: successes per level, TARGO-Net against each at hard and overall."""
-
-    def make() -> str:
-        doc = json.loads((RESULTS / result).read_text())
-        n = 3 * doc["trials_per_level"]
-        lines = [
-            f"| planner | easy | medium | hard | all | TARGO-Net − planner at hard | over all {n} |",
-            "|---|---|---|---|---|---|---|",
-        ]
-        for name, levels in doc["planners"].items():
-            cells = [levels[lv] for lv in ("easy", "medium", "hard")]
-            counts = [f"{c['successes']}/{c['trials']}" for c in cells]
-            total = f"{sum(c['successes'] for c in cells)}/{sum(c['trials'] for c in cells)}"
-            vs = doc["comparisons"]["against"].get(name)
-            against = (
-                [difference(vs["hard"]), f"{points(vs['all']['difference'])}, p = {p_value(vs['all']['mcnemar_p'])}"]
-                if vs
-                else ["—", "—"]
-            )
-            lines.append("| " + " | ".join([README_NAMES.get(name, name), *counts, total, *against]) + " |")
-        return "\n".join(lines) + "\n"
-
-    return make
-
-
-NAMES = {"antipodal": "antipodal", "vgn": "VGN", "giga": "GIGA", "targo-net": "TARGO-Net lite"}
-
-
-def paired_markdown(result: str, pairs: bool) -> Callable[[], str]:
-    """Each planner against TARGO-Net per level and overall, from a result file's comparisons."""
-
-    def make() -> str:
-        against = json.loads((RESULTS / result).read_text())["comparisons"]["against"]
-        lines = ["| planner | easy | medium | hard | all |", "|---|---|---|---|---|"]
-        for name, row in against.items():
-            cells = [difference(row[lv], unicode=False, pairs=pairs) for lv in ("easy", "medium", "hard", "all")]
-            lines.append("| " + " | ".join([NAMES.get(name, name), *cells]) + " |")
-        return "\n".join(lines) + "\n"
-
-    return make
-
-
-def per_bin_markdown(result: str) -> Callable[[], str]:
-    """Successes per 0.1 occlusion bin and the median plan time, per planner."""
-
-    def make() -> str:
-        doc = json.loads((RESULTS / result).read_text())
-        bins = list(next(iter(doc["planners"].values()))["bins"])
-        lines = ["| planner | " + " | ".join(bins) + " | plan s |", "|---" * (len(bins) + 2) + "|"]
-        for name, res in doc["planners"].items():
-            cells = [str(res["bins"][b]["successes"]) for b in bins] + [f"{res['plan_s_median']:.2f}"]
-            lines.append("| " + " | ".join([NAMES.get(name, name), *cells]) + " |")
-        return "\n".join(lines) + "\n"
-
-    return make
-
-
-def protocol_levels_markdown(result: str) -> Callable[[], str]:
-    """Successes per level, the median plan time and the failures at hard, per planner."""
-
-    def make() -> str:
-        doc = json.loads((RESULTS / result).read_text())
-        lines = [
-            "| planner | easy | medium | hard | plan s (median, hard) | failures at hard |",
-            "|---|---|---|---|---|---|",
-        ]
-        for name, levels in doc["planners"].items():
-            counts = [f"{levels[lv]['successes']}/{levels[lv]['trials']}" for lv in ("easy", "medium", "hard")]
-            hard = levels["hard"]
-            failures = sorted(hard["failures"].items(), key=lambda kv: -kv[1])
-            why = ", ".join(f"{k} {v}" for k, v in failures)
-            lines.append(
-                "| " + " | ".join([NAMES.get(name, name), *counts, f"{hard['plan_s_median']:.2f}", why]) + " |"
-            )
-        return "\n".join(lines) + "\n"
-
-    return make
-
-
 TABLES: dict[str, Callable[[], str]] = {
     "balanced-per-bin": per_bin_markdown("offline_balanced_per-bin-50_2026-12-24_giga-vgn-seed-5.json"),
     "balanced-paired": paired_markdown("offline_balanced_per-bin-50_2026-12-24_giga-vgn-seed-5.json", pairs=True),
@@ -262,6 +90,50 @@ TABLES: dict[str, Callable[[], str]] = {
     ),
     "calibration-0.3m": calibration_markdown("calibration_accuracy_0.3m_2026-12-25.json"),
     "calibration-0.7m": calibration_markdown("calibration_accuracy_0.7m_ur5e_2026-12-25.json"),
+    "plain-runs": plain_runs_markdown(
+        {"0.3 m": "offline_50_0.3m_2026-12-18.json", "0.7 m": "offline_50_0.7m_2026-12-18.json"},
+        {"0.3 m": "sim_protocol_30_0.3m_2026-12-18.json", "0.7 m": "sim_protocol_30_0.7m_2026-12-18.json"},
+    ),
+    "depth-noise": depth_noise_markdown(
+        {
+            "σ 2 mm (TARGO's), isolated points kept": "depth_noise_20_s2_2026-12-18.json",
+            "σ 5 mm, isolated points kept": "depth_noise_20_s5_2026-12-18.json",
+            "σ 5 mm, isolated points dropped": "depth_noise_20_s5drop_2026-12-18.json",
+            "σ 5 mm, 4 frames fused": "depth_noise_20_s5frames_2026-12-18.json",
+            "σ 5 mm, 4 frames fused, isolated points dropped": "depth_noise_20_s5both_2026-12-18.json",
+        },
+        ("targo-net", "antipodal"),
+    ),
+    "completion": completion_markdown(
+        {"0.3 m": "offline_50_0.3m_2026-12-18.json", "0.7 m": "offline_50_0.7m_2026-12-18.json"},
+        {
+            "targo-net": "TARGO-Net lite (its completion module)",
+            "giga": "GIGA (occupancy decoder, the component on the target)",
+        },
+    ),
+    "training-throughput": throughput_markdown(
+        "training_throughput_2026-12-20.json", "training_throughput_vgn_plain-layout_2026-12-20.json"
+    ),
+    "labeller-0.1.0": labeller_markdown(
+        "datagen_rate_0.1.0.json",
+        {
+            "before": "before (every candidate simulated, 150 iterations)",
+            "screen": "+ geometric pre-rejection",
+            "after": "+ 50 solver iterations while labelling (the shipped data's labeller)",
+        },
+        default="after",
+    ),
+    "labeller": labeller_markdown(
+        "datagen_rate_2026-12-24.json",
+        {
+            "shipped@d8701963a2": "shipped, version of 2026-12-18",
+            "shipped": "shipped, this version (the exact changes)",
+            "early-end": "early-end",
+            "after": "**after** (the default)",
+        },
+        default="after",
+    ),
+    "trial-stages": stages_markdown("trial_stages_hard_targo-net_2026-12-25.json"),
     "grippers": grippers_markdown,
     "arms": arms_markdown,
     "driver-options": options_markdown,

@@ -548,9 +548,11 @@ def _start(
         start.trained = own is not None
         if resume:
             start.history = list(old_metrics.get(kind, {}).get("history", []))
-    if init is not None and not resume:
-        init_meta, sd = ck.load_checkpoint(init, ck_model, config_name)
-        net.load_state_dict(sd)
+    if init is not None and not resume:  # any checkpoint whose tensors cover the network's (load_covering)
+        init_meta, sd = ck.load_checkpoint(init)
+        ignored = ck.load_covering(net, sd, init)
+        if ignored:
+            logger.info("%s: %d tensors not in this network left out (%s ...)", init, len(ignored), ignored[0])
         start.before = init_meta.get("training", {}).get(kind)
         start.trained = True
     return start
@@ -589,7 +591,7 @@ def train(
     .rrd, and the resume file (weights and optimiser); `out` (a checkpoint whose metadata holds, per kind,
     the data, sample counts, settings and the metric history) is written when the epoch is the best so far.
 
-    `init`: a checkpoint of the same model to start from (instead of `out`'s weights or random ones).
+    `init`: a checkpoint to start from instead of `out`'s or random weights (`checkpoints.load_covering`).
     `evaluate(net) -> dict` (grasp only) is the planner in the loop: its "val_gsr" decides the best epoch
     (ties: the lower val_loss); without it the lowest val_loss does. For completion the checkpoint is a
     targo-net one whose grasp part is whatever `out` held before (or untrained): the completion module

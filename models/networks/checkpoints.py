@@ -323,6 +323,24 @@ def key_mismatch(expected: dict, given: dict) -> str:
     return ", ".join(parts)
 
 
+def load_covering(net, state_dict: dict, source: str | Path) -> list[str]:
+    """Load into `net` the tensors of another checkpoint that holds every one of its parameters under the
+    same name and shape (GIGA's file into GIGA-HR, whose weights do not depend on the grid; TARGO-Net lite's
+    into its w/o SC ablation, which lacks the completion module); returns the source's names it ignored.
+    Anything short of that is one line naming the first tensor that does not fit."""
+    own = net.state_dict()
+    for name, tensor in own.items():
+        got = state_dict.get(name)
+        if got is None or tuple(got.shape) != tuple(tensor.shape):
+            shape = "missing" if got is None else f"of shape {tuple(got.shape)}"
+            raise CheckpointError(
+                f"{source} cannot start this network: its tensor {name} is {shape}, the network's is "
+                f"{tuple(tensor.shape)}"
+            )
+    net.load_state_dict({name: state_dict[name] for name in own})
+    return sorted(set(state_dict) - set(own))
+
+
 def find_checkpoints(dirs: list[Path]) -> list[tuple[Path, dict | None, str]]:
     """Every .pt / .pth under `dirs`: (path, metadata or None, note)."""
     found: list[tuple[Path, dict | None, str]] = []

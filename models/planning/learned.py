@@ -240,7 +240,7 @@ class _Learned(NetworkPlanner):
                 run.rejections[none_why] = 1
             grasps = collision_free(grasps, obs, run.rejections, self.sampling.max_grasps, self.sampling.nms_size)
         for g in grasps:
-            g.info["planner"] = self.model
+            g.info["planner"] = self.name
         return grasps
 
 
@@ -342,3 +342,12 @@ class TargoNetPlanner(_Learned):
             grasps = select_grasps(qual, rot, width, ws, valid, _ranked(self.sampling, obs.hand))
         why = why_no_grasp(width, valid, self.sampling, ws, "no voxel with quality in the target's shell")
         return self._checked(grasps, obs, why, run)
+
+
+class TargoNetNoScPlanner(TargoNetPlanner):
+    """TARGO-Net without shape completion (the paper's w/o SC ablation, a `lite-no-sc` file) under its own
+    name, so a benchmark runs it beside TARGO-Net and the recording says which ran."""
+
+    def __init__(self, net, meta: dict, sampling: SamplingConfig = TARGO_SAMPLING):
+        super().__init__(net, meta, sampling)
+        self.name = "targo-net-no-sc"

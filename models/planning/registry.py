@@ -9,6 +9,7 @@ from __future__ import annotations
 import importlib
 import importlib.resources
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 from targo.core.errors import TargoError
@@ -22,22 +23,45 @@ from targo.models.networks.checkpoints import (
 )
 from targo.models.planning.interface import Planner
 
-# name -> (module:attr, checkpoint model names it accepts)
+
+@dataclass(frozen=True)
+class PlannerEntry:
+    """A built-in planner: its class (module:attr), the checkpoint models it takes, and the configs of those
+    it takes (None: any), so two planners can run one model's files side by side (TARGO-Net and its w/o SC
+    ablation)."""
+
+    target: str
+    models: tuple[str, ...] = ()
+    configs: tuple[str, ...] | None = None
+
+    def takes(self, meta: dict) -> bool:
+        return meta.get("model") in self.models and (self.configs is None or meta.get("config_name") in self.configs)
+
+    def files(self) -> str:
+        """What `targo models planners` prints: the models, with the configs where only some are taken."""
+        if not self.models:
+            return "none"
+        return ", ".join(self.models) + (f" ({', '.join(self.configs)})" if self.configs else "")
+
+
 PLANNERS = {
-    "antipodal": ("targo.models.planning.antipodal:AntipodalPlanner", ()),
-    "giga": ("targo.models.planning.learned:GigaPlanner", ("giga", "giga-aff")),
-    "giga-hr": ("targo.models.planning.learned:GigaHrPlanner", ("giga-hr",)),
-    "vgn": ("targo.models.planning.learned:VgnPlanner", ("vgn",)),
-    "targo-net": ("targo.models.planning.learned:TargoNetPlanner", ("targo-net",)),
-    "edge-grasp": ("targo.models.planning.edge:EdgePlanner", ("edge-grasp",)),
-    "vn-edge-grasp": ("targo.models.planning.edge:VnEdgePlanner", ("vn-edge-grasp",)),
+    "antipodal": PlannerEntry("targo.models.planning.antipodal:AntipodalPlanner"),
+    "giga": PlannerEntry("targo.models.planning.learned:GigaPlanner", ("giga", "giga-aff")),
+    "giga-hr": PlannerEntry("targo.models.planning.learned:GigaHrPlanner", ("giga-hr",)),
+    "vgn": PlannerEntry("targo.models.planning.learned:VgnPlanner", ("vgn",)),
+    "targo-net": PlannerEntry("targo.models.planning.learned:TargoNetPlanner", ("targo-net",), ("lite", "faithful")),
+    "targo-net-no-sc": PlannerEntry(
+        "targo.models.planning.learned:TargoNetNoScPlanner", ("targo-net",), ("lite-no-sc",)
+    ),
+    "edge-grasp": PlannerEntry("targo.models.planning.edge:EdgePlanner", ("edge-grasp",)),
+    "vn-edge-grasp": PlannerEntry("targo.models.planning.edge:VnEdgePlanner", ("vn-edge-grasp",)),
 }
 # the planners whose authors' published weights load with --official-weights
 OFFICIAL_PLANNERS = ("giga", "giga-hr", "vgn", "edge-grasp", "vn-edge-grasp")
 # a lab's own planners: an installed package registers `my-model = "pkg.module:factory"` in this group; the
 # factory takes the checkpoint path (or None) and returns a Planner
 ENTRY_POINT_GROUP = "targo.planners"
-REGISTRY = Registry("planner", {name: target for name, (target, _) in PLANNERS.items()}, group=ENTRY_POINT_GROUP)
+REGISTRY = Registry("planner", {name: e.target for name, e in PLANNERS.items()}, group=ENTRY_POINT_GROUP)
 # what run-trial plans with unless told: TARGO-Net, the benchmark's best planner where the camera sees least,
 # when its weights are there; else the analytic planner, which needs none
 DEFAULT_PLANNER = "targo-net"
@@ -62,33 +86,34 @@ def planner_names() -> list[str]:
     return REGISTRY.names()
 
 
-def _default_checkpoint(models: tuple[str, ...]) -> Path | None:
+def _default_checkpoint(entry: PlannerEntry) -> Path | None:
     for d in checkpoint_dirs():  # the first folder with one wins
-        found = [(p, m) for p, m, _ in find_checkpoints([d]) if m and m["model"] in models]
+        found = [(p, m) for p, m, _ in find_checkpoints([d]) if m and entry.takes(m)]
         if found:
             return max(found, key=lambda pm: pm[1].get("created_at", ""))[0]
     return None
 
 
 def planner_class(name: str):
-    """The class behind planner `name` (a plugin's factory) and the checkpoint models it accepts (None for a
-    plugin: its factory reads its own checkpoint)."""
-    return REGISTRY.load(name), PLANNERS[name][1] if name in PLANNERS else None
+    """The class behind planner `name` (a plugin's factory) and its built-in entry (None for a plugin: its
+    factory reads its own checkpoint)."""
+    return REGISTRY.load(name), PLANNERS.get(name)
 
 
 def make_planner(name: str, checkpoint: str | Path | None = None, official: bool = False) -> Planner:
     """The planner `name`; learned ones load `checkpoint` (a targo checkpoint, or with `official` a bare
     official GIGA / VGN state dict, or the authors' EdgeGraspNet / VN-EdgeGraspNet folder)."""
-    cls, models = planner_class(name)
-    if models is None:
+    cls, entry = planner_class(name)
+    if entry is None:
         return _plugin_planner(name, cls, checkpoint, official)
+    models = entry.models
     if not models:
         if checkpoint is not None:
             raise TargoError(f"planner {name} uses no checkpoint")
         return cls()
 
     if checkpoint is None:
-        checkpoint = _default_checkpoint(models)
+        checkpoint = _default_checkpoint(entry)
         if checkpoint is None:
             raise NoCheckpointError(
                 f"planner {name} needs trained weights and none were found: pass --checkpoint FILE (a targo "
@@ -96,7 +121,7 @@ def make_planner(name: str, checkpoint: str | Path | None = None, official: bool
                 "checkpoints/ (`targo models list` shows what is there)"
             )
     if official:
-        if name == "targo-net":
+        if "targo-net" in models:
             raise CheckpointError(
                 "TARGO-Net's official weights cannot be loaded (its transformer code and key "
                 "names are unreleased); --official-weights is for GIGA, VGN and EdgeGraspNet files"
@@ -117,9 +142,10 @@ def make_planner(name: str, checkpoint: str | Path | None = None, official: bool
             )
     else:
         meta, _ = load_checkpoint(checkpoint)
-        if meta["model"] not in models:
+        if not entry.takes(meta):
             raise CheckpointError(
-                f"{checkpoint} is a {meta['model']} checkpoint; planner {name} takes {' or '.join(models)}"
+                f"{checkpoint} is a {meta['model']} ({meta.get('config_name')}) checkpoint; planner {name} takes "
+                f"{entry.files()}"
             )
         net, meta = load_model(checkpoint)
     return cls(net, {**meta, "path": str(Path(checkpoint).resolve())})

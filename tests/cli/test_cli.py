@@ -294,11 +294,11 @@ def test_run_trial_json_and_the_log_level(tmp_path):
 @pytest.mark.parametrize(
     "words,expected",
     [
-        ("targo run-trial --planner t", ["targo-net"]),
+        ("targo run-trial --planner t", ["targo-net", "targo-net-no-sc"]),
         ("targo run-trial --level ", ["easy", "hard", "medium"]),
         (
             "targo benchmark --planner ",
-            ["antipodal", "edge-grasp", "giga", "giga-hr", "targo-net", "vgn", "vn-edge-grasp"],
+            ["antipodal", "edge-grasp", "giga", "giga-hr", "targo-net", "targo-net-no-sc", "vgn", "vn-edge-grasp"],
         ),
         ("targo train grasp --model gi", ["giga", "giga-aff", "giga-hr"]),
         ("targo select --segmenter ", ["region-grow", "sam"]),

@@ -236,6 +236,30 @@ def test_checkpoint_round_trip_and_rejections(tmp_path):
     assert not by_name["tampered.pt"]["ok"] and "sha256" in by_name["tampered.pt"]["note"]
 
 
+def test_a_network_starts_from_any_file_whose_tensors_cover_its_own():
+    """`--init` takes GIGA's weights for GIGA-HR (the same tensors: the grid size is not in them) and TARGO-Net
+    lite's for its w/o SC ablation (lite's completion tensors left out), and refuses a file that lacks a
+    tensor or holds one of another shape, naming it."""
+    from targo.models.networks.targo_net import TargoNet
+
+    giga = GIGA()
+    hr = ck.build("giga-hr")
+    assert ck.load_covering(hr, giga.state_dict(), "giga.pt") == []
+    assert all(torch.equal(a, b) for a, b in zip(hr.state_dict().values(), giga.state_dict().values()))
+    lite, no_sc = TargoNet("lite"), TargoNet("lite-no-sc")
+    ignored = ck.load_covering(no_sc, lite.state_dict(), "lite.pt")
+    assert ignored and all(k.startswith("completion.") for k in ignored)
+    assert all(torch.equal(v, lite.state_dict()[k]) for k, v in no_sc.state_dict().items())
+    with pytest.raises(
+        ck.CheckpointError, match=r"no-sc.pt cannot start this network: its tensor completion\.\S+ is missing"
+    ):
+        ck.load_covering(TargoNet("lite"), no_sc.state_dict(), "no-sc.pt")
+    with pytest.raises(
+        ck.CheckpointError, match="vgn.pt cannot start this network: its tensor .* is (missing|of shape)"
+    ):
+        ck.load_covering(GIGA(), VGN().state_dict(), "vgn.pt")
+
+
 def _no_checkpoints(tmp_path):
     import os
 

@@ -278,5 +278,36 @@ def test_targo_net_without_shape_completion_trains_and_plans_on_the_observed_tar
     with pytest.raises(Exception, match="no shape completion"):
         train("completion", root, tmp_path / "c.pt", model="targo-net", config_name="lite-no-sc", cfg=cfg)
     _, obs, _ = plan_scene(sim_cell, 1)
-    plan = make_planner("targo-net", out).plan(obs)
-    assert plan.completed is None
+    planner = make_planner("targo-net-no-sc", out)
+    plan = planner.plan(obs)
+    assert plan.completed is None and planner.name == "targo-net-no-sc"
+    assert {g.info["planner"] for g in plan.grasps} <= {"targo-net-no-sc"}
+
+
+def test_the_ablation_s_file_is_its_own_planner_s_never_targo_net_s(tmp_path, monkeypatch):
+    """A w/o SC file beside the shipped ones is found by `targo-net-no-sc` and never by `targo-net`'s default
+    (it would otherwise win as the newest TARGO-Net file); each planner refuses the other's file by name."""
+    from targo.models.networks import checkpoints as ck
+    from targo.models.planning.registry import NoCheckpointError, make_planner
+
+    no_sc, lite = tmp_path / "only" / "no-sc.pt", tmp_path / "both" / "lite.pt"
+
+    def save(path, config):
+        path.parent.mkdir(exist_ok=True)
+        ck.save_checkpoint(path, "targo-net", ck.build("targo-net", config).state_dict(), config_name=config)
+
+    save(no_sc, "lite-no-sc")
+    save(lite, "lite")
+    monkeypatch.setenv("TARGO_CHECKPOINTS", str(no_sc.parent))
+    with pytest.raises(NoCheckpointError):
+        make_planner("targo-net")
+    assert make_planner("targo-net-no-sc").provenance()["path"] == str(no_sc.resolve())
+    save(lite.parent / "no-sc-newer.pt", "lite-no-sc")
+    monkeypatch.setenv("TARGO_CHECKPOINTS", str(lite.parent))
+    assert make_planner("targo-net").provenance()["path"] == str(lite.resolve())
+    with pytest.raises(
+        ck.CheckpointError, match=r"lite-no-sc\) checkpoint; planner targo-net takes targo-net \(lite, faithful\)"
+    ):
+        make_planner("targo-net", no_sc)
+    with pytest.raises(ck.CheckpointError, match="planner targo-net-no-sc takes"):
+        make_planner("targo-net-no-sc", lite)

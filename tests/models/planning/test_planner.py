@@ -167,9 +167,9 @@ def test_every_planner_implements_the_interface_and_a_plan_carries_its_record(si
     from targo.models.planning.learned import GigaPlanner, TargoNetPlanner
     from targo.models.planning.registry import PLANNERS
 
-    for target, _ in PLANNERS.values():
-        module, _, attr = target.partition(":")
-        assert issubclass(getattr(importlib.import_module(module), attr), Planner), target
+    for entry in PLANNERS.values():
+        module, _, attr = entry.target.partition(":")
+        assert issubclass(getattr(importlib.import_module(module), attr), Planner), entry.target
     _, obs, _ = plan_scene(sim_cell, 1)
     plan = TargoNetPlanner(ck.build("targo-net", "lite").eval(), {}).plan(obs)
     assert isinstance(plan, Plan) and plan.completed is not None and plan.completed.shape[1] == 3

@@ -1,0 +1,379 @@
+"""The tables of the README and the manual that report a measurement, each written from its result file in
+`benchmarks/results/` (`doc_tables` puts them in place): a new measurement is a new file and one command."""
+
+from __future__ import annotations
+
+import json
+import statistics
+from collections.abc import Callable
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent.parent / "benchmarks" / "results"
+
+
+def calibration_markdown(result: str) -> Callable[[], str]:
+    """Per-method error of a `benchmarks/calibration_accuracy.py` result file (mean / worst over its runs)."""
+
+    def make() -> str:
+        doc = json.loads((RESULTS / result).read_text())
+        lines = ["| method | translation mm | rotation ° | reprojection px (mean) |", "|---|---|---|---|"]
+        for method, m in doc["methods"].items():
+            t, r, px = m["translation_mm"], m["rotation_deg"], m["reprojection_px"]
+            lines.append(
+                f"| {method} | {t['mean']:.2f} / {t['max']:.2f} | {r['mean']:.3f} / {r['max']:.3f} | {px['mean']:.2f} |"
+            )
+        kept, methods = doc["kept"], ", ".join(k["method"] for k in doc["kept_method"])
+        t, r = kept["translation_mm"], kept["rotation_deg"]
+        lines.append(
+            f"| **kept ({methods})** | **{t['mean']:.2f} / {t['max']:.2f}** | **{r['mean']:.3f} / {r['max']:.3f}** | |"
+        )
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
+def protocol_markdown(result: str, baseline: str) -> Callable[[], str]:
+    """Successes per level of a `benchmarks/sim_protocol.py` result file, its unreachable trials and each
+    planner against TARGO-Net trial by trial; then `baseline`'s TARGO-Net (the same protocol, another cell)."""
+
+    def row(name: str, levels: dict) -> list[str]:
+        n = [levels[lv]["trials"] for lv in ("easy", "medium", "hard")]
+        ok = [levels[lv]["successes"] for lv in ("easy", "medium", "hard")]
+        unreachable = sum(levels[lv]["failures"].get("unreachable", 0) for lv in ("easy", "medium", "hard"))
+        cells = [f"{o}/{t} ({100 * o / t:.0f}%)" for o, t in zip(ok, n)]
+        return [name, *cells, f"{sum(ok)}/{sum(n)} ({100 * sum(ok) / sum(n):.1f}%)", str(unreachable)]
+
+    def make() -> str:
+        doc = json.loads((RESULTS / result).read_text())
+        base = json.loads((RESULTS / baseline).read_text())
+        against = doc["comparisons"]["against"]
+        lines = [
+            "| planner | easy | medium | hard | all | unreachable | TARGO-Net − planner, all (95% CI, McNemar p) |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for name, levels in doc["planners"].items():
+            c = against.get(name, {}).get("all")
+            vs = (
+                f"{100 * c['difference']:+.1f} ({100 * c['difference_ci95'][0]:+.1f}, "
+                f"{100 * c['difference_ci95'][1]:+.1f}), p = {c['mcnemar_p']:.2g}"
+                if c
+                else ""
+            )
+            lines.append("| " + " | ".join([*row(name, levels), vs]) + " |")
+        lines.append("| " + " | ".join([*row("targo-net, the sim's Panda", base["planners"]["targo-net"]), ""]) + " |")
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
+BASELINE_NAMES = {
+    "giga-hr": "GIGA-HR",
+    "edge-grasp": "EdgeGraspNet",
+    "vn-edge-grasp": "VN-EdgeGraspNet",
+    "targo-net-no-sc": "TARGO-Net w/o SC",
+}
+README_NAMES = {
+    "antipodal": "antipodal (analytic)",
+    "vgn": "VGN",
+    "giga": "GIGA",
+    "targo-net": "**TARGO-Net lite**",
+    **BASELINE_NAMES,
+}
+SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def p_value(p: float, unicode: bool = True) -> str:
+    """A p-value as the manual writes it: two digits, a power of ten below 0.001 (6.6·10⁻⁵ in the README,
+    6.6e-5 in the manual's plain tables)."""
+    if p >= 0.001:
+        return f"{p:.2g}"
+    mantissa, exponent = f"{p:.1e}".split("e")
+    return f"{mantissa}·10{str(int(exponent)).translate(SUPERSCRIPT)}" if unicode else f"{mantissa}e{int(exponent)}"
+
+
+def points(x: float, unicode: bool = True) -> str:
+    """A difference of rates in points, signed (a true minus sign in the README)."""
+    text = f"{100 * x:+.1f}"
+    return text.replace("-", "−") if unicode else text
+
+
+def difference(c: dict, unicode: bool = True, pairs: bool = False) -> str:
+    """A paired comparison: points with the 95% interval and McNemar's p (and the discordant pairs)."""
+    lo, hi = c["difference_ci95"]
+    u = unicode
+    cell = f"{points(c['difference'], u)} ({points(lo, u)}, {points(hi, u)}), p = {p_value(c['mcnemar_p'], u)}"
+    return cell + (f", {c['only_first']}:{c['only_second']}" if pairs else "")
+
+
+def balanced_markdown(result: str) -> Callable[[], str]:
+    """The README's balanced-set table: GSR per level, the decline over the bins, TARGO-Net against each."""
+
+    def make() -> str:
+        doc = json.loads((RESULTS / result).read_text())
+        lines = [
+            "| planner | easy | medium | hard | all | bin [0, 0.1) → [0.8, 0.9) | TARGO-Net − planner at hard |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for name, res in doc["planners"].items():
+            cells = [res["levels"][lv] for lv in ("easy", "medium", "hard")] + [res["all"]]
+            rates = [f"{c['successes']}/{c['trials']} ({100 * c['gsr']:.1f}%)" for c in cells]
+            first, last = res["bins"]["[0.0, 0.1)"]["gsr"], res["bins"]["[0.8, 0.9)"]["gsr"]
+            vs = doc["comparisons"]["against"].get(name, {}).get("hard")
+            row = [README_NAMES.get(name, name), *rates, f"{100 * first:.0f}% → {100 * last:.0f}%"]
+            lines.append("| " + " | ".join([*row, difference(vs) if vs else "—"]) + " |")
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
+def protocol50_markdown(result: str) -> Callable[[], str]:
+    """The README's sim-protocol table: successes per level, TARGO-Net against each at hard and overall."""
+
+    def make() -> str:
+        doc = json.loads((RESULTS / result).read_text())
+        n = 3 * doc["trials_per_level"]
+        lines = [
+            f"| planner | easy | medium | hard | all | TARGO-Net − planner at hard | over all {n} |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for name, levels in doc["planners"].items():
+            cells = [levels[lv] for lv in ("easy", "medium", "hard")]
+            counts = [f"{c['successes']}/{c['trials']}" for c in cells]
+            total = f"{sum(c['successes'] for c in cells)}/{sum(c['trials'] for c in cells)}"
+            vs = doc["comparisons"]["against"].get(name)
+            against = (
+                [difference(vs["hard"]), f"{points(vs['all']['difference'])}, p = {p_value(vs['all']['mcnemar_p'])}"]
+                if vs
+                else ["—", "—"]
+            )
+            lines.append("| " + " | ".join([README_NAMES.get(name, name), *counts, total, *against]) + " |")
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
+NAMES = {"antipodal": "antipodal", "vgn": "VGN", "giga": "GIGA", "targo-net": "TARGO-Net lite", **BASELINE_NAMES}
+
+
+def paired_markdown(result: str, pairs: bool) -> Callable[[], str]:
+    """Each planner against TARGO-Net per level and overall, from a result file's comparisons."""
+
+    def make() -> str:
+        against = json.loads((RESULTS / result).read_text())["comparisons"]["against"]
+        lines = ["| planner | easy | medium | hard | all |", "|---|---|---|---|---|"]
+        for name, row in against.items():
+            cells = [difference(row[lv], unicode=False, pairs=pairs) for lv in ("easy", "medium", "hard", "all")]
+            lines.append("| " + " | ".join([NAMES.get(name, name), *cells]) + " |")
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
+def per_bin_markdown(result: str) -> Callable[[], str]:
+    """Successes per 0.1 occlusion bin and the median plan time, per planner."""
+
+    def make() -> str:
+        doc = json.loads((RESULTS / result).read_text())
+        bins = list(next(iter(doc["planners"].values()))["bins"])
+        lines = ["| planner | " + " | ".join(bins) + " | plan s |", "|---" * (len(bins) + 2) + "|"]
+        for name, res in doc["planners"].items():
+            cells = [str(res["bins"][b]["successes"]) for b in bins] + [f"{res['plan_s_median']:.2f}"]
+            lines.append("| " + " | ".join([NAMES.get(name, name), *cells]) + " |")
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
+def protocol_levels_markdown(result: str) -> Callable[[], str]:
+    """Successes per level, the median plan time and the failures at hard, per planner."""
+
+    def make() -> str:
+        doc = json.loads((RESULTS / result).read_text())
+        lines = [
+            "| planner | easy | medium | hard | plan s (median, hard) | failures at hard |",
+            "|---|---|---|---|---|---|",
+        ]
+        for name, levels in doc["planners"].items():
+            counts = [f"{levels[lv]['successes']}/{levels[lv]['trials']}" for lv in ("easy", "medium", "hard")]
+            hard = levels["hard"]
+            failures = sorted(hard["failures"].items(), key=lambda kv: -kv[1])
+            why = ", ".join(f"{k} {v}" for k, v in failures)
+            lines.append(
+                "| " + " | ".join([NAMES.get(name, name), *counts, f"{hard['plan_s_median']:.2f}", why]) + " |"
+            )
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
+LEVELS = ("easy", "medium", "hard")
+
+
+def _read(result: str) -> dict:
+    return json.loads((RESULTS / result).read_text())
+
+
+def _rate(c: dict, digits: int = 1) -> str:
+    return f"{c['successes']}/{c['trials']} ({100 * c['successes'] / c['trials']:.{digits}f}%)"
+
+
+def _bold(text: str, on: bool) -> str:
+    return f"**{text}**" if on else text
+
+
+def plain_runs_markdown(offline: dict[str, str], sim: dict[str, str]) -> Callable[[], str]:
+    """Per planner and cell: the offline benchmark's successes per level and its median plan, then the sim
+    protocol's successes per level and the median of its per-level median plans (`offline` and `sim` map a
+    cell's label to its result file)."""
+
+    def make() -> str:
+        off = {cell: _read(f) for cell, f in offline.items()}
+        pro = {cell: _read(f) for cell, f in sim.items()}
+        n = next(iter(pro.values()))["trials_per_level"]
+        lines = [
+            "| planner | cell | offline easy | medium | hard | all | plan s (median) | sim protocol easy / medium / "
+            f"hard (of {n}) | sim plan s |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for name in next(iter(off.values()))["planners"]:
+            for cell in off:
+                o, s = off[cell]["planners"][name], pro[cell]["planners"][name]
+                rates = [_rate(o["levels"][lv]) for lv in LEVELS] + [_rate(o["all"])]
+                counts = " / ".join(str(s[lv]["successes"]) for lv in LEVELS)
+                plan = statistics.median(s[lv]["plan_s_median"] for lv in LEVELS)
+                cells = [README_NAMES.get(name, name), cell, *rates, f"{o['plan_s_median']:.2f}", counts, f"{plan:.2f}"]
+                lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
+def depth_noise_markdown(rows: dict[str, str], planners: tuple[str, ...]) -> Callable[[], str]:
+    """Sim-protocol successes per level and overall for each planner, one row per depth and perception
+    setting (`rows` maps the row's label to its result file)."""
+
+    def make() -> str:
+        docs = {label: _read(f) for label, f in rows.items()}
+        n = next(iter(docs.values()))["trials_per_level"]
+        head = ["depth, perception"]
+        for i, name in enumerate(planners):
+            head += [f"{NAMES.get(name, name)} easy / medium / hard" + (f" (of {n})" if i == 0 else ""), "all"]
+        lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+        for label, doc in docs.items():
+            cells = [label]
+            for name in planners:
+                levels = doc["planners"][name]
+                cells.append(" / ".join(str(levels[lv]["successes"]) for lv in LEVELS))
+                cells.append(_rate({k: sum(levels[lv][k] for lv in LEVELS) for k in ("successes", "trials")}, 0))
+            lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
+def completion_markdown(results: dict[str, str], rows: dict[str, str]) -> Callable[[], str]:
+    """The completion metrics of offline result files (`results` maps a cell's label to its file) per
+    planner (`rows` maps a planner to its label), the best of each column in a cell bold."""
+
+    def make() -> str:
+        lines = ["| | cell | CD-ℓ1 × 1000, metres | normalised | IoU |", "|---|---|---|---|---|"]
+        for cell, result in results.items():
+            planners = _read(result)["planners"]
+            got = {name: planners[name]["completion"] for name in rows}
+            best_cd = min(c["cd_l1_x1000_m"] for c in got.values())
+            best_norm = min(c["cd_l1_x1000_normalised"] for c in got.values())
+            best_iou = max(c["iou"] for c in got.values())
+            for name, label in rows.items():
+                c = got[name]
+                cells = [
+                    label,
+                    cell,
+                    _bold(f"{c['cd_l1_x1000_m']:.2f}", c["cd_l1_x1000_m"] == best_cd),
+                    _bold(f"{c['cd_l1_x1000_normalised']:.2f}", c["cd_l1_x1000_normalised"] == best_norm),
+                    _bold(f"{100 * c['iou']:.1f}%", c["iou"] == best_iou),
+                ]
+                lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
+STEP = "many labels per pass (8 x 64)"
+
+
+def throughput_markdown(result: str, before: str) -> Callable[[], str]:
+    """Seconds per training step (8 targets x 64 rows) per network: float32 in `before` (an earlier layout,
+    where measured), float32 and bf16 in `result`; each against the row's first figure, the fastest bold."""
+
+    def make() -> str:
+        now, old = _read(result)["models"], _read(before)["models"]
+        lines = ["| network | float32 before | float32 now | bf16 |", "|---|---|---|---|"]
+        for name, label in (("vgn", "VGN"), ("giga", "GIGA"), ("targo-net", "TARGO-Net lite")):
+            times = [old.get(name, {}).get(STEP, {}).get("seconds_per_step")]
+            times += [now[f"{name} {p}"][STEP]["seconds_per_step"] for p in ("fp32", "bf16")]
+            first = next(t for t in times if t is not None)
+            fastest = min(t for t in times if t is not None)
+            cells = [label]
+            for t in times:
+                if t is None:
+                    cells.append("—")
+                    continue
+                text = f"{t:.2f} s" + (" a step" if t == first and t == times[0] else "")
+                text += f" ({first / t:.2f}×)" if t != first else ""
+                cells.append(_bold(text, t == fastest))
+            lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
+def labeller_markdown(result: str, rows: dict[str, str], default: str) -> Callable[[], str]:
+    """A `benchmarks/datagen_rate.py` result: per labeller (`rows` maps its run to a label) the labelled
+    grasps and scenes per second and minute of one core, the speed-up over the first and how many labels
+    differ from the first's; the `default` labeller's figures in bold."""
+
+    def make() -> str:
+        doc = _read(result)
+        runs = {key: doc[key] for key in rows}
+        first = runs[next(iter(rows))]
+        total = first["grasps_raw"]
+        lines = [
+            f"| labeller | labelled grasps / s / core | scenes / min / core | speed-up | labels differing (of {total:,}) |",
+            "|---|---|---|---|---|",
+        ]
+        for key, label in rows.items():
+            r, on = runs[key], key == default
+            rate = r["labelled_grasps_per_s_per_core"]
+            if r is first:
+                speed, differing = "1", "—"
+            else:
+                speed = f"{rate / first['labelled_grasps_per_s_per_core']:.2f}×"
+                n = r.get("labels_differing_from_reference", r.get("labels_differing_from_before"))
+                differing = str(n) if not n else f"{n} ({100 * (1 - n / total):.1f}% identical"
+                if n and "positives_differing" in r:
+                    p = r["positives_differing"]
+                    differing += f"; {p['gained']} positives gained, {p['lost']} lost"
+                differing += ")" if n else ""
+            cells = [f"{rate:.1f}", f"{r['scenes_per_min_per_core']:.2f}", speed, differing]
+            lines.append("| " + " | ".join([label, *(_bold(c, on) for c in cells)]) + " |")
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
+def stages_markdown(result: str) -> Callable[[], str]:
+    """A `benchmarks/trial_stages.py` result: the median seconds of each stage in trial order, then the
+    whole trial's median and what the trials came to."""
+
+    def make() -> str:
+        doc = _read(result)
+        stages = doc["stage_median_s"]
+        outcomes = ", ".join(f"{k} {v}" for k, v in sorted(doc["outcomes"].items(), key=lambda kv: -kv[1]))
+        return (
+            "| stage | " + " | ".join(stages) + " |\n" + "|---" * (len(stages) + 1) + "|\n"
+            "| s | " + " | ".join(f"{v:.3f}" for v in stages.values()) + " |\n\n"
+            f"Median whole trial {doc['trial_total_s']['median']:.2f} s over {doc['trials']} {doc['level']} trials "
+            f"with {doc['planner']} (outcomes: {outcomes}); building the cell {doc['cell_build_s']:.2f} s.\n"
+        )
+
+    return make
