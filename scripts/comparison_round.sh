@@ -3,7 +3,8 @@
 # queues side by side on one thread each (two one-thread trainings get more done on 2 cores than one on
 # two threads), each network selected on one planner-in-the-loop validation (VALIDATION_SCENES fixed scenes
 # of training objects; 64 give about 300 cases), resumable: run again, each network goes on from its resume
-# file up to EPOCHS, and one already trained to EPOCHS is skipped (so EPOCHS=1 gives every network a full
+# file up to EPOCHS (an epoch cut off from its last save, every 10 minutes), and one already trained to EPOCHS
+# is skipped (so EPOCHS=1 gives every network a full
 # pass first, and the same command with EPOCHS=2 a second). The grid networks read a slim copy of the root,
 # GIGA-HR and the edge networks the full root (its depth images).
 #
@@ -41,7 +42,7 @@ train() {  # name, then `targo train grasp` options
   shift
   [ -f "$OUT/$name.done-$EPOCHS" ] && return 0
   local from=${START[$name]:-checkpoints/$name.pt}
-  if [ -f "$OUT/$name.resume.pt" ]; then
+  if [ -f "$OUT/$name.resume.pt" ] || [ -f "$OUT/$name.partial.pt" ]; then  # a whole epoch, or one cut off
     start=(--resume)
   elif [ -f "$from" ]; then
     case $name in targo-net-lite | targo-net-faithful) cp "$from" "$OUT/$name.pt" ;; *) start=(--init "$from") ;; esac
@@ -62,10 +63,11 @@ one() {  # one network of the round
     edge-grasp | vn-edge-grasp) train "$name" --model "$name" --data "$ROOT" --precision bf16 ;;
     targo-net-faithful)  # the completion first; its resume file steps aside for the grasp network's
       if [ ! -f "$OUT/$name.completion.done" ]; then
-        resume=(); [ -f "$OUT/$name.resume.pt" ] && resume=(--resume)
+        resume=(); { [ -f "$OUT/$name.resume.pt" ] || [ -f "$OUT/$name.partial.pt" ]; } && resume=(--resume)
         "$TARGO" train completion --config faithful --data "$SLIM" --out "$OUT/$name.pt" --epochs "$EPOCHS" \
           --threads "$THREADS" "${resume[@]}" ${TRAIN_OPTS:-} >> "$OUT/$name.log" 2>&1 || return 1
         mv "$OUT/$name.resume.pt" "$OUT/$name.completion.resume.pt"
+        rm -f "$OUT/$name.partial.pt"
         touch "$OUT/$name.completion.done"
       fi
       train "$name" --model targo-net --config faithful --data "$SLIM" ;;

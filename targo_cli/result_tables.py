@@ -377,3 +377,74 @@ def stages_markdown(result: str) -> Callable[[], str]:
         )
 
     return make
+
+
+def latency_markdown(result: str) -> Callable[[], str]:
+    """A `benchmarks/planning_latency.py` result: each planner's median plan per torch-thread count, idle
+    and beside the busy processes (with the slow-down)."""
+
+    def make() -> str:
+        runs = _read(result)["runs"]
+        head = [
+            f"{r['threads']} thread{'s' if r['threads'] > 1 else ''}, {'busy' if r['busy'] else 'idle'}" for r in runs
+        ]
+        lines = ["| planner | " + " | ".join(head) + " |", "|---" * (len(runs) + 1) + "|"]
+        for name in runs[0]["planners"]:
+            cells = []
+            for r in runs:
+                t = r["planners"][name]["total_s"]["median"]
+                idle = next(q for q in runs if q["threads"] == r["threads"] and not q["busy"])
+                base = idle["planners"][name]["total_s"]["median"]
+                cells.append(f"{t:.3f} s" + (f" ({t / base:.1f}×)" if r["busy"] else ""))
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
+def occlusion_markdown(result: str) -> Callable[[], str]:
+    """A `benchmarks/occlusion_estimate.py` result: the estimate's error against the exact OL per level,
+    the hull-only estimate's beside it, and how often each puts the target in its level."""
+
+    def make() -> str:
+        doc = _read(result)
+        est, hull = doc["estimate"], doc["hull_only"]
+        rows = {"all": "all", "easy": "easy [0, 0.3)", "medium": "medium [0.3, 0.6)", "hard": "hard [0.6, 0.9)"}
+        lines = ["| targets (exact OL) | n | MAE | bias | MAE, hull (a) alone |", "|---|---|---|---|---|"]
+        for key, label in rows.items():
+            e = est[key]
+            bias = f"{e['bias']:+.3f}".replace("-", "−")
+            lines.append(f"| {label} | {e['n']} | {e['mae']:.3f} | {bias} | {hull[key]['mae']:.3f} |")
+        text = "\n".join(lines) + "\n\n"
+        text += (
+            f"The estimate puts {100 * est['level_agreement']:.1f}% of the {doc['targets']} targets of "
+            f"{doc['scenes']} scenes in the right level (hull alone: {100 * hull['level_agreement']:.1f}%)"
+        )
+        masks = [k for k in doc if k.endswith("_mask")]
+        for k in masks:
+            text += (
+                f"; with the `{k.removesuffix('_mask')}` mask from the operator's click the MAE is {doc[k]['mae']:.3f}"
+            )
+        return text + ".\n"
+
+    return make
+
+
+def suite_markdown(result: str) -> Callable[[], str]:
+    """A `benchmarks/suite_time.py` result as the README's sentence on how long CI takes."""
+
+    def make() -> str:
+        doc = _read(result)
+
+        def clock(s: float) -> str:
+            return f"{int(s // 60)}:{int(s % 60):02d}"
+
+        met = "met" if doc["pytest_s"] <= 300 else "not met"
+        return (
+            f"On a fresh clone of commit {doc['commit'][:7]} ({doc['date']}, {doc['cpu_count']} cores, load "
+            f"average {doc['load_average_at_start']} at the start), `make test` ran its {doc['tests']} tests in "
+            f"{clock(doc['pytest_s'])} (the aim: at most 5 minutes, {met} there) and the whole `bash .ci/run`, "
+            f"with the install, took {clock(doc['ci_s'])}\n"
+        )
+
+    return make

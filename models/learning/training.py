@@ -42,6 +42,7 @@ from targo.models.learning.dataset import (
     scene_occlusion,
 )
 from targo.models.learning.edge_data import EdgeSamples, edge_batch
+from targo.models.learning.epoch_state import EpochState, load_state, partial_path, save_state
 from targo.models.learning.train_cache import cache_path, is_slim, read_cached, scene_grid, target_arrays
 from targo.models.networks import checkpoints as ck
 from targo.models.networks.edge_grasp import Balls, edge_loss
@@ -76,6 +77,9 @@ class TrainConfig:
     # "bf16": the networks' forward and backward under bfloat16 autocast (the loss in float32); on a CPU with
     # AMX (or a CUDA GPU) about 2-3x faster steps. "fp32" is exact float32.
     precision: str = "fp32"
+    # seconds between saves of the epoch in progress (`epoch_state`), so a cut-off run loses minutes, not
+    # the epoch; 0 saves after every step, None never
+    save_every_s: float | None = 600.0
 
     def __post_init__(self):
         check_precision(self.precision)
@@ -558,6 +562,22 @@ def _start(
     return start
 
 
+def _take_up(out: Path, kind: str, ck_model: str, net, opt, start: _Start) -> tuple[int, int, EpochState | None]:
+    """(epochs done, labels seen, the epoch in progress or None) of a run taken up with --resume: the last
+    whole epoch from the resume file, then the epoch after it from its partial save where there is one."""
+    resume_path = out.with_name(out.stem + ".resume.pt")
+    partial = load_state(partial_path(out), kind, ck_model)
+    epochs, labels_seen = 0, 0
+    if resume_path.exists() or partial is None:
+        epochs, labels_seen = _resume(resume_path, kind, ck_model, net, opt, start)
+    if partial is None or partial.epoch != epochs:  # none, or an epoch the resume file already holds
+        return epochs, labels_seen, None
+    net.load_state_dict(partial.state_dict)
+    opt.load_state_dict(partial.optimizer)
+    start.history, start.before = list(partial.history), partial.before
+    return epochs, partial.labels_seen, partial
+
+
 def _resume(resume_path: Path, kind: str, ck_model: str, net, opt, start: _Start) -> tuple[int, int]:
     """Continue from the resume file: the last epoch's weights and optimiser; (epochs done, labels seen)."""
     import torch
@@ -606,20 +626,21 @@ def train(
     device = resolve_device(cfg.device)
     config_name = config_name if ck_model == "targo-net" else "default"
     net = ck.build(ck_model, config_name)
-    resume_path = out.with_name(out.stem + ".resume.pt")
     start = _start(net, kind, model, ck_model, config_name, out, resume, init)
     job = _job(kind, model)(root, net, model, cfg)
     opt = torch.optim.Adam(job.module.parameters(), lr=cfg.lr)
-    start_epoch, labels_seen = 0, 0
+    start_epoch, labels_seen, partial = _take_up(out, kind, ck_model, net, opt, start) if resume else (0, 0, None)
     if resume:
-        start_epoch, labels_seen = _resume(resume_path, kind, ck_model, net, opt, start)
         rng = np.random.default_rng([cfg.seed, start_epoch])
     _to_device(net, opt, device)
     history, started = start.history, time.time()
     if evaluate is not None and kind == "grasp" and not resume:  # the mark: the start, trained or not
         _record_row(out, kind, history, _start_mark(job, net, evaluate, device, started), log)
+    run = _EpochRun(kind, ck_model, out, net, opt, history, start.before)
     for epoch in range(start_epoch, cfg.epochs):
-        row = _epoch(job, opt, epoch, rng, device, progress, started)
+        run.labels_seen = labels_seen
+        row = _epoch(job, epoch, rng, device, progress, started, run, partial)
+        partial = None
         if evaluate is not None and kind == "grasp":
             row.update(evaluate(net))
         row["seconds"] = round(time.time() - started, 1)  # after the planner in the loop, as the epoch's end
@@ -631,8 +652,7 @@ def train(
             record.update(labels_seen=labels_seen, config=asdict(cfg), device=device, gripper=read_setup(root).gripper)
             metrics = {"last": row, "best": best, "history": history}
             _save_best(out, (kind, ck_model, config_name), net, start, record, metrics, root)
-        state = {"kind": kind, "model": ck_model, "epoch": epoch + 1, "labels_seen": labels_seen, "history": history}
-        torch.save({**state, "state_dict": _cpu_state(net), "optimizer": opt.state_dict()}, resume_path)
+        run.end(epoch, labels_seen)
     return _result(out, history)
 
 
@@ -709,30 +729,94 @@ def _to_device(net, opt, device: str) -> None:
                 group[k] = v.to(device)
 
 
-def _epoch(job, opt, epoch: int, rng: np.random.Generator, device: str, progress, started: float) -> dict:
-    """One epoch of `job` (a `_Completion` or `_Grasp`), then its validation: the metrics row."""
+@dataclass
+class _EpochRun:
+    """What an epoch's saves of itself hold beside the steps (`epoch_state`): the run's network, optimiser,
+    history and record, where to save, and when it last did."""
+
+    kind: str
+    model: str
+    out: Path
+    net: Any
+    opt: Any
+    history: list
+    before: dict | None
+    labels_seen: int = 0
+    last_save: float = field(default_factory=time.time)
+
+    def save(self, epoch: int, steps: int, labels: int, losses: list, rng_start: dict, rng) -> None:
+        import torch
+
+        state = EpochState(
+            kind=self.kind,
+            model=self.model,
+            epoch=epoch,
+            steps=steps,
+            labels=labels,
+            losses=list(losses),
+            rng_start=rng_start,
+            rng_now=rng.bit_generator.state,
+            torch_rng=torch.get_rng_state(),
+            state_dict=_cpu_state(self.net),
+            optimizer=self.opt.state_dict(),
+            history=list(self.history),
+            labels_seen=self.labels_seen,
+            before=self.before,
+        )
+        save_state(partial_path(self.out), state)
+        self.last_save = time.time()
+
+    def end(self, epoch: int, labels_seen: int) -> None:
+        """The epoch is whole: the resume file takes the last weights and the optimiser, the partial goes."""
+        import torch
+
+        state = {"kind": self.kind, "model": self.model, "epoch": epoch + 1, "labels_seen": labels_seen}
+        state |= {"history": self.history, "state_dict": _cpu_state(self.net), "optimizer": self.opt.state_dict()}
+        torch.save(state, self.out.with_name(self.out.stem + ".resume.pt"))
+        partial_path(self.out).unlink(missing_ok=True)
+
+
+def _epoch(job, epoch: int, rng, device: str, progress, started: float, run: _EpochRun, partial) -> dict:
+    """One epoch of `job` (a `_Completion` or `_Grasp`), then its validation: the metrics row. It saves
+    itself every `save_every_s` (`run.save`); from a `partial` it redraws the epoch's order from the state
+    the epoch began with, skips the steps done and goes on with the generators where they were."""
+    import torch
+
     job.module.train()
     losses: list[float] = []
     steps, labels, t0 = 0, 0, time.time()
-    for batch in _batches(job.train_set, job.cfg.batch, rng, job.weights):
-        loss, n = job.loss(batch, rng, device)
-        labels += n
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        losses.append(float(loss.detach()))
-        steps += 1
-        if progress:
-            progress(epoch, steps, losses[-1])
+    if partial is not None:
+        rng.bit_generator.state = partial.rng_start
+    rng_start = rng.bit_generator.state
+    batches = _batches(job.train_set, job.cfg.batch, rng, job.weights)
+    if partial is not None:
+        for _ in range(partial.steps):
+            next(batches)
+        steps, labels, losses = partial.steps, partial.labels, list(partial.losses)
+        rng.bit_generator.state = partial.rng_now
+        torch.set_rng_state(partial.torch_rng)
+    every = job.cfg.save_every_s
+    for batch in batches:
         if job.cfg.max_steps and steps >= job.cfg.max_steps:
             break
+        loss, n = job.loss(batch, rng, device)
+        labels += n
+        run.opt.zero_grad()
+        loss.backward()
+        run.opt.step()
+        losses.append(float(loss.detach()))
+        steps += 1
+        if every is not None and time.time() - run.last_save >= every:
+            run.save(epoch, steps, labels, losses, rng_start, rng)
+        if progress:
+            progress(epoch, steps, losses[-1])
     train_s = time.time() - t0
     job.module.eval()
     return {
         "epoch": epoch + 1,
         "steps": steps,
         "labels": labels,
-        "labels_per_s": round(labels / max(train_s, 1e-9), 1),
+        "labels_per_s": round((labels - (partial.labels if partial else 0)) / max(train_s, 1e-9), 1),
         "train_loss": float(np.mean(losses)) if losses else None,
         **job.validate(device),
     }

@@ -74,6 +74,43 @@ def test_train_completion_then_grasp_then_resume(small_dataset, tmp_path):
         train("grasp", root, tmp_path / "other.pt", model="vgn", cfg=cfg, resume=True)
 
 
+def test_an_epoch_cut_off_is_taken_up_where_it_was_saved(small_dataset, tmp_path):
+    """A run killed mid-epoch (here: interrupted after its third step, saving after every step) goes on with
+    --resume from the partial save, from its first epoch and from a later one, and ends with the very
+    weights and history of a run never cut off; the epoch's end removes the partial file."""
+    root, _ = small_dataset
+    cfg = TrainConfig(epochs=2, batch=2, max_steps=5, val_fraction=0.5, queries=16, save_every_s=0)
+    whole = train("grasp", root, tmp_path / "whole.pt", model="vgn", cfg=cfg)
+
+    class Cut(Exception):
+        pass
+
+    def cut_at(epoch: int, step: int):
+        def progress(e, s, _loss):
+            if (e, s) == (epoch, step):
+                raise Cut
+
+        return progress
+
+    for epoch in (0, 1):
+        out = tmp_path / f"cut{epoch}.pt"
+        with pytest.raises(Cut):
+            train("grasp", root, out, model="vgn", cfg=cfg, progress=cut_at(epoch, 3))
+        assert out.with_name(out.stem + ".partial.pt").exists()
+        again = train("grasp", root, out, model="vgn", cfg=cfg, resume=True)
+        assert not out.with_name(out.stem + ".partial.pt").exists() and again["epochs"] == whole["epochs"] == 2
+        (ma, a), (mb, b) = ck.load_checkpoint(tmp_path / "whole.pt"), ck.load_checkpoint(out)
+        assert all(torch.equal(a[k], b[k]) for k in a), f"cut in epoch {epoch}"
+
+        def rows(meta):
+            return [
+                {k: v for k, v in r.items() if k not in ("seconds", "labels_per_s")}
+                for r in meta["metrics"]["grasp"]["history"]
+            ]
+
+        assert rows(mb) == rows(ma)
+
+
 # The GIGA cases through the CLI take 90 s and 16 s: slow, so the default suite stays under 10 minutes (VGN's
 # keeps the command tested; GIGA's occupancy training is tested on one batch, test_giga_learns_occupancy_on_one_batch)
 @pytest.mark.parametrize(
