@@ -1,6 +1,7 @@
 """Scenes the tests of several packages share: a planned sim scene, and hand-built observations."""
 
 import numpy as np
+from hypothesis import strategies as st
 
 from targo.core.gripper import PANDA_HAND
 from targo.core.workspace import Workspace
@@ -44,3 +45,25 @@ def box_surface(centre, size, step=0.003):
     top = np.array([[x, y, cz + sz / 2] for x in xs for y in ys])
     front = np.array([[x, cy - sy / 2, z] for x in xs for z in zs])
     return np.concatenate([top, front])
+
+
+# random clouds of 1 to 3,000 points over (and a little beyond) the 0.3 m cube, for hypothesis
+clouds = st.integers(1, 3000).flatmap(
+    lambda n: st.integers(0, 2**32 - 1).map(lambda s: np.random.default_rng(s).uniform(-0.05, 0.35, (n, 3)))
+)
+
+
+def default_rows(logs) -> list[dict]:
+    """The rows of the default protocol's trials.csv under `logs`, as the CSV holds them."""
+    import csv
+
+    with open(logs / "default" / "trials.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def make_fifo(path) -> None:
+    """A FIFO at `path` (its folders made): a read of it would block forever, where targo expects a file."""
+    import os
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    os.mkfifo(path)

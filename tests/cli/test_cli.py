@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -10,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import targo
+from scenes import make_fifo
 
 
 def _one_line_error(proc, *words):
@@ -356,3 +358,61 @@ def test_select_refusing_its_prompt_writes_no_recording(tmp_path):
     p = targo("select", "--point", "5,5", "--out", tmp_path / "new" / "s.rrd", cwd=tmp_path)
     _one_line_error(p, "on the table or background")
     assert not any(tmp_path.iterdir())  # no recording, no .partial, no folder made for it
+
+
+def test_paths_with_spaces_are_quoted_and_warnings_wait_for_verbose(tmp_path):
+    logs = tmp_path / "my logs"
+    stale = logs / "p" / "recordings" / "p-0009.rrd.partial"  # a killed run's leftover: removed with a warning
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"x")
+    p = targo("run-trial", "--logs", logs, "--protocol", "p", "--planner", "antipodal", "--seed", "3", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert "WARNING" not in p.stderr  # library warnings print with -v only
+    line = next(x for x in p.stdout.splitlines() if x.startswith("Open one with:"))
+    cmd = shlex.split(line.split(":", 1)[1])
+    assert cmd[cmd.index("--logs") + 1] == str(logs)  # one argument, spaces and all
+    rerun_line = next(x for x in p.stdout.splitlines() if x.strip().startswith("or:"))
+    assert shlex.split(rerun_line.split(":", 1)[1])[1] == str(logs / "p" / "recordings" / "p-0001.rrd")
+    v = targo(
+        "-v",
+        "run-trial",
+        "--logs",
+        logs,
+        "--protocol",
+        "q",
+        "--planner",
+        "antipodal",
+        "--seed",
+        "3",
+        "--no-record",
+        cwd=tmp_path,
+    )
+    assert v.returncode == 0 and "INFO" in v.stderr
+
+
+def test_a_fifo_where_an_input_file_belongs_is_one_line(tmp_path):
+    """cell.toml, a checkpoint, a calibration, replay frames, a data set's setup.json: each read would block
+    on a FIFO forever."""
+    for name in ("cell.toml", "w.pt", "calib.json", "frames.npz", "data/setup.json"):
+        make_fifo(tmp_path / name)
+    calls = [
+        (("run-trial", "--cell", tmp_path / "cell.toml"), "cell config"),
+        (("run-trial", "--planner", "giga", "--checkpoint", tmp_path / "w.pt"), "checkpoint"),
+        (("run-trial", "--planner", "antipodal", "--calibration", tmp_path / "calib.json"), "calibration file"),
+        (("dataset", "info", tmp_path / "data"), "the data set's setup.json"),
+    ]
+    replay = tmp_path / "replay.toml"
+    replay.write_text(
+        f'[camera]\ntype = "replay"\nframes = "{tmp_path / "frames.npz"}"\n[arm]\ntype = "kinematic"\n'
+        '[gripper]\ntype = "sim"\n'
+    )
+    calls.append((("drivers", "check", "--cell", replay, "--json"), "replay frames"))
+    for args, what in calls:
+        p = (
+            targo(*args, "--logs", tmp_path / "logs", timeout=120)
+            if args[0] == "run-trial"
+            else targo(*args, timeout=120)
+        )
+        out = p.stderr + p.stdout
+        assert p.returncode in (2, 3) and f"{what} " in out and "is a FIFO, not a file" in out, (args, out[-500:])
+        assert "Traceback" not in p.stderr

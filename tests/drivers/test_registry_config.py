@@ -1,10 +1,15 @@
-"""Drivers by name (built-in and entry-point plugins) and the cell config."""
+"""Drivers by name (built-in and entry-point plugins) and the cell config; a plugin that exits at import,
+fails to build or connect, or raises mid-trial is one line naming it and the cause, exit 3 (mid-trial an
+aborted row, the JSON still printed)."""
 
+import csv
+import json
 import sys
 import textwrap
 
 import numpy as np
 import pytest
+from conftest import plugin_site, targo
 
 from targo.core.errors import ConfigError, UnknownNameError
 from targo.drivers import registry
@@ -175,3 +180,104 @@ def test_a_gripper_that_declares_no_geometry_is_refused_when_built(monkeypatch):
     monkeypatch.setattr(registry, "driver_class", lambda kind, name: Handless)
     with pytest.raises(ConfigError, match="gripper driver 'handless' declares no geometry"):
         build_driver("gripper", {"type": "handless"}, DriverContext())
+
+
+@pytest.fixture
+def plugins(tmp_path):
+    _, env = plugin_site(
+        tmp_path,
+        "raising-driver",
+        "gripper.raising = raising_driver:RaisingGripper\narm.bad-constructor = raising_driver:BadConstructorArm\n"
+        "camera.not-a-class = raising_driver:NOT_A_CLASS\n",
+    )
+    return tmp_path, env
+
+
+@pytest.mark.parametrize(
+    "call, at, error, trial",
+    [("grasp", 1, "IndexError", 1), ("open", 3, "ValueError", 1), ("activate", 2, "RuntimeError", 2)],
+)
+def test_a_plugin_raising_mid_trial_is_an_aborted_row_and_exit_3(plugins, call, at, error, trial):
+    tmp_path, env = plugins
+    cfg = tmp_path / "cell.toml"
+    cfg.write_text(f'[gripper]\ntype = "raising"\nraise_in = "{call}"\nat = {at}\nerror = "{error}"\n')
+    p = targo(
+        "run-trial",
+        "--cell",
+        cfg,
+        "--trials",
+        "2",
+        "--seed",
+        "5",
+        "--logs",
+        tmp_path / "logs",
+        "--json",
+        "--no-record",
+        env=env,
+    )
+    assert p.returncode == 3, p.stderr
+    assert "Traceback" not in p.stderr
+    out = json.loads(p.stdout)  # --json intact
+    with open(tmp_path / "logs" / "default" / "trials.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    last = rows[-1]
+    assert out["rows"][-1]["trial_id"] == last["trial_id"] and len(rows) == trial
+    assert last["outcome"] == "aborted"
+    assert f"gripper driver 'raising' ({call}): {error}" in last["failure_reason"], last["failure_reason"]
+
+
+def test_a_plugin_failing_to_build_or_connect_is_one_line(plugins):
+    tmp_path, env = plugins
+    for table, want in [
+        (
+            '[arm]\ntype = "bad-constructor"\n',
+            "arm driver 'bad-constructor' (constructor): ValueError: calibration table missing",
+        ),
+        ('[camera]\ntype = "not-a-class"\n', "camera driver 'not-a-class' is a int, not a class"),
+        (
+            '[gripper]\ntype = "raising"\nraise_in = "connect"\nerror = "KeyError"\n',
+            "gripper driver 'raising' (connect): KeyError",
+        ),
+    ]:
+        cfg = tmp_path / "cell.toml"
+        cfg.write_text(table)
+        p = targo("run-trial", "--cell", cfg, "--logs", tmp_path / "logs", env=env)
+        assert p.returncode in (2, 3) and "Traceback" not in p.stderr, p.stderr
+        (line,) = [x for x in p.stderr.splitlines() if x.startswith("targo: error:")]
+        assert want in line, line
+        assert not (tmp_path / "logs" / "default").exists()  # nothing was written
+        c = targo("drivers", "check", "--cell", cfg, "--json", env=env)
+        assert "Traceback" not in c.stderr
+        if "not a class" in want:  # no driver to check: the config itself is refused, before any device
+            assert c.returncode == 2 and want in c.stderr, c.stderr
+            continue
+        assert c.returncode == 3
+        failed = [r for r in json.loads(c.stdout) if not r["ok"]]
+        assert any(want in r["detail"] for r in failed), failed
+
+
+@pytest.fixture
+def exiting_plugin(tmp_path):
+    return plugin_site(
+        tmp_path,
+        "exits",
+        "gripper.exits = exits_at_import:Gripper\ngripper.raising = raising_driver:RaisingGripper\n",
+    )[1]
+
+
+def test_a_plugin_calling_sys_exit_at_import_is_one_line_not_success(tmp_path, exiting_plugin):
+    cfg = tmp_path / "cell.toml"
+    cfg.write_text('[gripper]\ntype = "exits"\n')
+    want = "gripper driver 'exits' failed to load from exits_at_import:Gripper: it called sys.exit(0) at import"
+    for args in (
+        ("run-trial", "--cell", cfg, "--logs", tmp_path / "logs"),
+        ("drivers", "check", "--cell", cfg, "--json"),
+    ):
+        p = targo(*args, env=exiting_plugin)
+        assert p.returncode != 0, args
+        assert want in p.stderr + p.stdout and "Traceback" not in p.stderr
+    listed = targo("drivers", "list", "--json", env=exiting_plugin)  # one broken plugin spoils no listing
+    assert listed.returncode == 0, listed.stderr
+    rows = {(r["kind"], r["type"]): r for r in json.loads(listed.stdout)}
+    assert want in rows[("gripper", "exits")]["error"] and "error" not in rows[("gripper", "raising")]
+    assert rows[("arm", "sim")]["options"]

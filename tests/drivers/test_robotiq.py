@@ -173,3 +173,12 @@ def test_drivers_check_against_the_emulator_started_by_hand(tmp_path, framer, tr
     assert p.returncode == 3 and "Traceback" not in p.stderr
     gripper = [r for r in json.loads(p.stdout) if r["kind"] == "gripper"][0]
     assert not gripper["ok"] and "cannot connect" in gripper["detail"]
+
+
+def test_decoders_check_the_reply_length():
+    from targo.drivers.robotiq import decode_status
+
+    assert decode_status([0x3100, 0x0000, 0x0000]).activated  # a well-formed reply
+    for regs in ([0x3100, 0x0000], [0x3100, 0, 0, 0], [0x3100, -1, 0], [0x3100, 0x10000, 0]):
+        with pytest.raises(DriverError, match="robotiq-2f: the status reply"):
+            decode_status(regs)

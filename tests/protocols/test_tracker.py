@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 from conftest import targo
+from scenes import make_fifo
 
 from targo.core.errors import StorageError
 from targo.protocols.tracker import COLUMNS, SCHEMA, Tracker, TrialRow
@@ -486,3 +487,39 @@ def test_an_interrupt_while_open3d_loads_exits_with_the_signals_code(tmp_path, s
         )
         assert p.returncode == code, (after, p.returncode, p.stderr[-2000:])
         assert "Traceback" not in p.stderr and p.stderr.rstrip().endswith("targo: interrupted")
+
+
+@pytest.mark.parametrize(
+    "make, what, left",
+    [
+        (lambda d: make_fifo(d / "trials.csv"), "the trials file", "is a FIFO, not a file"),
+        (lambda d: (d / ".lock").mkdir(parents=True), "the protocol's lock file", "is a folder, not a file"),
+        (
+            lambda d: (d.mkdir(parents=True), (d / "recordings").write_text("x")),
+            "the recordings folder",
+            "exists and is not a folder",
+        ),
+    ],
+)
+def test_special_files_in_a_protocol_folder_are_one_line_before_anything_is_made(tmp_path, make, what, left):
+    d = tmp_path / "logs" / "p"
+    make(d)
+    before = sorted(os.listdir(d))
+    p = targo("run-trial", "--logs", tmp_path / "logs", "--protocol", "p", "--planner", "antipodal", timeout=120)
+    assert p.returncode == 2, p.stderr
+    (line,) = p.stderr.strip().splitlines()[-1:]
+    assert line.startswith(f"targo: error: {what} ") and line.endswith(left), line
+    assert sorted(os.listdir(d)) == before  # nothing created beside it
+
+
+def test_a_fifo_for_trials_csv_does_not_hang_the_report(tmp_path):
+    make_fifo(tmp_path / "logs" / "p" / "trials.csv")
+    for cmd in (("protocol", "report"), ("protocol", "status")):
+        p = targo(*cmd, "--protocol", "p", "--logs", tmp_path / "logs", timeout=60)
+        assert p.returncode == 2 and "is a FIFO, not a file" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_a_protocol_named_like_a_rehearsal_is_refused(tmp_path):
+    p = targo("run-trial", "--protocol", "x-dry-run", "--logs", tmp_path / "logs", "--planner", "antipodal")
+    assert p.returncode == 2 and "protocol names ending in -dry-run hold the rehearsals of --dry-run" in p.stderr
+    assert not (tmp_path / "logs").exists()

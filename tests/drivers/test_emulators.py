@@ -1,60 +1,10 @@
-"""Faults in a trial: a camera timeout or dropped frame, a gripper fault, a lost Modbus link, an arm's
-protective stop. Motion stops, the trial is recorded as aborted with the reason, the rows and recordings
-before it are kept, the run ends there, and the exit code is non-zero."""
-
-import csv
-import subprocess
+"""The Modbus emulators (targo.drivers.emulators) as a real gripper's peer: the Robotiq emulator's fault drills abort the trial with the driver's reason, and a real gripper driver against it moves the sim cell's fingers."""
 
 import pytest
 from conftest import targo
+from scenes import default_rows
 
 from targo.drivers.emulators import ModbusEmulator, RobotiqModel
-
-
-def _rows(logs):
-    with open(logs / "default" / "trials.csv", newline="") as f:
-        return list(csv.DictReader(f))
-
-
-@pytest.mark.parametrize(
-    "kind, fault, at, trial, reason",
-    [
-        ("camera", "timeout", 2, 2, "CameraTimeout in capture"),
-        ("camera", "dropped-frame", 1, 1, "CameraTimeout in capture: sim camera: frame dropped"),
-        ("arm", "protective-stop", 3, 1, "ProtectiveStop in pre_grasp"),
-        ("gripper", "fault", 3, 1, "GripperFault in close"),
-        ("gripper", "fault", 2, 1, "GripperFault in pre_grasp"),  # the open before the approach: not "in plan"
-        ("gripper", "disconnect", 5, 2, "ConnectionLost in setup"),
-    ],
-)
-def test_sim_fault_drills(tmp_path, rerun_env, kind, fault, at, trial, reason):
-    cfg = tmp_path / "cell.toml"
-    cfg.write_text(f'[cell]\nname = "drill"\n[{kind}]\ntype = "sim"\nfault = "{fault}"\nfault_at = {at}\n')
-    p = targo("run-trial", "--cell", cfg, "--trials", "3", "--seed", "5", "--logs", tmp_path / "logs", cwd=tmp_path)
-    assert p.returncode == 3, p.stdout + p.stderr
-    assert "Traceback" not in p.stderr
-    rows = _rows(tmp_path / "logs")
-    assert len(rows) == trial  # the run stopped at the faulted trial
-    assert all(r["outcome"] in ("success", "failure") for r in rows[:-1])
-    last = rows[-1]
-    assert last["outcome"] == "aborted" and last["failure_reason"].startswith(reason), last["failure_reason"]
-    from targo.cmd_review import rerun_executable
-
-    for r in rows:  # every trial's recording is complete, the faulted one included
-        rrd = tmp_path / "logs" / "default" / r["recording"]
-        v = subprocess.run(
-            [rerun_executable(), "rrd", "verify", str(rrd)], capture_output=True, text=True, env=rerun_env, timeout=120
-        )
-        assert v.returncode == 0, v.stderr
-
-
-def test_bad_fault_drill_config(tmp_path):
-    cfg = tmp_path / "cell.toml"
-    cfg.write_text('[arm]\ntype = "sim"\nfault = "meltdown"\n')
-    p = targo("run-trial", "--cell", cfg, "--logs", tmp_path / "logs")
-    assert p.returncode == 2 and p.stderr.strip() == (
-        'targo: error: [arm] fault: expected one of "protective-stop", got "meltdown"'
-    )
 
 
 @pytest.mark.parametrize(
@@ -88,7 +38,7 @@ def test_modbus_gripper_faults_in_a_trial(tmp_path, drill, reason):
             cwd=tmp_path,
         )
     assert p.returncode == 3, p.stdout + p.stderr
-    (row,) = _rows(tmp_path / "logs")
+    (row,) = default_rows(tmp_path / "logs")
     assert row["outcome"] == "aborted" and row["failure_reason"].startswith(reason), row["failure_reason"]
     assert any(c["activate"] for c in model.log) and any(c["go"] for c in model.log)  # it was activated and commanded
 
@@ -120,6 +70,20 @@ def test_a_real_gripper_in_the_sim_cell_moves_the_sim_fingers(tmp_path):
             cwd=tmp_path,
         )
     assert p.returncode == 0, p.stdout + p.stderr
-    (row,) = _rows(tmp_path / "logs")
+    (row,) = default_rows(tmp_path / "logs")
     assert row["outcome"] == "success", row["failure_reason"]
     assert any(c["go"] for c in model.log)  # the driver was commanded as well
+
+
+@pytest.mark.parametrize(
+    "args, why",
+    [
+        (("--port", "99999"), "Invalid value for '--port'"),
+        (("--port", "-1"), "Invalid value for '--port'"),
+        (("--port", "0"), "Invalid value for '--port'"),
+        (("--object-at", "nan"), "--object-at must be a width from 0 to 0.2 m, got nan"),
+    ],
+)
+def test_emulator_arguments_are_checked(args, why):
+    p = targo("drivers", "emulate", "robotiq-2f", *args, timeout=60)
+    assert p.returncode == 2 and why in p.stderr and "Traceback" not in p.stderr, p.stderr

@@ -1,8 +1,10 @@
-"""A full disk never costs a trial its row: the free space is checked before anything moves, a recording
-that cannot be written is marked missing in the row, and a row that cannot be written is one line that still
-tells the trial's outcome, exit 3."""
+"""A protocol of trials (targo.protocols.protocol): the paper's whole protocol runs to done, and a full disk
+never costs a trial its row: the free space is checked before anything moves, a recording that cannot be
+written is marked missing in the row, and a row that cannot be written is one line that still tells the
+trial's outcome, exit 3."""
 
 import csv
+import json
 import subprocess
 from dataclasses import replace
 
@@ -136,3 +138,35 @@ def test_writes_that_fail_mark_the_recording_missing_and_the_lost_row_names_its_
     monkeypatch.setattr(tracker_module, "_write_all", no_space)
     with pytest.raises(RowNotWritten, match=r"^trial w-0002 ended (success|failure).*but its row could not be"):
         list(run_trials(*args, **{**kwargs, "seed": 6}))
+
+
+@pytest.mark.slow
+def test_full_protocol_of_ten_rounds_per_level(tmp_path):
+    logs = tmp_path / "logs"
+    for k, level in enumerate(("easy", "medium", "hard")):
+        run = targo(
+            "run-trial",
+            "--level",
+            level,
+            "--trials",
+            "10",
+            "--protocol",
+            "paper",
+            "--logs",
+            logs,
+            "--seed",
+            500 + 100 * k,
+            "--no-record",
+            timeout=900,
+        )
+        assert run.returncode == 0, run.stderr
+    status = json.loads(targo("protocol", "status", "--protocol", "paper", "--logs", logs, "--json").stdout)
+    by_level = {r["level"]: r for r in status["status"]}
+    for level in ("easy", "medium", "hard"):
+        assert by_level[level]["trials"] == 10 and by_level[level]["remaining"] == 0
+    report = json.loads(targo("protocol", "report", "--protocol", "paper", "--logs", logs, "--json").stdout)
+    assert [r["level"] for r in report["levels"]] == ["easy", "medium", "hard"]
+    assert sum(b["trials"] for b in report["bins"]) == 30
+    for r in report["levels"]:
+        lo, hi = r["ci95"]
+        assert lo <= r["success_rate"] <= hi
