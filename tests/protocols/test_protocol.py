@@ -11,7 +11,6 @@ from dataclasses import replace
 import pytest
 from conftest import targo
 
-from targo.core.errors import RowNotWritten, StorageError
 from targo.drivers.sim.objects import catalog
 from targo.models.perception.segmentation import RegionGrowSegmenter
 from targo.models.planning.antipodal import AntipodalPlanner
@@ -114,10 +113,9 @@ def test_a_row_that_cannot_be_written_tells_the_outcome(tmp_path):
     assert len(_rows(logs / "p" / "trials.csv")) == 299  # the earlier rows intact
 
 
-def test_writes_that_fail_mark_the_recording_missing_and_the_lost_row_names_its_outcome(
-    sim_cell, tmp_path, monkeypatch
-):
-    """The same without a tmpfs: the recording's writer and the CSV's write fail as a full disk makes them."""
+def test_a_recording_that_cannot_be_written_is_marked_missing_in_its_row(sim_cell, tmp_path, monkeypatch):
+    """The same without a tmpfs: the recording's writer fails as a full disk makes it (the row that cannot be
+    written is the test above, through the real process)."""
     import rerun as rr
 
     def broken_flush(self, *a, **k):
@@ -131,13 +129,6 @@ def test_writes_that_fail_mark_the_recording_missing_and_the_lost_row_names_its_
     assert result.recording is None and not list((tmp_path / "w" / "recordings").glob("*"))
     (row,) = _rows(tmp_path / "w" / "trials.csv")
     assert row["recording"].startswith("missing: ") and row["outcome"] == result.row.outcome
-
-    def no_space(fd, data, path):
-        raise StorageError(f"could not write {path}: No space left on device; the file is as it was before")
-
-    monkeypatch.setattr(tracker_module, "_write_all", no_space)
-    with pytest.raises(RowNotWritten, match=r"^trial w-0002 ended (success|failure).*but its row could not be"):
-        list(run_trials(*args, **{**kwargs, "seed": 6}))
 
 
 @pytest.mark.slow
