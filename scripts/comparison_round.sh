@@ -2,7 +2,7 @@
 # The paper comparison's training round on this machine's CPU: every network on the same data root, in two
 # queues side by side on one thread each (two one-thread trainings get more done on 2 cores than one on
 # two threads), each network selected on one planner-in-the-loop validation (VALIDATION_SCENES fixed scenes
-# of training objects; 64 give about 300 cases), resumable: run again, each network goes on from its resume
+# of training objects; 66 give at least 300 cases: 64 gave 298), resumable: run again, each network goes on from its resume
 # file up to EPOCHS (an epoch cut off from its last save, every 10 minutes), and one already trained to EPOCHS
 # is skipped (so EPOCHS=1 gives every network a full
 # pass first, and the same command with EPOCHS=2 a second). The grid networks read a slim copy of the root,
@@ -22,7 +22,7 @@ cd "$(dirname "$0")/.."
 OUT=$1 ROOT=$2 SEED=$3 EPOCHS=$4
 TARGO=${TARGO:-.venv/bin/targo}
 PY=${PY:-.venv/bin/python}
-VALIDATION_SCENES=${VALIDATION_SCENES:-64}
+VALIDATION_SCENES=${VALIDATION_SCENES:-66}
 QUEUE_A=${QUEUE_A:-"targo-net-lite giga giga-hr edge-grasp"}
 QUEUE_B=${QUEUE_B:-"targo-net-no-sc vgn vn-edge-grasp targo-net-faithful"}
 THREADS=${THREADS:-1}
