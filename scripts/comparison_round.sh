@@ -2,11 +2,11 @@
 # The paper comparison's training round on this machine's CPU: every network on the same data root, in two
 # queues side by side on one thread each (two one-thread trainings get more done on 2 cores than one on
 # two threads), each network selected on one planner-in-the-loop validation (VALIDATION_SCENES fixed scenes
-# of training objects; 66 give at least 300 cases: 64 gave 298), resumable: run again, each network goes on from its resume
-# file up to EPOCHS (an epoch cut off from its last save, every 10 minutes), and one already trained to EPOCHS
-# is skipped (so EPOCHS=1 gives every network a full
-# pass first, and the same command with EPOCHS=2 a second). The grid networks read a slim copy of the root,
-# GIGA-HR and the edge networks the full root (its depth images).
+# of training objects; 66 give at least 300 cases: 64 gave 298), resumable: run again, each network goes on
+# from its resume file up to EPOCHS (an epoch cut off from its last save, every 10 minutes), and one already
+# trained to EPOCHS is skipped (so EPOCHS=1 gives every network a full pass first, and the same command with
+# EPOCHS=2 a second). The grid networks read a slim copy of the root, GIGA-HR and the edge networks the full
+# root (its depth images).
 #
 #   bash scripts/comparison_round.sh OUT ROOT SEED EPOCHS
 #   e.g. nohup bash scripts/comparison_round.sh /work/round /work/data/s6 6 1 > round.log 2>&1 &
