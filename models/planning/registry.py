@@ -115,10 +115,12 @@ def make_planner(name: str, checkpoint: str | Path | None = None, official: bool
     if checkpoint is None:
         checkpoint = _default_checkpoint(entry)
         if checkpoint is None:
+            official_too = (
+                f", or the authors' {name.upper()} weights with --official-weights" if name in OFFICIAL_PLANNERS else ""
+            )
             raise NoCheckpointError(
                 f"planner {name} needs trained weights and none were found: pass --checkpoint FILE (a targo "
-                f"checkpoint, or the authors' {name.upper()} weights with --official-weights), or put one under "
-                "checkpoints/ (`targo models list` shows what is there)"
+                f"checkpoint{official_too}), or put one under checkpoints/ (`targo models list` shows what is there)"
             )
     if official:
         if "targo-net" in models:

@@ -299,8 +299,9 @@ def test_the_ablation_s_file_is_its_own_planner_s_never_targo_net_s(tmp_path, mo
     save(no_sc, "lite-no-sc")
     save(lite, "lite")
     monkeypatch.setenv("TARGO_CHECKPOINTS", str(no_sc.parent))
-    with pytest.raises(NoCheckpointError):
+    with pytest.raises(NoCheckpointError) as e:
         make_planner("targo-net")
+    assert "--official-weights" not in str(e.value)  # TARGO-Net's authors publish none
     assert make_planner("targo-net-no-sc").provenance()["path"] == str(no_sc.resolve())
     save(lite.parent / "no-sc-newer.pt", "lite-no-sc")
     monkeypatch.setenv("TARGO_CHECKPOINTS", str(lite.parent))
