@@ -145,9 +145,9 @@ def make_planner(name: str, checkpoint: str | Path | None = None, official: bool
     else:
         meta, _ = load_checkpoint(checkpoint)
         if not entry.takes(meta):
+            config = f" ({meta.get('config_name')})" if entry.configs else ""
             raise CheckpointError(
-                f"{checkpoint} is a {meta['model']} ({meta.get('config_name')}) checkpoint; planner {name} takes "
-                f"{entry.files()}"
+                f"{checkpoint} is a {meta['model']}{config} checkpoint; planner {name} takes {entry.files()}"
             )
         net, meta = load_model(checkpoint)
     return cls(net, {**meta, "path": str(Path(checkpoint).resolve())})
