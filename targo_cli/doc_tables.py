@@ -35,6 +35,7 @@ from targo.result_tables import (
     protocol_levels_markdown,
     protocol_markdown,
     stages_markdown,
+    suite_markdown,
     throughput_markdown,
 )
 
@@ -137,6 +138,7 @@ TABLES: dict[str, Callable[[], str]] = {
     ),
     "occlusion-estimate": occlusion_markdown("occlusion_estimate_200_2026-12-25.json"),
     "planning-latency": latency_markdown("planning_latency_2026-12-25.json"),
+    "suite-time": suite_markdown("suite_time_2026-12-25.json"),
     "trial-stages": stages_markdown("trial_stages_hard_targo-net_2026-12-25.json"),
     "grippers": grippers_markdown,
     "arms": arms_markdown,
