@@ -11,11 +11,16 @@ from pathlib import Path
 RESULTS = Path(__file__).resolve().parent.parent / "benchmarks" / "results"
 
 
+def _read(result: str) -> dict:
+    """A result file of `benchmarks/results/`."""
+    return json.loads((RESULTS / result).read_text())
+
+
 def calibration_markdown(result: str) -> Callable[[], str]:
     """Per-method error of a `benchmarks/calibration_accuracy.py` result file (mean / worst over its runs)."""
 
     def make() -> str:
-        doc = json.loads((RESULTS / result).read_text())
+        doc = _read(result)
         lines = ["| method | translation mm | rotation ° | reprojection px (mean) |", "|---|---|---|---|"]
         for method, m in doc["methods"].items():
             t, r, px = m["translation_mm"], m["rotation_deg"], m["reprojection_px"]
@@ -44,8 +49,8 @@ def protocol_markdown(result: str, baseline: str) -> Callable[[], str]:
         return [name, *cells, f"{sum(ok)}/{sum(n)} ({100 * sum(ok) / sum(n):.1f}%)", str(unreachable)]
 
     def make() -> str:
-        doc = json.loads((RESULTS / result).read_text())
-        base = json.loads((RESULTS / baseline).read_text())
+        doc = _read(result)
+        base = _read(baseline)
         against = doc["comparisons"]["against"]
         lines = [
             "| planner | easy | medium | hard | all | unreachable | TARGO-Net − planner, all (95% CI, McNemar p) |",
@@ -109,7 +114,7 @@ def balanced_markdown(result: str) -> Callable[[], str]:
     """The README's balanced-set table: GSR per level, the decline over the bins, TARGO-Net against each."""
 
     def make() -> str:
-        doc = json.loads((RESULTS / result).read_text())
+        doc = _read(result)
         lines = [
             "| planner | easy | medium | hard | all | bin [0, 0.1) → [0.8, 0.9) | TARGO-Net − planner at hard |",
             "|---|---|---|---|---|---|---|",
@@ -130,7 +135,7 @@ def protocol50_markdown(result: str) -> Callable[[], str]:
     """The README's sim-protocol table: successes per level, TARGO-Net against each at hard and overall."""
 
     def make() -> str:
-        doc = json.loads((RESULTS / result).read_text())
+        doc = _read(result)
         n = 3 * doc["trials_per_level"]
         lines = [
             f"| planner | easy | medium | hard | all | TARGO-Net − planner at hard | over all {n} |",
@@ -159,7 +164,7 @@ def paired_markdown(result: str, pairs: bool) -> Callable[[], str]:
     """Each planner against TARGO-Net per level and overall, from a result file's comparisons."""
 
     def make() -> str:
-        against = json.loads((RESULTS / result).read_text())["comparisons"]["against"]
+        against = _read(result)["comparisons"]["against"]
         lines = ["| planner | easy | medium | hard | all |", "|---|---|---|---|---|"]
         for name, row in against.items():
             cells = [difference(row[lv], unicode=False, pairs=pairs) for lv in ("easy", "medium", "hard", "all")]
@@ -173,7 +178,7 @@ def per_bin_markdown(result: str) -> Callable[[], str]:
     """Successes per 0.1 occlusion bin and the median plan time, per planner."""
 
     def make() -> str:
-        doc = json.loads((RESULTS / result).read_text())
+        doc = _read(result)
         bins = list(next(iter(doc["planners"].values()))["bins"])
         lines = ["| planner | " + " | ".join(bins) + " | plan s |", "|---" * (len(bins) + 2) + "|"]
         for name, res in doc["planners"].items():
@@ -188,7 +193,7 @@ def protocol_levels_markdown(result: str) -> Callable[[], str]:
     """Successes per level, the median plan time and the failures at hard, per planner."""
 
     def make() -> str:
-        doc = json.loads((RESULTS / result).read_text())
+        doc = _read(result)
         lines = [
             "| planner | easy | medium | hard | plan s (median, hard) | failures at hard |",
             "|---|---|---|---|---|---|",
@@ -207,10 +212,6 @@ def protocol_levels_markdown(result: str) -> Callable[[], str]:
 
 
 LEVELS = ("easy", "medium", "hard")
-
-
-def _read(result: str) -> dict:
-    return json.loads((RESULTS / result).read_text())
 
 
 def _rate(c: dict, digits: int = 1) -> str:
