@@ -449,3 +449,54 @@ def suite_markdown(result: str) -> Callable[[], str]:
         )
 
     return make
+
+
+def _clock(s: float) -> str:
+    return f"{int(s // 60)}:{int(s % 60):02d}"
+
+
+def slow_suite_markdown(result: str) -> Callable[[], str]:
+    """A `benchmarks/slow_suite.py` result as the README's sentence on `make test-slow`."""
+
+    def make() -> str:
+        doc = _read(result)
+        slowest = doc["slowest"][0]
+        return (
+            f"On commit {doc['commit'][:7]} ({doc['date']}, {doc['cpu_count']} cores, load average "
+            f"{doc['load_average_at_start']} at the start) its {doc['tests']} tests passed in {_clock(doc['wall_s'])}, "
+            f"the longest `{slowest['test'].rsplit('.', 1)[-1]}` ({_clock(slowest['seconds'])})\n"
+        )
+
+    return make
+
+
+# per fuzzed input: the outcome that is a success, what the manual calls it, and the test that runs it
+FUZZ_INPUTS = {
+    "cell.toml": ("config", "configs", "tests/protocols/test_fuzz_config.py"),
+    "prompts": ("prompt", "prompts", "tests/protocols/test_fuzz_prompts.py"),
+    "trials.csv": ("rows", "read and appended to", "tests/protocols/test_tracker.py"),
+    "calibration-samples": ("ok", "solved", "tests/models/learning/test_fuzz_files.py"),
+    "checkpoint-metadata": ("ok", "loaded", "tests/models/learning/test_fuzz_files.py"),
+}
+
+
+def fuzz_markdown(result: str) -> Callable[[], str]:
+    """The fuzzers' counts of a `benchmarks/slow_suite.py` result (10,000 examples each; prompts three ways)."""
+
+    def make() -> str:
+        doc = _read(result)
+        lines = [
+            "| input | test | examples | accepted | refused with one line | tracebacks | hangs (> 60 s) | lost rows | run |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for fuzz in doc["fuzz"]:
+            ok, word, test = FUZZ_INPUTS[fuzz["input"]]
+            c = fuzz["counts"]
+            lost = str(c.get("lost", 0)) if fuzz["input"] == "trials.csv" else "—"
+            lines.append(
+                f"| {fuzz['input']} | `{test}` | {fuzz['examples']:,} | {c.get(ok, 0):,} {word} | "
+                f"{c.get('refused', 0):,} | {c.get('traceback', 0)} | {fuzz['hangs']} | {lost} | {_clock(fuzz['seconds'])} |"
+            )
+        return "\n".join(lines) + "\n"
+
+    return make

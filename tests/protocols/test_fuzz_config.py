@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import pytest
+from fuzz_tally import Tally
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -81,8 +82,7 @@ def test_the_fuzz_finds_configs_and_refusals():
 
 @pytest.mark.slow
 def test_ten_thousand_cell_tables(capsys):
-    counts: dict[str, int] = {}
-    slow = []
+    tally = Tally("cell.toml")
 
     @settings(
         max_examples=10_000,
@@ -94,16 +94,8 @@ def test_ten_thousand_cell_tables(capsys):
     def run(raw):
         t = time.perf_counter()
         outcome = check_document(raw)
-        if time.perf_counter() - t > 60:
-            slow.append(raw)
-        key = outcome if outcome in ("config", "refused") else "traceback"
-        counts[key] = counts.get(key, 0) + 1
+        tally.add(outcome if outcome in ("config", "refused") else "traceback", t)
 
     run()
-    total = sum(counts.values())
-    with capsys.disabled():
-        print(
-            f"\ncell.toml fuzz: {total} examples, {counts.get('config', 0)} configs, {counts.get('refused', 0)} "
-            f"refused with one line, {counts.get('traceback', 0)} tracebacks, {len(slow)} hangs (> 60 s)"
-        )
-    assert total >= 10_000 and counts.get("traceback", 0) == 0 and not slow
+    tally.report(capsys)
+    assert tally.total >= 10_000 and tally.get("traceback") == 0 and not tally.hangs

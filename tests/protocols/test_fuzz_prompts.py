@@ -5,6 +5,7 @@ prints the counts."""
 import time
 
 import pytest
+from fuzz_tally import Tally
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -56,24 +57,15 @@ def test_the_prompt_oracle_tells_them_apart():
 
 @pytest.mark.slow
 def test_ten_thousand_prompts(capsys):
-    counts: dict[str, int] = {}
-    slow = []
+    tally = Tally("prompts")  # each text three ways: typed, passed and the terminal's
 
     @settings(max_examples=10_000, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
     @given(texts)
     def run(text):
         t = time.perf_counter()
         for outcome in outcomes(text):
-            counts[outcome] = counts.get(outcome, 0) + 1
-        if time.perf_counter() - t > 60:
-            slow.append(text)
+            tally.add(outcome, t)
 
     run()
-    total = sum(counts.values())
-    with capsys.disabled():
-        print(
-            f"\nprompt fuzz: {total // 3} texts x 3 ways ({total} prompts), {counts.get('prompt', 0)} prompts, "
-            f"{counts.get('refused', 0)} refused with one line, {counts.get('traceback', 0)} tracebacks, "
-            f"{len(slow)} hangs (> 60 s)"
-        )
-    assert total >= 30_000 and counts.get("traceback", 0) == 0 and not slow
+    tally.report(capsys)
+    assert tally.total >= 30_000 and tally.get("traceback") == 0 and not tally.hangs

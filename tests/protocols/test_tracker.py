@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 from conftest import targo
+from fuzz_tally import Tally
 from scenes import make_fifo
 
 from targo.core.errors import StorageError
@@ -409,27 +410,17 @@ def test_ten_thousand_damaged_trials_files(tmp_path_factory, capsys):
     from hypothesis import strategies as st
 
     data = _good_trials(tmp_path_factory.mktemp("good"))
-    counts: dict[str, int] = {}
-    slow = []
+    tally = Tally("trials.csv")
 
     @settings(max_examples=10_000, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
     @given(st.integers(0, len(data)), st.integers(0, 40), st.binary(max_size=40), st.booleans())
     def damaged(at, cut, junk, insert):
         t = time.perf_counter()
-        outcome = damage_outcome(data, at, cut, junk, insert, tmp_path_factory.mktemp("fuzz", numbered=True))
-        counts[outcome] = counts.get(outcome, 0) + 1
-        if time.perf_counter() - t > 60:
-            slow.append((at, cut, junk, insert))
+        tally.add(damage_outcome(data, at, cut, junk, insert, tmp_path_factory.mktemp("fuzz", numbered=True)), t)
 
     damaged()
-    total = sum(counts.values())
-    with capsys.disabled():
-        print(
-            f"\ntrials.csv fuzz: {total} files, {counts.get('rows', 0)} read and appended to, "
-            f"{counts.get('refused', 0)} refused with one line, {counts.get('traceback', 0)} tracebacks, "
-            f"{counts.get('lost', 0)} with a lost row, {len(slow)} hangs (> 60 s)"
-        )
-    assert total >= 10_000 and set(counts) <= {"rows", "refused"} and not slow
+    tally.report(capsys)
+    assert tally.total >= 10_000 and set(tally.counts) <= {"rows", "refused"} and not tally.hangs
 
 
 # ------------------------------------------------------------------ a row once written is never lost

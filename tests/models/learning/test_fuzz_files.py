@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fuzz_tally import Tally
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -261,14 +262,10 @@ def test_the_checkpoint_oracle_tells_them_apart(vgn_file, tmp_path):
 # ------------------------------------------------------------------------------------------ 10,000 each
 @pytest.mark.slow
 def test_ten_thousand_damaged_files(vgn_file, tmp_path, capsys):
-    counts = {"samples": {}, "checkpoint": {}}
-    slow = []
+    tallies = {"samples": Tally("calibration-samples"), "checkpoint": Tally("checkpoint-metadata")}
 
     def tally(kind, result, t0):
-        if time.perf_counter() - t0 > 60:
-            slow.append(kind)
-        key = result if result in ("ok", "refused") else "traceback"
-        counts[kind][key] = counts[kind].get(key, 0) + 1
+        tallies[kind].add(result if result in ("ok", "refused") else "traceback", t0)
 
     common = dict(
         max_examples=10_000,
@@ -290,11 +287,8 @@ def test_ten_thousand_damaged_files(vgn_file, tmp_path, capsys):
         tally("checkpoint", check_checkpoint(apply(vgn_file, edits), tmp_path / "m"), t0)
 
     samples()
+    tallies["checkpoint"].restart()
     metadata()
-    with capsys.disabled():
-        for kind, c in counts.items():
-            print(
-                f"\n{kind} fuzz: {sum(c.values())} examples, {c.get('ok', 0)} ok, {c.get('refused', 0)} refused "
-                f"with one line, {c.get('traceback', 0)} tracebacks, {slow.count(kind)} hangs (> 60 s)"
-            )
-    assert all(sum(c.values()) >= 10_000 and not c.get("traceback") for c in counts.values()) and not slow
+    for t in tallies.values():
+        t.report(capsys)
+    assert all(t.total >= 10_000 and not t.get("traceback") and not t.hangs for t in tallies.values())
