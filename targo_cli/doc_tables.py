@@ -17,6 +17,7 @@ from targo.core.gripper import GRIPPER_MODELS
 from targo.core.options import describe
 from targo.drivers.ur_kinematics import UR_MODELS
 from targo.exit_codes import codes_markdown
+from targo.models.networks.checkpoints import find_checkpoints, targets_over_rounds
 from targo.models.planning import registry as planners
 from targo.protocols.cell_config import SECTION_TYPES
 from targo.protocols.tracker import columns_markdown
@@ -25,6 +26,7 @@ from targo.result_tables import (
     calibration_markdown,
     completion_markdown,
     depth_noise_markdown,
+    fuzz_markdown,
     labeller_markdown,
     latency_markdown,
     occlusion_markdown,
@@ -34,6 +36,7 @@ from targo.result_tables import (
     protocol50_markdown,
     protocol_levels_markdown,
     protocol_markdown,
+    slow_suite_markdown,
     stages_markdown,
     suite_markdown,
     throughput_markdown,
@@ -78,6 +81,37 @@ def arms_markdown() -> str:
     for name, m in UR_MODELS.items():
         speeds = ", ".join(f"{math.degrees(v):.0f}" for v in m.max_joint_speed)
         lines.append(f"| `{name}` | {m.d1} | {m.a2} | {m.a3} | {m.d4} | {m.d5} | {m.d6} | {m.reach:.2f} m | {speeds} |")
+    return "\n".join(lines) + "\n"
+
+
+def _epochs(history: list[dict], best: dict) -> str:
+    """Each epoch's validation GSR, the one the file holds in bold."""
+    cells = []
+    for h in history:
+        g = h.get("val_gsr")
+        cell = f"{h['epoch']}: " + ("—" if g is None else f"{100 * g:.1f}%")
+        cells.append(f"**{cell}**" if h["epoch"] == best.get("epoch") else cell)
+    return ", ".join(cells)
+
+
+def shipped_markdown() -> str:
+    """What each shipped checkpoint says of its training: the data of its last round and of all its rounds, the
+    labels it saw, and the validation of its last run's epochs up to the one it holds (in bold)."""
+    lines = [
+        "| checkpoint | model | training targets (last round / all rounds) | labels seen | val GSR per epoch | "
+        "val cases | written |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for path, meta, _ in find_checkpoints([planners.CHECKPOINT_DIRS[1]]):  # the shipped files
+        if meta is None or path.name.endswith((".resume.pt", ".partial.pt")):
+            continue
+        grasp = meta["training"]["grasp"]
+        m = meta["metrics"]["grasp"]
+        lines.append(
+            f"| {path.name} | {meta['model']} {meta['config_name']} | {grasp['train_targets']:,} / "
+            f"{targets_over_rounds(grasp):,} | {grasp['labels_seen']:,} | {_epochs(m['history'], m['best'])} | "
+            f"{m['best']['val_cases']} | {meta['created_at'][:10]} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -139,12 +173,15 @@ TABLES: dict[str, Callable[[], str]] = {
     "occlusion-estimate": occlusion_markdown("occlusion_estimate_200_2026-12-25.json"),
     "planning-latency": latency_markdown("planning_latency_2026-12-25.json"),
     "suite-time": suite_markdown("suite_time_2026-12-25.json"),
+    "slow-suite": slow_suite_markdown("slow_suite_2026-12-25.json"),
+    "fuzz-counts": fuzz_markdown("slow_suite_2026-12-25.json"),
     "trial-stages": stages_markdown("trial_stages_hard_targo-net_2026-12-25.json"),
     "grippers": grippers_markdown,
     "arms": arms_markdown,
     "driver-options": options_markdown,
     "cell-sections": sections_markdown,
     "planner-line": planner_line,
+    "shipped-checkpoints": shipped_markdown,
     "exit-codes": codes_markdown,
     "trial-columns": columns_markdown,
 }

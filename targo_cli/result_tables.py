@@ -462,7 +462,7 @@ def slow_suite_markdown(result: str) -> Callable[[], str]:
         doc = _read(result)
         slowest = doc["slowest"][0]
         return (
-            f"On commit {doc['commit'][:7]} ({doc['date']}, {doc['cpu_count']} cores, load average "
+            f"On commit {doc['commit'][:7]}{'' if doc['tree_clean'] else ' with changes not yet committed'} ({doc['date']}, {doc['cpu_count']} cores, load average "
             f"{doc['load_average_at_start']} at the start) its {doc['tests']} tests passed in {_clock(doc['wall_s'])}, "
             f"the longest `{slowest['test'].rsplit('.', 1)[-1]}` ({_clock(slowest['seconds'])})\n"
         )
@@ -493,8 +493,9 @@ def fuzz_markdown(result: str) -> Callable[[], str]:
             ok, word, test = FUZZ_INPUTS[fuzz["input"]]
             c = fuzz["counts"]
             lost = str(c.get("lost", 0)) if fuzz["input"] == "trials.csv" else "—"
+            n = f"{fuzz['examples'] // 3:,} texts × 3 ways" if fuzz["input"] == "prompts" else f"{fuzz['examples']:,}"
             lines.append(
-                f"| {fuzz['input']} | `{test}` | {fuzz['examples']:,} | {c.get(ok, 0):,} {word} | "
+                f"| {fuzz['input']} | `{test}` | {n} | {c.get(ok, 0):,} {word} | "
                 f"{c.get('refused', 0):,} | {c.get('traceback', 0)} | {fuzz['hangs']} | {lost} | {_clock(fuzz['seconds'])} |"
             )
         return "\n".join(lines) + "\n"

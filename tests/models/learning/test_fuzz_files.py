@@ -287,8 +287,8 @@ def test_ten_thousand_damaged_files(vgn_file, tmp_path, capsys):
         tally("checkpoint", check_checkpoint(apply(vgn_file, edits), tmp_path / "m"), t0)
 
     samples()
+    tallies["samples"].report(capsys)
     tallies["checkpoint"].restart()
     metadata()
-    for t in tallies.values():
-        t.report(capsys)
+    tallies["checkpoint"].report(capsys)
     assert all(t.total >= 10_000 and not t.get("traceback") and not t.hangs for t in tallies.values())
