@@ -23,8 +23,9 @@ OUT=$1 ROOT=$2 SEED=$3 EPOCHS=$4
 TARGO=${TARGO:-.venv/bin/targo}
 PY=${PY:-.venv/bin/python}
 VALIDATION_SCENES=${VALIDATION_SCENES:-66}
-QUEUE_A=${QUEUE_A:-"targo-net-lite giga giga-hr edge-grasp"}
-QUEUE_B=${QUEUE_B:-"targo-net-no-sc vgn vn-edge-grasp targo-net-faithful"}
+# balanced by the time a pass takes on one thread (VN-EdgeGraspNet alone is more than a day)
+QUEUE_A=${QUEUE_A:-"targo-net-lite giga giga-hr edge-grasp targo-net-faithful"}
+QUEUE_B=${QUEUE_B:-"targo-net-no-sc vgn vn-edge-grasp"}
 THREADS=${THREADS:-1}
 export PYTHONUNBUFFERED=1
 "$PY" -c "import sys; from targo.models.learning.datagen import finalize; print(finalize(sys.argv[1], int(sys.argv[2])))" "$ROOT" "$SEED"

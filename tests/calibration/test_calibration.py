@@ -52,7 +52,7 @@ def test_board_detected_on_a_rendered_image(sim_cell):
 
 def test_calibrate_in_the_sim_then_offline_then_use_it(tmp_path):
     out = tmp_path / "cell.json"
-    run = targo("calibrate", "--out", out, "--poses", "12", "--seed", "3", timeout=600)
+    run = targo("calibrate", "--out", out, "--poses", "12", "--seed", "3")
     assert run.returncode == 0, run.stderr
     # not a terminal: a progress line per pose on stderr, not silence
     assert [ln.split(" (")[0] for ln in run.stderr.splitlines() if ln.startswith("targo: calibration poses")] == [

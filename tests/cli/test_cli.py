@@ -407,12 +407,18 @@ def test_a_fifo_where_an_input_file_belongs_is_one_line(tmp_path):
         '[gripper]\ntype = "sim"\n'
     )
     calls.append((("drivers", "check", "--cell", replay, "--json"), "replay frames"))
-    for args, what in calls:
-        p = (
-            targo(*args, "--logs", tmp_path / "logs", timeout=120)
-            if args[0] == "run-trial"
-            else targo(*args, timeout=120)
-        )
-        out = p.stderr + p.stdout
-        assert p.returncode in (2, 3) and f"{what} " in out and "is a FIFO, not a file" in out, (args, out[-500:])
-        assert "Traceback" not in p.stderr
+    argvs = [[*map(str, a), *(["--logs", str(tmp_path / "logs")] if a[0] == "run-trial" else [])] for a, _ in calls]
+    # every call in one interpreter (start-up paid once), in a process so that a read that blocks cannot
+    # outlast the timeout
+    script = (
+        "import json, sys; sys.path.insert(0, sys.argv[1]); from conftest import run_in_process; "
+        "print(json.dumps([(p.returncode, p.stdout + p.stderr) for p in map(run_in_process, json.loads(sys.argv[2]))]))"
+    )
+    p = subprocess.run(
+        [sys.executable, "-c", script, str(Path(__file__).parents[1]), json.dumps(argvs)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    results = json.loads(p.stdout.splitlines()[-1])
+    for (args, what), (code, out) in zip(calls, results):
+        assert code in (2, 3) and f"{what} " in out and "is a FIFO, not a file" in out, (args, out[-500:])
+        assert "Traceback" not in out

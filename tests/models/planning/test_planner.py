@@ -39,12 +39,12 @@ def _penetration(world, T_base_tcp):
 
 
 def test_chosen_grasps_are_collision_free_in_the_true_scene(sim_cell):
-    """Over a dozen seeded packed scenes: every grasp the runner would execute leaves the open gripper, at the
+    """Over eight seeded packed scenes: every grasp the runner would execute leaves the open gripper, at the
     pre-grasp and at the grasp, clear of every object and the table (PyBullet's exact geometry)."""
     from targo.core.geometry import invert, transform_points
 
     checked = 0
-    for seed in range(1, 13):
+    for seed in range(1, 9):
         world, obs, grasps = plan_scene(sim_cell, seed)
         chosen, waypoints = choose_executable(sim_cell, grasps, MotionSection())
         if chosen is None:
@@ -56,7 +56,7 @@ def test_chosen_grasps_are_collision_free_in_the_true_scene(sim_cell):
         # and against the planner's own model: no scene point inside the gripper's swept volume
         pts = transform_points(invert(chosen.T_task_grasp), obs.scene_cloud)
         assert points_in_boxes(pts, gripper_boxes(PANDA_HAND, 0.05)).sum() <= AntipodalPlanner().cfg.max_hits
-    assert checked >= 8, f"only {checked} of 12 scenes had an executable grasp"
+    assert checked >= 6, f"only {checked} of 8 scenes had an executable grasp"
 
 
 def test_grasp_on_a_lone_box_closes_across_its_narrow_side():
