@@ -5,6 +5,7 @@ never a hand edit."""
 
 from __future__ import annotations
 
+import csv
 import functools
 import math
 import re
@@ -84,23 +85,26 @@ def arms_markdown() -> str:
     return "\n".join(lines) + "\n"
 
 
-def _epochs(history: list[dict], best: dict) -> str:
-    """Each epoch's validation GSR, the one the file holds in bold."""
+def _epochs(path: Path, history: list[dict], held: int) -> str:
+    """Each epoch of the file's last run (its metrics CSV beside it, else its own history): validation GSR in
+    cases and the validation loss, the epoch the file holds in bold."""
+    metrics = path.with_name(path.stem + ".grasp.metrics.csv")
+    rows = list(csv.DictReader(metrics.open(newline=""))) if metrics.exists() else history
     cells = []
-    for h in history:
-        g = h.get("val_gsr")
-        cell = f"{h['epoch']}: " + ("—" if g is None else f"{100 * g:.1f}%")
-        cells.append(f"**{cell}**" if h["epoch"] == best.get("epoch") else cell)
-    return ", ".join(cells)
+    for r in rows:
+        n = int(r["val_cases"])
+        cell = f"{r['epoch']}: {round(float(r['val_gsr']) * n)}/{n}, {float(r['val_loss']):.3f}"
+        cells.append(f"**{cell}**" if int(r["epoch"]) == held else cell)
+    return "; ".join(cells)
 
 
 def shipped_markdown() -> str:
     """What each shipped checkpoint says of its training: the data of its last round and of all its rounds, the
-    labels it saw, and the validation of its last run's epochs up to the one it holds (in bold)."""
+    labels it saw, and every epoch of its last run (val GSR in cases, val loss; the one it holds in bold)."""
     lines = [
-        "| checkpoint | model | training targets (last round / all rounds) | labels seen | val GSR per epoch | "
-        "val cases | written |",
-        "|---|---|---|---|---|---|---|",
+        "| checkpoint | model | training targets (last round / all rounds) | labels seen | epoch: val GSR, val loss | "
+        "written |",
+        "|---|---|---|---|---|---|",
     ]
     for path, meta, _ in find_checkpoints([planners.CHECKPOINT_DIRS[1]]):  # the shipped files
         if meta is None or path.name.endswith((".resume.pt", ".partial.pt")):
@@ -109,8 +113,8 @@ def shipped_markdown() -> str:
         m = meta["metrics"]["grasp"]
         lines.append(
             f"| {path.name} | {meta['model']} {meta['config_name']} | {grasp['train_targets']:,} / "
-            f"{targets_over_rounds(grasp):,} | {grasp['labels_seen']:,} | {_epochs(m['history'], m['best'])} | "
-            f"{m['best']['val_cases']} | {meta['created_at'][:10]} |"
+            f"{targets_over_rounds(grasp):,} | {grasp['labels_seen']:,} | "
+            f"{_epochs(path, m['history'], m['best']['epoch'])} | {meta['created_at'][:10]} |"
         )
     return "\n".join(lines) + "\n"
 
