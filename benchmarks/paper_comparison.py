@@ -7,18 +7,23 @@ TARGO-Net, and the protocol's table. The benchmark's own plots (one line per pla
         [--checkpoint PLANNER=FILE ...] [--set FILE] [--skip-protocol] [--ray auto --workers 2]
 
 The set is the README's balanced set unless --set names another (drawn there with --per-bin when missing).
-Re-running with the same --out reuses any finished noise level or protocol run.
+Every planner runs alone at each noise level, into `OUT/<level>/<planner>/`, and the runs are merged on
+their cases; re-running with the same --out keeps every finished planner run and protocol level, so a
+comparison of many hours is taken up where it stopped. The protocol runs --workers planner-levels at once.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from targo.models.planning.registry import default_checkpoint
 
 PLANNERS = ["antipodal", "vgn", "giga", "giga-hr", "edge-grasp", "vn-edge-grasp", "targo-net-no-sc", "targo-net"]
 # the README's balanced set: every planner, here and there, meets the same 450 cases
@@ -66,24 +71,37 @@ def figure(results: dict[str, dict], stem: Path) -> list[Path]:
     return save_figure(fig, stem)
 
 
+def _sha256(path: str | Path | None) -> str | None:
+    return None if path is None else hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def _benchmark(a, level: str, sigma: float, out: Path) -> dict:
-    folder = out / level
-    done = folder / "benchmark.json"
-    if not done.exists():
+    """One noise level: each planner's run in its own folder (a finished one is kept, so a long comparison is
+    taken up planner by planner), merged into the level's result on the same cases."""
+    from targo.protocols.offline_benchmark import merge_results
+
+    runs = []
+    for planner in a.planner:
+        done = out / level / planner / "benchmark.json"
         cmd = [sys.executable, "-m", "targo", "benchmark", "--set", str(a.set), "--depth-noise", str(sigma)]
-        cmd += ["--out", str(folder), "--json", "--threads", "1"]
-        if "targo-net" in a.planner:
-            cmd += ["--reference", "targo-net"]
-        if not a.set.exists():  # drawn by the first level's run, met again by the second's
-            cmd += ["--per-bin", str(a.per_bin)]
-        for p in a.planner:
-            cmd += ["--planner", p]
-        for c in a.checkpoint:
-            cmd += ["--checkpoint", c]
-        if a.ray:
-            cmd += ["--ray", a.ray, "--workers", str(a.workers)]
-        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-    return json.loads(done.read_text())
+        cmd += ["--out", str(done.parent), "--json", "--threads", "1", "--planner", planner]
+        given = [c.split("=", 1)[1] for c in a.checkpoint if c.split("=", 1)[0] == planner]
+        cmd += [x for f in given for x in ("--checkpoint", f"{planner}={f}")]
+        # a finished run is kept only for the same set, noise and weights (a new round's file runs again)
+        key = {"cmd": cmd[3:], "weights": _sha256(given[0] if given else default_checkpoint(planner))}
+        key_file = done.with_name("run.json")
+        if not (done.exists() and key_file.exists() and json.loads(key_file.read_text()) == key):
+            if not a.set.exists():  # drawn by the first run, met again by every other
+                cmd += ["--per-bin", str(a.per_bin)]
+            if a.ray:
+                cmd += ["--ray", a.ray, "--workers", str(a.workers)]
+            done.unlink(missing_ok=True)
+            subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+            key_file.write_text(json.dumps(key, indent=1) + "\n")
+        runs.append(json.loads(done.read_text()))
+    merged = merge_results(runs, "targo-net" if "targo-net" in a.planner else None)
+    (out / level / "benchmark.json").write_text(json.dumps(merged, indent=1) + "\n")
+    return merged
 
 
 def main() -> None:
@@ -107,7 +125,8 @@ def main() -> None:
     result["figure"] = [str(p) for p in figure(runs, a.out / "gsr_vs_occlusion")]
     if not a.skip_protocol:
         cmd = [sys.executable, str(Path(__file__).with_name("sim_protocol.py")), "--trials", str(a.trials)]
-        cmd += ["--logs", str(a.out / "protocol")] + [x for p in a.planner for x in ("--planner", p)]
+        cmd += ["--logs", str(a.out / "protocol"), "--keep-finished", "--jobs", str(a.workers)]
+        cmd += [x for p in a.planner for x in ("--planner", p)]
         cmd += [x for c in a.checkpoint for x in ("--checkpoint", c)]
         result["protocol"] = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
     (a.out / "paper_comparison.json").write_text(json.dumps(result, indent=2) + "\n")

@@ -3,10 +3,13 @@
 
     python benchmarks/sim_protocol.py [--trials 10] [--seed 1000] [--planner antipodal --planner targo-net ...]
         [--checkpoint PLANNER=FILE ...] [--logs DIR] [--threads 1] [--cell CELL.toml] [--workspace-size 0.7]
-        [--report-only]
+        [--report-only] [--keep-finished] [--jobs 2]
 
 Trial k of a level uses seed S + k, so every planner meets the same scenes and targets. Rows land in
-`<logs>/sim-<planner>-<level>/trials.csv` (re-running resumes nothing: each run writes a fresh folder). The
+`<logs>/sim-<planner>-<level>/trials.csv`; re-running writes each folder afresh, except with
+`--keep-finished` a folder that already holds its --trials rows planned with the weights a run would load
+now (a long run taken up where it stopped; a planner with a new file runs again).
+`--jobs N` runs N planner-level runs side by side (one core each). The
 JSON ends with the planners compared trial by trial (`targo protocol report --compare` over every folder of
 the planners named: difference against TARGO-Net, 95% interval, exact McNemar p). `--report-only` runs no
 trial and reports the folders already there (runs made side by side, one planner set each).
@@ -20,7 +23,11 @@ import shutil
 import subprocess
 import sys
 from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+
+from targo.models.networks.checkpoints import load_checkpoint
+from targo.models.planning.registry import default_checkpoint
 
 
 def main() -> None:
@@ -35,6 +42,8 @@ def main() -> None:
     ap.add_argument("--cell", help="a sim cell.toml (layout, camera noise, perception settings)")
     ap.add_argument("--workspace-size", type=float, help="run-trial --workspace-size")
     ap.add_argument("--report-only", action="store_true", help="report the folders already in --logs")
+    ap.add_argument("--keep-finished", action="store_true", help="keep a folder that holds its --trials rows")
+    ap.add_argument("--jobs", type=int, default=1, help="planner-level runs side by side")
     a = ap.parse_args()
     given = dict(c.split("=", 1) for c in a.checkpoint)
     planners = a.planner or ["antipodal", "vgn", "giga", "targo-net"]
@@ -47,25 +56,42 @@ def main() -> None:
         "workspace_size": a.workspace_size,
         "planners": {},
     }
-    for planner in planners:
-        res = {}
-        for level in a.levels.split(","):
-            protocol = f"sim-{planner}-{level}"
-            if a.report_only:
-                if (Path(a.logs) / protocol / "trials.csv").exists():
-                    res[level] = _level_result(targo, protocol, level, a.logs, env)
-                continue
-            shutil.rmtree(Path(a.logs) / protocol, ignore_errors=True)
-            p = subprocess.run(_trial_command(targo, a, planner, level, given), capture_output=True, text=True, env=env)
-            if p.returncode != 0:
-                res[level] = {"error": p.stderr.strip().splitlines()[-1:]}
-                continue
-            res[level] = _level_result(targo, protocol, level, a.logs, env)
-        out["planners"][planner] = res
+    units = [(planner, level) for planner in planners for level in a.levels.split(",")]
+    with ThreadPoolExecutor(max(1, a.jobs)) as pool:  # each unit is its own `targo run-trial` process
+        done = list(pool.map(lambda u: _unit(targo, a, *u, given, env), units))
+    for (planner, level), res in zip(units, done):
+        if res is not None:
+            out["planners"].setdefault(planner, {})[level] = res
     comparisons = _comparisons(targo, a, planners)
     if comparisons is not None:
         out["comparisons"] = comparisons
     print(json.dumps(out, indent=2))
+
+
+def _unit(targo: list, a, planner: str, level: str, given: dict, env: dict) -> dict | None:
+    """One planner's trials at one level, run (or kept, or only reported) and reported."""
+    protocol = f"sim-{planner}-{level}"
+    trials = Path(a.logs) / protocol / "trials.csv"
+    if a.report_only or (
+        a.keep_finished and _finished(trials, a.trials, given.get(planner) or default_checkpoint(planner))
+    ):
+        return _level_result(targo, protocol, level, a.logs, env) if trials.exists() else None
+    shutil.rmtree(Path(a.logs) / protocol, ignore_errors=True)
+    p = subprocess.run(_trial_command(targo, a, planner, level, given), capture_output=True, text=True, env=env)
+    if p.returncode != 0:
+        return {"error": p.stderr.strip().splitlines()[-1:]}
+    return _level_result(targo, protocol, level, a.logs, env)
+
+
+def _finished(trials_csv: Path, trials: int, checkpoint: str | Path | None) -> bool:
+    """Whether a folder holds its trials, every one planned with the weights a run would load now."""
+    if not trials_csv.exists():
+        return False
+    with open(trials_csv, newline="") as f:
+        rows = list(csv.DictReader(f))
+    sha = load_checkpoint(checkpoint)[0]["weights_sha256"][:12] if checkpoint else None
+    same = all((sha is None and not r["checkpoint"]) or (sha is not None and sha in r["checkpoint"]) for r in rows)
+    return len(rows) >= trials and same
 
 
 def _trial_command(targo: list, a, planner: str, level: str, given: dict) -> list[str]:

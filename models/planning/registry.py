@@ -94,6 +94,12 @@ def _default_checkpoint(entry: PlannerEntry) -> Path | None:
     return None
 
 
+def default_checkpoint(name: str) -> Path | None:
+    """The file built-in planner `name` loads when no --checkpoint is given (None: it needs none, or none is found)."""
+    entry = PLANNERS.get(name)
+    return _default_checkpoint(entry) if entry is not None and entry.models else None
+
+
 def planner_class(name: str):
     """The class behind planner `name` (a plugin's factory) and its built-in entry (None for a plugin: its
     factory reads its own checkpoint)."""

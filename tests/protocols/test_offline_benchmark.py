@@ -273,3 +273,38 @@ def test_the_paper_comparison_reads_each_planner_s_decline():
     got = declines({"planners": {"a": table(0.9, 0.6), "b": table(0.8, None)}})
     assert got["a"] == {"first_bin": 0.9, "last_bin": 0.6, "decline_points": 30.0}
     assert got["b"]["decline_points"] is None
+
+
+def test_a_protocol_run_is_kept_only_when_finished_with_the_same_weights(tmp_path):
+    """sim_protocol.py --keep-finished: a folder holding its trials, planned with the weights a run would
+    load now, is kept; one short of its trials, or planned with another file, runs again."""
+    import csv
+    import sys
+
+    import torch
+
+    from targo.models.networks import checkpoints as ck
+
+    sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
+    from sim_protocol import _finished
+
+    files = []
+    for seed in (0, 1):
+        torch.manual_seed(seed)
+        meta = ck.save_checkpoint(tmp_path / f"vgn{seed}.pt", "vgn", ck.build("vgn").state_dict())
+        files.append((tmp_path / f"vgn{seed}.pt", meta["weights_sha256"]))
+
+    def folder(name: str, checkpoint: str, rows: int):
+        path = tmp_path / name / "trials.csv"
+        path.parent.mkdir()
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, ["trial_id", "checkpoint"])
+            w.writeheader()
+            w.writerows({"trial_id": str(i), "checkpoint": checkpoint} for i in range(rows))
+        return path
+
+    analytic = folder("antipodal", "", 3)
+    assert _finished(analytic, 3, None) and not _finished(analytic, 4, None)
+    learned = folder("vgn", f"{files[0][0]}, weights sha256 {files[0][1][:12]}", 3)
+    assert _finished(learned, 3, files[0][0]) and not _finished(learned, 3, files[1][0])
+    assert not _finished(tmp_path / "none" / "trials.csv", 1, None)
