@@ -20,7 +20,7 @@ TRAIN_S=${3:-50}
 OUT=${OUT:?set OUT to the folder that comes back}
 DEVICE=${DEVICE:-cuda}
 BASE_SEED=${BASE_SEED:-100}
-MODELS=${MODELS:-"targo-net giga giga-hr vgn edge-grasp vn-edge-grasp"}
+MODELS=${MODELS:-"targo-net targo-net-no-sc giga giga-hr vgn edge-grasp vn-edge-grasp"}
 export PYTHONUNBUFFERED=1
 # this folder into the machine's python3 (NO_INSTALL=1 where it is installed already)
 [ -n "${NO_INSTALL:-}" ] || python3 -m pip install -q --no-deps --no-build-isolation --no-index -e . >/dev/null 2>&1 || true
@@ -34,16 +34,22 @@ mkdir -p "$OUT/checkpoints"
 for model in $MODELS; do
   name=$([ "$model" = targo-net ] && echo targo-net-lite || echo "$model")
   out="$OUT/checkpoints/$name.pt"
+  net=(--model "$model")
+  start="checkpoints/$name.pt"
+  case $model in  # the ablation is TARGO-Net's lite-no-sc config; it and GIGA-HR start from lite's and GIGA's files
+    targo-net-no-sc) net=(--model targo-net --config lite-no-sc); [ -f "$start" ] || start=checkpoints/targo-net-lite.pt ;;
+    giga-hr) [ -f "$start" ] || start=checkpoints/giga.pt ;;
+  esac
   args=()
   if [ -n "${FROM:-}" ] && [ -f "$FROM/checkpoints/$name.resume.pt" ]; then
     cp "$FROM/checkpoints/$name.pt" "$FROM/checkpoints/$name.resume.pt" "$OUT/checkpoints/"
     cp "$FROM/checkpoints/$name".grasp.metrics.* "$OUT/checkpoints/" 2>/dev/null || true
     args=(--resume)
-  elif [ -f "checkpoints/$name.pt" ]; then
-    if [ "$model" = targo-net ]; then cp "checkpoints/$name.pt" "$out"; else args=(--init "checkpoints/$name.pt"); fi
+  elif [ -f "$start" ]; then
+    if [ "$model" = targo-net ]; then cp "$start" "$out"; else args=(--init "$start"); fi
   fi
   # epochs of STEPS_PER_EPOCH steps, more than a step reaches: the timeout ends it, each epoch writes the resume file
-  timeout "$TRAIN_S" targo train grasp --model "$model" --data "$DATA" --out "$out" "${args[@]}" \
+  timeout "$TRAIN_S" targo train grasp "${net[@]}" --data "$DATA" --out "$out" "${args[@]}" \
     --device "$DEVICE" --epochs 1000 --max-steps "${STEPS_PER_EPOCH:-100}" --batch 32 --queries 64 \
     --validation-scenes 0 --precision bf16 || true
 done
