@@ -95,11 +95,11 @@ def weights_sha256(state_dict: dict) -> str:
 
 
 def code_version() -> str:
-    try:
-        from importlib.metadata import version
+    from importlib.metadata import PackageNotFoundError, version
 
+    try:
         return version("targo")
-    except Exception:
+    except PackageNotFoundError:  # run from a source tree that was never installed
         return "unknown"
 
 
