@@ -16,6 +16,11 @@ def _read(result: str) -> dict:
     return json.loads((RESULTS / result).read_text())
 
 
+def _clock(s: float) -> str:
+    """Seconds as m:ss."""
+    return f"{int(s // 60)}:{int(s % 60):02d}"
+
+
 def calibration_markdown(result: str) -> Callable[[], str]:
     """Per-method error of a `benchmarks/calibration_accuracy.py` result file (mean / worst over its runs)."""
 
@@ -436,23 +441,15 @@ def suite_markdown(result: str) -> Callable[[], str]:
 
     def make() -> str:
         doc = _read(result)
-
-        def clock(s: float) -> str:
-            return f"{int(s // 60)}:{int(s % 60):02d}"
-
         met = "met" if doc["pytest_s"] <= 300 else "not met"
         return (
             f"On a fresh clone of commit {doc['commit'][:7]} ({doc['date']}, {doc['cpu_count']} cores, load "
             f"average {doc['load_average_at_start']} at the start), `make test` ran its {doc['tests']} tests in "
-            f"{clock(doc['pytest_s'])} (the aim: at most 5 minutes, {met} there) and the whole `bash .ci/run`, "
-            f"with the install, took {clock(doc['ci_s'])}\n"
+            f"{_clock(doc['pytest_s'])} (the aim: at most 5 minutes, {met} there) and the whole `bash .ci/run`, "
+            f"with the install, took {_clock(doc['ci_s'])}\n"
         )
 
     return make
-
-
-def _clock(s: float) -> str:
-    return f"{int(s // 60)}:{int(s % 60):02d}"
 
 
 def slow_suite_markdown(result: str) -> Callable[[], str]:
@@ -461,8 +458,9 @@ def slow_suite_markdown(result: str) -> Callable[[], str]:
     def make() -> str:
         doc = _read(result)
         slowest = doc["slowest"][0]
+        dirty = "" if doc["tree_clean"] else " with changes not yet committed"
         return (
-            f"On commit {doc['commit'][:7]}{'' if doc['tree_clean'] else ' with changes not yet committed'} ({doc['date']}, {doc['cpu_count']} cores, load average "
+            f"On commit {doc['commit'][:7]}{dirty} ({doc['date']}, {doc['cpu_count']} cores, load average "
             f"{doc['load_average_at_start']} at the start) its {doc['tests']} tests passed in {_clock(doc['wall_s'])}, "
             f"the longest `{slowest['test'].rsplit('.', 1)[-1]}` ({_clock(slowest['seconds'])})\n"
         )
