@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The paper comparison's training round on this machine's CPU: every network on the same data root, in two
-# queues side by side on one thread each (two one-thread trainings get more done on 2 cores than one on
+# The paper comparison's training round on this machine's CPU: every network on the same data root, in
+# queues side by side (two by default) on one thread each (two one-thread trainings get more done on 2 cores than one on
 # two threads), each network selected on one planner-in-the-loop validation (VALIDATION_SCENES fixed scenes
 # of training objects; 66 give at least 300 cases: 64 gave 298), resumable: run again, each network goes on
 # from its resume file up to EPOCHS (an epoch cut off from its last save, every 10 minutes), and one already
@@ -11,10 +11,10 @@
 #   bash scripts/comparison_round.sh OUT ROOT SEED EPOCHS
 #   e.g. nohup bash scripts/comparison_round.sh /work/round /work/data/s6 6 1 > round.log 2>&1 &
 #
-# QUEUE_A and QUEUE_B (defaults below) name the networks of each queue, any of targo-net-lite
-# targo-net-no-sc giga giga-hr vgn edge-grasp vn-edge-grasp targo-net-faithful; THREADS (default 1) each.
-# Networks with a shipped checkpoint start from it, TARGO-Net w/o SC from lite's and GIGA-HR from GIGA's
-# (START below), VN-EdgeGraspNet from scratch; the faithful TARGO-Net trains its completion first.
+# NETWORKS (default below) names the networks in the order they are taken up, any of targo-net-lite
+# targo-net-no-sc giga giga-hr vgn edge-grasp vn-edge-grasp targo-net-faithful; QUEUES (default 2) trainings
+# run side by side, each taking the next network not yet taken when its last one ends, THREADS (default 1)
+# torch threads each.
 # TRAIN_OPTS (split on spaces) go last to every `targo train`, e.g. "--max-steps 1" for a rehearsal. OUT gets <name>.pt, its logs, metrics and resume file.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -23,9 +23,10 @@ OUT=$1 ROOT=$2 SEED=$3 EPOCHS=$4
 TARGO=${TARGO:-.venv/bin/targo}
 PY=${PY:-.venv/bin/python}
 VALIDATION_SCENES=${VALIDATION_SCENES:-66}
-# balanced by the time a pass takes on one thread (VN-EdgeGraspNet alone is more than a day)
-QUEUE_A=${QUEUE_A:-"targo-net-lite giga giga-hr edge-grasp targo-net-faithful"}
-QUEUE_B=${QUEUE_B:-"targo-net-no-sc vgn vn-edge-grasp"}
+# the grid networks first (a pass of 1.5 to 3 hours each on one thread), then the edge networks and the
+# faithful TARGO-Net (8 to 12 hours each)
+NETWORKS=${NETWORKS:-"targo-net-lite targo-net-no-sc giga vgn giga-hr edge-grasp vn-edge-grasp targo-net-faithful"}
+QUEUES=${QUEUES:-2}
 THREADS=${THREADS:-1}
 export PYTHONUNBUFFERED=1
 "$PY" -c "import sys; from targo.models.learning.datagen import finalize; print(finalize(sys.argv[1], int(sys.argv[2])))" "$ROOT" "$SEED"
@@ -76,16 +77,21 @@ one() {  # one network of the round
   esac
 }
 
-queue() {  # the networks named, one after another; a network that fails stops its queue
-  for name in "$@"; do one "$name" || { echo "$name failed: see $OUT/$name.log" >&2; return 1; }; done
+queue() {  # take the next network no queue has taken (mkdir is atomic) until none is left
+  for name in $NETWORKS; do
+    mkdir "$CLAIMS/$name" 2>/dev/null || continue
+    one "$name" || { echo "$name failed: see $OUT/$name.log" >&2; return 1; }
+  done
 }
 
-# shellcheck disable=SC2086
-queue $QUEUE_A & a=$!
-# shellcheck disable=SC2086
-queue $QUEUE_B & b=$!
+CLAIMS="$OUT/.taken"  # this run's claims; a run cut off leaves its networks to be taken up again
+rm -rf "$CLAIMS"
+mkdir -p "$CLAIMS"
+pids=()
+for _ in $(seq "$QUEUES"); do
+  queue & pids+=($!)
+done
 status=0
-wait $a || status=1
-wait $b || status=1
+for pid in "${pids[@]}"; do wait "$pid" || status=1; done
 ls -l "$OUT"
 exit $status
