@@ -19,6 +19,10 @@ from torch import nn
 
 K_NEIGHBOURS = 16  # the point-convolution graph
 EPS = 1e-7  # the vector neurons' direction norm guard
+# balls embedded at once: a ball's neighbour features (1024 x 16 x 3 x 128 floats, 25 MB) stay under glibc's
+# largest mmap threshold (32 MB), so they come from the heap and are reused; all 32 of a plan at once are
+# fresh mappings, faulted in page by page each time (the kernel then spends more than the arithmetic)
+BALLS_AT_ONCE = 1
 
 
 @dataclass
@@ -51,6 +55,23 @@ def neighbours(pos: torch.Tensor, valid: torch.Tensor, k: int = K_NEIGHBOURS) ->
 def _gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     """x (S, P, ...) at idx (S, P, k) -> (S, P, k, ...)."""
     return x[torch.arange(x.shape[0], device=x.device)[:, None, None], idx]
+
+
+def embed_balls(local: nn.Module, glob: nn.Module, b: Balls) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each ball's last point features and its embedding, `BALLS_AT_ONCE` balls at a time (each ball's
+    numbers are its own: the same as all at once)."""
+    h3s, embeddings = [], []
+    for i in range(0, len(b.pos), BALLS_AT_ONCE):
+        pos, normals, valid = (
+            b.pos[i : i + BALLS_AT_ONCE],
+            b.normals[i : i + BALLS_AT_ONCE],
+            b.valid[i : i + BALLS_AT_ONCE],
+        )
+        nbr, nbr_ok = neighbours(pos, valid)
+        h1, h2, h3 = local(pos, normals, nbr, nbr_ok)
+        embeddings.append(glob(torch.cat([h1, h2, h3], dim=-1), valid))
+        h3s.append(h3)
+    return torch.cat(h3s), torch.cat(embeddings)
 
 
 def _masked_max(x: torch.Tensor, mask: torch.Tensor, dim: int) -> torch.Tensor:
@@ -136,9 +157,7 @@ class EdgeGraspNet(nn.Module):
         self.classifier_fail = Classifier(3 + 3 + 128 + 1024 + 1 + 3, (512, 256, 128))
 
     def forward(self, b: Balls) -> torch.Tensor:
-        nbr, nbr_ok = neighbours(b.pos, b.valid)
-        h1, h2, h3 = self.local_emd_model(b.pos, b.normals, nbr, nbr_ok)
-        ball = self.global_emd_model(torch.cat([h1, h2, h3], dim=-1), b.valid)
+        h3, ball = embed_balls(self.local_emd_model, self.global_emd_model, b)
         e, p = b.ball, b.point
         x = torch.cat([b.pos[e, p], b.normals[e, p], h3[e, p], ball[e], b.depth[:, None], b.approach], dim=-1)
         return self.classifier_fail(x)[:, 0]
@@ -278,9 +297,7 @@ class VNEdgeGraspNet(nn.Module):
         self.classifier_fail = Classifier(512 * 3, (256, 128, 64))
 
     def forward(self, b: Balls) -> torch.Tensor:
-        nbr, nbr_ok = neighbours(b.pos, b.valid)
-        h1, h2, h3 = self.local_emd_model(b.pos, b.normals, nbr, nbr_ok)
-        ball = self.global_emd_model(torch.cat([h1, h2, h3], dim=-1), b.valid)
+        h3, ball = embed_balls(self.local_emd_model, self.global_emd_model, b)
         e, p = b.ball, b.point
         vecs = [b.approach[..., None], b.pos[e, p][..., None], b.normals[e, p][..., None], h3[e, p], ball[e]]
         x = self.std(torch.cat(vecs, dim=-1))

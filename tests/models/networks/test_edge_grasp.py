@@ -162,6 +162,21 @@ def test_padding_slots_never_reach_the_scores(cls):
         assert torch.equal(net(b), net(junk))
 
 
+@pytest.mark.parametrize("cls", [EdgeGraspNet, VNEdgeGraspNet])
+def test_balls_embedded_one_at_a_time_score_as_all_at_once(cls, monkeypatch):
+    """The embedding runs ball by ball (its buffers then fit glibc's heap); each ball's numbers are its own."""
+    import targo.models.networks.edge_grasp as edge_grasp
+
+    torch.manual_seed(0)
+    b = _random_balls(2)
+    net = cls().eval()
+    with torch.no_grad():
+        monkeypatch.setattr(edge_grasp, "BALLS_AT_ONCE", len(b.pos))
+        whole = net(b)
+        monkeypatch.setattr(edge_grasp, "BALLS_AT_ONCE", 1)
+        assert torch.allclose(net(b), whole, atol=1e-6)
+
+
 def _box_cloud(half=(0.02, 0.03, 0.04), step=0.003):
     """A box's top and its four sides (no bottom), normals out, 5 cm above the table, as the target."""
     hx, hy, hz = half
