@@ -43,6 +43,7 @@ def main() -> int:
     ap.add_argument("--out", type=Path, required=True)
     a = ap.parse_args()
     load = os.getloadavg()[0]
+    commit, clean = _git("rev-parse", "HEAD"), _git("status", "--porcelain") == ""  # the tree the tests run on
     with tempfile.TemporaryDirectory() as tmp:
         junit, counts = Path(tmp) / "junit.xml", Path(tmp) / "counts"
         counts.mkdir()
@@ -64,8 +65,8 @@ def main() -> int:
     doc = {
         "benchmark": "slow_suite",
         "date": datetime.date.today().isoformat(),
-        "commit": _git("rev-parse", "HEAD"),
-        "tree_clean": _git("status", "--porcelain") == "",
+        "commit": commit,
+        "tree_clean": clean,
         "tests": len(cases),
         "wall_s": round(wall, 1),
         "load_average_at_start": round(load, 2),
