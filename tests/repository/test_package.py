@@ -1,5 +1,6 @@
 """The package installs whole: a wheel built from the repository holds the shipped checkpoints, and an install
-of it (not the source tree) finds them."""
+of it (not the source tree) finds them. Building and installing the wheel takes about 7 s, so both cases are in
+`make test-slow`."""
 
 import json
 import os
@@ -14,6 +15,8 @@ from conftest import REPO
 from conftest import REPO as REPO_ROOT
 
 ROOT = REPO_ROOT
+pytestmark = pytest.mark.slow
+
 SHIPPED = sorted(p.name for p in (ROOT / "checkpoints").glob("*.pt") if not p.name.endswith(".resume.pt"))
 
 

@@ -147,6 +147,7 @@ def test_a_killed_worker_s_scene_is_retried_and_the_data_is_complete(cluster, lo
     _same_data(local_run, out)
 
 
+@pytest.mark.slow  # a Ray instance's start-up and a scene: about 12 s, so every Ray case is in make test-slow
 def test_a_task_that_keeps_failing_is_reported_and_the_others_finish(cluster, tmp_path):
     good = (0, str(tmp_path / "ok"), SEED, DatagenConfig(candidates=CANDIDATES))
     bad = (1, str(tmp_path / "bad"), SEED, "not a config")  # raises in the worker, every time
@@ -156,7 +157,7 @@ def test_a_task_that_keeps_failing_is_reported_and_the_others_finish(cluster, tm
         assert len(list(csv.DictReader(f))) > 0  # the good scene was committed
 
 
-@pytest.mark.slow  # about 20 s of benchmark twice; the default suite keeps the failing-task case's Ray
+@pytest.mark.slow  # about 20 s of benchmark twice
 def test_benchmark_over_ray_gives_the_local_result(cluster):
     from targo.models.planning.registry import make_planner
     from targo.protocols.offline_benchmark import PlannerSpec, run_benchmark, run_benchmark_ray
