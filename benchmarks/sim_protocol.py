@@ -7,7 +7,7 @@
 
 Trial k of a level uses seed S + k, so every planner meets the same scenes and targets. Rows land in
 `<logs>/sim-<planner>-<level>/trials.csv`; re-running writes each folder afresh, except with
-`--keep-finished` a folder that already holds its --trials rows planned with the weights a run would load
+`--keep-finished` a folder that already holds this run's trials (its seeds) planned with the weights a run would load
 now (a long run taken up where it stopped; a planner with a new file runs again).
 `--jobs N` runs N planner-level runs side by side (one core each). The
 JSON ends with the planners compared trial by trial (`targo protocol report --compare` over every folder of
@@ -73,7 +73,7 @@ def _unit(targo: list, a, planner: str, level: str, given: dict, env: dict) -> d
     protocol = f"sim-{planner}-{level}"
     trials = Path(a.logs) / protocol / "trials.csv"
     if a.report_only or (
-        a.keep_finished and _finished(trials, a.trials, given.get(planner) or default_checkpoint(planner))
+        a.keep_finished and _finished(trials, a.trials, a.seed, given.get(planner) or default_checkpoint(planner))
     ):
         return _level_result(targo, protocol, level, a.logs, env) if trials.exists() else None
     shutil.rmtree(Path(a.logs) / protocol, ignore_errors=True)
@@ -83,15 +83,16 @@ def _unit(targo: list, a, planner: str, level: str, given: dict, env: dict) -> d
     return _level_result(targo, protocol, level, a.logs, env)
 
 
-def _finished(trials_csv: Path, trials: int, checkpoint: str | Path | None) -> bool:
-    """Whether a folder holds its trials, every one planned with the weights a run would load now."""
+def _finished(trials_csv: Path, trials: int, seed: int, checkpoint: str | Path | None) -> bool:
+    """Whether a folder holds this run's trials (seeds `seed` to `seed + trials - 1`), every one planned with
+    the weights a run would load now."""
     if not trials_csv.exists():
         return False
     with open(trials_csv, newline="") as f:
         rows = list(csv.DictReader(f))
     sha = load_checkpoint(checkpoint)[0]["weights_sha256"][:12] if checkpoint else None
     same = all((sha is None and not r["checkpoint"]) or (sha is not None and sha in r["checkpoint"]) for r in rows)
-    return len(rows) >= trials and same
+    return same and [r["seed"] for r in rows] == [str(seed + k) for k in range(trials)]
 
 
 def _trial_command(targo: list, a, planner: str, level: str, given: dict) -> list[str]:

@@ -276,8 +276,9 @@ def test_the_paper_comparison_reads_each_planner_s_decline():
 
 
 def test_a_protocol_run_is_kept_only_when_finished_with_the_same_weights(tmp_path):
-    """sim_protocol.py --keep-finished: a folder holding its trials, planned with the weights a run would
-    load now, is kept; one short of its trials, or planned with another file, runs again."""
+    """sim_protocol.py --keep-finished: a folder holding this run's trials (its seeds), planned with the weights
+    a run would load now, is kept; one short of its trials, of other seeds, or planned with another file, runs
+    again."""
     import csv
     import sys
 
@@ -298,13 +299,14 @@ def test_a_protocol_run_is_kept_only_when_finished_with_the_same_weights(tmp_pat
         path = tmp_path / name / "trials.csv"
         path.parent.mkdir()
         with open(path, "w", newline="") as f:
-            w = csv.DictWriter(f, ["trial_id", "checkpoint"])
+            w = csv.DictWriter(f, ["trial_id", "seed", "checkpoint"])
             w.writeheader()
-            w.writerows({"trial_id": str(i), "checkpoint": checkpoint} for i in range(rows))
+            w.writerows({"trial_id": str(i), "seed": str(1000 + i), "checkpoint": checkpoint} for i in range(rows))
         return path
 
     analytic = folder("antipodal", "", 3)
-    assert _finished(analytic, 3, None) and not _finished(analytic, 4, None)
+    assert _finished(analytic, 3, 1000, None) and not _finished(analytic, 4, 1000, None)
+    assert not _finished(analytic, 3, 2000, None) and not _finished(analytic, 2, 1000, None)  # another run's
     learned = folder("vgn", f"{files[0][0]}, weights sha256 {files[0][1][:12]}", 3)
-    assert _finished(learned, 3, files[0][0]) and not _finished(learned, 3, files[1][0])
-    assert not _finished(tmp_path / "none" / "trials.csv", 1, None)
+    assert _finished(learned, 3, 1000, files[0][0]) and not _finished(learned, 3, 1000, files[1][0])
+    assert not _finished(tmp_path / "none" / "trials.csv", 1, 1000, None)
