@@ -15,7 +15,6 @@ comparison of many hours is taken up where it stopped. The protocol runs --worke
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import subprocess
 import sys
@@ -23,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from targo.models.networks.checkpoints import file_sha256
 from targo.models.planning.registry import default_checkpoint
 
 PLANNERS = ["antipodal", "vgn", "giga", "giga-hr", "edge-grasp", "vn-edge-grasp", "targo-net-no-sc", "targo-net"]
@@ -71,8 +71,8 @@ def figure(results: dict[str, dict], stem: Path) -> list[Path]:
     return save_figure(fig, stem)
 
 
-def _sha256(path: str | Path | None) -> str | None:
-    return None if path is None else hashlib.sha256(Path(path).read_bytes()).hexdigest()
+def _file_sha256(path: str | Path | None) -> str | None:
+    return None if path is None else file_sha256(Path(path))
 
 
 def _benchmark(a, level: str, sigma: float, out: Path) -> dict:
@@ -88,7 +88,7 @@ def _benchmark(a, level: str, sigma: float, out: Path) -> dict:
         given = [c.split("=", 1)[1] for c in a.checkpoint if c.split("=", 1)[0] == planner]
         cmd += [x for f in given for x in ("--checkpoint", f"{planner}={f}")]
         # a finished run is kept only for the same set, noise and weights (a new round's file runs again)
-        key = {"cmd": cmd[3:], "weights": _sha256(given[0] if given else default_checkpoint(planner))}
+        key = {"cmd": cmd[3:], "weights": _file_sha256(given[0] if given else default_checkpoint(planner))}
         key_file = done.with_name("run.json")
         if not (done.exists() and key_file.exists() and json.loads(key_file.read_text()) == key):
             if not a.set.exists():  # drawn by the first run, met again by every other

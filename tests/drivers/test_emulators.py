@@ -7,6 +7,17 @@ from scenes import default_rows
 from targo.drivers.emulators import ModbusEmulator, RobotiqModel
 
 
+def _bench_trial(tmp_path, port: int, extra: str, *args):
+    """`targo run-trial` on the sim cell with the Robotiq driver on an emulator at `port` (`extra`: more
+    [gripper] keys)."""
+    cfg = tmp_path / "cell.toml"
+    cfg.write_text(
+        f'[cell]\nname = "bench"\n[gripper]\ntype = "robotiq-2f"\ntransport = "tcp"\n'
+        f'host = "127.0.0.1"\nport = {port}\n{extra}'
+    )
+    return targo("run-trial", "--cell", cfg, *args, "--logs", tmp_path / "logs", "--no-record", cwd=tmp_path)
+
+
 @pytest.mark.parametrize(
     "drill, reason",
     [
@@ -19,24 +30,7 @@ def test_modbus_gripper_faults_in_a_trial(tmp_path, drill, reason):
     fingers close."""
     model = RobotiqModel(activation_time=0.1, stroke_time=0.3, fault_on_close=0x0E if drill == "fault" else None)
     with ModbusEmulator("robotiq-2f", model, 9, drop_on_close=drill == "drop") as emu:
-        cfg = tmp_path / "cell.toml"
-        cfg.write_text(
-            f'[cell]\nname = "bench"\n[gripper]\ntype = "robotiq-2f"\ntransport = "tcp"\n'
-            f'host = "127.0.0.1"\nport = {emu.port}\ntimeout = 0.3\n'
-        )
-        p = targo(
-            "run-trial",
-            "--cell",
-            cfg,
-            "--trials",
-            "2",
-            "--seed",
-            "5",
-            "--logs",
-            tmp_path / "logs",
-            "--no-record",
-            cwd=tmp_path,
-        )
+        p = _bench_trial(tmp_path, emu.port, "timeout = 0.3\n", "--trials", "2", "--seed", "5")
     assert p.returncode == 3, p.stdout + p.stderr
     (row,) = default_rows(tmp_path / "logs")
     assert row["outcome"] == "aborted" and row["failure_reason"].startswith(reason), row["failure_reason"]
@@ -49,26 +43,7 @@ def test_a_real_gripper_in_the_sim_cell_moves_the_sim_fingers(tmp_path):
     from the emulator's object-detected bit."""
     model = RobotiqModel(activation_time=0.05, stroke_time=0.1)
     with ModbusEmulator("robotiq-2f", model, 9) as emu:
-        cfg = tmp_path / "cell.toml"
-        cfg.write_text(
-            f'[cell]\nname = "bench"\n[gripper]\ntype = "robotiq-2f"\ntransport = "tcp"\n'
-            f'host = "127.0.0.1"\nport = {emu.port}\n'
-        )
-        p = targo(
-            "run-trial",
-            "--cell",
-            cfg,
-            "--level",
-            "easy",
-            "--trials",
-            "1",
-            "--seed",
-            "1001",
-            "--logs",
-            tmp_path / "logs",
-            "--no-record",
-            cwd=tmp_path,
-        )
+        p = _bench_trial(tmp_path, emu.port, "", "--level", "easy", "--trials", "1", "--seed", "1001")
     assert p.returncode == 0, p.stdout + p.stderr
     (row,) = default_rows(tmp_path / "logs")
     assert row["outcome"] == "success", row["failure_reason"]
