@@ -29,11 +29,15 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/python scripts/typecheck.py
 
+# One pytest-xdist worker more than the cores: many tests wait on a subprocess, a browser or a sleep, and a
+# third worker fills those gaps (benchmarks/suite_time.py measures the result)
+WORKERS ?= $(shell echo $$(( $$(nproc) + 1 )))
+
 test: lint
-	$(PY) -m pytest -q -m "not slow" -n auto --dist worksteal --durations=25
+	$(PY) -m pytest -q -m "not slow" -n $(WORKERS) --dist worksteal --durations=25
 
 test-slow: $(STAMP)
-	$(PY) -m pytest -q -m slow -n auto --dist worksteal
+	$(PY) -m pytest -q -m slow -n $(WORKERS) --dist worksteal
 
 bench: $(STAMP)
 	$(PY) benchmarks/cli_startup.py

@@ -1,5 +1,7 @@
 import contextlib
+import json
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -160,8 +162,18 @@ def real_cell(tmp_path, monkeypatch):
 def small_dataset(tmp_path_factory):
     """Two generated scenes of training objects (6 candidates per target), shared by the datagen and
     training tests."""
+    from filelock import FileLock
+
     from targo.models.learning.datagen import DatagenConfig, generate
 
+    # generated once for all the xdist workers (under their common temporary folder), then copied: each
+    # worker's tests may rewrite their copy
+    base = tmp_path_factory.getbasetemp()
+    shared = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "small_dataset"
+    with FileLock(str(shared) + ".lock"):
+        if not (shared / "summary.json").exists():
+            summary = generate(shared / "root", 2, seed=1, workers=1, cfg=DatagenConfig(candidates=6))
+            (shared / "summary.json").write_text(json.dumps(summary))
     out = tmp_path_factory.mktemp("datagen")
-    summary = generate(out, 2, seed=1, workers=1, cfg=DatagenConfig(candidates=6))
-    return out, summary
+    shutil.copytree(shared / "root", out, dirs_exist_ok=True)
+    return out, json.loads((shared / "summary.json").read_text())

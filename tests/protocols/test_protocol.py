@@ -6,7 +6,6 @@ trial's outcome, exit 3."""
 import csv
 import json
 import subprocess
-from dataclasses import replace
 
 import pytest
 from conftest import targo
@@ -86,12 +85,10 @@ def test_a_row_that_cannot_be_written_tells_the_outcome(tmp_path):
 
     logs = tmp_path / "logs"
     args = ["--logs", logs, "--trials", "1", "--protocol", "p", "--no-record", "--planner", "antipodal"]
-    first = targo("run-trial", *args, "--seed", "2", cwd=tmp_path)
-    assert first.returncode == 0, first.stderr
-    tracker = tracker_module.Tracker(logs / "p")
-    (row,) = tracker.rows()
-    for i in range(2, 300):  # a file larger than any other the trial writes (the sim's URDF copies)
-        tracker.append(replace(row, trial_id=f"p-{i:04d}", seed=1000 + i))
+    tracker = tracker_module.Tracker(logs / "p").open()
+    objects = list(catalog())
+    for i in range(1, 300):  # a file larger than any other the trial writes (the sim's URDF copies)
+        tracker.append(tracker_module.TrialRow(trial_id=f"p-{i:04d}", outcome="success", seed=i, objects=objects))
     size = tracker.path.stat().st_size
 
     def limit():  # CPython ignores SIGXFSZ: a write past the limit fails with EFBIG

@@ -138,7 +138,8 @@ def test_killed_trial_process_keeps_earlier_rows_and_resumes(tmp_path):
     assert rows2[-1]["trial_id"] == f"crash-{len(rows) + 1:04d}" and len(rows2) == len(rows) + 1
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+# SIGTERM goes through the same handler as SIGINT: its real process is in the slow suite
+@pytest.mark.parametrize("sig", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)])
 def test_interrupted_trial_is_recorded_as_aborted(tmp_path, sig):
     """Ctrl-C (or SIGTERM) mid-trial: the arm stops, the trial gets an `aborted` row and a finished recording,
     and the command exits non-zero."""
@@ -447,7 +448,7 @@ def test_a_trial_id_whose_recording_exists_is_never_handed_out(tmp_path):
     assert t.next_trial_id("p", rec) == "p-0003"
 
 
-@pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
+@pytest.mark.parametrize("sig, code", [("SIGINT", 130), pytest.param("SIGTERM", 143, marks=pytest.mark.slow)])
 def test_an_interrupt_while_open3d_loads_exits_with_the_signals_code(tmp_path, sig, code):
     """Open3D interrupted halfway through its import reports leaks at shutdown and turned the exit into 1; the
     heavy libraries now load whole before the first trial, an interrupt waiting until they have."""
@@ -481,22 +482,23 @@ def test_an_interrupt_while_open3d_loads_exits_with_the_signals_code(tmp_path, s
 
 
 @pytest.mark.parametrize(
-    "make, what, left",
-    [
-        (lambda d: make_fifo(d / "trials.csv"), "the trials file", "is a FIFO, not a file"),
-        (lambda d: (d / ".lock").mkdir(parents=True), "the protocol's lock file", "is a folder, not a file"),
+    "make, what, left, timeout",
+    [  # only a FIFO could hang the command: that case runs in a process with a timeout
+        (lambda d: make_fifo(d / "trials.csv"), "the trials file", "is a FIFO, not a file", 120),
+        (lambda d: (d / ".lock").mkdir(parents=True), "the protocol's lock file", "is a folder, not a file", None),
         (
             lambda d: (d.mkdir(parents=True), (d / "recordings").write_text("x")),
             "the recordings folder",
             "exists and is not a folder",
+            None,
         ),
     ],
 )
-def test_special_files_in_a_protocol_folder_are_one_line_before_anything_is_made(tmp_path, make, what, left):
+def test_special_files_in_a_protocol_folder_are_one_line_before_anything_is_made(tmp_path, make, what, left, timeout):
     d = tmp_path / "logs" / "p"
     make(d)
     before = sorted(os.listdir(d))
-    p = targo("run-trial", "--logs", tmp_path / "logs", "--protocol", "p", "--planner", "antipodal", timeout=120)
+    p = targo("run-trial", "--logs", tmp_path / "logs", "--protocol", "p", "--planner", "antipodal", timeout=timeout)
     assert p.returncode == 2, p.stderr
     (line,) = p.stderr.strip().splitlines()[-1:]
     assert line.startswith(f"targo: error: {what} ") and line.endswith(left), line
