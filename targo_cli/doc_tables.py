@@ -27,6 +27,7 @@ from targo.result_tables import (
     calibration_markdown,
     completion_markdown,
     depth_noise_markdown,
+    findings_markdown,
     fuzz_markdown,
     labeller_markdown,
     latency_markdown,
@@ -126,6 +127,8 @@ TABLES: dict[str, Callable[[], str]] = {
     "protocol-50-paired": paired_markdown("sim_protocol_50_0.3m_2026-12-24_giga-vgn-seed-5.json", pairs=False),
     "readme-balanced": balanced_markdown("offline_balanced_per-bin-50_2026-12-24_giga-vgn-seed-5.json"),
     "readme-protocol-50": protocol50_markdown("sim_protocol_50_0.3m_2026-12-24_giga-vgn-seed-5.json"),
+    "readme-balanced-findings": findings_markdown("offline_balanced_per-bin-50_2026-12-24_giga-vgn-seed-5.json"),
+    "readme-protocol-50-findings": findings_markdown("sim_protocol_50_0.3m_2026-12-24_giga-vgn-seed-5.json"),
     "protocol-0.7m-ur5e": protocol_markdown(
         "sim_protocol_30_0.7m_ur5e_2026-12-25.json", "sim_protocol_30_0.7m_panda_targo-net_2026-12-25.json"
     ),

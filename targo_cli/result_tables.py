@@ -162,6 +162,49 @@ def protocol50_markdown(result: str) -> Callable[[], str]:
     return make
 
 
+def _names(names: list[str]) -> str:
+    """A list in prose: "a", "a and b", "a, b and c"."""
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+
+
+def _verdicts(against: dict, level: str) -> dict[str, list[str]]:
+    """The planners TARGO-Net beats, trails and is not separated from at `level` (McNemar p < 0.05)."""
+    out: dict[str, list[str]] = {"ahead": [], "behind": [], "level": []}
+    for name, row in against.items():
+        c = row[level]
+        key = "level" if c["mcnemar_p"] >= 0.05 else "ahead" if c["difference"] > 0 else "behind"
+        out[key].append(f"{NAMES.get(name, name)} ({points(c['difference'])}, p = {p_value(c['mcnemar_p'])})")
+    return out
+
+
+def _cases(doc: dict) -> str:
+    """How many cases a planner met in a benchmark's or a protocol's result file, with their name."""
+    if "trials_per_level" in doc:
+        return f"{3 * doc['trials_per_level']} trials"
+    return f"{next(iter(doc['planners'].values()))['all']['trials']} targets"
+
+
+def findings_markdown(result: str) -> Callable[[], str]:
+    """What a result file's paired comparisons say, in a sentence per level where they separate anything:
+    which planners TARGO-Net is ahead of or behind with p < 0.05, and which it is not separated from."""
+
+    def make() -> str:
+        doc = _read(result)
+        against, all_label = doc["comparisons"]["against"], f"Over all {_cases(doc)}"
+        sentences = []
+        for level, label in (("hard", "At hard"), ("all", all_label), ("medium", "At medium"), ("easy", "At easy")):
+            v = _verdicts(against, level)
+            parts = [f"ahead of {_names(v['ahead'])}"] if v["ahead"] else []
+            parts += [f"behind {_names(v['behind'])}"] if v["behind"] else []
+            if not parts and level not in ("hard", "all"):
+                continue
+            parts += [f"not separated from {_names(v['level'])}"] if v["level"] else []
+            sentences.append(f"{label} TARGO-Net is " + "; ".join(parts) + ".")
+        return " ".join(sentences) + " (TARGO-Net − planner in points, exact McNemar p; p < 0.05 separates.)\n"
+
+    return make
+
+
 NAMES = {"antipodal": "antipodal", "vgn": "VGN", "giga": "GIGA", "targo-net": "TARGO-Net lite", **BASELINE_NAMES}
 
 

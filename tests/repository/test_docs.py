@@ -1,6 +1,7 @@
 """The README and the manual: short enough to read, their links resolve, the tables that mirror the code are
 the code's, and the repository names no document a reader of it cannot open."""
 
+import json
 import re
 import subprocess
 
@@ -153,3 +154,26 @@ def test_the_readmes_layout_names_the_folders_as_they_are():
     packages = {"core", "drivers", "calibration", "protocols", "models", "targo_cli", "checkpoints", "tests"}
     assert packages <= named, packages - named
     assert all((ROOT / n).is_dir() for n in named), [n for n in named if not (ROOT / n).is_dir()]
+
+
+def test_the_findings_sentence_says_what_the_paired_comparisons_separate(tmp_path, monkeypatch):
+    """The README's findings are written from the comparisons: p < 0.05 ahead or behind by the sign of the
+    difference, the rest not separated; a level where nothing separates is left out, hard and overall never."""
+    from targo import result_tables
+
+    def c(d, p):
+        return {"difference": d, "mcnemar_p": p, "difference_ci95": [d - 0.1, d + 0.1]}
+
+    against = {
+        "vgn": {"easy": c(0.1, 0.2), "medium": c(0.1, 0.3), "hard": c(0.2, 0.001), "all": c(0.1, 0.01)},
+        "giga": {"easy": c(-0.1, 0.04), "medium": c(0.0, 1.0), "hard": c(0.05, 0.5), "all": c(-0.01, 0.9)},
+    }
+    (tmp_path / "r.json").write_text(json.dumps({"trials_per_level": 20, "comparisons": {"against": against}}))
+    monkeypatch.setattr(result_tables, "RESULTS", tmp_path)
+    text = result_tables.findings_markdown("r.json")()
+    assert text.startswith(
+        "At hard TARGO-Net is ahead of VGN (+20.0, p = 0.001); not separated from GIGA (+5.0, p = 0.5). "
+        "Over all 60 trials TARGO-Net is ahead of VGN (+10.0, p = 0.01); not separated from GIGA (−1.0, p = 0.9). "
+        "At easy TARGO-Net is behind GIGA (−10.0, p = 0.04); not separated from VGN (+10.0, p = 0.2)."
+    ), text
+    assert "At medium" not in text
