@@ -75,6 +75,15 @@ def _file_sha256(path: str | Path | None) -> str | None:
     return None if path is None else file_sha256(Path(path))
 
 
+def _key(a, cmd: list[str], planner: str) -> dict:
+    """What a finished run must share with this one to be kept: the command's options, the set and the weights
+    by their contents (wherever the checkout and the files lie), so a new round's file runs again."""
+    given = [c.split("=", 1)[1] for c in a.checkpoint if c.split("=", 1)[0] == planner]
+    options = [x for x in cmd[3:] if x not in (str(a.set), "--checkpoint", *(f"{planner}={f}" for f in given))]
+    weights = _file_sha256(given[0] if given else default_checkpoint(planner))
+    return {"cmd": options, "set": _file_sha256(a.set), "weights": weights}
+
+
 def _benchmark(a, level: str, sigma: float, out: Path) -> dict:
     """One noise level: each planner's run in its own folder (a finished one is kept, so a long comparison is
     taken up planner by planner), merged into the level's result on the same cases."""
@@ -87,17 +96,14 @@ def _benchmark(a, level: str, sigma: float, out: Path) -> dict:
         cmd += ["--out", str(done.parent), "--json", "--threads", "1", "--planner", planner]
         given = [c.split("=", 1)[1] for c in a.checkpoint if c.split("=", 1)[0] == planner]
         cmd += [x for f in given for x in ("--checkpoint", f"{planner}={f}")]
-        # a finished run is kept only for the same set, noise and weights (a new round's file runs again)
-        key = {"cmd": cmd[3:], "weights": _file_sha256(given[0] if given else default_checkpoint(planner))}
         key_file = done.with_name("run.json")
-        if not (done.exists() and key_file.exists() and json.loads(key_file.read_text()) == key):
-            if not a.set.exists():  # drawn by the first run, met again by every other
-                cmd += ["--per-bin", str(a.per_bin)]
-            if a.ray:
-                cmd += ["--ray", a.ray, "--workers", str(a.workers)]
+        if not (done.exists() and key_file.exists() and json.loads(key_file.read_text()) == _key(a, cmd, planner)):
+            # the set is drawn by the first run and met again by every other; how the run is spread is no key
+            draw = [] if a.set.exists() else ["--per-bin", str(a.per_bin)]
+            spread = ["--ray", a.ray, "--workers", str(a.workers)] if a.ray else []
             done.unlink(missing_ok=True)
-            subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-            key_file.write_text(json.dumps(key, indent=1) + "\n")
+            subprocess.run(cmd + draw + spread, check=True, stdout=subprocess.DEVNULL)
+            key_file.write_text(json.dumps(_key(a, cmd, planner), indent=1) + "\n")
         runs.append(json.loads(done.read_text()))
     merged = merge_results(runs, "targo-net" if "targo-net" in a.planner else None)
     (out / level / "benchmark.json").write_text(json.dumps(merged, indent=1) + "\n")

@@ -2,6 +2,7 @@
 
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -273,6 +274,34 @@ def test_the_paper_comparison_reads_each_planner_s_decline():
     got = declines({"planners": {"a": table(0.9, 0.6), "b": table(0.8, None)}})
     assert got["a"] == {"first_bin": 0.9, "last_bin": 0.6, "decline_points": 30.0}
     assert got["b"]["decline_points"] is None
+
+
+def test_a_finished_comparison_run_is_known_by_its_set_and_weights_not_their_paths(tmp_path):
+    """paper_comparison.py keeps a planner's run when its options, its set and its weights are the same by
+    content: the same files from another checkout or folder keep it; another weights file or noise does not."""
+    import argparse
+    import shutil
+    import sys
+
+    sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
+    from paper_comparison import SET, _key
+
+    def key(set_path: Path, checkpoint: list[str], noise: str = "0.002") -> dict:
+        a = argparse.Namespace(set=set_path, checkpoint=checkpoint)
+        cmd = [sys.executable, "-m", "targo", "benchmark", "--set", str(set_path), "--depth-noise", noise]
+        cmd += ["--out", "o/vgn", "--planner", "vgn", *(x for c in checkpoint for x in ("--checkpoint", c))]
+        return _key(a, cmd, "vgn")
+
+    moved = tmp_path / "elsewhere" / SET.name
+    moved.parent.mkdir()
+    shutil.copy(SET, moved)
+    shipped = REPO_ROOT / "checkpoints" / "vgn.pt"
+    shutil.copy(shipped, tmp_path / "vgn.pt")
+    base = key(SET, [])
+    assert base["weights"] and base["set"]
+    assert key(moved, []) == base == key(SET, [f"vgn={tmp_path / 'vgn.pt'}"])
+    other = REPO_ROOT / "checkpoints" / "giga.pt"
+    assert key(SET, [f"vgn={other}"]) != base and key(SET, [], "0.005") != base
 
 
 def test_a_protocol_run_is_kept_only_when_finished_with_the_same_weights(tmp_path):
