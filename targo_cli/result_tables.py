@@ -542,3 +542,79 @@ def fuzz_markdown(result: str) -> Callable[[], str]:
         return "\n".join(lines) + "\n"
 
     return make
+
+
+PAPER_NETWORKS = ("vgn", "giga", "giga-hr", "edge-grasp", "vn-edge-grasp", "targo-net")  # the paper's figure
+NO_COMPLETION = ("vgn", "giga-aff", "edge-grasp", "vn-edge-grasp")  # beside w/o SC: no completion either
+
+
+def _declines(level: dict, names: tuple[str, ...]) -> dict[str, float]:
+    """The decline from the first to the last bin, in points, of those of `names` the level ran."""
+    d = level["declines"]
+    return {n: d[n]["decline_points"] for n in names if n in d and d[n]["decline_points"] is not None}
+
+
+def _decline_findings(level: dict) -> list[tuple[str, bool]]:
+    """The paper's three findings on the declines: (what this level measured, whether it agrees)."""
+    d = _declines(level, PAPER_NETWORKS)
+    text = ", ".join(f"{NAMES.get(n, n)} {v:.0f}" for n, v in sorted(d.items(), key=lambda kv: -kv[1]))
+    edges = [d[n] for n in ("edge-grasp", "vn-edge-grasp") if n in d]
+    grids = [d[n] for n in ("vgn", "giga", "giga-hr") if n in d]
+    others = [v for n, v in d.items() if n not in ("edge-grasp", "vn-edge-grasp")]
+    baselines = [v for n, v in d.items() if n != "targo-net"]
+    steepest = bool(edges and others) and min(edges) > max(others)
+    flattest = "targo-net" in d and bool(baselines) and d["targo-net"] < min(baselines)
+    between = bool(grids and edges) and "targo-net" in d and d["targo-net"] < min(grids) <= max(grids) < min(edges)
+    return [
+        (text, bool(baselines) and min(baselines) > 0),
+        (f"the edge networks {', '.join(f'{v:.0f}' for v in edges) or 'not run'}", steepest),
+        (f"VGN and the GIGAs {', '.join(f'{v:.0f}' for v in grids) or 'not run'}", between),
+        (f"TARGO-Net {d['targo-net']:.0f}" if "targo-net" in d else "TARGO-Net not run", flattest),
+    ]
+
+
+def _against(level: dict, name: str) -> tuple[str, bool]:
+    """TARGO-Net against `name` over all the cases and at hard: (the figures, ahead with p < 0.05 overall)."""
+    row = (level.get("comparisons") or {}).get("against", {}).get(name)
+    if not row:
+        return f"{NAMES.get(name, name)} not run", False
+    c, h = row["all"], row["hard"]
+    text = f"{points(c['difference'])}, p = {p_value(c['mcnemar_p'])} (hard {points(h['difference'])}, p = {p_value(h['mcnemar_p'])})"
+    return text, c["difference"] > 0 and c["mcnemar_p"] < 0.05
+
+
+def _no_sc_finding(level: dict) -> tuple[str, bool]:
+    """TARGO-Net w/o SC's GSR over all cases against the other networks without completion."""
+    gsr = {n: level["all"][n]["gsr"] for n in ("targo-net-no-sc", *NO_COMPLETION) if n in level["all"]}
+    if "targo-net-no-sc" not in gsr or len(gsr) < 2:
+        return "not run", False
+    text = ", ".join(f"{NAMES.get(n, n)} {100 * g:.1f}%" for n, g in sorted(gsr.items(), key=lambda kv: -kv[1]))
+    return text, gsr["targo-net-no-sc"] > max(g for n, g in gsr.items() if n != "targo-net-no-sc")
+
+
+PAPER_FINDINGS = (
+    "Every baseline declines from bin [0, 0.1) to [0.8, 0.9) (points)",
+    "EdgeGraspNet and VN-EdgeGraspNet decline the most, up to 30 points (no scene context)",
+    "VGN, GIGA and GIGA-HR about 20: between the edge networks and TARGO-Net",
+    "TARGO-Net declines the least, 7 points",
+    "TARGO-Net ahead of GIGA (TARGO-Net − GIGA)",
+    "TARGO-Net w/o SC the best model without shape completion under depth noise (GSR, all cases)",
+)
+
+
+def paper_findings_markdown(result: str) -> Callable[[], str]:
+    """The paper's findings one by one, against a `benchmarks/paper_comparison.py` result at each depth noise:
+    what was measured and whether it agrees (the sign of a decline, an order, a paired p < 0.05)."""
+
+    def make() -> str:
+        doc = _read(result)
+        levels = [lv for lv in ("sigma_2mm", "sigma_5mm") if lv in doc]
+        found = {lv: [*_decline_findings(doc[lv]), _against(doc[lv], "giga"), _no_sc_finding(doc[lv])] for lv in levels}
+        head = [f"σ {lv[6]} mm" for lv in levels]
+        lines = ["| the paper | " + " | ".join(head) + " |", "|---" * (len(levels) + 1) + "|"]
+        for i, finding in enumerate(PAPER_FINDINGS):
+            cells = [f"{'yes' if found[lv][i][1] else '**no**'}: {found[lv][i][0]}" for lv in levels]
+            lines.append("| " + " | ".join([finding, *cells]) + " |")
+        return "\n".join(lines) + "\n"
+
+    return make

@@ -177,3 +177,38 @@ def test_the_findings_sentence_says_what_the_paired_comparisons_separate(tmp_pat
         "At easy TARGO-Net is behind GIGA (−10.0, p = 0.04); not separated from VGN (+10.0, p = 0.2)."
     ), text
     assert "At medium" not in text
+
+
+def test_the_paper_findings_are_read_from_the_comparison_one_by_one(tmp_path, monkeypatch):
+    """docs/benchmark.md's finding-by-finding table: each of the paper's findings agrees or not by the
+    measured declines, GSRs and paired comparisons, per depth noise."""
+    from targo import result_tables
+
+    def level(declines: dict, gsr: dict, giga: tuple) -> dict:
+        c = {"difference": giga[0], "mcnemar_p": giga[1], "difference_ci95": [0, 0]}
+        return {
+            "declines": {n: {"decline_points": v} for n, v in declines.items()},
+            "all": {n: {"gsr": g} for n, g in gsr.items()},
+            "comparisons": {"against": {"giga": {"all": c, "hard": c}}},
+        }
+
+    as_paper = {"edge-grasp": 30, "vn-edge-grasp": 28, "vgn": 20, "giga": 18, "giga-hr": 21, "targo-net": 7}
+    not_paper = {**as_paper, "edge-grasp": 15, "targo-net": 19}
+    gsr = {"targo-net-no-sc": 0.6, "vgn": 0.5, "edge-grasp": 0.4, "targo-net": 0.7}
+    doc = {
+        "sigma_2mm": level(as_paper, gsr, (0.1, 0.001)),
+        "sigma_5mm": level(not_paper, {**gsr, "vgn": 0.65}, (0.02, 0.3)),
+    }
+    (tmp_path / "p.json").write_text(json.dumps(doc))
+    monkeypatch.setattr(result_tables, "RESULTS", tmp_path)
+    rows = result_tables.paper_findings_markdown("p.json")().splitlines()[2:]
+    verdicts = [[cell.split(":")[0].strip() for cell in row.split(" | ")[1:]] for row in rows]
+    assert verdicts == [
+        ["yes", "yes"],
+        ["yes", "**no**"],  # EdgeGraspNet's 15 below VGN's 20
+        ["yes", "**no**"],  # TARGO-Net's 19 above GIGA's 18
+        ["yes", "**no**"],
+        ["yes", "**no**"],  # +2 points, p = 0.3
+        ["yes", "**no**"],  # VGN's 65% above w/o SC's 60%
+    ]
+    assert "EdgeGraspNet 30" in rows[0] and "TARGO-Net 7" in rows[3]
