@@ -15,6 +15,8 @@
 # targo-net-no-sc giga giga-hr vgn edge-grasp vn-edge-grasp targo-net-faithful; QUEUES (default 2) trainings
 # run side by side, each taking the next network not yet taken when its last one ends, THREADS (default 1)
 # torch threads each.
+# The faithful TARGO-Net's grasp network trains FAITHFUL_EPOCHS (default 4) epochs of FAITHFUL_STEPS (500) steps,
+# each validated: at about 18 s a step beside another training, a whole pass would take 17 hours.
 # TRAIN_OPTS (split on spaces) go last to every `targo train`, e.g. "--max-steps 1" for a rehearsal. OUT gets <name>.pt, its logs, metrics and resume file.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -72,7 +74,10 @@ one() {  # one network of the round
         rm -f "$OUT/$name.partial.pt"
         touch "$OUT/$name.completion.done"
       fi
-      train "$name" --model targo-net --config faithful --data "$SLIM" ;;
+      # as far as the CPU allows: short epochs (FAITHFUL_STEPS steps each), each validated, so its curve
+      # stands beside lite's whenever it stops (the last --epochs given wins)
+      train "$name" --model targo-net --config faithful --data "$SLIM" --epochs "${FAITHFUL_EPOCHS:-4}" \
+        --max-steps "${FAITHFUL_STEPS:-500}" ;;
     *) echo "unknown network $name" >&2; return 2 ;;
   esac
 }
