@@ -618,3 +618,39 @@ def paper_findings_markdown(result: str) -> Callable[[], str]:
         return "\n".join(lines) + "\n"
 
     return make
+
+
+PROTOCOL_AIM = {"easy": 48, "medium": 42, "hard": 35}  # TARGO-Net's successes of 50 per level aimed at
+
+
+def comparison_aims_markdown(result: str) -> Callable[[], str]:
+    """The comparison's aims against a `paper_comparison.py` result: TARGO-Net ahead of every baseline at hard
+    with paired p < 0.05 at each depth noise, and its successes per level in the sim protocol."""
+
+    def make() -> str:
+        doc = _read(result)
+        lines = ["| aim | measured | met |", "|---|---|---|"]
+        for lv in ("sigma_2mm", "sigma_5mm"):
+            against = ((doc.get(lv) or {}).get("comparisons") or {}).get("against", {})
+            if not against:
+                continue
+            hard = {n: row["hard"] for n, row in against.items() if n != "targo-net-no-sc"}
+            text = ", ".join(
+                f"{NAMES.get(n, n)} {points(c['difference'])} (p = {p_value(c['mcnemar_p'])})" for n, c in hard.items()
+            )
+            met = all(c["difference"] > 0 and c["mcnemar_p"] < 0.05 for c in hard.values())
+            lines.append(
+                f"| TARGO-Net ahead of every baseline at hard, σ {lv[6]} mm, p < 0.05 | {text} | {'yes' if met else '**no**'} |"
+            )
+        levels = ((doc.get("protocol") or {}).get("planners") or {}).get("targo-net")
+        if levels:
+            got = [levels[lv]["successes"] for lv in PROTOCOL_AIM]
+            aim = "/".join(str(v) for v in PROTOCOL_AIM.values())
+            met = all(g >= a for g, a in zip(got, PROTOCOL_AIM.values()))
+            measured = "/".join(str(g) for g in got)
+            lines.append(
+                f"| TARGO-Net in the sim protocol at least {aim} of 50 | {measured} | {'yes' if met else '**no**'} |"
+            )
+        return "\n".join(lines) + "\n"
+
+    return make

@@ -212,3 +212,24 @@ def test_the_paper_findings_are_read_from_the_comparison_one_by_one(tmp_path, mo
         ["yes", "**no**"],  # VGN's 65% above w/o SC's 60%
     ]
     assert "EdgeGraspNet 30" in rows[0] and "TARGO-Net 7" in rows[3]
+
+
+def test_the_comparison_s_aims_are_met_only_when_every_baseline_is_behind_at_hard(tmp_path, monkeypatch):
+    from targo import result_tables
+
+    def c(d, p):
+        return {"difference": d, "mcnemar_p": p, "difference_ci95": [0, 0]}
+
+    ahead = {"vgn": {"hard": c(0.2, 0.001)}, "giga": {"hard": c(0.1, 0.01)}, "targo-net-no-sc": {"hard": c(0, 1)}}
+    doc = {
+        "sigma_2mm": {"comparisons": {"against": ahead}},
+        "sigma_5mm": {"comparisons": {"against": {**ahead, "giga": {"hard": c(0.1, 0.2)}}}},
+        "protocol": {
+            "planners": {"targo-net": {lv: {"successes": s} for lv, s in zip(("easy", "medium", "hard"), (49, 42, 30))}}
+        },
+    }
+    (tmp_path / "p.json").write_text(json.dumps(doc))
+    monkeypatch.setattr(result_tables, "RESULTS", tmp_path)
+    rows = result_tables.comparison_aims_markdown("p.json")().splitlines()[2:]
+    assert [r.rsplit("|", 2)[-2].strip() for r in rows] == ["yes", "**no**", "**no**"]  # GIGA p = 0.2; hard 30 < 35
+    assert "w/o SC" not in rows[0] and "| 49/42/30 |" in rows[2]
