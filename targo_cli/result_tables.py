@@ -654,3 +654,39 @@ def comparison_aims_markdown(result: str) -> Callable[[], str]:
         return "\n".join(lines) + "\n"
 
     return make
+
+
+ROUND_ORDER = ("targo-net-lite", "targo-net-no-sc", "giga", "vgn", "giga-hr", "edge-grasp", "vn-edge-grasp",
+               "targo-net-faithful")  # fmt: skip
+ROUND_NAMES = {**NAMES, "targo-net-lite": "TARGO-Net lite", "targo-net-faithful": "TARGO-Net, the paper's sizes"}
+
+
+def round_markdown(folder: str) -> Callable[[], str]:
+    """The comparison round's networks from their metrics files (copied into `folder` of the results when a
+    pass ends): the start's and each epoch's validation GSR and loss, and whether an epoch beat the start
+    (the file `scripts/ship_round.py` ships)."""
+
+    def make() -> str:
+        import csv
+
+        lines = [
+            "| network | start: val GSR, loss | each epoch: steps, val GSR, loss | beat its start |",
+            "|---|---|---|---|",
+        ]
+        for name in ROUND_ORDER:
+            path = RESULTS / folder / f"{name}.grasp.metrics.csv"
+            if not path.exists():
+                continue
+            rows = list(csv.DictReader(path.open(newline="")))
+
+            def gsr(r: dict) -> str:
+                n = int(r["val_cases"])
+                return f"{round(float(r['val_gsr']) * n)}/{n} ({100 * float(r['val_gsr']):.1f}%), {float(r['val_loss']):.3f}"
+
+            epochs = "; ".join(f"{r['epoch']}: {int(r['steps']):,} steps, {gsr(r)}" for r in rows[1:]) or "—"
+            best = max(rows, key=lambda r: float(r["val_gsr"]))
+            beat = "yes" if rows[1:] and float(best["val_gsr"]) > float(rows[0]["val_gsr"]) else "no"
+            lines.append(f"| {ROUND_NAMES.get(name, name)} | {gsr(rows[0])} | {epochs} | {beat} |")
+        return "\n".join(lines) + "\n"
+
+    return make

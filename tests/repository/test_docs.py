@@ -233,3 +233,22 @@ def test_the_comparison_s_aims_are_met_only_when_every_baseline_is_behind_at_har
     rows = result_tables.comparison_aims_markdown("p.json")().splitlines()[2:]
     assert [r.rsplit("|", 2)[-2].strip() for r in rows] == ["yes", "**no**", "**no**"]  # GIGA p = 0.2; hard 30 < 35
     assert "w/o SC" not in rows[0] and "| 49/42/30 |" in rows[2]
+
+
+def test_the_round_table_says_which_pass_beat_its_start(tmp_path, monkeypatch):
+    from targo import result_tables
+
+    head = "epoch,steps,labels,labels_per_s,train_loss,val_loss,val_accuracy,val_balanced_accuracy,val_gsr,val_cases,seconds\n"
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "vgn.grasp.metrics.csv").write_text(
+        head + "0,0,0,,,0.3,0,0,0.5,300,1\n1,10,5,1,0.2,0.25,0,0,0.6,300,2\n"
+    )
+    (tmp_path / "r" / "giga.grasp.metrics.csv").write_text(
+        head + "0,0,0,,,0.3,0,0,0.5,300,1\n1,10,5,1,0.2,0.2,0,0,0.5,300,2\n"
+    )
+    (tmp_path / "r" / "giga-hr.grasp.metrics.csv").write_text(head + "0,0,0,,,0.3,0,0,0.5,300,1\n")
+    monkeypatch.setattr(result_tables, "RESULTS", tmp_path)
+    rows = result_tables.round_markdown("r")().splitlines()[2:]
+    assert [r.split(" | ")[0] for r in rows] == ["| GIGA", "| VGN", "| GIGA-HR"]  # the round's order
+    assert [r.rsplit("|", 2)[-2].strip() for r in rows] == ["no", "yes", "no"]  # a tie is no; no epoch is no
+    assert "1: 10 steps, 180/300 (60.0%), 0.250" in rows[1] and "| — |" in rows[2]
