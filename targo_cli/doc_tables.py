@@ -181,7 +181,9 @@ TABLES: dict[str, Callable[[], str]] = {
     "occlusion-estimate": occlusion_markdown("occlusion_estimate_200_2026-12-25.json"),
     "planning-latency": latency_markdown("planning_latency_2026-12-25.json"),
     "comparison-round": round_markdown("comparison_round_seed-6"),
-    "suite-time": suite_markdown("suite_time_2026-12-25.json"),
+    "suite-time": suite_markdown(
+        "suite_time_2026-12-25_de3be7a_run-1.json", "suite_time_2026-12-25_de3be7a_run-2.json"
+    ),
     "slow-suite": slow_suite_markdown("slow_suite_2026-12-25.json"),
     "fuzz-counts": fuzz_markdown("slow_suite_2026-12-25.json"),
     "trial-stages": stages_markdown("trial_stages_hard_targo-net_2026-12-25.json"),

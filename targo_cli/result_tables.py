@@ -479,17 +479,28 @@ def occlusion_markdown(result: str) -> Callable[[], str]:
     return make
 
 
-def suite_markdown(result: str) -> Callable[[], str]:
-    """A `benchmarks/suite_time.py` result as the README's sentence on how long CI takes."""
+def suite_markdown(*results: str) -> Callable[[], str]:
+    """`benchmarks/suite_time.py` results of one commit as the README's sentence on how long CI takes: every
+    run's time with the load it started at (the machine's other work makes the spread)."""
 
     def make() -> str:
-        doc = _read(result)
-        met = "met" if doc["pytest_s"] <= 300 else "not met"
+        docs = [_read(r) for r in results]
+        first = docs[0]
+        if any(d["commit"] != first["commit"] or d["tests"] != first["tests"] for d in docs):
+            raise ValueError("suite_markdown: the runs are of different commits or test counts")
+
+        def listed(items: list[str]) -> str:
+            return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+        met = [d["pytest_s"] <= 300 for d in docs]
+        verdict = "met" if all(met) else "not met" if not any(met) else f"met in {sum(met)} of the {len(docs)} runs"
+        runs = "a fresh clone" if len(docs) == 1 else f"{len(docs)} fresh clones"
         return (
-            f"On a fresh clone of commit {doc['commit'][:7]} ({doc['date']}, {doc['cpu_count']} cores, load "
-            f"average {doc['load_average_at_start']} at the start), `make test` ran its {doc['tests']} tests in "
-            f"{_clock(doc['pytest_s'])} (the aim: at most 5 minutes, {met} there) and the whole `bash .ci/run`, "
-            f"with the install, took {_clock(doc['ci_s'])}\n"
+            f"On {runs} of commit {first['commit'][:7]} ({first['date']}, {first['cpu_count']} cores, load average "
+            f"{listed([str(d['load_average_at_start']) for d in docs])} at the start), `make test` ran its "
+            f"{first['tests']} tests in {listed([_clock(d['pytest_s']) for d in docs])} (the aim: at most 5 "
+            f"minutes, {verdict}) and the whole `bash .ci/run`, with the install, took "
+            f"{listed([_clock(d['ci_s']) for d in docs])}\n"
         )
 
     return make

@@ -5,6 +5,7 @@ import json
 import re
 import subprocess
 
+import pytest
 from conftest import REPO as REPO_ROOT
 
 from targo import doc_tables
@@ -252,3 +253,23 @@ def test_the_round_table_says_which_pass_beat_its_start(tmp_path, monkeypatch):
     assert [r.split(" | ")[0] for r in rows] == ["| GIGA", "| VGN", "| GIGA-HR"]  # the round's order
     assert [r.rsplit("|", 2)[-2].strip() for r in rows] == ["no", "yes", "no"]  # a tie is no; no epoch is no
     assert "1: 10 steps, 180/300 (60.0%), 0.250" in rows[1] and "| — |" in rows[2]
+
+
+def test_the_suite_sentence_gives_every_run_and_whether_each_met_the_aim(tmp_path, monkeypatch):
+    from targo import result_tables
+
+    run = {"commit": "abcdef0123", "date": "2026-01-01", "cpu_count": 2, "tests": 10, "ci_s": 400.0}
+    (tmp_path / "a.json").write_text(json.dumps({**run, "pytest_s": 290.0, "load_average_at_start": 1.0}))
+    (tmp_path / "b.json").write_text(json.dumps({**run, "pytest_s": 310.0, "load_average_at_start": 3.0}))
+    (tmp_path / "c.json").write_text(
+        json.dumps({**run, "commit": "0000000", "pytest_s": 1, "load_average_at_start": 0})
+    )
+    monkeypatch.setattr(result_tables, "RESULTS", tmp_path)
+    text = result_tables.suite_markdown("a.json", "b.json")()
+    assert (
+        "2 fresh clones of commit abcdef0" in text
+        and "in 4:50 and 5:10 (the aim: at most 5 minutes, met in 1 of" in text
+    )
+    assert "met)" in result_tables.suite_markdown("a.json")() and "not met)" in result_tables.suite_markdown("b.json")()
+    with pytest.raises(ValueError):
+        result_tables.suite_markdown("a.json", "c.json")()
