@@ -566,7 +566,7 @@ def _declines(level: dict, names: tuple[str, ...]) -> dict[str, float]:
 
 
 def _decline_findings(level: dict) -> list[tuple[str, bool]]:
-    """The paper's three findings on the declines: (what this level measured, whether it agrees)."""
+    """The paper's four findings on the declines: (what this level measured, whether it agrees)."""
     d = _declines(level, PAPER_NETWORKS)
     text = ", ".join(f"{NAMES.get(n, n)} {v:.0f}" for n, v in sorted(d.items(), key=lambda kv: -kv[1]))
     edges = [d[n] for n in ("edge-grasp", "vn-edge-grasp") if n in d]

@@ -171,7 +171,8 @@ def small_dataset(tmp_path_factory):
     base = tmp_path_factory.getbasetemp()
     shared = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "small_dataset"
     with FileLock(str(shared) + ".lock"):
-        if not (shared / "summary.json").exists():
+        if not (shared / "summary.json").exists():  # a failed try leaves nothing another worker would take
+            shutil.rmtree(shared, ignore_errors=True)
             summary = generate(shared / "root", 2, seed=1, workers=1, cfg=DatagenConfig(candidates=6))
             (shared / "summary.json").write_text(json.dumps(summary))
     out = tmp_path_factory.mktemp("datagen")
