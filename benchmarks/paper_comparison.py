@@ -75,10 +75,15 @@ def _file_sha256(path: str | Path | None) -> str | None:
     return None if path is None else file_sha256(Path(path))
 
 
+def _given(a, planner: str) -> list[str]:
+    """The weights files --checkpoint names for `planner`."""
+    return [c.split("=", 1)[1] for c in a.checkpoint if c.split("=", 1)[0] == planner]
+
+
 def _key(a, cmd: list[str], planner: str) -> dict:
     """What a finished run must share with this one to be kept: the command's options, the set and the weights
     by their contents (wherever the checkout and the files lie), so a new round's file runs again."""
-    given = [c.split("=", 1)[1] for c in a.checkpoint if c.split("=", 1)[0] == planner]
+    given = _given(a, planner)
     options = [x for x in cmd[3:] if x not in (str(a.set), "--checkpoint", *(f"{planner}={f}" for f in given))]
     weights = _file_sha256(given[0] if given else default_checkpoint(planner))
     return {"cmd": options, "set": _file_sha256(a.set), "weights": weights}
@@ -94,8 +99,7 @@ def _benchmark(a, level: str, sigma: float, out: Path) -> dict:
         done = out / level / planner / "benchmark.json"
         cmd = [sys.executable, "-m", "targo", "benchmark", "--set", str(a.set), "--depth-noise", str(sigma)]
         cmd += ["--out", str(done.parent), "--json", "--threads", "1", "--planner", planner]
-        given = [c.split("=", 1)[1] for c in a.checkpoint if c.split("=", 1)[0] == planner]
-        cmd += [x for f in given for x in ("--checkpoint", f"{planner}={f}")]
+        cmd += [x for f in _given(a, planner) for x in ("--checkpoint", f"{planner}={f}")]
         key_file = done.with_name("run.json")
         if not (done.exists() and key_file.exists() and json.loads(key_file.read_text()) == _key(a, cmd, planner)):
             # the set is drawn by the first run and met again by every other; how the run is spread is no key

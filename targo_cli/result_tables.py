@@ -489,18 +489,15 @@ def suite_markdown(*results: str) -> Callable[[], str]:
         if any(d["commit"] != first["commit"] or d["tests"] != first["tests"] for d in docs):
             raise ValueError("suite_markdown: the runs are of different commits or test counts")
 
-        def listed(items: list[str]) -> str:
-            return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
-
         met = [d["pytest_s"] <= 300 for d in docs]
         verdict = "met" if all(met) else "not met" if not any(met) else f"met in {sum(met)} of the {len(docs)} runs"
         runs = "a fresh clone" if len(docs) == 1 else f"{len(docs)} fresh clones"
         return (
             f"On {runs} of commit {first['commit'][:7]} ({first['date']}, {first['cpu_count']} cores, load average "
-            f"{listed([str(d['load_average_at_start']) for d in docs])} at the start), `make test` ran its "
-            f"{first['tests']} tests in {listed([_clock(d['pytest_s']) for d in docs])} (the aim: at most 5 "
+            f"{_names([str(d['load_average_at_start']) for d in docs])} at the start), `make test` ran its "
+            f"{first['tests']} tests in {_names([_clock(d['pytest_s']) for d in docs])} (the aim: at most 5 "
             f"minutes, {verdict}) and the whole `bash .ci/run`, with the install, took "
-            f"{listed([_clock(d['ci_s']) for d in docs])}\n"
+            f"{_names([_clock(d['ci_s']) for d in docs])}\n"
         )
 
     return make
