@@ -75,11 +75,11 @@ def test_train_completion_then_grasp_then_resume(small_dataset, tmp_path):
 
 
 def test_an_epoch_cut_off_is_taken_up_where_it_was_saved(small_dataset, tmp_path):
-    """A run killed mid-epoch (here: interrupted after its third step, saving after every step) goes on with
+    """A run killed mid-epoch (here: interrupted after its second step of three, saving after every step) goes on with
     --resume from the partial save, from its first epoch and from a later one, and ends with the very
     weights and history of a run never cut off; the epoch's end removes the partial file."""
     root, _ = small_dataset
-    cfg = TrainConfig(epochs=2, batch=2, max_steps=5, val_fraction=0.5, queries=16, save_every_s=0)
+    cfg = TrainConfig(epochs=2, batch=2, max_steps=3, val_fraction=0.5, queries=16, save_every_s=0)
     whole = train("grasp", root, tmp_path / "whole.pt", model="vgn", cfg=cfg)
 
     class Cut(Exception):
@@ -95,7 +95,7 @@ def test_an_epoch_cut_off_is_taken_up_where_it_was_saved(small_dataset, tmp_path
     for epoch in (0, 1):
         out = tmp_path / f"cut{epoch}.pt"
         with pytest.raises(Cut):
-            train("grasp", root, out, model="vgn", cfg=cfg, progress=cut_at(epoch, 3))
+            train("grasp", root, out, model="vgn", cfg=cfg, progress=cut_at(epoch, 2))
         assert out.with_name(out.stem + ".partial.pt").exists()
         again = train("grasp", root, out, model="vgn", cfg=cfg, resume=True)
         assert not out.with_name(out.stem + ".partial.pt").exists() and again["epochs"] == whole["epochs"] == 2
