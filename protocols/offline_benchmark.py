@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -559,10 +560,17 @@ def draw_benchmark_set(
 VALIDATION_SEED = 777  # scenes of training objects; the datagen runs documented in the README use other seeds
 
 
-def planner_validation(model: str, scenes: int = 24, seed: int = VALIDATION_SEED, grid: dict | None = None):
+def planner_validation(
+    model: str,
+    scenes: int = 24,
+    seed: int = VALIDATION_SEED,
+    grid: dict | None = None,
+    progress: Callable[[int, int], None] | None = None,
+):
     """The training's planner in the loop: `evaluate(net) -> {"val_gsr", "val_cases"}`, the offline GSR of a
     copy of `net` (CPU, eval mode) planning as at run time on `scenes` fixed packed scenes of training
-    objects, on the grid the checkpoint will record (`grid`: size, table_z, resolution)."""
+    objects, on the grid the checkpoint will record (`grid`: size, table_z, resolution); `progress(done,
+    scenes)` after each scene (a validation takes an hour on the round's 66 scenes)."""
 
     name = {"giga-aff": "giga"}.get(model, model)
     cls, _ = planner_class(name)
@@ -570,7 +578,8 @@ def planner_validation(model: str, scenes: int = 24, seed: int = VALIDATION_SEED
     def evaluate(net) -> dict:
         planner = cls(copy.deepcopy(net).cpu().eval(), {"model": model, **({"grid": grid} if grid else {})})
         # outcomes only: the completion metrics (half of a TARGO-Net validation's time) are not read here
-        table = run_benchmark({name: planner}, scenes, seed, objects="train", completion=False)["planners"][name]
+        run = run_benchmark({name: planner}, scenes, seed, progress, objects="train", completion=False)
+        table = run["planners"][name]
         return {"val_gsr": table["all"]["gsr"], "val_cases": table["all"]["trials"]}
 
     return evaluate

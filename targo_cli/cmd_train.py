@@ -3,17 +3,18 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from targo.choices import complete
 from targo.models.learning.dataset import read_setup
 from targo.models.learning.training import GRASP_MODELS, PRECISIONS, TrainConfig, beats, model_grid, train
+from targo.progress import tracked
 from targo.protocols.offline_benchmark import planner_validation
 
 app = typer.Typer(
@@ -41,29 +42,23 @@ DeviceOpt = Annotated[
 def _run(
     kind: str, data: Path, out: Path, model: str, config: str, cfg: TrainConfig, resume: bool, threads: int, **more
 ) -> None:
-    """A training with a progress line and an epoch's row of JSON each; `more`: validation_scenes, init."""
+    """A training with a progress line (its step, loss and validation scene; a line per 30 s off a terminal)
+    and an epoch's row of JSON each; `more`: validation_scenes, init."""
     import torch
 
     if threads:
         torch.set_num_threads(threads)
     console = Console()
-    evaluate = _evaluator(data, model, more.get("validation_scenes", 0))
-    columns = (
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        TextColumn("{task.fields[loss]}"),
-        TimeElapsedColumn(),
-    )
-    with Progress(*columns, console=console, transient=True) as progress:
-        task = progress.add_task(f"{kind} epoch 1", total=None, loss="")
+    with tracked(f"{kind} training: step", None, console, every_s=30.0) as update:
+        at: list = [None, 0]  # the epoch and step last reported (none yet: the start is being validated)
 
-        def on_step(epoch, step, loss):
-            progress.update(
-                task, description=f"{kind} epoch {epoch + 1}/{cfg.epochs} step {step}", loss=f"loss {loss:.4f}"
-            )
+        def on_step(epoch: int, step: int, loss: float) -> None:
+            at[:] = [epoch, step]
+            update(step, note=f"epoch {epoch + 1}/{cfg.epochs} loss {loss:.4f}")
 
-        def on_epoch(row):
-            progress.console.print(json.dumps(row))
+        def on_validation(done: int, scenes: int) -> None:
+            of = "the start" if at[0] is None else f"epoch {at[0] + 1}/{cfg.epochs}"
+            update(at[1], note=f"{of}: validation scene {done}/{scenes}")
 
         result = train(
             kind,
@@ -74,20 +69,20 @@ def _run(
             cfg,
             resume,
             progress=on_step,
-            log=on_epoch,
-            evaluate=evaluate,
+            log=lambda row: console.out(json.dumps(row), highlight=False),  # one line: no wrap, no markup
+            evaluate=_evaluator(data, model, more.get("validation_scenes", 0), on_validation),
             init=more.get("init"),
         )
     _say_result(console, result)
 
 
-def _evaluator(data: Path, model: str, scenes: int):
+def _evaluator(data: Path, model: str, scenes: int, progress: Callable[[int, int], None]):
     """The planner in the loop on `scenes` fixed validation scenes (None: off)."""
     if not scenes:
         return None
     # the grid the checkpoint will record (a root without setup.json is refused by the training itself)
     grid = model_grid(read_setup(data), model) if (Path(data) / "setup.json").is_file() else None
-    return planner_validation(model, scenes, grid=grid)
+    return planner_validation(model, scenes, grid=grid, progress=progress)
 
 
 def _say_result(console: Console, result: dict) -> None:

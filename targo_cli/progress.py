@@ -14,9 +14,12 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 
 @contextmanager
-def tracked(what: str, total: int | None, console: Console | None = None) -> Iterator[Callable[..., None]]:
+def tracked(
+    what: str, total: int | None, console: Console | None = None, every_s: float = 0.0
+) -> Iterator[Callable[..., None]]:
     """`update(done, total=None, note="")` for `what` ("scenes", "trials", ...): the bar on a terminal, else a
-    line `targo: scenes 3/50 (1m12s) note` on stderr each time `done` moves."""
+    line `targo: scenes 3/50 (1m12s) note` on stderr each time `done` or `note` changes, at most one per
+    `every_s` seconds after the first (a training's thousands of steps), the last of `total` always."""
     console = console or Console()
     if console.is_terminal:
         # the bar is drawn from the first update on: a question asked before the work starts (the
@@ -50,14 +53,15 @@ def tracked(what: str, total: int | None, console: Console | None = None) -> Ite
                 progress.stop()
         return
     started = time.monotonic()
-    last: list[int | None] = [None]
+    last: list = [None, None]  # (done, note) last printed, and when
 
     def update_line(done: int, total_now: int | None = None, note: str = "") -> None:
-        if done == last[0]:
-            return
-        last[0] = done
         n = total_now if total_now is not None else total
-        s = int(time.monotonic() - started)
+        now = time.monotonic()
+        if last[0] == (done, note) or (last[1] is not None and now - last[1] < every_s and done != n):
+            return
+        last[:] = [(done, note), now]
+        s = int(now - started)
         print(
             f"targo: {what} {done}{'' if n is None else f'/{n}'} ({s // 60}m{s % 60:02d}s){' ' + note if note else ''}",
             file=sys.stderr,

@@ -215,6 +215,29 @@ def test_giga_needs_occupancy_samples(small_dataset, tmp_path):
     assert not (tmp_path / "g.pt").exists()
 
 
+def test_train_through_the_cli_reports_its_steps_and_validations_off_a_terminal(small_dataset, tmp_path, monkeypatch):
+    """`targo train` under nohup or CI is not silent for the hours of a pass: its steps and each validation
+    scene are lines on stderr (here every one: the clock moves a minute per reading), its epochs JSON rows."""
+    from targo import progress
+
+    clock = iter(range(0, 10**6, 60))
+    monkeypatch.setattr(progress.time, "monotonic", lambda: float(next(clock)))
+    root, _ = small_dataset
+    out = tmp_path / "v.pt"
+    args = ("--data", root, "--out", out, "--epochs", "1", "--max-steps", "2", "--batch", "2", "--queries", "16")
+    p = targo("train", "grasp", "--model", "vgn", *args, "--validation-scenes", "1")
+    assert p.returncode == 0, p.stderr
+    lines = [ln.split(" (")[0] + " " + ln.split(") ", 1)[-1] for ln in p.stderr.splitlines() if ln.startswith("targo:")]
+    assert lines[0] == "targo: grasp training: step 0 the start: validation scene 1/1"
+    assert [ln.split(" loss ")[0] for ln in lines[1:3]] == [
+        "targo: grasp training: step 1 epoch 1/1",
+        "targo: grasp training: step 2 epoch 1/1",
+    ]
+    assert lines[3] == "targo: grasp training: step 2 epoch 1/1: validation scene 1/1" and len(lines) == 4
+    rows = [json.loads(ln) for ln in p.stdout.splitlines() if ln.startswith("{")]
+    assert [r["epoch"] for r in rows] == [0, 1] and all(r["val_cases"] > 0 for r in rows)
+
+
 def test_unavailable_cuda_is_an_error():
     from targo.models.learning.training import TrainingError, resolve_device
 
