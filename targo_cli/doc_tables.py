@@ -25,6 +25,8 @@ from targo.protocols.tracker import columns_markdown
 from targo.result_tables import (
     balanced_markdown,
     calibration_markdown,
+    comparison_aims_markdown,
+    comparison_bins_markdown,
     completion_markdown,
     depth_noise_markdown,
     findings_markdown,
@@ -33,6 +35,7 @@ from targo.result_tables import (
     latency_markdown,
     occlusion_markdown,
     paired_markdown,
+    paper_findings_markdown,
     per_bin_markdown,
     plain_runs_markdown,
     protocol50_markdown,
@@ -180,6 +183,14 @@ TABLES: dict[str, Callable[[], str]] = {
     ),
     "occlusion-estimate": occlusion_markdown("occlusion_estimate_200_2026-12-25.json"),
     "planning-latency": latency_markdown("planning_latency_2026-12-25.json"),
+    "comparison-bins-2mm": comparison_bins_markdown("paper_comparison_2026-12-25.json#sigma_2mm"),
+    "comparison-bins-5mm": comparison_bins_markdown("paper_comparison_2026-12-25.json#sigma_5mm"),
+    "comparison-paired-2mm": paired_markdown("paper_comparison_2026-12-25.json#sigma_2mm", pairs=True),
+    "comparison-paired-5mm": paired_markdown("paper_comparison_2026-12-25.json#sigma_5mm", pairs=True),
+    "comparison-protocol": protocol_levels_markdown("paper_comparison_2026-12-25.json#protocol"),
+    "comparison-protocol-paired": paired_markdown("paper_comparison_2026-12-25.json#protocol", pairs=False),
+    "comparison-findings": paper_findings_markdown("paper_comparison_2026-12-25.json"),
+    "comparison-aims": comparison_aims_markdown("paper_comparison_2026-12-25.json"),
     "comparison-round": round_markdown("comparison_round_seed-6"),
     "suite-time": suite_markdown(
         "suite_time_2026-12-25_de3be7a_run-1.json", "suite_time_2026-12-25_de3be7a_run-2.json"

@@ -5,15 +5,17 @@ from __future__ import annotations
 
 import json
 import statistics
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent.parent / "benchmarks" / "results"
 
 
 def _read(result: str) -> dict:
-    """A result file of `benchmarks/results/`."""
-    return json.loads((RESULTS / result).read_text())
+    """A result file of `benchmarks/results/`, or one section of it: "file.json#section"."""
+    name, _, section = result.partition("#")
+    doc = json.loads((RESULTS / name).read_text())
+    return doc[section] if section else doc
 
 
 def _clock(s: float) -> str:
@@ -552,8 +554,13 @@ def fuzz_markdown(result: str) -> Callable[[], str]:
     return make
 
 
-PAPER_NETWORKS = ("vgn", "giga", "giga-hr", "edge-grasp", "vn-edge-grasp", "targo-net")  # the paper's figure
-NO_COMPLETION = ("vgn", "giga-aff", "edge-grasp", "vn-edge-grasp")  # beside w/o SC: no completion either
+PAPER_BASELINES = ("vgn", "giga", "giga-hr", "edge-grasp", "vn-edge-grasp")  # the paper's figure, beside TARGO-Net
+PAPER_NETWORKS = (*PAPER_BASELINES, "targo-net")
+EDGES, GRIDS = ("edge-grasp", "vn-edge-grasp"), ("vgn", "giga", "giga-hr")
+# beside w/o SC, the comparison's networks without completion (GIGA and GIGA-HR complete the scene's occupancy)
+NO_COMPLETION = ("vgn", "edge-grasp", "vn-edge-grasp")
+
+Finding = tuple[str, bool | None]  # what was measured, and whether it agrees (None: a planner it needs not run)
 
 
 def _declines(level: dict, names: tuple[str, ...]) -> dict[str, float]:
@@ -562,42 +569,60 @@ def _declines(level: dict, names: tuple[str, ...]) -> dict[str, float]:
     return {n: d[n]["decline_points"] for n in names if n in d and d[n]["decline_points"] is not None}
 
 
-def _decline_findings(level: dict) -> list[tuple[str, bool]]:
-    """The paper's four findings on the declines: (what this level measured, whether it agrees)."""
+def _judged(text: str, verdict: bool, ran: Iterable[str], needs: tuple[str, ...]) -> Finding:
+    """`verdict` where every planner of `needs` ran, else None with the ones that did not."""
+    missing = [NAMES.get(n, n) for n in needs if n not in set(ran)]
+    return (f"{text} ({_names(missing)} not run)", None) if missing else (text, verdict)
+
+
+def _decline_findings(level: dict) -> list[Finding]:
+    """The paper's four findings on the declines, each judged only where every planner it names ran."""
     d = _declines(level, PAPER_NETWORKS)
     text = ", ".join(f"{NAMES.get(n, n)} {v:.0f}" for n, v in sorted(d.items(), key=lambda kv: -kv[1]))
-    edges = [d[n] for n in ("edge-grasp", "vn-edge-grasp") if n in d]
-    grids = [d[n] for n in ("vgn", "giga", "giga-hr") if n in d]
-    others = [v for n, v in d.items() if n not in ("edge-grasp", "vn-edge-grasp")]
+    edges, grids = [d[n] for n in EDGES if n in d], [d[n] for n in GRIDS if n in d]
+    others = [v for n, v in d.items() if n not in EDGES]
     baselines = [v for n, v in d.items() if n != "targo-net"]
-    steepest = bool(edges and others) and min(edges) > max(others)
-    flattest = "targo-net" in d and bool(baselines) and d["targo-net"] < min(baselines)
-    between = bool(grids and edges) and "targo-net" in d and d["targo-net"] < min(grids) <= max(grids) < min(edges)
+    tn = d.get("targo-net")
     return [
-        (text, bool(baselines) and min(baselines) > 0),
-        (f"the edge networks {', '.join(f'{v:.0f}' for v in edges) or 'not run'}", steepest),
-        (f"VGN and the GIGAs {', '.join(f'{v:.0f}' for v in grids) or 'not run'}", between),
-        (f"TARGO-Net {d['targo-net']:.0f}" if "targo-net" in d else "TARGO-Net not run", flattest),
+        _judged(text or "none", bool(baselines) and min(baselines) > 0, level["all"], PAPER_BASELINES),
+        _judged(
+            f"the edge networks {', '.join(f'{v:.0f}' for v in edges) or '—'}",
+            bool(edges and others) and min(edges) > max(others),
+            level["all"],
+            PAPER_NETWORKS,
+        ),
+        _judged(
+            f"VGN and the GIGAs {', '.join(f'{v:.0f}' for v in grids) or '—'}",
+            bool(grids and edges) and tn is not None and tn < min(grids) <= max(grids) < min(edges),
+            level["all"],
+            PAPER_NETWORKS,
+        ),
+        _judged(
+            f"{NAMES['targo-net']} {'—' if tn is None else f'{tn:.0f}'}",
+            tn is not None and bool(baselines) and tn < min(baselines),
+            level["all"],
+            PAPER_NETWORKS,
+        ),
     ]
 
 
-def _against(level: dict, name: str) -> tuple[str, bool]:
+def _against(level: dict, name: str) -> Finding:
     """TARGO-Net against `name` over all the cases and at hard: (the figures, ahead with p < 0.05 overall)."""
     row = (level.get("comparisons") or {}).get("against", {}).get(name)
     if not row:
-        return f"{NAMES.get(name, name)} not run", False
+        return f"{NAMES.get(name, name)} not run", None
     c, h = row["all"], row["hard"]
     text = f"{points(c['difference'])}, p = {p_value(c['mcnemar_p'])} (hard {points(h['difference'])}, p = {p_value(h['mcnemar_p'])})"
     return text, c["difference"] > 0 and c["mcnemar_p"] < 0.05
 
 
-def _no_sc_finding(level: dict) -> tuple[str, bool]:
+def _no_sc_finding(level: dict) -> Finding:
     """TARGO-Net w/o SC's GSR over all cases against the other networks without completion."""
     gsr = {n: level["all"][n]["gsr"] for n in ("targo-net-no-sc", *NO_COMPLETION) if n in level["all"]}
-    if "targo-net-no-sc" not in gsr or len(gsr) < 2:
-        return "not run", False
     text = ", ".join(f"{NAMES.get(n, n)} {100 * g:.1f}%" for n, g in sorted(gsr.items(), key=lambda kv: -kv[1]))
-    return text, gsr["targo-net-no-sc"] > max(g for n, g in gsr.items() if n != "targo-net-no-sc")
+    others = [g for n, g in gsr.items() if n != "targo-net-no-sc"]
+    ahead = "targo-net-no-sc" in gsr and bool(others) and gsr["targo-net-no-sc"] > max(others)
+    return _judged(text or "none", ahead, level["all"], ("targo-net-no-sc", *NO_COMPLETION))
 
 
 PAPER_FINDINGS = (
@@ -608,11 +633,13 @@ PAPER_FINDINGS = (
     "TARGO-Net ahead of GIGA (TARGO-Net − GIGA)",
     "TARGO-Net w/o SC the best model without shape completion under depth noise (GSR, all cases)",
 )
+VERDICTS = {True: "yes", False: "**no**", None: "not measured"}
 
 
 def paper_findings_markdown(result: str) -> Callable[[], str]:
     """The paper's findings one by one, against a `benchmarks/paper_comparison.py` result at each depth noise:
-    what was measured and whether it agrees (the sign of a decline, an order, a paired p < 0.05)."""
+    what was measured and whether it agrees (the sign of a decline, an order, a paired p < 0.05), or that a
+    planner it needs has not run."""
 
     def make() -> str:
         doc = _read(result)
@@ -621,8 +648,26 @@ def paper_findings_markdown(result: str) -> Callable[[], str]:
         head = [f"σ {lv[6]} mm" for lv in levels]
         lines = ["| the paper | " + " | ".join(head) + " |", "|---" * (len(levels) + 1) + "|"]
         for i, finding in enumerate(PAPER_FINDINGS):
-            cells = [f"{'yes' if found[lv][i][1] else '**no**'}: {found[lv][i][0]}" for lv in levels]
+            cells = [f"{VERDICTS[found[lv][i][1]]}: {found[lv][i][0]}" for lv in levels]
             lines.append("| " + " | ".join([finding, *cells]) + " |")
+        return "\n".join(lines) + "\n"
+
+    return make
+
+
+def comparison_bins_markdown(result: str) -> Callable[[], str]:
+    """One depth noise of a `paper_comparison.py` result ("file.json#sigma_2mm"): each planner's GSR per 0.1
+    occlusion bin, over all the cases, and its decline from the first bin to the last, in points."""
+
+    def make() -> str:
+        level = _read(result)
+        bins = list(next(iter(level["gsr_per_bin"].values())))
+        lines = ["| planner | " + " | ".join(bins) + " | all | decline |", "|---" * (len(bins) + 3) + "|"]
+        for name, per_bin in level["gsr_per_bin"].items():
+            cells = [f"{100 * g:.0f}" if g is not None else "—" for g in per_bin.values()]
+            every, decline = level["all"][name], level["declines"][name]["decline_points"]
+            cells += [f"{every['successes']}/{every['trials']}", "—" if decline is None else f"{decline:.0f}"]
+            lines.append("| " + " | ".join([NAMES.get(name, name), *cells]) + " |")
         return "\n".join(lines) + "\n"
 
     return make
@@ -646,9 +691,14 @@ def comparison_aims_markdown(result: str) -> Callable[[], str]:
             text = ", ".join(
                 f"{NAMES.get(n, n)} {points(c['difference'])} (p = {p_value(c['mcnemar_p'])})" for n, c in hard.items()
             )
-            met = all(c["difference"] > 0 and c["mcnemar_p"] < 0.05 for c in hard.values())
+            text, met = _judged(
+                text,
+                all(c["difference"] > 0 and c["mcnemar_p"] < 0.05 for c in hard.values()),
+                against,
+                ("antipodal", *PAPER_BASELINES),
+            )
             lines.append(
-                f"| TARGO-Net ahead of every baseline at hard, σ {lv[6]} mm, p < 0.05 | {text} | {'yes' if met else '**no**'} |"
+                f"| TARGO-Net ahead of every baseline at hard, σ {lv[6]} mm, p < 0.05 | {text} | {VERDICTS[met]} |"
             )
         levels = ((doc.get("protocol") or {}).get("planners") or {}).get("targo-net")
         if levels:

@@ -189,7 +189,7 @@ def test_the_paper_findings_are_read_from_the_comparison_one_by_one(tmp_path, mo
         c = {"difference": giga[0], "mcnemar_p": giga[1], "difference_ci95": [0, 0]}
         return {
             "declines": {n: {"decline_points": v} for n, v in declines.items()},
-            "all": {n: {"gsr": g} for n, g in gsr.items()},
+            "all": {n: {"gsr": gsr.get(n, 0.3)} for n in {*declines, *gsr}},
             "comparisons": {"against": {"giga": {"all": c, "hard": c}}},
         }
 
@@ -202,6 +202,12 @@ def test_the_paper_findings_are_read_from_the_comparison_one_by_one(tmp_path, mo
     }
     (tmp_path / "p.json").write_text(json.dumps(doc))
     monkeypatch.setattr(result_tables, "RESULTS", tmp_path)
+    # a comparison still under way: a finding that needs a planner not yet run is not judged
+    partial = {n: v for n, v in as_paper.items() if n not in ("giga-hr", "vn-edge-grasp")}
+    (tmp_path / "q.json").write_text(json.dumps({"sigma_2mm": level(partial, gsr, (0.1, 0.001))}))
+    rows = result_tables.paper_findings_markdown("q.json")().splitlines()[2:]
+    assert [row.split(" | ")[1].split(":")[0] for row in rows] == [*["not measured"] * 4, "yes", "not measured"]
+    assert "(GIGA-HR and VN-EdgeGraspNet not run)" in rows[0] and "(VN-EdgeGraspNet not run)" in rows[5]
     rows = result_tables.paper_findings_markdown("p.json")().splitlines()[2:]
     verdicts = [[cell.split(":")[0].strip() for cell in row.split(" | ")[1:]] for row in rows]
     assert verdicts == [
@@ -212,7 +218,28 @@ def test_the_paper_findings_are_read_from_the_comparison_one_by_one(tmp_path, mo
         ["yes", "**no**"],  # +2 points, p = 0.3
         ["yes", "**no**"],  # VGN's 65% above w/o SC's 60%
     ]
-    assert "EdgeGraspNet 30" in rows[0] and "TARGO-Net 7" in rows[3]
+    assert "EdgeGraspNet 30" in rows[0] and "TARGO-Net lite 7" in rows[3]
+
+
+def test_the_comparison_s_bins_table_is_one_noise_level_of_the_result(tmp_path, monkeypatch):
+    from targo import result_tables
+
+    def level(tn: list, vgn: list) -> dict:
+        bins = {
+            "targo-net": dict(zip(("[0.0, 0.1)", "[0.1, 0.2)"), tn)),
+            "vgn": dict(zip(("[0.0, 0.1)", "[0.1, 0.2)"), vgn)),
+        }
+        every = {n: {"successes": round(50 * sum(v)), "trials": 100} for n, v in (("targo-net", tn), ("vgn", vgn))}
+        declines = {n: {"decline_points": 100 * (v[0] - v[1])} for n, v in (("targo-net", tn), ("vgn", vgn))}
+        return {"gsr_per_bin": bins, "all": every, "declines": declines}
+
+    doc = {"sigma_2mm": level([0.9, 0.8], [0.8, 0.5]), "sigma_5mm": level([0.7, 0.7], [0.6, 0.2])}
+    (tmp_path / "p.json").write_text(json.dumps(doc))
+    monkeypatch.setattr(result_tables, "RESULTS", tmp_path)
+    assert result_tables.comparison_bins_markdown("p.json#sigma_5mm")().splitlines()[2:] == [
+        "| TARGO-Net lite | 70 | 70 | 70/100 | 0 |",
+        "| VGN | 60 | 20 | 40/100 | 40 |",
+    ]
 
 
 def test_the_comparison_s_aims_are_met_only_when_every_baseline_is_behind_at_hard(tmp_path, monkeypatch):
@@ -221,7 +248,8 @@ def test_the_comparison_s_aims_are_met_only_when_every_baseline_is_behind_at_har
     def c(d, p):
         return {"difference": d, "mcnemar_p": p, "difference_ci95": [0, 0]}
 
-    ahead = {"vgn": {"hard": c(0.2, 0.001)}, "giga": {"hard": c(0.1, 0.01)}, "targo-net-no-sc": {"hard": c(0, 1)}}
+    baselines = ("antipodal", "vgn", "giga", "giga-hr", "edge-grasp", "vn-edge-grasp")
+    ahead = {n: {"hard": c(0.2, 0.001)} for n in baselines} | {"targo-net-no-sc": {"hard": c(0, 1)}}
     doc = {
         "sigma_2mm": {"comparisons": {"against": ahead}},
         "sigma_5mm": {"comparisons": {"against": {**ahead, "giga": {"hard": c(0.1, 0.2)}}}},
@@ -234,6 +262,10 @@ def test_the_comparison_s_aims_are_met_only_when_every_baseline_is_behind_at_har
     rows = result_tables.comparison_aims_markdown("p.json")().splitlines()[2:]
     assert [r.rsplit("|", 2)[-2].strip() for r in rows] == ["yes", "**no**", "**no**"]  # GIGA p = 0.2; hard 30 < 35
     assert "w/o SC" not in rows[0] and "| 49/42/30 |" in rows[2]
+    unfinished = {n: row for n, row in ahead.items() if n != "giga-hr"}  # GIGA-HR not yet run: not judged
+    (tmp_path / "q.json").write_text(json.dumps({"sigma_5mm": {"comparisons": {"against": unfinished}}}))
+    rows = result_tables.comparison_aims_markdown("q.json")().splitlines()[2:]
+    assert len(rows) == 1 and rows[0].endswith("(GIGA-HR not run) | not measured |")
 
 
 def test_the_round_table_says_which_pass_beat_its_start(tmp_path, monkeypatch):
