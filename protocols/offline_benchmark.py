@@ -10,10 +10,8 @@ grasp is a failure. GSR per 0.1 OL bin and per level, with 95% Wilson intervals.
 
 from __future__ import annotations
 
-import copy
 import logging
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,7 +30,7 @@ from targo.drivers.sim.truth import sim_occlusion_levels
 from targo.drivers.sim.world import SimConfig, SimWorld
 from targo.models.perception.clouds import observe
 from targo.models.planning.interface import Planner
-from targo.models.planning.registry import make_planner, planner_class
+from targo.models.planning.registry import make_planner
 from targo.models.planning.validation import checked_plan
 from targo.protocols.benchmark_sets import BenchmarkSet, SetCase, draw_set
 from targo.protocols.statistics import Comparisons, PairedComparison, paired_comparison, wilson_interval
@@ -555,34 +553,6 @@ def draw_benchmark_set(
 
     size = max(1, 8 * (workers or 2)) if ray else 1
     return draw_set(per_bin, seed, workspace_size, objects, batch, batch=size, progress=progress)
-
-
-VALIDATION_SEED = 777  # scenes of training objects; the datagen runs documented in the README use other seeds
-
-
-def planner_validation(
-    model: str,
-    scenes: int = 24,
-    seed: int = VALIDATION_SEED,
-    grid: dict | None = None,
-    progress: Callable[[int, int], None] | None = None,
-):
-    """The training's planner in the loop: `evaluate(net) -> {"val_gsr", "val_cases"}`, the offline GSR of a
-    copy of `net` (CPU, eval mode) planning as at run time on `scenes` fixed packed scenes of training
-    objects, on the grid the checkpoint will record (`grid`: size, table_z, resolution); `progress(done,
-    scenes)` after each scene (a validation takes an hour on the round's 66 scenes)."""
-
-    name = {"giga-aff": "giga"}.get(model, model)
-    cls, _ = planner_class(name)
-
-    def evaluate(net) -> dict:
-        planner = cls(copy.deepcopy(net).cpu().eval(), {"model": model, **({"grid": grid} if grid else {})})
-        # outcomes only: the completion metrics (half of a TARGO-Net validation's time) are not read here
-        run = run_benchmark({name: planner}, scenes, seed, progress, objects="train", completion=False)
-        table = run["planners"][name]
-        return {"val_gsr": table["all"]["gsr"], "val_cases": table["all"]["trials"]}
-
-    return evaluate
 
 
 PLOT_FORMATS = ("png", "pdf", "svg")

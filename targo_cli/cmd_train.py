@@ -15,7 +15,7 @@ from targo.choices import complete
 from targo.models.learning.dataset import read_setup
 from targo.models.learning.training import GRASP_MODELS, PRECISIONS, TrainConfig, beats, model_grid, train
 from targo.progress import tracked
-from targo.protocols.offline_benchmark import planner_validation
+from targo.protocols.planner_validation import planner_validation
 
 app = typer.Typer(
     rich_markup_mode=None,
@@ -70,19 +70,21 @@ def _run(
             resume,
             progress=on_step,
             log=lambda row: console.out(json.dumps(row), highlight=False),  # one line: no wrap, no markup
-            evaluate=_evaluator(data, model, more.get("validation_scenes", 0), on_validation),
+            evaluate=_evaluator(data, out, model, more.get("validation_scenes", 0), on_validation),
             init=more.get("init"),
         )
     _say_result(console, result)
 
 
-def _evaluator(data: Path, model: str, scenes: int, progress: Callable[[int, int], None]):
-    """The planner in the loop on `scenes` fixed validation scenes (None: off)."""
+def _evaluator(data: Path, out: Path, model: str, scenes: int, progress: Callable[[int, int], None]):
+    """The planner in the loop on `scenes` fixed validation scenes (None: off), its finished scenes kept in
+    OUT's `.validation.jsonl` so a run cut off mid-validation takes it up where it stopped."""
     if not scenes:
         return None
     # the grid the checkpoint will record (a root without setup.json is refused by the training itself)
     grid = model_grid(read_setup(data), model) if (Path(data) / "setup.json").is_file() else None
-    return planner_validation(model, scenes, grid=grid, progress=progress)
+    cache = out.with_name(out.stem + ".validation.jsonl")
+    return planner_validation(model, scenes, grid=grid, progress=progress, cache=cache)
 
 
 def _say_result(console: Console, result: dict) -> None:
