@@ -12,7 +12,7 @@
 #   e.g. nohup bash scripts/comparison_round.sh /work/round /work/data/s6 6 1 > round.log 2>&1 &
 #
 # NETWORKS (default below) names the networks in the order they are taken up, any of targo-net-lite
-# targo-net-no-sc giga giga-hr vgn edge-grasp vn-edge-grasp targo-net-faithful; QUEUES (default 2) trainings
+# targo-net-no-sc giga giga-hr vgn vn-edge-grasp edge-grasp targo-net-faithful; QUEUES (default 2) trainings
 # run side by side, each taking the next network not yet taken when its last one ends, THREADS (default 1)
 # torch threads each.
 # The faithful TARGO-Net's grasp network trains FAITHFUL_EPOCHS (default 4) epochs of FAITHFUL_STEPS (500) steps,
@@ -26,8 +26,8 @@ TARGO=${TARGO:-.venv/bin/targo}
 PY=${PY:-.venv/bin/python}
 VALIDATION_SCENES=${VALIDATION_SCENES:-66}
 # the grid networks first (a pass of 1.5 to 3 hours each on one thread), then the edge networks and the
-# faithful TARGO-Net (8 to 12 hours each)
-NETWORKS=${NETWORKS:-"targo-net-lite targo-net-no-sc giga vgn giga-hr edge-grasp vn-edge-grasp targo-net-faithful"}
+# faithful TARGO-Net (8 to 12 hours each), VN-EdgeGraspNet before EdgeGraspNet: it has no trained file yet
+NETWORKS=${NETWORKS:-"targo-net-lite targo-net-no-sc giga vgn giga-hr vn-edge-grasp edge-grasp targo-net-faithful"}
 QUEUES=${QUEUES:-2}
 THREADS=${THREADS:-1}
 export PYTHONUNBUFFERED=1
