@@ -30,9 +30,16 @@ def vgn_weights():
     return ck.build("vgn").state_dict()
 
 
-def _trained(out: Path, name: str, weights: dict, held: int, gsr: float, finished: bool = True) -> None:
-    best = {"epoch": held, "val_gsr": gsr, "val_cases": 307}
-    ck.save_checkpoint(out / f"{name}.pt", "vgn", weights, metrics={"grasp": {"best": best, "history": [best]}})
+def _trained(
+    out: Path, name: str, weights: dict, held: int, gsr: float, finished: bool = True, start: float | None = None
+) -> None:
+    """A round's file as the trainer writes it: the best trained epoch, the start's mark as the history's
+    epoch 0 where the run began from weights (`start`: its val GSR)."""
+    best = {"epoch": held, "val_gsr": gsr, "val_loss": 0.2, "val_cases": 307}
+    history = [{"epoch": 0, "val_gsr": start, "val_loss": 0.25, "val_cases": 307}] if start is not None else []
+    history += [best] if held else []
+    metrics = {"grasp": {"best": best, "history": history}}
+    ck.save_checkpoint(out / f"{name}.pt", "vgn", weights, metrics=metrics)
     (out / f"{name}.grasp.metrics.csv").write_text("epoch,val_gsr\n0,0.5\n")
     if finished:
         (out / f"{name}.done-1").touch()
@@ -41,8 +48,9 @@ def _trained(out: Path, name: str, weights: dict, held: int, gsr: float, finishe
 def test_a_round_ships_the_files_that_beat_their_start(tmp_path, vgn_weights, monkeypatch, capsys):
     out, shipped = tmp_path / "round", tmp_path / "repo"
     out.mkdir()
-    _trained(out, "giga", vgn_weights, held=1, gsr=0.75)  # beat its start
-    _trained(out, "vgn", vgn_weights, held=0, gsr=0.62)  # no epoch beat it
+    _trained(out, "giga", vgn_weights, held=1, gsr=0.75, start=0.70)  # beat its start
+    _trained(out, "vgn", vgn_weights, held=1, gsr=0.62, start=0.65)  # its best epoch is below its start
+    _trained(out, "giga-hr", vgn_weights, held=0, gsr=0.62)  # a file that holds the start itself
     _trained(out, "edge-grasp", vgn_weights, held=2, gsr=0.70, finished=False)  # a pass cut off
     _trained(out, "targo-net-lite", vgn_weights, held=1, gsr=0.76)
     _trained(out, "targo-net-faithful", vgn_weights, held=1, gsr=0.74)  # trained, but below lite
@@ -54,7 +62,8 @@ def test_a_round_ships_the_files_that_beat_their_start(tmp_path, vgn_weights, mo
         "targo-net-lite": True, "targo-net-no-sc": False, "giga": True, "giga-hr": False, "vgn": False,
         "edge-grasp": False, "vn-edge-grasp": False, "targo-net-faithful": False,
     }  # fmt: skip
-    assert "its start" in decisions["vgn"]["why"] and "lite" in decisions["targo-net-faithful"]["why"]
+    assert decisions["vgn"]["why"] == "holds epoch 1, val GSR 0.62, not above its start's 0.65"
+    assert "(its start)" in decisions["giga-hr"]["why"] and "lite" in decisions["targo-net-faithful"]["why"]
     assert decisions["giga"]["files"] == ["giga.pt", "giga.grasp.metrics.csv"]
     assert sorted(f.name for f in shipped.iterdir()) == [
         "giga.grasp.metrics.csv", "giga.pt", "targo-net-lite.grasp.metrics.csv", "targo-net-lite.pt",
