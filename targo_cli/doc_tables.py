@@ -129,10 +129,12 @@ TABLES: dict[str, Callable[[], str]] = {
     "balanced-paired": paired_markdown("offline_balanced_per-bin-50_2026-12-24_giga-vgn-seed-5.json", pairs=True),
     "protocol-50-levels": protocol_levels_markdown("sim_protocol_50_0.3m_2026-12-24_giga-vgn-seed-5.json"),
     "protocol-50-paired": paired_markdown("sim_protocol_50_0.3m_2026-12-24_giga-vgn-seed-5.json", pairs=False),
-    "readme-balanced": balanced_markdown("offline_balanced_per-bin-50_2026-12-24_giga-vgn-seed-5.json"),
-    "readme-protocol-50": protocol50_markdown("sim_protocol_50_0.3m_2026-12-24_giga-vgn-seed-5.json"),
-    "readme-balanced-findings": findings_markdown("offline_balanced_per-bin-50_2026-12-24_giga-vgn-seed-5.json"),
-    "readme-protocol-50-findings": findings_markdown("sim_protocol_50_0.3m_2026-12-24_giga-vgn-seed-5.json"),
+    # the README: the paper comparison's σ 2 mm level (the set and depth noise of `targo benchmark`'s defaults)
+    # and its sim protocol
+    "readme-balanced": balanced_markdown("paper_comparison_sigma-2mm_2026-12-25.json"),
+    "readme-protocol-50": protocol50_markdown("paper_comparison_2026-12-25.json#protocol"),
+    "readme-balanced-findings": findings_markdown("paper_comparison_sigma-2mm_2026-12-25.json"),
+    "readme-protocol-50-findings": findings_markdown("paper_comparison_2026-12-25.json#protocol"),
     "protocol-0.7m-ur5e": protocol_markdown(
         "sim_protocol_30_0.7m_ur5e_2026-12-25.json", "sim_protocol_30_0.7m_panda_targo-net_2026-12-25.json"
     ),

@@ -569,10 +569,13 @@ def _declines(level: dict, names: tuple[str, ...]) -> dict[str, float]:
     return {n: d[n]["decline_points"] for n in names if n in d and d[n]["decline_points"] is not None}
 
 
-def _judged(text: str, verdict: bool, ran: Iterable[str], needs: tuple[str, ...]) -> Finding:
-    """`verdict` where every planner of `needs` ran, else None with the ones that did not."""
+def _judged(text: str, verdict: bool, ran: Iterable[str], needs: tuple[str, ...], every: bool = False) -> Finding:
+    """`verdict` where every planner of `needs` ran, else None with the ones that did not; for a finding
+    about every planner (`every`), one that ran and fails it is already a no."""
     missing = [NAMES.get(n, n) for n in needs if n not in set(ran)]
-    return (f"{text} ({_names(missing)} not run)", None) if missing else (text, verdict)
+    if not missing:
+        return text, verdict
+    return f"{text} ({_names(missing)} not run)", (False if every and not verdict else None)
 
 
 def _decline_findings(level: dict) -> list[Finding]:
@@ -584,7 +587,9 @@ def _decline_findings(level: dict) -> list[Finding]:
     baselines = [v for n, v in d.items() if n != "targo-net"]
     tn = d.get("targo-net")
     return [
-        _judged(text or "none", bool(baselines) and min(baselines) > 0, level["all"], PAPER_BASELINES),
+        _judged(
+            text or "none", bool(baselines) and min(baselines) > 0, level["all"], PAPER_BASELINES, every=bool(baselines)
+        ),
         _judged(
             f"the edge networks {', '.join(f'{v:.0f}' for v in edges) or '—'}",
             bool(edges and others) and min(edges) > max(others),
@@ -696,6 +701,7 @@ def comparison_aims_markdown(result: str) -> Callable[[], str]:
                 all(c["difference"] > 0 and c["mcnemar_p"] < 0.05 for c in hard.values()),
                 against,
                 ("antipodal", *PAPER_BASELINES),
+                every=True,
             )
             lines.append(
                 f"| TARGO-Net ahead of every baseline at hard, σ {lv[6]} mm, p < 0.05 | {text} | {VERDICTS[met]} |"

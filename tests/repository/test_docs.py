@@ -266,6 +266,10 @@ def test_the_comparison_s_aims_are_met_only_when_every_baseline_is_behind_at_har
     (tmp_path / "q.json").write_text(json.dumps({"sigma_5mm": {"comparisons": {"against": unfinished}}}))
     rows = result_tables.comparison_aims_markdown("q.json")().splitlines()[2:]
     assert len(rows) == 1 and rows[0].endswith("(GIGA-HR not run) | not measured |")
+    unfinished["vgn"] = {"hard": c(0.05, 0.3)}  # one that ran is not behind: the aim is already missed
+    (tmp_path / "q.json").write_text(json.dumps({"sigma_5mm": {"comparisons": {"against": unfinished}}}))
+    rows = result_tables.comparison_aims_markdown("q.json")().splitlines()[2:]
+    assert rows[0].endswith("(GIGA-HR not run) | **no** |")
 
 
 def test_the_round_table_says_which_pass_beat_its_start(tmp_path, monkeypatch):
