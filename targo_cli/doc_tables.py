@@ -194,9 +194,7 @@ TABLES: dict[str, Callable[[], str]] = {
     "comparison-findings": paper_findings_markdown("paper_comparison_2026-12-25.json"),
     "comparison-aims": comparison_aims_markdown("paper_comparison_2026-12-25.json"),
     "comparison-round": round_markdown("comparison_round_seed-6"),
-    "suite-time": suite_markdown(
-        "suite_time_2026-12-25_de3be7a_run-1.json", "suite_time_2026-12-25_de3be7a_run-2.json"
-    ),
+    "suite-time": suite_markdown("suite_time_2026-12-25_3f5a6a3.json"),
     "slow-suite": slow_suite_markdown("slow_suite_2026-12-25.json"),
     "fuzz-counts": fuzz_markdown("slow_suite_2026-12-25.json"),
     "trial-stages": stages_markdown("trial_stages_hard_targo-net_2026-12-25.json"),
