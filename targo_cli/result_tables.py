@@ -569,13 +569,13 @@ def _declines(level: dict, names: tuple[str, ...]) -> dict[str, float]:
     return {n: d[n]["decline_points"] for n in names if n in d and d[n]["decline_points"] is not None}
 
 
-def _judged(text: str, verdict: bool, ran: Iterable[str], needs: tuple[str, ...], every: bool = False) -> Finding:
-    """`verdict` where every planner of `needs` ran, else None with the ones that did not; for a finding
-    about every planner (`every`), one that ran and fails it is already a no."""
+def _judged(text: str, verdict: bool, ran: Iterable[str], needs: tuple[str, ...], settled: bool = False) -> Finding:
+    """`verdict` where every planner of `needs` ran, else None with the ones that did not, unless the
+    planners that ran already settle it as a no (`settled`: one of them fails a finding about all)."""
     missing = [NAMES.get(n, n) for n in needs if n not in set(ran)]
     if not missing:
         return text, verdict
-    return f"{text} ({_names(missing)} not run)", (False if every and not verdict else None)
+    return f"{text} ({_names(missing)} not run)", (False if settled else None)
 
 
 def _decline_findings(level: dict) -> list[Finding]:
@@ -588,7 +588,11 @@ def _decline_findings(level: dict) -> list[Finding]:
     tn = d.get("targo-net")
     return [
         _judged(
-            text or "none", bool(baselines) and min(baselines) > 0, level["all"], PAPER_BASELINES, every=bool(baselines)
+            text or "none",
+            bool(baselines) and min(baselines) > 0,
+            level["all"],
+            PAPER_BASELINES,
+            settled=bool(baselines) and min(baselines) <= 0,
         ),
         _judged(
             f"the edge networks {', '.join(f'{v:.0f}' for v in edges) or '—'}",
@@ -601,12 +605,14 @@ def _decline_findings(level: dict) -> list[Finding]:
             bool(grids and edges) and tn is not None and tn < min(grids) <= max(grids) < min(edges),
             level["all"],
             PAPER_NETWORKS,
+            settled=bool(grids) and tn is not None and tn >= min(grids),  # more grids only lower their least
         ),
         _judged(
             f"{NAMES['targo-net']} {'—' if tn is None else f'{tn:.0f}'}",
             tn is not None and bool(baselines) and tn < min(baselines),
             level["all"],
             PAPER_NETWORKS,
+            settled=tn is not None and bool(baselines) and tn >= min(baselines),
         ),
     ]
 
@@ -696,13 +702,8 @@ def comparison_aims_markdown(result: str) -> Callable[[], str]:
             text = ", ".join(
                 f"{NAMES.get(n, n)} {points(c['difference'])} (p = {p_value(c['mcnemar_p'])})" for n, c in hard.items()
             )
-            text, met = _judged(
-                text,
-                all(c["difference"] > 0 and c["mcnemar_p"] < 0.05 for c in hard.values()),
-                against,
-                ("antipodal", *PAPER_BASELINES),
-                every=True,
-            )
+            behind = all(c["difference"] > 0 and c["mcnemar_p"] < 0.05 for c in hard.values())
+            text, met = _judged(text, behind, against, ("antipodal", *PAPER_BASELINES), settled=not behind)
             lines.append(
                 f"| TARGO-Net ahead of every baseline at hard, σ {lv[6]} mm, p < 0.05 | {text} | {VERDICTS[met]} |"
             )

@@ -204,9 +204,22 @@ def test_the_paper_findings_are_read_from_the_comparison_one_by_one(tmp_path, mo
     monkeypatch.setattr(result_tables, "RESULTS", tmp_path)
     # a comparison still under way: a finding that needs a planner not yet run is not judged
     partial = {n: v for n, v in as_paper.items() if n not in ("giga-hr", "vn-edge-grasp")}
-    (tmp_path / "q.json").write_text(json.dumps({"sigma_2mm": level(partial, gsr, (0.1, 0.001))}))
+    flatter_giga = {**partial, "giga": 5}  # a baseline that ran declines less than TARGO-Net: settled
+    (tmp_path / "q.json").write_text(
+        json.dumps(
+            {"sigma_2mm": level(partial, gsr, (0.1, 0.001)), "sigma_5mm": level(flatter_giga, gsr, (0.1, 0.001))}
+        )
+    )
     rows = result_tables.paper_findings_markdown("q.json")().splitlines()[2:]
-    assert [row.split(" | ")[1].split(":")[0] for row in rows] == [*["not measured"] * 4, "yes", "not measured"]
+    verdicts = [[cell.split(":")[0].strip() for cell in row.split(" | ")[1:]] for row in rows]
+    assert verdicts == [
+        ["not measured", "not measured"],
+        ["not measured", "not measured"],
+        ["not measured", "**no**"],  # TARGO-Net's 7 above GIGA's 5 however GIGA-HR comes out
+        ["not measured", "**no**"],
+        ["yes", "yes"],
+        ["not measured", "not measured"],
+    ]
     assert "(GIGA-HR and VN-EdgeGraspNet not run)" in rows[0] and "(VN-EdgeGraspNet not run)" in rows[5]
     rows = result_tables.paper_findings_markdown("p.json")().splitlines()[2:]
     verdicts = [[cell.split(":")[0].strip() for cell in row.split(" | ")[1:]] for row in rows]
