@@ -24,6 +24,7 @@ import numpy as np
 
 from targo.models.networks.checkpoints import file_sha256
 from targo.models.planning.registry import default_checkpoint
+from targo.result_tables import NAMES
 
 PLANNERS = ["antipodal", "vgn", "giga", "giga-hr", "edge-grasp", "vn-edge-grasp", "targo-net-no-sc", "targo-net"]
 # the README's balanced set: every planner, here and there, meets the same 450 cases
@@ -66,7 +67,7 @@ def figure(results: dict[str, dict], stem: Path) -> list[Path]:
 
     fig, axes = plt.subplots(1, len(results), figsize=(7 * len(results), 4.8), layout="constrained", sharey=True)
     for ax, (level, result) in zip(np.atleast_1d(axes), results.items()):
-        draw_gsr(ax, result)
+        draw_gsr(ax, result, NAMES)
         ax.set_title(f"{result['cases']} targets, depth noise σ {1000 * NOISE[level]:.0f} mm", fontsize=10)
     return save_figure(fig, stem)
 

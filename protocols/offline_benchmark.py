@@ -558,10 +558,10 @@ def draw_benchmark_set(
 PLOT_FORMATS = ("png", "pdf", "svg")
 
 
-def draw_gsr(ax, result: dict) -> None:
+def draw_gsr(ax, result: dict, labels: dict[str, str] | None = None) -> None:
     """GSR against the OL bin on `ax`, one line per planner with its 95% Wilson interval at each bin (the
     planners side by side), each bin's number of cases under the axis; a line joins only neighbouring bins
-    that both have cases."""
+    that both have cases; `labels` names the planners in the legend (default: their names)."""
     bins = [f"[{lo:.1f}, {hi:.1f})" for lo, hi in BINS]
     counts = result.get("occlusion_histogram", {})
     names = list(result["planners"])
@@ -574,7 +574,8 @@ def draw_gsr(ax, result: dict) -> None:
         ys = [100 * r["gsr"] if r["gsr"] is not None else np.nan for r in rows]
         lo = [100 * (r["gsr"] - r["ci95"][0]) if r["gsr"] is not None else 0.0 for r in rows]
         hi = [100 * (r["ci95"][1] - r["gsr"]) if r["gsr"] is not None else 0.0 for r in rows]
-        ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", capsize=3, linewidth=1.8, markersize=5, label=name)
+        label = (labels or {}).get(name, name)
+        ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", capsize=3, linewidth=1.8, markersize=5, label=label)
     ax.set_xticks(range(len(bins)), [f"{b}\nn={counts.get(b, 0)}" for b in bins], fontsize=8)
     ax.set_xlim(-0.5, len(bins) - 0.5)
     ax.set_ylim(0, 100)

@@ -339,3 +339,21 @@ def test_a_protocol_run_is_kept_only_when_finished_with_the_same_weights(tmp_pat
     learned = folder("vgn", f"{files[0][0]}, weights sha256 {files[0][1][:12]}", 3)
     assert _finished(learned, 3, 1000, files[0][0]) and not _finished(learned, 3, 1000, files[1][0])
     assert not _finished(tmp_path / "none" / "trials.csv", 1, 1000, None)
+
+
+def test_the_plot_s_legend_names_the_planners_as_given():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from targo.core.levels import BINS
+    from targo.protocols.offline_benchmark import draw_gsr
+
+    bins = {f"[{lo:.1f}, {hi:.1f})": {"gsr": 0.5, "ci95": [0.4, 0.6]} for lo, hi in BINS}
+    result = {"planners": {"targo-net": {"bins": bins}, "vgn": {"bins": bins}}}
+    fig, ax = plt.subplots()
+    draw_gsr(ax, result, {"targo-net": "TARGO-Net lite"})
+    ax.legend()
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["TARGO-Net lite", "vgn"]
+    plt.close(fig)
