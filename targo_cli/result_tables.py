@@ -572,7 +572,8 @@ def _declines(level: dict, names: tuple[str, ...]) -> dict[str, float]:
 def _judged(text: str, verdict: bool, ran: Iterable[str], needs: tuple[str, ...], settled: bool = False) -> Finding:
     """`verdict` where every planner of `needs` ran, else None with the ones that did not, unless the
     planners that ran already settle it as a no (`settled`: one of them fails a finding about all)."""
-    missing = [NAMES.get(n, n) for n in needs if n not in set(ran)]
+    ran = set(ran)
+    missing = [NAMES.get(n, n) for n in needs if n not in ran]
     if not missing:
         return text, verdict
     return f"{text} ({_names(missing)} not run)", (False if settled else None)
